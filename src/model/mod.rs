@@ -1,0 +1,1 @@
+//! Pure mechanics of one section (placeholder until the model lands).
