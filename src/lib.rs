@@ -6,7 +6,9 @@
 //! mechanics (27)-(30), tension resolvers, forward kinematics with slack) -> `control`
 //! (the real-time thread) -> `can` (CiA 402 drives) ; `server` serves operators and dashboards.
 
+pub mod bench;
 pub mod config;
 pub mod model;
+pub mod tools;
 
 pub use config::{Config, ConfigError, ConfigIssue, ResolverKind};

@@ -1,0 +1,132 @@
+//! `tendon-teleop bench`: the resolvers and the whole control step timed in process.
+//!
+//! Every figure of one run comes from the same process, interleaved design by design, so
+//! ratios (minimax against the clarabel LP) are fair on a shared, noisy machine. Times are
+//! per call: the median (and 90th percentile) over batches of calls on varied commands.
+
+use crate::config::{Config, Position, ResolverKind, TendonConfig};
+use crate::model::{Manipulator, Model, Q, Resolver};
+use serde_json::{Value, json};
+use std::hint::black_box;
+use std::time::Instant;
+
+/// A design to time, by name.
+pub struct BenchDesign {
+    /// Name in the output.
+    pub name: String,
+    /// Its configuration.
+    pub config: Config,
+}
+
+/// The built-in designs: the paper's three- and four-tendon ones, the catheter, and an
+/// eight-tendon spatial ring.
+pub fn builtin_designs() -> Vec<BenchDesign> {
+    let parse = |s: &str| Config::from_toml_str(s).expect("shipped configs are valid");
+    let mut ring = parse(include_str!("../config/catheter.toml"));
+    let proto = ring.manipulator.tendons[0].clone();
+    ring.manipulator.tendons = (0..8)
+        .map(|i| {
+            let a = std::f64::consts::TAU * i as f64 / 8.0 + 0.1;
+            TendonConfig {
+                name: format!("t{i}"),
+                position: Position::Spatial([1.5e-3 * a.cos(), 1.5e-3 * a.sin()]),
+                node_id: i as u8 + 1,
+                ..proto.clone()
+            }
+        })
+        .collect();
+    ring.controller.rate_hz = 250;
+    vec![
+        BenchDesign { name: "fig11 (3 planar)".into(), config: parse(include_str!("../config/fig11.toml")) },
+        BenchDesign { name: "fig12d (4 planar)".into(), config: parse(include_str!("../config/fig12d.toml")) },
+        BenchDesign { name: "catheter (4 spatial)".into(), config: parse(include_str!("../config/catheter.toml")) },
+        BenchDesign { name: "ring (8 spatial)".into(), config: ring },
+    ]
+}
+
+/// Deterministic pseudo-random commands within the design's curvature range.
+fn commands(model: &Model, kmax: f64, count: usize) -> Vec<Q> {
+    let mut state = 0x9E37_79B9_7F4A_7C15u64;
+    let mut next = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    (0..count)
+        .map(|_| {
+            let k = [(2.0 * next() - 1.0) * kmax, (2.0 * next() - 1.0) * kmax];
+            model.q_des(k, Some(model.default_eps * (0.5 + next())))
+        })
+        .collect()
+}
+
+/// Median and 90th percentile of per-call times [ns] over `samples` batches of `batch` calls.
+fn time_per_call(samples: usize, batch: usize, mut f: impl FnMut(usize)) -> (f64, f64) {
+    let mut t = Vec::with_capacity(samples);
+    let mut i = 0;
+    for _ in 0..batch {
+        f(i);
+        i += 1;
+    }
+    for _ in 0..samples {
+        let start = Instant::now();
+        for _ in 0..batch {
+            f(i);
+            i += 1;
+        }
+        t.push(start.elapsed().as_nanos() as f64 / batch as f64);
+    }
+    t.sort_by(f64::total_cmp);
+    (t[samples / 2], t[samples * 9 / 10])
+}
+
+/// Time every resolver and the control step on each design; one JSON object.
+pub fn run(designs: &[BenchDesign], quick: bool) -> Value {
+    let (samples, batch) = if quick { (21, 64) } else { (201, 512) };
+    let mut out = Vec::new();
+    for d in designs {
+        let cfg = &d.config;
+        let man = Manipulator::from_config(cfg);
+        let base = Model::from_config(cfg, Some(ResolverKind::MinNorm)).expect("min-norm fits every design");
+        let mut qs = commands(&base, cfg.controller.max_curvature, 1024);
+        // Resolvers see feasible q (the filter's output), as in the control loop.
+        let mut mm = Model::from_config(cfg, Some(ResolverKind::Minimax)).expect("minimax fits every design");
+        for q in qs.iter_mut() {
+            *q = mm.solve(q).map(|s| s.q).unwrap_or(*q);
+        }
+        let lo = cfg.controller.min_tension;
+        let mut resolvers = serde_json::Map::new();
+        let mut medians = std::collections::HashMap::new();
+        for kind in ResolverKind::ALL {
+            let Ok(mut r) = Resolver::new(kind, &man, lo) else { continue };
+            let (med, p90) = time_per_call(samples, batch, |i| {
+                let _ = black_box(r.resolve(&man, black_box(&qs[i % qs.len()]), lo));
+            });
+            medians.insert(kind, med);
+            resolvers.insert(kind.name().into(), json!({"median_ns": round1(med), "p90_ns": round1(p90)}));
+        }
+        let raw = commands(&base, cfg.controller.max_curvature * 1.2, 1024);
+        let (step_med, step_p90) = time_per_call(samples, batch, |i| {
+            let _ = black_box(mm.solve(black_box(&raw[i % raw.len()])));
+        });
+        let speedup = match (medians.get(&ResolverKind::MinimaxLp), medians.get(&ResolverKind::Minimax)) {
+            (Some(lp), Some(mx)) => json!(round1(lp / mx)),
+            _ => Value::Null,
+        };
+        out.push(json!({
+            "design": d.name,
+            "tendons": man.n,
+            "spatial": man.m == 3,
+            "resolvers": resolvers,
+            "control_step": {"median_ns": round1(step_med), "p90_ns": round1(step_p90),
+                             "what": "filter (35) + minimax + displacements (28) + counts"},
+            "minimax_speedup_vs_lp": speedup,
+        }));
+    }
+    json!({"unit": "ns per call", "samples": samples, "batch": batch, "designs": out})
+}
+
+fn round1(x: f64) -> f64 {
+    (x * 10.0).round() / 10.0
+}

@@ -1,0 +1,450 @@
+//! The input filter of eq. (35) and Fig. 10, generalised (SPEC section 3).
+//!
+//! With u = Kb kappa (the bending moment), v = Ka eps (the axial force) and c_i = -p_i
+//! (minus the tendon's position), tensions tau >= lo hold q exactly when
+//! (u - lo sum c_i, v - n lo) lies in the cone of the columns (c_i, 1) of D. The filter
+//! keeps the curvature where that is possible and moves it as little as it can where not
+//! (planar: to 0, as eq. (35); spatial: the nearest producible curvature), then clamps the
+//! strain between the least (eq. 33, generalised) and the largest feasible value, and with
+//! a tension ceiling shortens the curvature along its direction until the resolved
+//! tensions fit. Everything is precomputed per design; a command costs O(n) planar.
+
+use super::{M_MAX, Manipulator, N_MAX, Q};
+
+/// Why the filter changed a command (bit flags).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ClipReason(pub u8);
+
+impl ClipReason {
+    /// The curvature magnitude exceeded `max_curvature`.
+    pub const MAX_CURVATURE: ClipReason = ClipReason(1);
+    /// No tendon lies on the flexion side of the commanded direction (eq. 35, kappa clip).
+    pub const DIRECTION: ClipReason = ClipReason(2);
+    /// eps was below eps_min(kappa) (eq. 33) and was raised.
+    pub const EPS_RAISED: ClipReason = ClipReason(4);
+    /// eps was above the largest feasible (no antagonistic pair, eq. 34) and was lowered.
+    pub const EPS_LOWERED: ClipReason = ClipReason(8);
+    /// The resolved tensions would exceed `max_tension`; the curvature was shortened.
+    pub const MAX_TENSION: ClipReason = ClipReason(16);
+
+    /// True when any flag is set.
+    pub fn any(self) -> bool {
+        self.0 != 0
+    }
+
+    /// True when every flag of `other` is set.
+    pub fn contains(self, other: ClipReason) -> bool {
+        self.0 & other.0 == other.0
+    }
+
+    /// The names of the set flags, for telemetry and the command line.
+    pub fn names(self) -> impl Iterator<Item = &'static str> {
+        const NAMES: [&str; 5] = ["max_curvature", "direction", "eps_raised", "eps_lowered", "max_tension"];
+        (0..5).filter(move |b| self.0 & (1 << b) != 0).map(|b| NAMES[b])
+    }
+}
+
+impl std::ops::BitOr for ClipReason {
+    type Output = ClipReason;
+    fn bitor(self, o: ClipReason) -> ClipReason {
+        ClipReason(self.0 | o.0)
+    }
+}
+
+impl std::ops::BitOrAssign for ClipReason {
+    fn bitor_assign(&mut self, o: ClipReason) {
+        self.0 |= o.0;
+    }
+}
+
+/// Limits the filter applies beyond feasibility.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FilterLimits {
+    /// Largest curvature magnitude [1/m]; `None` = unlimited.
+    pub max_curvature: Option<f64>,
+    /// Pretension floor lo [N].
+    pub min_tension: f64,
+    /// Tension ceiling [N]; `None` = unbounded.
+    pub max_tension: Option<f64>,
+}
+
+impl FilterLimits {
+    /// No limits at all: the paper's filter (35) exactly.
+    pub const NONE: FilterLimits = FilterLimits { max_curvature: None, min_tension: 0.0, max_tension: None };
+}
+
+/// The filter's output.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Filtered {
+    /// q_clip.
+    pub q: Q,
+    /// Why it differs from q_des (empty when it does not).
+    pub reasons: ClipReason,
+}
+
+impl Filtered {
+    /// True when q_clip differs from q_des.
+    pub fn clipped(&self) -> bool {
+        self.reasons.any()
+    }
+}
+
+/// Relative tolerance of the filter's geometric tests.
+const TOL: f64 = 1e-12;
+
+/// The filter of one design, precomputed.
+#[derive(Clone, Debug)]
+pub struct InputFilter {
+    m: usize,
+    kb: f64,
+    ka: f64,
+    limits: FilterLimits,
+    /// lo * sum c_i: the moment the pretension alone puts on the section [N m].
+    pre_u: [f64; 2],
+    /// n lo: the axial force of the pretension alone [N].
+    pre_v: f64,
+    /// Planar: some c_i > 0, some c_i < 0, extreme c values.
+    has_pos: bool,
+    has_neg: bool,
+    c_max: f64,
+    c_min: f64,
+    c_min_pos: f64,
+    c_max_neg: f64,
+    /// The origin lies in conv{c_i}: eps has no upper bound (an antagonistic set exists, eq. 34).
+    eps_unbounded: bool,
+    /// Spatial: the producible moment cone.
+    cone: Cone,
+    /// Spatial: vertices of {lambda : lambda . c_i <= 1} (gauge dual) and of {lambda . c_i >= 1}.
+    gauge_vertices: [[f64; 2]; N_MAX * (N_MAX - 1) / 2],
+    n_gauge: usize,
+    anti_vertices: [[f64; 2]; N_MAX * (N_MAX - 1) / 2],
+    n_anti: usize,
+    scale: f64,
+}
+
+/// The cone of producible bending moments of a spatial design.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Cone {
+    /// Every direction is producible.
+    Plane,
+    /// Directions between two edge rays (a half-plane when they are opposite).
+    Wedge { a: [f64; 2], b: [f64; 2] },
+}
+
+fn cross2(a: [f64; 2], b: [f64; 2]) -> f64 {
+    a[0] * b[1] - a[1] * b[0]
+}
+
+fn dot2(a: [f64; 2], b: [f64; 2]) -> f64 {
+    a[0] * b[0] + a[1] * b[1]
+}
+
+impl InputFilter {
+    /// Precompute the filter of `man` with `limits`.
+    pub fn new(man: &Manipulator, limits: FilterLimits) -> InputFilter {
+        let n = man.n;
+        let lo = limits.min_tension;
+        let mut c = [[0.0; 2]; N_MAX];
+        let mut pre_u = [0.0; 2];
+        let mut scale: f64 = 0.0;
+        for i in 0..n {
+            c[i] = [-man.positions[i][0], -man.positions[i][1]];
+            pre_u[0] += lo * c[i][0];
+            pre_u[1] += lo * c[i][1];
+            scale = scale.max(c[i][0].hypot(c[i][1]));
+        }
+        let scale = scale.max(f64::MIN_POSITIVE);
+        let ctol = TOL * scale;
+        let mut f = InputFilter {
+            m: man.m,
+            kb: man.km[0],
+            ka: man.km[man.m - 1],
+            limits,
+            pre_u,
+            pre_v: n as f64 * lo,
+            has_pos: false,
+            has_neg: false,
+            c_max: f64::NEG_INFINITY,
+            c_min: f64::INFINITY,
+            c_min_pos: f64::INFINITY,
+            c_max_neg: f64::NEG_INFINITY,
+            eps_unbounded: false,
+            cone: Cone::Plane,
+            gauge_vertices: [[0.0; 2]; N_MAX * (N_MAX - 1) / 2],
+            n_gauge: 0,
+            anti_vertices: [[0.0; 2]; N_MAX * (N_MAX - 1) / 2],
+            n_anti: 0,
+            scale,
+        };
+        if man.m == 2 {
+            for ci in c[..n].iter().map(|c| c[0]) {
+                f.c_max = f.c_max.max(ci);
+                f.c_min = f.c_min.min(ci);
+                if ci > ctol {
+                    f.has_pos = true;
+                    f.c_min_pos = f.c_min_pos.min(ci);
+                } else if ci < -ctol {
+                    f.has_neg = true;
+                    f.c_max_neg = f.c_max_neg.max(ci);
+                }
+            }
+            // Eq. (34): a tendon at the centroid or one on each side lets eps rise freely.
+            f.eps_unbounded = f.c_min <= ctol && f.c_max >= -ctol;
+        } else {
+            f.cone = spatial_cone(&c[..n], ctol);
+            f.eps_unbounded = origin_in_hull(&c[..n], ctol);
+            for i in 0..n {
+                for j in i + 1..n {
+                    let det = cross2(c[i], c[j]);
+                    if det.abs() <= TOL * scale * scale {
+                        continue;
+                    }
+                    // lambda . c_i = 1, lambda . c_j = 1.
+                    let lam = [(c[j][1] - c[i][1]) / det, (c[i][0] - c[j][0]) / det];
+                    let dots = || c[..n].iter().map(|ck| dot2(lam, *ck));
+                    if dots().all(|d| d <= 1.0 + 1e-9) {
+                        f.gauge_vertices[f.n_gauge] = lam;
+                        f.n_gauge += 1;
+                    }
+                    if dots().all(|d| d >= 1.0 - 1e-9) {
+                        f.anti_vertices[f.n_anti] = lam;
+                        f.n_anti += 1;
+                    }
+                }
+            }
+        }
+        f
+    }
+
+    /// The limits this filter applies.
+    pub fn limits(&self) -> FilterLimits {
+        self.limits
+    }
+
+    /// The range [v_min, v_max] of sum tau' over tau' >= 0 with sum c_i tau'_i = u'
+    /// (v_max = inf when unbounded); `None` when u' is not producible.
+    fn axial_range(&self, u: [f64; 2]) -> Option<(f64, f64)> {
+        let un = u[0].hypot(u[1]);
+        let tiny = TOL * self.scale * (1.0 + un / self.scale);
+        if self.m == 2 {
+            let u = u[0];
+            if u.abs() <= tiny {
+                let vmax = if self.eps_unbounded { f64::INFINITY } else { 0.0 };
+                return Some((0.0, vmax));
+            }
+            if u > 0.0 {
+                if !self.has_pos {
+                    return None;
+                }
+                let vmax = if self.eps_unbounded { f64::INFINITY } else { u / self.c_min_pos };
+                Some((u / self.c_max, vmax))
+            } else {
+                if !self.has_neg {
+                    return None;
+                }
+                let vmax = if self.eps_unbounded { f64::INFINITY } else { u / self.c_max_neg };
+                Some((u / self.c_min, vmax))
+            }
+        } else {
+            if un <= tiny {
+                let vmax = if self.eps_unbounded { f64::INFINITY } else { 0.0 };
+                return Some((0.0, vmax));
+            }
+            if !self.cone_contains(u) {
+                return None;
+            }
+            // Gauge of u with respect to conv{c_i}: max lambda . u over the dual vertices.
+            let vmin = self.gauge_vertices[..self.n_gauge]
+                .iter()
+                .map(|l| dot2(*l, u))
+                .fold(0.0, f64::max);
+            let vmax = if self.eps_unbounded {
+                f64::INFINITY
+            } else {
+                self.anti_vertices[..self.n_anti].iter().map(|l| dot2(*l, u)).fold(f64::INFINITY, f64::min)
+            };
+            Some((vmin, vmax.max(vmin)))
+        }
+    }
+
+    fn cone_contains(&self, u: [f64; 2]) -> bool {
+        match self.cone {
+            Cone::Plane => true,
+            Cone::Wedge { a, b } => {
+                let un = u[0].hypot(u[1]);
+                let tol = 1e-12 * un;
+                let ab = cross2(a, b);
+                if ab.abs() <= 1e-12 {
+                    // Half-plane to the left of a (b = -a).
+                    cross2(a, u) >= -tol
+                } else {
+                    cross2(a, u) >= -tol && cross2(u, b) >= -tol
+                }
+            }
+        }
+    }
+
+    /// Euclidean projection of a moment u' onto the producible cone (planar: the half-line).
+    fn project_moment(&self, u: [f64; 2]) -> [f64; 2] {
+        if self.m == 2 {
+            let x = u[0];
+            let ok = (x > 0.0 && self.has_pos) || (x < 0.0 && self.has_neg) || x == 0.0;
+            return if ok { u } else { [0.0, 0.0] };
+        }
+        if self.cone_contains(u) {
+            return u;
+        }
+        let Cone::Wedge { a, b } = self.cone else { return u };
+        let pa = dot2(u, a).max(0.0);
+        let pb = dot2(u, b).max(0.0);
+        if pa >= pb { [a[0] * pa, a[1] * pa] } else { [b[0] * pb, b[1] * pb] }
+    }
+
+    /// Curvature and strain feasibility only (eqs. 33-35, no tension ceiling).
+    fn feasible(&self, kappa: [f64; 2], eps: f64, reasons: &mut ClipReason) -> ([f64; 2], f64) {
+        let mut u = [self.kb * kappa[0] - self.pre_u[0], self.kb * kappa[1] - self.pre_u[1]];
+        let range = match self.axial_range(u) {
+            Some(r) => r,
+            None => {
+                *reasons |= ClipReason::DIRECTION;
+                u = self.project_moment(u);
+                self.axial_range(u).unwrap_or((0.0, 0.0))
+            }
+        };
+        let kappa = [(u[0] + self.pre_u[0]) / self.kb, (u[1] + self.pre_u[1]) / self.kb];
+        let vmin = (range.0 + self.pre_v) / self.ka;
+        let vmax = (range.1 + self.pre_v) / self.ka;
+        let eps = if !(eps >= vmin) {
+            *reasons |= ClipReason::EPS_RAISED;
+            vmin
+        } else if eps > vmax {
+            *reasons |= ClipReason::EPS_LOWERED;
+            vmax
+        } else {
+            eps
+        };
+        (kappa, eps)
+    }
+
+    fn make_q(&self, kappa: [f64; 2], eps: f64) -> Q {
+        if self.m == 2 { Q::planar(kappa[0], eps) } else { Q::spatial(kappa[0], kappa[1], eps) }
+    }
+
+    /// eps_min and the largest feasible eps at curvature `kappa` (eq. 33 generalised);
+    /// `None` when the curvature is not producible.
+    pub fn eps_range(&self, kappa: [f64; 2]) -> Option<(f64, f64)> {
+        let u = [self.kb * kappa[0] - self.pre_u[0], self.kb * kappa[1] - self.pre_u[1]];
+        self.axial_range(u).map(|(a, b)| ((a + self.pre_v) / self.ka, (b + self.pre_v) / self.ka))
+    }
+
+    /// Eq. (36): the constant strain eps_min(kappa_max) that makes every curvature up to
+    /// `kappa_max`, in every producible direction, feasible.
+    pub fn auto_eps(&self, kappa_max: f64) -> f64 {
+        let dirs = if self.m == 2 { 2 } else { 720 };
+        (0..dirs)
+            .filter_map(|k| {
+                let a = std::f64::consts::TAU * k as f64 / dirs as f64;
+                let dir = if self.m == 2 { [if k == 0 { 1.0 } else { -1.0 }, 0.0] } else { [a.cos(), a.sin()] };
+                self.eps_range([dir[0] * kappa_max, dir[1] * kappa_max]).map(|r| r.0)
+            })
+            .fold(0.0, f64::max)
+    }
+
+    /// Filter q_des (eq. 35). `peak` gives the resolver's largest tension at a feasible q;
+    /// it is consulted only when a tension ceiling is set.
+    pub fn apply(&self, q_des: &Q, mut peak: impl FnMut(&Q) -> f64) -> Filtered {
+        let mut reasons = ClipReason::default();
+        let mut kappa = q_des.kappa();
+        let eps_des = q_des.eps();
+        if let Some(kmax) = self.limits.max_curvature {
+            let norm = kappa[0].hypot(kappa[1]);
+            if norm > kmax {
+                reasons |= ClipReason::MAX_CURVATURE;
+                kappa = [kappa[0] * kmax / norm, kappa[1] * kmax / norm];
+            }
+        }
+        let (k1, e1) = self.feasible(kappa, eps_des, &mut reasons);
+        let q1 = self.make_q(k1, e1);
+        let Some(hi) = self.limits.max_tension else {
+            return Filtered { q: q1, reasons };
+        };
+        if peak(&q1) <= hi * (1.0 + 1e-12) {
+            return Filtered { q: q1, reasons };
+        }
+        reasons |= ClipReason::MAX_TENSION;
+        // Shorten the curvature along its direction: the largest s in [0, 1] whose
+        // filtered q resolves within the ceiling (bisection, 48 steps: bounded time).
+        let at = |s: f64, e: f64| {
+            let mut scratch = ClipReason::default();
+            let (k, e) = self.feasible([k1[0] * s, k1[1] * s], e, &mut scratch);
+            (self.make_q(k, e), scratch)
+        };
+        let (q0, _) = at(0.0, e1);
+        if peak(&q0) <= hi {
+            let (mut lo_s, mut hi_s) = (0.0, 1.0);
+            for _ in 0..48 {
+                let mid = 0.5 * (lo_s + hi_s);
+                if peak(&at(mid, e1).0) <= hi { lo_s = mid } else { hi_s = mid }
+            }
+            let (q, r) = at(lo_s, e1);
+            return Filtered { q, reasons: reasons | r };
+        }
+        // Even the straight pose exceeds the ceiling at this strain: lower the strain too.
+        let e_floor = self.eps_range([0.0, 0.0]).map(|r| r.0).unwrap_or(0.0);
+        let (mut lo_e, mut hi_e) = (e_floor, e1);
+        for _ in 0..48 {
+            let mid = 0.5 * (lo_e + hi_e);
+            if peak(&at(0.0, mid).0) <= hi { lo_e = mid } else { hi_e = mid }
+        }
+        let (q, _) = at(0.0, lo_e);
+        Filtered { q, reasons: reasons | ClipReason::EPS_LOWERED }
+    }
+}
+
+/// The cone generated by the nonzero c_i (2-D): the whole plane, or a wedge.
+fn spatial_cone(c: &[[f64; 2]], tol: f64) -> Cone {
+    let mut angles = [0.0f64; N_MAX];
+    let mut k = 0;
+    for ci in c {
+        if ci[0].hypot(ci[1]) > tol {
+            angles[k] = ci[1].atan2(ci[0]);
+            k += 1;
+        }
+    }
+    let a = &mut angles[..k];
+    a.sort_by(f64::total_cmp);
+    if k == 0 {
+        return Cone::Plane;
+    }
+    // The largest angular gap between consecutive generators.
+    let mut gap = a[0] + std::f64::consts::TAU - a[k - 1];
+    let mut start = a[k - 1];
+    let mut end = a[0];
+    for w in 0..k.saturating_sub(1) {
+        let g = a[w + 1] - a[w];
+        if g > gap {
+            gap = g;
+            start = a[w];
+            end = a[w + 1];
+        }
+    }
+    if gap < std::f64::consts::PI - 1e-12 {
+        Cone::Plane
+    } else {
+        // Producible directions run from `end` counter-clockwise to `start`.
+        Cone::Wedge { a: [end.cos(), end.sin()], b: [start.cos(), start.sin()] }
+    }
+}
+
+/// Whether the origin lies in the convex hull of the points (2-D).
+fn origin_in_hull(c: &[[f64; 2]], tol: f64) -> bool {
+    if c.iter().any(|p| p[0].hypot(p[1]) <= tol) {
+        return true;
+    }
+    // The origin is outside the hull iff all points lie strictly within an open half-plane,
+    // i.e. the angular gap between generators exceeds pi.
+    !matches!(spatial_cone(c, tol), Cone::Wedge { a, b } if cross2(a, b).abs() > 1e-12 && cross2(a, b) > 0.0)
+}
+
+/// Unused-dimension guard so `M_MAX` stays tied to this module's 2-D moment geometry.
+const _: () = assert!(M_MAX == 3);

@@ -1,0 +1,108 @@
+//! One command through the whole model (SPEC section 3): filter (35) -> resolver ->
+//! displacements (28) -> motor counts. Built once per configuration; `solve` allocates
+//! nothing and runs in bounded time.
+
+use super::filter::{ClipReason, FilterLimits, InputFilter};
+use super::resolve::{ResolveError, Resolver};
+use super::{Manipulator, N_MAX, Q, TendonVec};
+use crate::config::{AxialStrain, Config, ResolverKind};
+
+/// The model of one design with its chosen resolver.
+pub struct Model {
+    /// Mechanics (Km, D, Cm, counts).
+    pub man: Manipulator,
+    /// Input filter (35).
+    pub filter: InputFilter,
+    /// Tension resolver (D-dagger).
+    pub resolver: Resolver,
+    /// Pretension floor [N].
+    pub min_tension: f64,
+    /// eps used when a command gives none [-].
+    pub default_eps: f64,
+}
+
+/// Everything one command resolves to.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Solution {
+    /// The command as given (eps filled in when absent).
+    pub q_des: Q,
+    /// The filter's output q_clip.
+    pub q: Q,
+    /// Why q differs from q_des.
+    pub reasons: ClipReason,
+    /// Tendon tensions [N].
+    pub tensions: TendonVec,
+    /// Largest tension [N].
+    pub max_tension: f64,
+    /// Tendon displacements y [m].
+    pub displacements: TendonVec,
+    /// Motor targets [counts].
+    pub counts: [i32; N_MAX],
+}
+
+impl Solution {
+    /// The n motor targets [counts].
+    pub fn counts(&self) -> &[i32] {
+        &self.counts[..self.tensions.len()]
+    }
+}
+
+impl Model {
+    /// Build from a validated configuration; `resolver` overrides `controller.resolver`.
+    pub fn from_config(cfg: &Config, resolver: Option<ResolverKind>) -> Result<Model, ResolveError> {
+        let man = Manipulator::from_config(cfg);
+        let c = &cfg.controller;
+        let limits = FilterLimits {
+            max_curvature: Some(c.max_curvature),
+            min_tension: c.min_tension,
+            max_tension: c.max_tension,
+        };
+        Self::new(man, limits, resolver.unwrap_or(c.resolver), c.axial_strain)
+    }
+
+    /// Build from parts.
+    pub fn new(
+        man: Manipulator,
+        limits: FilterLimits,
+        kind: ResolverKind,
+        axial_strain: AxialStrain,
+    ) -> Result<Model, ResolveError> {
+        let filter = InputFilter::new(&man, limits);
+        let resolver = Resolver::new(kind, &man, limits.min_tension)?;
+        let default_eps = match axial_strain {
+            AxialStrain::Value(e) => e,
+            AxialStrain::Auto => filter.auto_eps(limits.max_curvature.unwrap_or(0.0)),
+        };
+        Ok(Model { man, filter, resolver, min_tension: limits.min_tension, default_eps })
+    }
+
+    /// Configuration dimension m (2 planar, 3 spatial).
+    pub fn m(&self) -> usize {
+        self.man.m
+    }
+
+    /// q_des from a command: curvature [1/m] (planar uses `kappa[0]`) and eps (default when absent).
+    pub fn q_des(&self, kappa: [f64; 2], eps: Option<f64>) -> Q {
+        let e = eps.unwrap_or(self.default_eps);
+        if self.man.m == 2 { Q::planar(kappa[0], e) } else { Q::spatial(kappa[0], kappa[1], e) }
+    }
+
+    /// Filter, resolve, and map one command to displacements and counts.
+    pub fn solve(&mut self, q_des: &Q) -> Result<Solution, ResolveError> {
+        let (man, resolver, lo) = (&self.man, &mut self.resolver, self.min_tension);
+        let f = self.filter.apply(q_des, |q| resolver.peak(man, q, lo));
+        let r = resolver.resolve(man, &f.q, lo)?;
+        let displacements = man.displacements(&f.q, &r.tensions);
+        let mut counts = [0i32; N_MAX];
+        man.counts(&displacements, &mut counts[..man.n]);
+        Ok(Solution {
+            q_des: *q_des,
+            q: f.q,
+            reasons: f.reasons,
+            tensions: r.tensions,
+            max_tension: r.max_tension,
+            displacements,
+            counts,
+        })
+    }
+}

@@ -1,0 +1,139 @@
+//! Tension resolvers, the D-dagger of eq. (30): each returns tau with D tau = Km q.
+//!
+//! `min-norm` is the paper's first simulation (Section IV-B) and may go negative;
+//! `minimax` is eq. (37) solved exactly (see [`super::minimax`]); `minimax-lp` is the
+//! same problem as the LP (38)-(39) in clarabel; `unique` inverts a square D.
+
+use super::manipulator::solve_small;
+use super::minimax::{MinimaxError, MinimaxTable};
+use super::{M_MAX, Manipulator, Q, TendonVec};
+use crate::config::ResolverKind;
+
+/// Why a resolver has no tensions for a command (`Copy`: it crosses the hot path).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum ResolveError {
+    /// No tau >= min_tension holds this q (the input filter prevents it).
+    #[error("no tensions >= min_tension hold this configuration")]
+    Infeasible,
+    /// An iterative stage did not converge.
+    #[error("the resolver did not converge")]
+    NotConverged,
+    /// The clarabel LP failed.
+    #[error("minimax LP failed: {0}")]
+    Lp(&'static str),
+    /// The resolver does not fit the design (e.g. `unique` with n != m).
+    #[error("resolver does not fit this design: {0}")]
+    Design(&'static str),
+}
+
+impl From<MinimaxError> for ResolveError {
+    fn from(e: MinimaxError) -> Self {
+        match e {
+            MinimaxError::Infeasible => ResolveError::Infeasible,
+            MinimaxError::NotConverged => ResolveError::NotConverged,
+        }
+    }
+}
+
+impl From<super::lp::LpError> for ResolveError {
+    fn from(e: super::lp::LpError) -> Self {
+        match e {
+            super::lp::LpError::Infeasible => ResolveError::Infeasible,
+            super::lp::LpError::Solver(s) => ResolveError::Lp(s),
+        }
+    }
+}
+
+/// Tensions chosen by a resolver.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Resolved {
+    /// tau [N].
+    pub tensions: TendonVec,
+    /// max_i tau_i [N] (for minimax: the optimum z*).
+    pub max_tension: f64,
+}
+
+/// A resolver with everything it precomputes for one design.
+pub enum Resolver {
+    /// tau = D^T (D D^T)^-1 Km q.
+    MinNorm,
+    /// Exact minimax, least-norm tie-break.
+    Minimax(Box<MinimaxTable>),
+    /// The LP (38)-(39) in clarabel, built once, updated in place.
+    MinimaxLp(Box<super::lp::MinimaxLp>),
+    /// tau = D^-1 Km q, D square.
+    Unique([[f64; M_MAX]; M_MAX]),
+}
+
+impl Resolver {
+    /// Build resolver `kind` for `man` with pretension floor `lo` [N].
+    pub fn new(kind: ResolverKind, man: &Manipulator, lo: f64) -> Result<Resolver, ResolveError> {
+        Ok(match kind {
+            ResolverKind::MinNorm => Resolver::MinNorm,
+            ResolverKind::Minimax => Resolver::Minimax(Box::new(MinimaxTable::new(man))),
+            ResolverKind::MinimaxLp => Resolver::MinimaxLp(Box::new(super::lp::MinimaxLp::new(&man.d[..man.n], man.m, lo)?)),
+            ResolverKind::Unique => {
+                if man.n != man.m {
+                    return Err(ResolveError::Design("unique needs as many tendons as rows of D"));
+                }
+                let mut dm = [[0.0; M_MAX]; M_MAX];
+                for (j, col) in man.d[..man.n].iter().enumerate() {
+                    for r in 0..man.m {
+                        dm[r][j] = col[r];
+                    }
+                }
+                Resolver::Unique(dm)
+            }
+        })
+    }
+
+    /// Which resolver this is.
+    pub fn kind(&self) -> ResolverKind {
+        match self {
+            Resolver::MinNorm => ResolverKind::MinNorm,
+            Resolver::Minimax(_) => ResolverKind::Minimax,
+            Resolver::MinimaxLp(_) => ResolverKind::MinimaxLp,
+            Resolver::Unique(_) => ResolverKind::Unique,
+        }
+    }
+
+    /// Tensions for q with floor `lo` [N] (ignored by `min-norm` and `unique`, which cannot honour it).
+    pub fn resolve(&mut self, man: &Manipulator, q: &Q, lo: f64) -> Result<Resolved, ResolveError> {
+        let w = man.km_q(q);
+        let mut tau = TendonVec::zeros(man.n);
+        let z = match self {
+            Resolver::MinNorm => {
+                let nu = mul_small(&man.ddt_inv, &w, man.m);
+                for (t, col) in tau.iter_mut().zip(&man.d[..man.n]) {
+                    *t = (0..man.m).map(|r| col[r] * nu[r]).sum();
+                }
+                tau.max()
+            }
+            Resolver::Minimax(table) => table.solve(&w, lo, &mut tau)?,
+            Resolver::MinimaxLp(lp) => lp.solve(&w[..man.m], &mut tau)?,
+            Resolver::Unique(dm) => {
+                let x = solve_small(dm, &w, man.m);
+                tau.copy_from_slice(&x[..man.n]);
+                tau.max()
+            }
+        };
+        Ok(Resolved { tensions: tau, max_tension: z })
+    }
+
+    /// The largest tension this resolver would give q (for the filter's ceiling) [N];
+    /// +inf when it has none.
+    pub fn peak(&mut self, man: &Manipulator, q: &Q, lo: f64) -> f64 {
+        if let Resolver::Minimax(table) = self {
+            return table.optimum(&man.km_q(q), lo).unwrap_or(f64::INFINITY);
+        }
+        self.resolve(man, q, lo).map(|r| r.max_tension).unwrap_or(f64::INFINITY)
+    }
+}
+
+fn mul_small(a: &[[f64; M_MAX]; M_MAX], x: &[f64; M_MAX], m: usize) -> [f64; M_MAX] {
+    let mut y = [0.0; M_MAX];
+    for r in 0..m {
+        y[r] = (0..m).map(|s| a[r][s] * x[s]).sum();
+    }
+    y
+}

@@ -1,0 +1,157 @@
+//! The offline command line (SPEC section 5) as a user runs it: `solve`, `forward`,
+//! `check-config` and `sweep` through the real binary, good lines and bad.
+
+use serde_json::Value;
+use std::io::Write;
+use std::process::{Command, Stdio};
+
+fn run(args: &[&str], stdin: &str) -> (i32, String, String) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_tendon-teleop"))
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child.stdin.take().unwrap().write_all(stdin.as_bytes()).unwrap();
+    let out = child.wait_with_output().unwrap();
+    (out.status.code().unwrap_or(-1), String::from_utf8(out.stdout).unwrap(), String::from_utf8(out.stderr).unwrap())
+}
+
+fn json_lines(s: &str) -> Vec<Value> {
+    s.lines().map(|l| serde_json::from_str(l).unwrap()).collect()
+}
+
+#[test]
+fn solve_gives_the_paper_numbers() {
+    // Fig. 12(b) at kappa = 80: M = 8 N >= F/2, so extensor 0, centre F - M = 2, flexor M = 8.
+    let (code, out, _) = run(&["solve"], "{\"kappa\": 80.0, \"eps\": 0.1}\n{\"kappa\": 80.0}\n");
+    assert_eq!(code, 0);
+    let v = json_lines(&out);
+    assert_eq!(v.len(), 2);
+    for o in &v {
+        let t: Vec<f64> = o["tensions"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+        assert!((t[0]).abs() < 1e-12 && (t[1] - 2.0).abs() < 1e-12 && (t[2] - 8.0).abs() < 1e-12, "{t:?}");
+        assert_eq!(o["resolver"], "minimax");
+        assert_eq!(o["clipped"], false);
+        assert_eq!(o["q"]["eps"], 0.1);
+        assert_eq!(o["counts"].as_array().unwrap().len(), 3);
+    }
+    // eps below eps_min(80) = 8 % is raised (eq. 33).
+    let (_, out, _) = run(&["solve", "--resolver", "min-norm"], "{\"kappa\": 80.0, \"eps\": 0.05}\n");
+    let o = &json_lines(&out)[0];
+    assert_eq!(o["clipped"], true);
+    assert!((o["q"]["eps"].as_f64().unwrap() - 0.08).abs() < 1e-15);
+    assert_eq!(o["q_des"]["eps"], 0.05);
+    assert_eq!(o["resolver"], "min-norm");
+}
+
+#[test]
+fn every_bad_solve_line_is_named_and_the_batch_goes_on() {
+    let bad = [
+        ("not json", "not JSON"),
+        ("{\"eps\": 0.1}", "missing field \"kappa\""),
+        ("{\"kappa\": NaN}", "not JSON"),
+        ("{\"kappa\": Infinity}", "not JSON"),
+        ("{\"kappa\": 1e400}", "not JSON"),
+        ("{\"kappa\": \"80\"}", "kappa must be a number"),
+        ("{\"kappa\": [1.0, 2.0]}", "planar"),
+        ("{\"kappa\": 10, \"eps\": \"x\"}", "eps must be a number"),
+        ("{\"kappa\": 10, \"epsilon\": 0.1}", "unknown field"),
+        ("[1, 2]", "expected a JSON object"),
+        ("{\"kappa\": null}", "kappa must be a number"),
+    ];
+    let mut input = String::new();
+    for (i, (line, _)) in bad.iter().enumerate() {
+        input += line;
+        input += "\n";
+        if i % 3 == 0 {
+            input += "{\"kappa\": 10.0}\n";
+        }
+    }
+    let (code, out, _) = run(&["solve"], &input);
+    assert_eq!(code, 0);
+    let v = json_lines(&out);
+    let errors: Vec<&Value> = v.iter().filter(|o| o.get("error").is_some()).collect();
+    assert_eq!(errors.len(), bad.len());
+    assert_eq!(v.len() - errors.len(), 4, "good lines between bad ones are still solved");
+    let mut line_no = 0;
+    for (i, (_, want)) in bad.iter().enumerate() {
+        line_no += 1;
+        let e = errors[i];
+        assert_eq!(e["line"], line_no, "{e}");
+        assert!(e["error"].as_str().unwrap().contains(want), "line {line_no}: {e} should mention {want:?}");
+        if i % 3 == 0 {
+            line_no += 1;
+        }
+    }
+}
+
+#[test]
+fn spatial_commands_need_a_spatial_design() {
+    let (_, out, _) = run(&["solve", "--config", "config/catheter.toml"], "{\"kappa\": 10.0}\n{\"kappa\": [10.0]}\n{\"kappa\": [30.0, -20.0]}\n");
+    let v = json_lines(&out);
+    assert!(v[0]["error"].as_str().unwrap().contains("spatial"));
+    assert!(v[1]["error"].as_str().unwrap().contains("got 1 values"));
+    assert_eq!(v[2]["q"]["kappa"].as_array().unwrap().len(), 2);
+    assert_eq!(v[2]["tensions"].as_array().unwrap().len(), 4);
+}
+
+#[test]
+fn forward_reports_slack_and_bad_lines() {
+    let input = "{\"displacements\": [0.0, 0.002, 0.004]}\n{\"displacements\": [0.1]}\n{\"displacements\": [1, \"a\", 2]}\n{}\n";
+    let (code, out, _) = run(&["forward"], input);
+    assert_eq!(code, 0);
+    let v = json_lines(&out);
+    assert_eq!(v[0]["slack"][0], true, "{}", v[0]);
+    assert!(v[0]["q"]["kappa"].as_f64().unwrap() > 0.0);
+    assert!(v[1]["error"].as_str().unwrap().contains("one value per tendon"));
+    assert!(v[2]["error"].as_str().unwrap().contains("displacements[1]"));
+    assert!(v[3]["error"].as_str().unwrap().contains("missing field"));
+    assert_eq!(v[3]["line"], 4);
+}
+
+#[test]
+fn check_config_names_every_bad_key_path() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad = include_str!("../config/fig11.toml")
+        .replacen("stiffness = 5000.0           # Kt [N]", "stiffness = -5.0", 1)
+        .replacen("position = 0.0\n", "position = 0.0\nlength_typo = 3\n", 1);
+    let p = dir.path().join("bad.toml");
+    std::fs::write(&p, &bad).unwrap();
+    let (code, _, err) = run(&["check-config", p.to_str().unwrap()], "");
+    assert_ne!(code, 0);
+    assert!(err.contains("manipulator.tendons[1]") && err.contains("length_typo"), "{err}");
+    // Value errors, all at once, each by key path.
+    let bad = include_str!("../config/fig11.toml")
+        .replacen("stiffness = 5000.0           # Kt [N]", "stiffness = -5.0", 1)
+        .replace("telemetry_hz = 30", "telemetry_hz = 0")
+        .replace("rate_hz = 1000", "rate_hz = 1200");
+    std::fs::write(&p, &bad).unwrap();
+    let (code, _, err) = run(&["check-config", p.to_str().unwrap()], "");
+    assert_eq!(code, 2);
+    assert!(err.contains("manipulator.tendons[0].stiffness"), "{err}");
+    assert!(err.contains("server.telemetry_hz"), "{err}");
+    assert!(err.contains("controller.rate_hz") && err.contains("86.9 %"), "bus load named: {err}");
+    let (code, out, _) = run(&["check-config", "config/fig11.toml"], "");
+    assert_eq!(code, 0);
+    assert!(out.contains("72.4 %") && out.contains("1.000000e-3 m"), "{out}");
+}
+
+#[test]
+fn sweep_writes_fig12_csv_and_svg() {
+    let dir = tempfile::tempdir().unwrap();
+    let (code, _, err) = run(&["sweep", "--config", "config/fig12d.toml", "--steps", "21", "--out", dir.path().to_str().unwrap()], "");
+    assert_eq!(code, 0, "{err}");
+    for stem in ["fig12a_min_norm", "fig12b_minimax", "fig12c_unique", "fig12d_max_tension"] {
+        let csv = std::fs::read_to_string(dir.path().join(format!("{stem}.csv"))).unwrap();
+        assert_eq!(csv.lines().count(), 22, "{stem}");
+        let svg = std::fs::read_to_string(dir.path().join(format!("{stem}.svg"))).unwrap();
+        assert!(svg.starts_with("<svg") || svg.contains("<svg"), "{stem}");
+    }
+    // (a): min-norm at kappa = 100 leaves the extensor (first column) negative.
+    let csv = std::fs::read_to_string(dir.path().join("fig12a_min_norm.csv")).unwrap();
+    let last: Vec<f64> = csv.lines().last().unwrap().split(',').map(|x| x.parse().unwrap()).collect();
+    assert_eq!(last[0], 100.0);
+    assert!(last[1] < 0.0, "{last:?}");
+}

@@ -1,0 +1,178 @@
+//! Property tests over random designs (proptest): planar and spatial, 2 to 8 tendons,
+//! 10 000 designs in all, some snapped to a coarse grid so that duplicate, centred and
+//! collinear tendons (the degenerate faces of minimax) occur often.
+//!
+//! - exact `minimax` reaches clarabel's `minimax-lp` optimum within 1e-7 relative, with
+//!   D tau = Km q to 1e-9 and tau >= min_tension;
+//! - forward(inverse(q)) = q_clip;
+//! - forward kinematics with slack equals a brute-force search over slack sets (n <= 6).
+
+use proptest::prelude::*;
+use tendon_teleop::config::{ManipulatorConfig, Position, TendonConfig};
+use tendon_teleop::model::filter::{FilterLimits, InputFilter};
+use tendon_teleop::model::{Manipulator, Q, Resolver};
+use tendon_teleop::ResolverKind;
+
+#[derive(Debug, Clone)]
+struct Design {
+    man: Manipulator,
+    /// Commands: curvature vector and eps.
+    commands: Vec<([f64; 2], f64)>,
+    lo: f64,
+}
+
+fn tendon(i: usize, position: Position, stiffness: f64, length: f64) -> TendonConfig {
+    TendonConfig {
+        name: format!("t{i}"),
+        position,
+        stiffness,
+        length,
+        node_id: i as u8 + 1,
+        gear_ratio: None,
+        counts_per_rev: None,
+        pulley_radius: None,
+        direction: None,
+        homing_offset: None,
+    }
+}
+
+fn full_rank(pos: &[[f64; 2]], spatial: bool) -> bool {
+    if !spatial {
+        return pos.iter().any(|p| (p[0] - pos[0][0]).abs() > 1e-5);
+    }
+    for i in 0..pos.len() {
+        for j in i + 1..pos.len() {
+            for k in j + 1..pos.len() {
+                let (a, b, c) = (pos[i], pos[j], pos[k]);
+                let cross = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]);
+                if cross.abs() > 1e-8 {
+                    return true;
+                }
+            }
+        }
+    }
+    false
+}
+
+fn design(spatial: bool) -> impl Strategy<Value = Design> {
+    let n_range = if spatial { 3..=8usize } else { 2..=8usize };
+    (
+        n_range,
+        proptest::collection::vec((-2.0e-3..2.0e-3f64, -2.0e-3..2.0e-3f64, 500.0..20000.0f64, 0.2..1.5f64), 8),
+        (1e-5..1e-3f64, 50.0..3000.0f64, 0.02..0.1f64, 0.02..1.0f64),
+        any::<bool>(),
+        prop_oneof![3 => Just(0.0), 1 => 0.0..1.0f64],
+        proptest::collection::vec((-150.0..150.0f64, -150.0..150.0f64, 0.0..0.3f64), 3),
+    )
+        .prop_filter_map("D must have full row rank", move |(n, ts, (kb, ka, lb, la), snap, lo, cmds)| {
+            let q = |x: f64| if snap { (x / 5e-4).round() * 5e-4 } else { x };
+            let pos: Vec<[f64; 2]> = ts[..n].iter().map(|t| [q(t.0), if spatial { q(t.1) } else { 0.0 }]).collect();
+            if !full_rank(&pos, spatial) {
+                return None;
+            }
+            let tendons = pos
+                .iter()
+                .zip(&ts)
+                .enumerate()
+                .map(|(i, (p, t))| {
+                    tendon(i, if spatial { Position::Spatial(*p) } else { Position::Planar(p[0]) }, t.2, t.3)
+                })
+                .collect();
+            let mc = ManipulatorConfig { bending_stiffness: kb, axial_stiffness: ka, bending_length: lb, axial_length: la, tendons };
+            let commands = cmds.iter().map(|c| ([c.0, if spatial { c.1 } else { 0.0 }], c.2)).collect();
+            Some(Design { man: Manipulator::from_manipulator(&mc), commands, lo })
+        })
+}
+
+fn q_of(man: &Manipulator, k: [f64; 2], eps: f64) -> Q {
+    if man.m == 2 { Q::planar(k[0], eps) } else { Q::spatial(k[0], k[1], eps) }
+}
+
+fn check_minimax(d: &Design) -> Result<(), TestCaseError> {
+    let man = &d.man;
+    let limits = FilterLimits { max_curvature: None, min_tension: d.lo, max_tension: None };
+    let filter = InputFilter::new(man, limits);
+    let mut exact = Resolver::new(ResolverKind::Minimax, man, d.lo).unwrap();
+    let mut lp = Resolver::new(ResolverKind::MinimaxLp, man, d.lo).unwrap();
+    for &(k, eps) in &d.commands {
+        let q = filter.apply(&q_of(man, k, eps), |_| 0.0).q;
+        let a = exact.resolve(man, &q, d.lo).map_err(|e| TestCaseError::fail(format!("minimax: {e} at {q:?}")))?;
+        let b = lp.resolve(man, &q, d.lo).map_err(|e| TestCaseError::fail(format!("lp: {e} at {q:?}")))?;
+        let z = b.max_tension;
+        prop_assert!((a.max_tension - z).abs() <= 1e-7 * z.abs().max(1e-9), "z* {} != LP {} at {:?}", a.max_tension, z, q);
+        let w = man.km_q(&q);
+        let dt = man.d_tau(&a.tensions);
+        let scale = (0..man.m).map(|r| w[r].abs()).fold(a.max_tension * 1e-3, f64::max);
+        for r in 0..man.m {
+            prop_assert!((dt[r] - w[r]).abs() <= 1e-9 * scale, "D tau {:?} != Km q {:?}", dt, w);
+        }
+        prop_assert!(a.tensions.iter().all(|t| *t >= d.lo), "tau {:?} below {}", &a.tensions[..], d.lo);
+        prop_assert!(a.tensions.max() <= a.max_tension * (1.0 + 1e-12), "max tau above z*");
+        // forward(inverse(q)) = q_clip: minimax tensions are >= 0.
+        let y = man.displacements(&q, &a.tensions);
+        let f = man.forward(&y);
+        for r in 0..man.m {
+            let s = q.v[r].abs().max(if r == man.m - 1 { 1e-6 } else { 1e-3 });
+            prop_assert!((f.q.v[r] - q.v[r]).abs() <= 1e-8 * s, "forward {:?} != q {:?}", f.q, q);
+        }
+    }
+    Ok(())
+}
+
+/// The LCP by exhaustive search over which tendons carry tension.
+fn brute_force_forward(man: &Manipulator, y: &[f64]) -> Vec<f64> {
+    let n = man.n;
+    let mut found = Vec::new();
+    for mask in 0u32..(1 << n) {
+        let idx: Vec<usize> = (0..n).filter(|i| mask & (1 << i) != 0).collect();
+        let k = idx.len();
+        let a = nalgebra::DMatrix::from_fn(k, k, |i, j| man.cm[idx[i]][idx[j]]);
+        let b = nalgebra::DVector::from_fn(k, |i, _| y[idx[i]]);
+        let x = if k == 0 { nalgebra::DVector::zeros(0) } else { a.cholesky().unwrap().solve(&b) };
+        let mut tau = vec![0.0; n];
+        for (i, &j) in idx.iter().enumerate() {
+            tau[j] = x[i];
+        }
+        let ok_tau = tau.iter().all(|t| *t >= -1e-15);
+        let ok_w = (0..n).all(|i| {
+            let w: f64 = (0..n).map(|j| man.cm[i][j] * tau[j]).sum::<f64>() - y[i];
+            w >= -1e-15 * y.iter().fold(1e-12f64, |a, v| a.max(v.abs()))
+        });
+        if ok_tau && ok_w {
+            found.push(tau);
+        }
+    }
+    assert!(!found.is_empty(), "the LCP with SPD Cm always has a solution");
+    found.swap_remove(0)
+}
+
+fn check_forward(d: &Design, ys: &[f64]) -> Result<(), TestCaseError> {
+    let man = &d.man;
+    if man.n > 6 {
+        return Ok(());
+    }
+    let y: Vec<f64> = ys[..man.n].to_vec();
+    let got = man.forward(&y);
+    let want = brute_force_forward(man, &y);
+    let s = want.iter().fold(1e-9f64, |a, v| a.max(v.abs()));
+    for (g, w) in got.tensions.iter().zip(&want) {
+        prop_assert!((g - w).abs() <= 1e-9 * s, "forward {:?} != brute force {:?} for y {:?}", &got.tensions[..], want, y);
+    }
+    Ok(())
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 5000, failure_persistence: None, ..ProptestConfig::default() })]
+
+    #[test]
+    fn planar_designs(d in design(false), ys in proptest::collection::vec(-0.01..0.02f64, 8)) {
+        check_minimax(&d)?;
+        check_forward(&d, &ys)?;
+    }
+
+    #[test]
+    fn spatial_designs(d in design(true), ys in proptest::collection::vec(-0.01..0.02f64, 8)) {
+        check_minimax(&d)?;
+        check_forward(&d, &ys)?;
+    }
+}
