@@ -8,5 +8,6 @@
 
 pub mod config;
 pub mod model;
+pub mod plot;
 
 pub use config::{Config, ConfigError, ConfigIssue, ResolverKind};

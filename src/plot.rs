@@ -1,0 +1,300 @@
+//! SVG line plots in the style of the paper's Fig. 12 (tendon tensions over curvature).
+//!
+//! Pure output: [`line_plot_svg`] takes plain slices and writes one SVG file with plotters'
+//! SVG backend. Text is emitted as SVG `<text>` elements (plotters' built-in font
+//! estimator, no `ttf` feature and no font files), so the viewer renders it with its own
+//! sans-serif font. Each series gets its own colour and marker (dots, circles, crosses,
+//! squares, triangles, cycling), the legend goes into the emptiest corner (or above the data when none is free), the y range
+//! always holds 0 and every value with a margin, and a line marks y = 0 when any value is
+//! negative (the fictitious pushing tendons of the minimum-norm solution, Fig. 12(a)).
+
+use std::ops::Range;
+use std::path::Path;
+
+use plotters::coord::Shift;
+use plotters::coord::types::RangedCoordf64;
+use plotters::element::{Drawable, PointCollection};
+use plotters::prelude::*;
+
+/// A position in backend pixels (x right, y down) [px].
+type BackendCoord = (i32, i32);
+
+/// Width and height of the image [px].
+const SIZE: (u32, u32) = (800, 500);
+/// Most markers drawn per series, so lines stay readable with many samples.
+const MAX_MARKERS: usize = 21;
+/// Font family of every text element.
+const FONT: &str = "sans-serif";
+
+/// One line on a plot.
+pub struct Series<'a> {
+    /// Legend text.
+    pub name: &'a str,
+    /// Values, one per entry of the shared x axis.
+    pub y: &'a [f64],
+}
+
+/// Why a plot was not written.
+#[derive(Debug, thiserror::Error)]
+pub enum PlotError {
+    /// The data cannot be plotted (empty, mismatched lengths or non-finite values).
+    #[error("cannot plot: {0}")]
+    Input(&'static str),
+    /// plotters or the file system failed while drawing or writing the SVG.
+    #[error("writing the plot failed: {0}")]
+    Draw(String),
+}
+
+/// Marker shapes, assigned to series in this order like the paper's figures.
+#[derive(Clone, Copy)]
+enum Marker {
+    Dot,
+    Circle,
+    Cross,
+    Square,
+    Triangle,
+}
+
+const MARKERS: [Marker; 5] = [
+    Marker::Dot,
+    Marker::Circle,
+    Marker::Cross,
+    Marker::Square,
+    Marker::Triangle,
+];
+
+/// Line colours: dark, well separated hues, readable on white.
+const COLORS: [RGBColor; 8] = [
+    RGBColor(0, 90, 181),   // blue
+    RGBColor(200, 30, 30),  // red
+    RGBColor(0, 130, 60),   // green
+    RGBColor(120, 60, 160), // purple
+    RGBColor(230, 120, 0),  // orange
+    RGBColor(0, 150, 160),  // teal
+    RGBColor(150, 90, 40),  // brown
+    RGBColor(60, 60, 60),   // grey
+];
+
+/// Result of drawing into a plotters area; converted to [`PlotError`] in one place.
+type DrawResult<E> = Result<(), DrawingAreaErrorKind<E>>;
+
+/// Write an SVG line plot of several series over a shared x axis.
+pub fn line_plot_svg(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    x: &[f64],
+    series: &[Series<'_>],
+) -> Result<(), PlotError> {
+    if x.len() < 2 || series.is_empty() {
+        return Err(PlotError::Input(
+            "need at least two x values and one series",
+        ));
+    }
+    if series.iter().any(|s| s.y.len() != x.len()) {
+        return Err(PlotError::Input("every series needs one y per x"));
+    }
+    let all_finite = x
+        .iter()
+        .chain(series.iter().flat_map(|s| s.y))
+        .all(|v| v.is_finite());
+    if !all_finite {
+        return Err(PlotError::Input("values must be finite"));
+    }
+    let root = SVGBackend::new(path, SIZE).into_drawing_area();
+    draw(&root, title, x_label, y_label, x, series)
+        .and_then(|()| root.present())
+        .map_err(|e| PlotError::Draw(e.to_string()))
+}
+
+fn draw<'r, DB: DrawingBackend + 'r>(
+    root: &'r DrawingArea<DB, Shift>,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    x: &[f64],
+    series: &[Series<'_>],
+) -> DrawResult<DB::ErrorType> {
+    root.fill(&WHITE)?;
+
+    let (x0, x1) = bounds(x.iter().copied());
+    let x_pad = 0.02 * (x1 - x0).max(f64::MIN_POSITIVE);
+    let (y_lo, y_hi) = bounds(series.iter().flat_map(|s| s.y.iter().copied()).chain([0.0]));
+    let y_pad = 0.08 * if y_hi > y_lo { y_hi - y_lo } else { 1.0 };
+    let (x_range, y_range) = (x0 - x_pad..x1 + x_pad, y_lo - y_pad..y_hi + y_pad);
+    let (corner, y_top) = place_legend(x, series, &x_range, &y_range);
+    let y_range = y_range.start..y_top;
+
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, (FONT, 28))
+        .margin(16)
+        .x_label_area_size(52)
+        .y_label_area_size(70)
+        .build_cartesian_2d(x_range.clone(), y_range.clone())?;
+
+    chart
+        .configure_mesh()
+        .x_desc(x_label)
+        .y_desc(y_label)
+        .axis_desc_style((FONT, 22))
+        .label_style((FONT, 18))
+        .light_line_style(TRANSPARENT)
+        .bold_line_style(RGBColor(225, 225, 225))
+        .axis_style(BLACK.stroke_width(1))
+        .x_labels(11)
+        .y_labels(9)
+        .x_label_formatter(&|v| tick(*v, x1 - x0))
+        .y_label_formatter(&|v| tick(*v, y_hi - y_lo))
+        .draw()?;
+
+    if y_lo < 0.0 {
+        chart.draw_series(std::iter::once(PathElement::new(
+            vec![(x_range.start, 0.0), (x_range.end, 0.0)],
+            BLACK.stroke_width(1),
+        )))?;
+    }
+
+    let step = x.len().div_ceil(MAX_MARKERS).max(1);
+    for (k, s) in series.iter().enumerate() {
+        let color = COLORS[k % COLORS.len()];
+        let stroke = color.stroke_width(2);
+        let line = (x, s, color, step);
+        // One arm per marker: plotters draws only concrete element types here.
+        match MARKERS[k % MARKERS.len()] {
+            Marker::Dot => {
+                one_series(&mut chart, line, move |c| Circle::new(c, 4, color.filled()))?
+            }
+            Marker::Circle => one_series(&mut chart, line, move |c| Circle::new(c, 5, stroke))?,
+            Marker::Cross => one_series(&mut chart, line, move |c| Cross::new(c, 5, stroke))?,
+            // A closed path, since plotters' SVG <rect> ignores the stroke width.
+            Marker::Square => one_series(&mut chart, line, move |(cx, cy)| {
+                let (l, r, t, b) = (cx - 4, cx + 4, cy - 4, cy + 4);
+                PathElement::new(vec![(l, t), (r, t), (r, b), (l, b), (l, t)], stroke)
+            })?,
+            Marker::Triangle => {
+                one_series(&mut chart, line, move |c| TriangleMarker::new(c, 6, stroke))?
+            }
+        }
+    }
+
+    chart
+        .configure_series_labels()
+        .position(corner)
+        .margin(12)
+        .legend_area_size(36)
+        .label_font((FONT, 18))
+        .background_style(WHITE.mix(0.9))
+        .border_style(RGBColor(150, 150, 150))
+        .draw()?;
+    Ok(())
+}
+
+/// The chart type every series is drawn on.
+type Chart<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// Draws series `s` over `x` as a line in `color` with a marker from `marker` (a pixel
+/// offset -> element) on every `step`-th sample, and registers its legend entry.
+fn one_series<'a, DB, E, M>(
+    chart: &mut Chart<'a, DB>,
+    (x, s, color, step): (&[f64], &Series<'_>, RGBColor, usize),
+    marker: M,
+) -> DrawResult<DB::ErrorType>
+where
+    DB: DrawingBackend + 'a,
+    E: Drawable<DB> + 'a,
+    for<'b> &'b E: PointCollection<'b, BackendCoord>,
+    M: Fn(BackendCoord) -> E + Copy + 'a,
+{
+    let points = || x.iter().copied().zip(s.y.iter().copied());
+    chart
+        .draw_series(LineSeries::new(points(), color.stroke_width(2)))?
+        .label(s.name)
+        .legend(move |(lx, ly)| {
+            // Explicit `Add` type: inference would otherwise pick `E` from the where clause.
+            let stub = PathElement::new(vec![(-14, 0), (14, 0)], color.stroke_width(2));
+            std::ops::Add::<PathElement<BackendCoord>>::add(EmptyElement::at((lx + 14, ly)), stub)
+                + marker((0, 0))
+        });
+    // Markers on every `step`-th sample, always including the last one.
+    let marked = points()
+        .enumerate()
+        .filter(|(i, _)| i % step == 0 || *i + 1 == x.len())
+        .map(|(_, p)| EmptyElement::at(p) + marker((0, 0)));
+    chart.draw_series(marked)?;
+    Ok(())
+}
+
+/// A tick label for `v` on an axis spanning `span`: as many decimals as ticks about a
+/// tenth of the span apart need, without trailing zeros (`20`, `2.5`, `0.004`).
+fn tick(v: f64, span: f64) -> String {
+    let step = if span > 0.0 {
+        span / 10.0
+    } else {
+        v.abs().max(1.0)
+    };
+    let decimals = (1.0 - step.log10().floor()).clamp(0.0, 12.0) as usize;
+    let mut text = format!("{v:.decimals$}");
+    if text.contains('.') {
+        text.truncate(text.trim_end_matches('0').trim_end_matches('.').len());
+    }
+    if text == "-0" { "0".to_owned() } else { text }
+}
+
+/// Smallest and largest of `values` (all finite, at least one).
+fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+        (lo.min(v), hi.max(v))
+    })
+}
+
+/// Where the legend goes: the corner covering the fewest data points (ties to the upper
+/// left) and the top of the y range, raised to make room above the data when every corner
+/// is taken.
+fn place_legend(
+    x: &[f64],
+    series: &[Series<'_>],
+    xr: &Range<f64>,
+    yr: &Range<f64>,
+) -> (SeriesLabelPosition, f64) {
+    // The legend box as a fraction of the plotting area (about 700 x 375 px): a 60 px
+    // sample line plus about 9 px per character, 23 px per entry plus padding.
+    let chars = series
+        .iter()
+        .map(|s| s.name.chars().count())
+        .max()
+        .unwrap_or(0);
+    let w = ((60.0 + 9.0 * chars as f64) / 700.0).min(0.9);
+    let h = ((16.0 + 23.0 * series.len() as f64) / 375.0).min(0.6);
+    let count = |right: bool, upper: bool| {
+        series
+            .iter()
+            .flat_map(|s| x.iter().zip(s.y))
+            .filter(|&(&px, &py)| {
+                let fx = (px - xr.start) / (xr.end - xr.start);
+                let fy = (py - yr.start) / (yr.end - yr.start);
+                let in_x = if right { fx >= 1.0 - w } else { fx <= w };
+                let in_y = if upper { fy >= 1.0 - h } else { fy <= h };
+                in_x && in_y
+            })
+            .count()
+    };
+    let candidates = [
+        (SeriesLabelPosition::UpperLeft, false, true),
+        (SeriesLabelPosition::UpperRight, true, true),
+        (SeriesLabelPosition::LowerRight, true, false),
+        (SeriesLabelPosition::LowerLeft, false, false),
+    ];
+    let (pos, covered) = candidates
+        .into_iter()
+        .map(|(pos, right, upper)| (pos, count(right, upper)))
+        .min_by_key(|&(_, n)| n)
+        .unwrap_or((SeriesLabelPosition::UpperLeft, 0));
+    if covered == 0 {
+        (pos, yr.end)
+    } else {
+        // Stretch the range so all data sits below the legend's band.
+        let top = yr.start + (yr.end - yr.start) / (1.0 - h);
+        (SeriesLabelPosition::UpperLeft, top)
+    }
+}
