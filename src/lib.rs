@@ -9,6 +9,7 @@
 pub mod bench;
 pub mod config;
 pub mod model;
+pub mod plot;
 pub mod tools;
 
 pub use config::{Config, ConfigError, ConfigIssue, ResolverKind};
