@@ -6,6 +6,7 @@
 //! mechanics (27)-(30), tension resolvers, forward kinematics with slack) -> `control`
 //! (the real-time thread) -> `can` (CiA 402 drives) ; `server` serves operators and dashboards.
 
+pub mod can;
 pub mod config;
 pub mod model;
 
