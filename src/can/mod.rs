@@ -3,9 +3,13 @@
 
 pub mod bus;
 pub mod cia402;
+pub mod drive_sim;
 pub mod frame;
+pub mod sim;
 pub mod virtual_bus;
 
 pub use bus::{BusError, CanBus, LoggedBus};
+pub use drive_sim::{DriveLimits, DriveSim, Fault};
 pub use frame::{CanFrame, CandumpError, CandumpLine, FrameError};
+pub use sim::{CatheterHook, SimBench, SimHandle};
 pub use virtual_bus::{NodeControl, VirtualBus, VirtualNode};

@@ -1,0 +1,292 @@
+//! The simulated bench: one [`DriveSim`] per tendon (node ids from the configuration) on
+//! one bus handle, all stepped from one thread, plus the hook where the simulated
+//! catheter plugs in.
+//!
+//! [`SimBench::step`] is pure apart from the bus (the caller gives the time), so tests
+//! drive it exactly; [`spawn`] runs it on its own thread against the wall clock. A
+//! [`SimHandle`] injects faults and reads positions from any thread through atomics.
+//! A step allocates nothing.
+
+use super::bus::CanBus;
+use super::drive_sim::{DriveLimits, DriveSim, Fault};
+use crate::config::{Config, MAX_TENDONS};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicI32, AtomicU32, AtomicU64, Ordering};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// Where the simulated catheter plugs in (drive counts -> tendon displacements -> forward
+/// kinematics, written with the mechanics model elsewhere): called after every step with
+/// every drive's position actual [counts], in tendon order.
+pub type CatheterHook = Box<dyn FnMut(&[i32]) + Send>;
+
+/// Most frames one step takes from the bus (the rest wait for the next step).
+const MAX_FRAMES_PER_STEP: usize = 1024;
+
+// Fault commands in a drive's command cell (low byte), the EMCY code in bits 16..32.
+const CMD_NONE: u32 = 0;
+const CMD_SILENT: u32 = 1;
+const CMD_FOLLOWING_ERROR: u32 = 2;
+const CMD_CLEAR: u32 = 3;
+const CMD_EMCY: u32 = 4;
+
+struct Shared {
+    nodes: Vec<u8>,
+    commands: Vec<AtomicU32>,
+    positions: Vec<AtomicI32>,
+    statuswords: Vec<AtomicU32>,
+    steps: AtomicU64,
+    tx_errors: AtomicU64,
+    rx_errors: AtomicU64,
+}
+
+/// A thread-safe handle to the bench: inject faults, read positions and statuswords.
+#[derive(Clone)]
+pub struct SimHandle {
+    shared: Arc<Shared>,
+}
+
+impl SimHandle {
+    /// Node ids of the simulated drives, in tendon order.
+    pub fn nodes(&self) -> &[u8] {
+        &self.shared.nodes
+    }
+
+    fn slot(&self, node: u8) -> Option<usize> {
+        self.shared.nodes.iter().position(|&n| n == node)
+    }
+
+    /// Inject `fault` into drive `node` at the next step; false if no drive has that node id.
+    pub fn inject(&self, node: u8, fault: Fault) -> bool {
+        let cmd = match fault {
+            Fault::Silent => CMD_SILENT,
+            Fault::FollowingError => CMD_FOLLOWING_ERROR,
+            Fault::Emcy(code) => CMD_EMCY | u32::from(code) << 16,
+        };
+        self.command(node, cmd)
+    }
+
+    /// Clear drive `node`'s injected fault at the next step; false if no drive has that node id.
+    pub fn clear(&self, node: u8) -> bool {
+        self.command(node, CMD_CLEAR)
+    }
+
+    fn command(&self, node: u8, cmd: u32) -> bool {
+        match self.slot(node) {
+            Some(i) => {
+                self.shared.commands[i].store(cmd, Ordering::Release);
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// Position actual of drive `node` after the latest step [counts].
+    pub fn position(&self, node: u8) -> Option<i32> {
+        self.slot(node)
+            .map(|i| self.shared.positions[i].load(Ordering::Acquire))
+    }
+
+    /// Statusword of drive `node` after the latest step.
+    pub fn statusword(&self, node: u8) -> Option<u16> {
+        self.slot(node)
+            .map(|i| self.shared.statuswords[i].load(Ordering::Acquire) as u16)
+    }
+
+    /// Steps run so far.
+    pub fn steps(&self) -> u64 {
+        self.shared.steps.load(Ordering::Acquire)
+    }
+
+    /// Frames the bench failed to send (bus errors).
+    pub fn tx_errors(&self) -> u64 {
+        self.shared.tx_errors.load(Ordering::Relaxed)
+    }
+
+    /// Receive calls that returned a bus error.
+    pub fn rx_errors(&self) -> u64 {
+        self.shared.rx_errors.load(Ordering::Relaxed)
+    }
+}
+
+/// The simulated drives of a configuration on one bus handle.
+pub struct SimBench<B: CanBus> {
+    drives: Vec<DriveSim>,
+    bus: B,
+    shared: Arc<Shared>,
+    catheter: Option<CatheterHook>,
+    positions: [i32; MAX_TENDONS],
+}
+
+impl<B: CanBus> SimBench<B> {
+    /// One drive per tendon of `config` (node id, `[drive]` limits, starting at its homing offset).
+    pub fn new(config: &Config, bus: B) -> Self {
+        let limits = DriveLimits::from(&config.drive);
+        let drives: Vec<DriveSim> = config
+            .manipulator
+            .tendons
+            .iter()
+            .enumerate()
+            .take(MAX_TENDONS)
+            .map(|(i, t)| {
+                DriveSim::new(t.node_id, limits).with_position(config.drive_params(i).homing_offset)
+            })
+            .collect();
+        let n = drives.len();
+        let shared = Arc::new(Shared {
+            nodes: drives.iter().map(DriveSim::node).collect(),
+            commands: (0..n).map(|_| AtomicU32::new(CMD_NONE)).collect(),
+            positions: drives
+                .iter()
+                .map(|d| AtomicI32::new(d.position()))
+                .collect(),
+            statuswords: drives
+                .iter()
+                .map(|d| AtomicU32::new(u32::from(d.statusword())))
+                .collect(),
+            steps: AtomicU64::new(0),
+            tx_errors: AtomicU64::new(0),
+            rx_errors: AtomicU64::new(0),
+        });
+        SimBench {
+            drives,
+            bus,
+            shared,
+            catheter: None,
+            positions: [0; MAX_TENDONS],
+        }
+    }
+
+    /// Plug in the simulated catheter (see [`CatheterHook`]).
+    pub fn set_catheter(&mut self, hook: CatheterHook) {
+        self.catheter = Some(hook);
+    }
+
+    /// A handle for fault injection and read-out from other threads.
+    pub fn handle(&self) -> SimHandle {
+        SimHandle {
+            shared: self.shared.clone(),
+        }
+    }
+
+    /// The drives, in tendon order.
+    pub fn drives(&self) -> &[DriveSim] {
+        &self.drives
+    }
+
+    /// The drives, mutably (e.g. to inject a fault directly).
+    pub fn drives_mut(&mut self) -> &mut [DriveSim] {
+        &mut self.drives
+    }
+
+    /// The bus handle.
+    pub fn bus_mut(&mut self) -> &mut B {
+        &mut self.bus
+    }
+
+    /// One step at simulated time `now_s` [s], `dt` [s] after the previous: apply injected
+    /// faults, hand every waiting frame to every drive, tick every drive, publish positions,
+    /// call the catheter hook.
+    pub fn step(&mut self, now_s: f64, dt: f64) {
+        let SimBench {
+            drives,
+            bus,
+            shared,
+            catheter,
+            positions,
+        } = self;
+        for (d, cell) in drives.iter_mut().zip(&shared.commands) {
+            let cmd = cell.swap(CMD_NONE, Ordering::AcqRel);
+            match cmd & 0xFF {
+                CMD_SILENT => d.inject(Fault::Silent),
+                CMD_FOLLOWING_ERROR => d.inject(Fault::FollowingError),
+                CMD_EMCY => d.inject(Fault::Emcy((cmd >> 16) as u16)),
+                CMD_CLEAR => d.clear_fault(),
+                _ => {}
+            }
+        }
+        let tx_errors = &shared.tx_errors;
+        for _ in 0..MAX_FRAMES_PER_STEP {
+            let f = match bus.try_recv() {
+                Ok(Some(f)) => f,
+                Ok(None) => break,
+                Err(_) => {
+                    shared.rx_errors.fetch_add(1, Ordering::Relaxed);
+                    break;
+                }
+            };
+            for d in drives.iter_mut() {
+                d.on_frame(&f, now_s, &mut |o| {
+                    if bus.send(&o).is_err() {
+                        tx_errors.fetch_add(1, Ordering::Relaxed);
+                    }
+                });
+            }
+        }
+        for (i, d) in drives.iter_mut().enumerate() {
+            d.tick(now_s, dt, &mut |o| {
+                if bus.send(&o).is_err() {
+                    tx_errors.fetch_add(1, Ordering::Relaxed);
+                }
+            });
+            positions[i] = d.position();
+            shared.positions[i].store(positions[i], Ordering::Release);
+            shared.statuswords[i].store(u32::from(d.statusword()), Ordering::Release);
+        }
+        shared.steps.fetch_add(1, Ordering::Release);
+        if let Some(hook) = catheter {
+            hook(&positions[..drives.len()]);
+        }
+    }
+}
+
+/// Step rate of the bench thread [Hz]: twice the control rate, so every SYNC is answered
+/// within half a control period.
+pub fn sim_rate_hz(config: &Config) -> f64 {
+    (2.0 * f64::from(config.controller.rate_hz)).clamp(100.0, 40_000.0)
+}
+
+/// Run the bench of `config` on `bus` in its own thread until `stop` is set.
+pub fn spawn(
+    config: &Config,
+    bus: impl CanBus + 'static,
+    stop: Arc<AtomicBool>,
+) -> (JoinHandle<()>, SimHandle) {
+    spawn_with(config, bus, stop, None)
+}
+
+/// [`spawn`] with the simulated catheter plugged in.
+pub fn spawn_with(
+    config: &Config,
+    bus: impl CanBus + 'static,
+    stop: Arc<AtomicBool>,
+    catheter: Option<CatheterHook>,
+) -> (JoinHandle<()>, SimHandle) {
+    let mut bench = SimBench::new(config, bus);
+    if let Some(h) = catheter {
+        bench.set_catheter(h);
+    }
+    let handle = bench.handle();
+    let period = Duration::from_secs_f64(1.0 / sim_rate_hz(config));
+    let join = std::thread::Builder::new()
+        .name("can-sim".into())
+        .spawn(move || {
+            let start = Instant::now();
+            let mut next = start;
+            let mut last = 0.0;
+            while !stop.load(Ordering::Acquire) {
+                next += period;
+                let now = Instant::now();
+                if next > now {
+                    std::thread::sleep(next - now);
+                } else if now - next > 20 * period {
+                    next = now; // far behind (suspended): do not try to catch up
+                }
+                let t = start.elapsed().as_secs_f64();
+                bench.step(t, t - last);
+                last = t;
+            }
+        })
+        .expect("spawn the simulated drives' thread");
+    (join, handle)
+}
