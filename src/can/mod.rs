@@ -1,15 +1,33 @@
-//! The CAN layer (SPEC section 7): frames and CiA 402 encoding (pure), the bus trait, the
-//! socketcan and virtual buses, and the simulated drives.
+//! The CAN layer (SPEC section 7): CiA 402 drives in cyclic synchronous position mode.
+//!
+//! What it owns:
+//! - [`frame`]: the `Copy` [`CanFrame`] and the candump `-L` log line ([`CandumpLine`]).
+//! - [`cia402`]: pure CANopen / CiA 402 encoding and decoding (NMT, SYNC, SDO, PDOs,
+//!   heartbeat, EMCY, statusword and controlword).
+//! - [`bus`]: the one [`CanBus`] trait, its `Copy` [`BusError`], and [`LoggedBus`].
+//! - [`virtual_bus`]: the in-process bus ([`VirtualBus`], one [`VirtualNode`] per node).
+//! - [`socketcan_bus`]: Linux SocketCAN ([`SocketCanBus`]).
+//! - [`drive_sim`] and [`sim`]: the simulated drives ([`DriveSim`]) and the bench that runs
+//!   them on a bus ([`SimBench`], [`sim::spawn`]), with the hook for the simulated catheter.
+//!
+//! What the real-time path must never do here: block, allocate, or take a lock that
+//! another thread may hold. Every call the control thread makes (`CanBus::send`,
+//! `CanBus::try_recv`, the `cia402` encoders and [`cia402::decode`]) works on stack
+//! values; queues are fixed rings whose overflow is counted, never grown. Nothing in this
+//! module imports tokio or axum.
 
 pub mod bus;
 pub mod cia402;
 pub mod drive_sim;
 pub mod frame;
 pub mod sim;
+pub mod socketcan_bus;
 pub mod virtual_bus;
 
-pub use bus::{BusError, CanBus, LoggedBus};
+pub use bus::{BusError, CanBus, Direction, LogRecord, LoggedBus};
+pub use cia402::{DecodeError, DriveState, Message, NmtCommand, NmtState};
 pub use drive_sim::{DriveLimits, DriveSim, Fault};
 pub use frame::{CanFrame, CandumpError, CandumpLine, FrameError};
 pub use sim::{CatheterHook, SimBench, SimHandle};
+pub use socketcan_bus::SocketCanBus;
 pub use virtual_bus::{NodeControl, VirtualBus, VirtualNode};
