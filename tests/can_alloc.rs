@@ -1,0 +1,104 @@
+//! The CAN hot path allocates nothing: a counting global allocator (per thread, so other
+//! tests and the log writer thread do not count) wraps a thousand 1 kHz cycles of a master
+//! sending SYNC + RPDO1s through a [`LoggedBus`] over the virtual bus, the simulated bench
+//! answering, and the master decoding every reply.
+//!
+//! Fixture: the compiled-in default configuration (three drives, nodes 1, 2, 3).
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use tendon_teleop::Config;
+use tendon_teleop::can::cia402::*;
+use tendon_teleop::can::{CanBus, LoggedBus, SimBench, VirtualBus};
+
+struct Counting;
+
+thread_local! {
+    static ALLOCATED: Cell<u64> = const { Cell::new(0) };
+}
+
+// SAFETY: forwards to the system allocator; only counts bytes in a const thread-local.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        let _ = ALLOCATED.try_with(|a| a.set(a.get() + l.size() as u64));
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(p, l) }
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+        let _ = ALLOCATED.try_with(|a| a.set(a.get() + n as u64));
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(p, l, n) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn allocated() -> u64 {
+    ALLOCATED.with(|a| a.get())
+}
+
+#[test]
+fn a_thousand_cycles_allocate_nothing() {
+    let cfg = Config::default_config();
+    let bus = VirtualBus::new();
+    let mut master = LoggedBus::new(bus.node(), std::io::sink(), "vcan0");
+    let mut bench = SimBench::new(&cfg, bus.node());
+    let mut t = 0.0;
+    let dt = 1e-3;
+    // Start-up (allocations allowed here): boot, NMT start, CSP, enable.
+    let mut setup = vec![vec![], vec![nmt(NmtCommand::Start, 0)]];
+    setup.push(
+        [1u8, 2, 3]
+            .map(|n| sdo_download(n, OD_MODES_OF_OPERATION, 0, SdoValue::I8(MODE_CSP)))
+            .into(),
+    );
+    for cw in [CW_SHUTDOWN, CW_SWITCH_ON, CW_ENABLE_OPERATION] {
+        setup.push([sync(), rpdo1(1, cw, 0), rpdo1(2, cw, 0), rpdo1(3, cw, 0)].into());
+    }
+    for frames in &setup {
+        for f in frames {
+            master.send(f).unwrap();
+        }
+        t += dt;
+        bench.step(t, dt);
+        while master.try_recv().unwrap().is_some() {}
+    }
+
+    let before = allocated();
+    assert!(before > 0, "the counter sees the start-up's allocations");
+    let mut tpdos = 0u32;
+    let mut last = [0i32; 4];
+    for k in 1..=1000i32 {
+        master.send(&sync()).unwrap();
+        for node in 1..=3u8 {
+            master
+                .send(&rpdo1(node, CW_ENABLE_OPERATION, 100 * k * i32::from(node)))
+                .unwrap();
+        }
+        t += dt;
+        bench.step(t, dt);
+        while let Some(f) = master.try_recv().unwrap() {
+            if let Ok(Message::Tpdo1 {
+                node,
+                statusword,
+                position,
+            }) = decode(&f)
+            {
+                assert_eq!(statusword, 0x0037);
+                last[usize::from(node)] = position;
+                tpdos += 1;
+            }
+        }
+    }
+    let bytes = allocated() - before;
+    assert_eq!(bytes, 0, "the hot path allocated {bytes} bytes");
+    // And it did real work: every SYNC answered by all three drives, which moved.
+    assert_eq!(tpdos, 3000);
+    assert!(last[1] > 90_000 && last[3] > 3 * 90_000, "{last:?}");
+    assert_eq!(master.dropped(), 0);
+}
