@@ -41,6 +41,9 @@ struct Shared {
 }
 
 /// A thread-safe handle to the bench: inject faults, read positions and statuswords.
+///
+/// Each drive has one command slot, applied at the next step: a second `inject` / `clear`
+/// to the same drive before that step replaces the first.
 #[derive(Clone)]
 pub struct SimHandle {
     shared: Arc<Shared>,
