@@ -7,6 +7,7 @@
 //! (the real-time thread) -> `can` (CiA 402 drives) ; `server` serves operators and dashboards.
 
 pub mod bench;
+pub mod can;
 pub mod config;
 pub mod model;
 pub mod plot;
