@@ -99,7 +99,9 @@ pub fn run(designs: &[BenchDesign], quick: bool) -> Value {
         let mut resolvers = serde_json::Map::new();
         let mut medians = std::collections::HashMap::new();
         for kind in ResolverKind::ALL {
-            let Ok(mut r) = Resolver::new(kind, &man, lo) else { continue };
+            let Ok(mut r) = Resolver::new(kind, &man, lo) else {
+                continue;
+            };
             let (med, p90) = time_per_call(samples, batch, |i| {
                 let _ = black_box(r.resolve(&man, black_box(&qs[i % qs.len()]), lo));
             });

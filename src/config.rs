@@ -410,9 +410,7 @@ impl Config {
 
     /// Parse and validate a TOML document.
     pub fn from_toml_str(s: &str) -> Result<Config, ConfigError> {
-        let de = toml::Deserializer::parse(s).map_err(|e| {
-            ConfigError::Parse(issue("", e.message().to_string()))
-        })?;
+        let de = toml::Deserializer::parse(s).map_err(|e| ConfigError::Parse(issue("", e.message().to_string())))?;
         let cfg: Config = serde_path_to_error::deserialize(de).map_err(|e| {
             let path = e.path().to_string();
             let msg = e.inner().message().to_string();
@@ -580,17 +578,26 @@ impl Config {
         }
         positive(&mut out, "controller.max_curvature", c.max_curvature, "1/m");
         if !(c.min_tension.is_finite() && c.min_tension >= 0.0) {
-            out.push(issue("controller.min_tension", format!("must be a finite number >= 0 [N], got {}", c.min_tension)));
+            out.push(issue(
+                "controller.min_tension",
+                format!("must be a finite number >= 0 [N], got {}", c.min_tension),
+            ));
         }
         if let Some(t) = c.max_tension {
             if !(t.is_finite() && t > 0.0) {
                 out.push(issue("controller.max_tension", format!("must be a positive finite number [N], got {t}")));
             } else if c.min_tension.is_finite() && t <= c.min_tension {
-                out.push(issue("controller.max_tension", format!("must exceed controller.min_tension ({})", c.min_tension)));
+                out.push(issue(
+                    "controller.max_tension",
+                    format!("must exceed controller.min_tension ({})", c.min_tension),
+                ));
             }
         }
         if !(1..=600_000).contains(&c.command_timeout_ms) {
-            out.push(issue("controller.command_timeout_ms", format!("must be 1..=600000 ms, got {}", c.command_timeout_ms)));
+            out.push(issue(
+                "controller.command_timeout_ms",
+                format!("must be 1..=600000 ms, got {}", c.command_timeout_ms),
+            ));
         }
         positive(&mut out, "controller.max_tendon_speed", c.max_tendon_speed, "m/s");
         if c.rate_hz > 0 && u64::from(c.spin_margin_us) * u64::from(c.rate_hz) >= 1_000_000 {
@@ -627,11 +634,17 @@ impl Config {
         }
         for (i, o) in s.allowed_origins.iter().enumerate() {
             if !(o.starts_with("http://") || o.starts_with("https://")) {
-                out.push(issue(format!("server.allowed_origins[{i}]"), format!("must be an origin like http://host:port, got {o:?}")));
+                out.push(issue(
+                    format!("server.allowed_origins[{i}]"),
+                    format!("must be an origin like http://host:port, got {o:?}"),
+                ));
             }
         }
         if !(1..=1000).contains(&s.telemetry_hz) || s.telemetry_hz > c.rate_hz.max(1) {
-            out.push(issue("server.telemetry_hz", format!("must be 1..=1000 Hz and at most controller.rate_hz, got {}", s.telemetry_hz)));
+            out.push(issue(
+                "server.telemetry_hz",
+                format!("must be 1..=1000 Hz and at most controller.rate_hz, got {}", s.telemetry_hz),
+            ));
         }
         if out.is_empty() { Ok(()) } else { Err(ConfigError::Invalid(out)) }
     }

@@ -9,7 +9,11 @@ use tendon_teleop::model::{Manipulator, Model};
 use tendon_teleop::tools;
 
 #[derive(Parser)]
-#[command(name = "tendon-teleop", version, about = "Teleoperation server for tendon-driven continuum manipulators (Camarillo et al. 2008)")]
+#[command(
+    name = "tendon-teleop",
+    version,
+    about = "Teleoperation server for tendon-driven continuum manipulators (Camarillo et al. 2008)"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Option<Cmd>,
@@ -75,7 +79,9 @@ fn load(path: &Option<PathBuf>) -> Result<Config> {
 fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.cmd {
-        None => bail!("the server lands with issue 4; run `tendon-teleop --help` for the offline tools"),
+        None => {
+            bail!("the server lands with issue 4; run `tendon-teleop --help` for the offline tools")
+        }
         Some(Cmd::Solve { config, resolver }) => {
             let cfg = load(&config)?;
             let kind = match resolver.as_deref() {
@@ -129,7 +135,10 @@ fn main() -> Result<()> {
         Some(Cmd::Bench { config, quick }) => {
             let mut designs = tendon_teleop::bench::builtin_designs();
             if let Some(p) = &config {
-                designs.insert(0, tendon_teleop::bench::BenchDesign { name: p.display().to_string(), config: load(&config)? });
+                designs.insert(
+                    0,
+                    tendon_teleop::bench::BenchDesign { name: p.display().to_string(), config: load(&config)? },
+                );
             }
             let v = tendon_teleop::bench::run(&designs, quick);
             println!("{}", serde_json::to_string_pretty(&v)?);

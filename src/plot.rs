@@ -55,13 +55,7 @@ enum Marker {
     Triangle,
 }
 
-const MARKERS: [Marker; 5] = [
-    Marker::Dot,
-    Marker::Circle,
-    Marker::Cross,
-    Marker::Square,
-    Marker::Triangle,
-];
+const MARKERS: [Marker; 5] = [Marker::Dot, Marker::Circle, Marker::Cross, Marker::Square, Marker::Triangle];
 
 /// Line colours: dark, well separated hues, readable on white.
 const COLORS: [RGBColor; 8] = [
@@ -88,17 +82,12 @@ pub fn line_plot_svg(
     series: &[Series<'_>],
 ) -> Result<(), PlotError> {
     if x.len() < 2 || series.is_empty() {
-        return Err(PlotError::Input(
-            "need at least two x values and one series",
-        ));
+        return Err(PlotError::Input("need at least two x values and one series"));
     }
     if series.iter().any(|s| s.y.len() != x.len()) {
         return Err(PlotError::Input("every series needs one y per x"));
     }
-    let all_finite = x
-        .iter()
-        .chain(series.iter().flat_map(|s| s.y))
-        .all(|v| v.is_finite());
+    let all_finite = x.iter().chain(series.iter().flat_map(|s| s.y)).all(|v| v.is_finite());
     if !all_finite {
         return Err(PlotError::Input("values must be finite"));
     }
@@ -162,9 +151,7 @@ fn draw<'r, DB: DrawingBackend + 'r>(
         let line = (x, s, color, step);
         // One arm per marker: plotters draws only concrete element types here.
         match MARKERS[k % MARKERS.len()] {
-            Marker::Dot => {
-                one_series(&mut chart, line, move |c| Circle::new(c, 4, color.filled()))?
-            }
+            Marker::Dot => one_series(&mut chart, line, move |c| Circle::new(c, 4, color.filled()))?,
             Marker::Circle => one_series(&mut chart, line, move |c| Circle::new(c, 5, stroke))?,
             Marker::Cross => one_series(&mut chart, line, move |c| Cross::new(c, 5, stroke))?,
             // A closed path, since plotters' SVG <rect> ignores the stroke width.
@@ -172,9 +159,7 @@ fn draw<'r, DB: DrawingBackend + 'r>(
                 let (l, r, t, b) = (cx - 4, cx + 4, cy - 4, cy + 4);
                 PathElement::new(vec![(l, t), (r, t), (r, b), (l, b), (l, t)], stroke)
             })?,
-            Marker::Triangle => {
-                one_series(&mut chart, line, move |c| TriangleMarker::new(c, 6, stroke))?
-            }
+            Marker::Triangle => one_series(&mut chart, line, move |c| TriangleMarker::new(c, 6, stroke))?,
         }
     }
 
@@ -207,15 +192,11 @@ where
     M: Fn(BackendCoord) -> E + Copy + 'a,
 {
     let points = || x.iter().copied().zip(s.y.iter().copied());
-    chart
-        .draw_series(LineSeries::new(points(), color.stroke_width(2)))?
-        .label(s.name)
-        .legend(move |(lx, ly)| {
-            // Explicit `Add` type: inference would otherwise pick `E` from the where clause.
-            let stub = PathElement::new(vec![(-14, 0), (14, 0)], color.stroke_width(2));
-            std::ops::Add::<PathElement<BackendCoord>>::add(EmptyElement::at((lx + 14, ly)), stub)
-                + marker((0, 0))
-        });
+    chart.draw_series(LineSeries::new(points(), color.stroke_width(2)))?.label(s.name).legend(move |(lx, ly)| {
+        // Explicit `Add` type: inference would otherwise pick `E` from the where clause.
+        let stub = PathElement::new(vec![(-14, 0), (14, 0)], color.stroke_width(2));
+        std::ops::Add::<PathElement<BackendCoord>>::add(EmptyElement::at((lx + 14, ly)), stub) + marker((0, 0))
+    });
     // Markers on every `step`-th sample, always including the last one.
     let marked = points()
         .enumerate()
@@ -228,11 +209,7 @@ where
 /// A tick label for `v` on an axis spanning `span`: as many decimals as ticks about a
 /// tenth of the span apart need, without trailing zeros (`20`, `2.5`, `0.004`).
 fn tick(v: f64, span: f64) -> String {
-    let step = if span > 0.0 {
-        span / 10.0
-    } else {
-        v.abs().max(1.0)
-    };
+    let step = if span > 0.0 { span / 10.0 } else { v.abs().max(1.0) };
     let decimals = (1.0 - step.log10().floor()).clamp(0.0, 12.0) as usize;
     let mut text = format!("{v:.decimals$}");
     if text.contains('.') {
@@ -243,27 +220,16 @@ fn tick(v: f64, span: f64) -> String {
 
 /// Smallest and largest of `values` (all finite, at least one).
 fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
-    values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
-        (lo.min(v), hi.max(v))
-    })
+    values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)))
 }
 
 /// Where the legend goes: the corner covering the fewest data points (ties to the upper
 /// left) and the top of the y range, raised to make room above the data when every corner
 /// is taken.
-fn place_legend(
-    x: &[f64],
-    series: &[Series<'_>],
-    xr: &Range<f64>,
-    yr: &Range<f64>,
-) -> (SeriesLabelPosition, f64) {
+fn place_legend(x: &[f64], series: &[Series<'_>], xr: &Range<f64>, yr: &Range<f64>) -> (SeriesLabelPosition, f64) {
     // The legend box as a fraction of the plotting area (about 700 x 375 px): a 60 px
     // sample line plus about 9 px per character, 23 px per entry plus padding.
-    let chars = series
-        .iter()
-        .map(|s| s.name.chars().count())
-        .max()
-        .unwrap_or(0);
+    let chars = series.iter().map(|s| s.name.chars().count()).max().unwrap_or(0);
     let w = ((60.0 + 9.0 * chars as f64) / 700.0).min(0.9);
     let h = ((16.0 + 23.0 * series.len() as f64) / 375.0).min(0.6);
     let count = |right: bool, upper: bool| {

@@ -51,8 +51,18 @@ pub fn parse_command(obj: &serde_json::Map<String, Value>, spatial: bool, allowe
     let kappa = if spatial {
         match kv.as_array() {
             Some(a) if a.len() == 2 => [finite(&a[0], "kappa[0]", "1/m")?, finite(&a[1], "kappa[1]", "1/m")?],
-            Some(a) => return Err(format!("kappa must be [kappa_x, kappa_y] for this spatial design, got {} values", a.len())),
-            None => return Err(format!("kappa must be an array [kappa_x, kappa_y] [1/m] for this spatial design, got {}", kind_of(kv))),
+            Some(a) => {
+                return Err(format!(
+                    "kappa must be [kappa_x, kappa_y] for this spatial design, got {} values",
+                    a.len()
+                ));
+            }
+            None => {
+                return Err(format!(
+                    "kappa must be an array [kappa_x, kappa_y] [1/m] for this spatial design, got {}",
+                    kind_of(kv)
+                ));
+            }
         }
     } else {
         if kv.is_array() {
@@ -190,7 +200,8 @@ pub fn parse_displacements(line: &str, n: usize) -> Result<Vec<f64>, String> {
         }
     }
     let v = obj.get("displacements").ok_or_else(|| "missing field \"displacements\"".to_string())?;
-    let a = v.as_array().ok_or_else(|| format!("displacements must be an array of {n} numbers [m], got {}", kind_of(v)))?;
+    let a =
+        v.as_array().ok_or_else(|| format!("displacements must be an array of {n} numbers [m], got {}", kind_of(v)))?;
     if a.len() != n {
         return Err(format!("displacements must have one value per tendon: {n}, got {}", a.len()));
     }
@@ -221,10 +232,8 @@ pub fn config_report(cfg: &Config) -> String {
     let man = Manipulator::from_config(cfg);
     let c = &cfg.controller;
     let model = Model::from_config(cfg, None);
-    let filter = InputFilter::new(
-        &man,
-        FilterLimits { max_curvature: None, min_tension: c.min_tension, max_tension: None },
-    );
+    let filter =
+        InputFilter::new(&man, FilterLimits { max_curvature: None, min_tension: c.min_tension, max_tension: None });
     let mut s = String::new();
     let names: Vec<&str> = cfg.manipulator.tendons.iter().map(|t| t.name.as_str()).collect();
     s += &format!(
@@ -311,7 +320,13 @@ pub struct SweepSeries {
 /// The data of Fig. 12 for a design: kappa from 0 to `kappa_max` at strain `eps`, each
 /// resolver's tensions (filter without tension ceiling, so min-norm shows its negative
 /// tensions). Spatial designs sweep along `direction` (a unit curvature direction).
-pub fn sweep_data(cfg: &Config, eps: f64, kappa_max: f64, steps: usize, direction: [f64; 2]) -> (Vec<f64>, Vec<SweepSeries>) {
+pub fn sweep_data(
+    cfg: &Config,
+    eps: f64,
+    kappa_max: f64,
+    steps: usize,
+    direction: [f64; 2],
+) -> (Vec<f64>, Vec<SweepSeries>) {
     let man = Manipulator::from_config(cfg);
     let lo = cfg.controller.min_tension;
     let limits = FilterLimits { max_curvature: None, min_tension: lo, max_tension: None };
@@ -323,7 +338,11 @@ pub fn sweep_data(cfg: &Config, eps: f64, kappa_max: f64, steps: usize, directio
         let filter = InputFilter::new(man, limits);
         let mut cols = vec![Vec::with_capacity(steps); man.n];
         for &k in &kappa {
-            let q_des = if man.m == 2 { Q::planar(k * direction[0], eps) } else { Q::spatial(k * direction[0], k * direction[1], eps) };
+            let q_des = if man.m == 2 {
+                Q::planar(k * direction[0], eps)
+            } else {
+                Q::spatial(k * direction[0], k * direction[1], eps)
+            };
             let q = filter.apply(&q_des, |_| 0.0).q;
             match r.resolve(man, &q, lo) {
                 Ok(res) => res.tensions.iter().zip(cols.iter_mut()).for_each(|(t, c)| c.push(*t)),
@@ -385,7 +404,8 @@ pub fn sweep_data(cfg: &Config, eps: f64, kappa_max: f64, steps: usize, directio
     let mut maxes = Vec::new();
     let mut max_names = Vec::new();
     for s in &out {
-        let col: Vec<f64> = (0..steps).map(|j| s.tensions.iter().map(|c| c[j]).fold(f64::NEG_INFINITY, f64::max)).collect();
+        let col: Vec<f64> =
+            (0..steps).map(|j| s.tensions.iter().map(|c| c[j]).fold(f64::NEG_INFINITY, f64::max)).collect();
         max_names.push(format!("max {}", s.stem.split('_').skip(1).collect::<Vec<_>>().join("-")));
         maxes.push(col);
     }

@@ -52,11 +52,7 @@ fn a_thousand_cycles_allocate_nothing() {
     let dt = 1e-3;
     // Start-up (allocations allowed here): boot, NMT start, CSP, enable.
     let mut setup = vec![vec![], vec![nmt(NmtCommand::Start, 0)]];
-    setup.push(
-        [1u8, 2, 3]
-            .map(|n| sdo_download(n, OD_MODES_OF_OPERATION, 0, SdoValue::I8(MODE_CSP)))
-            .into(),
-    );
+    setup.push([1u8, 2, 3].map(|n| sdo_download(n, OD_MODES_OF_OPERATION, 0, SdoValue::I8(MODE_CSP))).into());
     for cw in [CW_SHUTDOWN, CW_SWITCH_ON, CW_ENABLE_OPERATION] {
         setup.push([sync(), rpdo1(1, cw, 0), rpdo1(2, cw, 0), rpdo1(3, cw, 0)].into());
     }
@@ -76,19 +72,12 @@ fn a_thousand_cycles_allocate_nothing() {
     for k in 1..=1000i32 {
         master.send(&sync()).unwrap();
         for node in 1..=3u8 {
-            master
-                .send(&rpdo1(node, CW_ENABLE_OPERATION, 100 * k * i32::from(node)))
-                .unwrap();
+            master.send(&rpdo1(node, CW_ENABLE_OPERATION, 100 * k * i32::from(node))).unwrap();
         }
         t += dt;
         bench.step(t, dt);
         while let Some(f) = master.try_recv().unwrap() {
-            if let Ok(Message::Tpdo1 {
-                node,
-                statusword,
-                position,
-            }) = decode(&f)
-            {
+            if let Ok(Message::Tpdo1 { node, statusword, position }) = decode(&f) {
                 assert_eq!(statusword, 0x0037);
                 last[usize::from(node)] = position;
                 tpdos += 1;

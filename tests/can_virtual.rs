@@ -9,9 +9,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use tendon_teleop::Config;
 use tendon_teleop::can::cia402::*;
-use tendon_teleop::can::{
-    BusError, CanBus, CanFrame, Fault, LoggedBus, SimBench, VirtualBus, VirtualNode,
-};
+use tendon_teleop::can::{BusError, CanBus, CanFrame, Fault, LoggedBus, SimBench, VirtualBus, VirtualNode};
 
 const DT: f64 = 1e-3;
 
@@ -28,11 +26,7 @@ impl Rig {
         let bus = VirtualBus::new();
         let master = bus.node();
         let bench = SimBench::new(&cfg, bus.node());
-        Rig {
-            master,
-            bench,
-            t: 0.0,
-        }
+        Rig { master, bench, t: 0.0 }
     }
 
     /// Send `frames`, step the bench by 1 ms, return what the master received, decoded.
@@ -44,9 +38,7 @@ impl Rig {
         self.bench.step(self.t, DT);
         let mut out = Vec::new();
         while let Some(f) = self.master.try_recv().unwrap() {
-            out.push(
-                decode(&f).unwrap_or_else(|e| panic!("bench sent a malformed frame {f:?}: {e}")),
-            );
+            out.push(decode(&f).unwrap_or_else(|e| panic!("bench sent a malformed frame {f:?}: {e}")));
         }
         out
     }
@@ -65,9 +57,7 @@ impl Rig {
         let mut rig = Rig::new();
         rig.step(&[]);
         rig.step(&[nmt(NmtCommand::Start, 0)]);
-        let sdo: Vec<_> = [1u8, 2, 3]
-            .map(|n| sdo_download(n, OD_MODES_OF_OPERATION, 0, SdoValue::I8(MODE_CSP)))
-            .into();
+        let sdo: Vec<_> = [1u8, 2, 3].map(|n| sdo_download(n, OD_MODES_OF_OPERATION, 0, SdoValue::I8(MODE_CSP))).into();
         rig.step(&sdo);
         for cw in [CW_SHUTDOWN, CW_SWITCH_ON, CW_ENABLE_OPERATION] {
             rig.cycle(cw, [0; 3]);
@@ -78,11 +68,7 @@ impl Rig {
 
 fn tpdo(msgs: &[Message], node: u8) -> Option<(u16, i32)> {
     msgs.iter().find_map(|m| match *m {
-        Message::Tpdo1 {
-            node: n,
-            statusword,
-            position,
-        } if n == node => Some((statusword, position)),
+        Message::Tpdo1 { node: n, statusword, position } if n == node => Some((statusword, position)),
         _ => None,
     })
 }
@@ -101,12 +87,7 @@ fn from_node(m: &Message) -> Option<u8> {
 fn every_drive_sends_its_boot_up_on_the_first_step() {
     let mut rig = Rig::new();
     let boot = rig.step(&[]);
-    let want: Vec<_> = [1u8, 2, 3]
-        .map(|node| Message::Heartbeat {
-            node,
-            state: NmtState::BootUp,
-        })
-        .into();
+    let want: Vec<_> = [1u8, 2, 3].map(|node| Message::Heartbeat { node, state: NmtState::BootUp }).into();
     assert_eq!(boot, want);
     // Pre-operational: SYNC is not answered (no PDOs before NMT start).
     assert_eq!(rig.step(&[sync()]), vec![]);
@@ -119,39 +100,22 @@ fn start_up_sequence_reaches_operation_enabled() {
     assert!(rig.step(&[nmt(NmtCommand::Start, 0)]).is_empty());
     // SDO 0x6060 = 8 is acknowledged by each drive on 0x580 + node.
     for node in [1u8, 2, 3] {
-        let r = rig.step(&[sdo_download(
-            node,
-            OD_MODES_OF_OPERATION,
-            0,
-            SdoValue::I8(8),
-        )]);
+        let r = rig.step(&[sdo_download(node, OD_MODES_OF_OPERATION, 0, SdoValue::I8(8))]);
         assert_eq!(
             r,
-            vec![Message::SdoResponse {
-                node,
-                response: SdoResponse::DownloadAck {
-                    index: 0x6060,
-                    sub: 0
-                }
-            }]
+            vec![Message::SdoResponse { node, response: SdoResponse::DownloadAck { index: 0x6060, sub: 0 } }]
         );
     }
     // Operational, switch on disabled: statusword 0x0040.
     assert_eq!(tpdo(&rig.cycle(CW_SHUTDOWN, [0; 3]), 2), Some((0x0040, 0)));
     // Each TPDO reports the state before this cycle's RPDO: the effect shows one cycle later.
     assert_eq!(tpdo(&rig.cycle(CW_SWITCH_ON, [0; 3]), 2), Some((0x0031, 0)));
-    assert_eq!(
-        tpdo(&rig.cycle(CW_ENABLE_OPERATION, [0; 3]), 2),
-        Some((0x0033, 0))
-    );
+    assert_eq!(tpdo(&rig.cycle(CW_ENABLE_OPERATION, [0; 3]), 2), Some((0x0033, 0)));
     let r = rig.cycle(CW_ENABLE_OPERATION, [0; 3]);
     for node in [1u8, 2, 3] {
         let (sw, pos) = tpdo(&r, node).unwrap();
         assert_eq!((sw, pos), (0x0037, 0), "node {node}");
-        assert_eq!(
-            DriveState::from_statusword(sw),
-            Some(DriveState::OperationEnabled)
-        );
+        assert_eq!(DriveState::from_statusword(sw), Some(DriveState::OperationEnabled));
     }
     // The same by SDO reads: mode display 8, statusword 0x0037, position 0.
     let r = rig.step(&[
@@ -161,31 +125,16 @@ fn start_up_sequence_reaches_operation_enabled() {
     ]);
     let up = |index, data, size| Message::SdoResponse {
         node: 3,
-        response: SdoResponse::Upload {
-            index,
-            sub: 0,
-            data,
-            size,
-        },
+        response: SdoResponse::Upload { index, sub: 0, data, size },
     };
-    assert_eq!(
-        r,
-        vec![
-            up(0x6061, [8, 0, 0, 0], 1),
-            up(0x6041, [0x37, 0, 0, 0], 2),
-            up(0x6064, [0, 0, 0, 0], 4)
-        ]
-    );
+    assert_eq!(r, vec![up(0x6061, [8, 0, 0, 0], 1), up(0x6041, [0x37, 0, 0, 0], 2), up(0x6064, [0, 0, 0, 0], 4)]);
 }
 
 #[test]
 fn sdo_refuses_other_modes_and_unknown_objects() {
     let mut rig = Rig::new();
     rig.step(&[]);
-    let abort = |index, sub, code| Message::SdoResponse {
-        node: 1,
-        response: SdoResponse::Abort { index, sub, code },
-    };
+    let abort = |index, sub, code| Message::SdoResponse { node: 1, response: SdoResponse::Abort { index, sub, code } };
     // Profile position (1) is not CSP: abort 0x06090030, mode stays 0.
     let r = rig.step(&[sdo_download(1, 0x6060, 0, SdoValue::I8(1))]);
     assert_eq!(r, vec![abort(0x6060, 0, 0x0609_0030)]);
@@ -195,14 +144,7 @@ fn sdo_refuses_other_modes_and_unknown_objects() {
         sdo_upload_request(1, 0x1018, 1),
         sdo_upload_request(1, 0x6064, 1),
     ]);
-    assert_eq!(
-        r,
-        vec![
-            abort(0x6064, 0, 0x0601_0002),
-            abort(0x1018, 1, 0x0602_0000),
-            abort(0x6064, 1, 0x0609_0011)
-        ]
-    );
+    assert_eq!(r, vec![abort(0x6064, 0, 0x0601_0002), abort(0x1018, 1, 0x0602_0000), abort(0x6064, 1, 0x0609_0011)]);
 }
 
 #[test]
@@ -217,10 +159,7 @@ fn drives_do_not_follow_targets_before_csp_is_set() {
         rig.cycle(CW_ENABLE_OPERATION, [1000; 3]);
     }
     // Operation enabled, but mode 0: the motor holds.
-    assert_eq!(
-        tpdo(&rig.cycle(CW_ENABLE_OPERATION, [1000; 3]), 1),
-        Some((0x0037, 0))
-    );
+    assert_eq!(tpdo(&rig.cycle(CW_ENABLE_OPERATION, [1000; 3]), 1), Some((0x0037, 0)));
 }
 
 #[test]
@@ -235,14 +174,8 @@ fn a_ramping_target_is_followed_within_the_speed_and_acceleration_limits() {
         rig.cycle(CW_ENABLE_OPERATION, [target; 3]);
         let p = rig.bench.drives()[0].position();
         // Per step: |dx| <= vmax dt, |d2x| <= amax dt^2, each +1 count of rounding.
-        assert!(
-            (p - prev[1]).abs() <= (vmax * DT) as i32 + 1,
-            "step {k}: speed"
-        );
-        assert!(
-            (p - 2 * prev[1] + prev[0]).abs() <= (amax * DT * DT) as i32 + 2,
-            "step {k}: acceleration"
-        );
+        assert!((p - prev[1]).abs() <= (vmax * DT) as i32 + 1, "step {k}: speed");
+        assert!((p - 2 * prev[1] + prev[0]).abs() <= (amax * DT * DT) as i32 + 2, "step {k}: acceleration");
         max_lag = max_lag.max(target - p);
         min_lag = min_lag.min(target - p);
         if k == 200 {
@@ -253,21 +186,14 @@ fn a_ramping_target_is_followed_within_the_speed_and_acceleration_limits() {
     // The profile runs at the fastest speed from which it can still stop at the target:
     // on a ramp it lags by the stopping distance v^2 / (2 a) = 2500 counts less the one
     // step v dt = 1000 it has already moved when measured: 1500 counts.
-    assert!(
-        (1499..=1501).contains(&lag_at_200),
-        "steady lag {lag_at_200}"
-    );
+    assert!((1499..=1501).contains(&lag_at_200), "steady lag {lag_at_200}");
     // Peak lag while accelerating (10 ms at 2e8 counts/s^2): 800, 1400, 1800, 2000.
     assert!((1999..=2001).contains(&max_lag), "max lag {max_lag}");
     // The target stops dead; the motor cannot: it overshoots by 500 counts (< v^2 / (2 a)).
     assert!((-501..=-499).contains(&min_lag), "overshoot {min_lag}");
     let r = rig.cycle(CW_ENABLE_OPERATION, [200_000; 3]);
     for node in [1u8, 2, 3] {
-        assert_eq!(
-            tpdo(&r, node),
-            Some((0x0037, 200_000)),
-            "node {node} settles exactly, no fault"
-        );
+        assert_eq!(tpdo(&r, node), Some((0x0037, 200_000)), "node {node} settles exactly, no fault");
     }
 }
 
@@ -280,21 +206,14 @@ fn a_target_faster_than_the_speed_limit_runs_away_into_a_following_error() {
     let mut max_step = 0;
     for k in 1..=11 {
         let r = rig.cycle(CW_ENABLE_OPERATION, [3000 * k; 3]);
-        assert!(
-            !r.iter().any(|m| matches!(m, Message::Emcy { .. })),
-            "step {k}"
-        );
+        assert!(!r.iter().any(|m| matches!(m, Message::Emcy { .. })), "step {k}");
         let p = rig.bench.drives()[0].position();
         max_step = max_step.max(p - prev);
         prev = p;
     }
     assert_eq!(max_step, 2000);
     let r = rig.cycle(CW_ENABLE_OPERATION, [3000 * 12; 3]);
-    let fe = Emcy {
-        code: EMCY_FOLLOWING_ERROR,
-        register: 0x01,
-        manufacturer: [0; 5],
-    };
+    let fe = Emcy { code: EMCY_FOLLOWING_ERROR, register: 0x01, manufacturer: [0; 5] };
     for node in [1u8, 2, 3] {
         assert!(r.contains(&Message::Emcy { node, emcy: fe }), "node {node}");
     }
@@ -304,15 +223,9 @@ fn a_target_faster_than_the_speed_limit_runs_away_into_a_following_error() {
 fn a_target_jump_beyond_the_limit_is_a_following_error() {
     let mut rig = Rig::enabled();
     let r = rig.cycle(CW_ENABLE_OPERATION, [0, 50_000, 0]);
-    let fe = Emcy {
-        code: 0x8611,
-        register: 0x01,
-        manufacturer: [0; 5],
-    };
+    let fe = Emcy { code: 0x8611, register: 0x01, manufacturer: [0; 5] };
     assert_eq!(
-        r.iter()
-            .filter(|m| matches!(m, Message::Emcy { .. }))
-            .collect::<Vec<_>>(),
+        r.iter().filter(|m| matches!(m, Message::Emcy { .. })).collect::<Vec<_>>(),
         vec![&Message::Emcy { node: 2, emcy: fe }]
     );
     // Fault (0x0008) with the following error bit (0x2000); the others stay enabled.
@@ -331,15 +244,10 @@ fn injected_following_error_stalls_the_motor_until_the_limit_trips() {
     let mut tripped_at = None;
     for k in 1..=30 {
         let r = rig.cycle(CW_ENABLE_OPERATION, [1000 * k; 3]);
-        if r.iter().any(
-            |m| matches!(m, Message::Emcy { node: 2, emcy } if emcy.code == EMCY_FOLLOWING_ERROR),
-        ) {
+        if r.iter().any(|m| matches!(m, Message::Emcy { node: 2, emcy } if emcy.code == EMCY_FOLLOWING_ERROR)) {
             tripped_at.get_or_insert(k);
         }
-        assert!(
-            !r.iter()
-                .any(|m| matches!(m, Message::Emcy { node: 1 | 3, .. }))
-        );
+        assert!(!r.iter().any(|m| matches!(m, Message::Emcy { node: 1 | 3, .. })));
     }
     assert_eq!(tripped_at, Some(21));
     assert_eq!(rig.bench.drives()[1].position(), 0);
@@ -373,14 +281,7 @@ fn an_injected_emcy_is_sent_and_faults_the_drive_until_cleared_and_reset() {
     let h = rig.bench.handle();
     h.inject(3, Fault::Emcy(0x2310));
     let r = rig.cycle(CW_ENABLE_OPERATION, [0; 3]);
-    assert!(r.contains(&Message::Emcy {
-        node: 3,
-        emcy: Emcy {
-            code: 0x2310,
-            register: 0x01,
-            manufacturer: [0; 5]
-        }
-    }));
+    assert!(r.contains(&Message::Emcy { node: 3, emcy: Emcy { code: 0x2310, register: 0x01, manufacturer: [0; 5] } }));
     let (sw, _) = tpdo(&rig.cycle(CW_ENABLE_OPERATION, [0; 3]), 3).unwrap();
     assert_eq!(sw, 0x0008);
     assert_eq!(DriveState::from_statusword(sw), Some(DriveState::Fault));
@@ -392,18 +293,8 @@ fn an_injected_emcy_is_sent_and_faults_the_drive_until_cleared_and_reset() {
     h.clear(3);
     rig.cycle(0, [0; 3]);
     let r = rig.cycle(CW_FAULT_RESET, [0; 3]);
-    assert!(r.contains(&Message::Emcy {
-        node: 3,
-        emcy: Emcy {
-            code: 0,
-            register: 0,
-            manufacturer: [0; 5]
-        }
-    }));
-    assert_eq!(
-        tpdo(&rig.cycle(CW_FAULT_RESET, [0; 3]), 3).unwrap().0,
-        0x0040
-    );
+    assert!(r.contains(&Message::Emcy { node: 3, emcy: Emcy { code: 0, register: 0, manufacturer: [0; 5] } }));
+    assert_eq!(tpdo(&rig.cycle(CW_FAULT_RESET, [0; 3]), 3).unwrap().0, 0x0040);
 }
 
 #[test]
@@ -420,26 +311,13 @@ fn quick_stop_brakes_at_the_acceleration_limit_and_holds() {
         rig.cycle(CW_QUICK_STOP, [200_000; 3]);
     }
     let d = &rig.bench.drives()[0];
-    assert_eq!(
-        (d.state(), d.velocity()),
-        (DriveState::QuickStopActive, 0.0)
-    );
-    assert!(
-        (1999..=2001).contains(&(d.position() - p0)),
-        "{}",
-        d.position() - p0
-    );
+    assert_eq!((d.state(), d.velocity()), (DriveState::QuickStopActive, 0.0));
+    assert!((1999..=2001).contains(&(d.position() - p0)), "{}", d.position() - p0);
     let p1 = d.position();
-    assert_eq!(
-        tpdo(&rig.cycle(CW_QUICK_STOP, [0; 3]), 1),
-        Some((0x0017, p1))
-    );
+    assert_eq!(tpdo(&rig.cycle(CW_QUICK_STOP, [0; 3]), 1), Some((0x0017, p1)));
     // Enable operation again resumes from where it stopped (target = actual, no jump).
     rig.cycle(CW_ENABLE_OPERATION, [p1; 3]);
-    assert_eq!(
-        tpdo(&rig.cycle(CW_ENABLE_OPERATION, [p1; 3]), 1),
-        Some((0x0037, p1))
-    );
+    assert_eq!(tpdo(&rig.cycle(CW_ENABLE_OPERATION, [p1; 3]), 1), Some((0x0037, p1)));
 }
 
 #[test]
@@ -470,22 +348,9 @@ fn nmt_stop_silences_pdos_but_not_heartbeats() {
     rig.step(&[nmt(NmtCommand::Stop, 1)]);
     let mut n1 = Vec::new();
     for _ in 0..200 {
-        n1.extend(
-            rig.cycle(CW_ENABLE_OPERATION, [0; 3])
-                .into_iter()
-                .filter(|m| from_node(m) == Some(1)),
-        );
+        n1.extend(rig.cycle(CW_ENABLE_OPERATION, [0; 3]).into_iter().filter(|m| from_node(m) == Some(1)));
     }
-    assert_eq!(
-        n1,
-        vec![
-            Message::Heartbeat {
-                node: 1,
-                state: NmtState::Stopped
-            };
-            2
-        ]
-    );
+    assert_eq!(n1, vec![Message::Heartbeat { node: 1, state: NmtState::Stopped }; 2]);
 }
 
 #[test]
@@ -518,8 +383,7 @@ fn virtual_bus_delivers_every_frame_to_every_other_node_in_one_order_across_thre
             std::thread::spawn(move || {
                 for i in 0..PER_SENDER {
                     let b = i.to_le_bytes();
-                    node.send(&CanFrame::fixed(0x100 + s as u16, [b[0], b[1], b[2], b[3]]))
-                        .unwrap();
+                    node.send(&CanFrame::fixed(0x100 + s as u16, [b[0], b[1], b[2], b[3]])).unwrap();
                 }
                 // A sender never hears itself.
                 while let Some(f) = node.try_recv().unwrap() {
@@ -539,10 +403,7 @@ fn virtual_bus_delivers_every_frame_to_every_other_node_in_one_order_across_thre
         let mut next = [0u32; 3];
         for f in got {
             let s = usize::from(f.id - 0x100);
-            assert_eq!(
-                u32::from_le_bytes([f.data[0], f.data[1], f.data[2], f.data[3]]),
-                next[s]
-            );
+            assert_eq!(u32::from_le_bytes([f.data[0], f.data[1], f.data[2], f.data[3]]), next[s]);
             next[s] += 1;
         }
         assert_eq!(next, [PER_SENDER; 3]);
@@ -561,11 +422,7 @@ fn injected_send_and_receive_errors() {
     ctl.fail_send(Some(BusError::BusOff));
     assert_eq!(a.send(&f), Err(BusError::BusOff));
     assert_eq!(a.send(&f), Err(BusError::BusOff));
-    assert_eq!(
-        b.try_recv(),
-        Ok(None),
-        "a failed send puts nothing on the bus"
-    );
+    assert_eq!(b.try_recv(), Ok(None), "a failed send puts nothing on the bus");
     ctl.fail_send(None);
     a.send(&f).unwrap();
     assert_eq!(b.try_recv(), Ok(Some(f)));
@@ -594,10 +451,7 @@ fn logged_bus_writes_candump_lines_for_both_directions() {
     assert_eq!(logged.try_recv().unwrap(), None);
     logged.flush();
     let text = std::fs::read_to_string(&path).unwrap();
-    assert_eq!(
-        text,
-        "(1700000000.123456) vcan0 203#0F00E8030000\n(1700000000.123456) vcan0 183#3700E7030000\n"
-    );
+    assert_eq!(text, "(1700000000.123456) vcan0 203#0F00E8030000\n(1700000000.123456) vcan0 183#3700E7030000\n");
     assert_eq!(logged.dropped(), 0);
     drop(logged);
 }
@@ -614,18 +468,13 @@ fn bench_thread_boots_the_drives_and_feeds_the_catheter_hook() {
         assert_eq!(counts, &[0, 0, 0]);
         c.fetch_add(1, Ordering::Relaxed);
     });
-    let (join, handle) =
-        tendon_teleop::can::sim::spawn_with(&cfg, bus.node(), stop.clone(), Some(hook));
+    let (join, handle) = tendon_teleop::can::sim::spawn_with(&cfg, bus.node(), stop.clone(), Some(hook));
     assert_eq!(handle.nodes(), &[1, 2, 3]);
     let mut booted = Vec::new();
     // Bounded wait for the thread (not a timing assertion): up to 10 s of wall time.
     for _ in 0..10_000 {
         while let Some(f) = master.try_recv().unwrap() {
-            if let Ok(Message::Heartbeat {
-                node,
-                state: NmtState::BootUp,
-            }) = decode(&f)
-            {
+            if let Ok(Message::Heartbeat { node, state: NmtState::BootUp }) = decode(&f) {
                 booted.push(node);
             }
         }

@@ -89,7 +89,10 @@ fn every_bad_solve_line_is_named_and_the_batch_goes_on() {
 
 #[test]
 fn spatial_commands_need_a_spatial_design() {
-    let (_, out, _) = run(&["solve", "--config", "config/catheter.toml"], "{\"kappa\": 10.0}\n{\"kappa\": [10.0]}\n{\"kappa\": [30.0, -20.0]}\n");
+    let (_, out, _) = run(
+        &["solve", "--config", "config/catheter.toml"],
+        "{\"kappa\": 10.0}\n{\"kappa\": [10.0]}\n{\"kappa\": [30.0, -20.0]}\n",
+    );
     let v = json_lines(&out);
     assert!(v[0]["error"].as_str().unwrap().contains("spatial"));
     assert!(v[1]["error"].as_str().unwrap().contains("got 1 values"));
@@ -141,7 +144,8 @@ fn check_config_names_every_bad_key_path() {
 #[test]
 fn sweep_writes_fig12_csv_and_svg() {
     let dir = tempfile::tempdir().unwrap();
-    let (code, _, err) = run(&["sweep", "--config", "config/fig12d.toml", "--steps", "21", "--out", dir.path().to_str().unwrap()], "");
+    let (code, _, err) =
+        run(&["sweep", "--config", "config/fig12d.toml", "--steps", "21", "--out", dir.path().to_str().unwrap()], "");
     assert_eq!(code, 0, "{err}");
     for stem in ["fig12a_min_norm", "fig12b_minimax", "fig12c_unique", "fig12d_max_tension"] {
         let csv = std::fs::read_to_string(dir.path().join(format!("{stem}.csv"))).unwrap();

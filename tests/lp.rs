@@ -37,9 +37,7 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 
 /// D tau for the first `m` rows.
 fn d_times(cols: &[[f64; 3]], m: usize, tau: &[f64]) -> Vec<f64> {
-    (0..m)
-        .map(|r| cols.iter().zip(tau).map(|(c, t)| c[r] * t).sum())
-        .collect()
+    (0..m).map(|r| cols.iter().zip(tau).map(|(c, t)| c[r] * t).sum()).collect()
 }
 
 /// Exact z* for a feasible w with floor `lo`, from the LP dual's vertex rays.
@@ -56,11 +54,7 @@ fn exact_z(cols: &[[f64; 3]], m: usize, w: &[f64], lo: f64) -> f64 {
     } else {
         for (i, a) in cols.iter().enumerate() {
             for b in &cols[i + 1..] {
-                rays.push(vec![
-                    a[1] * b[2] - a[2] * b[1],
-                    a[2] * b[0] - a[0] * b[2],
-                    a[0] * b[1] - a[1] * b[0],
-                ]);
+                rays.push(vec![a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]);
             }
         }
     }
@@ -83,20 +77,13 @@ fn assert_consistent(cols: &[[f64; 3]], m: usize, w: &[f64], lo: f64, tau: &[f64
     let dt = d_times(cols, m, tau);
     let wmax = w.iter().map(|v| v.abs()).fold(0.0, f64::max);
     for (a, b) in dt.iter().zip(w) {
-        assert!(
-            (a - b).abs() <= 1e-8 * wmax.max(1.0),
-            "D tau = {dt:?} but w = {w:?}"
-        );
+        assert!((a - b).abs() <= 1e-8 * wmax.max(1.0), "D tau = {dt:?} but w = {w:?}");
     }
     // The bounds hold exactly (MinimaxLp projects the rounding onto them).
     for &t in tau {
         assert!(t >= lo && t <= z, "tau = {tau:?} outside [{lo}, {z}]");
     }
-    assert_eq!(
-        tau.iter().copied().fold(lo, f64::max),
-        z,
-        "z* is the largest tension"
-    );
+    assert_eq!(tau.iter().copied().fold(lo, f64::max), z, "z* is the largest tension");
 }
 
 #[test]
@@ -113,15 +100,9 @@ fn fig12b_max_tension_matches_the_paper() {
         // else M (the outer tendon alone carries the moment; the slack ones are at 0).
         let mom = KB * kappa / 1e-3;
         let expect = if mom <= f / 2.0 { (f + mom) / 3.0 } else { mom };
-        assert!(
-            (z - expect).abs() <= 1e-7 * expect,
-            "kappa = {kappa}: z* = {z}, expected {expect} (tau = {tau:?})"
-        );
+        assert!((z - expect).abs() <= 1e-7 * expect, "kappa = {kappa}: z* = {z}, expected {expect} (tau = {tau:?})");
         let tmax = tau.iter().copied().fold(f64::MIN, f64::max);
-        assert!(
-            (tmax - expect).abs() <= 1e-7 * expect,
-            "max tau {tmax} vs {expect}"
-        );
+        assert!((tmax - expect).abs() <= 1e-7 * expect, "max tau {tmax} vs {expect}");
         assert_consistent(&cols, 2, &w, 0.0, &tau, z);
     }
 }
@@ -162,10 +143,7 @@ fn spatial_four_tendons() {
     for w in [[2e-3, 3e-3, 10.0], [-4e-3, 1e-3, 10.0], [0.0, -6e-3, 10.0]] {
         let z = lp.solve(&w, &mut tau).unwrap();
         let expect = exact_z(&cols, 3, &w, 0.0);
-        assert!(
-            (z - expect).abs() <= 1e-7 * expect,
-            "w = {w:?}: z* = {z} vs {expect}"
-        );
+        assert!((z - expect).abs() <= 1e-7 * expect, "w = {w:?}: z* = {z} vs {expect}");
         assert_consistent(&cols, 3, &w, 0.0, &tau, z);
     }
 }
@@ -192,10 +170,7 @@ fn zero_command_gives_the_floor() {
     let mut lp = MinimaxLp::new(&cols, 2, 0.0).unwrap();
     let mut tau = [1.0; 3];
     let z = lp.solve(&[0.0, 0.0], &mut tau).unwrap();
-    assert!(
-        z.abs() <= 1e-9 && tau.iter().all(|t| t.abs() <= 1e-9),
-        "z* = {z}, tau = {tau:?}"
-    );
+    assert!(z.abs() <= 1e-9 && tau.iter().all(|t| t.abs() <= 1e-9), "z* = {z}, tau = {tau:?}");
     // With a 2 N floor, w = D 1 lo = [0, 6] is again a single point: tau = (2, 2, 2).
     let mut lp = MinimaxLp::new(&cols, 2, 2.0).unwrap();
     let z = lp.solve(&[0.0, 6.0], &mut tau).unwrap();
@@ -210,75 +185,39 @@ fn infeasible_commands_are_reported() {
     // Tendons cannot push: a negative axial force needs negative tension.
     assert_eq!(lp.solve(&[0.0, -1.0], &mut tau), Err(LpError::Infeasible));
     // kappa = 200 1/m at eps = 0.1: M = 20 N > F = 10 N, outside the cone D [0, inf)^3.
-    assert_eq!(
-        lp.solve(&[KB * 200.0, KA * 0.1], &mut tau),
-        Err(LpError::Infeasible)
-    );
+    assert_eq!(lp.solve(&[KB * 200.0, KA * 0.1], &mut tau), Err(LpError::Infeasible));
     // The same instance recovers on the next feasible command.
     let z = lp.solve(&[0.0, 10.0], &mut tau).unwrap();
     assert!((z - 10.0 / 3.0).abs() <= 1e-7 * 10.0, "z* = {z}");
 
     // A floor of 4 N per tendon needs at least 12 N of axial force.
     let mut floored = MinimaxLp::new(&cols, 2, 4.0).unwrap();
-    assert_eq!(
-        floored.solve(&[0.0, 10.0], &mut tau),
-        Err(LpError::Infeasible)
-    );
+    assert_eq!(floored.solve(&[0.0, 10.0], &mut tau), Err(LpError::Infeasible));
     // kappa = 80 at eps = 0.1 with a 1 N floor: tau_3 - tau_1 = 8 N and sum 10 N leave
     // the centre tendon at most 0 N.
     let mut floored = MinimaxLp::new(&cols, 2, 1.0).unwrap();
-    assert_eq!(
-        floored.solve(&[KB * 80.0, KA * 0.1], &mut tau),
-        Err(LpError::Infeasible)
-    );
+    assert_eq!(floored.solve(&[KB * 80.0, KA * 0.1], &mut tau), Err(LpError::Infeasible));
 
     let spatial = spatial_cols(1e-3, &[0.0, 90.0, 180.0, 270.0]);
     let mut lp3 = MinimaxLp::new(&spatial, 3, 0.0).unwrap();
     let mut tau4 = [0.0; 4];
-    assert_eq!(
-        lp3.solve(&[0.0, 0.0, -5.0], &mut tau4),
-        Err(LpError::Infeasible)
-    );
+    assert_eq!(lp3.solve(&[0.0, 0.0, -5.0], &mut tau4), Err(LpError::Infeasible));
 }
 
 #[test]
 fn bad_inputs_are_rejected() {
     let cols = planar_cols();
-    assert!(matches!(
-        MinimaxLp::new(&cols, 4, 0.0),
-        Err(LpError::Solver(_))
-    ));
-    assert!(matches!(
-        MinimaxLp::new(&cols[..1], 2, 0.0),
-        Err(LpError::Solver(_))
-    ));
-    assert!(matches!(
-        MinimaxLp::new(&cols, 2, -1.0),
-        Err(LpError::Solver(_))
-    ));
-    assert!(matches!(
-        MinimaxLp::new(&cols, 2, f64::NAN),
-        Err(LpError::Solver(_))
-    ));
+    assert!(matches!(MinimaxLp::new(&cols, 4, 0.0), Err(LpError::Solver(_))));
+    assert!(matches!(MinimaxLp::new(&cols[..1], 2, 0.0), Err(LpError::Solver(_))));
+    assert!(matches!(MinimaxLp::new(&cols, 2, -1.0), Err(LpError::Solver(_))));
+    assert!(matches!(MinimaxLp::new(&cols, 2, f64::NAN), Err(LpError::Solver(_))));
     let nan_cols = [[f64::NAN, 1.0, 0.0], [0.0, 1.0, 0.0]];
-    assert!(matches!(
-        MinimaxLp::new(&nan_cols, 2, 0.0),
-        Err(LpError::Solver(_))
-    ));
+    assert!(matches!(MinimaxLp::new(&nan_cols, 2, 0.0), Err(LpError::Solver(_))));
     let mut lp = MinimaxLp::new(&cols, 2, 0.0).unwrap();
     let mut tau = [0.0; 3];
-    assert!(matches!(
-        lp.solve(&[0.0, 1.0, 2.0], &mut tau),
-        Err(LpError::Solver(_))
-    ));
-    assert!(matches!(
-        lp.solve(&[0.0, 1.0], &mut tau[..2]),
-        Err(LpError::Solver(_))
-    ));
-    assert!(matches!(
-        lp.solve(&[f64::NAN, 1.0], &mut tau),
-        Err(LpError::Solver(_))
-    ));
+    assert!(matches!(lp.solve(&[0.0, 1.0, 2.0], &mut tau), Err(LpError::Solver(_))));
+    assert!(matches!(lp.solve(&[0.0, 1.0], &mut tau[..2]), Err(LpError::Solver(_))));
+    assert!(matches!(lp.solve(&[f64::NAN, 1.0], &mut tau), Err(LpError::Solver(_))));
 }
 
 /// xorshift64*: a deterministic stream of uniforms in [0, 1) for the sweep below.
@@ -298,12 +237,7 @@ fn thousand_in_place_updates_stay_exact() {
     // w = D t (t >= 0 random), every answer checked against the exact dual optimum: a stale
     // b after update_b would give the previous command's z*.
     let mut rng = Rng(0x9e37_79b9_7f4a_7c15);
-    let planar = [
-        [-1.5e-3, 1.0, 0.0],
-        [-0.5e-3, 1.0, 0.0],
-        [0.5e-3, 1.0, 0.0],
-        [1.5e-3, 1.0, 0.0],
-    ];
+    let planar = [[-1.5e-3, 1.0, 0.0], [-0.5e-3, 1.0, 0.0], [0.5e-3, 1.0, 0.0], [1.5e-3, 1.0, 0.0]];
     let spatial = spatial_cols(2e-3, &[0.0, 72.0, 144.0, 216.0, 288.0]);
     for (cols, m, lo) in [(&planar[..], 2, 0.0), (&spatial[..], 3, 0.5)] {
         let mut lp = MinimaxLp::new(cols, m, lo).unwrap();
@@ -314,10 +248,7 @@ fn thousand_in_place_updates_stay_exact() {
             let w = d_times(cols, m, &t);
             let z = lp.solve(&w, &mut tau).unwrap();
             let expect = exact_z(cols, m, &w, lo);
-            assert!(
-                (z - expect).abs() <= 1e-7 * expect,
-                "solve {k}: z* = {z}, exact {expect}, previous {prev}"
-            );
+            assert!((z - expect).abs() <= 1e-7 * expect, "solve {k}: z* = {z}, exact {expect}, previous {prev}");
             assert_consistent(cols, m, &w, lo, &tau, z);
             prev = z;
         }
@@ -326,15 +257,7 @@ fn thousand_in_place_updates_stay_exact() {
 
 /// Paper Fig. 12(a): minimum-norm tensions tau_i = -d_i Kb kappa / (2e-6) + Ka eps / 3 [N].
 fn fig12a_min_norm(kappa: &[f64], eps: f64) -> Vec<Vec<f64>> {
-    D_OFFSETS
-        .iter()
-        .map(|&d| {
-            kappa
-                .iter()
-                .map(|k| -d * KB * k / 2e-6 + KA * eps / 3.0)
-                .collect()
-        })
-        .collect()
+    D_OFFSETS.iter().map(|&d| kappa.iter().map(|k| -d * KB * k / 2e-6 + KA * eps / 3.0).collect()).collect()
 }
 
 /// Asserts every element of `xml` is closed in order (a tag-nesting check, not a parser).
@@ -361,28 +284,12 @@ fn fig12a_plot_is_a_wellformed_svg() {
     let tau = fig12a_min_norm(&kappa, 0.1);
     // paper Fig. 12(a): tendon 1 crosses zero at kappa = 66.7 1/m
     assert!(tau[0][66] > 0.0 && tau[0][67] < 0.0);
-    let names = [
-        "tendon 1 (d = +1 mm)",
-        "tendon 2 (d = 0)",
-        "tendon 3 (d = -1 mm)",
-    ];
-    let series: Vec<Series<'_>> = names
-        .iter()
-        .zip(&tau)
-        .map(|(name, y)| Series { name, y })
-        .collect();
+    let names = ["tendon 1 (d = +1 mm)", "tendon 2 (d = 0)", "tendon 3 (d = -1 mm)"];
+    let series: Vec<Series<'_>> = names.iter().zip(&tau).map(|(name, y)| Series { name, y }).collect();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("fig12a.svg");
     let title = "Minimum-norm tensions, eps = 0.1";
-    line_plot_svg(
-        &path,
-        title,
-        "curvature kappa [1/m]",
-        "tension tau [N]",
-        &kappa,
-        &series,
-    )
-    .unwrap();
+    line_plot_svg(&path, title, "curvature kappa [1/m]", "tension tau [N]", &kappa, &series).unwrap();
 
     let svg = std::fs::read_to_string(&path).unwrap();
     // Keep a copy for inspection when asked (e.g. rsvg-convert it to look at it).
@@ -390,10 +297,7 @@ fn fig12a_plot_is_a_wellformed_svg() {
         std::fs::write(out, &svg).unwrap();
     }
     let body = svg.trim();
-    assert!(
-        body.starts_with("<svg") && body.ends_with("</svg>"),
-        "not an SVG document"
-    );
+    assert!(body.starts_with("<svg") && body.ends_with("</svg>"), "not an SVG document");
     assert!(body.contains(r#"width="800""#) && body.contains(r#"height="500""#));
     assert_eq!(body.matches("<svg").count(), 1);
     assert_tags_balanced(body);
@@ -403,22 +307,13 @@ fn fig12a_plot_is_a_wellformed_svg() {
         .skip(1)
         .filter_map(|t| Some(t.split_once('>')?.1.split_once("</text>")?.0.trim()))
         .collect();
-    for text in [title, "curvature kappa [1/m]", "tension tau [N]"]
-        .iter()
-        .chain(&names)
-    {
+    for text in [title, "curvature kappa [1/m]", "tension tau [N]"].iter().chain(&names) {
         assert!(texts.contains(text), "missing text {text:?} in {texts:?}");
     }
     // Tick labels are tidy numbers, with 0 among them.
     assert!(texts.contains(&"0") && texts.contains(&"100"), "{texts:?}");
 
     // Mismatched lengths are an input error, not a broken file.
-    let short = [Series {
-        name: "short",
-        y: &tau[0][..10],
-    }];
-    assert!(matches!(
-        line_plot_svg(&path, title, "x", "y", &kappa, &short),
-        Err(PlotError::Input(_))
-    ));
+    let short = [Series { name: "short", y: &tau[0][..10] }];
+    assert!(matches!(line_plot_svg(&path, title, "x", "y", &kappa, &short), Err(PlotError::Input(_))));
 }

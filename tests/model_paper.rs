@@ -1,10 +1,10 @@
 //! The model against the numbers the paper's text gives (../shared/PAPER-NOTES.md):
 //! Fig. 12 (a)-(d) on the simulated three-tendon design of Fig. 11, eq. (33), eq. (19).
 
+use tendon_teleop::ResolverKind;
 use tendon_teleop::config::Config;
 use tendon_teleop::model::filter::ClipReason;
 use tendon_teleop::model::{Manipulator, Model, Q, Resolver};
-use tendon_teleop::ResolverKind;
 
 const FIG11: &str = include_str!("../config/fig11.toml");
 const FIG12D: &str = include_str!("../config/fig12d.toml");
@@ -82,7 +82,8 @@ fn fourth_tendon_lowers_the_maximum_of_fig_12d() {
     let four = Manipulator::from_config(&Config::from_toml_str(FIG12D).unwrap());
     for k in 0..=100 {
         let kappa = k as f64;
-        let max = |man: &Manipulator| tensions(man, ResolverKind::Minimax, kappa, 0.1).iter().cloned().fold(0.0, f64::max);
+        let max =
+            |man: &Manipulator| tensions(man, ResolverKind::Minimax, kappa, 0.1).iter().cloned().fold(0.0, f64::max);
         let (m3, m4) = (max(&three), max(&four));
         if kappa < 50.0 {
             assert!(m4 < m3 - 1e-3, "kappa {kappa}: {m4} not below {m3}");

@@ -3,10 +3,10 @@
 //! spatial, 2 to 8 tendons, five commands each.
 
 use serde_json::Value;
+use tendon_teleop::ResolverKind;
 use tendon_teleop::config::{ManipulatorConfig, Position, TendonConfig};
 use tendon_teleop::model::filter::{FilterLimits, InputFilter};
 use tendon_teleop::model::{Manipulator, Q, Resolver};
-use tendon_teleop::ResolverKind;
 
 fn design(v: &Value) -> ManipulatorConfig {
     let tendons = v["tendons"]

@@ -3,9 +3,9 @@
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
+use tendon_teleop::ResolverKind;
 use tendon_teleop::config::Config;
 use tendon_teleop::model::Model;
-use tendon_teleop::ResolverKind;
 
 struct Counting;
 
@@ -52,7 +52,8 @@ fn a_thousand_control_steps_allocate_nothing() {
                 .map(|i| {
                     let a = i as f64 * 0.37;
                     let k = 160.0 * (a.sin());
-                    model.q_des([k * a.cos(), k * a.sin()], if i % 3 == 0 { None } else { Some(0.02 * (i % 11) as f64) })
+                    model
+                        .q_des([k * a.cos(), k * a.sin()], if i % 3 == 0 { None } else { Some(0.02 * (i % 11) as f64) })
                 })
                 .collect();
             let mut sum = 0.0;

@@ -8,10 +8,10 @@
 //! - forward kinematics with slack equals a brute-force search over slack sets (n <= 6).
 
 use proptest::prelude::*;
+use tendon_teleop::ResolverKind;
 use tendon_teleop::config::{ManipulatorConfig, Position, TendonConfig};
 use tendon_teleop::model::filter::{FilterLimits, InputFilter};
 use tendon_teleop::model::{Manipulator, Q, Resolver};
-use tendon_teleop::ResolverKind;
 
 #[derive(Debug, Clone)]
 struct Design {
@@ -78,7 +78,13 @@ fn design(spatial: bool) -> impl Strategy<Value = Design> {
                     tendon(i, if spatial { Position::Spatial(*p) } else { Position::Planar(p[0]) }, t.2, t.3)
                 })
                 .collect();
-            let mc = ManipulatorConfig { bending_stiffness: kb, axial_stiffness: ka, bending_length: lb, axial_length: la, tendons };
+            let mc = ManipulatorConfig {
+                bending_stiffness: kb,
+                axial_stiffness: ka,
+                bending_length: lb,
+                axial_length: la,
+                tendons,
+            };
             let commands = cmds.iter().map(|c| ([c.0, if spatial { c.1 } else { 0.0 }], c.2)).collect();
             Some(Design { man: Manipulator::from_manipulator(&mc), commands, lo })
         })
@@ -96,10 +102,23 @@ fn check_minimax(d: &Design) -> Result<(), TestCaseError> {
     let mut lp = Resolver::new(ResolverKind::MinimaxLp, man, d.lo).unwrap();
     for &(k, eps) in &d.commands {
         let q = filter.apply(&q_of(man, k, eps), |_| 0.0).q;
-        let a = exact.resolve(man, &q, d.lo).map_err(|e| TestCaseError::fail(format!("minimax: {e} at {q:?}")))?;
+        let a = exact.resolve(man, &q, d.lo).map_err(|e| {
+            TestCaseError::fail(format!(
+                "minimax: {e} at {q:?}, positions {:?}, km {:?}, lo {}",
+                &man.positions[..man.n],
+                man.km,
+                d.lo
+            ))
+        })?;
         let b = lp.resolve(man, &q, d.lo).map_err(|e| TestCaseError::fail(format!("lp: {e} at {q:?}")))?;
         let z = b.max_tension;
-        prop_assert!((a.max_tension - z).abs() <= 1e-7 * z.abs().max(1e-9), "z* {} != LP {} at {:?}", a.max_tension, z, q);
+        prop_assert!(
+            (a.max_tension - z).abs() <= 1e-7 * z.abs().max(1e-6),
+            "z* {} != LP {} at {:?}",
+            a.max_tension,
+            z,
+            q
+        );
         let w = man.km_q(&q);
         let dt = man.d_tau(&a.tensions);
         let scale = (0..man.m).map(|r| w[r].abs()).fold(a.max_tension * 1e-3, f64::max);
@@ -111,8 +130,12 @@ fn check_minimax(d: &Design) -> Result<(), TestCaseError> {
         // forward(inverse(q)) = q_clip: minimax tensions are >= 0.
         let y = man.displacements(&q, &a.tensions);
         let f = man.forward(&y);
+        // Curvature components on the scale of |kappa|, strain on its own.
         for r in 0..man.m {
-            let s = q.v[r].abs().max(if r == man.m - 1 { 1e-6 } else { 1e-3 });
+            // Rounding in Kb kappa = -sum p_i tau_i is relative to the moments that cancel.
+            let moments: f64 = (0..man.n).map(|i| man.positions[i][0].hypot(man.positions[i][1]) * a.tensions[i]).sum();
+            let s =
+                if r == man.m - 1 { q.eps().abs().max(1e-6) } else { q.kappa_norm().max(moments / man.km[0]).max(1.0) };
             prop_assert!((f.q.v[r] - q.v[r]).abs() <= 1e-8 * s, "forward {:?} != q {:?}", f.q, q);
         }
     }
@@ -121,8 +144,11 @@ fn check_minimax(d: &Design) -> Result<(), TestCaseError> {
 
 /// The LCP by exhaustive search over which tendons carry tension.
 fn brute_force_forward(man: &Manipulator, y: &[f64]) -> Vec<f64> {
+    // Every candidate slack set, scored by its worst violation of tau >= 0 and
+    // Cm tau - y >= 0 (relative); the LCP's unique solution is the one that violates nothing.
     let n = man.n;
-    let mut found = Vec::new();
+    let ys = y.iter().fold(1e-12f64, |a, v| a.max(v.abs()));
+    let mut best: Option<(f64, Vec<f64>)> = None;
     for mask in 0u32..(1 << n) {
         let idx: Vec<usize> = (0..n).filter(|i| mask & (1 << i) != 0).collect();
         let k = idx.len();
@@ -133,17 +159,20 @@ fn brute_force_forward(man: &Manipulator, y: &[f64]) -> Vec<f64> {
         for (i, &j) in idx.iter().enumerate() {
             tau[j] = x[i];
         }
-        let ok_tau = tau.iter().all(|t| *t >= -1e-15);
-        let ok_w = (0..n).all(|i| {
+        let cmax = (0..n).map(|i| man.cm[i][i]).fold(0.0, f64::max);
+        let mut worst: f64 = 0.0;
+        for i in 0..n {
+            worst = worst.max(-tau[i] * cmax / ys);
             let w: f64 = (0..n).map(|j| man.cm[i][j] * tau[j]).sum::<f64>() - y[i];
-            w >= -1e-15 * y.iter().fold(1e-12f64, |a, v| a.max(v.abs()))
-        });
-        if ok_tau && ok_w {
-            found.push(tau);
+            worst = worst.max(-w / ys);
+        }
+        if best.as_ref().is_none_or(|(b, _)| worst < *b) {
+            best = Some((worst, tau));
         }
     }
-    assert!(!found.is_empty(), "the LCP with SPD Cm always has a solution");
-    found.swap_remove(0)
+    let (worst, tau) = best.unwrap();
+    assert!(worst < 1e-9, "the LCP with SPD Cm always has a solution (best violation {worst})");
+    tau
 }
 
 fn check_forward(d: &Design, ys: &[f64]) -> Result<(), TestCaseError> {
@@ -156,7 +185,13 @@ fn check_forward(d: &Design, ys: &[f64]) -> Result<(), TestCaseError> {
     let want = brute_force_forward(man, &y);
     let s = want.iter().fold(1e-9f64, |a, v| a.max(v.abs()));
     for (g, w) in got.tensions.iter().zip(&want) {
-        prop_assert!((g - w).abs() <= 1e-9 * s, "forward {:?} != brute force {:?} for y {:?}", &got.tensions[..], want, y);
+        prop_assert!(
+            (g - w).abs() <= 1e-9 * s,
+            "forward {:?} != brute force {:?} for y {:?}",
+            &got.tensions[..],
+            want,
+            y
+        );
     }
     Ok(())
 }

@@ -32,9 +32,7 @@ pub enum BusError {
     #[error("CAN bus closed")]
     Closed,
     /// The kernel has no SocketCAN (socket(AF_CAN) fails with EAFNOSUPPORT).
-    #[error(
-        "this kernel has no CAN support: socket(AF_CAN) fails with EAFNOSUPPORT; use the virtual bus"
-    )]
+    #[error("this kernel has no CAN support: socket(AF_CAN) fails with EAFNOSUPPORT; use the virtual bus")]
     NoCanSupport,
     /// No CAN interface of that name (ENODEV).
     #[error("no such CAN interface (is it up? e.g. `ip link add dev vcan0 type vcan`)")]
@@ -187,25 +185,14 @@ impl LogRing {
         let head = s.head.load(Ordering::Relaxed);
         let data = s.data.load(Ordering::Relaxed);
         self.tail.store(t.wrapping_add(1), Ordering::Release);
-        let dir = if head >> 32 & 1 == 1 {
-            Direction::Rx
-        } else {
-            Direction::Tx
-        };
-        Some(LogRecord {
-            ts_us,
-            dir,
-            frame: CanFrame::from_words(head as u32, data),
-        })
+        let dir = if head >> 32 & 1 == 1 { Direction::Rx } else { Direction::Tx };
+        Some(LogRecord { ts_us, dir, frame: CanFrame::from_words(head as u32, data) })
     }
 }
 
 /// Wall-clock time [us since the Unix epoch] (clock_gettime through the vDSO; no allocation).
 pub fn unix_time_us() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_micros() as u64)
-        .unwrap_or(0)
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_micros() as u64).unwrap_or(0)
 }
 
 /// Default log ring capacity [records]: 16 cycles of 7 drives' traffic at 20 kHz and more.
@@ -251,14 +238,7 @@ impl<B: CanBus> LoggedBus<B> {
             .name("can-log".into())
             .spawn(move || writer_loop(&r, &s, &iface, out))
             .expect("spawn the CAN log writer thread");
-        LoggedBus {
-            inner,
-            ring,
-            stop,
-            writer: Some(writer),
-            clock,
-            pushed: 0,
-        }
+        LoggedBus { inner, ring, stop, writer: Some(writer), clock, pushed: 0 }
     }
 
     /// Records dropped because the ring was full.
@@ -297,11 +277,7 @@ impl<B: CanBus> LoggedBus<B> {
 
     fn log(&mut self, dir: Direction, frame: &CanFrame) {
         self.pushed += 1;
-        self.ring.push(&LogRecord {
-            ts_us: (self.clock)(),
-            dir,
-            frame: *frame,
-        });
+        self.ring.push(&LogRecord { ts_us: (self.clock)(), dir, frame: *frame });
     }
 }
 
@@ -339,11 +315,7 @@ fn writer_loop(ring: &LogRing, stop: &AtomicBool, iface: &str, out: impl Write) 
         let mut n = 0u64;
         while let Some(r) = ring.pop() {
             if !ring.failed.load(Ordering::Relaxed) {
-                let line = CandumpLine {
-                    ts_us: r.ts_us,
-                    iface,
-                    frame: r.frame,
-                };
+                let line = CandumpLine { ts_us: r.ts_us, iface, frame: r.frame };
                 if writeln!(w, "{line}").is_err() {
                     ring.failed.store(true, Ordering::Relaxed);
                 }
@@ -390,11 +362,7 @@ mod tests {
     #[test]
     fn ring_is_fifo_and_counts_drops_when_full() {
         let ring = LogRing::new(4);
-        let rec = |i: u64| LogRecord {
-            ts_us: i,
-            dir: Direction::Rx,
-            frame: CanFrame::fixed(i as u16, [i as u8]),
-        };
+        let rec = |i: u64| LogRecord { ts_us: i, dir: Direction::Rx, frame: CanFrame::fixed(i as u16, [i as u8]) };
         for i in 0..6 {
             ring.push(&rec(i));
         }

@@ -372,38 +372,26 @@ pub fn heartbeat(node: u8, state: NmtState) -> CanFrame {
 pub fn emcy(node: u8, e: &Emcy) -> CanFrame {
     let c = e.code.to_le_bytes();
     let m = e.manufacturer;
-    CanFrame::fixed(
-        EMCY_BASE + u16::from(node),
-        [c[0], c[1], e.register, m[0], m[1], m[2], m[3], m[4]],
-    )
+    CanFrame::fixed(EMCY_BASE + u16::from(node), [c[0], c[1], e.register, m[0], m[1], m[2], m[3], m[4]])
 }
 
 /// RPDO1 to `node`: id 0x200 + node, controlword u16 LE, target position i32 LE [counts].
 pub fn rpdo1(node: u8, controlword: u16, target: i32) -> CanFrame {
     let c = controlword.to_le_bytes();
     let t = target.to_le_bytes();
-    CanFrame::fixed(
-        RPDO1_BASE + u16::from(node),
-        [c[0], c[1], t[0], t[1], t[2], t[3]],
-    )
+    CanFrame::fixed(RPDO1_BASE + u16::from(node), [c[0], c[1], t[0], t[1], t[2], t[3]])
 }
 
 /// TPDO1 of `node`: id 0x180 + node, statusword u16 LE, position actual i32 LE [counts].
 pub fn tpdo1(node: u8, statusword: u16, position: i32) -> CanFrame {
     let s = statusword.to_le_bytes();
     let p = position.to_le_bytes();
-    CanFrame::fixed(
-        TPDO1_BASE + u16::from(node),
-        [s[0], s[1], p[0], p[1], p[2], p[3]],
-    )
+    CanFrame::fixed(TPDO1_BASE + u16::from(node), [s[0], s[1], p[0], p[1], p[2], p[3]])
 }
 
 fn sdo_frame(base: u16, node: u8, cs: u8, index: u16, sub: u8, data: [u8; 4]) -> CanFrame {
     let i = index.to_le_bytes();
-    CanFrame::fixed(
-        base + u16::from(node),
-        [cs, i[0], i[1], sub, data[0], data[1], data[2], data[3]],
-    )
+    CanFrame::fixed(base + u16::from(node), [cs, i[0], i[1], sub, data[0], data[1], data[2], data[3]])
 }
 
 /// Expedited SDO download (write) to `node`: e.g. 0x6060:00 = I8(8) -> `[0x2F, 0x60, 0x60, 0x00, 0x08, 0, 0, 0]`.
@@ -437,15 +425,7 @@ pub fn sdo_abort(node: u8, index: u16, sub: u8, code: u32) -> CanFrame {
 }
 
 fn need(f: &CanFrame, expected: u8) -> Result<(), DecodeError> {
-    if f.len == expected {
-        Ok(())
-    } else {
-        Err(DecodeError::WrongLength {
-            id: f.id,
-            len: f.len,
-            expected,
-        })
-    }
+    if f.len == expected { Ok(()) } else { Err(DecodeError::WrongLength { id: f.id, len: f.len, expected }) }
 }
 
 fn le16(d: &[u8; 8], at: usize) -> u16 {
@@ -458,11 +438,7 @@ fn le32(d: &[u8; 8], at: usize) -> i32 {
 
 /// Expedited size from a command byte with the `e` and `s` bits: 4 - n, or 4 when unsized.
 fn expedited_size(cs: u8) -> u8 {
-    if cs & 0x01 != 0 {
-        4 - ((cs >> 2) & 0x03)
-    } else {
-        4
-    }
+    if cs & 0x01 != 0 { 4 - ((cs >> 2) & 0x03) } else { 4 }
 }
 
 /// Classify any frame; malformed frames (wrong length, unknown id, bad command byte) are errors.
@@ -477,22 +453,13 @@ pub fn decode(f: &CanFrame) -> Result<Message, DecodeError> {
     if id == NMT_ID {
         need(f, 2)?;
         let command = NmtCommand::from_byte(d[0]).ok_or(DecodeError::BadNmtCommand(d[0]))?;
-        return Ok(Message::Nmt {
-            command,
-            node: d[1],
-        });
+        return Ok(Message::Nmt { command, node: d[1] });
     }
     if id == SYNC_ID {
         return match f.len {
             0 => Ok(Message::Sync { counter: None }),
-            1 => Ok(Message::Sync {
-                counter: Some(d[0]),
-            }),
-            _ => Err(DecodeError::WrongLength {
-                id,
-                len: f.len,
-                expected: 0,
-            }),
+            1 => Ok(Message::Sync { counter: Some(d[0]) }),
+            _ => Err(DecodeError::WrongLength { id, len: f.len, expected: 0 }),
         };
     }
     if node == 0 {
@@ -501,28 +468,16 @@ pub fn decode(f: &CanFrame) -> Result<Message, DecodeError> {
     match base {
         EMCY_BASE => {
             need(f, 8)?;
-            let emcy = Emcy {
-                code: le16(d, 0),
-                register: d[2],
-                manufacturer: [d[3], d[4], d[5], d[6], d[7]],
-            };
+            let emcy = Emcy { code: le16(d, 0), register: d[2], manufacturer: [d[3], d[4], d[5], d[6], d[7]] };
             Ok(Message::Emcy { node, emcy })
         }
         TPDO1_BASE => {
             need(f, 6)?;
-            Ok(Message::Tpdo1 {
-                node,
-                statusword: le16(d, 0),
-                position: le32(d, 2),
-            })
+            Ok(Message::Tpdo1 { node, statusword: le16(d, 0), position: le32(d, 2) })
         }
         RPDO1_BASE => {
             need(f, 6)?;
-            Ok(Message::Rpdo1 {
-                node,
-                controlword: le16(d, 0),
-                target: le32(d, 2),
-            })
+            Ok(Message::Rpdo1 { node, controlword: le16(d, 0), target: le32(d, 2) })
         }
         SDO_RX_BASE | SDO_TX_BASE => {
             need(f, 8)?;
@@ -536,12 +491,7 @@ pub fn decode(f: &CanFrame) -> Result<Message, DecodeError> {
                     0x80 => SdoRequest::Abort { index, sub, code },
                     0x40 => SdoRequest::Upload { index, sub },
                     // ccs = 1 with e = 1: expedited download.
-                    c if c & 0xE2 == 0x22 => SdoRequest::Download {
-                        index,
-                        sub,
-                        data,
-                        size: expedited_size(c),
-                    },
+                    c if c & 0xE2 == 0x22 => SdoRequest::Download { index, sub, data, size: expedited_size(c) },
                     c => return Err(DecodeError::BadSdoCommand(c)),
                 };
                 Ok(Message::SdoRequest { node, request })
@@ -550,12 +500,7 @@ pub fn decode(f: &CanFrame) -> Result<Message, DecodeError> {
                     0x80 => SdoResponse::Abort { index, sub, code },
                     0x60 => SdoResponse::DownloadAck { index, sub },
                     // scs = 2 with e = 1: expedited upload.
-                    c if c & 0xE2 == 0x42 => SdoResponse::Upload {
-                        index,
-                        sub,
-                        data,
-                        size: expedited_size(c),
-                    },
+                    c if c & 0xE2 == 0x42 => SdoResponse::Upload { index, sub, data, size: expedited_size(c) },
                     c => return Err(DecodeError::BadSdoCommand(c)),
                 };
                 Ok(Message::SdoResponse { node, response })
@@ -690,10 +635,7 @@ mod tests {
         assert_eq!(f.id, 0x603);
         assert_eq!(f.payload(), &[0x2F, 0x60, 0x60, 0x00, 0x08, 0, 0, 0]);
         // 2-byte and 4-byte writes: 0x2B and 0x23.
-        assert_eq!(
-            sdo_download(1, 0x6040, 0, SdoValue::U16(0x0F)).data[0],
-            0x2B
-        );
+        assert_eq!(sdo_download(1, 0x6040, 0, SdoValue::U16(0x0F)).data[0], 0x2B);
         assert_eq!(
             sdo_download(1, 0x607A, 0, SdoValue::I32(-1)).payload(),
             &[0x23, 0x7A, 0x60, 0, 0xFF, 0xFF, 0xFF, 0xFF]
@@ -703,30 +645,12 @@ mod tests {
     #[test]
     fn controlword_constants_decode_to_their_commands() {
         use ControlCommand::*;
-        assert_eq!(
-            ControlCommand::from_controlword(CW_SHUTDOWN),
-            Some(Shutdown)
-        );
-        assert_eq!(
-            ControlCommand::from_controlword(CW_SWITCH_ON),
-            Some(SwitchOn)
-        );
-        assert_eq!(
-            ControlCommand::from_controlword(CW_ENABLE_OPERATION),
-            Some(EnableOperation)
-        );
-        assert_eq!(
-            ControlCommand::from_controlword(CW_QUICK_STOP),
-            Some(QuickStop)
-        );
-        assert_eq!(
-            ControlCommand::from_controlword(CW_DISABLE_VOLTAGE),
-            Some(DisableVoltage)
-        );
-        assert_eq!(
-            ControlCommand::from_controlword(CW_FAULT_RESET),
-            Some(DisableVoltage)
-        );
+        assert_eq!(ControlCommand::from_controlword(CW_SHUTDOWN), Some(Shutdown));
+        assert_eq!(ControlCommand::from_controlword(CW_SWITCH_ON), Some(SwitchOn));
+        assert_eq!(ControlCommand::from_controlword(CW_ENABLE_OPERATION), Some(EnableOperation));
+        assert_eq!(ControlCommand::from_controlword(CW_QUICK_STOP), Some(QuickStop));
+        assert_eq!(ControlCommand::from_controlword(CW_DISABLE_VOLTAGE), Some(DisableVoltage));
+        assert_eq!(ControlCommand::from_controlword(CW_FAULT_RESET), Some(DisableVoltage));
         assert_eq!(ControlCommand::from_controlword(0x000E), Some(Shutdown));
     }
 
@@ -745,10 +669,7 @@ mod tests {
         ] {
             assert_eq!(DriveState::from_statusword(s.statusword_bits()), Some(s));
             // Bits outside the masks (voltage enabled, warning, following error) do not matter.
-            assert_eq!(
-                DriveState::from_statusword(s.statusword_bits() | 0x2290),
-                Some(s)
-            );
+            assert_eq!(DriveState::from_statusword(s.statusword_bits() | 0x2290), Some(s));
         }
     }
 }

@@ -11,9 +11,7 @@
 //! is instantaneous (the motor stops; fault reaction active is never reported). A quick
 //! stop decelerates at the acceleration limit and holds in quick stop active.
 
-use super::cia402::{
-    self, ControlCommand, DriveState, Emcy, Message, NmtCommand, NmtState, SdoRequest, SdoValue,
-};
+use super::cia402::{self, ControlCommand, DriveState, Emcy, Message, NmtCommand, NmtState, SdoRequest, SdoValue};
 use super::frame::CanFrame;
 use crate::config::DriveConfig;
 
@@ -116,9 +114,7 @@ impl DriveSim {
 
     /// Position actual, 0x6064 [counts].
     pub fn position(&self) -> i32 {
-        self.pos
-            .round()
-            .clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32
+        self.pos.round().clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32
     }
 
     /// Actual velocity [counts/s].
@@ -200,25 +196,17 @@ impl DriveSim {
         }
         let Ok(msg) = cia402::decode(f) else { return };
         match msg {
-            Message::Nmt { command, node } if node == 0 || node == self.node => {
-                self.on_nmt(command)
-            }
+            Message::Nmt { command, node } if node == 0 || node == self.node => self.on_nmt(command),
             Message::Sync { .. } if self.nmt == Nmt::Operational => {
                 out(cia402::tpdo1(self.node, self.statusword(), self.position()));
             }
-            Message::Rpdo1 {
-                node,
-                controlword,
-                target,
-            } if node == self.node && self.nmt == Nmt::Operational => {
+            Message::Rpdo1 { node, controlword, target } if node == self.node && self.nmt == Nmt::Operational => {
                 self.on_controlword(controlword, out);
                 if self.state == DriveState::OperationEnabled {
                     self.target = target;
                 }
             }
-            Message::SdoRequest { node, request }
-                if node == self.node && self.nmt != Nmt::Stopped =>
-            {
+            Message::SdoRequest { node, request } if node == self.node && self.nmt != Nmt::Stopped => {
                 self.on_sdo(request, out);
             }
             _ => {}
@@ -259,16 +247,13 @@ impl DriveSim {
         let next = match (self.state, cmd) {
             (SwitchOnDisabled, ControlCommand::Shutdown) => ReadyToSwitchOn,
             (ReadyToSwitchOn, ControlCommand::SwitchOn) => SwitchedOn,
-            (ReadyToSwitchOn | SwitchedOn | QuickStopActive, ControlCommand::EnableOperation) => {
-                OperationEnabled
-            }
+            (ReadyToSwitchOn | SwitchedOn | QuickStopActive, ControlCommand::EnableOperation) => OperationEnabled,
             (SwitchedOn | OperationEnabled, ControlCommand::Shutdown) => ReadyToSwitchOn,
             (OperationEnabled, ControlCommand::SwitchOn) => SwitchedOn,
             (OperationEnabled, ControlCommand::QuickStop) => QuickStopActive,
-            (
-                ReadyToSwitchOn | SwitchedOn | OperationEnabled | QuickStopActive,
-                ControlCommand::DisableVoltage,
-            ) => SwitchOnDisabled,
+            (ReadyToSwitchOn | SwitchedOn | OperationEnabled | QuickStopActive, ControlCommand::DisableVoltage) => {
+                SwitchOnDisabled
+            }
             (ReadyToSwitchOn | SwitchedOn, ControlCommand::QuickStop) => SwitchOnDisabled,
             (s, _) => s,
         };
@@ -285,12 +270,7 @@ impl DriveSim {
     fn on_sdo(&mut self, req: SdoRequest, out: &mut impl FnMut(CanFrame)) {
         let node = self.node;
         match req {
-            SdoRequest::Download {
-                index,
-                sub,
-                data,
-                size,
-            } => {
+            SdoRequest::Download { index, sub, data, size } => {
                 let known = matches!(
                     index,
                     cia402::OD_CONTROLWORD
@@ -312,12 +292,8 @@ impl DriveSim {
                             self.mode = cia402::MODE_CSP;
                             cia402::sdo_download_ack(node, index, sub)
                         }
-                        cia402::OD_MODES_OF_OPERATION => {
-                            cia402::sdo_abort(node, index, sub, cia402::ABORT_VALUE_RANGE)
-                        }
-                        cia402::OD_CONTROLWORD if size != 2 => {
-                            cia402::sdo_abort(node, index, sub, ABORT_TYPE_LENGTH)
-                        }
+                        cia402::OD_MODES_OF_OPERATION => cia402::sdo_abort(node, index, sub, cia402::ABORT_VALUE_RANGE),
+                        cia402::OD_CONTROLWORD if size != 2 => cia402::sdo_abort(node, index, sub, ABORT_TYPE_LENGTH),
                         cia402::OD_CONTROLWORD => {
                             self.on_controlword(u16::from_le_bytes([data[0], data[1]]), out);
                             cia402::sdo_download_ack(node, index, sub)
@@ -329,9 +305,7 @@ impl DriveSim {
             }
             SdoRequest::Upload { index, sub } => {
                 let value = match index {
-                    cia402::OD_MODES_OF_OPERATION | cia402::OD_MODES_DISPLAY => {
-                        Some(SdoValue::I8(self.mode))
-                    }
+                    cia402::OD_MODES_OF_OPERATION | cia402::OD_MODES_DISPLAY => Some(SdoValue::I8(self.mode)),
                     cia402::OD_STATUSWORD => Some(SdoValue::U16(self.statusword())),
                     cia402::OD_CONTROLWORD => Some(SdoValue::U16(self.controlword)),
                     cia402::OD_POSITION_ACTUAL => Some(SdoValue::I32(self.position())),
@@ -339,9 +313,7 @@ impl DriveSim {
                 };
                 out(match value {
                     None => cia402::sdo_abort(node, index, sub, cia402::ABORT_NO_OBJECT),
-                    Some(_) if sub != 0 => {
-                        cia402::sdo_abort(node, index, sub, cia402::ABORT_NO_SUBINDEX)
-                    }
+                    Some(_) if sub != 0 => cia402::sdo_abort(node, index, sub, cia402::ABORT_NO_SUBINDEX),
                     Some(v) => cia402::sdo_upload_response(node, index, sub, v),
                 });
             }
@@ -351,14 +323,7 @@ impl DriveSim {
 
     fn send_emcy(&self, code: u16, register: u8, out: &mut impl FnMut(CanFrame)) {
         if matches!(self.nmt, Nmt::PreOperational | Nmt::Operational) && !self.silent() {
-            out(cia402::emcy(
-                self.node,
-                &Emcy {
-                    code,
-                    register,
-                    manufacturer: [0; 5],
-                },
-            ));
+            out(cia402::emcy(self.node, &Emcy { code, register, manufacturer: [0; 5] }));
         }
     }
 
@@ -407,9 +372,7 @@ impl DriveSim {
     fn integrate(&mut self, dt: f64) {
         let stalled = self.fault == Some(Fault::FollowingError);
         let goal = match self.state {
-            DriveState::OperationEnabled if self.mode == cia402::MODE_CSP && !stalled => {
-                Some(f64::from(self.target))
-            }
+            DriveState::OperationEnabled if self.mode == cia402::MODE_CSP && !stalled => Some(f64::from(self.target)),
             DriveState::QuickStopActive if !stalled => None,
             _ => {
                 self.vel = 0.0;

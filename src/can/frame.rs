@@ -47,12 +47,7 @@ impl CanFrame {
         }
         let mut d = [0u8; 8];
         d[..data.len()].copy_from_slice(data);
-        Ok(CanFrame {
-            id,
-            len: data.len() as u8,
-            data: d,
-            rtr: false,
-        })
+        Ok(CanFrame { id, len: data.len() as u8, data: d, rtr: false })
     }
 
     /// A data frame from a fixed-size array (length checked at compile time); `id` is masked to 11 bits.
@@ -64,12 +59,7 @@ impl CanFrame {
             d[i] = bytes[i];
             i += 1;
         }
-        CanFrame {
-            id: id & MAX_STD_ID,
-            len: N as u8,
-            data: d,
-            rtr: false,
-        }
+        CanFrame { id: id & MAX_STD_ID, len: N as u8, data: d, rtr: false }
     }
 
     /// A remote transmission request for `len` (0..=8) bytes.
@@ -80,21 +70,12 @@ impl CanFrame {
         if len > 8 {
             return Err(FrameError::TooLong(usize::from(len)));
         }
-        Ok(CanFrame {
-            id,
-            len,
-            data: [0; 8],
-            rtr: true,
-        })
+        Ok(CanFrame { id, len, data: [0; 8], rtr: true })
     }
 
     /// The payload bytes (empty for a remote request).
     pub fn payload(&self) -> &[u8] {
-        if self.rtr {
-            &[]
-        } else {
-            &self.data[..usize::from(self.len.min(8))]
-        }
+        if self.rtr { &[] } else { &self.data[..usize::from(self.len.min(8))] }
     }
 
     /// Pack into two words (id | len << 16 | rtr << 24, data as little-endian u64) for atomic slots.
@@ -189,10 +170,7 @@ impl<'a> CandumpLine<'a> {
             (Some(t), Some(i), Some(f), None) => (t, i, f),
             _ => return Err(CandumpError::Fields),
         };
-        let ts = ts
-            .strip_prefix('(')
-            .and_then(|t| t.strip_suffix(')'))
-            .ok_or(CandumpError::Timestamp)?;
+        let ts = ts.strip_prefix('(').and_then(|t| t.strip_suffix(')')).ok_or(CandumpError::Timestamp)?;
         let (secs, micros) = ts.split_once('.').ok_or(CandumpError::Timestamp)?;
         let digits = |s: &str| !s.is_empty() && s.bytes().all(|b| b.is_ascii_digit());
         if !digits(secs) || micros.len() != 6 || !digits(micros) {
@@ -200,18 +178,13 @@ impl<'a> CandumpLine<'a> {
         }
         let secs: u64 = secs.parse().map_err(|_| CandumpError::Timestamp)?;
         let micros: u64 = micros.parse().map_err(|_| CandumpError::Timestamp)?;
-        let ts_us = secs
-            .checked_mul(1_000_000)
-            .and_then(|s| s.checked_add(micros))
-            .ok_or(CandumpError::Timestamp)?;
+        let ts_us = secs.checked_mul(1_000_000).and_then(|s| s.checked_add(micros)).ok_or(CandumpError::Timestamp)?;
 
         let (id, data) = fr.split_once('#').ok_or(CandumpError::Id)?;
         if id.len() != 3 {
             return Err(CandumpError::Id);
         }
-        let id = id
-            .bytes()
-            .try_fold(0u16, |acc, c| hex_val(c).map(|v| acc << 4 | u16::from(v)));
+        let id = id.bytes().try_fold(0u16, |acc, c| hex_val(c).map(|v| acc << 4 | u16::from(v)));
         let id = id.filter(|&i| i <= MAX_STD_ID).ok_or(CandumpError::Id)?;
         let d = data.as_bytes();
         let frame = if let Some(rest) = d.strip_prefix(b"R") {
@@ -233,25 +206,14 @@ impl<'a> CandumpLine<'a> {
             }
             CanFrame::new(id, &bytes[..d.len() / 2]).map_err(|_| CandumpError::Data)?
         };
-        Ok(CandumpLine {
-            ts_us,
-            iface,
-            frame,
-        })
+        Ok(CandumpLine { ts_us, iface, frame })
     }
 }
 
 impl fmt::Display for CandumpLine<'_> {
     /// `(1700000000.123456) vcan0 203#0F00E8030000`, without a newline.
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(
-            f,
-            "({:010}.{:06}) {} {}",
-            self.ts_us / 1_000_000,
-            self.ts_us % 1_000_000,
-            self.iface,
-            self.frame
-        )
+        write!(f, "({:010}.{:06}) {} {}", self.ts_us / 1_000_000, self.ts_us % 1_000_000, self.iface, self.frame)
     }
 }
 
@@ -262,16 +224,10 @@ mod tests {
     #[test]
     fn constructors_keep_the_invariants() {
         let f = CanFrame::new(0x203, &[0x0F, 0x00]).unwrap();
-        assert_eq!(
-            (f.id, f.len, f.data),
-            (0x203, 2, [0x0F, 0, 0, 0, 0, 0, 0, 0])
-        );
+        assert_eq!((f.id, f.len, f.data), (0x203, 2, [0x0F, 0, 0, 0, 0, 0, 0, 0]));
         assert_eq!(CanFrame::new(0x800, &[]), Err(FrameError::BadId(0x800)));
         assert_eq!(CanFrame::new(0x1, &[0; 9]), Err(FrameError::TooLong(9)));
-        assert_eq!(
-            CanFrame::fixed(0x080, []),
-            CanFrame::new(0x080, &[]).unwrap()
-        );
+        assert_eq!(CanFrame::fixed(0x080, []), CanFrame::new(0x080, &[]).unwrap());
         assert_eq!(CanFrame::remote(0x701, 9), Err(FrameError::TooLong(9)));
         assert_eq!(CanFrame::remote(0x701, 1).unwrap().payload(), &[] as &[u8]);
     }
@@ -290,10 +246,7 @@ mod tests {
 
     #[test]
     fn display_is_candump_compact() {
-        assert_eq!(
-            CanFrame::fixed(0x203, [0x0F, 0, 0xE8, 3, 0, 0]).to_string(),
-            "203#0F00E8030000"
-        );
+        assert_eq!(CanFrame::fixed(0x203, [0x0F, 0, 0xE8, 3, 0, 0]).to_string(), "203#0F00E8030000");
         assert_eq!(CanFrame::fixed(0x080, []).to_string(), "080#");
         assert_eq!(CanFrame::remote(0x123, 0).unwrap().to_string(), "123#R");
         assert_eq!(CanFrame::remote(0x123, 6).unwrap().to_string(), "123#R6");

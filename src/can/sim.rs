@@ -86,14 +86,12 @@ impl SimHandle {
 
     /// Position actual of drive `node` after the latest step [counts].
     pub fn position(&self, node: u8) -> Option<i32> {
-        self.slot(node)
-            .map(|i| self.shared.positions[i].load(Ordering::Acquire))
+        self.slot(node).map(|i| self.shared.positions[i].load(Ordering::Acquire))
     }
 
     /// Statusword of drive `node` after the latest step.
     pub fn statusword(&self, node: u8) -> Option<u16> {
-        self.slot(node)
-            .map(|i| self.shared.statuswords[i].load(Ordering::Acquire) as u16)
+        self.slot(node).map(|i| self.shared.statuswords[i].load(Ordering::Acquire) as u16)
     }
 
     /// Steps run so far.
@@ -131,33 +129,19 @@ impl<B: CanBus> SimBench<B> {
             .iter()
             .enumerate()
             .take(MAX_TENDONS)
-            .map(|(i, t)| {
-                DriveSim::new(t.node_id, limits).with_position(config.drive_params(i).homing_offset)
-            })
+            .map(|(i, t)| DriveSim::new(t.node_id, limits).with_position(config.drive_params(i).homing_offset))
             .collect();
         let n = drives.len();
         let shared = Arc::new(Shared {
             nodes: drives.iter().map(DriveSim::node).collect(),
             commands: (0..n).map(|_| AtomicU32::new(CMD_NONE)).collect(),
-            positions: drives
-                .iter()
-                .map(|d| AtomicI32::new(d.position()))
-                .collect(),
-            statuswords: drives
-                .iter()
-                .map(|d| AtomicU32::new(u32::from(d.statusword())))
-                .collect(),
+            positions: drives.iter().map(|d| AtomicI32::new(d.position())).collect(),
+            statuswords: drives.iter().map(|d| AtomicU32::new(u32::from(d.statusword()))).collect(),
             steps: AtomicU64::new(0),
             tx_errors: AtomicU64::new(0),
             rx_errors: AtomicU64::new(0),
         });
-        SimBench {
-            drives,
-            bus,
-            shared,
-            catheter: None,
-            positions: [0; MAX_TENDONS],
-        }
+        SimBench { drives, bus, shared, catheter: None, positions: [0; MAX_TENDONS] }
     }
 
     /// Plug in the simulated catheter (see [`CatheterHook`]).
@@ -167,9 +151,7 @@ impl<B: CanBus> SimBench<B> {
 
     /// A handle for fault injection and read-out from other threads.
     pub fn handle(&self) -> SimHandle {
-        SimHandle {
-            shared: self.shared.clone(),
-        }
+        SimHandle { shared: self.shared.clone() }
     }
 
     /// The drives, in tendon order.
@@ -191,13 +173,7 @@ impl<B: CanBus> SimBench<B> {
     /// faults, hand every waiting frame to every drive, tick every drive, publish positions,
     /// call the catheter hook.
     pub fn step(&mut self, now_s: f64, dt: f64) {
-        let SimBench {
-            drives,
-            bus,
-            shared,
-            catheter,
-            positions,
-        } = self;
+        let SimBench { drives, bus, shared, catheter, positions } = self;
         for (d, cell) in drives.iter_mut().zip(&shared.commands) {
             let cmd = cell.swap(CMD_NONE, Ordering::AcqRel);
             match cmd & 0xFF {
@@ -250,11 +226,7 @@ pub fn sim_rate_hz(config: &Config) -> f64 {
 }
 
 /// Run the bench of `config` on `bus` in its own thread until `stop` is set.
-pub fn spawn(
-    config: &Config,
-    bus: impl CanBus + 'static,
-    stop: Arc<AtomicBool>,
-) -> (JoinHandle<()>, SimHandle) {
+pub fn spawn(config: &Config, bus: impl CanBus + 'static, stop: Arc<AtomicBool>) -> (JoinHandle<()>, SimHandle) {
     spawn_with(config, bus, stop, None)
 }
 

@@ -47,10 +47,12 @@ impl TryFrom<socketcan::CanFrame> for CanFrame {
         match f {
             socketcan::CanFrame::Error(e) => Err(ConvertError::ErrorFrame(e.error_bits())),
             _ if f.is_extended() => Err(ConvertError::Extended(f.raw_id())),
-            socketcan::CanFrame::Remote(r) => CanFrame::remote(r.raw_id() as u16, r.dlc() as u8)
-                .map_err(|_| ConvertError::Extended(r.raw_id())),
-            socketcan::CanFrame::Data(d) => CanFrame::new(d.raw_id() as u16, d.data())
-                .map_err(|_| ConvertError::Extended(d.raw_id())),
+            socketcan::CanFrame::Remote(r) => {
+                CanFrame::remote(r.raw_id() as u16, r.dlc() as u8).map_err(|_| ConvertError::Extended(r.raw_id()))
+            }
+            socketcan::CanFrame::Data(d) => {
+                CanFrame::new(d.raw_id() as u16, d.data()).map_err(|_| ConvertError::Extended(d.raw_id()))
+            }
         }
     }
 }
@@ -69,13 +71,7 @@ fn errno_error(e: &io::Error) -> BusError {
 pub fn kernel_supports_can() -> bool {
     // SAFETY: socket(2) takes plain integers and returns a new descriptor or -1; the
     // descriptor is closed right away and never used otherwise.
-    let fd = unsafe {
-        libc::socket(
-            libc::AF_CAN,
-            libc::SOCK_RAW | libc::SOCK_CLOEXEC,
-            libc::CAN_RAW,
-        )
-    };
+    let fd = unsafe { libc::socket(libc::AF_CAN, libc::SOCK_RAW | libc::SOCK_CLOEXEC, libc::CAN_RAW) };
     if fd < 0 {
         return io::Error::last_os_error().raw_os_error() != Some(libc::EAFNOSUPPORT);
     }
@@ -98,8 +94,7 @@ impl SocketCanBus {
         }
         let sock = socketcan::CanSocket::open(iface).map_err(|e| errno_error(&e))?;
         sock.set_nonblocking(true).map_err(|e| errno_error(&e))?;
-        sock.set_error_filter_accept_all()
-            .map_err(|e| errno_error(&e))?;
+        sock.set_error_filter_accept_all().map_err(|e| errno_error(&e))?;
         Ok(SocketCanBus { sock })
     }
 }
@@ -148,17 +143,10 @@ mod tests {
             assert_eq!(s.raw_id(), u32::from(f.id));
             assert_eq!(CanFrame::try_from(s), Ok(f));
         }
-        let ext = socketcan::CanFrame::new(socketcan::ExtendedId::new(0x1234_5678).unwrap(), &[1])
-            .unwrap();
-        assert_eq!(
-            CanFrame::try_from(ext),
-            Err(ConvertError::Extended(0x1234_5678))
-        );
+        let ext = socketcan::CanFrame::new(socketcan::ExtendedId::new(0x1234_5678).unwrap(), &[1]).unwrap();
+        assert_eq!(CanFrame::try_from(ext), Err(ConvertError::Extended(0x1234_5678)));
         let err = socketcan::CanErrorFrame::new_error(CAN_ERR_BUSOFF, &[]).unwrap();
-        assert_eq!(
-            CanFrame::try_from(socketcan::CanFrame::from(err)),
-            Err(ConvertError::ErrorFrame(0x40))
-        );
+        assert_eq!(CanFrame::try_from(socketcan::CanFrame::from(err)), Err(ConvertError::ErrorFrame(0x40)));
     }
 
     #[test]

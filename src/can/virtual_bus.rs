@@ -60,13 +60,7 @@ impl VirtualBus {
     /// A bus whose medium holds `capacity` frames (at least 2): how far a reader may lag.
     pub fn with_capacity(capacity: usize) -> Self {
         let slots = (0..capacity.max(2)).map(|_| Slot::default()).collect();
-        VirtualBus {
-            medium: Arc::new(Medium {
-                slots,
-                tail: AtomicU64::new(0),
-                next_node: AtomicU32::new(0),
-            }),
-        }
+        VirtualBus { medium: Arc::new(Medium { slots, tail: AtomicU64::new(0), next_node: AtomicU32::new(0) }) }
     }
 
     /// A new node on the bus; it receives every frame other nodes send from now on.
@@ -76,9 +70,7 @@ impl VirtualBus {
             medium: self.medium.clone(),
             index,
             cursor: self.medium.tail.load(Ordering::Acquire),
-            control: NodeControl {
-                shared: Arc::new(NodeShared::default()),
-            },
+            control: NodeControl { shared: Arc::new(NodeShared::default()) },
         }
     }
 
@@ -104,30 +96,22 @@ pub struct NodeControl {
 impl NodeControl {
     /// Make every `send` of the node fail with `err` until called with `None`.
     pub fn fail_send(&self, err: Option<BusError>) {
-        self.shared
-            .send_fault
-            .store(err.map_or(0, BusError::to_bits), Ordering::Release);
+        self.shared.send_fault.store(err.map_or(0, BusError::to_bits), Ordering::Release);
     }
 
     /// Make only the node's next `send` fail with `err`.
     pub fn fail_next_send(&self, err: BusError) {
-        self.shared
-            .send_fault
-            .store(err.to_bits() | ONCE, Ordering::Release);
+        self.shared.send_fault.store(err.to_bits() | ONCE, Ordering::Release);
     }
 
     /// Make every `try_recv` of the node fail with `err` until called with `None`.
     pub fn fail_recv(&self, err: Option<BusError>) {
-        self.shared
-            .recv_fault
-            .store(err.map_or(0, BusError::to_bits), Ordering::Release);
+        self.shared.recv_fault.store(err.map_or(0, BusError::to_bits), Ordering::Release);
     }
 
     /// Make only the node's next `try_recv` fail with `err`.
     pub fn fail_next_recv(&self, err: BusError) {
-        self.shared
-            .recv_fault
-            .store(err.to_bits() | ONCE, Ordering::Release);
+        self.shared.recv_fault.store(err.to_bits() | ONCE, Ordering::Release);
     }
 
     /// Frames this node lost because it fell a whole medium behind.
@@ -142,11 +126,7 @@ fn take_fault(cell: &AtomicU64) -> Option<BusError> {
     if v == 0 {
         return None;
     }
-    if v & ONCE != 0
-        && cell
-            .compare_exchange(v, 0, Ordering::AcqRel, Ordering::Relaxed)
-            .is_err()
-    {
+    if v & ONCE != 0 && cell.compare_exchange(v, 0, Ordering::AcqRel, Ordering::Relaxed).is_err() {
         return take_fault(cell);
     }
     BusError::from_bits(v & !ONCE)
@@ -198,10 +178,7 @@ impl CanBus for VirtualNode {
                 // A sender of ticket t - n stalled mid-write for a whole ring of traffic.
                 return Err(BusError::TxQueueFull);
             }
-            if m.tail
-                .compare_exchange_weak(t, t + 1, Ordering::AcqRel, Ordering::Relaxed)
-                .is_ok()
-            {
+            if m.tail.compare_exchange_weak(t, t + 1, Ordering::AcqRel, Ordering::Relaxed).is_ok() {
                 slot.seq.store(2 * t + 1, Ordering::Relaxed);
                 fence(Ordering::Release);
                 slot.head.store(head, Ordering::Relaxed);
@@ -241,10 +218,7 @@ impl CanBus for VirtualNode {
             // Lapped: the slot already holds a later ticket. Skip to the oldest frame kept.
             let oldest = m.tail.load(Ordering::Acquire).saturating_sub(n);
             let next = oldest.max(r + 1);
-            self.control
-                .shared
-                .overruns
-                .fetch_add(next - r, Ordering::Relaxed);
+            self.control.shared.overruns.fetch_add(next - r, Ordering::Relaxed);
             self.cursor = next;
         }
     }

@@ -254,10 +254,7 @@ impl InputFilter {
                 return None;
             }
             // Gauge of u with respect to conv{c_i}: max lambda . u over the dual vertices.
-            let vmin = self.gauge_vertices[..self.n_gauge]
-                .iter()
-                .map(|l| dot2(*l, u))
-                .fold(0.0, f64::max);
+            let vmin = self.gauge_vertices[..self.n_gauge].iter().map(|l| dot2(*l, u)).fold(0.0, f64::max);
             let vmax = if self.eps_unbounded {
                 f64::INFINITY
             } else {
@@ -294,7 +291,9 @@ impl InputFilter {
         if self.cone_contains(u) {
             return u;
         }
-        let Cone::Wedge { a, b } = self.cone else { return u };
+        let Cone::Wedge { a, b } = self.cone else {
+            return u;
+        };
         let pa = dot2(u, a).max(0.0);
         let pb = dot2(u, b).max(0.0);
         if pa >= pb { [a[0] * pa, a[1] * pa] } else { [b[0] * pb, b[1] * pb] }

@@ -31,8 +31,7 @@
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
-    DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT,
-    SolverStatus, ZeroConeT,
+    DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus, ZeroConeT,
 };
 
 /// Largest number of tendons the LP accepts.
@@ -68,10 +67,7 @@ pub enum LpError {
 
 impl std::fmt::Debug for MinimaxLp {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("MinimaxLp")
-            .field("m", &self.m)
-            .field("n", &self.n)
-            .finish_non_exhaustive()
+        f.debug_struct("MinimaxLp").field("m", &self.m).field("n", &self.n).finish_non_exhaustive()
     }
 }
 
@@ -109,11 +105,7 @@ impl MinimaxLp {
         // A in triplets: [D 0; I -1; -I 0], with every entry of D kept (even exact zeros)
         // so the sparsity pattern does not depend on the geometry.
         let nnz = m * n + 3 * n;
-        let (mut ri, mut ci, mut vals) = (
-            Vec::with_capacity(nnz),
-            Vec::with_capacity(nnz),
-            Vec::with_capacity(nnz),
-        );
+        let (mut ri, mut ci, mut vals) = (Vec::with_capacity(nnz), Vec::with_capacity(nnz), Vec::with_capacity(nnz));
         for (j, col) in d_cols.iter().enumerate() {
             for (r, &v) in col[..m].iter().enumerate() {
                 ri.push(r);
@@ -145,13 +137,7 @@ impl MinimaxLp {
         if !solver.is_data_update_allowed() {
             return Err(LpError::Solver("Clarabel does not allow data updates"));
         }
-        Ok(Self {
-            solver,
-            m,
-            n,
-            rows: [0, 1, 2],
-            lo,
-        })
+        Ok(Self { solver, m, n, rows: [0, 1, 2], lo })
     }
 
     /// Solve for w = Km q: writes tau into `tau[..n]` and returns the optimum z* [N].
@@ -165,9 +151,7 @@ impl MinimaxLp {
         }
         // Overwrite b[..m] = w in place; Clarabel reapplies its equilibration.
         let update = std::iter::zip(self.rows[..m].iter(), w.iter());
-        self.solver
-            .update_b(&update)
-            .map_err(|_| LpError::Solver("Clarabel refused the update of b"))?;
+        self.solver.update_b(&update).map_err(|_| LpError::Solver("Clarabel refused the update of b"))?;
         self.solver.solve();
 
         let sol = &self.solver.solution;
@@ -183,9 +167,7 @@ impl MinimaxLp {
                 }
                 Ok(z)
             }
-            SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
-                Err(LpError::Infeasible)
-            }
+            SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => Err(LpError::Infeasible),
             SolverStatus::DualInfeasible | SolverStatus::AlmostDualInfeasible => {
                 Err(LpError::Solver("dual infeasible (unbounded)"))
             }
@@ -194,9 +176,7 @@ impl MinimaxLp {
             SolverStatus::MaxTime => Err(LpError::Solver("time limit reached")),
             SolverStatus::NumericalError => Err(LpError::Solver("numerical error")),
             SolverStatus::InsufficientProgress => Err(LpError::Solver("insufficient progress")),
-            SolverStatus::Unsolved | SolverStatus::CallbackTerminated => {
-                Err(LpError::Solver("no solution"))
-            }
+            SolverStatus::Unsolved | SolverStatus::CallbackTerminated => Err(LpError::Solver("no solution")),
         }
     }
 }

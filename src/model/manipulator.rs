@@ -207,11 +207,7 @@ impl Manipulator {
         let cm = nalgebra::DMatrix::from_fn(n, n, |i, j| self.cm[i][j]);
         let cm_inv = cm.try_inverse().expect("Cm is symmetric positive definite");
         (0..self.m)
-            .map(|r| {
-                (0..n)
-                    .map(|j| (0..n).map(|k| self.d[k][r] * cm_inv[(k, j)]).sum::<f64>() / self.km[r])
-                    .collect()
-            })
+            .map(|r| (0..n).map(|j| (0..n).map(|k| self.d[k][r] * cm_inv[(k, j)]).sum::<f64>() / self.km[r]).collect())
             .collect()
     }
 }

@@ -151,15 +151,17 @@ impl MinimaxTable {
     /// The optimum z* = min max tau_i subject to D tau = w, tau >= lo [N].
     pub fn optimum(&self, w: &[f64; M_MAX], lo: f64) -> Result<f64, MinimaxError> {
         let ws = self.shifted(w, lo);
-        self.check_feasible(&ws)?;
+        self.check_feasible(w, &ws, lo)?;
         let z = self.vertices[..self.n_vertices].iter().map(|v| dot(v, &ws, self.m)).fold(0.0, f64::max);
         Ok(lo + z)
     }
 
-    fn check_feasible(&self, ws: &[f64; M_MAX]) -> Result<(), MinimaxError> {
-        let wn = norm(ws, self.m);
+    /// Km q must lie in the cone of D shifted by the floor: r . w' <= 0 on every recession
+    /// ray, up to rounding relative to the loads involved (|w| + lo sum |d_i|).
+    fn check_feasible(&self, w: &[f64; M_MAX], ws: &[f64; M_MAX], lo: f64) -> Result<(), MinimaxError> {
+        let scale = norm(w, self.m) + lo * self.d[..self.n].iter().map(|c| norm(c, self.m)).sum::<f64>();
         for r in &self.recession[..self.n_recession] {
-            if dot(r, ws, self.m) > 1e-9 * wn {
+            if dot(r, ws, self.m) > 1e-9 * scale {
                 return Err(MinimaxError::Infeasible);
             }
         }
@@ -170,7 +172,7 @@ impl MinimaxTable {
     pub fn solve(&self, w: &[f64; M_MAX], lo: f64, tau: &mut TendonVec) -> Result<f64, MinimaxError> {
         let (m, n) = (self.m, self.n);
         let ws = self.shifted(w, lo);
-        self.check_feasible(&ws)?;
+        self.check_feasible(w, &ws, lo)?;
         let mut zs = 0.0f64;
         for v in &self.vertices[..self.n_vertices] {
             zs = zs.max(dot(v, &ws, m));
@@ -182,41 +184,43 @@ impl MinimaxTable {
         if zs <= 1e-15 * (wn + lo * dscale + f64::MIN_POSITIVE) / dscale {
             return Ok(z);
         }
-        // Pins from every optimal vertex (complementary slackness).
+        // Pins from every optimal vertex (complementary slackness); should rounding near a
+        // tie make two of them disagree, the best vertex's pins alone.
         let tie = 1e-11 * zs;
-        let (mut hi, mut lo_m) = (0u32, 0u32);
+        let (mut hi, mut lo_m, mut best, mut best_v) = (0u32, 0u32, 0, f64::NEG_INFINITY);
         for k in 0..self.n_vertices {
-            if dot(&self.vertices[k], &ws, m) >= zs - tie {
+            let v = dot(&self.vertices[k], &ws, m);
+            if v >= zs - tie {
                 hi |= self.hi_mask[k];
                 lo_m |= self.lo_mask[k];
             }
-        }
-        if hi & lo_m == 0 {
-            let mut r = *w;
-            let mut free = [0usize; N_MAX];
-            let mut n_free = 0;
-            for i in 0..n {
-                let ti = if hi & (1 << i) != 0 {
-                    z
-                } else if lo_m & (1 << i) != 0 {
-                    lo
-                } else {
-                    free[n_free] = i;
-                    n_free += 1;
-                    continue;
-                };
-                tau[i] = ti;
-                for (rr, c) in r.iter_mut().zip(&self.d[i]).take(m) {
-                    *rr -= c * ti;
-                }
-            }
-            if self.solve_free(&free[..n_free], &r, lo, z, tau) {
-                return Ok(z);
+            if v > best_v {
+                (best, best_v) = (k, v);
             }
         }
-        // Degenerate ties or a face the direct solve cannot split: the general stage.
-        let all: [usize; N_MAX] = std::array::from_fn(|i| i);
-        if least_norm_box(&self.d, &all[..n], m, w, lo, z, tau) { Ok(z) } else { Err(MinimaxError::NotConverged) }
+        if hi & lo_m != 0 {
+            (hi, lo_m) = (self.hi_mask[best], self.lo_mask[best]);
+        }
+        let mut r = *w;
+        let mut free = [0usize; N_MAX];
+        let mut n_free = 0;
+        for i in 0..n {
+            let ti = if hi & (1 << i) != 0 {
+                z
+            } else if lo_m & (1 << i) != 0 {
+                lo
+            } else {
+                free[n_free] = i;
+                n_free += 1;
+                continue;
+            };
+            tau[i] = ti;
+            for (rr, c) in r.iter_mut().zip(&self.d[i]).take(m) {
+                *rr -= c * ti;
+            }
+        }
+        let ok = self.solve_free(&free[..n_free], &r, lo, z, tau);
+        if ok { Ok(z) } else { Err(MinimaxError::NotConverged) }
     }
 
     /// Least-norm tau on the free tendons with D_F tau_F = r, lo <= tau_F <= z.
@@ -247,31 +251,15 @@ impl MinimaxTable {
                     count[g] = 1;
                     g += 1;
                 }
-                None => return false,
+                None => return self.solve_line(free, r, lo, z, tau),
             }
         }
-        // Normal equations (C^T C) s = C^T r on the g group columns.
-        let mut a = [[0.0; M_MAX]; M_MAX];
-        let mut b = [0.0; M_MAX];
-        for p in 0..g {
-            b[p] = dot(&group_col[p], r, m);
-            for q in 0..g {
-                a[p][q] = dot(&group_col[p], &group_col[q], m);
-            }
-        }
-        let det = match g {
-            1 => a[0][0],
-            2 => a[0][0] * a[1][1] - a[0][1] * a[1][0],
-            _ => {
-                a[0][0] * (a[1][1] * a[2][2] - a[1][2] * a[2][1]) - a[0][1] * (a[1][0] * a[2][2] - a[1][2] * a[2][0])
-                    + a[0][2] * (a[1][0] * a[2][1] - a[1][1] * a[2][0])
-            }
+        // Solve C s = r on the g group columns without squaring their conditioning (the
+        // moment rows are ~1e-3 of the axial row, so the columns are nearly parallel).
+        let s = match solve_columns(&group_col[..g], r, m) {
+            Some(s) => s,
+            None => return self.solve_line(free, r, lo, z, tau),
         };
-        let diag: f64 = (0..g).map(|p| a[p][p]).product();
-        if !(det.abs() > 1e-9 * diag) {
-            return false;
-        }
-        let s = if g == 1 { [b[0] / a[0][0], 0.0, 0.0] } else { solve_small(&a, &b, g) };
         let mut res = *r;
         for p in 0..g {
             for (rr, c) in res.iter_mut().zip(&group_col[p]).take(m) {
@@ -285,7 +273,7 @@ impl MinimaxTable {
         for &i in free {
             let t = s[group_of[i]] / count[group_of[i]] as f64;
             if !(t >= lo - box_tol && t <= z + box_tol) {
-                return false;
+                return self.solve_line(free, r, lo, z, tau);
             }
             tau[i] = t.clamp(lo, z);
         }
@@ -293,124 +281,161 @@ impl MinimaxTable {
     }
 }
 
-/// Least-norm tau over `idx` with sum_i d_i tau_i = r and lo <= tau_i <= hi, as
-/// tau = clip(D^T mu, lo, hi) for the mu that solves D clip(D^T mu, lo, hi) = r
-/// (semismooth Newton with exact line search on the dual; at most 64 steps).
-pub(crate) fn least_norm_box(
-    d: &[[f64; M_MAX]; N_MAX],
-    idx: &[usize],
-    m: usize,
-    r: &[f64; M_MAX],
-    lo: f64,
-    hi: f64,
-    tau: &mut TendonVec,
-) -> bool {
-    let mut gram = [[0.0; M_MAX]; M_MAX];
-    for &i in idx {
-        for p in 0..m {
-            for q in 0..m {
-                gram[p][q] += d[i][p] * d[i][q];
-            }
+/// The coefficients s with sum_k s_k c_k = r for g <= 3 independent columns c_k
+/// (r assumed in their span): projection, cross products, or Cramer's rule.
+fn solve_columns(c: &[[f64; M_MAX]], r: &[f64; M_MAX], m: usize) -> Option<[f64; M_MAX]> {
+    let cross = |a: &[f64; M_MAX], b: &[f64; M_MAX]| -> [f64; M_MAX] {
+        if m == 2 {
+            [a[0] * b[1] - a[1] * b[0], 0.0, 0.0]
+        } else {
+            [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
         }
-    }
-    let trace: f64 = (0..m).map(|p| gram[p][p]).sum();
-    let reg = 1e-12 * trace;
-    let scale = norm(r, m) + hi.abs() * trace.sqrt();
-    let tol = 1e-13 * scale;
-    let clip = |s: f64| s.clamp(lo, hi);
-    let mut mu = [0.0; M_MAX];
-    let residual = |mu: &[f64; M_MAX]| {
-        let mut res = *r;
-        for &i in idx {
-            let t = clip(dot(&d[i], mu, m));
-            for (rr, c) in res.iter_mut().zip(&d[i]).take(m) {
-                *rr -= c * t;
-            }
-        }
-        res
     };
-    let mut ok = false;
-    for _ in 0..64 {
-        let res = residual(&mu);
-        if norm(&res, m) <= tol {
-            ok = true;
-            break;
+    match c.len() {
+        1 => {
+            let nn = dot(&c[0], &c[0], m);
+            (nn > 0.0).then(|| [dot(&c[0], r, m) / nn, 0.0, 0.0])
         }
-        let mut jac = [[0.0; M_MAX]; M_MAX];
-        for &i in idx {
-            let s = dot(&d[i], &mu, m);
-            if s > lo && s < hi {
-                for p in 0..m {
-                    for q in 0..m {
-                        jac[p][q] += d[i][p] * d[i][q];
-                    }
+        2 => {
+            let n = cross(&c[0], &c[1]);
+            let nn = dot(&n, &n, 3);
+            if !(nn > 1e-24 * dot(&c[0], &c[0], m) * dot(&c[1], &c[1], m)) {
+                return None;
+            }
+            Some([dot(&cross(r, &c[1]), &n, 3) / nn, dot(&cross(&c[0], r), &n, 3) / nn, 0.0])
+        }
+        3 if m == 3 => {
+            let mut a = [[0.0; M_MAX]; M_MAX];
+            for (k, col) in c.iter().enumerate() {
+                for row in 0..3 {
+                    a[row][k] = col[row];
                 }
             }
+            let det = dot(&c[0], &cross(&c[1], &c[2]), 3);
+            let scale = norm(&c[0], 3) * norm(&c[1], 3) * norm(&c[2], 3);
+            (det.abs() > 1e-12 * scale).then(|| solve_small(&a, r, 3))
         }
-        for (p, row) in jac.iter_mut().enumerate().take(m) {
-            row[p] += reg;
-        }
-        let delta = solve_small(&jac, &res, m);
-        // Exact line search: phi'(t) = sum_i a_i clip(s_i + t a_i) - r . delta, increasing in t.
-        let mut s = [0.0; N_MAX];
-        let mut a = [0.0; N_MAX];
-        let mut breaks = [0.0; 2 * N_MAX];
-        let mut nb = 0;
-        for (k, &i) in idx.iter().enumerate() {
-            s[k] = dot(&d[i], &mu, m);
-            a[k] = dot(&d[i], &delta, m);
-            if a[k] != 0.0 {
-                for bound in [lo, hi] {
-                    let t = (bound - s[k]) / a[k];
-                    if t > 0.0 && t.is_finite() {
-                        breaks[nb] = t;
-                        nb += 1;
-                    }
-                }
+        _ => None,
+    }
+}
+
+impl MinimaxTable {
+    /// The free tendons of one optimal face lie on a line of the cross-section (those
+    /// perpendicular to the optimal dual vertex). Their least-norm tensions with
+    /// sum tau = S, sum t_i tau_i = T (t the coordinate along the line) and lo <= tau <= hi
+    /// are tau_i = clip(alpha + beta t_i, lo, hi) (KKT); for each beta, alpha follows from
+    /// a sorted breakpoint walk, and g(beta) = sum t_i tau_i - T is monotone and piecewise
+    /// linear, so a bracketed regula falsi (Illinois) finds its root exactly, in at most
+    /// 200 steps.
+    fn solve_line(&self, free: &[usize], r: &[f64; M_MAX], lo: f64, hi: f64, tau: &mut TendonVec) -> bool {
+        let m = self.m;
+        let k = free.len();
+        let pos = |i: usize| -> [f64; 2] { if m == 2 { [-self.d[i][0], 0.0] } else { [-self.d[i][0], -self.d[i][1]] } };
+        // The line: from the first free tendon towards the one farthest from it.
+        let p0 = pos(free[0]);
+        let (mut far, mut far_d) = (p0, 0.0);
+        for &i in free {
+            let p = pos(i);
+            let dd = (p[0] - p0[0]).hypot(p[1] - p0[1]);
+            if dd > far_d {
+                (far, far_d) = (p, dd);
             }
         }
-        breaks[..nb].sort_by(f64::total_cmp);
-        let k = idx.len();
-        let grad = |t: f64| (0..k).map(|j| a[j] * clip(s[j] + t * a[j])).sum::<f64>() - dot(r, &delta, m);
-        let slope = |t0: f64, t1: f64| {
-            let tm = 0.5 * (t0 + t1);
-            (0..k)
-                .filter(|&j| {
-                    let v = s[j] + tm * a[j];
-                    v > lo && v < hi
-                })
-                .map(|j| a[j] * a[j])
-                .sum::<f64>()
+        let kf = k as f64;
+        let slack = 1e-11 * kf * hi.abs().max(lo.abs());
+        let r_mom = if m == 2 { [r[0], 0.0] } else { [r[0], r[1]] };
+        if !(r[m - 1] >= kf * lo - slack && r[m - 1] <= kf * hi + slack) {
+            return false;
+        }
+        let s_tot = r[m - 1].clamp(kf * lo, kf * hi);
+        let mut t = [0.0; N_MAX];
+        let e = if far_d > 0.0 { [(far[0] - p0[0]) / far_d, (far[1] - p0[1]) / far_d] } else { [1.0, 0.0] };
+        for (j, &i) in free.iter().enumerate() {
+            let p = pos(i);
+            t[j] = (p[0] - p0[0]) * e[0] + (p[1] - p0[1]) * e[1];
+        }
+        // Sum tau_i (p0 + t_i e) = -r_mom, so sum t_i tau_i = e . (-r_mom - p0 S).
+        let t_tot = -(r_mom[0] + p0[0] * s_tot) * e[0] - (r_mom[1] + p0[1] * s_tot) * e[1];
+        let t = &t[..k];
+        let clip = |x: f64| x.clamp(lo, hi);
+        // alpha(beta): root of sum clip(alpha + beta t_i) = S, exact on its linear piece.
+        let alpha_of = |beta: f64| -> f64 {
+            let mut bp = [0.0; 2 * N_MAX];
+            for j in 0..k {
+                bp[2 * j] = lo - beta * t[j];
+                bp[2 * j + 1] = hi - beta * t[j];
+            }
+            let bp = &mut bp[..2 * k];
+            bp.sort_by(f64::total_cmp);
+            let h = |a: f64| (0..k).map(|j| clip(a + beta * t[j])).sum::<f64>() - s_tot;
+            let mut prev = bp[0];
+            let mut h_prev = h(prev);
+            if h_prev >= 0.0 {
+                return prev;
+            }
+            for &b in bp.iter().skip(1) {
+                let hb = h(b);
+                if hb >= 0.0 {
+                    return if hb > h_prev { prev + (b - prev) * (-h_prev) / (hb - h_prev) } else { b };
+                }
+                (prev, h_prev) = (b, hb);
+            }
+            prev
         };
-        let mut t0 = 0.0;
-        let mut g0 = grad(0.0);
-        if g0 >= 0.0 {
-            break;
-        }
-        let mut step = f64::NAN;
-        for &tb in &breaks[..nb] {
-            let sl = slope(t0, tb);
-            let g1 = g0 + sl * (tb - t0);
-            if g1 >= 0.0 && sl > 0.0 {
-                step = t0 - g0 / sl;
-                break;
+        let g = |beta: f64| {
+            let a = alpha_of(beta);
+            (0..k).map(|j| t[j] * clip(a + beta * t[j])).sum::<f64>() - t_tot
+        };
+        let t_span = t.iter().fold(0.0f64, |a, v| a.max(v.abs())).max(f64::MIN_POSITIVE);
+        let g_tol = 1e-13 * (t_tot.abs() + t_span * hi.abs() * k as f64);
+        let mut beta = 0.0;
+        let mut gb = g(0.0);
+        if gb.abs() > g_tol && far_d > 0.0 {
+            // Bracket the root by doubling, then regula falsi with the Illinois rule.
+            let mut step = (hi - lo).abs().max(hi.abs()).max(1e-300) / t_span;
+            let dir = if gb < 0.0 { 1.0 } else { -1.0 };
+            let (mut a, mut ga) = (0.0, gb);
+            let (mut b, mut gbb) = (dir * step, g(dir * step));
+            let mut n = 0;
+            while gbb.signum() == ga.signum() && gbb.abs() > g_tol && n < 200 {
+                (a, ga) = (b, gbb);
+                step *= 2.0;
+                b = dir * step;
+                gbb = g(b);
+                n += 1;
             }
-            t0 = tb;
-            g0 = grad(tb);
-        }
-        if step.is_nan() {
-            let sl = slope(t0, t0 + 1.0);
-            if sl <= 0.0 {
-                break;
+            let mut side = 0;
+            for _ in 0..200 {
+                if gbb.abs() <= g_tol {
+                    break;
+                }
+                let c = if gbb != ga { b - gbb * (b - a) / (gbb - ga) } else { 0.5 * (a + b) };
+                let gc = g(c);
+                if gc.signum() == gbb.signum() {
+                    (b, gbb) = (c, gc);
+                    if side == -1 {
+                        ga *= 0.5;
+                    }
+                    side = -1;
+                } else {
+                    (a, ga) = (b, gbb);
+                    (b, gbb) = (c, gc);
+                    side = 1;
+                }
+                if (b - a).abs() <= 1e-15 * b.abs() {
+                    break;
+                }
             }
-            step = t0 - g0 / sl;
+            beta = b;
+            gb = gbb;
         }
-        for p in 0..m {
-            mu[p] += step * delta[p];
+        if !(gb.abs() <= 1e-9 * (t_tot.abs() + t_span * hi.abs() * k as f64)) {
+            return false;
         }
+        let a = alpha_of(beta);
+        for (j, &i) in free.iter().enumerate() {
+            tau[i] = clip(a + beta * t[j]);
+        }
+        true
     }
-    for &i in idx {
-        tau[i] = clip(dot(&d[i], &mu, m));
-    }
-    ok
 }

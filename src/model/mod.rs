@@ -14,7 +14,7 @@ pub mod minimax;
 pub mod pipeline;
 pub mod resolve;
 
-pub use filter::{ClipReason, Filtered, FilterLimits};
+pub use filter::{ClipReason, FilterLimits, Filtered};
 pub use forward::Forward;
 pub use manipulator::Manipulator;
 pub use pipeline::{Model, Solution};

@@ -71,7 +71,9 @@ impl Resolver {
         Ok(match kind {
             ResolverKind::MinNorm => Resolver::MinNorm,
             ResolverKind::Minimax => Resolver::Minimax(Box::new(MinimaxTable::new(man))),
-            ResolverKind::MinimaxLp => Resolver::MinimaxLp(Box::new(super::lp::MinimaxLp::new(&man.d[..man.n], man.m, lo)?)),
+            ResolverKind::MinimaxLp => {
+                Resolver::MinimaxLp(Box::new(super::lp::MinimaxLp::new(&man.d[..man.n], man.m, lo)?))
+            }
             ResolverKind::Unique => {
                 if man.n != man.m {
                     return Err(ResolveError::Design("unique needs as many tendons as rows of D"));
