@@ -14,7 +14,8 @@ fn commands(model: &mut Model, kmax: f64) -> Vec<Q> {
     (0..256)
         .map(|i| {
             let a = i as f64 * 0.61;
-            let q = model.q_des([kmax * a.sin(), kmax * (1.3 * a).cos()], Some(model.default_eps * (1.0 + 0.3 * a.cos())));
+            let q =
+                model.q_des([kmax * a.sin(), kmax * (1.3 * a).cos()], Some(model.default_eps * (1.0 + 0.3 * a.cos())));
             model.solve(&q).map(|s| s.q).unwrap_or(q)
         })
         .collect()
