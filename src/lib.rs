@@ -9,6 +9,7 @@
 pub mod bench;
 pub mod can;
 pub mod config;
+pub mod control;
 pub mod model;
 pub mod plot;
 pub mod tools;

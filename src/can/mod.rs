@@ -17,6 +17,7 @@
 //! module imports tokio or axum.
 
 pub mod bus;
+pub mod catheter;
 pub mod cia402;
 pub mod drive_sim;
 pub mod frame;

@@ -1,0 +1,604 @@
+//! The real-time control thread and its loop body.
+//!
+//! [`ControlCore::cycle`] is one whole control cycle: take a pending configuration at the
+//! cycle boundary, drain every received frame (`try_recv` until empty), update the drive
+//! states and the safety machine, run the pure step, then send SYNC and one RPDO1
+//! (controlword + target) per drive, and publish telemetry. [`run`] calls it on absolute
+//! `CLOCK_MONOTONIC` deadlines (`clock_nanosleep` with `TIMER_ABSTIME`, timer slack 1 ns,
+//! optionally a spin on the clock for the last `spin_margin_us`), under SCHED_FIFO and
+//! `mlockall` when the system grants them.
+//!
+//! What a cycle must never do: allocate, free, lock a mutex, block, or wait on the network.
+//! Commands arrive and telemetry leaves through single-slot seqlocks ([`SeqLock`]); a new
+//! configuration arrives built and boxed through a [`BoxSlot`] and the old one leaves the
+//! same way, to be freed by the thread that swapped it in.
+
+use super::ControlError;
+use super::safety::{FaultKind, Phase, Request, Safety, State};
+use super::slot::{BoxSlot, SeqLock};
+use super::stats::{Histogram, LoopStats, WaitMode};
+use super::step::{Command, StepState, step};
+use super::telemetry::Telemetry;
+use crate::can::catheter::{Measured, MeasuredReader};
+use crate::can::cia402::{self, NmtCommand, SdoValue};
+use crate::can::{CanBus, CanFrame};
+use crate::config::Config;
+use crate::model::{Model, N_MAX, TendonVec};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
+
+/// Request bit: stop (hold).
+pub const REQ_STOP: u32 = 1;
+/// Request bit: reset a fault.
+pub const REQ_RESET: u32 = 2;
+/// Request bit: shut down (hold, disable, end the thread).
+pub const REQ_SHUTDOWN: u32 = 4;
+
+/// Most frames one cycle takes from the bus; the rest wait for the next cycle.
+pub const MAX_RX_PER_CYCLE: usize = 512;
+
+/// Cycles between recomputations of the published loop percentiles.
+const STATS_EVERY: u64 = 100;
+
+/// The settings of a configuration that may change while the drives are enabled.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Params {
+    /// Control period [ns].
+    pub period_ns: u64,
+    /// Largest target move per cycle: `max_tendon_speed` / `rate_hz` [m].
+    pub max_step: f64,
+    /// No command for this long: hold [ns].
+    pub command_timeout_ns: u64,
+    /// Spin this long before each deadline [ns]; 0 = pure sleep.
+    pub spin_margin_ns: u64,
+    /// Heartbeat period [ms].
+    pub heartbeat_ms: u32,
+    /// Following error limit [counts].
+    pub following_error_limit: u32,
+    /// Control rate [Hz].
+    pub rate_hz: u32,
+}
+
+impl Params {
+    /// The swappable settings of `cfg`.
+    pub fn of(cfg: &Config) -> Params {
+        let c = &cfg.controller;
+        let rate = c.rate_hz.max(1);
+        Params {
+            period_ns: 1_000_000_000 / u64::from(rate),
+            max_step: c.max_tendon_speed / f64::from(rate),
+            command_timeout_ns: u64::from(c.command_timeout_ms) * 1_000_000,
+            spin_margin_ns: u64::from(c.spin_margin_us) * 1000,
+            heartbeat_ms: cfg.drive.heartbeat_ms,
+            following_error_limit: cfg.drive.following_error_limit,
+            rate_hz: rate,
+        }
+    }
+}
+
+/// A configuration built off the real-time thread, waiting for a cycle boundary.
+pub struct Pending {
+    /// The new model.
+    pub model: Model,
+    /// Its settings.
+    pub params: Params,
+}
+
+/// What the real-time thread shares with everything else: lock-free single slots only.
+pub struct Link {
+    /// Latest operator command (latest wins).
+    pub command: SeqLock<Command>,
+    /// Pending requests (`REQ_*` bits), taken at each cycle.
+    pub requests: AtomicU32,
+    /// Latest telemetry snapshot.
+    pub telemetry: SeqLock<Telemetry>,
+    /// A configuration waiting to be applied.
+    pub pending: BoxSlot<Pending>,
+    /// The configuration a swap replaced, to be freed off the real-time thread.
+    pub retired: BoxSlot<Pending>,
+}
+
+impl Link {
+    /// Post a command (latest wins).
+    pub fn command(&self, c: Command) {
+        self.command.write(&c);
+    }
+
+    /// Post a request (`REQ_*`).
+    pub fn request(&self, bit: u32) {
+        self.requests.fetch_or(bit, Ordering::AcqRel);
+    }
+
+    /// Latest telemetry.
+    pub fn telemetry(&self) -> Telemetry {
+        self.telemetry.read()
+    }
+}
+
+/// The whole loop body of the controller; see the module documentation.
+pub struct ControlCore {
+    bus: Box<dyn CanBus>,
+    link: Arc<Link>,
+    model: Model,
+    params: Params,
+    nodes: [u8; N_MAX],
+    n: usize,
+    safety: Safety,
+    step: StepState,
+    measured: Option<MeasuredReader>,
+    /// Command slot version last read.
+    seen_version: u64,
+    /// Commands up to this version are ignored (after a stop or a fault).
+    ignore_upto: u64,
+    cmd: Option<Command>,
+    last_cmd_ns: u64,
+    was_fault: bool,
+    seq: u64,
+    now_ns: u64,
+    frames_sent: u64,
+    frames_received: u64,
+    telemetry: Telemetry,
+    jitter: Histogram,
+    compute: Histogram,
+    overruns: u64,
+    skipped: u64,
+    mode: WaitMode,
+    sched_fifo: bool,
+    mlockall: bool,
+}
+
+impl ControlCore {
+    /// The loop body for `cfg` on `bus`; `measured` reads a simulated catheter for telemetry
+    /// (else the measurement is forward kinematics of the drive positions).
+    pub fn new(
+        cfg: &Config,
+        bus: Box<dyn CanBus>,
+        measured: Option<MeasuredReader>,
+    ) -> Result<(ControlCore, Arc<Link>), ControlError> {
+        cfg.validate()?;
+        let model = Model::from_config(cfg, None).map_err(ControlError::Model)?;
+        let params = Params::of(cfg);
+        let n = cfg.n_tendons();
+        let mut nodes = [0u8; N_MAX];
+        for (o, t) in nodes.iter_mut().zip(&cfg.manipulator.tendons) {
+            *o = t.node_id;
+        }
+        let mut telemetry = Telemetry::initial(model.m(), n, params.rate_hz);
+        telemetry.nodes = nodes;
+        let home: [i32; N_MAX] = std::array::from_fn(|i| if i < n { cfg.drive_params(i).homing_offset } else { 0 });
+        let step = StepState::at_counts(&model, &home[..n]);
+        let link = Arc::new(Link {
+            command: SeqLock::new(Command { kappa: [0.0; 2], eps: None, seq: 0 }),
+            requests: AtomicU32::new(0),
+            telemetry: SeqLock::new(telemetry),
+            pending: BoxSlot::default(),
+            retired: BoxSlot::default(),
+        });
+        let safety = Safety::new(&nodes[..n], params.heartbeat_ms, params.following_error_limit, 0);
+        let core = ControlCore {
+            bus,
+            link: link.clone(),
+            model,
+            params,
+            nodes,
+            n,
+            safety,
+            step,
+            measured,
+            seen_version: 0,
+            ignore_upto: 0,
+            cmd: None,
+            last_cmd_ns: 0,
+            was_fault: false,
+            seq: 0,
+            now_ns: 0,
+            frames_sent: 0,
+            frames_received: 0,
+            telemetry,
+            jitter: Histogram::default(),
+            compute: Histogram::default(),
+            overruns: 0,
+            skipped: 0,
+            mode: WaitMode::Sleep,
+            sched_fifo: false,
+            mlockall: false,
+        };
+        Ok((core, link))
+    }
+
+    /// True once shutdown has disabled the drives: the thread may end.
+    pub fn finished(&self) -> bool {
+        self.safety.finished()
+    }
+
+    /// The swappable settings in force.
+    pub fn params(&self) -> Params {
+        self.params
+    }
+
+    /// The latest snapshot this core built.
+    pub fn telemetry(&self) -> &Telemetry {
+        &self.telemetry
+    }
+
+    fn send(&mut self, f: &CanFrame) -> bool {
+        match self.bus.send(f) {
+            Ok(()) => {
+                self.frames_sent += 1;
+                true
+            }
+            Err(e) => {
+                self.safety.raise(FaultKind::BusError, 0, e.to_bits() as u32, self.seq, self.now_ns);
+                false
+            }
+        }
+    }
+
+    fn actual(&self) -> [i32; N_MAX] {
+        let mut a = self.step.counts;
+        for i in 0..self.n {
+            if self.safety.drives[i].has_tpdo {
+                a[i] = self.safety.drives[i].position;
+            }
+        }
+        a
+    }
+
+    /// Take a configuration waiting in the pending slot (only when the retired slot is free,
+    /// so nothing is freed here); the targets stay exactly where they are.
+    fn take_pending(&mut self) {
+        if !self.link.retired.is_empty() {
+            return;
+        }
+        let Some(mut p) = self.link.pending.take() else { return };
+        std::mem::swap(&mut self.model, &mut p.model);
+        self.params = p.params;
+        self.safety.set_limits(p.params.heartbeat_ms, p.params.following_error_limit);
+        let counts = self.step.counts;
+        let solution = self.step.solution;
+        self.step.rebase(&self.model, &counts[..self.n]);
+        self.step.solution = solution;
+        // The box now holds the old model: hand it back to be freed elsewhere. Only this
+        // thread fills the retired slot and it was empty above, so the Err arm never runs
+        // (it would leak rather than free on the real-time thread).
+        if let Err(p) = self.link.retired.put_if_empty(p) {
+            std::mem::forget(p);
+        }
+        if self.safety.state == State::Running {
+            if let Some(c) = self.cmd {
+                let out = step(&mut self.model, &mut self.step, Some(&c), 0.0);
+                if out.error.is_some() {
+                    self.safety.raise(FaultKind::SolveError, 0, 0, self.seq, self.now_ns);
+                }
+            }
+        }
+    }
+
+    /// One control cycle at `now_ns` [ns since the controller started].
+    pub fn cycle(&mut self, now_ns: u64) {
+        self.seq += 1;
+        self.now_ns = now_ns;
+        let seq = self.seq;
+        self.take_pending();
+        let requests = self.link.requests.swap(0, Ordering::AcqRel);
+
+        // 1. Drain the bus.
+        for _ in 0..MAX_RX_PER_CYCLE {
+            match self.bus.try_recv() {
+                Ok(Some(f)) => {
+                    self.frames_received += 1;
+                    if let Ok(m) = cia402::decode(&f) {
+                        self.safety.on_message(&m, now_ns, seq);
+                    }
+                }
+                Ok(None) => break,
+                Err(e) => {
+                    self.safety.raise(FaultKind::BusError, 0, e.to_bits() as u32, seq, now_ns);
+                    break;
+                }
+            }
+        }
+        // 2. Checks, operator requests, the newest command.
+        self.safety.check(&self.step.counts[..self.n], now_ns, seq);
+        if requests & REQ_SHUTDOWN != 0 {
+            self.safety.shutdown(now_ns, seq);
+        }
+        if requests & REQ_RESET != 0 {
+            self.safety.reset(now_ns, seq);
+        }
+        let version = self.link.command.version();
+        let mut fresh = false;
+        if version != self.seen_version {
+            if let Some(c) = self.link.command.try_read() {
+                self.cmd = Some(c);
+                self.seen_version = version;
+                self.last_cmd_ns = now_ns;
+                fresh = version > self.ignore_upto;
+            }
+        }
+        if requests & REQ_STOP != 0 {
+            self.ignore_upto = self.seen_version;
+            fresh = false;
+            if self.safety.state == State::Running {
+                self.safety.state = State::Holding;
+                self.step.hold();
+            }
+        }
+        // 3. Enabling and shutdown steps.
+        let (mut nmt, mut sdo) = (false, false);
+        let enabled_now = self.safety.advance(now_ns, seq, |r| match r {
+            Request::NmtStart => nmt = true,
+            Request::SdoCsp => sdo = true,
+        });
+        if enabled_now {
+            let a = self.actual();
+            self.step.rebase(&self.model, &a[..self.n]);
+            if self.was_fault {
+                // After a fault only a command sent after the reset moves the catheter.
+                self.ignore_upto = self.seen_version;
+                self.was_fault = false;
+            }
+        }
+        // 4. Hold, run, or follow the drives.
+        let live = now_ns.saturating_sub(self.last_cmd_ns) <= self.params.command_timeout_ns;
+        let have_new = self.cmd.is_some() && self.seen_version > self.ignore_upto;
+        match self.safety.state {
+            State::Holding if have_new && live => {
+                self.safety.state = State::Running;
+                fresh = true;
+            }
+            State::Running if !live => {
+                self.safety.state = State::Holding;
+                self.step.hold();
+            }
+            _ => {}
+        }
+        match self.safety.state {
+            State::Running => {
+                let c = if fresh { self.cmd } else { None };
+                let out = step(&mut self.model, &mut self.step, c.as_ref(), self.params.max_step);
+                if out.error.is_some() {
+                    self.safety.raise(FaultKind::SolveError, 0, 0, seq, now_ns);
+                }
+            }
+            State::Holding => {
+                step(&mut self.model, &mut self.step, None, self.params.max_step);
+            }
+            State::Stopped if self.safety.phase == Phase::StopHold => {}
+            _ => {}
+        }
+        if matches!(self.safety.state, State::Fault | State::Enabling | State::Init)
+            || (self.safety.state == State::Stopped && self.safety.phase != Phase::StopHold)
+        {
+            // Targets held at the drives' current positions.
+            let a = self.actual();
+            let solution = self.step.solution;
+            self.step.rebase(&self.model, &a[..self.n]);
+            self.step.solution = solution;
+        }
+        if self.safety.state == State::Fault {
+            self.was_fault = true;
+        }
+        // 5. Encode and send.
+        let n = self.n;
+        if nmt {
+            for i in 0..n {
+                if !self.send(&cia402::nmt(NmtCommand::Start, self.nodes[i])) {
+                    break;
+                }
+            }
+        }
+        if sdo {
+            for i in 0..n {
+                let f = cia402::sdo_download(
+                    self.nodes[i],
+                    cia402::OD_MODES_OF_OPERATION,
+                    0,
+                    SdoValue::I8(cia402::MODE_CSP),
+                );
+                if !self.send(&f) {
+                    break;
+                }
+            }
+        }
+        if let Some(cw) = self.safety.controlword() {
+            if self.send(&cia402::sync()) {
+                for i in 0..n {
+                    if !self.send(&cia402::rpdo1(self.nodes[i], cw, self.step.counts[i])) {
+                        break;
+                    }
+                }
+            }
+        }
+        // 6. Telemetry.
+        self.publish(now_ns);
+    }
+
+    fn publish(&mut self, now_ns: u64) {
+        let n = self.n;
+        let t = &mut self.telemetry;
+        t.t = now_ns as f64 * 1e-9;
+        t.seq = self.seq;
+        t.state = self.safety.state;
+        if let Some(s) = &self.step.solution {
+            t.q_des = s.q_des;
+            t.q = s.q;
+            t.clipped = s.reasons.any();
+            t.reasons = s.reasons;
+            t.tensions = s.tensions;
+        }
+        t.displacements = self.step.y_cmd;
+        t.counts_cmd = self.step.counts;
+        for i in 0..n {
+            let d = &self.safety.drives[i];
+            t.counts_actual[i] = d.position;
+            t.statuswords[i] = d.statusword;
+        }
+        t.faults = self.safety.faults;
+        t.command_seq = self.cmd.map_or(0, |c| c.seq);
+        match &self.measured {
+            Some(r) => {
+                if let Some(m) = r.try_read() {
+                    t.measured = m;
+                }
+            }
+            None => {
+                if self.safety.drives[..n].iter().all(|d| d.has_tpdo) {
+                    let mut y = TendonVec::zeros(n);
+                    for i in 0..n {
+                        y[i] = self.model.man.displacement_of_count(i, t.counts_actual[i]);
+                    }
+                    let f = self.model.man.forward(&y);
+                    let mut c = [0i32; N_MAX];
+                    c[..n].copy_from_slice(&t.counts_actual[..n]);
+                    let updates = t.measured.updates + 1;
+                    t.measured =
+                        Measured { q: f.q, tensions: f.tensions, slack: f.slack, displacements: y, counts: c, updates };
+                }
+            }
+        }
+        t.loop_stats.cycles = self.seq;
+        t.loop_stats.overruns = self.overruns;
+        t.loop_stats.skipped = self.skipped;
+        t.loop_stats.frames_sent = self.frames_sent;
+        t.loop_stats.frames_received = self.frames_received;
+        t.loop_stats.rate_hz = self.params.rate_hz;
+        t.loop_stats.mode = self.mode;
+        t.loop_stats.sched_fifo = self.sched_fifo;
+        t.loop_stats.mlockall = self.mlockall;
+        if self.seq % STATS_EVERY == 0 {
+            t.loop_stats.jitter = self.jitter.percentiles();
+            t.loop_stats.compute = self.compute.percentiles();
+        }
+        self.link.telemetry.write(&self.telemetry);
+    }
+
+    /// Count one cycle's timing: wake-up jitter and compute time [ns], and whether it overran.
+    pub fn record_timing(&mut self, jitter_ns: u64, compute_ns: u64, overrun: bool) {
+        self.jitter.record(jitter_ns);
+        self.compute.record(compute_ns);
+        self.overruns += u64::from(overrun);
+    }
+
+    /// The full timing summary now (percentiles computed afresh).
+    pub fn loop_stats(&self) -> LoopStats {
+        LoopStats {
+            jitter: self.jitter.percentiles(),
+            compute: self.compute.percentiles(),
+            cycles: self.seq,
+            overruns: self.overruns,
+            skipped: self.skipped,
+            frames_sent: self.frames_sent,
+            frames_received: self.frames_received,
+            ..self.telemetry.loop_stats
+        }
+    }
+}
+
+/// CLOCK_MONOTONIC now [ns].
+pub fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime writes the timespec we pass; CLOCK_MONOTONIC always exists on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Sleep until the absolute CLOCK_MONOTONIC time `t_ns` [ns] (`clock_nanosleep`, `TIMER_ABSTIME`).
+pub fn sleep_until(t_ns: u64) {
+    let ts = libc::timespec { tv_sec: (t_ns / 1_000_000_000) as libc::time_t, tv_nsec: (t_ns % 1_000_000_000) as _ };
+    loop {
+        // SAFETY: a plain system call on a valid timespec; no remainder is needed with TIMER_ABSTIME.
+        let r = unsafe { libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut()) };
+        if r != libc::EINTR {
+            return;
+        }
+    }
+}
+
+/// Wait for `deadline_ns`: pure sleep when `margin_ns` is 0, else sleep to `margin_ns`
+/// before it and spin on the clock. Returns the wake-up time [ns].
+pub fn wait_for(deadline_ns: u64, margin_ns: u64) -> u64 {
+    if margin_ns == 0 {
+        sleep_until(deadline_ns);
+        return monotonic_ns();
+    }
+    let now = monotonic_ns();
+    if deadline_ns > now + margin_ns {
+        sleep_until(deadline_ns - margin_ns);
+    }
+    loop {
+        let now = monotonic_ns();
+        if now >= deadline_ns {
+            return now;
+        }
+        std::hint::spin_loop();
+    }
+}
+
+/// What the operating system granted the real-time thread.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RtGrant {
+    /// SCHED_FIFO was granted.
+    pub sched_fifo: bool,
+    /// mlockall(MCL_CURRENT | MCL_FUTURE) succeeded.
+    pub mlockall: bool,
+}
+
+static WARNED: AtomicBool = AtomicBool::new(false);
+
+/// Ask for timer slack 1 ns, SCHED_FIFO and locked memory; say once per process what was refused.
+pub fn setup_realtime_thread() -> RtGrant {
+    // SAFETY: prctl, sched_setscheduler and mlockall take plain values and only change
+    // this thread's / process's scheduling and paging attributes.
+    let (fifo, mlock) = unsafe {
+        libc::prctl(
+            libc::PR_SET_TIMERSLACK,
+            1 as libc::c_ulong,
+            0 as libc::c_ulong,
+            0 as libc::c_ulong,
+            0 as libc::c_ulong,
+        );
+        let p = libc::sched_param { sched_priority: 50 };
+        let fifo = libc::sched_setscheduler(0, libc::SCHED_FIFO, &p) == 0;
+        let fifo_err = std::io::Error::last_os_error();
+        let mlock = libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) == 0;
+        let mlock_err = std::io::Error::last_os_error();
+        if (!fifo || !mlock) && !WARNED.swap(true, Ordering::Relaxed) {
+            let f = if fifo { "granted".to_string() } else { format!("refused ({fifo_err})") };
+            let m = if mlock { "granted".to_string() } else { format!("refused ({mlock_err})") };
+            eprintln!(
+                "tendon-teleop: control thread runs on without full real-time support: SCHED_FIFO {f}, mlockall {m}"
+            );
+        }
+        (fifo, mlock)
+    };
+    RtGrant { sched_fifo: fifo, mlockall: mlock }
+}
+
+/// The real-time thread: run `core` on absolute deadlines until shutdown finishes; returns the final stats.
+pub fn run(mut core: ControlCore) -> LoopStats {
+    let grant = setup_realtime_thread();
+    core.sched_fifo = grant.sched_fifo;
+    core.mlockall = grant.mlockall;
+    let t0 = monotonic_ns();
+    let mut deadline = t0 + core.params.period_ns;
+    loop {
+        let margin = core.params.spin_margin_ns;
+        core.mode = if margin == 0 { WaitMode::Sleep } else { WaitMode::Spin };
+        let wake = wait_for(deadline, margin);
+        core.cycle(deadline - t0);
+        let end = monotonic_ns();
+        let period = core.params.period_ns;
+        let next = deadline + period;
+        core.record_timing(wake.saturating_sub(deadline), end.saturating_sub(wake), end > next);
+        if core.finished() {
+            break;
+        }
+        deadline = next;
+        while deadline <= end {
+            deadline += period;
+            core.skipped += 1;
+        }
+    }
+    core.loop_stats()
+}

@@ -1,0 +1,133 @@
+//! The `Copy` telemetry snapshot the real-time thread publishes every cycle, and its JSON
+//! shape (SPEC section 6). Building the snapshot allocates nothing; [`Telemetry::to_json`]
+//! runs on the reader's side.
+
+use super::safety::{FaultList, State};
+use super::stats::LoopStats;
+use crate::can::catheter::Measured;
+use crate::model::{ClipReason, N_MAX, Q, TendonVec};
+use crate::tools::QJson;
+use serde_json::{Value, json};
+
+/// One cycle's state of the controller.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Telemetry {
+    /// Time since the controller started [s].
+    pub t: f64,
+    /// Cycle number (1 for the first cycle).
+    pub seq: u64,
+    /// Controller state.
+    pub state: State,
+    /// Number of tendons n.
+    pub n: usize,
+    /// The latest command's q_des (zero before the first).
+    pub q_des: Q,
+    /// The filtered q being driven to (zero before the first command).
+    pub q: Q,
+    /// The filter changed the command.
+    pub clipped: bool,
+    /// Why it changed it.
+    pub reasons: ClipReason,
+    /// Resolved tensions of q [N].
+    pub tensions: TendonVec,
+    /// Rate-limited tendon displacement targets [m].
+    pub displacements: TendonVec,
+    /// Motor targets sent [counts].
+    pub counts_cmd: [i32; N_MAX],
+    /// Position actual reported by each drive [counts].
+    pub counts_actual: [i32; N_MAX],
+    /// Latest statusword of each drive.
+    pub statuswords: [u16; N_MAX],
+    /// Node id of each drive.
+    pub nodes: [u8; N_MAX],
+    /// The catheter as measured (simulated catheter, or forward kinematics of the drive positions).
+    pub measured: Measured,
+    /// Faults since the last successful enable.
+    pub faults: FaultList,
+    /// The latest command's operator sequence number (0 before the first).
+    pub command_seq: u64,
+    /// Loop timing.
+    pub loop_stats: LoopStats,
+}
+
+impl Telemetry {
+    /// The snapshot before the first cycle: state `init`, everything zero.
+    pub fn initial(m: usize, n: usize, rate_hz: u32) -> Telemetry {
+        Telemetry {
+            t: 0.0,
+            seq: 0,
+            state: State::Init,
+            n,
+            q_des: Q { m, v: [0.0; 3] },
+            q: Q { m, v: [0.0; 3] },
+            clipped: false,
+            reasons: ClipReason::default(),
+            tensions: TendonVec::zeros(n),
+            displacements: TendonVec::zeros(n),
+            counts_cmd: [0; N_MAX],
+            counts_actual: [0; N_MAX],
+            statuswords: [0; N_MAX],
+            nodes: [0; N_MAX],
+            measured: Measured::rest(m, n),
+            faults: FaultList::default(),
+            command_seq: 0,
+            loop_stats: LoopStats { rate_hz, ..LoopStats::default() },
+        }
+    }
+
+    /// The n motor targets [counts].
+    pub fn counts_cmd(&self) -> &[i32] {
+        &self.counts_cmd[..self.n]
+    }
+
+    /// The n drive positions [counts].
+    pub fn counts_actual(&self) -> &[i32] {
+        &self.counts_actual[..self.n]
+    }
+
+    /// True when a fault named `name` is listed.
+    pub fn has_fault(&self, name: &str) -> bool {
+        self.faults.iter().any(|f| f.name() == name)
+    }
+
+    /// The SPEC section 6 telemetry object; `tendon_names` (tendon order) name each fault's tendon.
+    pub fn to_json(&self, tendon_names: &[String]) -> Value {
+        let n = self.n;
+        let faults: Vec<Value> = self
+            .faults
+            .iter()
+            .map(|f| {
+                let tendon = self.node_index(f.node).and_then(|i| tendon_names.get(i));
+                json!({"name": f.name(), "node": f.node, "tendon": tendon, "code": f.code, "seq": f.seq})
+            })
+            .collect();
+        json!({
+            "type": "telemetry",
+            "t": self.t,
+            "seq": self.seq,
+            "state": self.state.name(),
+            "q_des": QJson::from(&self.q_des),
+            "q": QJson::from(&self.q),
+            "clipped": self.clipped,
+            "tensions": &self.tensions[..],
+            "displacements": &self.displacements[..],
+            "counts_cmd": &self.counts_cmd[..n],
+            "counts_actual": &self.counts_actual[..n],
+            "measured": {
+                "q": QJson::from(&self.measured.q),
+                "tensions": &self.measured.tensions[..],
+                "slack": self.measured.slack(),
+            },
+            "faults": faults,
+            "loop": {
+                "rate_hz": self.loop_stats.rate_hz,
+                "jitter_p99_us": self.loop_stats.jitter.p99,
+                "overruns": self.loop_stats.overruns,
+            },
+        })
+    }
+
+    fn node_index(&self, node: u8) -> Option<usize> {
+        self.nodes[..self.n].iter().position(|&x| x == node)
+    }
+}

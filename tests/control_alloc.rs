@@ -1,0 +1,99 @@
+//! The whole control loop body allocates nothing: a counting global allocator (per thread)
+//! wraps 10 000 cycles of [`ControlCore::cycle`] (drain frames, safety machine, step,
+//! encode, send, publish telemetry) on the virtual bus, through start-up, commands across
+//! the range, a stop, a fault (EMCY) and a reset, with the simulated drives and catheter
+//! stepped in the same thread between cycles (their steps are not counted).
+//!
+//! Fixture: `config/fig11.toml`, 1 kHz, simulated time.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use tendon_teleop::Config;
+use tendon_teleop::can::catheter::Catheter;
+use tendon_teleop::can::{Fault, SimBench, VirtualBus};
+use tendon_teleop::control::{Command, ControlCore, State, rt};
+
+struct Counting;
+
+thread_local! {
+    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
+}
+
+// SAFETY: forwards to the system allocator; only counts calls in a const thread-local.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        let _ = ALLOCATIONS.try_with(|a| a.set(a.get() + 1));
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        let _ = ALLOCATIONS.try_with(|a| a.set(a.get() + 1));
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(p, l) }
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+        let _ = ALLOCATIONS.try_with(|a| a.set(a.get() + 1));
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(p, l, n) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn count() -> u64 {
+    ALLOCATIONS.with(|a| a.get())
+}
+
+#[test]
+fn ten_thousand_cycles_of_the_loop_body_allocate_nothing() {
+    let cfg = Config::from_toml_str(include_str!("../config/fig11.toml")).unwrap();
+    let bus = VirtualBus::new();
+    let node = bus.node();
+    let mut bench = SimBench::new(&cfg, bus.node());
+    let (catheter, measured) = Catheter::new(&cfg);
+    bench.set_catheter(catheter.into_hook());
+    bench.step(0.0, 0.0);
+    let (mut core, link) = ControlCore::new(&cfg, Box::new(node), Some(measured)).unwrap();
+    let handle = bench.handle();
+    let before = count();
+    assert!(before > 0, "the counter sees set-up allocations");
+    let mut in_cycles = 0;
+    let mut states = Vec::with_capacity(16);
+    let dt = 1e-3;
+    for k in 1..=10_000u64 {
+        let t_ns = k * 1_000_000;
+        // Operator traffic and bench faults (outside the counted region, as other threads would).
+        if k % 20 == 0 {
+            let a = k as f64 * 1e-3;
+            let kappa = 95.0 * (0.7 * a).sin();
+            link.command(Command { kappa: [kappa, 0.0], eps: if k % 60 == 0 { None } else { Some(0.1) }, seq: k });
+        }
+        match k {
+            3000 => link.request(rt::REQ_STOP),
+            5000 => {
+                handle.inject(2, Fault::Emcy(0x2310));
+            }
+            5500 => {
+                handle.clear(2);
+                link.request(rt::REQ_RESET);
+            }
+            _ => {}
+        }
+        let a = count();
+        core.cycle(t_ns);
+        core.record_timing(1_000, 20_000, false);
+        in_cycles += count() - a;
+        let s = core.telemetry().state;
+        if states.last() != Some(&s) {
+            states.push(s);
+        }
+        bench.step(t_ns as f64 * 1e-9 + 0.4e-3, dt);
+    }
+    assert_eq!(in_cycles, 0, "{in_cycles} allocations in 10 000 cycles");
+    // The run went through every state it was meant to.
+    for s in [State::Enabling, State::Holding, State::Running, State::Fault] {
+        assert!(states.contains(&s), "{s:?} not visited: {states:?}");
+    }
+    assert_eq!(core.telemetry().state, State::Running);
+}

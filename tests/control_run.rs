@@ -1,0 +1,199 @@
+//! The controller's real-time thread on the virtual bench: the start-up sequence on the
+//! bus, commands reaching the drives and the simulated catheter, and the paper's min-norm
+//! versus minimax contrast measured on the catheter.
+//!
+//! Fixture: `config/fig11.toml` (the paper's Figs. 11-12 three-tendon design, nodes 1-3,
+//! 1 kHz), on [`virtual_bench`]. No wall-clock timing is asserted: each test waits for
+//! conditions with generous timeouts. The tests share the two cores, so they run one at a time.
+
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+use tendon_teleop::can::cia402::{self, Message};
+use tendon_teleop::can::{CanBus, VirtualNode};
+use tendon_teleop::control::{Command, ControlError, Controller, State, Telemetry, virtual_bench};
+use tendon_teleop::model::Model;
+use tendon_teleop::{Config, ResolverKind};
+
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+fn fig11() -> Config {
+    Config::from_toml_str(include_str!("../config/fig11.toml")).unwrap()
+}
+
+fn wait(ctl: &Controller, what: &str, secs: u64, mut f: impl FnMut(&Telemetry) -> bool) -> Telemetry {
+    let t0 = Instant::now();
+    loop {
+        let t = ctl.telemetry();
+        if f(&t) {
+            return t;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(secs), "{what}: not reached in {secs} s; last {t:?}");
+        std::thread::sleep(Duration::from_millis(2));
+    }
+}
+
+/// Latest RPDO1 target per node seen by `sniffer`.
+fn drain_targets(sniffer: &mut VirtualNode, last: &mut [Option<(u16, i32)>; 4]) {
+    while let Ok(Some(f)) = sniffer.try_recv() {
+        if let Ok(Message::Rpdo1 { node, controlword, target }) = cia402::decode(&f) {
+            last[usize::from(node)] = Some((controlword, target));
+        }
+    }
+}
+
+/// Command (kappa, eps) until the targets equal the model's counts and the drives sit on them.
+fn settle(ctl: &Controller, model: &mut Model, kappa: f64, eps: f64) -> (Telemetry, tendon_teleop::model::Solution) {
+    let s = model.solve(&model.q_des([kappa, 0.0], Some(eps))).unwrap();
+    let t0 = Instant::now();
+    let mut seq = 0;
+    loop {
+        seq += 1;
+        ctl.command(Command { kappa: [kappa, 0.0], eps: Some(eps), seq });
+        let t = ctl.telemetry();
+        let on_target = t.counts_cmd() == s.counts()
+            && t.counts_actual().iter().zip(s.counts()).all(|(a, c)| (a - c).abs() <= 2)
+            && t.measured.counts[..3].iter().zip(s.counts()).all(|(a, c)| (a - c).abs() <= 2);
+        if t.state == State::Running && on_target {
+            return (t, s);
+        }
+        assert!(t.faults.is_empty(), "{:?}", t.faults);
+        assert!(t0.elapsed() < Duration::from_secs(30), "not settled: {t:?}\nwant {:?}", s.counts());
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+#[test]
+fn start_up_then_a_command_reaches_the_drives_and_the_catheter() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let cfg = fig11();
+    let (bus, bench) = virtual_bench(&cfg, None).unwrap();
+    let mut sniffer = bench.bus.node();
+    let ctl = Controller::start_with(&cfg, bus, Some(bench.measured.clone())).unwrap();
+
+    // The start-up sequence, in order, as a sniffer on the bus sees it.
+    let mut seen: Vec<String> = Vec::new();
+    let t0 = Instant::now();
+    let mut enabled = [false; 4];
+    while !(ctl.telemetry().state == State::Holding && enabled[1..].iter().all(|&e| e)) {
+        while let Ok(Some(f)) = sniffer.try_recv() {
+            let k = match cia402::decode(&f) {
+                Ok(Message::Nmt { command: cia402::NmtCommand::Start, node }) => format!("nmt start {node}"),
+                Ok(Message::SdoRequest {
+                    node,
+                    request: cia402::SdoRequest::Download { index: 0x6060, sub: 0, data: [8, ..], .. },
+                }) => format!("sdo 0x6060=8 {node}"),
+                Ok(Message::SdoResponse { node, response: cia402::SdoResponse::DownloadAck { index: 0x6060, .. } }) => {
+                    format!("ack {node}")
+                }
+                Ok(Message::Rpdo1 { controlword, .. }) => format!("cw {controlword:#06x}"),
+                Ok(Message::Tpdo1 { node, statusword, .. }) if statusword & 0x6F == 0x27 => {
+                    enabled[usize::from(node)] = true;
+                    format!("enabled {node}")
+                }
+                _ => continue,
+            };
+            if !seen.contains(&k) {
+                seen.push(k);
+            }
+        }
+        assert!(t0.elapsed() < Duration::from_secs(20), "start-up incomplete: {seen:?}");
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let pos = |k: &str| seen.iter().position(|s| s == k).unwrap_or_else(|| panic!("{k} missing from {seen:?}"));
+    for node in 1..=3 {
+        assert!(pos(&format!("nmt start {node}")) < pos(&format!("sdo 0x6060=8 {node}")));
+        assert!(pos(&format!("sdo 0x6060=8 {node}")) < pos(&format!("ack {node}")));
+        assert!(pos(&format!("ack {node}")) < pos("cw 0x0006"));
+        assert!(pos("cw 0x000f") < pos(&format!("enabled {node}")));
+    }
+    assert!(pos("cw 0x0006") < pos("cw 0x0007") && pos("cw 0x0007") < pos("cw 0x000f"));
+
+    // A command: the RPDO1 targets on the bus settle on Model::solve's counts, the drives'
+    // TPDO1 positions reach counts_actual, and the catheter's measured q matches q.
+    let mut model = Model::from_config(&cfg, None).unwrap();
+    let (t, s) = settle(&ctl, &mut model, 40.0, 0.1);
+    let mut last = [None; 4];
+    std::thread::sleep(Duration::from_millis(20));
+    drain_targets(&mut sniffer, &mut last);
+    for node in 1..=3u8 {
+        assert_eq!(last[usize::from(node)], Some((cia402::CW_ENABLE_OPERATION, s.counts()[usize::from(node - 1)])));
+    }
+    // Within the following error: a drive within 2 counts of its target is 0.1 um of tendon;
+    // the tolerances below are far looser than that moves q.
+    let m = t.measured;
+    assert!((m.q.v[0] - s.q.v[0]).abs() < 0.1, "measured kappa {} vs {}", m.q.v[0], s.q.v[0]);
+    assert!((m.q.eps() - s.q.eps()).abs() < 1e-4, "measured eps {} vs {}", m.q.eps(), s.q.eps());
+    assert_eq!(m.slack(), &[false, false, false]);
+    let j = t.to_json(&cfg.manipulator.tendons.iter().map(|t| t.name.clone()).collect::<Vec<_>>());
+    assert_eq!(j["type"], "telemetry");
+    assert_eq!(j["state"], "running");
+    assert_eq!(j["q"]["kappa"], s.q.v[0]);
+    assert_eq!(j["counts_cmd"].as_array().unwrap().len(), 3);
+    assert_eq!(j["measured"]["slack"], serde_json::json!([false, false, false]));
+    assert!(j["loop"]["rate_hz"] == 1000 && j["loop"]["overruns"].is_u64());
+
+    // Configuration swaps: a structural change is refused, a resolver change is taken.
+    let mut other = cfg.clone();
+    other.manipulator.tendons[0].node_id = 9;
+    assert!(matches!(ctl.swap_config(other), Err(ControlError::Conflict(_))));
+    let mut other = cfg.clone();
+    other.controller.rate_hz = 500;
+    assert!(matches!(ctl.swap_config(other), Err(ControlError::Conflict(_))));
+    let mut mn = cfg.clone();
+    mn.controller.resolver = ResolverKind::MinNorm;
+    ctl.swap_config(mn.clone()).unwrap();
+    let mut mn_model = Model::from_config(&mn, None).unwrap();
+    settle(&ctl, &mut mn_model, 20.0, 0.1);
+    let stats = ctl.finish();
+    assert!(stats.cycles > 100 && stats.frames_received > 0);
+    // Shut down: the drives were disabled (switch on disabled).
+    for node in 1..=3 {
+        assert_eq!(bench.sim.statusword(node).map(|s| s & 0x4F), Some(0x40), "node {node} disabled");
+    }
+}
+
+#[test]
+fn min_norm_goes_slack_past_66_7_and_minimax_does_not() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    // Paper Fig. 12(a): the min-norm extensor tension crosses zero at kappa = 66.7 1/m, so
+    // at kappa = 90 1/m, eps = 0.1 it would have to push; the catheter lets it go slack.
+    // Minimax at kappa = 90 also drops the extensor to exactly 0 N (Fig. 12(b)): just taut,
+    // carrying nothing, which forward kinematics may call slack to within a count; with a
+    // 0.5 N pretension floor no tendon is slack at all.
+    for (kind, floor) in [(ResolverKind::MinNorm, 0.0), (ResolverKind::Minimax, 0.0), (ResolverKind::Minimax, 0.5)] {
+        let mut cfg = fig11();
+        cfg.controller.resolver = kind;
+        cfg.controller.min_tension = floor;
+        let (bus, bench) = virtual_bench(&cfg, None).unwrap();
+        let ctl = Controller::start_with(&cfg, bus, Some(bench.measured.clone())).unwrap();
+        wait(&ctl, "holding", 20, |t| t.state == State::Holding);
+        let mut model = Model::from_config(&cfg, None).unwrap();
+        let (t, s) = settle(&ctl, &mut model, 90.0, 0.1);
+        let m = t.measured;
+        match kind {
+            ResolverKind::MinNorm => {
+                assert!(s.tensions[0] < 0.0, "min-norm extensor tension {} < 0", s.tensions[0]);
+                assert!(m.slack()[0], "extensor slack: {m:?}");
+                assert!(
+                    (m.q.v[0] - s.q.v[0]).abs() > 1.0,
+                    "measured kappa {} differs from the command {}",
+                    m.q.v[0],
+                    s.q.v[0]
+                );
+            }
+            _ => {
+                assert!(s.tensions.min() >= floor - 1e-9);
+                for i in 0..3 {
+                    let carries = s.tensions[i] > 1e-6;
+                    assert!(!(carries && m.slack()[i]), "tendon {i} carries {} N but is slack: {m:?}", s.tensions[i]);
+                }
+                if floor > 0.0 {
+                    assert!(!m.slack().iter().any(|&x| x), "no tendon slack with a pretension: {m:?}");
+                }
+                assert!((m.q.v[0] - s.q.v[0]).abs() < 0.1, "measured kappa {} vs {}", m.q.v[0], s.q.v[0]);
+                assert!((m.q.eps() - s.q.eps()).abs() < 1e-4);
+            }
+        }
+        ctl.shutdown();
+    }
+}
