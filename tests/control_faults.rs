@@ -472,3 +472,19 @@ fn the_real_thread_faults_on_emcy_and_resumes_after_reset() {
     let stats = ctl.finish();
     assert!(stats.cycles > 0 && stats.frames_sent > 0 && stats.frames_received > 0);
 }
+
+#[test]
+fn a_rebooted_drive_is_a_drive_fault_and_reset_configures_it_again() {
+    let mut r = Rig::enabled(&fig11());
+    r.drive(30.0, 0.1, 50);
+    // Someone resets node 2 (NMT reset node): it boots again, pre-operational, CSP mode lost.
+    r.sniffer.send(&cia402::nmt(cia402::NmtCommand::ResetNode, 2)).unwrap();
+    let t = r.until("fault after reboot", 20, |t| t.state == State::Fault);
+    let f = t.faults.iter().find(|f| f.name() == "drive_fault").expect("drive_fault");
+    assert_eq!(f.node, 2);
+    let nmt_before = r.sent.iter().filter(|(_, f)| f.id == cia402::NMT_ID).count();
+    assert_reset_resumes(&mut r);
+    let nmt_after = r.sent.iter().filter(|(_, f)| f.id == cia402::NMT_ID).count();
+    assert!(nmt_after >= nmt_before + 3, "NMT start sent again to every drive");
+    assert_eq!(r.bench.drives()[1].mode(), cia402::MODE_CSP);
+}

@@ -197,3 +197,58 @@ fn min_norm_goes_slack_past_66_7_and_minimax_does_not() {
         ctl.shutdown();
     }
 }
+
+#[test]
+fn play_prints_telemetry_lines_and_logs_candump() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let cfg = fig11();
+    let script = tendon_teleop::control::parse_script(
+        "# a short script\n{\"t\": 0.0, \"kappa\": 20.0, \"eps\": 0.1}\n\n{\"t\": 0.3, \"kappa\": -20.0}\n",
+        false,
+    )
+    .unwrap();
+    assert_eq!(script.len(), 2);
+    assert_eq!(script[1].eps, None);
+    assert!(tendon_teleop::control::parse_script("{\"t\": 1}\n{\"t\": 0.5, \"kappa\": 1}", false).is_err());
+    assert!(
+        tendon_teleop::control::parse_script("{\"t\": 0, \"kappa\": 1, \"x\": 2}", false)
+            .unwrap_err()
+            .contains("line 1")
+    );
+
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("can.log");
+    let (bus, bench) = virtual_bench(&cfg, Some(&log)).unwrap();
+    let mut out = Vec::new();
+    tendon_teleop::control::play(&cfg, bus, Some(bench.measured.clone()), &script, Some(0.8), 30, &mut out).unwrap();
+    let lines: Vec<serde_json::Value> =
+        String::from_utf8(out).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert!(lines.len() >= 20, "{} lines at 30 Hz over 0.8 s", lines.len());
+    for l in &lines {
+        assert_eq!(l["type"], "telemetry");
+        for k in ["t", "seq", "state", "q_des", "q", "clipped", "tensions", "displacements", "counts_cmd"] {
+            assert!(l.get(k).is_some(), "{k} missing");
+        }
+        assert!(l["measured"]["slack"].is_array() && l["loop"]["jitter_p99_us"].is_number());
+    }
+    let last = lines.last().unwrap();
+    assert_eq!(last["state"], "running");
+    assert_eq!(last["q_des"]["kappa"], -20.0);
+    let text = std::fs::read_to_string(&log).unwrap();
+    assert!(text.lines().any(|l| l.contains(" vcan0 080#")), "SYNC logged");
+    assert!(text.lines().any(|l| l.contains(" vcan0 181#")), "TPDO1 logged");
+}
+
+#[test]
+fn bench_loop_reports_its_figures() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let j = tendon_teleop::control::bench_loop(&fig11(), 0.3);
+    assert_eq!(j["rate_hz"], 1000, "{j}");
+    assert!(j["cycles"].as_u64().unwrap() > 50, "{j}");
+    for k in ["p50", "p99", "p999", "max"] {
+        assert!(j["jitter_us"][k].is_number(), "{j}");
+    }
+    assert!(j["compute_us"]["p99"].is_number() && j["overruns"].is_u64());
+    assert!(j["mode"] == "spin" || j["mode"] == "sleep");
+    assert!(j["sched_fifo"].is_boolean() && j["mlockall"].is_boolean());
+}

@@ -261,6 +261,10 @@ pub struct Safety {
     pub following_error_limit: u32,
     sdo_tries: u32,
     sdo_sent_ns: u64,
+    /// NMT start and CSP mode are done and no drive has rebooted since.
+    configured: bool,
+    /// Enabling after an operator reset (passes through fault reset).
+    resetting: bool,
     /// The state before shutdown began.
     pub before_stop: State,
 }
@@ -294,6 +298,8 @@ impl Safety {
             following_error_limit,
             sdo_tries: 0,
             sdo_sent_ns: 0,
+            configured: false,
+            resetting: false,
             before_stop: State::Init,
         }
     }
@@ -357,6 +363,12 @@ impl Safety {
                 }
             }
             // 0x8611 is the drive reporting its following error: named as such.
+            // A drive that reports any NMT state but operational after start-up has rebooted
+            // or been stopped: it no longer follows targets, so that is a drive fault.
+            Message::Heartbeat { state, .. } if self.configured && state != cia402::NmtState::Operational => {
+                self.configured = false;
+                self.raise(FaultKind::DriveFault, node, 0x1_0000 | state as u32, seq, now_ns);
+            }
             Message::Emcy { emcy, .. } if emcy.code == cia402::EMCY_FOLLOWING_ERROR => {
                 self.raise(FaultKind::FollowingError, node, u32::from(emcy.code), seq, now_ns);
             }
@@ -395,10 +407,20 @@ impl Safety {
         }
     }
 
-    /// Operator reset: from `fault` back through enabling; ignored in any other state.
+    /// Operator reset: from `fault` back through enabling (fault reset 0x80, then
+    /// 0x06 -> 0x07 -> 0x0F; first NMT start and CSP mode again if the drives were never
+    /// configured or one rebooted); ignored in any other state.
     pub fn reset(&mut self, now_ns: u64, seq: u64) {
         if self.state == State::Fault {
-            self.go(State::Enabling, Phase::FaultReset, now_ns, seq);
+            self.resetting = true;
+            if self.configured {
+                self.go(State::Enabling, Phase::FaultReset, now_ns, seq);
+            } else {
+                for d in &mut self.drives[..self.n] {
+                    d.csp = false;
+                }
+                self.go(State::Init, Phase::WaitLife, now_ns, seq);
+            }
         }
     }
 
@@ -448,7 +470,9 @@ impl Safety {
             }
             (State::Enabling, Phase::Sdo) => {
                 if self.drives[..self.n].iter().all(|d| d.csp) {
-                    self.go(State::Enabling, Phase::Shutdown, now_ns, seq);
+                    self.configured = true;
+                    let next = if self.resetting { Phase::FaultReset } else { Phase::Shutdown };
+                    self.go(State::Enabling, next, now_ns, seq);
                 } else if seq == self.phase_since_seq + 1 || now_ns.saturating_sub(self.sdo_sent_ns) > SDO_RETRY_NS {
                     if self.sdo_tries >= 3 {
                         let d = *self.drives[..self.n].iter().find(|d| !d.csp).unwrap_or(&self.drives[0]);
@@ -469,6 +493,7 @@ impl Safety {
             (State::Enabling, Phase::Enable) => {
                 if self.all(DriveState::OperationEnabled) {
                     self.faults.clear();
+                    self.resetting = false;
                     self.go(State::Holding, Phase::Done, now_ns, seq);
                     return true;
                 }
