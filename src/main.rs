@@ -57,12 +57,42 @@ enum Cmd {
     /// Validate a configuration; print its feasible region, eps_min slope and bus load.
     CheckConfig { file: PathBuf },
     /// Time the resolvers and the control step in process; one JSON object.
+    /// `bench loop`: the real-time loop on the virtual bus.
     Bench {
+        #[command(subcommand)]
+        what: Option<BenchCmd>,
         #[arg(long)]
         config: Option<PathBuf>,
         /// Fewer samples (a smoke run).
         #[arg(long)]
         quick: bool,
+    },
+    /// Play a script of timed commands ({"t": 0.5, "kappa": 40.0, "eps": 0.1} lines) through
+    /// the real controller and bus, printing telemetry lines at telemetry_hz.
+    Play {
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// virtual | socketcan:IFACE (default: can.backend of the configuration).
+        #[arg(long)]
+        can: Option<String>,
+        /// Write every frame sent and received in candump -L format.
+        #[arg(long)]
+        can_log: Option<PathBuf>,
+        /// Stop after this many seconds (default: last t + 1 s).
+        #[arg(long)]
+        seconds: Option<f64>,
+        script: PathBuf,
+    },
+}
+
+#[derive(Subcommand)]
+enum BenchCmd {
+    /// The controller on the virtual bus: rate, cycles, overruns, jitter and compute percentiles.
+    Loop {
+        #[arg(long)]
+        config: Option<PathBuf>,
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
     },
 }
 
@@ -132,7 +162,41 @@ fn main() -> Result<()> {
                 }
             }
         }
-        Some(Cmd::Bench { config, quick }) => {
+        Some(Cmd::Bench { what: Some(BenchCmd::Loop { config, seconds }), .. }) => {
+            let cfg = load(&config)?;
+            if !(seconds.is_finite() && seconds > 0.0) {
+                bail!("--seconds must be a positive number");
+            }
+            let v = tendon_teleop::control::bench_loop(&cfg, seconds);
+            println!("{}", serde_json::to_string_pretty(&v)?);
+            if v.get("error").is_some() {
+                std::process::exit(1);
+            }
+        }
+        Some(Cmd::Play { config, can, can_log, seconds, script }) => {
+            let cfg = load(&config)?;
+            let text = std::fs::read_to_string(&script).with_context(|| format!("cannot read {}", script.display()))?;
+            let lines = tendon_teleop::control::parse_script(&text, cfg.is_spatial())
+                .map_err(|e| anyhow::anyhow!("{}: {e}", script.display()))?;
+            if let Some(s) = seconds {
+                if !(s.is_finite() && s >= 0.0) {
+                    bail!("--seconds must be a number >= 0");
+                }
+            }
+            let bus = open_bus(&cfg, can.as_deref(), can_log.as_deref())?;
+            let stdout = std::io::stdout();
+            tendon_teleop::control::play(
+                &cfg,
+                bus.bus,
+                bus.measured,
+                &lines,
+                seconds,
+                cfg.server.telemetry_hz,
+                BufWriter::new(stdout.lock()),
+            )?;
+            drop(bus.bench);
+        }
+        Some(Cmd::Bench { what: None, config, quick }) => {
             let mut designs = tendon_teleop::bench::builtin_designs();
             if let Some(p) = &config {
                 designs.insert(
@@ -145,6 +209,49 @@ fn main() -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// The controller's bus: the virtual bench (simulated drives and catheter) or SocketCAN.
+struct OpenBus {
+    bus: Box<dyn tendon_teleop::can::CanBus>,
+    measured: Option<tendon_teleop::can::catheter::MeasuredReader>,
+    bench: Option<tendon_teleop::control::SimBenchHandle>,
+}
+
+fn open_bus(cfg: &Config, can: Option<&str>, log: Option<&Path>) -> Result<OpenBus> {
+    use tendon_teleop::can::{CanBus, LoggedBus, SocketCanBus};
+    use tendon_teleop::config::CanBackend;
+    let choice = match can {
+        None => match cfg.can.backend {
+            CanBackend::Virtual => None,
+            CanBackend::Socketcan => Some(cfg.can.interface.clone()),
+        },
+        Some("virtual") => None,
+        Some(s) => match s.strip_prefix("socketcan:") {
+            Some(iface) if !iface.is_empty() => Some(iface.to_string()),
+            _ => bail!("--can must be virtual or socketcan:IFACE, got {s:?}"),
+        },
+    };
+    match choice {
+        None => {
+            let (bus, bench) = tendon_teleop::control::virtual_bench(cfg, log).with_context(|| {
+                format!("cannot open the CAN log {}", log.map(|p| p.display().to_string()).unwrap_or_default())
+            })?;
+            Ok(OpenBus { bus, measured: Some(bench.measured.clone()), bench: Some(bench) })
+        }
+        Some(iface) => {
+            let sock = SocketCanBus::open(&iface)
+                .map_err(|e| anyhow::anyhow!("cannot open SocketCAN interface {iface}: {e}"))?;
+            let bus: Box<dyn CanBus> = match log {
+                Some(p) => Box::new(
+                    LoggedBus::create(sock, p, &iface)
+                        .with_context(|| format!("cannot open the CAN log {}", p.display()))?,
+                ),
+                None => Box::new(sock),
+            };
+            Ok(OpenBus { bus, measured: None, bench: None })
+        }
+    }
 }
 
 fn write_sweep(dir: &Path, kappa: &[f64], s: &tools::SweepSeries) -> Result<()> {
