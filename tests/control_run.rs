@@ -157,9 +157,9 @@ fn min_norm_goes_slack_past_66_7_and_minimax_does_not() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     // Paper Fig. 12(a): the min-norm extensor tension crosses zero at kappa = 66.7 1/m, so
     // at kappa = 90 1/m, eps = 0.1 it would have to push; the catheter lets it go slack.
-    // Minimax at kappa = 90 also drops the extensor to exactly 0 N (Fig. 12(b)): just taut,
-    // carrying nothing, which forward kinematics may call slack to within a count; with a
-    // 0.5 N pretension floor no tendon is slack at all.
+    // Minimax at kappa = 90 drops the extensor to exactly 0 N (Fig. 12(b)): just taut,
+    // carrying nothing, and not slack (measured slack means short of taut by more than
+    // 2 encoder counts); with a 0.5 N pretension floor every tendon carries tension.
     for (kind, floor) in [(ResolverKind::MinNorm, 0.0), (ResolverKind::Minimax, 0.0), (ResolverKind::Minimax, 0.5)] {
         let mut cfg = fig11();
         cfg.controller.resolver = kind;
@@ -183,13 +183,7 @@ fn min_norm_goes_slack_past_66_7_and_minimax_does_not() {
             }
             _ => {
                 assert!(s.tensions.min() >= floor - 1e-9);
-                for i in 0..3 {
-                    let carries = s.tensions[i] > 1e-6;
-                    assert!(!(carries && m.slack()[i]), "tendon {i} carries {} N but is slack: {m:?}", s.tensions[i]);
-                }
-                if floor > 0.0 {
-                    assert!(!m.slack().iter().any(|&x| x), "no tendon slack with a pretension: {m:?}");
-                }
+                assert!(!m.slack().iter().any(|&x| x), "no tendon slack with minimax: {m:?}");
                 assert!((m.q.v[0] - s.q.v[0]).abs() < 0.1, "measured kappa {} vs {}", m.q.v[0], s.q.v[0]);
                 assert!((m.q.eps() - s.q.eps()).abs() < 1e-4);
             }

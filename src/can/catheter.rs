@@ -21,7 +21,7 @@ pub struct Measured {
     pub q: Q,
     /// Tendon tensions [N], zero on slack tendons.
     pub tensions: TendonVec,
-    /// Which tendons are slack.
+    /// Which tendons are slack: no tension and short of taut by more than 2 encoder counts.
     pub slack: [bool; N_MAX],
     /// Tendon displacements y the drives impose [m].
     pub displacements: TendonVec,
@@ -97,7 +97,7 @@ impl Catheter {
         let m = Measured {
             q: f.q,
             tensions: f.tensions,
-            slack: f.slack,
+            slack: self.man.measured_slack(&f),
             displacements: y,
             counts: c,
             updates: self.updates,

@@ -452,8 +452,14 @@ impl ControlCore {
                     let mut c = [0i32; N_MAX];
                     c[..n].copy_from_slice(&t.counts_actual[..n]);
                     let updates = t.measured.updates + 1;
-                    t.measured =
-                        Measured { q: f.q, tensions: f.tensions, slack: f.slack, displacements: y, counts: c, updates };
+                    t.measured = Measured {
+                        q: f.q,
+                        tensions: f.tensions,
+                        slack: self.model.man.measured_slack(&f),
+                        displacements: y,
+                        counts: c,
+                        updates,
+                    };
                 }
             }
         }

@@ -17,6 +17,8 @@ pub struct Forward {
     pub tensions: TendonVec,
     /// Which tendons are slack (tension exactly zero).
     pub slack: [bool; N_MAX],
+    /// Slack length of each tendon, Cm tau - y [m]: zero on taut tendons, >= 0 on slack ones.
+    pub gap: TendonVec,
     /// Pivoting steps taken.
     pub iterations: u32,
 }
@@ -135,6 +137,21 @@ impl Manipulator {
                 slack[i] = true;
             }
         }
-        Forward { q: self.q_of_tensions(&tensions), tensions, slack, iterations }
+        let mut gap = self.cm_tau(&tensions);
+        for i in 0..n {
+            gap[i] = if slack[i] { (gap[i] - y[i]).max(0.0) } else { 0.0 };
+        }
+        Forward { q: self.q_of_tensions(&tensions), tensions, slack, gap, iterations }
+    }
+
+    /// Slack as a drive can see it: no tension and a displacement short of taut by more
+    /// than 2 encoder counts. A tendon exactly taut at zero tension (minimax's extensor past
+    /// M = F/2) is not slack; one that a drive left loose (min-norm's negative tension) is.
+    pub fn measured_slack(&self, f: &Forward) -> [bool; N_MAX] {
+        let mut out = [false; N_MAX];
+        for i in 0..self.n {
+            out[i] = f.slack[i] && f.gap[i] > 2.0 / self.counts_per_m[i].abs();
+        }
+        out
     }
 }
