@@ -125,11 +125,14 @@ mod tests {
         assert_eq!(reader.read().updates, 0);
         let m = cat.update(&[0, 0, 0]);
         assert!(m.q.v[0].abs() < 1e-12 && m.q.eps().abs() < 1e-12);
-        // Flexor (tendon 2, d = -1 mm) pulled in 1 mm: kappa > 0 (SPEC section 2), others slack.
+        // Flexor (tendon 2, d = -1 mm) pulled in 1 mm: kappa > 0 (SPEC section 2). The centre
+        // tendon goes slack; the extensor (d = +1 mm) lies on the neutral axis of eq. (19),
+        // x_na = (Kb / Ka) / d = 1 mm, so it neither stretches nor slackens: taut at 0 N.
         let c = (1e-3 * cfg.drive_params(2).counts_per_metre()).round() as i32;
         let m = cat.update(&[0, 0, c]);
         assert!(m.q.v[0] > 0.0, "{m:?}");
-        assert_eq!(m.slack(), &[true, true, false]);
+        assert_eq!(m.tensions[0], 0.0);
+        assert_eq!(m.slack(), &[false, true, false]);
         assert_eq!(reader.read(), m);
     }
 }
