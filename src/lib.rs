@@ -11,6 +11,7 @@ pub mod can;
 pub mod config;
 pub mod model;
 pub mod plot;
+pub mod server;
 pub mod tools;
 
 pub use config::{Config, ConfigError, ConfigIssue, ResolverKind};

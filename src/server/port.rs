@@ -1,0 +1,308 @@
+//! The server's view of the real-time controller: the [`ControlPort`] trait, and
+//! [`FakeControl`], the in-process stand-in the server's own tests run against.
+//!
+//! The server never touches the control thread, the bus or the model's hot path directly:
+//! it hands commands to a `ControlPort` and reads telemetry and metrics back. Every method
+//! must return promptly (no waiting on the control cycle or the bus); the real controller's
+//! adapter passes commands through its lock-free single-slot buffer and reads the latest
+//! telemetry from its ring.
+
+use crate::config::Config;
+use crate::model::{Model, Solution};
+use crate::tools::QJson;
+use serde_json::{Value, json};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+/// Why a configuration could not be swapped into the running controller.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SwapError {
+    /// The change cannot apply while the drives are enabled (tendon count, node ids,
+    /// `rate_hz`): HTTP 409.
+    #[error("{0}")]
+    Conflict(String),
+    /// The controller could not build its model from the configuration: HTTP 422.
+    #[error("{0}")]
+    Invalid(String),
+}
+
+/// The control loop's timing and bus counters, for `/metrics`.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct LoopMetrics {
+    /// Control rate [Hz].
+    pub rate_hz: u32,
+    /// Median wake-up jitter [us].
+    pub jitter_p50_us: f64,
+    /// 99th percentile wake-up jitter [us].
+    pub jitter_p99_us: f64,
+    /// Largest wake-up jitter [us].
+    pub jitter_max_us: f64,
+    /// Cycles that missed their deadline.
+    pub overruns: u64,
+    /// Cycles run.
+    pub cycles: u64,
+    /// CAN frames sent.
+    pub frames_sent: u64,
+    /// CAN frames received.
+    pub frames_received: u64,
+    /// Faults raised since start.
+    pub faults: u64,
+}
+
+/// What the server needs from the controller. Every method returns promptly.
+pub trait ControlPort: Send + Sync + 'static {
+    /// A new operator command: curvature [1/m] (planar uses `kappa[0]`), optional axial
+    /// strain [-] (`None` = the configured default), and the operator's sequence number.
+    /// Already checked to be finite; the controller's input filter (35) clips it.
+    fn command(&self, kappa: [f64; 2], eps: Option<f64>, seq: u64);
+    /// Quick stop: hold the last configuration.
+    fn stop(&self);
+    /// Clear a fault; the controller resumes holding.
+    fn reset(&self);
+    /// The latest telemetry object of SPEC section 6 (`"type": "telemetry"`).
+    fn telemetry_json(&self) -> Value;
+    /// The safety state: `"running"`, `"holding"`, `"fault"` or `"stopped"`.
+    fn state(&self) -> &'static str;
+    /// Apply a validated configuration at the next cycle boundary.
+    fn swap_config(&self, cfg: Config) -> Result<(), SwapError>;
+    /// Loop timing and bus counters.
+    fn metrics(&self) -> LoopMetrics;
+}
+
+/// One command as [`FakeControl`] received it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RecordedCommand {
+    /// Curvature [1/m].
+    pub kappa: [f64; 2],
+    /// Axial strain [-], `None` = default.
+    pub eps: Option<f64>,
+    /// Operator sequence number.
+    pub seq: u64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum FakeState {
+    Holding,
+    Running,
+    Fault,
+}
+
+struct FakeInner {
+    cfg: Config,
+    model: Model,
+    state: FakeState,
+    last_command: Option<Instant>,
+    solution: Solution,
+    seq: u64,
+    commands: Vec<RecordedCommand>,
+    stops: u64,
+    resets: u64,
+    faults: Vec<String>,
+    fault_count: u64,
+    swaps: u64,
+}
+
+impl FakeInner {
+    /// Running -> holding once no command arrived for `command_timeout_ms`.
+    fn update(&mut self) {
+        if self.state == FakeState::Running {
+            let timeout = Duration::from_millis(u64::from(self.cfg.controller.command_timeout_ms));
+            if self.last_command.is_none_or(|t| t.elapsed() >= timeout) {
+                self.state = FakeState::Holding;
+            }
+        }
+    }
+}
+
+/// The in-process stand-in for the real-time controller, used by the server's own tests
+/// (and usable for a demo without the control thread).
+///
+/// It records every command, stop and reset; keeps the safety state machine (holding until
+/// a command; running while commands arrive within `command_timeout_ms`; holding on stop or
+/// timeout; fault until reset); and produces telemetry whose tensions, displacements and
+/// counts are the [`Model`]'s solution of the last command, so they equal `solve`'s. Before
+/// the first command it holds the straight pose, `kappa = 0` at the default strain. Its
+/// drives count as always enabled, so [`ControlPort::swap_config`] refuses a change of
+/// tendon count, node ids or `rate_hz` with [`SwapError::Conflict`].
+pub struct FakeControl {
+    inner: Mutex<FakeInner>,
+    start: Instant,
+}
+
+impl FakeControl {
+    /// A fake controller for a validated configuration.
+    pub fn new(cfg: &Config) -> Result<FakeControl, SwapError> {
+        let mut model = Model::from_config(cfg, None).map_err(|e| SwapError::Invalid(e.to_string()))?;
+        let q0 = model.q_des([0.0, 0.0], None);
+        let solution = model.solve(&q0).map_err(|e| SwapError::Invalid(e.to_string()))?;
+        Ok(FakeControl {
+            inner: Mutex::new(FakeInner {
+                cfg: cfg.clone(),
+                model,
+                state: FakeState::Holding,
+                last_command: None,
+                solution,
+                seq: 0,
+                commands: Vec::new(),
+                stops: 0,
+                resets: 0,
+                faults: Vec::new(),
+                fault_count: 0,
+                swaps: 0,
+            }),
+            start: Instant::now(),
+        })
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, FakeInner> {
+        self.inner.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Every command received, in order.
+    pub fn commands(&self) -> Vec<RecordedCommand> {
+        self.lock().commands.clone()
+    }
+
+    /// Number of commands received.
+    pub fn command_count(&self) -> usize {
+        self.lock().commands.len()
+    }
+
+    /// Number of stops received.
+    pub fn stop_count(&self) -> u64 {
+        self.lock().stops
+    }
+
+    /// Number of resets received.
+    pub fn reset_count(&self) -> u64 {
+        self.lock().resets
+    }
+
+    /// Number of configurations swapped in.
+    pub fn swap_count(&self) -> u64 {
+        self.lock().swaps
+    }
+
+    /// Raise a fault (as a drive EMCY would): the state becomes `fault` until a reset.
+    pub fn inject_fault(&self, name: &str) {
+        let mut g = self.lock();
+        g.state = FakeState::Fault;
+        g.faults.push(name.to_string());
+        g.fault_count += 1;
+    }
+}
+
+impl ControlPort for FakeControl {
+    fn command(&self, kappa: [f64; 2], eps: Option<f64>, seq: u64) {
+        let mut g = self.lock();
+        g.commands.push(RecordedCommand { kappa, eps, seq });
+        if g.state == FakeState::Fault {
+            return; // a fault holds until reset, whatever the operator sends
+        }
+        let q_des = g.model.q_des(kappa, eps);
+        if let Ok(s) = g.model.solve(&q_des) {
+            g.solution = s; // a command the resolver cannot take keeps the last solution, as a hold
+        }
+        g.seq = seq;
+        g.last_command = Some(Instant::now());
+        g.state = FakeState::Running;
+    }
+
+    fn stop(&self) {
+        let mut g = self.lock();
+        g.stops += 1;
+        if g.state == FakeState::Running {
+            g.state = FakeState::Holding;
+        }
+    }
+
+    fn reset(&self) {
+        let mut g = self.lock();
+        g.resets += 1;
+        if g.state == FakeState::Fault {
+            g.state = FakeState::Holding;
+            g.faults.clear();
+        }
+    }
+
+    fn telemetry_json(&self) -> Value {
+        let mut g = self.lock();
+        g.update();
+        let s = g.solution;
+        let n = g.cfg.n_tendons();
+        let fwd = g.model.man.forward(&s.displacements);
+        json!({
+            "type": "telemetry",
+            "t": self.start.elapsed().as_secs_f64(),
+            "seq": g.seq,
+            "state": state_name(g.state),
+            "q_des": QJson::from(&s.q_des),
+            "q": QJson::from(&s.q),
+            "clipped": s.reasons.any(),
+            "tensions": &s.tensions[..],
+            "displacements": &s.displacements[..],
+            "counts_cmd": s.counts(),
+            "counts_actual": s.counts(),
+            "measured": {
+                "q": QJson::from(&fwd.q),
+                "tensions": &fwd.tensions[..],
+                "slack": &fwd.slack[..n],
+            },
+            "faults": g.faults,
+            "loop": {
+                "rate_hz": g.cfg.controller.rate_hz,
+                "jitter_p99_us": 0.0,
+                "overruns": 0,
+            },
+        })
+    }
+
+    fn state(&self) -> &'static str {
+        let mut g = self.lock();
+        g.update();
+        state_name(g.state)
+    }
+
+    fn swap_config(&self, cfg: Config) -> Result<(), SwapError> {
+        let mut g = self.lock();
+        let old = &g.cfg;
+        if cfg.n_tendons() != old.n_tendons() {
+            return Err(SwapError::Conflict(format!(
+                "the tendon count cannot change while the drives are enabled ({} -> {})",
+                old.n_tendons(),
+                cfg.n_tendons()
+            )));
+        }
+        let ids = |c: &Config| c.manipulator.tendons.iter().map(|t| t.node_id).collect::<Vec<_>>();
+        if ids(&cfg) != ids(old) {
+            return Err(SwapError::Conflict("node ids cannot change while the drives are enabled".into()));
+        }
+        if cfg.controller.rate_hz != old.controller.rate_hz {
+            return Err(SwapError::Conflict(format!(
+                "controller.rate_hz cannot change while the drives are enabled ({} -> {} Hz)",
+                old.controller.rate_hz, cfg.controller.rate_hz
+            )));
+        }
+        let mut model = Model::from_config(&cfg, None).map_err(|e| SwapError::Invalid(e.to_string()))?;
+        let q_des = model.q_des(g.solution.q_des.kappa(), Some(g.solution.q_des.eps()));
+        let solution = model.solve(&q_des).map_err(|e| SwapError::Invalid(e.to_string()))?;
+        g.model = model;
+        g.solution = solution;
+        g.cfg = cfg;
+        g.swaps += 1;
+        Ok(())
+    }
+
+    fn metrics(&self) -> LoopMetrics {
+        let g = self.lock();
+        LoopMetrics { rate_hz: g.cfg.controller.rate_hz, faults: g.fault_count, ..LoopMetrics::default() }
+    }
+}
+
+fn state_name(s: FakeState) -> &'static str {
+    match s {
+        FakeState::Holding => "holding",
+        FakeState::Running => "running",
+        FakeState::Fault => "fault",
+    }
+}

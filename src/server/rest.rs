@@ -1,0 +1,215 @@
+//! The REST API, `/metrics`, `/healthz` and the static files (SPEC section 6), and the
+//! router that puts them together with `/ws`.
+//!
+//! Errors are JSON, `{"error": "..."}` (422 on a configuration adds `"issues"`, each with
+//! its key `path` and `message`), and describe what was wrong with the request, never an
+//! internal detail.
+
+use super::AppState;
+use super::port::SwapError;
+use crate::config::{Config, ConfigIssue};
+use crate::model::Model;
+use crate::tools::{SolveOutput, solve_line};
+use axum::Router;
+use axum::body::Body;
+use axum::extract::{DefaultBodyLimit, Request, State};
+use axum::handler::HandlerWithoutStateExt;
+use axum::http::{HeaderMap, HeaderValue, StatusCode, Uri, header};
+use axum::middleware::{self, Next};
+use axum::response::{Html, IntoResponse, Response};
+use axum::routing::{get, post};
+use serde_json::{Value, json};
+use std::sync::atomic::Ordering;
+use tower_http::services::ServeDir;
+use tower_http::trace::TraceLayer;
+
+/// The page served at `/` when the web directory is missing.
+const BUILTIN_INDEX: &str = include_str!("../../web/index.html");
+
+/// Largest request body [bytes].
+const MAX_BODY: usize = 256 * 1024;
+
+/// An API error: a status and a message for the client.
+#[derive(Debug)]
+pub(super) enum ApiError {
+    /// 400: the body is not what the endpoint takes.
+    BadRequest(String),
+    /// 401: no or a wrong Bearer token.
+    Unauthorized,
+    /// 403.
+    Forbidden(String),
+    /// 404.
+    NotFound,
+    /// 409: the controller cannot take the change now.
+    Conflict(String),
+    /// 422: a configuration that does not validate.
+    InvalidConfig(Vec<ConfigIssue>),
+    /// 422: a well-formed request with a bad value.
+    Unprocessable(String),
+    /// 503.
+    Unavailable(String),
+}
+
+impl IntoResponse for ApiError {
+    fn into_response(self) -> Response {
+        let (status, body) = match self {
+            ApiError::BadRequest(m) => (StatusCode::BAD_REQUEST, json!({"error": m})),
+            ApiError::Unauthorized => {
+                let body = json!({"error": "missing or wrong operator token (Authorization: Bearer <token>)"});
+                let mut r = (StatusCode::UNAUTHORIZED, axum::Json(body)).into_response();
+                r.headers_mut().insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer"));
+                return r;
+            }
+            ApiError::Forbidden(m) => (StatusCode::FORBIDDEN, json!({"error": m})),
+            ApiError::NotFound => (StatusCode::NOT_FOUND, json!({"error": "not found"})),
+            ApiError::Conflict(m) => (StatusCode::CONFLICT, json!({"error": m})),
+            ApiError::InvalidConfig(issues) => {
+                (StatusCode::UNPROCESSABLE_ENTITY, json!({"error": "invalid configuration", "issues": issues}))
+            }
+            ApiError::Unprocessable(m) => (StatusCode::UNPROCESSABLE_ENTITY, json!({"error": m})),
+            ApiError::Unavailable(m) => (StatusCode::SERVICE_UNAVAILABLE, json!({"error": m})),
+        };
+        (status, axum::Json(body)).into_response()
+    }
+}
+
+/// The router of [`super::app`].
+pub(super) fn router(state: AppState) -> Router {
+    let web = ServeDir::new(&state.options().web_dir).fallback(builtin.into_service());
+    Router::new()
+        .route("/ws", get(super::ws::handler))
+        .route("/api/config", get(get_config).put(put_config))
+        .route("/api/state", get(get_state))
+        .route("/api/solve", post(post_solve))
+        .route("/api/feasibility", get(get_feasibility))
+        .route("/metrics", get(get_metrics))
+        .route("/healthz", get(|| async { "ok" }))
+        .fallback_service(web)
+        .layer(DefaultBodyLimit::max(MAX_BODY))
+        .layer(middleware::from_fn_with_state(state.clone(), count_requests))
+        .layer(TraceLayer::new_for_http())
+        .with_state(state)
+}
+
+async fn count_requests(State(state): State<AppState>, req: Request, next: Next) -> Response {
+    state.counters().http_requests.fetch_add(1, Ordering::Relaxed);
+    next.run(req).await
+}
+
+/// The compiled-in page at `/` when the web directory has none; 404 elsewhere.
+async fn builtin(uri: Uri) -> Response {
+    match uri.path() {
+        "/" | "/index.html" => Html(BUILTIN_INDEX).into_response(),
+        _ => ApiError::NotFound.into_response(),
+    }
+}
+
+async fn get_config(State(state): State<AppState>) -> axum::Json<Config> {
+    axum::Json((*state.config()).clone())
+}
+
+/// `PUT /api/config`: Bearer token, the whole document, the same validation as the loader;
+/// swapped into the controller first, stored only when it took it.
+async fn put_config(State(state): State<AppState>, headers: HeaderMap, body: String) -> Result<Response, ApiError> {
+    let auth = headers.get(header::AUTHORIZATION).and_then(|v| v.to_str().ok());
+    if !state.inner.token.matches_bearer(auth) {
+        tracing::warn!("PUT /api/config without a valid token");
+        return Err(ApiError::Unauthorized);
+    }
+    let cfg = Config::from_json_str(&body).map_err(|e| ApiError::InvalidConfig(e.issues()))?;
+    let _guard = state.inner.put_lock.lock().await;
+    state.control().swap_config(cfg.clone()).map_err(|e| match e {
+        SwapError::Conflict(m) => ApiError::Conflict(m),
+        SwapError::Invalid(m) => ApiError::Unprocessable(m),
+    })?;
+    tracing::info!("configuration replaced");
+    state.set_config(cfg.clone());
+    Ok(axum::Json(cfg).into_response())
+}
+
+async fn get_state(State(state): State<AppState>) -> axum::Json<Value> {
+    axum::Json(state.control().telemetry_json())
+}
+
+fn current_model(state: &AppState) -> Result<Model, ApiError> {
+    Model::from_config(&state.config(), None)
+        .map_err(|e| ApiError::Unprocessable(format!("the current configuration has no model: {e}")))
+}
+
+/// `POST /api/solve`: one command object, a dry run, the `solve` subcommand's output line.
+async fn post_solve(State(state): State<AppState>, body: Body) -> Result<Response, ApiError> {
+    let bytes = axum::body::to_bytes(body, MAX_BODY)
+        .await
+        .map_err(|_| ApiError::BadRequest(format!("body over {MAX_BODY} bytes")))?;
+    let text = std::str::from_utf8(&bytes).map_err(|_| ApiError::BadRequest("body is not UTF-8 text".into()))?;
+    match serde_json::from_str::<Value>(text) {
+        Ok(Value::Object(_)) => {}
+        Ok(_) => return Err(ApiError::BadRequest("expected one JSON object, a command".into())),
+        Err(e) => return Err(ApiError::BadRequest(format!("not JSON: {e}"))),
+    }
+    let mut model = current_model(&state)?;
+    let kind = model.resolver.kind();
+    let s = solve_line(&mut model, text).map_err(ApiError::Unprocessable)?;
+    Ok(axum::Json(SolveOutput::new(&s, kind)).into_response())
+}
+
+/// Finite numbers as JSON, infinities and NaN as null.
+fn num(x: f64) -> Value {
+    if x.is_finite() { Value::from(x) } else { Value::Null }
+}
+
+/// Samples of the feasible (kappa, eps) region (Fig. 10).
+const PLANAR_SAMPLES: usize = 201;
+const SPATIAL_DIRECTIONS: usize = 16;
+const SPATIAL_SAMPLES: usize = 51;
+
+/// `GET /api/feasibility`: for each sampled curvature, the least and largest strain that
+/// tensions within the design's pretension floor can hold (eq. 33 generalised, Fig. 10);
+/// `eps_max` null = unbounded, both null = curvature not producible (clipped by eq. 35).
+async fn get_feasibility(State(state): State<AppState>) -> Result<axum::Json<Value>, ApiError> {
+    let cfg = state.config();
+    let model = current_model(&state)?;
+    let kmax = cfg.controller.max_curvature;
+    let range = |k: [f64; 2]| model.filter.eps_range(k);
+    let column = |ks: &[[f64; 2]]| {
+        let r: Vec<_> = ks.iter().map(|&k| range(k)).collect();
+        (
+            r.iter().map(|x| Value::from(x.is_some())).collect::<Vec<_>>(),
+            r.iter().map(|x| x.map_or(Value::Null, |(lo, _)| num(lo))).collect::<Vec<_>>(),
+            r.iter().map(|x| x.map_or(Value::Null, |(_, hi)| num(hi))).collect::<Vec<_>>(),
+        )
+    };
+    let common = json!({
+        "max_curvature": kmax,
+        "default_eps": model.default_eps,
+        "min_tension": cfg.controller.min_tension,
+    });
+    let mut out = if !cfg.is_spatial() {
+        let kappa: Vec<f64> =
+            (0..PLANAR_SAMPLES).map(|i| -kmax + 2.0 * kmax * i as f64 / (PLANAR_SAMPLES - 1) as f64).collect();
+        let ks: Vec<[f64; 2]> = kappa.iter().map(|&k| [k, 0.0]).collect();
+        let (producible, lo, hi) = column(&ks);
+        json!({"spatial": false, "kappa": kappa, "producible": producible, "eps_min": lo, "eps_max": hi})
+    } else {
+        let mags: Vec<f64> = (0..SPATIAL_SAMPLES).map(|i| kmax * i as f64 / (SPATIAL_SAMPLES - 1) as f64).collect();
+        let dirs: Vec<Value> = (0..SPATIAL_DIRECTIONS)
+            .map(|d| {
+                let a = std::f64::consts::TAU * d as f64 / SPATIAL_DIRECTIONS as f64;
+                let u = [a.cos(), a.sin()];
+                let ks: Vec<[f64; 2]> = mags.iter().map(|&m| [m * u[0], m * u[1]]).collect();
+                let (producible, lo, hi) = column(&ks);
+                json!({"angle_deg": a.to_degrees(), "direction": u, "producible": producible, "eps_min": lo, "eps_max": hi})
+            })
+            .collect();
+        json!({"spatial": true, "kappa": mags, "directions": dirs})
+    };
+    if let (Value::Object(o), Value::Object(c)) = (&mut out, common) {
+        o.extend(c);
+    }
+    Ok(axum::Json(out))
+}
+
+async fn get_metrics(State(state): State<AppState>) -> Response {
+    let text = super::metrics::render(state.counters(), &state.control().metrics());
+    ([(header::CONTENT_TYPE, "text/plain; version=0.0.4; charset=utf-8")], text).into_response()
+}

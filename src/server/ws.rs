@@ -1,0 +1,471 @@
+//! `/ws`: the operator's and the dashboards' WebSocket (SPEC section 6).
+//!
+//! A connection starts as an observer: it gets `hello`, then telemetry at
+//! `server.telemetry_hz`. `auth` with the operator token takes the one operator lease
+//! (`take_over: true` displaces the holder, who is told `lease_lost`); the operator may
+//! then send `command`, `stop` and `reset`. Every bad message gets an error and the
+//! connection goes on; nothing invalid reaches the controller.
+//!
+//! Decisions beyond the SPEC:
+//! - A request without `Origin` is allowed (non-browser clients: scripts, tests; browsers
+//!   always send it on a WebSocket), a foreign `Origin` gets HTTP 403 before the upgrade.
+//! - Messages over 64 KiB close the connection with code 1009; the transport refuses
+//!   messages over 1 MiB outright (also closed with 1009).
+//! - More than `max_messages_per_s` (burst `message_burst`) messages from one connection
+//!   get `rate_limited` and are dropped.
+//! - Deadman: when the operator's connection ends, the lease is released and the
+//!   controller holds at once (`stop`). A silent operator keeps the lease (watching is not
+//!   a fault); the controller holds after `command_timeout_ms` without commands, and a
+//!   connection silent for `idle_timeout` (no pong to the server's pings) is closed,
+//!   which releases the lease.
+//! - `take_over` also holds the controller (`stop`), so the new operator starts from a hold.
+
+use super::AppState;
+use super::auth::Acquire;
+use crate::tools::parse_command;
+use axum::extract::State;
+use axum::extract::ws::{CloseFrame, Message, Utf8Bytes, WebSocketUpgrade, close_code};
+use axum::http::{HeaderMap, header};
+use axum::response::{IntoResponse, Response};
+use futures_util::{Sink, SinkExt, Stream, StreamExt};
+use serde_json::{Map, Value, json};
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+use tokio::sync::{Notify, mpsc};
+use tokio::time::Instant;
+
+/// Hard transport limit on one message or frame [bytes]; above `max_message_bytes` but
+/// below this, the message is read whole and refused with close code 1009.
+const TRANSPORT_LIMIT: usize = 1 << 20;
+/// Close code for a message too big to process (RFC 6455).
+const TOO_BIG: u16 = 1009;
+
+/// `GET /ws`: check the Origin and the client count, then upgrade.
+pub(super) async fn handler(State(state): State<AppState>, headers: HeaderMap, ws: WebSocketUpgrade) -> Response {
+    if let Some(origin) = headers.get(header::ORIGIN) {
+        let cfg = state.config();
+        let ok = origin
+            .to_str()
+            .is_ok_and(|o| cfg.server.allowed_origins.iter().any(|a| a.eq_ignore_ascii_case(o.trim_end_matches('/'))));
+        if !ok {
+            tracing::warn!(origin = ?origin, "WebSocket from a foreign origin refused");
+            return super::rest::ApiError::Forbidden("origin not allowed".into()).into_response();
+        }
+    }
+    let clients = state.counters().ws_clients.load(Ordering::Acquire);
+    if clients >= state.options().max_clients as i64 {
+        return super::rest::ApiError::Unavailable("too many WebSocket clients".into()).into_response();
+    }
+    let limit = TRANSPORT_LIMIT.max(state.options().max_message_bytes);
+    ws.max_message_size(limit).max_frame_size(limit).on_upgrade(move |socket| {
+        let (sink, stream) = socket.split();
+        session(state, sink, stream)
+    })
+}
+
+/// A token bucket: `rate` per second on average, `burst` at once.
+struct Bucket {
+    rate: f64,
+    burst: f64,
+    tokens: f64,
+    last: Instant,
+}
+
+impl Bucket {
+    fn new(rate: f64, burst: f64) -> Bucket {
+        Bucket { rate, burst: burst.max(1.0), tokens: burst.max(1.0), last: Instant::now() }
+    }
+
+    fn take(&mut self) -> bool {
+        let now = Instant::now();
+        self.tokens = (self.tokens + (now - self.last).as_secs_f64() * self.rate).min(self.burst);
+        self.last = now;
+        if self.tokens >= 1.0 {
+            self.tokens -= 1.0;
+            true
+        } else {
+            false
+        }
+    }
+}
+
+fn text(v: Value) -> Message {
+    Message::Text(Utf8Bytes::from(v.to_string()))
+}
+
+fn error(code: &str, message: impl Into<String>) -> Message {
+    text(json!({"type": "error", "code": code, "message": message.into()}))
+}
+
+fn close(code: u16, reason: &'static str) -> Message {
+    Message::Close(Some(CloseFrame { code, reason: Utf8Bytes::from_static(reason) }))
+}
+
+/// One connection, split into a send task (hello, replies, telemetry, pings, lease_lost)
+/// and this receive loop. Generic over the sink and stream so it runs over channels too.
+pub async fn session<S, R>(state: AppState, sink: S, stream: R)
+where
+    S: Sink<Message> + Send + Unpin + 'static,
+    S::Error: std::fmt::Display,
+    R: Stream<Item = Result<Message, axum::Error>> + Send + Unpin + 'static,
+{
+    state.ensure_broadcaster();
+    let shared = &state.inner;
+    shared.counters.ws_clients.fetch_add(1, Ordering::AcqRel);
+    let conn = shared.next_conn.fetch_add(1, Ordering::Relaxed);
+    let lost = Arc::new(Notify::new());
+    let (out_tx, out_rx) = mpsc::channel::<Message>(64);
+    tracing::info!(conn, "WebSocket client connected");
+
+    let sender = tokio::spawn(send_task(state.clone(), sink, out_rx, lost.clone()));
+    let mut conn_state = Conn { state: state.clone(), conn, lost, out: out_tx, bad_tokens: 0 };
+    conn_state.receive(stream).await;
+
+    // Deadman: the operator gone means hold now.
+    if shared.lease.release(conn) {
+        tracing::warn!(conn, "operator disconnected: holding");
+        shared.control.stop();
+    }
+    drop(conn_state);
+    // The send task ends once the reply channel is closed (after a final close frame).
+    if tokio::time::timeout(Duration::from_secs(1), sender).await.is_err() {
+        tracing::debug!(conn, "send task did not finish; dropped");
+    }
+    shared.counters.ws_clients.fetch_sub(1, Ordering::AcqRel);
+    tracing::info!(conn, "WebSocket client disconnected");
+}
+
+async fn send_task<S>(state: AppState, mut sink: S, mut out: mpsc::Receiver<Message>, lost: Arc<Notify>)
+where
+    S: Sink<Message> + Send + Unpin + 'static,
+    S::Error: std::fmt::Display,
+{
+    let cfg = state.config();
+    let hello = json!({
+        "type": "hello",
+        "role": "observer",
+        "tendons": cfg.manipulator.tendons.iter().map(|t| t.name.as_str()).collect::<Vec<_>>(),
+        "rate_hz": cfg.controller.rate_hz,
+        "telemetry_hz": cfg.server.telemetry_hz,
+        "spatial": cfg.is_spatial(),
+    });
+    drop(cfg);
+    if sink.send(text(hello)).await.is_err() {
+        return;
+    }
+    let mut telemetry = state.inner.telemetry.subscribe();
+    telemetry.mark_unchanged();
+    let mut shutdown = state.inner.shutdown.subscribe();
+    let idle = state.options().idle_timeout;
+    let mut ping = tokio::time::interval_at(Instant::now() + idle / 3, idle / 3);
+    loop {
+        let msg = tokio::select! {
+            biased;
+            m = out.recv() => match m {
+                Some(m) => m,
+                None => break,
+            },
+            _ = super::until_true(&mut shutdown) => {
+                let _ = sink.send(close(close_code::AWAY, "server shutting down")).await;
+                break;
+            }
+            _ = lost.notified() => text(json!({
+                "type": "lease_lost",
+                "role": "observer",
+                "message": "another operator took over the lease; you are an observer now",
+            })),
+            r = telemetry.changed() => match r {
+                Ok(()) => Message::Text(telemetry.borrow_and_update().clone()),
+                Err(_) => break,
+            },
+            _ = ping.tick() => Message::Ping(Default::default()),
+        };
+        let closing = matches!(msg, Message::Close(_));
+        if let Err(e) = sink.send(msg).await {
+            tracing::debug!(error = %e, "WebSocket send failed");
+            break;
+        }
+        if closing {
+            break;
+        }
+    }
+    let _ = sink.close().await;
+}
+
+/// The receive side of one connection.
+struct Conn {
+    state: AppState,
+    conn: u64,
+    lost: Arc<Notify>,
+    out: mpsc::Sender<Message>,
+    bad_tokens: u32,
+}
+
+/// What to do after a message.
+enum Next {
+    Continue,
+    Close(u16, &'static str),
+}
+
+impl Conn {
+    async fn reply(&self, m: Message) {
+        let _ = self.out.send(m).await;
+    }
+
+    async fn reject(&self, code: &str, message: impl Into<String>) {
+        self.state.counters().ws_rejected.fetch_add(1, Ordering::Relaxed);
+        self.reply(error(code, message)).await;
+    }
+
+    async fn receive<R>(&mut self, mut stream: R)
+    where
+        R: Stream<Item = Result<Message, axum::Error>> + Send + Unpin,
+    {
+        let opts = self.state.options().clone();
+        let mut bucket = Bucket::new(opts.max_messages_per_s, opts.message_burst);
+        let mut shutdown = self.state.inner.shutdown.subscribe();
+        let next = loop {
+            let item = tokio::select! {
+                r = tokio::time::timeout(opts.idle_timeout, stream.next()) => r,
+                _ = super::until_true(&mut shutdown) => return, // the send task sends the close frame
+            };
+            let msg = match item {
+                Err(_) => break Next::Close(close_code::AWAY, "idle: no message or pong"),
+                Ok(None) => return,
+                Ok(Some(Err(e))) => {
+                    // The transport refused the frame (over 1 MiB) or the peer broke the protocol.
+                    let big = e.to_string().to_ascii_lowercase().contains("too long");
+                    tracing::debug!(conn = self.conn, error = %e, "WebSocket receive failed");
+                    if big {
+                        self.state.counters().ws_rejected.fetch_add(1, Ordering::Relaxed);
+                        break Next::Close(TOO_BIG, "message over 64 KiB");
+                    }
+                    return;
+                }
+                Ok(Some(Ok(m))) => m,
+            };
+            let step = match msg {
+                Message::Text(t) if t.len() > opts.max_message_bytes => Next::Close(TOO_BIG, "message over 64 KiB"),
+                Message::Binary(b) if b.len() > opts.max_message_bytes => Next::Close(TOO_BIG, "message over 64 KiB"),
+                Message::Text(_) | Message::Binary(_) if !bucket.take() => {
+                    self.reject("rate_limited", "too many messages; this one was dropped").await;
+                    Next::Continue
+                }
+                Message::Text(t) => self.handle_text(t.as_str()).await,
+                Message::Binary(_) => {
+                    self.reject("bad_request", "binary frames are not accepted; send JSON text").await;
+                    Next::Continue
+                }
+                Message::Ping(_) | Message::Pong(_) => Next::Continue,
+                Message::Close(_) => return,
+            };
+            if let Next::Close(..) = step {
+                break step;
+            }
+        };
+        if let Next::Close(code, reason) = next {
+            if code == TOO_BIG {
+                self.state.counters().ws_rejected.fetch_add(1, Ordering::Relaxed);
+            }
+            tracing::info!(conn = self.conn, code, reason, "closing WebSocket");
+            self.reply(close(code, reason)).await;
+            // Let the peer answer the close frame, so the connection ends cleanly.
+            let _ = tokio::time::timeout(Duration::from_secs(1), async {
+                while let Some(Ok(m)) = stream.next().await {
+                    if matches!(m, Message::Close(_)) {
+                        break;
+                    }
+                }
+            })
+            .await;
+        }
+    }
+
+    async fn handle_text(&mut self, text: &str) -> Next {
+        let obj = match serde_json::from_str::<Value>(text) {
+            Ok(Value::Object(o)) => o,
+            Ok(_) => {
+                self.reject("bad_request", "expected a JSON object with a \"type\"").await;
+                return Next::Continue;
+            }
+            Err(e) => {
+                self.reject("bad_request", format!("not JSON: {e}")).await;
+                return Next::Continue;
+            }
+        };
+        let ty = match obj.get("type") {
+            Some(Value::String(s)) => s.as_str(),
+            Some(_) => {
+                self.reject("bad_request", "\"type\" must be a string").await;
+                return Next::Continue;
+            }
+            None => {
+                self.reject("bad_request", "missing field \"type\"").await;
+                return Next::Continue;
+            }
+        };
+        match ty {
+            "auth" => self.auth(&obj).await,
+            "command" | "stop" | "reset" => {
+                if !self.state.inner.lease.is_holder(self.conn) {
+                    self.reject("not_operator", format!("{ty} needs the operator lease: send auth with the token"))
+                        .await;
+                    return Next::Continue;
+                }
+                match ty {
+                    "command" => return self.command(&obj).await,
+                    other => {
+                        if let Some(k) = obj.keys().find(|k| *k != "type") {
+                            self.reject("bad_request", format!("unknown field {k:?}")).await;
+                            return Next::Continue;
+                        }
+                        let control = &self.state.inner.control;
+                        if other == "stop" {
+                            tracing::info!(conn = self.conn, "operator stop");
+                            control.stop();
+                        } else {
+                            tracing::info!(conn = self.conn, "operator reset");
+                            control.reset();
+                        }
+                    }
+                }
+                Next::Continue
+            }
+            other => {
+                let shown: String = other.chars().take(40).collect();
+                self.reject(
+                    "bad_request",
+                    format!("unknown message type {shown:?}; expected auth, command, stop or reset"),
+                )
+                .await;
+                Next::Continue
+            }
+        }
+    }
+
+    async fn auth(&mut self, obj: &Map<String, Value>) -> Next {
+        if let Some(k) = obj.keys().find(|k| !matches!(k.as_str(), "type" | "token" | "take_over")) {
+            self.reject("bad_request", format!("unknown field {k:?}")).await;
+            return Next::Continue;
+        }
+        let token = match obj.get("token") {
+            Some(Value::String(s)) => s.as_str(),
+            _ => {
+                self.reject("bad_request", "auth needs \"token\", a string").await;
+                return Next::Continue;
+            }
+        };
+        let take_over = match obj.get("take_over") {
+            None | Some(Value::Null) => false,
+            Some(Value::Bool(b)) => *b,
+            Some(_) => {
+                self.reject("bad_request", "\"take_over\" must be true or false").await;
+                return Next::Continue;
+            }
+        };
+        let observer = json!({"type": "auth", "ok": false, "role": "observer"});
+        let shared = &self.state.inner;
+        if !shared.token.matches(token) {
+            self.bad_tokens += 1;
+            tracing::warn!(conn = self.conn, "auth with a wrong token");
+            // A connection that was operator and presents a wrong token stays operator: the
+            // lease is only given up by disconnecting or being taken over.
+            self.reply(text(observer)).await;
+            self.reject("bad_token", "wrong operator token").await;
+            if self.bad_tokens >= 20 {
+                return Next::Close(close_code::POLICY, "too many wrong tokens");
+            }
+            return Next::Continue;
+        }
+        match shared.lease.acquire(self.conn, &self.lost, take_over) {
+            Acquire::Granted => {
+                tracing::info!(conn = self.conn, "operator authenticated");
+                self.reply(text(json!({"type": "auth", "ok": true, "role": "operator"}))).await;
+            }
+            Acquire::TookOver => {
+                tracing::warn!(conn = self.conn, "operator lease taken over: holding");
+                shared.control.stop();
+                self.reply(text(json!({"type": "auth", "ok": true, "role": "operator", "took_over": true}))).await;
+            }
+            Acquire::Held => {
+                self.reply(text(observer)).await;
+                self.reject(
+                    "lease_held",
+                    "another operator holds the lease; send auth with \"take_over\": true to take it",
+                )
+                .await;
+            }
+        }
+        Next::Continue
+    }
+
+    async fn command(&mut self, obj: &Map<String, Value>) -> Next {
+        let seq = match obj.get("seq") {
+            None => 0,
+            Some(v) => match v.as_u64() {
+                Some(s) => s,
+                None => {
+                    self.reject("bad_request", "seq must be a non-negative integer").await;
+                    return Next::Continue;
+                }
+            },
+        };
+        let spatial = self.state.config().is_spatial();
+        match parse_command(obj, spatial, &["type", "seq"]) {
+            Ok(c) => {
+                self.state.inner.control.command(c.kappa, c.eps, seq);
+                self.state.counters().ws_commands.fetch_add(1, Ordering::Relaxed);
+            }
+            Err(e) => self.reject("bad_request", e).await,
+        }
+        Next::Continue
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Config;
+    use crate::server::{FakeControl, Token};
+
+    /// The session over plain channels: hello first, a bad message gets bad_request, auth
+    /// and a command reach the controller, and closing the stream is the deadman.
+    #[tokio::test]
+    async fn session_over_channels() {
+        let cfg = Config::default_config();
+        let fake = Arc::new(FakeControl::new(&cfg).unwrap());
+        let state = AppState::new(cfg, fake.clone(), Token::new("secret-token-0123"));
+        let (in_tx, in_rx) = mpsc::channel::<Result<Message, axum::Error>>(8);
+        let (out_tx, mut out_rx) = mpsc::channel::<Message>(64);
+        let sink = futures_util::sink::unfold(out_tx, |tx, m: Message| async move {
+            tx.send(m).await.map(|_| tx).map_err(|_| "closed")
+        });
+        let stream = futures_util::stream::unfold(in_rx, |mut rx| async move { rx.recv().await.map(|m| (m, rx)) });
+        let task = tokio::spawn(session(state, Box::pin(sink), Box::pin(stream)));
+        let mut next_json = async || loop {
+            match out_rx.recv().await.unwrap() {
+                Message::Text(t) => {
+                    let v: Value = serde_json::from_str(t.as_str()).unwrap();
+                    if v["type"] != "telemetry" {
+                        return v;
+                    }
+                }
+                _ => continue,
+            }
+        };
+        assert_eq!(next_json().await["type"], "hello");
+        let send = |s: &str| Ok(Message::Text(Utf8Bytes::from(s)));
+        in_tx.send(send("{\"type\": \"command\", \"kappa\": 1e400}")).await.unwrap();
+        assert_eq!(next_json().await["code"], "bad_request");
+        in_tx.send(send(r#"{"type":"auth","token":"secret-token-0123"}"#)).await.unwrap();
+        assert_eq!(next_json().await["role"], "operator");
+        in_tx.send(send(r#"{"type":"command","kappa":40.0,"seq":3}"#)).await.unwrap();
+        in_tx.send(send(r#"{"type":"command","kappa":"x"}"#)).await.unwrap();
+        assert_eq!(next_json().await["code"], "bad_request");
+        assert_eq!(fake.command_count(), 1);
+        drop(in_tx);
+        task.await.unwrap();
+        assert_eq!(fake.stop_count(), 1);
+    }
+}
