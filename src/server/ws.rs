@@ -228,7 +228,7 @@ impl Conn {
         let next = loop {
             let item = tokio::select! {
                 r = tokio::time::timeout(opts.idle_timeout, stream.next()) => r,
-                _ = super::until_true(&mut shutdown) => return, // the send task sends the close frame
+                _ = super::until_true(&mut shutdown) => break Next::Close(close_code::AWAY, "server shutting down"),
             };
             let msg = match item {
                 Err(_) => break Next::Close(close_code::AWAY, "idle: no message or pong"),

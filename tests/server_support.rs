@@ -1,0 +1,222 @@
+//! Fixture shared by the `server_*` tests (included with `#[path]`): a real server on
+//! 127.0.0.1:0 with a [`FakeControl`], a tiny HTTP/1.1 client over `TcpStream`, and
+//! WebSocket helpers over tokio-tungstenite.
+#![allow(dead_code)]
+
+use futures_util::{SinkExt, StreamExt};
+use serde_json::Value;
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::time::Duration;
+use tendon_teleop::config::Config;
+use tendon_teleop::server::{self, AppState, FakeControl, ServerOptions, Token};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::net::TcpStream;
+use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+use tokio_tungstenite::tungstenite::{Message, http};
+use tokio_tungstenite::{MaybeTlsStream, WebSocketStream};
+
+/// The operator token of every test server.
+pub const TOKEN: &str = "test-token-0123456789abcdef";
+/// An Origin the default configuration allows.
+pub const GOOD_ORIGIN: &str = "http://127.0.0.1:8080";
+
+pub type Ws = WebSocketStream<MaybeTlsStream<TcpStream>>;
+
+/// A running server.
+pub struct Server {
+    pub addr: SocketAddr,
+    pub fake: Arc<FakeControl>,
+    pub state: AppState,
+    shutdown: Option<tokio::sync::oneshot::Sender<()>>,
+    pub task: tokio::task::JoinHandle<std::io::Result<()>>,
+}
+
+impl Server {
+    /// Start on port 0 with this configuration and options.
+    pub async fn start_with(cfg: Config, options: ServerOptions) -> Server {
+        let fake = Arc::new(FakeControl::new(&cfg).unwrap());
+        let state = AppState::with_options(cfg, fake.clone(), Token::new(TOKEN), options);
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = listener.local_addr().unwrap();
+        let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+        let task = tokio::spawn(server::serve(listener, state.clone(), async move {
+            let _ = rx.await;
+        }));
+        Server { addr, fake, state, shutdown: Some(tx), task }
+    }
+
+    /// Start with the compiled-in default configuration.
+    pub async fn start() -> Server {
+        Self::start_with(Config::default_config(), ServerOptions::default()).await
+    }
+
+    /// Trigger graceful shutdown and wait for `serve` to return.
+    pub async fn stop(mut self) {
+        let _ = self.shutdown.take().unwrap().send(());
+        tokio::time::timeout(Duration::from_secs(10), &mut self.task).await.unwrap().unwrap().unwrap();
+    }
+
+    pub fn ws_url(&self) -> String {
+        format!("ws://{}/ws", self.addr)
+    }
+
+    /// A raw HTTP/1.1 request; returns (status, lower-cased headers, body).
+    pub async fn http(&self, method: &str, path: &str, headers: &[(&str, &str)], body: &str) -> Response {
+        http(self.addr, method, path, headers, body).await
+    }
+
+    /// Connect to /ws, with an Origin header when given; returns the socket after `hello`.
+    pub async fn ws(&self, origin: Option<&str>) -> (Ws, Value) {
+        let mut ws = connect(&self.ws_url(), origin).await.expect("WebSocket connects");
+        let hello = next_non_telemetry(&mut ws).await.expect("hello");
+        (ws, hello)
+    }
+
+    /// Connect and authenticate as operator.
+    pub async fn operator(&self) -> Ws {
+        let (mut ws, _) = self.ws(Some(GOOD_ORIGIN)).await;
+        send_json(&mut ws, &serde_json::json!({"type": "auth", "token": TOKEN, "take_over": false})).await;
+        let r = next_non_telemetry(&mut ws).await.unwrap();
+        assert_eq!(r, serde_json::json!({"type": "auth", "ok": true, "role": "operator"}));
+        ws
+    }
+}
+
+#[derive(Debug)]
+pub struct Response {
+    pub status: u16,
+    pub headers: Vec<(String, String)>,
+    pub body: String,
+}
+
+impl Response {
+    pub fn json(&self) -> Value {
+        serde_json::from_str(&self.body).unwrap_or_else(|e| panic!("body is not JSON ({e}): {}", self.body))
+    }
+
+    pub fn header(&self, name: &str) -> Option<&str> {
+        self.headers.iter().find(|(k, _)| k == name).map(|(_, v)| v.as_str())
+    }
+}
+
+/// One HTTP/1.1 request with `Connection: close`, read to the end.
+pub async fn http(addr: SocketAddr, method: &str, path: &str, headers: &[(&str, &str)], body: &str) -> Response {
+    let mut s = TcpStream::connect(addr).await.unwrap();
+    let mut req = format!("{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n");
+    for (k, v) in headers {
+        req += &format!("{k}: {v}\r\n");
+    }
+    if !body.is_empty() || method == "PUT" || method == "POST" {
+        req += &format!("Content-Length: {}\r\n", body.len());
+    }
+    req += "\r\n";
+    req += body;
+    s.write_all(req.as_bytes()).await.unwrap();
+    let mut raw = Vec::new();
+    tokio::time::timeout(Duration::from_secs(10), s.read_to_end(&mut raw)).await.unwrap().unwrap();
+    let split = raw.windows(4).position(|w| w == b"\r\n\r\n").expect("end of headers");
+    let head = std::str::from_utf8(&raw[..split]).unwrap();
+    let mut lines = head.split("\r\n");
+    let status: u16 = lines.next().unwrap().split(' ').nth(1).unwrap().parse().unwrap();
+    let headers: Vec<(String, String)> = lines
+        .filter_map(|l| l.split_once(':'))
+        .map(|(k, v)| (k.trim().to_ascii_lowercase(), v.trim().to_string()))
+        .collect();
+    let mut body = raw[split + 4..].to_vec();
+    if headers.iter().any(|(k, v)| k == "transfer-encoding" && v.contains("chunked")) {
+        body = dechunk(&body);
+    }
+    Response { status, headers, body: String::from_utf8(body).unwrap() }
+}
+
+fn dechunk(mut b: &[u8]) -> Vec<u8> {
+    let mut out = Vec::new();
+    loop {
+        let eol = b.windows(2).position(|w| w == b"\r\n").unwrap();
+        let size = usize::from_str_radix(std::str::from_utf8(&b[..eol]).unwrap().trim(), 16).unwrap();
+        if size == 0 {
+            return out;
+        }
+        out.extend_from_slice(&b[eol + 2..eol + 2 + size]);
+        b = &b[eol + 2 + size + 2..];
+    }
+}
+
+/// Open a WebSocket (client limits raised, so the server's limits are what is tested).
+pub async fn connect(url: &str, origin: Option<&str>) -> Result<Ws, tokio_tungstenite::tungstenite::Error> {
+    let mut req = url.into_client_request().unwrap();
+    if let Some(o) = origin {
+        req.headers_mut().insert(http::header::ORIGIN, o.parse().unwrap());
+    }
+    let cfg = tokio_tungstenite::tungstenite::protocol::WebSocketConfig::default()
+        .max_message_size(Some(64 << 20))
+        .max_frame_size(Some(64 << 20));
+    tokio_tungstenite::connect_async_with_config(req, Some(cfg), false).await.map(|(ws, _)| ws)
+}
+
+pub async fn send_json(ws: &mut Ws, v: &Value) {
+    ws.send(Message::text(v.to_string())).await.unwrap();
+}
+
+pub async fn send_text(ws: &mut Ws, s: &str) {
+    ws.send(Message::text(s)).await.unwrap();
+}
+
+/// What the client saw next.
+#[derive(Debug)]
+pub enum Seen {
+    Json(Value),
+    Close(Option<u16>),
+    /// The connection ended without a close frame (or with an error).
+    Gone(String),
+}
+
+/// The next text message parsed as JSON, or the close; pings and pongs skipped.
+pub async fn next_event(ws: &mut Ws) -> Seen {
+    loop {
+        match tokio::time::timeout(Duration::from_secs(10), ws.next()).await {
+            Err(_) => panic!("no message from the server within 10 s"),
+            Ok(None) => return Seen::Gone("stream ended".into()),
+            Ok(Some(Err(e))) => return Seen::Gone(e.to_string()),
+            Ok(Some(Ok(Message::Text(t)))) => return Seen::Json(serde_json::from_str(t.as_str()).unwrap()),
+            Ok(Some(Ok(Message::Close(f)))) => return Seen::Close(f.map(|f| u16::from(f.code))),
+            Ok(Some(Ok(Message::Binary(_)))) => panic!("the server sent a binary frame"),
+            Ok(Some(Ok(_))) => continue,
+        }
+    }
+}
+
+/// The next JSON message that is not telemetry; `None` when the connection closed.
+pub async fn next_non_telemetry(ws: &mut Ws) -> Option<Value> {
+    loop {
+        match next_event(ws).await {
+            Seen::Json(v) if v["type"] == "telemetry" => continue,
+            Seen::Json(v) => return Some(v),
+            _ => return None,
+        }
+    }
+}
+
+/// The next telemetry message satisfying `pred`.
+pub async fn telemetry_where(ws: &mut Ws, pred: impl Fn(&Value) -> bool) -> Value {
+    loop {
+        match next_event(ws).await {
+            Seen::Json(v) if v["type"] == "telemetry" && pred(&v) => return v,
+            Seen::Json(_) => continue,
+            other => panic!("connection ended while waiting for telemetry: {other:?}"),
+        }
+    }
+}
+
+/// Poll `f` until it holds or `limit` passes; true when it held.
+pub async fn eventually(limit: Duration, f: impl Fn() -> bool) -> bool {
+    let deadline = tokio::time::Instant::now() + limit;
+    while tokio::time::Instant::now() < deadline {
+        if f() {
+            return true;
+        }
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    f()
+}
