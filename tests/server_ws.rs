@@ -208,3 +208,29 @@ async fn graceful_shutdown_holds_and_closes_sockets() {
     }
     assert_eq!(fake.stop_count(), stops + 1);
 }
+
+#[tokio::test]
+async fn a_silent_connection_is_closed_and_releases_the_lease() {
+    let opts = tendon_teleop::server::ServerOptions { idle_timeout: Duration::from_millis(600), ..Default::default() };
+    let srv = Server::start_with(tendon_teleop::config::Config::default_config(), opts).await;
+    // An operator that keeps reading (so it answers the server's pings) but sends nothing
+    // keeps the lease past the idle timeout: watching is not a fault.
+    let mut watcher = srv.operator().await;
+    let t0 = tokio::time::Instant::now();
+    while t0.elapsed() < Duration::from_millis(1500) {
+        telemetry_where(&mut watcher, |_| true).await;
+    }
+    assert!(srv.state.counters().ws_clients.load(std::sync::atomic::Ordering::Relaxed) == 1);
+    assert_eq!(srv.fake.stop_count(), 0);
+    drop(watcher);
+    assert!(eventually(Duration::from_secs(2), || srv.fake.stop_count() == 1).await);
+    // An operator whose client hangs (reads nothing, answers no ping) is closed after the
+    // idle timeout; the lease is released and the controller holds.
+    let hung = srv.operator().await;
+    assert!(eventually(Duration::from_secs(5), || srv.fake.stop_count() == 2).await, "hung operator not dropped");
+    let mut next = srv.operator().await; // the lease is free
+    send_json(&mut next, &json!({"type": "command", "kappa": 1.0, "seq": 4})).await;
+    telemetry_where(&mut next, |v| v["seq"] == 4).await;
+    drop(hung);
+    srv.stop().await;
+}

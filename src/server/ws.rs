@@ -119,6 +119,7 @@ where
     tracing::info!(conn, "WebSocket client connected");
 
     let sender = tokio::spawn(send_task(state.clone(), sink, out_rx, lost.clone()));
+    let abort = sender.abort_handle();
     let mut conn_state = Conn { state: state.clone(), conn, lost, out: out_tx, bad_tokens: 0 };
     conn_state.receive(stream).await;
 
@@ -130,7 +131,8 @@ where
     drop(conn_state);
     // The send task ends once the reply channel is closed (after a final close frame).
     if tokio::time::timeout(Duration::from_secs(1), sender).await.is_err() {
-        tracing::debug!(conn, "send task did not finish; dropped");
+        tracing::debug!(conn, "send task did not finish; aborted");
+        abort.abort();
     }
     shared.counters.ws_clients.fetch_sub(1, Ordering::AcqRel);
     tracing::info!(conn, "WebSocket client disconnected");
@@ -182,9 +184,17 @@ where
             _ = ping.tick() => Message::Ping(Default::default()),
         };
         let closing = matches!(msg, Message::Close(_));
-        if let Err(e) = sink.send(msg).await {
-            tracing::debug!(error = %e, "WebSocket send failed");
-            break;
+        // A client that takes no data for `idle_timeout` is gone: end the connection.
+        match tokio::time::timeout(idle, sink.send(msg)).await {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => {
+                tracing::debug!(error = %e, "WebSocket send failed");
+                break;
+            }
+            Err(_) => {
+                tracing::warn!("WebSocket client takes no data: closing");
+                return; // dropping the reply channel ends the receive side too
+            }
         }
         if closing {
             break;
@@ -228,6 +238,7 @@ impl Conn {
         let next = loop {
             let item = tokio::select! {
                 r = tokio::time::timeout(opts.idle_timeout, stream.next()) => r,
+                _ = self.out.closed() => return, // the send side is gone
                 _ = super::until_true(&mut shutdown) => break Next::Close(close_code::AWAY, "server shutting down"),
             };
             let msg = match item {
@@ -238,7 +249,6 @@ impl Conn {
                     let big = e.to_string().to_ascii_lowercase().contains("too long");
                     tracing::debug!(conn = self.conn, error = %e, "WebSocket receive failed");
                     if big {
-                        self.state.counters().ws_rejected.fetch_add(1, Ordering::Relaxed);
                         break Next::Close(TOO_BIG, "message over 64 KiB");
                     }
                     return;
@@ -269,7 +279,9 @@ impl Conn {
                 self.state.counters().ws_rejected.fetch_add(1, Ordering::Relaxed);
             }
             tracing::info!(conn = self.conn, code, reason, "closing WebSocket");
-            self.reply(close(code, reason)).await;
+            if tokio::time::timeout(Duration::from_secs(1), self.out.send(close(code, reason))).await.is_err() {
+                return; // the send side is stuck on a client that takes no data
+            }
             // Let the peer answer the close frame, so the connection ends cleanly.
             let _ = tokio::time::timeout(Duration::from_secs(1), async {
                 while let Some(Ok(m)) = stream.next().await {
