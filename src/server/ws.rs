@@ -19,6 +19,13 @@
 //!   connection silent for `idle_timeout` (no pong to the server's pings) is closed,
 //!   which releases the lease.
 //! - `take_over` also holds the controller (`stop`), so the new operator starts from a hold.
+//! - Every `auth` gets one `auth` reply; a refused one (`ok: false`) is followed by an
+//!   error saying why: `bad_token` or `lease_held`. A wrong token never costs a connection
+//!   the lease it holds; 20 wrong tokens on one connection close it (code 1008).
+//! - `seq` is optional (0 when absent); a present one must be a non-negative integer.
+//!   Accepted commands, stops and resets get no reply: telemetry's `seq` and `state` show them.
+//! - Commands, stops and resets from an observer get `not_operator` before their fields
+//!   are checked.
 
 use super::AppState;
 use super::auth::Acquire;
@@ -398,7 +405,7 @@ impl Conn {
             Acquire::TookOver => {
                 tracing::warn!(conn = self.conn, "operator lease taken over: holding");
                 shared.control.stop();
-                self.reply(text(json!({"type": "auth", "ok": true, "role": "operator", "took_over": true}))).await;
+                self.reply(text(json!({"type": "auth", "ok": true, "role": "operator"}))).await;
             }
             Acquire::Held => {
                 self.reply(text(observer)).await;
