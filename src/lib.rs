@@ -12,6 +12,7 @@ pub mod config;
 pub mod control;
 pub mod model;
 pub mod plot;
+pub mod server;
 pub mod tools;
 
 pub use config::{Config, ConfigError, ConfigIssue, ResolverKind};
