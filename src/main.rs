@@ -21,6 +21,20 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Cmd {
+    /// The teleoperation server (the default): dashboard, WebSocket, REST, control thread.
+    Serve {
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Address to bind (default: server.bind, loopback).
+        #[arg(long)]
+        bind: Option<String>,
+        /// virtual | socketcan:IFACE (default: can.backend of the configuration).
+        #[arg(long)]
+        can: Option<String>,
+        /// Write every frame sent and received in candump -L format.
+        #[arg(long)]
+        can_log: Option<PathBuf>,
+    },
     /// Resolve JSON command lines from stdin: {"kappa": 80.0, "eps": 0.05}.
     Solve {
         #[arg(long)]
@@ -109,9 +123,8 @@ fn load(path: &Option<PathBuf>) -> Result<Config> {
 fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.cmd {
-        None => {
-            bail!("the server lands with issue 4; run `tendon-teleop --help` for the offline tools")
-        }
+        None => serve(None, None, None, None)?,
+        Some(Cmd::Serve { config, bind, can, can_log }) => serve(config, bind, can, can_log)?,
         Some(Cmd::Solve { config, resolver }) => {
             let cfg = load(&config)?;
             let kind = match resolver.as_deref() {
@@ -208,6 +221,60 @@ fn main() -> Result<()> {
             println!("{}", serde_json::to_string_pretty(&v)?);
         }
     }
+    Ok(())
+}
+
+/// `serve`: start the control thread on the bus, then the server; on Ctrl-C or SIGTERM
+/// hold, close the connections, disable the drives.
+fn serve(config: Option<PathBuf>, bind: Option<String>, can: Option<String>, can_log: Option<PathBuf>) -> Result<()> {
+    use std::sync::Arc;
+    use tendon_teleop::server::{self, AppState, ControllerPort, Token};
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let mut cfg = load(&config)?;
+    if let Some(b) = bind {
+        // The dashboard served on the new address must be allowed to open /ws.
+        let addr: std::net::SocketAddr = b.parse().with_context(|| format!("--bind {b:?}: expected an address like 127.0.0.1:8080"))?;
+        let mut own = vec![format!("http://{addr}")];
+        if addr.ip().is_loopback() {
+            own.push(format!("http://localhost:{}", addr.port()));
+        }
+        for o in own {
+            if !cfg.server.allowed_origins.contains(&o) {
+                cfg.server.allowed_origins.push(o);
+            }
+        }
+        cfg.server.bind = b;
+        cfg.validate().map_err(|e| anyhow::anyhow!("--bind: {e}"))?;
+    }
+    let bus = open_bus(&cfg, can.as_deref(), can_log.as_deref())?;
+    let ctl = tendon_teleop::control::Controller::start_with(&cfg, bus.bus, bus.measured.clone())
+        .context("cannot start the controller")?;
+    let port = Arc::new(ControllerPort::new(ctl, &cfg));
+    let token = Token::from_env_or_generate();
+    let state = AppState::new(cfg.clone(), port.clone(), token);
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    rt.block_on(async {
+        let listener = tokio::net::TcpListener::bind(&cfg.server.bind)
+            .await
+            .with_context(|| format!("cannot bind {}", cfg.server.bind))?;
+        tracing::info!("tendon-teleop console at http://{}", listener.local_addr()?);
+        let shutdown = async {
+            let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {}
+                _ = async { match term.as_mut() { Some(t) => { t.recv().await; } None => std::future::pending::<()>().await } } => {}
+            }
+            tracing::info!("shutting down: holding, then disabling the drives");
+        };
+        server::serve(listener, state, shutdown).await.context("server failed")
+    })?;
+    port.shutdown();
+    drop(bus.bench);
     Ok(())
 }
 

@@ -12,12 +12,14 @@
 //!   a slow client skips frames instead of buffering them or slowing the others.
 
 pub mod auth;
+pub mod controller_port;
 pub mod metrics;
 pub mod port;
 mod rest;
 mod ws;
 
 pub use auth::Token;
+pub use controller_port::ControllerPort;
 pub use port::{ControlPort, FakeControl, LoopMetrics, RecordedCommand, SwapError};
 pub use ws::session;
 

@@ -23,8 +23,11 @@ use std::sync::atomic::Ordering;
 use tower_http::services::ServeDir;
 use tower_http::trace::TraceLayer;
 
-/// The page served at `/` when the web directory is missing.
+/// The dashboard, compiled in, served when the web directory is missing (so the binary
+/// alone is a working console).
 const BUILTIN_INDEX: &str = include_str!("../../web/index.html");
+const BUILTIN_APP_JS: &str = include_str!("../../web/app.js");
+const BUILTIN_STYLE_CSS: &str = include_str!("../../web/style.css");
 
 /// Largest request body [bytes].
 const MAX_BODY: usize = 256 * 1024;
@@ -96,10 +99,12 @@ async fn count_requests(State(state): State<AppState>, req: Request, next: Next)
     next.run(req).await
 }
 
-/// The compiled-in page at `/` when the web directory has none; 404 elsewhere.
+/// The compiled-in dashboard when the web directory has none; 404 elsewhere.
 async fn builtin(uri: Uri) -> Response {
     match uri.path() {
         "/" | "/index.html" => Html(BUILTIN_INDEX).into_response(),
+        "/app.js" => ([(header::CONTENT_TYPE, "text/javascript; charset=utf-8")], BUILTIN_APP_JS).into_response(),
+        "/style.css" => ([(header::CONTENT_TYPE, "text/css; charset=utf-8")], BUILTIN_STYLE_CSS).into_response(),
         _ => ApiError::NotFound.into_response(),
     }
 }

@@ -164,7 +164,8 @@ test("operator moves the curvature: bars agree with telemetry within 1 %; stop, 
   const fs = await page.evaluate(() => window.__frameStats);
   console.log(`render time per telemetry frame: p50 ${fs.p50_ms.toFixed(3)} ms, p99 ${fs.p99_ms.toFixed(3)} ms, max ${fs.max_ms.toFixed(3)} ms over ${fs.n} frames`);
   assert.ok(fs.p99_ms < 1000 / 30, "a frame renders within one 30 Hz telemetry period");
-  assert.deepEqual(errors, []);
+  // The one expected network error: the 422 of the bad configuration above.
+  assert.deepEqual(errors.filter((e) => !/status of 422/.test(e)), []);
   await page.close();
 });
 

@@ -1,0 +1,120 @@
+//! The real controller behind the server's [`ControlPort`]: commands and requests go into
+//! the controller's lock-free slots, telemetry comes out of its seqlock; nothing here
+//! blocks the async runtime or the real-time thread.
+
+use super::port::{ControlPort, LoopMetrics, SwapError};
+use crate::config::Config;
+use crate::control::{Command, ControlError, Controller};
+use serde_json::Value;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Mutex, RwLock};
+
+/// A running [`Controller`] as the server sees it.
+pub struct ControllerPort {
+    ctl: RwLock<Option<Controller>>,
+    names: Mutex<Vec<String>>,
+    faults_seen: AtomicU64,
+    last_fault_seq: AtomicU64,
+}
+
+impl ControllerPort {
+    /// Wrap a started controller; `cfg` names the tendons in telemetry.
+    pub fn new(ctl: Controller, cfg: &Config) -> ControllerPort {
+        ControllerPort {
+            ctl: RwLock::new(Some(ctl)),
+            names: Mutex::new(cfg.manipulator.tendons.iter().map(|t| t.name.clone()).collect()),
+            faults_seen: AtomicU64::new(0),
+            last_fault_seq: AtomicU64::new(0),
+        }
+    }
+
+    fn with<R>(&self, f: impl FnOnce(&Controller) -> R) -> Option<R> {
+        let g = self.ctl.read().unwrap_or_else(|e| e.into_inner());
+        g.as_ref().map(f)
+    }
+
+    /// Hold, disable the drives and join the control thread (graceful shutdown).
+    pub fn shutdown(&self) {
+        let ctl = self.ctl.write().unwrap_or_else(|e| e.into_inner()).take();
+        if let Some(c) = ctl {
+            c.shutdown();
+        }
+    }
+
+    /// Count fault records not seen before (by their cycle number).
+    fn note_faults(&self, t: &crate::control::Telemetry) {
+        let last = self.last_fault_seq.load(Ordering::Relaxed);
+        let mut newest = last;
+        for f in t.faults.as_slice() {
+            if f.seq > last {
+                self.faults_seen.fetch_add(1, Ordering::Relaxed);
+                newest = newest.max(f.seq);
+            }
+        }
+        if newest > last {
+            self.last_fault_seq.store(newest, Ordering::Relaxed);
+        }
+    }
+}
+
+impl ControlPort for ControllerPort {
+    fn command(&self, kappa: [f64; 2], eps: Option<f64>, seq: u64) {
+        self.with(|c| c.command(Command { kappa, eps, seq }));
+    }
+
+    fn stop(&self) {
+        self.with(|c| c.stop());
+    }
+
+    fn reset(&self) {
+        self.with(|c| c.reset());
+    }
+
+    fn telemetry_json(&self) -> Value {
+        let names = self.names.lock().unwrap_or_else(|e| e.into_inner()).clone();
+        self.with(|c| {
+            let t = c.telemetry();
+            self.note_faults(&t);
+            t.to_json(&names)
+        })
+        .unwrap_or_else(|| serde_json::json!({"type": "telemetry", "state": "stopped"}))
+    }
+
+    fn state(&self) -> &'static str {
+        self.with(|c| c.telemetry().state.name()).unwrap_or("stopped")
+    }
+
+    fn swap_config(&self, cfg: Config) -> Result<(), SwapError> {
+        let names: Vec<String> = cfg.manipulator.tendons.iter().map(|t| t.name.clone()).collect();
+        let r = self.with(|c| c.swap_config(cfg)).unwrap_or(Err(ControlError::Thread("the controller has stopped".into())));
+        match r {
+            Ok(()) => {
+                *self.names.lock().unwrap_or_else(|e| e.into_inner()) = names;
+                Ok(())
+            }
+            Err(ControlError::Conflict(what)) => {
+                Err(SwapError::Conflict(format!("{what} cannot change while the drives are enabled")))
+            }
+            Err(e) => Err(SwapError::Invalid(e.to_string())),
+        }
+    }
+
+    fn metrics(&self) -> LoopMetrics {
+        self.with(|c| {
+            let s = c.loop_stats();
+            self.note_faults(&c.telemetry());
+            LoopMetrics {
+                rate_hz: s.rate_hz,
+                jitter_p50_us: s.jitter.p50,
+                jitter_p99_us: s.jitter.p99,
+                jitter_max_us: s.jitter.max,
+                overruns: s.overruns,
+                cycles: s.cycles,
+                frames_sent: s.frames_sent,
+                frames_received: s.frames_received,
+                faults: self.faults_seen.load(Ordering::Relaxed),
+            }
+        })
+        .unwrap_or_default()
+    }
+}
