@@ -60,7 +60,8 @@ impl TryFrom<socketcan::CanFrame> for CanFrame {
 fn errno_error(e: &io::Error) -> BusError {
     match e.raw_os_error() {
         Some(libc::ENOBUFS | libc::EAGAIN) => BusError::TxQueueFull,
-        Some(libc::ENODEV) => BusError::NoSuchInterface,
+        // ENXIO: a send on a socket whose interface was deleted after bind (raw_sendmsg).
+        Some(libc::ENODEV | libc::ENXIO) => BusError::NoSuchInterface,
         Some(libc::EAFNOSUPPORT) => BusError::NoCanSupport,
         Some(n) => BusError::Io(n),
         None => BusError::Io(libc::EIO),
@@ -96,6 +97,29 @@ impl SocketCanBus {
         sock.set_nonblocking(true).map_err(|e| errno_error(&e))?;
         sock.set_error_filter_accept_all().map_err(|e| errno_error(&e))?;
         Ok(SocketCanBus { sock })
+    }
+
+    /// Receive only data and remote frames whose 11-bit id matches one of `filters`, each
+    /// an `(id, mask)` pair: a frame passes when `frame_id & mask == id & mask`. Extended
+    /// (29-bit) frames never pass. Error frames are not affected (they are always
+    /// reported). An empty slice receives no frames at all; [`SocketCanBus::accept_all`]
+    /// undoes any filter. Set-up only: this allocates.
+    pub fn set_filters(&self, filters: &[(u16, u16)]) -> Result<(), BusError> {
+        // The EFF flag in the mask (and clear in the id) excludes extended frames.
+        let eff = libc::CAN_EFF_FLAG;
+        let raw: Vec<socketcan::CanFilter> = filters
+            .iter()
+            .map(|&(id, mask)| {
+                socketcan::CanFilter::new(u32::from(id & MAX_STD_ID), u32::from(mask & MAX_STD_ID) | eff)
+            })
+            .collect();
+        if raw.is_empty() { self.sock.set_filter_drop_all() } else { self.sock.set_filters(&raw) }
+            .map_err(|e| errno_error(&e))
+    }
+
+    /// Receive every frame again (the default after [`SocketCanBus::open`]).
+    pub fn accept_all(&self) -> Result<(), BusError> {
+        self.sock.set_filter_accept_all().map_err(|e| errno_error(&e))
     }
 }
 
@@ -155,6 +179,7 @@ mod tests {
         assert_eq!(e(libc::ENOBUFS), BusError::TxQueueFull);
         assert_eq!(e(libc::EAGAIN), BusError::TxQueueFull);
         assert_eq!(e(libc::ENODEV), BusError::NoSuchInterface);
+        assert_eq!(e(libc::ENXIO), BusError::NoSuchInterface);
         assert_eq!(e(libc::EAFNOSUPPORT), BusError::NoCanSupport);
         assert_eq!(e(libc::ENETDOWN), BusError::Io(libc::ENETDOWN));
     }

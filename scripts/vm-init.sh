@@ -1,0 +1,54 @@
+#!/bin/sh
+# /init of the vcan test VM (copied into the initramfs by scripts/vcan-vm-test.sh):
+# mount the pseudo file systems, load the CAN modules, bring up lo and vcan0, run every
+# test executable listed in /etc/vm-tests with the arguments in /etc/vm-test-args, print
+# VM-TESTS-EXIT=<code> and power off. Everything goes to the serial console.
+export PATH=/usr/sbin:/usr/bin:/sbin:/bin
+export HOME=/tmp TMPDIR=/tmp RUST_BACKTRACE=1 VCAN_TESTS_STRICT=1
+export LD_LIBRARY_PATH=/lib/x86_64-linux-gnu:/usr/lib/x86_64-linux-gnu
+
+mount -t proc proc /proc
+mount -t sysfs sysfs /sys
+mount -t devtmpfs devtmpfs /dev
+mount -t tmpfs tmpfs /tmp
+mount -t tmpfs tmpfs /run
+# Keep the kernel's messages off the console (tests print there).
+echo 1 >/proc/sys/kernel/printk
+
+setup_failed() {
+    echo "VM-SETUP-FAILED: $*"
+    echo "VM-TESTS-EXIT=2"
+    poweroff -f
+    exit 2
+}
+
+echo "VM-KERNEL=$(uname -r)"
+# busybox's shell runs its own applets first; iproute2's ip (and tc, for the tests) is
+# the one on PATH.
+ip=$(which ip)
+while read -r m; do
+    [ -n "$m" ] || continue
+    insmod "/lib/modules/$m.ko" || setup_failed "insmod $m"
+done </lib/modules/order
+"$ip" link set lo up || setup_failed "ip link set lo up"
+"$ip" link add dev vcan0 type vcan || setup_failed "ip link add dev vcan0 type vcan"
+"$ip" link set up vcan0 || setup_failed "ip link set up vcan0"
+"$ip" -details link show vcan0
+
+rc=0
+cd /tmp
+while read -r t; do
+    [ -n "$t" ] || continue
+    echo "VM-RUN ${t##*/}"
+    # Arguments for the test harness, one a line (a test name filter, --nocapture, ...).
+    set --
+    while read -r a; do [ -n "$a" ] && set -- "$@" "$a"; done </etc/vm-test-args
+    # One CPU, and every socket on vcan0 sees all traffic: run the tests one at a time.
+    "$t" --test-threads=1 "$@"
+    r=$?
+    echo "VM-RUN-EXIT ${t##*/}=$r"
+    [ "$r" = 0 ] || rc=1
+done </etc/vm-tests
+echo "VM-TESTS-EXIT=$rc"
+sync
+poweroff -f
