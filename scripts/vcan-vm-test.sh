@@ -196,6 +196,8 @@ marker=$(sed -n 's/^VM-TESTS-EXIT=\([0-9]*\).*/\1/p' "$log" | tail -n1)
 if [ "$qemu_rc" = 124 ] || [ "$qemu_rc" = 137 ]; then
     die "the VM did not finish within ${vm_timeout}s"
 elif [ -z "$marker" ]; then
+    say "last console lines, kernel messages included:"
+    tail -n 25 "$log" >&2
     die "no VM-TESTS-EXIT marker: the VM crashed or the init failed (qemu exit $qemu_rc; see $log)"
 elif [ "$marker" != 0 ]; then
     die "tests FAILED in the VM (VM-TESTS-EXIT=$marker)"
