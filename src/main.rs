@@ -231,14 +231,16 @@ fn serve(config: Option<PathBuf>, bind: Option<String>, can: Option<String>, can
     use tendon_teleop::server::{self, AppState, ControllerPort, Token};
     tracing_subscriber::fmt()
         .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
         .with_writer(std::io::stderr)
         .init();
     let mut cfg = load(&config)?;
     if let Some(b) = bind {
         // The dashboard served on the new address must be allowed to open /ws.
-        let addr: std::net::SocketAddr = b.parse().with_context(|| format!("--bind {b:?}: expected an address like 127.0.0.1:8080"))?;
+        let addr: std::net::SocketAddr =
+            b.parse().with_context(|| format!("--bind {b:?}: expected an address like 127.0.0.1:8080"))?;
         let mut own = vec![format!("http://{addr}")];
         if addr.ip().is_loopback() {
             own.push(format!("http://localhost:{}", addr.port()));

@@ -371,10 +371,13 @@ function arcPoints(k, eps, L, axis) {
 function drawShape(t) {
   const L = S.config ? S.config.manipulator.bending_length : 0.05;
   const views = spatial() ? [["x", 0], ["y", 1]] : [["d", 0]];
-  const W = 420, H = 250, scale = (H - 30) / (1.15 * L);
+  // Fixed scale (the section's length fills 55 % of the height) so shapes compare at a glance;
+  // the base sits low but leaves room for arcs that curl past 180 degrees.
+  const W = 420, H = 250, scale = (0.55 * H) / L;
   let svg = `<svg viewBox="0 0 ${W} ${H}" xmlns="http://www.w3.org/2000/svg">`;
   views.forEach(([label, c], vi) => {
-    const cx = (W / views.length) * (vi + 0.5), base = H - 15;
+    const cx = (W / views.length) * (vi + 0.5), base = H - 75;
+    svg += `<rect x="${cx - 6}" y="${base}" width="12" height="22" fill="#cfd5dc"/>`;
     svg += `<line x1="${cx - 60}" y1="${base}" x2="${cx + 60}" y2="${base}" stroke="#999"/>`;
     svg += `<text x="${cx - 60}" y="${H - 2}" font-size="11" fill="#666">${views.length > 1 ? label + "-z projection" : "bend plane"}, ${(L * 1e3).toFixed(0)} mm section</text>`;
     const draw = (q, dash, color) => {

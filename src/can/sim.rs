@@ -246,6 +246,14 @@ pub fn spawn_with(
     let join = std::thread::Builder::new()
         .name("can-sim".into())
         .spawn(move || {
+            // The simulated drives stand in for hardware that no other process can starve:
+            // run them under SCHED_FIFO (below the control thread's 50) where permitted, so a
+            // loaded machine does not fake a lost heartbeat. Without permission, run on.
+            // SAFETY: sched_setscheduler on the calling thread with a valid sched_param.
+            unsafe {
+                let p = libc::sched_param { sched_priority: 40 };
+                let _ = libc::sched_setscheduler(0, libc::SCHED_FIFO, &p);
+            }
             let start = Instant::now();
             let mut next = start;
             let mut last = 0.0;

@@ -86,7 +86,8 @@ impl ControlPort for ControllerPort {
 
     fn swap_config(&self, cfg: Config) -> Result<(), SwapError> {
         let names: Vec<String> = cfg.manipulator.tendons.iter().map(|t| t.name.clone()).collect();
-        let r = self.with(|c| c.swap_config(cfg)).unwrap_or(Err(ControlError::Thread("the controller has stopped".into())));
+        let r =
+            self.with(|c| c.swap_config(cfg)).unwrap_or(Err(ControlError::Thread("the controller has stopped".into())));
         match r {
             Ok(()) => {
                 *self.names.lock().unwrap_or_else(|e| e.into_inner()) = names;

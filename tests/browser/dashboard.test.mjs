@@ -177,12 +177,17 @@ for (const [resolver, slack] of [["min-norm", "true"], ["minimax", "false"]]) {
     await page.waitForSelector('[data-tendon="extensor"]');
     await takeControl(page);
     await setKappa(page, 90);
-    await page.waitForFunction((want) => {
-      const t = window.__console.telemetry;
-      const el = document.querySelector('[data-tendon="extensor"]');
-      return t && Math.abs(t.q_des.kappa - 90) < 1e-9 && t.state === "running" && el.dataset.slack === want &&
-        Math.abs(t.counts_actual[2] - t.counts_cmd[2]) < 50;
-    }, slack, { timeout: 20000 });
+    try {
+      await page.waitForFunction((want) => {
+        const t = window.__console.telemetry;
+        const el = document.querySelector('[data-tendon="extensor"]');
+        return t && Math.abs(t.q_des.kappa - 90) < 1e-9 && t.state === "running" && el.dataset.slack === want &&
+          Math.abs(t.counts_actual[2] - t.counts_cmd[2]) < 50;
+      }, slack, { timeout: 20000 });
+    } catch (e) {
+      const t = await page.evaluate(() => window.__console.telemetry);
+      throw new Error(`${e.message}; last telemetry: ${JSON.stringify(t)}`);
+    }
     await page.screenshot({ path: join(shots, `slack-${resolver}.png`), fullPage: true });
     const b = await bars(page);
     assert.equal(b[0].slack, slack);
