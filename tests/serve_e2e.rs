@@ -1,0 +1,156 @@
+//! `tendon-teleop serve` as a user runs it: the real binary, the real controller on the
+//! virtual bus with simulated drives and catheter, a real WebSocket client. A command's
+//! telemetry tensions equal `solve`'s, the candump log carries the matching RPDO1 targets,
+//! and the operator disconnecting holds the controller within one telemetry period.
+
+use futures_util::{SinkExt, StreamExt};
+use serde_json::{Value, json};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+use tendon_teleop::can::CandumpLine;
+use tendon_teleop::can::cia402::{Message as CanMessage, decode};
+use tendon_teleop::config::Config;
+use tendon_teleop::model::Model;
+use tokio_tungstenite::tungstenite::Message;
+
+const TOKEN: &str = "e2e-token-0123456789abcdef";
+
+struct Serve(Child);
+
+impl Drop for Serve {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+type Ws = tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+async fn next_json(ws: &mut Ws) -> Value {
+    loop {
+        match tokio::time::timeout(Duration::from_secs(10), ws.next()).await.expect("a message within 10 s") {
+            Some(Ok(Message::Text(t))) => return serde_json::from_str(&t).unwrap(),
+            Some(Ok(_)) => continue,
+            other => panic!("connection ended: {other:?}"),
+        }
+    }
+}
+
+async fn telemetry(ws: &mut Ws) -> Value {
+    loop {
+        let v = next_json(ws).await;
+        if v["type"] == "telemetry" {
+            return v;
+        }
+    }
+}
+
+fn ints(v: &Value) -> Vec<i64> {
+    v.as_array().unwrap().iter().map(|x| x.as_i64().unwrap()).collect()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn command_to_bus_and_deadman_through_the_real_binary() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("frames.log");
+    let port = free_port();
+    let child = Command::new(env!("CARGO_BIN_EXE_tendon-teleop"))
+        .args(["serve", "--bind", &format!("127.0.0.1:{port}"), "--can-log", log.to_str().unwrap()])
+        .env("TENDON_TELEOP_TOKEN", TOKEN)
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .unwrap();
+    let serve = Serve(child);
+    let url = format!("ws://127.0.0.1:{port}/ws");
+    let t0 = Instant::now();
+    let mut operator = loop {
+        match tokio_tungstenite::connect_async(url.as_str()).await {
+            Ok((ws, _)) => break ws,
+            Err(_) if t0.elapsed() < Duration::from_secs(30) => tokio::time::sleep(Duration::from_millis(100)).await,
+            Err(e) => panic!("serve did not come up: {e}"),
+        }
+    };
+    let hello = next_json(&mut operator).await;
+    assert_eq!(hello["type"], "hello");
+    assert_eq!(hello["tendons"], json!(["extensor", "centre", "flexor"]));
+    let (mut observer, _) = tokio_tungstenite::connect_async(url.as_str()).await.unwrap();
+    assert_eq!(next_json(&mut observer).await["type"], "hello");
+
+    operator.send(Message::text(json!({"type": "auth", "token": TOKEN}).to_string())).await.unwrap();
+    loop {
+        let v = next_json(&mut operator).await;
+        if v["type"] == "auth" {
+            assert_eq!(v["ok"], true, "{v}");
+            break;
+        }
+    }
+    // What `solve` gives for the same command on the same (default) configuration.
+    let mut model = Model::from_config(&Config::default_config(), None).unwrap();
+    let want = model.solve(&model.q_des([40.0, 0.0], Some(0.1))).unwrap();
+    let want_counts: Vec<i64> = want.counts().iter().map(|&c| i64::from(c)).collect();
+
+    // Command at 20 Hz until the drives have settled on the targets.
+    let mut settled = None;
+    for seq in 1..400u64 {
+        let cmd = json!({"type": "command", "kappa": 40.0, "eps": 0.1, "seq": seq});
+        operator.send(Message::text(cmd.to_string())).await.unwrap();
+        let t = telemetry(&mut operator).await;
+        if t["state"] == "running" && ints(&t["counts_cmd"]) == want_counts && ints(&t["counts_actual"]) == want_counts
+        {
+            settled = Some(t);
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let t = settled.expect("the drives settle on solve's counts");
+    for (i, w) in want.tensions.iter().enumerate() {
+        let g = t["tensions"][i].as_f64().unwrap();
+        assert!((g - w).abs() <= 1e-12 * w.abs().max(1.0), "tension {i}: telemetry {g} vs solve {w}");
+    }
+    assert_eq!(t["measured"]["slack"], json!([false, false, false]));
+
+    // Deadman: the operator goes away; the observer sees holding within one telemetry
+    // period: counted in frames, not seconds. With the observer's queue drained, the first
+    // frame after the drop may predate the server noticing; the one after it may not.
+    while let Ok(Some(Ok(_))) = tokio::time::timeout(Duration::from_millis(5), observer.next()).await {}
+    drop(operator);
+    let first = telemetry(&mut observer).await;
+    let second = telemetry(&mut observer).await;
+    assert!(
+        first["state"] == "holding" || second["state"] == "holding",
+        "holding within one telemetry period of the operator leaving: {} then {}",
+        first["state"],
+        second["state"]
+    );
+
+    // Graceful shutdown, then the candump log: RPDO1 (0x200 + node) with solve's counts.
+    unsafe { libc::kill(serve.0.id() as i32, libc::SIGTERM) };
+    let mut serve = serve;
+    let t0 = Instant::now();
+    while serve.0.try_wait().unwrap().is_none() && t0.elapsed() < Duration::from_secs(20) {
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let text = std::fs::read_to_string(&log).unwrap();
+    let mut seen = [false; 3];
+    let mut tpdo = 0;
+    for line in text.lines() {
+        let l = CandumpLine::parse(line).unwrap_or_else(|e| panic!("candump line {line:?}: {e:?}"));
+        match decode(&l.frame) {
+            Ok(CanMessage::Rpdo1 { node, target, .. }) if (1..=3).contains(&node) => {
+                if i64::from(target) == want_counts[usize::from(node) - 1] {
+                    seen[usize::from(node) - 1] = true;
+                }
+            }
+            Ok(CanMessage::Tpdo1 { .. }) => tpdo += 1,
+            _ => {}
+        }
+    }
+    assert_eq!(seen, [true; 3], "the log shows RPDO1 targets equal to solve's counts {want_counts:?}");
+    assert!(tpdo > 100, "TPDO1 feedback logged too ({tpdo} frames)");
+}
