@@ -142,10 +142,10 @@ async fn command_to_bus_and_deadman_through_the_real_binary() {
     for line in text.lines() {
         let l = CandumpLine::parse(line).unwrap_or_else(|e| panic!("candump line {line:?}: {e:?}"));
         match decode(&l.frame) {
-            Ok(CanMessage::Rpdo1 { node, target, .. }) if (1..=3).contains(&node) => {
-                if i64::from(target) == want_counts[usize::from(node) - 1] {
-                    seen[usize::from(node) - 1] = true;
-                }
+            Ok(CanMessage::Rpdo1 { node, target, .. })
+                if (1..=3).contains(&node) && i64::from(target) == want_counts[usize::from(node) - 1] =>
+            {
+                seen[usize::from(node) - 1] = true;
             }
             Ok(CanMessage::Tpdo1 { .. }) => tpdo += 1,
             _ => {}
