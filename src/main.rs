@@ -97,6 +97,20 @@ enum Cmd {
         seconds: Option<f64>,
         script: PathBuf,
     },
+    /// The simulated drives and catheter as their own process on a real CAN interface,
+    /// until SIGINT/SIGTERM. SIGUSR1 toggles every drive silent, SIGUSR2 raises an EMCY on
+    /// the first drive.
+    MockDrives {
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// socketcan:IFACE, e.g. socketcan:vcan0.
+        #[arg(long)]
+        can: String,
+        /// Inject a fault at a time after start: NODE:KIND@SECONDS, KIND silent, emcy or
+        /// following (e.g. 2:silent@1.5). Repeatable.
+        #[arg(long = "fault", value_name = "NODE:KIND@SECONDS")]
+        faults: Vec<tendon_teleop::can::mock::TimedFault>,
+    },
 }
 
 #[derive(Subcommand)]
@@ -209,6 +223,14 @@ fn main() -> Result<()> {
             )?;
             drop(bus.bench);
         }
+        Some(Cmd::MockDrives { config, can, faults }) => {
+            let cfg = load(&config)?;
+            let iface = match can.strip_prefix("socketcan:") {
+                Some(i) if !i.is_empty() => i,
+                _ => bail!("--can must be socketcan:IFACE (the mock drives need a real CAN interface), got {can:?}"),
+            };
+            tendon_teleop::can::mock::run(&cfg, iface, &faults)?;
+        }
         Some(Cmd::Bench { what: None, config, quick }) => {
             let mut designs = tendon_teleop::bench::builtin_designs();
             if let Some(p) = &config {
@@ -231,14 +253,16 @@ fn serve(config: Option<PathBuf>, bind: Option<String>, can: Option<String>, can
     use tendon_teleop::server::{self, AppState, ControllerPort, Token};
     tracing_subscriber::fmt()
         .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
         .with_writer(std::io::stderr)
         .init();
     let mut cfg = load(&config)?;
     if let Some(b) = bind {
         // The dashboard served on the new address must be allowed to open /ws.
-        let addr: std::net::SocketAddr = b.parse().with_context(|| format!("--bind {b:?}: expected an address like 127.0.0.1:8080"))?;
+        let addr: std::net::SocketAddr =
+            b.parse().with_context(|| format!("--bind {b:?}: expected an address like 127.0.0.1:8080"))?;
         let mut own = vec![format!("http://{addr}")];
         if addr.ip().is_loopback() {
             own.push(format!("http://localhost:{}", addr.port()));

@@ -1,13 +1,499 @@
 //! End-to-end tests of the `mock-drives` and `serve` subcommands over a real kernel's
-//! `vcan0` (feature `vcan-tests`; run by `scripts/vcan-vm-test.sh` in the QEMU micro-VM).
+//! `vcan0` (feature `vcan-tests`; run by `scripts/vcan-vm-test.sh` in the QEMU micro-VM,
+//! or on a host after `sudo scripts/vcan-up.sh`).
 //!
-//! Room reserved, deliberately empty for now: these need the `mock-drives` subcommand
-//! (the simulated drives on a SocketCAN interface) and `serve --bus socketcan:vcan0`,
-//! which are being written elsewhere. What goes here: spawn `mock-drives --iface vcan0`
-//! and `serve` on vcan0 as child processes (the binary is `env!("CARGO_BIN_EXE_tendon-teleop")`;
-//! the VM script copies it into the initramfs next to the test binaries), drive the
-//! server's HTTP/WebSocket API through enable, a commanded motion and a drive fault, and
-//! check the CAN traffic with a third socket. Serialise with a lock like
-//! `tests/vcan_socketcan.rs`: every socket on vcan0 sees every frame.
+//! Three processes and a socket share `vcan0`: `tendon-teleop mock-drives` (the simulated
+//! drives and catheter), `tendon-teleop serve` (the controller behind the WebSocket API),
+//! this test's WebSocket client, and a raw CAN socket of this test that watches the traffic.
+//! The binary is `env!("CARGO_BIN_EXE_tendon-teleop")`; the VM script copies it into the
+//! initramfs next to the test executables.
+//!
+//! Every test takes [`LOCK`] (as in `tests/vcan_socketcan.rs`): every socket on `vcan0`
+//! sees every other socket's frames. Without `vcan0` the test says why it did nothing,
+//! unless `VCAN_TESTS_STRICT=1` (set in the VM), where that is a failure. Waits are
+//! generous (the VM is emulated) and nothing asserts on wall-clock durations.
 
 #![cfg(feature = "vcan-tests")]
+
+use futures_util::{SinkExt, StreamExt};
+use serde_json::{Value, json};
+use std::io::{BufRead, BufReader, Write};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard, mpsc};
+use std::time::{Duration, Instant};
+use tendon_teleop::can::cia402::{self, Message, NmtState};
+use tendon_teleop::can::{CanBus, SocketCanBus};
+use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+use tokio_tungstenite::tungstenite::{self, http};
+
+const IFACE: &str = "vcan0";
+const BIN: &str = env!("CARGO_BIN_EXE_tendon-teleop");
+const TOKEN: &str = "vcan-server-test-token-0123456789";
+/// Longest wait for any one thing to happen (the VM is emulated and slow).
+const WAIT: Duration = Duration::from_secs(60);
+/// How far the drives' position may lag the command once settled [counts].
+const SETTLED: i64 = 3;
+
+/// Serialises the tests of this binary (see the module documentation).
+static LOCK: Mutex<()> = Mutex::new(());
+
+fn lock() -> MutexGuard<'static, ()> {
+    LOCK.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn strict() -> bool {
+    std::env::var("VCAN_TESTS_STRICT").is_ok_and(|v| v == "1")
+}
+
+/// What the watching socket has seen on `vcan0`, per node 1..=3 (index node - 1).
+#[derive(Debug, Default, Clone)]
+struct Seen {
+    /// Latest RPDO1 target [counts].
+    rpdo_target: [Option<i32>; 3],
+    /// Latest TPDO1 position actual [counts].
+    tpdo_position: [Option<i32>; 3],
+    rpdo: [u64; 3],
+    tpdo: [u64; 3],
+    /// Boot-up heartbeats.
+    boot: [u64; 3],
+}
+
+/// A raw socket on `vcan0` read on its own thread into [`Seen`].
+struct Watcher {
+    seen: Arc<Mutex<Seen>>,
+    stop: Arc<AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Watcher {
+    fn start(mut bus: SocketCanBus) -> Watcher {
+        let seen = Arc::new(Mutex::new(Seen::default()));
+        let stop = Arc::new(AtomicBool::new(false));
+        let (s, st) = (seen.clone(), stop.clone());
+        let thread = std::thread::spawn(move || {
+            while !st.load(Ordering::Relaxed) {
+                let mut any = false;
+                // Receive-buffer overruns drop frames for this socket only: harmless here.
+                while let Ok(Some(f)) = bus.try_recv() {
+                    any = true;
+                    let mut g = s.lock().unwrap();
+                    let slot = |node: u8| (1..=3).contains(&node).then(|| usize::from(node - 1));
+                    match cia402::decode(&f) {
+                        Ok(Message::Rpdo1 { node, target, .. }) => {
+                            if let Some(i) = slot(node) {
+                                g.rpdo_target[i] = Some(target);
+                                g.rpdo[i] += 1;
+                            }
+                        }
+                        Ok(Message::Tpdo1 { node, position, .. }) => {
+                            if let Some(i) = slot(node) {
+                                g.tpdo_position[i] = Some(position);
+                                g.tpdo[i] += 1;
+                            }
+                        }
+                        Ok(Message::Heartbeat { node, state }) => {
+                            if let (Some(i), NmtState::BootUp) = (slot(node), state) {
+                                g.boot[i] += 1;
+                            }
+                        }
+                        _ => {}
+                    }
+                }
+                if !any {
+                    std::thread::sleep(Duration::from_millis(1));
+                }
+            }
+        });
+        Watcher { seen, stop, thread: Some(thread) }
+    }
+
+    fn seen(&self) -> Seen {
+        self.seen.lock().unwrap().clone()
+    }
+}
+
+impl Drop for Watcher {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// A child process of the binary, its stderr forwarded (prefixed) to the test's output
+/// and to a channel; SIGKILLed on drop.
+struct Proc {
+    name: String,
+    child: Option<Child>,
+    lines: mpsc::Receiver<String>,
+}
+
+impl Proc {
+    fn spawn(name: &str, args: &[&str]) -> Proc {
+        let mut child = Command::new(BIN)
+            .args(args)
+            .env("TENDON_TELEOP_TOKEN", TOKEN)
+            .env("RUST_LOG", "info")
+            .env_remove("RUST_BACKTRACE")
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot start {BIN} {}: {e}", args.join(" ")));
+        let err = child.stderr.take().unwrap();
+        let (tx, lines) = mpsc::channel();
+        let prefix = name.to_string();
+        std::thread::spawn(move || {
+            for line in BufReader::new(err).lines().map_while(Result::ok) {
+                eprintln!("[{prefix}] {line}");
+                let _ = tx.send(line);
+            }
+        });
+        Proc { name: name.to_string(), child: Some(child), lines }
+    }
+
+    fn pid(&self) -> libc::pid_t {
+        self.child.as_ref().unwrap().id() as libc::pid_t
+    }
+
+    /// Panic if the process has exited.
+    fn assert_running(&mut self) {
+        if let Some(st) = self.child.as_mut().unwrap().try_wait().unwrap() {
+            panic!("{} exited early: {st}", self.name);
+        }
+    }
+
+    /// Wait (async) for a stderr line containing `needle`.
+    async fn wait_line(&mut self, needle: &str) -> String {
+        let deadline = Instant::now() + WAIT;
+        loop {
+            while let Ok(l) = self.lines.try_recv() {
+                if l.contains(needle) {
+                    return l;
+                }
+            }
+            self.assert_running();
+            assert!(Instant::now() < deadline, "{} never printed {needle:?}", self.name);
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    }
+
+    /// Send `sig` and wait (async) for the exit.
+    async fn signal_and_wait(&mut self, sig: libc::c_int) -> ExitStatus {
+        // SAFETY: kill(2) on our own child's pid.
+        assert_eq!(unsafe { libc::kill(self.pid(), sig) }, 0, "kill {}", self.name);
+        let deadline = Instant::now() + WAIT;
+        loop {
+            if let Some(st) = self.child.as_mut().unwrap().try_wait().unwrap() {
+                self.child = None;
+                return st;
+            }
+            assert!(Instant::now() < deadline, "{} did not exit on signal {sig}", self.name);
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// The default (fig11) design with the controller paced for an emulated single-CPU VM
+/// running three processes of a debug build: 250 Hz instead of 1 kHz, no spin before each
+/// deadline, tendon targets ramped at 10 mm/s instead of 50. The design, the resolver and
+/// every safety limit are the default's.
+fn vm_config() -> tempfile::NamedTempFile {
+    let mut text = include_str!("../config/default.toml").to_string();
+    for (from, to) in [
+        ("rate_hz = 1000", "rate_hz = 250"),
+        ("spin_margin_us = 200", "spin_margin_us = 0"),
+        ("max_tendon_speed = 0.05", "max_tendon_speed = 0.01"),
+    ] {
+        assert!(text.contains(from), "config/default.toml has no {from:?}");
+        text = text.replacen(from, to, 1);
+    }
+    let mut f = tempfile::Builder::new().suffix(".toml").tempfile().unwrap();
+    f.write_all(text.as_bytes()).unwrap();
+    f.flush().unwrap();
+    f
+}
+
+/// `solve` of configuration `config` for each command: one JSON object each.
+fn solve(config: &str, commands: &[Value]) -> Vec<Value> {
+    let mut child = Command::new(BIN)
+        .args(["solve", "--config", config])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("start solve");
+    {
+        let mut stdin = child.stdin.take().unwrap();
+        for c in commands {
+            writeln!(stdin, "{c}").unwrap();
+        }
+    }
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "solve failed: {}", out.status);
+    let v: Vec<Value> =
+        String::from_utf8(out.stdout).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(v.len(), commands.len(), "solve output: {v:?}");
+    for r in &v {
+        assert!(r.get("error").is_none(), "solve: {r}");
+    }
+    v
+}
+
+fn ints(v: &Value) -> Vec<i64> {
+    v.as_array().unwrap_or_else(|| panic!("not an array: {v}")).iter().map(|x| x.as_i64().unwrap()).collect()
+}
+
+fn floats(v: &Value) -> Vec<f64> {
+    v.as_array().unwrap_or_else(|| panic!("not an array: {v}")).iter().map(|x| x.as_f64().unwrap()).collect()
+}
+
+fn has_fault(t: &Value, name: &str) -> bool {
+    t["faults"].as_array().is_some_and(|fs| fs.iter().any(|f| f["name"] == name))
+}
+
+fn enabled(t: &Value) -> bool {
+    t["state"] == "holding" || t["state"] == "running"
+}
+
+/// counts_cmd equal `counts` and counts_actual within [`SETTLED`] of them.
+fn settled_at(t: &Value, counts: &[i64]) -> bool {
+    let (cmd, act) = (ints(&t["counts_cmd"]), ints(&t["counts_actual"]));
+    cmd == counts && act.len() == counts.len() && act.iter().zip(counts).all(|(a, c)| (a - c).abs() <= SETTLED)
+}
+
+type Ws = tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+struct Client {
+    ws: Ws,
+    last: Option<Value>,
+    /// The command streamed (as an operator's input device does: the server holds after
+    /// command_timeout_ms without one), and when it was last sent.
+    streaming: Option<(f64, f64)>,
+    sent: Instant,
+    seq: u64,
+}
+
+impl Client {
+    async fn connect(port: u16) -> Client {
+        let mut req = format!("ws://127.0.0.1:{port}/ws").into_client_request().unwrap();
+        req.headers_mut().insert(http::header::ORIGIN, format!("http://127.0.0.1:{port}").parse().unwrap());
+        let (ws, _) = tokio_tungstenite::connect_async(req).await.expect("WebSocket connects");
+        let mut c = Client { ws, last: None, streaming: None, sent: Instant::now(), seq: 0 };
+        let hello = c.next_non_telemetry().await;
+        assert_eq!(hello["type"], "hello", "{hello}");
+        c
+    }
+
+    async fn send(&mut self, v: Value) {
+        self.ws.send(tungstenite::Message::text(v.to_string())).await.unwrap();
+    }
+
+    /// Stream `{"type": "command", "kappa": kappa, "eps": eps}` every 50 ms from now on
+    /// (while reading), or stop streaming.
+    async fn stream(&mut self, command: Option<(f64, f64)>) {
+        self.streaming = command;
+        self.send_command().await;
+    }
+
+    async fn send_command(&mut self) {
+        if let Some((kappa, eps)) = self.streaming {
+            self.seq += 1;
+            let seq = self.seq;
+            self.send(json!({"type": "command", "kappa": kappa, "eps": eps, "seq": seq})).await;
+            self.sent = Instant::now();
+        }
+    }
+
+    /// The next JSON message (telemetry remembered in `last`).
+    async fn next(&mut self) -> Value {
+        if self.sent.elapsed() >= Duration::from_millis(50) {
+            self.send_command().await;
+        }
+        loop {
+            let m = tokio::time::timeout(WAIT, self.ws.next())
+                .await
+                .unwrap_or_else(|_| panic!("no message from the server within {WAIT:?}"))
+                .expect("the server closed the WebSocket")
+                .expect("WebSocket error");
+            if let tungstenite::Message::Text(t) = m {
+                let v: Value = serde_json::from_str(t.as_str()).unwrap();
+                if v["type"] == "telemetry" {
+                    self.last = Some(v.clone());
+                }
+                return v;
+            }
+        }
+    }
+
+    async fn next_non_telemetry(&mut self) -> Value {
+        loop {
+            let v = self.next().await;
+            if v["type"] != "telemetry" {
+                return v;
+            }
+        }
+    }
+
+    /// Read telemetry until `pred` holds (an error message fails the test).
+    async fn until(&mut self, what: &str, mut pred: impl FnMut(&Value) -> bool) -> Value {
+        let deadline = Instant::now() + WAIT;
+        loop {
+            let v = self.next().await;
+            match v["type"].as_str() {
+                Some("telemetry") if pred(&v) => return v,
+                Some("telemetry") => {}
+                Some("error") => panic!("server error while waiting for {what}: {v}"),
+                _ => {}
+            }
+            assert!(Instant::now() < deadline, "timed out waiting for {what}; last telemetry: {:?}", self.last);
+        }
+    }
+
+    /// Keep reading (so telemetry does not back up) for `d`.
+    async fn pump(&mut self, d: Duration) {
+        let _ = tokio::time::timeout(d, async {
+            loop {
+                self.next().await;
+            }
+        })
+        .await;
+    }
+}
+
+/// A free TCP port on loopback (bound and released: the server binds it next).
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+/// Run `body` on a tokio runtime of its own, holding [`LOCK`], with a watcher on `vcan0`
+/// (or say why not and return, when not strict).
+fn with_vcan<F: std::future::Future<Output = ()>>(body: impl FnOnce(Watcher) -> F) {
+    let _g = lock();
+    let watch = match SocketCanBus::open(IFACE) {
+        Ok(b) => Watcher::start(b),
+        Err(e) if strict() => panic!("cannot open {IFACE}: {e}"),
+        Err(e) => {
+            eprintln!(
+                "NOTE: test did nothing: cannot open {IFACE} ({e}); run `sudo scripts/vcan-up.sh` or scripts/vcan-vm-test.sh"
+            );
+            return;
+        }
+    };
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
+    rt.block_on(body(watch));
+}
+
+#[test]
+fn serve_drives_mock_drives_over_vcan0_and_recovers_from_a_killed_drive_process() {
+    with_vcan(end_to_end);
+}
+
+async fn end_to_end(watch: Watcher) {
+    let cfg_file = vm_config();
+    let cfg = cfg_file.path().to_str().unwrap();
+    let commands = [json!({"kappa": 40.0, "eps": 0.1}), json!({"kappa": 20.0, "eps": 0.1})];
+    let solved = solve(cfg, &commands);
+    let counts: Vec<Vec<i64>> = solved.iter().map(|s| ints(&s["counts"])).collect();
+    let tensions: Vec<Vec<f64>> = solved.iter().map(|s| floats(&s["tensions"])).collect();
+    assert_eq!(counts[0].len(), 3);
+    assert_ne!(counts[0], counts[1]);
+
+    // 1. The drives, then the server on the same interface.
+    let mut drives = Proc::spawn("mock-drives", &["mock-drives", "--config", cfg, "--can", "socketcan:vcan0"]);
+    let ready = drives.wait_line("mock-drives: ").await;
+    assert_eq!(ready, "mock-drives: 3 drives on vcan0 (nodes 1,2,3)");
+    let port = free_port();
+    let bind = format!("127.0.0.1:{port}");
+    let mut server = Proc::spawn("serve", &["serve", "--config", cfg, "--can", "socketcan:vcan0", "--bind", &bind]);
+    server.wait_line("console at").await;
+
+    // 2. Operator, drives enabled, the command.
+    let mut c = Client::connect(port).await;
+    c.send(json!({"type": "auth", "token": TOKEN})).await;
+    let auth = c.next_non_telemetry().await;
+    assert_eq!(auth, json!({"type": "auth", "ok": true, "role": "operator"}));
+    c.until("the drives enabled (holding)", enabled).await;
+    c.stream(Some((40.0, 0.1))).await;
+    let t = c.until("counts_actual settled at solve's counts", |t| settled_at(t, &counts[0])).await;
+
+    // Telemetry tensions are solve's for this command.
+    let got = floats(&t["tensions"]);
+    assert_eq!(got.len(), tensions[0].len());
+    for (i, (g, w)) in got.iter().zip(&tensions[0]).enumerate() {
+        assert!((g - w).abs() <= 1e-9 * w.abs().max(1.0), "tension {i}: telemetry {g}, solve {w}; {t}");
+    }
+
+    // 3. On the wire: RPDO1 targets are solve's counts, TPDO1 positions follow them.
+    let before = watch.seen();
+    let deadline = Instant::now() + WAIT;
+    loop {
+        c.pump(Duration::from_millis(200)).await;
+        let s = watch.seen();
+        let targets: Vec<Option<i64>> = s.rpdo_target.iter().map(|t| t.map(i64::from)).collect();
+        let fresh = (0..3).all(|i| s.rpdo[i] > before.rpdo[i] && s.tpdo[i] > before.tpdo[i]);
+        let on_target = targets.iter().zip(&counts[0]).all(|(t, c)| *t == Some(*c));
+        let following =
+            s.tpdo_position.iter().zip(&counts[0]).all(|(p, c)| p.is_some_and(|p| (i64::from(p) - c).abs() <= SETTLED));
+        if fresh && on_target && following {
+            break;
+        }
+        assert!(Instant::now() < deadline, "CAN traffic never matched solve's counts {:?}: {s:?}", counts[0]);
+    }
+
+    // 4. The drive process dies: heartbeat_lost, fault.
+    c.stream(None).await;
+    drives.child.as_mut().unwrap().kill().unwrap();
+    drives.child.take().unwrap().wait().unwrap();
+    let t = c.until("fault with heartbeat_lost", |t| t["state"] == "fault" && has_fault(t, "heartbeat_lost")).await;
+    eprintln!("after the kill: state {}, faults {}", t["state"], t["faults"]);
+
+    // 5. New drives (they boot at their homing offset), a reset: enabled again.
+    let boots = watch.seen().boot;
+    let mut drives = Proc::spawn("mock-drives", &["mock-drives", "--config", cfg, "--can", "socketcan:vcan0"]);
+    drives.wait_line("mock-drives: 3 drives").await;
+    let deadline = Instant::now() + WAIT;
+    // The server must have heard every new drive's boot-up before the reset (a boot-up
+    // after it would be a new fault, rightly).
+    loop {
+        c.pump(Duration::from_millis(200)).await;
+        let s = watch.seen();
+        if (0..3).all(|i| s.boot[i] > boots[i]) {
+            break;
+        }
+        assert!(Instant::now() < deadline, "the new drives never booted: {s:?}");
+    }
+    c.pump(Duration::from_secs(1)).await;
+    assert_eq!(c.last.as_ref().unwrap()["state"], "fault", "still in fault before the reset");
+    c.send(json!({"type": "reset"})).await;
+    let t = c.until("holding/running after the reset", enabled).await;
+    eprintln!("after the reset: state {}, faults {}", t["state"], t["faults"]);
+
+    // 6. A command works again.
+    c.stream(Some((20.0, 0.1))).await;
+    let t = c.until("settled at the second command's counts", |t| settled_at(t, &counts[1])).await;
+    let got = floats(&t["tensions"]);
+    for (i, (g, w)) in got.iter().zip(&tensions[1]).enumerate() {
+        assert!((g - w).abs() <= 1e-9 * w.abs().max(1.0), "tension {i}: telemetry {g}, solve {w}; {t}");
+    }
+    assert!(!has_fault(&t, "heartbeat_lost"), "faults after the reset: {}", t["faults"]);
+
+    // 7. Both exit cleanly on SIGTERM.
+    drop(c);
+    let st = server.signal_and_wait(libc::SIGTERM).await;
+    assert!(st.success(), "serve on SIGTERM: {st}");
+    let st = drives.signal_and_wait(libc::SIGTERM).await;
+    assert!(st.success(), "mock-drives on SIGTERM: {st}");
+    drop(watch);
+}

@@ -21,6 +21,7 @@ pub mod catheter;
 pub mod cia402;
 pub mod drive_sim;
 pub mod frame;
+pub mod mock;
 pub mod sim;
 pub mod socketcan_bus;
 pub mod virtual_bus;

@@ -1,0 +1,232 @@
+//! `mock-drives` (SPEC section 5): the simulated drives and catheter of a configuration
+//! ([`SimBench`](super::SimBench) with the [`Catheter`] hook) as their own process on a
+//! real CAN interface, until SIGINT or SIGTERM.
+//!
+//! Fault injection, as on the virtual bus:
+//! - `SIGUSR1` toggles every drive silent (no heartbeat, TPDO or SDO answer) and back;
+//! - `SIGUSR2` raises an EMCY ([`MOCK_EMCY_CODE`]) on the first drive;
+//! - [`TimedFault`]s (`--fault NODE:KIND@SECONDS`, KIND `silent`, `emcy` or `following`)
+//!   inject at a time after start.
+//!
+//! An EMCY is transient: the drive sends it and enters fault, and the injected cause is
+//! cleared two bench steps later, so an operator reset recovers the drive. `silent` lasts
+//! until a `SIGUSR1` toggles the drives back; `following` (the motor stalls, so the
+//! following error trips once the target moves) lasts for the life of the process.
+//!
+//! The signal handlers only set atomics; the main thread polls them every few
+//! milliseconds and talks to the bench thread through its [`SimHandle`](super::SimHandle).
+
+use super::BusError;
+use super::catheter::Catheter;
+use super::drive_sim::Fault;
+use super::sim;
+use super::socketcan_bus::SocketCanBus;
+use crate::config::Config;
+use std::str::FromStr;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
+use std::time::{Duration, Instant};
+
+/// EMCY error code of `SIGUSR2` and `--fault N:emcy@T`: 0x2310, continuous over-current.
+pub const MOCK_EMCY_CODE: u16 = 0x2310;
+
+/// What a [`TimedFault`] injects.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FaultKind {
+    /// The drive falls silent.
+    Silent,
+    /// The drive sends EMCY [`MOCK_EMCY_CODE`] and enters fault (transient cause).
+    Emcy,
+    /// The motor stalls: the following error trips once the target moves.
+    Following,
+}
+
+/// `NODE:KIND@SECONDS`: inject `kind` into drive `node` `at_s` seconds after start.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TimedFault {
+    pub node: u8,
+    pub kind: FaultKind,
+    pub at_s: f64,
+}
+
+impl FromStr for TimedFault {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        let bad = || format!("{s:?}: expected NODE:KIND@SECONDS, KIND silent, emcy or following (e.g. 2:silent@1.5)");
+        let (node, rest) = s.split_once(':').ok_or_else(bad)?;
+        let (kind, at) = rest.split_once('@').ok_or_else(bad)?;
+        let node: u8 = node.trim().parse().map_err(|_| bad())?;
+        if !(1..=127).contains(&node) {
+            return Err(format!("{s:?}: node id must be 1..=127"));
+        }
+        let kind = match kind.trim() {
+            "silent" => FaultKind::Silent,
+            "emcy" => FaultKind::Emcy,
+            "following" | "following-error" | "following_error" => FaultKind::Following,
+            _ => return Err(bad()),
+        };
+        let at_s: f64 = at.trim().parse().map_err(|_| bad())?;
+        if !(at_s.is_finite() && at_s >= 0.0) {
+            return Err(format!("{s:?}: the time must be a number of seconds >= 0"));
+        }
+        Ok(TimedFault { node, kind, at_s })
+    }
+}
+
+/// Why `mock-drives` cannot run.
+#[derive(Debug, thiserror::Error)]
+pub enum MockError {
+    /// The interface cannot be opened.
+    #[error("cannot open SocketCAN interface {iface}: {err}")]
+    Open { iface: String, err: BusError },
+    /// A `--fault` names a node no drive of the configuration has.
+    #[error("--fault: no drive has node id {0} (nodes {1})")]
+    NoSuchNode(u8, String),
+    /// The signal handlers cannot be installed.
+    #[error("cannot install the signal handlers: {0}")]
+    Signal(std::io::Error),
+}
+
+static STOP: AtomicBool = AtomicBool::new(false);
+static USR1: AtomicU32 = AtomicU32::new(0);
+static USR2: AtomicU32 = AtomicU32::new(0);
+
+extern "C" fn on_signal(sig: libc::c_int) {
+    // Async-signal-safe: atomics only.
+    match sig {
+        libc::SIGUSR1 => {
+            USR1.fetch_add(1, Ordering::Relaxed);
+        }
+        libc::SIGUSR2 => {
+            USR2.fetch_add(1, Ordering::Relaxed);
+        }
+        _ => STOP.store(true, Ordering::Relaxed),
+    }
+}
+
+fn install_handlers() -> std::io::Result<()> {
+    for sig in [libc::SIGINT, libc::SIGTERM, libc::SIGUSR1, libc::SIGUSR2] {
+        // SAFETY: a zeroed sigaction is valid (empty mask, no flags); the handler only
+        // touches atomics, which is async-signal-safe.
+        let rc = unsafe {
+            let mut sa: libc::sigaction = std::mem::zeroed();
+            sa.sa_sigaction = on_signal as extern "C" fn(libc::c_int) as libc::sighandler_t;
+            sa.sa_flags = libc::SA_RESTART;
+            libc::sigemptyset(&mut sa.sa_mask);
+            libc::sigaction(sig, &sa, std::ptr::null_mut())
+        };
+        if rc != 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+    }
+    Ok(())
+}
+
+/// `node ids` as `1,2,3`.
+fn node_list(nodes: &[u8]) -> String {
+    nodes.iter().map(u8::to_string).collect::<Vec<_>>().join(",")
+}
+
+/// Run the simulated drives and catheter of `cfg` on SocketCAN interface `iface` until
+/// SIGINT or SIGTERM, with `faults` injected at their times; says on stderr when ready.
+pub fn run(cfg: &Config, iface: &str, faults: &[TimedFault]) -> Result<(), MockError> {
+    let nodes: Vec<u8> = cfg.manipulator.tendons.iter().map(|t| t.node_id).collect();
+    if let Some(f) = faults.iter().find(|f| !nodes.contains(&f.node)) {
+        return Err(MockError::NoSuchNode(f.node, node_list(&nodes)));
+    }
+    let bus = SocketCanBus::open(iface).map_err(|err| MockError::Open { iface: iface.to_string(), err })?;
+    install_handlers().map_err(MockError::Signal)?;
+    let (catheter, _measured) = Catheter::new(cfg);
+    let stop = Arc::new(AtomicBool::new(false));
+    let (join, handle) = sim::spawn_with(cfg, bus, stop.clone(), Some(catheter.into_hook()));
+    let nodes = handle.nodes().to_vec();
+    eprintln!("mock-drives: {} drives on {iface} (nodes {})", nodes.len(), node_list(&nodes));
+
+    let start = Instant::now();
+    let mut pending: Vec<TimedFault> = faults.to_vec();
+    pending.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
+    let mut pending = std::collections::VecDeque::from(pending);
+    // EMCY causes to clear once the bench has stepped past them: (node, clear at step).
+    let mut clears: Vec<(u8, u64)> = Vec::new();
+    let (mut usr1_seen, mut usr2_seen) = (0u32, 0u32);
+    let mut all_silent = false;
+    let inject = |node: u8, kind: FaultKind, clears: &mut Vec<(u8, u64)>| {
+        let fault = match kind {
+            FaultKind::Silent => Fault::Silent,
+            FaultKind::Emcy => Fault::Emcy(MOCK_EMCY_CODE),
+            FaultKind::Following => Fault::FollowingError,
+        };
+        handle.inject(node, fault);
+        if kind == FaultKind::Emcy {
+            // Applied and ticked at the next step; cleared at the one after.
+            clears.retain(|&(n, _)| n != node);
+            clears.push((node, handle.steps() + 2));
+        }
+        eprintln!("mock-drives: node {node}: {kind:?} at {:.3} s", start.elapsed().as_secs_f64());
+    };
+    while !STOP.load(Ordering::Relaxed) {
+        std::thread::sleep(Duration::from_millis(5));
+        let t = start.elapsed().as_secs_f64();
+        while pending.front().is_some_and(|f| f.at_s <= t) {
+            let f = pending.pop_front().expect("front exists");
+            inject(f.node, f.kind, &mut clears);
+        }
+        let usr1 = USR1.load(Ordering::Relaxed);
+        while usr1_seen != usr1 {
+            usr1_seen = usr1_seen.wrapping_add(1);
+            all_silent = !all_silent;
+            for &n in &nodes {
+                if all_silent {
+                    handle.inject(n, Fault::Silent);
+                } else {
+                    handle.clear(n);
+                }
+            }
+            eprintln!("mock-drives: SIGUSR1: every drive {}", if all_silent { "silent" } else { "back" });
+        }
+        let usr2 = USR2.load(Ordering::Relaxed);
+        if usr2_seen != usr2 {
+            usr2_seen = usr2;
+            if let Some(&n) = nodes.first() {
+                inject(n, FaultKind::Emcy, &mut clears);
+            }
+        }
+        let steps = handle.steps();
+        clears.retain(|&(n, at)| {
+            if steps >= at {
+                handle.clear(n);
+                false
+            } else {
+                true
+            }
+        });
+    }
+    stop.store(true, Ordering::Release);
+    let _ = join.join();
+    eprintln!("mock-drives: stopped");
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn timed_faults_parse() {
+        assert_eq!(
+            "2:silent@1.5".parse::<TimedFault>(),
+            Ok(TimedFault { node: 2, kind: FaultKind::Silent, at_s: 1.5 })
+        );
+        assert_eq!("1:emcy@2".parse::<TimedFault>(), Ok(TimedFault { node: 1, kind: FaultKind::Emcy, at_s: 2.0 }));
+        assert_eq!(
+            "3:following@0.5".parse::<TimedFault>(),
+            Ok(TimedFault { node: 3, kind: FaultKind::Following, at_s: 0.5 })
+        );
+        for bad in
+            ["", "2", "2:silent", "x:silent@1", "0:silent@1", "128:emcy@1", "2:melt@1", "2:emcy@-1", "2:emcy@nan"]
+        {
+            assert!(bad.parse::<TimedFault>().is_err(), "{bad:?} parsed");
+        }
+    }
+}
