@@ -460,21 +460,9 @@ async fn end_to_end(watch: Watcher) {
     eprintln!("after the kill: state {}, faults {}", t["state"], t["faults"]);
 
     // 5. New drives (they boot at their homing offset), a reset: enabled again.
-    let boots = watch.seen().boot;
-    let mut drives = Proc::spawn("mock-drives", &["mock-drives", "--config", cfg, "--can", "socketcan:vcan0"]);
-    drives.wait_line("mock-drives: 3 drives").await;
-    let deadline = Instant::now() + WAIT;
     // The server must have heard every new drive's boot-up before the reset (a boot-up
     // after it would be a new fault, rightly).
-    loop {
-        c.pump(Duration::from_millis(200)).await;
-        let s = watch.seen();
-        if (0..3).all(|i| s.boot[i] > boots[i]) {
-            break;
-        }
-        assert!(Instant::now() < deadline, "the new drives never booted: {s:?}");
-    }
-    c.pump(Duration::from_secs(1)).await;
+    let mut drives = new_drives(&mut c, &watch, &["mock-drives", "--config", cfg, "--can", "socketcan:vcan0"]).await;
     assert_eq!(c.last.as_ref().unwrap()["state"], "fault", "still in fault before the reset");
     c.send(json!({"type": "reset"})).await;
     let t = c.until("holding/running after the reset", enabled).await;
@@ -496,4 +484,100 @@ async fn end_to_end(watch: Watcher) {
     let st = drives.signal_and_wait(libc::SIGTERM).await;
     assert!(st.success(), "mock-drives on SIGTERM: {st}");
     drop(watch);
+}
+
+/// Start `mock-drives ARGS...` and wait until the watcher has seen every drive's boot-up,
+/// then a little longer, so the server has heard them too.
+async fn new_drives(c: &mut Client, watch: &Watcher, args: &[&str]) -> Proc {
+    let boots = watch.seen().boot;
+    let mut drives = Proc::spawn("mock-drives", args);
+    drives.wait_line("mock-drives: 3 drives").await;
+    let deadline = Instant::now() + WAIT;
+    loop {
+        c.pump(Duration::from_millis(200)).await;
+        let s = watch.seen();
+        if (0..3).all(|i| s.boot[i] > boots[i]) {
+            break;
+        }
+        assert!(Instant::now() < deadline, "the new drives never booted: {s:?}");
+    }
+    c.pump(Duration::from_secs(1)).await;
+    drives
+}
+
+/// Send `sig` to `p` (which goes on running).
+fn signal(p: &Proc, sig: libc::c_int) {
+    // SAFETY: kill(2) on our own child's pid.
+    assert_eq!(unsafe { libc::kill(p.pid(), sig) }, 0);
+}
+
+#[test]
+fn mock_drives_inject_faults_on_signals_and_on_schedule() {
+    with_vcan(fault_injection);
+}
+
+async fn fault_injection(watch: Watcher) {
+    let cfg_file = vm_config();
+    let cfg = cfg_file.path().to_str().unwrap();
+    // The drives first: a server alone on the bus would rightly report them lost.
+    let mut drives = Proc::spawn("mock-drives", &["mock-drives", "--config", cfg, "--can", "socketcan:vcan0"]);
+    drives.wait_line("mock-drives: 3 drives").await;
+    let port = free_port();
+    let bind = format!("127.0.0.1:{port}");
+    let mut server = Proc::spawn("serve", &["serve", "--config", cfg, "--can", "socketcan:vcan0", "--bind", &bind]);
+    server.wait_line("console at").await;
+    let mut c = Client::connect(port).await;
+    c.send(json!({"type": "auth", "token": TOKEN})).await;
+    assert_eq!(c.next_non_telemetry().await["ok"], true);
+    c.until("the drives enabled", enabled).await;
+
+    // SIGUSR2: an EMCY (0x2310) from the first drive; its cause is transient, so a reset recovers.
+    signal(&drives, libc::SIGUSR2);
+    let emcy = |t: &Value| {
+        t["faults"]
+            .as_array()
+            .is_some_and(|fs| fs.iter().any(|f| f["name"] == "emcy" && f["node"] == 1 && f["code"] == 0x2310))
+    };
+    c.until("fault with node 1's EMCY 0x2310", |t| t["state"] == "fault" && emcy(t)).await;
+    c.pump(Duration::from_millis(500)).await;
+    c.send(json!({"type": "reset"})).await;
+    c.until("enabled after the EMCY and a reset", enabled).await;
+
+    // SIGUSR1: every drive silent -> heartbeat_lost; SIGUSR1 again: back, and a reset recovers.
+    signal(&drives, libc::SIGUSR1);
+    c.until("fault with heartbeat_lost", |t| t["state"] == "fault" && has_fault(t, "heartbeat_lost")).await;
+    let hb = watch.seen().tpdo;
+    signal(&drives, libc::SIGUSR1);
+    let deadline = Instant::now() + WAIT;
+    while !(0..3).all(|i| watch.seen().tpdo[i] > hb[i]) {
+        c.pump(Duration::from_millis(200)).await;
+        assert!(Instant::now() < deadline, "the drives never answered again after the second SIGUSR1");
+    }
+    c.pump(Duration::from_millis(500)).await;
+    c.send(json!({"type": "reset"})).await;
+    c.until("enabled after the silence and a reset", enabled).await;
+
+    // --fault 3:following@0: drive 3's motor stalls from the start, so the first motion trips
+    // a following error.
+    let st = drives.signal_and_wait(libc::SIGTERM).await;
+    assert!(st.success(), "mock-drives on SIGTERM: {st}");
+    let _drives = new_drives(
+        &mut c,
+        &watch,
+        &["mock-drives", "--config", cfg, "--can", "socketcan:vcan0", "--fault", "3:following@0"],
+    )
+    .await;
+    c.send(json!({"type": "reset"})).await;
+    c.until("enabled with the stalled drive", enabled).await;
+    c.stream(Some((40.0, 0.1))).await;
+    let t = c.until("a following error", |t| t["state"] == "fault" && has_fault(t, "following_error")).await;
+    assert!(
+        t["faults"].as_array().unwrap().iter().any(|f| f["name"] == "following_error" && f["node"] == 3),
+        "following error of node 3: {}",
+        t["faults"]
+    );
+    c.stream(None).await;
+    drop(c);
+    let st = server.signal_and_wait(libc::SIGTERM).await;
+    assert!(st.success(), "serve on SIGTERM: {st}");
 }
