@@ -97,6 +97,20 @@ enum Cmd {
         seconds: Option<f64>,
         script: PathBuf,
     },
+    /// The simulated drives and catheter as their own process on a real CAN interface,
+    /// until SIGINT/SIGTERM. SIGUSR1 toggles every drive silent, SIGUSR2 raises an EMCY on
+    /// the first drive.
+    MockDrives {
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// socketcan:IFACE, e.g. socketcan:vcan0.
+        #[arg(long)]
+        can: String,
+        /// Inject a fault at a time after start: NODE:KIND@SECONDS, KIND silent, emcy or
+        /// following (e.g. 2:silent@1.5). Repeatable.
+        #[arg(long = "fault", value_name = "NODE:KIND@SECONDS")]
+        faults: Vec<tendon_teleop::can::mock::TimedFault>,
+    },
 }
 
 #[derive(Subcommand)]
@@ -208,6 +222,14 @@ fn main() -> Result<()> {
                 BufWriter::new(stdout.lock()),
             )?;
             drop(bus.bench);
+        }
+        Some(Cmd::MockDrives { config, can, faults }) => {
+            let cfg = load(&config)?;
+            let iface = match can.strip_prefix("socketcan:") {
+                Some(i) if !i.is_empty() => i,
+                _ => bail!("--can must be socketcan:IFACE (the mock drives need a real CAN interface), got {can:?}"),
+            };
+            tendon_teleop::can::mock::run(&cfg, iface, &faults)?;
         }
         Some(Cmd::Bench { what: None, config, quick }) => {
             let mut designs = tendon_teleop::bench::builtin_designs();
