@@ -10,7 +10,9 @@ export LD_LIBRARY_PATH=/lib/x86_64-linux-gnu:/usr/lib/x86_64-linux-gnu
 mount -t proc proc /proc
 mount -t sysfs sysfs /sys
 mount -t devtmpfs devtmpfs /dev
-mount -t tmpfs tmpfs /tmp
+# No tmpfs over /tmp: the initramfs root is already writable RAM, and the test binaries
+# sit at their host paths, which may be under /tmp (a CI clone there, say).
+mkdir -p /tmp
 mount -t tmpfs tmpfs /run
 # Keep the kernel's messages off the console (tests print there).
 echo 1 >/proc/sys/kernel/printk
