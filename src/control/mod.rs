@@ -9,6 +9,7 @@
 //! catheter on a virtual bus; [`bench_loop`] and [`play`] back the `bench loop` and `play`
 //! subcommands. Nothing here imports tokio or axum.
 
+pub mod probe;
 pub mod rt;
 pub mod safety;
 pub mod slot;
@@ -16,6 +17,7 @@ pub mod stats;
 pub mod step;
 pub mod telemetry;
 
+pub use probe::Probe;
 pub use rt::{ControlCore, Link, Params};
 pub use safety::{FaultKind, FaultList, FaultRecord, State};
 pub use stats::{LoopStats, Percentiles, WaitMode};
@@ -124,6 +126,11 @@ impl Controller {
         drop(self.link.pending.replace(Box::new(rt::Pending { model, params: Params::of(&cfg) })));
         *cur = cfg;
         Ok(())
+    }
+
+    /// Attach a measurement [`Probe`] (load benches); false if one is already attached.
+    pub fn attach_probe(&self, probe: Arc<Probe>) -> bool {
+        self.link.probe.set(probe).is_ok()
     }
 
     /// Loop timing: jitter, compute and overrun figures, frames sent and received.

@@ -14,6 +14,7 @@
 //! same way, to be freed by the thread that swapped it in.
 
 use super::ControlError;
+use super::probe::Probe;
 use super::safety::{FaultKind, Phase, Request, Safety, State};
 use super::slot::{BoxSlot, SeqLock};
 use super::stats::{Histogram, LoopStats, WaitMode};
@@ -24,8 +25,8 @@ use crate::can::cia402::{self, NmtCommand, SdoValue};
 use crate::can::{CanBus, CanFrame};
 use crate::config::Config;
 use crate::model::{Model, N_MAX, TendonVec};
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
+use std::sync::{Arc, OnceLock};
 
 /// Request bit: stop (hold).
 pub const REQ_STOP: u32 = 1;
@@ -96,6 +97,8 @@ pub struct Link {
     pub pending: BoxSlot<Pending>,
     /// The configuration a swap replaced, to be freed off the real-time thread.
     pub retired: BoxSlot<Pending>,
+    /// An optional measurement probe (load benches): set once, never removed.
+    pub probe: OnceLock<Arc<Probe>>,
 }
 
 impl Link {
@@ -173,6 +176,7 @@ impl ControlCore {
             telemetry: SeqLock::new(telemetry),
             pending: BoxSlot::default(),
             retired: BoxSlot::default(),
+            probe: OnceLock::new(),
         });
         let safety = Safety::new(&nodes[..n], params.heartbeat_ms, params.following_error_limit, 0);
         let core = ControlCore {
@@ -353,12 +357,16 @@ impl ControlCore {
             }
             _ => {}
         }
+        // The operator seq this cycle applied (resolved and moved toward), for the probe.
+        let mut applied: Option<u64> = None;
         match self.safety.state {
             State::Running => {
                 let c = if fresh { self.cmd } else { None };
                 let out = step(&mut self.model, &mut self.step, c.as_ref(), self.params.max_step);
                 if out.error.is_some() {
                     self.safety.raise(FaultKind::SolveError, 0, 0, seq, now_ns);
+                } else {
+                    applied = c.map(|c| c.seq);
                 }
             }
             State::Holding => {
@@ -406,6 +414,11 @@ impl ControlCore {
                 for i in 0..n {
                     if !self.send(&cia402::rpdo1(self.nodes[i], cw, self.step.counts[i])) {
                         break;
+                    }
+                    if i == 0 {
+                        if let (Some(s), Some(p)) = (applied, self.link.probe.get()) {
+                            p.applied(s, seq, monotonic_ns());
+                        }
                     }
                 }
             }
@@ -597,6 +610,9 @@ pub fn run(mut core: ControlCore) -> LoopStats {
         let period = core.params.period_ns;
         let next = deadline + period;
         core.record_timing(wake.saturating_sub(deadline), end.saturating_sub(wake), end > next);
+        if let Some(p) = core.link.probe.get() {
+            p.cycle(wake.saturating_sub(deadline), end > next);
+        }
         if core.finished() {
             break;
         }
