@@ -351,6 +351,8 @@ pub struct ServerConfig {
     pub allowed_origins: Vec<String>,
     /// Telemetry rate to every client [Hz].
     pub telemetry_hz: u32,
+    /// Most WebSocket clients at once (operator and observers); more get HTTP 503.
+    pub max_clients: u32,
 }
 
 impl Default for ServerConfig {
@@ -359,6 +361,7 @@ impl Default for ServerConfig {
             bind: "127.0.0.1:8080".into(),
             allowed_origins: vec!["http://127.0.0.1:8080".into(), "http://localhost:8080".into()],
             telemetry_hz: 30,
+            max_clients: 128,
         }
     }
 }
@@ -645,6 +648,9 @@ impl Config {
                 "server.telemetry_hz",
                 format!("must be 1..=1000 Hz and at most controller.rate_hz, got {}", s.telemetry_hz),
             ));
+        }
+        if !(1..=10_000).contains(&s.max_clients) {
+            out.push(issue("server.max_clients", format!("must be 1..=10000, got {}", s.max_clients)));
         }
         if out.is_empty() { Ok(()) } else { Err(ConfigError::Invalid(out)) }
     }

@@ -280,7 +280,8 @@ fn serve(config: Option<PathBuf>, bind: Option<String>, can: Option<String>, can
         .context("cannot start the controller")?;
     let port = Arc::new(ControllerPort::new(ctl, &cfg));
     let token = Token::from_env_or_generate();
-    let state = AppState::new(cfg.clone(), port.clone(), token);
+    let options = server::ServerOptions { max_clients: cfg.server.max_clients as usize, ..Default::default() };
+    let state = AppState::with_options(cfg.clone(), port.clone(), token, options);
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
     rt.block_on(async {
         let listener = tokio::net::TcpListener::bind(&cfg.server.bind)

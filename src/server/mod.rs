@@ -204,6 +204,13 @@ pub async fn serve(
     }
     state.ensure_broadcaster();
     let st = state.clone();
+    // Small frames both ways (commands in, telemetry out): no Nagle delay.
+    use axum::serve::ListenerExt;
+    let listener = listener.tap_io(|tcp| {
+        if let Err(e) = tcp.set_nodelay(true) {
+            tracing::debug!("cannot set TCP_NODELAY: {e}");
+        }
+    });
     axum::serve(listener, app(state.clone()))
         .with_graceful_shutdown(async move {
             shutdown.await;
