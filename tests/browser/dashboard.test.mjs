@@ -30,8 +30,8 @@ function config(port, resolver) {
   return p;
 }
 
-async function startServer(resolver) {
-  const port = 20000 + Math.floor(Math.random() * 20000);
+async function startServer(resolver, fixedPort) {
+  const port = fixedPort || 20000 + Math.floor(Math.random() * 20000);
   const cfg = config(port, resolver);
   const proc = spawn(bin, ["serve", "--config", cfg, "--bind", `127.0.0.1:${port}`], {
     cwd: root, env: { ...process.env, TENDON_TELEOP_TOKEN: TOKEN, RUST_LOG: "warn" }, stdio: ["ignore", "inherit", "inherit"],
@@ -43,6 +43,13 @@ async function startServer(resolver) {
     await new Promise((r) => setTimeout(r, 100));
   }
   throw new Error("server did not start");
+}
+
+async function stopServer(proc) {
+  if (proc.exitCode !== null) return;
+  const gone = new Promise((r) => proc.once("exit", r));
+  proc.kill("SIGTERM");
+  await gone;
 }
 
 async function openPage(base) {
@@ -167,6 +174,25 @@ test("operator moves the curvature: bars agree with telemetry within 1 %; stop, 
   // Reported, not asserted: wall-clock figures belong in the README, not in a test.
   // The one expected network error: the 422 of the bad configuration above.
   assert.deepEqual(errors.filter((e) => !/status of 422/.test(e)), []);
+  await page.close();
+});
+
+test("the page reconnects by itself when the server restarts, and comes back as an observer", async () => {
+  const first = await startServer("minimax");
+  const port = Number(new URL(first.base).port);
+  const { page, errors } = await openPage(first.base);
+  await page.waitForSelector('[data-tendon="flexor"]');
+  await takeControl(page);
+  await page.waitForSelector('#conn[data-conn="open"]');
+  await stopServer(first.proc);
+  await page.waitForSelector('#conn[data-conn="closed"]', { timeout: 15000 });
+  assert.equal(await page.$eval("#kappa", (e) => e.disabled), true, "losing the connection disables the controls");
+  await startServer("minimax", port);
+  await page.waitForSelector('#conn[data-conn="open"]', { timeout: 20000 });
+  await page.waitForFunction(() => ["holding", "running"].includes(document.querySelector("[data-state]").dataset.state));
+  assert.equal(await page.evaluate(() => window.__console.role), "observer", "no automatic re-take of control");
+  // The browser logs the refused connections while the server is down; nothing else.
+  assert.deepEqual(errors.filter((e) => !/ERR_CONNECTION_REFUSED|WebSocket connection|Failed to fetch|status of 5/.test(e)), []);
   await page.close();
 });
 
