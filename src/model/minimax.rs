@@ -34,6 +34,9 @@ pub struct MinimaxTable {
     n_recession: usize,
     /// sum_i d_i.
     d_sum: [f64; M_MAX],
+    /// sum_i |d_i| and max_i |d_i|: the scales of the rounding tolerances.
+    d_norm_sum: f64,
+    d_norm_max: f64,
 }
 
 /// Why minimax has no answer.
@@ -68,11 +71,15 @@ impl MinimaxTable {
             recession: [[0.0; M_MAX]; 2 * V_MAX],
             n_recession: 0,
             d_sum: [0.0; M_MAX],
+            d_norm_sum: 0.0,
+            d_norm_max: 0.0,
         };
         for col in &man.d[..n] {
             for r in 0..m {
                 t.d_sum[r] += col[r];
             }
+            t.d_norm_sum += norm(col, m);
+            t.d_norm_max = t.d_norm_max.max(norm(col, m));
         }
         let mut rays = [[0.0; M_MAX]; V_MAX];
         let mut n_rays = 0;
@@ -150,37 +157,30 @@ impl MinimaxTable {
 
     /// The optimum z* = min max tau_i subject to D tau = w, tau >= lo [N].
     pub fn optimum(&self, w: &[f64; M_MAX], lo: f64) -> Result<f64, MinimaxError> {
-        let ws = self.shifted(w, lo);
-        self.check_feasible(w, &ws, lo)?;
-        let z = self.vertices[..self.n_vertices].iter().map(|v| dot(v, &ws, self.m)).fold(0.0, f64::max);
-        Ok(lo + z)
+        self.gauge(w, lo).map(|(_, zs)| lo + zs)
     }
 
-    /// Km q must lie in the cone of D shifted by the floor: r . w' <= 0 on every recession
-    /// ray, up to rounding relative to the loads involved (|w| + lo sum |d_i|).
-    fn check_feasible(&self, w: &[f64; M_MAX], ws: &[f64; M_MAX], lo: f64) -> Result<(), MinimaxError> {
-        let scale = norm(w, self.m) + lo * self.d[..self.n].iter().map(|c| norm(c, self.m)).sum::<f64>();
-        for r in &self.recession[..self.n_recession] {
-            if dot(r, ws, self.m) > 1e-9 * scale {
-                return Err(MinimaxError::Infeasible);
-            }
+    /// w' = w - lo D 1 and its gauge z* - lo = max over the dual vertices of lambda . w',
+    /// after checking that w' lies in the cone of D: r . w' <= 0 on every recession ray, up
+    /// to rounding relative to the loads involved (|w| + lo sum |d_i|).
+    fn gauge(&self, w: &[f64; M_MAX], lo: f64) -> Result<([f64; M_MAX], f64), MinimaxError> {
+        let ws = self.shifted(w, lo);
+        let scale = norm(w, self.m) + lo * self.d_norm_sum;
+        if self.recession[..self.n_recession].iter().any(|r| dot(r, &ws, self.m) > 1e-9 * scale) {
+            return Err(MinimaxError::Infeasible);
         }
-        Ok(())
+        let zs = self.vertices[..self.n_vertices].iter().map(|v| dot(v, &ws, self.m)).fold(0.0, f64::max);
+        Ok((ws, zs))
     }
 
     /// The least-norm minimax tensions for w = Km q with floor lo: writes tau, returns z*.
     pub fn solve(&self, w: &[f64; M_MAX], lo: f64, tau: &mut TendonVec) -> Result<f64, MinimaxError> {
         let (m, n) = (self.m, self.n);
-        let ws = self.shifted(w, lo);
-        self.check_feasible(w, &ws, lo)?;
-        let mut zs = 0.0f64;
-        for v in &self.vertices[..self.n_vertices] {
-            zs = zs.max(dot(v, &ws, m));
-        }
+        let (ws, zs) = self.gauge(w, lo)?;
         let z = lo + zs;
         *tau = TendonVec::filled(n, lo);
         let wn = norm(w, m);
-        let dscale = self.d[..n].iter().map(|c| norm(c, m)).fold(0.0, f64::max);
+        let dscale = self.d_norm_max;
         if zs <= 1e-15 * (wn + lo * dscale + f64::MIN_POSITIVE) / dscale {
             return Ok(z);
         }
@@ -227,7 +227,7 @@ impl MinimaxTable {
     fn solve_free(&self, free: &[usize], r: &[f64; M_MAX], lo: f64, z: f64, tau: &mut TendonVec) -> bool {
         let m = self.m;
         let rn = norm(r, m);
-        let scale = z.abs().max(lo.abs()) * self.d[..self.n].iter().map(|c| norm(c, m)).fold(0.0, f64::max);
+        let scale = z.abs().max(lo.abs()) * self.d_norm_max;
         let res_tol = 1e-11 * scale.max(rn);
         if free.is_empty() {
             return rn <= res_tol;
