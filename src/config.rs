@@ -160,6 +160,24 @@ pub struct TendonConfig {
     pub homing_offset: Option<i32>,
 }
 
+impl TendonConfig {
+    /// A tendon with the `[drive]` defaults (no per-tendon overrides).
+    pub fn new(name: impl Into<String>, position: Position, stiffness: f64, length: f64, node_id: u8) -> TendonConfig {
+        TendonConfig {
+            name: name.into(),
+            position,
+            stiffness,
+            length,
+            node_id,
+            gear_ratio: None,
+            counts_per_rev: None,
+            pulley_radius: None,
+            direction: None,
+            homing_offset: None,
+        }
+    }
+}
+
 /// `[drive]`: defaults for every tendon's drive, and the simulated drives' limits.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]

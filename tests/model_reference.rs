@@ -14,17 +14,14 @@ fn design(v: &Value) -> ManipulatorConfig {
         .unwrap()
         .iter()
         .enumerate()
-        .map(|(i, t)| TendonConfig {
-            name: format!("t{i}"),
-            position: serde_json::from_value::<Position>(t["position"].clone()).unwrap(),
-            stiffness: t["stiffness"].as_f64().unwrap(),
-            length: t["length"].as_f64().unwrap(),
-            node_id: i as u8 + 1,
-            gear_ratio: None,
-            counts_per_rev: None,
-            pulley_radius: None,
-            direction: None,
-            homing_offset: None,
+        .map(|(i, t)| {
+            TendonConfig::new(
+                format!("t{i}"),
+                serde_json::from_value::<Position>(t["position"].clone()).unwrap(),
+                t["stiffness"].as_f64().unwrap(),
+                t["length"].as_f64().unwrap(),
+                i as u8 + 1,
+            )
         })
         .collect();
     ManipulatorConfig {

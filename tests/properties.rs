@@ -22,18 +22,7 @@ struct Design {
 }
 
 fn tendon(i: usize, position: Position, stiffness: f64, length: f64) -> TendonConfig {
-    TendonConfig {
-        name: format!("t{i}"),
-        position,
-        stiffness,
-        length,
-        node_id: i as u8 + 1,
-        gear_ratio: None,
-        counts_per_rev: None,
-        pulley_radius: None,
-        direction: None,
-        homing_offset: None,
-    }
+    TendonConfig::new(format!("t{i}"), position, stiffness, length, i as u8 + 1)
 }
 
 fn full_rank(pos: &[[f64; 2]], spatial: bool) -> bool {
