@@ -229,11 +229,10 @@ pub fn run_forward(man: &Manipulator, input: impl BufRead, out: &mut impl Write)
 /// A human-readable report of a valid configuration: the design, its feasible region
 /// (Fig. 10), eps_min slope (eq. 33) and the CAN bus load.
 pub fn config_report(cfg: &Config) -> String {
-    let man = Manipulator::from_config(cfg);
     let c = &cfg.controller;
-    let model = Model::from_config(cfg, None);
-    let filter =
-        InputFilter::new(&man, FilterLimits { max_curvature: None, min_tension: c.min_tension, max_tension: None });
+    // The report needs the filter and mechanics only; min-norm fits every valid design.
+    let model = Model::from_config(cfg, Some(ResolverKind::MinNorm)).expect("min-norm fits every valid design");
+    let (man, filter) = (&model.man, &model.filter);
     let mut s = String::new();
     let names: Vec<&str> = cfg.manipulator.tendons.iter().map(|t| t.name.as_str()).collect();
     s += &format!(
@@ -269,16 +268,14 @@ pub fn config_report(cfg: &Config) -> String {
             _ => s += &format!("  {label}: not producible (no tendon on its flexion side; clipped by eq. 35)\n"),
         }
     }
-    if let Ok(m) = &model {
-        s += &format!(
-            "default axial strain: {:.6} ({})\n",
-            m.default_eps,
-            match c.axial_strain {
-                crate::config::AxialStrain::Auto => "auto: eps_min(max_curvature), eq. 36",
-                crate::config::AxialStrain::Value(_) => "controller.axial_strain",
-            }
-        );
-    }
+    s += &format!(
+        "default axial strain: {:.6} ({})\n",
+        model.default_eps,
+        match c.axial_strain {
+            crate::config::AxialStrain::Auto => "auto: eps_min(max_curvature), eq. 36",
+            crate::config::AxialStrain::Value(_) => "controller.axial_strain",
+        }
+    );
     for (i, t) in cfg.manipulator.tendons.iter().enumerate() {
         let d = match t.position {
             Position::Planar(d) => d.abs(),
