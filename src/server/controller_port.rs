@@ -71,7 +71,7 @@ impl ControlPort for ControllerPort {
     }
 
     fn telemetry_json(&self) -> Value {
-        let names = self.names.lock().unwrap_or_else(|e| e.into_inner()).clone();
+        let names = self.names.lock().unwrap_or_else(|e| e.into_inner());
         self.with(|c| {
             let t = c.telemetry();
             self.note_faults(&t);
