@@ -7,7 +7,7 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
 use tendon_teleop::ResolverKind;
-use tendon_teleop::bench::builtin_designs;
+use tendon_teleop::cli::bench::builtin_designs;
 use tendon_teleop::model::{Manipulator, Model, Q, Resolver};
 
 fn commands(model: &mut Model, kmax: f64) -> Vec<Q> {

@@ -2,8 +2,8 @@
 //! --rate 500 --idle 30 --client-nagle]`. Prints one JSON object. `--idle` defaults to
 //! `--seconds`.
 //!
-//! One process: the real controller (`Controller` behind the real `ControllerPort`) on the
-//! virtual bench (simulated drives and catheter) with the compiled-in fig11 configuration
+//! One process: the real controller (`Controller` behind the real `LiveControl`) on the
+//! virtual rig (simulated drives and catheter) with the compiled-in fig11 configuration
 //! (1 kHz), the axum server (`server::serve`, 127.0.0.1:0) on a 2-worker tokio runtime as
 //! `serve` builds it, and on a separate single-threaded tokio runtime `--observers`
 //! WebSocket observers plus one operator (authenticated with the token) sending `--rate`
@@ -18,7 +18,7 @@
 //! - `latency_us.server_to_bus`: for each command, t0 = `CLOCK_MONOTONIC` when the server
 //!   calls `ControlPort::command` for it (the WebSocket frame read, JSON parsed and
 //!   validated; immediately before the write into the controller's command mailbox),
-//!   recorded by a thin `ControlPort` wrapper around `ControllerPort` in this bench. t1 =
+//!   recorded by a thin `ControlPort` wrapper around `LiveControl` in this bench. t1 =
 //!   `CLOCK_MONOTONIC` just after the first RPDO1 (first drive) of the first control
 //!   cycle that applied this command or a later one was handed to the virtual bus,
 //!   recorded by the controller's optional probe (`control::probe`). The mailbox is
@@ -56,10 +56,8 @@ use std::time::Duration;
 use tendon_teleop::config::Config;
 use tendon_teleop::control::probe::{Applied, CycleSnapshot};
 use tendon_teleop::control::rt::{monotonic_ns, sleep_until};
-use tendon_teleop::control::{self, Controller, Probe};
-use tendon_teleop::server::{
-    self, AppState, ControlPort, ControllerPort, LoopMetrics, ServerOptions, SwapError, Token,
-};
+use tendon_teleop::control::{Command, Controller, Probe};
+use tendon_teleop::server::{self, AppState, ControlPort, LiveControl, LoopMetrics, ServerOptions, SwapError, Token};
 use tokio_tungstenite::tungstenite::Message;
 
 const TOKEN: &str = "load-bench-token-0123456789";
@@ -105,18 +103,18 @@ fn args() -> Args {
     a
 }
 
-/// `ControllerPort` with the time each command reached it, by seq.
+/// `LiveControl` with the time each command reached it, by seq.
 struct Timed {
-    inner: Arc<ControllerPort>,
+    inner: Arc<LiveControl>,
     received_ns: Arc<[AtomicU64]>,
 }
 
 impl ControlPort for Timed {
-    fn command(&self, kappa: [f64; 2], eps: Option<f64>, seq: u64) {
-        if let Some(c) = self.received_ns.get(seq as usize) {
+    fn command(&self, cmd: Command) {
+        if let Some(c) = self.received_ns.get(cmd.seq as usize) {
             c.store(monotonic_ns(), Ordering::Relaxed);
         }
-        self.inner.command(kappa, eps, seq);
+        self.inner.command(cmd);
     }
     fn stop(&self) {
         self.inner.stop();
@@ -333,12 +331,12 @@ fn main() {
     let period_us = 1e6 / f64::from(rate_hz);
     let n_cmds = (a.rate * a.seconds).round() as u64;
 
-    // Controller on the virtual bench, with the probe.
-    let (bus, bench) = control::virtual_bench(&cfg, None).expect("virtual bench");
-    let ctl = Controller::start_with(&cfg, bus, Some(bench.measured.clone())).expect("controller starts");
+    // Controller on the virtual rig, with the probe.
+    let (bus, rig) = tendon_teleop::sim::virtual_rig(&cfg, None).expect("virtual rig");
+    let ctl = Controller::start_with(&cfg, bus, Some(rig.measured.clone())).expect("controller starts");
     let probe = Arc::new(Probe::new(1 << 16));
     assert!(ctl.attach_probe(probe.clone()));
-    let port = Arc::new(ControllerPort::new(ctl, &cfg));
+    let port = Arc::new(LiveControl::new(ctl, &cfg));
     let received_ns: Arc<[AtomicU64]> = (0..=n_cmds + 1).map(|_| AtomicU64::new(0)).collect();
     let sent_ns: Arc<[AtomicU64]> = (0..=n_cmds + 1).map(|_| AtomicU64::new(0)).collect();
     let timed = Arc::new(Timed { inner: port.clone(), received_ns: received_ns.clone() });
@@ -441,7 +439,7 @@ fn main() {
     let _ = server_rt.block_on(server_task);
     let final_metrics = timed.metrics();
     port.shutdown();
-    drop(bench);
+    drop(rig);
 
     // Latency: each command against the first applying cycle with seq >= its own.
     let applied = applied.lock().unwrap().clone();

@@ -2,17 +2,29 @@
 //! after Camarillo et al., "Mechanics Modeling of Tendon-Driven Continuum Manipulators"
 //! (IEEE T-RO 24(6), 2008).
 //!
-//! Data flows through the modules in this order: [`config`] -> [`model`] (input filter (35),
-//! mechanics (27)-(30), tension resolvers, forward kinematics with slack) -> `control`
-//! (the real-time thread) -> `can` (CiA 402 drives) ; `server` serves operators and dashboards.
+//! The rooms, base first; a module imports only those above it in this list:
+//! - [`config`]: the TOML/JSON configuration and its one `validate()`;
+//! - [`model`]: pure mechanics: input filter (35), mechanics (27)-(30), tension resolvers,
+//!   forward kinematics with slack, what a measurement is;
+//! - [`sync`]: the lock-free slots between threads;
+//! - [`wire`]: every JSON shape users see;
+//! - [`can`]: CAN frames, CiA 402 encoding, the bus trait, SocketCAN and virtual buses;
+//! - [`sim`]: the simulated plant: drives, catheter, the virtual rig, the mock-drives process;
+//! - [`control`]: the controller step, the safety state machine, the real-time thread;
+//! - [`server`]: the axum app (WebSocket, REST, metrics, dashboard);
+//! - [`cli`]: the subcommands.
 
-pub mod bench;
 pub mod can;
+pub mod cli;
 pub mod config;
 pub mod control;
 pub mod model;
-pub mod plot;
 pub mod server;
-pub mod tools;
+pub mod sim;
+pub mod sync;
+pub mod wire;
 
 pub use config::{Config, ConfigError, ConfigIssue, ResolverKind};
+pub use control::{Controller, State, Telemetry};
+pub use model::{Manipulator, Model, Q, Solution};
+pub use wire::Command;

@@ -1,6 +1,6 @@
 //! The CAN hot path allocates nothing: a counting global allocator (per thread, so other
 //! tests and the log writer thread do not count) wraps a thousand 1 kHz cycles of a master
-//! sending SYNC + RPDO1s through a [`LoggedBus`] over the virtual bus, the simulated bench
+//! sending SYNC + RPDO1s through a [`LoggedBus`] over the virtual bus, the simulated rig
 //! answering, and the master decoding every reply.
 //!
 //! Fixture: the compiled-in default configuration (three drives, nodes 1, 2, 3).
@@ -9,7 +9,8 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use tendon_teleop::Config;
 use tendon_teleop::can::cia402::*;
-use tendon_teleop::can::{CanBus, LoggedBus, SimBench, VirtualBus};
+use tendon_teleop::can::{CanBus, LoggedBus, VirtualBus};
+use tendon_teleop::sim::SimRig;
 
 struct Counting;
 
@@ -47,7 +48,7 @@ fn a_thousand_cycles_allocate_nothing() {
     let cfg = Config::default_config();
     let bus = VirtualBus::new();
     let mut master = LoggedBus::new(bus.node(), std::io::sink(), "vcan0");
-    let mut bench = SimBench::new(&cfg, bus.node());
+    let mut rig = SimRig::new(&cfg, bus.node());
     let mut t = 0.0;
     let dt = 1e-3;
     // Start-up (allocations allowed here): boot, NMT start, CSP, enable.
@@ -61,7 +62,7 @@ fn a_thousand_cycles_allocate_nothing() {
             master.send(f).unwrap();
         }
         t += dt;
-        bench.step(t, dt);
+        rig.step(t, dt);
         while master.try_recv().unwrap().is_some() {}
     }
 
@@ -75,7 +76,7 @@ fn a_thousand_cycles_allocate_nothing() {
             master.send(&rpdo1(node, CW_ENABLE_OPERATION, 100 * k * i32::from(node))).unwrap();
         }
         t += dt;
-        bench.step(t, dt);
+        rig.step(t, dt);
         while let Some(f) = master.try_recv().unwrap() {
             if let Ok(Message::Tpdo1 { node, statusword, position }) = decode(&f) {
                 assert_eq!(statusword, 0x0037);

@@ -2,21 +2,22 @@
 //!
 //! Fixture: the compiled-in default configuration (SPEC 4: nodes 1, 2, 3; `[drive]`
 //! heartbeat 100 ms, following error limit 20 000 counts, 2e6 counts/s, 2e8 counts/s^2) on a
-//! virtual bus, the bench stepped in simulated time with dt = 1 ms (the 1 kHz control rate):
+//! virtual bus, the rig stepped in simulated time with dt = 1 ms (the 1 kHz control rate):
 //! no wall-clock timing is asserted anywhere.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use tendon_teleop::Config;
 use tendon_teleop::can::cia402::*;
-use tendon_teleop::can::{BusError, CanBus, CanFrame, Fault, LoggedBus, SimBench, VirtualBus, VirtualNode};
+use tendon_teleop::can::{BusError, CanBus, CanFrame, LoggedBus, VirtualBus, VirtualNode};
+use tendon_teleop::sim::{Fault, SimRig};
 
 const DT: f64 = 1e-3;
 
-/// The master's node and the bench, on one virtual bus, in simulated time.
+/// The master's node and the rig, on one virtual bus, in simulated time.
 struct Rig {
     master: VirtualNode,
-    bench: SimBench<VirtualNode>,
+    sim: SimRig<VirtualNode>,
     t: f64,
 }
 
@@ -25,20 +26,20 @@ impl Rig {
         let cfg = Config::default_config();
         let bus = VirtualBus::new();
         let master = bus.node();
-        let bench = SimBench::new(&cfg, bus.node());
-        Rig { master, bench, t: 0.0 }
+        let sim = SimRig::new(&cfg, bus.node());
+        Rig { master, sim, t: 0.0 }
     }
 
-    /// Send `frames`, step the bench by 1 ms, return what the master received, decoded.
+    /// Send `frames`, step the rig by 1 ms, return what the master received, decoded.
     fn step(&mut self, frames: &[CanFrame]) -> Vec<Message> {
         for f in frames {
             self.master.send(f).unwrap();
         }
         self.t += DT;
-        self.bench.step(self.t, DT);
+        self.sim.step(self.t, DT);
         let mut out = Vec::new();
         while let Some(f) = self.master.try_recv().unwrap() {
-            out.push(decode(&f).unwrap_or_else(|e| panic!("bench sent a malformed frame {f:?}: {e}")));
+            out.push(decode(&f).unwrap_or_else(|e| panic!("the rig sent a malformed frame {f:?}: {e}")));
         }
         out
     }
@@ -138,7 +139,7 @@ fn sdo_refuses_other_modes_and_unknown_objects() {
     // Profile position (1) is not CSP: abort 0x06090030, mode stays 0.
     let r = rig.step(&[sdo_download(1, 0x6060, 0, SdoValue::I8(1))]);
     assert_eq!(r, vec![abort(0x6060, 0, 0x0609_0030)]);
-    assert_eq!(rig.bench.drives()[0].mode(), 0);
+    assert_eq!(rig.sim.drives()[0].mode(), 0);
     let r = rig.step(&[
         sdo_download(1, 0x6064, 0, SdoValue::I32(5)),
         sdo_upload_request(1, 0x1018, 1),
@@ -172,7 +173,7 @@ fn a_ramping_target_is_followed_within_the_speed_and_acceleration_limits() {
     for k in 1..=400 {
         let target = (v_ramp * DT * f64::from(k.min(200))) as i32;
         rig.cycle(CW_ENABLE_OPERATION, [target; 3]);
-        let p = rig.bench.drives()[0].position();
+        let p = rig.sim.drives()[0].position();
         // Per step: |dx| <= vmax dt, |d2x| <= amax dt^2, each +1 count of rounding.
         assert!((p - prev[1]).abs() <= (vmax * DT) as i32 + 1, "step {k}: speed");
         assert!((p - 2 * prev[1] + prev[0]).abs() <= (amax * DT * DT) as i32 + 2, "step {k}: acceleration");
@@ -207,7 +208,7 @@ fn a_target_faster_than_the_speed_limit_runs_away_into_a_following_error() {
     for k in 1..=11 {
         let r = rig.cycle(CW_ENABLE_OPERATION, [3000 * k; 3]);
         assert!(!r.iter().any(|m| matches!(m, Message::Emcy { .. })), "step {k}");
-        let p = rig.bench.drives()[0].position();
+        let p = rig.sim.drives()[0].position();
         max_step = max_step.max(p - prev);
         prev = p;
     }
@@ -239,7 +240,7 @@ fn a_target_jump_beyond_the_limit_is_a_following_error() {
 #[test]
 fn injected_following_error_stalls_the_motor_until_the_limit_trips() {
     let mut rig = Rig::enabled();
-    assert!(rig.bench.handle().inject(2, Fault::FollowingError));
+    assert!(rig.sim.handle().inject(2, Fault::FollowingError));
     // Ramp 1000 counts per cycle: |target - actual| = 1000 k exceeds 20 000 at k = 21.
     let mut tripped_at = None;
     for k in 1..=30 {
@@ -250,14 +251,14 @@ fn injected_following_error_stalls_the_motor_until_the_limit_trips() {
         assert!(!r.iter().any(|m| matches!(m, Message::Emcy { node: 1 | 3, .. })));
     }
     assert_eq!(tripped_at, Some(21));
-    assert_eq!(rig.bench.drives()[1].position(), 0);
-    assert_eq!(rig.bench.handle().statusword(2), Some(0x2008));
+    assert_eq!(rig.sim.drives()[1].position(), 0);
+    assert_eq!(rig.sim.handle().statusword(2), Some(0x2008));
 }
 
 #[test]
 fn a_silent_drive_sends_nothing_until_cleared() {
     let mut rig = Rig::enabled();
-    let h = rig.bench.handle();
+    let h = rig.sim.handle();
     assert!(h.inject(2, Fault::Silent));
     assert!(!h.inject(9, Fault::Silent), "no drive has node 9");
     let mut from = [0usize; 4];
@@ -278,7 +279,7 @@ fn a_silent_drive_sends_nothing_until_cleared() {
 #[test]
 fn an_injected_emcy_is_sent_and_faults_the_drive_until_cleared_and_reset() {
     let mut rig = Rig::enabled();
-    let h = rig.bench.handle();
+    let h = rig.sim.handle();
     h.inject(3, Fault::Emcy(0x2310));
     let r = rig.cycle(CW_ENABLE_OPERATION, [0; 3]);
     assert!(r.contains(&Message::Emcy { node: 3, emcy: Emcy { code: 0x2310, register: 0x01, manufacturer: [0; 5] } }));
@@ -303,14 +304,14 @@ fn quick_stop_brakes_at_the_acceleration_limit_and_holds() {
     for k in 1..=100 {
         rig.cycle(CW_ENABLE_OPERATION, [1000 * k; 3]);
     }
-    assert!((rig.bench.drives()[0].velocity() - 1.0e6).abs() < 1.0);
-    let p0 = rig.bench.drives()[0].position();
+    assert!((rig.sim.drives()[0].velocity() - 1.0e6).abs() < 1.0);
+    let p0 = rig.sim.drives()[0].position();
     // Quick stop: 1e6 counts/s down to 0 at 2e8 counts/s^2 takes 5 steps of 1 ms:
     // 800 + 600 + 400 + 200 + 0 = 2000 counts.
     for _ in 0..20 {
         rig.cycle(CW_QUICK_STOP, [200_000; 3]);
     }
-    let d = &rig.bench.drives()[0];
+    let d = &rig.sim.drives()[0];
     assert_eq!((d.state(), d.velocity()), (DriveState::QuickStopActive, 0.0));
     assert!((1999..=2001).contains(&(d.position() - p0)), "{}", d.position() - p0);
     let p1 = d.position();
@@ -468,7 +469,7 @@ fn bench_thread_boots_the_drives_and_feeds_the_catheter_hook() {
         assert_eq!(counts, &[0, 0, 0]);
         c.fetch_add(1, Ordering::Relaxed);
     });
-    let (join, handle) = tendon_teleop::can::sim::spawn_with(&cfg, bus.node(), stop.clone(), Some(hook));
+    let (join, handle) = tendon_teleop::sim::rig::spawn_with(&cfg, bus.node(), stop.clone(), Some(hook));
     assert_eq!(handle.nodes(), &[1, 2, 3]);
     let mut booted = Vec::new();
     // Bounded wait for the thread (not a timing assertion): up to 10 s of wall time.

@@ -9,9 +9,10 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use tendon_teleop::Config;
-use tendon_teleop::can::catheter::Catheter;
-use tendon_teleop::can::{Fault, SimBench, VirtualBus};
+use tendon_teleop::can::VirtualBus;
 use tendon_teleop::control::{Command, ControlCore, State, rt};
+use tendon_teleop::sim::Catheter;
+use tendon_teleop::sim::{Fault, SimRig};
 
 struct Counting;
 
@@ -50,12 +51,12 @@ fn ten_thousand_cycles_of_the_loop_body_allocate_nothing() {
     let cfg = Config::from_toml_str(include_str!("../config/fig11.toml")).unwrap();
     let bus = VirtualBus::new();
     let node = bus.node();
-    let mut bench = SimBench::new(&cfg, bus.node());
+    let mut rig = SimRig::new(&cfg, bus.node());
     let (catheter, measured) = Catheter::new(&cfg);
-    bench.set_catheter(catheter.into_hook());
-    bench.step(0.0, 0.0);
+    rig.set_catheter(catheter.into_hook());
+    rig.step(0.0, 0.0);
     let (mut core, link) = ControlCore::new(&cfg, Box::new(node), Some(measured)).unwrap();
-    let handle = bench.handle();
+    let handle = rig.handle();
     let before = count();
     assert!(before > 0, "the counter sees set-up allocations");
     let mut in_cycles = 0;
@@ -63,7 +64,7 @@ fn ten_thousand_cycles_of_the_loop_body_allocate_nothing() {
     let dt = 1e-3;
     for k in 1..=10_000u64 {
         let t_ns = k * 1_000_000;
-        // Operator traffic and bench faults (outside the counted region, as other threads would).
+        // Operator traffic and simulated drive faults (outside the counted region, as other threads would).
         if k % 20 == 0 {
             let a = k as f64 * 1e-3;
             let kappa = 95.0 * (0.7 * a).sin();
@@ -88,7 +89,7 @@ fn ten_thousand_cycles_of_the_loop_body_allocate_nothing() {
         if states.last() != Some(&s) {
             states.push(s);
         }
-        bench.step(t_ns as f64 * 1e-9 + 0.4e-3, dt);
+        rig.step(t_ns as f64 * 1e-9 + 0.4e-3, dt);
     }
     assert_eq!(in_cycles, 0, "{in_cycles} allocations in 10 000 cycles");
     // The run went through every state it was meant to.

@@ -4,7 +4,7 @@
 //! fault; a configuration swap never makes a target jump by more than the rate limit.
 //!
 //! Fixture: `config/fig11.toml` (three drives, nodes 1, 2, 3, 1 kHz, heartbeat 100 ms). The
-//! loop body ([`ControlCore::cycle`]) and the simulated drives ([`SimBench::step`]) are
+//! loop body ([`ControlCore::cycle`]) and the simulated drives ([`SimRig::step`]) are
 //! stepped alternately in the test thread with simulated time, so cycle counts are exact.
 //! One test at the end runs the real thread, waiting for conditions with generous timeouts.
 
@@ -12,8 +12,10 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tendon_teleop::Config;
 use tendon_teleop::can::cia402::{self, Message};
-use tendon_teleop::can::{BusError, CanBus, CanFrame, Fault, NodeControl, SimBench, VirtualBus, VirtualNode};
-use tendon_teleop::control::{Command, ControlCore, Controller, Link, State, Telemetry, virtual_bench};
+use tendon_teleop::can::{BusError, CanBus, CanFrame, NodeControl, VirtualBus, VirtualNode};
+use tendon_teleop::control::{Command, ControlCore, Controller, Link, State, Telemetry};
+use tendon_teleop::sim::virtual_rig;
+use tendon_teleop::sim::{Fault, SimRig};
 
 fn fig11() -> Config {
     Config::from_toml_str(include_str!("../config/fig11.toml")).unwrap()
@@ -23,7 +25,7 @@ fn fig11() -> Config {
 struct Rig {
     core: ControlCore,
     link: Arc<Link>,
-    bench: SimBench<VirtualNode>,
+    sim: SimRig<VirtualNode>,
     sniffer: VirtualNode,
     control: NodeControl,
     t_ns: u64,
@@ -38,11 +40,11 @@ impl Rig {
         let node = bus.node();
         let control = node.control();
         let sniffer = bus.node();
-        let mut bench = SimBench::new(cfg, bus.node());
-        bench.step(0.0, 0.0); // boot-up
+        let mut sim = SimRig::new(cfg, bus.node());
+        sim.step(0.0, 0.0); // boot-up
         let (core, link) = ControlCore::new(cfg, Box::new(node), None).unwrap();
         let period_ns = 1_000_000_000 / u64::from(cfg.controller.rate_hz);
-        Rig { core, link, bench, sniffer, control, t_ns: 0, period_ns, sent: Vec::new() }
+        Rig { core, link, sim, sniffer, control, t_ns: 0, period_ns, sent: Vec::new() }
     }
 
     fn cycle(&mut self) -> Telemetry {
@@ -56,7 +58,7 @@ impl Rig {
             self.sent.push((seq, f));
         }
         let t = self.t_ns as f64 * 1e-9;
-        self.bench.step(t + 0.4 * self.period_ns as f64 * 1e-9, self.period_ns as f64 * 1e-9);
+        self.sim.step(t + 0.4 * self.period_ns as f64 * 1e-9, self.period_ns as f64 * 1e-9);
         *self.core.telemetry()
     }
 
@@ -184,7 +186,7 @@ fn start_up_sends_nmt_sdo_then_controlwords_6_7_f() {
     ];
     assert_eq!(kinds, want);
     for node in 1..=3 {
-        assert_eq!(r.bench.handle().statusword(node).map(|s| s & 0x6F), Some(0x27), "node {node} operation enabled");
+        assert_eq!(r.sim.handle().statusword(node).map(|s| s & 0x6F), Some(0x27), "node {node} operation enabled");
     }
     assert_eq!(r.cycle().state, State::Holding);
 }
@@ -193,7 +195,7 @@ fn start_up_sends_nmt_sdo_then_controlwords_6_7_f() {
 fn emcy_faults_within_three_cycles_and_only_reset_resumes() {
     let mut r = Rig::enabled(&fig11());
     r.drive(30.0, 0.1, 100);
-    r.bench.handle().inject(2, Fault::Emcy(0x2310));
+    r.sim.handle().inject(2, Fault::Emcy(0x2310));
     // The drive sends EMCY in its next step, after this cycle: detection is possible next cycle.
     let possible_at = r.core.telemetry().seq + 1;
     let t = r.until("fault after EMCY", 10, |t| t.state == State::Fault);
@@ -203,7 +205,7 @@ fn emcy_faults_within_three_cycles_and_only_reset_resumes() {
     r.link.request(tendon_teleop::control::rt::REQ_RESET);
     let t = r.until("fault again", 1000, |t| t.state == State::Fault && t.seq > possible_at + 5);
     assert_eq!(t.state, State::Fault);
-    r.bench.handle().clear(2);
+    r.sim.handle().clear(2);
     assert_reset_resumes(&mut r);
 }
 
@@ -211,7 +213,7 @@ fn emcy_faults_within_three_cycles_and_only_reset_resumes() {
 fn a_stalled_motor_is_a_following_error() {
     let mut r = Rig::enabled(&fig11());
     r.drive(30.0, 0.1, 50);
-    r.bench.handle().inject(3, Fault::FollowingError);
+    r.sim.handle().inject(3, Fault::FollowingError);
     // The stalled motor trips once the target moves beyond the limit: command a big move.
     let mut t = *r.core.telemetry();
     let mut possible_at = None;
@@ -219,7 +221,7 @@ fn a_stalled_motor_is_a_following_error() {
         if k % 10 == 0 {
             r.command(90.0, 0.1, u64::from(k));
         }
-        let sw = r.bench.handle().statusword(3).unwrap();
+        let sw = r.sim.handle().statusword(3).unwrap();
         t = r.cycle();
         if possible_at.is_none() && cia402::statusword_fault(sw) {
             // The drive faulted in the previous step; its TPDO1 answers this cycle's SYNC.
@@ -236,7 +238,7 @@ fn a_stalled_motor_is_a_following_error() {
         assert!(t.seq <= p + 3);
     }
     assert_faulted(&r, &t, "following_error", t.faults.iter().map(|f| f.seq).min().unwrap());
-    r.bench.handle().clear(3);
+    r.sim.handle().clear(3);
     assert_reset_resumes(&mut r);
 }
 
@@ -307,7 +309,7 @@ fn a_silent_drive_is_heartbeat_lost_after_three_periods() {
     let cfg = fig11();
     let mut r = Rig::enabled(&cfg);
     r.drive(30.0, 0.1, 50);
-    r.bench.handle().inject(1, Fault::Silent);
+    r.sim.handle().inject(1, Fault::Silent);
     // Its last sign of life is the TPDO1 answering this cycle's SYNC (drained next cycle);
     // silence is a fault once 3 heartbeat periods (300 cycles at 1 kHz) have passed since.
     let last_life = r.core.telemetry().seq + 1;
@@ -317,7 +319,7 @@ fn a_silent_drive_is_heartbeat_lost_after_three_periods() {
     let f = t.faults.iter().find(|f| f.name() == "heartbeat_lost").unwrap();
     assert_eq!(f.node, 1, "the silent drive is named");
     assert!(t.seq >= possible_at - 1, "not before 3 heartbeat periods: cycle {}, possible {possible_at}", t.seq);
-    r.bench.handle().clear(1);
+    r.sim.handle().clear(1);
     assert_reset_resumes(&mut r);
 }
 
@@ -441,8 +443,8 @@ fn pending(next: &Config) -> tendon_teleop::control::rt::Pending {
 #[test]
 fn the_real_thread_faults_on_emcy_and_resumes_after_reset() {
     let cfg = fig11();
-    let (bus, bench) = virtual_bench(&cfg, None).unwrap();
-    let ctl = Controller::start_with(&cfg, bus, Some(bench.measured.clone())).unwrap();
+    let (bus, rig) = virtual_rig(&cfg, None).unwrap();
+    let ctl = Controller::start_with(&cfg, bus, Some(rig.measured.clone())).unwrap();
     let wait = |what: &str, f: &dyn Fn(&Telemetry) -> bool| {
         let t0 = Instant::now();
         loop {
@@ -457,14 +459,14 @@ fn the_real_thread_faults_on_emcy_and_resumes_after_reset() {
     wait("holding", &|t| t.state == State::Holding);
     ctl.command(Command { kappa: [30.0, 0.0], eps: Some(0.1), seq: 1 });
     wait("running", &|t| t.state == State::Running);
-    bench.sim.inject(1, Fault::Emcy(0x5000));
+    rig.sim.inject(1, Fault::Emcy(0x5000));
     let t = wait("fault", &|t| t.state == State::Fault);
     assert!(t.has_fault("emcy"));
     let j = t.to_json(&["extensor".into(), "centre".into(), "flexor".into()]);
     assert_eq!(j["state"], "fault");
     assert_eq!(j["faults"][0]["name"], "emcy");
     assert_eq!(j["faults"][0]["tendon"], "extensor");
-    bench.sim.clear(1);
+    rig.sim.clear(1);
     ctl.reset();
     wait("holding after reset", &|t| t.state == State::Holding);
     ctl.command(Command { kappa: [10.0, 0.0], eps: Some(0.1), seq: 2 });
@@ -486,5 +488,5 @@ fn a_rebooted_drive_is_a_drive_fault_and_reset_configures_it_again() {
     assert_reset_resumes(&mut r);
     let nmt_after = r.sent.iter().filter(|(_, f)| f.id == cia402::NMT_ID).count();
     assert!(nmt_after >= nmt_before + 3, "NMT start sent again to every drive");
-    assert_eq!(r.bench.drives()[1].mode(), cia402::MODE_CSP);
+    assert_eq!(r.sim.drives()[1].mode(), cia402::MODE_CSP);
 }

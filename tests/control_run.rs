@@ -1,17 +1,18 @@
-//! The controller's real-time thread on the virtual bench: the start-up sequence on the
+//! The controller's real-time thread on the virtual rig: the start-up sequence on the
 //! bus, commands reaching the drives and the simulated catheter, and the paper's min-norm
 //! versus minimax contrast measured on the catheter.
 //!
 //! Fixture: `config/fig11.toml` (the paper's Figs. 11-12 three-tendon design, nodes 1-3,
-//! 1 kHz), on [`virtual_bench`]. No wall-clock timing is asserted: each test waits for
+//! 1 kHz), on [`virtual_rig`]. No wall-clock timing is asserted: each test waits for
 //! conditions with generous timeouts. The tests share the two cores, so they run one at a time.
 
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 use tendon_teleop::can::cia402::{self, Message};
 use tendon_teleop::can::{CanBus, VirtualNode};
-use tendon_teleop::control::{Command, ControlError, Controller, State, Telemetry, virtual_bench};
+use tendon_teleop::control::{Command, ControlError, Controller, State, Telemetry};
 use tendon_teleop::model::Model;
+use tendon_teleop::sim::virtual_rig;
 use tendon_teleop::{Config, ResolverKind};
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
@@ -66,9 +67,9 @@ fn settle(ctl: &Controller, model: &mut Model, kappa: f64, eps: f64) -> (Telemet
 fn start_up_then_a_command_reaches_the_drives_and_the_catheter() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let cfg = fig11();
-    let (bus, bench) = virtual_bench(&cfg, None).unwrap();
-    let mut sniffer = bench.bus.node();
-    let ctl = Controller::start_with(&cfg, bus, Some(bench.measured.clone())).unwrap();
+    let (bus, rig) = virtual_rig(&cfg, None).unwrap();
+    let mut sniffer = rig.bus.node();
+    let ctl = Controller::start_with(&cfg, bus, Some(rig.measured.clone())).unwrap();
 
     // The start-up sequence, in order, as a sniffer on the bus sees it.
     let mut seen: Vec<String> = Vec::new();
@@ -148,7 +149,7 @@ fn start_up_then_a_command_reaches_the_drives_and_the_catheter() {
     assert!(stats.cycles > 100 && stats.frames_received > 0);
     // Shut down: the drives were disabled (switch on disabled).
     for node in 1..=3 {
-        assert_eq!(bench.sim.statusword(node).map(|s| s & 0x4F), Some(0x40), "node {node} disabled");
+        assert_eq!(rig.sim.statusword(node).map(|s| s & 0x4F), Some(0x40), "node {node} disabled");
     }
 }
 
@@ -164,8 +165,8 @@ fn min_norm_goes_slack_past_66_7_and_minimax_does_not() {
         let mut cfg = fig11();
         cfg.controller.resolver = kind;
         cfg.controller.min_tension = floor;
-        let (bus, bench) = virtual_bench(&cfg, None).unwrap();
-        let ctl = Controller::start_with(&cfg, bus, Some(bench.measured.clone())).unwrap();
+        let (bus, rig) = virtual_rig(&cfg, None).unwrap();
+        let ctl = Controller::start_with(&cfg, bus, Some(rig.measured.clone())).unwrap();
         wait(&ctl, "holding", 20, |t| t.state == State::Holding);
         let mut model = Model::from_config(&cfg, None).unwrap();
         let (t, s) = settle(&ctl, &mut model, 90.0, 0.1);
@@ -196,25 +197,26 @@ fn min_norm_goes_slack_past_66_7_and_minimax_does_not() {
 fn play_prints_telemetry_lines_and_logs_candump() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let cfg = fig11();
-    let script = tendon_teleop::control::parse_script(
+    let script = tendon_teleop::wire::parse_script(
         "# a short script\n{\"t\": 0.0, \"kappa\": 20.0, \"eps\": 0.1}\n\n{\"t\": 0.3, \"kappa\": -20.0}\n",
         false,
     )
     .unwrap();
     assert_eq!(script.len(), 2);
-    assert_eq!(script[1].eps, None);
-    assert!(tendon_teleop::control::parse_script("{\"t\": 1}\n{\"t\": 0.5, \"kappa\": 1}", false).is_err());
+    assert_eq!(script[1].command.eps, None);
+    assert!(tendon_teleop::wire::parse_script("{\"t\": 1}\n{\"t\": 0.5, \"kappa\": 1}", false).is_err());
     assert!(
-        tendon_teleop::control::parse_script("{\"t\": 0, \"kappa\": 1, \"x\": 2}", false)
+        tendon_teleop::wire::parse_script("{\"t\": 0, \"kappa\": 1, \"x\": 2}", false)
             .unwrap_err()
+            .to_string()
             .contains("line 1")
     );
 
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("can.log");
-    let (bus, bench) = virtual_bench(&cfg, Some(&log)).unwrap();
+    let (bus, rig) = virtual_rig(&cfg, Some(&log)).unwrap();
     let mut out = Vec::new();
-    tendon_teleop::control::play(&cfg, bus, Some(bench.measured.clone()), &script, Some(0.8), 30, &mut out).unwrap();
+    tendon_teleop::cli::play::play(&cfg, bus, Some(rig.measured.clone()), &script, Some(0.8), 30, &mut out).unwrap();
     let lines: Vec<serde_json::Value> =
         String::from_utf8(out).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
     assert!(lines.len() >= 20, "{} lines at 30 Hz over 0.8 s", lines.len());
@@ -236,7 +238,7 @@ fn play_prints_telemetry_lines_and_logs_candump() {
 #[test]
 fn bench_loop_reports_its_figures() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let j = tendon_teleop::control::bench_loop(&fig11(), 0.3);
+    let j = serde_json::to_value(tendon_teleop::cli::bench::bench_loop(&fig11(), 0.3).unwrap()).unwrap();
     assert_eq!(j["rate_hz"], 1000, "{j}");
     assert!(j["cycles"].as_u64().unwrap() > 50, "{j}");
     for k in ["p50", "p99", "p999", "max"] {

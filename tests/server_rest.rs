@@ -11,7 +11,7 @@ use support::*;
 use tendon_teleop::config::Config;
 use tendon_teleop::model::Model;
 use tendon_teleop::server::ServerOptions;
-use tendon_teleop::tools::{SolveOutput, solve_line};
+use tendon_teleop::wire::{SolveOutput, solve_line};
 
 const JSON: (&str, &str) = ("Content-Type", "application/json");
 const BEARER: (&str, &str) = ("Authorization", "Bearer test-token-0123456789abcdef");

@@ -18,7 +18,8 @@ use std::time::{Duration, Instant};
 use tendon_teleop::Config;
 use tendon_teleop::can::cia402::*;
 use tendon_teleop::can::socketcan_bus::CAN_ERR_BUSOFF;
-use tendon_teleop::can::{BusError, CanBus, CanFrame, SimBench, SocketCanBus};
+use tendon_teleop::can::{BusError, CanBus, CanFrame, SocketCanBus};
+use tendon_teleop::sim::SimRig;
 
 const IFACE: &str = "vcan0";
 
@@ -377,10 +378,10 @@ fn a_receiver_that_does_not_keep_up_loses_frames_without_errors_for_the_sender()
 }
 
 /// A tiny CiA 402 master on one socket, the simulated drives of the default configuration
-/// (nodes 1, 2, 3) on another, both on vcan0, the bench stepped in simulated time.
+/// (nodes 1, 2, 3) on another, both on vcan0, the rig stepped in simulated time.
 struct Rig {
     master: SocketCanBus,
-    bench: SimBench<SocketCanBus>,
+    sim: SimRig<SocketCanBus>,
     t: f64,
 }
 
@@ -392,22 +393,22 @@ impl Rig {
         let mut bus = open();
         drain(&mut master);
         drain(&mut bus);
-        Rig { master, bench: SimBench::new(&Config::default_config(), bus), t: 0.0 }
+        Rig { master, sim: SimRig::new(&Config::default_config(), bus), t: 0.0 }
     }
 
-    /// Send `frames`, step the bench by 1 ms, and collect what the master receives until
+    /// Send `frames`, step the rig by 1 ms, and collect what the master receives until
     /// `want` frames (heartbeats excluded) have come or 2 s pass, decoded.
     fn exchange(&mut self, frames: &[CanFrame], want: usize) -> Vec<Message> {
         for f in frames {
             self.master.send(f).unwrap();
         }
         self.t += DT;
-        self.bench.step(self.t, DT);
+        self.sim.step(self.t, DT);
         let mut out = Vec::new();
         let deadline = Instant::now() + Duration::from_secs(2);
         loop {
             while let Some(f) = self.master.try_recv().unwrap() {
-                let m = decode(&f).unwrap_or_else(|e| panic!("bench sent a malformed frame {f:?}: {e}"));
+                let m = decode(&f).unwrap_or_else(|e| panic!("the rig sent a malformed frame {f:?}: {e}"));
                 if !matches!(m, Message::Heartbeat { state: NmtState::Operational | NmtState::PreOperational, .. }) {
                     out.push(m);
                 }
@@ -415,12 +416,12 @@ impl Rig {
             if out.len() >= want || Instant::now() > deadline {
                 break;
             }
-            // Frames the bench had not yet seen when it stepped: step again, no time passing.
+            // Frames the rig had not yet seen when it stepped: step again, no time passing.
             std::thread::sleep(Duration::from_millis(1));
-            self.bench.step(self.t, 0.0);
+            self.sim.step(self.t, 0.0);
         }
-        assert_eq!(self.bench.handle().tx_errors(), 0, "the bench failed to send");
-        assert_eq!(self.bench.handle().rx_errors(), 0, "the bench got bus errors");
+        assert_eq!(self.sim.handle().tx_errors(), 0, "the rig failed to send");
+        assert_eq!(self.sim.handle().rx_errors(), 0, "the rig got bus errors");
         out
     }
 
@@ -481,5 +482,5 @@ fn simulated_drives_on_one_socket_answer_a_master_on_another() {
         last = rig.cycle(CW_ENABLE_OPERATION, [0, 500, 0]);
     }
     assert_eq!(last, [(1, 0x0037, 0), (2, 0x0037, 500), (3, 0x0037, 0)]);
-    assert_eq!(rig.bench.handle().position(2), Some(500));
+    assert_eq!(rig.sim.handle().position(2), Some(500));
 }

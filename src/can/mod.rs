@@ -7,8 +7,8 @@
 //! - [`bus`]: the one [`CanBus`] trait, its `Copy` [`BusError`], and [`LoggedBus`].
 //! - [`virtual_bus`]: the in-process bus ([`VirtualBus`], one [`VirtualNode`] per node).
 //! - [`socketcan_bus`]: Linux SocketCAN ([`SocketCanBus`]).
-//! - [`drive_sim`] and [`sim`]: the simulated drives ([`DriveSim`]) and the bench that runs
-//!   them on a bus ([`SimBench`], [`sim::spawn`]), with the hook for the simulated catheter.
+//!
+//! Protocol and transport only: the simulated drives that answer on a bus live in `sim/`.
 //!
 //! What the real-time path must never do here: block, allocate, or take a lock that
 //! another thread may hold. Every call the control thread makes (`CanBus::send`,
@@ -17,19 +17,13 @@
 //! module imports tokio or axum.
 
 pub mod bus;
-pub mod catheter;
 pub mod cia402;
-pub mod drive_sim;
 pub mod frame;
-pub mod mock;
-pub mod sim;
 pub mod socketcan_bus;
 pub mod virtual_bus;
 
 pub use bus::{BusError, CanBus, Direction, LogRecord, LoggedBus};
 pub use cia402::{DecodeError, DriveState, Message, NmtCommand, NmtState};
-pub use drive_sim::{DriveLimits, DriveSim, Fault};
 pub use frame::{CanFrame, CandumpError, CandumpLine, FrameError};
-pub use sim::{CatheterHook, SimBench, SimHandle};
 pub use socketcan_bus::SocketCanBus;
 pub use virtual_bus::{NodeControl, VirtualBus, VirtualNode};

@@ -5,7 +5,7 @@
 //!   targets toward it), the command's `seq`, the cycle number and the `CLOCK_MONOTONIC`
 //!   time [ns] just after that cycle's first RPDO1 was handed to the bus;
 //! - every cycle's wake-up jitter in a histogram of 1 us buckets (to 2 ms, then one
-//!   overflow bucket), and its overruns, so a bench can take the figures of a time window
+//!   overflow bucket), and its overruns, so a load benchmark can take the figures of a time window
 //!   (the controller's own [`super::LoopStats`] are cumulative since start).
 //!
 //! Everything is allocated when the probe is built; recording is a few relaxed atomic
@@ -150,9 +150,10 @@ impl Probe {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::can::{SimBench, VirtualBus};
+    use crate::can::VirtualBus;
     use crate::config::Config;
     use crate::control::{Command, ControlCore, State};
+    use crate::sim::SimRig;
     use std::sync::Arc;
 
     #[test]
@@ -180,8 +181,8 @@ mod tests {
         let cfg = Config::default_config();
         let bus = VirtualBus::new();
         let node = bus.node();
-        let mut bench = SimBench::new(&cfg, bus.node());
-        bench.step(0.0, 0.0);
+        let mut rig = SimRig::new(&cfg, bus.node());
+        rig.step(0.0, 0.0);
         let (mut core, link) = ControlCore::new(&cfg, Box::new(node), None).unwrap();
         let probe = Arc::new(Probe::new(64));
         assert!(link.probe.set(probe.clone()).is_ok());
@@ -190,14 +191,14 @@ mod tests {
             k += 1;
             assert!(k < 5000, "never enabled");
             core.cycle(k * 1_000_000);
-            bench.step(k as f64 * 1e-3 + 0.4e-3, 1e-3);
+            rig.step(k as f64 * 1e-3 + 0.4e-3, 1e-3);
         }
         assert_eq!(probe.written(), 0);
         link.command(Command { kappa: [20.0, 0.0], eps: None, seq: 7 });
         for _ in 0..5 {
             k += 1;
             core.cycle(k * 1_000_000);
-            bench.step(k as f64 * 1e-3 + 0.4e-3, 1e-3);
+            rig.step(k as f64 * 1e-3 + 0.4e-3, 1e-3);
         }
         let mut v = Vec::new();
         probe.drain_into(0, &mut v);

@@ -16,15 +16,16 @@
 use super::ControlError;
 use super::probe::Probe;
 use super::safety::{FaultKind, Phase, Request, Safety, State};
-use super::slot::{BoxSlot, SeqLock};
 use super::stats::{Histogram, LoopStats, WaitMode};
 use super::step::{Command, StepState, step};
 use super::telemetry::Telemetry;
-use crate::can::catheter::{Measured, MeasuredReader};
 use crate::can::cia402::{self, NmtCommand, SdoValue};
 use crate::can::{CanBus, CanFrame};
 use crate::config::Config;
-use crate::model::{Model, N_MAX, TendonVec};
+use crate::model::Measured;
+use crate::model::{Model, N_MAX};
+use crate::sync::SlotReader;
+use crate::sync::{BoxSlot, SeqLock};
 use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
 use std::sync::{Arc, OnceLock};
 
@@ -128,7 +129,7 @@ pub struct ControlCore {
     n: usize,
     safety: Safety,
     step: StepState,
-    measured: Option<MeasuredReader>,
+    measured: Option<SlotReader<Measured>>,
     /// Command slot version last read.
     seen_version: u64,
     /// Commands up to this version are ignored (after a stop or a fault).
@@ -156,7 +157,7 @@ impl ControlCore {
     pub fn new(
         cfg: &Config,
         bus: Box<dyn CanBus>,
-        measured: Option<MeasuredReader>,
+        measured: Option<SlotReader<Measured>>,
     ) -> Result<(ControlCore, Arc<Link>), ControlError> {
         cfg.validate()?;
         let model = Model::from_config(cfg, None).map_err(ControlError::Model)?;
@@ -457,22 +458,7 @@ impl ControlCore {
             }
             None => {
                 if self.safety.drives[..n].iter().all(|d| d.has_tpdo) {
-                    let mut y = TendonVec::zeros(n);
-                    for i in 0..n {
-                        y[i] = self.model.man.displacement_of_count(i, t.counts_actual[i]);
-                    }
-                    let f = self.model.man.forward(&y);
-                    let mut c = [0i32; N_MAX];
-                    c[..n].copy_from_slice(&t.counts_actual[..n]);
-                    let updates = t.measured.updates + 1;
-                    t.measured = Measured {
-                        q: f.q,
-                        tensions: f.tensions,
-                        slack: self.model.man.measured_slack(&f),
-                        displacements: y,
-                        counts: c,
-                        updates,
-                    };
+                    t.measured = self.model.man.measure(&t.counts_actual[..n], t.measured.updates + 1);
                 }
             }
         }

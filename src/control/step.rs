@@ -6,16 +6,7 @@
 
 use crate::model::{Model, N_MAX, Q, ResolveError, Solution, TendonVec};
 
-/// A curvature command from the operator (`Copy`: it crosses threads through a single slot).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Command {
-    /// Curvature [1/m]; planar designs use `kappa[0]`.
-    pub kappa: [f64; 2],
-    /// Axial strain [-]; `None` = the configured default.
-    pub eps: Option<f64>,
-    /// The operator's sequence number (echoed in telemetry).
-    pub seq: u64,
-}
+pub use crate::wire::Command;
 
 /// What the step carries from one cycle to the next.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -1,13 +1,13 @@
 //! The `Copy` telemetry snapshot the real-time thread publishes every cycle, and its JSON
-//! shape (SPEC section 6). Building the snapshot allocates nothing; [`Telemetry::to_json`]
+//! message ([`crate::wire::TelemetryJson`]). Building the snapshot allocates nothing; [`Telemetry::to_json`]
 //! runs on the reader's side.
 
 use super::safety::{FaultList, State};
 use super::stats::LoopStats;
-use crate::can::catheter::Measured;
+use crate::model::Measured;
 use crate::model::{ClipReason, N_MAX, Q, TendonVec};
-use crate::tools::QJson;
-use serde_json::{Value, json};
+use crate::wire::{FaultJson, LoopJson, MeasuredJson, QJson, TelemetryJson};
+use serde_json::Value;
 
 /// One cycle's state of the controller.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -90,41 +90,46 @@ impl Telemetry {
         self.faults.iter().any(|f| f.name() == name)
     }
 
-    /// The SPEC section 6 telemetry object; `tendon_names` (tendon order) name each fault's tendon.
+    /// The telemetry message (`wire::TelemetryJson`); `tendon_names` (tendon order) name
+    /// each fault's tendon.
     pub fn to_json(&self, tendon_names: &[String]) -> Value {
         let n = self.n;
-        let faults: Vec<Value> = self
+        let faults: Vec<FaultJson> = self
             .faults
             .iter()
-            .map(|f| {
-                let tendon = self.node_index(f.node).and_then(|i| tendon_names.get(i));
-                json!({"name": f.name(), "node": f.node, "tendon": tendon, "code": f.code, "seq": f.seq})
+            .map(|f| FaultJson {
+                name: f.name(),
+                node: f.node,
+                tendon: self.node_index(f.node).and_then(|i| tendon_names.get(i)).map(String::as_str),
+                code: f.code,
+                seq: f.seq,
             })
             .collect();
-        json!({
-            "type": "telemetry",
-            "t": self.t,
-            "seq": self.seq,
-            "state": self.state.name(),
-            "q_des": QJson::from(&self.q_des),
-            "q": QJson::from(&self.q),
-            "clipped": self.clipped,
-            "tensions": &self.tensions[..],
-            "displacements": &self.displacements[..],
-            "counts_cmd": &self.counts_cmd[..n],
-            "counts_actual": &self.counts_actual[..n],
-            "measured": {
-                "q": QJson::from(&self.measured.q),
-                "tensions": &self.measured.tensions[..],
-                "slack": self.measured.slack(),
+        let msg = TelemetryJson {
+            kind: "telemetry",
+            t: self.t,
+            seq: self.seq,
+            state: self.state.name(),
+            q_des: QJson::from(&self.q_des),
+            q: QJson::from(&self.q),
+            clipped: self.clipped,
+            tensions: &self.tensions[..],
+            displacements: &self.displacements[..],
+            counts_cmd: &self.counts_cmd[..n],
+            counts_actual: &self.counts_actual[..n],
+            measured: MeasuredJson {
+                q: QJson::from(&self.measured.q),
+                tensions: &self.measured.tensions[..],
+                slack: self.measured.slack(),
             },
-            "faults": faults,
-            "loop": {
-                "rate_hz": self.loop_stats.rate_hz,
-                "jitter_p99_us": self.loop_stats.jitter.p99,
-                "overruns": self.loop_stats.overruns,
+            faults,
+            loop_: LoopJson {
+                rate_hz: self.loop_stats.rate_hz,
+                jitter_p99_us: self.loop_stats.jitter.p99,
+                overruns: self.loop_stats.overruns,
             },
-        })
+        };
+        serde_json::to_value(msg).expect("telemetry serialises")
     }
 
     fn node_index(&self, node: u8) -> Option<usize> {

@@ -10,6 +10,7 @@ pub mod filter;
 pub mod forward;
 pub mod lp;
 pub mod manipulator;
+pub mod measured;
 pub mod minimax;
 pub mod pipeline;
 pub mod resolve;
@@ -17,6 +18,7 @@ pub mod resolve;
 pub use filter::{ClipReason, FilterLimits, Filtered};
 pub use forward::Forward;
 pub use manipulator::Manipulator;
+pub use measured::Measured;
 pub use pipeline::{Model, Solution};
 pub use resolve::{ResolveError, Resolved, Resolver};
 

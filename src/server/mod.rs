@@ -12,15 +12,15 @@
 //!   a slow client skips frames instead of buffering them or slowing the others.
 
 pub mod auth;
-pub mod controller_port;
+pub mod live_control;
 pub mod metrics;
 pub mod port;
 mod rest;
 mod ws;
 
 pub use auth::Token;
-pub use controller_port::ControllerPort;
-pub use port::{ControlPort, FakeControl, LoopMetrics, RecordedCommand, SwapError};
+pub use live_control::LiveControl;
+pub use port::{ControlPort, FakeControl, LoopMetrics, SwapError};
 pub use ws::session;
 
 use crate::config::Config;
@@ -32,6 +32,21 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, RwLock};
 use std::time::Duration;
 use tokio::sync::watch;
+
+/// Serve on `addr`: set `server.bind` and allow the dashboard served there to open `/ws`
+/// (its own origin, and `localhost` on a loopback address, join `allowed_origins`).
+pub fn bind_to(cfg: &mut Config, addr: std::net::SocketAddr) {
+    let mut own = vec![format!("http://{addr}")];
+    if addr.ip().is_loopback() {
+        own.push(format!("http://localhost:{}", addr.port()));
+    }
+    for o in own {
+        if !cfg.server.allowed_origins.contains(&o) {
+            cfg.server.allowed_origins.push(o);
+        }
+    }
+    cfg.server.bind = addr.to_string();
+}
 
 /// Limits and paths of the server, with defaults for a loopback console.
 #[derive(Debug, Clone)]

@@ -9,8 +9,8 @@
 
 use crate::config::Config;
 use crate::model::{Model, Solution};
-use crate::tools::QJson;
-use serde_json::{Value, json};
+use crate::wire::{Command, LoopJson, MeasuredJson, QJson, TelemetryJson};
+use serde_json::Value;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
@@ -51,10 +51,9 @@ pub struct LoopMetrics {
 
 /// What the server needs from the controller. Every method returns promptly.
 pub trait ControlPort: Send + Sync + 'static {
-    /// A new operator command: curvature [1/m] (planar uses `kappa[0]`), optional axial
-    /// strain [-] (`None` = the configured default), and the operator's sequence number.
-    /// Already checked to be finite; the controller's input filter (35) clips it.
-    fn command(&self, kappa: [f64; 2], eps: Option<f64>, seq: u64);
+    /// A new operator command (already checked to be finite; the controller's input
+    /// filter (35) clips it).
+    fn command(&self, c: Command);
     /// Quick stop: hold the last configuration.
     fn stop(&self);
     /// Clear a fault; the controller resumes holding.
@@ -67,17 +66,6 @@ pub trait ControlPort: Send + Sync + 'static {
     fn swap_config(&self, cfg: Config) -> Result<(), SwapError>;
     /// Loop timing and bus counters.
     fn metrics(&self) -> LoopMetrics;
-}
-
-/// One command as [`FakeControl`] received it.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct RecordedCommand {
-    /// Curvature [1/m].
-    pub kappa: [f64; 2],
-    /// Axial strain [-], `None` = default.
-    pub eps: Option<f64>,
-    /// Operator sequence number.
-    pub seq: u64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -94,7 +82,7 @@ struct FakeInner {
     last_command: Option<Instant>,
     solution: Solution,
     seq: u64,
-    commands: Vec<RecordedCommand>,
+    commands: Vec<Command>,
     stops: u64,
     resets: u64,
     faults: Vec<String>,
@@ -159,7 +147,7 @@ impl FakeControl {
     }
 
     /// Every command received, in order.
-    pub fn commands(&self) -> Vec<RecordedCommand> {
+    pub fn commands(&self) -> Vec<Command> {
         self.lock().commands.clone()
     }
 
@@ -193,9 +181,10 @@ impl FakeControl {
 }
 
 impl ControlPort for FakeControl {
-    fn command(&self, kappa: [f64; 2], eps: Option<f64>, seq: u64) {
+    fn command(&self, c: Command) {
+        let Command { kappa, eps, seq } = c;
         let mut g = self.lock();
-        g.commands.push(RecordedCommand { kappa, eps, seq });
+        g.commands.push(c);
         if g.state == FakeState::Fault {
             return; // a fault holds until reset, whatever the operator sends
         }
@@ -231,30 +220,23 @@ impl ControlPort for FakeControl {
         let s = g.solution;
         let n = g.cfg.n_tendons();
         let fwd = g.model.man.forward(&s.displacements);
-        json!({
-            "type": "telemetry",
-            "t": self.start.elapsed().as_secs_f64(),
-            "seq": g.seq,
-            "state": state_name(g.state),
-            "q_des": QJson::from(&s.q_des),
-            "q": QJson::from(&s.q),
-            "clipped": s.reasons.any(),
-            "tensions": &s.tensions[..],
-            "displacements": &s.displacements[..],
-            "counts_cmd": s.counts(),
-            "counts_actual": s.counts(),
-            "measured": {
-                "q": QJson::from(&fwd.q),
-                "tensions": &fwd.tensions[..],
-                "slack": &fwd.slack[..n],
-            },
-            "faults": g.faults,
-            "loop": {
-                "rate_hz": g.cfg.controller.rate_hz,
-                "jitter_p99_us": 0.0,
-                "overruns": 0,
-            },
-        })
+        let msg = TelemetryJson {
+            kind: "telemetry",
+            t: self.start.elapsed().as_secs_f64(),
+            seq: g.seq,
+            state: state_name(g.state),
+            q_des: QJson::from(&s.q_des),
+            q: QJson::from(&s.q),
+            clipped: s.reasons.any(),
+            tensions: &s.tensions[..],
+            displacements: &s.displacements[..],
+            counts_cmd: s.counts(),
+            counts_actual: s.counts(),
+            measured: MeasuredJson { q: QJson::from(&fwd.q), tensions: &fwd.tensions[..], slack: &fwd.slack[..n] },
+            faults: &g.faults,
+            loop_: LoopJson { rate_hz: g.cfg.controller.rate_hz, jitter_p99_us: 0.0, overruns: 0 },
+        };
+        serde_json::to_value(msg).expect("telemetry serialises")
     }
 
     fn state(&self) -> &'static str {

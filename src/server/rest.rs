@@ -9,7 +9,9 @@ use super::AppState;
 use super::port::SwapError;
 use crate::config::{Config, ConfigIssue};
 use crate::model::Model;
-use crate::tools::{SolveOutput, solve_line};
+use crate::wire::{
+    ErrorBody, FeasibilityDirection, FeasibilityLimits, PlanarFeasibility, SolveOutput, SpatialFeasibility, solve_line,
+};
 use axum::Router;
 use axum::body::Body;
 use axum::extract::{DefaultBodyLimit, Request, State};
@@ -18,7 +20,7 @@ use axum::http::{HeaderMap, HeaderValue, StatusCode, Uri, header};
 use axum::middleware::{self, Next};
 use axum::response::{Html, IntoResponse, Response};
 use axum::routing::{get, post};
-use serde_json::{Value, json};
+use serde_json::Value;
 use std::sync::atomic::Ordering;
 use tower_http::services::ServeDir;
 use tower_http::trace::TraceLayer;
@@ -55,24 +57,27 @@ pub(super) enum ApiError {
 
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
-        let (status, body) = match self {
-            ApiError::BadRequest(m) => (StatusCode::BAD_REQUEST, json!({"error": m})),
-            ApiError::Unauthorized => {
-                let body = json!({"error": "missing or wrong operator token (Authorization: Bearer <token>)"});
-                let mut r = (StatusCode::UNAUTHORIZED, axum::Json(body)).into_response();
-                r.headers_mut().insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer"));
-                return r;
-            }
-            ApiError::Forbidden(m) => (StatusCode::FORBIDDEN, json!({"error": m})),
-            ApiError::NotFound => (StatusCode::NOT_FOUND, json!({"error": "not found"})),
-            ApiError::Conflict(m) => (StatusCode::CONFLICT, json!({"error": m})),
-            ApiError::InvalidConfig(issues) => {
-                (StatusCode::UNPROCESSABLE_ENTITY, json!({"error": "invalid configuration", "issues": issues}))
-            }
-            ApiError::Unprocessable(m) => (StatusCode::UNPROCESSABLE_ENTITY, json!({"error": m})),
-            ApiError::Unavailable(m) => (StatusCode::SERVICE_UNAVAILABLE, json!({"error": m})),
+        let error = |status: StatusCode, m: &str| {
+            (status, axum::Json(ErrorBody::<()> { error: m, issues: None })).into_response()
         };
-        (status, axum::Json(body)).into_response()
+        match self {
+            ApiError::BadRequest(m) => error(StatusCode::BAD_REQUEST, &m),
+            ApiError::Unauthorized => {
+                let mut r =
+                    error(StatusCode::UNAUTHORIZED, "missing or wrong operator token (Authorization: Bearer <token>)");
+                r.headers_mut().insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer"));
+                r
+            }
+            ApiError::Forbidden(m) => error(StatusCode::FORBIDDEN, &m),
+            ApiError::NotFound => error(StatusCode::NOT_FOUND, "not found"),
+            ApiError::Conflict(m) => error(StatusCode::CONFLICT, &m),
+            ApiError::InvalidConfig(issues) => {
+                let body = ErrorBody { error: "invalid configuration", issues: Some(issues) };
+                (StatusCode::UNPROCESSABLE_ENTITY, axum::Json(body)).into_response()
+            }
+            ApiError::Unprocessable(m) => error(StatusCode::UNPROCESSABLE_ENTITY, &m),
+            ApiError::Unavailable(m) => error(StatusCode::SERVICE_UNAVAILABLE, &m),
+        }
     }
 }
 
@@ -154,13 +159,8 @@ async fn post_solve(State(state): State<AppState>, body: Body) -> Result<Respons
     }
     let mut model = current_model(&state)?;
     let kind = model.resolver.kind();
-    let s = solve_line(&mut model, text).map_err(ApiError::Unprocessable)?;
+    let s = solve_line(&mut model, text).map_err(|e| ApiError::Unprocessable(e.to_string()))?;
     Ok(axum::Json(SolveOutput::new(&s, kind)).into_response())
-}
-
-/// Finite numbers as JSON, infinities and NaN as null.
-fn num(x: f64) -> Value {
-    if x.is_finite() { Value::from(x) } else { Value::Null }
 }
 
 /// Samples of the feasible (kappa, eps) region (Fig. 10).
@@ -168,50 +168,51 @@ const PLANAR_SAMPLES: usize = 201;
 const SPATIAL_DIRECTIONS: usize = 16;
 const SPATIAL_SAMPLES: usize = 51;
 
+/// Per curvature, whether it is producible and its strain range (infinite bounds as null).
+type Column = (Vec<bool>, Vec<Option<f64>>, Vec<Option<f64>>);
+
 /// `GET /api/feasibility`: for each sampled curvature, the least and largest strain that
 /// tensions within the design's pretension floor can hold (eq. 33 generalised, Fig. 10);
 /// `eps_max` null = unbounded, both null = curvature not producible (clipped by eq. 35).
-async fn get_feasibility(State(state): State<AppState>) -> Result<axum::Json<Value>, ApiError> {
+async fn get_feasibility(State(state): State<AppState>) -> Result<Response, ApiError> {
     let cfg = state.config();
     let model = current_model(&state)?;
     let kmax = cfg.controller.max_curvature;
-    let range = |k: [f64; 2]| model.filter.eps_range(k);
-    let column = |ks: &[[f64; 2]]| {
-        let r: Vec<_> = ks.iter().map(|&k| range(k)).collect();
+    let finite = |x: f64| Some(x).filter(|x| x.is_finite());
+    let column = |ks: &[[f64; 2]]| -> Column {
+        let r: Vec<_> = ks.iter().map(|&k| model.filter.eps_range(k)).collect();
         (
-            r.iter().map(|x| Value::from(x.is_some())).collect::<Vec<_>>(),
-            r.iter().map(|x| x.map_or(Value::Null, |(lo, _)| num(lo))).collect::<Vec<_>>(),
-            r.iter().map(|x| x.map_or(Value::Null, |(_, hi)| num(hi))).collect::<Vec<_>>(),
+            r.iter().map(Option::is_some).collect(),
+            r.iter().map(|x| x.and_then(|(lo, _)| finite(lo))).collect(),
+            r.iter().map(|x| x.and_then(|(_, hi)| finite(hi))).collect(),
         )
     };
-    let common = json!({
-        "max_curvature": kmax,
-        "default_eps": model.default_eps,
-        "min_tension": cfg.controller.min_tension,
-    });
-    let mut out = if !cfg.is_spatial() {
+    let limits = FeasibilityLimits {
+        max_curvature: kmax,
+        default_eps: model.default_eps,
+        min_tension: cfg.controller.min_tension,
+    };
+    if !cfg.is_spatial() {
         let kappa: Vec<f64> =
             (0..PLANAR_SAMPLES).map(|i| -kmax + 2.0 * kmax * i as f64 / (PLANAR_SAMPLES - 1) as f64).collect();
         let ks: Vec<[f64; 2]> = kappa.iter().map(|&k| [k, 0.0]).collect();
-        let (producible, lo, hi) = column(&ks);
-        json!({"spatial": false, "kappa": kappa, "producible": producible, "eps_min": lo, "eps_max": hi})
+        let (producible, eps_min, eps_max) = column(&ks);
+        let body = PlanarFeasibility { spatial: false, kappa, producible, eps_min, eps_max, limits };
+        Ok(axum::Json(body).into_response())
     } else {
-        let mags: Vec<f64> = (0..SPATIAL_SAMPLES).map(|i| kmax * i as f64 / (SPATIAL_SAMPLES - 1) as f64).collect();
-        let dirs: Vec<Value> = (0..SPATIAL_DIRECTIONS)
+        let kappa: Vec<f64> = (0..SPATIAL_SAMPLES).map(|i| kmax * i as f64 / (SPATIAL_SAMPLES - 1) as f64).collect();
+        let directions = (0..SPATIAL_DIRECTIONS)
             .map(|d| {
                 let a = std::f64::consts::TAU * d as f64 / SPATIAL_DIRECTIONS as f64;
-                let u = [a.cos(), a.sin()];
-                let ks: Vec<[f64; 2]> = mags.iter().map(|&m| [m * u[0], m * u[1]]).collect();
-                let (producible, lo, hi) = column(&ks);
-                json!({"angle_deg": a.to_degrees(), "direction": u, "producible": producible, "eps_min": lo, "eps_max": hi})
+                let direction = [a.cos(), a.sin()];
+                let ks: Vec<[f64; 2]> = kappa.iter().map(|&m| [m * direction[0], m * direction[1]]).collect();
+                let (producible, eps_min, eps_max) = column(&ks);
+                FeasibilityDirection { angle_deg: a.to_degrees(), direction, producible, eps_min, eps_max }
             })
             .collect();
-        json!({"spatial": true, "kappa": mags, "directions": dirs})
-    };
-    if let (Value::Object(o), Value::Object(c)) = (&mut out, common) {
-        o.extend(c);
+        let body = SpatialFeasibility { spatial: true, kappa, directions, limits };
+        Ok(axum::Json(body).into_response())
     }
-    Ok(axum::Json(out))
 }
 
 async fn get_metrics(State(state): State<AppState>) -> Response {

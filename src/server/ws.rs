@@ -29,13 +29,13 @@
 
 use super::AppState;
 use super::auth::Acquire;
-use crate::tools::parse_command;
+use crate::wire::{AuthReply, ErrorMsg, Hello, LeaseLost, parse_command};
 use axum::extract::State;
 use axum::extract::ws::{CloseFrame, Message, Utf8Bytes, WebSocketUpgrade, close_code};
 use axum::http::{HeaderMap, header};
 use axum::response::{IntoResponse, Response};
 use futures_util::{Sink, SinkExt, Stream, StreamExt};
-use serde_json::{Map, Value, json};
+use serde_json::{Map, Value};
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
@@ -97,12 +97,12 @@ impl Bucket {
     }
 }
 
-fn text(v: Value) -> Message {
-    Message::Text(Utf8Bytes::from(v.to_string()))
+fn text(v: impl serde::Serialize) -> Message {
+    Message::Text(Utf8Bytes::from(serde_json::to_string(&v).expect("a wire message serialises")))
 }
 
 fn error(code: &str, message: impl Into<String>) -> Message {
-    text(json!({"type": "error", "code": code, "message": message.into()}))
+    text(ErrorMsg::new(code, &message.into()))
 }
 
 fn close(code: u16, reason: &'static str) -> Message {
@@ -151,16 +151,17 @@ where
     S::Error: std::fmt::Display,
 {
     let cfg = state.config();
-    let hello = json!({
-        "type": "hello",
-        "role": "observer",
-        "tendons": cfg.manipulator.tendons.iter().map(|t| t.name.as_str()).collect::<Vec<_>>(),
-        "rate_hz": cfg.controller.rate_hz,
-        "telemetry_hz": cfg.server.telemetry_hz,
-        "spatial": cfg.is_spatial(),
-    });
+    let hello = Hello {
+        kind: "hello",
+        role: "observer",
+        tendons: cfg.manipulator.tendons.iter().map(|t| t.name.as_str()).collect(),
+        rate_hz: cfg.controller.rate_hz,
+        telemetry_hz: cfg.server.telemetry_hz,
+        spatial: cfg.is_spatial(),
+    };
+    let hello = text(hello);
     drop(cfg);
-    if sink.send(text(hello)).await.is_err() {
+    if sink.send(hello).await.is_err() {
         return;
     }
     let mut telemetry = state.inner.telemetry.subscribe();
@@ -179,11 +180,7 @@ where
                 let _ = sink.send(close(close_code::AWAY, "server shutting down")).await;
                 break;
             }
-            _ = lost.notified() => text(json!({
-                "type": "lease_lost",
-                "role": "observer",
-                "message": "another operator took over the lease; you are an observer now",
-            })),
+            _ = lost.notified() => text(LeaseLost::MESSAGE),
             r = telemetry.changed() => match r {
                 Ok(()) => Message::Text(telemetry.borrow_and_update().clone()),
                 Err(_) => break,
@@ -383,7 +380,7 @@ impl Conn {
                 return Next::Continue;
             }
         };
-        let observer = json!({"type": "auth", "ok": false, "role": "observer"});
+        let observer = AuthReply::OBSERVER;
         let shared = &self.state.inner;
         if !shared.token.matches(token) {
             self.bad_tokens += 1;
@@ -400,12 +397,12 @@ impl Conn {
         match shared.lease.acquire(self.conn, &self.lost, take_over) {
             Acquire::Granted => {
                 tracing::info!(conn = self.conn, "operator authenticated");
-                self.reply(text(json!({"type": "auth", "ok": true, "role": "operator"}))).await;
+                self.reply(text(AuthReply::OPERATOR)).await;
             }
             Acquire::TookOver => {
                 tracing::warn!(conn = self.conn, "operator lease taken over: holding");
                 shared.control.stop();
-                self.reply(text(json!({"type": "auth", "ok": true, "role": "operator"}))).await;
+                self.reply(text(AuthReply::OPERATOR)).await;
             }
             Acquire::Held => {
                 self.reply(text(observer)).await;
@@ -420,23 +417,13 @@ impl Conn {
     }
 
     async fn command(&mut self, obj: &Map<String, Value>) -> Next {
-        let seq = match obj.get("seq") {
-            None => 0,
-            Some(v) => match v.as_u64() {
-                Some(s) => s,
-                None => {
-                    self.reject("bad_request", "seq must be a non-negative integer").await;
-                    return Next::Continue;
-                }
-            },
-        };
         let spatial = self.state.config().is_spatial();
         match parse_command(obj, spatial, &["type", "seq"]) {
             Ok(c) => {
-                self.state.inner.control.command(c.kappa, c.eps, seq);
+                self.state.inner.control.command(c);
                 self.state.counters().ws_commands.fetch_add(1, Ordering::Relaxed);
             }
-            Err(e) => self.reject("bad_request", e).await,
+            Err(e) => self.reject("bad_request", e.to_string()).await,
         }
         Next::Continue
     }

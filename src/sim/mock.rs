@@ -1,5 +1,5 @@
 //! `mock-drives` (SPEC section 5): the simulated drives and catheter of a configuration
-//! ([`SimBench`](super::SimBench) with the [`Catheter`] hook) as their own process on a
+//! ([`SimRig`](super::SimRig) with the [`Catheter`] hook) as their own process on a
 //! real CAN interface, until SIGINT or SIGTERM.
 //!
 //! Fault injection, as on the virtual bus:
@@ -9,18 +9,18 @@
 //!   inject at a time after start.
 //!
 //! An EMCY is transient: the drive sends it and enters fault, and the injected cause is
-//! cleared two bench steps later, so an operator reset recovers the drive. `silent` lasts
+//! cleared two rig step later, so an operator reset recovers the drive. `silent` lasts
 //! until a `SIGUSR1` toggles the drives back; `following` (the motor stalls, so the
 //! following error trips once the target moves) lasts for the life of the process.
 //!
 //! The signal handlers only set atomics; the main thread polls them every few
-//! milliseconds and talks to the bench thread through its [`SimHandle`](super::SimHandle).
+//! milliseconds and talks to the rig thread through its [`SimHandle`](super::SimHandle).
 
-use super::BusError;
 use super::catheter::Catheter;
-use super::drive_sim::Fault;
-use super::sim;
-use super::socketcan_bus::SocketCanBus;
+use super::drive::Fault;
+use super::rig;
+use crate::can::BusError;
+use crate::can::SocketCanBus;
 use crate::config::Config;
 use std::str::FromStr;
 use std::sync::Arc;
@@ -139,7 +139,7 @@ pub fn run(cfg: &Config, iface: &str, faults: &[TimedFault]) -> Result<(), MockE
     install_handlers().map_err(MockError::Signal)?;
     let (catheter, _measured) = Catheter::new(cfg);
     let stop = Arc::new(AtomicBool::new(false));
-    let (join, handle) = sim::spawn_with(cfg, bus, stop.clone(), Some(catheter.into_hook()));
+    let (join, handle) = rig::spawn_with(cfg, bus, stop.clone(), Some(catheter.into_hook()));
     let nodes = handle.nodes().to_vec();
     eprintln!("mock-drives: {} drives on {iface} (nodes {})", nodes.len(), node_list(&nodes));
 
@@ -147,7 +147,7 @@ pub fn run(cfg: &Config, iface: &str, faults: &[TimedFault]) -> Result<(), MockE
     let mut pending: Vec<TimedFault> = faults.to_vec();
     pending.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
     let mut pending = std::collections::VecDeque::from(pending);
-    // EMCY causes to clear once the bench has stepped past them: (node, clear at step).
+    // EMCY causes to clear once the rig has stepped past them: (node, clear at step).
     let mut clears: Vec<(u8, u64)> = Vec::new();
     let (mut usr1_seen, mut usr2_seen) = (0u32, 0u32);
     let mut all_silent = false;

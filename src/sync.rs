@@ -1,6 +1,6 @@
 //! Lock-free single-slot cells that carry `Copy` values between the real-time thread and
 //! everything else: a seqlock ([`SeqLock`]) for commands, telemetry and the simulated
-//! catheter's measurement, and an owned-pointer slot ([`BoxSlot`]) that hands a prepared
+//! catheter's measurement, its reading end ([`SlotReader`]), and an owned-pointer slot ([`BoxSlot`]) that hands a prepared
 //! configuration to the real-time thread and takes the old one back.
 //!
 //! Real-time rules: [`SeqLock::try_read`] and [`SeqLock::write`] never allocate or
@@ -11,6 +11,7 @@
 use std::cell::UnsafeCell;
 use std::mem::MaybeUninit;
 use std::ptr;
+use std::sync::Arc;
 use std::sync::atomic::{AtomicPtr, AtomicU64, Ordering, fence};
 
 /// A single-slot seqlock of a `Copy` value: the latest write wins, readers never block writers.
@@ -136,6 +137,34 @@ impl<T> BoxSlot<T> {
 impl<T> Drop for BoxSlot<T> {
     fn drop(&mut self) {
         drop(self.take());
+    }
+}
+
+/// The reading end of a shared [`SeqLock`]: cheap to clone, hands out copies of the latest value.
+pub struct SlotReader<T: Copy> {
+    slot: Arc<SeqLock<T>>,
+}
+
+impl<T: Copy> Clone for SlotReader<T> {
+    fn clone(&self) -> Self {
+        SlotReader { slot: self.slot.clone() }
+    }
+}
+
+impl<T: Copy> SlotReader<T> {
+    /// A reader of `slot`.
+    pub fn new(slot: Arc<SeqLock<T>>) -> Self {
+        SlotReader { slot }
+    }
+
+    /// The latest value (retries while a write overlaps; not for the real-time thread).
+    pub fn read(&self) -> T {
+        self.slot.read()
+    }
+
+    /// The latest value, or `None` if a write overlapped (real-time safe: never waits).
+    pub fn try_read(&self) -> Option<T> {
+        self.slot.try_read()
     }
 }
 

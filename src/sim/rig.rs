@@ -1,14 +1,14 @@
-//! The simulated bench: one [`DriveSim`] per tendon (node ids from the configuration) on
+//! The simulated rig: one [`DriveSim`] per tendon (node ids from the configuration) on
 //! one bus handle, all stepped from one thread, plus the hook where the simulated
 //! catheter plugs in.
 //!
-//! [`SimBench::step`] is pure apart from the bus (the caller gives the time), so tests
+//! [`SimRig::step`] is pure apart from the bus (the caller gives the time), so tests
 //! drive it exactly; [`spawn`] runs it on its own thread against the wall clock. A
 //! [`SimHandle`] injects faults and reads positions from any thread through atomics.
 //! A step allocates nothing.
 
-use super::bus::CanBus;
-use super::drive_sim::{DriveLimits, DriveSim, Fault};
+use super::drive::{DriveLimits, DriveSim, Fault};
+use crate::can::CanBus;
 use crate::config::{Config, MAX_TENDONS};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicI32, AtomicU32, AtomicU64, Ordering};
@@ -40,7 +40,7 @@ struct Shared {
     rx_errors: AtomicU64,
 }
 
-/// A thread-safe handle to the bench: inject faults, read positions and statuswords.
+/// A thread-safe handle to the rig: inject faults, read positions and statuswords.
 ///
 /// Each drive has one command slot, applied at the next step: a second `inject` / `clear`
 /// to the same drive before that step replaces the first.
@@ -99,7 +99,7 @@ impl SimHandle {
         self.shared.steps.load(Ordering::Acquire)
     }
 
-    /// Frames the bench failed to send (bus errors).
+    /// Frames the rig failed to send (bus errors).
     pub fn tx_errors(&self) -> u64 {
         self.shared.tx_errors.load(Ordering::Relaxed)
     }
@@ -111,7 +111,7 @@ impl SimHandle {
 }
 
 /// The simulated drives of a configuration on one bus handle.
-pub struct SimBench<B: CanBus> {
+pub struct SimRig<B: CanBus> {
     drives: Vec<DriveSim>,
     bus: B,
     shared: Arc<Shared>,
@@ -119,7 +119,7 @@ pub struct SimBench<B: CanBus> {
     positions: [i32; MAX_TENDONS],
 }
 
-impl<B: CanBus> SimBench<B> {
+impl<B: CanBus> SimRig<B> {
     /// One drive per tendon of `config` (node id, `[drive]` limits, starting at its homing offset).
     pub fn new(config: &Config, bus: B) -> Self {
         let limits = DriveLimits::from(&config.drive);
@@ -141,7 +141,7 @@ impl<B: CanBus> SimBench<B> {
             tx_errors: AtomicU64::new(0),
             rx_errors: AtomicU64::new(0),
         });
-        SimBench { drives, bus, shared, catheter: None, positions: [0; MAX_TENDONS] }
+        SimRig { drives, bus, shared, catheter: None, positions: [0; MAX_TENDONS] }
     }
 
     /// Plug in the simulated catheter (see [`CatheterHook`]).
@@ -173,7 +173,7 @@ impl<B: CanBus> SimBench<B> {
     /// faults, hand every waiting frame to every drive, tick every drive, publish positions,
     /// call the catheter hook.
     pub fn step(&mut self, now_s: f64, dt: f64) {
-        let SimBench { drives, bus, shared, catheter, positions } = self;
+        let SimRig { drives, bus, shared, catheter, positions } = self;
         for (d, cell) in drives.iter_mut().zip(&shared.commands) {
             let cmd = cell.swap(CMD_NONE, Ordering::AcqRel);
             match cmd & 0xFF {
@@ -219,13 +219,13 @@ impl<B: CanBus> SimBench<B> {
     }
 }
 
-/// Step rate of the bench thread [Hz]: twice the control rate, so every SYNC is answered
+/// Step rate of the rig thread [Hz]: twice the control rate, so every SYNC is answered
 /// within half a control period.
 pub fn sim_rate_hz(config: &Config) -> f64 {
     (2.0 * f64::from(config.controller.rate_hz)).clamp(100.0, 40_000.0)
 }
 
-/// Run the bench of `config` on `bus` in its own thread until `stop` is set.
+/// Run the rig of `config` on `bus` in its own thread until `stop` is set.
 pub fn spawn(config: &Config, bus: impl CanBus + 'static, stop: Arc<AtomicBool>) -> (JoinHandle<()>, SimHandle) {
     spawn_with(config, bus, stop, None)
 }
@@ -237,11 +237,11 @@ pub fn spawn_with(
     stop: Arc<AtomicBool>,
     catheter: Option<CatheterHook>,
 ) -> (JoinHandle<()>, SimHandle) {
-    let mut bench = SimBench::new(config, bus);
+    let mut rig = SimRig::new(config, bus);
     if let Some(h) = catheter {
-        bench.set_catheter(h);
+        rig.set_catheter(h);
     }
-    let handle = bench.handle();
+    let handle = rig.handle();
     let period = Duration::from_secs_f64(1.0 / sim_rate_hz(config));
     let join = std::thread::Builder::new()
         .name("can-sim".into())
@@ -266,7 +266,7 @@ pub fn spawn_with(
                     next = now; // far behind (suspended): do not try to catch up
                 }
                 let t = start.elapsed().as_secs_f64();
-                bench.step(t, t - last);
+                rig.step(t, t - last);
                 last = t;
             }
         })

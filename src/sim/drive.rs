@@ -11,8 +11,8 @@
 //! is instantaneous (the motor stops; fault reaction active is never reported). A quick
 //! stop decelerates at the acceleration limit and holds in quick stop active.
 
-use super::cia402::{self, ControlCommand, DriveState, Emcy, Message, NmtCommand, NmtState, SdoRequest, SdoValue};
-use super::frame::CanFrame;
+use crate::can::CanFrame;
+use crate::can::cia402::{self, ControlCommand, DriveState, Emcy, Message, NmtCommand, NmtState, SdoRequest, SdoValue};
 use crate::config::DriveConfig;
 
 /// SDO abort 0x06070010: data type does not match, length of service parameter does not match.

@@ -1,148 +1,16 @@
-//! The offline tools of SPEC section 5: `solve` and `forward` over JSON lines, `sweep`
-//! (the paper's Fig. 12 for a design, CSV and SVG) and `check-config`.
+//! The offline tools: `solve` and `forward` over JSON lines, `sweep` (the paper's Fig. 12
+//! for a design, CSV and SVG) and `check-config`'s report.
 //!
-//! Each line is parsed and checked here with an error that names the problem; a bad line
-//! never stops the batch. The same parsing serves `POST /api/solve`.
+//! Each line is parsed by [`crate::wire`] with an error that names the problem; a bad line
+//! gets an error line and never stops the batch.
 
+use super::CliError;
 use crate::config::{Config, Position, ResolverKind};
 use crate::model::filter::{FilterLimits, InputFilter};
-use crate::model::{Manipulator, Model, Q, Resolver, Solution};
-use serde::Serialize;
-use serde_json::Value;
+use crate::model::{Manipulator, Model, Q, Resolver};
+use crate::wire::{ForwardOutput, LineError, SolveOutput, parse_displacements, solve_line};
 use std::io::{BufRead, Write};
-
-/// A command as parsed from JSON: curvature [1/m] and optional strain [-].
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Command {
-    /// Curvature: planar uses `[kappa, 0]`.
-    pub kappa: [f64; 2],
-    /// Axial strain, `None` = the configured default.
-    pub eps: Option<f64>,
-}
-
-fn finite(v: &Value, what: &str, unit: &str) -> Result<f64, String> {
-    match v.as_f64() {
-        Some(x) if x.is_finite() => Ok(x),
-        Some(_) => Err(format!("{what} must be a finite number [{unit}]")),
-        None => Err(format!("{what} must be a number [{unit}], got {}", kind_of(v))),
-    }
-}
-
-fn kind_of(v: &Value) -> &'static str {
-    match v {
-        Value::Null => "null",
-        Value::Bool(_) => "a boolean",
-        Value::Number(_) => "a number",
-        Value::String(_) => "a string",
-        Value::Array(_) => "an array",
-        Value::Object(_) => "an object",
-    }
-}
-
-/// Parse the curvature and strain fields of a command object; `allowed` lists the other
-/// keys the caller accepts (e.g. `type`, `seq`, `t`).
-pub fn parse_command(obj: &serde_json::Map<String, Value>, spatial: bool, allowed: &[&str]) -> Result<Command, String> {
-    for k in obj.keys() {
-        if k != "kappa" && k != "eps" && !allowed.contains(&k.as_str()) {
-            return Err(format!("unknown field {k:?}"));
-        }
-    }
-    let kv = obj.get("kappa").ok_or_else(|| "missing field \"kappa\"".to_string())?;
-    let kappa = if spatial {
-        match kv.as_array() {
-            Some(a) if a.len() == 2 => [finite(&a[0], "kappa[0]", "1/m")?, finite(&a[1], "kappa[1]", "1/m")?],
-            Some(a) => {
-                return Err(format!(
-                    "kappa must be [kappa_x, kappa_y] for this spatial design, got {} values",
-                    a.len()
-                ));
-            }
-            None => {
-                return Err(format!(
-                    "kappa must be an array [kappa_x, kappa_y] [1/m] for this spatial design, got {}",
-                    kind_of(kv)
-                ));
-            }
-        }
-    } else {
-        if kv.is_array() {
-            return Err("kappa must be a number [1/m]: this design is planar".to_string());
-        }
-        [finite(kv, "kappa", "1/m")?, 0.0]
-    };
-    let eps = match obj.get("eps") {
-        None | Some(Value::Null) => None,
-        Some(v) => Some(finite(v, "eps", "-")?),
-    };
-    Ok(Command { kappa, eps })
-}
-
-fn parse_object(line: &str) -> Result<serde_json::Map<String, Value>, String> {
-    match serde_json::from_str::<Value>(line) {
-        Ok(Value::Object(o)) => Ok(o),
-        Ok(v) => Err(format!("expected a JSON object, got {}", kind_of(&v))),
-        Err(e) => Err(format!("not JSON: {e}")),
-    }
-}
-
-/// q as JSON: planar `{"kappa": k, "eps": e}`, spatial `{"kappa": [kx, ky], "eps": e}`.
-#[derive(Serialize)]
-pub struct QJson {
-    kappa: Value,
-    eps: f64,
-}
-
-impl From<&Q> for QJson {
-    fn from(q: &Q) -> Self {
-        let kappa = if q.m == 2 { Value::from(q.v[0]) } else { Value::from(vec![q.v[0], q.v[1]]) };
-        QJson { kappa, eps: q.eps() }
-    }
-}
-
-/// The output of `solve` (and `POST /api/solve`) for one command.
-#[derive(Serialize)]
-pub struct SolveOutput<'a> {
-    q_des: QJson,
-    q: QJson,
-    clipped: bool,
-    clip: Vec<&'static str>,
-    tensions: &'a [f64],
-    max_tension: f64,
-    displacements: &'a [f64],
-    counts: &'a [i32],
-    resolver: &'static str,
-}
-
-impl<'a> SolveOutput<'a> {
-    /// The JSON shape of a solution.
-    pub fn new(s: &'a Solution, resolver: ResolverKind) -> Self {
-        SolveOutput {
-            q_des: (&s.q_des).into(),
-            q: (&s.q).into(),
-            clipped: s.reasons.any(),
-            clip: s.reasons.names().collect(),
-            tensions: &s.tensions,
-            max_tension: s.max_tension,
-            displacements: &s.displacements,
-            counts: s.counts(),
-            resolver: resolver.name(),
-        }
-    }
-}
-
-/// Solve one JSON command line.
-pub fn solve_line(model: &mut Model, line: &str) -> Result<Solution, String> {
-    let obj = parse_object(line)?;
-    let cmd = parse_command(&obj, model.m() == 3, &[])?;
-    let q_des = model.q_des(cmd.kappa, cmd.eps);
-    model.solve(&q_des).map_err(|e| e.to_string())
-}
-
-#[derive(Serialize)]
-struct LineError<'a> {
-    error: &'a str,
-    line: usize,
-}
+use std::path::Path;
 
 fn write_error(out: &mut impl Write, msg: &str, line: usize) -> std::io::Result<()> {
     serde_json::to_writer(&mut *out, &LineError { error: msg, line })?;
@@ -179,33 +47,9 @@ pub fn run_solve(model: &mut Model, input: impl BufRead, out: &mut impl Write) -
                 serde_json::to_writer(&mut *out, &SolveOutput::new(&s, kind))?;
                 out.write_all(b"\n")
             }
-            Err(e) => write_error(out, &e, n),
+            Err(e) => write_error(out, &e.to_string(), n),
         }
     })
-}
-
-#[derive(Serialize)]
-struct ForwardOutput<'a> {
-    q: QJson,
-    tensions: &'a [f64],
-    slack: &'a [bool],
-}
-
-/// Parse `{"displacements": [...]}` for a design of `n` tendons.
-pub fn parse_displacements(line: &str, n: usize) -> Result<Vec<f64>, String> {
-    let obj = parse_object(line)?;
-    for k in obj.keys() {
-        if k != "displacements" {
-            return Err(format!("unknown field {k:?}"));
-        }
-    }
-    let v = obj.get("displacements").ok_or_else(|| "missing field \"displacements\"".to_string())?;
-    let a =
-        v.as_array().ok_or_else(|| format!("displacements must be an array of {n} numbers [m], got {}", kind_of(v)))?;
-    if a.len() != n {
-        return Err(format!("displacements must have one value per tendon: {n}, got {}", a.len()));
-    }
-    a.iter().enumerate().map(|(i, x)| finite(x, &format!("displacements[{i}]"), "m")).collect()
 }
 
 /// `forward`: one `{"displacements": [...]}` per line -> q, tensions and slack.
@@ -221,7 +65,7 @@ pub fn run_forward(man: &Manipulator, input: impl BufRead, out: &mut impl Write)
                 serde_json::to_writer(&mut *out, &o)?;
                 out.write_all(b"\n")
             }
-            Err(e) => write_error(out, &e, n),
+            Err(e) => write_error(out, &e.to_string(), n),
         }
     })
 }
@@ -430,4 +274,41 @@ pub fn sweep_csv(kappa: &[f64], s: &SweepSeries) -> String {
         out.push('\n');
     }
     out
+}
+
+/// `sweep`: the CSV and SVG of each series of [`sweep_data`] into `out`, printing each path.
+pub fn sweep(
+    cfg: &Config,
+    eps: Option<f64>,
+    kappa_max: Option<f64>,
+    steps: usize,
+    direction_deg: f64,
+    out: &Path,
+) -> Result<(), CliError> {
+    let model = Model::from_config(cfg, Some(ResolverKind::MinNorm)).map_err(|e| CliError::failed("model", e))?;
+    let eps = eps.unwrap_or(model.default_eps);
+    let kmax = kappa_max.unwrap_or(cfg.controller.max_curvature);
+    if !(eps.is_finite() && kmax.is_finite() && kmax > 0.0) {
+        return Err(CliError::Usage("--eps and --kappa-max must be finite, --kappa-max positive".into()));
+    }
+    let dir = [direction_deg.to_radians().cos(), direction_deg.to_radians().sin()];
+    std::fs::create_dir_all(out).map_err(|e| CliError::failed(format!("cannot create {}", out.display()), e))?;
+    let (kappa, series) = sweep_data(cfg, eps, kmax, steps, dir);
+    for s in &series {
+        write_sweep(out, &kappa, s)?;
+    }
+    Ok(())
+}
+
+fn write_sweep(dir: &Path, kappa: &[f64], s: &SweepSeries) -> Result<(), CliError> {
+    let csv = dir.join(format!("{}.csv", s.stem));
+    std::fs::write(&csv, sweep_csv(kappa, s))
+        .map_err(|e| CliError::failed(format!("cannot write {}", csv.display()), e))?;
+    let series: Vec<super::plot::Series> =
+        s.names.iter().zip(&s.tensions).map(|(n, y)| super::plot::Series { name: n, y }).collect();
+    let svg = dir.join(format!("{}.svg", s.stem));
+    super::plot::line_plot_svg(&svg, &s.title, "curvature kappa [1/m]", "tension [N]", kappa, &series)
+        .map_err(|e| CliError::Failed(format!("cannot plot {}: {e:?}", svg.display())))?;
+    println!("{}\n{}", csv.display(), svg.display());
+    Ok(())
 }

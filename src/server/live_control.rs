@@ -10,17 +10,17 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Mutex, RwLock};
 
 /// A running [`Controller`] as the server sees it.
-pub struct ControllerPort {
+pub struct LiveControl {
     ctl: RwLock<Option<Controller>>,
     names: Mutex<Vec<String>>,
     faults_seen: AtomicU64,
     last_fault_seq: AtomicU64,
 }
 
-impl ControllerPort {
+impl LiveControl {
     /// Wrap a started controller; `cfg` names the tendons in telemetry.
-    pub fn new(ctl: Controller, cfg: &Config) -> ControllerPort {
-        ControllerPort {
+    pub fn new(ctl: Controller, cfg: &Config) -> LiveControl {
+        LiveControl {
             ctl: RwLock::new(Some(ctl)),
             names: Mutex::new(cfg.manipulator.tendons.iter().map(|t| t.name.clone()).collect()),
             faults_seen: AtomicU64::new(0),
@@ -57,9 +57,9 @@ impl ControllerPort {
     }
 }
 
-impl ControlPort for ControllerPort {
-    fn command(&self, kappa: [f64; 2], eps: Option<f64>, seq: u64) {
-        self.with(|c| c.command(Command { kappa, eps, seq }));
+impl ControlPort for LiveControl {
+    fn command(&self, cmd: Command) {
+        self.with(|c| c.command(cmd));
     }
 
     fn stop(&self) {

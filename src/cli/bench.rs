@@ -1,4 +1,5 @@
-//! `tendon-teleop bench`: the resolvers and the whole control step timed in process.
+//! `tendon-teleop bench`: the resolvers and the whole control step timed in process; and
+//! `bench loop` ([`bench_loop`]), the real-time loop on the virtual rig.
 //!
 //! Every figure of one run comes from the same process, interleaved design by design, so
 //! ratios (minimax against the clarabel LP) are fair on a shared, noisy machine. Times are
@@ -8,7 +9,12 @@ use crate::config::{Config, Position, ResolverKind, TendonConfig};
 use crate::model::{Manipulator, Model, Q, Resolver};
 use serde_json::{Value, json};
 use std::hint::black_box;
-use std::time::Instant;
+use std::time::{Duration, Instant};
+
+use super::CliError;
+use crate::control::{Command, Controller};
+use crate::sim::virtual_rig;
+use crate::wire::{LoopReport, PercentilesJson};
 
 /// A design to time, by name.
 pub struct BenchDesign {
@@ -22,7 +28,7 @@ pub struct BenchDesign {
 /// eight-tendon spatial ring.
 pub fn builtin_designs() -> Vec<BenchDesign> {
     let parse = |s: &str| Config::from_toml_str(s).expect("shipped configs are valid");
-    let mut ring = parse(include_str!("../config/catheter.toml"));
+    let mut ring = parse(include_str!("../../config/catheter.toml"));
     let proto = ring.manipulator.tendons[0].clone();
     ring.manipulator.tendons = (0..8)
         .map(|i| {
@@ -37,9 +43,9 @@ pub fn builtin_designs() -> Vec<BenchDesign> {
         .collect();
     ring.controller.rate_hz = 250;
     vec![
-        BenchDesign { name: "fig11 (3 planar)".into(), config: parse(include_str!("../config/fig11.toml")) },
-        BenchDesign { name: "fig12d (4 planar)".into(), config: parse(include_str!("../config/fig12d.toml")) },
-        BenchDesign { name: "catheter (4 spatial)".into(), config: parse(include_str!("../config/catheter.toml")) },
+        BenchDesign { name: "fig11 (3 planar)".into(), config: parse(include_str!("../../config/fig11.toml")) },
+        BenchDesign { name: "fig12d (4 planar)".into(), config: parse(include_str!("../../config/fig12d.toml")) },
+        BenchDesign { name: "catheter (4 spatial)".into(), config: parse(include_str!("../../config/catheter.toml")) },
         BenchDesign { name: "ring (8 spatial)".into(), config: ring },
     ]
 }
@@ -131,4 +137,41 @@ pub fn run(designs: &[BenchDesign], quick: bool) -> Value {
 
 fn round1(x: f64) -> f64 {
     (x * 10.0).round() / 10.0
+}
+
+/// `bench loop`: the controller on the virtual rig for `seconds` [s], commanded along a
+/// slow curvature sweep; its loop figures.
+pub fn bench_loop(cfg: &Config, seconds: f64) -> Result<LoopReport, CliError> {
+    let (bus, rig) = virtual_rig(cfg, None).map_err(|e| CliError::failed("cannot build the virtual rig", e))?;
+    let ctl = Controller::start_with(cfg, bus, Some(rig.measured.clone()))
+        .map_err(|e| CliError::failed("cannot start the controller", e))?;
+    let t0 = Instant::now();
+    let mut seq = 0;
+    while t0.elapsed().as_secs_f64() < seconds {
+        let t = t0.elapsed().as_secs_f64();
+        seq += 1;
+        let k = 0.5 * cfg.controller.max_curvature * (0.5 * t).sin();
+        ctl.command(Command { kappa: [k, 0.0], eps: None, seq });
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let faults = ctl.telemetry().faults.as_slice().len() as u64;
+    let s = ctl.finish();
+    Ok(LoopReport {
+        rate_hz: s.rate_hz,
+        cycles: s.cycles,
+        overruns: s.overruns,
+        jitter_us: PercentilesJson {
+            p50: s.jitter.p50,
+            p99: s.jitter.p99,
+            p999: Some(s.jitter.p999),
+            max: s.jitter.max,
+        },
+        compute_us: PercentilesJson { p50: s.compute.p50, p99: s.compute.p99, p999: None, max: s.compute.max },
+        mode: s.mode.name(),
+        sched_fifo: s.sched_fifo,
+        mlockall: s.mlockall,
+        frames_sent: s.frames_sent,
+        frames_received: s.frames_received,
+        faults,
+    })
 }

@@ -1,0 +1,313 @@
+//! The command line (SPEC section 5): every subcommand's flags ([`Cli`]) and what it runs
+//! ([`run`]). `main.rs` only parses, calls [`run`] and turns a [`CliError`] into one line on
+//! stderr and an exit code: 2 for the user's mistakes (a missing file, an invalid
+//! configuration, a bad flag value), 1 when the work itself failed.
+//!
+//! The rooms: [`offline`] (`solve`, `forward`, `check-config`, `sweep`), [`plot`] (the SVG
+//! plots of `sweep`), [`bench`] (`bench` and `bench loop`), [`play`] (`play`), [`serve`]
+//! (`serve` and the bus it opens), and `mock-drives`, which runs [`crate::sim::mock`].
+
+pub mod bench;
+pub mod offline;
+pub mod play;
+pub mod plot;
+pub mod serve;
+
+use crate::config::{Config, ConfigIssue, ResolverKind};
+use crate::model::{Manipulator, Model};
+use clap::{Parser, Subcommand};
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+
+/// Why a subcommand stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum CliError {
+    /// The user's mistake: a bad flag value, a missing or unreadable input file (exit 2).
+    #[error("{0}")]
+    Usage(String),
+    /// An invalid configuration file: its path and every issue, by key path (exit 2).
+    #[error("{}: invalid configuration:\n  {}", path.display(), issues.iter().map(|i| i.to_string()).collect::<Vec<_>>().join("\n  "))]
+    Config {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong in it.
+        issues: Vec<ConfigIssue>,
+    },
+    /// The work failed: the bus, the controller, the server, writing output (exit 1).
+    #[error("{0}")]
+    Failed(String),
+}
+
+impl CliError {
+    /// The process exit code: 2 for the user's mistakes, 1 for failures.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            CliError::Usage(_) | CliError::Config { .. } => 2,
+            CliError::Failed(_) => 1,
+        }
+    }
+
+    /// A failure with context: `"{what}: {error}"`.
+    pub fn failed(what: impl std::fmt::Display, e: impl std::fmt::Display) -> CliError {
+        CliError::Failed(format!("{what}: {e}"))
+    }
+}
+
+impl From<std::io::Error> for CliError {
+    fn from(e: std::io::Error) -> Self {
+        CliError::Failed(format!("I/O error: {e}"))
+    }
+}
+
+/// `--can`: the virtual rig or a SocketCAN interface.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum CanArg {
+    /// `virtual`: the simulated drives and catheter on an in-process bus.
+    Virtual,
+    /// `socketcan:IFACE`.
+    SocketCan(String),
+}
+
+impl FromStr for CanArg {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "virtual" => Ok(CanArg::Virtual),
+            _ => match s.strip_prefix("socketcan:") {
+                Some(iface) if !iface.is_empty() => Ok(CanArg::SocketCan(iface.to_string())),
+                _ => Err(format!("expected virtual or socketcan:IFACE, got {s:?}")),
+            },
+        }
+    }
+}
+
+/// The command line.
+#[derive(Parser)]
+#[command(
+    name = "tendon-teleop",
+    version,
+    about = "Teleoperation server for tendon-driven continuum manipulators (Camarillo et al. 2008)"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    cmd: Option<Cmd>,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// The teleoperation server (the default): dashboard, WebSocket, REST, control thread.
+    Serve {
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Address to bind (default: server.bind, loopback).
+        #[arg(long)]
+        bind: Option<String>,
+        /// virtual | socketcan:IFACE (default: can.backend of the configuration).
+        #[arg(long)]
+        can: Option<CanArg>,
+        /// Write every frame sent and received in candump -L format.
+        #[arg(long)]
+        can_log: Option<PathBuf>,
+    },
+    /// Resolve JSON command lines from stdin: {"kappa": 80.0, "eps": 0.05}.
+    Solve {
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// minimax | min-norm | minimax-lp | unique (default: controller.resolver).
+        #[arg(long)]
+        resolver: Option<String>,
+    },
+    /// Forward kinematics with slack of JSON lines from stdin: {"displacements": [...]}.
+    Forward {
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
+    /// The paper's Fig. 12 for this design: CSV and SVG plots of each resolver's tensions.
+    Sweep {
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Axial strain held during the sweep (default: the configured axial strain).
+        #[arg(long)]
+        eps: Option<f64>,
+        /// Largest curvature [1/m] (default: controller.max_curvature).
+        #[arg(long)]
+        kappa_max: Option<f64>,
+        /// Number of curvature steps.
+        #[arg(long, default_value_t = 101)]
+        steps: usize,
+        /// Spatial designs: curvature direction [deg] from the x axis.
+        #[arg(long, default_value_t = 0.0)]
+        direction: f64,
+        /// Output directory.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Validate a configuration; print its feasible region, eps_min slope and bus load.
+    CheckConfig { file: PathBuf },
+    /// Time the resolvers and the control step in process; one JSON object.
+    /// `bench loop`: the real-time loop on the virtual bus.
+    Bench {
+        #[command(subcommand)]
+        what: Option<BenchCmd>,
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Fewer samples (a smoke run).
+        #[arg(long)]
+        quick: bool,
+    },
+    /// Play a script of timed commands ({"t": 0.5, "kappa": 40.0, "eps": 0.1} lines) through
+    /// the real controller and bus, printing telemetry lines at telemetry_hz.
+    Play {
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// virtual | socketcan:IFACE (default: can.backend of the configuration).
+        #[arg(long)]
+        can: Option<CanArg>,
+        /// Write every frame sent and received in candump -L format.
+        #[arg(long)]
+        can_log: Option<PathBuf>,
+        /// Stop after this many seconds (default: last t + 1 s).
+        #[arg(long)]
+        seconds: Option<f64>,
+        script: PathBuf,
+    },
+    /// The simulated drives and catheter as their own process on a real CAN interface,
+    /// until SIGINT/SIGTERM. SIGUSR1 toggles every drive silent, SIGUSR2 raises an EMCY on
+    /// the first drive.
+    MockDrives {
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// socketcan:IFACE, e.g. socketcan:vcan0.
+        #[arg(long)]
+        can: CanArg,
+        /// Inject a fault at a time after start: NODE:KIND@SECONDS, KIND silent, emcy or
+        /// following (e.g. 2:silent@1.5). Repeatable.
+        #[arg(long = "fault", value_name = "NODE:KIND@SECONDS")]
+        faults: Vec<crate::sim::mock::TimedFault>,
+    },
+}
+
+#[derive(Subcommand)]
+enum BenchCmd {
+    /// The controller on the virtual bus: rate, cycles, overruns, jitter and compute percentiles.
+    Loop {
+        #[arg(long)]
+        config: Option<PathBuf>,
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+    },
+}
+
+/// The configuration of `--config`, or the compiled-in default.
+pub fn load(path: Option<&Path>) -> Result<Config, CliError> {
+    match path {
+        None => Ok(Config::default_config()),
+        Some(p) => Config::load(p).map_err(|e| CliError::Config { path: p.to_path_buf(), issues: e.issues() }),
+    }
+}
+
+fn read(path: &Path) -> Result<String, CliError> {
+    std::fs::read_to_string(path).map_err(|e| CliError::Usage(format!("cannot read {}: {e}", path.display())))
+}
+
+/// Run one subcommand (`serve` when none is given).
+pub fn run(cli: Cli) -> Result<(), CliError> {
+    match cli.cmd {
+        None => serve::serve(None, None, None, None),
+        Some(Cmd::Serve { config, bind, can, can_log }) => {
+            serve::serve(config.as_deref(), bind.as_deref(), can, can_log.as_deref())
+        }
+        Some(Cmd::Solve { config, resolver }) => {
+            let cfg = load(config.as_deref())?;
+            let kind = match resolver.as_deref() {
+                None => None,
+                Some(s) => Some(ResolverKind::from_name(s).ok_or_else(|| {
+                    CliError::Usage(format!("unknown resolver {s:?}: expected minimax, min-norm, minimax-lp or unique"))
+                })?),
+            };
+            let mut model = Model::from_config(&cfg, kind)
+                .map_err(|e| CliError::Usage(format!("resolver does not fit this design: {e}")))?;
+            let stdout = std::io::stdout();
+            let mut out = BufWriter::with_capacity(1 << 16, stdout.lock());
+            offline::run_solve(&mut model, std::io::stdin().lock(), &mut out)?;
+            out.flush()?;
+            Ok(())
+        }
+        Some(Cmd::Forward { config }) => {
+            let cfg = load(config.as_deref())?;
+            let man = Manipulator::from_config(&cfg);
+            let stdout = std::io::stdout();
+            let mut out = BufWriter::with_capacity(1 << 16, stdout.lock());
+            offline::run_forward(&man, std::io::stdin().lock(), &mut out)?;
+            out.flush()?;
+            Ok(())
+        }
+        Some(Cmd::Sweep { config, eps, kappa_max, steps, direction, out }) => {
+            let cfg = load(config.as_deref())?;
+            offline::sweep(&cfg, eps, kappa_max, steps, direction, &out)
+        }
+        Some(Cmd::CheckConfig { file }) => {
+            let text = read(&file)?;
+            match Config::from_toml_str(&text) {
+                Ok(cfg) => {
+                    print!("{}: valid\n{}", file.display(), offline::config_report(&cfg));
+                    Ok(())
+                }
+                Err(e) => Err(CliError::Config { path: file, issues: e.issues() }),
+            }
+        }
+        Some(Cmd::Bench { what: Some(BenchCmd::Loop { config, seconds }), .. }) => {
+            let cfg = load(config.as_deref())?;
+            if !(seconds.is_finite() && seconds > 0.0) {
+                return Err(CliError::Usage("--seconds must be a positive number".into()));
+            }
+            let report = bench::bench_loop(&cfg, seconds)?;
+            println!("{}", serde_json::to_string_pretty(&report).expect("a report serialises"));
+            Ok(())
+        }
+        Some(Cmd::Bench { what: None, config, quick }) => {
+            let mut designs = bench::builtin_designs();
+            if let Some(p) = &config {
+                designs.insert(0, bench::BenchDesign { name: p.display().to_string(), config: load(Some(p))? });
+            }
+            let v = bench::run(&designs, quick);
+            println!("{}", serde_json::to_string_pretty(&v).expect("a report serialises"));
+            Ok(())
+        }
+        Some(Cmd::Play { config, can, can_log, seconds, script }) => {
+            let cfg = load(config.as_deref())?;
+            let text = read(&script)?;
+            let lines = crate::wire::parse_script(&text, cfg.is_spatial())
+                .map_err(|e| CliError::Usage(format!("{}: {e}", script.display())))?;
+            if let Some(s) = seconds {
+                if !(s.is_finite() && s >= 0.0) {
+                    return Err(CliError::Usage("--seconds must be a number >= 0".into()));
+                }
+            }
+            let bus = serve::open_bus(&cfg, can, can_log.as_deref())?;
+            let stdout = std::io::stdout();
+            play::play(
+                &cfg,
+                bus.bus,
+                bus.measured,
+                &lines,
+                seconds,
+                cfg.server.telemetry_hz,
+                BufWriter::new(stdout.lock()),
+            )
+            .map_err(|e| CliError::failed("play", e))?;
+            drop(bus.rig);
+            Ok(())
+        }
+        Some(Cmd::MockDrives { config, can, faults }) => {
+            let cfg = load(config.as_deref())?;
+            let CanArg::SocketCan(iface) = can else {
+                return Err(CliError::Usage(
+                    "--can must be socketcan:IFACE (the mock drives need a real CAN interface), got \"virtual\"".into(),
+                ));
+            };
+            crate::sim::mock::run(&cfg, &iface, &faults).map_err(|e| CliError::failed("mock-drives", e))
+        }
+    }
+}

@@ -1,0 +1,61 @@
+//! `play`: a script of timed commands through the real controller and bus, telemetry lines out.
+
+use crate::can::CanBus;
+use crate::config::Config;
+use crate::control::{ControlError, Controller};
+use crate::model::Measured;
+use crate::sync::SlotReader;
+use crate::wire::ScriptLine;
+use std::io::Write;
+use std::time::{Duration, Instant};
+
+/// Why `play` stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum PlayError {
+    /// The controller did not start.
+    #[error(transparent)]
+    Control(#[from] ControlError),
+    /// Writing telemetry failed.
+    #[error("cannot write telemetry: {0}")]
+    Io(#[from] std::io::Error),
+}
+
+/// Send `script`'s commands at their times through a controller on `bus` (the current one
+/// repeated so it never times out), and write one telemetry JSON line to `out` at
+/// `telemetry_hz`, for `seconds` [s] (default: last t + 1 s).
+pub fn play(
+    cfg: &Config,
+    bus: Box<dyn CanBus>,
+    measured: Option<SlotReader<Measured>>,
+    script: &[ScriptLine],
+    seconds: Option<f64>,
+    telemetry_hz: u32,
+    mut out: impl Write,
+) -> Result<(), PlayError> {
+    let names: Vec<String> = cfg.manipulator.tendons.iter().map(|t| t.name.clone()).collect();
+    let ctl = Controller::start_with(cfg, bus, measured)?;
+    let end = seconds.unwrap_or_else(|| script.last().map_or(0.0, |l| l.t) + 1.0);
+    let period = 1.0 / f64::from(telemetry_hz.max(1));
+    let t0 = Instant::now();
+    let mut k = 0u64;
+    loop {
+        let target = k as f64 * period;
+        if target > end {
+            break;
+        }
+        let now = t0.elapsed().as_secs_f64();
+        if target > now {
+            std::thread::sleep(Duration::from_secs_f64(target - now));
+        }
+        let t = t0.elapsed().as_secs_f64();
+        if let Some(l) = script.iter().rev().find(|l| l.t <= t) {
+            ctl.command(l.command);
+        }
+        let line = ctl.telemetry().to_json(&names);
+        writeln!(out, "{line}")?;
+        k += 1;
+    }
+    out.flush()?;
+    ctl.shutdown();
+    Ok(())
+}

@@ -1,0 +1,97 @@
+//! `serve` (the default subcommand): the control thread on the bus, then the server; on
+//! Ctrl-C or SIGTERM hold, close the connections, disable the drives. [`open_bus`] is the
+//! bus of `--can` that `serve` and `play` share.
+
+use super::{CanArg, CliError, load};
+use crate::can::{CanBus, LoggedBus, SocketCanBus};
+use crate::config::{CanBackend, Config};
+use crate::control::Controller;
+use crate::model::Measured;
+use crate::server::{self, AppState, LiveControl, Token};
+use crate::sim::{VirtualRig, virtual_rig};
+use crate::sync::SlotReader;
+use std::path::Path;
+use std::sync::Arc;
+
+/// Run the server until Ctrl-C or SIGTERM.
+pub fn serve(
+    config: Option<&Path>,
+    bind: Option<&str>,
+    can: Option<CanArg>,
+    can_log: Option<&Path>,
+) -> Result<(), CliError> {
+    let mut cfg = load(config)?;
+    if let Some(b) = bind {
+        let addr: std::net::SocketAddr =
+            b.parse().map_err(|_| CliError::Usage(format!("--bind {b:?}: expected an address like 127.0.0.1:8080")))?;
+        server::bind_to(&mut cfg, addr);
+        cfg.validate().map_err(|e| CliError::Usage(format!("--bind: {e}")))?;
+    }
+    let bus = open_bus(&cfg, can, can_log)?;
+    let ctl = Controller::start_with(&cfg, bus.bus, bus.measured.clone())
+        .map_err(|e| CliError::failed("cannot start the controller", e))?;
+    let port = Arc::new(LiveControl::new(ctl, &cfg));
+    let token = Token::from_env_or_generate();
+    let options = server::ServerOptions { max_clients: cfg.server.max_clients as usize, ..Default::default() };
+    let state = AppState::with_options(cfg.clone(), port.clone(), token, options);
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .map_err(|e| CliError::failed("cannot start the async runtime", e))?;
+    rt.block_on(async {
+        let listener = tokio::net::TcpListener::bind(&cfg.server.bind)
+            .await
+            .map_err(|e| CliError::failed(format!("cannot bind {}", cfg.server.bind), e))?;
+        let local = listener.local_addr()?;
+        tracing::info!("tendon-teleop console at http://{local}");
+        let shutdown = async {
+            let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {}
+                _ = async { match term.as_mut() { Some(t) => { t.recv().await; } None => std::future::pending::<()>().await } } => {}
+            }
+            tracing::info!("shutting down: holding, then disabling the drives");
+        };
+        server::serve(listener, state, shutdown).await.map_err(|e| CliError::failed("server failed", e))
+    })?;
+    port.shutdown();
+    drop(bus.rig);
+    Ok(())
+}
+
+/// The controller's bus: the virtual rig (simulated drives and catheter) or SocketCAN.
+pub struct OpenBus {
+    /// The controller's end of the bus.
+    pub bus: Box<dyn CanBus>,
+    /// The simulated catheter's measurements (virtual rig only).
+    pub measured: Option<SlotReader<Measured>>,
+    /// The virtual rig; dropping it stops the simulated drives.
+    pub rig: Option<VirtualRig>,
+}
+
+/// Open the bus of `can` (default: `can.backend`), logging frames in candump `-L` format to
+/// `log` when given.
+pub fn open_bus(cfg: &Config, can: Option<CanArg>, log: Option<&Path>) -> Result<OpenBus, CliError> {
+    let can = can.unwrap_or(match cfg.can.backend {
+        CanBackend::Virtual => CanArg::Virtual,
+        CanBackend::Socketcan => CanArg::SocketCan(cfg.can.interface.clone()),
+    });
+    let log_error =
+        |p: &Path, e: std::io::Error| CliError::Usage(format!("cannot open the CAN log {}: {e}", p.display()));
+    match can {
+        CanArg::Virtual => {
+            let (bus, rig) = virtual_rig(cfg, log).map_err(|e| log_error(log.unwrap_or(Path::new("")), e))?;
+            Ok(OpenBus { bus, measured: Some(rig.measured.clone()), rig: Some(rig) })
+        }
+        CanArg::SocketCan(iface) => {
+            let sock = SocketCanBus::open(&iface)
+                .map_err(|e| CliError::failed(format!("cannot open SocketCAN interface {iface}"), e))?;
+            let bus: Box<dyn CanBus> = match log {
+                Some(p) => Box::new(LoggedBus::create(sock, p, &iface).map_err(|e| log_error(p, e))?),
+                None => Box::new(sock),
+            };
+            Ok(OpenBus { bus, measured: None, rig: None })
+        }
+    }
+}

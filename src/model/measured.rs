@@ -1,0 +1,58 @@
+//! What the manipulator measures: drive positions [counts] turned into tendon displacements
+//! (eqs. 28-29 inverted) and solved by forward kinematics with slack ([`Manipulator::forward`]).
+//! One [`Measured`] shape and one way to build it ([`Manipulator::measure`]), used by the
+//! simulated catheter and by the controller when no catheter reports. Allocates nothing.
+
+use super::{Manipulator, N_MAX, Q, TendonVec};
+
+/// One measurement of the section.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Measured {
+    /// Beam configuration q from forward kinematics.
+    pub q: Q,
+    /// Tendon tensions [N], zero on slack tendons.
+    pub tensions: TendonVec,
+    /// Which tendons are slack: no tension and short of taut by more than 2 encoder counts.
+    pub slack: [bool; N_MAX],
+    /// Tendon displacements y the drives impose [m].
+    pub displacements: TendonVec,
+    /// Drive positions the measurement came from [counts].
+    pub counts: [i32; N_MAX],
+    /// Measurements taken so far (0 = nothing measured yet).
+    pub updates: u64,
+}
+
+impl Measured {
+    /// The slack flags of the n tendons.
+    pub fn slack(&self) -> &[bool] {
+        &self.slack[..self.tensions.len()]
+    }
+
+    /// The straight, unloaded section of `n` tendons (before the first measurement).
+    pub fn rest(m: usize, n: usize) -> Measured {
+        Measured {
+            q: Q { m, v: [0.0; 3] },
+            tensions: TendonVec::zeros(n),
+            slack: [false; N_MAX],
+            displacements: TendonVec::zeros(n),
+            counts: [0; N_MAX],
+            updates: 0,
+        }
+    }
+}
+
+impl Manipulator {
+    /// Measure the section for drive positions `counts` [counts] in tendon order (missing
+    /// drives read as 0); `updates` is the measurement's number.
+    pub fn measure(&self, counts: &[i32], updates: u64) -> Measured {
+        let n = self.n.min(counts.len());
+        let mut y = TendonVec::zeros(self.n);
+        let mut c = [0i32; N_MAX];
+        for i in 0..n {
+            y[i] = self.displacement_of_count(i, counts[i]);
+            c[i] = counts[i];
+        }
+        let f = self.forward(&y);
+        Measured { q: f.q, tensions: f.tensions, slack: self.measured_slack(&f), displacements: y, counts: c, updates }
+    }
+}

@@ -1,0 +1,194 @@
+//! The server's session messages (`hello`, auth replies, errors, `lease_lost`), its REST
+//! bodies (errors, the feasible region of `GET /api/feasibility`) and the `bench loop` report.
+
+use serde::Serialize;
+
+/// `{"type": "hello", ...}`: the first message on every WebSocket.
+#[derive(Serialize)]
+pub struct Hello<'a> {
+    /// Always `"hello"`.
+    #[serde(rename = "type")]
+    pub kind: &'static str,
+    /// Always `"observer"`: authenticate to operate.
+    pub role: &'static str,
+    /// Tendon names, in tendon order.
+    pub tendons: Vec<&'a str>,
+    /// Control rate [Hz].
+    pub rate_hz: u32,
+    /// Telemetry rate [Hz].
+    pub telemetry_hz: u32,
+    /// The design is spatial (`kappa` is `[kx, ky]`).
+    pub spatial: bool,
+}
+
+/// `{"type": "auth", "ok": ..., "role": ...}`: the answer to an auth message.
+#[derive(Clone, Copy, Serialize)]
+pub struct AuthReply {
+    /// Always `"auth"`.
+    #[serde(rename = "type")]
+    pub kind: &'static str,
+    /// The token was accepted.
+    pub ok: bool,
+    /// `"operator"` or `"observer"`.
+    pub role: &'static str,
+}
+
+impl AuthReply {
+    /// The reply granting the lease.
+    pub const OPERATOR: AuthReply = AuthReply { kind: "auth", ok: true, role: "operator" };
+    /// The reply refusing the token.
+    pub const OBSERVER: AuthReply = AuthReply { kind: "auth", ok: false, role: "observer" };
+}
+
+/// `{"type": "error", "code": ..., "message": ...}` on the WebSocket.
+#[derive(Serialize)]
+pub struct ErrorMsg<'a> {
+    /// Always `"error"`.
+    #[serde(rename = "type")]
+    pub kind: &'static str,
+    /// `bad_request`, `not_operator`, `lease_held`, `rate_limited`, ...
+    pub code: &'a str,
+    /// What was wrong, for people.
+    pub message: &'a str,
+}
+
+impl<'a> ErrorMsg<'a> {
+    /// An error with this code and message.
+    pub fn new(code: &'a str, message: &'a str) -> Self {
+        ErrorMsg { kind: "error", code, message }
+    }
+}
+
+/// `{"type": "lease_lost", ...}`: sent to an operator another one took the lease from.
+#[derive(Clone, Copy, Serialize)]
+pub struct LeaseLost {
+    /// Always `"lease_lost"`.
+    #[serde(rename = "type")]
+    pub kind: &'static str,
+    /// Always `"observer"`.
+    pub role: &'static str,
+    /// What happened, for people.
+    pub message: &'static str,
+}
+
+impl LeaseLost {
+    /// The one lease-lost message.
+    pub const MESSAGE: LeaseLost = LeaseLost {
+        kind: "lease_lost",
+        role: "observer",
+        message: "another operator took over the lease; you are an observer now",
+    };
+}
+
+/// A REST error body: `{"error": "..."}`, with `"issues"` (key path and message each) on
+/// an invalid configuration.
+#[derive(Serialize)]
+pub struct ErrorBody<'a, I: Serialize> {
+    /// What was wrong.
+    pub error: &'a str,
+    /// The configuration's issues, when that is what was wrong.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub issues: Option<I>,
+}
+
+/// What every feasibility answer carries.
+#[derive(Serialize)]
+pub struct FeasibilityLimits {
+    /// `controller.max_curvature` [1/m].
+    pub max_curvature: f64,
+    /// The strain used when a command gives none [-].
+    pub default_eps: f64,
+    /// The tension floor of the region [N].
+    pub min_tension: f64,
+}
+
+/// `GET /api/feasibility` of a planar design: per sampled kappa [1/m], the strain range
+/// that tensions within the floor can hold (eq. 33 generalised, Fig. 10); `eps_max` null =
+/// unbounded, both null = not producible.
+#[derive(Serialize)]
+pub struct PlanarFeasibility {
+    /// Always false.
+    pub spatial: bool,
+    /// Sampled curvatures [1/m], from -max to +max.
+    pub kappa: Vec<f64>,
+    /// Whether each is producible.
+    pub producible: Vec<bool>,
+    /// Least strain [-] (null where not producible).
+    pub eps_min: Vec<Option<f64>>,
+    /// Largest strain [-] (null = unbounded or not producible).
+    pub eps_max: Vec<Option<f64>>,
+    /// The limits of the region.
+    #[serde(flatten)]
+    pub limits: FeasibilityLimits,
+}
+
+/// One direction of a spatial design's feasible region.
+#[derive(Serialize)]
+pub struct FeasibilityDirection {
+    /// Direction of the curvature vector from the x axis [deg].
+    pub angle_deg: f64,
+    /// Unit curvature direction `[cos, sin]`.
+    pub direction: [f64; 2],
+    /// Whether each sampled magnitude is producible.
+    pub producible: Vec<bool>,
+    /// Least strain [-] per magnitude.
+    pub eps_min: Vec<Option<f64>>,
+    /// Largest strain [-] per magnitude (null = unbounded).
+    pub eps_max: Vec<Option<f64>>,
+}
+
+/// `GET /api/feasibility` of a spatial design: sampled directions, each over the same
+/// curvature magnitudes.
+#[derive(Serialize)]
+pub struct SpatialFeasibility {
+    /// Always true.
+    pub spatial: bool,
+    /// Sampled curvature magnitudes [1/m], from 0 to max.
+    pub kappa: Vec<f64>,
+    /// The directions.
+    pub directions: Vec<FeasibilityDirection>,
+    /// The limits of the region.
+    #[serde(flatten)]
+    pub limits: FeasibilityLimits,
+}
+
+/// Percentiles of a timing [us].
+#[derive(Serialize)]
+pub struct Percentiles {
+    /// Median.
+    pub p50: f64,
+    /// 99th percentile.
+    pub p99: f64,
+    /// 99.9th percentile (jitter only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub p999: Option<f64>,
+    /// Largest.
+    pub max: f64,
+}
+
+/// The `bench loop` report: the controller on the virtual rig.
+#[derive(Serialize)]
+pub struct LoopReport {
+    /// Control rate [Hz].
+    pub rate_hz: u32,
+    /// Cycles run.
+    pub cycles: u64,
+    /// Cycles that missed their deadline.
+    pub overruns: u64,
+    /// Wake-up jitter [us].
+    pub jitter_us: Percentiles,
+    /// Compute time per cycle [us].
+    pub compute_us: Percentiles,
+    /// `spin` or `sleep`.
+    pub mode: &'static str,
+    /// The thread ran under SCHED_FIFO.
+    pub sched_fifo: bool,
+    /// Memory was locked (mlockall).
+    pub mlockall: bool,
+    /// CAN frames sent.
+    pub frames_sent: u64,
+    /// CAN frames received.
+    pub frames_received: u64,
+    /// Faults raised during the run.
+    pub faults: u64,
+}

@@ -1,0 +1,77 @@
+//! The telemetry message every client gets at `telemetry_hz` (and `GET /api/state`, and
+//! `play`'s output lines). Built on the reader's side, never on the real-time thread.
+
+use super::QJson;
+use serde::Serialize;
+
+/// `{"type": "telemetry", ...}`: one snapshot of the controller.
+#[derive(Serialize)]
+pub struct TelemetryJson<'a, F: Serialize> {
+    /// Always `"telemetry"`.
+    #[serde(rename = "type")]
+    pub kind: &'static str,
+    /// Time since the controller started [s].
+    pub t: f64,
+    /// Cycle number.
+    pub seq: u64,
+    /// `init`, `enabling`, `holding`, `running`, `fault` or `stopped`.
+    pub state: &'static str,
+    /// The latest command's configuration.
+    pub q_des: QJson,
+    /// The filtered configuration being driven to.
+    pub q: QJson,
+    /// The filter changed the command.
+    pub clipped: bool,
+    /// Resolved tensions [N].
+    pub tensions: &'a [f64],
+    /// Tendon displacement targets [m].
+    pub displacements: &'a [f64],
+    /// Motor targets sent [counts].
+    pub counts_cmd: &'a [i32],
+    /// Drive positions reported [counts].
+    pub counts_actual: &'a [i32],
+    /// The section as measured.
+    pub measured: MeasuredJson<'a>,
+    /// Faults since the last enable.
+    pub faults: F,
+    /// Loop timing.
+    #[serde(rename = "loop")]
+    pub loop_: LoopJson,
+}
+
+/// `measured`: forward kinematics of what the drives report (or the simulated catheter).
+#[derive(Serialize)]
+pub struct MeasuredJson<'a> {
+    /// Measured configuration.
+    pub q: QJson,
+    /// Measured tensions [N].
+    pub tensions: &'a [f64],
+    /// Which tendons are slack.
+    pub slack: &'a [bool],
+}
+
+/// `loop`: the real-time loop's rate and timing.
+#[derive(Serialize)]
+pub struct LoopJson {
+    /// Control rate [Hz].
+    pub rate_hz: u32,
+    /// 99th percentile wake-up jitter [us].
+    pub jitter_p99_us: f64,
+    /// Cycles that missed their deadline.
+    pub overruns: u64,
+}
+
+/// One fault in telemetry: `{"name", "node", "tendon", "code", "seq"}`.
+#[derive(Serialize)]
+pub struct FaultJson<'a> {
+    /// `heartbeat_lost`, `emcy`, `drive_fault`, `following_error`, `bus_error`, ...
+    pub name: &'static str,
+    /// Drive node id (0 = not a drive's).
+    pub node: u8,
+    /// The drive's tendon name, when it is one.
+    pub tendon: Option<&'a str>,
+    /// EMCY or SDO abort code, else 0.
+    pub code: u32,
+    /// Cycle it was raised in.
+    pub seq: u64,
+}
