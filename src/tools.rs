@@ -296,7 +296,7 @@ pub fn config_report(cfg: &Config) -> String {
         cfg.bus_load() * 100.0,
         c.rate_hz,
         cfg.can.bitrate,
-        crate::config::MAX_BUS_LOAD * 100.0,
+        crate::can::timing::MAX_BUS_LOAD * 100.0,
         n = man.n
     );
     s

@@ -24,6 +24,7 @@ pub mod frame;
 pub mod mock;
 pub mod sim;
 pub mod socketcan_bus;
+pub mod timing;
 pub mod virtual_bus;
 
 pub use bus::{BusError, CanBus, Direction, LogRecord, LoggedBus};
@@ -32,4 +33,5 @@ pub use drive_sim::{DriveLimits, DriveSim, Fault};
 pub use frame::{CanFrame, CandumpError, CandumpLine, FrameError};
 pub use sim::{CatheterHook, SimBench, SimHandle};
 pub use socketcan_bus::SocketCanBus;
+pub use timing::{MAX_BUS_LOAD, bus_load, frame_bits};
 pub use virtual_bus::{NodeControl, VirtualBus, VirtualNode};

@@ -1,21 +1,22 @@
-//! Configuration (SPEC section 4): serde structs that reject unknown keys, and the one
-//! [`Config::validate`] used by the loader, the command line and `PUT /api/config`.
+//! Configuration (SPEC section 4), and nothing else: the serde structs of the TOML
+//! document (each rejects unknown keys), their defaults, the loaders (TOML file, TOML or
+//! JSON text), and a tendon's drive values after its overrides ([`Config::drive_params`]).
 //!
-//! Every bad value is reported with its key path (`manipulator.tendons[1].stiffness`);
-//! range checks are written as positive containment so that NaN fails.
+//! [`validate`] holds the one [`Config::validate`] used by the loader, the command line and
+//! `PUT /api/config`: every bad value is reported with its key path
+//! (`manipulator.tendons[1].stiffness`). The mechanics it checks against (D's rank) live in
+//! [`crate::model`], the CAN bus load in [`crate::can::timing`].
 
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use std::fmt;
-use std::net::SocketAddr;
+
+pub mod validate;
 
 /// The compiled-in default configuration: the paper's Fig. 11 design on three drives at 1 kHz.
-pub const DEFAULT_TOML: &str = include_str!("../config/default.toml");
+pub const DEFAULT_TOML: &str = include_str!("../../config/default.toml");
 
 /// Most tendons one section may have (fixed-size arrays on the hot path).
 pub const MAX_TENDONS: usize = 12;
-
-/// Bus load above which a configuration is refused [fraction of the bitrate].
-pub const MAX_BUS_LOAD: f64 = 0.80;
 
 /// One problem with a configuration, named by its key path.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -129,7 +130,8 @@ impl<'de> Deserialize<'de> for Position {
     }
 }
 
-/// `[[manipulator.tendons]]`: one tendon and its drive.
+/// `[[manipulator.tendons]]`: one tendon and its drive. The five optional keys override the
+/// `[drive]` value of the same name for this tendon alone ([`DriveConfig::merge`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TendonConfig {
@@ -178,8 +180,9 @@ impl TendonConfig {
     }
 }
 
-/// `[drive]`: defaults for every tendon's drive, and the simulated drives' limits.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// `[drive]`: defaults for every tendon's drive, and the simulated drives' limits. The first
+/// five fields are the ones a tendon may override; [`Config::drive_params`] gives a tendon's.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DriveConfig {
     /// Gear reduction, motor turns per pulley turn.
@@ -215,6 +218,26 @@ impl Default for DriveConfig {
             max_velocity: 2.0e6,
             max_acceleration: 2.0e8,
         }
+    }
+}
+
+impl DriveConfig {
+    /// This drive with a tendon's overrides applied: each key the tendon gives replaces this one.
+    pub fn merge(&self, t: &TendonConfig) -> DriveConfig {
+        DriveConfig {
+            gear_ratio: t.gear_ratio.unwrap_or(self.gear_ratio),
+            counts_per_rev: t.counts_per_rev.unwrap_or(self.counts_per_rev),
+            pulley_radius: t.pulley_radius.unwrap_or(self.pulley_radius),
+            direction: t.direction.unwrap_or(self.direction),
+            homing_offset: t.homing_offset.unwrap_or(self.homing_offset),
+            ..*self
+        }
+    }
+
+    /// Motor counts per metre of tendon pulled in [counts/m] (sign included).
+    pub fn counts_per_metre(&self) -> f64 {
+        f64::from(self.direction) * self.gear_ratio * self.counts_per_rev
+            / (2.0 * std::f64::consts::PI * self.pulley_radius)
     }
 }
 
@@ -384,43 +407,8 @@ impl Default for ServerConfig {
     }
 }
 
-/// A tendon's drive parameters after applying the tendon's overrides to `[drive]`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct DriveParams {
-    /// Gear reduction.
-    pub gear_ratio: f64,
-    /// Encoder counts per motor revolution.
-    pub counts_per_rev: f64,
-    /// Pulley radius [m].
-    pub pulley_radius: f64,
-    /// +1 or -1.
-    pub direction: i8,
-    /// Homing offset [counts].
-    pub homing_offset: i32,
-}
-
-impl DriveParams {
-    /// Motor counts per metre of tendon pulled in [counts/m] (sign included).
-    pub fn counts_per_metre(&self) -> f64 {
-        f64::from(self.direction) * self.gear_ratio * self.counts_per_rev
-            / (2.0 * std::f64::consts::PI * self.pulley_radius)
-    }
-}
-
 fn issue(path: impl Into<String>, message: impl Into<String>) -> ConfigIssue {
     ConfigIssue { path: path.into(), message: message.into() }
-}
-
-fn positive(out: &mut Vec<ConfigIssue>, path: &str, v: f64, unit: &str) {
-    if !(v.is_finite() && v > 0.0) {
-        out.push(issue(path, format!("must be a positive finite number [{unit}], got {v}")));
-    }
-}
-
-/// Worst-case bits of a standard CAN frame with `n` data bytes, bit stuffing included
-/// (Davis et al. 2007): 8n + 44 + floor((34 + 8n - 1) / 4).
-pub fn frame_bits(n: u32) -> u32 {
-    8 * n + 44 + (34 + 8 * n - 1) / 4
 }
 
 impl Config {
@@ -471,234 +459,13 @@ impl Config {
         self.manipulator.tendons.len()
     }
 
-    /// Drive parameters of tendon `i`, with its overrides applied.
-    pub fn drive_params(&self, i: usize) -> DriveParams {
-        let t = &self.manipulator.tendons[i];
-        let d = &self.drive;
-        DriveParams {
-            gear_ratio: t.gear_ratio.unwrap_or(d.gear_ratio),
-            counts_per_rev: t.counts_per_rev.unwrap_or(d.counts_per_rev),
-            pulley_radius: t.pulley_radius.unwrap_or(d.pulley_radius),
-            direction: t.direction.unwrap_or(d.direction),
-            homing_offset: t.homing_offset.unwrap_or(d.homing_offset),
-        }
+    /// Tendon `i`'s drive: `[drive]` with the tendon's overrides applied.
+    pub fn drive_params(&self, i: usize) -> DriveConfig {
+        self.drive.merge(&self.manipulator.tendons[i])
     }
 
-    /// CAN bus load at `rate_hz` [fraction]: (SYNC + n RPDO1 + n TPDO1) x rate x worst-case bits / bitrate.
+    /// CAN bus load at `controller.rate_hz` on `can.bitrate` [fraction], see [`crate::can::timing::bus_load`].
     pub fn bus_load(&self) -> f64 {
-        let n = self.n_tendons() as f64;
-        let bits = f64::from(frame_bits(0)) + 2.0 * n * f64::from(frame_bits(6));
-        bits * f64::from(self.controller.rate_hz) / f64::from(self.can.bitrate.max(1))
-    }
-
-    /// Check every value; report each bad one by its key path.
-    pub fn validate(&self) -> Result<(), ConfigError> {
-        let mut out = Vec::new();
-        let m = &self.manipulator;
-        positive(&mut out, "manipulator.bending_stiffness", m.bending_stiffness, "N m^2");
-        positive(&mut out, "manipulator.axial_stiffness", m.axial_stiffness, "N");
-        positive(&mut out, "manipulator.bending_length", m.bending_length, "m");
-        positive(&mut out, "manipulator.axial_length", m.axial_length, "m");
-        let spatial = self.is_spatial();
-        let rows = if spatial { 3 } else { 2 };
-        if m.tendons.len() < rows || m.tendons.len() > MAX_TENDONS {
-            out.push(issue(
-                "manipulator.tendons",
-                format!(
-                    "a {} design needs between {rows} and {MAX_TENDONS} tendons, got {}",
-                    if spatial { "spatial" } else { "planar" },
-                    m.tendons.len()
-                ),
-            ));
-        }
-        let mut positions_ok = true;
-        for (i, t) in m.tendons.iter().enumerate() {
-            let p = |k: &str| format!("manipulator.tendons[{i}].{k}");
-            if t.name.trim().is_empty() {
-                out.push(issue(p("name"), "must not be empty"));
-            } else if m.tendons[..i].iter().any(|o| o.name == t.name) {
-                out.push(issue(p("name"), format!("duplicate tendon name {:?}", t.name)));
-            }
-            let finite_pos = match t.position {
-                Position::Planar(d) => (-1.0..=1.0).contains(&d),
-                Position::Spatial([x, y]) => (-1.0..=1.0).contains(&x) && (-1.0..=1.0).contains(&y),
-            };
-            if !finite_pos {
-                out.push(issue(p("position"), "must be finite and within 1 m of the centroid [m]"));
-                positions_ok = false;
-            }
-            if matches!(t.position, Position::Spatial(_)) != spatial {
-                out.push(issue(
-                    p("position"),
-                    "every tendon must be planar (a number) or every tendon spatial ([x, y])",
-                ));
-                positions_ok = false;
-            }
-            positive(&mut out, &p("stiffness"), t.stiffness, "N");
-            positive(&mut out, &p("length"), t.length, "m");
-            if !(1..=127).contains(&t.node_id) {
-                out.push(issue(p("node_id"), format!("must be a CANopen node id 1..=127, got {}", t.node_id)));
-            } else if m.tendons[..i].iter().any(|o| o.node_id == t.node_id) {
-                out.push(issue(p("node_id"), format!("node id {} is used by another tendon", t.node_id)));
-            }
-            if let Some(v) = t.gear_ratio {
-                positive(&mut out, &p("gear_ratio"), v, "-");
-            }
-            if let Some(v) = t.counts_per_rev {
-                positive(&mut out, &p("counts_per_rev"), v, "counts/rev");
-            }
-            if let Some(v) = t.pulley_radius {
-                positive(&mut out, &p("pulley_radius"), v, "m");
-            }
-            if let Some(v) = t.direction {
-                if v != 1 && v != -1 {
-                    out.push(issue(p("direction"), format!("must be +1 or -1, got {v}")));
-                }
-            }
-        }
-        if positions_ok && m.tendons.len() >= rows && !self.full_row_rank() {
-            out.push(issue(
-                "manipulator.tendons",
-                if spatial {
-                    "D must have full row rank: the tendon positions must not all lie on one line"
-                } else {
-                    "D must have full row rank: at least two tendons must have different positions"
-                },
-            ));
-        }
-        let d = &self.drive;
-        positive(&mut out, "drive.gear_ratio", d.gear_ratio, "-");
-        positive(&mut out, "drive.counts_per_rev", d.counts_per_rev, "counts/rev");
-        positive(&mut out, "drive.pulley_radius", d.pulley_radius, "m");
-        if d.direction != 1 && d.direction != -1 {
-            out.push(issue("drive.direction", format!("must be +1 or -1, got {}", d.direction)));
-        }
-        if !(1..=60_000).contains(&d.heartbeat_ms) {
-            out.push(issue("drive.heartbeat_ms", format!("must be 1..=60000 ms, got {}", d.heartbeat_ms)));
-        }
-        if d.following_error_limit == 0 {
-            out.push(issue("drive.following_error_limit", "must be at least 1 count"));
-        }
-        positive(&mut out, "drive.max_velocity", d.max_velocity, "counts/s");
-        positive(&mut out, "drive.max_acceleration", d.max_acceleration, "counts/s^2");
-
-        let c = &self.controller;
-        if !(1..=20_000).contains(&c.rate_hz) {
-            out.push(issue("controller.rate_hz", format!("must be 1..=20000 Hz, got {}", c.rate_hz)));
-        }
-        if c.resolver == ResolverKind::Unique && m.tendons.len() != rows {
-            out.push(issue(
-                "controller.resolver",
-                format!("\"unique\" needs a square D: {rows} tendons for this design, got {}", m.tendons.len()),
-            ));
-        }
-        if let AxialStrain::Value(e) = c.axial_strain {
-            if !(0.0..1.0).contains(&e) {
-                out.push(issue("controller.axial_strain", format!("must be in [0, 1) or \"auto\", got {e}")));
-            }
-        }
-        positive(&mut out, "controller.max_curvature", c.max_curvature, "1/m");
-        if !(c.min_tension.is_finite() && c.min_tension >= 0.0) {
-            out.push(issue(
-                "controller.min_tension",
-                format!("must be a finite number >= 0 [N], got {}", c.min_tension),
-            ));
-        }
-        if let Some(t) = c.max_tension {
-            if !(t.is_finite() && t > 0.0) {
-                out.push(issue("controller.max_tension", format!("must be a positive finite number [N], got {t}")));
-            } else if c.min_tension.is_finite() && t <= c.min_tension {
-                out.push(issue(
-                    "controller.max_tension",
-                    format!("must exceed controller.min_tension ({})", c.min_tension),
-                ));
-            }
-        }
-        if !(1..=600_000).contains(&c.command_timeout_ms) {
-            out.push(issue(
-                "controller.command_timeout_ms",
-                format!("must be 1..=600000 ms, got {}", c.command_timeout_ms),
-            ));
-        }
-        positive(&mut out, "controller.max_tendon_speed", c.max_tendon_speed, "m/s");
-        if c.rate_hz > 0 && u64::from(c.spin_margin_us) * u64::from(c.rate_hz) >= 1_000_000 {
-            out.push(issue("controller.spin_margin_us", "must be shorter than one control period"));
-        }
-
-        let b = &self.can;
-        if b.interface.trim().is_empty() || b.interface.len() > 15 {
-            out.push(issue("can.interface", "must be an interface name of 1 to 15 characters"));
-        }
-        if !(10_000..=1_000_000).contains(&b.bitrate) {
-            out.push(issue("can.bitrate", format!("must be 10000..=1000000 bit/s, got {}", b.bitrate)));
-        } else if (1..=20_000).contains(&c.rate_hz) {
-            let load = self.bus_load();
-            if !(load <= MAX_BUS_LOAD) {
-                out.push(issue(
-                    "controller.rate_hz",
-                    format!(
-                        "CAN bus load {:.1} % at {} Hz on {} bit/s exceeds {:.0} % (SYNC + {} RPDO1 + {} TPDO1 per cycle)",
-                        load * 100.0,
-                        c.rate_hz,
-                        b.bitrate,
-                        MAX_BUS_LOAD * 100.0,
-                        m.tendons.len(),
-                        m.tendons.len()
-                    ),
-                ));
-            }
-        }
-
-        let s = &self.server;
-        if s.bind.parse::<SocketAddr>().is_err() {
-            out.push(issue("server.bind", format!("must be an address like 127.0.0.1:8080, got {:?}", s.bind)));
-        }
-        for (i, o) in s.allowed_origins.iter().enumerate() {
-            if !(o.starts_with("http://") || o.starts_with("https://")) {
-                out.push(issue(
-                    format!("server.allowed_origins[{i}]"),
-                    format!("must be an origin like http://host:port, got {o:?}"),
-                ));
-            }
-        }
-        if !(1..=1000).contains(&s.telemetry_hz) || s.telemetry_hz > c.rate_hz.max(1) {
-            out.push(issue(
-                "server.telemetry_hz",
-                format!("must be 1..=1000 Hz and at most controller.rate_hz, got {}", s.telemetry_hz),
-            ));
-        }
-        if !(1..=10_000).contains(&s.max_clients) {
-            out.push(issue("server.max_clients", format!("must be 1..=10000, got {}", s.max_clients)));
-        }
-        if out.is_empty() { Ok(()) } else { Err(ConfigError::Invalid(out)) }
-    }
-
-    /// Whether D has full row rank (planar: two distinct offsets; spatial: positions not collinear).
-    fn full_row_rank(&self) -> bool {
-        let t = &self.manipulator.tendons;
-        let pts: Vec<[f64; 2]> = t
-            .iter()
-            .map(|t| match t.position {
-                Position::Planar(d) => [d, 0.0],
-                Position::Spatial(p) => p,
-            })
-            .collect();
-        let scale = pts.iter().map(|p| p[0].abs().max(p[1].abs())).fold(0.0, f64::max).max(1e-12);
-        if !self.is_spatial() {
-            return pts.iter().any(|p| (p[0] - pts[0][0]).abs() > 1e-9 * scale);
-        }
-        let tol = 1e-9 * scale * scale;
-        for i in 0..pts.len() {
-            for j in i + 1..pts.len() {
-                for k in j + 1..pts.len() {
-                    let (a, b, c) = (pts[i], pts[j], pts[k]);
-                    let cross = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]);
-                    if cross.abs() > tol {
-                        return true;
-                    }
-                }
-            }
-        }
-        false
+        crate::can::timing::bus_load(self.n_tendons(), self.controller.rate_hz, self.can.bitrate)
     }
 }
