@@ -20,10 +20,12 @@ pub mod bus;
 pub mod cia402;
 pub mod frame;
 pub mod socketcan_bus;
+pub mod timing;
 pub mod virtual_bus;
 
 pub use bus::{BusError, CanBus, Direction, LogRecord, LoggedBus};
 pub use cia402::{DecodeError, DriveState, Message, NmtCommand, NmtState};
 pub use frame::{CanFrame, CandumpError, CandumpLine, FrameError};
 pub use socketcan_bus::SocketCanBus;
+pub use timing::{MAX_BUS_LOAD, bus_load, frame_bits};
 pub use virtual_bus::{NodeControl, VirtualBus, VirtualNode};
