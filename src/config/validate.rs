@@ -3,7 +3,7 @@
 //! its form field). Sections are checked in document order, so issues come out in that order.
 //!
 //! Range checks are written as positive containment so that NaN fails. The mechanics and
-//! the bus are asked, not re-derived: D's rank is [`model::manipulator::full_row_rank`], the
+//! the bus are asked, not re-derived: D's rank is [`model::rank::full_row_rank`], the
 //! bus load [`can::timing::bus_load`].
 
 use super::{
@@ -99,7 +99,7 @@ fn tendon(out: &mut Vec<ConfigIssue>, i: usize, t: &TendonConfig, earlier: &[Ten
     position_ok
 }
 
-/// Whether the tendons' positions give D full row rank (see [`model::manipulator::full_row_rank`]).
+/// Whether the tendons' positions give D full row rank (see [`model::rank::full_row_rank`]).
 fn rank_ok(tendons: &[TendonConfig], spatial: bool) -> bool {
     let pts: Vec<[f64; 2]> = tendons
         .iter()
@@ -108,7 +108,7 @@ fn rank_ok(tendons: &[TendonConfig], spatial: bool) -> bool {
             Position::Spatial(p) => p,
         })
         .collect();
-    model::manipulator::full_row_rank(&pts, spatial)
+    model::rank::full_row_rank(&pts, spatial)
 }
 
 /// `[drive]`: the defaults every tendon may override, then the drive-wide limits.

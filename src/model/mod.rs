@@ -13,6 +13,7 @@ pub mod manipulator;
 pub mod measured;
 pub mod minimax;
 pub mod pipeline;
+pub mod rank;
 pub mod resolve;
 
 pub use filter::{ClipReason, FilterLimits, Filtered};
