@@ -3,14 +3,15 @@
 //! its form field). Sections are checked in document order, so issues come out in that order.
 //!
 //! Range checks are written as positive containment so that NaN fails. The mechanics and
-//! the bus are asked, not re-derived: D's rank is [`model::rank::full_row_rank`], the
-//! bus load [`can::timing::bus_load`].
+//! the bus are asked, not re-derived: D's rank is [`rank::full_row_rank`], the
+//! bus load [`timing::bus_load`].
 
 use super::{
     AxialStrain, CanConfig, Config, ConfigError, ConfigIssue, ControllerConfig, DriveConfig, MAX_TENDONS,
     ManipulatorConfig, Position, ResolverKind, ServerConfig, TendonConfig, issue,
 };
-use crate::{can, model};
+use crate::can::timing;
+use crate::model::rank;
 use std::net::SocketAddr;
 
 impl Config {
@@ -99,7 +100,7 @@ fn tendon(out: &mut Vec<ConfigIssue>, i: usize, t: &TendonConfig, earlier: &[Ten
     position_ok
 }
 
-/// Whether the tendons' positions give D full row rank (see [`model::rank::full_row_rank`]).
+/// Whether the tendons' positions give D full row rank (see [`rank::full_row_rank`]).
 fn rank_ok(tendons: &[TendonConfig], spatial: bool) -> bool {
     let pts: Vec<[f64; 2]> = tendons
         .iter()
@@ -108,7 +109,7 @@ fn rank_ok(tendons: &[TendonConfig], spatial: bool) -> bool {
             Position::Spatial(p) => p,
         })
         .collect();
-    model::rank::full_row_rank(&pts, spatial)
+    rank::full_row_rank(&pts, spatial)
 }
 
 /// `[drive]`: the defaults every tendon may override, then the drive-wide limits.
@@ -202,8 +203,8 @@ fn bus(out: &mut Vec<ConfigIssue>, b: &CanConfig, c: &ControllerConfig, n: usize
     if !(10_000..=1_000_000).contains(&b.bitrate) {
         out.push(issue("can.bitrate", format!("must be 10000..=1000000 bit/s, got {}", b.bitrate)));
     } else if (1..=20_000).contains(&c.rate_hz) {
-        let load = can::timing::bus_load(n, c.rate_hz, b.bitrate);
-        if !(load <= can::timing::MAX_BUS_LOAD) {
+        let load = timing::bus_load(n, c.rate_hz, b.bitrate);
+        if !(load <= timing::MAX_BUS_LOAD) {
             out.push(issue(
                 "controller.rate_hz",
                 format!(
@@ -211,7 +212,7 @@ fn bus(out: &mut Vec<ConfigIssue>, b: &CanConfig, c: &ControllerConfig, n: usize
                     load * 100.0,
                     c.rate_hz,
                     b.bitrate,
-                    can::timing::MAX_BUS_LOAD * 100.0,
+                    timing::MAX_BUS_LOAD * 100.0,
                 ),
             ));
         }
