@@ -15,7 +15,7 @@
 
 use super::ControlError;
 use super::probe::Probe;
-use super::safety::{FaultKind, Phase, Request, Safety, State};
+use super::safety::{FaultKind, Limits, Request, RunChange, Safety, State};
 use super::slot::{BoxSlot, SeqLock};
 use super::stats::{Histogram, LoopStats, WaitMode};
 use super::step::{Command, StepState, step};
@@ -73,6 +73,15 @@ impl Params {
             heartbeat_ms: cfg.drive.heartbeat_ms,
             following_error_limit: cfg.drive.following_error_limit,
             rate_hz: rate,
+        }
+    }
+
+    /// The limits the safety machine applies.
+    pub fn limits(&self) -> Limits {
+        Limits {
+            heartbeat_ms: self.heartbeat_ms,
+            following_error_limit: self.following_error_limit,
+            command_timeout_ns: self.command_timeout_ns,
         }
     }
 }
@@ -134,7 +143,6 @@ pub struct ControlCore {
     /// Commands up to this version are ignored (after a stop or a fault).
     ignore_upto: u64,
     cmd: Option<Command>,
-    last_cmd_ns: u64,
     was_fault: bool,
     seq: u64,
     now_ns: u64,
@@ -178,7 +186,7 @@ impl ControlCore {
             retired: BoxSlot::default(),
             probe: OnceLock::new(),
         });
-        let safety = Safety::new(&nodes[..n], params.heartbeat_ms, params.following_error_limit, 0);
+        let safety = Safety::new(&nodes[..n], params.limits(), 0);
         let core = ControlCore {
             bus,
             link: link.clone(),
@@ -192,7 +200,6 @@ impl ControlCore {
             seen_version: 0,
             ignore_upto: 0,
             cmd: None,
-            last_cmd_ns: 0,
             was_fault: false,
             seq: 0,
             now_ns: 0,
@@ -241,8 +248,9 @@ impl ControlCore {
     fn actual(&self) -> [i32; N_MAX] {
         let mut a = self.step.counts;
         for i in 0..self.n {
-            if self.safety.drives[i].has_tpdo {
-                a[i] = self.safety.drives[i].position;
+            let d = self.safety.drive(i);
+            if d.has_tpdo {
+                a[i] = d.position;
             }
         }
         a
@@ -257,7 +265,7 @@ impl ControlCore {
         let Some(mut p) = self.link.pending.take() else { return };
         std::mem::swap(&mut self.model, &mut p.model);
         self.params = p.params;
-        self.safety.set_limits(p.params.heartbeat_ms, p.params.following_error_limit);
+        self.safety.set_limits(p.params.limits());
         let counts = self.step.counts;
         let solution = self.step.solution;
         self.step.rebase(&self.model, &counts[..self.n]);
@@ -268,7 +276,7 @@ impl ControlCore {
         if let Err(p) = self.link.retired.put_if_empty(p) {
             std::mem::forget(p);
         }
-        if self.safety.state == State::Running {
+        if self.safety.state() == State::Running {
             if let Some(c) = self.cmd {
                 let out = step(&mut self.model, &mut self.step, Some(&c), 0.0);
                 if out.error.is_some() {
@@ -316,15 +324,14 @@ impl ControlCore {
             if let Some(c) = self.link.command.try_read() {
                 self.cmd = Some(c);
                 self.seen_version = version;
-                self.last_cmd_ns = now_ns;
+                self.safety.command_arrived(now_ns);
                 fresh = version > self.ignore_upto;
             }
         }
         if requests & REQ_STOP != 0 {
             self.ignore_upto = self.seen_version;
             fresh = false;
-            if self.safety.state == State::Running {
-                self.safety.state = State::Holding;
+            if self.safety.stop(now_ns, seq) == RunChange::Held {
                 self.step.hold();
             }
         }
@@ -344,22 +351,15 @@ impl ControlCore {
             }
         }
         // 4. Hold, run, or follow the drives.
-        let live = now_ns.saturating_sub(self.last_cmd_ns) <= self.params.command_timeout_ns;
         let have_new = self.cmd.is_some() && self.seen_version > self.ignore_upto;
-        match self.safety.state {
-            State::Holding if have_new && live => {
-                self.safety.state = State::Running;
-                fresh = true;
-            }
-            State::Running if !live => {
-                self.safety.state = State::Holding;
-                self.step.hold();
-            }
-            _ => {}
+        match self.safety.follow_commands(have_new, now_ns, seq) {
+            RunChange::Started => fresh = true,
+            RunChange::Held => self.step.hold(),
+            RunChange::Unchanged => {}
         }
         // The operator seq this cycle applied (resolved and moved toward), for the probe.
         let mut applied: Option<u64> = None;
-        match self.safety.state {
+        match self.safety.state() {
             State::Running => {
                 let c = if fresh { self.cmd } else { None };
                 let out = step(&mut self.model, &mut self.step, c.as_ref(), self.params.max_step);
@@ -372,19 +372,16 @@ impl ControlCore {
             State::Holding => {
                 step(&mut self.model, &mut self.step, None, self.params.max_step);
             }
-            State::Stopped if self.safety.phase == Phase::StopHold => {}
             _ => {}
         }
-        if matches!(self.safety.state, State::Fault | State::Enabling | State::Init)
-            || (self.safety.state == State::Stopped && self.safety.phase != Phase::StopHold)
-        {
+        if self.safety.targets_follow_drives() {
             // Targets held at the drives' current positions.
             let a = self.actual();
             let solution = self.step.solution;
             self.step.rebase(&self.model, &a[..self.n]);
             self.step.solution = solution;
         }
-        if self.safety.state == State::Fault {
+        if self.safety.state() == State::Fault {
             self.was_fault = true;
         }
         // 5. Encode and send.
@@ -432,7 +429,7 @@ impl ControlCore {
         let t = &mut self.telemetry;
         t.t = now_ns as f64 * 1e-9;
         t.seq = self.seq;
-        t.state = self.safety.state;
+        t.state = self.safety.state();
         if let Some(s) = &self.step.solution {
             t.q_des = s.q_des;
             t.q = s.q;
@@ -443,11 +440,11 @@ impl ControlCore {
         t.displacements = self.step.y_cmd;
         t.counts_cmd = self.step.counts;
         for i in 0..n {
-            let d = &self.safety.drives[i];
+            let d = self.safety.drive(i);
             t.counts_actual[i] = d.position;
             t.statuswords[i] = d.statusword;
         }
-        t.faults = self.safety.faults;
+        t.faults = *self.safety.faults();
         t.command_seq = self.cmd.map_or(0, |c| c.seq);
         match &self.measured {
             Some(r) => {
@@ -456,7 +453,7 @@ impl ControlCore {
                 }
             }
             None => {
-                if self.safety.drives[..n].iter().all(|d| d.has_tpdo) {
+                if self.safety.drives().iter().all(|d| d.has_tpdo) {
                     let mut y = TendonVec::zeros(n);
                     for i in 0..n {
                         y[i] = self.model.man.displacement_of_count(i, t.counts_actual[i]);

@@ -1,8 +1,13 @@
-//! The safety state machine (SPEC sections 7, 8): what the drives are told each cycle.
+//! The safety state machine (SPEC sections 7, 8): owns the controller's state and every
+//! transition of it, and so what the drives are told each cycle. The real-time loop feeds
+//! it frames, time and operator events and asks it for the controlword; it never sets the
+//! state itself.
 //!
 //! ```text
 //! init -> enabling (NMT start, SDO 0x6060 = 8, controlword 0x06 -> 0x07 -> 0x0F,
 //!         every statusword operation enabled) -> holding <-> running
+//! holding -> running: a command not ignored since a stop or a fault, within the command timeout
+//! running -> holding: operator stop, or no command for longer than the command timeout
 //! any fault -> fault (controlword 0x02, quick stop, to every drive; targets held)
 //! fault --operator reset--> enabling (0x80 fault reset, 0x06 -> 0x07 -> 0x0F) -> holding
 //! shutdown -> stopped (hold, then 0x06, then 0x00)
@@ -14,7 +19,8 @@
 //! or |target - actual| beyond the limit), `bus_error`, `solve_error`, and `enable_failed`
 //! (an SDO abort or a drive that does not reach the state asked for in time).
 //!
-//! Plain state, fed with decoded messages and the time; no clock, no bus, no allocation.
+//! Plain state, fed with decoded messages and the time: it must never read a clock, touch
+//! the bus or allocate (it runs on the real-time thread).
 
 use crate::can::cia402::{self, DriveState, Message, SdoResponse};
 use crate::model::N_MAX;
@@ -195,14 +201,12 @@ impl DriveTrack {
     }
 }
 
-/// The steps of enabling.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Phase {
-    /// Waiting for a sign of life from every drive.
-    WaitLife,
-    /// Sending NMT start.
+/// The steps of enabling, each with the controlword it sends (if any).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum EnablePhase {
+    /// Sending NMT start (one cycle, no SYNC / RPDO1).
     Nmt,
-    /// Waiting for every SDO 0x6060 = 8 answer.
+    /// Waiting for every SDO 0x6060 = 8 answer (no SYNC / RPDO1).
     Sdo,
     /// Controlword 0x80 (fault reset) until every drive is switch on disabled.
     FaultReset,
@@ -212,22 +216,73 @@ pub enum Phase {
     SwitchOn,
     /// Controlword 0x0F until every drive is operation enabled.
     Enable,
-    /// Shutting down: holding before disabling.
-    StopHold,
-    /// Shutting down: controlword 0x06.
-    StopShutdown,
-    /// Shutting down: controlword 0x00.
-    StopDisable,
+}
+
+/// The steps of shutting down.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum StopPhase {
+    /// Holding before disabling, [`STOP_HOLD_CYCLES`] cycles; with quick stop (0x02) when
+    /// shutdown began in `fault`, else enable operation (0x0F).
+    Hold {
+        /// Shutdown began in `fault`.
+        after_fault: bool,
+    },
+    /// Controlword 0x06 until every drive is ready to switch on (or disabled, or in fault).
+    Shutdown,
+    /// Controlword 0x00 until every drive is switch on disabled (or in fault).
+    Disable,
     /// Shut down, nothing more to send.
     Done,
+}
+
+/// Where the machine is: the telemetry [`State`] with the step it is in, so that no
+/// state carries a step that does not belong to it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Mode {
+    /// Waiting for a sign of life from every drive.
+    Init,
+    /// Bringing the drives to operation enabled.
+    Enabling(EnablePhase),
+    /// Enabled, targets held.
+    Holding,
+    /// Enabled, following commands.
+    Running,
+    /// Quick stop to every drive until a reset.
+    Fault,
+    /// Shutting down, or shut down.
+    Stopped(StopPhase),
+}
+
+impl Mode {
+    /// The state telemetry reports for this mode.
+    pub fn state(self) -> State {
+        match self {
+            Mode::Init => State::Init,
+            Mode::Enabling(_) => State::Enabling,
+            Mode::Holding => State::Holding,
+            Mode::Running => State::Running,
+            Mode::Fault => State::Fault,
+            Mode::Stopped(_) => State::Stopped,
+        }
+    }
 }
 
 /// How long one enabling step may take before `enable_failed` [ns].
 pub const PHASE_TIMEOUT_NS: u64 = 500_000_000;
 /// How long an SDO answer may take before the request is sent again [ns].
 pub const SDO_RETRY_NS: u64 = 100_000_000;
-/// Cycles to hold before disabling at shutdown.
+/// Most SDO 0x6060 = 8 requests per drive before `enable_failed` [requests].
+pub const SDO_TRIES: u32 = 3;
+/// Cycles of holding at shutdown before controlword 0x06 [cycles].
 pub const STOP_HOLD_CYCLES: u64 = 10;
+/// How long each shutdown step (0x06, then 0x00) waits for the drives before going on [ns].
+pub const STOP_STEP_TIMEOUT_NS: u64 = PHASE_TIMEOUT_NS / 5;
+/// Fewest cycles controlword 0x00 is sent at shutdown, even to drives already disabled [cycles].
+pub const STOP_DISABLE_CYCLES: u64 = 3;
+/// Silence that is a lost heartbeat, in heartbeat periods [periods].
+pub const HEARTBEAT_PERIODS: u64 = 3;
+/// Nanoseconds per millisecond [ns/ms].
+const NS_PER_MS: u64 = 1_000_000;
 
 /// One frame the machine wants sent this cycle besides SYNC and RPDO1.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -238,40 +293,64 @@ pub enum Request {
     SdoCsp,
 }
 
-/// The safety state machine.
-#[derive(Clone, Debug)]
-pub struct Safety {
-    /// Current state.
-    pub state: State,
-    /// Enabling or shutdown step.
-    pub phase: Phase,
-    /// When the current phase began [ns].
-    pub phase_since_ns: u64,
-    /// Cycle the current phase began.
-    pub phase_since_seq: u64,
-    /// The drives, in tendon order.
-    pub drives: [DriveTrack; N_MAX],
-    /// Number of drives.
-    pub n: usize,
-    /// Faults since the last successful enable.
-    pub faults: FaultList,
-    /// Silence that is a lost heartbeat: 3 heartbeat periods [ns].
-    pub heartbeat_timeout_ns: u64,
+/// What an operator event did between holding and running.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RunChange {
+    /// No change.
+    Unchanged,
+    /// Holding -> running: the caller applies the command now.
+    Started,
+    /// Running -> holding: the caller freezes the targets where they are.
+    Held,
+}
+
+/// The limits a configuration sets; they may change while the drives are enabled.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Limits {
+    /// Heartbeat period [ms].
+    pub heartbeat_ms: u32,
     /// Following error limit [counts].
     pub following_error_limit: u32,
+    /// No command for longer than this: running -> holding [ns].
+    pub command_timeout_ns: u64,
+}
+
+/// The safety state machine: owns the state and every transition; see the module documentation.
+#[derive(Clone, Debug)]
+pub struct Safety {
+    /// Current state and step.
+    mode: Mode,
+    /// When the current mode began [ns].
+    since_ns: u64,
+    /// Cycle the current mode began.
+    since_seq: u64,
+    /// The drives, in tendon order (the first `n` are used).
+    drives: [DriveTrack; N_MAX],
+    /// Number of drives.
+    n: usize,
+    /// Faults since the last successful enable.
+    faults: FaultList,
+    /// Silence that is a lost heartbeat: [`HEARTBEAT_PERIODS`] heartbeat periods [ns].
+    heartbeat_timeout_ns: u64,
+    /// Following error limit [counts].
+    following_error_limit: u32,
+    /// No command for longer than this: running -> holding [ns].
+    command_timeout_ns: u64,
+    /// Time the latest operator command was read [ns].
+    last_command_ns: u64,
+    /// SDO 0x6060 = 8 requests sent in this enabling [requests].
     sdo_tries: u32,
+    /// When the latest SDO request (or NMT start) was sent [ns].
     sdo_sent_ns: u64,
     /// NMT start and CSP mode are done and no drive has rebooted since.
     configured: bool,
     /// Enabling after an operator reset (passes through fault reset).
     resetting: bool,
-    /// The state before shutdown began.
-    pub before_stop: State,
 }
 
 impl Safety {
-    /// A machine for drives `nodes` (tendon order), starting at time `now_ns` [ns].
-    pub fn new(nodes: &[u8], heartbeat_ms: u32, following_error_limit: u32, now_ns: u64) -> Safety {
+    /// A machine for drives `nodes` (tendon order) under `limits`, starting at time `now_ns` [ns].
+    pub fn new(nodes: &[u8], limits: Limits, now_ns: u64) -> Safety {
         let none = DriveTrack {
             node: 0,
             statusword: 0,
@@ -286,49 +365,76 @@ impl Safety {
         for (d, &node) in drives.iter_mut().zip(nodes) {
             d.node = node;
         }
-        Safety {
-            state: State::Init,
-            phase: Phase::WaitLife,
-            phase_since_ns: now_ns,
-            phase_since_seq: 0,
+        let mut s = Safety {
+            mode: Mode::Init,
+            since_ns: now_ns,
+            since_seq: 0,
             drives,
             n: nodes.len(),
             faults: FaultList::default(),
-            heartbeat_timeout_ns: 3 * u64::from(heartbeat_ms) * 1_000_000,
-            following_error_limit,
+            heartbeat_timeout_ns: 0,
+            following_error_limit: 0,
+            command_timeout_ns: 0,
+            last_command_ns: now_ns,
             sdo_tries: 0,
             sdo_sent_ns: 0,
             configured: false,
             resetting: false,
-            before_stop: State::Init,
-        }
+        };
+        s.set_limits(limits);
+        s
     }
 
     /// Apply new limits (a configuration swap).
-    pub fn set_limits(&mut self, heartbeat_ms: u32, following_error_limit: u32) {
-        self.heartbeat_timeout_ns = 3 * u64::from(heartbeat_ms) * 1_000_000;
-        self.following_error_limit = following_error_limit;
+    pub fn set_limits(&mut self, limits: Limits) {
+        self.heartbeat_timeout_ns = HEARTBEAT_PERIODS * u64::from(limits.heartbeat_ms) * NS_PER_MS;
+        self.following_error_limit = limits.following_error_limit;
+        self.command_timeout_ns = limits.command_timeout_ns;
+    }
+
+    /// The state as telemetry names it.
+    pub fn state(&self) -> State {
+        self.mode.state()
+    }
+
+    /// The state with its enabling or shutdown step.
+    pub fn mode(&self) -> Mode {
+        self.mode
+    }
+
+    /// What the master knows of every drive, in tendon order.
+    pub fn drives(&self) -> &[DriveTrack] {
+        &self.drives[..self.n]
+    }
+
+    /// What the master knows of drive `i` (tendon order; panics beyond the drive count).
+    pub fn drive(&self, i: usize) -> &DriveTrack {
+        &self.drives()[i]
+    }
+
+    /// The faults since the last successful enable, oldest first.
+    pub fn faults(&self) -> &FaultList {
+        &self.faults
     }
 
     fn index(&self, node: u8) -> Option<usize> {
         self.drives[..self.n].iter().position(|d| d.node == node)
     }
 
-    fn go(&mut self, state: State, phase: Phase, now_ns: u64, seq: u64) {
-        self.state = state;
-        self.phase = phase;
-        self.phase_since_ns = now_ns;
-        self.phase_since_seq = seq;
+    fn go(&mut self, mode: Mode, now_ns: u64, seq: u64) {
+        self.mode = mode;
+        self.since_ns = now_ns;
+        self.since_seq = seq;
     }
 
     /// Record a fault and enter `fault` (from any state but `stopped`).
     pub fn raise(&mut self, kind: FaultKind, node: u8, code: u32, seq: u64, now_ns: u64) {
-        if self.state == State::Stopped {
+        if matches!(self.mode, Mode::Stopped(_)) {
             return;
         }
         self.faults.push(FaultRecord { kind, node, code, seq });
-        if self.state != State::Fault {
-            self.go(State::Fault, Phase::Done, now_ns, seq);
+        if self.mode != Mode::Fault {
+            self.go(Mode::Fault, now_ns, seq);
         }
     }
 
@@ -352,8 +458,8 @@ impl Safety {
                 d.has_tpdo = true;
                 d.tpdo_seq = seq;
                 // A drive in fault is expected while a fault reset is under way, and ignored when stopped.
-                let resetting = self.state == State::Enabling && self.phase == Phase::FaultReset;
-                let watching = !(matches!(self.state, State::Stopped | State::Init) || resetting);
+                let watching =
+                    !matches!(self.mode, Mode::Stopped(_) | Mode::Init | Mode::Enabling(EnablePhase::FaultReset));
                 if watching {
                     if cia402::statusword_following_error(statusword) {
                         self.raise(FaultKind::FollowingError, node, u32::from(statusword), seq, now_ns);
@@ -390,7 +496,7 @@ impl Safety {
     /// position that arrived this cycle against `targets` [counts] (a stale position of a
     /// silent drive is no evidence: its silence is reported as `heartbeat_lost`).
     pub fn check(&mut self, targets: &[i32], now_ns: u64, seq: u64) {
-        if self.state == State::Stopped {
+        if matches!(self.mode, Mode::Stopped(_)) {
             return;
         }
         for i in 0..self.n {
@@ -398,7 +504,7 @@ impl Safety {
             if now_ns.saturating_sub(d.last_life_ns) > self.heartbeat_timeout_ns {
                 self.raise(FaultKind::HeartbeatLost, d.node, 0, seq, now_ns);
             }
-            if self.state.enabled() && d.has_tpdo && d.tpdo_seq == seq {
+            if self.state().enabled() && d.has_tpdo && d.tpdo_seq == seq {
                 let e = (i64::from(targets[i]) - i64::from(d.position)).unsigned_abs();
                 if e > u64::from(self.following_error_limit) {
                     self.raise(FaultKind::FollowingError, d.node, e.min(u64::from(u32::MAX)) as u32, seq, now_ns);
@@ -407,32 +513,65 @@ impl Safety {
         }
     }
 
+    /// An operator command was read at `now_ns` [ns] (an ignored one too: the operator is there).
+    pub fn command_arrived(&mut self, now_ns: u64) {
+        self.last_command_ns = now_ns;
+    }
+
+    /// Holding <-> running by the operator's commands at `now_ns` [ns]: holding with
+    /// `new_command` (one not ignored since a stop or a fault) read within the command
+    /// timeout starts running; running with no command for longer than the timeout holds.
+    pub fn follow_commands(&mut self, new_command: bool, now_ns: u64, seq: u64) -> RunChange {
+        let live = now_ns.saturating_sub(self.last_command_ns) <= self.command_timeout_ns;
+        match self.mode {
+            Mode::Holding if new_command && live => {
+                self.go(Mode::Running, now_ns, seq);
+                RunChange::Started
+            }
+            Mode::Running if !live => {
+                self.go(Mode::Holding, now_ns, seq);
+                RunChange::Held
+            }
+            _ => RunChange::Unchanged,
+        }
+    }
+
+    /// Operator stop: running -> holding; ignored in any other state.
+    pub fn stop(&mut self, now_ns: u64, seq: u64) -> RunChange {
+        if self.mode == Mode::Running {
+            self.go(Mode::Holding, now_ns, seq);
+            RunChange::Held
+        } else {
+            RunChange::Unchanged
+        }
+    }
+
     /// Operator reset: from `fault` back through enabling (fault reset 0x80, then
     /// 0x06 -> 0x07 -> 0x0F; first NMT start and CSP mode again if the drives were never
     /// configured or one rebooted); ignored in any other state.
     pub fn reset(&mut self, now_ns: u64, seq: u64) {
-        if self.state == State::Fault {
+        if self.mode == Mode::Fault {
             self.resetting = true;
             if self.configured {
-                self.go(State::Enabling, Phase::FaultReset, now_ns, seq);
+                self.go(Mode::Enabling(EnablePhase::FaultReset), now_ns, seq);
             } else {
                 for d in &mut self.drives[..self.n] {
                     d.csp = false;
                 }
-                self.go(State::Init, Phase::WaitLife, now_ns, seq);
+                self.go(Mode::Init, now_ns, seq);
             }
         }
     }
 
-    /// Shutdown: hold, then disable.
+    /// Shutdown: hold, then disable (0x06, then 0x00); straight to done when no controlword
+    /// was being sent yet (init, NMT start, SDO); ignored once stopped.
     pub fn shutdown(&mut self, now_ns: u64, seq: u64) {
-        if self.state == State::Stopped {
-            return;
-        }
-        self.before_stop = self.state;
-        let sending = !(matches!(self.state, State::Init)
-            || (self.state == State::Enabling && matches!(self.phase, Phase::Nmt | Phase::Sdo | Phase::WaitLife)));
-        self.go(State::Stopped, if sending { Phase::StopHold } else { Phase::Done }, now_ns, seq);
+        let next = match self.mode {
+            Mode::Stopped(_) => return,
+            Mode::Init | Mode::Enabling(EnablePhase::Nmt | EnablePhase::Sdo) => StopPhase::Done,
+            m => StopPhase::Hold { after_fault: m == Mode::Fault },
+        };
+        self.go(Mode::Stopped(next), now_ns, seq);
     }
 
     fn all(&self, want: DriveState) -> bool {
@@ -443,38 +582,40 @@ impl Safety {
         self.drives[..self.n].iter().find(|d| d.state() != Some(want)).unwrap_or(&self.drives[0])
     }
 
+    /// One enabling step: on to `next` once every drive is in `want`, else `enable_failed`
+    /// (the first drive not there, its statusword) once the step has `timed_out`.
+    fn enable_step(&mut self, want: DriveState, next: EnablePhase, timed_out: bool, now_ns: u64, seq: u64) {
+        if self.all(want) {
+            self.go(Mode::Enabling(next), now_ns, seq);
+        } else if timed_out {
+            let d = *self.first_not(want);
+            self.raise(FaultKind::EnableFailed, d.node, u32::from(d.statusword), seq, now_ns);
+        }
+    }
+
     /// Advance enabling and shutdown by time and drive states; `send` gets the one-shot
     /// requests (NMT start, SDO) of this cycle. Returns true when the drives just became
     /// operation enabled (the caller re-anchors the targets).
     pub fn advance(&mut self, now_ns: u64, seq: u64, mut send: impl FnMut(Request)) -> bool {
-        let elapsed = now_ns.saturating_sub(self.phase_since_ns);
+        let elapsed = now_ns.saturating_sub(self.since_ns);
         let timed_out = elapsed > PHASE_TIMEOUT_NS;
-        let step = |s: &mut Safety, want: DriveState, next: Phase| {
-            if s.all(want) {
-                s.go(State::Enabling, next, now_ns, seq);
-            } else if timed_out {
-                let d = *s.first_not(want);
-                s.raise(FaultKind::EnableFailed, d.node, u32::from(d.statusword), seq, now_ns);
+        match self.mode {
+            Mode::Init if self.drives[..self.n].iter().all(|d| d.alive) => {
+                self.go(Mode::Enabling(EnablePhase::Nmt), now_ns, seq);
             }
-        };
-        match (self.state, self.phase) {
-            (State::Init, _) if self.drives[..self.n].iter().all(|d| d.alive) => {
-                self.go(State::Enabling, Phase::Nmt, now_ns, seq);
-            }
-            (State::Enabling, Phase::Nmt) => {
+            Mode::Enabling(EnablePhase::Nmt) => {
                 send(Request::NmtStart);
                 self.sdo_tries = 0;
                 self.sdo_sent_ns = now_ns;
-                self.go(State::Enabling, Phase::Sdo, now_ns, seq);
-                return false;
+                self.go(Mode::Enabling(EnablePhase::Sdo), now_ns, seq);
             }
-            (State::Enabling, Phase::Sdo) => {
+            Mode::Enabling(EnablePhase::Sdo) => {
                 if self.drives[..self.n].iter().all(|d| d.csp) {
                     self.configured = true;
-                    let next = if self.resetting { Phase::FaultReset } else { Phase::Shutdown };
-                    self.go(State::Enabling, next, now_ns, seq);
-                } else if seq == self.phase_since_seq + 1 || now_ns.saturating_sub(self.sdo_sent_ns) > SDO_RETRY_NS {
-                    if self.sdo_tries >= 3 {
+                    let next = if self.resetting { EnablePhase::FaultReset } else { EnablePhase::Shutdown };
+                    self.go(Mode::Enabling(next), now_ns, seq);
+                } else if seq == self.since_seq + 1 || now_ns.saturating_sub(self.sdo_sent_ns) > SDO_RETRY_NS {
+                    if self.sdo_tries >= SDO_TRIES {
                         let d = *self.drives[..self.n].iter().find(|d| !d.csp).unwrap_or(&self.drives[0]);
                         self.raise(FaultKind::EnableFailed, d.node, 0, seq, now_ns);
                     } else {
@@ -487,38 +628,44 @@ impl Safety {
                     }
                 }
             }
-            (State::Enabling, Phase::FaultReset) => step(self, DriveState::SwitchOnDisabled, Phase::Shutdown),
-            (State::Enabling, Phase::Shutdown) => step(self, DriveState::ReadyToSwitchOn, Phase::SwitchOn),
-            (State::Enabling, Phase::SwitchOn) => step(self, DriveState::SwitchedOn, Phase::Enable),
-            (State::Enabling, Phase::Enable) => {
+            Mode::Enabling(EnablePhase::FaultReset) => {
+                self.enable_step(DriveState::SwitchOnDisabled, EnablePhase::Shutdown, timed_out, now_ns, seq);
+            }
+            Mode::Enabling(EnablePhase::Shutdown) => {
+                self.enable_step(DriveState::ReadyToSwitchOn, EnablePhase::SwitchOn, timed_out, now_ns, seq);
+            }
+            Mode::Enabling(EnablePhase::SwitchOn) => {
+                self.enable_step(DriveState::SwitchedOn, EnablePhase::Enable, timed_out, now_ns, seq);
+            }
+            Mode::Enabling(EnablePhase::Enable) => {
                 if self.all(DriveState::OperationEnabled) {
                     self.faults.clear();
                     self.resetting = false;
-                    self.go(State::Holding, Phase::Done, now_ns, seq);
+                    self.go(Mode::Holding, now_ns, seq);
                     return true;
                 }
-                step(self, DriveState::OperationEnabled, Phase::Enable);
+                self.enable_step(DriveState::OperationEnabled, EnablePhase::Enable, timed_out, now_ns, seq);
             }
-            (State::Stopped, Phase::StopHold) if seq >= self.phase_since_seq + STOP_HOLD_CYCLES => {
-                self.go(State::Stopped, Phase::StopShutdown, now_ns, seq);
+            Mode::Stopped(StopPhase::Hold { .. }) if seq >= self.since_seq + STOP_HOLD_CYCLES => {
+                self.go(Mode::Stopped(StopPhase::Shutdown), now_ns, seq);
             }
-            (State::Stopped, Phase::StopShutdown) => {
+            Mode::Stopped(StopPhase::Shutdown) => {
                 let ok = self.drives[..self.n].iter().all(|d| {
                     matches!(
                         d.state(),
                         Some(DriveState::ReadyToSwitchOn | DriveState::SwitchOnDisabled | DriveState::Fault)
                     )
                 });
-                if ok || elapsed > PHASE_TIMEOUT_NS / 5 {
-                    self.go(State::Stopped, Phase::StopDisable, now_ns, seq);
+                if ok || elapsed > STOP_STEP_TIMEOUT_NS {
+                    self.go(Mode::Stopped(StopPhase::Disable), now_ns, seq);
                 }
             }
-            (State::Stopped, Phase::StopDisable) => {
+            Mode::Stopped(StopPhase::Disable) => {
                 let ok = self.drives[..self.n]
                     .iter()
                     .all(|d| matches!(d.state(), Some(DriveState::SwitchOnDisabled | DriveState::Fault)));
-                if (ok && seq > self.phase_since_seq + 2) || elapsed > PHASE_TIMEOUT_NS / 5 {
-                    self.go(State::Stopped, Phase::Done, now_ns, seq);
+                if (ok && seq >= self.since_seq + STOP_DISABLE_CYCLES) || elapsed > STOP_STEP_TIMEOUT_NS {
+                    self.go(Mode::Stopped(StopPhase::Done), now_ns, seq);
                 }
             }
             _ => {}
@@ -528,30 +675,32 @@ impl Safety {
 
     /// The controlword of this cycle's RPDO1s, or `None` when no SYNC / RPDO1 is sent.
     pub fn controlword(&self) -> Option<u16> {
-        Some(match (self.state, self.phase) {
-            (State::Init, _) => return None,
-            (State::Enabling, Phase::WaitLife | Phase::Nmt | Phase::Sdo) => return None,
-            (State::Enabling, Phase::FaultReset) => cia402::CW_FAULT_RESET,
-            (State::Enabling, Phase::Shutdown) => cia402::CW_SHUTDOWN,
-            (State::Enabling, Phase::SwitchOn) => cia402::CW_SWITCH_ON,
-            (State::Enabling, _) => cia402::CW_ENABLE_OPERATION,
-            (State::Holding | State::Running, _) => cia402::CW_ENABLE_OPERATION,
-            (State::Fault, _) => cia402::CW_QUICK_STOP,
-            (State::Stopped, Phase::StopHold) => {
-                if self.before_stop == State::Fault {
-                    cia402::CW_QUICK_STOP
-                } else {
-                    cia402::CW_ENABLE_OPERATION
-                }
-            }
-            (State::Stopped, Phase::StopShutdown) => cia402::CW_SHUTDOWN,
-            (State::Stopped, Phase::StopDisable) => cia402::CW_DISABLE_VOLTAGE,
-            (State::Stopped, _) => return None,
+        Some(match self.mode {
+            Mode::Init | Mode::Enabling(EnablePhase::Nmt | EnablePhase::Sdo) => return None,
+            Mode::Enabling(EnablePhase::FaultReset) => cia402::CW_FAULT_RESET,
+            Mode::Enabling(EnablePhase::Shutdown) => cia402::CW_SHUTDOWN,
+            Mode::Enabling(EnablePhase::SwitchOn) => cia402::CW_SWITCH_ON,
+            Mode::Enabling(EnablePhase::Enable) | Mode::Holding | Mode::Running => cia402::CW_ENABLE_OPERATION,
+            Mode::Fault | Mode::Stopped(StopPhase::Hold { after_fault: true }) => cia402::CW_QUICK_STOP,
+            Mode::Stopped(StopPhase::Hold { after_fault: false }) => cia402::CW_ENABLE_OPERATION,
+            Mode::Stopped(StopPhase::Shutdown) => cia402::CW_SHUTDOWN,
+            Mode::Stopped(StopPhase::Disable) => cia402::CW_DISABLE_VOLTAGE,
+            Mode::Stopped(StopPhase::Done) => return None,
         })
+    }
+
+    /// True when the targets are to follow the drives' own positions this cycle (init,
+    /// enabling, fault, and shutdown once the hold is over), rather than be stepped or frozen.
+    pub fn targets_follow_drives(&self) -> bool {
+        match self.mode {
+            Mode::Init | Mode::Enabling(_) | Mode::Fault => true,
+            Mode::Stopped(p) => !matches!(p, StopPhase::Hold { .. }),
+            Mode::Holding | Mode::Running => false,
+        }
     }
 
     /// True once shutdown has finished.
     pub fn finished(&self) -> bool {
-        self.state == State::Stopped && self.phase == Phase::Done
+        self.mode == Mode::Stopped(StopPhase::Done)
     }
 }
