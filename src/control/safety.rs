@@ -704,3 +704,764 @@ impl Safety {
         self.mode == Mode::Stopped(StopPhase::Done)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    //! Every transition of the module's diagram as a table row: (start, event) -> (mode,
+    //! controlword, frames requested, faults added, run change), all asserted on every row.
+    //! A start is reached through the machine's own transitions, never by setting fields.
+
+    use super::*;
+    use crate::can::cia402::NmtState;
+    use EnablePhase as E;
+    use Mode::{Enabling, Fault as Faulted, Holding, Init, Running, Stopped};
+    use Request::{NmtStart, SdoCsp};
+
+    const NODES: [u8; 2] = [1, 2];
+    /// Heartbeat period [ms].
+    const HEARTBEAT_MS: u32 = 100;
+    /// 3 heartbeat periods written out [ns].
+    const HB_LOST_NS: u64 = 300_000_000;
+    /// Following error limit [counts].
+    const FE_LIMIT: u32 = 1000;
+    /// Command timeout [ns].
+    const CMD_TIMEOUT_NS: u64 = 50_000_000;
+    /// One control cycle [ns].
+    const CYCLE_NS: u64 = 1_000_000;
+
+    const SW_DISABLED: u16 = 0x0040;
+    const SW_READY: u16 = 0x0021;
+    const SW_ON: u16 = 0x0023;
+    const SW_ENABLED: u16 = 0x0027;
+    const SW_QUICK_STOP: u16 = 0x0007;
+    const SW_FAULT: u16 = 0x0008;
+    /// Operation enabled with the following error bit 13.
+    const SW_FE: u16 = 0x2027;
+    /// SDO abort 0x06090030: value range exceeded.
+    const ABORT_RANGE: u32 = 0x0609_0030;
+
+    const HOLD: StopPhase = StopPhase::Hold { after_fault: false };
+    const HOLD_QS: StopPhase = StopPhase::Hold { after_fault: true };
+
+    /// One cycle's input.
+    #[derive(Clone, Copy, Debug)]
+    enum Ev {
+        /// One cycle, an operational heartbeat from every drive.
+        Tick,
+        /// One cycle, a heartbeat from this node only.
+        LifeOf(u8),
+        /// A cycle this long [ns] after the previous one, a heartbeat from this node only.
+        LifeOfAfter(u64, u8),
+        /// One cycle, TPDO1 (statusword, position [counts]) from every drive.
+        Tpdo(u16, i32),
+        /// A cycle this long [ns] after the previous one, TPDO1 (statusword, position 0) from every drive.
+        TpdoAfter(u64, u16),
+        /// A cycle this long [ns] after the previous one, a heartbeat from every drive.
+        Wait(u64),
+        /// A cycle this long [ns] after the previous one, nothing received.
+        Silence(u64),
+        /// One cycle, every drive answers the previous controlword (TPDO1 at position 0).
+        Follow,
+        /// One cycle, an EMCY with this code from node 1.
+        Emergency(u16),
+        /// One cycle, a heartbeat in this NMT state from node 1.
+        Heartbeat(NmtState),
+        /// One cycle, SDO 0x6060 acknowledged by this node.
+        SdoAck(u8),
+        /// One cycle, SDO 0x6060 acknowledged by every drive.
+        SdoAckAll,
+        /// One cycle, SDO 0x6060 aborted by node 1 with this code.
+        SdoAbort(u32),
+        /// One cycle, a fault raised by the loop itself (node 0), as rt.rs raises bus and solve errors.
+        Raise(FaultKind, u32),
+        /// One cycle, an operator command read and not ignored.
+        Command,
+        /// One cycle, an operator command read but ignored (after a stop).
+        IgnoredCommand,
+        /// A cycle this long [ns] after the previous one, with a command and heartbeats.
+        CommandAfter(u64),
+        /// One cycle, operator stop.
+        Stop,
+        /// One cycle, operator reset.
+        Reset,
+        /// One cycle, shutdown.
+        Shutdown,
+    }
+
+    /// What one cycle produced besides the new mode.
+    #[derive(Debug, PartialEq)]
+    struct Out {
+        sent: Vec<Request>,
+        faults: Vec<(FaultKind, u8, u32)>,
+        run: RunChange,
+        enabled: bool,
+    }
+
+    /// The machine with the loop's call order (rt.rs `cycle`): frames, checks, shutdown,
+    /// reset, commands and stop, advance, then holding <-> running.
+    struct Bench {
+        s: Safety,
+        now: u64,
+        seq: u64,
+        /// A command is waiting that no stop has made ignored.
+        new_command: bool,
+        /// This cycle's controlword.
+        cw: Option<u16>,
+        /// The drives' statusword (`Follow`).
+        sw: u16,
+    }
+
+    fn limits() -> Limits {
+        Limits { heartbeat_ms: HEARTBEAT_MS, following_error_limit: FE_LIMIT, command_timeout_ns: CMD_TIMEOUT_NS }
+    }
+
+    /// A simple drive's answer to a controlword.
+    fn answer(cw: Option<u16>, sw: u16) -> u16 {
+        match cw {
+            Some(cia402::CW_FAULT_RESET | cia402::CW_DISABLE_VOLTAGE) => SW_DISABLED,
+            Some(cia402::CW_SHUTDOWN) => SW_READY,
+            Some(cia402::CW_SWITCH_ON) => SW_ON,
+            Some(cia402::CW_ENABLE_OPERATION) => SW_ENABLED,
+            Some(cia402::CW_QUICK_STOP) => SW_QUICK_STOP,
+            _ => sw,
+        }
+    }
+
+    impl Bench {
+        fn new() -> Bench {
+            Bench { s: Safety::new(&NODES, limits(), 0), now: 0, seq: 0, new_command: false, cw: None, sw: SW_DISABLED }
+        }
+
+        fn feed(&mut self, m: Message) {
+            self.s.on_message(&m, self.now, self.seq);
+        }
+
+        fn tpdo_all(&mut self, statusword: u16, position: i32) {
+            for node in NODES {
+                self.feed(Message::Tpdo1 { node, statusword, position });
+            }
+        }
+
+        fn heartbeat_all(&mut self) {
+            for node in NODES {
+                self.feed(Message::Heartbeat { node, state: NmtState::Operational });
+            }
+        }
+
+        fn cycle(&mut self, ev: Ev) -> Out {
+            use Ev::*;
+            self.now += match ev {
+                TpdoAfter(ns, _) | LifeOfAfter(ns, _) | Wait(ns) | Silence(ns) | CommandAfter(ns) => ns,
+                _ => CYCLE_NS,
+            };
+            self.seq += 1;
+            let (now, seq) = (self.now, self.seq);
+            let before = self.s.faults().as_slice().len();
+            match ev {
+                Tick | Wait(_) | CommandAfter(_) => self.heartbeat_all(),
+                LifeOf(node) | LifeOfAfter(_, node) => {
+                    self.feed(Message::Heartbeat { node, state: NmtState::Operational })
+                }
+                Tpdo(sw, pos) => self.tpdo_all(sw, pos),
+                TpdoAfter(_, sw) => self.tpdo_all(sw, 0),
+                Follow => {
+                    self.sw = answer(self.cw, self.sw);
+                    self.tpdo_all(self.sw, 0);
+                }
+                Emergency(code) => {
+                    self.feed(Message::Emcy { node: 1, emcy: cia402::Emcy { code, register: 1, manufacturer: [0; 5] } })
+                }
+                Heartbeat(state) => self.feed(Message::Heartbeat { node: 1, state }),
+                SdoAck(node) => self.feed(sdo_ack(node)),
+                SdoAckAll => {
+                    for node in NODES {
+                        self.feed(sdo_ack(node));
+                    }
+                }
+                SdoAbort(code) => self.feed(Message::SdoResponse {
+                    node: 1,
+                    response: SdoResponse::Abort { index: cia402::OD_MODES_OF_OPERATION, sub: 0, code },
+                }),
+                Raise(kind, code) => self.s.raise(kind, 0, code, seq, now),
+                _ => {}
+            }
+            self.s.check(&[0; 2], now, seq);
+            let mut run = RunChange::Unchanged;
+            match ev {
+                Shutdown => self.s.shutdown(now, seq),
+                Reset => self.s.reset(now, seq),
+                Command | CommandAfter(_) => {
+                    self.s.command_arrived(now);
+                    self.new_command = true;
+                }
+                IgnoredCommand => self.s.command_arrived(now),
+                Stop => {
+                    self.new_command = false;
+                    run = self.s.stop(now, seq);
+                }
+                _ => {}
+            }
+            let mut sent = Vec::new();
+            let enabled = self.s.advance(now, seq, |r| sent.push(r));
+            let follow = self.s.follow_commands(self.new_command, now, seq);
+            if follow != RunChange::Unchanged {
+                assert_eq!(run, RunChange::Unchanged, "two run changes in one cycle");
+                run = follow;
+            }
+            self.cw = self.s.controlword();
+            // (A successful enable clears the list: nothing was added then.)
+            let faults = self
+                .s
+                .faults()
+                .as_slice()
+                .get(before..)
+                .unwrap_or_default()
+                .iter()
+                .map(|f| {
+                    assert_eq!(f.seq, seq, "a fault is recorded with its cycle");
+                    (f.kind, f.node, f.code)
+                })
+                .collect();
+            Out { sent, faults, run, enabled }
+        }
+
+        fn run(&mut self, evs: &[Ev]) {
+            for &e in evs {
+                self.cycle(e);
+            }
+        }
+    }
+
+    fn sdo_ack(node: u8) -> Message {
+        Message::SdoResponse {
+            node,
+            response: SdoResponse::DownloadAck { index: cia402::OD_MODES_OF_OPERATION, sub: 0 },
+        }
+    }
+
+    /// Where a row starts.
+    #[derive(Clone, Copy, Debug)]
+    enum Start {
+        /// The mode itself, reached the shortest way.
+        At(Mode),
+        /// Waiting for SDO answers after this many requests.
+        SdoTried(u32),
+        /// Holding after a command timeout, the stale command not ignored.
+        TimedOut,
+        /// In fault after a drive rebooted (the drives must be configured again).
+        FaultUnconfigured,
+    }
+
+    fn reach(start: Start) -> Bench {
+        use Ev::*;
+        let mut b = Bench::new();
+        let want = match start {
+            Start::At(m) => m,
+            Start::SdoTried(_) => Enabling(E::Sdo),
+            Start::TimedOut => Holding,
+            Start::FaultUnconfigured => Faulted,
+        };
+        let to_sdo = [Tick, Tick];
+        let to_shutdown = [Tick, Tick, Tick, SdoAckAll];
+        let to_holding = [Tick, Tick, Tick, SdoAckAll, Tpdo(SW_READY, 0), Tpdo(SW_ON, 0), Tpdo(SW_ENABLED, 0)];
+        match start {
+            Start::At(Init) => {}
+            Start::At(Enabling(E::Nmt)) => b.run(&[Tick]),
+            Start::At(Enabling(E::Sdo)) => b.run(&to_sdo),
+            Start::SdoTried(n) => {
+                b.run(&[Tick, Tick, Tick]);
+                for _ in 1..n {
+                    b.run(&[Wait(SDO_RETRY_NS + 1)]);
+                }
+                assert_eq!(b.s.sdo_tries, n);
+            }
+            Start::At(Enabling(E::Shutdown)) => b.run(&to_shutdown),
+            Start::At(Enabling(E::SwitchOn)) => b.run(&to_holding[..5]),
+            Start::At(Enabling(E::Enable)) => b.run(&to_holding[..6]),
+            Start::At(Holding) => b.run(&to_holding),
+            Start::At(Running) => b.run(&[&to_holding[..], &[Command]].concat()),
+            Start::TimedOut => b.run(&[&to_holding[..], &[Command, Wait(CMD_TIMEOUT_NS + 1)]].concat()),
+            Start::At(Faulted) => b.run(&[&to_holding[..], &[Raise(FaultKind::BusError, 7)]].concat()),
+            Start::FaultUnconfigured => b.run(&[&to_holding[..], &[Heartbeat(NmtState::PreOperational)]].concat()),
+            Start::At(Enabling(E::FaultReset)) => {
+                b.run(&[&to_holding[..], &[Raise(FaultKind::BusError, 7), Reset]].concat())
+            }
+            Start::At(Stopped(StopPhase::Hold { after_fault })) => {
+                b = reach(Start::At(if after_fault { Faulted } else { Holding }));
+                b.run(&[Shutdown]);
+            }
+            Start::At(Stopped(StopPhase::Shutdown)) => {
+                b = reach(Start::At(Stopped(HOLD)));
+                b.run(&[Follow; STOP_HOLD_CYCLES as usize]);
+            }
+            Start::At(Stopped(StopPhase::Disable)) => {
+                b = reach(Start::At(Stopped(StopPhase::Shutdown)));
+                b.run(&[Follow]);
+            }
+            Start::At(Stopped(StopPhase::Done)) => b.run(&[Shutdown]),
+        }
+        assert_eq!(b.s.mode(), want, "reaching {start:?}");
+        b
+    }
+
+    struct Row {
+        from: Start,
+        ev: Ev,
+        mode: Mode,
+        cw: Option<u16>,
+        out: Out,
+    }
+
+    fn row(from: Start, ev: Ev, mode: Mode, cw: Option<u16>) -> Row {
+        Row { from, ev, mode, cw, out: Out { sent: vec![], faults: vec![], run: RunChange::Unchanged, enabled: false } }
+    }
+
+    impl Row {
+        fn sent(mut self, r: &[Request]) -> Row {
+            self.out.sent = r.to_vec();
+            self
+        }
+        fn faults(mut self, f: &[(FaultKind, u8, u32)]) -> Row {
+            self.out.faults = f.to_vec();
+            self
+        }
+        fn run(mut self, r: RunChange) -> Row {
+            self.out.run = r;
+            self
+        }
+        fn enabled(mut self) -> Row {
+            self.out.enabled = true;
+            self
+        }
+    }
+
+    fn check_rows(rows: Vec<Row>) {
+        for r in rows {
+            let mut b = reach(r.from);
+            let out = b.cycle(r.ev);
+            let what = format!("{:?} + {:?}", r.from, r.ev);
+            assert_eq!(b.s.mode(), r.mode, "{what}: mode");
+            assert_eq!(b.s.state(), r.mode.state(), "{what}: state");
+            assert_eq!(b.s.controlword(), r.cw, "{what}: controlword");
+            assert_eq!(out, r.out, "{what}: requests, faults, run change, enabled");
+        }
+    }
+
+    const CW_80: Option<u16> = Some(cia402::CW_FAULT_RESET);
+    const CW_06: Option<u16> = Some(cia402::CW_SHUTDOWN);
+    const CW_07: Option<u16> = Some(cia402::CW_SWITCH_ON);
+    const CW_0F: Option<u16> = Some(cia402::CW_ENABLE_OPERATION);
+    const CW_02: Option<u16> = Some(cia402::CW_QUICK_STOP);
+    const CW_00: Option<u16> = Some(cia402::CW_DISABLE_VOLTAGE);
+
+    #[test]
+    fn controlwords_are_the_cia402_values() {
+        assert_eq!([CW_80, CW_06, CW_07, CW_0F, CW_02, CW_00], [0x80, 0x06, 0x07, 0x0F, 0x02, 0x00].map(Some));
+    }
+
+    #[test]
+    fn the_named_timeouts_and_counts() {
+        assert_eq!(PHASE_TIMEOUT_NS, 500_000_000);
+        assert_eq!(SDO_RETRY_NS, 100_000_000);
+        assert_eq!(SDO_TRIES, 3);
+        assert_eq!(STOP_HOLD_CYCLES, 10);
+        assert_eq!(STOP_STEP_TIMEOUT_NS, 100_000_000);
+        assert_eq!(STOP_DISABLE_CYCLES, 3);
+        assert_eq!(HEARTBEAT_PERIODS, 3);
+    }
+
+    #[test]
+    fn every_mode_has_its_telemetry_state() {
+        let table = [
+            (Init, "init"),
+            (Enabling(E::Nmt), "enabling"),
+            (Enabling(E::Sdo), "enabling"),
+            (Enabling(E::FaultReset), "enabling"),
+            (Enabling(E::Shutdown), "enabling"),
+            (Enabling(E::SwitchOn), "enabling"),
+            (Enabling(E::Enable), "enabling"),
+            (Holding, "holding"),
+            (Running, "running"),
+            (Faulted, "fault"),
+            (Stopped(HOLD), "stopped"),
+            (Stopped(HOLD_QS), "stopped"),
+            (Stopped(StopPhase::Shutdown), "stopped"),
+            (Stopped(StopPhase::Disable), "stopped"),
+            (Stopped(StopPhase::Done), "stopped"),
+        ];
+        for (m, name) in table {
+            assert_eq!(m.state().name(), name, "{m:?}");
+        }
+        assert_eq!(Safety::new(&NODES, limits(), 0).mode(), Init);
+    }
+
+    #[test]
+    fn start_up_steps_and_their_timeouts() {
+        use Ev::*;
+        use FaultKind::EnableFailed;
+        let at = Start::At;
+        check_rows(vec![
+            // init -> enabling on a sign of life from every drive (a fault bit is not watched yet).
+            row(at(Init), LifeOf(1), Init, None),
+            row(at(Init), LifeOf(2), Init, None),
+            row(at(Init), Tick, Enabling(E::Nmt), None),
+            row(at(Init), Tpdo(SW_FAULT, 0), Enabling(E::Nmt), None),
+            // NMT start, then SDO 0x6060 = 8 in the next cycle, retried with NMT start.
+            row(at(Enabling(E::Nmt)), Tick, Enabling(E::Sdo), None).sent(&[NmtStart]),
+            row(at(Enabling(E::Sdo)), Tick, Enabling(E::Sdo), None).sent(&[SdoCsp]),
+            row(Start::SdoTried(1), Wait(SDO_RETRY_NS), Enabling(E::Sdo), None),
+            row(Start::SdoTried(1), Wait(SDO_RETRY_NS + 1), Enabling(E::Sdo), None).sent(&[NmtStart, SdoCsp]),
+            row(Start::SdoTried(2), Wait(SDO_RETRY_NS + 1), Enabling(E::Sdo), None).sent(&[NmtStart, SdoCsp]),
+            row(Start::SdoTried(SDO_TRIES), Wait(SDO_RETRY_NS), Enabling(E::Sdo), None),
+            row(Start::SdoTried(SDO_TRIES), Wait(SDO_RETRY_NS + 1), Faulted, CW_02).faults(&[(EnableFailed, 1, 0)]),
+            row(Start::SdoTried(1), SdoAck(1), Enabling(E::Sdo), None),
+            row(Start::SdoTried(1), SdoAckAll, Enabling(E::Shutdown), CW_06),
+            row(Start::SdoTried(1), SdoAbort(ABORT_RANGE), Faulted, CW_02).faults(&[(EnableFailed, 1, ABORT_RANGE)]),
+            // 0x06 -> 0x07 -> 0x0F, each step done when every drive reports the state asked for.
+            row(at(Enabling(E::Shutdown)), Tpdo(SW_READY, 0), Enabling(E::SwitchOn), CW_07),
+            row(at(Enabling(E::SwitchOn)), Tpdo(SW_ON, 0), Enabling(E::Enable), CW_0F),
+            row(at(Enabling(E::Enable)), Tpdo(SW_ENABLED, 0), Holding, CW_0F).enabled(),
+            row(at(Enabling(E::FaultReset)), Tpdo(SW_DISABLED, 0), Enabling(E::Shutdown), CW_06),
+            // A step that takes longer than PHASE_TIMEOUT_NS: enable_failed, first drive, its statusword.
+            row(at(Enabling(E::FaultReset)), TpdoAfter(PHASE_TIMEOUT_NS, SW_FAULT), Enabling(E::FaultReset), CW_80),
+            row(at(Enabling(E::FaultReset)), TpdoAfter(PHASE_TIMEOUT_NS + 1, SW_FAULT), Faulted, CW_02).faults(&[(
+                EnableFailed,
+                1,
+                u32::from(SW_FAULT),
+            )]),
+            row(at(Enabling(E::Shutdown)), TpdoAfter(PHASE_TIMEOUT_NS, SW_DISABLED), Enabling(E::Shutdown), CW_06),
+            row(at(Enabling(E::Shutdown)), TpdoAfter(PHASE_TIMEOUT_NS + 1, SW_DISABLED), Faulted, CW_02).faults(&[(
+                EnableFailed,
+                1,
+                u32::from(SW_DISABLED),
+            )]),
+            row(at(Enabling(E::SwitchOn)), TpdoAfter(PHASE_TIMEOUT_NS, SW_READY), Enabling(E::SwitchOn), CW_07),
+            row(at(Enabling(E::SwitchOn)), TpdoAfter(PHASE_TIMEOUT_NS + 1, SW_READY), Faulted, CW_02).faults(&[(
+                EnableFailed,
+                1,
+                u32::from(SW_READY),
+            )]),
+            row(at(Enabling(E::Enable)), TpdoAfter(PHASE_TIMEOUT_NS, SW_ON), Enabling(E::Enable), CW_0F),
+            row(at(Enabling(E::Enable)), TpdoAfter(PHASE_TIMEOUT_NS + 1, SW_ON), Faulted, CW_02).faults(&[(
+                EnableFailed,
+                1,
+                u32::from(SW_ON),
+            )]),
+        ]);
+    }
+
+    #[test]
+    fn holding_and_running() {
+        use Ev::*;
+        use RunChange::{Held, Started};
+        let at = Start::At;
+        check_rows(vec![
+            row(at(Holding), Command, Running, CW_0F).run(Started),
+            row(at(Holding), IgnoredCommand, Holding, CW_0F),
+            row(at(Holding), Tick, Holding, CW_0F),
+            row(at(Holding), Stop, Holding, CW_0F),
+            row(at(Running), Stop, Holding, CW_0F).run(Held),
+            row(at(Running), Tick, Running, CW_0F),
+            row(at(Running), Wait(CMD_TIMEOUT_NS), Running, CW_0F),
+            row(at(Running), Wait(CMD_TIMEOUT_NS + 1), Holding, CW_0F).run(Held),
+            row(at(Running), CommandAfter(CMD_TIMEOUT_NS + 1), Running, CW_0F),
+            // A command older than the timeout does not start running; a fresh one does.
+            row(Start::TimedOut, Tick, Holding, CW_0F),
+            row(Start::TimedOut, Command, Running, CW_0F).run(Started),
+            // Commands move nothing outside holding.
+            row(at(Init), Command, Init, None),
+            row(at(Enabling(E::Shutdown)), Command, Enabling(E::Shutdown), CW_06),
+            row(at(Faulted), Command, Faulted, CW_02),
+            row(at(Stopped(HOLD)), Command, Stopped(HOLD), CW_0F),
+            row(at(Faulted), Stop, Faulted, CW_02),
+        ]);
+    }
+
+    /// Every fault kind, from `from`, with the faults it records.
+    fn fault_rows(from: Start) -> Vec<Row> {
+        use Ev::*;
+        use FaultKind::*;
+        let pre_op = 0x1_0000 | NmtState::PreOperational as u32;
+        let fe_bit = u32::from(SW_FE);
+        let fe_limit = i32::try_from(FE_LIMIT).unwrap();
+        let enabled = matches!(from, Start::At(Holding | Running));
+        let mut rows = vec![
+            row(from, Silence(HB_LOST_NS + 1), Faulted, CW_02).faults(&[(HeartbeatLost, 1, 0), (HeartbeatLost, 2, 0)]),
+            row(from, Emergency(0x2310), Faulted, CW_02).faults(&[(Emcy, 1, 0x2310)]),
+            row(from, Emergency(cia402::EMCY_FOLLOWING_ERROR), Faulted, CW_02).faults(&[(FollowingError, 1, 0x8611)]),
+            row(from, Tpdo(SW_FAULT, 0), Faulted, CW_02).faults(&[(DriveFault, 1, 0x0008), (DriveFault, 2, 0x0008)]),
+            row(from, Heartbeat(NmtState::PreOperational), Faulted, CW_02).faults(&[(DriveFault, 1, pre_op)]),
+            row(from, Tpdo(SW_FE, 0), Faulted, CW_02)
+                .faults(&[(FollowingError, 1, fe_bit), (FollowingError, 2, fe_bit)]),
+            row(from, Raise(BusError, 0x12), Faulted, CW_02).faults(&[(BusError, 0, 0x12)]),
+            row(from, Raise(SolveError, 0), Faulted, CW_02).faults(&[(SolveError, 0, 0)]),
+            row(from, SdoAbort(ABORT_RANGE), Faulted, CW_02).faults(&[(EnableFailed, 1, ABORT_RANGE)]),
+            // The EMCY "no error" is no fault.
+            row(from, Emergency(cia402::EMCY_NO_ERROR), reach(from).s.mode(), reach(from).s.controlword()),
+        ];
+        if enabled {
+            // |target - actual| beyond the limit [counts], either side; at the limit is no fault.
+            let mode = reach(from).s.mode();
+            rows.push(row(from, Tpdo(SW_ENABLED, fe_limit), mode, CW_0F));
+            rows.push(row(from, Tpdo(SW_ENABLED, -fe_limit), mode, CW_0F));
+            // Positions are compared only while enabled: the first drive's error ends that.
+            rows.push(row(from, Tpdo(SW_ENABLED, fe_limit + 1), Faulted, CW_02).faults(&[(
+                FollowingError,
+                1,
+                FE_LIMIT + 1,
+            )]));
+            rows.push(row(from, Tpdo(SW_ENABLED, -fe_limit - 1), Faulted, CW_02).faults(&[(
+                FollowingError,
+                1,
+                FE_LIMIT + 1,
+            )]));
+        } else {
+            // Positions are not compared while enabling.
+            rows.push(row(from, Tpdo(SW_ENABLED, fe_limit + 1), Enabling(E::Shutdown), CW_06));
+        }
+        rows
+    }
+
+    #[test]
+    fn every_fault_kind_from_holding() {
+        check_rows(fault_rows(Start::At(Holding)));
+    }
+
+    #[test]
+    fn every_fault_kind_from_running() {
+        check_rows(fault_rows(Start::At(Running)));
+    }
+
+    #[test]
+    fn every_fault_kind_from_enabling() {
+        check_rows(fault_rows(Start::At(Enabling(E::Shutdown))));
+    }
+
+    #[test]
+    fn faults_elsewhere() {
+        use Ev::*;
+        use FaultKind::*;
+        let at = Start::At;
+        check_rows(vec![
+            // In init only what is not a statusword counts (the drives are not started yet).
+            row(at(Init), Emergency(0x2310), Faulted, CW_02).faults(&[(Emcy, 1, 0x2310)]),
+            // In fault a new kind or node is added, a repeat is not.
+            row(at(Faulted), Emergency(0x2310), Faulted, CW_02).faults(&[(Emcy, 1, 0x2310)]),
+            row(at(Faulted), Raise(BusError, 9), Faulted, CW_02),
+            // During a fault reset a drive still in fault is expected.
+            row(at(Enabling(E::FaultReset)), Tpdo(SW_FAULT, 0), Enabling(E::FaultReset), CW_80),
+            // Once stopped nothing is a fault.
+            row(at(Stopped(HOLD)), Emergency(0x2310), Stopped(HOLD), CW_0F),
+            row(at(Stopped(HOLD)), Tpdo(SW_FAULT, 0), Stopped(HOLD), CW_0F),
+            row(at(Stopped(StopPhase::Done)), Silence(HB_LOST_NS + 1), Stopped(StopPhase::Done), None),
+            row(at(Stopped(HOLD)), Raise(BusError, 9), Stopped(HOLD), CW_0F),
+        ]);
+    }
+
+    #[test]
+    fn heartbeat_lost_after_exactly_three_periods() {
+        use Ev::*;
+        use FaultKind::HeartbeatLost;
+        assert_eq!(HEARTBEAT_PERIODS * u64::from(HEARTBEAT_MS) * 1_000_000, HB_LOST_NS);
+        let both = [(HeartbeatLost, 1, 0), (HeartbeatLost, 2, 0)];
+        let at = Start::At;
+        check_rows(vec![
+            row(at(Init), Silence(HB_LOST_NS), Init, None),
+            row(at(Init), Silence(HB_LOST_NS + 1), Faulted, CW_02).faults(&both),
+            row(at(Holding), Silence(HB_LOST_NS), Holding, CW_0F),
+            row(at(Holding), Silence(HB_LOST_NS + 1), Faulted, CW_02).faults(&both),
+            row(at(Enabling(E::Sdo)), Silence(HB_LOST_NS), Enabling(E::Sdo), None).sent(&[SdoCsp]),
+            row(at(Enabling(E::Sdo)), Silence(HB_LOST_NS + 1), Faulted, CW_02).faults(&both),
+            // One silent drive: only it is named.
+            row(at(Holding), LifeOfAfter(HB_LOST_NS + 1, 2), Faulted, CW_02).faults(&[(HeartbeatLost, 1, 0)]),
+            row(at(Running), LifeOfAfter(HB_LOST_NS + 1, 1), Faulted, CW_02).faults(&[(HeartbeatLost, 2, 0)]),
+        ]);
+        // A configuration swap changes the period: 3 x 50 ms.
+        let mut b = reach(Start::At(Holding));
+        b.s.set_limits(Limits { heartbeat_ms: 50, ..limits() });
+        assert_eq!(b.cycle(Ev::Silence(150_000_000)).faults, []);
+        let mut b = reach(Start::At(Holding));
+        b.s.set_limits(Limits { heartbeat_ms: 50, ..limits() });
+        assert_eq!(b.cycle(Ev::Silence(150_000_001)).faults, both);
+    }
+
+    #[test]
+    fn reset_only_from_fault() {
+        use Ev::*;
+        let at = Start::At;
+        check_rows(vec![
+            row(at(Faulted), Reset, Enabling(E::FaultReset), CW_80),
+            // Back to init, which the drives, alive, leave in the same cycle.
+            row(Start::FaultUnconfigured, Reset, Enabling(E::Nmt), None),
+            row(at(Init), Reset, Init, None),
+            row(at(Enabling(E::Sdo)), Reset, Enabling(E::Sdo), None).sent(&[SdoCsp]),
+            row(at(Enabling(E::Shutdown)), Reset, Enabling(E::Shutdown), CW_06),
+            row(at(Holding), Reset, Holding, CW_0F),
+            row(at(Running), Reset, Running, CW_0F),
+            row(at(Stopped(HOLD_QS)), Reset, Stopped(HOLD_QS), CW_02),
+            row(at(Stopped(StopPhase::Done)), Reset, Stopped(StopPhase::Done), None),
+        ]);
+    }
+
+    /// (event, mode, controlword, requests) cycle after cycle from `from`.
+    fn check_steps(from: Start, steps: &[(Ev, Mode, Option<u16>, &[Request])]) {
+        let mut b = reach(from);
+        for (k, &(ev, mode, cw, sent)) in steps.iter().enumerate() {
+            let out = b.cycle(ev);
+            let what = format!("{from:?}, step {k} ({ev:?})");
+            assert_eq!((b.s.mode(), b.s.controlword()), (mode, cw), "{what}");
+            assert_eq!(out.sent, sent, "{what}");
+            assert_eq!(out.faults, [], "{what}");
+            assert_eq!(out.enabled, mode == Holding, "{what}");
+        }
+    }
+
+    #[test]
+    fn reset_from_fault_enables_again_to_holding() {
+        use Ev::*;
+        let mut b = reach(Start::At(Faulted));
+        assert_eq!(b.s.faults().as_slice().len(), 1);
+        check_steps(
+            Start::At(Faulted),
+            &[
+                (Reset, Enabling(E::FaultReset), CW_80, &[]),
+                (Follow, Enabling(E::Shutdown), CW_06, &[]),
+                (Follow, Enabling(E::SwitchOn), CW_07, &[]),
+                (Follow, Enabling(E::Enable), CW_0F, &[]),
+                (Follow, Holding, CW_0F, &[]),
+            ],
+        );
+        // The faults are forgotten once enabled again.
+        b.run(&[Reset, Follow, Follow, Follow, Follow]);
+        assert_eq!(b.s.mode(), Holding);
+        assert!(b.s.faults().is_empty());
+    }
+
+    #[test]
+    fn reset_after_a_reboot_configures_the_drives_again() {
+        use Ev::*;
+        let mut b = reach(Start::FaultUnconfigured);
+        assert!(b.s.drives().iter().all(|d| d.csp));
+        b.s.reset(b.now, b.seq);
+        assert_eq!(b.s.mode(), Init);
+        assert!(b.s.drives().iter().all(|d| !d.csp), "CSP mode is asked for again");
+        check_steps(
+            Start::FaultUnconfigured,
+            &[
+                // Init, left in the same cycle: every drive is alive.
+                (Reset, Enabling(E::Nmt), None, &[]),
+                (Tick, Enabling(E::Sdo), None, &[NmtStart]),
+                (Tick, Enabling(E::Sdo), None, &[SdoCsp]),
+                // After a reset the drives pass through fault reset.
+                (SdoAckAll, Enabling(E::FaultReset), CW_80, &[]),
+                (Follow, Enabling(E::Shutdown), CW_06, &[]),
+                (Follow, Enabling(E::SwitchOn), CW_07, &[]),
+                (Follow, Enabling(E::Enable), CW_0F, &[]),
+                (Follow, Holding, CW_0F, &[]),
+            ],
+        );
+    }
+
+    #[test]
+    fn shutdown_from_each_state() {
+        use Ev::*;
+        let at = Start::At;
+        let done = Stopped(StopPhase::Done);
+        check_rows(vec![
+            // Nothing was sent yet: done at once.
+            row(at(Init), Shutdown, done, None),
+            row(at(Enabling(E::Nmt)), Shutdown, done, None),
+            row(at(Enabling(E::Sdo)), Shutdown, done, None),
+            // Else hold first: enable operation, or quick stop after a fault.
+            row(at(Enabling(E::FaultReset)), Shutdown, Stopped(HOLD), CW_0F),
+            row(at(Enabling(E::Shutdown)), Shutdown, Stopped(HOLD), CW_0F),
+            row(at(Enabling(E::SwitchOn)), Shutdown, Stopped(HOLD), CW_0F),
+            row(at(Enabling(E::Enable)), Shutdown, Stopped(HOLD), CW_0F),
+            row(at(Holding), Shutdown, Stopped(HOLD), CW_0F),
+            row(at(Running), Shutdown, Stopped(HOLD), CW_0F),
+            row(at(Faulted), Shutdown, Stopped(HOLD_QS), CW_02),
+            // Once stopped, shutdown again changes nothing.
+            row(at(Stopped(HOLD)), Shutdown, Stopped(HOLD), CW_0F),
+            row(at(Stopped(StopPhase::Disable)), Shutdown, Stopped(StopPhase::Disable), CW_00),
+            row(at(done), Shutdown, done, None),
+            // Each step of shutdown, and its timeout when the drives do not answer.
+            row(at(Stopped(StopPhase::Shutdown)), Tpdo(SW_READY, 0), Stopped(StopPhase::Disable), CW_00),
+            row(at(Stopped(StopPhase::Shutdown)), Tpdo(SW_FAULT, 0), Stopped(StopPhase::Disable), CW_00),
+            row(
+                at(Stopped(StopPhase::Shutdown)),
+                TpdoAfter(STOP_STEP_TIMEOUT_NS, SW_ENABLED),
+                Stopped(StopPhase::Shutdown),
+                CW_06,
+            ),
+            row(
+                at(Stopped(StopPhase::Shutdown)),
+                TpdoAfter(STOP_STEP_TIMEOUT_NS + 1, SW_ENABLED),
+                Stopped(StopPhase::Disable),
+                CW_00,
+            ),
+            row(at(Stopped(StopPhase::Disable)), Tpdo(SW_DISABLED, 0), Stopped(StopPhase::Disable), CW_00),
+            row(
+                at(Stopped(StopPhase::Disable)),
+                TpdoAfter(STOP_STEP_TIMEOUT_NS, SW_READY),
+                Stopped(StopPhase::Disable),
+                CW_00,
+            ),
+            row(at(Stopped(StopPhase::Disable)), TpdoAfter(STOP_STEP_TIMEOUT_NS + 1, SW_READY), done, None),
+        ]);
+        assert_eq!(STOP_STEP_TIMEOUT_NS, 100_000_000);
+    }
+
+    #[test]
+    fn shutdown_holds_then_sends_06_then_00() {
+        // The controlwords of every cycle from the shutdown request to the end, the drives
+        // answering each one: STOP_HOLD_CYCLES of hold, 0x06 until ready to switch on, then
+        // STOP_DISABLE_CYCLES of 0x00.
+        let hold = |cw: u16| [Some(cw); STOP_HOLD_CYCLES as usize];
+        let tail = [CW_06, CW_00, CW_00, CW_00];
+        assert_eq!(STOP_DISABLE_CYCLES, 3);
+        let table: [(Mode, Vec<Option<u16>>); 9] = [
+            (Init, vec![]),
+            (Enabling(E::Nmt), vec![]),
+            (Enabling(E::Sdo), vec![]),
+            (Enabling(E::FaultReset), [&hold(0x0F)[..], &tail].concat()),
+            (Enabling(E::SwitchOn), [&hold(0x0F)[..], &tail].concat()),
+            (Enabling(E::Enable), [&hold(0x0F)[..], &tail].concat()),
+            (Holding, [&hold(0x0F)[..], &tail].concat()),
+            (Running, [&hold(0x0F)[..], &tail].concat()),
+            (Faulted, [&hold(0x02)[..], &tail].concat()),
+        ];
+        for (from, want) in table {
+            let mut b = reach(Start::At(from));
+            let mut cws = vec![];
+            b.cycle(Ev::Shutdown);
+            while !b.s.finished() {
+                cws.push(b.cw);
+                assert!(cws.len() < 100, "{from:?}: shutdown does not finish");
+                b.cycle(Ev::Follow);
+            }
+            assert_eq!(cws, want, "{from:?}");
+            assert_eq!(b.s.controlword(), None, "{from:?}: nothing sent once done");
+            assert_eq!(b.s.state().name(), "stopped");
+        }
+    }
+
+    #[test]
+    fn targets_follow_the_drives_except_when_enabled_or_holding_at_shutdown() {
+        let table = [
+            (Init, true),
+            (Enabling(E::Nmt), true),
+            (Enabling(E::Enable), true),
+            (Holding, false),
+            (Running, false),
+            (Faulted, true),
+            (Stopped(HOLD), false),
+            (Stopped(HOLD_QS), false),
+            (Stopped(StopPhase::Shutdown), true),
+            (Stopped(StopPhase::Disable), true),
+            (Stopped(StopPhase::Done), true),
+        ];
+        for (m, follow) in table {
+            assert_eq!(reach(Start::At(m)).s.targets_follow_drives(), follow, "{m:?}");
+        }
+    }
+}
