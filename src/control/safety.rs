@@ -1,8 +1,13 @@
-//! The safety state machine (SPEC sections 7, 8): what the drives are told each cycle.
+//! The safety state machine (SPEC sections 7, 8): owns the controller's state and every
+//! transition of it, and so what the drives are told each cycle. The real-time loop feeds
+//! it frames, time and operator events and asks it for the controlword; it never sets the
+//! state itself.
 //!
 //! ```text
 //! init -> enabling (NMT start, SDO 0x6060 = 8, controlword 0x06 -> 0x07 -> 0x0F,
 //!         every statusword operation enabled) -> holding <-> running
+//! holding -> running: a command not ignored since a stop or a fault, within the command timeout
+//! running -> holding: operator stop, or no command for longer than the command timeout
 //! any fault -> fault (controlword 0x02, quick stop, to every drive; targets held)
 //! fault --operator reset--> enabling (0x80 fault reset, 0x06 -> 0x07 -> 0x0F) -> holding
 //! shutdown -> stopped (hold, then 0x06, then 0x00)
@@ -14,7 +19,8 @@
 //! or |target - actual| beyond the limit), `bus_error`, `solve_error`, and `enable_failed`
 //! (an SDO abort or a drive that does not reach the state asked for in time).
 //!
-//! Plain state, fed with decoded messages and the time; no clock, no bus, no allocation.
+//! Plain state, fed with decoded messages and the time: it must never read a clock, touch
+//! the bus or allocate (it runs on the real-time thread).
 
 use crate::can::cia402::{self, DriveState, Message, SdoResponse};
 use crate::model::N_MAX;
@@ -195,14 +201,12 @@ impl DriveTrack {
     }
 }
 
-/// The steps of enabling.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Phase {
-    /// Waiting for a sign of life from every drive.
-    WaitLife,
-    /// Sending NMT start.
+/// The steps of enabling, each with the controlword it sends (if any).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum EnablePhase {
+    /// Sending NMT start (one cycle, no SYNC / RPDO1).
     Nmt,
-    /// Waiting for every SDO 0x6060 = 8 answer.
+    /// Waiting for every SDO 0x6060 = 8 answer (no SYNC / RPDO1).
     Sdo,
     /// Controlword 0x80 (fault reset) until every drive is switch on disabled.
     FaultReset,
@@ -212,22 +216,73 @@ pub enum Phase {
     SwitchOn,
     /// Controlword 0x0F until every drive is operation enabled.
     Enable,
-    /// Shutting down: holding before disabling.
-    StopHold,
-    /// Shutting down: controlword 0x06.
-    StopShutdown,
-    /// Shutting down: controlword 0x00.
-    StopDisable,
+}
+
+/// The steps of shutting down.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum StopPhase {
+    /// Holding before disabling, [`STOP_HOLD_CYCLES`] cycles; with quick stop (0x02) when
+    /// shutdown began in `fault`, else enable operation (0x0F).
+    Hold {
+        /// Shutdown began in `fault`.
+        after_fault: bool,
+    },
+    /// Controlword 0x06 until every drive is ready to switch on (or disabled, or in fault).
+    Shutdown,
+    /// Controlword 0x00 until every drive is switch on disabled (or in fault).
+    Disable,
     /// Shut down, nothing more to send.
     Done,
+}
+
+/// Where the machine is: the telemetry [`State`] with the step it is in, so that no
+/// state carries a step that does not belong to it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Mode {
+    /// Waiting for a sign of life from every drive.
+    Init,
+    /// Bringing the drives to operation enabled.
+    Enabling(EnablePhase),
+    /// Enabled, targets held.
+    Holding,
+    /// Enabled, following commands.
+    Running,
+    /// Quick stop to every drive until a reset.
+    Fault,
+    /// Shutting down, or shut down.
+    Stopped(StopPhase),
+}
+
+impl Mode {
+    /// The state telemetry reports for this mode.
+    pub fn state(self) -> State {
+        match self {
+            Mode::Init => State::Init,
+            Mode::Enabling(_) => State::Enabling,
+            Mode::Holding => State::Holding,
+            Mode::Running => State::Running,
+            Mode::Fault => State::Fault,
+            Mode::Stopped(_) => State::Stopped,
+        }
+    }
 }
 
 /// How long one enabling step may take before `enable_failed` [ns].
 pub const PHASE_TIMEOUT_NS: u64 = 500_000_000;
 /// How long an SDO answer may take before the request is sent again [ns].
 pub const SDO_RETRY_NS: u64 = 100_000_000;
-/// Cycles to hold before disabling at shutdown.
+/// Most SDO 0x6060 = 8 requests per drive before `enable_failed` [requests].
+pub const SDO_TRIES: u32 = 3;
+/// Cycles of holding at shutdown before controlword 0x06 [cycles].
 pub const STOP_HOLD_CYCLES: u64 = 10;
+/// How long each shutdown step (0x06, then 0x00) waits for the drives before going on [ns].
+pub const STOP_STEP_TIMEOUT_NS: u64 = PHASE_TIMEOUT_NS / 5;
+/// Fewest cycles controlword 0x00 is sent at shutdown, even to drives already disabled [cycles].
+pub const STOP_DISABLE_CYCLES: u64 = 3;
+/// Silence that is a lost heartbeat, in heartbeat periods [periods].
+pub const HEARTBEAT_PERIODS: u64 = 3;
+/// Nanoseconds per millisecond [ns/ms].
+const NS_PER_MS: u64 = 1_000_000;
 
 /// One frame the machine wants sent this cycle besides SYNC and RPDO1.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -238,40 +293,64 @@ pub enum Request {
     SdoCsp,
 }
 
-/// The safety state machine.
-#[derive(Clone, Debug)]
-pub struct Safety {
-    /// Current state.
-    pub state: State,
-    /// Enabling or shutdown step.
-    pub phase: Phase,
-    /// When the current phase began [ns].
-    pub phase_since_ns: u64,
-    /// Cycle the current phase began.
-    pub phase_since_seq: u64,
-    /// The drives, in tendon order.
-    pub drives: [DriveTrack; N_MAX],
-    /// Number of drives.
-    pub n: usize,
-    /// Faults since the last successful enable.
-    pub faults: FaultList,
-    /// Silence that is a lost heartbeat: 3 heartbeat periods [ns].
-    pub heartbeat_timeout_ns: u64,
+/// What an operator event did between holding and running.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RunChange {
+    /// No change.
+    Unchanged,
+    /// Holding -> running: the caller applies the command now.
+    Started,
+    /// Running -> holding: the caller freezes the targets where they are.
+    Held,
+}
+
+/// The limits a configuration sets; they may change while the drives are enabled.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Limits {
+    /// Heartbeat period [ms].
+    pub heartbeat_ms: u32,
     /// Following error limit [counts].
     pub following_error_limit: u32,
+    /// No command for longer than this: running -> holding [ns].
+    pub command_timeout_ns: u64,
+}
+
+/// The safety state machine: owns the state and every transition; see the module documentation.
+#[derive(Clone, Debug)]
+pub struct Safety {
+    /// Current state and step.
+    mode: Mode,
+    /// When the current mode began [ns].
+    since_ns: u64,
+    /// Cycle the current mode began.
+    since_seq: u64,
+    /// The drives, in tendon order (the first `n` are used).
+    drives: [DriveTrack; N_MAX],
+    /// Number of drives.
+    n: usize,
+    /// Faults since the last successful enable.
+    faults: FaultList,
+    /// Silence that is a lost heartbeat: [`HEARTBEAT_PERIODS`] heartbeat periods [ns].
+    heartbeat_timeout_ns: u64,
+    /// Following error limit [counts].
+    following_error_limit: u32,
+    /// No command for longer than this: running -> holding [ns].
+    command_timeout_ns: u64,
+    /// Time the latest operator command was read [ns].
+    last_command_ns: u64,
+    /// SDO 0x6060 = 8 requests sent in this enabling [requests].
     sdo_tries: u32,
+    /// When the latest SDO request (or NMT start) was sent [ns].
     sdo_sent_ns: u64,
     /// NMT start and CSP mode are done and no drive has rebooted since.
     configured: bool,
     /// Enabling after an operator reset (passes through fault reset).
     resetting: bool,
-    /// The state before shutdown began.
-    pub before_stop: State,
 }
 
 impl Safety {
-    /// A machine for drives `nodes` (tendon order), starting at time `now_ns` [ns].
-    pub fn new(nodes: &[u8], heartbeat_ms: u32, following_error_limit: u32, now_ns: u64) -> Safety {
+    /// A machine for drives `nodes` (tendon order) under `limits`, starting at time `now_ns` [ns].
+    pub fn new(nodes: &[u8], limits: Limits, now_ns: u64) -> Safety {
         let none = DriveTrack {
             node: 0,
             statusword: 0,
@@ -286,49 +365,76 @@ impl Safety {
         for (d, &node) in drives.iter_mut().zip(nodes) {
             d.node = node;
         }
-        Safety {
-            state: State::Init,
-            phase: Phase::WaitLife,
-            phase_since_ns: now_ns,
-            phase_since_seq: 0,
+        let mut s = Safety {
+            mode: Mode::Init,
+            since_ns: now_ns,
+            since_seq: 0,
             drives,
             n: nodes.len(),
             faults: FaultList::default(),
-            heartbeat_timeout_ns: 3 * u64::from(heartbeat_ms) * 1_000_000,
-            following_error_limit,
+            heartbeat_timeout_ns: 0,
+            following_error_limit: 0,
+            command_timeout_ns: 0,
+            last_command_ns: now_ns,
             sdo_tries: 0,
             sdo_sent_ns: 0,
             configured: false,
             resetting: false,
-            before_stop: State::Init,
-        }
+        };
+        s.set_limits(limits);
+        s
     }
 
     /// Apply new limits (a configuration swap).
-    pub fn set_limits(&mut self, heartbeat_ms: u32, following_error_limit: u32) {
-        self.heartbeat_timeout_ns = 3 * u64::from(heartbeat_ms) * 1_000_000;
-        self.following_error_limit = following_error_limit;
+    pub fn set_limits(&mut self, limits: Limits) {
+        self.heartbeat_timeout_ns = HEARTBEAT_PERIODS * u64::from(limits.heartbeat_ms) * NS_PER_MS;
+        self.following_error_limit = limits.following_error_limit;
+        self.command_timeout_ns = limits.command_timeout_ns;
+    }
+
+    /// The state as telemetry names it.
+    pub fn state(&self) -> State {
+        self.mode.state()
+    }
+
+    /// The state with its enabling or shutdown step.
+    pub fn mode(&self) -> Mode {
+        self.mode
+    }
+
+    /// What the master knows of every drive, in tendon order.
+    pub fn drives(&self) -> &[DriveTrack] {
+        &self.drives[..self.n]
+    }
+
+    /// What the master knows of drive `i` (tendon order; panics beyond the drive count).
+    pub fn drive(&self, i: usize) -> &DriveTrack {
+        &self.drives()[i]
+    }
+
+    /// The faults since the last successful enable, oldest first.
+    pub fn faults(&self) -> &FaultList {
+        &self.faults
     }
 
     fn index(&self, node: u8) -> Option<usize> {
         self.drives[..self.n].iter().position(|d| d.node == node)
     }
 
-    fn go(&mut self, state: State, phase: Phase, now_ns: u64, seq: u64) {
-        self.state = state;
-        self.phase = phase;
-        self.phase_since_ns = now_ns;
-        self.phase_since_seq = seq;
+    fn go(&mut self, mode: Mode, now_ns: u64, seq: u64) {
+        self.mode = mode;
+        self.since_ns = now_ns;
+        self.since_seq = seq;
     }
 
     /// Record a fault and enter `fault` (from any state but `stopped`).
     pub fn raise(&mut self, kind: FaultKind, node: u8, code: u32, seq: u64, now_ns: u64) {
-        if self.state == State::Stopped {
+        if matches!(self.mode, Mode::Stopped(_)) {
             return;
         }
         self.faults.push(FaultRecord { kind, node, code, seq });
-        if self.state != State::Fault {
-            self.go(State::Fault, Phase::Done, now_ns, seq);
+        if self.mode != Mode::Fault {
+            self.go(Mode::Fault, now_ns, seq);
         }
     }
 
@@ -352,8 +458,8 @@ impl Safety {
                 d.has_tpdo = true;
                 d.tpdo_seq = seq;
                 // A drive in fault is expected while a fault reset is under way, and ignored when stopped.
-                let resetting = self.state == State::Enabling && self.phase == Phase::FaultReset;
-                let watching = !(matches!(self.state, State::Stopped | State::Init) || resetting);
+                let watching =
+                    !matches!(self.mode, Mode::Stopped(_) | Mode::Init | Mode::Enabling(EnablePhase::FaultReset));
                 if watching {
                     if cia402::statusword_following_error(statusword) {
                         self.raise(FaultKind::FollowingError, node, u32::from(statusword), seq, now_ns);
@@ -390,7 +496,7 @@ impl Safety {
     /// position that arrived this cycle against `targets` [counts] (a stale position of a
     /// silent drive is no evidence: its silence is reported as `heartbeat_lost`).
     pub fn check(&mut self, targets: &[i32], now_ns: u64, seq: u64) {
-        if self.state == State::Stopped {
+        if matches!(self.mode, Mode::Stopped(_)) {
             return;
         }
         for i in 0..self.n {
@@ -398,7 +504,7 @@ impl Safety {
             if now_ns.saturating_sub(d.last_life_ns) > self.heartbeat_timeout_ns {
                 self.raise(FaultKind::HeartbeatLost, d.node, 0, seq, now_ns);
             }
-            if self.state.enabled() && d.has_tpdo && d.tpdo_seq == seq {
+            if self.state().enabled() && d.has_tpdo && d.tpdo_seq == seq {
                 let e = (i64::from(targets[i]) - i64::from(d.position)).unsigned_abs();
                 if e > u64::from(self.following_error_limit) {
                     self.raise(FaultKind::FollowingError, d.node, e.min(u64::from(u32::MAX)) as u32, seq, now_ns);
@@ -407,32 +513,65 @@ impl Safety {
         }
     }
 
+    /// An operator command was read at `now_ns` [ns] (an ignored one too: the operator is there).
+    pub fn command_arrived(&mut self, now_ns: u64) {
+        self.last_command_ns = now_ns;
+    }
+
+    /// Holding <-> running by the operator's commands at `now_ns` [ns]: holding with
+    /// `new_command` (one not ignored since a stop or a fault) read within the command
+    /// timeout starts running; running with no command for longer than the timeout holds.
+    pub fn follow_commands(&mut self, new_command: bool, now_ns: u64, seq: u64) -> RunChange {
+        let live = now_ns.saturating_sub(self.last_command_ns) <= self.command_timeout_ns;
+        match self.mode {
+            Mode::Holding if new_command && live => {
+                self.go(Mode::Running, now_ns, seq);
+                RunChange::Started
+            }
+            Mode::Running if !live => {
+                self.go(Mode::Holding, now_ns, seq);
+                RunChange::Held
+            }
+            _ => RunChange::Unchanged,
+        }
+    }
+
+    /// Operator stop: running -> holding; ignored in any other state.
+    pub fn stop(&mut self, now_ns: u64, seq: u64) -> RunChange {
+        if self.mode == Mode::Running {
+            self.go(Mode::Holding, now_ns, seq);
+            RunChange::Held
+        } else {
+            RunChange::Unchanged
+        }
+    }
+
     /// Operator reset: from `fault` back through enabling (fault reset 0x80, then
     /// 0x06 -> 0x07 -> 0x0F; first NMT start and CSP mode again if the drives were never
     /// configured or one rebooted); ignored in any other state.
     pub fn reset(&mut self, now_ns: u64, seq: u64) {
-        if self.state == State::Fault {
+        if self.mode == Mode::Fault {
             self.resetting = true;
             if self.configured {
-                self.go(State::Enabling, Phase::FaultReset, now_ns, seq);
+                self.go(Mode::Enabling(EnablePhase::FaultReset), now_ns, seq);
             } else {
                 for d in &mut self.drives[..self.n] {
                     d.csp = false;
                 }
-                self.go(State::Init, Phase::WaitLife, now_ns, seq);
+                self.go(Mode::Init, now_ns, seq);
             }
         }
     }
 
-    /// Shutdown: hold, then disable.
+    /// Shutdown: hold, then disable (0x06, then 0x00); straight to done when no controlword
+    /// was being sent yet (init, NMT start, SDO); ignored once stopped.
     pub fn shutdown(&mut self, now_ns: u64, seq: u64) {
-        if self.state == State::Stopped {
-            return;
-        }
-        self.before_stop = self.state;
-        let sending = !(matches!(self.state, State::Init)
-            || (self.state == State::Enabling && matches!(self.phase, Phase::Nmt | Phase::Sdo | Phase::WaitLife)));
-        self.go(State::Stopped, if sending { Phase::StopHold } else { Phase::Done }, now_ns, seq);
+        let next = match self.mode {
+            Mode::Stopped(_) => return,
+            Mode::Init | Mode::Enabling(EnablePhase::Nmt | EnablePhase::Sdo) => StopPhase::Done,
+            m => StopPhase::Hold { after_fault: m == Mode::Fault },
+        };
+        self.go(Mode::Stopped(next), now_ns, seq);
     }
 
     fn all(&self, want: DriveState) -> bool {
@@ -443,38 +582,40 @@ impl Safety {
         self.drives[..self.n].iter().find(|d| d.state() != Some(want)).unwrap_or(&self.drives[0])
     }
 
+    /// One enabling step: on to `next` once every drive is in `want`, else `enable_failed`
+    /// (the first drive not there, its statusword) once the step has `timed_out`.
+    fn enable_step(&mut self, want: DriveState, next: EnablePhase, timed_out: bool, now_ns: u64, seq: u64) {
+        if self.all(want) {
+            self.go(Mode::Enabling(next), now_ns, seq);
+        } else if timed_out {
+            let d = *self.first_not(want);
+            self.raise(FaultKind::EnableFailed, d.node, u32::from(d.statusword), seq, now_ns);
+        }
+    }
+
     /// Advance enabling and shutdown by time and drive states; `send` gets the one-shot
     /// requests (NMT start, SDO) of this cycle. Returns true when the drives just became
     /// operation enabled (the caller re-anchors the targets).
     pub fn advance(&mut self, now_ns: u64, seq: u64, mut send: impl FnMut(Request)) -> bool {
-        let elapsed = now_ns.saturating_sub(self.phase_since_ns);
+        let elapsed = now_ns.saturating_sub(self.since_ns);
         let timed_out = elapsed > PHASE_TIMEOUT_NS;
-        let step = |s: &mut Safety, want: DriveState, next: Phase| {
-            if s.all(want) {
-                s.go(State::Enabling, next, now_ns, seq);
-            } else if timed_out {
-                let d = *s.first_not(want);
-                s.raise(FaultKind::EnableFailed, d.node, u32::from(d.statusword), seq, now_ns);
+        match self.mode {
+            Mode::Init if self.drives[..self.n].iter().all(|d| d.alive) => {
+                self.go(Mode::Enabling(EnablePhase::Nmt), now_ns, seq);
             }
-        };
-        match (self.state, self.phase) {
-            (State::Init, _) if self.drives[..self.n].iter().all(|d| d.alive) => {
-                self.go(State::Enabling, Phase::Nmt, now_ns, seq);
-            }
-            (State::Enabling, Phase::Nmt) => {
+            Mode::Enabling(EnablePhase::Nmt) => {
                 send(Request::NmtStart);
                 self.sdo_tries = 0;
                 self.sdo_sent_ns = now_ns;
-                self.go(State::Enabling, Phase::Sdo, now_ns, seq);
-                return false;
+                self.go(Mode::Enabling(EnablePhase::Sdo), now_ns, seq);
             }
-            (State::Enabling, Phase::Sdo) => {
+            Mode::Enabling(EnablePhase::Sdo) => {
                 if self.drives[..self.n].iter().all(|d| d.csp) {
                     self.configured = true;
-                    let next = if self.resetting { Phase::FaultReset } else { Phase::Shutdown };
-                    self.go(State::Enabling, next, now_ns, seq);
-                } else if seq == self.phase_since_seq + 1 || now_ns.saturating_sub(self.sdo_sent_ns) > SDO_RETRY_NS {
-                    if self.sdo_tries >= 3 {
+                    let next = if self.resetting { EnablePhase::FaultReset } else { EnablePhase::Shutdown };
+                    self.go(Mode::Enabling(next), now_ns, seq);
+                } else if seq == self.since_seq + 1 || now_ns.saturating_sub(self.sdo_sent_ns) > SDO_RETRY_NS {
+                    if self.sdo_tries >= SDO_TRIES {
                         let d = *self.drives[..self.n].iter().find(|d| !d.csp).unwrap_or(&self.drives[0]);
                         self.raise(FaultKind::EnableFailed, d.node, 0, seq, now_ns);
                     } else {
@@ -487,38 +628,44 @@ impl Safety {
                     }
                 }
             }
-            (State::Enabling, Phase::FaultReset) => step(self, DriveState::SwitchOnDisabled, Phase::Shutdown),
-            (State::Enabling, Phase::Shutdown) => step(self, DriveState::ReadyToSwitchOn, Phase::SwitchOn),
-            (State::Enabling, Phase::SwitchOn) => step(self, DriveState::SwitchedOn, Phase::Enable),
-            (State::Enabling, Phase::Enable) => {
+            Mode::Enabling(EnablePhase::FaultReset) => {
+                self.enable_step(DriveState::SwitchOnDisabled, EnablePhase::Shutdown, timed_out, now_ns, seq);
+            }
+            Mode::Enabling(EnablePhase::Shutdown) => {
+                self.enable_step(DriveState::ReadyToSwitchOn, EnablePhase::SwitchOn, timed_out, now_ns, seq);
+            }
+            Mode::Enabling(EnablePhase::SwitchOn) => {
+                self.enable_step(DriveState::SwitchedOn, EnablePhase::Enable, timed_out, now_ns, seq);
+            }
+            Mode::Enabling(EnablePhase::Enable) => {
                 if self.all(DriveState::OperationEnabled) {
                     self.faults.clear();
                     self.resetting = false;
-                    self.go(State::Holding, Phase::Done, now_ns, seq);
+                    self.go(Mode::Holding, now_ns, seq);
                     return true;
                 }
-                step(self, DriveState::OperationEnabled, Phase::Enable);
+                self.enable_step(DriveState::OperationEnabled, EnablePhase::Enable, timed_out, now_ns, seq);
             }
-            (State::Stopped, Phase::StopHold) if seq >= self.phase_since_seq + STOP_HOLD_CYCLES => {
-                self.go(State::Stopped, Phase::StopShutdown, now_ns, seq);
+            Mode::Stopped(StopPhase::Hold { .. }) if seq >= self.since_seq + STOP_HOLD_CYCLES => {
+                self.go(Mode::Stopped(StopPhase::Shutdown), now_ns, seq);
             }
-            (State::Stopped, Phase::StopShutdown) => {
+            Mode::Stopped(StopPhase::Shutdown) => {
                 let ok = self.drives[..self.n].iter().all(|d| {
                     matches!(
                         d.state(),
                         Some(DriveState::ReadyToSwitchOn | DriveState::SwitchOnDisabled | DriveState::Fault)
                     )
                 });
-                if ok || elapsed > PHASE_TIMEOUT_NS / 5 {
-                    self.go(State::Stopped, Phase::StopDisable, now_ns, seq);
+                if ok || elapsed > STOP_STEP_TIMEOUT_NS {
+                    self.go(Mode::Stopped(StopPhase::Disable), now_ns, seq);
                 }
             }
-            (State::Stopped, Phase::StopDisable) => {
+            Mode::Stopped(StopPhase::Disable) => {
                 let ok = self.drives[..self.n]
                     .iter()
                     .all(|d| matches!(d.state(), Some(DriveState::SwitchOnDisabled | DriveState::Fault)));
-                if (ok && seq > self.phase_since_seq + 2) || elapsed > PHASE_TIMEOUT_NS / 5 {
-                    self.go(State::Stopped, Phase::Done, now_ns, seq);
+                if (ok && seq >= self.since_seq + STOP_DISABLE_CYCLES) || elapsed > STOP_STEP_TIMEOUT_NS {
+                    self.go(Mode::Stopped(StopPhase::Done), now_ns, seq);
                 }
             }
             _ => {}
@@ -528,30 +675,793 @@ impl Safety {
 
     /// The controlword of this cycle's RPDO1s, or `None` when no SYNC / RPDO1 is sent.
     pub fn controlword(&self) -> Option<u16> {
-        Some(match (self.state, self.phase) {
-            (State::Init, _) => return None,
-            (State::Enabling, Phase::WaitLife | Phase::Nmt | Phase::Sdo) => return None,
-            (State::Enabling, Phase::FaultReset) => cia402::CW_FAULT_RESET,
-            (State::Enabling, Phase::Shutdown) => cia402::CW_SHUTDOWN,
-            (State::Enabling, Phase::SwitchOn) => cia402::CW_SWITCH_ON,
-            (State::Enabling, _) => cia402::CW_ENABLE_OPERATION,
-            (State::Holding | State::Running, _) => cia402::CW_ENABLE_OPERATION,
-            (State::Fault, _) => cia402::CW_QUICK_STOP,
-            (State::Stopped, Phase::StopHold) => {
-                if self.before_stop == State::Fault {
-                    cia402::CW_QUICK_STOP
-                } else {
-                    cia402::CW_ENABLE_OPERATION
-                }
-            }
-            (State::Stopped, Phase::StopShutdown) => cia402::CW_SHUTDOWN,
-            (State::Stopped, Phase::StopDisable) => cia402::CW_DISABLE_VOLTAGE,
-            (State::Stopped, _) => return None,
+        Some(match self.mode {
+            Mode::Init | Mode::Enabling(EnablePhase::Nmt | EnablePhase::Sdo) => return None,
+            Mode::Enabling(EnablePhase::FaultReset) => cia402::CW_FAULT_RESET,
+            Mode::Enabling(EnablePhase::Shutdown) => cia402::CW_SHUTDOWN,
+            Mode::Enabling(EnablePhase::SwitchOn) => cia402::CW_SWITCH_ON,
+            Mode::Enabling(EnablePhase::Enable) | Mode::Holding | Mode::Running => cia402::CW_ENABLE_OPERATION,
+            Mode::Fault | Mode::Stopped(StopPhase::Hold { after_fault: true }) => cia402::CW_QUICK_STOP,
+            Mode::Stopped(StopPhase::Hold { after_fault: false }) => cia402::CW_ENABLE_OPERATION,
+            Mode::Stopped(StopPhase::Shutdown) => cia402::CW_SHUTDOWN,
+            Mode::Stopped(StopPhase::Disable) => cia402::CW_DISABLE_VOLTAGE,
+            Mode::Stopped(StopPhase::Done) => return None,
         })
+    }
+
+    /// True when the targets are to follow the drives' own positions this cycle (init,
+    /// enabling, fault, and shutdown once the hold is over), rather than be stepped or frozen.
+    pub fn targets_follow_drives(&self) -> bool {
+        match self.mode {
+            Mode::Init | Mode::Enabling(_) | Mode::Fault => true,
+            Mode::Stopped(p) => !matches!(p, StopPhase::Hold { .. }),
+            Mode::Holding | Mode::Running => false,
+        }
     }
 
     /// True once shutdown has finished.
     pub fn finished(&self) -> bool {
-        self.state == State::Stopped && self.phase == Phase::Done
+        self.mode == Mode::Stopped(StopPhase::Done)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    //! Every transition of the module's diagram as a table row: (start, event) -> (mode,
+    //! controlword, frames requested, faults added, run change), all asserted on every row.
+    //! A start is reached through the machine's own transitions, never by setting fields.
+
+    use super::*;
+    use crate::can::cia402::NmtState;
+    use EnablePhase as E;
+    use Mode::{Enabling, Fault as Faulted, Holding, Init, Running, Stopped};
+    use Request::{NmtStart, SdoCsp};
+
+    const NODES: [u8; 2] = [1, 2];
+    /// Heartbeat period [ms].
+    const HEARTBEAT_MS: u32 = 100;
+    /// 3 heartbeat periods written out [ns].
+    const HB_LOST_NS: u64 = 300_000_000;
+    /// Following error limit [counts].
+    const FE_LIMIT: u32 = 1000;
+    /// Command timeout [ns].
+    const CMD_TIMEOUT_NS: u64 = 50_000_000;
+    /// One control cycle [ns].
+    const CYCLE_NS: u64 = 1_000_000;
+
+    const SW_DISABLED: u16 = 0x0040;
+    const SW_READY: u16 = 0x0021;
+    const SW_ON: u16 = 0x0023;
+    const SW_ENABLED: u16 = 0x0027;
+    const SW_QUICK_STOP: u16 = 0x0007;
+    const SW_FAULT: u16 = 0x0008;
+    /// Operation enabled with the following error bit 13.
+    const SW_FE: u16 = 0x2027;
+    /// SDO abort 0x06090030: value range exceeded.
+    const ABORT_RANGE: u32 = 0x0609_0030;
+
+    const HOLD: StopPhase = StopPhase::Hold { after_fault: false };
+    const HOLD_QS: StopPhase = StopPhase::Hold { after_fault: true };
+
+    /// One cycle's input.
+    #[derive(Clone, Copy, Debug)]
+    enum Ev {
+        /// One cycle, an operational heartbeat from every drive.
+        Tick,
+        /// One cycle, a heartbeat from this node only.
+        LifeOf(u8),
+        /// A cycle this long [ns] after the previous one, a heartbeat from this node only.
+        LifeOfAfter(u64, u8),
+        /// One cycle, TPDO1 (statusword, position [counts]) from every drive.
+        Tpdo(u16, i32),
+        /// A cycle this long [ns] after the previous one, TPDO1 (statusword, position 0) from every drive.
+        TpdoAfter(u64, u16),
+        /// A cycle this long [ns] after the previous one, a heartbeat from every drive.
+        Wait(u64),
+        /// A cycle this long [ns] after the previous one, nothing received.
+        Silence(u64),
+        /// One cycle, every drive answers the previous controlword (TPDO1 at position 0).
+        Follow,
+        /// One cycle, an EMCY with this code from node 1.
+        Emergency(u16),
+        /// One cycle, a heartbeat in this NMT state from node 1.
+        Heartbeat(NmtState),
+        /// One cycle, SDO 0x6060 acknowledged by this node.
+        SdoAck(u8),
+        /// One cycle, SDO 0x6060 acknowledged by every drive.
+        SdoAckAll,
+        /// One cycle, SDO 0x6060 aborted by node 1 with this code.
+        SdoAbort(u32),
+        /// One cycle, a fault raised by the loop itself (node 0), as rt.rs raises bus and solve errors.
+        Raise(FaultKind, u32),
+        /// One cycle, an operator command read and not ignored.
+        Command,
+        /// One cycle, an operator command read but ignored (after a stop).
+        IgnoredCommand,
+        /// A cycle this long [ns] after the previous one, with a command and heartbeats.
+        CommandAfter(u64),
+        /// One cycle, operator stop.
+        Stop,
+        /// One cycle, operator reset.
+        Reset,
+        /// One cycle, shutdown.
+        Shutdown,
+    }
+
+    /// What one cycle produced besides the new mode.
+    #[derive(Debug, PartialEq)]
+    struct Out {
+        sent: Vec<Request>,
+        faults: Vec<(FaultKind, u8, u32)>,
+        run: RunChange,
+        enabled: bool,
+    }
+
+    /// The machine with the loop's call order (rt.rs `cycle`): frames, checks, shutdown,
+    /// reset, commands and stop, advance, then holding <-> running.
+    struct Bench {
+        s: Safety,
+        now: u64,
+        seq: u64,
+        /// A command is waiting that no stop has made ignored.
+        new_command: bool,
+        /// This cycle's controlword.
+        cw: Option<u16>,
+        /// The drives' statusword (`Follow`).
+        sw: u16,
+    }
+
+    fn limits() -> Limits {
+        Limits { heartbeat_ms: HEARTBEAT_MS, following_error_limit: FE_LIMIT, command_timeout_ns: CMD_TIMEOUT_NS }
+    }
+
+    /// A simple drive's answer to a controlword.
+    fn answer(cw: Option<u16>, sw: u16) -> u16 {
+        match cw {
+            Some(cia402::CW_FAULT_RESET | cia402::CW_DISABLE_VOLTAGE) => SW_DISABLED,
+            Some(cia402::CW_SHUTDOWN) => SW_READY,
+            Some(cia402::CW_SWITCH_ON) => SW_ON,
+            Some(cia402::CW_ENABLE_OPERATION) => SW_ENABLED,
+            Some(cia402::CW_QUICK_STOP) => SW_QUICK_STOP,
+            _ => sw,
+        }
+    }
+
+    impl Bench {
+        fn new() -> Bench {
+            Bench { s: Safety::new(&NODES, limits(), 0), now: 0, seq: 0, new_command: false, cw: None, sw: SW_DISABLED }
+        }
+
+        fn feed(&mut self, m: Message) {
+            self.s.on_message(&m, self.now, self.seq);
+        }
+
+        fn tpdo_all(&mut self, statusword: u16, position: i32) {
+            for node in NODES {
+                self.feed(Message::Tpdo1 { node, statusword, position });
+            }
+        }
+
+        fn heartbeat_all(&mut self) {
+            for node in NODES {
+                self.feed(Message::Heartbeat { node, state: NmtState::Operational });
+            }
+        }
+
+        fn cycle(&mut self, ev: Ev) -> Out {
+            use Ev::*;
+            self.now += match ev {
+                TpdoAfter(ns, _) | LifeOfAfter(ns, _) | Wait(ns) | Silence(ns) | CommandAfter(ns) => ns,
+                _ => CYCLE_NS,
+            };
+            self.seq += 1;
+            let (now, seq) = (self.now, self.seq);
+            let before = self.s.faults().as_slice().len();
+            match ev {
+                Tick | Wait(_) | CommandAfter(_) => self.heartbeat_all(),
+                LifeOf(node) | LifeOfAfter(_, node) => {
+                    self.feed(Message::Heartbeat { node, state: NmtState::Operational })
+                }
+                Tpdo(sw, pos) => self.tpdo_all(sw, pos),
+                TpdoAfter(_, sw) => self.tpdo_all(sw, 0),
+                Follow => {
+                    self.sw = answer(self.cw, self.sw);
+                    self.tpdo_all(self.sw, 0);
+                }
+                Emergency(code) => {
+                    self.feed(Message::Emcy { node: 1, emcy: cia402::Emcy { code, register: 1, manufacturer: [0; 5] } })
+                }
+                Heartbeat(state) => self.feed(Message::Heartbeat { node: 1, state }),
+                SdoAck(node) => self.feed(sdo_ack(node)),
+                SdoAckAll => {
+                    for node in NODES {
+                        self.feed(sdo_ack(node));
+                    }
+                }
+                SdoAbort(code) => self.feed(Message::SdoResponse {
+                    node: 1,
+                    response: SdoResponse::Abort { index: cia402::OD_MODES_OF_OPERATION, sub: 0, code },
+                }),
+                Raise(kind, code) => self.s.raise(kind, 0, code, seq, now),
+                _ => {}
+            }
+            self.s.check(&[0; 2], now, seq);
+            let mut run = RunChange::Unchanged;
+            match ev {
+                Shutdown => self.s.shutdown(now, seq),
+                Reset => self.s.reset(now, seq),
+                Command | CommandAfter(_) => {
+                    self.s.command_arrived(now);
+                    self.new_command = true;
+                }
+                IgnoredCommand => self.s.command_arrived(now),
+                Stop => {
+                    self.new_command = false;
+                    run = self.s.stop(now, seq);
+                }
+                _ => {}
+            }
+            let mut sent = Vec::new();
+            let enabled = self.s.advance(now, seq, |r| sent.push(r));
+            let follow = self.s.follow_commands(self.new_command, now, seq);
+            if follow != RunChange::Unchanged {
+                assert_eq!(run, RunChange::Unchanged, "two run changes in one cycle");
+                run = follow;
+            }
+            self.cw = self.s.controlword();
+            // (A successful enable clears the list: nothing was added then.)
+            let faults = self
+                .s
+                .faults()
+                .as_slice()
+                .get(before..)
+                .unwrap_or_default()
+                .iter()
+                .map(|f| {
+                    assert_eq!(f.seq, seq, "a fault is recorded with its cycle");
+                    (f.kind, f.node, f.code)
+                })
+                .collect();
+            Out { sent, faults, run, enabled }
+        }
+
+        fn run(&mut self, evs: &[Ev]) {
+            for &e in evs {
+                self.cycle(e);
+            }
+        }
+    }
+
+    fn sdo_ack(node: u8) -> Message {
+        Message::SdoResponse {
+            node,
+            response: SdoResponse::DownloadAck { index: cia402::OD_MODES_OF_OPERATION, sub: 0 },
+        }
+    }
+
+    /// Where a row starts.
+    #[derive(Clone, Copy, Debug)]
+    enum Start {
+        /// The mode itself, reached the shortest way.
+        At(Mode),
+        /// Waiting for SDO answers after this many requests.
+        SdoTried(u32),
+        /// Holding after a command timeout, the stale command not ignored.
+        TimedOut,
+        /// In fault after a drive rebooted (the drives must be configured again).
+        FaultUnconfigured,
+    }
+
+    fn reach(start: Start) -> Bench {
+        use Ev::*;
+        let mut b = Bench::new();
+        let want = match start {
+            Start::At(m) => m,
+            Start::SdoTried(_) => Enabling(E::Sdo),
+            Start::TimedOut => Holding,
+            Start::FaultUnconfigured => Faulted,
+        };
+        let to_sdo = [Tick, Tick];
+        let to_shutdown = [Tick, Tick, Tick, SdoAckAll];
+        let to_holding = [Tick, Tick, Tick, SdoAckAll, Tpdo(SW_READY, 0), Tpdo(SW_ON, 0), Tpdo(SW_ENABLED, 0)];
+        match start {
+            Start::At(Init) => {}
+            Start::At(Enabling(E::Nmt)) => b.run(&[Tick]),
+            Start::At(Enabling(E::Sdo)) => b.run(&to_sdo),
+            Start::SdoTried(n) => {
+                b.run(&[Tick, Tick, Tick]);
+                for _ in 1..n {
+                    b.run(&[Wait(SDO_RETRY_NS + 1)]);
+                }
+                assert_eq!(b.s.sdo_tries, n);
+            }
+            Start::At(Enabling(E::Shutdown)) => b.run(&to_shutdown),
+            Start::At(Enabling(E::SwitchOn)) => b.run(&to_holding[..5]),
+            Start::At(Enabling(E::Enable)) => b.run(&to_holding[..6]),
+            Start::At(Holding) => b.run(&to_holding),
+            Start::At(Running) => b.run(&[&to_holding[..], &[Command]].concat()),
+            Start::TimedOut => b.run(&[&to_holding[..], &[Command, Wait(CMD_TIMEOUT_NS + 1)]].concat()),
+            Start::At(Faulted) => b.run(&[&to_holding[..], &[Raise(FaultKind::BusError, 7)]].concat()),
+            Start::FaultUnconfigured => b.run(&[&to_holding[..], &[Heartbeat(NmtState::PreOperational)]].concat()),
+            Start::At(Enabling(E::FaultReset)) => {
+                b.run(&[&to_holding[..], &[Raise(FaultKind::BusError, 7), Reset]].concat())
+            }
+            Start::At(Stopped(StopPhase::Hold { after_fault })) => {
+                b = reach(Start::At(if after_fault { Faulted } else { Holding }));
+                b.run(&[Shutdown]);
+            }
+            Start::At(Stopped(StopPhase::Shutdown)) => {
+                b = reach(Start::At(Stopped(HOLD)));
+                b.run(&[Follow; STOP_HOLD_CYCLES as usize]);
+            }
+            Start::At(Stopped(StopPhase::Disable)) => {
+                b = reach(Start::At(Stopped(StopPhase::Shutdown)));
+                b.run(&[Follow]);
+            }
+            Start::At(Stopped(StopPhase::Done)) => b.run(&[Shutdown]),
+        }
+        assert_eq!(b.s.mode(), want, "reaching {start:?}");
+        b
+    }
+
+    struct Row {
+        from: Start,
+        ev: Ev,
+        mode: Mode,
+        cw: Option<u16>,
+        out: Out,
+    }
+
+    fn row(from: Start, ev: Ev, mode: Mode, cw: Option<u16>) -> Row {
+        Row { from, ev, mode, cw, out: Out { sent: vec![], faults: vec![], run: RunChange::Unchanged, enabled: false } }
+    }
+
+    impl Row {
+        fn sent(mut self, r: &[Request]) -> Row {
+            self.out.sent = r.to_vec();
+            self
+        }
+        fn faults(mut self, f: &[(FaultKind, u8, u32)]) -> Row {
+            self.out.faults = f.to_vec();
+            self
+        }
+        fn run(mut self, r: RunChange) -> Row {
+            self.out.run = r;
+            self
+        }
+        fn enabled(mut self) -> Row {
+            self.out.enabled = true;
+            self
+        }
+    }
+
+    fn check_rows(rows: Vec<Row>) {
+        for r in rows {
+            let mut b = reach(r.from);
+            let out = b.cycle(r.ev);
+            let what = format!("{:?} + {:?}", r.from, r.ev);
+            assert_eq!(b.s.mode(), r.mode, "{what}: mode");
+            assert_eq!(b.s.state(), r.mode.state(), "{what}: state");
+            assert_eq!(b.s.controlword(), r.cw, "{what}: controlword");
+            assert_eq!(out, r.out, "{what}: requests, faults, run change, enabled");
+        }
+    }
+
+    const CW_80: Option<u16> = Some(cia402::CW_FAULT_RESET);
+    const CW_06: Option<u16> = Some(cia402::CW_SHUTDOWN);
+    const CW_07: Option<u16> = Some(cia402::CW_SWITCH_ON);
+    const CW_0F: Option<u16> = Some(cia402::CW_ENABLE_OPERATION);
+    const CW_02: Option<u16> = Some(cia402::CW_QUICK_STOP);
+    const CW_00: Option<u16> = Some(cia402::CW_DISABLE_VOLTAGE);
+
+    #[test]
+    fn controlwords_are_the_cia402_values() {
+        assert_eq!([CW_80, CW_06, CW_07, CW_0F, CW_02, CW_00], [0x80, 0x06, 0x07, 0x0F, 0x02, 0x00].map(Some));
+    }
+
+    #[test]
+    fn the_named_timeouts_and_counts() {
+        assert_eq!(PHASE_TIMEOUT_NS, 500_000_000);
+        assert_eq!(SDO_RETRY_NS, 100_000_000);
+        assert_eq!(SDO_TRIES, 3);
+        assert_eq!(STOP_HOLD_CYCLES, 10);
+        assert_eq!(STOP_STEP_TIMEOUT_NS, 100_000_000);
+        assert_eq!(STOP_DISABLE_CYCLES, 3);
+        assert_eq!(HEARTBEAT_PERIODS, 3);
+    }
+
+    #[test]
+    fn every_mode_has_its_telemetry_state() {
+        let table = [
+            (Init, "init"),
+            (Enabling(E::Nmt), "enabling"),
+            (Enabling(E::Sdo), "enabling"),
+            (Enabling(E::FaultReset), "enabling"),
+            (Enabling(E::Shutdown), "enabling"),
+            (Enabling(E::SwitchOn), "enabling"),
+            (Enabling(E::Enable), "enabling"),
+            (Holding, "holding"),
+            (Running, "running"),
+            (Faulted, "fault"),
+            (Stopped(HOLD), "stopped"),
+            (Stopped(HOLD_QS), "stopped"),
+            (Stopped(StopPhase::Shutdown), "stopped"),
+            (Stopped(StopPhase::Disable), "stopped"),
+            (Stopped(StopPhase::Done), "stopped"),
+        ];
+        for (m, name) in table {
+            assert_eq!(m.state().name(), name, "{m:?}");
+        }
+        assert_eq!(Safety::new(&NODES, limits(), 0).mode(), Init);
+    }
+
+    #[test]
+    fn start_up_steps_and_their_timeouts() {
+        use Ev::*;
+        use FaultKind::EnableFailed;
+        let at = Start::At;
+        check_rows(vec![
+            // init -> enabling on a sign of life from every drive (a fault bit is not watched yet).
+            row(at(Init), LifeOf(1), Init, None),
+            row(at(Init), LifeOf(2), Init, None),
+            row(at(Init), Tick, Enabling(E::Nmt), None),
+            row(at(Init), Tpdo(SW_FAULT, 0), Enabling(E::Nmt), None),
+            // NMT start, then SDO 0x6060 = 8 in the next cycle, retried with NMT start.
+            row(at(Enabling(E::Nmt)), Tick, Enabling(E::Sdo), None).sent(&[NmtStart]),
+            row(at(Enabling(E::Sdo)), Tick, Enabling(E::Sdo), None).sent(&[SdoCsp]),
+            row(Start::SdoTried(1), Wait(SDO_RETRY_NS), Enabling(E::Sdo), None),
+            row(Start::SdoTried(1), Wait(SDO_RETRY_NS + 1), Enabling(E::Sdo), None).sent(&[NmtStart, SdoCsp]),
+            row(Start::SdoTried(2), Wait(SDO_RETRY_NS + 1), Enabling(E::Sdo), None).sent(&[NmtStart, SdoCsp]),
+            row(Start::SdoTried(SDO_TRIES), Wait(SDO_RETRY_NS), Enabling(E::Sdo), None),
+            row(Start::SdoTried(SDO_TRIES), Wait(SDO_RETRY_NS + 1), Faulted, CW_02).faults(&[(EnableFailed, 1, 0)]),
+            row(Start::SdoTried(1), SdoAck(1), Enabling(E::Sdo), None),
+            row(Start::SdoTried(1), SdoAckAll, Enabling(E::Shutdown), CW_06),
+            row(Start::SdoTried(1), SdoAbort(ABORT_RANGE), Faulted, CW_02).faults(&[(EnableFailed, 1, ABORT_RANGE)]),
+            // 0x06 -> 0x07 -> 0x0F, each step done when every drive reports the state asked for.
+            row(at(Enabling(E::Shutdown)), Tpdo(SW_READY, 0), Enabling(E::SwitchOn), CW_07),
+            row(at(Enabling(E::SwitchOn)), Tpdo(SW_ON, 0), Enabling(E::Enable), CW_0F),
+            row(at(Enabling(E::Enable)), Tpdo(SW_ENABLED, 0), Holding, CW_0F).enabled(),
+            row(at(Enabling(E::FaultReset)), Tpdo(SW_DISABLED, 0), Enabling(E::Shutdown), CW_06),
+            // A step that takes longer than PHASE_TIMEOUT_NS: enable_failed, first drive, its statusword.
+            row(at(Enabling(E::FaultReset)), TpdoAfter(PHASE_TIMEOUT_NS, SW_FAULT), Enabling(E::FaultReset), CW_80),
+            row(at(Enabling(E::FaultReset)), TpdoAfter(PHASE_TIMEOUT_NS + 1, SW_FAULT), Faulted, CW_02).faults(&[(
+                EnableFailed,
+                1,
+                u32::from(SW_FAULT),
+            )]),
+            row(at(Enabling(E::Shutdown)), TpdoAfter(PHASE_TIMEOUT_NS, SW_DISABLED), Enabling(E::Shutdown), CW_06),
+            row(at(Enabling(E::Shutdown)), TpdoAfter(PHASE_TIMEOUT_NS + 1, SW_DISABLED), Faulted, CW_02).faults(&[(
+                EnableFailed,
+                1,
+                u32::from(SW_DISABLED),
+            )]),
+            row(at(Enabling(E::SwitchOn)), TpdoAfter(PHASE_TIMEOUT_NS, SW_READY), Enabling(E::SwitchOn), CW_07),
+            row(at(Enabling(E::SwitchOn)), TpdoAfter(PHASE_TIMEOUT_NS + 1, SW_READY), Faulted, CW_02).faults(&[(
+                EnableFailed,
+                1,
+                u32::from(SW_READY),
+            )]),
+            row(at(Enabling(E::Enable)), TpdoAfter(PHASE_TIMEOUT_NS, SW_ON), Enabling(E::Enable), CW_0F),
+            row(at(Enabling(E::Enable)), TpdoAfter(PHASE_TIMEOUT_NS + 1, SW_ON), Faulted, CW_02).faults(&[(
+                EnableFailed,
+                1,
+                u32::from(SW_ON),
+            )]),
+        ]);
+    }
+
+    #[test]
+    fn holding_and_running() {
+        use Ev::*;
+        use RunChange::{Held, Started};
+        let at = Start::At;
+        check_rows(vec![
+            row(at(Holding), Command, Running, CW_0F).run(Started),
+            row(at(Holding), IgnoredCommand, Holding, CW_0F),
+            row(at(Holding), Tick, Holding, CW_0F),
+            row(at(Holding), Stop, Holding, CW_0F),
+            row(at(Running), Stop, Holding, CW_0F).run(Held),
+            row(at(Running), Tick, Running, CW_0F),
+            row(at(Running), Wait(CMD_TIMEOUT_NS), Running, CW_0F),
+            row(at(Running), Wait(CMD_TIMEOUT_NS + 1), Holding, CW_0F).run(Held),
+            row(at(Running), CommandAfter(CMD_TIMEOUT_NS + 1), Running, CW_0F),
+            // A command older than the timeout does not start running; a fresh one does.
+            row(Start::TimedOut, Tick, Holding, CW_0F),
+            row(Start::TimedOut, Command, Running, CW_0F).run(Started),
+            // Commands move nothing outside holding.
+            row(at(Init), Command, Init, None),
+            row(at(Enabling(E::Shutdown)), Command, Enabling(E::Shutdown), CW_06),
+            row(at(Faulted), Command, Faulted, CW_02),
+            row(at(Stopped(HOLD)), Command, Stopped(HOLD), CW_0F),
+            row(at(Faulted), Stop, Faulted, CW_02),
+        ]);
+    }
+
+    /// Every fault kind, from `from`, with the faults it records.
+    fn fault_rows(from: Start) -> Vec<Row> {
+        use Ev::*;
+        use FaultKind::*;
+        let pre_op = 0x1_0000 | NmtState::PreOperational as u32;
+        let fe_bit = u32::from(SW_FE);
+        let fe_limit = i32::try_from(FE_LIMIT).unwrap();
+        let enabled = matches!(from, Start::At(Holding | Running));
+        let mut rows = vec![
+            row(from, Silence(HB_LOST_NS + 1), Faulted, CW_02).faults(&[(HeartbeatLost, 1, 0), (HeartbeatLost, 2, 0)]),
+            row(from, Emergency(0x2310), Faulted, CW_02).faults(&[(Emcy, 1, 0x2310)]),
+            row(from, Emergency(cia402::EMCY_FOLLOWING_ERROR), Faulted, CW_02).faults(&[(FollowingError, 1, 0x8611)]),
+            row(from, Tpdo(SW_FAULT, 0), Faulted, CW_02).faults(&[(DriveFault, 1, 0x0008), (DriveFault, 2, 0x0008)]),
+            row(from, Heartbeat(NmtState::PreOperational), Faulted, CW_02).faults(&[(DriveFault, 1, pre_op)]),
+            row(from, Tpdo(SW_FE, 0), Faulted, CW_02)
+                .faults(&[(FollowingError, 1, fe_bit), (FollowingError, 2, fe_bit)]),
+            row(from, Raise(BusError, 0x12), Faulted, CW_02).faults(&[(BusError, 0, 0x12)]),
+            row(from, Raise(SolveError, 0), Faulted, CW_02).faults(&[(SolveError, 0, 0)]),
+            row(from, SdoAbort(ABORT_RANGE), Faulted, CW_02).faults(&[(EnableFailed, 1, ABORT_RANGE)]),
+            // The EMCY "no error" is no fault.
+            row(from, Emergency(cia402::EMCY_NO_ERROR), reach(from).s.mode(), reach(from).s.controlword()),
+        ];
+        if enabled {
+            // |target - actual| beyond the limit [counts], either side; at the limit is no fault.
+            let mode = reach(from).s.mode();
+            rows.push(row(from, Tpdo(SW_ENABLED, fe_limit), mode, CW_0F));
+            rows.push(row(from, Tpdo(SW_ENABLED, -fe_limit), mode, CW_0F));
+            // Positions are compared only while enabled: the first drive's error ends that.
+            rows.push(row(from, Tpdo(SW_ENABLED, fe_limit + 1), Faulted, CW_02).faults(&[(
+                FollowingError,
+                1,
+                FE_LIMIT + 1,
+            )]));
+            rows.push(row(from, Tpdo(SW_ENABLED, -fe_limit - 1), Faulted, CW_02).faults(&[(
+                FollowingError,
+                1,
+                FE_LIMIT + 1,
+            )]));
+        } else {
+            // Positions are not compared while enabling.
+            rows.push(row(from, Tpdo(SW_ENABLED, fe_limit + 1), Enabling(E::Shutdown), CW_06));
+        }
+        rows
+    }
+
+    #[test]
+    fn every_fault_kind_from_holding() {
+        check_rows(fault_rows(Start::At(Holding)));
+    }
+
+    #[test]
+    fn every_fault_kind_from_running() {
+        check_rows(fault_rows(Start::At(Running)));
+    }
+
+    #[test]
+    fn every_fault_kind_from_enabling() {
+        check_rows(fault_rows(Start::At(Enabling(E::Shutdown))));
+    }
+
+    #[test]
+    fn faults_elsewhere() {
+        use Ev::*;
+        use FaultKind::*;
+        let at = Start::At;
+        check_rows(vec![
+            // In init only what is not a statusword counts (the drives are not started yet).
+            row(at(Init), Emergency(0x2310), Faulted, CW_02).faults(&[(Emcy, 1, 0x2310)]),
+            // In fault a new kind or node is added, a repeat is not.
+            row(at(Faulted), Emergency(0x2310), Faulted, CW_02).faults(&[(Emcy, 1, 0x2310)]),
+            row(at(Faulted), Raise(BusError, 9), Faulted, CW_02),
+            // During a fault reset a drive still in fault is expected.
+            row(at(Enabling(E::FaultReset)), Tpdo(SW_FAULT, 0), Enabling(E::FaultReset), CW_80),
+            // Once stopped nothing is a fault.
+            row(at(Stopped(HOLD)), Emergency(0x2310), Stopped(HOLD), CW_0F),
+            row(at(Stopped(HOLD)), Tpdo(SW_FAULT, 0), Stopped(HOLD), CW_0F),
+            row(at(Stopped(StopPhase::Done)), Silence(HB_LOST_NS + 1), Stopped(StopPhase::Done), None),
+            row(at(Stopped(HOLD)), Raise(BusError, 9), Stopped(HOLD), CW_0F),
+        ]);
+    }
+
+    #[test]
+    fn heartbeat_lost_after_exactly_three_periods() {
+        use Ev::*;
+        use FaultKind::HeartbeatLost;
+        assert_eq!(HEARTBEAT_PERIODS * u64::from(HEARTBEAT_MS) * 1_000_000, HB_LOST_NS);
+        let both = [(HeartbeatLost, 1, 0), (HeartbeatLost, 2, 0)];
+        let at = Start::At;
+        check_rows(vec![
+            row(at(Init), Silence(HB_LOST_NS), Init, None),
+            row(at(Init), Silence(HB_LOST_NS + 1), Faulted, CW_02).faults(&both),
+            row(at(Holding), Silence(HB_LOST_NS), Holding, CW_0F),
+            row(at(Holding), Silence(HB_LOST_NS + 1), Faulted, CW_02).faults(&both),
+            row(at(Enabling(E::Sdo)), Silence(HB_LOST_NS), Enabling(E::Sdo), None).sent(&[SdoCsp]),
+            row(at(Enabling(E::Sdo)), Silence(HB_LOST_NS + 1), Faulted, CW_02).faults(&both),
+            // One silent drive: only it is named.
+            row(at(Holding), LifeOfAfter(HB_LOST_NS + 1, 2), Faulted, CW_02).faults(&[(HeartbeatLost, 1, 0)]),
+            row(at(Running), LifeOfAfter(HB_LOST_NS + 1, 1), Faulted, CW_02).faults(&[(HeartbeatLost, 2, 0)]),
+        ]);
+        // A configuration swap changes the period: 3 x 50 ms.
+        let mut b = reach(Start::At(Holding));
+        b.s.set_limits(Limits { heartbeat_ms: 50, ..limits() });
+        assert_eq!(b.cycle(Ev::Silence(150_000_000)).faults, []);
+        let mut b = reach(Start::At(Holding));
+        b.s.set_limits(Limits { heartbeat_ms: 50, ..limits() });
+        assert_eq!(b.cycle(Ev::Silence(150_000_001)).faults, both);
+    }
+
+    #[test]
+    fn reset_only_from_fault() {
+        use Ev::*;
+        let at = Start::At;
+        check_rows(vec![
+            row(at(Faulted), Reset, Enabling(E::FaultReset), CW_80),
+            // Back to init, which the drives, alive, leave in the same cycle.
+            row(Start::FaultUnconfigured, Reset, Enabling(E::Nmt), None),
+            row(at(Init), Reset, Init, None),
+            row(at(Enabling(E::Sdo)), Reset, Enabling(E::Sdo), None).sent(&[SdoCsp]),
+            row(at(Enabling(E::Shutdown)), Reset, Enabling(E::Shutdown), CW_06),
+            row(at(Holding), Reset, Holding, CW_0F),
+            row(at(Running), Reset, Running, CW_0F),
+            row(at(Stopped(HOLD_QS)), Reset, Stopped(HOLD_QS), CW_02),
+            row(at(Stopped(StopPhase::Done)), Reset, Stopped(StopPhase::Done), None),
+        ]);
+    }
+
+    /// (event, mode, controlword, requests) cycle after cycle from `from`.
+    fn check_steps(from: Start, steps: &[(Ev, Mode, Option<u16>, &[Request])]) {
+        let mut b = reach(from);
+        for (k, &(ev, mode, cw, sent)) in steps.iter().enumerate() {
+            let out = b.cycle(ev);
+            let what = format!("{from:?}, step {k} ({ev:?})");
+            assert_eq!((b.s.mode(), b.s.controlword()), (mode, cw), "{what}");
+            assert_eq!(out.sent, sent, "{what}");
+            assert_eq!(out.faults, [], "{what}");
+            assert_eq!(out.enabled, mode == Holding, "{what}");
+        }
+    }
+
+    #[test]
+    fn reset_from_fault_enables_again_to_holding() {
+        use Ev::*;
+        let mut b = reach(Start::At(Faulted));
+        assert_eq!(b.s.faults().as_slice().len(), 1);
+        check_steps(
+            Start::At(Faulted),
+            &[
+                (Reset, Enabling(E::FaultReset), CW_80, &[]),
+                (Follow, Enabling(E::Shutdown), CW_06, &[]),
+                (Follow, Enabling(E::SwitchOn), CW_07, &[]),
+                (Follow, Enabling(E::Enable), CW_0F, &[]),
+                (Follow, Holding, CW_0F, &[]),
+            ],
+        );
+        // The faults are forgotten once enabled again.
+        b.run(&[Reset, Follow, Follow, Follow, Follow]);
+        assert_eq!(b.s.mode(), Holding);
+        assert!(b.s.faults().is_empty());
+    }
+
+    #[test]
+    fn reset_after_a_reboot_configures_the_drives_again() {
+        use Ev::*;
+        let mut b = reach(Start::FaultUnconfigured);
+        assert!(b.s.drives().iter().all(|d| d.csp));
+        b.s.reset(b.now, b.seq);
+        assert_eq!(b.s.mode(), Init);
+        assert!(b.s.drives().iter().all(|d| !d.csp), "CSP mode is asked for again");
+        check_steps(
+            Start::FaultUnconfigured,
+            &[
+                // Init, left in the same cycle: every drive is alive.
+                (Reset, Enabling(E::Nmt), None, &[]),
+                (Tick, Enabling(E::Sdo), None, &[NmtStart]),
+                (Tick, Enabling(E::Sdo), None, &[SdoCsp]),
+                // After a reset the drives pass through fault reset.
+                (SdoAckAll, Enabling(E::FaultReset), CW_80, &[]),
+                (Follow, Enabling(E::Shutdown), CW_06, &[]),
+                (Follow, Enabling(E::SwitchOn), CW_07, &[]),
+                (Follow, Enabling(E::Enable), CW_0F, &[]),
+                (Follow, Holding, CW_0F, &[]),
+            ],
+        );
+    }
+
+    #[test]
+    fn shutdown_from_each_state() {
+        use Ev::*;
+        let at = Start::At;
+        let done = Stopped(StopPhase::Done);
+        check_rows(vec![
+            // Nothing was sent yet: done at once.
+            row(at(Init), Shutdown, done, None),
+            row(at(Enabling(E::Nmt)), Shutdown, done, None),
+            row(at(Enabling(E::Sdo)), Shutdown, done, None),
+            // Else hold first: enable operation, or quick stop after a fault.
+            row(at(Enabling(E::FaultReset)), Shutdown, Stopped(HOLD), CW_0F),
+            row(at(Enabling(E::Shutdown)), Shutdown, Stopped(HOLD), CW_0F),
+            row(at(Enabling(E::SwitchOn)), Shutdown, Stopped(HOLD), CW_0F),
+            row(at(Enabling(E::Enable)), Shutdown, Stopped(HOLD), CW_0F),
+            row(at(Holding), Shutdown, Stopped(HOLD), CW_0F),
+            row(at(Running), Shutdown, Stopped(HOLD), CW_0F),
+            row(at(Faulted), Shutdown, Stopped(HOLD_QS), CW_02),
+            // Once stopped, shutdown again changes nothing.
+            row(at(Stopped(HOLD)), Shutdown, Stopped(HOLD), CW_0F),
+            row(at(Stopped(StopPhase::Disable)), Shutdown, Stopped(StopPhase::Disable), CW_00),
+            row(at(done), Shutdown, done, None),
+            // Each step of shutdown, and its timeout when the drives do not answer.
+            row(at(Stopped(StopPhase::Shutdown)), Tpdo(SW_READY, 0), Stopped(StopPhase::Disable), CW_00),
+            row(at(Stopped(StopPhase::Shutdown)), Tpdo(SW_FAULT, 0), Stopped(StopPhase::Disable), CW_00),
+            row(
+                at(Stopped(StopPhase::Shutdown)),
+                TpdoAfter(STOP_STEP_TIMEOUT_NS, SW_ENABLED),
+                Stopped(StopPhase::Shutdown),
+                CW_06,
+            ),
+            row(
+                at(Stopped(StopPhase::Shutdown)),
+                TpdoAfter(STOP_STEP_TIMEOUT_NS + 1, SW_ENABLED),
+                Stopped(StopPhase::Disable),
+                CW_00,
+            ),
+            row(at(Stopped(StopPhase::Disable)), Tpdo(SW_DISABLED, 0), Stopped(StopPhase::Disable), CW_00),
+            row(
+                at(Stopped(StopPhase::Disable)),
+                TpdoAfter(STOP_STEP_TIMEOUT_NS, SW_READY),
+                Stopped(StopPhase::Disable),
+                CW_00,
+            ),
+            row(at(Stopped(StopPhase::Disable)), TpdoAfter(STOP_STEP_TIMEOUT_NS + 1, SW_READY), done, None),
+        ]);
+        assert_eq!(STOP_STEP_TIMEOUT_NS, 100_000_000);
+    }
+
+    #[test]
+    fn shutdown_holds_then_sends_06_then_00() {
+        // The controlwords of every cycle from the shutdown request to the end, the drives
+        // answering each one: STOP_HOLD_CYCLES of hold, 0x06 until ready to switch on, then
+        // STOP_DISABLE_CYCLES of 0x00.
+        let hold = |cw: u16| [Some(cw); STOP_HOLD_CYCLES as usize];
+        let tail = [CW_06, CW_00, CW_00, CW_00];
+        assert_eq!(STOP_DISABLE_CYCLES, 3);
+        let table: [(Mode, Vec<Option<u16>>); 9] = [
+            (Init, vec![]),
+            (Enabling(E::Nmt), vec![]),
+            (Enabling(E::Sdo), vec![]),
+            (Enabling(E::FaultReset), [&hold(0x0F)[..], &tail].concat()),
+            (Enabling(E::SwitchOn), [&hold(0x0F)[..], &tail].concat()),
+            (Enabling(E::Enable), [&hold(0x0F)[..], &tail].concat()),
+            (Holding, [&hold(0x0F)[..], &tail].concat()),
+            (Running, [&hold(0x0F)[..], &tail].concat()),
+            (Faulted, [&hold(0x02)[..], &tail].concat()),
+        ];
+        for (from, want) in table {
+            let mut b = reach(Start::At(from));
+            let mut cws = vec![];
+            b.cycle(Ev::Shutdown);
+            while !b.s.finished() {
+                cws.push(b.cw);
+                assert!(cws.len() < 100, "{from:?}: shutdown does not finish");
+                b.cycle(Ev::Follow);
+            }
+            assert_eq!(cws, want, "{from:?}");
+            assert_eq!(b.s.controlword(), None, "{from:?}: nothing sent once done");
+            assert_eq!(b.s.state().name(), "stopped");
+        }
+    }
+
+    #[test]
+    fn targets_follow_the_drives_except_when_enabled_or_holding_at_shutdown() {
+        let table = [
+            (Init, true),
+            (Enabling(E::Nmt), true),
+            (Enabling(E::Enable), true),
+            (Holding, false),
+            (Running, false),
+            (Faulted, true),
+            (Stopped(HOLD), false),
+            (Stopped(HOLD_QS), false),
+            (Stopped(StopPhase::Shutdown), true),
+            (Stopped(StopPhase::Disable), true),
+            (Stopped(StopPhase::Done), true),
+        ];
+        for (m, follow) in table {
+            assert_eq!(reach(Start::At(m)).s.targets_follow_drives(), follow, "{m:?}");
+        }
     }
 }
