@@ -245,3 +245,45 @@ async fn metrics_health_and_static_files() {
     assert_eq!(srv.http("GET", "/index.css", &[], "").await.status, 404);
     srv.stop().await;
 }
+
+/// The dashboard's ES modules: served as JavaScript from the web directory and, without
+/// one, compiled in; every file of `web/` (HTML, CSS, JS) is compiled in, byte for byte.
+#[tokio::test]
+async fn dashboard_modules_are_served_as_javascript() {
+    let js = |r: &Response| r.header("content-type").is_some_and(|t| t.starts_with("text/javascript"));
+    let srv = Server::start().await;
+    let main = srv.http("GET", "/js/main.js", &[], "").await;
+    assert_eq!(main.status, 200);
+    assert!(js(&main), "{:?}", main.header("content-type"));
+    assert_eq!(main.body, std::fs::read_to_string("web/js/main.js").unwrap());
+    srv.stop().await;
+
+    let opts = ServerOptions { web_dir: "/nonexistent/web".into(), ..Default::default() };
+    let srv = Server::start_with(Config::default_config(), opts).await;
+    let main = srv.http("GET", "/js/main.js", &[], "").await;
+    assert_eq!(main.status, 200);
+    assert!(js(&main), "{:?}", main.header("content-type"));
+    let mut files = vec![];
+    for dir in ["web", "web/js"] {
+        for e in std::fs::read_dir(dir).unwrap() {
+            let p = e.unwrap().path();
+            if p.extension().is_some_and(|x| x == "js" || x == "css" || x == "html") {
+                files.push(p);
+            }
+        }
+    }
+    assert!(files.len() >= 4, "{files:?}");
+    for p in files {
+        let url = format!("/{}", p.strip_prefix("web").unwrap().display());
+        let r = srv.http("GET", &url, &[], "").await;
+        assert_eq!(r.status, 200, "{url} is not compiled in (src/server/assets.rs)");
+        assert_eq!(r.body, std::fs::read_to_string(&p).unwrap(), "{url}");
+        let want = match p.extension().unwrap().to_str().unwrap() {
+            "js" => "text/javascript",
+            "css" => "text/css",
+            _ => "text/html",
+        };
+        assert!(r.header("content-type").unwrap().starts_with(want), "{url}: {:?}", r.header("content-type"));
+    }
+    srv.stop().await;
+}

@@ -11,6 +11,7 @@
 //!   `server.telemetry_hz` into a `watch` slot; each connection sends the latest value, so
 //!   a slow client skips frames instead of buffering them or slowing the others.
 
+mod assets;
 pub mod auth;
 pub mod controller_port;
 pub mod metrics;

@@ -14,20 +14,14 @@ use axum::Router;
 use axum::body::Body;
 use axum::extract::{DefaultBodyLimit, Request, State};
 use axum::handler::HandlerWithoutStateExt;
-use axum::http::{HeaderMap, HeaderValue, StatusCode, Uri, header};
+use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::middleware::{self, Next};
-use axum::response::{Html, IntoResponse, Response};
+use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
 use serde_json::{Value, json};
 use std::sync::atomic::Ordering;
 use tower_http::services::ServeDir;
 use tower_http::trace::TraceLayer;
-
-/// The dashboard, compiled in, served when the web directory is missing (so the binary
-/// alone is a working console).
-const BUILTIN_INDEX: &str = include_str!("../../web/index.html");
-const BUILTIN_APP_JS: &str = include_str!("../../web/app.js");
-const BUILTIN_STYLE_CSS: &str = include_str!("../../web/style.css");
 
 /// Largest request body [bytes].
 const MAX_BODY: usize = 256 * 1024;
@@ -78,7 +72,7 @@ impl IntoResponse for ApiError {
 
 /// The router of [`super::app`].
 pub(super) fn router(state: AppState) -> Router {
-    let web = ServeDir::new(&state.options().web_dir).fallback(builtin.into_service());
+    let web = ServeDir::new(&state.options().web_dir).fallback(super::assets::builtin.into_service());
     Router::new()
         .route("/ws", get(super::ws::handler))
         .route("/api/config", get(get_config).put(put_config))
@@ -97,16 +91,6 @@ pub(super) fn router(state: AppState) -> Router {
 async fn count_requests(State(state): State<AppState>, req: Request, next: Next) -> Response {
     state.counters().http_requests.fetch_add(1, Ordering::Relaxed);
     next.run(req).await
-}
-
-/// The compiled-in dashboard when the web directory has none; 404 elsewhere.
-async fn builtin(uri: Uri) -> Response {
-    match uri.path() {
-        "/" | "/index.html" => Html(BUILTIN_INDEX).into_response(),
-        "/app.js" => ([(header::CONTENT_TYPE, "text/javascript; charset=utf-8")], BUILTIN_APP_JS).into_response(),
-        "/style.css" => ([(header::CONTENT_TYPE, "text/css; charset=utf-8")], BUILTIN_STYLE_CSS).into_response(),
-        _ => ApiError::NotFound.into_response(),
-    }
 }
 
 async fn get_config(State(state): State<AppState>) -> axum::Json<Config> {

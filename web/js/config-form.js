@@ -1,0 +1,117 @@
+// The configuration form: every scalar (and array) of GET /api/config as an input named by
+// its key path; Save sends the whole document back with PUT and shows each 422 issue beside
+// its field.
+
+import * as F from "./fields.js";
+import { $ } from "./dom.js";
+
+/** Build the form for the configuration `c`. */
+export function buildConfigForm(c) {
+  const form = $("config-form");
+  form.innerHTML = "";
+  const field = (path, value, parent) => {
+    const d = document.createElement("div");
+    d.className = "field";
+    d.dataset.path = path;
+    const l = document.createElement("label");
+    l.textContent = path.split(".").slice(-1)[0];
+    l.title = path;
+    const i = document.createElement("input");
+    i.name = path;
+    i.value = Array.isArray(value) ? JSON.stringify(value) : String(value);
+    i.dataset.kind = Array.isArray(value) ? "json" : typeof value;
+    d.append(l, i);
+    parent.append(d);
+  };
+  const section = (obj, prefix) => {
+    const fs = document.createElement("fieldset");
+    const lg = document.createElement("legend");
+    lg.textContent = prefix;
+    fs.append(lg);
+    for (const [k, v] of Object.entries(obj)) {
+      if (k === "tendons") continue;
+      if (v !== null && typeof v === "object" && !Array.isArray(v)) continue;
+      field(`${prefix}.${k}`, v, fs);
+    }
+    form.append(fs);
+  };
+  // The configuration's own sections and keys, whatever they are: the form shows them all.
+  for (const [name, obj] of Object.entries(c)) section(obj, name);
+  F.config.tendons(c).forEach((t, i) => section(t, `manipulator.tendons[${i}]`));
+}
+
+/** The configuration `base` with the form's values. */
+function readConfigForm(base) {
+  const c = JSON.parse(JSON.stringify(base));
+  for (const input of $("config-form").querySelectorAll("input")) {
+    const path = input.name;
+    const m = path.match(/^manipulator\.tendons\[(\d+)\]\.(\w+)$/);
+    let target, key;
+    if (m) {
+      target = F.config.tendons(c)[Number(m[1])];
+      key = m[2];
+    } else {
+      const [sec, k] = path.split(".");
+      target = c[sec];
+      key = k;
+    }
+    const raw = input.value.trim();
+    let v;
+    if (input.dataset.kind === "number") v = raw === "" ? raw : Number(raw);
+    else if (input.dataset.kind === "json") {
+      try {
+        v = JSON.parse(raw);
+      } catch (e) {
+        v = raw;
+      }
+    } else if (input.dataset.kind === "boolean") v = raw === "true";
+    else v = raw;
+    if (input.dataset.kind === "number" && !Number.isFinite(v)) v = raw; // let the server name it
+    target[key] = v;
+  }
+  return c;
+}
+
+/** PUT the form over `base` with the token; `reload()` after a save the server took. */
+export async function saveConfig(base, token, reload) {
+  const form = $("config-form");
+  for (const e of form.querySelectorAll(".error")) e.remove();
+  for (const e of form.querySelectorAll(".invalid")) e.classList.remove("invalid");
+  const body = JSON.stringify(readConfigForm(base));
+  const r = await fetch("/api/config", {
+    method: "PUT",
+    headers: { "content-type": "application/json", authorization: `Bearer ${token}` },
+    body,
+  });
+  const msg = $("config-msg");
+  if (r.ok) {
+    msg.textContent = "Saved: applied at the next cycle boundary.";
+    await reload();
+    return;
+  }
+  let j = {};
+  try {
+    j = await r.json();
+  } catch (e) {
+    /* empty */
+  }
+  const error = F.httpError.error(j);
+  if (r.status === 401) msg.textContent = "Not saved: the operator token is required (enter it above).";
+  else if (r.status === 409) msg.textContent = `Not saved: ${error || "cannot apply while the drives are enabled"}`;
+  else msg.textContent = `Not saved: ${error || r.status}`;
+  for (const is of F.configError.issues(j)) {
+    const path = F.configError.issue.path(is), message = F.configError.issue.message(is);
+    let el = form.querySelector(`.field[data-path="${CSS.escape(path)}"]`);
+    if (!el) el = form.querySelector(`.field[data-path^="${CSS.escape(path)}"]`);
+    const err = document.createElement("div");
+    err.className = "error";
+    err.textContent = message;
+    if (el) {
+      el.classList.add("invalid");
+      el.append(err);
+    } else {
+      err.textContent = `${path}: ${message}`;
+      form.prepend(err);
+    }
+  }
+}

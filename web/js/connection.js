@@ -1,0 +1,113 @@
+// The WebSocket to /ws: connect, reconnect with backoff, dispatch the server's messages,
+// and the operator lease (auth, take over, lease lost).
+
+import * as F from "./fields.js";
+import { state, setConnected, nextRetryDelay } from "./state.js";
+
+function wsUrl() {
+  const p = location.protocol === "https:" ? "wss:" : "ws:";
+  return `${p}//${location.host}/ws`;
+}
+
+/**
+ * The connection. `on` receives what happens:
+ * - conn(c): "connecting", "open" or "closed";
+ * - beforeReconnect(): a promise run before each reconnection attempt (reload the design);
+ * - hello(m), telemetry(m): those messages;
+ * - granted(): this page holds the operator lease;
+ * - refused(): an auth was refused (the reason follows as an error);
+ * - leaseHeld(): another operator holds the lease (take over possible);
+ * - leaseLost(message): another operator took the lease from this page;
+ * - badToken(), serverError(code, message): other errors;
+ * - closed(): the connection ended (the page is an observer now).
+ */
+export function createConnection(on) {
+  let ws = null;
+
+  function connect() {
+    on.conn("connecting");
+    let sock;
+    try {
+      sock = new WebSocket(wsUrl());
+    } catch (e) {
+      scheduleReconnect();
+      return;
+    }
+    ws = sock;
+    sock.onopen = () => {
+      setConnected(true);
+      on.conn("open");
+    };
+    sock.onmessage = (ev) => {
+      let m;
+      try {
+        m = JSON.parse(ev.data);
+      } catch (e) {
+        return;
+      }
+      dispatch(m);
+    };
+    sock.onclose = () => {
+      setConnected(false);
+      if (ws === sock) ws = null;
+      on.closed();
+      on.conn("closed");
+      scheduleReconnect();
+    };
+    sock.onerror = () => {};
+  }
+
+  function scheduleReconnect() {
+    setTimeout(() => {
+      on.beforeReconnect().finally(connect);
+    }, nextRetryDelay());
+  }
+
+  function send(obj) {
+    if (ws && ws.readyState === WebSocket.OPEN) ws.send(JSON.stringify(obj));
+  }
+
+  function dispatch(m) {
+    switch (F.messageType(m)) {
+      case "hello":
+        on.hello(m);
+        break;
+      case "auth":
+        if (F.auth.ok(m) && F.auth.role(m) === "operator") on.granted();
+        else on.refused();
+        break;
+      case "lease_lost":
+        on.leaseLost(F.leaseLost.message(m));
+        break;
+      case "error": {
+        const code = F.wsError.code(m);
+        if (code === "lease_held") on.leaseHeld();
+        else if (code === "lease_lost") on.leaseLost(F.wsError.message(m));
+        else if (code === "bad_token") on.badToken();
+        else on.serverError(code, F.wsError.message(m));
+        break;
+      }
+      case "telemetry":
+        on.telemetry(m);
+        break;
+      default:
+        break;
+    }
+  }
+
+  return {
+    connect,
+    send,
+    /** Ask for the operator lease with the token; `takeOver` displaces the holder. */
+    authenticate(token, takeOver) {
+      send({ type: "auth", token, take_over: takeOver });
+    },
+    /** Give up the lease: close the connection (the server holds; the page reconnects). */
+    release() {
+      if (ws) ws.close();
+    },
+    get connected() {
+      return state.connected;
+    },
+  };
+}

@@ -1,0 +1,249 @@
+// The operator panel: the token and the lease, the curvature slider (planar) or pad
+// (spatial), the axial strain, stop and reset, keys and gamepad, and the command stream.
+//
+// Safety rules this panel keeps:
+// - nothing is sent that could move the catheter unless this page holds the operator lease
+//   and the operator has touched a control since taking it;
+// - on taking control the controls start at the catheter's current commanded q, so the
+//   steady command stream holds the pose instead of jumping;
+// - losing the lease or the connection disables every control at once.
+
+import * as F from "./fields.js";
+import { $ } from "./dom.js";
+import { state, setRole, setTouched, setKappa, setKappaFromQ, nextSeq, isSpatial, maxCurvature } from "./state.js";
+
+/** Commands per second while operator: well inside command_timeout_ms; the server holds if these stop. */
+const SEND_HZ = 20;
+
+/**
+ * Wire the panel to `conn` (connection.js). Returns what the rest of the page calls:
+ * role changes, the lease and error notices, design changes, the gamepad poll and the
+ * strain the controls command now.
+ */
+export function createControls(conn) {
+  const kappaRange = $("kappa"); // the planar slider; spatial designs hand the id #kappa to the pad
+  const pad = $("pad");
+  const eps = $("eps"), epsAuto = $("eps-auto");
+  let sendTimer = null;
+
+  function opMsg(t) {
+    $("op-msg").textContent = t;
+  }
+
+  function role(r) {
+    const was = setRole(r);
+    $("role").textContent = r;
+    const op = r === "operator";
+    for (const id of ["eps", "eps-auto", "stop", "reset", "release"]) $(id).disabled = !op;
+    kappaRange.disabled = !op;
+    eps.disabled = !op || epsAuto.checked;
+    if (op && was !== "operator") {
+      // Start the controls at the current commanded pose: no jump on taking control.
+      const q = state.telemetry ? F.telemetry.q(state.telemetry) : null;
+      if (q) {
+        setKappaFromQ(q);
+        if (!epsAuto.checked) eps.value = q.eps;
+      }
+      setTouched(false);
+      sync();
+      startSending();
+    }
+    if (!op) stopSending();
+  }
+
+  // ---------- commands ----------
+  function autoEps() {
+    // Eq. (36): eps_min(max_curvature), from the design's feasible region.
+    const f = state.feas, c = state.config;
+    const def = f ? F.feasibility.defaultEps(f) : undefined;
+    if (typeof def === "number" && c && F.config.axialStrain(c) === "auto") return def;
+    if (f && !F.feasibility.spatial(f)) {
+      const lo = F.feasibilityPlanar.epsMin(f);
+      if (lo.length) return Math.max(...lo.filter((x) => typeof x === "number"));
+    }
+    return typeof def === "number" ? def : 0.1;
+  }
+
+  function currentEps() {
+    return epsAuto.checked ? autoEps() : Number(eps.value);
+  }
+
+  function commandNow() {
+    if (state.role !== "operator" || !state.touched) return;
+    const e = currentEps();
+    if (!Number.isFinite(e)) return;
+    const kappa = isSpatial() ? [state.kappa[0], state.kappa[1]] : state.kappa[0];
+    conn.send({ type: "command", kappa, eps: e, seq: nextSeq() });
+  }
+
+  function startSending() {
+    stopSending();
+    sendTimer = setInterval(commandNow, 1000 / SEND_HZ);
+  }
+
+  function stopSending() {
+    if (sendTimer) clearInterval(sendTimer);
+    sendTimer = null;
+  }
+
+  function move(k) {
+    setKappa(k);
+    sync();
+  }
+
+  function sync() {
+    const m = maxCurvature();
+    kappaRange.min = -m;
+    kappaRange.max = m;
+    if (!isSpatial()) kappaRange.value = state.kappa[0];
+    $("kappa-out").textContent = state.kappa[0].toFixed(1);
+    $("pad-out").textContent = `[${state.kappa[0].toFixed(1)}, ${state.kappa[1].toFixed(1)}] 1/m`;
+    drawPad();
+  }
+
+  // ---------- the 2-D pad (spatial designs) ----------
+  function drawPad() {
+    const g = pad.getContext("2d"), w = pad.width, h = pad.height, m = maxCurvature();
+    g.clearRect(0, 0, w, h);
+    g.strokeStyle = "#ccd";
+    g.beginPath();
+    g.arc(w / 2, h / 2, w / 2 - 4, 0, 2 * Math.PI);
+    g.stroke();
+    g.beginPath();
+    g.moveTo(w / 2, 4);
+    g.lineTo(w / 2, h - 4);
+    g.moveTo(4, h / 2);
+    g.lineTo(w - 4, h / 2);
+    g.stroke();
+    const px = w / 2 + (state.kappa[0] / m) * (w / 2 - 4), py = h / 2 - (state.kappa[1] / m) * (h / 2 - 4);
+    g.fillStyle = state.role === "operator" ? "#2f7dd1" : "#9aa3ae";
+    g.beginPath();
+    g.arc(px, py, 7, 0, 2 * Math.PI);
+    g.fill();
+  }
+
+  function padEvent(e) {
+    if (state.role !== "operator" || !(e.buttons & 1)) return;
+    const r = pad.getBoundingClientRect(), m = maxCurvature();
+    const x = ((e.clientX - r.left) / r.width - 0.5) * 2 * m * (pad.width / (pad.width - 8));
+    const y = -((e.clientY - r.top) / r.height - 0.5) * 2 * m * (pad.height / (pad.height - 8));
+    move([x, y]);
+  }
+
+  // Gamepad: the left stick is a curvature *rate*, so letting go holds the pose.
+  function pollGamepad(dt) {
+    if (state.role !== "operator" || !navigator.getGamepads) return;
+    for (const gp of navigator.getGamepads()) {
+      if (!gp) continue;
+      const dz = (v) => (Math.abs(v) < 0.15 ? 0 : v);
+      const ax = dz(gp.axes[0] || 0), ay = dz(-(gp.axes[1] || 0));
+      if (ax || ay) {
+        const rate = maxCurvature(); // full stick: full range in one second
+        move([state.kappa[0] + ax * rate * dt, state.kappa[1] + (isSpatial() ? ay * rate * dt : 0)]);
+      }
+      if (gp.buttons[1] && gp.buttons[1].pressed) $("stop").click();
+      break;
+    }
+  }
+
+  // ---------- the lease ----------
+  function granted() {
+    role("operator");
+    $("lease").hidden = true;
+    opMsg("You have control. Controls start at the current pose.");
+  }
+
+  function refused() {
+    role("observer");
+    opMsg("Authentication failed: wrong token. You remain an observer.");
+  }
+
+  function leaseHeld() {
+    const el = $("lease");
+    el.hidden = false;
+    el.innerHTML = "";
+    el.append(`Another operator holds control. `);
+    const b = document.createElement("button");
+    b.id = "take-over";
+    b.textContent = "Take over";
+    b.addEventListener("click", () => {
+      if (confirm("Take control from the current operator? They will be told and lose control immediately.")) {
+        conn.authenticate($("token").value, true);
+      }
+    });
+    el.append(b);
+    el.dataset.code = "lease_held";
+  }
+
+  function leaseLost(msg) {
+    role("observer");
+    const el = $("lease");
+    el.hidden = false;
+    el.dataset.code = "lease_lost";
+    el.textContent = `You lost control: ${msg || "another operator took over"}.`;
+  }
+
+  /** The design changed: the slider (planar) or the pad (spatial) takes the id #kappa. */
+  function designChanged() {
+    const sp = isSpatial();
+    $("kappa-row").hidden = sp;
+    $("pad-row").hidden = !sp;
+    kappaRange.id = sp ? "kappa-range" : "kappa";
+    pad.id = sp ? "kappa" : "pad";
+    sync();
+  }
+
+  // ---------- events ----------
+  kappaRange.addEventListener("input", (e) => move([Number(e.target.value), 0]));
+  eps.addEventListener("input", () => setTouched(true));
+  epsAuto.addEventListener("change", (e) => {
+    eps.disabled = e.target.checked || state.role !== "operator";
+    setTouched(true);
+  });
+  $("take-control").addEventListener("click", () => {
+    if (!conn.connected) {
+      opMsg("Not connected.");
+      return;
+    }
+    conn.authenticate($("token").value, false);
+  });
+  $("release").addEventListener("click", () => conn.release());
+  $("stop").addEventListener("click", () => {
+    conn.send({ type: "stop" });
+    setTouched(false);
+    opMsg("Stop sent: holding. Move a control to command again.");
+  });
+  $("reset").addEventListener("click", () => conn.send({ type: "reset" }));
+  pad.addEventListener("pointerdown", padEvent);
+  pad.addEventListener("pointermove", padEvent);
+  document.addEventListener("keydown", (e) => {
+    if (state.role !== "operator" || (e.target.tagName === "INPUT" && e.target.type !== "range")) return;
+    const step = e.shiftKey ? 10 : 1;
+    let [x, y] = state.kappa;
+    if (e.key === "ArrowRight") x += step;
+    else if (e.key === "ArrowLeft") x -= step;
+    else if (e.key === "ArrowUp" && isSpatial()) y += step;
+    else if (e.key === "ArrowDown" && isSpatial()) y -= step;
+    else if (e.key === " ") {
+      $("stop").click();
+      e.preventDefault();
+      return;
+    } else return;
+    e.preventDefault();
+    move([x, y]);
+  });
+
+  return {
+    role,
+    granted,
+    refused,
+    leaseHeld,
+    leaseLost,
+    badToken: () => opMsg("Wrong token: you remain an observer."),
+    serverError: (code, message) => opMsg(`Server: ${code}: ${message || ""}`),
+    designChanged,
+    sync,
+    pollGamepad,
+    currentEps,
+  };
+}

@@ -1,0 +1,214 @@
+// The one place that names the JSON fields the dashboard reads from the server.
+//
+// Every accessor below declares the field path it reads, so READS lists, per message type,
+// every path the dashboard reads: "a.b" is field b of object a, "a[].b" is field b of each
+// element of array a. The other modules read server JSON only through these accessors.
+// tests/browser/dashboard.test.mjs loads this file and checks each path against real
+// messages from the server (src/server/ws.rs, rest.rs, src/control/telemetry.rs).
+//
+// This module is a leaf: no imports, no DOM, nothing but the declarations and small
+// pure functions, so Node can load it as well as the browser.
+
+/** Message type -> the field paths the dashboard reads from it. */
+export const READS = {};
+
+/** What each message type of READS is (for the drift check's report). */
+export const SOURCES = {
+  hello: "WebSocket hello",
+  auth: "WebSocket auth reply",
+  lease_lost: "WebSocket lease_lost",
+  error: "WebSocket error",
+  telemetry: "WebSocket telemetry (and GET /api/state, the same object)",
+  config: "GET /api/config",
+  feasibility: "GET /api/feasibility, both kinds of design",
+  feasibility_planar: "GET /api/feasibility of a planar design",
+  feasibility_spatial: "GET /api/feasibility of a spatial design",
+  http_error: "an HTTP error body (401, 409, 422 of PUT /api/config)",
+  config_error: "the 422 body of PUT /api/config with an invalid configuration",
+};
+
+function declare(type, path) {
+  if (!SOURCES[type]) throw new Error(`fields.js: unknown message type ${type}`);
+  const list = (READS[type] ||= []);
+  if (!list.includes(path)) list.push(path);
+}
+
+/** The value at a dotted path (no "[]"), or undefined. */
+function at(obj, path) {
+  let v = obj;
+  for (const k of path.split(".")) {
+    if (v === null || typeof v !== "object") return undefined;
+    v = v[k];
+  }
+  return v;
+}
+
+/** An accessor of one field of a message. */
+function field(type, path) {
+  declare(type, path);
+  return (msg) => at(msg, path);
+}
+
+/** An accessor of an array field of a message: the array, or [] when absent. */
+function list(type, path) {
+  declare(type, path);
+  return (msg) => {
+    const v = at(msg, path);
+    return Array.isArray(v) ? v : [];
+  };
+}
+
+/** An accessor of field `sub` of one element of the array at `arrayPath`. */
+function item(type, arrayPath, sub) {
+  declare(type, `${arrayPath}[].${sub}`);
+  return (el) => at(el, sub);
+}
+
+/** As item, for an array field of each element: the array, or [] when absent. */
+function itemList(type, arrayPath, sub) {
+  declare(type, `${arrayPath}[].${sub}`);
+  return (el) => {
+    const v = at(el, sub);
+    return Array.isArray(v) ? v : [];
+  };
+}
+
+/**
+ * An accessor of a configuration q, `{"kappa": k, "eps": e}` (k a number on planar designs,
+ * [kx, ky] on spatial ones): `{kappa: [kx, ky], eps, spatial}`, or null when absent.
+ */
+function qField(type, path) {
+  declare(type, `${path}.kappa`);
+  declare(type, `${path}.eps`);
+  return (msg) => {
+    const q = at(msg, path);
+    if (!q || typeof q !== "object" || q.kappa === undefined || q.kappa === null) return null;
+    const k = q.kappa;
+    const spatial = Array.isArray(k);
+    return { kappa: spatial ? [k[0], k[1]] : [k, 0], eps: q.eps, spatial };
+  };
+}
+
+/** The `type` of a WebSocket message (declared for each type the dashboard handles). */
+export const WS_TYPES = ["hello", "auth", "lease_lost", "error", "telemetry"];
+for (const t of WS_TYPES) declare(t, "type");
+export const messageType = (m) => (m && typeof m === "object" ? m.type : undefined);
+
+export const hello = {
+  role: field("hello", "role"),
+  tendons: list("hello", "tendons"),
+};
+
+export const auth = {
+  ok: field("auth", "ok"),
+  role: field("auth", "role"),
+};
+
+export const leaseLost = {
+  message: field("lease_lost", "message"),
+};
+
+export const wsError = {
+  code: field("error", "code"),
+  message: field("error", "message"),
+};
+
+export const telemetry = {
+  state: field("telemetry", "state"),
+  qDes: qField("telemetry", "q_des"),
+  q: qField("telemetry", "q"),
+  clipped: field("telemetry", "clipped"),
+  tensions: list("telemetry", "tensions"),
+  displacements: list("telemetry", "displacements"),
+  countsCmd: list("telemetry", "counts_cmd"),
+  countsActual: list("telemetry", "counts_actual"),
+  measuredQ: qField("telemetry", "measured.q"),
+  measuredTensions: list("telemetry", "measured.tensions"),
+  measuredSlack: list("telemetry", "measured.slack"),
+  faults: list("telemetry", "faults"),
+  fault: {
+    name: item("telemetry", "faults", "name"),
+    node: item("telemetry", "faults", "node"),
+  },
+  loopRateHz: field("telemetry", "loop.rate_hz"),
+  loopJitterP99Us: field("telemetry", "loop.jitter_p99_us"),
+  loopOverruns: field("telemetry", "loop.overruns"),
+};
+
+export const config = {
+  tendons: list("config", "manipulator.tendons"),
+  tendon: {
+    name: item("config", "manipulator.tendons", "name"),
+    /** A number (planar: the offset d) or [x, y] (spatial). */
+    position: item("config", "manipulator.tendons", "position"),
+  },
+  bendingLength: field("config", "manipulator.bending_length"),
+  maxCurvature: field("config", "controller.max_curvature"),
+  maxTension: field("config", "controller.max_tension"),
+  resolver: field("config", "controller.resolver"),
+  /** A number, or "auto" = eps_min(max_curvature), eq. (36). */
+  axialStrain: field("config", "controller.axial_strain"),
+};
+
+export const feasibility = {
+  spatial: field("feasibility", "spatial"),
+  /** Planar: the sampled curvatures; spatial: the sampled magnitudes along each direction. */
+  kappa: list("feasibility", "kappa"),
+  /** The model's strain when a command gives none (eq. 36 when axial_strain is "auto"). */
+  defaultEps: field("feasibility", "default_eps"),
+};
+
+export const feasibilityPlanar = {
+  epsMin: list("feasibility_planar", "eps_min"),
+  epsMax: list("feasibility_planar", "eps_max"),
+};
+
+export const feasibilitySpatial = {
+  directions: list("feasibility_spatial", "directions"),
+  direction: {
+    angleDeg: item("feasibility_spatial", "directions", "angle_deg"),
+    epsMin: itemList("feasibility_spatial", "directions", "eps_min"),
+    epsMax: itemList("feasibility_spatial", "directions", "eps_max"),
+  },
+};
+
+export const httpError = {
+  error: field("http_error", "error"),
+};
+
+export const configError = {
+  issues: list("config_error", "issues"),
+  issue: {
+    path: item("config_error", "issues", "path"),
+    message: item("config_error", "issues", "message"),
+  },
+};
+
+/**
+ * Whether `path` (as in READS) exists in `msg`: every object on the way has the key (its
+ * value may be null). For "a[].b", a must be an array and every element must have b; an
+ * empty array cannot show its elements' fields, which is reported as "empty".
+ * Returns "ok", "missing" (with where) or "empty".
+ */
+export function checkPath(msg, path) {
+  const walk = (v, parts, where) => {
+    if (parts.length === 0) return { result: "ok" };
+    const [head, ...rest] = parts;
+    const each = head.endsWith("[]");
+    const key = each ? head.slice(0, -2) : head;
+    if (v === null || typeof v !== "object" || Array.isArray(v) || !Object.hasOwn(v, key)) {
+      return { result: "missing", where: `${where}${where ? "." : ""}${key}` };
+    }
+    const next = v[key];
+    const here = `${where}${where ? "." : ""}${key}`;
+    if (!each) return walk(next, rest, here);
+    if (!Array.isArray(next)) return { result: "missing", where: `${here} (not an array)` };
+    if (next.length === 0) return { result: "empty", where: here };
+    for (let i = 0; i < next.length; i++) {
+      const r = walk(next[i], rest, `${here}[${i}]`);
+      if (r.result !== "ok") return r;
+    }
+    return { result: "ok" };
+  };
+  return walk(msg, path.split("."), "");
+}
