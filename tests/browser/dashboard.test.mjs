@@ -19,21 +19,24 @@ const TOKEN = "browser-test-token-0123456789";
 let browser;
 const servers = [];
 
-function config(port, resolver) {
-  let t = readFileSync(join(root, "config", "fig11.toml"), "utf8");
+/** A copy of config/`file` on `port` with `resolver`; `edit(text)` changes it further. */
+function config(port, resolver, file = "fig11.toml", edit = (t) => t) {
+  let t = readFileSync(join(root, "config", file), "utf8");
   t = t.replace('resolver = "minimax"', `resolver = "${resolver}"`);
   t = t.replace('bind = "127.0.0.1:8080"', `bind = "127.0.0.1:${port}"`);
   t = t.replace(/allowed_origins = \[.*\]/, `allowed_origins = ["http://127.0.0.1:${port}"]`);
+  t = edit(t);
   const dir = mkdtempSync(join(tmpdir(), "tt-browser-"));
-  const p = join(dir, `fig11-${resolver}.toml`);
+  const p = join(dir, `${file.replace(/\.toml$/, "")}-${resolver}.toml`);
   writeFileSync(p, t);
   return p;
 }
 
-async function startServer(resolver, fixedPort) {
+/** `tendon-teleop serve` on the virtual bus; `design`: { file, edit } as for config(). */
+async function startServer(resolver, fixedPort, design = {}) {
   const port = fixedPort || 20000 + Math.floor(Math.random() * 20000);
-  const cfg = config(port, resolver);
-  const proc = spawn(bin, ["serve", "--config", cfg, "--bind", `127.0.0.1:${port}`], {
+  const cfg = config(port, resolver, design.file, design.edit);
+  const proc = spawn(bin, ["serve", "--config", cfg, "--bind", `127.0.0.1:${port}`, "--can", "virtual"], {
     cwd: root, env: { ...process.env, TENDON_TELEOP_TOKEN: TOKEN, RUST_LOG: "warn" }, stdio: ["ignore", "inherit", "inherit"],
   });
   servers.push(proc);
@@ -221,3 +224,247 @@ for (const [resolver, slack] of [["min-norm", "true"], ["minimax", "false"]]) {
     await page.close();
   });
 }
+
+// ---------- the JSON the dashboard reads, against the server's real messages ----------
+
+/** web/js/fields.js, loaded as the module the browser runs (a leaf: no imports). */
+async function loadFields() {
+  const src = readFileSync(join(root, "web", "js", "fields.js"), "utf8");
+  return import(`data:text/javascript;base64,${Buffer.from(src).toString("base64")}`);
+}
+
+/**
+ * Real WebSocket messages, from a browser page on the server's origin: hello and telemetry
+ * (observer), a refused auth (bad_token), a granted one, lease_held, lease_lost after a take
+ * over; with `fault`, the new operator then commands until telemetry lists a fault.
+ */
+async function captureWs(base, fault) {
+  const page = await browser.newPage();
+  await page.goto(`${base}/healthz`);
+  try {
+    return await page.evaluate(async ({ token, fault }) => {
+      const open = () => new Promise((resolve, reject) => {
+        const ws = new WebSocket(`ws://${location.host}/ws`);
+        const c = { ws, msgs: [] };
+        ws.onmessage = (e) => c.msgs.push(JSON.parse(e.data));
+        ws.onopen = () => resolve(c);
+        ws.onerror = () => reject(new Error("WebSocket error"));
+      });
+      const until = async (c, what, pred, ms = 15000) => {
+        const t0 = Date.now();
+        for (;;) {
+          const m = c.msgs.find(pred);
+          if (m) return m;
+          if (Date.now() - t0 > ms) throw new Error(`no ${what}: ${JSON.stringify(c.msgs.slice(-3))}`);
+          await new Promise((r) => setTimeout(r, 20));
+        }
+      };
+      const send = (c, m) => c.ws.send(JSON.stringify(m));
+      const a = await open(), b = await open();
+      const hello = await until(a, "hello", (m) => m.type === "hello");
+      const telemetry = await until(a, "telemetry", (m) => m.type === "telemetry" && ["holding", "running"].includes(m.state));
+      send(a, { type: "auth", token: "not-the-token" });
+      const refused = await until(a, "refused auth", (m) => m.type === "auth");
+      const badToken = await until(a, "bad_token", (m) => m.type === "error" && m.code === "bad_token");
+      send(a, { type: "auth", token });
+      const granted = await until(a, "granted auth", (m) => m.type === "auth" && m.ok === true);
+      send(b, { type: "auth", token });
+      const leaseHeld = await until(b, "lease_held", (m) => m.type === "error" && m.code === "lease_held");
+      send(b, { type: "auth", token, take_over: true });
+      const leaseLost = await until(a, "lease_lost", (m) => m.type === "lease_lost");
+      const out = { hello: [hello], telemetry: [telemetry], auth: [refused, granted], error: [badToken, leaseHeld], lease_lost: [leaseLost] };
+      if (fault) {
+        await until(b, "granted take over", (m) => m.type === "auth" && m.ok === true);
+        const timer = setInterval(() => send(b, { type: "command", kappa: 40 }), 50);
+        try {
+          out.telemetry.push(await until(b, "telemetry with a fault", (m) => m.type === "telemetry" && Array.isArray(m.faults) && m.faults.length > 0));
+        } finally {
+          clearInterval(timer);
+        }
+      }
+      a.ws.close();
+      b.ws.close();
+      return out;
+    }, { token: TOKEN, fault });
+  } finally {
+    await page.close();
+  }
+}
+
+/** Real REST answers: GET /api/config, /api/feasibility, /api/state and PUT refusals (401, 422, 409). */
+async function captureRest(base, spatial) {
+  const get = async (path) => {
+    const r = await fetch(base + path);
+    assert.equal(r.status, 200, path);
+    return r.json();
+  };
+  const config = await get("/api/config");
+  const feas = await get("/api/feasibility");
+  const st = await get("/api/state");
+  const put = async (doc, auth, status) => {
+    const headers = { "content-type": "application/json" };
+    if (auth) headers.authorization = `Bearer ${TOKEN}`;
+    const r = await fetch(`${base}/api/config`, { method: "PUT", headers, body: JSON.stringify(doc) });
+    assert.equal(r.status, status, `PUT /api/config: ${r.status}`);
+    return r.json();
+  };
+  const unauthorized = await put(config, false, 401);
+  const bad = structuredClone(config);
+  bad.manipulator.tendons[0].stiffness = -5;
+  const invalid = await put(bad, true, 422);
+  const rate = structuredClone(config);
+  rate.controller.rate_hz = config.controller.rate_hz + 1;
+  const conflict = await put(rate, true, 409);
+  return {
+    config: [config], feasibility: [feas], [spatial ? "feasibility_spatial" : "feasibility_planar"]: [feas],
+    state: [st], http_error: [unauthorized, invalid, conflict], config_error: [invalid],
+  };
+}
+
+test("drift check: every JSON field the dashboard reads (web/js/fields.js) is in the server's real messages, planar and spatial", async () => {
+  const fields = await loadFields();
+  // Planar: fig11, with a following-error limit of one count so that a move faults and the
+  // telemetry shows real fault objects. Spatial: the catheter.
+  const designs = [
+    ["fig11 (planar)", { file: "fig11.toml", edit: (t) => t.replace(/following_error_limit = \d+/, "following_error_limit = 1").replace(/^max_velocity = .*$/m, "max_velocity = 1000.0") }, false],
+    ["catheter (spatial)", { file: "catheter.toml" }, true],
+  ];
+  const seen = {}; // type -> [{ design, msg }]
+  for (const [name, design, spatial] of designs) {
+    const { base, proc } = await startServer("minimax", undefined, design);
+    const ws = await captureWs(base, !spatial);
+    const rest = await captureRest(base, spatial);
+    await stopServer(proc);
+    assert.equal(ws.hello[0].spatial, spatial, `${name}: hello.spatial`);
+    // GET /api/state is the telemetry object: the same fields.
+    const captured = { ...ws, ...rest, telemetry: [...ws.telemetry, ...rest.state] };
+    delete captured.state;
+    for (const [type, msgs] of Object.entries(captured)) for (const msg of msgs) (seen[type] ||= []).push({ design: name, msg });
+  }
+  const problems = [];
+  const types = Object.keys(fields.READS);
+  assert.ok(types.length >= 10 && fields.READS.telemetry.length > 10, JSON.stringify(fields.READS));
+  for (const type of types) {
+    const msgs = seen[type] || [];
+    if (!msgs.length) {
+      problems.push(`${type} (${fields.SOURCES[type]}): no real message of this type captured`);
+      continue;
+    }
+    for (const path of fields.READS[type]) {
+      let ok = 0;
+      for (const { design, msg } of msgs) {
+        const r = fields.checkPath(msg, path);
+        if (r.result === "ok") ok++;
+        else if (r.result === "missing") problems.push(`${type} ${path}: missing in ${design}'s ${fields.SOURCES[type]} at ${r.where}: ${JSON.stringify(msg).slice(0, 300)}`);
+      }
+      if (!ok) problems.push(`${type} ${path}: never seen (every captured ${type} had an empty array on the way)`);
+    }
+  }
+  assert.deepEqual(problems, [], `the dashboard reads fields the server does not send:\n${problems.join("\n")}`);
+  // Spot checks that the capture is what it claims.
+  assert.ok(seen.telemetry.some(({ msg }) => msg.faults.some((f) => f.name === "following_error")), "a real fault was captured");
+  assert.ok(seen.feasibility_spatial.every(({ msg }) => msg.spatial === true && msg.directions.length === 16));
+});
+
+/** The region #feasible draws, mapped back to (kappa, eps) through its data attributes. */
+async function drawnRegion(page) {
+  return page.$eval("#feasible", (svg) => {
+    const path = svg.querySelector("path.region");
+    const [x0, y0, x1, y1] = svg.dataset.box.split(" ").map(Number);
+    const [kmin, kmax] = svg.dataset.kRange.split(" ").map(Number);
+    const epsTop = Number(svg.dataset.epsTop);
+    const pts = path.getAttribute("d").replace(/^M|Z$/g, "").trim().split(/\s*L/).map((p) => p.trim().split(",").map(Number));
+    const n = pts.length / 2;
+    const k = ([x]) => kmin + ((x - x0) / (x1 - x0)) * (kmax - kmin);
+    const e = ([, y]) => ((y1 - y) / (y1 - y0)) * epsTop;
+    const top = pts.slice(0, n), bottom = pts.slice(n).reverse();
+    return {
+      angleDeg: svg.dataset.angleDeg === undefined ? null : Number(svg.dataset.angleDeg),
+      epsTop, tolK: (0.06 / (x1 - x0)) * (kmax - kmin), tolE: (0.06 / (y1 - y0)) * epsTop,
+      kappa: top.map(k), epsMax: top.map(e), epsMin: bottom.map(e), kappaLow: bottom.map(k),
+    };
+  });
+}
+
+/** The drawn region is `dir`'s entry of GET /api/feasibility (null = unbounded / not producible: the top). */
+function assertRegionIs(drawn, feas, dir, label) {
+  assert.equal(drawn.angleDeg, dir.angle_deg, `${label}: data-angle-deg`);
+  assert.equal(drawn.kappa.length, feas.kappa.length, `${label}: one point per sampled magnitude`);
+  const want = (v) => (typeof v === "number" ? Math.min(v, drawn.epsTop) : drawn.epsTop);
+  for (let i = 0; i < feas.kappa.length; i++) {
+    assert.ok(Math.abs(drawn.kappa[i] - feas.kappa[i]) <= drawn.tolK && Math.abs(drawn.kappaLow[i] - feas.kappa[i]) <= drawn.tolK, `${label}: kappa[${i}]`);
+    assert.ok(Math.abs(drawn.epsMin[i] - want(dir.eps_min[i])) <= drawn.tolE, `${label}: eps_min[${i}] drawn ${drawn.epsMin[i]}, /api/feasibility ${dir.eps_min[i]}`);
+    assert.ok(Math.abs(drawn.epsMax[i] - want(dir.eps_max[i])) <= drawn.tolE, `${label}: eps_max[${i}] drawn ${drawn.epsMax[i]}, /api/feasibility ${dir.eps_max[i]}`);
+  }
+}
+
+/** Whether two directions' regions differ visibly on the plot (more than 2 tolerances somewhere). */
+function regionsDiffer(drawn, a, b) {
+  const v = (x) => (typeof x === "number" ? Math.min(x, drawn.epsTop) : drawn.epsTop);
+  return a.eps_min.some((x, i) => Math.abs(v(x) - v(b.eps_min[i])) > 2 * drawn.tolE);
+}
+
+test("catheter: a command at 90 degrees (then 45) draws the feasible region of that direction", async () => {
+  const { base } = await startServer("minimax", undefined, { file: "catheter.toml" });
+  const feas = await (await fetch(`${base}/api/feasibility`)).json();
+  const dirAt = (deg) => feas.directions.find((d) => Math.abs(d.angle_deg - deg) < 1e-6);
+  const [d0, d45, d90] = [dirAt(0), dirAt(45), dirAt(90)];
+  assert.ok(d0 && d45 && d90, JSON.stringify(feas.directions.map((d) => d.angle_deg)));
+  const { page, errors } = await openPage(base);
+  await page.waitForSelector('[data-tendon="south"]');
+  assert.equal(await page.$eval("#kappa", (e) => e.tagName), "CANVAS", "spatial designs command with the pad");
+  await takeControl(page);
+  // The page's own controls: shift + arrow up, 10 1/m a press, to kappa = [0, 50].
+  for (let i = 0; i < 5; i++) await page.keyboard.press("Shift+ArrowUp");
+  await waitFor(async () => { const s = await state(base); return s.q_des && s.q_des.kappa[0] === 0 && s.q_des.kappa[1] === 50 && s.state === "running"; }, "kappa = [0, 50] at the server");
+  await page.waitForFunction(() => { const k = window.__console.telemetry.q_des.kappa; return k[0] === 0 && k[1] === 50; });
+  await page.waitForSelector('#feasible[data-angle-deg="90"]');
+  assertRegionIs(await drawnRegion(page), feas, d90, "90 degrees");
+  await page.screenshot({ path: join(shots, "catheter-90.png"), fullPage: true });
+
+  for (let i = 0; i < 5; i++) await page.keyboard.press("Shift+ArrowRight");
+  await page.waitForFunction(() => { const k = window.__console.telemetry.q_des.kappa; return k[0] === 50 && k[1] === 50; });
+  await page.waitForSelector('#feasible[data-angle-deg="45"]');
+  const drawn = await drawnRegion(page);
+  assertRegionIs(drawn, feas, d45, "45 degrees");
+  // The catheter's four tendons make 0 and 90 degrees alike, but not 0 and 45: a page that
+  // drew direction 0 whatever the command would fail the boundary check just above.
+  assert.ok(regionsDiffer(drawn, d45, d0), "the 45 and 0 degree regions differ on the plot");
+  assert.deepEqual(errors, []);
+  await page.close();
+});
+
+test("the page runs under a strict Content-Security-Policy (no inline script, style or handlers)", async () => {
+  const { base } = await startServer("minimax");
+  const csp = "default-src 'none'; script-src 'self'; style-src 'self'; img-src 'self' data:; connect-src 'self'; form-action 'none'; base-uri 'none'";
+  // The policy is added to the server's responses in the browser (the server sends none
+  // today). A fulfilled response has no address, so Chromium would count the page as public
+  // and refuse its WebSocket to 127.0.0.1 (local network access): this browser allows it.
+  const own = await chromium.launch({
+    executablePath: "/usr/bin/chromium",
+    args: ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-quic",
+      "--no-first-run", "--disable-component-update", "--disable-sync", "--disable-features=LocalNetworkAccessChecks"],
+  });
+  const page = await own.newPage({ viewport: { width: 1400, height: 1000 } });
+  const errors = [];
+  page.on("console", (m) => { if (m.type() === "error") errors.push(m.text()); });
+  page.on("pageerror", (e) => errors.push(String(e)));
+  await page.route(`${base}/**`, async (route) => {
+    const r = await route.fetch();
+    await route.fulfill({ response: r, headers: { ...r.headers(), "content-security-policy": csp } });
+  });
+  await page.addInitScript(() => {
+    window.__cspViolations = [];
+    document.addEventListener("securitypolicyviolation", (e) => window.__cspViolations.push(`${e.violatedDirective} ${e.blockedURI}`));
+  });
+  await page.goto(base + "/");
+  await page.waitForSelector('[data-tendon="flexor"]');
+  await takeControl(page);
+  await setKappa(page, 40);
+  await page.waitForFunction(() => { const t = window.__console.telemetry; return t && Math.abs(t.q_des.kappa - 40) < 1e-9; });
+  await page.waitForFunction(() => Number(document.querySelector('[data-tendon="flexor"]').dataset.tension) > 4);
+  await page.waitForSelector("#feasible path.region");
+  assert.deepEqual(await page.evaluate(() => window.__cspViolations), []);
+  assert.deepEqual(errors, []);
+  await own.close();
+});
