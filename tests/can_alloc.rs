@@ -5,42 +5,19 @@
 //!
 //! Fixture: the compiled-in default configuration (three drives, nodes 1, 2, 3).
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
+mod common;
+
 use tendon_teleop::Config;
 use tendon_teleop::can::cia402::*;
 use tendon_teleop::can::{CanBus, LoggedBus, VirtualBus};
 use tendon_teleop::sim::SimRig;
 
-struct Counting;
-
-thread_local! {
-    static ALLOCATED: Cell<u64> = const { Cell::new(0) };
-}
-
-// SAFETY: forwards to the system allocator; only counts bytes in a const thread-local.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        let _ = ALLOCATED.try_with(|a| a.set(a.get() + l.size() as u64));
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        let _ = ALLOCATED.try_with(|a| a.set(a.get() + n as u64));
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(p, l, n) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: common::Counting = common::Counting;
 
+/// Bytes asked of the allocator by this thread so far.
 fn allocated() -> u64 {
-    ALLOCATED.with(|a| a.get())
+    common::counts().bytes
 }
 
 #[test]

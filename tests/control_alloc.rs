@@ -6,49 +6,24 @@
 //!
 //! Fixture: `config/fig11.toml`, 1 kHz, simulated time.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use tendon_teleop::Config;
+mod common;
+
 use tendon_teleop::can::VirtualBus;
 use tendon_teleop::control::{Command, ControlCore, State, rt};
 use tendon_teleop::sim::Catheter;
 use tendon_teleop::sim::{Fault, SimRig};
 
-struct Counting;
-
-thread_local! {
-    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
-}
-
-// SAFETY: forwards to the system allocator; only counts calls in a const thread-local.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        let _ = ALLOCATIONS.try_with(|a| a.set(a.get() + 1));
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        let _ = ALLOCATIONS.try_with(|a| a.set(a.get() + 1));
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        let _ = ALLOCATIONS.try_with(|a| a.set(a.get() + 1));
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(p, l, n) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: common::Counting = common::Counting;
 
+/// Calls into the allocator (alloc, dealloc, realloc) by this thread so far.
 fn count() -> u64 {
-    ALLOCATIONS.with(|a| a.get())
+    common::counts().calls()
 }
 
 #[test]
 fn ten_thousand_cycles_of_the_loop_body_allocate_nothing() {
-    let cfg = Config::from_toml_str(include_str!("../config/fig11.toml")).unwrap();
+    let cfg = common::fig11();
     let bus = VirtualBus::new();
     let node = bus.node();
     let mut rig = SimRig::new(&cfg, bus.node());

@@ -1,50 +1,22 @@
 //! A counting allocator proves the per-command path allocates nothing: 1000 control
 //! steps (filter (35), resolver, displacements (28), counts) on each design and resolver.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
+mod common;
+
 use tendon_teleop::ResolverKind;
-use tendon_teleop::config::Config;
 use tendon_teleop::model::Model;
 
-struct Counting;
-
-thread_local! {
-    static ALLOCS: Cell<u64> = const { Cell::new(0) };
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCS.with(|c| c.set(c.get() + 1));
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCS.with(|c| c.set(c.get() + 1));
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: common::Counting = common::Counting;
 
+/// Allocations and reallocations by this thread while `f` runs.
 fn allocations_during(f: impl FnOnce()) -> u64 {
-    let before = ALLOCS.with(|c| c.get());
-    f();
-    ALLOCS.with(|c| c.get()) - before
+    common::counts_during(f).allocs
 }
 
 #[test]
 fn a_thousand_control_steps_allocate_nothing() {
-    let designs = [
-        include_str!("../config/fig11.toml"),
-        include_str!("../config/fig12d.toml"),
-        include_str!("../config/catheter.toml"),
-    ];
-    for text in designs {
-        let cfg = Config::from_toml_str(text).unwrap();
+    for cfg in [common::fig11(), common::fig12d(), common::catheter()] {
         for kind in [ResolverKind::Minimax, ResolverKind::MinNorm] {
             let mut model = Model::from_config(&cfg, Some(kind)).unwrap();
             // Commands across the range, past max_curvature and the tension ceiling too.
