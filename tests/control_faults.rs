@@ -8,18 +8,17 @@
 //! stepped alternately in the test thread with simulated time, so cycle counts are exact.
 //! One test at the end runs the real thread, waiting for conditions with generous timeouts.
 
+mod common;
+
+use common::fig11;
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 use tendon_teleop::Config;
 use tendon_teleop::can::cia402::{self, Message};
 use tendon_teleop::can::{BusError, CanBus, CanFrame, NodeControl, VirtualBus, VirtualNode};
 use tendon_teleop::control::{Command, ControlCore, Controller, Link, State, Telemetry};
 use tendon_teleop::sim::virtual_rig;
 use tendon_teleop::sim::{Fault, SimRig};
-
-fn fig11() -> Config {
-    Config::from_toml_str(include_str!("../config/fig11.toml")).unwrap()
-}
 
 /// The controller's loop body and the simulated drives, stepped in turn.
 struct Rig {
@@ -445,17 +444,7 @@ fn the_real_thread_faults_on_emcy_and_resumes_after_reset() {
     let cfg = fig11();
     let (bus, rig) = virtual_rig(&cfg, None).unwrap();
     let ctl = Controller::start_with(&cfg, bus, Some(rig.measured.clone())).unwrap();
-    let wait = |what: &str, f: &dyn Fn(&Telemetry) -> bool| {
-        let t0 = Instant::now();
-        loop {
-            let t = ctl.telemetry();
-            if f(&t) {
-                return t;
-            }
-            assert!(t0.elapsed() < Duration::from_secs(20), "{what}: not reached; {t:?}");
-            std::thread::sleep(Duration::from_millis(2));
-        }
-    };
+    let wait = |what: &str, f: &dyn Fn(&Telemetry) -> bool| common::wait_for(&ctl, what, Duration::from_secs(20), f);
     wait("holding", &|t| t.state == State::Holding);
     ctl.command(Command { kappa: [30.0, 0.0], eps: Some(0.1), seq: 1 });
     wait("running", &|t| t.state == State::Running);

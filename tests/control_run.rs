@@ -6,31 +6,22 @@
 //! 1 kHz), on [`virtual_rig`]. No wall-clock timing is asserted: each test waits for
 //! conditions with generous timeouts. The tests share the two cores, so they run one at a time.
 
+mod common;
+
+use common::fig11;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
+use tendon_teleop::ResolverKind;
 use tendon_teleop::can::cia402::{self, Message};
 use tendon_teleop::can::{CanBus, VirtualNode};
 use tendon_teleop::control::{Command, ControlError, Controller, State, Telemetry};
 use tendon_teleop::model::Model;
 use tendon_teleop::sim::virtual_rig;
-use tendon_teleop::{Config, ResolverKind};
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
-fn fig11() -> Config {
-    Config::from_toml_str(include_str!("../config/fig11.toml")).unwrap()
-}
-
-fn wait(ctl: &Controller, what: &str, secs: u64, mut f: impl FnMut(&Telemetry) -> bool) -> Telemetry {
-    let t0 = Instant::now();
-    loop {
-        let t = ctl.telemetry();
-        if f(&t) {
-            return t;
-        }
-        assert!(t0.elapsed() < Duration::from_secs(secs), "{what}: not reached in {secs} s; last {t:?}");
-        std::thread::sleep(Duration::from_millis(2));
-    }
+fn wait(ctl: &Controller, what: &str, secs: u64, f: impl FnMut(&Telemetry) -> bool) -> Telemetry {
+    common::wait_for(ctl, what, Duration::from_secs(secs), f)
 }
 
 /// Latest RPDO1 target per node seen by `sniffer`.

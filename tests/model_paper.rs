@@ -1,18 +1,16 @@
 //! The model against the numbers the paper's text gives (../shared/PAPER-NOTES.md):
 //! Fig. 12 (a)-(d) on the simulated three-tendon design of Fig. 11, eq. (33), eq. (19).
 
+mod common;
+
+use common::{catheter, fig11, fig12d};
 use tendon_teleop::ResolverKind;
-use tendon_teleop::config::Config;
 use tendon_teleop::model::filter::ClipReason;
 use tendon_teleop::model::{Manipulator, Model, Q, Resolver};
 
-const FIG11: &str = include_str!("../config/fig11.toml");
-const FIG12D: &str = include_str!("../config/fig12d.toml");
-const CATHETER: &str = include_str!("../config/catheter.toml");
-
 /// Fig. 11: Kb = 1e-4 N m^2, Ka = 100 N, tendons at +1 mm (extensor), 0, -1 mm (flexor).
-fn fig11() -> Manipulator {
-    Manipulator::from_config(&Config::from_toml_str(FIG11).unwrap())
+fn fig11_manipulator() -> Manipulator {
+    Manipulator::from_config(&fig11())
 }
 
 fn tensions(man: &Manipulator, kind: ResolverKind, kappa: f64, eps: f64) -> Vec<f64> {
@@ -24,7 +22,7 @@ fn tensions(man: &Manipulator, kind: ResolverKind, kappa: f64, eps: f64) -> Vec<
 fn min_norm_extensor_crosses_zero_at_66_7() {
     // Fig. 12(a): equal tensions F/3 at kappa = 0; the extensor crosses zero at
     // kappa_0 = (2 mm) Ka eps / (3 Kb) = 200/3 = 66.67 1/m.
-    let man = fig11();
+    let man = fig11_manipulator();
     let t0 = tensions(&man, ResolverKind::MinNorm, 0.0, 0.1);
     for t in &t0 {
         assert!((t - 10.0 / 3.0).abs() < 1e-12, "{t0:?}");
@@ -40,7 +38,7 @@ fn min_norm_extensor_crosses_zero_at_66_7() {
 fn minimax_is_the_piecewise_solution_of_fig_12b() {
     // Fig. 12(b), F = Ka eps = 10 N, M = Kb kappa / (1 mm): for M <= F/2 flexor = centre =
     // (F + M)/3, extensor = (F - 2M)/3; for M >= F/2 extensor = 0, flexor = M, centre = F - M.
-    let man = fig11();
+    let man = fig11_manipulator();
     for k in 0..=100 {
         let kappa = k as f64;
         let (f, m) = (10.0, 1e-4 * kappa / 1e-3);
@@ -57,11 +55,11 @@ fn minimax_is_the_piecewise_solution_of_fig_12b() {
 fn unique_two_tendon_solution_of_fig_12c_is_above_minimax() {
     // Fig. 12(c): the two outer tendons alone: flexor (F + M)/2, extensor (F - M)/2,
     // whose maximum exceeds the three-tendon minimax for every kappa > 0.
-    let mut cfg = Config::from_toml_str(FIG11).unwrap();
+    let mut cfg = fig11();
     cfg.manipulator.tendons.remove(1);
     cfg.validate().unwrap();
     let two = Manipulator::from_config(&cfg);
-    let three = fig11();
+    let three = fig11_manipulator();
     for k in 1..100 {
         let kappa = k as f64;
         let (f, m) = (10.0, 1e-4 * kappa / 1e-3);
@@ -78,8 +76,8 @@ fn fourth_tendon_lowers_the_maximum_of_fig_12d() {
     // Fig. 12(d): a fourth tendon at 0.85 mm lowers the minimax maximum further wherever
     // the antagonists share the load (M < F/2, kappa < 50 1/m); beyond, the lone flexor
     // must carry M = Kb kappa / 1 mm whatever the other tendons do.
-    let three = fig11();
-    let four = Manipulator::from_config(&Config::from_toml_str(FIG12D).unwrap());
+    let three = fig11_manipulator();
+    let four = Manipulator::from_config(&fig12d());
     for k in 0..=100 {
         let kappa = k as f64;
         let max =
@@ -96,7 +94,7 @@ fn fourth_tendon_lowers_the_maximum_of_fig_12d() {
 #[test]
 fn eps_min_has_the_slope_of_eq_33() {
     // Eq. (33): eps_min(kappa) = (Kb / Ka) (1 / d_max) kappa; fig11: 1e-3 m, so eps_min(100) = 10 %.
-    let cfg = Config::from_toml_str(FIG11).unwrap();
+    let cfg = fig11();
     let model = Model::from_config(&cfg, None).unwrap();
     assert!((model.man.eps_min_slope(1e-3) - 1e-3).abs() < 1e-15);
     for kappa in [-100.0, -37.5, 0.0, 12.0, 100.0] {
@@ -110,7 +108,7 @@ fn eps_min_has_the_slope_of_eq_33() {
     assert!((s.q.eps() - 0.05).abs() < 1e-15 && s.q.v[0] == 50.0, "{:?}", s.q);
     assert!(s.reasons.contains(ClipReason::EPS_RAISED));
     // Catheter: (4.58e-4 / 2281) / 1.5 mm.
-    let cat = Manipulator::from_config(&Config::from_toml_str(CATHETER).unwrap());
+    let cat = Manipulator::from_config(&catheter());
     let d_max = cat.d_max_towards([1.0, 0.0]).unwrap();
     assert!((d_max - 1.5e-3).abs() < 1e-15);
     assert!((cat.eps_min_slope(d_max) - 4.58e-4 / 2281.0 / 1.5e-3).abs() < 1e-18);
@@ -119,9 +117,9 @@ fn eps_min_has_the_slope_of_eq_33() {
 #[test]
 fn neutral_axis_of_eq_19() {
     // Eq. (19): x_na = (Kb / Ka) / d; the strain fields (16) + (17) cancel there.
-    let man = fig11();
+    let man = fig11_manipulator();
     assert!((man.neutral_axis(1e-3) - 1e-3).abs() < 1e-15);
-    let cat = Manipulator::from_config(&Config::from_toml_str(CATHETER).unwrap());
+    let cat = Manipulator::from_config(&catheter());
     let x = cat.neutral_axis(1.5e-3);
     assert!((x - 4.58e-4 / 2281.0 / 1.5e-3).abs() < 1e-18, "catheter x_na = {x}");
     let (kb, ka, d, t) = (4.58e-4, 2281.0, 1.5e-3, 3.0);
@@ -133,7 +131,7 @@ fn neutral_axis_of_eq_19() {
 #[test]
 fn filter_clips_as_eq_35() {
     // Eq. (35) on a design whose tendons all lie at d < 0: only kappa > 0 is producible.
-    let mut cfg = Config::from_toml_str(FIG11).unwrap();
+    let mut cfg = fig11();
     cfg.manipulator.tendons[0].position = tendon_teleop::config::Position::Planar(-0.0005);
     cfg.manipulator.tendons[1].position = tendon_teleop::config::Position::Planar(-0.001);
     cfg.manipulator.tendons[2].position = tendon_teleop::config::Position::Planar(-0.002);
@@ -156,7 +154,7 @@ fn filter_clips_as_eq_35() {
 fn max_tension_shortens_the_curvature() {
     // With a 6 N ceiling minimax at eps = 10 % reaches it where max(M, (F + M)/3) = 6 N:
     // M = 6 N, kappa = 60 1/m.
-    let mut cfg = Config::from_toml_str(FIG11).unwrap();
+    let mut cfg = fig11();
     cfg.controller.max_tension = Some(6.0);
     let mut model = Model::from_config(&cfg, None).unwrap();
     let s = model.solve(&Q::planar(90.0, 0.1)).unwrap();
@@ -171,7 +169,7 @@ fn max_tension_shortens_the_curvature() {
 fn min_norm_past_66_7_goes_slack_in_forward_kinematics() {
     // The point of Fig. 12: displacements from min-norm at kappa = 90 leave the extensor
     // slack, so the section reaches a curvature other than the command; minimax does not.
-    let man = fig11();
+    let man = fig11_manipulator();
     let q = Q::planar(90.0, 0.1);
     let tau = tensions(&man, ResolverKind::MinNorm, 90.0, 0.1);
     let y = man.displacements(&q, &tau);
@@ -187,7 +185,7 @@ fn min_norm_past_66_7_goes_slack_in_forward_kinematics() {
 fn counts_follow_spec_section_4() {
     // counts = round(direction y gear counts_per_rev / (2 pi r)): 1 mm on fig11's drives
     // is 0.001 * 116 * 4000 / (2 pi 0.004) = 18462.0 counts.
-    let man = fig11();
+    let man = fig11_manipulator();
     assert_eq!(man.count(0, 0.001), 18462);
     assert_eq!(man.count(2, -0.001), -18462);
     assert!((man.displacement_of_count(1, 18462) - 0.001).abs() < 1e-7);
