@@ -3,9 +3,12 @@
 //! telemetry tensions equal `solve`'s, the candump log carries the matching RPDO1 targets,
 //! and the operator disconnecting holds the controller within one telemetry period.
 
+mod common;
+
+use common::{Proc, free_port, ints, next_json, telemetry_where};
 use futures_util::{SinkExt, StreamExt};
-use serde_json::{Value, json};
-use std::process::{Child, Command, Stdio};
+use serde_json::json;
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 use tendon_teleop::can::CandumpLine;
 use tendon_teleop::can::cia402::{Message as CanMessage, decode};
@@ -15,58 +18,20 @@ use tokio_tungstenite::tungstenite::Message;
 
 const TOKEN: &str = "e2e-token-0123456789abcdef";
 
-struct Serve(Child);
-
-impl Drop for Serve {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
-}
-
-type Ws = tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
-
-async fn next_json(ws: &mut Ws) -> Value {
-    loop {
-        match tokio::time::timeout(Duration::from_secs(10), ws.next()).await.expect("a message within 10 s") {
-            Some(Ok(Message::Text(t))) => return serde_json::from_str(&t).unwrap(),
-            Some(Ok(_)) => continue,
-            other => panic!("connection ended: {other:?}"),
-        }
-    }
-}
-
-async fn telemetry(ws: &mut Ws) -> Value {
-    loop {
-        let v = next_json(ws).await;
-        if v["type"] == "telemetry" {
-            return v;
-        }
-    }
-}
-
-fn ints(v: &Value) -> Vec<i64> {
-    v.as_array().unwrap().iter().map(|x| x.as_i64().unwrap()).collect()
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn command_to_bus_and_deadman_through_the_real_binary() {
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("frames.log");
     let port = free_port();
-    let child = Command::new(env!("CARGO_BIN_EXE_tendon-teleop"))
-        .args(["serve", "--bind", &format!("127.0.0.1:{port}"), "--can-log", log.to_str().unwrap()])
-        .env("TENDON_TELEOP_TOKEN", TOKEN)
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::null())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .unwrap();
-    let serve = Serve(child);
+    let mut serve = Proc::spawn(
+        "serve",
+        Command::new(env!("CARGO_BIN_EXE_tendon-teleop"))
+            .args(["serve", "--bind", &format!("127.0.0.1:{port}"), "--can-log", log.to_str().unwrap()])
+            .env("TENDON_TELEOP_TOKEN", TOKEN)
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit()),
+    );
     let url = format!("ws://127.0.0.1:{port}/ws");
     let t0 = Instant::now();
     let mut operator = loop {
@@ -100,7 +65,7 @@ async fn command_to_bus_and_deadman_through_the_real_binary() {
     for seq in 1..400u64 {
         let cmd = json!({"type": "command", "kappa": 40.0, "eps": 0.1, "seq": seq});
         operator.send(Message::text(cmd.to_string())).await.unwrap();
-        let t = telemetry(&mut operator).await;
+        let t = telemetry_where(&mut operator, |_| true).await;
         if t["state"] == "running" && ints(&t["counts_cmd"]) == want_counts && ints(&t["counts_actual"]) == want_counts
         {
             settled = Some(t);
@@ -120,8 +85,8 @@ async fn command_to_bus_and_deadman_through_the_real_binary() {
     // frame after the drop may predate the server noticing; the one after it may not.
     while let Ok(Some(Ok(_))) = tokio::time::timeout(Duration::from_millis(5), observer.next()).await {}
     drop(operator);
-    let first = telemetry(&mut observer).await;
-    let second = telemetry(&mut observer).await;
+    let first = telemetry_where(&mut observer, |_| true).await;
+    let second = telemetry_where(&mut observer, |_| true).await;
     assert!(
         first["state"] == "holding" || second["state"] == "holding",
         "holding within one telemetry period of the operator leaving: {} then {}",
@@ -130,12 +95,8 @@ async fn command_to_bus_and_deadman_through_the_real_binary() {
     );
 
     // Graceful shutdown, then the candump log: RPDO1 (0x200 + node) with solve's counts.
-    unsafe { libc::kill(serve.0.id() as i32, libc::SIGTERM) };
-    let mut serve = serve;
-    let t0 = Instant::now();
-    while serve.0.try_wait().unwrap().is_none() && t0.elapsed() < Duration::from_secs(20) {
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
+    serve.signal(libc::SIGTERM);
+    serve.exit_within(Duration::from_secs(20)).await;
     let text = std::fs::read_to_string(&log).unwrap();
     let mut seen = [false; 3];
     let mut tpdo = 0;

@@ -2,9 +2,11 @@
 //! and the control loop go on"): over a thousand generated bad messages, oversized frames,
 //! and floods. None reaches the controller; the server stays up.
 
+mod common;
 #[path = "server_support.rs"]
 mod support;
 
+use common::*;
 use futures_util::{SinkExt, StreamExt};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};

@@ -2,6 +2,7 @@
 //! PUT with the token, 401 / 422 / 409), `POST /api/solve` against the `solve`
 //! subcommand's output, the feasible region, `/metrics`, `/healthz` and the static files.
 
+mod common;
 #[path = "server_support.rs"]
 mod support;
 

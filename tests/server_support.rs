@@ -1,9 +1,11 @@
-//! Fixture shared by the `server_*` tests (included with `#[path]`): a real server on
-//! 127.0.0.1:0 with a [`FakeControl`], a tiny HTTP/1.1 client over `TcpStream`, and
-//! WebSocket helpers over tokio-tungstenite.
+//! Fixture shared by the `server_*` tests (included with `#[path]`, next to `mod common;`,
+//! whose WebSocket helpers it uses): a real server on 127.0.0.1:0 with a [`FakeControl`],
+//! a tiny HTTP/1.1 client over `TcpStream`, sending JSON, reading past telemetry, and
+//! [`eventually`].
 #![allow(dead_code)]
 
-use futures_util::{SinkExt, StreamExt};
+use crate::common::{Seen, Ws, connect, next_event};
+use futures_util::SinkExt;
 use serde_json::Value;
 use std::net::SocketAddr;
 use std::sync::Arc;
@@ -12,16 +14,12 @@ use tendon_teleop::config::Config;
 use tendon_teleop::server::{self, AppState, FakeControl, ServerOptions, Token};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::TcpStream;
-use tokio_tungstenite::tungstenite::client::IntoClientRequest;
-use tokio_tungstenite::tungstenite::{Message, http};
-use tokio_tungstenite::{MaybeTlsStream, WebSocketStream};
+use tokio_tungstenite::tungstenite::Message;
 
 /// The operator token of every test server.
 pub const TOKEN: &str = "test-token-0123456789abcdef";
 /// An Origin the default configuration allows.
 pub const GOOD_ORIGIN: &str = "http://127.0.0.1:8080";
-
-pub type Ws = WebSocketStream<MaybeTlsStream<TcpStream>>;
 
 /// A running server.
 pub struct Server {
@@ -143,48 +141,12 @@ fn dechunk(mut b: &[u8]) -> Vec<u8> {
     }
 }
 
-/// Open a WebSocket (client limits raised, so the server's limits are what is tested).
-pub async fn connect(url: &str, origin: Option<&str>) -> Result<Ws, tokio_tungstenite::tungstenite::Error> {
-    let mut req = url.into_client_request().unwrap();
-    if let Some(o) = origin {
-        req.headers_mut().insert(http::header::ORIGIN, o.parse().unwrap());
-    }
-    let cfg = tokio_tungstenite::tungstenite::protocol::WebSocketConfig::default()
-        .max_message_size(Some(64 << 20))
-        .max_frame_size(Some(64 << 20));
-    tokio_tungstenite::connect_async_with_config(req, Some(cfg), false).await.map(|(ws, _)| ws)
-}
-
 pub async fn send_json(ws: &mut Ws, v: &Value) {
     ws.send(Message::text(v.to_string())).await.unwrap();
 }
 
 pub async fn send_text(ws: &mut Ws, s: &str) {
     ws.send(Message::text(s)).await.unwrap();
-}
-
-/// What the client saw next.
-#[derive(Debug)]
-pub enum Seen {
-    Json(Value),
-    Close(Option<u16>),
-    /// The connection ended without a close frame (or with an error).
-    Gone(String),
-}
-
-/// The next text message parsed as JSON, or the close; pings and pongs skipped.
-pub async fn next_event(ws: &mut Ws) -> Seen {
-    loop {
-        match tokio::time::timeout(Duration::from_secs(10), ws.next()).await {
-            Err(_) => panic!("no message from the server within 10 s"),
-            Ok(None) => return Seen::Gone("stream ended".into()),
-            Ok(Some(Err(e))) => return Seen::Gone(e.to_string()),
-            Ok(Some(Ok(Message::Text(t)))) => return Seen::Json(serde_json::from_str(t.as_str()).unwrap()),
-            Ok(Some(Ok(Message::Close(f)))) => return Seen::Close(f.map(|f| u16::from(f.code))),
-            Ok(Some(Ok(Message::Binary(_)))) => panic!("the server sent a binary frame"),
-            Ok(Some(Ok(_))) => continue,
-        }
-    }
 }
 
 /// The next JSON message that is not telemetry; `None` when the connection closed.
@@ -194,17 +156,6 @@ pub async fn next_non_telemetry(ws: &mut Ws) -> Option<Value> {
             Seen::Json(v) if v["type"] == "telemetry" => continue,
             Seen::Json(v) => return Some(v),
             _ => return None,
-        }
-    }
-}
-
-/// The next telemetry message satisfying `pred`.
-pub async fn telemetry_where(ws: &mut Ws, pred: impl Fn(&Value) -> bool) -> Value {
-    loop {
-        match next_event(ws).await {
-            Seen::Json(v) if v["type"] == "telemetry" && pred(&v) => return v,
-            Seen::Json(_) => continue,
-            other => panic!("connection ended while waiting for telemetry: {other:?}"),
         }
     }
 }

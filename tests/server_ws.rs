@@ -2,17 +2,15 @@
 //! command path against `POST /api/solve`, the token and the lease, the Origin check,
 //! the deadman, and graceful shutdown.
 
+mod common;
 #[path = "server_support.rs"]
 mod support;
 
-use serde_json::{Value, json};
+use common::*;
+use serde_json::json;
 use std::time::Duration;
 use support::*;
 use tendon_teleop::server::ControlPort;
-
-fn floats(v: &Value) -> Vec<f64> {
-    v.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect()
-}
 
 #[tokio::test]
 async fn observer_gets_hello_then_telemetry_at_telemetry_hz() {
