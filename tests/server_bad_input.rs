@@ -3,7 +3,7 @@
 //! and floods. None reaches the controller; the server stays up.
 
 mod common;
-#[path = "server_support.rs"]
+#[path = "common/server.rs"]
 mod support;
 
 use common::*;

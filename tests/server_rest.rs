@@ -3,7 +3,7 @@
 //! subcommand's output, the feasible region, `/metrics`, `/healthz` and the static files.
 
 mod common;
-#[path = "server_support.rs"]
+#[path = "common/server.rs"]
 mod support;
 
 use serde_json::{Value, json};

@@ -3,7 +3,7 @@
 //! the deadman, and graceful shutdown.
 
 mod common;
-#[path = "server_support.rs"]
+#[path = "common/server.rs"]
 mod support;
 
 use common::*;

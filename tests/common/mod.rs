@@ -15,6 +15,9 @@
 //! - the vcan tests' [`lock`] (one test on `vcan0` at a time) and [`strict`] (checks that
 //!   only hold in the VM);
 //! - [`Proc`]: a child process killed and reaped on drop, optionally forwarding its stderr.
+//!
+//! The `server_*` tests' server fixture is `tests/common/server.rs`, which they include
+//! with `#[path]` (it is not a submodule here, so the other tests do not compile it).
 #![allow(dead_code)]
 
 use futures_util::StreamExt;
