@@ -8,24 +8,26 @@
 //! The binary is `env!("CARGO_BIN_EXE_tendon-teleop")`; the VM script copies it into the
 //! initramfs next to the test executables.
 //!
-//! Every test takes [`LOCK`] (as in `tests/vcan_socketcan.rs`): every socket on `vcan0`
+//! Every test takes [`common::lock`] (as in `tests/vcan_socketcan.rs`): every socket on `vcan0`
 //! sees every other socket's frames. Without `vcan0` the test says why it did nothing,
 //! unless `VCAN_TESTS_STRICT=1` (set in the VM), where that is a failure. Waits are
 //! generous (the VM is emulated) and nothing asserts on wall-clock durations.
 
 #![cfg(feature = "vcan-tests")]
 
+mod common;
+
+use common::{Proc, Ws, floats, free_port, ints, lock, strict};
 use futures_util::{SinkExt, StreamExt};
 use serde_json::{Value, json};
-use std::io::{BufRead, BufReader, Write};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::io::Write;
+use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex, MutexGuard, mpsc};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tendon_teleop::can::cia402::{self, Message, NmtState};
 use tendon_teleop::can::{CanBus, SocketCanBus};
-use tokio_tungstenite::tungstenite::client::IntoClientRequest;
-use tokio_tungstenite::tungstenite::{self, http};
+use tokio_tungstenite::tungstenite;
 
 const IFACE: &str = "vcan0";
 const BIN: &str = env!("CARGO_BIN_EXE_tendon-teleop");
@@ -34,17 +36,6 @@ const TOKEN: &str = "vcan-server-test-token-0123456789";
 const WAIT: Duration = Duration::from_secs(60);
 /// How far the drives' position may lag the command once settled [counts].
 const SETTLED: i64 = 3;
-
-/// Serialises the tests of this binary (see the module documentation).
-static LOCK: Mutex<()> = Mutex::new(());
-
-fn lock() -> MutexGuard<'static, ()> {
-    LOCK.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-fn strict() -> bool {
-    std::env::var("VCAN_TESTS_STRICT").is_ok_and(|v| v == "1")
-}
 
 /// What the watching socket has seen on `vcan0`, per node 1..=3 (index node - 1).
 #[derive(Debug, Default, Clone)]
@@ -122,87 +113,19 @@ impl Drop for Watcher {
     }
 }
 
-/// A child process of the binary, its stderr forwarded (prefixed) to the test's output
-/// and to a channel; SIGKILLed on drop.
-struct Proc {
-    name: String,
-    child: Option<Child>,
-    lines: mpsc::Receiver<String>,
-}
-
-impl Proc {
-    fn spawn(name: &str, args: &[&str]) -> Proc {
-        let mut child = Command::new(BIN)
+/// `BIN ARGS...` as a child process, its stderr forwarded (prefixed) to the test's output
+/// and to [`Proc::lines`]; SIGKILLed on drop.
+fn spawn(name: &str, args: &[&str]) -> Proc {
+    Proc::spawn_forwarding_stderr(
+        name,
+        Command::new(BIN)
             .args(args)
             .env("TENDON_TELEOP_TOKEN", TOKEN)
             .env("RUST_LOG", "info")
             .env_remove("RUST_BACKTRACE")
             .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap_or_else(|e| panic!("cannot start {BIN} {}: {e}", args.join(" ")));
-        let err = child.stderr.take().unwrap();
-        let (tx, lines) = mpsc::channel();
-        let prefix = name.to_string();
-        std::thread::spawn(move || {
-            for line in BufReader::new(err).lines().map_while(Result::ok) {
-                eprintln!("[{prefix}] {line}");
-                let _ = tx.send(line);
-            }
-        });
-        Proc { name: name.to_string(), child: Some(child), lines }
-    }
-
-    fn pid(&self) -> libc::pid_t {
-        self.child.as_ref().unwrap().id() as libc::pid_t
-    }
-
-    /// Panic if the process has exited.
-    fn assert_running(&mut self) {
-        if let Some(st) = self.child.as_mut().unwrap().try_wait().unwrap() {
-            panic!("{} exited early: {st}", self.name);
-        }
-    }
-
-    /// Wait (async) for a stderr line containing `needle`.
-    async fn wait_line(&mut self, needle: &str) -> String {
-        let deadline = Instant::now() + WAIT;
-        loop {
-            while let Ok(l) = self.lines.try_recv() {
-                if l.contains(needle) {
-                    return l;
-                }
-            }
-            self.assert_running();
-            assert!(Instant::now() < deadline, "{} never printed {needle:?}", self.name);
-            tokio::time::sleep(Duration::from_millis(50)).await;
-        }
-    }
-
-    /// Send `sig` and wait (async) for the exit.
-    async fn signal_and_wait(&mut self, sig: libc::c_int) -> ExitStatus {
-        // SAFETY: kill(2) on our own child's pid.
-        assert_eq!(unsafe { libc::kill(self.pid(), sig) }, 0, "kill {}", self.name);
-        let deadline = Instant::now() + WAIT;
-        loop {
-            if let Some(st) = self.child.as_mut().unwrap().try_wait().unwrap() {
-                self.child = None;
-                return st;
-            }
-            assert!(Instant::now() < deadline, "{} did not exit on signal {sig}", self.name);
-            tokio::time::sleep(Duration::from_millis(50)).await;
-        }
-    }
-}
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        if let Some(mut c) = self.child.take() {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
+            .stdout(Stdio::null()),
+    )
 }
 
 /// The default (fig11) design with the controller paced for an emulated single-CPU VM
@@ -251,14 +174,6 @@ fn solve(config: &str, commands: &[Value]) -> Vec<Value> {
     v
 }
 
-fn ints(v: &Value) -> Vec<i64> {
-    v.as_array().unwrap_or_else(|| panic!("not an array: {v}")).iter().map(|x| x.as_i64().unwrap()).collect()
-}
-
-fn floats(v: &Value) -> Vec<f64> {
-    v.as_array().unwrap_or_else(|| panic!("not an array: {v}")).iter().map(|x| x.as_f64().unwrap()).collect()
-}
-
 fn has_fault(t: &Value, name: &str) -> bool {
     t["faults"].as_array().is_some_and(|fs| fs.iter().any(|f| f["name"] == name))
 }
@@ -273,8 +188,6 @@ fn settled_at(t: &Value, counts: &[i64]) -> bool {
     cmd == counts && act.len() == counts.len() && act.iter().zip(counts).all(|(a, c)| (a - c).abs() <= SETTLED)
 }
 
-type Ws = tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
-
 struct Client {
     ws: Ws,
     last: Option<Value>,
@@ -287,9 +200,9 @@ struct Client {
 
 impl Client {
     async fn connect(port: u16) -> Client {
-        let mut req = format!("ws://127.0.0.1:{port}/ws").into_client_request().unwrap();
-        req.headers_mut().insert(http::header::ORIGIN, format!("http://127.0.0.1:{port}").parse().unwrap());
-        let (ws, _) = tokio_tungstenite::connect_async(req).await.expect("WebSocket connects");
+        let origin = format!("http://127.0.0.1:{port}");
+        let ws =
+            common::connect(&format!("ws://127.0.0.1:{port}/ws"), Some(&origin)).await.expect("WebSocket connects");
         let mut c = Client { ws, last: None, streaming: None, sent: Instant::now(), seq: 0 };
         let hello = c.next_non_telemetry().await;
         assert_eq!(hello["type"], "hello", "{hello}");
@@ -347,18 +260,8 @@ impl Client {
     }
 
     /// Read telemetry until `pred` holds (an error message fails the test).
-    async fn until(&mut self, what: &str, mut pred: impl FnMut(&Value) -> bool) -> Value {
-        let deadline = Instant::now() + WAIT;
-        loop {
-            let v = self.next().await;
-            match v["type"].as_str() {
-                Some("telemetry") if pred(&v) => return v,
-                Some("telemetry") => {}
-                Some("error") => panic!("server error while waiting for {what}: {v}"),
-                _ => {}
-            }
-            assert!(Instant::now() < deadline, "timed out waiting for {what}; last telemetry: {:?}", self.last);
-        }
+    async fn until(&mut self, what: &str, pred: impl FnMut(&Value) -> bool) -> Value {
+        common::telemetry_until(self, what, WAIT, pred).await
     }
 
     /// Keep reading (so telemetry does not back up) for `d`.
@@ -372,12 +275,17 @@ impl Client {
     }
 }
 
-/// A free TCP port on loopback (bound and released: the server binds it next).
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+/// The telemetry waiter reads through [`Client::next`] (so the command goes on streaming);
+/// a server error while waiting fails the test.
+impl common::Messages for Client {
+    async fn next_message(&mut self, what: &str) -> Value {
+        let v = self.next().await;
+        assert!(v["type"] != "error", "server error while waiting for {what}: {v}");
+        v
+    }
 }
 
-/// Run `body` on a tokio runtime of its own, holding [`LOCK`], with a watcher on `vcan0`
+/// Run `body` on a tokio runtime of its own, holding [`common::lock`], with a watcher on `vcan0`
 /// (or say why not and return, when not strict).
 fn with_vcan<F: std::future::Future<Output = ()>>(body: impl FnOnce(Watcher) -> F) {
     let _g = lock();
@@ -411,13 +319,13 @@ async fn end_to_end(watch: Watcher) {
     assert_ne!(counts[0], counts[1]);
 
     // 1. The drives, then the server on the same interface.
-    let mut drives = Proc::spawn("mock-drives", &["mock-drives", "--config", cfg, "--can", "socketcan:vcan0"]);
-    let ready = drives.wait_line("mock-drives: ").await;
+    let mut drives = spawn("mock-drives", &["mock-drives", "--config", cfg, "--can", "socketcan:vcan0"]);
+    let ready = drives.wait_line("mock-drives: ", WAIT).await;
     assert_eq!(ready, "mock-drives: 3 drives on vcan0 (nodes 1,2,3)");
     let port = free_port();
     let bind = format!("127.0.0.1:{port}");
-    let mut server = Proc::spawn("serve", &["serve", "--config", cfg, "--can", "socketcan:vcan0", "--bind", &bind]);
-    server.wait_line("console at").await;
+    let mut server = spawn("serve", &["serve", "--config", cfg, "--can", "socketcan:vcan0", "--bind", &bind]);
+    server.wait_line("console at", WAIT).await;
 
     // 2. Operator, drives enabled, the command.
     let mut c = Client::connect(port).await;
@@ -454,8 +362,7 @@ async fn end_to_end(watch: Watcher) {
 
     // 4. The drive process dies: heartbeat_lost, fault.
     c.stream(None).await;
-    drives.child.as_mut().unwrap().kill().unwrap();
-    drives.child.take().unwrap().wait().unwrap();
+    drives.kill();
     let t = c.until("fault with heartbeat_lost", |t| t["state"] == "fault" && has_fault(t, "heartbeat_lost")).await;
     eprintln!("after the kill: state {}, faults {}", t["state"], t["faults"]);
 
@@ -479,9 +386,9 @@ async fn end_to_end(watch: Watcher) {
 
     // 7. Both exit cleanly on SIGTERM.
     drop(c);
-    let st = server.signal_and_wait(libc::SIGTERM).await;
+    let st = server.signal_and_wait(libc::SIGTERM, WAIT).await;
     assert!(st.success(), "serve on SIGTERM: {st}");
-    let st = drives.signal_and_wait(libc::SIGTERM).await;
+    let st = drives.signal_and_wait(libc::SIGTERM, WAIT).await;
     assert!(st.success(), "mock-drives on SIGTERM: {st}");
     drop(watch);
 }
@@ -490,8 +397,8 @@ async fn end_to_end(watch: Watcher) {
 /// then a little longer, so the server has heard them too.
 async fn new_drives(c: &mut Client, watch: &Watcher, args: &[&str]) -> Proc {
     let boots = watch.seen().boot;
-    let mut drives = Proc::spawn("mock-drives", args);
-    drives.wait_line("mock-drives: 3 drives").await;
+    let mut drives = spawn("mock-drives", args);
+    drives.wait_line("mock-drives: 3 drives", WAIT).await;
     let deadline = Instant::now() + WAIT;
     loop {
         c.pump(Duration::from_millis(200)).await;
@@ -505,12 +412,6 @@ async fn new_drives(c: &mut Client, watch: &Watcher, args: &[&str]) -> Proc {
     drives
 }
 
-/// Send `sig` to `p` (which goes on running).
-fn signal(p: &Proc, sig: libc::c_int) {
-    // SAFETY: kill(2) on our own child's pid.
-    assert_eq!(unsafe { libc::kill(p.pid(), sig) }, 0);
-}
-
 #[test]
 fn mock_drives_inject_faults_on_signals_and_on_schedule() {
     with_vcan(fault_injection);
@@ -520,19 +421,19 @@ async fn fault_injection(watch: Watcher) {
     let cfg_file = vm_config();
     let cfg = cfg_file.path().to_str().unwrap();
     // The drives first: a server alone on the bus would rightly report them lost.
-    let mut drives = Proc::spawn("mock-drives", &["mock-drives", "--config", cfg, "--can", "socketcan:vcan0"]);
-    drives.wait_line("mock-drives: 3 drives").await;
+    let mut drives = spawn("mock-drives", &["mock-drives", "--config", cfg, "--can", "socketcan:vcan0"]);
+    drives.wait_line("mock-drives: 3 drives", WAIT).await;
     let port = free_port();
     let bind = format!("127.0.0.1:{port}");
-    let mut server = Proc::spawn("serve", &["serve", "--config", cfg, "--can", "socketcan:vcan0", "--bind", &bind]);
-    server.wait_line("console at").await;
+    let mut server = spawn("serve", &["serve", "--config", cfg, "--can", "socketcan:vcan0", "--bind", &bind]);
+    server.wait_line("console at", WAIT).await;
     let mut c = Client::connect(port).await;
     c.send(json!({"type": "auth", "token": TOKEN})).await;
     assert_eq!(c.next_non_telemetry().await["ok"], true);
     c.until("the drives enabled", enabled).await;
 
     // SIGUSR2: an EMCY (0x2310) from the first drive; its cause is transient, so a reset recovers.
-    signal(&drives, libc::SIGUSR2);
+    drives.signal(libc::SIGUSR2);
     let emcy = |t: &Value| {
         t["faults"]
             .as_array()
@@ -544,10 +445,10 @@ async fn fault_injection(watch: Watcher) {
     c.until("enabled after the EMCY and a reset", enabled).await;
 
     // SIGUSR1: every drive silent -> heartbeat_lost; SIGUSR1 again: back, and a reset recovers.
-    signal(&drives, libc::SIGUSR1);
+    drives.signal(libc::SIGUSR1);
     c.until("fault with heartbeat_lost", |t| t["state"] == "fault" && has_fault(t, "heartbeat_lost")).await;
     let hb = watch.seen().tpdo;
-    signal(&drives, libc::SIGUSR1);
+    drives.signal(libc::SIGUSR1);
     let deadline = Instant::now() + WAIT;
     while !(0..3).all(|i| watch.seen().tpdo[i] > hb[i]) {
         c.pump(Duration::from_millis(200)).await;
@@ -559,7 +460,7 @@ async fn fault_injection(watch: Watcher) {
 
     // --fault 3:following@0: drive 3's motor stalls from the start, so the first motion trips
     // a following error.
-    let st = drives.signal_and_wait(libc::SIGTERM).await;
+    let st = drives.signal_and_wait(libc::SIGTERM, WAIT).await;
     assert!(st.success(), "mock-drives on SIGTERM: {st}");
     let _drives = new_drives(
         &mut c,
@@ -578,6 +479,6 @@ async fn fault_injection(watch: Watcher) {
     );
     c.stream(None).await;
     drop(c);
-    let st = server.signal_and_wait(libc::SIGTERM).await;
+    let st = server.signal_and_wait(libc::SIGTERM, WAIT).await;
     assert!(st.success(), "serve on SIGTERM: {st}");
 }

@@ -7,13 +7,15 @@
 //! those tools they print why they did nothing, unless `VCAN_TESTS_STRICT=1` (set in the
 //! VM), where that is a failure.
 //!
-//! Every test takes [`LOCK`]: all sockets on `vcan0` see every other socket's frames, so
+//! Every test takes [`common::lock`]: all sockets on `vcan0` see every other socket's frames, so
 //! tests in this binary must not overlap even when the harness runs them on threads.
 
 #![cfg(feature = "vcan-tests")]
 
+mod common;
+
+use common::{lock, strict};
 use std::process::Command;
-use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 use tendon_teleop::Config;
 use tendon_teleop::can::cia402::*;
@@ -22,17 +24,6 @@ use tendon_teleop::can::{BusError, CanBus, CanFrame, SocketCanBus};
 use tendon_teleop::sim::SimRig;
 
 const IFACE: &str = "vcan0";
-
-/// Serialises the tests of this binary (see the module documentation).
-static LOCK: Mutex<()> = Mutex::new(());
-
-fn lock() -> MutexGuard<'static, ()> {
-    LOCK.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-fn strict() -> bool {
-    std::env::var("VCAN_TESTS_STRICT").is_ok_and(|v| v == "1")
-}
 
 /// Open a socket on `vcan0`, or fail saying how to get one.
 fn open() -> SocketCanBus {
