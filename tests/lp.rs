@@ -7,6 +7,8 @@
 //! value: the LP dual, max w^T lambda subject to sum_i max(0, d_i^T lambda) <= 1, whose
 //! optimum lies on a ray where m - 1 of the d_i^T lambda vanish.
 
+mod common;
+
 use tendon_teleop::model::lp::{LpError, MinimaxLp};
 
 /// Bending stiffness Kb [N m^2] (paper Fig. 11).
@@ -220,23 +222,13 @@ fn bad_inputs_are_rejected() {
     assert!(matches!(lp.solve(&[f64::NAN, 1.0], &mut tau), Err(LpError::Solver(_))));
 }
 
-/// xorshift64*: a deterministic stream of uniforms in [0, 1) for the sweep below.
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> f64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        (self.0.wrapping_mul(0x2545_f491_4f6c_dd1d) >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
-
 #[test]
 fn thousand_in_place_updates_stay_exact() {
     // One planar and one spatial instance, each solved 1000 times with a different feasible
     // w = D t (t >= 0 random), every answer checked against the exact dual optimum: a stale
     // b after update_b would give the previous command's z*.
-    let mut rng = Rng(0x9e37_79b9_7f4a_7c15);
+    // xorshift64*: a deterministic stream of uniforms in [0, 1) for the sweep.
+    let mut rng = common::XorShift(0x9e37_79b9_7f4a_7c15);
     let planar = [[-1.5e-3, 1.0, 0.0], [-0.5e-3, 1.0, 0.0], [0.5e-3, 1.0, 0.0], [1.5e-3, 1.0, 0.0]];
     let spatial = spatial_cols(2e-3, &[0.0, 72.0, 144.0, 216.0, 288.0]);
     for (cols, m, lo) in [(&planar[..], 2, 0.0), (&spatial[..], 3, 0.5)] {
@@ -244,7 +236,7 @@ fn thousand_in_place_updates_stay_exact() {
         let mut tau = vec![0.0; cols.len()];
         let mut prev = f64::NAN;
         for k in 0..1000 {
-            let t: Vec<f64> = cols.iter().map(|_| lo + 10.0 * rng.next()).collect();
+            let t: Vec<f64> = cols.iter().map(|_| lo + 10.0 * rng.uniform()).collect();
             let w = d_times(cols, m, &t);
             let z = lp.solve(&w, &mut tau).unwrap();
             let expect = exact_z(cols, m, &w, lo);

@@ -14,7 +14,7 @@
 
 mod common;
 
-use common::{lock, strict};
+use common::{XorShift, lock, strict};
 use std::process::Command;
 use std::time::{Duration, Instant};
 use tendon_teleop::Config;
@@ -57,28 +57,17 @@ fn recv(bus: &mut SocketCanBus) -> CanFrame {
         .expect("no frame within 2 s")
 }
 
-/// Deterministic xorshift64* (no dependency, same frames on every run).
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
+/// A random frame (deterministic: same frames on every run): any 11-bit id, 0..=8 bytes,
+/// one in 16 a remote request.
+fn random_frame(rng: &mut XorShift) -> CanFrame {
+    let r = rng.next_u64();
+    let id = (r & 0x7FF) as u16;
+    let len = ((r >> 11) % 9) as u8;
+    if (r >> 16) & 0xF == 0 {
+        return CanFrame::remote(id, len).unwrap();
     }
-
-    /// A random frame: any 11-bit id, 0..=8 bytes, one in 16 a remote request.
-    fn frame(&mut self) -> CanFrame {
-        let r = self.next();
-        let id = (r & 0x7FF) as u16;
-        let len = ((r >> 11) % 9) as u8;
-        if (r >> 16) & 0xF == 0 {
-            return CanFrame::remote(id, len).unwrap();
-        }
-        let bytes = self.next().to_le_bytes();
-        CanFrame::new(id, &bytes[..usize::from(len)]).unwrap()
-    }
+    let bytes = rng.next_u64().to_le_bytes();
+    CanFrame::new(id, &bytes[..usize::from(len)]).unwrap()
 }
 
 #[test]
@@ -87,8 +76,8 @@ fn frames_go_out_and_back_exactly_and_in_order() {
     let (mut a, mut b) = (open(), open());
     drain(&mut a);
     drain(&mut b);
-    let mut rng = Rng(0x9E37_79B9_7F4A_7C15);
-    let sent: Vec<CanFrame> = (0..10_000).map(|_| rng.frame()).collect();
+    let mut rng = XorShift(0x9E37_79B9_7F4A_7C15);
+    let sent: Vec<CanFrame> = (0..10_000).map(|_| random_frame(&mut rng)).collect();
     // Batches well under a socket's default receive buffer (about 200 frames), so no
     // frame may be lost: the receiver drains between batches.
     let (mut at_b, mut back_at_a) = (Vec::with_capacity(sent.len()), Vec::with_capacity(sent.len()));

@@ -9,6 +9,7 @@
 //! - [`wait_for`]: poll a [`Controller`]'s telemetry until a condition holds;
 //! - [`free_port`]: a free TCP port on loopback;
 //! - [`ints`] / [`floats`]: a JSON array as integers / floats;
+//! - [`XorShift`]: a deterministic xorshift64* stream (integers and uniforms);
 //! - WebSocket client helpers over tokio-tungstenite: [`Ws`], [`connect`], [`next_event`]
 //!   ([`Seen`]), [`next_json`], and the telemetry waiter [`telemetry_until`] (over any
 //!   [`Messages`] source), with [`telemetry_where`] its short form;
@@ -159,7 +160,7 @@ pub fn wait_for(ctl: &Controller, what: &str, limit: Duration, mut f: impl FnMut
 }
 
 // ---------------------------------------------------------------------------------------
-// Ports and JSON.
+// Ports, JSON and random numbers.
 
 /// A free TCP port on loopback (bound and released: the server binds it next).
 pub fn free_port() -> u16 {
@@ -174,6 +175,23 @@ pub fn ints(v: &Value) -> Vec<i64> {
 /// A JSON array of numbers.
 pub fn floats(v: &Value) -> Vec<f64> {
     v.as_array().unwrap_or_else(|| panic!("not an array: {v}")).iter().map(|x| x.as_f64().unwrap()).collect()
+}
+
+/// xorshift64*: a deterministic stream (no dependency, the same numbers on every run).
+pub struct XorShift(pub u64);
+
+impl XorShift {
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
+    }
+
+    /// A uniform in [0, 1) (the top 53 bits of [`XorShift::next_u64`]).
+    pub fn uniform(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+    }
 }
 
 // ---------------------------------------------------------------------------------------
