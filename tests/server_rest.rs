@@ -2,7 +2,8 @@
 //! PUT with the token, 401 / 422 / 409), `POST /api/solve` against the `solve`
 //! subcommand's output, the feasible region, `/metrics`, `/healthz` and the static files.
 
-#[path = "server_support.rs"]
+mod common;
+#[path = "common/server.rs"]
 mod support;
 
 use serde_json::{Value, json};
