@@ -1,4 +1,4 @@
-// Plain C 1 kHz loop like SPEC section 8: absolute deadlines, timer slack 1 ns, SCHED_FIFO,
+// Plain C 1 kHz loop like the controller's: absolute deadlines, timer slack 1 ns, SCHED_FIFO,
 // sleep to 200 us before the deadline then spin; counts wakes later than the next deadline.
 #define _GNU_SOURCE
 #include <stdio.h>

@@ -3,7 +3,7 @@
 //!
 //! Fixture: node 3 (the default design's flexor) unless a test says otherwise. The byte
 //! vectors are written out from CiA 301 (NMT, SYNC, SDO, EMCY, heartbeat) and CiA 402
-//! (PDO mapping of SPEC section 7), not produced by the encoders under test.
+//! (the documented PDO mapping), not produced by the encoders under test.
 
 use tendon_teleop::can::cia402::{self, *};
 use tendon_teleop::can::{CanFrame, CandumpError, CandumpLine};
@@ -39,7 +39,7 @@ fn sync_is_0x080_with_no_data() {
 
 #[test]
 fn rpdo1_is_controlword_then_target_little_endian() {
-    // SPEC 7: 203#0F00E8030000 = controlword 0x000F, target 1000.
+    // The documented frame 203#0F00E8030000 = controlword 0x000F, target 1000.
     assert_eq!(bytes(&rpdo1(NODE, 0x000F, 1000)), (0x203, vec![0x0F, 0x00, 0xE8, 0x03, 0x00, 0x00]));
     assert_eq!(bytes(&rpdo1(1, 0x0006, -2)), (0x201, vec![0x06, 0x00, 0xFE, 0xFF, 0xFF, 0xFF]));
     assert_eq!(

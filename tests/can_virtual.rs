@@ -1,6 +1,6 @@
 //! The virtual bus and the simulated drives, driven by a small CANopen master written here.
 //!
-//! Fixture: the compiled-in default configuration (SPEC 4: nodes 1, 2, 3; `[drive]`
+//! Fixture: the compiled-in default configuration (nodes 1, 2, 3; `[drive]`
 //! heartbeat 100 ms, following error limit 20 000 counts, 2e6 counts/s, 2e8 counts/s^2) on a
 //! virtual bus, the rig stepped in simulated time with dt = 1 ms (the 1 kHz control rate):
 //! no wall-clock timing is asserted anywhere.

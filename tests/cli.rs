@@ -1,4 +1,4 @@
-//! The offline command line (SPEC section 5) as a user runs it: `solve`, `forward`,
+//! The offline command line as a user runs it: `solve`, `forward`,
 //! `check-config` and `sweep` through the real binary, good lines and bad.
 
 use serde_json::Value;

@@ -1,4 +1,4 @@
-//! Bad input on `/ws` (SPEC section 6: "any bad message -> bad_request; the connection
+//! Bad input on `/ws` ("any bad message -> bad_request; the connection
 //! and the control loop go on"): over a thousand generated bad messages, oversized frames,
 //! and floods. None reaches the controller; the server stays up.
 

@@ -1,4 +1,4 @@
-//! The REST API with a raw HTTP/1.1 client (SPEC section 6): the configuration (GET,
+//! The REST API with a raw HTTP/1.1 client: the configuration (GET,
 //! PUT with the token, 401 / 422 / 409), `POST /api/solve` against the `solve`
 //! subcommand's output, the feasible region, `/metrics`, `/healthz` and the static files.
 
@@ -86,7 +86,7 @@ async fn config_get_put_and_refusals() {
         assert_eq!(r.status, 422, "{doc:?}: {}", r.body);
         assert!(r.json()["issues"].is_array());
     }
-    // The bus load limit: four drives at 1 kHz load 1 Mbit/s to 94.8 % (SPEC section 4: "95 %").
+    // The bus load limit: four drives at 1 kHz load 1 Mbit/s to 94.8 % (the configured limit is 95 %).
     let mut four = old.clone();
     let mut t = four["manipulator"]["tendons"][0].clone();
     t["name"] = json!("fourth");

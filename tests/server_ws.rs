@@ -1,4 +1,4 @@
-//! `/ws` with real clients (SPEC section 6): hello and telemetry rate, the operator's
+//! `/ws` with real clients: hello and telemetry rate, the operator's
 //! command path against `POST /api/solve`, the token and the lease, the Origin check,
 //! the deadman, and graceful shutdown.
 
@@ -37,7 +37,7 @@ async fn observer_gets_hello_then_telemetry_at_telemetry_hz() {
     }
     let rate = n as f64 / start.elapsed().as_secs_f64();
     assert!((24.0..=36.0).contains(&rate), "telemetry at {rate:.1} Hz, expected 30 +- 20 %");
-    // The SPEC section 6 telemetry shape.
+    // The documented telemetry shape (README, API).
     for key in [
         "t",
         "seq",

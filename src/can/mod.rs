@@ -1,4 +1,4 @@
-//! The CAN layer (SPEC section 7): CiA 402 drives in cyclic synchronous position mode.
+//! The CAN layer: CiA 402 drives in cyclic synchronous position mode.
 //!
 //! What it owns:
 //! - [`frame`]: the `Copy` [`CanFrame`] and the candump `-L` log line ([`CandumpLine`]).

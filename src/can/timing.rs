@@ -1,4 +1,4 @@
-//! CAN bus timing (SPEC sections 4 and 7): the worst-case length of a frame and the bus
+//! CAN bus timing: the worst-case length of a frame and the bus
 //! load of the cyclic traffic, as pure arithmetic on plain numbers (no configuration, no
 //! bus, no clock). The configuration check refuses a load above [`MAX_BUS_LOAD`].
 

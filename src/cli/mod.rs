@@ -1,4 +1,4 @@
-//! The command line (SPEC section 5): every subcommand's flags ([`Cli`]) and what it runs
+//! The command line: every subcommand's flags ([`Cli`]) and what it runs
 //! ([`run`]). `main.rs` only parses, calls [`run`] and turns a [`CliError`] into one line on
 //! stderr and an exit code: 2 for the user's mistakes (a missing file, an invalid
 //! configuration, a bad flag value), 1 when the work itself failed.

@@ -1,4 +1,4 @@
-//! Configuration (SPEC section 4), and nothing else: the serde structs of the TOML
+//! Configuration, and nothing else: the serde structs of the TOML
 //! document (each rejects unknown keys), their defaults, the loaders (TOML file, TOML or
 //! JSON text), and a tendon's drive values after its overrides ([`Config::drive_params`]).
 //!

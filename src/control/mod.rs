@@ -1,4 +1,4 @@
-//! The control layer (SPEC sections 7, 8): the pure controller step ([`step`]), the safety
+//! The control layer: the pure controller step ([`step`]), the safety
 //! state machine ([`safety`]), the real-time thread and its loop body ([`rt`]), loop timing
 //! ([`stats`]), the telemetry snapshot ([`telemetry`]) and the load-bench probe ([`probe`]).
 //! The lock-free slots between the thread and the rest of the program are [`crate::sync`].

@@ -1,4 +1,4 @@
-//! The safety state machine (SPEC sections 7, 8): owns the controller's state and every
+//! The safety state machine: owns the controller's state and every
 //! transition of it, and so what the drives are told each cycle. The real-time loop feeds
 //! it frames, time and operator events and asks it for the controlword; it never sets the
 //! state itself.

@@ -1,4 +1,4 @@
-//! The input filter of eq. (35) and Fig. 10, generalised (SPEC section 3).
+//! The input filter of eq. (35) and Fig. 10, generalised.
 //!
 //! With u = Kb kappa (the bending moment), v = Ka eps (the axial force) and c_i = -p_i
 //! (minus the tendon's position), tensions tau >= lo hold q exactly when

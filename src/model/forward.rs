@@ -1,4 +1,4 @@
-//! Forward kinematics y -> (q, tau), honest about slack (SPEC section 3).
+//! Forward kinematics y -> (q, tau), honest about slack.
 //!
 //! A tendon cannot push, so the tensions solve the linear complementarity problem
 //! tau >= 0, Cm tau - y >= 0, tau . (Cm tau - y) = 0 (eq. 29 with the inequality of eq. 20).

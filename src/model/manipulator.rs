@@ -1,7 +1,7 @@
 //! The linear mechanics of one section (paper section III, eqs. 26-30): the stiffness
 //! matrix Km, the moment-arm matrix D, the lengths L0 and Lt Kt^-1, the compliance Cm,
-//! the forward kinematics matrix A, the motor counts of SPEC section 4, and the test that
-//! a tendon layout gives D full row rank: [`super::rank`].
+//! the forward kinematics matrix A and the motor counts. Whether a tendon layout gives D
+//! full row rank is [`super::rank`].
 //!
 //! D is stored as general m x n columns with a diagonal Km, so a coupled multi-section D
 //! (Camarillo 2009) only widens `M_MAX`; nothing here assumes one section beyond that.
@@ -158,7 +158,7 @@ impl Manipulator {
         y
     }
 
-    /// Motor target of tendon i (SPEC section 4): round(direction y_i gear counts_per_rev / (2 pi r)) + homing.
+    /// Motor target of tendon i: round(direction y_i gear counts_per_rev / (2 pi r)) + homing.
     pub fn count(&self, i: usize, y: f64) -> i32 {
         let c = (y * self.counts_per_m[i]).round();
         (c.clamp(i32::MIN as f64, i32::MAX as f64) as i32).saturating_add(self.homing[i])

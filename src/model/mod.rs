@@ -1,4 +1,4 @@
-//! Pure mechanics of one manipulator section (paper sections III-IV; SPEC section 3).
+//! Pure mechanics of one manipulator section (paper sections III-IV).
 //!
 //! Everything here takes and returns plain, fixed-size data: no clock, no I/O, no
 //! allocation on the per-command path. The pipeline of one command is

@@ -1,4 +1,4 @@
-//! One command through the whole model (SPEC section 3): filter (35) -> resolver ->
+//! One command through the whole model: filter (35) -> resolver ->
 //! displacements (28) -> motor counts. Built once per configuration; `solve` allocates
 //! nothing and runs in bounded time.
 

@@ -1,4 +1,4 @@
-//! The operator token and the operator lease (SPEC section 6).
+//! The operator token and the operator lease.
 //!
 //! The token comes from `TENDON_TELEOP_TOKEN` or is generated at start (32 random hex
 //! characters, printed once on stderr); it is compared in constant time. The lease says

@@ -1,4 +1,4 @@
-//! The network server of SPEC section 6: an axum app with the `/ws` WebSocket for
+//! The network server: an axum app with the `/ws` WebSocket for
 //! operators and dashboards, the REST API, `/metrics`, and the dashboard's static files.
 //!
 //! The server owns connections, the operator token and lease, and the stored

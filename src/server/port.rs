@@ -58,7 +58,7 @@ pub trait ControlPort: Send + Sync + 'static {
     fn stop(&self);
     /// Clear a fault; the controller resumes holding.
     fn reset(&self);
-    /// The latest telemetry object of SPEC section 6 (`"type": "telemetry"`).
+    /// The latest telemetry object (`"type": "telemetry"`).
     fn telemetry_json(&self) -> Value;
     /// The safety state: `"running"`, `"holding"`, `"fault"` or `"stopped"`.
     fn state(&self) -> &'static str;

@@ -1,4 +1,4 @@
-//! The REST API, `/metrics`, `/healthz` and the static files (SPEC section 6), and the
+//! The REST API, `/metrics`, `/healthz` and the static files, and the
 //! router that puts them together with `/ws`.
 //!
 //! Errors are JSON, `{"error": "..."}` (422 on a configuration adds `"issues"`, each with

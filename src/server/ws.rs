@@ -1,4 +1,4 @@
-//! `/ws`: the operator's and the dashboards' WebSocket (SPEC section 6).
+//! `/ws`: the operator's and the dashboards' WebSocket.
 //!
 //! A connection starts as an observer: it gets `hello`, then telemetry at
 //! `server.telemetry_hz`. `auth` with the operator token takes the one operator lease
@@ -6,7 +6,7 @@
 //! then send `command`, `stop` and `reset`. Every bad message gets an error and the
 //! connection goes on; nothing invalid reaches the controller.
 //!
-//! Decisions beyond the SPEC:
+//! Decisions the protocol leaves open:
 //! - A request without `Origin` is allowed (non-browser clients: scripts, tests; browsers
 //!   always send it on a WebSocket), a foreign `Origin` gets HTTP 403 before the upgrade.
 //! - Messages over 64 KiB close the connection with code 1009; the transport refuses

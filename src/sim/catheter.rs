@@ -1,4 +1,4 @@
-//! The simulated catheter (SPEC section 7): the physical section that the simulated drives
+//! The simulated catheter: the physical section that the simulated drives
 //! pull on. After every rig step it takes every drive's position actual [counts], measures
 //! the section ([`Manipulator::measure`]: displacements, then forward kinematics honest about
 //! slack) and publishes the measured
@@ -59,7 +59,7 @@ mod tests {
         assert_eq!(reader.read().updates, 0);
         let m = cat.update(&[0, 0, 0]);
         assert!(m.q.v[0].abs() < 1e-12 && m.q.eps().abs() < 1e-12);
-        // Flexor (tendon 2, d = -1 mm) pulled in 1 mm: kappa > 0 (SPEC section 2). The centre
+        // Flexor (tendon 2, d = -1 mm) pulled in 1 mm: kappa > 0. The centre
         // tendon goes slack; the extensor (d = +1 mm) lies on the neutral axis of eq. (19),
         // x_na = (Kb / Ka) / d = 1 mm, so it neither stretches nor slackens: taut at 0 N.
         let c = (1e-3 * cfg.drive_params(2).counts_per_metre()).round() as i32;

@@ -1,4 +1,4 @@
-//! `mock-drives` (SPEC section 5): the simulated drives and catheter of a configuration
+//! `mock-drives`: the simulated drives and catheter of a configuration
 //! ([`SimRig`](super::SimRig) with the [`Catheter`] hook) as their own process on a
 //! real CAN interface, until SIGINT or SIGTERM.
 //!

@@ -1,4 +1,4 @@
-//! The simulated plant (SPEC section 7): what stands in for the hardware on a bench without
+//! The simulated plant: what stands in for the hardware on a bench without
 //! drives. [`drive`]: one CiA 402 drive in cyclic synchronous position mode ([`DriveSim`]);
 //! [`rig`]: the drives of a configuration on one bus, stepped together ([`SimRig`],
 //! [`rig::spawn`]), with fault injection through a [`SimHandle`]; [`catheter`]: the section

@@ -4,8 +4,8 @@ import * as F from "./fields.js";
 import { $ } from "./dom.js";
 import { qs } from "./format.js";
 
-// A constant-curvature arc of length lb (1 - eps) bending towards -kappa (SPEC section 2:
-// a tensioned tendon at d < 0 gives kappa > 0 and the section bends towards it).
+// A constant-curvature arc of length lb (1 - eps) bending towards -kappa (the sign
+// convention: a tensioned tendon at d < 0 gives kappa > 0 and the section bends towards it).
 function arcPoints(k, eps, L, axis) {
   const s = L * (1 - (eps || 0)), pts = [];
   const kk = Math.abs(k) < 1e-9 ? 1e-9 : k;
