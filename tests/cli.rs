@@ -159,3 +159,43 @@ fn sweep_writes_fig12_csv_and_svg() {
     assert_eq!(last[0], 100.0);
     assert!(last[1] < 0.0, "{last:?}");
 }
+
+/// A user's mistake is one clear message and exit code 2, never a backtrace, even where
+/// `RUST_BACKTRACE=1` is set; a failure of the work itself is exit code 1.
+#[test]
+fn user_mistakes_exit_2_with_a_clear_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let syntax = dir.path().join("syntax.toml");
+    std::fs::write(&syntax, "# a comment\n[manipulator\n").unwrap();
+    let missing = dir.path().join("missing.toml");
+    let script = dir.path().join("script.jsonl");
+    std::fs::write(&script, "{\"t\": 0, \"kappa\": 1}\n{\"t\": 0.1, \"kapa\": 1}\n").unwrap();
+    let (s, m, sc) = (syntax.to_str().unwrap(), missing.to_str().unwrap(), script.to_str().unwrap());
+    let cases: [(&[&str], &str); 7] = [
+        (&["solve", "--config", m], "cannot read"),
+        (&["check-config", m], "cannot read"),
+        (&["solve", "--config", s], "line 2"),
+        (&["solve", "--resolver", "fastest"], "unknown resolver"),
+        (&["serve", "--bind", "not-an-address"], "expected an address"),
+        (&["mock-drives", "--can", "virtual"], "socketcan:IFACE"),
+        (&["play", sc], "line 2"),
+    ];
+    for (args, want) in cases {
+        let out = Command::new(env!("CARGO_BIN_EXE_tendon-teleop"))
+            .args(args)
+            .env("RUST_BACKTRACE", "1")
+            .stdin(Stdio::null())
+            .output()
+            .unwrap();
+        let err = String::from_utf8(out.stderr).unwrap();
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(want), "{args:?} should say {want:?}: {err}");
+        assert!(!err.contains("backtrace") && !err.contains("panicked"), "{args:?}: {err}");
+        assert!(err.lines().count() <= 2, "{args:?}: one clear message, got {err}");
+    }
+    let good = dir.path().join("good.jsonl");
+    std::fs::write(&good, "{\"t\": 0, \"kappa\": 1}\n").unwrap();
+    let (code, _, err) = run(&["play", "--can", "socketcan:nonexistent0", good.to_str().unwrap()], "");
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("nonexistent0"), "{err}");
+}

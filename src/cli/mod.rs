@@ -203,7 +203,10 @@ enum BenchCmd {
 pub fn load(path: Option<&Path>) -> Result<Config, CliError> {
     match path {
         None => Ok(Config::default_config()),
-        Some(p) => Config::load(p).map_err(|e| CliError::Config { path: p.to_path_buf(), issues: e.issues() }),
+        Some(p) => Config::load(p).map_err(|e| match e {
+            crate::config::ConfigError::Io(m) => CliError::Usage(m),
+            e => CliError::Config { path: p.to_path_buf(), issues: e.issues() },
+        }),
     }
 }
 

@@ -29,7 +29,7 @@ pub struct ConfigIssue {
 
 impl fmt::Display for ConfigIssue {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}: {}", self.path, self.message)
+        if self.path.is_empty() { write!(f, "{}", self.message) } else { write!(f, "{}: {}", self.path, self.message) }
     }
 }
 
@@ -419,10 +419,11 @@ impl Config {
 
     /// Parse and validate a TOML document.
     pub fn from_toml_str(s: &str) -> Result<Config, ConfigError> {
-        let de = toml::Deserializer::parse(s).map_err(|e| ConfigError::Parse(issue("", e.message().to_string())))?;
+        let de = toml::Deserializer::parse(s)
+            .map_err(|e| ConfigError::Parse(issue("", at_line(s, e.span(), e.message()))))?;
         let cfg: Config = serde_path_to_error::deserialize(de).map_err(|e| {
             let path = e.path().to_string();
-            let msg = e.inner().message().to_string();
+            let msg = at_line(s, e.inner().span(), e.inner().message());
             ConfigError::Parse(issue(if path == "." { String::new() } else { path }, msg))
         })?;
         cfg.validate()?;
@@ -467,5 +468,16 @@ impl Config {
     /// CAN bus load at `controller.rate_hz` on `can.bitrate` [fraction], see [`crate::can::timing::bus_load`].
     pub fn bus_load(&self) -> f64 {
         crate::can::timing::bus_load(self.n_tendons(), self.controller.rate_hz, self.can.bitrate)
+    }
+}
+
+/// `message` prefixed with the 1-based line of `span` in `text` (`line 3: ...`), when known.
+fn at_line(text: &str, span: Option<std::ops::Range<usize>>, message: &str) -> String {
+    match span {
+        Some(r) => {
+            let line = 1 + text.as_bytes()[..r.start.min(text.len())].iter().filter(|&&b| b == b'\n').count();
+            format!("line {line}: {message}")
+        }
+        None => message.to_string(),
     }
 }
