@@ -4,7 +4,7 @@
 
 use super::port::{ControlPort, LoopMetrics, SwapError};
 use crate::config::Config;
-use crate::control::{Command, ControlError, Controller};
+use crate::control::{Command, ControlError, Controller, State, Telemetry};
 use serde_json::Value;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Mutex, RwLock};
@@ -15,6 +15,8 @@ pub struct LiveControl {
     names: Mutex<Vec<String>>,
     faults_seen: AtomicU64,
     last_fault_seq: AtomicU64,
+    /// The last telemetry before shutdown, shown (as `stopped`) once the thread has ended.
+    last: Mutex<Telemetry>,
 }
 
 impl LiveControl {
@@ -25,6 +27,12 @@ impl LiveControl {
             names: Mutex::new(cfg.manipulator.tendons.iter().map(|t| t.name.clone()).collect()),
             faults_seen: AtomicU64::new(0),
             last_fault_seq: AtomicU64::new(0),
+            last: Mutex::new({
+                let mut t =
+                    Telemetry::initial(if cfg.is_spatial() { 3 } else { 2 }, cfg.n_tendons(), cfg.controller.rate_hz);
+                t.state = State::Stopped;
+                t
+            }),
         }
     }
 
@@ -37,7 +45,10 @@ impl LiveControl {
     pub fn shutdown(&self) {
         let ctl = self.ctl.write().unwrap_or_else(|e| e.into_inner()).take();
         if let Some(c) = ctl {
+            let mut t = c.telemetry();
             c.shutdown();
+            t.state = State::Stopped;
+            *self.last.lock().unwrap_or_else(|e| e.into_inner()) = t;
         }
     }
 
@@ -77,7 +88,7 @@ impl ControlPort for LiveControl {
             self.note_faults(&t);
             t.to_json(&names)
         })
-        .unwrap_or_else(|| serde_json::json!({"type": "telemetry", "state": "stopped"}))
+        .unwrap_or_else(|| self.last.lock().unwrap_or_else(|e| e.into_inner()).to_json(&names))
     }
 
     fn state(&self) -> &'static str {
@@ -117,5 +128,36 @@ impl ControlPort for LiveControl {
             }
         })
         .unwrap_or_default()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// After shutdown the telemetry keeps its whole shape, with the last values and state
+    /// `stopped`, so a dashboard still reading it shows the truth instead of breaking.
+    #[test]
+    fn telemetry_after_shutdown_is_the_last_snapshot_stopped() {
+        let cfg = Config::default_config();
+        let (bus, rig) = crate::sim::virtual_rig(&cfg, None).unwrap();
+        let ctl = Controller::start_with(&cfg, bus, Some(rig.measured.clone())).unwrap();
+        let live = LiveControl::new(ctl, &cfg);
+        let t0 = std::time::Instant::now();
+        while live.state() != "holding" {
+            assert!(t0.elapsed().as_secs() < 20, "the drives never enabled: {}", live.telemetry_json());
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        }
+        let before = live.telemetry_json();
+        live.shutdown();
+        let after = live.telemetry_json();
+        assert_eq!(after["type"], "telemetry");
+        assert_eq!(after["state"], "stopped");
+        assert_eq!(live.state(), "stopped");
+        for k in ["t", "seq", "q_des", "q", "tensions", "counts_cmd", "counts_actual", "measured", "faults", "loop"] {
+            assert!(after.get(k).is_some(), "{k} missing after shutdown: {after}");
+        }
+        assert_eq!(after["tensions"].as_array().unwrap().len(), 3);
+        assert!(after["seq"].as_u64() >= before["seq"].as_u64(), "{before} -> {after}");
     }
 }
