@@ -174,7 +174,7 @@ fn user_mistakes_exit_2_with_a_clear_line() {
     let cases: [(&[&str], &str); 7] = [
         (&["solve", "--config", m], "cannot read"),
         (&["check-config", m], "cannot read"),
-        (&["solve", "--config", s], "line 2"),
+        (&["solve", "--config", s], "line 2, column"),
         (&["solve", "--resolver", "fastest"], "unknown resolver"),
         (&["serve", "--bind", "not-an-address"], "expected an address"),
         (&["mock-drives", "--can", "virtual"], "socketcan:IFACE"),
@@ -198,4 +198,46 @@ fn user_mistakes_exit_2_with_a_clear_line() {
     let (code, _, err) = run(&["play", "--can", "socketcan:nonexistent0", good.to_str().unwrap()], "");
     assert_eq!(code, 1, "{err}");
     assert!(err.contains("nonexistent0"), "{err}");
+}
+
+/// Every subcommand takes `--config`, before or after its name, and `check-config` takes it
+/// as well as its FILE argument.
+#[test]
+fn config_is_one_flag_everywhere() {
+    let line = "{\"kappa\": 40.0, \"eps\": 0.1}\n";
+    let (code, out, err) = run(&["--config", "config/fig12d.toml", "solve"], line);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(json_lines(&out)[0]["tensions"].as_array().unwrap().len(), 4, "fig12d has four tendons");
+    let (code, out, _) = run(&["solve", "--config", "config/fig12d.toml"], line);
+    assert_eq!(code, 0);
+    assert_eq!(json_lines(&out)[0]["tensions"].as_array().unwrap().len(), 4);
+    let (code, out, err) = run(&["check-config", "--config", "config/catheter.toml"], "");
+    assert_eq!(code, 0, "{err}");
+    assert!(out.starts_with("config/catheter.toml: valid") && out.contains("spatial"), "{out}");
+    let (code, out, _) = run(&["check-config"], "");
+    assert_eq!(code, 0);
+    assert!(out.contains("compiled-in default: valid"), "{out}");
+}
+
+/// `unique` works where it applies (the paper's Fig. 12(c) design, shipped as
+/// `config/fig12c.toml`) and says why where it does not.
+#[test]
+fn unique_resolver_has_a_design_and_a_clear_refusal() {
+    // Fig. 12(c) by hand: tau_e d_e + tau_f d_f = -Kb kappa, tau_e + tau_f = Ka eps with
+    // d = +-1 mm, Kb = 1e-4 N m^2, Ka = 100 N: kappa 40 1/m, eps 0.1 -> tau = [3, 7] N.
+    let (code, out, err) = run(&["solve", "--config", "config/fig12c.toml"], "{\"kappa\": 40.0, \"eps\": 0.1}\n");
+    assert_eq!(code, 0, "{err}");
+    let o = &json_lines(&out)[0];
+    assert_eq!(o["resolver"], "unique");
+    let t: Vec<f64> = o["tensions"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+    assert!((t[0] - 3.0).abs() < 1e-9 && (t[1] - 7.0).abs() < 1e-9, "{t:?}");
+    let (code, _, err) = run(&["solve", "--resolver", "unique"], "");
+    assert_eq!(code, 2);
+    assert!(err.contains("2 on a planar design") && err.contains("this design has 3 tendons"), "{err}");
+    for f in
+        ["config/fig11.toml", "config/fig12c.toml", "config/fig12d.toml", "config/catheter.toml", "config/ring8.toml"]
+    {
+        let (code, _, err) = run(&["check-config", f], "");
+        assert_eq!(code, 0, "{f}: {err}");
+    }
 }

@@ -115,3 +115,51 @@ async fn command_to_bus_and_deadman_through_the_real_binary() {
     assert_eq!(seen, [true; 3], "the log shows RPDO1 targets equal to solve's counts {want_counts:?}");
     assert!(tpdo > 100, "TPDO1 feedback logged too ({tpdo} frames)");
 }
+
+/// `serve --fault 2:emcy@1`: the fault display can be seen without SocketCAN. The EMCY of
+/// the simulated drive 2 faults the controller (named, with its node and tendon), and an
+/// operator reset brings it back to holding.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn serve_injects_timed_faults_on_the_virtual_bus() {
+    let port = free_port();
+    let _serve = Proc::spawn(
+        "serve",
+        Command::new(env!("CARGO_BIN_EXE_tendon-teleop"))
+            .args(["serve", "--bind", &format!("127.0.0.1:{port}"), "--fault", "2:emcy@1"])
+            .env("TENDON_TELEOP_TOKEN", TOKEN)
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit()),
+    );
+    let url = format!("ws://127.0.0.1:{port}/ws");
+    let t0 = Instant::now();
+    let mut ws = loop {
+        match tokio_tungstenite::connect_async(url.as_str()).await {
+            Ok((ws, _)) => break ws,
+            Err(_) if t0.elapsed() < Duration::from_secs(30) => tokio::time::sleep(Duration::from_millis(100)).await,
+            Err(e) => panic!("serve did not come up: {e}"),
+        }
+    };
+    let t = telemetry_where(&mut ws, |t| t["state"] == "fault").await;
+    let fault = t["faults"].as_array().unwrap().iter().find(|f| f["name"] == "emcy").cloned();
+    let fault = fault.unwrap_or_else(|| panic!("an emcy fault: {}", t["faults"]));
+    assert_eq!(fault["node"], 2);
+    assert_eq!(fault["tendon"], "centre");
+    assert_eq!(fault["code"], 0x2310);
+    ws.send(Message::text(json!({"type": "auth", "token": TOKEN}).to_string())).await.unwrap();
+    ws.send(Message::text(json!({"type": "reset"}).to_string())).await.unwrap();
+    telemetry_where(&mut ws, |t| t["state"] == "holding").await;
+}
+
+/// `--fault` is for the virtual bus; on SocketCAN it is refused with a pointer to
+/// `mock-drives`, exit code 2.
+#[test]
+fn serve_fault_needs_the_virtual_bus() {
+    let out = Command::new(env!("CARGO_BIN_EXE_tendon-teleop"))
+        .args(["serve", "--can", "socketcan:vcan0", "--fault", "1:emcy@1"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("--fault needs the virtual bus") && err.contains("mock-drives"), "{err}");
+}

@@ -155,6 +155,40 @@ async fn solve_is_the_solve_subcommand() {
     srv.stop().await;
 }
 
+/// `"resolver"` in a `POST /api/solve` body picks the resolver of that dry run, as
+/// `solve --resolver` does; the running configuration is untouched.
+#[tokio::test]
+async fn solve_takes_a_resolver_for_the_dry_run() {
+    let srv = Server::start().await;
+    let cfg = Config::default_config();
+    let mut min_norm = Model::from_config(&cfg, Some(tendon_teleop::ResolverKind::MinNorm)).unwrap();
+    let line = r#"{"kappa": 80.0, "eps": 0.1}"#;
+    let expect = serde_json::to_string(&SolveOutput::new(
+        &solve_line(&mut min_norm, line).unwrap(),
+        tendon_teleop::ResolverKind::MinNorm,
+    ))
+    .unwrap();
+    let r = srv.http("POST", "/api/solve", &[JSON], r#"{"kappa": 80.0, "eps": 0.1, "resolver": "min-norm"}"#).await;
+    assert_eq!(r.status, 200, "{}", r.body);
+    assert_eq!(r.body, expect);
+    // Min-norm's extensor goes negative past 66.7 1/m (Fig. 12(a)); minimax's never does.
+    assert!(r.json()["tensions"][0].as_f64().unwrap() < 0.0, "{}", r.body);
+    for (body, needle) in [
+        (r#"{"kappa": 40, "resolver": "unique"}"#, "this design has 3 tendons"),
+        (r#"{"kappa": 40, "resolver": "fastest"}"#, "unknown resolver"),
+        (r#"{"kappa": 40, "resolver": 2}"#, "resolver must be a string"),
+    ] {
+        let r = srv.http("POST", "/api/solve", &[JSON], body).await;
+        assert_eq!(r.status, 422, "{body}: {}", r.body);
+        assert!(r.json()["error"].as_str().unwrap().contains(needle), "{body}: {}", r.body);
+    }
+    let running = srv.http("GET", "/api/config", &[], "").await.json();
+    assert_eq!(running["controller"]["resolver"], "minimax");
+    let v = srv.http("POST", "/api/solve", &[JSON], line).await.json();
+    assert_eq!(v["resolver"], "minimax");
+    srv.stop().await;
+}
+
 #[tokio::test]
 async fn feasibility_planar_and_spatial() {
     let srv = Server::start().await;

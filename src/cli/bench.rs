@@ -5,7 +5,7 @@
 //! ratios (minimax against the clarabel LP) are fair on a shared, noisy machine. Times are
 //! per call: the median (and 90th percentile) over batches of calls on varied commands.
 
-use crate::config::{Config, Position, ResolverKind, TendonConfig};
+use crate::config::{Config, ResolverKind};
 use crate::model::{Manipulator, Model, Q, Resolver};
 use serde_json::{Value, json};
 use std::hint::black_box;
@@ -28,25 +28,11 @@ pub struct BenchDesign {
 /// eight-tendon spatial ring.
 pub fn builtin_designs() -> Vec<BenchDesign> {
     let parse = |s: &str| Config::from_toml_str(s).expect("shipped configs are valid");
-    let mut ring = parse(include_str!("../../config/catheter.toml"));
-    let proto = ring.manipulator.tendons[0].clone();
-    ring.manipulator.tendons = (0..8)
-        .map(|i| {
-            let a = std::f64::consts::TAU * i as f64 / 8.0 + 0.1;
-            TendonConfig {
-                name: format!("t{i}"),
-                position: Position::Spatial([1.5e-3 * a.cos(), 1.5e-3 * a.sin()]),
-                node_id: i as u8 + 1,
-                ..proto.clone()
-            }
-        })
-        .collect();
-    ring.controller.rate_hz = 250;
     vec![
         BenchDesign { name: "fig11 (3 planar)".into(), config: parse(include_str!("../../config/fig11.toml")) },
         BenchDesign { name: "fig12d (4 planar)".into(), config: parse(include_str!("../../config/fig12d.toml")) },
         BenchDesign { name: "catheter (4 spatial)".into(), config: parse(include_str!("../../config/catheter.toml")) },
-        BenchDesign { name: "ring (8 spatial)".into(), config: ring },
+        BenchDesign { name: "ring (8 spatial)".into(), config: parse(include_str!("../../config/ring8.toml")) },
     ]
 }
 

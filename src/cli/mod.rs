@@ -69,6 +69,16 @@ pub enum CanArg {
     SocketCan(String),
 }
 
+impl CanArg {
+    /// The bus `can.backend` and `can.interface` name.
+    pub fn of_config(cfg: &Config) -> CanArg {
+        match cfg.can.backend {
+            crate::config::CanBackend::Virtual => CanArg::Virtual,
+            crate::config::CanBackend::Socketcan => CanArg::SocketCan(cfg.can.interface.clone()),
+        }
+    }
+}
+
 impl FromStr for CanArg {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
@@ -90,6 +100,10 @@ impl FromStr for CanArg {
     about = "Teleoperation server for tendon-driven continuum manipulators (Camarillo et al. 2008)"
 )]
 pub struct Cli {
+    /// Configuration file (TOML); default: the compiled-in config/default.toml. Every
+    /// subcommand takes it, before or after its name.
+    #[arg(long, global = true)]
+    config: Option<PathBuf>,
     #[command(subcommand)]
     cmd: Option<Cmd>,
 }
@@ -98,8 +112,6 @@ pub struct Cli {
 enum Cmd {
     /// The teleoperation server (the default): dashboard, WebSocket, REST, control thread.
     Serve {
-        #[arg(long)]
-        config: Option<PathBuf>,
         /// Address to bind (default: server.bind, loopback).
         #[arg(long)]
         bind: Option<String>,
@@ -109,24 +121,21 @@ enum Cmd {
         /// Write every frame sent and received in candump -L format.
         #[arg(long)]
         can_log: Option<PathBuf>,
+        /// Virtual bus only: inject a fault into a simulated drive at a time after start,
+        /// NODE:KIND@SECONDS, KIND silent, emcy or following (e.g. 2:emcy@5). Repeatable.
+        #[arg(long = "fault", value_name = "NODE:KIND@SECONDS")]
+        faults: Vec<crate::sim::mock::TimedFault>,
     },
     /// Resolve JSON command lines from stdin: {"kappa": 80.0, "eps": 0.05}.
     Solve {
-        #[arg(long)]
-        config: Option<PathBuf>,
         /// minimax | min-norm | minimax-lp | unique (default: controller.resolver).
         #[arg(long)]
         resolver: Option<String>,
     },
     /// Forward kinematics with slack of JSON lines from stdin: {"displacements": [...]}.
-    Forward {
-        #[arg(long)]
-        config: Option<PathBuf>,
-    },
+    Forward,
     /// The paper's Fig. 12 for this design: CSV and SVG plots of each resolver's tensions.
     Sweep {
-        #[arg(long)]
-        config: Option<PathBuf>,
         /// Axial strain held during the sweep (default: the configured axial strain).
         #[arg(long)]
         eps: Option<f64>,
@@ -143,15 +152,14 @@ enum Cmd {
         #[arg(long)]
         out: PathBuf,
     },
-    /// Validate a configuration; print its feasible region, eps_min slope and bus load.
-    CheckConfig { file: PathBuf },
+    /// Validate a configuration (FILE, or --config FILE, or the compiled-in default); print
+    /// its feasible region, eps_min slope and bus load.
+    CheckConfig { file: Option<PathBuf> },
     /// Time the resolvers and the control step in process; one JSON object.
     /// `bench loop`: the real-time loop on the virtual bus.
     Bench {
         #[command(subcommand)]
         what: Option<BenchCmd>,
-        #[arg(long)]
-        config: Option<PathBuf>,
         /// Fewer samples (a smoke run).
         #[arg(long)]
         quick: bool,
@@ -159,8 +167,6 @@ enum Cmd {
     /// Play a script of timed commands ({"t": 0.5, "kappa": 40.0, "eps": 0.1} lines) through
     /// the real controller and bus, printing telemetry lines at telemetry_hz.
     Play {
-        #[arg(long)]
-        config: Option<PathBuf>,
         /// virtual | socketcan:IFACE (default: can.backend of the configuration).
         #[arg(long)]
         can: Option<CanArg>,
@@ -176,8 +182,6 @@ enum Cmd {
     /// until SIGINT/SIGTERM. SIGUSR1 toggles every drive silent, SIGUSR2 raises an EMCY on
     /// the first drive.
     MockDrives {
-        #[arg(long)]
-        config: Option<PathBuf>,
         /// socketcan:IFACE, e.g. socketcan:vcan0.
         #[arg(long)]
         can: CanArg,
@@ -192,8 +196,6 @@ enum Cmd {
 enum BenchCmd {
     /// The controller on the virtual bus: rate, cycles, overruns, jitter and compute percentiles.
     Loop {
-        #[arg(long)]
-        config: Option<PathBuf>,
         #[arg(long, default_value_t = 10.0)]
         seconds: f64,
     },
@@ -216,12 +218,13 @@ fn read(path: &Path) -> Result<String, CliError> {
 
 /// Run one subcommand (`serve` when none is given).
 pub fn run(cli: Cli) -> Result<(), CliError> {
+    let config = cli.config;
     match cli.cmd {
-        None => serve::serve(None, None, None, None),
-        Some(Cmd::Serve { config, bind, can, can_log }) => {
-            serve::serve(config.as_deref(), bind.as_deref(), can, can_log.as_deref())
+        None => serve::serve(config.as_deref(), None, None, None, &[]),
+        Some(Cmd::Serve { bind, can, can_log, faults }) => {
+            serve::serve(config.as_deref(), bind.as_deref(), can, can_log.as_deref(), &faults)
         }
-        Some(Cmd::Solve { config, resolver }) => {
+        Some(Cmd::Solve { resolver }) => {
             let cfg = load(config.as_deref())?;
             let kind = match resolver.as_deref() {
                 None => None,
@@ -230,14 +233,14 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
                 })?),
             };
             let mut model = Model::from_config(&cfg, kind)
-                .map_err(|e| CliError::Usage(format!("resolver does not fit this design: {e}")))?;
+                .map_err(|e| CliError::Usage(format!("{e} (this design has {} tendons)", cfg.n_tendons())))?;
             let stdout = std::io::stdout();
             let mut out = BufWriter::with_capacity(1 << 16, stdout.lock());
             offline::run_solve(&mut model, std::io::stdin().lock(), &mut out)?;
             out.flush()?;
             Ok(())
         }
-        Some(Cmd::Forward { config }) => {
+        Some(Cmd::Forward) => {
             let cfg = load(config.as_deref())?;
             let man = Manipulator::from_config(&cfg);
             let stdout = std::io::stdout();
@@ -246,11 +249,15 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
             out.flush()?;
             Ok(())
         }
-        Some(Cmd::Sweep { config, eps, kappa_max, steps, direction, out }) => {
+        Some(Cmd::Sweep { eps, kappa_max, steps, direction, out }) => {
             let cfg = load(config.as_deref())?;
             offline::sweep(&cfg, eps, kappa_max, steps, direction, &out)
         }
         Some(Cmd::CheckConfig { file }) => {
+            let Some(file) = file.or(config) else {
+                print!("compiled-in default: valid\n{}", offline::config_report(&Config::default_config()));
+                return Ok(());
+            };
             let text = read(&file)?;
             match Config::from_toml_str(&text) {
                 Ok(cfg) => {
@@ -260,7 +267,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
                 Err(e) => Err(CliError::Config { path: file, issues: e.issues() }),
             }
         }
-        Some(Cmd::Bench { what: Some(BenchCmd::Loop { config, seconds }), .. }) => {
+        Some(Cmd::Bench { what: Some(BenchCmd::Loop { seconds }), .. }) => {
             let cfg = load(config.as_deref())?;
             if !(seconds.is_finite() && seconds > 0.0) {
                 return Err(CliError::Usage("--seconds must be a positive number".into()));
@@ -269,7 +276,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
             println!("{}", serde_json::to_string_pretty(&report).expect("a report serialises"));
             Ok(())
         }
-        Some(Cmd::Bench { what: None, config, quick }) => {
+        Some(Cmd::Bench { what: None, quick }) => {
             let mut designs = bench::builtin_designs();
             if let Some(p) = &config {
                 designs.insert(0, bench::BenchDesign { name: p.display().to_string(), config: load(Some(p))? });
@@ -278,7 +285,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
             println!("{}", serde_json::to_string_pretty(&v).expect("a report serialises"));
             Ok(())
         }
-        Some(Cmd::Play { config, can, can_log, seconds, script }) => {
+        Some(Cmd::Play { can, can_log, seconds, script }) => {
             let cfg = load(config.as_deref())?;
             let text = read(&script)?;
             let lines = crate::wire::parse_script(&text, cfg.is_spatial())
@@ -303,7 +310,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
             drop(bus.rig);
             Ok(())
         }
-        Some(Cmd::MockDrives { config, can, faults }) => {
+        Some(Cmd::MockDrives { can, faults }) => {
             let cfg = load(config.as_deref())?;
             let CanArg::SocketCan(iface) = can else {
                 return Err(CliError::Usage(

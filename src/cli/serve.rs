@@ -4,14 +4,16 @@
 
 use super::{CanArg, CliError, load};
 use crate::can::{CanBus, LoggedBus, SocketCanBus};
-use crate::config::{CanBackend, Config};
+use crate::config::Config;
 use crate::control::Controller;
 use crate::model::Measured;
 use crate::server::{self, AppState, LiveControl, Token};
+use crate::sim::mock::{FaultSchedule, TimedFault};
 use crate::sim::{VirtualRig, virtual_rig};
 use crate::sync::SlotReader;
 use std::path::Path;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Run the server until Ctrl-C or SIGTERM.
 pub fn serve(
@@ -19,6 +21,7 @@ pub fn serve(
     bind: Option<&str>,
     can: Option<CanArg>,
     can_log: Option<&Path>,
+    faults: &[TimedFault],
 ) -> Result<(), CliError> {
     let mut cfg = load(config)?;
     if let Some(b) = bind {
@@ -27,7 +30,22 @@ pub fn serve(
         server::bind_to(&mut cfg, addr);
         cfg.validate().map_err(|e| CliError::Usage(format!("--bind: {e}")))?;
     }
-    let bus = open_bus(&cfg, can, can_log)?;
+    let can = can.unwrap_or_else(|| CanArg::of_config(&cfg));
+    if !faults.is_empty() && can != CanArg::Virtual {
+        return Err(CliError::Usage(
+            "--fault needs the virtual bus (--can virtual); on SocketCAN, `mock-drives --fault` injects them".into(),
+        ));
+    }
+    let bus = open_bus(&cfg, Some(can), can_log)?;
+    // `--fault`: timed faults into the simulated drives, as `mock-drives` injects them on CAN.
+    let schedule_stop = Arc::new(AtomicBool::new(false));
+    let schedule = match &bus.rig {
+        Some(rig) if !faults.is_empty() => {
+            let schedule = FaultSchedule::new(faults, rig.sim.nodes()).map_err(|e| CliError::Usage(e.to_string()))?;
+            Some(schedule.spawn(rig.sim.clone(), schedule_stop.clone()))
+        }
+        _ => None,
+    };
     let ctl = Controller::start_with(&cfg, bus.bus, bus.measured.clone())
         .map_err(|e| CliError::failed("cannot start the controller", e))?;
     let port = Arc::new(LiveControl::new(ctl, &cfg));
@@ -56,6 +74,10 @@ pub fn serve(
         server::serve(listener, state, shutdown).await.map_err(|e| CliError::failed("server failed", e))
     })?;
     port.shutdown();
+    schedule_stop.store(true, Ordering::Release);
+    if let Some(t) = schedule {
+        let _ = t.join();
+    }
     drop(bus.rig);
     Ok(())
 }
@@ -73,10 +95,7 @@ pub struct OpenBus {
 /// Open the bus of `can` (default: `can.backend`), logging frames in candump `-L` format to
 /// `log` when given.
 pub fn open_bus(cfg: &Config, can: Option<CanArg>, log: Option<&Path>) -> Result<OpenBus, CliError> {
-    let can = can.unwrap_or(match cfg.can.backend {
-        CanBackend::Virtual => CanArg::Virtual,
-        CanBackend::Socketcan => CanArg::SocketCan(cfg.can.interface.clone()),
-    });
+    let can = can.unwrap_or_else(|| CanArg::of_config(cfg));
     let log_error =
         |p: &Path, e: std::io::Error| CliError::Usage(format!("cannot open the CAN log {}: {e}", p.display()));
     match can {

@@ -471,12 +471,16 @@ impl Config {
     }
 }
 
-/// `message` prefixed with the 1-based line of `span` in `text` (`line 3: ...`), when known.
+/// `message` prefixed with the 1-based line and column of `span` in `text`
+/// (`line 3, column 7: ...`), when known.
 fn at_line(text: &str, span: Option<std::ops::Range<usize>>, message: &str) -> String {
     match span {
         Some(r) => {
-            let line = 1 + text.as_bytes()[..r.start.min(text.len())].iter().filter(|&&b| b == b'\n').count();
-            format!("line {line}: {message}")
+            let before = &text.as_bytes()[..r.start.min(text.len())];
+            let line = 1 + before.iter().filter(|&&b| b == b'\n').count();
+            let line_start = before.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+            let column = 1 + String::from_utf8_lossy(&before[line_start..]).chars().count();
+            format!("line {line}, column {column}: {message}")
         }
         None => message.to_string(),
     }

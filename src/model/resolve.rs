@@ -76,7 +76,9 @@ impl Resolver {
             }
             ResolverKind::Unique => {
                 if man.n != man.m {
-                    return Err(ResolveError::Design("unique needs as many tendons as rows of D"));
+                    return Err(ResolveError::Design(
+                        "unique needs exactly as many tendons as rows of D: 2 on a planar design, 3 on a spatial one",
+                    ));
                 }
                 let mut dm = [[0.0; M_MAX]; M_MAX];
                 for (j, col) in man.d[..man.n].iter().enumerate() {

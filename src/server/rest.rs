@@ -10,7 +10,8 @@ use super::port::SwapError;
 use crate::config::{Config, ConfigIssue};
 use crate::model::Model;
 use crate::wire::{
-    ErrorBody, FeasibilityDirection, FeasibilityLimits, PlanarFeasibility, SolveOutput, SpatialFeasibility, solve_line,
+    ErrorBody, FeasibilityDirection, FeasibilityLimits, ParseError, PlanarFeasibility, SolveOutput, SpatialFeasibility,
+    parse_object, requested_resolver, solve_object,
 };
 use axum::Router;
 use axum::body::Body;
@@ -136,14 +137,22 @@ async fn post_solve(State(state): State<AppState>, body: Body) -> Result<Respons
         .await
         .map_err(|_| ApiError::BadRequest(format!("body over {MAX_BODY} bytes")))?;
     let text = std::str::from_utf8(&bytes).map_err(|_| ApiError::BadRequest("body is not UTF-8 text".into()))?;
-    match serde_json::from_str::<Value>(text) {
-        Ok(Value::Object(_)) => {}
-        Ok(_) => return Err(ApiError::BadRequest("expected one JSON object, a command".into())),
-        Err(e) => return Err(ApiError::BadRequest(format!("not JSON: {e}"))),
-    }
-    let mut model = current_model(&state)?;
+    let obj = match parse_object(text) {
+        Ok(o) => o,
+        Err(ParseError::NotObject(_)) => {
+            return Err(ApiError::BadRequest("expected one JSON object, a command".into()));
+        }
+        Err(e) => return Err(ApiError::BadRequest(e.to_string())),
+    };
+    // `"resolver"` picks another resolver for this dry run; the running one is untouched.
+    let mut model = match requested_resolver(&obj).map_err(|e| ApiError::Unprocessable(e.to_string()))? {
+        None => current_model(&state)?,
+        Some(k) => Model::from_config(&state.config(), Some(k)).map_err(|e| {
+            ApiError::Unprocessable(format!("{e} (this design has {} tendons)", state.config().n_tendons()))
+        })?,
+    };
     let kind = model.resolver.kind();
-    let s = solve_line(&mut model, text).map_err(|e| ApiError::Unprocessable(e.to_string()))?;
+    let s = solve_object(&mut model, &obj, &["resolver"]).map_err(|e| ApiError::Unprocessable(e.to_string()))?;
     Ok(axum::Json(SolveOutput::new(&s, kind)).into_response())
 }
 

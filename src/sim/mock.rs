@@ -18,7 +18,7 @@
 
 use super::catheter::Catheter;
 use super::drive::Fault;
-use super::rig;
+use super::rig::{self, SimHandle};
 use crate::can::BusError;
 use crate::can::SocketCanBus;
 use crate::config::Config;
@@ -132,9 +132,7 @@ fn node_list(nodes: &[u8]) -> String {
 /// SIGINT or SIGTERM, with `faults` injected at their times; says on stderr when ready.
 pub fn run(cfg: &Config, iface: &str, faults: &[TimedFault]) -> Result<(), MockError> {
     let nodes: Vec<u8> = cfg.manipulator.tendons.iter().map(|t| t.node_id).collect();
-    if let Some(f) = faults.iter().find(|f| !nodes.contains(&f.node)) {
-        return Err(MockError::NoSuchNode(f.node, node_list(&nodes)));
-    }
+    FaultSchedule::new(faults, &nodes)?;
     let bus = SocketCanBus::open(iface).map_err(|err| MockError::Open { iface: iface.to_string(), err })?;
     install_handlers().map_err(MockError::Signal)?;
     let (catheter, _measured) = Catheter::new(cfg);
@@ -143,35 +141,12 @@ pub fn run(cfg: &Config, iface: &str, faults: &[TimedFault]) -> Result<(), MockE
     let nodes = handle.nodes().to_vec();
     eprintln!("mock-drives: {} drives on {iface} (nodes {})", nodes.len(), node_list(&nodes));
 
-    let start = Instant::now();
-    let mut pending: Vec<TimedFault> = faults.to_vec();
-    pending.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
-    let mut pending = std::collections::VecDeque::from(pending);
-    // EMCY causes to clear once the rig has stepped past them: (node, clear at step).
-    let mut clears: Vec<(u8, u64)> = Vec::new();
+    let mut schedule = FaultSchedule::new(faults, &nodes)?;
     let (mut usr1_seen, mut usr2_seen) = (0u32, 0u32);
     let mut all_silent = false;
-    let inject = |node: u8, kind: FaultKind, clears: &mut Vec<(u8, u64)>| {
-        let fault = match kind {
-            FaultKind::Silent => Fault::Silent,
-            FaultKind::Emcy => Fault::Emcy(MOCK_EMCY_CODE),
-            FaultKind::Following => Fault::FollowingError,
-        };
-        handle.inject(node, fault);
-        if kind == FaultKind::Emcy {
-            // Applied and ticked at the next step; cleared at the one after.
-            clears.retain(|&(n, _)| n != node);
-            clears.push((node, handle.steps() + 2));
-        }
-        eprintln!("mock-drives: node {node}: {kind:?} at {:.3} s", start.elapsed().as_secs_f64());
-    };
     while !STOP.load(Ordering::Relaxed) {
-        std::thread::sleep(Duration::from_millis(5));
-        let t = start.elapsed().as_secs_f64();
-        while pending.front().is_some_and(|f| f.at_s <= t) {
-            let f = pending.pop_front().expect("front exists");
-            inject(f.node, f.kind, &mut clears);
-        }
+        std::thread::sleep(POLL);
+        schedule.poll(&handle);
         let usr1 = USR1.load(Ordering::Relaxed);
         while usr1_seen != usr1 {
             usr1_seen = usr1_seen.wrapping_add(1);
@@ -189,11 +164,64 @@ pub fn run(cfg: &Config, iface: &str, faults: &[TimedFault]) -> Result<(), MockE
         if usr2_seen != usr2 {
             usr2_seen = usr2;
             if let Some(&n) = nodes.first() {
-                inject(n, FaultKind::Emcy, &mut clears);
+                schedule.inject(&handle, n, FaultKind::Emcy);
             }
         }
+    }
+    stop.store(true, Ordering::Release);
+    let _ = join.join();
+    eprintln!("mock-drives: stopped");
+    Ok(())
+}
+
+/// How often a [`FaultSchedule`] is polled.
+const POLL: Duration = Duration::from_millis(5);
+
+/// Timed fault injection into a rig through its [`SimHandle`]: the `--fault` flags of
+/// `mock-drives` and of `serve` on the virtual bus. An EMCY's cause clears two rig steps
+/// after it was applied, so a reset recovers the drive.
+pub struct FaultSchedule {
+    pending: std::collections::VecDeque<TimedFault>,
+    clears: Vec<(u8, u64)>,
+    start: Instant,
+}
+
+impl FaultSchedule {
+    /// The schedule of `faults`, from now; an error names a fault whose node is not in `nodes`.
+    pub fn new(faults: &[TimedFault], nodes: &[u8]) -> Result<FaultSchedule, MockError> {
+        if let Some(f) = faults.iter().find(|f| !nodes.contains(&f.node)) {
+            return Err(MockError::NoSuchNode(f.node, node_list(nodes)));
+        }
+        let mut pending: Vec<TimedFault> = faults.to_vec();
+        pending.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
+        Ok(FaultSchedule { pending: pending.into(), clears: Vec::new(), start: Instant::now() })
+    }
+
+    /// Inject `kind` into drive `node` now.
+    pub fn inject(&mut self, handle: &SimHandle, node: u8, kind: FaultKind) {
+        let fault = match kind {
+            FaultKind::Silent => Fault::Silent,
+            FaultKind::Emcy => Fault::Emcy(MOCK_EMCY_CODE),
+            FaultKind::Following => Fault::FollowingError,
+        };
+        handle.inject(node, fault);
+        if kind == FaultKind::Emcy {
+            // Applied and ticked at the next step; cleared at the one after.
+            self.clears.retain(|&(n, _)| n != node);
+            self.clears.push((node, handle.steps() + 2));
+        }
+        tracing::warn!("fault injected: node {node}: {kind:?} at {:.3} s", self.start.elapsed().as_secs_f64());
+    }
+
+    /// Inject the faults that are due and clear the EMCY causes the rig has stepped past.
+    pub fn poll(&mut self, handle: &SimHandle) {
+        let t = self.start.elapsed().as_secs_f64();
+        while self.pending.front().is_some_and(|f| f.at_s <= t) {
+            let f = self.pending.pop_front().expect("front exists");
+            self.inject(handle, f.node, f.kind);
+        }
         let steps = handle.steps();
-        clears.retain(|&(n, at)| {
+        self.clears.retain(|&(n, at)| {
             if steps >= at {
                 handle.clear(n);
                 false
@@ -202,10 +230,24 @@ pub fn run(cfg: &Config, iface: &str, faults: &[TimedFault]) -> Result<(), MockE
             }
         });
     }
-    stop.store(true, Ordering::Release);
-    let _ = join.join();
-    eprintln!("mock-drives: stopped");
-    Ok(())
+
+    /// Whether nothing is left to inject or clear.
+    pub fn done(&self) -> bool {
+        self.pending.is_empty() && self.clears.is_empty()
+    }
+
+    /// Run the schedule on its own thread against `handle` until it is done or `stop` is set.
+    pub fn spawn(mut self, handle: SimHandle, stop: Arc<AtomicBool>) -> std::thread::JoinHandle<()> {
+        std::thread::Builder::new()
+            .name("fault-schedule".into())
+            .spawn(move || {
+                while !self.done() && !stop.load(Ordering::Acquire) {
+                    std::thread::sleep(POLL);
+                    self.poll(&handle);
+                }
+            })
+            .expect("spawn the fault schedule's thread")
+    }
 }
 
 #[cfg(test)]

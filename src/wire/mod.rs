@@ -19,7 +19,7 @@ pub use messages::{
     AuthReply, ErrorBody, ErrorMsg, FeasibilityDirection, FeasibilityLimits, Hello, LeaseLost, LoopReport,
     Percentiles as PercentilesJson, PlanarFeasibility, SpatialFeasibility,
 };
-pub use output::{ForwardOutput, LineError, SolveLineError, SolveOutput, solve_line};
+pub use output::{ForwardOutput, LineError, SolveLineError, SolveOutput, requested_resolver, solve_line, solve_object};
 pub use telemetry::{FaultJson, LoopJson, MeasuredJson, TelemetryJson};
 
 use crate::model::Q;

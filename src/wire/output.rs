@@ -6,6 +6,7 @@ use super::command::{ParseError, parse_command, parse_object};
 use crate::config::ResolverKind;
 use crate::model::{Model, Solution};
 use serde::Serialize;
+use serde_json::{Map, Value};
 
 /// The output of `solve` (and `POST /api/solve`) for one command.
 #[derive(Serialize)]
@@ -60,10 +61,25 @@ pub enum SolveLineError {
 
 /// Solve one JSON command line (`{"kappa": 80.0, "eps": 0.05}`) with `model`.
 pub fn solve_line(model: &mut Model, line: &str) -> Result<Solution, SolveLineError> {
-    let obj = parse_object(line)?;
-    let cmd = parse_command(&obj, model.m() == 3, &[])?;
+    solve_object(model, &parse_object(line)?, &[])
+}
+
+/// Solve a command object with `model`; `allowed` names the other keys the caller takes.
+pub fn solve_object(model: &mut Model, obj: &Map<String, Value>, allowed: &[&str]) -> Result<Solution, SolveLineError> {
+    let cmd = parse_command(obj, model.m() == 3, allowed)?;
     let q_des = model.q_des(cmd.kappa, cmd.eps);
     model.solve(&q_des).map_err(|e| SolveLineError::Resolve(e.to_string()))
+}
+
+/// The resolver a command object asks for with `"resolver": "min-norm"`, if any.
+pub fn requested_resolver(obj: &Map<String, Value>) -> Result<Option<ResolverKind>, ParseError> {
+    match obj.get("resolver") {
+        None | Some(Value::Null) => Ok(None),
+        Some(Value::String(name)) => ResolverKind::from_name(name).map(Some).ok_or_else(|| {
+            ParseError::Invalid(format!("unknown resolver {name:?}: expected minimax, min-norm, minimax-lp or unique"))
+        }),
+        Some(v) => Err(ParseError::Invalid(format!("resolver must be a string, got {}", super::kind_of(v)))),
+    }
 }
 
 /// The output of `forward` for one displacement line.
