@@ -27,6 +27,16 @@ pub fn serve(
         server::bind_to(&mut cfg, addr);
         cfg.validate().map_err(|e| CliError::Usage(format!("--bind: {e}")))?;
     }
+    // The bus in force is the configuration GET /api/config shows.
+    match &can {
+        Some(CanArg::Virtual) => cfg.can.backend = CanBackend::Virtual,
+        Some(CanArg::SocketCan(iface)) => {
+            cfg.can.backend = CanBackend::Socketcan;
+            cfg.can.interface = iface.clone();
+            cfg.validate().map_err(|e| CliError::Usage(format!("--can: {e}")))?;
+        }
+        None => {}
+    }
     let bus = open_bus(&cfg, can, can_log)?;
     let ctl = Controller::start_with(&cfg, bus.bus, bus.measured.clone())
         .map_err(|e| CliError::failed("cannot start the controller", e))?;

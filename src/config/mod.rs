@@ -65,16 +65,12 @@ pub struct Config {
     /// The manipulator section: stiffnesses, lengths, tendons.
     pub manipulator: ManipulatorConfig,
     /// Defaults for every tendon's drive.
-    #[serde(default)]
     pub drive: DriveConfig,
     /// The control loop.
-    #[serde(default)]
     pub controller: ControllerConfig,
     /// The CAN bus.
-    #[serde(default)]
     pub can: CanConfig,
     /// The network server.
-    #[serde(default)]
     pub server: ServerConfig,
 }
 
@@ -183,7 +179,7 @@ impl TendonConfig {
 /// `[drive]`: defaults for every tendon's drive, and the simulated drives' limits. The first
 /// five fields are the ones a tendon may override; [`Config::drive_params`] gives a tendon's.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
+#[serde(deny_unknown_fields)]
 pub struct DriveConfig {
     /// Gear reduction, motor turns per pulley turn.
     pub gear_ratio: f64,
@@ -194,14 +190,19 @@ pub struct DriveConfig {
     /// +1 or -1: sign of counts per metre pulled.
     pub direction: i8,
     /// Counts added to every target (drive position of the straight, slack pose) [counts].
+    #[serde(default = "defaults::homing_offset")]
     pub homing_offset: i32,
     /// Heartbeat period of every drive [ms]; silent for 3 periods is a fault.
+    #[serde(default = "defaults::heartbeat_ms")]
     pub heartbeat_ms: u32,
     /// Following error limit of every drive [counts].
+    #[serde(default = "defaults::following_error_limit")]
     pub following_error_limit: u32,
     /// Simulated drive's speed limit [counts/s].
+    #[serde(default = "defaults::max_velocity")]
     pub max_velocity: f64,
     /// Simulated drive's acceleration limit [counts/s^2].
+    #[serde(default = "defaults::max_acceleration")]
     pub max_acceleration: f64,
 }
 
@@ -315,7 +316,7 @@ impl<'de> Deserialize<'de> for AxialStrain {
 
 /// `[controller]`: the control loop.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
+#[serde(deny_unknown_fields)]
 pub struct ControllerConfig {
     /// Control rate [Hz].
     pub rate_hz: u32,
@@ -327,14 +328,16 @@ pub struct ControllerConfig {
     pub max_curvature: f64,
     /// Pretension floor for every tendon [N].
     pub min_tension: f64,
-    /// Tension ceiling for every tendon [N]; absent = unbounded.
-    #[serde(skip_serializing_if = "Option::is_none")]
+    /// Tension ceiling for every tendon [N]; `None` is written `"none"` (no ceiling).
+    #[serde(with = "ceiling")]
     pub max_tension: Option<f64>,
     /// No command for this long: hold [ms].
     pub command_timeout_ms: u32,
     /// Largest speed of a tendon target [m/s]; targets never jump faster.
+    #[serde(default = "defaults::max_tendon_speed")]
     pub max_tendon_speed: f64,
     /// Sleep to this long before each deadline, then spin on the clock [us]; 0 = pure sleep.
+    #[serde(default = "defaults::spin_margin_us")]
     pub spin_margin_us: u32,
 }
 
@@ -366,7 +369,7 @@ pub enum CanBackend {
 
 /// `[can]`: the bus.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
+#[serde(deny_unknown_fields)]
 pub struct CanConfig {
     /// Backend.
     pub backend: CanBackend,
@@ -384,7 +387,7 @@ impl Default for CanConfig {
 
 /// `[server]`: the network server.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
+#[serde(deny_unknown_fields)]
 pub struct ServerConfig {
     /// Address to bind, loopback by default.
     pub bind: String,
@@ -393,6 +396,7 @@ pub struct ServerConfig {
     /// Telemetry rate to every client [Hz].
     pub telemetry_hz: u32,
     /// Most WebSocket clients at once (operator and observers); more get HTTP 503.
+    #[serde(default = "defaults::max_clients")]
     pub max_clients: u32,
 }
 
@@ -403,6 +407,67 @@ impl Default for ServerConfig {
             allowed_origins: vec!["http://127.0.0.1:8080".into(), "http://localhost:8080".into()],
             telemetry_hz: 30,
             max_clients: 128,
+        }
+    }
+}
+
+/// The documented defaults of the keys this project adds beyond the core set: a TOML file
+/// may leave these out (and only these); `PUT /api/config` may not ([`Config::from_json_str`]).
+mod defaults {
+    use super::{DriveConfig, ServerConfig};
+
+    pub fn homing_offset() -> i32 {
+        DriveConfig::default().homing_offset
+    }
+    pub fn heartbeat_ms() -> u32 {
+        DriveConfig::default().heartbeat_ms
+    }
+    pub fn following_error_limit() -> u32 {
+        DriveConfig::default().following_error_limit
+    }
+    pub fn max_velocity() -> f64 {
+        DriveConfig::default().max_velocity
+    }
+    pub fn max_acceleration() -> f64 {
+        DriveConfig::default().max_acceleration
+    }
+    pub fn max_tendon_speed() -> f64 {
+        super::ControllerConfig::default().max_tendon_speed
+    }
+    pub fn spin_margin_us() -> u32 {
+        super::ControllerConfig::default().spin_margin_us
+    }
+    pub fn max_clients() -> u32 {
+        ServerConfig::default().max_clients
+    }
+}
+
+/// `controller.max_tension`: a number [N], or the string `"none"` for no ceiling, the same in
+/// TOML and JSON (TOML has no null); the key is required, so no ceiling is ever implied.
+mod ceiling {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    /// The one spelling of "no tension ceiling".
+    pub const NONE: &str = "none";
+
+    pub fn serialize<S: Serializer>(v: &Option<f64>, s: S) -> Result<S::Ok, S::Error> {
+        match v {
+            Some(t) => s.serialize_f64(*t),
+            None => s.serialize_str(NONE),
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<f64>, D::Error> {
+        #[derive(Deserialize)]
+        #[serde(untagged)]
+        enum Raw {
+            Num(f64),
+            Str(String),
+        }
+        match Raw::deserialize(d) {
+            Ok(Raw::Num(v)) => Ok(Some(v)),
+            Ok(Raw::Str(s)) if s == NONE => Ok(None),
+            _ => Err(serde::de::Error::custom("expected a number [N] or \"none\" (no ceiling)")),
         }
     }
 }
@@ -430,8 +495,18 @@ impl Config {
         Ok(cfg)
     }
 
-    /// Parse and validate a JSON document with the TOML's keys and nesting.
+    /// Parse and validate a whole JSON document with the TOML's keys and nesting: every key
+    /// that [`Config`] serialises (what `GET /api/config` returns) must be present, so
+    /// nothing is filled in from a default; each missing key is an issue at its path.
     pub fn from_json_str(s: &str) -> Result<Config, ConfigError> {
+        if let Ok(doc) = serde_json::from_str::<serde_json::Value>(s) {
+            let whole = serde_json::to_value(Config::default_config()).expect("a configuration serialises");
+            let mut out = Vec::new();
+            missing_keys(&whole, &doc, "", &mut out);
+            if !out.is_empty() {
+                return Err(ConfigError::Invalid(out));
+            }
+        }
         let mut de = serde_json::Deserializer::from_str(s);
         let cfg: Config = serde_path_to_error::deserialize(&mut de).map_err(|e| {
             let path = e.path().to_string();
@@ -465,9 +540,63 @@ impl Config {
         self.drive.merge(&self.manipulator.tendons[i])
     }
 
+    /// The keys whose value in `self` differs from `running` and that cannot apply while the
+    /// server runs (the listening socket, the client limit, the bus, the simulated drives'
+    /// limits): a change of any of them needs a restart with the new file.
+    pub fn restart_only_changes(&self, running: &Config) -> Vec<&'static str> {
+        let (a, b) = (self, running);
+        let mut keys = Vec::new();
+        let mut differs = |key: &'static str, changed: bool| {
+            if changed {
+                keys.push(key);
+            }
+        };
+        differs("server.bind", a.server.bind != b.server.bind);
+        differs("server.max_clients", a.server.max_clients != b.server.max_clients);
+        differs("can.backend", a.can.backend != b.can.backend);
+        differs("can.interface", a.can.interface != b.can.interface);
+        differs("can.bitrate", a.can.bitrate != b.can.bitrate);
+        differs("drive.max_velocity", a.drive.max_velocity.to_bits() != b.drive.max_velocity.to_bits());
+        differs("drive.max_acceleration", a.drive.max_acceleration.to_bits() != b.drive.max_acceleration.to_bits());
+        keys
+    }
+
     /// CAN bus load at `controller.rate_hz` on `can.bitrate` [fraction], see [`crate::can::timing::bus_load`].
     pub fn bus_load(&self) -> f64 {
         crate::can::timing::bus_load(self.n_tendons(), self.controller.rate_hz, self.can.bitrate)
+    }
+}
+
+/// Push an issue for each key of `whole` (a complete document) that `doc` lacks, by its key
+/// path; a missing table is one issue. Array elements (the tendons) are checked against the
+/// first element of `whole`'s array. Shapes that differ are left to the typed parser.
+fn missing_keys(whole: &serde_json::Value, doc: &serde_json::Value, path: &str, out: &mut Vec<ConfigIssue>) {
+    use serde_json::Value;
+    match (whole, doc) {
+        (Value::Object(w), Value::Object(d)) => {
+            for (k, wv) in w {
+                let p = if path.is_empty() { k.clone() } else { format!("{path}.{k}") };
+                match d.get(k) {
+                    Some(dv) => missing_keys(wv, dv, &p, out),
+                    None => out.push(issue(
+                        p,
+                        if wv.is_object() {
+                            "missing table: PUT takes the whole document, every key GET /api/config returns"
+                        } else {
+                            "missing key: PUT takes the whole document, every key GET /api/config returns"
+                        },
+                    )),
+                }
+            }
+        }
+        (Value::Array(w), Value::Array(d)) => {
+            if let Some(w0) = w.first().filter(|v| v.is_object()) {
+                for (i, dv) in d.iter().enumerate() {
+                    missing_keys(w0, dv, &format!("{path}[{i}]"), out);
+                }
+            }
+        }
+        _ => {}
     }
 }
 

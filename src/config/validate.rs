@@ -2,9 +2,12 @@
 //! [`ConfigIssue`] per bad value, named by its key path (the server shows each message beside
 //! its form field). Sections are checked in document order, so issues come out in that order.
 //!
-//! Range checks are written as positive containment so that NaN fails. The mechanics and
-//! the bus are asked, not re-derived: D's rank is [`rank::full_row_rank`], the
-//! bus load [`timing::bus_load`].
+//! Every numeric key has a physical range (generous for real catheters and lab rigs; the
+//! same ranges are stated in `config/default.toml` and the README), written as positive
+//! containment so that NaN fails. Beyond the single values, [`targets`] refuses a design
+//! whose motor targets could leave the drives' i32 position range. The mechanics and the
+//! bus are asked, not re-derived: D's rank is [`rank::full_row_rank`], the bus load
+//! [`timing::bus_load`].
 
 use super::{
     AxialStrain, CanConfig, Config, ConfigError, ConfigIssue, ControllerConfig, DriveConfig, MAX_TENDONS,
@@ -23,11 +26,60 @@ impl Config {
         manipulator(&mut out, &self.manipulator, spatial);
         drive(&mut out, &self.drive);
         controller(&mut out, &self.controller, n, rows(spatial));
+        if out.is_empty() {
+            targets(&mut out, self);
+        }
         bus(&mut out, &self.can, &self.controller, n);
         server(&mut out, &self.server, self.controller.rate_hz);
         if out.is_empty() { Ok(()) } else { Err(ConfigError::Invalid(out)) }
     }
 }
+
+/// Largest |motor target| a design may reach [counts]: 2^30, half the drives' i32 range,
+/// so the following error and the rate limit's steps never wrap.
+pub const TARGET_LIMIT: i32 = 1 << 30;
+/// `manipulator.bending_stiffness` Kb [N m^2].
+pub const BENDING_STIFFNESS: (f64, f64) = (1e-9, 1e3);
+/// `manipulator.axial_stiffness` Ka [N].
+pub const AXIAL_STIFFNESS: (f64, f64) = (1e-3, 1e8);
+/// `manipulator.bending_length`, `manipulator.axial_length`, `tendons[].length` [m].
+pub const LENGTH: (f64, f64) = (1e-3, 10.0);
+/// Each coordinate of `tendons[].position` [m].
+pub const POSITION: (f64, f64) = (-1.0, 1.0);
+/// `tendons[].stiffness` Kt, the tendon's EA [N].
+pub const TENDON_STIFFNESS: (f64, f64) = (1.0, 1e9);
+/// `gear_ratio` [motor turns per pulley turn].
+pub const GEAR_RATIO: (f64, f64) = (1e-3, 1e5);
+/// `counts_per_rev` [counts/rev].
+pub const COUNTS_PER_REV: (f64, f64) = (1.0, 1e8);
+/// `pulley_radius` [m].
+pub const PULLEY_RADIUS: (f64, f64) = (1e-4, 1.0);
+/// `drive.heartbeat_ms` [ms].
+pub const HEARTBEAT_MS: (i64, i64) = (1, 60_000);
+/// `drive.following_error_limit` [counts].
+pub const FOLLOWING_ERROR: (i64, i64) = (1, TARGET_LIMIT as i64);
+/// `drive.max_velocity` [counts/s].
+pub const MAX_VELOCITY: (f64, f64) = (1.0, 1e9);
+/// `drive.max_acceleration` [counts/s^2].
+pub const MAX_ACCELERATION: (f64, f64) = (1.0, 1e12);
+/// `controller.rate_hz` [Hz].
+pub const RATE_HZ: (i64, i64) = (1, 20_000);
+/// `controller.axial_strain` [-], half-open [lo, hi).
+pub const AXIAL_STRAIN: (f64, f64) = (0.0, 1.0);
+/// `controller.max_curvature` [1/m].
+pub const MAX_CURVATURE: (f64, f64) = (1e-3, 1e4);
+/// `controller.min_tension` [N].
+pub const MIN_TENSION: (f64, f64) = (0.0, 1e4);
+/// `controller.max_tension` [N] (or "none").
+pub const MAX_TENSION: (f64, f64) = (1e-3, 1e5);
+/// `controller.command_timeout_ms` [ms].
+pub const COMMAND_TIMEOUT_MS: (i64, i64) = (1, 600_000);
+/// `controller.max_tendon_speed` [m/s].
+pub const MAX_TENDON_SPEED: (f64, f64) = (1e-6, 1.0);
+/// `server.telemetry_hz` [Hz].
+pub const TELEMETRY_HZ: (i64, i64) = (1, 1000);
+/// `server.max_clients`.
+pub const MAX_CLIENTS: (i64, i64) = (1, 10_000);
 
 /// Rows m of D: 2 planar, 3 spatial; also the fewest tendons a design needs.
 fn rows(spatial: bool) -> usize {
@@ -36,10 +88,10 @@ fn rows(spatial: bool) -> usize {
 
 /// `[manipulator]`: the section's stiffnesses and lengths, each tendon, and D's rank.
 fn manipulator(out: &mut Vec<ConfigIssue>, m: &ManipulatorConfig, spatial: bool) {
-    positive(out, "manipulator.bending_stiffness", m.bending_stiffness, "N m^2");
-    positive(out, "manipulator.axial_stiffness", m.axial_stiffness, "N");
-    positive(out, "manipulator.bending_length", m.bending_length, "m");
-    positive(out, "manipulator.axial_length", m.axial_length, "m");
+    within(out, "manipulator.bending_stiffness", m.bending_stiffness, BENDING_STIFFNESS, "N m^2");
+    within(out, "manipulator.axial_stiffness", m.axial_stiffness, AXIAL_STIFFNESS, "N");
+    within(out, "manipulator.bending_length", m.bending_length, LENGTH, "m");
+    within(out, "manipulator.axial_length", m.axial_length, LENGTH, "m");
     let rows = rows(spatial);
     if m.tendons.len() < rows || m.tendons.len() > MAX_TENDONS {
         out.push(issue(
@@ -77,26 +129,30 @@ fn tendon(out: &mut Vec<ConfigIssue>, i: usize, t: &TendonConfig, earlier: &[Ten
         out.push(issue(p("name"), format!("duplicate tendon name {:?}", t.name)));
     }
     let mut position_ok = true;
-    let within = match t.position {
-        Position::Planar(d) => (-1.0..=1.0).contains(&d),
-        Position::Spatial([x, y]) => (-1.0..=1.0).contains(&x) && (-1.0..=1.0).contains(&y),
+    let (lo, hi) = POSITION;
+    let coords = match t.position {
+        Position::Planar(d) => vec![d],
+        Position::Spatial([x, y]) => vec![x, y],
     };
-    if !within {
-        out.push(issue(p("position"), "must be finite and within 1 m of the centroid [m]"));
+    if let Some(bad) = coords.iter().find(|c| !(lo..=hi).contains(*c)) {
+        out.push(issue(
+            p("position"),
+            format!("each coordinate must be in [{}, {}] m of the centroid, got {bad}", fmt(lo), fmt(hi)),
+        ));
         position_ok = false;
     }
     if matches!(t.position, Position::Spatial(_)) != spatial {
         out.push(issue(p("position"), "every tendon must be planar (a number) or every tendon spatial ([x, y])"));
         position_ok = false;
     }
-    positive(out, &p("stiffness"), t.stiffness, "N");
-    positive(out, &p("length"), t.length, "m");
+    within(out, &p("stiffness"), t.stiffness, TENDON_STIFFNESS, "N");
+    within(out, &p("length"), t.length, LENGTH, "m");
     if !(1..=127).contains(&t.node_id) {
         out.push(issue(p("node_id"), format!("must be a CANopen node id 1..=127, got {}", t.node_id)));
     } else if earlier.iter().any(|o| o.node_id == t.node_id) {
         out.push(issue(p("node_id"), format!("node id {} is used by another tendon", t.node_id)));
     }
-    overridable(out, &prefix, t.gear_ratio, t.counts_per_rev, t.pulley_radius, t.direction);
+    overridable(out, &prefix, t.gear_ratio, t.counts_per_rev, t.pulley_radius, t.direction, t.homing_offset);
     position_ok
 }
 
@@ -114,19 +170,23 @@ fn rank_ok(tendons: &[TendonConfig], spatial: bool) -> bool {
 
 /// `[drive]`: the defaults every tendon may override, then the drive-wide limits.
 fn drive(out: &mut Vec<ConfigIssue>, d: &DriveConfig) {
-    overridable(out, "drive", Some(d.gear_ratio), Some(d.counts_per_rev), Some(d.pulley_radius), Some(d.direction));
-    if !(1..=60_000).contains(&d.heartbeat_ms) {
-        out.push(issue("drive.heartbeat_ms", format!("must be 1..=60000 ms, got {}", d.heartbeat_ms)));
-    }
-    if d.following_error_limit == 0 {
-        out.push(issue("drive.following_error_limit", "must be at least 1 count"));
-    }
-    positive(out, "drive.max_velocity", d.max_velocity, "counts/s");
-    positive(out, "drive.max_acceleration", d.max_acceleration, "counts/s^2");
+    overridable(
+        out,
+        "drive",
+        Some(d.gear_ratio),
+        Some(d.counts_per_rev),
+        Some(d.pulley_radius),
+        Some(d.direction),
+        Some(d.homing_offset),
+    );
+    within_int(out, "drive.heartbeat_ms", d.heartbeat_ms.into(), HEARTBEAT_MS, "ms");
+    within_int(out, "drive.following_error_limit", d.following_error_limit.into(), FOLLOWING_ERROR, "counts");
+    within(out, "drive.max_velocity", d.max_velocity, MAX_VELOCITY, "counts/s");
+    within(out, "drive.max_acceleration", d.max_acceleration, MAX_ACCELERATION, "counts/s^2");
 }
 
 /// The drive values a tendon may override, under `prefix` (`drive` or a tendon's path): each
-/// one given is checked the same way wherever it is written (`homing_offset` takes any value).
+/// one given is checked the same way wherever it is written.
 fn overridable(
     out: &mut Vec<ConfigIssue>,
     prefix: &str,
@@ -134,29 +194,32 @@ fn overridable(
     counts_per_rev: Option<f64>,
     pulley_radius: Option<f64>,
     direction: Option<i8>,
+    homing_offset: Option<i32>,
 ) {
     let p = |k: &str| format!("{prefix}.{k}");
     if let Some(v) = gear_ratio {
-        positive(out, &p("gear_ratio"), v, "-");
+        within(out, &p("gear_ratio"), v, GEAR_RATIO, "motor turns per pulley turn");
     }
     if let Some(v) = counts_per_rev {
-        positive(out, &p("counts_per_rev"), v, "counts/rev");
+        within(out, &p("counts_per_rev"), v, COUNTS_PER_REV, "counts/rev");
     }
     if let Some(v) = pulley_radius {
-        positive(out, &p("pulley_radius"), v, "m");
+        within(out, &p("pulley_radius"), v, PULLEY_RADIUS, "m");
     }
     if let Some(v) = direction {
         if v != 1 && v != -1 {
             out.push(issue(p("direction"), format!("must be +1 or -1, got {v}")));
         }
     }
+    if let Some(v) = homing_offset {
+        let l = i64::from(TARGET_LIMIT);
+        within_int(out, &p("homing_offset"), v.into(), (-l, l), "counts");
+    }
 }
 
 /// `[controller]`, for `n` tendons of a design whose D has `rows` rows.
 fn controller(out: &mut Vec<ConfigIssue>, c: &ControllerConfig, n: usize, rows: usize) {
-    if !(1..=20_000).contains(&c.rate_hz) {
-        out.push(issue("controller.rate_hz", format!("must be 1..=20000 Hz, got {}", c.rate_hz)));
-    }
+    within_int(out, "controller.rate_hz", c.rate_hz.into(), RATE_HZ, "Hz");
     if c.resolver == ResolverKind::Unique && n != rows {
         out.push(issue(
             "controller.resolver",
@@ -164,17 +227,22 @@ fn controller(out: &mut Vec<ConfigIssue>, c: &ControllerConfig, n: usize, rows: 
         ));
     }
     if let AxialStrain::Value(e) = c.axial_strain {
-        if !(0.0..1.0).contains(&e) {
-            out.push(issue("controller.axial_strain", format!("must be in [0, 1) or \"auto\", got {e}")));
+        if !(AXIAL_STRAIN.0..AXIAL_STRAIN.1).contains(&e) {
+            out.push(issue(
+                "controller.axial_strain",
+                format!("must be in [{}, {}) or \"auto\", got {e}", fmt(AXIAL_STRAIN.0), fmt(AXIAL_STRAIN.1)),
+            ));
         }
     }
-    positive(out, "controller.max_curvature", c.max_curvature, "1/m");
-    if !(c.min_tension.is_finite() && c.min_tension >= 0.0) {
-        out.push(issue("controller.min_tension", format!("must be a finite number >= 0 [N], got {}", c.min_tension)));
-    }
+    within(out, "controller.max_curvature", c.max_curvature, MAX_CURVATURE, "1/m");
+    within(out, "controller.min_tension", c.min_tension, MIN_TENSION, "N");
     if let Some(t) = c.max_tension {
-        if !(t.is_finite() && t > 0.0) {
-            out.push(issue("controller.max_tension", format!("must be a positive finite number [N], got {t}")));
+        let (lo, hi) = MAX_TENSION;
+        if !(lo..=hi).contains(&t) {
+            out.push(issue(
+                "controller.max_tension",
+                format!("must be in [{}, {}] N or \"none\" (no ceiling), got {t}", fmt(lo), fmt(hi)),
+            ));
         } else if c.min_tension.is_finite() && t <= c.min_tension {
             out.push(issue(
                 "controller.max_tension",
@@ -182,16 +250,62 @@ fn controller(out: &mut Vec<ConfigIssue>, c: &ControllerConfig, n: usize, rows: 
             ));
         }
     }
-    if !(1..=600_000).contains(&c.command_timeout_ms) {
+    within_int(out, "controller.command_timeout_ms", c.command_timeout_ms.into(), COMMAND_TIMEOUT_MS, "ms");
+    within(out, "controller.max_tendon_speed", c.max_tendon_speed, MAX_TENDON_SPEED, "m/s");
+    if c.rate_hz > 0 && u64::from(c.spin_margin_us) * u64::from(c.rate_hz) >= 1_000_000 {
         out.push(issue(
-            "controller.command_timeout_ms",
-            format!("must be 1..=600000 ms, got {}", c.command_timeout_ms),
+            "controller.spin_margin_us",
+            format!("must be shorter than one control period, in [0, 1e6 / rate_hz) us, got {}", c.spin_margin_us),
         ));
     }
-    positive(out, "controller.max_tendon_speed", c.max_tendon_speed, "m/s");
-    if c.rate_hz > 0 && u64::from(c.spin_margin_us) * u64::from(c.rate_hz) >= 1_000_000 {
-        out.push(issue("controller.spin_margin_us", "must be shorter than one control period"));
+}
+
+/// Every tendon's motor targets must stay inside the drives' i32 position range with margin:
+/// the largest tendon travel the mechanics can ask (eq. 28 bounded term by term: bending
+/// |position| max_curvature bending_length, a section compressed by at most its whole
+/// axial_length, a tendon stretched by at most its own length) times its counts per metre,
+/// plus its homing offset, must be at most [`TARGET_LIMIT`]. Reported at the tendon when it
+/// overrides a drive value, else once at `drive` for the worst tendon.
+fn targets(out: &mut Vec<ConfigIssue>, cfg: &Config) {
+    let m = &cfg.manipulator;
+    let kmax = cfg.controller.max_curvature;
+    let mut shared: Option<(usize, f64, f64, f64)> = None;
+    for (i, t) in m.tendons.iter().enumerate() {
+        let r = match t.position {
+            Position::Planar(d) => d.abs(),
+            Position::Spatial([x, y]) => x.hypot(y),
+        };
+        let travel = r * kmax * m.bending_length + m.axial_length + t.length;
+        let d = cfg.drive_params(i);
+        let cpm = d.counts_per_metre().abs();
+        let reach = (travel * cpm).ceil() + f64::from(d.homing_offset).abs();
+        if (0.0..=f64::from(TARGET_LIMIT)).contains(&reach) {
+            continue;
+        }
+        let overrides = t.gear_ratio.is_some()
+            || t.counts_per_rev.is_some()
+            || t.pulley_radius.is_some()
+            || t.homing_offset.is_some();
+        if overrides {
+            out.push(issue(format!("manipulator.tendons[{i}]"), reach_message(travel, cpm, d.homing_offset, reach)));
+        } else if shared.is_none_or(|(_, _, _, worst)| reach > worst) {
+            shared = Some((i, travel, cpm, reach));
+        }
     }
+    if let Some((i, travel, cpm, reach)) = shared {
+        let msg = reach_message(travel, cpm, cfg.drive.homing_offset, reach);
+        out.push(issue("drive", format!("{msg} (tendon {i}, {:?})", m.tendons[i].name)));
+    }
+}
+
+fn reach_message(travel: f64, cpm: f64, home: i32, reach: f64) -> String {
+    format!(
+        "motor targets could reach {reach:.3e} counts (travel {travel:.4} m = |position| max_curvature \
+         bending_length + axial_length + length, times {cpm:.4e} counts/m = gear_ratio counts_per_rev / \
+         (2 pi pulley_radius), plus |homing_offset| {}), beyond the limit of {TARGET_LIMIT} counts (half \
+         the drives' i32 range): lower gear_ratio or counts_per_rev, or raise pulley_radius",
+        home.unsigned_abs()
+    )
 }
 
 /// `[can]`, and the load its bitrate takes at the control rate with `n` drives (reported
@@ -201,7 +315,7 @@ fn bus(out: &mut Vec<ConfigIssue>, b: &CanConfig, c: &ControllerConfig, n: usize
         out.push(issue("can.interface", "must be an interface name of 1 to 15 characters"));
     }
     if !(10_000..=1_000_000).contains(&b.bitrate) {
-        out.push(issue("can.bitrate", format!("must be 10000..=1000000 bit/s, got {}", b.bitrate)));
+        out.push(issue("can.bitrate", format!("must be in [10000, 1000000] bit/s, got {}", b.bitrate)));
     } else if (1..=20_000).contains(&c.rate_hz) {
         let load = timing::bus_load(n, c.rate_hz, b.bitrate);
         if !(load <= timing::MAX_BUS_LOAD) {
@@ -232,20 +346,36 @@ fn server(out: &mut Vec<ConfigIssue>, s: &ServerConfig, rate_hz: u32) {
             ));
         }
     }
-    if !(1..=1000).contains(&s.telemetry_hz) || s.telemetry_hz > rate_hz.max(1) {
+    let (lo, hi) = TELEMETRY_HZ;
+    if !(lo..=hi).contains(&i64::from(s.telemetry_hz)) || s.telemetry_hz > rate_hz.max(1) {
         out.push(issue(
             "server.telemetry_hz",
-            format!("must be 1..=1000 Hz and at most controller.rate_hz, got {}", s.telemetry_hz),
+            format!("must be in [{lo}, {hi}] Hz and at most controller.rate_hz, got {}", s.telemetry_hz),
         ));
     }
-    if !(1..=10_000).contains(&s.max_clients) {
-        out.push(issue("server.max_clients", format!("must be 1..=10000, got {}", s.max_clients)));
+    within_int(out, "server.max_clients", s.max_clients.into(), MAX_CLIENTS, "clients");
+}
+
+/// Push an issue at `path` unless `v` is in the closed range `r` of `unit`; a range whose
+/// lower end is positive says so (the value must be a positive number).
+fn within(out: &mut Vec<ConfigIssue>, path: &str, v: f64, r: (f64, f64), unit: &str) {
+    let (lo, hi) = r;
+    if !(lo..=hi).contains(&v) {
+        let what = if lo > 0.0 { "a positive number " } else { "" };
+        out.push(issue(path, format!("must be {what}in [{}, {}] {unit}, got {v}", fmt(lo), fmt(hi))));
     }
 }
 
-/// Push an issue at `path` unless `v` is a positive finite number of `unit`.
-fn positive(out: &mut Vec<ConfigIssue>, path: &str, v: f64, unit: &str) {
-    if !(v.is_finite() && v > 0.0) {
-        out.push(issue(path, format!("must be a positive finite number [{unit}], got {v}")));
+/// [`within`] for an integer key.
+fn within_int(out: &mut Vec<ConfigIssue>, path: &str, v: i64, r: (i64, i64), unit: &str) {
+    let (lo, hi) = r;
+    if !(lo..=hi).contains(&v) {
+        out.push(issue(path, format!("must be in [{lo}, {hi}] {unit}, got {v}")));
     }
+}
+
+/// A range bound as written in the configuration reference (`1e-3`, `0.5`, `100`).
+fn fmt(x: f64) -> String {
+    let a = x.abs();
+    if a != 0.0 && !(1e-2..1e5).contains(&a) { format!("{x:e}") } else { format!("{x}") }
 }

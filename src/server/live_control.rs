@@ -104,9 +104,10 @@ impl ControlPort for LiveControl {
                 *self.names.lock().unwrap_or_else(|e| e.into_inner()) = names;
                 Ok(())
             }
-            Err(ControlError::Conflict(what)) => {
-                Err(SwapError::Conflict(format!("{what} cannot change while the drives are enabled")))
-            }
+            Err(ControlError::Conflict(what)) => Err(SwapError::Conflict(format!(
+                "{what} cannot change while the drives are enabled, and they stay enabled until the \
+                 server shuts down: restart the server with the new configuration file"
+            ))),
             Err(e) => Err(SwapError::Invalid(e.to_string())),
         }
     }

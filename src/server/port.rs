@@ -250,18 +250,18 @@ impl ControlPort for FakeControl {
         let old = &g.cfg;
         if cfg.n_tendons() != old.n_tendons() {
             return Err(SwapError::Conflict(format!(
-                "the tendon count cannot change while the drives are enabled ({} -> {})",
+                "the tendon count cannot change while the drives are enabled ({} -> {}){RESTART}",
                 old.n_tendons(),
                 cfg.n_tendons()
             )));
         }
         let ids = |c: &Config| c.manipulator.tendons.iter().map(|t| t.node_id).collect::<Vec<_>>();
         if ids(&cfg) != ids(old) {
-            return Err(SwapError::Conflict("node ids cannot change while the drives are enabled".into()));
+            return Err(SwapError::Conflict(format!("node ids cannot change while the drives are enabled{RESTART}")));
         }
         if cfg.controller.rate_hz != old.controller.rate_hz {
             return Err(SwapError::Conflict(format!(
-                "controller.rate_hz cannot change while the drives are enabled ({} -> {} Hz)",
+                "controller.rate_hz cannot change while the drives are enabled ({} -> {} Hz){RESTART}",
                 old.controller.rate_hz, cfg.controller.rate_hz
             )));
         }
@@ -280,6 +280,11 @@ impl ControlPort for FakeControl {
         LoopMetrics { rate_hz: g.cfg.controller.rate_hz, faults: g.fault_count, ..LoopMetrics::default() }
     }
 }
+
+/// What a swap refused for enabled drives tells the user to do (the drives stay enabled
+/// until the server shuts down; no request disables them).
+const RESTART: &str =
+    ", and they stay enabled until the server shuts down: restart the server with the new configuration file";
 
 fn state_name(s: FakeState) -> &'static str {
     match s {

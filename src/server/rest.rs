@@ -102,8 +102,10 @@ async fn get_config(State(state): State<AppState>) -> axum::Json<Config> {
     axum::Json((*state.config()).clone())
 }
 
-/// `PUT /api/config`: Bearer token, the whole document, the same validation as the loader;
-/// swapped into the controller first, stored only when it took it.
+/// `PUT /api/config`: Bearer token, the whole document (every key GET returns; a missing
+/// one is a 422 at its path), the same validation as the loader; a change of a key that
+/// cannot apply while the server runs is a 409 naming the keys, so GET never shows a value
+/// that is not in force; swapped into the controller first, stored only when it took it.
 async fn put_config(State(state): State<AppState>, headers: HeaderMap, body: String) -> Result<Response, ApiError> {
     let auth = headers.get(header::AUTHORIZATION).and_then(|v| v.to_str().ok());
     if !state.inner.token.matches_bearer(auth) {
@@ -112,6 +114,13 @@ async fn put_config(State(state): State<AppState>, headers: HeaderMap, body: Str
     }
     let cfg = Config::from_json_str(&body).map_err(|e| ApiError::InvalidConfig(e.issues()))?;
     let _guard = state.inner.put_lock.lock().await;
+    let restart = cfg.restart_only_changes(&state.config());
+    if !restart.is_empty() {
+        return Err(ApiError::Conflict(format!(
+            "{} cannot change while the server runs: restart the server with the new configuration file",
+            restart.join(", ")
+        )));
+    }
     state.control().swap_config(cfg.clone()).map_err(|e| match e {
         SwapError::Conflict(m) => ApiError::Conflict(m),
         SwapError::Invalid(m) => ApiError::Unprocessable(m),
