@@ -489,7 +489,7 @@ impl Config {
         let cfg: Config = serde_path_to_error::deserialize(de).map_err(|e| {
             let path = e.path().to_string();
             let msg = at_line(s, e.inner().span(), e.inner().message());
-            ConfigError::Parse(issue(if path == "." { String::new() } else { path }, msg))
+            ConfigError::Parse(issue(missing_path(if path == "." { "" } else { &path }, e.inner().message()), msg))
         })?;
         cfg.validate()?;
         Ok(cfg)
@@ -511,7 +511,7 @@ impl Config {
         let cfg: Config = serde_path_to_error::deserialize(&mut de).map_err(|e| {
             let path = e.path().to_string();
             let msg = e.inner().to_string();
-            ConfigError::Parse(issue(if path == "." { String::new() } else { path }, msg))
+            ConfigError::Parse(issue(missing_path(if path == "." { "" } else { &path }, &msg), msg))
         })?;
         de.end().map_err(|e| ConfigError::Parse(issue("", e.to_string())))?;
         cfg.validate()?;
@@ -597,6 +597,17 @@ fn missing_keys(whole: &serde_json::Value, doc: &serde_json::Value, path: &str, 
             }
         }
         _ => {}
+    }
+}
+
+/// The key path of a parse error: `path`, extended by the key when `message` is serde's
+/// "missing field `key`" (reported at the table that lacks it).
+fn missing_path(path: &str, message: &str) -> String {
+    let key = message.split_once("missing field `").and_then(|(_, r)| r.split_once('`')).map(|(k, _)| k);
+    match key {
+        Some(k) if path.is_empty() => k.to_string(),
+        Some(k) => format!("{path}.{k}"),
+        None => path.to_string(),
     }
 }
 

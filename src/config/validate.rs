@@ -362,7 +362,7 @@ fn within(out: &mut Vec<ConfigIssue>, path: &str, v: f64, r: (f64, f64), unit: &
     let (lo, hi) = r;
     if !(lo..=hi).contains(&v) {
         let what = if lo > 0.0 { "a positive number " } else { "" };
-        out.push(issue(path, format!("must be {what}in [{}, {}] {unit}, got {v}", fmt(lo), fmt(hi))));
+        out.push(issue(path, format!("must be {what}in [{}, {}] {unit}, got {}", fmt(lo), fmt(hi), fmt(v))));
     }
 }
 
@@ -378,4 +378,157 @@ fn within_int(out: &mut Vec<ConfigIssue>, path: &str, v: i64, r: (i64, i64), uni
 fn fmt(x: f64) -> String {
     let a = x.abs();
     if a != 0.0 && !(1e-2..1e5).contains(&a) { format!("{x:e}") } else { format!("{x}") }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::{Value, json};
+
+    /// The default document as JSON with the value at dotted `path` set to `v`.
+    fn with(path: &str, v: Value) -> String {
+        let mut d = serde_json::to_value(Config::default_config()).unwrap();
+        let mut p = &mut d;
+        let keys: Vec<&str> = path.split('.').collect();
+        for k in &keys[..keys.len() - 1] {
+            p = match k.parse::<usize>() {
+                Ok(i) => &mut p[i],
+                Err(_) => &mut p[*k],
+            };
+        }
+        p[keys[keys.len() - 1]] = v;
+        d.to_string()
+    }
+
+    fn paths(doc: &str) -> Vec<String> {
+        match Config::from_json_str(doc) {
+            Ok(_) => vec![],
+            Err(e) => e.issues().into_iter().map(|i| i.path).collect(),
+        }
+    }
+
+    /// Every numeric key refuses a value past each end of its range (and NaN-like
+    /// extremes), by its own key path; the shipped value is accepted.
+    #[test]
+    fn every_numeric_key_has_a_physical_range() {
+        let t = "manipulator.tendons.1";
+        let cases: Vec<(String, Vec<Value>)> = vec![
+            ("manipulator.bending_stiffness".into(), vec![json!(0.0), json!(1e-12), json!(1e6)]),
+            ("manipulator.axial_stiffness".into(), vec![json!(-1.0), json!(1e-6), json!(1e12)]),
+            ("manipulator.bending_length".into(), vec![json!(0.0), json!(1e-5), json!(100.0)]),
+            ("manipulator.axial_length".into(), vec![json!(0.0), json!(1e-5), json!(100.0)]),
+            (format!("{t}.position"), vec![json!(2.0), json!(-1.5)]),
+            (format!("{t}.stiffness"), vec![json!(0.5), json!(1e12)]),
+            (format!("{t}.length"), vec![json!(1e-4), json!(11.0)]),
+            (format!("{t}.gear_ratio"), vec![json!(1e-4), json!(1e6), json!(1e300)]),
+            (format!("{t}.counts_per_rev"), vec![json!(0.5), json!(1e9)]),
+            (format!("{t}.pulley_radius"), vec![json!(1e-5), json!(2.0), json!(1e-300)]),
+            (format!("{t}.direction"), vec![json!(0), json!(2)]),
+            (format!("{t}.homing_offset"), vec![json!(1_073_741_825), json!(-1_073_741_825)]),
+            ("drive.gear_ratio".into(), vec![json!(1e-4), json!(1e6)]),
+            ("drive.counts_per_rev".into(), vec![json!(0.0), json!(1e9)]),
+            ("drive.pulley_radius".into(), vec![json!(5e-5), json!(1.5)]),
+            ("drive.direction".into(), vec![json!(0)]),
+            ("drive.homing_offset".into(), vec![json!(2_000_000_000)]),
+            ("drive.heartbeat_ms".into(), vec![json!(0), json!(60_001)]),
+            ("drive.following_error_limit".into(), vec![json!(0), json!(2_000_000_000u32)]),
+            ("drive.max_velocity".into(), vec![json!(0.5), json!(1e10)]),
+            ("drive.max_acceleration".into(), vec![json!(0.5), json!(1e13)]),
+            ("controller.rate_hz".into(), vec![json!(0), json!(20_001)]),
+            ("controller.axial_strain".into(), vec![json!(-0.1), json!(1.0)]),
+            ("controller.max_curvature".into(), vec![json!(1e-4), json!(1e5)]),
+            ("controller.min_tension".into(), vec![json!(-1.0), json!(1e5)]),
+            ("controller.max_tension".into(), vec![json!(1e-4), json!(1e6)]),
+            ("controller.command_timeout_ms".into(), vec![json!(0), json!(600_001)]),
+            ("controller.max_tendon_speed".into(), vec![json!(1e-7), json!(2.0)]),
+            ("controller.spin_margin_us".into(), vec![json!(1000)]),
+            ("can.bitrate".into(), vec![json!(9_999), json!(1_000_001)]),
+            ("server.telemetry_hz".into(), vec![json!(0), json!(1001)]),
+            ("server.max_clients".into(), vec![json!(0), json!(10_001)]),
+        ];
+        for (path, bad) in &cases {
+            let key = path.replace(".1.", "[1].");
+            for v in bad {
+                let got = paths(&with(path, v.clone()));
+                assert!(got.contains(&key), "{key} = {v}: {got:?}");
+            }
+        }
+        // The message form: key path, range, unit, the value.
+        let e = Config::from_json_str(&with("manipulator.tendons.1.stiffness", json!(-5.0))).unwrap_err();
+        assert_eq!(e.to_string(), "manipulator.tendons[1].stiffness: must be a positive number in [1, 1e9] N, got -5");
+        let e = Config::from_json_str(&with("drive.pulley_radius", json!(1e-300))).unwrap_err();
+        assert_eq!(e.to_string(), "drive.pulley_radius: must be a positive number in [1e-4, 1] m, got 1e-300");
+    }
+
+    /// The reach check: in range one by one, a product that overflows i32 is refused with the figure.
+    #[test]
+    fn targets_beyond_i32_with_margin_are_refused() {
+        let mut c = Config::default_config();
+        c.drive.gear_ratio = 1e5;
+        c.drive.counts_per_rev = 1e6;
+        c.drive.pulley_radius = 1e-4;
+        let e = c.validate().unwrap_err().issues();
+        assert_eq!(e.len(), 1, "{e:?}");
+        assert_eq!(e[0].path, "drive");
+        assert!(e[0].message.contains("1.361e14") && e[0].message.contains("\"extensor\""), "{}", e[0].message);
+        // Just inside: the shipped catheter at 2^30 counts of reach is fine, one count over is not.
+        let mut c = Config::default_config();
+        let cpm = c.drive_params(0).counts_per_metre();
+        let travel = 0.001 * 100.0 * 0.05 + 0.05 + 0.8;
+        c.drive.homing_offset = TARGET_LIMIT - (travel * cpm).ceil() as i32;
+        assert!(c.validate().is_ok(), "{:?}", c.validate());
+        c.drive.homing_offset += 1;
+        assert_eq!(c.validate().unwrap_err().issues()[0].path, "drive");
+        // A tendon's own override is named at the tendon.
+        let mut c = Config::default_config();
+        c.manipulator.tendons[2].counts_per_rev = Some(1e8);
+        let e = c.validate().unwrap_err().issues();
+        assert_eq!(e[0].path, "manipulator.tendons[2]", "{e:?}");
+    }
+
+    /// Files may leave out the added keys (documented defaults), not the core ones and not
+    /// `max_tension`; `"none"` is the one spelling of no ceiling, in TOML and JSON.
+    #[test]
+    fn files_may_omit_only_the_added_keys() {
+        let full = crate::config::DEFAULT_TOML;
+        for line in ["heartbeat_ms = 100", "max_clients = 128", "spin_margin_us = 200", "max_velocity = 2.0e6"] {
+            let t = full.lines().filter(|l| !l.starts_with(line)).collect::<Vec<_>>().join("\n");
+            assert_eq!(Config::from_toml_str(&t).unwrap(), Config::default_config(), "{line}");
+        }
+        for (line, path) in [
+            ("max_tension = 50.0", "controller.max_tension"),
+            ("rate_hz = 1000", "controller"),
+            ("bitrate = 1000000", "can"),
+            ("gear_ratio = 116.0", "drive"),
+        ] {
+            let t = full.lines().filter(|l| !l.starts_with(line)).collect::<Vec<_>>().join("\n");
+            let e = Config::from_toml_str(&t).unwrap_err().issues();
+            assert!(e[0].path.starts_with(path) && e[0].message.contains("missing"), "{line}: {e:?}");
+        }
+        let t = full.replace("max_tension = 50.0", "max_tension = \"none\"");
+        let c = Config::from_toml_str(&t).unwrap();
+        assert_eq!(c.controller.max_tension, None);
+        let j = serde_json::to_value(&c).unwrap();
+        assert_eq!(j["controller"]["max_tension"], "none");
+        assert_eq!(Config::from_json_str(&j.to_string()).unwrap(), c);
+        let t = full.replace("max_tension = 50.0", "max_tension = \"off\"");
+        assert_eq!(Config::from_toml_str(&t).unwrap_err().issues()[0].path, "controller.max_tension");
+        // A tendon's override, absent in GET, may stay absent in PUT (it means the [drive] value).
+        let j = serde_json::to_value(Config::default_config()).unwrap();
+        assert!(j["manipulator"]["tendons"][0].get("gear_ratio").is_none());
+        assert!(Config::from_json_str(&j.to_string()).is_ok());
+    }
+
+    /// Restart-only keys are listed by path, and only they.
+    #[test]
+    fn restart_only_changes_names_the_keys() {
+        let a = Config::default_config();
+        let mut b = a.clone();
+        assert!(b.restart_only_changes(&a).is_empty());
+        b.server.bind = "127.0.0.1:1".into();
+        b.can.bitrate = 500_000;
+        b.controller.max_curvature = 10.0;
+        b.server.telemetry_hz = 10;
+        assert_eq!(b.restart_only_changes(&a), vec!["server.bind", "can.bitrate"]);
+    }
 }
