@@ -31,6 +31,9 @@ fn with(doc: &Value, path: &[&str], v: Value) -> Value {
     d
 }
 
+/// A key path and the value to put there.
+type Edit = (&'static [&'static str], Value);
+
 /// `doc` without the key at `path`.
 fn without(doc: &Value, path: &[&str]) -> Value {
     let mut d = doc.clone();
@@ -88,7 +91,11 @@ async fn values_that_overflow_the_drives_are_refused() {
             "manipulator.tendons[2].gear_ratio",
             "[1e-3, 1e5]",
         ),
-        (with(&old, &["manipulator", "tendons", "0", "stiffness"], json!(1e300)), "manipulator.tendons[0].stiffness", "N"),
+        (
+            with(&old, &["manipulator", "tendons", "0", "stiffness"], json!(1e300)),
+            "manipulator.tendons[0].stiffness",
+            "N",
+        ),
         (with(&old, &["controller", "max_tendon_speed"], json!(1e300)), "controller.max_tendon_speed", "m/s"),
         (with(&old, &["drive", "homing_offset"], json!(2_000_000_000)), "drive.homing_offset", "counts"),
     ];
@@ -199,7 +206,7 @@ async fn get_put_get_round_trip_for_every_shipped_config() {
 async fn restart_only_keys_are_409_and_get_keeps_the_truth() {
     let srv = Server::start().await;
     let old = get(&srv).await;
-    let groups: Vec<(Vec<(&[&str], Value)>, Vec<&str>)> = vec![
+    let groups: Vec<(Vec<Edit>, Vec<&str>)> = vec![
         (vec![(&["server", "bind"], json!("127.0.0.1:9999"))], vec!["server.bind"]),
         (vec![(&["server", "max_clients"], json!(5))], vec!["server.max_clients"]),
         (vec![(&["can", "backend"], json!("socketcan"))], vec!["can.backend"]),
