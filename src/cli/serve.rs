@@ -4,7 +4,7 @@
 
 use super::{CanArg, CliError, load};
 use crate::can::{CanBus, LoggedBus, SocketCanBus};
-use crate::config::Config;
+use crate::config::{CanBackend, Config};
 use crate::control::Controller;
 use crate::model::Measured;
 use crate::server::{self, AppState, LiveControl, Token};
@@ -30,7 +30,16 @@ pub fn serve(
         server::bind_to(&mut cfg, addr);
         cfg.validate().map_err(|e| CliError::Usage(format!("--bind: {e}")))?;
     }
+    // The bus in force is the configuration GET /api/config shows.
     let can = can.unwrap_or_else(|| CanArg::of_config(&cfg));
+    match &can {
+        CanArg::Virtual => cfg.can.backend = CanBackend::Virtual,
+        CanArg::SocketCan(iface) => {
+            cfg.can.backend = CanBackend::Socketcan;
+            cfg.can.interface = iface.clone();
+            cfg.validate().map_err(|e| CliError::Usage(format!("--can: {e}")))?;
+        }
+    }
     if !faults.is_empty() && can != CanArg::Virtual {
         return Err(CliError::Usage(
             "--fault needs the virtual bus (--can virtual); on SocketCAN, `mock-drives --fault` injects them".into(),
