@@ -23,7 +23,7 @@ use crate::can::cia402::{self, NmtCommand, SdoValue};
 use crate::can::{CanBus, CanFrame};
 use crate::config::Config;
 use crate::model::Measured;
-use crate::model::{Model, N_MAX};
+use crate::model::{Model, N_MAX, ResolveError};
 use crate::sync::SlotReader;
 use crate::sync::{BoxSlot, SeqLock};
 use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
@@ -280,10 +280,24 @@ impl ControlCore {
         if self.safety.state() == State::Running {
             if let Some(c) = self.cmd {
                 let out = step(&mut self.model, &mut self.step, Some(&c), 0.0);
-                if out.error.is_some() {
-                    self.safety.raise(FaultKind::SolveError, 0, 0, self.seq, self.now_ns);
-                }
+                self.after_step(Some(&c), out.error);
             }
+        }
+    }
+
+    /// After a step: a command that resolved clears the reported error; one the model could
+    /// not take holds (the step kept the targets) and is reported in telemetry, no fault; a
+    /// motor target beyond i32 is the `target_overflow` fault (targets held, never saturated).
+    fn after_step(&mut self, command: Option<&Command>, error: Option<ResolveError>) {
+        match error {
+            Some(ResolveError::TargetOverflow(i)) => {
+                let node = self.nodes.get(usize::from(i)).copied().unwrap_or(0);
+                self.safety.raise(FaultKind::TargetOverflow, node, 0, self.seq, self.now_ns);
+                self.telemetry.command_error = command.map(|c| (c.seq, ResolveError::TargetOverflow(i)));
+            }
+            Some(e) => self.telemetry.command_error = Some((command.map_or(0, |c| c.seq), e)),
+            None if command.is_some() => self.telemetry.command_error = None,
+            None => {}
         }
     }
 
@@ -364,14 +378,14 @@ impl ControlCore {
             State::Running => {
                 let c = if fresh { self.cmd } else { None };
                 let out = step(&mut self.model, &mut self.step, c.as_ref(), self.params.max_step);
-                if out.error.is_some() {
-                    self.safety.raise(FaultKind::SolveError, 0, 0, seq, now_ns);
-                } else {
+                if out.error.is_none() {
                     applied = c.map(|c| c.seq);
                 }
+                self.after_step(c.as_ref(), out.error);
             }
             State::Holding => {
-                step(&mut self.model, &mut self.step, None, self.params.max_step);
+                let out = step(&mut self.model, &mut self.step, None, self.params.max_step);
+                self.after_step(None, out.error);
             }
             _ => {}
         }

@@ -16,8 +16,11 @@
 //! Faults, named in telemetry: `heartbeat_lost` (a drive silent for 3 heartbeat periods;
 //! TPDO1, heartbeat, EMCY and SDO answers all count as signs of life), `emcy` (code other
 //! than 0x0000), `drive_fault` (statusword fault bit), `following_error` (statusword bit 13,
-//! or |target - actual| beyond the limit), `bus_error`, `solve_error`, and `enable_failed`
-//! (an SDO abort or a drive that does not reach the state asked for in time).
+//! or |target - actual| beyond the limit), `bus_error`, `target_overflow` (a motor target
+//! that does not fit the drive's i32, e.g. under an absurd gear ratio: the targets hold, never
+//! saturate), and `enable_failed` (an SDO abort or a drive that does not reach the state
+//! asked for in time). A command the model cannot take is no fault: the step holds the
+//! targets and telemetry reports it (`command_error`).
 //!
 //! Plain state, fed with decoded messages and the time: it must never read a clock, touch
 //! the bus or allocate (it runs on the real-time thread).
@@ -74,8 +77,8 @@ pub enum FaultKind {
     FollowingError,
     /// A CAN send or receive error.
     BusError,
-    /// The resolver had no tensions for a command.
-    SolveError,
+    /// A motor target that does not fit the drive's 32-bit range (targets held, not saturated).
+    TargetOverflow,
     /// An SDO abort, or a drive that did not reach the requested state in time.
     EnableFailed,
 }
@@ -89,7 +92,7 @@ impl FaultKind {
             FaultKind::DriveFault => "drive_fault",
             FaultKind::FollowingError => "following_error",
             FaultKind::BusError => "bus_error",
-            FaultKind::SolveError => "solve_error",
+            FaultKind::TargetOverflow => "target_overflow",
             FaultKind::EnableFailed => "enable_failed",
         }
     }
@@ -1194,7 +1197,7 @@ mod tests {
             row(from, Tpdo(SW_FE, 0), Faulted, CW_02)
                 .faults(&[(FollowingError, 1, fe_bit), (FollowingError, 2, fe_bit)]),
             row(from, Raise(BusError, 0x12), Faulted, CW_02).faults(&[(BusError, 0, 0x12)]),
-            row(from, Raise(SolveError, 0), Faulted, CW_02).faults(&[(SolveError, 0, 0)]),
+            row(from, Raise(TargetOverflow, 0), Faulted, CW_02).faults(&[(TargetOverflow, 0, 0)]),
             row(from, SdoAbort(ABORT_RANGE), Faulted, CW_02).faults(&[(EnableFailed, 1, ABORT_RANGE)]),
             // The EMCY "no error" is no fault.
             row(from, Emergency(cia402::EMCY_NO_ERROR), reach(from).s.mode(), reach(from).s.controlword()),

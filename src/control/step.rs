@@ -2,7 +2,8 @@
 //! none) and the step state, it resolves the command through the model ([`Model::solve`]:
 //! filter (35), resolver, displacements (28)) and moves the tendon targets toward the
 //! result at no more than `max_tendon_speed` [m/s] x dt per cycle, in displacement, then
-//! converts them to motor counts. On a resolver error it holds and reports the error.
+//! converts them to motor counts. On a resolver error, or a motor target that does not fit
+//! the drive's i32, it holds the targets where they are and reports the error.
 
 use crate::model::{Model, N_MAX, Q, ResolveError, Solution, TendonVec};
 
@@ -77,7 +78,7 @@ pub fn step(model: &mut Model, state: &mut StepState, command: Option<&Command>,
     if let Some(c) = command {
         let finite = c.kappa.iter().all(|k| k.is_finite()) && c.eps.is_none_or(f64::is_finite);
         let q = q_des(model, c);
-        match if finite { model.solve(&q) } else { Err(ResolveError::Infeasible) } {
+        match if finite { model.solve(&q) } else { Err(ResolveError::NotFinite) } {
             Ok(s) => {
                 state.goal = s.displacements;
                 state.solution = Some(s);
@@ -90,15 +91,23 @@ pub fn step(model: &mut Model, state: &mut StepState, command: Option<&Command>,
     }
     let n = model.man.n;
     let mut settled = true;
+    let mut y = state.y_cmd;
     for i in 0..n {
-        let d = state.goal[i] - state.y_cmd[i];
+        let d = state.goal[i] - y[i];
         if d.abs() <= max_step {
-            state.y_cmd[i] = state.goal[i];
+            y[i] = state.goal[i];
         } else {
-            state.y_cmd[i] += max_step.copysign(d);
+            y[i] += max_step.copysign(d);
             settled = false;
         }
-        state.counts[i] = model.man.count(i, state.y_cmd[i]);
+    }
+    // A target that cannot be represented holds every target where it is (no saturation).
+    match model.man.counts(&y, &mut state.counts[..n]) {
+        Ok(()) => state.y_cmd = y,
+        Err(i) => {
+            state.hold();
+            return StepOutput { counts: state.counts, settled: true, error: Some(ResolveError::TargetOverflow(i as u8)) };
+        }
     }
     StepOutput { counts: state.counts, settled, error }
 }

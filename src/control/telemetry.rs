@@ -5,8 +5,8 @@
 use super::safety::{FaultList, State};
 use super::stats::LoopStats;
 use crate::model::Measured;
-use crate::model::{ClipReason, N_MAX, Q, TendonVec};
-use crate::wire::{FaultJson, LoopJson, MeasuredJson, QJson, TelemetryJson};
+use crate::model::{ClipReason, N_MAX, Q, ResolveError, TendonVec};
+use crate::wire::{CommandErrorJson, FaultJson, LoopJson, MeasuredJson, QJson, TelemetryJson};
 use serde_json::Value;
 
 /// One cycle's state of the controller.
@@ -46,6 +46,9 @@ pub struct Telemetry {
     pub faults: FaultList,
     /// The latest command's operator sequence number (0 before the first).
     pub command_seq: u64,
+    /// The latest command the model could not take (its operator seq and why), held
+    /// without a fault; cleared by the next command that resolves.
+    pub command_error: Option<(u64, ResolveError)>,
     /// Loop timing.
     pub loop_stats: LoopStats,
 }
@@ -71,6 +74,7 @@ impl Telemetry {
             measured: Measured::rest(m, n),
             faults: FaultList::default(),
             command_seq: 0,
+            command_error: None,
             loop_stats: LoopStats { rate_hz, ..LoopStats::default() },
         }
     }
@@ -123,6 +127,7 @@ impl Telemetry {
                 slack: self.measured.slack(),
             },
             faults,
+            command_error: self.command_error.map(|(seq, e)| CommandErrorJson { seq, message: e.to_string() }),
             loop_: LoopJson {
                 rate_hz: self.loop_stats.rate_hz,
                 jitter_p99_us: self.loop_stats.jitter.p99,

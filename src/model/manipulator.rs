@@ -158,17 +158,30 @@ impl Manipulator {
         y
     }
 
-    /// Motor target of tendon i: round(direction y_i gear counts_per_rev / (2 pi r)) + homing.
+    /// Motor target of tendon i [counts], saturated at the i32 range (for display and tests;
+    /// the control path uses [`Self::try_count`] and [`Self::counts`], which never saturate).
     pub fn count(&self, i: usize, y: f64) -> i32 {
         let c = (y * self.counts_per_m[i]).round();
         (c.clamp(i32::MIN as f64, i32::MAX as f64) as i32).saturating_add(self.homing[i])
     }
 
-    /// Motor targets of every tendon [counts].
-    pub fn counts(&self, y: &[f64], out: &mut [i32]) {
-        for (i, (o, y)) in out.iter_mut().zip(y).enumerate() {
-            *o = self.count(i, *y);
+    /// Motor target of tendon i [counts]: round(direction y_i gear counts_per_rev / (2 pi r))
+    /// + homing; `None` when that is not finite or does not fit the drive's i32.
+    pub fn try_count(&self, i: usize, y: f64) -> Option<i32> {
+        let c = (y * self.counts_per_m[i]).round() + f64::from(self.homing[i]);
+        (f64::from(i32::MIN)..=f64::from(i32::MAX)).contains(&c).then_some(c as i32)
+    }
+
+    /// Motor targets of every tendon [counts]; `Err(i)` names the first tendon whose target
+    /// cannot be represented, and `out` is then left unchanged.
+    pub fn counts(&self, y: &[f64], out: &mut [i32]) -> Result<(), usize> {
+        let mut c = [0i32; N_MAX];
+        for (i, y) in y.iter().enumerate().take(out.len()) {
+            c[i] = self.try_count(i, *y).ok_or(i)?;
         }
+        let n = out.len();
+        out.copy_from_slice(&c[..n]);
+        Ok(())
     }
 
     /// Tendon displacement that a drive position corresponds to [m] (inverse of [`Self::count`]).

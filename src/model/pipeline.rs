@@ -87,14 +87,21 @@ impl Model {
         if self.man.m == 2 { Q::planar(kappa[0], e) } else { Q::spatial(kappa[0], kappa[1], e) }
     }
 
-    /// Filter, resolve, and map one command to displacements and counts.
+    /// Filter, resolve, and map one command to displacements and counts; a non-finite value
+    /// on the way or a motor target beyond i32 is an error, never a saturated result.
     pub fn solve(&mut self, q_des: &Q) -> Result<Solution, ResolveError> {
         let (man, resolver, lo) = (&self.man, &mut self.resolver, self.min_tension);
         let f = self.filter.apply(q_des, |q| resolver.peak(man, q, lo));
+        if !f.q.as_slice().iter().all(|x| x.is_finite()) {
+            return Err(ResolveError::NotFinite);
+        }
         let r = resolver.resolve(man, &f.q, lo)?;
         let displacements = man.displacements(&f.q, &r.tensions);
+        if !(r.tensions.iter().chain(displacements.iter()).all(|x| x.is_finite()) && r.max_tension.is_finite()) {
+            return Err(ResolveError::NotFinite);
+        }
         let mut counts = [0i32; N_MAX];
-        man.counts(&displacements, &mut counts[..man.n]);
+        man.counts(&displacements, &mut counts[..man.n]).map_err(|i| ResolveError::TargetOverflow(i as u8))?;
         Ok(Solution {
             q_des: *q_des,
             q: f.q,

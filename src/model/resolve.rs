@@ -9,9 +9,16 @@ use super::minimax::{MinimaxError, MinimaxTable};
 use super::{M_MAX, Manipulator, Q, TendonVec};
 use crate::config::ResolverKind;
 
-/// Why a resolver has no tensions for a command (`Copy`: it crosses the hot path).
+/// Why a command has no solution: the resolver has no tensions, or the result cannot be
+/// represented (`Copy`: it crosses the hot path).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
 pub enum ResolveError {
+    /// A value on the way (filtered q, tensions, displacements) is not finite.
+    #[error("the command overflows the model (a non-finite value)")]
+    NotFinite,
+    /// Tendon `.0`'s (from 0) motor target does not fit the drive's 32-bit range.
+    #[error("the motor target of tendon {0} does not fit the drive's 32-bit range")]
+    TargetOverflow(u8),
     /// No tau >= min_tension holds this q (the input filter prevents it).
     #[error("no tensions >= min_tension hold this configuration")]
     Infeasible,

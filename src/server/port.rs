@@ -234,6 +234,7 @@ impl ControlPort for FakeControl {
             counts_actual: s.counts(),
             measured: MeasuredJson { q: QJson::from(&fwd.q), tensions: &fwd.tensions[..], slack: &fwd.slack[..n] },
             faults: &g.faults,
+            command_error: None,
             loop_: LoopJson { rate_hz: g.cfg.controller.rate_hz, jitter_p99_us: 0.0, overruns: 0 },
         };
         serde_json::to_value(msg).expect("telemetry serialises")

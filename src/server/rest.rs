@@ -10,7 +10,8 @@ use super::port::SwapError;
 use crate::config::{Config, ConfigIssue};
 use crate::model::Model;
 use crate::wire::{
-    ErrorBody, FeasibilityDirection, FeasibilityLimits, PlanarFeasibility, SolveOutput, SpatialFeasibility, solve_line,
+    ErrorBody, FeasibilityDirection, FeasibilityLimits, ParseError, PlanarFeasibility, SolveOutput, SpatialFeasibility,
+    parse_object, solve_line,
 };
 use axum::Router;
 use axum::body::Body;
@@ -136,10 +137,10 @@ async fn post_solve(State(state): State<AppState>, body: Body) -> Result<Respons
         .await
         .map_err(|_| ApiError::BadRequest(format!("body over {MAX_BODY} bytes")))?;
     let text = std::str::from_utf8(&bytes).map_err(|_| ApiError::BadRequest("body is not UTF-8 text".into()))?;
-    match serde_json::from_str::<Value>(text) {
-        Ok(Value::Object(_)) => {}
-        Ok(_) => return Err(ApiError::BadRequest("expected one JSON object, a command".into())),
-        Err(e) => return Err(ApiError::BadRequest(format!("not JSON: {e}"))),
+    match parse_object(text) {
+        Ok(_) => {}
+        Err(ParseError::NotObject(_)) => return Err(ApiError::BadRequest("expected one JSON object, a command".into())),
+        Err(e) => return Err(ApiError::BadRequest(e.to_string())),
     }
     let mut model = current_model(&state)?;
     let kind = model.resolver.kind();

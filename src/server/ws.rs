@@ -29,7 +29,7 @@
 
 use super::AppState;
 use super::auth::Acquire;
-use crate::wire::{AuthReply, ErrorMsg, Hello, LeaseLost, parse_command};
+use crate::wire::{AuthReply, ErrorMsg, Hello, LeaseLost, ParseError, parse_command, parse_object};
 use axum::extract::State;
 use axum::extract::ws::{CloseFrame, Message, Utf8Bytes, WebSocketUpgrade, close_code};
 use axum::http::{HeaderMap, header};
@@ -299,14 +299,14 @@ impl Conn {
     }
 
     async fn handle_text(&mut self, text: &str) -> Next {
-        let obj = match serde_json::from_str::<Value>(text) {
-            Ok(Value::Object(o)) => o,
-            Ok(_) => {
+        let obj = match parse_object(text) {
+            Ok(o) => o,
+            Err(ParseError::NotObject(_)) => {
                 self.reject("bad_request", "expected a JSON object with a \"type\"").await;
                 return Next::Continue;
             }
             Err(e) => {
-                self.reject("bad_request", format!("not JSON: {e}")).await;
+                self.reject("bad_request", e.to_string()).await;
                 return Next::Continue;
             }
         };

@@ -13,14 +13,14 @@ mod output;
 mod telemetry;
 
 pub use command::{
-    Command, ParseError, ScriptError, ScriptLine, parse_command, parse_displacements, parse_object, parse_script,
+    Command, EPS_RANGE, MAX_KAPPA, ParseError, ScriptError, ScriptLine, parse_command, parse_displacements, parse_object, parse_script,
 };
 pub use messages::{
     AuthReply, ErrorBody, ErrorMsg, FeasibilityDirection, FeasibilityLimits, Hello, LeaseLost, LoopReport,
     Percentiles as PercentilesJson, PlanarFeasibility, SpatialFeasibility,
 };
 pub use output::{ForwardOutput, LineError, SolveLineError, SolveOutput, solve_line};
-pub use telemetry::{FaultJson, LoopJson, MeasuredJson, TelemetryJson};
+pub use telemetry::{CommandErrorJson, FaultJson, LoopJson, MeasuredJson, TelemetryJson};
 
 use crate::model::Q;
 use serde::Serialize;

@@ -34,6 +34,8 @@ pub struct TelemetryJson<'a, F: Serialize> {
     pub measured: MeasuredJson<'a>,
     /// Faults since the last enable.
     pub faults: F,
+    /// The latest command the model could not take, held without a fault (null when none).
+    pub command_error: Option<CommandErrorJson>,
     /// Loop timing.
     #[serde(rename = "loop")]
     pub loop_: LoopJson,
@@ -74,4 +76,13 @@ pub struct FaultJson<'a> {
     pub code: u32,
     /// Cycle it was raised in.
     pub seq: u64,
+}
+
+/// `command_error`: `{"seq", "message"}`, a command the model could not take (targets held).
+#[derive(Serialize)]
+pub struct CommandErrorJson {
+    /// The command's operator sequence number (0 when it gave none).
+    pub seq: u64,
+    /// Why it could not be taken.
+    pub message: String,
 }
