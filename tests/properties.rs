@@ -200,3 +200,71 @@ proptest! {
         check_forward(&d, &ys)?;
     }
 }
+
+/// The filter (35) with a tension ceiling is continuous and monotone in the commanded
+/// strain, over random designs: at a fixed commanded curvature the filtered curvature does
+/// not depend on eps at all (so a large eps never straightens the section), the filtered eps
+/// never decreases as the command's grows, small changes of the command give small changes
+/// of q, and q resolves within the ceiling.
+fn check_filter_continuity(d: &Design, hi: f64) -> Result<(), TestCaseError> {
+    let man = &d.man;
+    let limits = FilterLimits { max_curvature: None, min_tension: d.lo, max_tension: Some(d.lo + hi) };
+    let hi = d.lo + hi;
+    let filter = InputFilter::new(man, limits);
+    let mut inner = Resolver::new(ResolverKind::Minimax, man, d.lo).unwrap();
+    let mut res = Resolver::new(ResolverKind::Minimax, man, d.lo).unwrap();
+    let mut apply = |k: [f64; 2], e: f64| filter.apply(&q_of(man, k, e), |q| inner.peak(man, q, d.lo)).q;
+    // Strains from below eps_min past anything feasible: 0.99, 1.6 (past zero length), 4.3e14.
+    let strains = [-0.5, 0.0, 0.02, 0.1, 0.3, 0.99, 1.6, 1e3, 4.3e14, 1e300];
+    for &(k, e) in &d.commands {
+        let qs: Vec<Q> = strains.iter().map(|&e| apply(k, e)).collect();
+        let k0 = qs[0].kappa();
+        let scale_k = k0[0].hypot(k0[1]).max(1e-6);
+        for (q, e) in qs.iter().zip(strains) {
+            let kq = q.kappa();
+            // Exactly the same curvature at every strain (the curvature search never reads
+            // eps); 1e-12 relative covers nothing but rounding.
+            prop_assert!(
+                (kq[0] - k0[0]).hypot(kq[1] - k0[1]) <= 1e-12 * scale_k,
+                "kappa {kq:?} at eps {e} != {k0:?} at eps -0.5 (command {k:?})"
+            );
+            prop_assert!(q.eps().is_finite(), "eps {} at eps_des {e}", q.eps());
+            let z = res.peak(man, q, d.lo);
+            // Within the ceiling, to the filter's own tolerance (bisection ends 1e-12 relative).
+            prop_assert!(z <= hi * (1.0 + 1e-9), "peak {z} > ceiling {hi} at {q:?} (eps_des {e})");
+        }
+        for w in qs.windows(2) {
+            // Non-decreasing, up to the bisection's resolution of the interval's end (48
+            // halvings of at most n hi / Ka, here below 1e-9 relative).
+            let tol = 1e-9 * w[0].eps().abs().max(1e-6);
+            prop_assert!(w[1].eps() >= w[0].eps() - tol, "eps went down: {:?} -> {:?}", w[0], w[1]);
+        }
+        // Continuity: a command changed by 1e-9 (relative) moves q by at most 1e-5 relative,
+        // a Lipschitz bound of 1e4 on the scale of the command (the design's own slopes,
+        // eps_min's Kb / (Ka d) and the ceiling's boundary, are far below it).
+        let q = apply(k, e);
+        let dk = 1e-9 * k[0].hypot(k[1]).max(1.0);
+        for (kk, ee) in [([k[0] + dk, k[1]], e), ([k[0], k[1] - dk], e), (k, e + 1e-9)] {
+            let p = apply(kk, ee);
+            let sk = q.kappa_norm().max(1.0);
+            let (a, b) = (p.kappa(), q.kappa());
+            prop_assert!((a[0] - b[0]).hypot(a[1] - b[1]) <= 1e-5 * sk, "kappa jumps: {q:?} -> {p:?}");
+            prop_assert!((p.eps() - q.eps()).abs() <= 1e-5 * q.eps().abs().max(1e-2), "eps jumps: {q:?} -> {p:?}");
+        }
+    }
+    Ok(())
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 150, failure_persistence: None, ..ProptestConfig::default() })]
+
+    #[test]
+    fn filter_is_continuous_and_monotone_in_eps_planar(d in design(false), hi in 1.0..200.0f64) {
+        check_filter_continuity(&d, hi)?;
+    }
+
+    #[test]
+    fn filter_is_continuous_and_monotone_in_eps_spatial(d in design(true), hi in 1.0..200.0f64) {
+        check_filter_continuity(&d, hi)?;
+    }
+}

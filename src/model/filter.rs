@@ -96,6 +96,7 @@ const TOL: f64 = 1e-12;
 #[derive(Clone, Debug)]
 pub struct InputFilter {
     m: usize,
+    n: usize,
     kb: f64,
     ka: f64,
     limits: FilterLimits,
@@ -157,6 +158,7 @@ impl InputFilter {
         let ctol = TOL * scale;
         let mut f = InputFilter {
             m: man.m,
+            n,
             kb: man.km[0],
             ka: man.km[man.m - 1],
             limits,
@@ -371,33 +373,122 @@ impl InputFilter {
             return Filtered { q: q1, reasons };
         }
         reasons |= ClipReason::MAX_TENSION;
-        // Shorten the curvature along its direction: the largest s in [0, 1] whose
-        // filtered q resolves within the ceiling (bisection, 48 steps: bounded time).
-        let at = |s: f64, e: f64| {
-            let mut scratch = ClipReason::default();
-            let (k, e) = self.feasible([k1[0] * s, k1[1] * s], e, &mut scratch);
-            (self.make_q(k, e), scratch)
+        // The largest tension is convex in q, so at a fixed curvature the strains within
+        // the ceiling form an interval. Keep the curvature and clip the strain into that
+        // interval when it is not empty; otherwise shorten the curvature along its direction
+        // to the largest s in [0, 1] at which some strain fits (bisection, 48 steps), then
+        // clip the strain there. A large strain alone never changes the curvature.
+        let fit = |s: f64, peak: &mut dyn FnMut(&Q) -> f64| -> Option<(Q, ClipReason)> {
+            let k = [k1[0] * s, k1[1] * s];
+            let mut r = ClipReason::default();
+            let (k, e0) = self.feasible(k, eps_des, &mut r);
+            let e = self.fit_eps(k, e0, hi, peak)?;
+            if e < e0 {
+                r |= ClipReason::EPS_LOWERED;
+            } else if e > e0 {
+                r |= ClipReason::EPS_RAISED;
+            }
+            Some((self.make_q(k, e), r))
         };
-        let (q0, _) = at(0.0, e1);
-        if peak(&q0) <= hi {
+        if let Some((q, r)) = fit(1.0, &mut peak) {
+            return Filtered { q, reasons: reasons | r };
+        }
+        if let Some(mut best) = fit(0.0, &mut peak) {
             let (mut lo_s, mut hi_s) = (0.0, 1.0);
             for _ in 0..48 {
                 let mid = 0.5 * (lo_s + hi_s);
-                if peak(&at(mid, e1).0) <= hi { lo_s = mid } else { hi_s = mid }
+                match fit(mid, &mut peak) {
+                    Some(b) => {
+                        lo_s = mid;
+                        best = b;
+                    }
+                    None => hi_s = mid,
+                }
             }
-            let (q, r) = at(lo_s, e1);
-            return Filtered { q, reasons: reasons | r };
+            return Filtered { q: best.0, reasons: reasons | best.1 };
         }
-        // Even the straight pose exceeds the ceiling at this strain: lower the strain too.
-        let e_floor = self.eps_range([0.0, 0.0]).map(|r| r.0).unwrap_or(0.0);
-        let (mut lo_e, mut hi_e) = (e_floor, e1);
-        for _ in 0..48 {
-            let mid = 0.5 * (lo_e + hi_e);
-            if peak(&at(0.0, mid).0) <= hi { lo_e = mid } else { hi_e = mid }
-        }
-        let (q, _) = at(0.0, lo_e);
-        Filtered { q, reasons: reasons | ClipReason::EPS_LOWERED }
+        // Even the straight pose exceeds the ceiling at every strain (a floor above the
+        // ceiling): the straight pose at its least strain.
+        let (k, e) = self.feasible([0.0, 0.0], f64::NEG_INFINITY, &mut ClipReason::default());
+        Filtered { q: self.make_q(k, e), reasons: reasons | ClipReason::EPS_LOWERED }
     }
+
+    /// The strain nearest `e0` at curvature `kappa` (producible) whose largest tension is
+    /// within `hi` [N], or `None` when no strain is. Bounded: at most 40 golden-section steps
+    /// for a fitting strain, then 48 bisection steps for the interval's end.
+    fn fit_eps(&self, kappa: [f64; 2], e0: f64, hi: f64, peak: &mut dyn FnMut(&Q) -> f64) -> Option<f64> {
+        let within = |x: f64| x <= hi * (1.0 + 1e-12);
+        let (emin, emax) = self.eps_range(kappa)?;
+        // The tensions sum to Ka eps (D's last row is all ones): none above hi needs
+        // eps <= n hi / Ka, which bounds the search even where eps is unbounded.
+        let emax = emax.min(self.n as f64 * hi / self.ka * (1.0 + 1e-9));
+        if !(emax >= emin) {
+            return None;
+        }
+        let e0 = e0.clamp(emin, emax);
+        let mut f = |e: f64| peak(&self.make_q(kappa, e));
+        if within(f(e0)) {
+            return Some(e0);
+        }
+        let p = golden_fit(emin, emax, hi, &mut f)?;
+        // f is convex: within the ceiling between p and the interval's end, above it past that.
+        let (mut good, mut bad) = (p, e0);
+        for _ in 0..48 {
+            let mid = 0.5 * (good + bad);
+            if within(f(mid)) { good = mid } else { bad = mid }
+        }
+        Some(good)
+    }
+}
+
+/// A point of [a, b] where the convex function f is within `hi`, by golden-section search
+/// for its minimum (at most 40 steps); `None` once the secants of convexity prove the
+/// minimum above `hi`, or when no such point is found.
+fn golden_fit(a: f64, b: f64, hi: f64, f: &mut impl FnMut(f64) -> f64) -> Option<f64> {
+    const R: f64 = 0.618_033_988_749_894_8;
+    let within = |x: f64| x <= hi * (1.0 + 1e-12);
+    // The line through (x0, f0) and (x1, f1) at x: outside [x0, x1] it lies below a convex f.
+    let line = |x0: f64, f0: f64, x1: f64, f1: f64, x: f64| f0 + (f1 - f0) / (x1 - x0) * (x - x0);
+    let (mut a, mut b) = (a, b);
+    let (mut fa, mut fb) = (f(a), f(b));
+    if within(fa) {
+        return Some(a);
+    }
+    if within(fb) {
+        return Some(b);
+    }
+    let (mut c, mut d) = (b - R * (b - a), a + R * (b - a));
+    let (mut fc, mut fd) = (f(c), f(d));
+    for _ in 0..40 {
+        if within(fc) {
+            return Some(c);
+        }
+        if within(fd) {
+            return Some(d);
+        }
+        // The minimum lies in [a, d] when fc <= fd, else in [c, b]; below it, f is above
+        // the secants extended past their points (NaN from infinite samples proves nothing).
+        let bound = if fc <= fd {
+            line(c, fc, d, fd, a).min(line(a, fa, c, fc, d).min(fc))
+        } else {
+            line(d, fd, c, fc, b).min(line(d, fd, b, fb, c).min(fd))
+        };
+        if bound > hi * (1.0 + 1e-9) {
+            return None;
+        }
+        if fc <= fd {
+            (b, fb) = (d, fd);
+            (d, fd) = (c, fc);
+            c = b - R * (b - a);
+            fc = f(c);
+        } else {
+            (a, fa) = (c, fc);
+            (c, fc) = (d, fd);
+            d = a + R * (b - a);
+            fd = f(d);
+        }
+    }
+    None
 }
 
 /// `kappa` of magnitude `norm` scaled to magnitude `kmax`. kappa kmax / norm overflows to
@@ -461,3 +552,53 @@ fn origin_in_hull(c: &[[f64; 2]], tol: f64) -> bool {
 
 /// Unused-dimension guard so `M_MAX` stays tied to this module's 2-D moment geometry.
 const _: () = assert!(M_MAX == 3);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Config;
+    use crate::model::Resolver;
+
+    /// The Fig. 11 design (tendons at +1, 0, -1 mm, Kb 1e-4 N m^2, Ka 100 N) with its
+    /// 100 1/m curvature limit and 50 N ceiling, under minimax.
+    fn fig11() -> (Manipulator, InputFilter, Resolver) {
+        let cfg = Config::default_config();
+        let man = Manipulator::from_config(&cfg);
+        let limits = FilterLimits { max_curvature: Some(100.0), min_tension: 0.0, max_tension: Some(50.0) };
+        let f = InputFilter::new(&man, limits);
+        let r = Resolver::new(crate::config::ResolverKind::Minimax, &man, 0.0).unwrap();
+        (man, f, r)
+    }
+
+    #[test]
+    fn a_huge_finite_curvature_clips_to_max_curvature_without_overflow() {
+        let (man, f, mut r) = fig11();
+        // kappa 100 / kappa used to be inf for |kappa| > f64::MAX / 100 (1e307): inf in the
+        // resolver, then the drives' quick stop.
+        for k in [1e307, -1e307, f64::MAX, 1e306] {
+            let out = f.apply(&Q::planar(k, 0.1), |q| r.peak(&man, q, 0.0));
+            assert_eq!(out.q.v[0], 100f64.copysign(k), "{k:e}: {:?}", out.q);
+            assert!(out.reasons.contains(ClipReason::MAX_CURVATURE));
+        }
+        // Spatial components near f64::MAX, whose norm overflows: the direction is kept.
+        let k = scale_to([f64::MAX, -f64::MAX], f64::INFINITY, 100.0);
+        let r2 = std::f64::consts::FRAC_1_SQRT_2 * 100.0;
+        assert!((k[0] - r2).abs() < 1e-12 && (k[1] + r2).abs() < 1e-12, "{k:?}");
+    }
+
+    #[test]
+    fn a_strain_past_the_ceiling_lowers_the_strain_not_the_curvature() {
+        let (man, f, mut r) = fig11();
+        // At kappa 50 the moment Kb kappa = 5e-3 N m needs M = 5 N on the 1 mm tendon;
+        // minimax's largest tension is (F + M) / 3 with F = Ka eps, at most 50 N: eps 1.45.
+        for eps in [1.6, 4.3e14, 1e300] {
+            let out = f.apply(&Q::planar(50.0, eps), |q| r.peak(&man, q, 0.0));
+            assert_eq!(out.q.v[0], 50.0, "eps {eps:e}: {:?}", out.q);
+            assert!((out.q.eps() - 1.45).abs() < 1e-9, "eps {eps:e}: {:?}", out.q);
+            assert!(out.reasons.contains(ClipReason::MAX_TENSION) && out.reasons.contains(ClipReason::EPS_LOWERED));
+        }
+        // Inside the ceiling nothing changes.
+        let out = f.apply(&Q::planar(50.0, 1.4), |q| r.peak(&man, q, 0.0));
+        assert_eq!((out.q, out.reasons), (Q::planar(50.0, 1.4), ClipReason::default()));
+    }
+}
