@@ -93,6 +93,15 @@ impl Rig {
         t
     }
 
+    /// Run `cycles` cycles with no new command.
+    fn drive_held(&mut self, cycles: u32) -> Telemetry {
+        let mut t = *self.core.telemetry();
+        for _ in 0..cycles {
+            t = self.cycle();
+        }
+        t
+    }
+
     /// The controlwords of the RPDO1s sent in cycle `seq`, by node.
     fn rpdos_in(&self, seq: u64) -> Vec<(u8, u16, i32)> {
         self.sent
@@ -478,4 +487,86 @@ fn a_rebooted_drive_is_a_drive_fault_and_reset_configures_it_again() {
     let nmt_after = r.sent.iter().filter(|(_, f)| f.id == cia402::NMT_ID).count();
     assert!(nmt_after >= nmt_before + 3, "NMT start sent again to every drive");
     assert_eq!(r.sim.drives()[1].mode(), cia402::MODE_CSP);
+}
+
+#[test]
+fn a_command_the_model_cannot_take_holds_and_is_reported_without_a_fault() {
+    let mut r = Rig::enabled(&fig11());
+    let settled = r.drive(30.0, 0.1, 400);
+    assert_eq!(settled.state, State::Running);
+    // A finite but huge curvature (the parser refuses it; here it bypasses the parser):
+    // kappa 100 / kappa used to overflow to inf and quick-stop every drive (solve_error).
+    // It is clipped to max_curvature = 100 1/m and followed.
+    r.link.command(Command { kappa: [1e307, 0.0], eps: Some(0.1), seq: 7 });
+    r.until("clipped to kappa 100", 10, |t| t.q.v[0] == 100.0);
+    let mut t = *r.core.telemetry();
+    for k in 0..600 {
+        if k % 10 == 0 {
+            r.link.command(Command { kappa: [1e307, 0.0], eps: Some(0.1), seq: 7 });
+        }
+        t = r.cycle();
+    }
+    assert_eq!(t.state, State::Running);
+    assert!(t.faults.is_empty(), "{:?}", t.faults);
+    assert!(t.command_error.is_none());
+    let before = t.counts_cmd;
+    // A command no resolver can take (NaN, as a buggy client of the link would send): the
+    // targets hold where they are, the drives keep operation enabled (0x0F), and telemetry
+    // names the command and why.
+    r.link.command(Command { kappa: [f64::NAN, 0.0], eps: Some(0.1), seq: 8 });
+    for _ in 0..50 {
+        let t = r.cycle();
+        assert_eq!(t.state, State::Running);
+        assert!(t.faults.is_empty(), "{:?}", t.faults);
+        assert_eq!(t.counts_cmd, before, "targets held");
+        for (node, cw, target) in r.rpdos_in(t.seq) {
+            assert_eq!(cw, cia402::CW_ENABLE_OPERATION, "node {node} stays enabled");
+            assert_eq!(target, before[usize::from(node - 1)]);
+        }
+    }
+    let t = *r.core.telemetry();
+    let (seq, _) = t.command_error.expect("the refused command is reported");
+    assert_eq!(seq, 8);
+    let v = t.to_json(&["a".into(), "b".into(), "c".into()]);
+    assert_eq!(v["command_error"]["seq"], 8);
+    assert!(v["command_error"]["message"].as_str().unwrap().contains("non-finite"), "{v}");
+    // The next good command clears it and moves.
+    r.command(20.0, 0.1, 9);
+    let t = r.until("moving again", 10, |t| t.counts_cmd != before);
+    assert!(t.command_error.is_none() && t.faults.is_empty());
+}
+
+#[test]
+fn a_target_beyond_i32_holds_and_is_target_overflow_not_a_saturated_jump() {
+    let cfg = fig11();
+    let mut r = Rig::enabled(&cfg);
+    r.drive(30.0, 0.1, 400);
+    // A gear ratio of 1e300 (validation refuses it; the model is built around it): 40 1/m
+    // needs ~1e303 counts. Before, `as i32` saturated to 2147483647 in the next cycle, a
+    // jump past max_tendon_speed.
+    // Swapped in while holding (a swap while running re-resolves the command at once, and
+    // faults the same way).
+    r.link.request(tendon_teleop::control::rt::REQ_STOP);
+    r.until("holding", 5, |t| t.state == State::Holding);
+    let mut next = cfg.clone();
+    next.drive.gear_ratio = 1e300;
+    assert!(r.link.pending.replace(Box::new(pending(&next))).is_none());
+    let t = r.drive_held(20);
+    assert_eq!(t.state, State::Holding);
+    assert!(t.faults.is_empty(), "holding at the drives' positions fits: {:?}", t.faults);
+    let before = t.counts_cmd;
+    r.command(40.0, 0.1, 50);
+    let t = r.until("target_overflow", 5, |t| t.state == State::Fault);
+    let f = t.faults.iter().find(|f| f.name() == "target_overflow").expect("target_overflow named");
+    assert_eq!(f.node, 1, "tendon 0's target is the first that does not fit");
+    assert_eq!(t.command_error.map(|e| e.0), Some(50));
+    for k in 0..20 {
+        let t = if k == 0 { t } else { r.cycle() };
+        for (node, cw, target) in r.rpdos_in(t.seq) {
+            assert_eq!(cw, cia402::CW_QUICK_STOP, "node {node}");
+            let i = usize::from(node - 1);
+            // Held where the drive is: never i32::MAX, never further than the settled target.
+            assert!((target - before[i]).abs() <= 2, "node {node}: target {target}, was {}", before[i]);
+        }
+    }
 }
