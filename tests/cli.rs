@@ -199,3 +199,18 @@ fn user_mistakes_exit_2_with_a_clear_line() {
     assert_eq!(code, 1, "{err}");
     assert!(err.contains("nonexistent0"), "{err}");
 }
+
+#[test]
+fn solve_and_forward_refuse_repeated_keys_and_out_of_range_numbers() {
+    let input =
+        "{\"kappa\": 40, \"kappa\": 10}\n{\"kappa\": 1e307}\n{\"kappa\": 50, \"eps\": 1.6}\n{\"kappa\": 10.0}\n";
+    let (code, out, _) = run(&["solve"], input);
+    assert_eq!(code, 0);
+    let v = json_lines(&out);
+    assert!(v[0]["error"].as_str().unwrap().contains("duplicate field \"kappa\""), "{}", v[0]);
+    assert!(v[1]["error"].as_str().unwrap().contains("kappa must be between"), "{}", v[1]);
+    assert!(v[2]["error"].as_str().unwrap().contains("eps must be"), "{}", v[2]);
+    assert_eq!(v[3]["q"]["kappa"], 10.0, "the batch goes on");
+    let (_, out, _) = run(&["forward"], "{\"displacements\": [0, 0, 0], \"displacements\": [0, 0.002, 0.004]}\n");
+    assert!(json_lines(&out)[0]["error"].as_str().unwrap().contains("duplicate field"), "{out}");
+}

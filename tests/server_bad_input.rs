@@ -253,3 +253,37 @@ async fn a_command_flood_is_rate_limited() {
     assert_eq!(srv.fake.state(), "running");
     srv.stop().await;
 }
+
+#[tokio::test]
+async fn duplicate_keys_and_numbers_past_the_physical_bounds_are_refused_everywhere() {
+    let srv = Server::start().await;
+    let mut op = srv.operator().await;
+    // serde_json keeps the last "type": this stop used to move the catheter to kappa 40.
+    for (msg, needle) in [
+        (r#"{"type":"stop","type":"command","kappa":40}"#, "duplicate field \"type\""),
+        (r#"{"type":"command","kappa":40,"kappa":10}"#, "duplicate field \"kappa\""),
+        (r#"{"type":"auth","token":"x","token":"y"}"#, "duplicate field \"token\""),
+        // Finite but past |kappa| <= 1e6 1/m (1e307 used to quick-stop every drive), and eps
+        // outside [-1, 1) (1 = zero length; 1.6 used to straighten the section).
+        (r#"{"type":"command","kappa":1e307}"#, "kappa must be between"),
+        (r#"{"type":"command","kappa":50,"eps":1.6}"#, "eps must be"),
+    ] {
+        send_text(&mut op, msg).await;
+        let e = next_non_telemetry(&mut op).await.expect("the connection stays open");
+        assert_eq!(e["code"], "bad_request", "{msg}: {e}");
+        assert!(e["message"].as_str().unwrap().contains(needle), "{msg}: {e}");
+    }
+    assert_eq!((srv.fake.command_count(), srv.fake.stop_count()), (0, 0), "nothing reached the controller");
+    // POST /api/solve: 400 for a repeated key, 422 naming the field for a bound.
+    let json = ("Content-Type", "application/json");
+    for (body, status, needle) in [
+        (r#"{"kappa":40,"eps":0.1,"eps":0.2}"#, 400, "duplicate field \"eps\""),
+        (r#"{"kappa":-1e307}"#, 422, "kappa must be between"),
+        (r#"{"kappa":50,"eps":4.3e14}"#, 422, "eps must be"),
+    ] {
+        let r = srv.http("POST", "/api/solve", &[json], body).await;
+        assert_eq!(r.status, status, "{body}: {}", r.body);
+        assert!(r.json()["error"].as_str().unwrap().contains(needle), "{body}: {}", r.body);
+    }
+    srv.stop().await;
+}

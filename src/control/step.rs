@@ -106,7 +106,11 @@ pub fn step(model: &mut Model, state: &mut StepState, command: Option<&Command>,
         Ok(()) => state.y_cmd = y,
         Err(i) => {
             state.hold();
-            return StepOutput { counts: state.counts, settled: true, error: Some(ResolveError::TargetOverflow(i as u8)) };
+            return StepOutput {
+                counts: state.counts,
+                settled: true,
+                error: Some(ResolveError::TargetOverflow(i as u8)),
+            };
         }
     }
     StepOutput { counts: state.counts, settled, error }

@@ -139,7 +139,9 @@ async fn post_solve(State(state): State<AppState>, body: Body) -> Result<Respons
     let text = std::str::from_utf8(&bytes).map_err(|_| ApiError::BadRequest("body is not UTF-8 text".into()))?;
     match parse_object(text) {
         Ok(_) => {}
-        Err(ParseError::NotObject(_)) => return Err(ApiError::BadRequest("expected one JSON object, a command".into())),
+        Err(ParseError::NotObject(_)) => {
+            return Err(ApiError::BadRequest("expected one JSON object, a command".into()));
+        }
         Err(e) => return Err(ApiError::BadRequest(e.to_string())),
     }
     let mut model = current_model(&state)?;

@@ -13,7 +13,8 @@ mod output;
 mod telemetry;
 
 pub use command::{
-    Command, EPS_RANGE, MAX_KAPPA, ParseError, ScriptError, ScriptLine, parse_command, parse_displacements, parse_object, parse_script,
+    Command, EPS_RANGE, MAX_KAPPA, ParseError, ScriptError, ScriptLine, parse_command, parse_displacements,
+    parse_object, parse_script,
 };
 pub use messages::{
     AuthReply, ErrorBody, ErrorMsg, FeasibilityDirection, FeasibilityLimits, Hello, LeaseLost, LoopReport,
