@@ -216,6 +216,10 @@ fn check_filter_continuity(d: &Design, hi: f64) -> Result<(), TestCaseError> {
     let mut apply = |k: [f64; 2], e: f64| filter.apply(&q_of(man, k, e), |q| inner.peak(man, q, d.lo)).q;
     // Strains from below eps_min past anything feasible: 0.99, 1.6 (past zero length), 4.3e14.
     let strains = [-0.5, 0.0, 0.02, 0.1, 0.3, 0.99, 1.6, 1e3, 4.3e14, 1e300];
+    // A ceiling the design cannot meet even straight (a random floor and off-centre tendons
+    // can need more than `hi` at zero curvature) has no feasible point to clip to: skip it.
+    let straight = apply([0.0, 0.0], -0.5);
+    prop_assume!(res.peak(man, &straight, d.lo) <= hi * (1.0 + 1e-9));
     for &(k, e) in &d.commands {
         let qs: Vec<Q> = strains.iter().map(|&e| apply(k, e)).collect();
         let k0 = qs[0].kappa();
