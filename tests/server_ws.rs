@@ -142,6 +142,51 @@ async fn the_token_and_the_lease() {
 }
 
 #[tokio::test]
+async fn anyone_with_the_token_can_stop_without_the_lease() {
+    let srv = Server::start().await;
+    let mut op = srv.operator().await;
+    send_json(&mut op, &json!({"type": "command", "kappa": 50.0, "seq": 1})).await;
+    assert!(eventually(Duration::from_secs(5), || srv.fake.state() == "running").await);
+    let (mut obs, _) = srv.ws(Some(GOOD_ORIGIN)).await;
+    // Without a token an observer's stop is still refused ...
+    send_json(&mut obs, &json!({"type": "stop"})).await;
+    assert_eq!(next_non_telemetry(&mut obs).await.unwrap()["code"], "not_operator");
+    // ... a wrong token is bad_token and stops nothing ...
+    send_json(&mut obs, &json!({"type": "stop", "token": "guess"})).await;
+    assert_eq!(next_non_telemetry(&mut obs).await.unwrap()["code"], "bad_token");
+    send_json(&mut obs, &json!({"type": "stop", "token": 7})).await;
+    assert_eq!(next_non_telemetry(&mut obs).await.unwrap()["code"], "bad_request");
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    assert_eq!(srv.fake.stop_count(), 0);
+    assert_eq!(srv.fake.state(), "running");
+    // ... and the right token holds the controller, is answered and counted.
+    send_json(&mut obs, &json!({"type": "stop", "token": TOKEN})).await;
+    assert_eq!(next_non_telemetry(&mut obs).await.unwrap(), json!({"type": "stopped", "by": "token"}));
+    assert_eq!(srv.fake.stop_count(), 1);
+    telemetry_where(&mut obs, |v| v["state"] == "holding").await;
+    let metrics = srv.http("GET", "/metrics", &[], "").await.body;
+    assert!(metrics.contains("tendon_teleop_ws_token_stops_total 1\n"), "{metrics}");
+    // The stop took no lease: the observer still cannot command, the operator still can.
+    send_json(&mut obs, &json!({"type": "command", "kappa": 10.0, "seq": 2})).await;
+    assert_eq!(next_non_telemetry(&mut obs).await.unwrap()["code"], "not_operator");
+    send_json(&mut op, &json!({"type": "command", "kappa": 20.0, "seq": 3})).await;
+    telemetry_where(&mut op, |v| v["seq"] == 3 && v["state"] == "running").await;
+    // Wrong tokens on stop count with auth's: the 20th closes the connection (1008).
+    for _ in 0..19 {
+        send_json(&mut obs, &json!({"type": "stop", "token": "guess"})).await;
+    }
+    let closed = loop {
+        match next_event(&mut obs).await {
+            Seen::Json(_) => continue,
+            other => break other,
+        }
+    };
+    assert!(matches!(closed, Seen::Close(Some(1008))), "{closed:?}");
+    assert_eq!(srv.fake.stop_count(), 1);
+    srv.stop().await;
+}
+
+#[tokio::test]
 async fn origin_check() {
     let srv = Server::start().await;
     for origin in ["http://evil.example", "http://127.0.0.1:8081", "null"] {

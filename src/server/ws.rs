@@ -24,12 +24,15 @@
 //!   the lease it holds; 20 wrong tokens on one connection close it (code 1008).
 //! - `seq` is optional (0 when absent); a present one must be a non-negative integer.
 //!   Accepted commands, stops and resets get no reply: telemetry's `seq` and `state` show them.
-//! - Commands, stops and resets from an observer get `not_operator` before their fields
-//!   are checked.
+//! - Commands and resets from an observer get `not_operator` before their fields are
+//!   checked. `stop` is everyone's who has the token: `{"type":"stop","token":"..."}`
+//!   from a connection without the lease holds the controller and is answered
+//!   `{"type":"stopped","by":"token"}`; a wrong token is `bad_token` (and counts towards
+//!   the 20); a stop without a token from an observer is `not_operator`.
 
 use super::AppState;
 use super::auth::Acquire;
-use crate::wire::{AuthReply, ErrorMsg, Hello, LeaseLost, parse_command};
+use crate::wire::{AuthReply, ErrorMsg, Hello, LeaseLost, Stopped, parse_command};
 use axum::extract::State;
 use axum::extract::ws::{CloseFrame, Message, Utf8Bytes, WebSocketUpgrade, close_code};
 use axum::http::{HeaderMap, header};
@@ -323,7 +326,8 @@ impl Conn {
         };
         match ty {
             "auth" => self.auth(&obj).await,
-            "command" | "stop" | "reset" => {
+            "stop" => self.stop(&obj).await,
+            "command" | "reset" => {
                 if !self.state.inner.lease.is_holder(self.conn) {
                     self.reject("not_operator", format!("{ty} needs the operator lease: send auth with the token"))
                         .await;
@@ -336,14 +340,9 @@ impl Conn {
                             self.reject("bad_request", format!("unknown field {k:?}")).await;
                             return Next::Continue;
                         }
-                        let control = &self.state.inner.control;
-                        if other == "stop" {
-                            tracing::info!(conn = self.conn, "operator stop");
-                            control.stop();
-                        } else {
-                            tracing::info!(conn = self.conn, "operator reset");
-                            control.reset();
-                        }
+                        debug_assert_eq!(other, "reset");
+                        tracing::info!(conn = self.conn, "operator reset");
+                        self.state.inner.control.reset();
                     }
                 }
                 Next::Continue
@@ -413,6 +412,54 @@ impl Conn {
                 .await;
             }
         }
+        Next::Continue
+    }
+
+    /// `stop`: the operator's, or anyone's with the operator token. The lease holder needs
+    /// no token (and gets no reply: telemetry shows `holding`). Another connection's
+    /// `"token"` is checked like an auth's: the right one holds the controller, is counted
+    /// (`ws_token_stops_total`) and answered `stopped`; a wrong one is `bad_token` and
+    /// counts as a wrong token of this connection. Without a token: `not_operator`.
+    async fn stop(&mut self, obj: &Map<String, Value>) -> Next {
+        let holder = self.state.inner.lease.is_holder(self.conn);
+        let token = match obj.get("token") {
+            None => None,
+            Some(Value::String(s)) => Some(s.as_str()),
+            Some(_) if !holder => {
+                self.reject("bad_request", "stop's \"token\" must be a string").await;
+                return Next::Continue;
+            }
+            Some(_) => None,
+        };
+        if !holder && token.is_none() {
+            self.reject("not_operator", "stop needs the operator lease or the token: send stop with \"token\"").await;
+            return Next::Continue;
+        }
+        if let Some(k) = obj.keys().find(|k| !matches!(k.as_str(), "type" | "token")) {
+            self.reject("bad_request", format!("unknown field {k:?}")).await;
+            return Next::Continue;
+        }
+        let control = &self.state.inner.control;
+        if holder {
+            // The lease holder's stop never fails, whatever else it carries.
+            tracing::info!(conn = self.conn, "operator stop");
+            control.stop();
+            return Next::Continue;
+        }
+        let shared = &self.state.inner;
+        if !shared.token.matches(token.unwrap_or_default()) {
+            self.bad_tokens += 1;
+            tracing::warn!(conn = self.conn, "stop with a wrong token");
+            self.reject("bad_token", "wrong operator token: not stopped").await;
+            if self.bad_tokens >= 20 {
+                return Next::Close(close_code::POLICY, "too many wrong tokens");
+            }
+            return Next::Continue;
+        }
+        tracing::warn!(conn = self.conn, "stop on the token from a non-operator: holding");
+        control.stop();
+        shared.counters.ws_token_stops.fetch_add(1, Ordering::Relaxed);
+        self.reply(text(Stopped::BY_TOKEN)).await;
         Next::Continue
     }
 

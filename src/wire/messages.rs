@@ -80,6 +80,23 @@ impl LeaseLost {
     };
 }
 
+/// `{"type": "stopped", "by": "token"}`: the answer to a `stop` that carried the right
+/// operator token from a connection that does not hold the lease (anyone with the token
+/// may stop; the controller holds).
+#[derive(Clone, Copy, Serialize)]
+pub struct Stopped {
+    /// Always `"stopped"`.
+    #[serde(rename = "type")]
+    pub kind: &'static str,
+    /// How the stop was authorised: always `"token"`.
+    pub by: &'static str,
+}
+
+impl Stopped {
+    /// The one answer to a token stop.
+    pub const BY_TOKEN: Stopped = Stopped { kind: "stopped", by: "token" };
+}
+
 /// A REST error body: `{"error": "..."}`, with `"issues"` (key path and message each) on
 /// an invalid configuration.
 #[derive(Serialize)]

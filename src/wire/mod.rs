@@ -17,7 +17,7 @@ pub use command::{
 };
 pub use messages::{
     AuthReply, ErrorBody, ErrorMsg, FeasibilityDirection, FeasibilityLimits, Hello, LeaseLost, LoopReport,
-    Percentiles as PercentilesJson, PlanarFeasibility, SpatialFeasibility,
+    Percentiles as PercentilesJson, PlanarFeasibility, SpatialFeasibility, Stopped,
 };
 pub use output::{ForwardOutput, LineError, SolveLineError, SolveOutput, solve_line};
 pub use telemetry::{FaultJson, LoopJson, MeasuredJson, TelemetryJson};
