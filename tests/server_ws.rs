@@ -169,6 +169,11 @@ async fn anyone_with_the_token_can_stop_without_the_lease() {
     // The stop took no lease: the observer still cannot command, the operator still can.
     send_json(&mut obs, &json!({"type": "command", "kappa": 10.0, "seq": 2})).await;
     assert_eq!(next_non_telemetry(&mut obs).await.unwrap()["code"], "not_operator");
+    // The operator's command stream does not undo the stop: refused until it acknowledges.
+    send_json(&mut op, &json!({"type": "command", "kappa": 50.0, "seq": 2})).await;
+    assert_eq!(next_non_telemetry(&mut op).await.unwrap()["code"], "stopped");
+    assert_eq!(srv.fake.command_count(), 1);
+    send_json(&mut op, &json!({"type": "stop"})).await;
     send_json(&mut op, &json!({"type": "command", "kappa": 20.0, "seq": 3})).await;
     telemetry_where(&mut op, |v| v["seq"] == 3 && v["state"] == "running").await;
     // Wrong tokens on stop count with auth's: the 20th closes the connection (1008).
@@ -182,7 +187,7 @@ async fn anyone_with_the_token_can_stop_without_the_lease() {
         }
     };
     assert!(matches!(closed, Seen::Close(Some(1008))), "{closed:?}");
-    assert_eq!(srv.fake.stop_count(), 1);
+    assert_eq!(srv.fake.stop_count(), 2, "the token stop and the operator's acknowledgement");
     srv.stop().await;
 }
 

@@ -38,6 +38,7 @@ const ASSETS: &[Asset] = &[
     asset!("/js/status.js", JS),
     asset!("/js/dom.js", JS),
     asset!("/js/format.js", JS),
+    asset!("/js/messages.js", JS),
 ];
 
 /// The compiled-in file at a URL path (`/` is `/index.html`).

@@ -122,6 +122,11 @@ impl Lease {
         self.lock().as_ref().is_some_and(|h| h.conn == conn)
     }
 
+    /// The connection holding the lease, if any.
+    pub fn holder(&self) -> Option<u64> {
+        self.lock().as_ref().map(|h| h.conn)
+    }
+
     /// Release the lease if `conn` holds it; true when it did.
     pub fn release(&self, conn: u64) -> bool {
         let mut g = self.lock();

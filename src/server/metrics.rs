@@ -43,7 +43,13 @@ pub fn render(c: &Counters, m: &LoopMetrics) -> String {
     line(&mut s, "ws_clients", "gauge", "WebSocket clients connected.", c.ws_clients.load(Ordering::Relaxed));
     line(&mut s, "ws_commands_total", "counter", "Operator commands passed to the controller.", ld(&c.ws_commands));
     line(&mut s, "ws_rejected_total", "counter", "WebSocket messages refused.", ld(&c.ws_rejected));
-    line(&mut s, "ws_token_stops_total", "counter", "Stops honoured on the token from non-operators.", ld(&c.ws_token_stops));
+    line(
+        &mut s,
+        "ws_token_stops_total",
+        "counter",
+        "Stops honoured on the token from non-operators.",
+        ld(&c.ws_token_stops),
+    );
     line(&mut s, "http_requests_total", "counter", "HTTP requests served.", ld(&c.http_requests));
     s
 }

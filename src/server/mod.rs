@@ -97,6 +97,9 @@ struct Shared {
     broadcaster: AtomicBool,
     shutdown: watch::Sender<bool>,
     next_conn: AtomicU64,
+    /// The lease holder's connection a token stop halted (0: none): its commands are
+    /// refused (`stopped`) until it acknowledges with its own `stop`.
+    token_stopped: AtomicU64,
     put_lock: tokio::sync::Mutex<()>,
 }
 
@@ -126,6 +129,7 @@ impl AppState {
                 broadcaster: AtomicBool::new(false),
                 shutdown: watch::Sender::new(false),
                 next_conn: AtomicU64::new(1),
+                token_stopped: AtomicU64::new(0),
                 put_lock: tokio::sync::Mutex::new(()),
             }),
         }

@@ -28,7 +28,10 @@
 //!   checked. `stop` is everyone's who has the token: `{"type":"stop","token":"..."}`
 //!   from a connection without the lease holds the controller and is answered
 //!   `{"type":"stopped","by":"token"}`; a wrong token is `bad_token` (and counts towards
-//!   the 20); a stop without a token from an observer is `not_operator`.
+//!   the 20); a stop without a token from an observer is `not_operator`. After a token
+//!   stop the lease holder's commands get `stopped` (and do not reach the controller)
+//!   until it sends a `stop` of its own: the operator's steady command stream does not
+//!   undo a stop from the room.
 
 use super::AppState;
 use super::auth::Acquire;
@@ -441,9 +444,11 @@ impl Conn {
         }
         let control = &self.state.inner.control;
         if holder {
-            // The lease holder's stop never fails, whatever else it carries.
+            // The lease holder's stop never fails, whatever else it carries; it also
+            // acknowledges a token stop, so its commands are taken again.
             tracing::info!(conn = self.conn, "operator stop");
             control.stop();
+            let _ = self.state.inner.token_stopped.compare_exchange(self.conn, 0, Ordering::AcqRel, Ordering::Relaxed);
             return Next::Continue;
         }
         let shared = &self.state.inner;
@@ -458,6 +463,9 @@ impl Conn {
         }
         tracing::warn!(conn = self.conn, "stop on the token from a non-operator: holding");
         control.stop();
+        // The operator's steady command stream must not resume at once: its commands are
+        // refused until it acknowledges with a stop of its own.
+        shared.token_stopped.store(shared.lease.holder().unwrap_or(0), Ordering::Release);
         shared.counters.ws_token_stops.fetch_add(1, Ordering::Relaxed);
         self.reply(text(Stopped::BY_TOKEN)).await;
         Next::Continue
@@ -466,6 +474,13 @@ impl Conn {
     async fn command(&mut self, obj: &Map<String, Value>) -> Next {
         let spatial = self.state.config().is_spatial();
         match parse_command(obj, spatial, &["type", "seq"]) {
+            Ok(_) if self.state.inner.token_stopped.load(Ordering::Acquire) == self.conn => {
+                self.reject(
+                    "stopped",
+                    "stopped by a client with the token: send stop to acknowledge, then command again",
+                )
+                .await;
+            }
             Ok(c) => {
                 self.state.inner.control.command(c);
                 self.state.counters().ws_commands.fetch_add(1, Ordering::Relaxed);

@@ -95,6 +95,40 @@ async function bars(page) {
   }));
 }
 
+/** The bars' scale: ceiling, its source and label, and each tick's value, text and place (fraction of the track). */
+async function barScale(page) {
+  return page.evaluate(() => {
+    const track = document.querySelector("[data-tendon] .track");
+    const tr = track.getBoundingClientRect(), left = tr.left + track.clientLeft;
+    return {
+      ceiling: Number(document.querySelector("#bars").dataset.ceiling),
+      source: document.querySelector("#bars").dataset.ceilingSource,
+      label: document.querySelector("#ceiling").textContent,
+      ticks: [...document.querySelectorAll("#bar-scale .tick")].map((el) => {
+        const r = el.getBoundingClientRect();
+        return { n: Number(el.dataset.n), text: el.textContent, frac: (r.left + r.width / 2 - left) / track.clientWidth };
+      }),
+    };
+  });
+}
+
+/** The shape view's geometry in svg units: scale, scale bar, mount boxes, backbones' and tendon lines' points. */
+async function shapeGeometry(page) {
+  return page.$eval("#shape svg", (svg) => {
+    const pts = (el) => el.getAttribute("d").replace(/^M/, "").split(/\s*L/).map((p) => p.trim().split(",").map(Number));
+    const bar = svg.querySelector(".scalebar");
+    return {
+      scale: Number(svg.dataset.scale),
+      bar: bar ? { mm: Number(bar.dataset.mm), px: Number(bar.dataset.px) } : null,
+      mounts: [...svg.querySelectorAll("rect.mount")].map((r) => ["x", "y", "width", "height"].map((k) => Number(r.getAttribute(k)))),
+      commanded: [...svg.querySelectorAll("path.backbone.commanded")].map(pts),
+      tendons: [...svg.querySelectorAll("path.tendon-mark")].map((el) => ({ name: el.dataset.name, offMm: Number(el.dataset.offsetMm), pts: pts(el) })),
+      epsLabel: (document.querySelector("#feasible text.axis-label.eps") || {}).textContent || "",
+      text: document.body.innerText,
+    };
+  });
+}
+
 before(async () => {
   browser = await chromium.launch({
     executablePath: "/usr/bin/chromium",
@@ -140,6 +174,17 @@ test("operator moves the curvature: bars agree with telemetry within 1 %; stop, 
     assert.ok(Math.abs(b[i].frac - Math.abs(t.tensions[i]) / max) <= 0.01 * Math.max(Math.abs(t.tensions[i]) / max, 0.01), `${b[i].name} drawn ${b[i].frac} vs ${t.tensions[i] / max}`);
   }
   assert.ok(Math.abs(t.tensions[2] - 14 / 3) < 1e-9 && Math.abs(t.tensions[0] - 2 / 3) < 1e-9, JSON.stringify(t.tensions));
+  // The bars' scale: ticks in N at their place on the track, ending at max_tension.
+  const sc = await barScale(page);
+  assert.equal(sc.ceiling, 50);
+  assert.equal(sc.source, "max_tension");
+  assert.match(sc.label, /max 50 N/);
+  for (const n of [0, 10, 20, 30, 40, 50]) {
+    const tk = sc.ticks.find((x) => x.n === n);
+    assert.ok(tk, `a tick at ${n} N: ${JSON.stringify(sc.ticks)}`);
+    assert.ok(Math.abs(tk.frac - n / 50) < 0.005, `tick ${n} N at ${tk.frac} of the track`);
+    if (n < 50) assert.equal(tk.text, String(n));
+  }
   await page.screenshot({ path: join(shots, "operator.png"), fullPage: true });
 
   // A second operator sees the lease banner.
@@ -190,9 +235,17 @@ test("the page reconnects by itself when the server restarts, and comes back as 
   await stopServer(first.proc);
   await page.waitForSelector('#conn[data-conn="closed"]', { timeout: 15000 });
   assert.equal(await page.$eval("#kappa", (e) => e.disabled), true, "losing the connection disables the controls");
+  // The last values stay on screen, greyed, with the time of the last data.
+  for (const id of ["tensions-panel", "shape-panel", "feasible-panel"]) await page.waitForSelector(`#${id}.stale`, { timeout: 5000 });
+  const note = await page.$eval("#stale-note", (e) => ({ hidden: e.hidden, text: e.textContent }));
+  assert.equal(note.hidden, false, "the staleness note shows");
+  assert.match(note.text, /no data since \d\d:\d\d:\d\d \(\d+ s ago\)/);
+  assert.doesNotMatch(await page.$eval("#op-msg", (e) => e.textContent), /You have control/, "no control claimed while disconnected");
+  await page.screenshot({ path: join(shots, "stale.png"), fullPage: true });
   await startServer("minimax", port);
   await page.waitForSelector('#conn[data-conn="open"]', { timeout: 20000 });
   await page.waitForFunction(() => ["holding", "running"].includes(document.querySelector("[data-state]").dataset.state));
+  await page.waitForFunction(() => !document.querySelector(".stale") && document.querySelector("#stale-note").hidden, null, { timeout: 5000 });
   assert.equal(await page.evaluate(() => window.__console.role), "observer", "no automatic re-take of control");
   // The browser logs the refused connections while the server is down; nothing else.
   assert.deepEqual(errors.filter((e) => !/ERR_CONNECTION_REFUSED|WebSocket connection|Failed to fetch|status of 5/.test(e)), []);
@@ -272,7 +325,10 @@ async function captureWs(base, fault) {
       const leaseHeld = await until(b, "lease_held", (m) => m.type === "error" && m.code === "lease_held");
       send(b, { type: "auth", token, take_over: true });
       const leaseLost = await until(a, "lease_lost", (m) => m.type === "lease_lost");
-      const out = { hello: [hello], telemetry: [telemetry], auth: [refused, granted], error: [badToken, leaseHeld], lease_lost: [leaseLost] };
+      // Anyone with the token can stop: a (now an observer) stops with it.
+      send(a, { type: "stop", token });
+      const stopped = await until(a, "stopped", (m) => m.type === "stopped");
+      const out = { hello: [hello], telemetry: [telemetry], auth: [refused, granted], error: [badToken, leaseHeld], lease_lost: [leaseLost], stopped: [stopped] };
       if (fault) {
         await until(b, "granted take over", (m) => m.type === "auth" && m.ok === true);
         const timer = setInterval(() => send(b, { type: "command", kappa: 40 }), 50);
@@ -467,4 +523,200 @@ test("the page runs under a strict Content-Security-Policy (no inline script, st
   assert.deepEqual(await page.evaluate(() => window.__cspViolations), []);
   assert.deepEqual(errors, []);
   await own.close();
+});
+
+// ---------- what the console says, the instruments, and STOP for everyone ----------
+
+/** web/js/`file` loaded as a module in Node (a leaf: no imports). */
+async function loadLeaf(file) {
+  const src = readFileSync(join(root, "web", "js", file), "utf8");
+  return import(`data:text/javascript;base64,${Buffer.from(src).toString("base64")}`);
+}
+
+test("messages.js says the server's own code; format.js never prints -0", async () => {
+  const M = await loadLeaf("messages.js");
+  const open = { conn: "open", role: "observer", ctl: "holding", error: null, touched: false, tokenStop: false };
+  const say = (s) => M.operatorMessage({ ...open, ...s });
+  assert.equal(say({ error: { code: "lease_held", action: "auth" } }).text, "Another operator holds control: take over?");
+  assert.match(say({ error: { code: "bad_token", action: "auth" } }).text, /wrong token/);
+  assert.match(say({ error: { code: "bad_token", action: "stop" } }).text, /stop was refused/);
+  assert.equal(say({ error: { code: "rate_limited", action: "auth" } }).text, "Too many attempts, wait a few seconds.");
+  assert.equal(say({ error: { code: "brand_new", message: "something new", action: null } }).text, "Server: something new");
+  assert.equal(say({ error: { code: "brand_new", action: null } }).text, "Server: brand_new");
+  // Each message goes with its state.
+  assert.equal(say({ role: "operator", ctl: "running" }).id, "operator-running");
+  assert.doesNotMatch(say({ role: "operator", ctl: "running" }).text, /holding|Stop/);
+  assert.doesNotMatch(say({ role: "operator", ctl: "stopped" }).text, /You have control/);
+  assert.doesNotMatch(say({ role: "operator", conn: "closed" }).text, /You have control/);
+  assert.equal(say({ tokenStop: true }).id, "token-stop");
+  assert.match(say({ role: "operator", error: { code: "stopped", action: null } }).text, /Stopped by someone with the token/);
+  assert.equal(say({ tokenStop: true, ctl: "running" }).id, "observer");
+  assert.match(M.staleText(Date.UTC(2024, 0, 1, 12, 3, 41), Date.UTC(2024, 0, 1, 12, 3, 48)), /no data since \d\d:\d\d:41 \(7 s ago\)/);
+  const Fm = await loadLeaf("format.js");
+  assert.equal(Fm.fmt(-0, 3), "0.000");
+  assert.equal(Fm.fmt(-1e-12, 3), "0.000");
+  assert.equal(Fm.fmt(-0.0004, 3), "0.000");
+  assert.equal(Fm.fmt(-0.0006, 3), "-0.001");
+  assert.equal(Fm.fmt(NaN, 3), "-");
+});
+
+test("the operator message follows the state: lease_held is not a wrong token, stop and config notes go with their state", async () => {
+  const { base, proc } = await startServer("minimax");
+  const { page, errors } = await openPage(base);
+  await page.waitForSelector('[data-tendon="flexor"]');
+  const msg = async (p = page) => p.$eval("#op-msg", (e) => ({ id: e.dataset.msg, text: e.textContent }));
+  await page.waitForFunction(() => document.querySelector("#op-msg").dataset.msg === "observer");
+  await takeControl(page);
+  await page.waitForFunction(() => document.querySelector("#op-msg").dataset.msg === "operator-holding");
+  await setKappa(page, 40);
+  await page.waitForFunction(() => document.querySelector("#op-msg").dataset.msg === "operator-running");
+  await page.click("#stop");
+  await page.waitForFunction(() => document.querySelector("#op-msg").dataset.msg === "operator-holding");
+  await setKappa(page, 20);
+  await page.waitForFunction(() => document.querySelector("#op-msg").dataset.msg === "operator-running");
+  assert.doesNotMatch((await msg()).text, /[Hh]olding|Stop sent/, "no stale stop message while running");
+
+  // A second operator with the right token: the server says lease_held, and so does the page.
+  const second = await openPage(base);
+  await second.page.waitForSelector('[data-tendon="flexor"]');
+  await second.page.fill("#token", TOKEN);
+  await second.page.click("#take-control");
+  await second.page.waitForFunction(() => document.querySelector("#op-msg").dataset.msg === "lease_held");
+  const held = await msg(second.page);
+  assert.equal(held.text, "Another operator holds control: take over?");
+  assert.doesNotMatch(held.text, /wrong token/);
+  assert.equal(await second.page.$eval("#take-over", (e) => e.hidden), false, "take over offered");
+  // A wrong token is a wrong token.
+  await second.page.fill("#token", "not-the-token");
+  await second.page.click("#take-control");
+  await second.page.waitForFunction(() => document.querySelector("#op-msg").dataset.msg === "bad_token");
+  assert.match((await msg(second.page)).text, /wrong token/);
+  assert.equal(await second.page.$eval("#lease", (e) => e.hidden), true, "the lease notice went with lease_held");
+  assert.deepEqual(second.errors, []);
+  await second.page.close();
+
+  // "Not saved" belongs to the form it was about: Reload takes it away.
+  await page.fill('input[name="manipulator.tendons[0].stiffness"]', "-5");
+  await page.click("#config-save");
+  await page.waitForFunction(() => /Not saved/.test(document.querySelector("#config-msg").textContent));
+  await page.click("#config-reload");
+  await page.waitForFunction(() => document.querySelector("#config-msg").textContent === "");
+  assert.equal(await page.$$eval("#config-form .error", (els) => els.length), 0);
+
+  // The server stops: "You have control" goes.
+  await stopServer(proc);
+  await page.waitForFunction(() => !/You have control/.test(document.querySelector("#op-msg").textContent), null, { timeout: 10000 });
+  assert.deepEqual(errors.filter((e) => !/status of 422|ERR_CONNECTION_REFUSED|WebSocket connection|Failed to fetch|status of 5/.test(e)), []);
+  await page.close();
+});
+
+test("instruments: the shape is to scale with a mm bar, the mount at the base, tendons marked; eps axis labelled; no -0.000", async () => {
+  const { base } = await startServer("minimax");
+  const { page, errors } = await openPage(base);
+  await page.waitForSelector('[data-tendon="flexor"]');
+  await takeControl(page);
+  for (const k of [0, 40, 100, -100]) {
+    await setKappa(page, k);
+    await page.waitForFunction((k) => { const t = window.__console.telemetry; return t && t.state === "running" && Math.abs(t.q.kappa - k) < 1e-9; }, k);
+    await new Promise((r) => setTimeout(r, 150));
+    // Telemetry and the drawing it produced, read together (no frame in between).
+    const [g, t] = await Promise.all([shapeGeometry(page), page.evaluate(() => window.__console.telemetry)]);
+    assert.ok(g.bar && Math.abs(g.bar.px - (g.bar.mm * g.scale) / 1000) < 0.01, `scale bar ${JSON.stringify(g.bar)} at ${g.scale} px/m`);
+    assert.equal(g.mounts.length, 1);
+    const [mx, my, mw, mh] = g.mounts[0];
+    const arc = g.commanded[0];
+    // The arc leaves the mount at the middle of its top edge and never enters it.
+    assert.ok(Math.abs(arc[0][0] - (mx + mw / 2)) < 0.2 && Math.abs(arc[0][1] - my) < 0.2, `arc starts at the mount: ${arc[0]}`);
+    const inside = arc.filter(([x, y]) => x > mx && x < mx + mw && y > my + 0.5 && y < my + mh);
+    assert.deepEqual(inside, [], `kappa ${k}: the arc passes through the mount`);
+    // To scale: the arc's length in px is L (1 - eps) times the scale.
+    let len = 0;
+    for (let i = 1; i < arc.length; i++) len += Math.hypot(arc[i][0] - arc[i - 1][0], arc[i][1] - arc[i - 1][1]);
+    const want = 0.05 * (1 - t.q.eps) * g.scale;
+    assert.ok(Math.abs(len - want) / want < 0.01, `kappa ${k}: arc ${len} px, want ${want}`);
+    // The tendons, at their offsets (+1, 0, -1 mm) from the backbone at the base.
+    assert.deepEqual(g.tendons.map((x) => [x.name, x.offMm]), [["extensor", 1], ["centre", 0], ["flexor", -1]]);
+    for (const tn of g.tendons) assert.ok(Math.abs(tn.pts[0][0] - arc[0][0] - (tn.offMm / 1000) * g.scale) < 0.2, `${tn.name} at ${tn.pts[0][0]}`);
+    assert.match(g.epsLabel, /eps/);
+    assert.doesNotMatch(g.text, /-0\.0+(?![0-9]*[1-9])/, `kappa ${k}: "-0.000" on the page`);
+    if (k === 40) await page.screenshot({ path: join(shots, "console-kappa40.png"), fullPage: true });
+    if (k === 100) await page.screenshot({ path: join(shots, "shape-kappa100.png"), fullPage: true });
+  }
+  assert.deepEqual(errors, []);
+  await page.close();
+});
+
+test("without controller.max_tension the bars' ceiling is the largest tension seen, shown on the scale", async () => {
+  // A TOML file cannot say "none" (a missing key is the default, 50 N): PUT null instead.
+  const { base } = await startServer("minimax");
+  const doc = await (await fetch(`${base}/api/config`)).json();
+  doc.controller.max_tension = null;
+  const put = await fetch(`${base}/api/config`, { method: "PUT", headers: { "content-type": "application/json", authorization: `Bearer ${TOKEN}` }, body: JSON.stringify(doc) });
+  assert.equal(put.status, 200, await put.text());
+  assert.equal((await (await fetch(`${base}/api/config`)).json()).controller.max_tension, undefined);
+  const { page, errors } = await openPage(base);
+  await page.waitForSelector('[data-tendon="flexor"]');
+  await takeControl(page);
+  await setKappa(page, 80);
+  await page.waitForFunction(() => { const t = window.__console.telemetry; return t && Math.abs(t.q.kappa - 80) < 1e-9; });
+  await new Promise((r) => setTimeout(r, 200));
+  const sc = await barScale(page);
+  const peak = await page.evaluate(() => window.__console.tensionPeak);
+  assert.equal(sc.source, "peak");
+  assert.ok(peak >= 8 - 1e-9, `peak ${peak}`);
+  assert.equal(sc.ceiling, peak);
+  assert.match(sc.label, /peak 8\.00 N/);
+  const b = await bars(page);
+  assert.ok(Math.abs(b[2].frac - b[2].tension / peak) < 0.01, `flexor drawn ${b[2].frac} of ${peak} N`);
+  assert.ok(sc.ticks.some((x) => x.n === 2 && Math.abs(x.frac - 2 / peak) < 0.005), JSON.stringify(sc.ticks));
+  assert.deepEqual(errors, []);
+  await page.close();
+});
+
+test("STOP for everyone: an observer's STOP asks for the token, then holds the controller without taking the lease", async () => {
+  const { base } = await startServer("minimax");
+  const op = await openPage(base);
+  await op.page.waitForSelector('[data-tendon="flexor"]');
+  await takeControl(op.page);
+  await setKappa(op.page, 40);
+  await waitFor(async () => (await state(base)).state === "running", "running");
+  const { page, errors } = await openPage(base);
+  await page.waitForSelector('[data-tendon="flexor"]');
+  await page.waitForSelector("#stop:not([disabled])");
+  assert.equal(await page.$eval("#stop", (e) => e.checkVisibility()), true, "STOP is visible to observers");
+  // No token yet: the page asks. A wrong one is refused and asked for again.
+  await page.click("#stop");
+  await page.waitForSelector("#stop-ask:not([hidden])");
+  await page.fill("#stop-token", "not-the-token");
+  await page.click("#stop-send");
+  await page.waitForFunction(() => document.querySelector("#op-msg").dataset.msg === "bad_token");
+  assert.match(await page.$eval("#op-msg", (e) => e.textContent), /stop was refused/);
+  assert.equal((await state(base)).state, "running");
+  await page.click("#stop");
+  await page.waitForSelector("#stop-ask:not([hidden])");
+  await page.screenshot({ path: join(shots, "stop-ask.png") });
+  await page.fill("#stop-token", TOKEN);
+  await page.click("#stop-send");
+  await waitFor(async () => (await state(base)).state === "holding", "holding after the observer's STOP");
+  await page.waitForFunction(() => document.querySelector("#op-msg").dataset.msg === "token-stop");
+  assert.equal(await page.evaluate(() => window.__console.role), "observer", "STOP takes no lease");
+  // The operator keeps control and resumes by moving a control.
+  assert.equal(await op.page.evaluate(() => window.__console.role), "operator");
+  // The operator's command stream does not undo the room's stop: the page is told, holds
+  // its stream, and resumes only when a control moves.
+  await op.page.waitForFunction(() => document.querySelector("#op-msg").dataset.msg === "stopped");
+  assert.match(await op.page.$eval("#op-msg", (e) => e.textContent), /Stopped by someone with the token/);
+  await new Promise((r) => setTimeout(r, 500));
+  assert.equal((await state(base)).state, "holding", "still holding half a second after the token stop");
+  await setKappa(op.page, 30);
+  await waitFor(async () => (await state(base)).state === "running", "running again");
+  await page.waitForFunction(() => document.querySelector("#op-msg").dataset.msg === "observer");
+  // Now the page holds the token: STOP sends at once.
+  await page.click("#stop");
+  await waitFor(async () => (await state(base)).state === "holding", "holding after the second STOP");
+  assert.equal(await page.$eval("#stop-ask", (e) => e.hidden), true);
+  assert.deepEqual(errors, []);
+  assert.deepEqual(op.errors, []);
+  await page.close();
+  await op.page.close();
 });

@@ -72,8 +72,12 @@ function readConfigForm(base) {
   return c;
 }
 
-/** PUT the form over `base` with the token; `reload()` after a save the server took. */
-export async function saveConfig(base, token, reload) {
+/**
+ * PUT the form over `base` with the token; `reload()` after a save the server took.
+ * `note(text)` records the outcome for the configuration loaded at that moment (after the
+ * reload on success), so a Reload takes the note away with the form it was about.
+ */
+export async function saveConfig(base, token, reload, note) {
   const form = $("config-form");
   for (const e of form.querySelectorAll(".error")) e.remove();
   for (const e of form.querySelectorAll(".invalid")) e.classList.remove("invalid");
@@ -83,10 +87,9 @@ export async function saveConfig(base, token, reload) {
     headers: { "content-type": "application/json", authorization: `Bearer ${token}` },
     body,
   });
-  const msg = $("config-msg");
   if (r.ok) {
-    msg.textContent = "Saved: applied at the next cycle boundary.";
     await reload();
+    note("Saved: applied at the next cycle boundary.");
     return;
   }
   let j = {};
@@ -96,9 +99,9 @@ export async function saveConfig(base, token, reload) {
     /* empty */
   }
   const error = F.httpError.error(j);
-  if (r.status === 401) msg.textContent = "Not saved: the operator token is required (enter it above).";
-  else if (r.status === 409) msg.textContent = `Not saved: ${error || "cannot apply while the drives are enabled"}`;
-  else msg.textContent = `Not saved: ${error || r.status}`;
+  if (r.status === 401) note("Not saved: the operator token is required (enter it above).");
+  else if (r.status === 409) note(`Not saved: ${error || "cannot apply while the drives are enabled"}`);
+  else note(`Not saved: ${error || r.status}`);
   for (const is of F.configError.issues(j)) {
     const path = F.configError.issue.path(is), message = F.configError.issue.message(is);
     let el = form.querySelector(`.field[data-path="${CSS.escape(path)}"]`);

@@ -15,10 +15,11 @@ function wsUrl() {
  * - beforeReconnect(): a promise run before each reconnection attempt (reload the design);
  * - hello(m), telemetry(m): those messages;
  * - granted(): this page holds the operator lease;
- * - refused(): an auth was refused (the reason follows as an error);
- * - leaseHeld(): another operator holds the lease (take over possible);
+ * - refused(): an auth was refused (the reason follows as an error: bad_token, lease_held,
+ *   ...; what the page says comes from that code, not from the refusal);
  * - leaseLost(message): another operator took the lease from this page;
- * - badToken(), serverError(code, message): other errors;
+ * - stopped(by): a stop with the token was honoured;
+ * - serverError(code, message): every error, with the server's own code;
  * - closed(): the connection ended (the page is an observer now).
  */
 export function createConnection(on) {
@@ -81,12 +82,13 @@ export function createConnection(on) {
         break;
       case "error": {
         const code = F.wsError.code(m);
-        if (code === "lease_held") on.leaseHeld();
-        else if (code === "lease_lost") on.leaseLost(F.wsError.message(m));
-        else if (code === "bad_token") on.badToken();
+        if (code === "lease_lost") on.leaseLost(F.wsError.message(m));
         else on.serverError(code, F.wsError.message(m));
         break;
       }
+      case "stopped":
+        on.stopped(F.stopped.by(m));
+        break;
       case "telemetry":
         on.telemetry(m);
         break;
@@ -101,6 +103,10 @@ export function createConnection(on) {
     /** Ask for the operator lease with the token; `takeOver` displaces the holder. */
     authenticate(token, takeOver) {
       send({ type: "auth", token, take_over: takeOver });
+    },
+    /** Stop: the operator's own (no token), or anyone's with the token. */
+    stop(token) {
+      send(token ? { type: "stop", token } : { type: "stop" });
     },
     /** Give up the lease: close the connection (the server holds; the page reconnects). */
     release() {

@@ -6,11 +6,19 @@
 //   and the operator has touched a control since taking it;
 // - on taking control the controls start at the catheter's current commanded q, so the
 //   steady command stream holds the pose instead of jumping;
-// - losing the lease or the connection disables every control at once.
+// - losing the lease or the connection disables every control at once;
+// - STOP (in the header) is everyone's: the operator's plain stop, or for anyone else a
+//   stop with the token (asked for when the page holds none).
+//
+// The panel never writes its message: messages.js derives it from the state every frame.
 
 import * as F from "./fields.js";
 import { $ } from "./dom.js";
-import { state, setRole, setTouched, setKappa, setKappaFromQ, nextSeq, isSpatial, maxCurvature } from "./state.js";
+import { fmt } from "./format.js";
+import {
+  state, setRole, setTouched, setKappa, setKappaFromQ, nextSeq, isSpatial, maxCurvature, setToken, noteAction,
+  setError, setTokenStopped,
+} from "./state.js";
 
 /** Commands per second while operator: well inside command_timeout_ms; the server holds if these stop. */
 const SEND_HZ = 20;
@@ -26,15 +34,11 @@ export function createControls(conn) {
   const eps = $("eps"), epsAuto = $("eps-auto");
   let sendTimer = null;
 
-  function opMsg(t) {
-    $("op-msg").textContent = t;
-  }
-
   function role(r) {
     const was = setRole(r);
     $("role").textContent = r;
     const op = r === "operator";
-    for (const id of ["eps", "eps-auto", "stop", "reset", "release"]) $(id).disabled = !op;
+    for (const id of ["eps", "eps-auto", "reset", "release"]) $(id).disabled = !op;
     kappaRange.disabled = !op;
     eps.disabled = !op || epsAuto.checked;
     if (op && was !== "operator") {
@@ -96,8 +100,8 @@ export function createControls(conn) {
     kappaRange.min = -m;
     kappaRange.max = m;
     if (!isSpatial()) kappaRange.value = state.kappa[0];
-    $("kappa-out").textContent = state.kappa[0].toFixed(1);
-    $("pad-out").textContent = `[${state.kappa[0].toFixed(1)}, ${state.kappa[1].toFixed(1)}] 1/m`;
+    $("kappa-out").textContent = fmt(state.kappa[0], 1);
+    $("pad-out").textContent = `[${fmt(state.kappa[0], 1)}, ${fmt(state.kappa[1], 1)}] 1/m`;
     drawPad();
   }
 
@@ -149,38 +153,55 @@ export function createControls(conn) {
   // ---------- the lease ----------
   function granted() {
     role("operator");
-    $("lease").hidden = true;
-    opMsg("You have control. Controls start at the current pose.");
   }
 
   function refused() {
+    // The error that follows says why (bad_token, lease_held, ...).
     role("observer");
-    opMsg("Authentication failed: wrong token. You remain an observer.");
-  }
-
-  function leaseHeld() {
-    const el = $("lease");
-    el.hidden = false;
-    el.innerHTML = "";
-    el.append(`Another operator holds control. `);
-    const b = document.createElement("button");
-    b.id = "take-over";
-    b.textContent = "Take over";
-    b.addEventListener("click", () => {
-      if (confirm("Take control from the current operator? They will be told and lose control immediately.")) {
-        conn.authenticate($("token").value, true);
-      }
-    });
-    el.append(b);
-    el.dataset.code = "lease_held";
   }
 
   function leaseLost(msg) {
     role("observer");
-    const el = $("lease");
-    el.hidden = false;
-    el.dataset.code = "lease_lost";
-    el.textContent = `You lost control: ${msg || "another operator took over"}.`;
+    setError("lease_lost", msg, performance.now());
+  }
+
+  function authenticate(takeOver) {
+    setToken($("token").value);
+    noteAction("auth");
+    conn.authenticate(state.token, takeOver);
+  }
+
+  // ---------- STOP ----------
+  function stop() {
+    if (state.role === "operator") {
+      noteAction("stop");
+      conn.stop(null);
+      setTouched(false);
+      return;
+    }
+    const token = state.token || $("token").value;
+    if (!token) {
+      $("stop-ask").hidden = false;
+      $("stop-token").focus();
+      return;
+    }
+    setToken(token);
+    noteAction("stop");
+    conn.stop(token);
+  }
+
+  function serverError(code, message) {
+    if (code === "bad_token" && state.action && state.action.kind === "stop") {
+      // The token this page held is wrong: ask again at the next STOP.
+      setToken("");
+      $("token").value = "";
+    }
+    if (code === "stopped" && state.role === "operator") {
+      // Someone with the token stopped: acknowledge, and send nothing until a control moves.
+      setTouched(false);
+      conn.stop(null);
+    }
+    setError(code, message, performance.now());
   }
 
   /** The design changed: the slider (planar) or the pad (spatial) takes the id #kappa. */
@@ -201,17 +222,27 @@ export function createControls(conn) {
     setTouched(true);
   });
   $("take-control").addEventListener("click", () => {
-    if (!conn.connected) {
-      opMsg("Not connected.");
-      return;
+    if (conn.connected) authenticate(false);
+  });
+  $("take-over").addEventListener("click", () => {
+    if (confirm("Take control from the current operator? They will be told and lose control immediately.")) {
+      authenticate(true);
     }
-    conn.authenticate($("token").value, false);
   });
   $("release").addEventListener("click", () => conn.release());
-  $("stop").addEventListener("click", () => {
-    conn.send({ type: "stop" });
-    setTouched(false);
-    opMsg("Stop sent: holding. Move a control to command again.");
+  $("stop").addEventListener("click", stop);
+  $("stop-ask").addEventListener("submit", (e) => {
+    e.preventDefault();
+    const t = $("stop-token").value;
+    if (!t) return;
+    $("stop-ask").hidden = true;
+    $("stop-token").value = "";
+    if (!$("token").value) $("token").value = t;
+    setToken(t);
+    stop();
+  });
+  $("stop-cancel").addEventListener("click", () => {
+    $("stop-ask").hidden = true;
   });
   $("reset").addEventListener("click", () => conn.send({ type: "reset" }));
   pad.addEventListener("pointerdown", padEvent);
@@ -237,10 +268,9 @@ export function createControls(conn) {
     role,
     granted,
     refused,
-    leaseHeld,
     leaseLost,
-    badToken: () => opMsg("Wrong token: you remain an observer."),
-    serverError: (code, message) => opMsg(`Server: ${code}: ${message || ""}`),
+    serverError,
+    stopped: () => setTokenStopped(),
     designChanged,
     sync,
     pollGamepad,

@@ -8,8 +8,9 @@
 // (class "region": the upper boundary, then the lower one reversed) maps back to (kappa, eps).
 
 import * as F from "./fields.js";
+import { fmt } from "./format.js";
 
-const W = 420, H = 260, ml = 44, mb = 28, mt = 10, mr = 10;
+const W = 420, H = 260, ml = 56, mb = 30, mt = 10, mr = 12;
 
 function angDiff(a, b) {
   let d = a - b;
@@ -65,9 +66,17 @@ export function drawFeasible(el, t, f, { maxCurvature: m, spatial, eps }) {
     s += `<path class="region" d="M${top.concat(bot).map((p) => p.map((v) => v.toFixed(1)).join(",")).join(" L")} Z" fill="#dfe6ee" stroke="#9aa3ae"/>`;
   }
   s += `<line x1="${ml}" y1="${H - mb}" x2="${W - mr}" y2="${H - mb}" stroke="#555"/><line x1="${ml}" y1="${mt}" x2="${ml}" y2="${H - mb}" stroke="#555"/>`;
-  for (const k of [kmin, (kmin + kmax) / 2, kmax]) s += `<text x="${X(k) - 10}" y="${H - 10}" font-size="10">${k.toFixed(0)}</text>`;
-  s += `<text x="${W / 2 - 40}" y="${H - 1}" font-size="11">${spatial ? "|kappa| along command" : "kappa"} [1/m]</text>`;
-  for (const e of [0, epsTop / 2, epsTop]) s += `<text x="2" y="${Y(e) + 3}" font-size="10">${e.toFixed(3)}</text>`;
+  for (const k of [kmin, (kmin + kmax) / 2, kmax]) {
+    s += `<line x1="${X(k)}" y1="${H - mb}" x2="${X(k)}" y2="${H - mb + 4}" stroke="#555"/>`;
+    s += `<text x="${X(k)}" y="${H - mb + 14}" font-size="10" text-anchor="middle">${fmt(k, 0)}</text>`;
+  }
+  s += `<text class="axis-label kappa" x="${(ml + W - mr) / 2}" y="${H - 2}" font-size="11" text-anchor="middle">${spatial ? "|kappa| along command" : "curvature kappa"} [1/m]</text>`;
+  for (const e of [0, epsTop / 2, epsTop]) {
+    s += `<line x1="${ml - 4}" y1="${Y(e)}" x2="${ml}" y2="${Y(e)}" stroke="#555"/>`;
+    s += `<text x="${ml - 6}" y="${Y(e) + 3}" font-size="10" text-anchor="end">${fmt(e, 3)}</text>`;
+  }
+  const ym = (mt + H - mb) / 2;
+  s += `<text class="axis-label eps" x="11" y="${ym}" font-size="11" text-anchor="middle" transform="rotate(-90 11 ${ym})">axial strain eps [-]</text>`;
   const pt = (qq) => (qq ? [X(spatial ? Math.hypot(qq.kappa[0], qq.kappa[1]) : qq.kappa[0]), Y(qq.eps)] : null);
   const a = pt(qDes), b = pt(q), c = pt(measured);
   if (a) s += `<circle cx="${a[0]}" cy="${a[1]}" r="6" fill="none" stroke="#111" stroke-width="2"/>`;

@@ -18,6 +18,7 @@ export const SOURCES = {
   auth: "WebSocket auth reply",
   lease_lost: "WebSocket lease_lost",
   error: "WebSocket error",
+  stopped: "WebSocket stopped (the answer to a stop with the token from a non-operator)",
   telemetry: "WebSocket telemetry (and GET /api/state, the same object)",
   config: "GET /api/config",
   feasibility: "GET /api/feasibility, both kinds of design",
@@ -90,18 +91,24 @@ function qField(type, path) {
 }
 
 /** The `type` of a WebSocket message (declared for each type the dashboard handles). */
-export const WS_TYPES = ["hello", "auth", "lease_lost", "error", "telemetry"];
+export const WS_TYPES = ["hello", "auth", "lease_lost", "error", "stopped", "telemetry"];
 for (const t of WS_TYPES) declare(t, "type");
 export const messageType = (m) => (m && typeof m === "object" ? m.type : undefined);
 
 export const hello = {
   role: field("hello", "role"),
   tendons: list("hello", "tendons"),
+  telemetryHz: field("hello", "telemetry_hz"),
 };
 
 export const auth = {
   ok: field("auth", "ok"),
   role: field("auth", "role"),
+};
+
+export const stopped = {
+  /** How the stop was authorised ("token"). */
+  by: field("stopped", "by"),
 };
 
 export const leaseLost = {

@@ -1,8 +1,13 @@
 // Number and configuration text for the panels.
 
-/** x with d decimals, "-" when it is not a finite number. */
+/**
+ * x with d decimals, "-" when it is not a finite number. A value that rounds to zero is
+ * "0.000", never "-0.000" (-0 and -1e-12 alike).
+ */
 export function fmt(x, d) {
-  return typeof x === "number" && Number.isFinite(x) ? x.toFixed(d) : "-";
+  if (typeof x !== "number" || !Number.isFinite(x)) return "-";
+  const s = x.toFixed(d);
+  return Number(s) === 0 ? (0).toFixed(d) : s;
 }
 
 /** A q from fields.js (`{kappa: [kx, ky], eps, spatial}`) as text. */

@@ -8,7 +8,7 @@ import * as F from "./fields.js";
 import { $ } from "./dom.js";
 import {
   state, setHello, setConfig, setFeasibility, setTelemetry, markDirty, takeDirty, recordFrame,
-  isSpatial, maxCurvature, tendonNames,
+  isSpatial, maxCurvature, tendonNames, tensionCeiling, setConfigNote,
 } from "./state.js";
 import { createConnection } from "./connection.js";
 import { createControls } from "./controls.js";
@@ -16,7 +16,7 @@ import { buildBars, renderBars } from "./tensions.js";
 import { drawShape } from "./shape.js";
 import { drawFeasible } from "./feasible.js";
 import { buildConfigForm, saveConfig } from "./config-form.js";
-import { setConn, renderStatus } from "./status.js";
+import { setConn, renderStatus, renderNotices } from "./status.js";
 
 /** GET /api/config and /api/feasibility, and rebuild what depends on the design. */
 async function loadDesign(controls) {
@@ -39,7 +39,7 @@ function render(controls) {
   const t = state.telemetry;
   if (!t) return;
   renderStatus(t);
-  renderBars(t, state.config);
+  renderBars(t, state.config, tensionCeiling());
   drawShape(t, state.config, isSpatial());
   drawFeasible($("feasible"), t, state.feas, { maxCurvature: maxCurvature(), spatial: isSpatial(), eps: controls.currentEps() });
 }
@@ -57,12 +57,11 @@ export function start() {
       const tendons = F.hello.tendons(m);
       if (!state.config || (tendons.length && F.config.tendons(state.config).length !== tendons.length)) reload();
     },
-    telemetry: (m) => setTelemetry(m, performance.now()),
+    telemetry: (m) => setTelemetry(m, performance.now(), Date.now()),
     granted: () => controls.granted(),
     refused: () => controls.refused(),
-    leaseHeld: () => controls.leaseHeld(),
     leaseLost: (msg) => controls.leaseLost(msg),
-    badToken: () => controls.badToken(),
+    stopped: () => controls.stopped(),
     serverError: (code, msg) => controls.serverError(code, msg),
     closed: () => controls.role("observer"),
   });
@@ -70,7 +69,7 @@ export function start() {
 
   $("config-save").addEventListener("click", (e) => {
     e.preventDefault();
-    saveConfig(state.config, $("token").value, reload);
+    saveConfig(state.config, $("token").value || state.token, reload, setConfigNote);
   });
   $("config-reload").addEventListener("click", (e) => {
     e.preventDefault();
@@ -82,6 +81,7 @@ export function start() {
     const now = performance.now();
     controls.pollGamepad(Math.min(0.1, (now - (last || now)) / 1000));
     last = now;
+    renderNotices(now);
     if (takeDirty()) {
       const t0 = performance.now();
       render(controls);

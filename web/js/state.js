@@ -6,6 +6,24 @@ import * as F from "./fields.js";
 export const state = {
   /** The WebSocket is open. */
   connected: false,
+  /** "connecting", "open" or "closed". */
+  conn: "connecting",
+  /** Connections opened so far: what belongs to one connection carries its epoch. */
+  epoch: 0,
+  /** The operator token this page holds (typed into a token field; never stored). */
+  token: "",
+  /** What this page last asked the server for: `{kind: "auth" | "stop", epoch}` or null. */
+  action: null,
+  /** The last server error: `{code, message, action, role, epoch, at}` or null. */
+  error: null,
+  /** The epoch in which this page's token stop was honoured (0: none). */
+  tokenStopEpoch: 0,
+  /** The configuration panel's note: `{text, config}`, shown while `config` is current. */
+  configNote: null,
+  /** The largest |tension| seen since the design loaded [N] (the bars' ceiling without max_tension). */
+  tensionPeak: 0,
+  /** Wall-clock time of the latest telemetry [ms since the epoch]. */
+  lastTelemetryWall: 0,
   /** "observer" or "operator": this page holds the operator lease. */
   role: "observer",
   /** The latest hello message. */
@@ -34,7 +52,48 @@ export const state = {
 
 export function setConnected(open) {
   state.connected = open;
-  if (open) state.retry = 0;
+  if (open) {
+    state.retry = 0;
+    state.epoch++;
+  }
+}
+
+/** "connecting", "open" or "closed". */
+export function setConn(c) {
+  state.conn = c;
+}
+
+export function setToken(t) {
+  state.token = t || "";
+}
+
+/** This page asks for `kind` ("auth" or "stop"): earlier errors no longer apply. */
+export function noteAction(kind) {
+  state.action = { kind, epoch: state.epoch };
+  state.error = null;
+}
+
+/** The server refused something with `code`. */
+export function setError(code, message, now) {
+  const a = state.action && state.action.epoch === state.epoch ? state.action.kind : null;
+  state.error = { code, message, action: a, role: state.role, epoch: state.epoch, at: now };
+}
+
+/** The error that still applies now: same connection, same role, not expired. */
+export function currentError(now, ttl) {
+  const e = state.error;
+  if (!e || e.epoch !== state.epoch || e.role !== state.role) return null;
+  if (ttl[e.code] !== undefined && now - e.at > ttl[e.code]) return null;
+  return e;
+}
+
+export function setTokenStopped() {
+  state.tokenStopEpoch = state.epoch;
+}
+
+/** The configuration panel's note, for the configuration loaded now. */
+export function setConfigNote(text) {
+  state.configNote = { text, config: state.config };
 }
 
 /** The delay before the next reconnection attempt [ms] (0.5 s doubling, at most 5 s). */
@@ -55,15 +114,18 @@ export function setHello(m) {
 
 export function setConfig(c) {
   state.config = c;
+  state.tensionPeak = 0;
 }
 
 export function setFeasibility(f) {
   state.feas = f;
 }
 
-export function setTelemetry(m, now) {
+export function setTelemetry(m, now, wall) {
   state.telemetry = m;
   state.lastTelemetryAt = now;
+  state.lastTelemetryWall = wall;
+  for (const t of F.telemetry.tensions(m)) if (typeof t === "number" && Math.abs(t) > state.tensionPeak) state.tensionPeak = Math.abs(t);
   state.dirty = true;
 }
 
@@ -80,6 +142,12 @@ export function takeDirty() {
 
 export function setTouched(t) {
   state.touched = t;
+  if (t) clearStoppedError();
+}
+
+/** A token stop's note goes once the operator commands again. */
+function clearStoppedError() {
+  if (state.error && state.error.code === "stopped") state.error = null;
 }
 
 /** Set the commanded curvature, clipped to max_curvature; planar designs keep ky = 0. */
@@ -91,7 +159,7 @@ export function setKappa([x, y], touched = true) {
     y *= m / n;
   }
   state.kappa = [x, isSpatial() ? y : 0];
-  if (touched) state.touched = true;
+  if (touched) setTouched(true);
 }
 
 /** Start the controls at q (the current commanded pose). */
@@ -115,6 +183,24 @@ export function recordFrame(dt) {
 }
 
 // ---------- derived ----------
+
+/**
+ * The telemetry is stale: the connection is down, or nothing arrived for 1 s (30 periods
+ * at the default 30 Hz, 5 at 5 Hz).
+ */
+export function isStale(now) {
+  if (!state.telemetry) return false;
+  const hz = state.hello ? F.hello.telemetryHz(state.hello) : 0;
+  const limit = Math.max(1000, hz > 0 ? 5000 / hz : 1000);
+  return state.conn !== "open" || now - state.lastTelemetryAt > limit;
+}
+
+/** The bars' ceiling [N]: controller.max_tension, else the largest tension seen (at least 1 N). */
+export function tensionCeiling() {
+  const m = state.config ? F.config.maxTension(state.config) : null;
+  if (typeof m === "number" && m > 0) return { value: m, source: "max_tension" };
+  return { value: Math.max(1, state.tensionPeak), source: "peak" };
+}
 
 /** A spatial design: tendon positions are [x, y]. */
 export function isSpatial() {

@@ -1,8 +1,19 @@
-// The header and notices: connection, controller state banner, loop timing, faults.
+// The header and notices: connection, controller state banner, loop timing, faults, the
+// operator message, the lease notice, staleness and the configuration note. Everything
+// but the banner is derived from the state each frame (renderNotices).
 
 import * as F from "./fields.js";
 import { $ } from "./dom.js";
 import { fmt } from "./format.js";
+import { state, setConn as setConnState, currentError, isStale } from "./state.js";
+import { operatorMessage, staleText, ERROR_TTL_MS } from "./messages.js";
+
+/** The panels that show telemetry: greyed (class "stale") while it is stale. */
+const INSTRUMENTS = ["tensions-panel", "shape-panel", "feasible-panel"];
+
+function setText(el, t) {
+  if (el.textContent !== t) el.textContent = t;
+}
 
 export function setBanner(s) {
   const el = $("state");
@@ -12,6 +23,7 @@ export function setBanner(s) {
 
 /** "connecting", "open" or "closed"; anything but open shows "disconnected" on the banner. */
 export function setConn(c) {
+  setConnState(c);
   const el = $("conn");
   el.dataset.conn = c;
   el.textContent = c === "open" ? "connected" : c === "closed" ? "disconnected, reconnecting" : "connecting";
@@ -29,4 +41,42 @@ export function renderStatus(t) {
   fEl.hidden = faults.length === 0;
   fEl.textContent = faults.length ? `Fault: ${faults.map((f) => name(f) + (node(f) ? ` (node ${node(f)})` : "")).join("; ")}` : "";
   fEl.dataset.faults = faults.map((f) => name(f)).join(",");
+}
+
+/** Everything derived from the state: call every frame (`now`: performance.now()). */
+export function renderNotices(now) {
+  const error = currentError(now, ERROR_TTL_MS);
+  const ctl = state.telemetry && state.conn === "open" ? F.telemetry.state(state.telemetry) : null;
+  const m = operatorMessage({
+    conn: state.conn, role: state.role, ctl, error, touched: state.touched,
+    tokenStop: state.tokenStopEpoch === state.epoch && state.epoch > 0,
+  });
+  const op = $("op-msg");
+  setText(op, m.text);
+  if (op.dataset.msg !== m.id) op.dataset.msg = m.id;
+
+  // The lease notice: lease_held (with Take over) and lease_lost, while they apply.
+  const lease = $("lease");
+  const code = error && (error.code === "lease_held" || error.code === "lease_lost") ? error.code : "";
+  lease.hidden = !code;
+  if ((lease.dataset.code || "") !== code) {
+    if (code) lease.dataset.code = code;
+    else delete lease.dataset.code;
+  }
+  setText($("lease-text"), code ? m.text : "");
+  $("take-over").hidden = code !== "lease_held";
+
+  // STOP: for everyone, while connected.
+  $("stop").disabled = state.conn !== "open";
+
+  // Staleness: grey the instruments and say since when.
+  const stale = isStale(now);
+  for (const id of INSTRUMENTS) $(id).classList.toggle("stale", stale);
+  const note = $("stale-note");
+  note.hidden = !stale;
+  if (stale) setText(note, staleText(state.lastTelemetryWall, Date.now()));
+
+  // The configuration note belongs to the configuration it was about.
+  const cn = state.configNote;
+  setText($("config-msg"), cn && cn.config === state.config ? cn.text : "");
 }

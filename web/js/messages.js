@@ -1,0 +1,86 @@
+// What the console says, derived from the state it is about: the operator message from the
+// connection, the role, the controller's state and the last server error; the staleness
+// note from the time of the last telemetry. Nothing here is set and left behind: every
+// frame asks again, so a message goes away with the state it belongs to.
+//
+// A leaf (no imports, no DOM) so Node can load it as well as the browser.
+
+/** Errors that expire by themselves [ms] (the server's rate limit refills). */
+export const ERROR_TTL_MS = { rate_limited: 5000 };
+
+/**
+ * The server's own error `code` as the console says it. `action` is what this page last
+ * asked for ("auth", "stop" or null): a wrong token at stop is not a failed log-in.
+ */
+export function errorText(code, message, action) {
+  switch (code) {
+    case "lease_held":
+      return "Another operator holds control: take over?";
+    case "bad_token":
+      return action === "stop"
+        ? "Wrong token: the stop was refused. Enter the token again."
+        : "Authentication failed: wrong token. You remain an observer.";
+    case "rate_limited":
+      return "Too many attempts, wait a few seconds.";
+    case "lease_lost":
+      return "You lost control: another operator took over.";
+    case "stopped":
+      return "Stopped by someone with the token: holding. Move a control to command again.";
+    case "not_operator":
+      return "Only the operator can do that: take control first.";
+    default:
+      return `Server: ${message || code}`;
+  }
+}
+
+/**
+ * The operator message for `s`:
+ * - conn: "connecting", "open" or "closed";
+ * - role: "observer" or "operator";
+ * - ctl: the controller's state from the latest telemetry (null before any);
+ * - error: `{code, message, action}`, the last server error that still applies, or null;
+ * - touched: the operator moved a control since taking control (or since stop);
+ * - tokenStop: this page's token stop was honoured on this connection.
+ * Returns `{id, text}`: id is the error code or a name of the state, for tests and styles.
+ */
+export function operatorMessage({ conn, role, ctl, error, touched, tokenStop }) {
+  if (conn === "closed") return { id: "disconnected", text: "Disconnected: reconnecting. Take control again once connected." };
+  if (conn !== "open") return { id: "connecting", text: "Connecting to the server..." };
+  if (error) return { id: error.code, text: errorText(error.code, error.message, error.action) };
+  if (role === "operator") {
+    switch (ctl) {
+      case "running":
+        return { id: "operator-running", text: "You have control: commanding." };
+      case "holding":
+        return touched
+          ? { id: "operator-holding", text: "You have control: holding." }
+          : { id: "operator-holding", text: "You have control: holding. Move a control to command." };
+      case "fault":
+        return { id: "operator-fault", text: "You have control: fault, holding. Reset the fault to resume." };
+      case "stopped":
+        return { id: "controller-stopped", text: "The controller has stopped: nothing can be commanded." };
+      case "init":
+      case "enabling":
+        return { id: "operator-starting", text: "You have control: the drives are starting." };
+      default:
+        return { id: "operator", text: "You have control." };
+    }
+  }
+  if (ctl === "stopped") return { id: "controller-stopped", text: "The controller has stopped." };
+  if (tokenStop && ctl === "holding") return { id: "token-stop", text: "Stopped with the token: the controller holds." };
+  return { id: "observer", text: "Observing. Enter the token to take control; STOP works for anyone with the token." };
+}
+
+/** "12:03:41" (local time) of the epoch milliseconds `ms`. */
+export function clock(ms) {
+  const d = new Date(ms);
+  const p = (n) => String(n).padStart(2, "0");
+  return `${p(d.getHours())}:${p(d.getMinutes())}:${p(d.getSeconds())}`;
+}
+
+/** The staleness note: "no data since 12:03:41 (7 s ago)", or "no data yet". */
+export function staleText(lastWallMs, nowWallMs) {
+  if (!lastWallMs) return "No data yet.";
+  const ago = Math.max(0, Math.round((nowWallMs - lastWallMs) / 1000));
+  return `Stale: no data since ${clock(lastWallMs)} (${ago} s ago). The instruments show the last values received.`;
+}
