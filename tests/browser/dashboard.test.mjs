@@ -325,10 +325,7 @@ async function captureWs(base, fault) {
       const leaseHeld = await until(b, "lease_held", (m) => m.type === "error" && m.code === "lease_held");
       send(b, { type: "auth", token, take_over: true });
       const leaseLost = await until(a, "lease_lost", (m) => m.type === "lease_lost");
-      // Anyone with the token can stop: a (now an observer) stops with it.
-      send(a, { type: "stop", token });
-      const stopped = await until(a, "stopped", (m) => m.type === "stopped");
-      const out = { hello: [hello], telemetry: [telemetry], auth: [refused, granted], error: [badToken, leaseHeld], lease_lost: [leaseLost], stopped: [stopped] };
+      const out = { hello: [hello], telemetry: [telemetry], auth: [refused, granted], error: [badToken, leaseHeld], lease_lost: [leaseLost] };
       if (fault) {
         await until(b, "granted take over", (m) => m.type === "auth" && m.ok === true);
         const timer = setInterval(() => send(b, { type: "command", kappa: 40 }), 50);
@@ -338,6 +335,10 @@ async function captureWs(base, fault) {
           clearInterval(timer);
         }
       }
+      // Anyone with the token can stop: a (now an observer) stops with it (last: the
+      // operator's commands are refused after it until the operator stops too).
+      send(a, { type: "stop", token });
+      out.stopped = [await until(a, "stopped", (m) => m.type === "stopped")];
       a.ws.close();
       b.ws.close();
       return out;
@@ -639,6 +640,7 @@ test("instruments: the shape is to scale with a mm bar, the mount at the base, t
     for (const tn of g.tendons) assert.ok(Math.abs(tn.pts[0][0] - arc[0][0] - (tn.offMm / 1000) * g.scale) < 0.2, `${tn.name} at ${tn.pts[0][0]}`);
     assert.match(g.epsLabel, /eps/);
     assert.doesNotMatch(g.text, /-0\.0+(?![0-9]*[1-9])/, `kappa ${k}: "-0.000" on the page`);
+    // The README's figure (web/figures/console.png) is this screenshot, copied by hand.
     if (k === 40) await page.screenshot({ path: join(shots, "console-kappa40.png"), fullPage: true });
     if (k === 100) await page.screenshot({ path: join(shots, "shape-kappa100.png"), fullPage: true });
   }

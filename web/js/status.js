@@ -33,7 +33,8 @@ export function setConn(c) {
 /** The banner, the loop pill and the fault notice for telemetry `t`. */
 export function renderStatus(t) {
   const T = F.telemetry;
-  setBanner(T.state(t));
+  // The controller's last state is not its state now when the connection is down.
+  setBanner(state.conn === "open" ? T.state(t) : "disconnected");
   $("loop").textContent = `loop ${T.loopRateHz(t) ?? "-"} Hz, jitter p99 ${fmt(T.loopJitterP99Us(t), 0)} us, overruns ${T.loopOverruns(t) ?? "-"}`;
   const faults = T.faults(t);
   const name = T.fault.name, node = T.fault.node;
