@@ -40,6 +40,9 @@ export function buildConfigForm(c) {
   F.config.tendons(c).forEach((t, i) => section(t, `manipulator.tendons[${i}]`));
 }
 
+/** Keys that take a number or a word ("none", "auto"): a number typed there is sent as one. */
+const NUMBER_OR_WORD = new Set(["controller.max_tension", "controller.axial_strain"]);
+
 /** The configuration `base` with the form's values. */
 function readConfigForm(base) {
   const c = JSON.parse(JSON.stringify(base));
@@ -65,6 +68,7 @@ function readConfigForm(base) {
         v = raw;
       }
     } else if (input.dataset.kind === "boolean") v = raw === "true";
+    else if (NUMBER_OR_WORD.has(path) && raw !== "" && Number.isFinite(Number(raw))) v = Number(raw);
     else v = raw;
     if (input.dataset.kind === "number" && !Number.isFinite(v)) v = raw; // let the server name it
     target[key] = v;
@@ -72,8 +76,12 @@ function readConfigForm(base) {
   return c;
 }
 
-/** PUT the form over `base` with the token; `reload()` after a save the server took. */
-export async function saveConfig(base, token, reload) {
+/**
+ * PUT the form over `base` with the token; `reload()` after a save the server took.
+ * `note(text)` records the outcome for the configuration loaded at that moment (after the
+ * reload on success), so a Reload takes the note away with the form it was about.
+ */
+export async function saveConfig(base, token, reload, note) {
   const form = $("config-form");
   for (const e of form.querySelectorAll(".error")) e.remove();
   for (const e of form.querySelectorAll(".invalid")) e.classList.remove("invalid");
@@ -83,10 +91,9 @@ export async function saveConfig(base, token, reload) {
     headers: { "content-type": "application/json", authorization: `Bearer ${token}` },
     body,
   });
-  const msg = $("config-msg");
   if (r.ok) {
-    msg.textContent = "Saved: applied at the next cycle boundary.";
     await reload();
+    note("Saved: applied at the next cycle boundary.");
     return;
   }
   let j = {};
@@ -96,9 +103,9 @@ export async function saveConfig(base, token, reload) {
     /* empty */
   }
   const error = F.httpError.error(j);
-  if (r.status === 401) msg.textContent = "Not saved: the operator token is required (enter it above).";
-  else if (r.status === 409) msg.textContent = `Not saved: ${error || "cannot apply while the drives are enabled"}`;
-  else msg.textContent = `Not saved: ${error || r.status}`;
+  if (r.status === 401) note("Not saved: the operator token is required (enter it above).");
+  else if (r.status === 409) note(`Not saved: ${error || "cannot apply while the drives are enabled"}`);
+  else note(`Not saved: ${error || r.status}`);
   for (const is of F.configError.issues(j)) {
     const path = F.configError.issue.path(is), message = F.configError.issue.message(is);
     let el = form.querySelector(`.field[data-path="${CSS.escape(path)}"]`);
