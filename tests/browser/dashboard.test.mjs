@@ -1,7 +1,7 @@
 // The dashboard in a real headless Chromium (Debian's /usr/bin/chromium) against
 // `tendon-teleop serve` on the virtual CAN bus. Run: cd tests/browser && npm install && npm test
 // (needs the debug binary: cargo build). Screenshots go to tests/browser/screenshots/.
-import { test, before, after } from "node:test";
+import { test, before, after, afterEach } from "node:test";
 import assert from "node:assert/strict";
 import { spawn } from "node:child_process";
 import { mkdirSync, writeFileSync, readFileSync, mkdtempSync } from "node:fs";
@@ -25,6 +25,9 @@ function config(port, resolver, file = "fig11.toml", edit = (t) => t) {
   t = t.replace('resolver = "minimax"', `resolver = "${resolver}"`);
   t = t.replace('bind = "127.0.0.1:8080"', `bind = "127.0.0.1:${port}"`);
   t = t.replace(/allowed_origins = \[.*\]/, `allowed_origins = ["http://127.0.0.1:${port}"]`);
+  // Pure sleep between cycles: a spinning SCHED_FIFO loop per server would starve the
+  // browser on a 2-core machine.
+  t = t.replace(/spin_margin_us = \d+/, "spin_margin_us = 0");
   t = edit(t);
   const dir = mkdtempSync(join(tmpdir(), "tt-browser-"));
   const p = join(dir, `${file.replace(/\.toml$/, "")}-${resolver}.toml`);
@@ -128,6 +131,11 @@ async function shapeGeometry(page) {
     };
   });
 }
+
+// Each test's servers end with it, so no test runs beside the previous ones' servers.
+afterEach(async () => {
+  for (const p of servers.splice(0)) await stopServer(p);
+});
 
 before(async () => {
   browser = await chromium.launch({
