@@ -256,3 +256,31 @@ fn solve_and_forward_refuse_repeated_keys_and_out_of_range_numbers() {
     let (_, out, _) = run(&["forward"], "{\"displacements\": [0, 0, 0], \"displacements\": [0, 0.002, 0.004]}\n");
     assert!(json_lines(&out)[0]["error"].as_str().unwrap().contains("duplicate field"), "{out}");
 }
+
+/// A reader that goes away (`solve < big | head -1`, `check-config ... | head`) ends the
+/// output quietly: exit code 0, no panic, no error line.
+#[test]
+fn a_closed_stdout_ends_quietly() {
+    let lines = "{\"kappa\": 40.0}\n".repeat(200_000);
+    for args in [&["solve"][..], &["check-config", "config/catheter.toml"][..]] {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_tendon-teleop"))
+            .args(args)
+            .env("RUST_BACKTRACE", "1")
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        drop(child.stdout.take()); // the reader is gone before the first line
+        let mut stdin = child.stdin.take().unwrap();
+        let feed = lines.clone();
+        let writer = std::thread::spawn(move || {
+            let _ = stdin.write_all(feed.as_bytes()); // the child may stop reading: fine
+        });
+        let out = child.wait_with_output().unwrap();
+        writer.join().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(0), "{args:?}: {err}");
+        assert!(!err.contains("panicked") && !err.contains("Broken pipe"), "{args:?}: {err}");
+    }
+}

@@ -37,6 +37,9 @@ pub enum CliError {
     /// The work failed: the bus, the controller, the server, writing output (exit 1).
     #[error("{0}")]
     Failed(String),
+    /// Standard output was closed by its reader (`| head`): not an error (exit 0, silent).
+    #[error("standard output closed")]
+    OutputClosed,
 }
 
 impl CliError {
@@ -45,6 +48,7 @@ impl CliError {
         match self {
             CliError::Usage(_) | CliError::Config { .. } => 2,
             CliError::Failed(_) => 1,
+            CliError::OutputClosed => 0,
         }
     }
 
@@ -56,6 +60,9 @@ impl CliError {
 
 impl From<std::io::Error> for CliError {
     fn from(e: std::io::Error) -> Self {
+        if e.kind() == std::io::ErrorKind::BrokenPipe {
+            return CliError::OutputClosed;
+        }
         CliError::Failed(format!("I/O error: {e}"))
     }
 }
@@ -212,6 +219,12 @@ pub fn load(path: Option<&Path>) -> Result<Config, CliError> {
     }
 }
 
+/// Write `text` to stdout; a reader that went away (`| head`) is [`CliError::OutputClosed`].
+pub(crate) fn say(text: &str) -> Result<(), CliError> {
+    let mut out = std::io::stdout().lock();
+    out.write_all(text.as_bytes()).and_then(|()| out.flush()).map_err(CliError::from)
+}
+
 fn read(path: &Path) -> Result<String, CliError> {
     std::fs::read_to_string(path).map_err(|e| CliError::Usage(format!("cannot read {}: {e}", path.display())))
 }
@@ -255,13 +268,13 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         }
         Some(Cmd::CheckConfig { file }) => {
             let Some(file) = file.or(config) else {
-                print!("compiled-in default: valid\n{}", offline::config_report(&Config::default_config()));
+                say(&format!("compiled-in default: valid\n{}", offline::config_report(&Config::default_config())))?;
                 return Ok(());
             };
             let text = read(&file)?;
             match Config::from_toml_str(&text) {
                 Ok(cfg) => {
-                    print!("{}: valid\n{}", file.display(), offline::config_report(&cfg));
+                    say(&format!("{}: valid\n{}", file.display(), offline::config_report(&cfg)))?;
                     Ok(())
                 }
                 Err(e) => Err(CliError::Config { path: file, issues: e.issues() }),
@@ -273,7 +286,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
                 return Err(CliError::Usage("--seconds must be a positive number".into()));
             }
             let report = bench::bench_loop(&cfg, seconds)?;
-            println!("{}", serde_json::to_string_pretty(&report).expect("a report serialises"));
+            say(&(serde_json::to_string_pretty(&report).expect("a report serialises") + "\n"))?;
             Ok(())
         }
         Some(Cmd::Bench { what: None, quick }) => {
@@ -282,7 +295,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
                 designs.insert(0, bench::BenchDesign { name: p.display().to_string(), config: load(Some(p))? });
             }
             let v = bench::run(&designs, quick);
-            println!("{}", serde_json::to_string_pretty(&v).expect("a report serialises"));
+            say(&(serde_json::to_string_pretty(&v).expect("a report serialises") + "\n"))?;
             Ok(())
         }
         Some(Cmd::Play { can, can_log, seconds, script }) => {

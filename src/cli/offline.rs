@@ -309,6 +309,6 @@ fn write_sweep(dir: &Path, kappa: &[f64], s: &SweepSeries) -> Result<(), CliErro
     let svg = dir.join(format!("{}.svg", s.stem));
     super::plot::line_plot_svg(&svg, &s.title, "curvature kappa [1/m]", "tension [N]", kappa, &series)
         .map_err(|e| CliError::Failed(format!("cannot plot {}: {e:?}", svg.display())))?;
-    println!("{}\n{}", csv.display(), svg.display());
+    super::say(&format!("{}\n{}\n", csv.display(), svg.display()))?;
     Ok(())
 }
