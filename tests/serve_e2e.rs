@@ -18,6 +18,19 @@ use tokio_tungstenite::tungstenite::Message;
 
 const TOKEN: &str = "e2e-token-0123456789abcdef";
 
+/// The `/ws` of a `serve` just started on `port`, once it accepts (30 s at most).
+async fn connect_when_up(port: u16) -> common::Ws {
+    let url = format!("ws://127.0.0.1:{port}/ws");
+    let t0 = Instant::now();
+    loop {
+        match tokio_tungstenite::connect_async(url.as_str()).await {
+            Ok((ws, _)) => return ws,
+            Err(_) if t0.elapsed() < Duration::from_secs(30) => tokio::time::sleep(Duration::from_millis(100)).await,
+            Err(e) => panic!("serve did not come up: {e}"),
+        }
+    }
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn command_to_bus_and_deadman_through_the_real_binary() {
     let dir = tempfile::tempdir().unwrap();
@@ -33,14 +46,7 @@ async fn command_to_bus_and_deadman_through_the_real_binary() {
             .stderr(Stdio::inherit()),
     );
     let url = format!("ws://127.0.0.1:{port}/ws");
-    let t0 = Instant::now();
-    let mut operator = loop {
-        match tokio_tungstenite::connect_async(url.as_str()).await {
-            Ok((ws, _)) => break ws,
-            Err(_) if t0.elapsed() < Duration::from_secs(30) => tokio::time::sleep(Duration::from_millis(100)).await,
-            Err(e) => panic!("serve did not come up: {e}"),
-        }
-    };
+    let mut operator = connect_when_up(port).await;
     let hello = next_json(&mut operator).await;
     assert_eq!(hello["type"], "hello");
     assert_eq!(hello["tendons"], json!(["extensor", "centre", "flexor"]));
@@ -131,15 +137,7 @@ async fn serve_injects_timed_faults_on_the_virtual_bus() {
             .stdout(Stdio::null())
             .stderr(Stdio::inherit()),
     );
-    let url = format!("ws://127.0.0.1:{port}/ws");
-    let t0 = Instant::now();
-    let mut ws = loop {
-        match tokio_tungstenite::connect_async(url.as_str()).await {
-            Ok((ws, _)) => break ws,
-            Err(_) if t0.elapsed() < Duration::from_secs(30) => tokio::time::sleep(Duration::from_millis(100)).await,
-            Err(e) => panic!("serve did not come up: {e}"),
-        }
-    };
+    let mut ws = connect_when_up(port).await;
     let t = telemetry_where(&mut ws, |t| t["state"] == "fault").await;
     let fault = t["faults"].as_array().unwrap().iter().find(|f| f["name"] == "emcy").cloned();
     let fault = fault.unwrap_or_else(|| panic!("an emcy fault: {}", t["faults"]));

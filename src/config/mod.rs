@@ -298,17 +298,19 @@ impl Serialize for AxialStrain {
     }
 }
 
+/// A key that takes a number or a word (`axial_strain = "auto"`, `max_tension = "none"`).
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum NumberOrWord {
+    Num(f64),
+    Str(String),
+}
+
 impl<'de> Deserialize<'de> for AxialStrain {
     fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        #[derive(Deserialize)]
-        #[serde(untagged)]
-        enum Raw {
-            Num(f64),
-            Str(String),
-        }
-        match Raw::deserialize(d) {
-            Ok(Raw::Num(v)) => Ok(AxialStrain::Value(v)),
-            Ok(Raw::Str(s)) if s == "auto" => Ok(AxialStrain::Auto),
+        match NumberOrWord::deserialize(d) {
+            Ok(NumberOrWord::Num(v)) => Ok(AxialStrain::Value(v)),
+            Ok(NumberOrWord::Str(s)) if s == "auto" => Ok(AxialStrain::Auto),
             _ => Err(serde::de::Error::custom("expected a number or \"auto\"")),
         }
     }
@@ -445,6 +447,7 @@ mod defaults {
 /// `controller.max_tension`: a number [N], or the string `"none"` for no ceiling, the same in
 /// TOML and JSON (TOML has no null); the key is required, so no ceiling is ever implied.
 mod ceiling {
+    use super::NumberOrWord;
     use serde::{Deserialize, Deserializer, Serializer};
 
     /// The one spelling of "no tension ceiling".
@@ -458,15 +461,9 @@ mod ceiling {
     }
 
     pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<f64>, D::Error> {
-        #[derive(Deserialize)]
-        #[serde(untagged)]
-        enum Raw {
-            Num(f64),
-            Str(String),
-        }
-        match Raw::deserialize(d) {
-            Ok(Raw::Num(v)) => Ok(Some(v)),
-            Ok(Raw::Str(s)) if s == NONE => Ok(None),
+        match NumberOrWord::deserialize(d) {
+            Ok(NumberOrWord::Num(v)) => Ok(Some(v)),
+            Ok(NumberOrWord::Str(s)) if s == NONE => Ok(None),
             _ => Err(serde::de::Error::custom("expected a number [N] or \"none\" (no ceiling)")),
         }
     }
