@@ -14,23 +14,6 @@ use support::*;
 use tendon_teleop::config::Config;
 use tendon_teleop::server::ServerOptions;
 
-const JSON: (&str, &str) = ("Content-Type", "application/json");
-const BEARER: (&str, &str) = ("Authorization", "Bearer test-token-0123456789abcdef");
-
-/// `doc` with the value at `path` (keys, or array indices as numbers) set to `v`.
-fn with(doc: &Value, path: &[&str], v: Value) -> Value {
-    let mut d = doc.clone();
-    let mut p = &mut d;
-    for k in &path[..path.len() - 1] {
-        p = match k.parse::<usize>() {
-            Ok(i) => &mut p[i],
-            Err(_) => &mut p[*k],
-        };
-    }
-    p[path[path.len() - 1]] = v;
-    d
-}
-
 /// A key path and the value to put there.
 type Edit = (&'static [&'static str], Value);
 

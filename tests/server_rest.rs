@@ -14,9 +14,6 @@ use tendon_teleop::model::Model;
 use tendon_teleop::server::ServerOptions;
 use tendon_teleop::wire::{SolveOutput, solve_line};
 
-const JSON: (&str, &str) = ("Content-Type", "application/json");
-const BEARER: (&str, &str) = ("Authorization", "Bearer test-token-0123456789abcdef");
-
 #[tokio::test]
 async fn config_get_put_and_refusals() {
     let srv = Server::start().await;
@@ -46,18 +43,7 @@ async fn config_get_put_and_refusals() {
     assert_eq!(srv.fake.swap_count(), 0);
 
     // Bad documents: 422 with the key path, and GET still returns the old configuration.
-    let bad = |path: &[&str], v: Value| {
-        let mut d = old.clone();
-        let mut p = &mut d;
-        for k in &path[..path.len() - 1] {
-            p = match k.parse::<usize>() {
-                Ok(i) => &mut p[i],
-                Err(_) => &mut p[*k],
-            };
-        }
-        p[path[path.len() - 1]] = v;
-        d.to_string()
-    };
+    let bad = |path: &[&str], v: Value| with(&old, path, v).to_string();
     let cases: Vec<(String, &str)> = vec![
         (bad(&["manipulator", "tendons", "1", "stiffness"], json!(-5.0)), "manipulator.tendons[1].stiffness"),
         (bad(&["controller", "max_curvature"], json!(0.0)), "controller.max_curvature"),

@@ -20,6 +20,24 @@ use tokio_tungstenite::tungstenite::Message;
 
 /// The operator token of every test server.
 pub const TOKEN: &str = "test-token-0123456789abcdef";
+/// The JSON content type header.
+pub const JSON: (&str, &str) = ("Content-Type", "application/json");
+/// The operator's Bearer header (`TOKEN`).
+pub const BEARER: (&str, &str) = ("Authorization", "Bearer test-token-0123456789abcdef");
+
+/// `doc` with the value at `path` (keys, or array indices as numbers) set to `v`.
+pub fn with(doc: &Value, path: &[&str], v: Value) -> Value {
+    let mut d = doc.clone();
+    let mut p = &mut d;
+    for k in &path[..path.len() - 1] {
+        p = match k.parse::<usize>() {
+            Ok(i) => &mut p[i],
+            Err(_) => &mut p[*k],
+        };
+    }
+    p[path[path.len() - 1]] = v;
+    d
+}
 /// An Origin the default configuration allows.
 pub const GOOD_ORIGIN: &str = "http://127.0.0.1:8080";
 
