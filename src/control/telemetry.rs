@@ -6,7 +6,7 @@ use super::safety::{FaultList, State};
 use super::stats::LoopStats;
 use crate::model::Measured;
 use crate::model::{ClipReason, N_MAX, Q, ResolveError, TendonVec};
-use crate::wire::{CommandErrorJson, FaultJson, LoopJson, MeasuredJson, QJson, TelemetryJson};
+use crate::wire::{CommandErrorJson, FaultJson, ForwardOutput, LoopJson, QJson, TelemetryJson};
 use serde_json::Value;
 
 /// One cycle's state of the controller.
@@ -121,7 +121,7 @@ impl Telemetry {
             displacements: &self.displacements[..],
             counts_cmd: &self.counts_cmd[..n],
             counts_actual: &self.counts_actual[..n],
-            measured: MeasuredJson {
+            measured: ForwardOutput {
                 q: QJson::from(&self.measured.q),
                 tensions: &self.measured.tensions[..],
                 slack: self.measured.slack(),

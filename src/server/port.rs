@@ -9,7 +9,7 @@
 
 use crate::config::Config;
 use crate::model::{Model, Solution};
-use crate::wire::{Command, LoopJson, MeasuredJson, QJson, TelemetryJson};
+use crate::wire::{Command, ForwardOutput, LoopJson, QJson, TelemetryJson};
 use serde_json::Value;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
@@ -232,7 +232,7 @@ impl ControlPort for FakeControl {
             displacements: &s.displacements[..],
             counts_cmd: s.counts(),
             counts_actual: s.counts(),
-            measured: MeasuredJson { q: QJson::from(&fwd.q), tensions: &fwd.tensions[..], slack: &fwd.slack[..n] },
+            measured: ForwardOutput { q: QJson::from(&fwd.q), tensions: &fwd.tensions[..], slack: &fwd.slack[..n] },
             faults: &g.faults,
             command_error: None,
             loop_: LoopJson { rate_hz: g.cfg.controller.rate_hz, jitter_p99_us: 0.0, overruns: 0 },

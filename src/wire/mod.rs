@@ -21,7 +21,7 @@ pub use messages::{
     Percentiles as PercentilesJson, PlanarFeasibility, SpatialFeasibility, Stopped,
 };
 pub use output::{ForwardOutput, LineError, SolveLineError, SolveOutput, requested_resolver, solve_line, solve_object};
-pub use telemetry::{CommandErrorJson, FaultJson, LoopJson, MeasuredJson, TelemetryJson};
+pub use telemetry::{CommandErrorJson, FaultJson, LoopJson, TelemetryJson};
 
 use crate::model::Q;
 use serde::Serialize;

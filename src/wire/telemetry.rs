@@ -1,7 +1,7 @@
 //! The telemetry message every client gets at `telemetry_hz` (and `GET /api/state`, and
 //! `play`'s output lines). Built on the reader's side, never on the real-time thread.
 
-use super::QJson;
+use super::{ForwardOutput, QJson};
 use serde::Serialize;
 
 /// `{"type": "telemetry", ...}`: one snapshot of the controller.
@@ -30,8 +30,9 @@ pub struct TelemetryJson<'a, F: Serialize> {
     pub counts_cmd: &'a [i32],
     /// Drive positions reported [counts].
     pub counts_actual: &'a [i32],
-    /// The section as measured.
-    pub measured: MeasuredJson<'a>,
+    /// The section as measured: forward kinematics of what the drives report (or the
+    /// simulated catheter), in the shape of a `forward` line.
+    pub measured: ForwardOutput<'a>,
     /// Faults since the last enable.
     pub faults: F,
     /// The latest command the model could not take, held without a fault (null when none).
@@ -39,17 +40,6 @@ pub struct TelemetryJson<'a, F: Serialize> {
     /// Loop timing.
     #[serde(rename = "loop")]
     pub loop_: LoopJson,
-}
-
-/// `measured`: forward kinematics of what the drives report (or the simulated catheter).
-#[derive(Serialize)]
-pub struct MeasuredJson<'a> {
-    /// Measured configuration.
-    pub q: QJson,
-    /// Measured tensions [N].
-    pub tensions: &'a [f64],
-    /// Which tendons are slack.
-    pub slack: &'a [bool],
 }
 
 /// `loop`: the real-time loop's rate and timing.
