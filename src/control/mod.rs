@@ -23,8 +23,7 @@ pub use telemetry::Telemetry;
 
 use crate::can::CanBus;
 use crate::config::{Config, ConfigError};
-use crate::model::Measured;
-use crate::model::ResolveError;
+use crate::model::{Measured, ResolveError};
 use crate::sync::SlotReader;
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;

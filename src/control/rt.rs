@@ -22,10 +22,8 @@ use super::telemetry::Telemetry;
 use crate::can::cia402::{self, NmtCommand, SdoValue};
 use crate::can::{CanBus, CanFrame};
 use crate::config::Config;
-use crate::model::Measured;
-use crate::model::{Model, N_MAX, ResolveError};
-use crate::sync::SlotReader;
-use crate::sync::{BoxSlot, SeqLock};
+use crate::model::{Measured, Model, N_MAX, ResolveError};
+use crate::sync::{BoxSlot, SeqLock, SlotReader};
 use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
 use std::sync::{Arc, OnceLock};
 

@@ -4,8 +4,7 @@
 
 use super::safety::{FaultList, State};
 use super::stats::LoopStats;
-use crate::model::Measured;
-use crate::model::{ClipReason, N_MAX, Q, ResolveError, TendonVec};
+use crate::model::{ClipReason, Measured, N_MAX, Q, ResolveError, TendonVec};
 use crate::wire::{CommandErrorJson, FaultJson, ForwardOutput, LoopJson, QJson, TelemetryJson};
 use serde_json::Value;
 
