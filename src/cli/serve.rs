@@ -24,11 +24,24 @@ pub fn serve(
     faults: &[TimedFault],
 ) -> Result<(), CliError> {
     let mut cfg = load(config)?;
+    // Before anything starts: a weak token is the user's mistake, and said in one line.
+    let token = Token::from_env_or_generate().map_err(CliError::Usage)?;
     if let Some(b) = bind {
         let addr: std::net::SocketAddr =
             b.parse().map_err(|_| CliError::Usage(format!("--bind {b:?}: expected an address like 127.0.0.1:8080")))?;
         server::bind_to(&mut cfg, addr);
         cfg.validate().map_err(|e| CliError::Usage(format!("--bind: {e}")))?;
+    }
+    let mut options = server::ServerOptions { max_clients: cfg.server.max_clients as usize, ..Default::default() };
+    // Every WebSocket client is a connection: keep room for REST requests beside them.
+    options.max_connections = options.max_connections.max(options.max_clients + options.max_clients / 4 + 64);
+    options.max_connections_per_address = options.max_connections_per_address.max(options.max_clients + 16);
+    // The file limit: raised to its hard limit, the caps lowered to fit (one line) or,
+    // with no room at all, no start.
+    match server::fit_file_limit(&mut options) {
+        Ok(Some(line)) => tracing::warn!("{line}"),
+        Ok(None) => {}
+        Err(e) => return Err(CliError::Failed(e)),
     }
     // The bus in force is the configuration GET /api/config shows.
     let can = can.unwrap_or_else(|| CanArg::of_config(&cfg));
@@ -58,8 +71,6 @@ pub fn serve(
     let ctl = Controller::start_with(&cfg, bus.bus, bus.measured.clone())
         .map_err(|e| CliError::failed("cannot start the controller", e))?;
     let port = Arc::new(LiveControl::new(ctl, &cfg));
-    let token = Token::from_env_or_generate();
-    let options = server::ServerOptions { max_clients: cfg.server.max_clients as usize, ..Default::default() };
     let state = AppState::with_options(cfg.clone(), port.clone(), token, options);
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)

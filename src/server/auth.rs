@@ -1,16 +1,23 @@
-//! The operator token and the operator lease.
+//! The operator token, the back-off on wrong tokens, and the operator lease.
 //!
-//! The token comes from `TENDON_TELEOP_TOKEN` or is generated at start (32 random hex
-//! characters, printed once on stderr); it is compared in constant time. The lease says
-//! which WebSocket connection, if any, is the one operator allowed to command.
+//! The token comes from `TENDON_TELEOP_TOKEN` (at least [`MIN_TOKEN_CHARS`] characters) or
+//! is generated at start (32 random hex characters, printed once on stderr); it is
+//! compared in constant time, and never logged. [`Backoff`] limits how often one client
+//! address may present a token. The lease says which WebSocket connection, if any, is the
+//! one operator allowed to command.
 
 use rand::Rng;
+use std::collections::HashMap;
+use std::net::IpAddr;
 use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
 use subtle::ConstantTimeEq;
 use tokio::sync::Notify;
 
 /// Environment variable that sets the operator token.
 pub const TOKEN_ENV: &str = "TENDON_TELEOP_TOKEN";
+/// Shortest token accepted from [`TOKEN_ENV`] [characters].
+pub const MIN_TOKEN_CHARS: usize = 16;
 
 /// The operator token, compared in constant time.
 #[derive(Clone)]
@@ -35,19 +42,24 @@ impl Token {
     }
 
     /// The token from `TENDON_TELEOP_TOKEN` when set and not blank, else a generated one,
-    /// printed once on stderr so the operator can paste it into the dashboard.
-    pub fn from_env_or_generate() -> Token {
+    /// printed once on stderr so the operator can paste it into the dashboard. A set token
+    /// shorter than [`MIN_TOKEN_CHARS`] is refused with one line saying so (not the token).
+    pub fn from_env_or_generate() -> Result<Token, String> {
         match std::env::var(TOKEN_ENV) {
             Ok(v) if !v.trim().is_empty() => {
-                if v.trim().len() < 16 {
-                    tracing::warn!("{TOKEN_ENV} is shorter than 16 characters; use a long random token");
+                let n = v.trim().chars().count();
+                if n < MIN_TOKEN_CHARS {
+                    return Err(format!(
+                        "{TOKEN_ENV} has {n} characters; it must have at least {MIN_TOKEN_CHARS} \
+                         (use a long random token, or unset it to have one generated)"
+                    ));
                 }
-                Token::new(v.trim())
+                Ok(Token::new(v.trim()))
             }
             _ => {
                 let t = Token::generate();
                 eprintln!("operator token: {} (set {TOKEN_ENV} to choose one)", t.0);
-                t
+                Ok(t)
             }
         }
     }
@@ -68,6 +80,109 @@ impl Token {
             Some(t) => self.matches(t.trim()),
             None => false,
         }
+    }
+}
+
+/// Wrong tokens one address may present at once before it is backed off.
+pub const AUTH_BURST: f64 = 5.0;
+/// Wrong tokens one address may present per second, on average, after the burst.
+pub const AUTH_RATE_PER_S: f64 = 1.0;
+/// Longest back-off [s]: the debt of wrong tokens is capped there.
+const AUTH_MAX_BACKOFF_S: f64 = 60.0;
+/// Addresses the back-off table remembers at most.
+pub const BACKOFF_TABLE: usize = 4096;
+
+/// The back-off on failed authentication, per client address: a token bucket of
+/// [`AUTH_BURST`] refilled at [`AUTH_RATE_PER_S`], where each wrong token takes one and
+/// may leave it in debt (so concurrent guesses pay for themselves, up to
+/// [`AUTH_MAX_BACKOFF_S`] of waiting). While an address has less than one, its tokens are
+/// not checked at all. IPv6 addresses count by their /64 (one host's usual share).
+///
+/// The table holds at most [`BACKOFF_TABLE`] addresses: when full, addresses whose bucket
+/// has refilled are forgotten (they carry nothing), then the least backed-off eighth.
+pub struct Backoff {
+    table: Mutex<HashMap<IpAddr, (f64, Instant)>>,
+    capacity: usize,
+    burst: f64,
+    rate: f64,
+}
+
+/// The table's key for an address: IPv4 (IPv4-mapped IPv6 too) as is, IPv6 by its /64.
+fn key(addr: IpAddr) -> IpAddr {
+    match addr {
+        IpAddr::V4(_) => addr,
+        IpAddr::V6(v6) => match v6.to_ipv4_mapped() {
+            Some(v4) => IpAddr::V4(v4),
+            None => IpAddr::V6((u128::from(v6) & !((1u128 << 64) - 1)).into()),
+        },
+    }
+}
+
+impl Backoff {
+    /// A table of at most `capacity` addresses, each allowed `burst` wrong tokens at once
+    /// and `rate` per second after that.
+    pub fn new(capacity: usize, burst: f64, rate: f64) -> Backoff {
+        Backoff {
+            table: Mutex::new(HashMap::new()),
+            capacity: capacity.max(1),
+            burst: burst.max(1.0),
+            rate: rate.max(1e-6),
+        }
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, HashMap<IpAddr, (f64, Instant)>> {
+        self.table.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    fn level(&self, tokens: f64, since: Instant, now: Instant) -> f64 {
+        (tokens + now.duration_since(since).as_secs_f64() * self.rate).min(self.burst)
+    }
+
+    /// `Ok` when `addr` may present a token now; else how long until it may.
+    pub fn check(&self, addr: IpAddr) -> Result<(), Duration> {
+        let now = Instant::now();
+        match self.lock().get(&key(addr)) {
+            Some(&(t, since)) => {
+                let level = self.level(t, since, now);
+                if level >= 1.0 { Ok(()) } else { Err(Duration::from_secs_f64((1.0 - level) / self.rate)) }
+            }
+            None => Ok(()),
+        }
+    }
+
+    /// A wrong token from `addr`.
+    pub fn fail(&self, addr: IpAddr) {
+        let now = Instant::now();
+        let k = key(addr);
+        let mut t = self.lock();
+        if !t.contains_key(&k) && t.len() >= self.capacity {
+            let burst = self.burst;
+            t.retain(|_, &mut (tokens, since)| self.level(tokens, since, now) < burst);
+            if t.len() >= self.capacity {
+                // Forget the least backed-off eighth at once, so that a flood of new
+                // addresses costs one scan per eighth of the table, not one per address.
+                let mut levels: Vec<(IpAddr, f64)> =
+                    t.iter().map(|(a, &(tokens, since))| (*a, self.level(tokens, since, now))).collect();
+                let n = (self.capacity / 8).max(1).min(levels.len());
+                levels.select_nth_unstable_by(n - 1, |a, b| b.1.total_cmp(&a.1));
+                for (a, _) in &levels[..n] {
+                    t.remove(a);
+                }
+            }
+        }
+        let floor = 1.0 - AUTH_MAX_BACKOFF_S * self.rate;
+        let e = t.entry(k).or_insert((self.burst, now));
+        *e = ((self.level(e.0, e.1, now) - 1.0).max(floor), now);
+    }
+
+    /// Addresses remembered now.
+    pub fn len(&self) -> usize {
+        self.lock().len()
+    }
+
+    /// True when no address is remembered.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
     }
 }
 
@@ -141,5 +256,56 @@ impl Lease {
     /// True when some connection holds the lease.
     pub fn is_held(&self) -> bool {
         self.lock().is_some()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn v4(i: u32) -> IpAddr {
+        IpAddr::V4(std::net::Ipv4Addr::from(0x0a00_0000 + i))
+    }
+
+    /// The burst, then nothing until the bucket refills; other addresses are not affected.
+    #[test]
+    fn backoff_allows_the_burst_then_the_rate() {
+        let b = Backoff::new(16, 3.0, 10.0);
+        for _ in 0..3 {
+            assert!(b.check(v4(1)).is_ok());
+            b.fail(v4(1));
+        }
+        let wait = b.check(v4(1)).unwrap_err();
+        assert!(wait > Duration::from_millis(50) && wait <= Duration::from_millis(100), "{wait:?}");
+        assert!(b.check(v4(2)).is_ok());
+        std::thread::sleep(Duration::from_millis(120));
+        assert!(b.check(v4(1)).is_ok());
+        // Debt: concurrent failures (checked before any failed) push the wait further out.
+        for _ in 0..5 {
+            b.fail(v4(1));
+        }
+        assert!(b.check(v4(1)).unwrap_err() > Duration::from_millis(400));
+    }
+
+    /// 20 000 distinct addresses: the table stays at its capacity, and a backed-off
+    /// address among them is not the one forgotten.
+    #[test]
+    fn backoff_table_is_bounded() {
+        let b = Backoff::new(1000, 2.0, 0.001);
+        for _ in 0..3 {
+            b.fail(v4(0));
+        }
+        for i in 1..20_000 {
+            b.fail(v4(i));
+            assert!(b.len() <= 1000);
+        }
+        assert!(b.check(v4(0)).is_err(), "the most backed-off address is kept");
+        // IPv6 by /64: one host's addresses share a bucket.
+        let a: IpAddr = "2001:db8::1".parse().unwrap();
+        let c: IpAddr = "2001:db8::ffff:1".parse().unwrap();
+        let b = Backoff::new(10, 1.0, 0.001);
+        b.fail(a);
+        assert!(b.check(c).is_err());
+        assert!(b.check("2001:db8:0:1::1".parse().unwrap()).is_ok());
     }
 }

@@ -1,8 +1,11 @@
-//! The server's counters and `/metrics` in the Prometheus text exposition format.
+//! The server's counters, `/metrics` in the Prometheus text exposition format, and the
+//! rate limit on log lines about clients.
 
 use super::port::LoopMetrics;
 use std::fmt::Write;
+use std::sync::Mutex;
 use std::sync::atomic::{AtomicI64, AtomicU64, Ordering};
+use std::time::{Duration, Instant};
 
 /// Counters the server keeps itself (the loop's come from [`super::ControlPort::metrics`]).
 #[derive(Debug, Default)]
@@ -17,6 +20,22 @@ pub struct Counters {
     pub ws_token_stops: AtomicU64,
     /// HTTP requests served (the WebSocket upgrades included).
     pub http_requests: AtomicU64,
+    /// Failed operator authentications (wrong token, WebSocket or Bearer).
+    pub auth_failures: AtomicU64,
+    /// Authentications refused unchecked because the client's address was backed off.
+    pub auth_backed_off: AtomicU64,
+    /// Requests refused for their headers (foreign Host, repeated Origin).
+    pub http_refused: AtomicU64,
+    /// WebSocket observers closed to make room for a new client.
+    pub ws_shed: AtomicU64,
+    /// WebSocket clients refused with 503 (every slot held by an authenticated client).
+    pub ws_refused: AtomicU64,
+    /// Connections closed because they would not take data, or flooded pings.
+    pub ws_dropped: AtomicU64,
+    /// TCP connections closed to make room for a new one (connection caps).
+    pub conns_shed: AtomicU64,
+    /// TCP connections refused at accept (caps reached, nothing to close).
+    pub conns_refused: AtomicU64,
 }
 
 fn line(out: &mut String, name: &str, kind: &str, help: &str, value: impl std::fmt::Display) {
@@ -51,5 +70,105 @@ pub fn render(c: &Counters, m: &LoopMetrics) -> String {
         ld(&c.ws_token_stops),
     );
     line(&mut s, "http_requests_total", "counter", "HTTP requests served.", ld(&c.http_requests));
+    line(&mut s, "auth_failures_total", "counter", "Failed operator authentications.", ld(&c.auth_failures));
+    let backed = ld(&c.auth_backed_off);
+    line(&mut s, "auth_backed_off_total", "counter", "Authentications refused unchecked (back-off).", backed);
+    line(
+        &mut s,
+        "http_refused_total",
+        "counter",
+        "Requests refused for their Host or Origin headers.",
+        ld(&c.http_refused),
+    );
+    line(&mut s, "ws_shed_total", "counter", "WebSocket observers closed to make room.", ld(&c.ws_shed));
+    line(&mut s, "ws_refused_total", "counter", "WebSocket clients refused with 503.", ld(&c.ws_refused));
+    let dropped = ld(&c.ws_dropped);
+    line(&mut s, "ws_dropped_total", "counter", "WebSockets closed for not reading or flooding pings.", dropped);
+    line(&mut s, "connections_shed_total", "counter", "Connections closed to make room.", ld(&c.conns_shed));
+    line(&mut s, "connections_refused_total", "counter", "Connections refused at accept.", ld(&c.conns_refused));
     s
+}
+
+/// At most one log line per period for one kind of client event (a hostile client must
+/// not be able to fill the log): [`LogRate::hit`] says whether to log now, and how many
+/// events went unlogged since the last line.
+#[derive(Debug)]
+pub struct LogRate {
+    period: Duration,
+    state: Mutex<(Option<Instant>, u64)>,
+}
+
+impl LogRate {
+    /// One line per `period` at most.
+    pub const fn new(period: Duration) -> LogRate {
+        LogRate { period, state: Mutex::new((None, 0)) }
+    }
+
+    /// An event: `Some(unlogged events before this one)` when it is to be logged.
+    pub fn hit(&self) -> Option<u64> {
+        let mut g = self.state.lock().unwrap_or_else(|e| e.into_inner());
+        let now = Instant::now();
+        match g.0 {
+            Some(last) if now.duration_since(last) < self.period => {
+                g.1 += 1;
+                None
+            }
+            _ => {
+                let n = g.1;
+                *g = (Some(now), 0);
+                Some(n)
+            }
+        }
+    }
+}
+
+/// `" (N more not logged)"`, or nothing when N is 0: the tail of a rate-limited line.
+pub fn more(n: u64) -> String {
+    if n == 0 { String::new() } else { format!(" ({n} more since the last such line)") }
+}
+
+/// The rate-limited kinds of log line about clients, each at most once per 10 s.
+#[derive(Debug)]
+pub struct Logs {
+    pub auth_failed: LogRate,
+    pub backed_off: LogRate,
+    pub refused: LogRate,
+    pub ws_full: LogRate,
+    pub ws_dropped: LogRate,
+    pub conn_shed: LogRate,
+    pub conn_refused: LogRate,
+    pub accept_error: LogRate,
+}
+
+impl Default for Logs {
+    fn default() -> Self {
+        let r = || LogRate::new(Duration::from_secs(10));
+        Logs {
+            auth_failed: r(),
+            backed_off: r(),
+            refused: r(),
+            ws_full: r(),
+            ws_dropped: r(),
+            conn_shed: r(),
+            conn_refused: r(),
+            accept_error: r(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn log_rate_logs_the_first_then_counts() {
+        let r = LogRate::new(Duration::from_millis(200));
+        assert_eq!(r.hit(), Some(0));
+        assert_eq!(r.hit(), None);
+        assert_eq!(r.hit(), None);
+        std::thread::sleep(Duration::from_millis(250));
+        assert_eq!(r.hit(), Some(2));
+        assert_eq!(more(0), "");
+        assert_eq!(more(3), " (3 more since the last such line)");
+    }
 }

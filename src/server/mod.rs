@@ -10,13 +10,23 @@
 //! - Telemetry: one broadcaster task samples [`ControlPort::telemetry_json`] at
 //!   `server.telemetry_hz` into a `watch` slot; each connection sends the latest value, so
 //!   a slow client skips frames instead of buffering them or slowing the others.
+//! - Hostile clients: connections are capped in total and per address, a request head must
+//!   arrive within `header_timeout` (`conn`); `/ws` slots are taken before the upgrade and
+//!   unauthenticated observers make room for the operator (`slots`); every connection's
+//!   outgoing buffer is bounded and a client that does not read is closed (`ws`); wrong
+//!   tokens back the address off ([`auth::Backoff`]); `Host` and `Origin` are checked and
+//!   every response forbids framing (`guard`); log lines about clients are rate-limited
+//!   ([`metrics::LogRate`]) and never carry a token ([`log_filter`]).
 
 mod assets;
 pub mod auth;
+mod conn;
+mod guard;
 pub mod live_control;
 pub mod metrics;
 pub mod port;
 mod rest;
+mod slots;
 mod ws;
 
 pub use auth::Token;
@@ -28,11 +38,14 @@ use crate::config::Config;
 use axum::Router;
 use axum::extract::ws::Utf8Bytes;
 use std::future::Future;
+use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, RwLock};
+use std::sync::{Arc, OnceLock, RwLock};
 use std::time::Duration;
 use tokio::sync::watch;
+
+pub use guard::CSP;
 
 /// Serve on `addr`: set `server.bind` and allow the dashboard served there to open `/ws`
 /// (its own origin, and `localhost` on a loopback address, join `allowed_origins`).
@@ -63,8 +76,28 @@ pub struct ServerOptions {
     /// A connection that sends nothing (not even a pong) for this long is closed; the
     /// server pings every third of it.
     pub idle_timeout: Duration,
-    /// Most WebSocket clients at once; more get HTTP 503.
+    /// A WebSocket message the client does not take within this long closes the
+    /// connection (its outgoing buffer is bounded too: a client that does not read is gone).
+    pub send_timeout: Duration,
+    /// Most WebSocket clients at once. When all are taken, the oldest unauthenticated
+    /// observer makes room for a new client; only authenticated clients in every slot
+    /// give HTTP 503.
     pub max_clients: usize,
+    /// A request head (the first, or the next on a kept-alive connection) must arrive
+    /// within this long, or the connection is closed.
+    pub header_timeout: Duration,
+    /// A request must be answered (its body read) within this long, or it gets 408.
+    pub request_timeout: Duration,
+    /// Most TCP connections at once (WebSockets included); past it the oldest connection
+    /// that is not a WebSocket is closed for the new one.
+    pub max_connections: usize,
+    /// Most TCP connections from one client address (IPv6: one address) at once.
+    pub max_connections_per_address: usize,
+    /// Wrong tokens one client address may present at once (WebSocket `auth` and Bearer
+    /// together) before it is backed off ...
+    pub auth_burst: f64,
+    /// ... and per second on average after that ([`auth::Backoff`]).
+    pub auth_per_s: f64,
 }
 
 impl Default for ServerOptions {
@@ -75,9 +108,73 @@ impl Default for ServerOptions {
             max_messages_per_s: 2000.0,
             message_burst: 200.0,
             idle_timeout: Duration::from_secs(30),
+            send_timeout: Duration::from_secs(10),
             max_clients: 64,
+            header_timeout: Duration::from_secs(10),
+            request_timeout: Duration::from_secs(15),
+            max_connections: 1024,
+            max_connections_per_address: 256,
+            auth_burst: auth::AUTH_BURST,
+            auth_per_s: auth::AUTH_RATE_PER_S,
         }
     }
+}
+
+/// File descriptors the process needs besides its connections (listener, epoll, the CAN
+/// socket and log, the web directory's files being served, stdio).
+pub const RESERVED_FDS: u64 = 64;
+
+/// Fit the connection caps to the file limit: raise RLIMIT_NOFILE's soft limit to its
+/// hard limit, then, if it is still below what `max_connections` needs, lower
+/// `max_connections` (and `max_connections_per_address`, `max_clients` with it). Returns
+/// the one line to tell the operator when the caps were lowered, or an error when the
+/// limit leaves no room for connections at all.
+pub fn fit_file_limit(options: &mut ServerOptions) -> Result<Option<String>, String> {
+    let mut lim = libc::rlimit { rlim_cur: 0, rlim_max: 0 };
+    // SAFETY: getrlimit/setrlimit with a valid resource and a pointer to a local rlimit.
+    if unsafe { libc::getrlimit(libc::RLIMIT_NOFILE, &mut lim) } != 0 {
+        return Ok(None);
+    }
+    if lim.rlim_cur < lim.rlim_max {
+        let raised = libc::rlimit { rlim_cur: lim.rlim_max, rlim_max: lim.rlim_max };
+        // SAFETY: as above.
+        if unsafe { libc::setrlimit(libc::RLIMIT_NOFILE, &raised) } == 0 {
+            lim.rlim_cur = lim.rlim_max;
+        }
+    }
+    let need = options.max_connections as u64 + RESERVED_FDS;
+    if lim.rlim_cur >= need {
+        return Ok(None);
+    }
+    let room = lim.rlim_cur.saturating_sub(RESERVED_FDS) as usize;
+    if room < 16 {
+        return Err(format!(
+            "the file limit (RLIMIT_NOFILE {}) leaves no room for connections: raise it to at least {need} (ulimit -n)",
+            lim.rlim_cur
+        ));
+    }
+    let was = options.max_connections;
+    options.max_connections = room;
+    options.max_connections_per_address = options.max_connections_per_address.min(room);
+    // Keep a quarter of the connections for requests besides the WebSockets.
+    options.max_clients = options.max_clients.min(room - room / 4).max(1);
+    Ok(Some(format!(
+        "the file limit (RLIMIT_NOFILE {}) is below the {need} that {was} connections need: serving at most {room} \
+         connections ({} per address, {} WebSocket clients); raise it with ulimit -n",
+        lim.rlim_cur, options.max_connections_per_address, options.max_clients
+    )))
+}
+
+/// The log filter for `RUST_LOG` (default `info`) with the WebSocket library's frame and
+/// message traces cut off at any level: they print every frame's payload, tokens included.
+pub fn log_filter() -> impl tracing_subscriber::layer::Filter<tracing_subscriber::Registry> + Send + Sync + 'static {
+    use tracing_subscriber::filter::{EnvFilter, FilterExt, LevelFilter, Targets};
+    let env = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    let quiet = Targets::new()
+        .with_default(LevelFilter::TRACE)
+        .with_target("tungstenite", LevelFilter::DEBUG)
+        .with_target("tokio_tungstenite", LevelFilter::DEBUG);
+    env.and(quiet)
 }
 
 /// What every handler shares: cheap to clone.
@@ -101,6 +198,11 @@ struct Shared {
     /// refused (`stopped`) until it acknowledges with its own `stop`.
     token_stopped: AtomicU64,
     put_lock: tokio::sync::Mutex<()>,
+    conns: Arc<conn::Conns>,
+    ws_slots: Arc<slots::WsSlots>,
+    backoff: auth::Backoff,
+    logs: metrics::Logs,
+    local_addr: OnceLock<SocketAddr>,
 }
 
 impl AppState {
@@ -124,15 +226,30 @@ impl AppState {
                 token,
                 lease: auth::Lease::default(),
                 counters: metrics::Counters::default(),
-                options,
                 telemetry: watch::Sender::new(Utf8Bytes::from_static("")),
                 broadcaster: AtomicBool::new(false),
                 shutdown: watch::Sender::new(false),
                 next_conn: AtomicU64::new(1),
                 token_stopped: AtomicU64::new(0),
                 put_lock: tokio::sync::Mutex::new(()),
+                conns: conn::Conns::new(options.max_connections, options.max_connections_per_address),
+                ws_slots: slots::WsSlots::new(options.max_clients),
+                backoff: auth::Backoff::new(auth::BACKOFF_TABLE, options.auth_burst, options.auth_per_s),
+                logs: metrics::Logs::default(),
+                local_addr: OnceLock::new(),
+                options,
             }),
         }
+    }
+
+    /// The address being served (once [`serve`] has started), for the Host check.
+    fn local_addr(&self) -> Option<SocketAddr> {
+        self.inner.local_addr.get().copied().or_else(|| self.config().server.bind.parse().ok())
+    }
+
+    /// TCP connections open now, and `/ws` slots taken now.
+    pub fn open_connections(&self) -> (usize, usize) {
+        (self.inner.conns.open(), self.inner.ws_slots.taken())
     }
 
     /// The configuration the server and controller run now.
@@ -206,9 +323,9 @@ async fn broadcast_telemetry(state: AppState) {
 }
 
 /// The whole app: `/ws`, `/api/*`, `/metrics`, `/healthz`, static files as the fallback,
-/// with request tracing.
+/// with request tracing, behind the Host/Origin checks and the security headers.
 pub fn app(state: AppState) -> Router {
-    rest::router(state)
+    rest::router(state.clone()).layer(axum::middleware::from_fn_with_state(state, guard::guard))
 }
 
 /// Serve `app(state)` on `listener` until `shutdown` completes; then hold the controller
@@ -219,25 +336,17 @@ pub async fn serve(
     state: AppState,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> std::io::Result<()> {
-    if let Ok(addr) = listener.local_addr() {
-        tracing::info!(%addr, "serving");
-    }
+    let addr = listener.local_addr()?;
+    tracing::info!(%addr, "serving");
+    let _ = state.inner.local_addr.set(addr);
     state.ensure_broadcaster();
     let st = state.clone();
-    // Small frames both ways (commands in, telemetry out): no Nagle delay.
-    use axum::serve::ListenerExt;
-    let listener = listener.tap_io(|tcp| {
-        if let Err(e) = tcp.set_nodelay(true) {
-            tracing::debug!("cannot set TCP_NODELAY: {e}");
-        }
-    });
-    axum::serve(listener, app(state.clone()))
-        .with_graceful_shutdown(async move {
-            shutdown.await;
-            tracing::info!("shutting down: holding the controller, closing WebSockets");
-            st.shut_down();
-        })
-        .await?;
+    let shutdown = async move {
+        shutdown.await;
+        tracing::info!("shutting down: holding the controller, closing WebSockets");
+        st.shut_down();
+    };
+    conn::accept_loop(listener, state.clone(), app(state.clone()), shutdown, Duration::from_secs(2)).await;
     let deadline = tokio::time::Instant::now() + Duration::from_secs(2);
     while state.inner.counters.ws_clients.load(Ordering::Acquire) > 0 && tokio::time::Instant::now() < deadline {
         tokio::time::sleep(Duration::from_millis(10)).await;

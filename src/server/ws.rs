@@ -12,7 +12,14 @@
 //! - Messages over 64 KiB close the connection with code 1009; the transport refuses
 //!   messages over 1 MiB outright (also closed with 1009).
 //! - More than `max_messages_per_s` (burst `message_burst`) messages from one connection
-//!   get `rate_limited` and are dropped.
+//!   get `rate_limited` and are dropped. More than [`PINGS_PER_S`] pings a second (burst
+//!   [`PING_BURST`]) close the connection (1008): each one costs a pong.
+//! - Slots: at most `max_clients`, taken before the upgrade; when all are taken the
+//!   oldest unauthenticated observer is closed (1013) to make room (`slots`), so the
+//!   operator always gets in; 503 only when every slot holds an authenticated client.
+//! - The outgoing buffer of a connection (replies, telemetry, pongs) is bounded
+//!   ([`MAX_WRITE_BUFFER`]); a client that does not take a message within `send_timeout`,
+//!   or lets the buffer fill, is closed.
 //! - Deadman: when the operator's connection ends, the lease is released and the
 //!   controller holds at once (`stop`). A silent operator keeps the lease (watching is not
 //!   a fault); the controller holds after `command_timeout_ms` without commands, and a
@@ -20,8 +27,11 @@
 //!   which releases the lease.
 //! - `take_over` also holds the controller (`stop`), so the new operator starts from a hold.
 //! - Every `auth` gets one `auth` reply; a refused one (`ok: false`) is followed by an
-//!   error saying why: `bad_token` or `lease_held`. A wrong token never costs a connection
-//!   the lease it holds; 20 wrong tokens on one connection close it (code 1008).
+//!   error saying why: `bad_token`, `lease_held`, or `rate_limited` when the client's
+//!   address is backed off for wrong tokens ([`super::auth::Backoff`]: its token is then
+//!   not checked). A wrong token never costs a connection the lease it holds; 20 refused
+//!   tokens on one connection close it (code 1008). Neither the token nor any message is
+//!   ever logged, and lines about refused clients are rate-limited.
 //! - `seq` is optional (0 when absent); a present one must be a non-negative integer.
 //!   Accepted commands, stops and resets get no reply: telemetry's `seq` and `state` show them.
 //! - Commands and resets from an observer get `not_operator` before their fields are
@@ -35,7 +45,10 @@
 
 use super::AppState;
 use super::auth::Acquire;
+use super::conn::Peer;
+use super::slots::{Take, WsSlot};
 use crate::wire::{AuthReply, ErrorMsg, Hello, LeaseLost, ParseError, Stopped, parse_command, parse_object};
+use axum::Extension;
 use axum::extract::State;
 use axum::extract::ws::{CloseFrame, Message, Utf8Bytes, WebSocketUpgrade, close_code};
 use axum::http::{HeaderMap, header};
@@ -53,28 +66,79 @@ use tokio::time::Instant;
 const TRANSPORT_LIMIT: usize = 1 << 20;
 /// Close code for a message too big to process (RFC 6455).
 const TOO_BIG: u16 = 1009;
+/// Outgoing bytes buffered before a write to the socket is attempted.
+const WRITE_BUFFER: usize = 8 * 1024;
+/// Most outgoing bytes buffered for one connection (replies, telemetry, pongs): a client
+/// that lets this fill takes no data and is closed; a pong that does not fit waits (one).
+pub const MAX_WRITE_BUFFER: usize = 256 * 1024;
+/// Incoming bytes read from the socket at once.
+const READ_BUFFER: usize = 16 * 1024;
+/// Pings (and unsolicited pongs) a connection may send per second on average...
+pub const PINGS_PER_S: f64 = 20.0;
+/// ... and at once.
+pub const PING_BURST: f64 = 100.0;
 
-/// `GET /ws`: check the Origin and the client count, then upgrade.
-pub(super) async fn handler(State(state): State<AppState>, headers: HeaderMap, ws: WebSocketUpgrade) -> Response {
+/// `GET /ws`: check the Origin, take a client slot (making room if need be), then upgrade.
+pub(super) async fn handler(
+    State(state): State<AppState>,
+    peer: Option<Extension<Peer>>,
+    headers: HeaderMap,
+    ws: WebSocketUpgrade,
+) -> Response {
+    let ip = peer.as_ref().map(|p| p.addr.ip());
+    let from = || ip.map(|i| i.to_string()).unwrap_or_default();
+    // The guard refuses a request with more than one Origin; this one is the only one.
     if let Some(origin) = headers.get(header::ORIGIN) {
         let cfg = state.config();
         let ok = origin
             .to_str()
             .is_ok_and(|o| cfg.server.allowed_origins.iter().any(|a| a.eq_ignore_ascii_case(o.trim_end_matches('/'))));
         if !ok {
-            tracing::warn!(origin = ?origin, "WebSocket from a foreign origin refused");
+            if let Some(n) = state.inner.logs.refused.hit() {
+                tracing::warn!(origin = ?origin, "WebSocket from a foreign origin refused{}", super::metrics::more(n));
+            }
             return super::rest::ApiError::Forbidden("origin not allowed".into()).into_response();
         }
     }
-    let clients = state.counters().ws_clients.load(Ordering::Acquire);
-    if clients >= state.options().max_clients as i64 {
-        return super::rest::ApiError::Unavailable("too many WebSocket clients".into()).into_response();
+    let conn = state.inner.next_conn.fetch_add(1, Ordering::Relaxed);
+    let slot = match state.inner.ws_slots.take(conn, ip) {
+        Take::Free(s) => s,
+        Take::Shed(s) => {
+            state.counters().ws_shed.fetch_add(1, Ordering::Relaxed);
+            if let Some(n) = state.inner.logs.ws_full.hit() {
+                let line = "WebSocket clients at max_clients: the oldest unauthenticated observer makes room";
+                tracing::warn!("{line} for one from {}{}", from(), super::metrics::more(n));
+            }
+            s
+        }
+        Take::Full => {
+            state.counters().ws_refused.fetch_add(1, Ordering::Relaxed);
+            if let Some(n) = state.inner.logs.ws_full.hit() {
+                let line = "WebSocket client refused: every slot holds an authenticated client";
+                tracing::warn!("{line} ({} from {}){}", state.options().max_clients, from(), super::metrics::more(n));
+            }
+            return super::rest::ApiError::Unavailable("too many WebSocket clients".into()).into_response();
+        }
+    };
+    // The TCP connection stays counted while the WebSocket lives, and is never closed to
+    // make room for another connection (the slots above do that, for observers).
+    let tcp = peer.map(|Extension(p)| p.slot);
+    if let Some(t) = &tcp {
+        t.upgraded();
     }
     let limit = TRANSPORT_LIMIT.max(state.options().max_message_bytes);
-    ws.max_message_size(limit).max_frame_size(limit).on_upgrade(move |socket| {
-        let (sink, stream) = socket.split();
-        session(state, sink, stream)
-    })
+    ws.max_message_size(limit)
+        .max_frame_size(limit)
+        .read_buffer_size(READ_BUFFER)
+        .write_buffer_size(WRITE_BUFFER)
+        .max_write_buffer_size(MAX_WRITE_BUFFER.max(WRITE_BUFFER + limit))
+        .on_upgrade(move |socket| {
+            let (sink, stream) = socket.split();
+            async move {
+                run(state, slot, sink, stream).await;
+                drop(tcp);
+            }
+        })
 }
 
 /// A token bucket: `rate` per second on average, `burst` at once.
@@ -116,8 +180,23 @@ fn close(code: u16, reason: &'static str) -> Message {
 }
 
 /// One connection, split into a send task (hello, replies, telemetry, pings, lease_lost)
-/// and this receive loop. Generic over the sink and stream so it runs over channels too.
+/// and a receive loop. Generic over the sink and stream so it runs over channels too; it
+/// takes a client slot like `/ws` does (returning at once when every slot holds an
+/// authenticated client).
 pub async fn session<S, R>(state: AppState, sink: S, stream: R)
+where
+    S: Sink<Message> + Send + Unpin + 'static,
+    S::Error: std::fmt::Display,
+    R: Stream<Item = Result<Message, axum::Error>> + Send + Unpin + 'static,
+{
+    let conn = state.inner.next_conn.fetch_add(1, Ordering::Relaxed);
+    match state.inner.ws_slots.take(conn, None) {
+        Take::Free(slot) | Take::Shed(slot) => run(state, slot, sink, stream).await,
+        Take::Full => {}
+    }
+}
+
+async fn run<S, R>(state: AppState, slot: WsSlot, sink: S, stream: R)
 where
     S: Sink<Message> + Send + Unpin + 'static,
     S::Error: std::fmt::Display,
@@ -126,14 +205,14 @@ where
     state.ensure_broadcaster();
     let shared = &state.inner;
     shared.counters.ws_clients.fetch_add(1, Ordering::AcqRel);
-    let conn = shared.next_conn.fetch_add(1, Ordering::Relaxed);
+    let conn = slot.conn;
     let lost = Arc::new(Notify::new());
     let (out_tx, out_rx) = mpsc::channel::<Message>(64);
-    tracing::info!(conn, "WebSocket client connected");
+    tracing::debug!(conn, addr = %slot.addr, "WebSocket client connected");
 
     let sender = tokio::spawn(send_task(state.clone(), sink, out_rx, lost.clone()));
     let abort = sender.abort_handle();
-    let mut conn_state = Conn { state: state.clone(), conn, lost, out: out_tx, bad_tokens: 0 };
+    let mut conn_state = Conn { state: state.clone(), conn, lost, out: out_tx, bad_tokens: 0, slot };
     conn_state.receive(stream).await;
 
     // Deadman: the operator gone means hold now.
@@ -148,7 +227,7 @@ where
         abort.abort();
     }
     shared.counters.ws_clients.fetch_sub(1, Ordering::AcqRel);
-    tracing::info!(conn, "WebSocket client disconnected");
+    tracing::debug!(conn, "WebSocket client disconnected");
 }
 
 async fn send_task<S>(state: AppState, mut sink: S, mut out: mpsc::Receiver<Message>, lost: Arc<Notify>)
@@ -174,6 +253,7 @@ where
     telemetry.mark_unchanged();
     let mut shutdown = state.inner.shutdown.subscribe();
     let idle = state.options().idle_timeout;
+    let send_timeout = state.options().send_timeout;
     let mut ping = tokio::time::interval_at(Instant::now() + idle / 3, idle / 3);
     loop {
         let msg = tokio::select! {
@@ -194,15 +274,17 @@ where
             _ = ping.tick() => Message::Ping(Default::default()),
         };
         let closing = matches!(msg, Message::Close(_));
-        // A client that takes no data for `idle_timeout` is gone: end the connection.
-        match tokio::time::timeout(idle, sink.send(msg)).await {
+        // A client that takes no data for `send_timeout`, or has let the outgoing buffer
+        // fill (the send fails), is gone: end the connection.
+        match tokio::time::timeout(send_timeout, sink.send(msg)).await {
             Ok(Ok(())) => {}
             Ok(Err(e)) => {
                 tracing::debug!(error = %e, "WebSocket send failed");
-                break;
+                dropped(&state, "its outgoing buffer is full");
+                return;
             }
             Err(_) => {
-                tracing::warn!("WebSocket client takes no data: closing");
+                dropped(&state, "it takes no data");
                 return; // dropping the reply channel ends the receive side too
             }
         }
@@ -213,6 +295,15 @@ where
     let _ = sink.close().await;
 }
 
+/// A connection closed for not reading (or for flooding pings): counted, and logged at
+/// a bounded rate.
+fn dropped(state: &AppState, why: &str) {
+    state.counters().ws_dropped.fetch_add(1, Ordering::Relaxed);
+    if let Some(n) = state.inner.logs.ws_dropped.hit() {
+        tracing::warn!("WebSocket client closed: {why}{}", super::metrics::more(n));
+    }
+}
+
 /// The receive side of one connection.
 struct Conn {
     state: AppState,
@@ -220,6 +311,7 @@ struct Conn {
     lost: Arc<Notify>,
     out: mpsc::Sender<Message>,
     bad_tokens: u32,
+    slot: WsSlot,
 }
 
 /// What to do after a message.
@@ -244,12 +336,15 @@ impl Conn {
     {
         let opts = self.state.options().clone();
         let mut bucket = Bucket::new(opts.max_messages_per_s, opts.message_burst);
+        let mut pings = Bucket::new(PINGS_PER_S, PING_BURST);
         let mut shutdown = self.state.inner.shutdown.subscribe();
+        let shed = self.slot.shed.clone();
         let next = loop {
             let item = tokio::select! {
                 r = tokio::time::timeout(opts.idle_timeout, stream.next()) => r,
                 _ = self.out.closed() => return, // the send side is gone
                 _ = super::until_true(&mut shutdown) => break Next::Close(close_code::AWAY, "server shutting down"),
+                _ = shed.notified() => break Next::Close(close_code::AGAIN, "server full: room made for a new client"),
             };
             let msg = match item {
                 Err(_) => break Next::Close(close_code::AWAY, "idle: no message or pong"),
@@ -277,6 +372,10 @@ impl Conn {
                     self.reject("bad_request", "binary frames are not accepted; send JSON text").await;
                     Next::Continue
                 }
+                Message::Ping(_) | Message::Pong(_) if !pings.take() => {
+                    dropped(&self.state, "it floods pings");
+                    Next::Close(close_code::POLICY, "too many pings")
+                }
                 Message::Ping(_) | Message::Pong(_) => Next::Continue,
                 Message::Close(_) => return,
             };
@@ -288,7 +387,7 @@ impl Conn {
             if code == TOO_BIG {
                 self.state.counters().ws_rejected.fetch_add(1, Ordering::Relaxed);
             }
-            tracing::info!(conn = self.conn, code, reason, "closing WebSocket");
+            tracing::debug!(conn = self.conn, code, reason, "closing WebSocket");
             if tokio::time::timeout(Duration::from_secs(1), self.out.send(close(code, reason))).await.is_err() {
                 return; // the send side is stuck on a client that takes no data
             }
@@ -383,19 +482,10 @@ impl Conn {
             }
         };
         let observer = AuthReply::OBSERVER;
-        let shared = &self.state.inner;
-        if !shared.token.matches(token) {
-            self.bad_tokens += 1;
-            tracing::warn!(conn = self.conn, "auth with a wrong token");
-            // A connection that was operator and presents a wrong token stays operator: the
-            // lease is only given up by disconnecting or being taken over.
-            self.reply(text(observer)).await;
-            self.reject("bad_token", "wrong operator token").await;
-            if self.bad_tokens >= 20 {
-                return Next::Close(close_code::POLICY, "too many wrong tokens");
-            }
-            return Next::Continue;
+        if let Err(next) = self.check_token(token, Some(text(observer)), "wrong operator token").await {
+            return next;
         }
+        let shared = &self.state.inner;
         match shared.lease.acquire(self.conn, &self.lost, take_over) {
             Acquire::Granted => {
                 tracing::info!(conn = self.conn, "operator authenticated");
@@ -416,6 +506,50 @@ impl Conn {
             }
         }
         Next::Continue
+    }
+
+    /// A token presented by `auth` or `stop`, the one place tokens are checked. From an
+    /// address backed off for wrong tokens it is not compared at all (`rate_limited`);
+    /// a wrong one backs the address off further (`bad_token`, with `wrong` as the
+    /// message). A refusal sends `before` (auth's reply) and then the error, and counts
+    /// towards the connection's 20; the right token marks the client authenticated (it
+    /// keeps its slot). A wrong token never costs a connection the lease it holds.
+    /// `Err` is what to do next.
+    async fn check_token(&mut self, token: &str, before: Option<Message>, wrong: &str) -> Result<(), Next> {
+        let shared = &self.state.inner;
+        let addr = self.slot.addr;
+        let refusal = if let Err(wait) = shared.backoff.check(addr) {
+            shared.counters.auth_backed_off.fetch_add(1, Ordering::Relaxed);
+            if let Some(n) = shared.logs.backed_off.hit() {
+                tracing::warn!(
+                    conn = self.conn,
+                    "token from {addr} refused unchecked: backed off{}",
+                    super::metrics::more(n)
+                );
+            }
+            let secs = wait.as_secs_f64().ceil().max(1.0);
+            ("rate_limited", format!("too many wrong tokens from this address; retry in {secs} s"))
+        } else if !shared.token.matches(token) {
+            shared.backoff.fail(addr);
+            shared.counters.auth_failures.fetch_add(1, Ordering::Relaxed);
+            if let Some(n) = shared.logs.auth_failed.hit() {
+                tracing::warn!(conn = self.conn, "wrong token from {addr}{}", super::metrics::more(n));
+            }
+            ("bad_token", wrong.to_string())
+        } else {
+            self.slot.authenticated();
+            return Ok(());
+        };
+        self.bad_tokens += 1;
+        if let Some(m) = before {
+            self.reply(m).await;
+        }
+        self.reject(refusal.0, refusal.1).await;
+        if self.bad_tokens >= 20 {
+            Err(Next::Close(close_code::POLICY, "too many wrong tokens"))
+        } else {
+            Err(Next::Continue)
+        }
     }
 
     /// `stop`: the operator's, or anyone's with the operator token. The lease holder needs
@@ -442,27 +576,21 @@ impl Conn {
             self.reject("bad_request", format!("unknown field {k:?}")).await;
             return Next::Continue;
         }
-        let control = &self.state.inner.control;
         if holder {
             // The lease holder's stop never fails, whatever else it carries; it also
             // acknowledges a token stop, so its commands are taken again.
             tracing::info!(conn = self.conn, "operator stop");
-            control.stop();
+            self.state.inner.control.stop();
             let _ = self.state.inner.token_stopped.compare_exchange(self.conn, 0, Ordering::AcqRel, Ordering::Relaxed);
             return Next::Continue;
         }
-        let shared = &self.state.inner;
-        if !shared.token.matches(token.unwrap_or_default()) {
-            self.bad_tokens += 1;
-            tracing::warn!(conn = self.conn, "stop with a wrong token");
-            self.reject("bad_token", "wrong operator token: not stopped").await;
-            if self.bad_tokens >= 20 {
-                return Next::Close(close_code::POLICY, "too many wrong tokens");
-            }
-            return Next::Continue;
+        if let Err(next) = self.check_token(token.unwrap_or_default(), None, "wrong operator token: not stopped").await
+        {
+            return next;
         }
+        let shared = &self.state.inner;
         tracing::warn!(conn = self.conn, "stop on the token from a non-operator: holding");
-        control.stop();
+        shared.control.stop();
         // The operator's steady command stream must not resume at once: its commands are
         // refused until it acknowledges with a stop of its own.
         shared.token_stopped.store(shared.lease.holder().unwrap_or(0), Ordering::Release);
