@@ -792,10 +792,9 @@ async fn host_origin_and_framing_headers() {
     };
     let check_headers = |h: &[(String, String)], what: &str| {
         assert_eq!(header(h, "content-security-policy"), Some(tendon_teleop::server::CSP), "{what}");
-        assert_eq!(
-            tendon_teleop::server::CSP,
-            "default-src 'self'; connect-src 'self' ws: wss:; frame-ancestors 'none'"
-        );
+        for d in ["default-src 'none'", "frame-ancestors 'none'", "script-src 'self'", "connect-src 'self'"] {
+            assert!(tendon_teleop::server::CSP.contains(d), "{d}");
+        }
         assert_eq!(header(h, "x-content-type-options"), Some("nosniff"), "{what}");
         assert_eq!(header(h, "x-frame-options"), Some("DENY"), "{what}");
     };

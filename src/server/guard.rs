@@ -23,9 +23,11 @@ use axum::response::{IntoResponse, Response};
 use std::net::{IpAddr, SocketAddr};
 use std::sync::atomic::Ordering;
 
-/// The dashboard's Content-Security-Policy: its own scripts, styles and images only, its
-/// WebSocket, and never inside a frame.
-pub const CSP: &str = "default-src 'self'; connect-src 'self' ws: wss:; frame-ancestors 'none'";
+/// The dashboard's Content-Security-Policy: nothing but its own scripts, styles, images
+/// (and the inline `data:` favicon) and its own WebSocket; no forms, no `<base>`, and
+/// never inside a frame. The browser test runs the page under it.
+pub const CSP: &str = "default-src 'none'; script-src 'self'; style-src 'self'; img-src 'self' data:; \
+                       connect-src 'self'; form-action 'none'; base-uri 'none'; frame-ancestors 'none'";
 
 /// A JSON error body `{"error": message}` with `status`.
 pub(super) fn json_error(status: StatusCode, message: &str) -> Response {

@@ -499,25 +499,19 @@ test("catheter: a command at 90 degrees (then 45) draws the feasible region of t
   await page.close();
 });
 
-test("the page runs under a strict Content-Security-Policy (no inline script, style or handlers)", async () => {
+test("the server sends a strict Content-Security-Policy, and the page runs under it (no inline script, style or handlers)", async () => {
   const { base } = await startServer("minimax");
-  const csp = "default-src 'none'; script-src 'self'; style-src 'self'; img-src 'self' data:; connect-src 'self'; form-action 'none'; base-uri 'none'";
-  // The policy is added to the server's responses in the browser (the server sends none
-  // today). A fulfilled response has no address, so Chromium would count the page as public
-  // and refuse its WebSocket to 127.0.0.1 (local network access): this browser allows it.
-  const own = await chromium.launch({
-    executablePath: "/usr/bin/chromium",
-    args: ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-quic",
-      "--no-first-run", "--disable-component-update", "--disable-sync", "--disable-features=LocalNetworkAccessChecks"],
-  });
-  const page = await own.newPage({ viewport: { width: 1400, height: 1000 } });
+  const head = await fetch(base + "/");
+  const csp = head.headers.get("content-security-policy") || "";
+  for (const d of ["default-src 'none'", "script-src 'self'", "style-src 'self'", "connect-src 'self'", "frame-ancestors 'none'", "form-action 'none'", "base-uri 'none'"]) {
+    assert.ok(csp.includes(d), `the CSP ${JSON.stringify(csp)} has ${d}`);
+  }
+  assert.equal(head.headers.get("x-content-type-options"), "nosniff");
+  assert.equal(head.headers.get("x-frame-options"), "DENY");
+  const page = await browser.newPage({ viewport: { width: 1400, height: 1000 } });
   const errors = [];
   page.on("console", (m) => { if (m.type() === "error") errors.push(m.text()); });
   page.on("pageerror", (e) => errors.push(String(e)));
-  await page.route(`${base}/**`, async (route) => {
-    const r = await route.fetch();
-    await route.fulfill({ response: r, headers: { ...r.headers(), "content-security-policy": csp } });
-  });
   await page.addInitScript(() => {
     window.__cspViolations = [];
     document.addEventListener("securitypolicyviolation", (e) => window.__cspViolations.push(`${e.violatedDirective} ${e.blockedURI}`));
@@ -531,7 +525,7 @@ test("the page runs under a strict Content-Security-Policy (no inline script, st
   await page.waitForSelector("#feasible path.region");
   assert.deepEqual(await page.evaluate(() => window.__cspViolations), []);
   assert.deepEqual(errors, []);
-  await own.close();
+  await page.close();
 });
 
 // ---------- what the console says, the instruments, and STOP for everyone ----------
@@ -549,7 +543,15 @@ test("messages.js says the server's own code; format.js never prints -0", async 
   assert.equal(say({ error: { code: "lease_held", action: "auth" } }).text, "Another operator holds control: take over?");
   assert.match(say({ error: { code: "bad_token", action: "auth" } }).text, /wrong token/);
   assert.match(say({ error: { code: "bad_token", action: "stop" } }).text, /stop was refused/);
-  assert.equal(say({ error: { code: "rate_limited", action: "auth" } }).text, "Too many attempts, wait a few seconds.");
+  // A backed-off address: the server says how long; a message flood is another matter.
+  const backedOff = { code: "rate_limited", message: "too many wrong tokens from this address; retry in 7 s" };
+  assert.match(say({ error: { ...backedOff, action: "auth" } }).text, /wrong tokens.*not checked.*in 7 s/);
+  assert.match(say({ error: { ...backedOff, action: "stop" } }).text, /in 7 s/);
+  assert.equal(say({ error: { code: "rate_limited", message: "too many messages", action: null } }).text, "Too many messages: wait a few seconds.");
+  // A command the loop could not take.
+  assert.equal(M.commandErrorText(null), "");
+  assert.equal(M.commandErrorText({ seq: 8, message: "the command overflows the model (a non-finite value)" }),
+    "Command 8 not taken: the command overflows the model (a non-finite value). The tendons hold where they are.");
   assert.equal(say({ error: { code: "brand_new", message: "something new", action: null } }).text, "Server: something new");
   assert.equal(say({ error: { code: "brand_new", action: null } }).text, "Server: brand_new");
   // Each message goes with its state.

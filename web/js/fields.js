@@ -34,6 +34,15 @@ function declare(type, path) {
   if (!list.includes(path)) list.push(path);
 }
 
+/** telemetry.command_error as `{seq, message}`, or null. */
+function commandErrorField() {
+  const f = field("telemetry", "command_error");
+  return (t) => {
+    const v = f(t);
+    return v && typeof v === "object" ? { seq: v.seq, message: v.message } : null;
+  };
+}
+
 /** The value at a dotted path (no "[]"), or undefined. */
 function at(obj, path) {
   let v = obj;
@@ -140,6 +149,12 @@ export const telemetry = {
   loopRateHz: field("telemetry", "loop.rate_hz"),
   loopJitterP99Us: field("telemetry", "loop.jitter_p99_us"),
   loopOverruns: field("telemetry", "loop.overruns"),
+  // `{seq, message}` while the latest command could not be taken, else null. No command a
+  // client can send produces one (the parser's bounds and the filter keep every command
+  // resolvable; it is the loop's defence against the model failing), so the drift check
+  // sees the key only; its two fields are the server's CommandErrorJson, checked in
+  // tests/control_faults.rs.
+  commandError: commandErrorField(),
 };
 
 export const config = {

@@ -20,8 +20,14 @@ export function errorText(code, message, action) {
       return action === "stop"
         ? "Wrong token: the stop was refused. Enter the token again."
         : "Authentication failed: wrong token. You remain an observer.";
-    case "rate_limited":
-      return "Too many attempts, wait a few seconds.";
+    case "rate_limited": {
+      // A token refused unchecked (the address is backed off), or a message flood.
+      const wait = /retry in (\d+)/.exec(message || "");
+      if (action === "auth" || action === "stop") {
+        return `Too many wrong tokens from this computer: the token was not checked. Try again in ${wait ? wait[1] : "a few"} s.`;
+      }
+      return "Too many messages: wait a few seconds.";
+    }
     case "lease_lost":
       return "You lost control: another operator took over.";
     case "stopped":
@@ -69,6 +75,16 @@ export function operatorMessage({ conn, role, ctl, error, touched, tokenStop }) 
   if (ctl === "stopped") return { id: "controller-stopped", text: "The controller has stopped." };
   if (tokenStop && ctl === "holding") return { id: "token-stop", text: "Stopped with the token: the controller holds." };
   return { id: "observer", text: "Observing. Enter the token to take control; STOP works for anyone with the token." };
+}
+
+/**
+ * The notice for telemetry's `command_error` (`{seq, message}` or null): the latest
+ * command was not taken and the targets hold. Empty when there is none.
+ */
+export function commandErrorText(ce) {
+  if (!ce) return "";
+  const seq = Number.isInteger(ce.seq) && ce.seq > 0 ? ` ${ce.seq}` : "";
+  return `Command${seq} not taken: ${ce.message || "the model could not resolve it"}. The tendons hold where they are.`;
 }
 
 /** "12:03:41" (local time) of the epoch milliseconds `ms`. */

@@ -6,7 +6,7 @@ import * as F from "./fields.js";
 import { $ } from "./dom.js";
 import { fmt } from "./format.js";
 import { state, setConn as setConnState, currentError, isStale } from "./state.js";
-import { operatorMessage, staleText, ERROR_TTL_MS } from "./messages.js";
+import { operatorMessage, staleText, commandErrorText, ERROR_TTL_MS } from "./messages.js";
 
 /** The panels that show telemetry: greyed (class "stale") while it is stale. */
 const INSTRUMENTS = ["tensions-panel", "shape-panel", "feasible-panel"];
@@ -66,6 +66,12 @@ export function renderNotices(now) {
   }
   setText($("lease-text"), code ? m.text : "");
   $("take-over").hidden = code !== "lease_held";
+
+  // A command the loop could not take: while the latest telemetry, on a live connection, says so.
+  const ce = state.conn === "open" && state.telemetry ? F.telemetry.commandError(state.telemetry) : null;
+  const ceEl = $("command-error");
+  ceEl.hidden = !ce;
+  setText(ceEl, commandErrorText(ce));
 
   // STOP: for everyone, while connected.
   $("stop").disabled = state.conn !== "open";
