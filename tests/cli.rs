@@ -233,7 +233,7 @@ fn unique_resolver_has_a_design_and_a_clear_refusal() {
     assert!((t[0] - 3.0).abs() < 1e-9 && (t[1] - 7.0).abs() < 1e-9, "{t:?}");
     let (code, _, err) = run(&["solve", "--resolver", "unique"], "");
     assert_eq!(code, 2);
-    assert!(err.contains("2 on a planar design") && err.contains("this design has 3 tendons"), "{err}");
+    assert!(err.contains("2 per planar section") && err.contains("this design has 3 tendons"), "{err}");
     for f in
         ["config/fig11.toml", "config/fig12c.toml", "config/fig12d.toml", "config/catheter.toml", "config/ring8.toml"]
     {

@@ -24,13 +24,13 @@ fn design(v: &Value) -> ManipulatorConfig {
             )
         })
         .collect();
-    ManipulatorConfig {
-        bending_stiffness: v["bending_stiffness"].as_f64().unwrap(),
-        axial_stiffness: v["axial_stiffness"].as_f64().unwrap(),
-        bending_length: v["bending_length"].as_f64().unwrap(),
-        axial_length: v["axial_length"].as_f64().unwrap(),
+    ManipulatorConfig::single(
+        v["bending_stiffness"].as_f64().unwrap(),
+        v["axial_stiffness"].as_f64().unwrap(),
+        v["bending_length"].as_f64().unwrap(),
+        v["axial_length"].as_f64().unwrap(),
         tendons,
-    }
+    )
 }
 
 fn q_of(v: &Value, m: usize) -> Q {

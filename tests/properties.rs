@@ -67,13 +67,7 @@ fn design(spatial: bool) -> impl Strategy<Value = Design> {
                     tendon(i, if spatial { Position::Spatial(*p) } else { Position::Planar(p[0]) }, t.2, t.3)
                 })
                 .collect();
-            let mc = ManipulatorConfig {
-                bending_stiffness: kb,
-                axial_stiffness: ka,
-                bending_length: lb,
-                axial_length: la,
-                tendons,
-            };
+            let mc = ManipulatorConfig::single(kb, ka, lb, la, tendons);
             let commands = cmds.iter().map(|c| ([c.0, if spatial { c.1 } else { 0.0 }], c.2)).collect();
             Some(Design { man: Manipulator::from_manipulator(&mc), commands, lo })
         })

@@ -80,12 +80,16 @@ pub fn config_report(cfg: &Config) -> String {
     let mut s = String::new();
     let names: Vec<&str> = cfg.manipulator.tendons.iter().map(|t| t.name.as_str()).collect();
     s += &format!(
-        "design: {}, {} tendons ({}), Kb = {} N m^2, Ka = {} N\n",
+        "design: {}, {} tendons ({}), {}\n",
         if cfg.is_spatial() { "spatial" } else { "planar" },
         man.n,
         names.join(", "),
-        cfg.manipulator.bending_stiffness,
-        cfg.manipulator.axial_stiffness
+        cfg.manipulator
+            .section_list()
+            .iter()
+            .map(|s| format!("Kb = {} N m^2, Ka = {} N", s.bending_stiffness, s.axial_stiffness))
+            .collect::<Vec<_>>()
+            .join("; ")
     );
     s += "feasible region (Fig. 10, tau >= min_tension):\n";
     let dirs: Vec<(String, [f64; 2])> = if cfg.is_spatial() {

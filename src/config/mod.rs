@@ -15,8 +15,10 @@ pub mod validate;
 /// The compiled-in default configuration: the paper's Fig. 11 design on three drives at 1 kHz.
 pub const DEFAULT_TOML: &str = include_str!("../../config/default.toml");
 
-/// Most tendons one section may have (fixed-size arrays on the hot path).
-pub const MAX_TENDONS: usize = 12;
+/// Most tendons a design may have, over all its sections (fixed-size arrays on the hot path).
+pub const MAX_TENDONS: usize = 16;
+/// Most sections a design may have.
+pub const MAX_SECTIONS: usize = 4;
 
 /// One problem with a configuration, named by its key path.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -74,20 +76,114 @@ pub struct Config {
     pub server: ServerConfig,
 }
 
-/// `[manipulator]`: one section of a tendon-driven continuum manipulator.
+/// `[manipulator]`: a tendon-driven continuum manipulator of one section (the four scalars)
+/// or of several coupled sections (`[[manipulator.sections]]`, base first), never both.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ManipulatorConfig {
-    /// Kb, bending stiffness [N m^2].
-    pub bending_stiffness: f64,
-    /// Ka, axial stiffness [N].
-    pub axial_stiffness: f64,
-    /// lb, articulating length [m].
-    pub bending_length: f64,
-    /// la, length that compresses [m].
-    pub axial_length: f64,
+    /// Kb, bending stiffness [N m^2] (one-section form).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bending_stiffness: Option<f64>,
+    /// Ka, axial stiffness [N] (one-section form).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub axial_stiffness: Option<f64>,
+    /// lb, articulating length [m] (one-section form).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bending_length: Option<f64>,
+    /// la, length that compresses [m] (one-section form).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub axial_length: Option<f64>,
+    /// The sections, base first (several-section form).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub sections: Vec<SectionConfig>,
     /// The tendons, in order.
     pub tendons: Vec<TendonConfig>,
+}
+
+/// `[[manipulator.sections]]`: one section of a coupled design.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SectionConfig {
+    /// Name shown on the dashboard (default "section j").
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+    /// Kb_j, bending stiffness [N m^2].
+    pub bending_stiffness: f64,
+    /// Ka_j, axial stiffness [N].
+    pub axial_stiffness: f64,
+    /// lb_j, articulating length [m].
+    pub bending_length: f64,
+    /// la_j, length that compresses [m].
+    pub axial_length: f64,
+    /// The section's own curvature limit [1/m]; else `controller.max_curvature`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_curvature: Option<f64>,
+}
+
+impl SectionConfig {
+    /// A section with no name and no curvature limit of its own.
+    pub fn new(bending_stiffness: f64, axial_stiffness: f64, bending_length: f64, axial_length: f64) -> Self {
+        SectionConfig {
+            name: None,
+            bending_stiffness,
+            axial_stiffness,
+            bending_length,
+            axial_length,
+            max_curvature: None,
+        }
+    }
+}
+
+impl ManipulatorConfig {
+    /// The one-section form from its four scalars.
+    pub fn single(kb: f64, ka: f64, lb: f64, la: f64, tendons: Vec<TendonConfig>) -> Self {
+        ManipulatorConfig {
+            bending_stiffness: Some(kb),
+            axial_stiffness: Some(ka),
+            bending_length: Some(lb),
+            axial_length: Some(la),
+            sections: Vec::new(),
+            tendons,
+        }
+    }
+
+    /// The several-section form.
+    pub fn coupled(sections: Vec<SectionConfig>, tendons: Vec<TendonConfig>) -> Self {
+        ManipulatorConfig {
+            bending_stiffness: None,
+            axial_stiffness: None,
+            bending_length: None,
+            axial_length: None,
+            sections,
+            tendons,
+        }
+    }
+
+    /// Number of sections k (the one-section form is 1).
+    pub fn section_count(&self) -> usize {
+        self.sections.len().max(1)
+    }
+
+    /// The sections, base first: the list, or the scalars as one section (a missing scalar
+    /// is NaN here; validation refuses it first).
+    pub fn section_list(&self) -> Vec<SectionConfig> {
+        if !self.sections.is_empty() {
+            return self.sections.clone();
+        }
+        let v = |x: Option<f64>| x.unwrap_or(f64::NAN);
+        vec![SectionConfig::new(
+            v(self.bending_stiffness),
+            v(self.axial_stiffness),
+            v(self.bending_length),
+            v(self.axial_length),
+        )]
+    }
+
+    /// The 1-based section where tendon `i` ends (default: the last).
+    pub fn section_of(&self, i: usize) -> usize {
+        let k = self.section_count();
+        self.tendons[i].section.map_or(k, |s| usize::from(s).clamp(1, k))
+    }
 }
 
 /// A tendon's position in the cross-section: planar offset d, or spatial (x, y) [m].
@@ -141,6 +237,10 @@ pub struct TendonConfig {
     pub length: f64,
     /// CANopen node id of its drive (1..=127).
     pub node_id: u8,
+    /// The 1-based section where the tendon ends (it loads that section and every one
+    /// before it); default the last.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub section: Option<u8>,
     /// Override of `drive.gear_ratio`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gear_ratio: Option<f64>,
@@ -167,6 +267,7 @@ impl TendonConfig {
             stiffness,
             length,
             node_id,
+            section: None,
             gear_ratio: None,
             counts_per_rev: None,
             pulley_radius: None,
@@ -497,7 +598,10 @@ impl Config {
     /// nothing is filled in from a default; each missing key is an issue at its path.
     pub fn from_json_str(s: &str) -> Result<Config, ConfigError> {
         if let Ok(doc) = serde_json::from_str::<serde_json::Value>(s) {
-            let whole = serde_json::to_value(Config::default_config()).expect("a configuration serialises");
+            let mut whole = serde_json::to_value(Config::default_config()).expect("a configuration serialises");
+            if doc.pointer("/manipulator/sections").is_some() {
+                sections_form(&mut whole);
+            }
             let mut out = Vec::new();
             missing_keys(&whole, &doc, "", &mut out);
             if !out.is_empty() {
@@ -525,6 +629,11 @@ impl Config {
     /// True when tendon positions are given as [x, y] (a spatial design).
     pub fn is_spatial(&self) -> bool {
         matches!(self.manipulator.tendons.first().map(|t| t.position), Some(Position::Spatial(_)))
+    }
+
+    /// Number of sections k.
+    pub fn n_sections(&self) -> usize {
+        self.manipulator.section_count()
     }
 
     /// Number of tendons n.
@@ -562,6 +671,19 @@ impl Config {
     pub fn bus_load(&self) -> f64 {
         crate::can::timing::bus_load(self.n_tendons(), self.controller.rate_hz, self.can.bitrate)
     }
+}
+
+/// Turn the complete one-section document `whole` into the several-section form's: its
+/// four `[manipulator]` scalars become the keys every `[[manipulator.sections]]` entry needs.
+fn sections_form(whole: &mut serde_json::Value) {
+    let Some(m) = whole.get_mut("manipulator").and_then(|m| m.as_object_mut()) else { return };
+    let mut section = serde_json::Map::new();
+    for k in ["bending_stiffness", "axial_stiffness", "bending_length", "axial_length"] {
+        if let Some(v) = m.remove(k) {
+            section.insert(k.to_string(), v);
+        }
+    }
+    m.insert("sections".into(), serde_json::Value::Array(vec![serde_json::Value::Object(section)]));
 }
 
 /// Push an issue for each key of `whole` (a complete document) that `doc` lacks, by its key

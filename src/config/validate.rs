@@ -10,7 +10,7 @@
 //! [`timing::bus_load`].
 
 use super::{
-    AxialStrain, CanConfig, Config, ConfigError, ConfigIssue, ControllerConfig, DriveConfig, MAX_TENDONS,
+    AxialStrain, CanConfig, Config, ConfigError, ConfigIssue, ControllerConfig, DriveConfig, MAX_SECTIONS, MAX_TENDONS,
     ManipulatorConfig, Position, ResolverKind, ServerConfig, TendonConfig, issue,
 };
 use crate::can::timing;
@@ -25,7 +25,7 @@ impl Config {
         let spatial = self.is_spatial();
         manipulator(&mut out, &self.manipulator, spatial);
         drive(&mut out, &self.drive);
-        controller(&mut out, &self.controller, n, rows(spatial));
+        controller(&mut out, &self.controller, n, rows(spatial) * self.n_sections());
         if out.is_empty() {
             targets(&mut out, self);
         }
@@ -86,19 +86,60 @@ fn rows(spatial: bool) -> usize {
     if spatial { 3 } else { 2 }
 }
 
-/// `[manipulator]`: the section's stiffnesses and lengths, each tendon, and D's rank.
+/// `[manipulator]`: the one-section scalars or the list of sections (never both), each
+/// tendon, and D's rank section by section.
 fn manipulator(out: &mut Vec<ConfigIssue>, m: &ManipulatorConfig, spatial: bool) {
-    within(out, "manipulator.bending_stiffness", m.bending_stiffness, BENDING_STIFFNESS, "N m^2");
-    within(out, "manipulator.axial_stiffness", m.axial_stiffness, AXIAL_STIFFNESS, "N");
-    within(out, "manipulator.bending_length", m.bending_length, LENGTH, "m");
-    within(out, "manipulator.axial_length", m.axial_length, LENGTH, "m");
+    const SCALARS: [&str; 4] = ["bending_stiffness", "axial_stiffness", "bending_length", "axial_length"];
+    let scalars = [m.bending_stiffness, m.axial_stiffness, m.bending_length, m.axial_length];
+    let ranges = [BENDING_STIFFNESS, AXIAL_STIFFNESS, LENGTH, LENGTH];
+    let units = ["N m^2", "N", "m", "m"];
+    if m.sections.is_empty() {
+        for (((key, v), range), unit) in SCALARS.iter().zip(scalars).zip(ranges).zip(units) {
+            let path = format!("manipulator.{key}");
+            match v {
+                Some(v) => within(out, &path, v, range, unit),
+                None => out.push(issue(path, "missing key (or give [[manipulator.sections]])")),
+            }
+        }
+    } else {
+        for (key, v) in SCALARS.iter().zip(scalars) {
+            if v.is_some() {
+                out.push(issue(
+                    format!("manipulator.{key}"),
+                    "give either the [manipulator] scalars (one section) or [[manipulator.sections]], not both",
+                ));
+            }
+        }
+        if m.sections.len() > MAX_SECTIONS {
+            out.push(issue(
+                "manipulator.sections",
+                format!("at most {MAX_SECTIONS} sections, got {}", m.sections.len()),
+            ));
+        }
+        for (j, sec) in m.sections.iter().enumerate() {
+            let p = |k: &str| format!("manipulator.sections[{j}].{k}");
+            let values = [sec.bending_stiffness, sec.axial_stiffness, sec.bending_length, sec.axial_length];
+            for (((key, v), range), unit) in SCALARS.iter().zip(values).zip(ranges).zip(units) {
+                within(out, &p(key), v, range, unit);
+            }
+            if let Some(k) = sec.max_curvature {
+                within(out, &p("max_curvature"), k, MAX_CURVATURE, "1/m");
+            }
+            if sec.name.as_deref().is_some_and(|n| n.trim().is_empty()) {
+                out.push(issue(p("name"), "must not be empty (or leave it out)"));
+            }
+        }
+    }
+    let k = m.section_count();
     let rows = rows(spatial);
-    if m.tendons.len() < rows || m.tendons.len() > MAX_TENDONS {
+    if m.tendons.len() < rows * k.min(MAX_SECTIONS) || m.tendons.len() > MAX_TENDONS {
         out.push(issue(
             "manipulator.tendons",
             format!(
-                "a {} design needs between {rows} and {MAX_TENDONS} tendons, got {}",
+                "a {} design of {k} section{} needs between {} and {MAX_TENDONS} tendons, got {}",
                 if spatial { "spatial" } else { "planar" },
+                if k == 1 { "" } else { "s" },
+                rows * k,
                 m.tendons.len()
             ),
         ));
@@ -106,14 +147,44 @@ fn manipulator(out: &mut Vec<ConfigIssue>, m: &ManipulatorConfig, spatial: bool)
     let mut positions_ok = true;
     for (i, t) in m.tendons.iter().enumerate() {
         positions_ok &= tendon(out, i, t, &m.tendons[..i], spatial);
+        if let Some(s) = t.section {
+            if !(1..=k).contains(&usize::from(s)) {
+                let list = if m.sections.is_empty() { "a one-section design has only section 1" } else { "" };
+                out.push(issue(
+                    format!("manipulator.tendons[{i}].section"),
+                    if list.is_empty() {
+                        format!("must be a section 1..={k} (1 is the base), got {s}")
+                    } else {
+                        format!("{list}, got {s}")
+                    },
+                ));
+                positions_ok = false;
+            }
+        }
     }
-    if positions_ok && m.tendons.len() >= rows && !rank_ok(&m.tendons, spatial) {
+    if !positions_ok || m.tendons.len() < rows {
+        return;
+    }
+    // D is block upper triangular in the sections (a tendon loads its own section and every
+    // one before it), so it has full row rank exactly when each section's own tendons give
+    // that section's rows full rank.
+    for j in 1..=k {
+        let own: Vec<TendonConfig> =
+            m.tendons.iter().enumerate().filter(|(i, _)| m.section_of(*i) == j).map(|(_, t)| t.clone()).collect();
+        if own.len() >= rows && rank_ok(&own, spatial) {
+            continue;
+        }
+        let (path, what) = if m.sections.is_empty() {
+            ("manipulator.tendons".to_string(), "D must have full row rank:")
+        } else {
+            (format!("manipulator.sections[{}]", j - 1), "needs tendons that span its curvature and strain:")
+        };
         out.push(issue(
-            "manipulator.tendons",
+            path,
             if spatial {
-                "D must have full row rank: the tendon positions must not all lie on one line"
+                format!("{what} at least three of the tendons that end in it, not all on one line")
             } else {
-                "D must have full row rank: at least two tendons must have different positions"
+                format!("{what} at least two of the tendons that end in it, at different positions")
             },
         ));
     }
@@ -268,14 +339,19 @@ fn controller(out: &mut Vec<ConfigIssue>, c: &ControllerConfig, n: usize, rows: 
 /// overrides a drive value, else once at `drive` for the worst tendon.
 fn targets(out: &mut Vec<ConfigIssue>, cfg: &Config) {
     let m = &cfg.manipulator;
-    let kmax = cfg.controller.max_curvature;
+    let sections = m.section_list();
     let mut shared: Option<(usize, f64, f64, f64)> = None;
     for (i, t) in m.tendons.iter().enumerate() {
         let r = match t.position {
             Position::Planar(d) => d.abs(),
             Position::Spatial([x, y]) => x.hypot(y),
         };
-        let travel = r * kmax * m.bending_length + m.axial_length + t.length;
+        // Through every section it runs through, base to its own.
+        let travel = sections[..m.section_of(i)]
+            .iter()
+            .map(|s| r * s.max_curvature.unwrap_or(cfg.controller.max_curvature) * s.bending_length + s.axial_length)
+            .sum::<f64>()
+            + t.length;
         let d = cfg.drive_params(i);
         let cpm = d.counts_per_metre().abs();
         let reach = (travel * cpm).ceil() + f64::from(d.homing_offset).abs();

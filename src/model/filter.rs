@@ -266,6 +266,40 @@ impl InputFilter {
         }
     }
 
+    /// The axial force range [N] (v = sum of tensions) that tensions >= lo can give with
+    /// the absolute bending moment `moment` [N m]; `None` when that moment is not producible.
+    pub(super) fn axial_force_range(&self, moment: [f64; 2]) -> Option<(f64, f64)> {
+        let u = [moment[0] - self.pre_u[0], moment[1] - self.pre_u[1]];
+        self.axial_range(u).map(|(a, b)| (a + self.pre_v, b + self.pre_v))
+    }
+
+    /// The producible moment nearest `moment` (planar: it, or the pretension's own).
+    pub(super) fn nearest_moment(&self, moment: [f64; 2]) -> [f64; 2] {
+        let p = self.project_moment([moment[0] - self.pre_u[0], moment[1] - self.pre_u[1]]);
+        [p[0] + self.pre_u[0], p[1] + self.pre_u[1]]
+    }
+
+    /// The half-planes that bound the producible moments: normals `nv` (the first `count`)
+    /// with `nv . (moment - pre) >= 0`, and `pre`, the pretension's own moment.
+    pub(super) fn moment_half_planes(&self) -> ([[f64; 2]; 2], usize, [f64; 2]) {
+        let mut nv = [[0.0; 2]; 2];
+        let mut count = 0;
+        if self.m == 2 {
+            if self.has_pos != self.has_neg {
+                nv[0] = [if self.has_pos { 1.0 } else { -1.0 }, 0.0];
+                count = 1;
+            }
+        } else if let Cone::Wedge { a, b } = self.cone {
+            nv[0] = [-a[1], a[0]];
+            count = 1;
+            if cross2(a, b).abs() > 1e-12 {
+                nv[1] = [b[1], -b[0]];
+                count = 2;
+            }
+        }
+        (nv, count, self.pre_u)
+    }
+
     fn cone_contains(&self, u: [f64; 2]) -> bool {
         match self.cone {
             Cone::Plane => true,
@@ -494,7 +528,7 @@ fn golden_fit(a: f64, b: f64, hi: f64, f: &mut impl FnMut(f64) -> f64) -> Option
 /// `kappa` of magnitude `norm` scaled to magnitude `kmax`. kappa kmax / norm overflows to
 /// inf for |kappa| near f64::MAX / kmax (1e307 at kmax = 100), and the norm itself for
 /// components near f64::MAX: then scale the direction, never the product.
-fn scale_to(kappa: [f64; 2], norm: f64, kmax: f64) -> [f64; 2] {
+pub(super) fn scale_to(kappa: [f64; 2], norm: f64, kmax: f64) -> [f64; 2] {
     let k = [kappa[0] * kmax / norm, kappa[1] * kmax / norm];
     if k[0].is_finite() && k[1].is_finite() {
         return k;
@@ -550,8 +584,9 @@ fn origin_in_hull(c: &[[f64; 2]], tol: f64) -> bool {
     !matches!(spatial_cone(c, tol), Cone::Wedge { a, b } if cross2(a, b).abs() > 1e-12 && cross2(a, b) > 0.0)
 }
 
-/// Unused-dimension guard so `M_MAX` stays tied to this module's 2-D moment geometry.
-const _: () = assert!(M_MAX == 3);
+/// This module filters one section (2-D moment geometry); several sections are
+/// [`super::coupled`]'s, which asks it section by section.
+const _: () = assert!(M_MAX >= 3);
 
 #[cfg(test)]
 mod tests {

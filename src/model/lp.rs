@@ -35,7 +35,7 @@ use clarabel::solver::{
 };
 
 /// Largest number of tendons the LP accepts.
-const MAX_TENDONS: usize = 12;
+const MAX_TENDONS: usize = super::N_MAX;
 
 /// Interior-point iteration limit per solve.
 const MAX_ITER: u32 = 100;
@@ -49,7 +49,7 @@ pub struct MinimaxLp {
     /// Number of tendons n.
     n: usize,
     /// Row indices `0..m` of `b` that a command overwrites.
-    rows: [usize; 3],
+    rows: [usize; super::M_MAX],
     /// Tension floor lo [N].
     lo: f64,
 }
@@ -90,15 +90,18 @@ fn settings() -> DefaultSettings<f64> {
 
 impl MinimaxLp {
     /// `d_cols[i]` is column i of D (first `m` entries used), `lo` the tension floor [N].
-    pub fn new(d_cols: &[[f64; 3]], m: usize, lo: f64) -> Result<Self, LpError> {
+    pub fn new<C: AsRef<[f64]>>(d_cols: &[C], m: usize, lo: f64) -> Result<Self, LpError> {
         let n = d_cols.len();
-        if !(2..=3).contains(&m) || !(2..=MAX_TENDONS).contains(&n) {
-            return Err(LpError::Solver("need m = 2 or 3 and 2..=12 tendons"));
+        if !(2..=super::M_MAX).contains(&m) || !(2..=MAX_TENDONS).contains(&n) {
+            return Err(LpError::Solver("need 2..=12 rows of D and 2..=16 tendons"));
         }
         if !(0.0..=f64::MAX).contains(&lo) {
             return Err(LpError::Solver("tension floor must be finite and >= 0"));
         }
-        if !d_cols.iter().flat_map(|c| &c[..m]).all(|v| v.is_finite()) {
+        if d_cols.iter().any(|c| c.as_ref().len() < m) {
+            return Err(LpError::Solver("each column of D needs m entries"));
+        }
+        if !d_cols.iter().flat_map(|c| &c.as_ref()[..m]).all(|v| v.is_finite()) {
             return Err(LpError::Solver("D must be finite"));
         }
 
@@ -107,7 +110,7 @@ impl MinimaxLp {
         let nnz = m * n + 3 * n;
         let (mut ri, mut ci, mut vals) = (Vec::with_capacity(nnz), Vec::with_capacity(nnz), Vec::with_capacity(nnz));
         for (j, col) in d_cols.iter().enumerate() {
-            for (r, &v) in col[..m].iter().enumerate() {
+            for (r, &v) in col.as_ref()[..m].iter().enumerate() {
                 ri.push(r);
                 ci.push(j);
                 vals.push(v);
@@ -137,7 +140,7 @@ impl MinimaxLp {
         if !solver.is_data_update_allowed() {
             return Err(LpError::Solver("Clarabel does not allow data updates"));
         }
-        Ok(Self { solver, m, n, rows: [0, 1, 2], lo })
+        Ok(Self { solver, m, n, rows: std::array::from_fn(|r| r), lo })
     }
 
     /// Solve for w = Km q: writes tau into `tau[..n]` and returns the optimum z* [N].

@@ -1,21 +1,30 @@
-//! The linear mechanics of one section (paper section III, eqs. 26-30): the stiffness
+//! The linear mechanics of a manipulator (paper section III, eqs. 26-30): the stiffness
 //! matrix Km, the moment-arm matrix D, the lengths L0 and Lt Kt^-1, the compliance Cm,
 //! the forward kinematics matrix A and the motor counts. Whether a tendon layout gives D
 //! full row rank is [`super::rank`].
 //!
-//! D is stored as general m x n columns with a diagonal Km, so a coupled multi-section D
-//! (Camarillo 2009) only widens `M_MAX`; nothing here assumes one section beyond that.
+//! D is stored as general m x n columns with a diagonal Km. With k coupled sections
+//! (paper section V) q stacks the sections' configurations base first, m = k m_s (m_s = 2
+//! planar, 3 spatial), Km and L0 are block diagonal, and a tendon that ends in section
+//! s_i has its column [-x_i, -y_i, 1] in the rows of sections 1..=s_i and zeros below the
+//! tip of its own: it runs through, and loads, every section before its own.
 
-use super::{M_MAX, N_MAX, Q, TendonVec};
+use super::{M_MAX, N_MAX, Q, S_MAX, TendonVec};
 use crate::config::{Config, ManipulatorConfig, Position};
 
-/// One section's mechanics, built once from the configuration.
+/// A manipulator's mechanics, built once from the configuration.
 #[derive(Clone, Debug)]
 pub struct Manipulator {
-    /// Configuration dimension m: 2 planar, 3 spatial.
+    /// Configuration dimension m = k m_s.
     pub m: usize,
     /// Tendon count n.
     pub n: usize,
+    /// Number of sections k (1 for the one-section form).
+    pub k: usize,
+    /// Rows per section m_s: 2 planar, 3 spatial.
+    pub sec_m: usize,
+    /// The 0-based section where each tendon ends.
+    pub section: [usize; N_MAX],
     /// Column i of D (eq. 26): planar [-d_i, 1], spatial [-x_i, -y_i, 1].
     pub d: [[f64; M_MAX]; N_MAX],
     /// Tendon positions in the cross-section (planar: [d_i, 0]) [m].
@@ -51,12 +60,19 @@ impl Manipulator {
     /// Build the mechanics alone (no drives: counts are 1 per metre) from `[manipulator]`.
     pub fn from_manipulator(mc: &ManipulatorConfig) -> Manipulator {
         let spatial = matches!(mc.tendons.first().map(|t| t.position), Some(Position::Spatial(_)));
-        let m = if spatial { 3 } else { 2 };
+        let sec_m = if spatial { 3 } else { 2 };
+        let sections = mc.section_list();
+        let k = sections.len();
+        assert!(k <= S_MAX, "at most {S_MAX} sections");
+        let m = k * sec_m;
         let n = mc.tendons.len();
         assert!(n <= N_MAX, "at most {N_MAX} tendons");
         let mut man = Manipulator {
             m,
             n,
+            k,
+            sec_m,
+            section: [0; N_MAX],
             d: [[0.0; M_MAX]; N_MAX],
             positions: [[0.0; 2]; N_MAX],
             km: [0.0; M_MAX],
@@ -73,15 +89,67 @@ impl Manipulator {
                 Position::Spatial(p) => p,
             };
             man.positions[i] = p;
-            man.d[i] = if spatial { [-p[0], -p[1], 1.0] } else { [-p[0], 1.0, 0.0] };
+            let own = mc.section_of(i) - 1;
+            man.section[i] = own;
+            let col: &[f64] = if spatial { &[-p[0], -p[1], 1.0] } else { &[-p[0], 1.0] };
+            for j in 0..=own {
+                man.d[i][j * sec_m..(j + 1) * sec_m].copy_from_slice(col);
+            }
             man.lt_kt[i] = t.length / t.stiffness;
         }
-        for r in 0..m - 1 {
-            man.km[r] = mc.bending_stiffness;
-            man.l0[r] = mc.bending_length;
+        for (j, sec) in sections.iter().enumerate() {
+            let rows = j * sec_m..(j + 1) * sec_m;
+            for r in rows.start..rows.end - 1 {
+                man.km[r] = sec.bending_stiffness;
+                man.l0[r] = sec.bending_length;
+            }
+            man.km[rows.end - 1] = sec.axial_stiffness;
+            man.l0[rows.end - 1] = sec.axial_length;
         }
-        man.km[m - 1] = mc.axial_stiffness;
-        man.l0[m - 1] = mc.axial_length;
+        man.derive();
+        man
+    }
+
+    /// Section `j` (0-based) alone, as a one-section manipulator of the tendons that end
+    /// in it (its own Km_j, L0_j; D_j their columns), with their indices in `self`: the
+    /// subproblem a coupled design decouples into (see [`super::coupled`]).
+    pub fn section_alone(&self, j: usize) -> (Manipulator, [usize; N_MAX]) {
+        let sm = self.sec_m;
+        let mut own = [0usize; N_MAX];
+        let mut man = Manipulator {
+            m: sm,
+            n: 0,
+            k: 1,
+            sec_m: sm,
+            section: [0; N_MAX],
+            d: [[0.0; M_MAX]; N_MAX],
+            positions: [[0.0; 2]; N_MAX],
+            km: [0.0; M_MAX],
+            l0: [0.0; M_MAX],
+            lt_kt: [0.0; N_MAX],
+            cm: [[0.0; N_MAX]; N_MAX],
+            ddt_inv: [[0.0; M_MAX]; M_MAX],
+            counts_per_m: [1.0; N_MAX],
+            homing: [0; N_MAX],
+        };
+        for i in (0..self.n).filter(|&i| self.section[i] == j) {
+            let a = man.n;
+            own[a] = i;
+            man.d[a][..sm].copy_from_slice(&self.d[i][j * sm..(j + 1) * sm]);
+            man.positions[a] = self.positions[i];
+            man.lt_kt[a] = self.lt_kt[i];
+            man.n += 1;
+        }
+        man.km[..sm].copy_from_slice(&self.km[j * sm..(j + 1) * sm]);
+        man.l0[..sm].copy_from_slice(&self.l0[j * sm..(j + 1) * sm]);
+        man.derive();
+        (man, own)
+    }
+
+    /// Cm (eq. 29) and (D D^T)^-1 from D, Km, L0 and Lt Kt^-1.
+    fn derive(&mut self) {
+        let (m, n) = (self.m, self.n);
+        let man = self;
         for i in 0..n {
             for j in 0..n {
                 let mut c = 0.0;
@@ -103,7 +171,6 @@ impl Manipulator {
             }
         }
         man.ddt_inv = invert_small(&ddt, m);
-        man
     }
 
     /// Km q: the beam loads [N m, N] that the tendons must supply (eq. 27).
@@ -129,7 +196,7 @@ impl Manipulator {
     /// q = Km^-1 D tau (eq. 27).
     pub fn q_of_tensions(&self, tau: &[f64]) -> Q {
         let w = self.d_tau(tau);
-        let mut q = Q { m: self.m, v: [0.0; M_MAX] };
+        let mut q = Q::zeros(self.m);
         for r in 0..self.m {
             q.v[r] = w[r] / self.km[r];
         }
@@ -226,9 +293,20 @@ impl Manipulator {
     }
 }
 
-/// Inverse of the leading m x m block of a symmetric positive definite matrix (m <= 3).
+/// Inverse of the leading m x m block of an invertible matrix: closed forms for m <= 3
+/// (one section), LU with partial pivoting beyond (several sections; built once per design).
 pub(crate) fn invert_small(a: &[[f64; M_MAX]; M_MAX], m: usize) -> [[f64; M_MAX]; M_MAX] {
     let mut out = [[0.0; M_MAX]; M_MAX];
+    if m > 3 {
+        let inv = nalgebra::DMatrix::from_fn(m, m, |r, c| a[r][c]).lu().try_inverse();
+        let inv = inv.unwrap_or_else(|| nalgebra::DMatrix::from_element(m, m, f64::NAN));
+        for (r, row) in out.iter_mut().enumerate().take(m) {
+            for (c, v) in row.iter_mut().enumerate().take(m) {
+                *v = inv[(r, c)];
+            }
+        }
+        return out;
+    }
     if m == 2 {
         let det = a[0][0] * a[1][1] - a[0][1] * a[1][0];
         out[0][0] = a[1][1] / det;
@@ -251,7 +329,7 @@ pub(crate) fn invert_small(a: &[[f64; M_MAX]; M_MAX], m: usize) -> [[f64; M_MAX]
     out
 }
 
-/// Solve the m x m system a x = b (m <= 3) by Cramer's rule through [`invert_small`].
+/// Solve the m x m system a x = b through [`invert_small`] (Cramer's rule for m <= 3).
 pub(crate) fn solve_small(a: &[[f64; M_MAX]; M_MAX], b: &[f64; M_MAX], m: usize) -> [f64; M_MAX] {
     let inv = invert_small(a, m);
     let mut x = [0.0; M_MAX];

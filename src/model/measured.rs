@@ -31,7 +31,7 @@ impl Measured {
     /// The straight, unloaded section of `n` tendons (before the first measurement).
     pub fn rest(m: usize, n: usize) -> Measured {
         Measured {
-            q: Q { m, v: [0.0; 3] },
+            q: Q::zeros(m),
             tensions: TendonVec::zeros(n),
             slack: [false; N_MAX],
             displacements: TendonVec::zeros(n),

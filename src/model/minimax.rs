@@ -13,6 +13,9 @@
 use super::manipulator::solve_small;
 use super::{M_MAX, Manipulator, N_MAX, TendonVec};
 
+/// Rows of one section's D (the table is one section's; several are [`super::coupled`]'s).
+const M3: usize = 3;
+
 /// Most dual vertices: spatial n (n - 1).
 const V_MAX: usize = N_MAX * (N_MAX - 1);
 
@@ -21,19 +24,19 @@ const V_MAX: usize = N_MAX * (N_MAX - 1);
 pub struct MinimaxTable {
     m: usize,
     n: usize,
-    d: [[f64; M_MAX]; N_MAX],
+    d: [[f64; M3]; N_MAX],
     /// Dual vertices lambda_k = r_k / h(r_k).
-    vertices: [[f64; M_MAX]; V_MAX],
+    vertices: [[f64; M3]; V_MAX],
     /// Tendons with d_i . lambda_k > 0 (at the ceiling when vertex k is optimal).
     hi_mask: [u32; V_MAX],
     /// Tendons with d_i . lambda_k < 0 (at the floor).
     lo_mask: [u32; V_MAX],
     n_vertices: usize,
     /// Rays with h(r) = 0: w' must satisfy r . w' <= 0 to be producible.
-    recession: [[f64; M_MAX]; 2 * V_MAX],
+    recession: [[f64; M3]; 2 * V_MAX],
     n_recession: usize,
     /// sum_i d_i.
-    d_sum: [f64; M_MAX],
+    d_sum: [f64; M3],
     /// sum_i |d_i| and max_i |d_i|: the scales of the rounding tolerances.
     d_norm_sum: f64,
     d_norm_max: f64,
@@ -48,11 +51,11 @@ pub enum MinimaxError {
     NotConverged,
 }
 
-fn dot(a: &[f64; M_MAX], b: &[f64; M_MAX], m: usize) -> f64 {
+fn dot(a: &[f64; M3], b: &[f64; M3], m: usize) -> f64 {
     (0..m).map(|r| a[r] * b[r]).sum()
 }
 
-fn norm(a: &[f64; M_MAX], m: usize) -> f64 {
+fn norm(a: &[f64; M3], m: usize) -> f64 {
     dot(a, a, m).sqrt()
 }
 
@@ -63,28 +66,28 @@ impl MinimaxTable {
         let mut t = MinimaxTable {
             m,
             n,
-            d: man.d,
-            vertices: [[0.0; M_MAX]; V_MAX],
+            d: std::array::from_fn(|i| [man.d[i][0], man.d[i][1], man.d[i][2]]),
+            vertices: [[0.0; M3]; V_MAX],
             hi_mask: [0; V_MAX],
             lo_mask: [0; V_MAX],
             n_vertices: 0,
-            recession: [[0.0; M_MAX]; 2 * V_MAX],
+            recession: [[0.0; M3]; 2 * V_MAX],
             n_recession: 0,
-            d_sum: [0.0; M_MAX],
+            d_sum: [0.0; M3],
             d_norm_sum: 0.0,
             d_norm_max: 0.0,
         };
-        for col in &man.d[..n] {
+        for col in &t.d[..n] {
             for r in 0..m {
                 t.d_sum[r] += col[r];
             }
             t.d_norm_sum += norm(col, m);
             t.d_norm_max = t.d_norm_max.max(norm(col, m));
         }
-        let mut rays = [[0.0; M_MAX]; V_MAX];
+        let mut rays = [[0.0; M3]; V_MAX];
         let mut n_rays = 0;
         if m == 2 {
-            for col in &man.d[..n] {
+            for col in &t.d[..n] {
                 // Perpendicular to d_k = (-p, 1): (1, p).
                 rays[n_rays] = [col[1], -col[0], 0.0];
                 n_rays += 1;
@@ -92,7 +95,7 @@ impl MinimaxTable {
         } else {
             for i in 0..n {
                 for j in i + 1..n {
-                    let (a, b) = (&man.d[i], &man.d[j]);
+                    let (a, b) = (&t.d[i], &t.d[j]);
                     let r = [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
                     if norm(&r, 3) > 1e-12 * norm(a, 3) * norm(b, 3) {
                         rays[n_rays] = r;
@@ -108,7 +111,7 @@ impl MinimaxTable {
                 let r = [unit[0] * sign, unit[1] * sign, unit[2] * sign];
                 let (mut h, mut hi, mut lo) = (0.0, 0u32, 0u32);
                 let mut scale: f64 = 0.0;
-                for (i, col) in man.d[..n].iter().enumerate() {
+                for (i, col) in t.d[..n].iter().enumerate() {
                     let a = dot(col, &r, m);
                     let tol = 1e-10 * norm(col, m);
                     scale = scale.max(norm(col, m));
@@ -147,8 +150,8 @@ impl MinimaxTable {
     }
 
     /// w' = w - lo D 1.
-    fn shifted(&self, w: &[f64; M_MAX], lo: f64) -> [f64; M_MAX] {
-        let mut ws = [0.0; M_MAX];
+    fn shifted(&self, w: &[f64; M3], lo: f64) -> [f64; M3] {
+        let mut ws = [0.0; M3];
         for r in 0..self.m {
             ws[r] = w[r] - lo * self.d_sum[r];
         }
@@ -157,15 +160,22 @@ impl MinimaxTable {
 
     /// The optimum z* = min max tau_i subject to D tau = w, tau >= lo [N].
     pub fn optimum(&self, w: &[f64; M_MAX], lo: f64) -> Result<f64, MinimaxError> {
-        self.gauge(w, lo).map(|(_, zs)| lo + zs)
+        self.optimum_within(w, lo, 0.0)
+    }
+
+    /// [`Self::optimum`] for a load `w` that is a difference of loads of size `extra`
+    /// (a coupled section's u_j = w_j - w_(j+1)): rounding is judged against that size too.
+    pub fn optimum_within(&self, w: &[f64; M_MAX], lo: f64, extra: f64) -> Result<f64, MinimaxError> {
+        let w = &[w[0], w[1], w[2]];
+        self.gauge(w, lo, extra).map(|(_, zs)| lo + zs)
     }
 
     /// w' = w - lo D 1 and its gauge z* - lo = max over the dual vertices of lambda . w',
     /// after checking that w' lies in the cone of D: r . w' <= 0 on every recession ray, up
     /// to rounding relative to the loads involved (|w| + lo sum |d_i|).
-    fn gauge(&self, w: &[f64; M_MAX], lo: f64) -> Result<([f64; M_MAX], f64), MinimaxError> {
+    fn gauge(&self, w: &[f64; M3], lo: f64, extra: f64) -> Result<([f64; M3], f64), MinimaxError> {
         let ws = self.shifted(w, lo);
-        let scale = norm(w, self.m) + lo * self.d_norm_sum;
+        let scale = norm(w, self.m) + lo * self.d_norm_sum + extra;
         if self.recession[..self.n_recession].iter().any(|r| dot(r, &ws, self.m) > 1e-9 * scale) {
             return Err(MinimaxError::Infeasible);
         }
@@ -175,8 +185,20 @@ impl MinimaxTable {
 
     /// The least-norm minimax tensions for w = Km q with floor lo: writes tau, returns z*.
     pub fn solve(&self, w: &[f64; M_MAX], lo: f64, tau: &mut TendonVec) -> Result<f64, MinimaxError> {
+        self.solve_within(w, lo, 0.0, tau)
+    }
+
+    /// [`Self::solve`] with the rounding scale of [`Self::optimum_within`].
+    pub fn solve_within(
+        &self,
+        w: &[f64; M_MAX],
+        lo: f64,
+        extra: f64,
+        tau: &mut TendonVec,
+    ) -> Result<f64, MinimaxError> {
+        let w = &[w[0], w[1], w[2]];
         let (m, n) = (self.m, self.n);
-        let (ws, zs) = self.gauge(w, lo)?;
+        let (ws, zs) = self.gauge(w, lo, extra)?;
         let z = lo + zs;
         *tau = TendonVec::filled(n, lo);
         let wn = norm(w, m);
@@ -224,7 +246,7 @@ impl MinimaxTable {
     }
 
     /// Least-norm tau on the free tendons with D_F tau_F = r, lo <= tau_F <= z.
-    fn solve_free(&self, free: &[usize], r: &[f64; M_MAX], lo: f64, z: f64, tau: &mut TendonVec) -> bool {
+    fn solve_free(&self, free: &[usize], r: &[f64; M3], lo: f64, z: f64, tau: &mut TendonVec) -> bool {
         let m = self.m;
         let rn = norm(r, m);
         let scale = z.abs().max(lo.abs()) * self.d_norm_max;
@@ -233,9 +255,9 @@ impl MinimaxTable {
             return rn <= res_tol;
         }
         // Group tendons with identical columns: the least-norm split within a group is equal.
-        let mut group_col = [[0.0; M_MAX]; M_MAX];
+        let mut group_col = [[0.0; M3]; M3];
         let mut group_of = [usize::MAX; N_MAX];
-        let mut count = [0usize; M_MAX];
+        let mut count = [0usize; M3];
         let mut g = 0;
         for &i in free {
             let c = &self.d[i];
@@ -283,8 +305,8 @@ impl MinimaxTable {
 
 /// The coefficients s with sum_k s_k c_k = r for g <= 3 independent columns c_k
 /// (r assumed in their span): projection, cross products, or Cramer's rule.
-fn solve_columns(c: &[[f64; M_MAX]], r: &[f64; M_MAX], m: usize) -> Option<[f64; M_MAX]> {
-    let cross = |a: &[f64; M_MAX], b: &[f64; M_MAX]| -> [f64; M_MAX] {
+fn solve_columns(c: &[[f64; M3]], r: &[f64; M3], m: usize) -> Option<[f64; M3]> {
+    let cross = |a: &[f64; M3], b: &[f64; M3]| -> [f64; M3] {
         if m == 2 {
             [a[0] * b[1] - a[1] * b[0], 0.0, 0.0]
         } else {
@@ -305,7 +327,7 @@ fn solve_columns(c: &[[f64; M_MAX]], r: &[f64; M_MAX], m: usize) -> Option<[f64;
             Some([dot(&cross(r, &c[1]), &n, 3) / nn, dot(&cross(&c[0], r), &n, 3) / nn, 0.0])
         }
         3 if m == 3 => {
-            let mut a = [[0.0; M_MAX]; M_MAX];
+            let mut a = [[0.0; M3]; M3];
             for (k, col) in c.iter().enumerate() {
                 for row in 0..3 {
                     a[row][k] = col[row];
@@ -313,7 +335,16 @@ fn solve_columns(c: &[[f64; M_MAX]], r: &[f64; M_MAX], m: usize) -> Option<[f64;
             }
             let det = dot(&c[0], &cross(&c[1], &c[2]), 3);
             let scale = norm(&c[0], 3) * norm(&c[1], 3) * norm(&c[2], 3);
-            (det.abs() > 1e-12 * scale).then(|| solve_small(&a, r, 3))
+            (det.abs() > 1e-12 * scale).then(|| {
+                let mut ap = [[0.0; M_MAX]; M_MAX];
+                let mut rp = [0.0; M_MAX];
+                for row in 0..3 {
+                    ap[row][..3].copy_from_slice(&a[row]);
+                    rp[row] = r[row];
+                }
+                let x = solve_small(&ap, &rp, 3);
+                [x[0], x[1], x[2]]
+            })
         }
         _ => None,
     }
@@ -327,7 +358,7 @@ impl MinimaxTable {
     /// a sorted breakpoint walk, and g(beta) = sum t_i tau_i - T is monotone and piecewise
     /// linear, so a bracketed regula falsi (Illinois) finds its root exactly, in at most
     /// 200 steps.
-    fn solve_line(&self, free: &[usize], r: &[f64; M_MAX], lo: f64, hi: f64, tau: &mut TendonVec) -> bool {
+    fn solve_line(&self, free: &[usize], r: &[f64; M3], lo: f64, hi: f64, tau: &mut TendonVec) -> bool {
         let m = self.m;
         let k = free.len();
         let pos = |i: usize| -> [f64; 2] { if m == 2 { [-self.d[i][0], 0.0] } else { [-self.d[i][0], -self.d[i][1]] } };

@@ -1,4 +1,5 @@
-//! Pure mechanics of one manipulator section (paper sections III-IV).
+//! Pure mechanics of a tendon-driven manipulator (paper sections III-V): one section, or
+//! several coupled ones ([`coupled`]).
 //!
 //! Everything here takes and returns plain, fixed-size data: no clock, no I/O, no
 //! allocation on the per-command path. The pipeline of one command is
@@ -6,6 +7,7 @@
 //! [`Manipulator::displacements`] (eqs. 28-29) -> [`Manipulator::counts`];
 //! [`forward`] inverts it honestly, with slack tendons.
 
+pub mod coupled;
 pub mod filter;
 pub mod forward;
 pub mod lp;
@@ -23,8 +25,10 @@ pub use measured::Measured;
 pub use pipeline::{Model, Solution};
 pub use resolve::{ResolveError, Resolved, Resolver};
 
-/// Largest configuration dimension m (planar 2, spatial 3).
-pub const M_MAX: usize = 3;
+/// Largest number of sections k.
+pub const S_MAX: usize = crate::config::MAX_SECTIONS;
+/// Largest configuration dimension m (k sections of planar 2 or spatial 3 rows).
+pub const M_MAX: usize = 3 * S_MAX;
 /// Largest tendon count n.
 pub const N_MAX: usize = crate::config::MAX_TENDONS;
 
@@ -86,10 +90,11 @@ impl std::fmt::Debug for TendonVec {
     }
 }
 
-/// Beam configuration q (eq. 25): planar [kappa, eps], spatial [kappa_x, kappa_y, eps].
+/// Beam configuration q (eq. 25): planar [kappa, eps], spatial [kappa_x, kappa_y, eps];
+/// with several sections, the sections' configurations stacked base first.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Q {
-    /// Dimension m (2 planar, 3 spatial).
+    /// Dimension m (2 planar, 3 spatial; k times that with k sections).
     pub m: usize,
     /// The components; only the first `m` are used.
     pub v: [f64; M_MAX],
@@ -98,12 +103,35 @@ pub struct Q {
 impl Q {
     /// Planar q = [kappa [1/m], eps [-]].
     pub fn planar(kappa: f64, eps: f64) -> Q {
-        Q { m: 2, v: [kappa, eps, 0.0] }
+        Q::from_slice(&[kappa, eps])
     }
 
     /// Spatial q = [kappa_x, kappa_y [1/m], eps [-]].
     pub fn spatial(kx: f64, ky: f64, eps: f64) -> Q {
-        Q { m: 3, v: [kx, ky, eps] }
+        Q::from_slice(&[kx, ky, eps])
+    }
+
+    /// q of dimension m, all zero.
+    pub fn zeros(m: usize) -> Q {
+        assert!(m <= M_MAX, "at most {M_MAX} components");
+        Q { m, v: [0.0; M_MAX] }
+    }
+
+    /// q with the components `v` (at most [`M_MAX`]).
+    pub fn from_slice(v: &[f64]) -> Q {
+        let mut q = Q::zeros(v.len());
+        q.v[..v.len()].copy_from_slice(v);
+        q
+    }
+
+    /// Section `j`'s (0-based) configuration, of `sec_m` components.
+    pub fn section(&self, j: usize, sec_m: usize) -> Q {
+        Q::from_slice(&self.v[j * sec_m..(j + 1) * sec_m])
+    }
+
+    /// Set section `j`'s configuration.
+    pub fn set_section(&mut self, j: usize, s: &Q) {
+        self.v[j * s.m..(j + 1) * s.m].copy_from_slice(s.as_slice());
     }
 
     /// Axial strain eps [-], compression positive.

@@ -2,6 +2,7 @@
 //! displacements (28) -> motor counts. Built once per configuration; `solve` allocates
 //! nothing and runs in bounded time.
 
+use super::coupled::Coupled;
 use super::filter::{ClipReason, FilterLimits, InputFilter};
 use super::resolve::{ResolveError, Resolver};
 use super::{Manipulator, N_MAX, Q, TendonVec};
@@ -11,8 +12,11 @@ use crate::config::{AxialStrain, Config, ResolverKind};
 pub struct Model {
     /// Mechanics (Km, D, Cm, counts).
     pub man: Manipulator,
-    /// Input filter (35).
+    /// Input filter (35) of a one-section design; with several sections, the base
+    /// section alone (the design's filter is `coupled`).
     pub filter: InputFilter,
+    /// The filter of a design of several coupled sections (None: one section).
+    pub coupled: Option<Box<Coupled>>,
     /// Tension resolver (D-dagger).
     pub resolver: Resolver,
     /// Pretension floor [N].
@@ -57,7 +61,8 @@ impl Model {
             min_tension: c.min_tension,
             max_tension: c.max_tension,
         };
-        Self::new(man, limits, resolver.unwrap_or(c.resolver), c.axial_strain)
+        let kmax: Vec<Option<f64>> = cfg.manipulator.sections.iter().map(|s| s.max_curvature).collect();
+        Self::with_sections(man, limits, resolver.unwrap_or(c.resolver), c.axial_strain, &kmax)
     }
 
     /// Build from parts.
@@ -67,13 +72,29 @@ impl Model {
         kind: ResolverKind,
         axial_strain: AxialStrain,
     ) -> Result<Model, ResolveError> {
-        let filter = InputFilter::new(&man, limits);
+        Self::with_sections(man, limits, kind, axial_strain, &[])
+    }
+
+    /// Build from parts, with each section's own curvature limit (`None` or absent:
+    /// `limits.max_curvature`).
+    pub fn with_sections(
+        man: Manipulator,
+        limits: FilterLimits,
+        kind: ResolverKind,
+        axial_strain: AxialStrain,
+        kmax: &[Option<f64>],
+    ) -> Result<Model, ResolveError> {
+        let (filter, coupled) = if man.k > 1 {
+            (InputFilter::new(&man.section_alone(0).0, limits), Some(Box::new(Coupled::new(&man, limits, kmax))))
+        } else {
+            (InputFilter::new(&man, limits), None)
+        };
         let resolver = Resolver::new(kind, &man, limits.min_tension)?;
         let default_eps = match axial_strain {
             AxialStrain::Value(e) => e,
             AxialStrain::Auto => filter.auto_eps(limits.max_curvature.unwrap_or(0.0)),
         };
-        Ok(Model { man, filter, resolver, min_tension: limits.min_tension, default_eps })
+        Ok(Model { man, filter, coupled, resolver, min_tension: limits.min_tension, default_eps })
     }
 
     /// Configuration dimension m (2 planar, 3 spatial).
@@ -91,7 +112,10 @@ impl Model {
     /// on the way or a motor target beyond i32 is an error, never a saturated result.
     pub fn solve(&mut self, q_des: &Q) -> Result<Solution, ResolveError> {
         let (man, resolver, lo) = (&self.man, &mut self.resolver, self.min_tension);
-        let f = self.filter.apply(q_des, |q| resolver.peak(man, q, lo));
+        let f = match &self.coupled {
+            Some(c) => c.filter(q_des, |q| resolver.peak(man, q, lo)),
+            None => self.filter.apply(q_des, |q| resolver.peak(man, q, lo)),
+        };
         if !f.q.as_slice().iter().all(|x| x.is_finite()) {
             return Err(ResolveError::NotFinite);
         }

@@ -66,10 +66,12 @@ pub enum Resolver {
     MinNorm,
     /// Exact minimax, least-norm tie-break.
     Minimax(Box<MinimaxTable>),
+    /// Exact minimax of several coupled sections, least-norm tie-break.
+    CoupledMinimax(Box<super::coupled::Coupled>),
     /// The LP (38)-(39) in clarabel, built once, updated in place.
     MinimaxLp(Box<super::lp::MinimaxLp>),
-    /// tau = D^-1 Km q, D square.
-    Unique([[f64; M_MAX]; M_MAX]),
+    /// tau = D^-1 Km q, D square (D itself; m > 3: its inverse, see [`Resolver::new`]).
+    Unique(Box<[[f64; M_MAX]; M_MAX]>),
 }
 
 impl Resolver {
@@ -77,6 +79,10 @@ impl Resolver {
     pub fn new(kind: ResolverKind, man: &Manipulator, lo: f64) -> Result<Resolver, ResolveError> {
         Ok(match kind {
             ResolverKind::MinNorm => Resolver::MinNorm,
+            ResolverKind::Minimax if man.k > 1 => {
+                let limits = super::FilterLimits { max_curvature: None, min_tension: lo, max_tension: None };
+                Resolver::CoupledMinimax(Box::new(super::coupled::Coupled::new(man, limits, &[])))
+            }
             ResolverKind::Minimax => Resolver::Minimax(Box::new(MinimaxTable::new(man))),
             ResolverKind::MinimaxLp => {
                 Resolver::MinimaxLp(Box::new(super::lp::MinimaxLp::new(&man.d[..man.n], man.m, lo)?))
@@ -84,7 +90,7 @@ impl Resolver {
             ResolverKind::Unique => {
                 if man.n != man.m {
                     return Err(ResolveError::Design(
-                        "unique needs exactly as many tendons as rows of D: 2 on a planar design, 3 on a spatial one",
+                        "unique needs exactly as many tendons as rows of D: 2 per planar section, 3 per spatial one",
                     ));
                 }
                 let mut dm = [[0.0; M_MAX]; M_MAX];
@@ -93,7 +99,8 @@ impl Resolver {
                         dm[r][j] = col[r];
                     }
                 }
-                Resolver::Unique(dm)
+                // Several sections: the inverse, computed once (no factorisation per command).
+                Resolver::Unique(Box::new(if man.m > 3 { super::manipulator::invert_small(&dm, man.m) } else { dm }))
             }
         })
     }
@@ -102,7 +109,7 @@ impl Resolver {
     pub fn kind(&self) -> ResolverKind {
         match self {
             Resolver::MinNorm => ResolverKind::MinNorm,
-            Resolver::Minimax(_) => ResolverKind::Minimax,
+            Resolver::Minimax(_) | Resolver::CoupledMinimax(_) => ResolverKind::Minimax,
             Resolver::MinimaxLp(_) => ResolverKind::MinimaxLp,
             Resolver::Unique(_) => ResolverKind::Unique,
         }
@@ -121,9 +128,10 @@ impl Resolver {
                 tau.max()
             }
             Resolver::Minimax(table) => table.solve(&w, lo, &mut tau)?,
+            Resolver::CoupledMinimax(c) => c.solve(man, q, lo, &mut tau)?,
             Resolver::MinimaxLp(lp) => lp.solve(&w[..man.m], &mut tau)?,
             Resolver::Unique(dm) => {
-                let x = solve_small(dm, &w, man.m);
+                let x = if man.m > 3 { mul_small(dm, &w, man.m) } else { solve_small(dm, &w, man.m) };
                 tau.copy_from_slice(&x[..man.n]);
                 tau.max()
             }
@@ -134,8 +142,10 @@ impl Resolver {
     /// The largest tension this resolver would give q (for the filter's ceiling) [N];
     /// +inf when it has none.
     pub fn peak(&mut self, man: &Manipulator, q: &Q, lo: f64) -> f64 {
-        if let Resolver::Minimax(table) = self {
-            return table.optimum(&man.km_q(q), lo).unwrap_or(f64::INFINITY);
+        match self {
+            Resolver::Minimax(table) => return table.optimum(&man.km_q(q), lo).unwrap_or(f64::INFINITY),
+            Resolver::CoupledMinimax(c) => return c.optimum(man, q, lo).unwrap_or(f64::INFINITY),
+            _ => {}
         }
         self.resolve(man, q, lo).map(|r| r.max_tension).unwrap_or(f64::INFINITY)
     }

@@ -1,0 +1,519 @@
+//! Several coupled sections (the paper's section V, "mechanical couplings among sections").
+//!
+//! A tendon that ends at the tip of section s_i runs through, and loads, sections 1..=s_i,
+//! so row block j of D tau = Km q sums the tensions of every tendon ending in section j or
+//! beyond. Subtracting block j+1 from block j, an invertible map of the loads, leaves
+//!
+//!   G_j tau_j = u_j,   u_j = w_j - w_(j+1)  (u_k = w_k),   w = Km q,
+//!
+//! where G_j holds the columns of the tendons that end in section j and tau_j their
+//! tensions: each section's own tendons carry the difference between its load and the next
+//! section's. The sections decouple, and every question reduces to one-section questions
+//! that [`MinimaxTable`] and [`InputFilter`] answer exactly:
+//!
+//! - Minimax: z* = max_j z_j*, where z_j* is the optimum of section j's own subproblem
+//!   (a gauge over its dual vertices, bounded time). The least-norm point among the optima
+//!   is, section by section, the least-norm tau_j with G_j tau_j = u_j and lo <= tau_j <= z*:
+//!   the section's own least-norm minimax where z_j* = z*, else a box-constrained
+//!   least-norm solve ([`box_least_norm`]: a semismooth Newton iteration on the dual, in at
+//!   most 3 unknowns, with exact line search).
+//! - The filter, generalising (35), section by section from the loads u_j: (1) each
+//!   section's curvature magnitude is limited; (2) curvatures that no tau >= lo can produce
+//!   are moved to the nearest producible curvature vector (Euclidean in all the sections'
+//!   curvatures at once: a projection onto a polyhedron of at most 8 half-spaces, by
+//!   enumerating active sets); (3) strains are clamped tip first into the range the
+//!   section's own tendons can hold, given the strain of the section after it; (4) with a
+//!   tension ceiling, all curvatures are shortened together along their direction.
+//!
+//! For one section this is not used: the one-section filter and resolvers are exactly
+//! the paper's, bit for bit.
+
+use super::filter::{ClipReason, FilterLimits, Filtered, InputFilter, scale_to};
+use super::minimax::{MinimaxError, MinimaxTable};
+use super::{M_MAX, Manipulator, N_MAX, Q, S_MAX, TendonVec};
+
+/// One section's own subproblem.
+#[derive(Clone, Debug)]
+struct Part {
+    /// The section alone: the tendons that end in it, its Km_j and L0_j.
+    man: Manipulator,
+    /// Their indices in the whole design.
+    own: [usize; N_MAX],
+    /// Exact minimax of the subproblem.
+    table: MinimaxTable,
+    /// Producible moments and strain ranges of the subproblem (floor `min_tension`).
+    filter: InputFilter,
+    /// Kb_j and Ka_j.
+    kb: f64,
+    ka: f64,
+    /// The section's curvature limit [1/m].
+    kmax: Option<f64>,
+}
+
+/// Everything a coupled design precomputes: built once per design, no allocation after.
+#[derive(Clone, Debug)]
+pub struct Coupled {
+    k: usize,
+    sec_m: usize,
+    limits: FilterLimits,
+    parts: Vec<Part>,
+}
+
+/// Most half-space constraints of the curvature projection: two per section.
+const C_MAX: usize = 2 * S_MAX;
+/// Most curvature unknowns: two per section.
+const X_MAX: usize = 2 * S_MAX;
+
+impl Coupled {
+    /// Precompute `man` (k >= 1 sections) with the filter `limits` and each section's own
+    /// curvature limit `kmax[j]` (`None`: `limits.max_curvature`).
+    pub fn new(man: &Manipulator, limits: FilterLimits, kmax: &[Option<f64>]) -> Coupled {
+        let parts = (0..man.k)
+            .map(|j| {
+                let (sec, own) = man.section_alone(j);
+                let lim = FilterLimits { max_curvature: None, min_tension: limits.min_tension, max_tension: None };
+                Part {
+                    table: MinimaxTable::new(&sec),
+                    filter: InputFilter::new(&sec, lim),
+                    kb: sec.km[0],
+                    ka: sec.km[sec.m - 1],
+                    kmax: kmax.get(j).copied().flatten().or(limits.max_curvature),
+                    man: sec,
+                    own,
+                }
+            })
+            .collect();
+        Coupled { k: man.k, sec_m: man.sec_m, limits, parts }
+    }
+
+    /// The limits this filter applies.
+    pub fn limits(&self) -> FilterLimits {
+        self.limits
+    }
+
+    /// The decoupled loads u_j = w_j - w_(j+1) of q, each in its section's first rows, and
+    /// the size of the loads they are differences of (|w|). A component within rounding of
+    /// the largest load of its kind (moments, axial forces), or below 1e-12, is zero: a filtered
+    /// configuration on a section's boundary (its own tendons slack, say) stays on it.
+    fn loads(&self, man: &Manipulator, q: &Q) -> ([[f64; M_MAX]; S_MAX], [f64; S_MAX]) {
+        let w = man.km_q(q);
+        let sm = self.sec_m;
+        let mut big = [0.0f64; 2];
+        for (r, v) in w[..man.m].iter().enumerate() {
+            let kind = usize::from(r % sm == sm - 1);
+            big[kind] = big[kind].max(v.abs());
+        }
+        // Plus an absolute floor: a load of 1e-6 (N, N m) misjudged by 1e-9 of it is a
+        // tension of picograms, while a filtered pose at rest (every load near zero) would
+        // otherwise be judged against its own rounding.
+        let size = w[..man.m].iter().map(|v| v * v).sum::<f64>().sqrt() + 1e-6;
+        let mut u = [[0.0; M_MAX]; S_MAX];
+        for (j, uj) in u.iter_mut().enumerate().take(self.k) {
+            for r in 0..sm {
+                let next = if j + 1 < self.k { w[(j + 1) * sm + r] } else { 0.0 };
+                let d = w[j * sm + r] - next;
+                // Below 1e-12 (N, N m) a load is nothing a tendon could carry (1e-9 N at a
+                // 1 mm arm) and only rounding of the filter's boundary.
+                uj[r] = if d.abs() <= 1e-12 * (big[usize::from(r == sm - 1)] + 1.0) { 0.0 } else { d };
+            }
+        }
+        (u, [size; S_MAX])
+    }
+
+    /// The minimax optimum z* = max_j z_j* for q, with floor `lo` [N].
+    pub fn optimum(&self, man: &Manipulator, q: &Q, lo: f64) -> Result<f64, MinimaxError> {
+        let (u, size) = self.loads(man, q);
+        let mut z = lo;
+        for (j, p) in self.parts.iter().enumerate() {
+            z = z.max(p.table.optimum_within(&u[j], lo, size[j])?);
+        }
+        Ok(z)
+    }
+
+    /// The least-norm minimax tensions for q with floor `lo`: writes tau, returns z*.
+    pub fn solve(&self, man: &Manipulator, q: &Q, lo: f64, tau: &mut TendonVec) -> Result<f64, MinimaxError> {
+        let (u, size) = self.loads(man, q);
+        let mut zs = [0.0; S_MAX];
+        let mut z = lo;
+        for (j, p) in self.parts.iter().enumerate() {
+            zs[j] = p.table.optimum_within(&u[j], lo, size[j])?;
+            z = z.max(zs[j]);
+        }
+        *tau = TendonVec::zeros(man.n);
+        for (j, p) in self.parts.iter().enumerate() {
+            let mut t = TendonVec::zeros(p.man.n);
+            // The section's own least-norm minimax where it sets the optimum, or where its
+            // own tendons can hold u_j in one way only (the box solve then has no interior
+            // to work in and stops short): the same point, its tensions within z*.
+            if zs[j] >= z - 1e-12 * z.abs() || !box_least_norm(&p.man, &u[j], lo, z, &mut t) {
+                p.table.solve_within(&u[j], lo, size[j], &mut t)?;
+            }
+            for (a, &v) in t.iter().enumerate() {
+                tau[p.own[a]] = v;
+            }
+        }
+        Ok(z)
+    }
+
+    /// Section j's curvature vector and strain in q.
+    fn split(&self, q: &Q, j: usize) -> ([f64; 2], f64) {
+        let s = q.section(j, self.sec_m);
+        (s.kappa(), s.eps())
+    }
+
+    fn join(&self, kappa: &[[f64; 2]; S_MAX], eps: &[f64; S_MAX]) -> Q {
+        let mut q = Q::zeros(self.k * self.sec_m);
+        for j in 0..self.k {
+            let s = if self.sec_m == 2 {
+                Q::planar(kappa[j][0], eps[j])
+            } else {
+                Q::spatial(kappa[j][0], kappa[j][1], eps[j])
+            };
+            q.set_section(j, &s);
+        }
+        q
+    }
+
+    /// Section j's own bending moment for the curvatures `kappa`: Kb_j kappa_j - Kb_(j+1) kappa_(j+1).
+    fn moment(&self, kappa: &[[f64; 2]; S_MAX], j: usize) -> [f64; 2] {
+        let p = &self.parts[j];
+        let mut m = [p.kb * kappa[j][0], p.kb * kappa[j][1]];
+        if j + 1 < self.k {
+            let n = &self.parts[j + 1];
+            m[0] -= n.kb * kappa[j + 1][0];
+            m[1] -= n.kb * kappa[j + 1][1];
+        }
+        m
+    }
+
+    /// The filter's steps 1-4 on q_des; `peak` gives the resolver's largest tension at a
+    /// feasible q, consulted only with a tension ceiling.
+    pub fn filter(&self, q_des: &Q, mut peak: impl FnMut(&Q) -> f64) -> Filtered {
+        let mut reasons = ClipReason::default();
+        let mut kappa = [[0.0; 2]; S_MAX];
+        let mut eps_des = [0.0; S_MAX];
+        for j in 0..self.k {
+            let (kj, ej) = self.split(q_des, j);
+            kappa[j] = kj;
+            eps_des[j] = ej;
+            // 1. The section's curvature magnitude.
+            if let Some(kmax) = self.parts[j].kmax {
+                let norm = kj[0].hypot(kj[1]);
+                if norm > kmax {
+                    reasons |= ClipReason::MAX_CURVATURE;
+                    kappa[j] = scale_to(kj, norm, kmax);
+                }
+            }
+        }
+        let kappa = self.producible(kappa, &mut reasons);
+        let q1 = self.strains(&kappa, &eps_des, &mut reasons);
+        let Some(hi) = self.limits.max_tension else {
+            return Filtered { q: q1, reasons };
+        };
+        if peak(&q1) <= hi * (1.0 + 1e-12) {
+            return Filtered { q: q1, reasons };
+        }
+        reasons |= ClipReason::MAX_TENSION;
+        // 4. Shorten every curvature together along its direction: the largest s in [0, 1]
+        // whose filtered configuration is within the ceiling (bisection, 48 steps).
+        let at = |s: f64, r: &mut ClipReason| {
+            let mut ks = kappa;
+            for kj in ks.iter_mut().take(self.k) {
+                *kj = [kj[0] * s, kj[1] * s];
+            }
+            let ks = self.producible(ks, r);
+            self.strains(&ks, &eps_des, r)
+        };
+        let mut r0 = ClipReason::default();
+        let q0 = at(0.0, &mut r0);
+        if peak(&q0) > hi * (1.0 + 1e-12) {
+            // Even straight, the strains exceed the ceiling: the straight pose at its least strains.
+            let q = self.strains(&[[0.0; 2]; S_MAX], &[f64::NEG_INFINITY; S_MAX], &mut ClipReason::default());
+            return Filtered { q, reasons: reasons | ClipReason::EPS_LOWERED };
+        }
+        let (mut best, mut best_r) = (q0, r0);
+        let (mut lo_s, mut hi_s) = (0.0, 1.0);
+        for _ in 0..48 {
+            let mid = 0.5 * (lo_s + hi_s);
+            let mut r = ClipReason::default();
+            let q = at(mid, &mut r);
+            if peak(&q) <= hi * (1.0 + 1e-12) {
+                (lo_s, best, best_r) = (mid, q, r);
+            } else {
+                hi_s = mid;
+            }
+        }
+        Filtered { q: best, reasons: reasons | best_r }
+    }
+
+    /// Step 3: the strains, tip first, each clamped into the range its section's own
+    /// tendons can hold given the next section's strain: Ka_j eps_j - Ka_(j+1) eps_(j+1)
+    /// must lie in the axial force range of section j's moment.
+    fn strains(&self, kappa: &[[f64; 2]; S_MAX], eps_des: &[f64; S_MAX], reasons: &mut ClipReason) -> Q {
+        let mut eps = [0.0; S_MAX];
+        for j in (0..self.k).rev() {
+            let p = &self.parts[j];
+            let m = self.moment(kappa, j);
+            let (vlo, vhi) = p
+                .filter
+                .axial_force_range(m)
+                .or_else(|| p.filter.axial_force_range(p.filter.nearest_moment(m)))
+                .unwrap_or((0.0, 0.0));
+            let next = if j + 1 < self.k { self.parts[j + 1].ka * eps[j + 1] } else { 0.0 };
+            let (emin, emax) = ((vlo + next) / p.ka, (vhi + next) / p.ka);
+            eps[j] = if !(eps_des[j] >= emin) {
+                if eps_des[j].is_finite() {
+                    *reasons |= ClipReason::EPS_RAISED;
+                }
+                emin
+            } else if eps_des[j] > emax {
+                *reasons |= ClipReason::EPS_LOWERED;
+                emax
+            } else {
+                eps_des[j]
+            };
+        }
+        self.join(kappa, &eps)
+    }
+
+    /// Step 2: `kappa` when every section's own moment is producible, else the nearest
+    /// curvature vector (Euclidean over all sections) at which each is.
+    fn producible(&self, kappa: [[f64; 2]; S_MAX], reasons: &mut ClipReason) -> [[f64; 2]; S_MAX] {
+        if (0..self.k).all(|j| self.parts[j].filter.axial_force_range(self.moment(&kappa, j)).is_some()) {
+            return kappa;
+        }
+        *reasons |= ClipReason::DIRECTION;
+        // Unknowns x: the curvature components (planar one per section, spatial two).
+        let dk = self.sec_m - 1;
+        let nx = self.k * dk;
+        let mut x0 = [0.0; X_MAX];
+        for j in 0..self.k {
+            x0[j * dk..(j + 1) * dk].copy_from_slice(&kappa[j][..dk]);
+        }
+        // Constraints a . x >= b: nv . (Kb_j kappa_j - Kb_(j+1) kappa_(j+1) - pre_j) >= 0.
+        let mut a = [[0.0; X_MAX]; C_MAX];
+        let mut b = [0.0; C_MAX];
+        let mut nc = 0;
+        for j in 0..self.k {
+            let (nv, count, pre) = self.parts[j].filter.moment_half_planes();
+            for v in &nv[..count] {
+                for c in 0..dk {
+                    a[nc][j * dk + c] = v[c] * self.parts[j].kb;
+                    if j + 1 < self.k {
+                        a[nc][(j + 1) * dk + c] = -v[c] * self.parts[j + 1].kb;
+                    }
+                }
+                b[nc] = v[0] * pre[0] + v[1] * pre[1];
+                nc += 1;
+            }
+        }
+        let x = project_polyhedron(&a[..nc], &b[..nc], &x0[..nx]);
+        let mut out = [[0.0; 2]; S_MAX];
+        for j in 0..self.k {
+            out[j][..dk].copy_from_slice(&x[j * dk..(j + 1) * dk]);
+        }
+        out
+    }
+}
+
+/// The Euclidean projection of `x0` onto {x : a_c . x >= b_c for every c} (a nonempty
+/// polyhedron of at most [`C_MAX`] half-spaces in at most [`X_MAX`] unknowns): the KKT
+/// point of every active set is tried (at most 2^8), the nearest feasible one with
+/// nonnegative multipliers is the projection.
+fn project_polyhedron(a: &[[f64; X_MAX]], b: &[f64], x0: &[f64]) -> [f64; X_MAX] {
+    let (nc, nx) = (a.len(), x0.len());
+    let dot = |u: &[f64; X_MAX], v: &[f64]| -> f64 { (0..nx).map(|i| u[i] * v[i]).sum() };
+    let scale = |c: usize| {
+        (0..nx).map(|i| a[c][i].abs()).fold(0.0, f64::max) * (1.0 + x0.iter().fold(0.0f64, |m, v| m.max(v.abs())))
+    };
+    let feasible = |x: &[f64; X_MAX]| (0..nc).all(|c| dot(&a[c], &x[..nx]) >= b[c] - 1e-9 * (scale(c) + b[c].abs()));
+    let mut best = [0.0; X_MAX];
+    let mut best_d = f64::INFINITY;
+    for mask in 1u32..(1 << nc) {
+        let set: [usize; C_MAX] = {
+            let mut s = [0; C_MAX];
+            let mut n = 0;
+            for c in 0..nc {
+                if mask & (1 << c) != 0 {
+                    s[n] = c;
+                    n += 1;
+                }
+            }
+            s
+        };
+        let ns = mask.count_ones() as usize;
+        if ns > nx {
+            continue;
+        }
+        // (A_S A_S^T) mu = b_S - A_S x0, then x = x0 + A_S^T mu.
+        let mut g = [[0.0; C_MAX + 1]; C_MAX];
+        for r in 0..ns {
+            for c in 0..ns {
+                g[r][c] = dot(&a[set[r]], &a[set[c]][..nx]);
+            }
+            g[r][ns] = b[set[r]] - dot(&a[set[r]], x0);
+        }
+        let Some(mu) = gauss(&mut g, ns) else { continue };
+        if mu[..ns].iter().any(|&m| m < -1e-12 * (1.0 + m.abs())) {
+            continue;
+        }
+        let mut x = [0.0; X_MAX];
+        x[..nx].copy_from_slice(x0);
+        for r in 0..ns {
+            for i in 0..nx {
+                x[i] += a[set[r]][i] * mu[r];
+            }
+        }
+        if !feasible(&x) {
+            continue;
+        }
+        let d: f64 = (0..nx).map(|i| (x[i] - x0[i]).powi(2)).sum();
+        if d < best_d {
+            (best, best_d) = (x, d);
+        }
+    }
+    best
+}
+
+/// Solve the n x n system in the augmented matrix `g` (column n the right-hand side) by
+/// Gaussian elimination with partial pivoting; `None` when it is singular.
+fn gauss(g: &mut [[f64; C_MAX + 1]; C_MAX], n: usize) -> Option<[f64; C_MAX]> {
+    let big = (0..n).flat_map(|r| (0..n).map(move |c| (r, c))).map(|(r, c)| g[r][c].abs()).fold(0.0, f64::max);
+    for col in 0..n {
+        let piv = (col..n).max_by(|&p, &q| g[p][col].abs().total_cmp(&g[q][col].abs()))?;
+        if !(g[piv][col].abs() > 1e-12 * big) {
+            return None;
+        }
+        g.swap(col, piv);
+        for r in 0..n {
+            if r != col {
+                let f = g[r][col] / g[col][col];
+                for c in col..=n {
+                    g[r][c] -= f * g[col][c];
+                }
+            }
+        }
+    }
+    let mut x = [0.0; C_MAX];
+    for r in 0..n {
+        x[r] = g[r][n] / g[r][r];
+    }
+    Some(x)
+}
+
+/// The least-norm tau with D tau = u and lo <= tau <= hi for a one-section `man` (m <= 3),
+/// when that box is not tight (hi above the section's own minimax optimum). By the KKT
+/// conditions tau = clip(D^T lambda, lo, hi) where lambda maximises the concave, piecewise
+/// quadratic dual u . lambda - sum_i psi(d_i . lambda) (psi' = clip); its gradient is the
+/// residual u - D tau(lambda). Semismooth Newton from the unconstrained least-norm
+/// multiplier, each step (D_F D_F^T, over the tendons strictly inside the box, regularised
+/// when they do not span) followed by an exact line search along the piecewise-linear
+/// derivative: at most 64 steps; false when the residual is not small by then.
+fn box_least_norm(man: &Manipulator, u: &[f64; M_MAX], lo: f64, hi: f64, tau: &mut TendonVec) -> bool {
+    let (m, n) = (man.m, man.n);
+    let dot = |a: &[f64; M_MAX], b: &[f64; M_MAX]| -> f64 { (0..m).map(|r| a[r] * b[r]).sum() };
+    let dmax = man.d[..n].iter().map(|c| dot(c, c).sqrt()).fold(0.0, f64::max);
+    let tol = 1e-11 * (dot(u, u).sqrt() + n as f64 * hi.abs().max(lo.abs()) * dmax).max(f64::MIN_POSITIVE);
+    let mut lam = [0.0; M_MAX];
+    for r in 0..m {
+        lam[r] = (0..m).map(|s| man.ddt_inv[r][s] * u[s]).sum();
+    }
+    *tau = TendonVec::zeros(n);
+    // tau(lambda), the residual and the Hessian of the free tendons.
+    let eval = |lam: &[f64; M_MAX], tau: &mut TendonVec| -> ([f64; M_MAX], [[f64; 3]; 3]) {
+        let mut res = *u;
+        let mut h = [[0.0; 3]; 3];
+        for i in 0..n {
+            let c = &man.d[i];
+            let s = dot(c, lam);
+            let t = s.clamp(lo, hi);
+            tau[i] = t;
+            for r in 0..m {
+                res[r] -= c[r] * t;
+            }
+            if s > lo && s < hi {
+                for r in 0..m {
+                    for q in 0..m {
+                        h[r][q] += c[r] * c[q];
+                    }
+                }
+            }
+        }
+        (res, h)
+    };
+    for _ in 0..64 {
+        let (res, h) = eval(&lam, tau);
+        if dot(&res, &res).sqrt() <= tol {
+            return true;
+        }
+        // Newton direction (H + mu I) delta = res.
+        let trace = (0..m).map(|r| h[r][r]).sum::<f64>();
+        let mu = 1e-10 * trace.max(dmax * dmax) + f64::MIN_POSITIVE;
+        let mut g = [[0.0; C_MAX + 1]; C_MAX];
+        for r in 0..m {
+            for q in 0..m {
+                g[r][q] = h[r][q] + if r == q { mu } else { 0.0 };
+            }
+            g[r][m] = res[r];
+        }
+        let Some(delta) = gauss(&mut g, m) else { return false };
+        let mut dl = [0.0; M_MAX];
+        dl[..m].copy_from_slice(&delta[..m]);
+        // phi(a) = delta . residual(lambda + a delta): decreasing, piecewise linear in a.
+        let phi = |a: f64| -> f64 {
+            let mut l = lam;
+            for r in 0..m {
+                l[r] += a * dl[r];
+            }
+            let mut t = TendonVec::zeros(n);
+            let (r, _) = eval(&l, &mut t);
+            dot(&dl, &r)
+        };
+        let mut bp = [0.0; 2 * N_MAX];
+        let mut nb = 0;
+        for c in &man.d[..n] {
+            let (s, gd) = (dot(c, &lam), dot(c, &dl));
+            if gd != 0.0 {
+                for bound in [lo, hi] {
+                    let a = (bound - s) / gd;
+                    if a > 0.0 {
+                        bp[nb] = a;
+                        nb += 1;
+                    }
+                }
+            }
+        }
+        let bp = &mut bp[..nb];
+        bp.sort_by(f64::total_cmp);
+        let (mut a_prev, mut p_prev) = (0.0, phi(0.0));
+        if !(p_prev > 0.0) {
+            return false;
+        }
+        let mut step = None;
+        for &a in bp.iter() {
+            let p = phi(a);
+            if p <= 0.0 {
+                step = Some(a_prev + (a - a_prev) * p_prev / (p_prev - p));
+                break;
+            }
+            (a_prev, p_prev) = (a, p);
+        }
+        let step = match step {
+            Some(s) => s,
+            None => {
+                // Past the last breakpoint phi is linear: its slope from one more sample.
+                let a1 = a_prev + 1.0;
+                let p1 = phi(a1);
+                if !(p1 < p_prev) {
+                    return false;
+                }
+                a_prev + p_prev / (p_prev - p1)
+            }
+        };
+        for r in 0..m {
+            lam[r] += step * dl[r];
+        }
+    }
+    let (res, _) = eval(&lam, tau);
+    dot(&res, &res).sqrt() <= tol
+}
