@@ -189,7 +189,15 @@ fn design() -> impl Strategy<Value = Design> {
                             Position::Spatial(p) => *p,
                         })
                         .collect();
-                    if tendon_teleop::model::rank::full_row_rank(&pts, spatial) {
+                    // Tendons of a section are either at one place (snapped) or at least
+                    // 2 % of the radius apart: 10 nm apart is no catheter, only a near-singular D.
+                    let apart = pts.iter().enumerate().all(|(a, p)| {
+                        pts[..a].iter().all(|o| {
+                            let dist = (p[0] - o[0]).hypot(p[1] - o[1]);
+                            dist == 0.0 || dist > 0.02 * r
+                        })
+                    });
+                    if apart && tendon_teleop::model::rank::full_row_rank(&pts, spatial) {
                         for p in these {
                             let i = tendons.len();
                             tendons.push(tendon(i, p, j as u8 + 1));
@@ -289,16 +297,25 @@ proptest! {
         }
         let mut mm = model(&d.mc, ResolverKind::Minimax, FilterLimits::NONE);
         let s = mm.solve(&Q::from_slice(&q)).unwrap();
-        let mut lower = s.q;
         let tip = k * sm - 1;
-        lower.v[tip] -= 1e-6 * (lower.v[tip].abs() + 1e-3);
-        let w = mm.man.km_q(&lower);
+        let lowered = |rel: f64| {
+            let mut l = s.q;
+            l.v[tip] -= rel * (l.v[tip].abs() + 1e-3);
+            l
+        };
+        // By the LP, a little lower (beyond its own feasibility tolerance).
+        let w = mm.man.km_q(&lowered(1e-4));
         let mut lp = MinimaxLp::new(&mm.man.d[..mm.man.n], mm.man.m, 0.0).unwrap();
         let mut tau = vec![0.0; mm.man.n];
         prop_assert!(lp.solve(&w[..mm.man.m], &mut tau).is_err(), "the tip's strain could be lower: {:?}", s.q);
+        // (Minimax itself judges a load outside the cone against a rounding allowance of
+        // 1e-9 of the loads, which in the strain direction is about 1e-6 of the strain.)
         let f = mm.man.forward(&s.displacements);
+        // Relative to the largest curvature, or strain, of the configuration.
+        let big = |strain: bool| (0..mm.man.m).filter(|r| (r % sm == sm - 1) == strain).map(|r| s.q.v[r].abs()).fold(0.0, f64::max);
         for r in 0..mm.man.m {
-            let tol = 1e-6 * (s.q.v[r].abs() + if r % sm == sm - 1 { 1e-4 } else { 1e-2 });
+            let strain = r % sm == sm - 1;
+            let tol = 1e-6 * (big(strain) + if strain { 1e-4 } else { 1e-2 });
             prop_assert!((f.q.v[r] - s.q.v[r]).abs() <= tol, "row {r}: {:?} vs {:?}", f.q, s.q);
         }
     }

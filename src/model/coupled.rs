@@ -103,21 +103,24 @@ impl Coupled {
             let kind = usize::from(r % sm == sm - 1);
             big[kind] = big[kind].max(v.abs());
         }
-        // Plus an absolute floor: a load of 1e-6 (N, N m) misjudged by 1e-9 of it is a
-        // tension of picograms, while a filtered pose at rest (every load near zero) would
-        // otherwise be judged against its own rounding.
-        let size = w[..man.m].iter().map(|v| v * v).sum::<f64>().sqrt() + 1e-6;
         let mut u = [[0.0; M_MAX]; S_MAX];
+        let mut size = [0.0; S_MAX];
         for (j, uj) in u.iter_mut().enumerate().take(self.k) {
             for r in 0..sm {
-                let next = if j + 1 < self.k { w[(j + 1) * sm + r] } else { 0.0 };
-                let d = w[j * sm + r] - next;
+                let (a, b) = (w[j * sm + r], if j + 1 < self.k { w[(j + 1) * sm + r] } else { 0.0 });
+                let d = a - b;
                 // Below 1e-12 (N, N m) a load is nothing a tendon could carry (1e-9 N at a
                 // 1 mm arm) and only rounding of the filter's boundary.
                 uj[r] = if d.abs() <= 1e-12 * (big[usize::from(r == sm - 1)] + 1.0) { 0.0 } else { d };
+                size[j] += a * a + b * b;
             }
+            // The loads u_j is the difference of, plus an absolute floor: a load of 1e-6
+            // (N, N m) misjudged by 1e-9 of it is a tension of picograms, while a filtered
+            // pose at rest (every load near zero) would otherwise be judged against its own
+            // rounding.
+            size[j] = size[j].sqrt() + 1e-6;
         }
-        (u, [size; S_MAX])
+        (u, size)
     }
 
     /// The minimax optimum z* = max_j z_j* for q, with floor `lo` [N].

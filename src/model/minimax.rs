@@ -241,16 +241,18 @@ impl MinimaxTable {
                 *rr -= c * ti;
             }
         }
-        let ok = self.solve_free(&free[..n_free], &r, lo, z, tau);
+        let ok = self.solve_free(&free[..n_free], &r, lo, z, extra, tau);
         if ok { Ok(z) } else { Err(MinimaxError::NotConverged) }
     }
 
     /// Least-norm tau on the free tendons with D_F tau_F = r, lo <= tau_F <= z.
-    fn solve_free(&self, free: &[usize], r: &[f64; M3], lo: f64, z: f64, tau: &mut TendonVec) -> bool {
+    fn solve_free(&self, free: &[usize], r: &[f64; M3], lo: f64, z: f64, extra: f64, tau: &mut TendonVec) -> bool {
         let m = self.m;
         let rn = norm(r, m);
         let scale = z.abs().max(lo.abs()) * self.d_norm_max;
-        let res_tol = 1e-11 * scale.max(rn);
+        // At least what the gauge let through as rounding (a coupled section's load is a
+        // difference of loads of size `extra`; 0 for one section).
+        let res_tol = (1e-11 * scale.max(rn)).max(1e-9 * extra);
         if free.is_empty() {
             return rn <= res_tol;
         }
