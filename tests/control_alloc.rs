@@ -43,7 +43,7 @@ fn ten_thousand_cycles_of_the_loop_body_allocate_nothing() {
         if k % 20 == 0 {
             let a = k as f64 * 1e-3;
             let kappa = 95.0 * (0.7 * a).sin();
-            link.command(Command { kappa: [kappa, 0.0], eps: if k % 60 == 0 { None } else { Some(0.1) }, seq: k });
+            link.command(Command::new([kappa, 0.0], if k % 60 == 0 { None } else { Some(0.1) }, k));
         }
         match k {
             3000 => link.request(rt::REQ_STOP),

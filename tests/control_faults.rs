@@ -78,7 +78,7 @@ impl Rig {
     }
 
     fn command(&self, kappa: f64, eps: f64, seq: u64) {
-        self.link.command(Command { kappa: [kappa, 0.0], eps: Some(eps), seq });
+        self.link.command(Command::new([kappa, 0.0], Some(eps), seq));
     }
 
     /// Run `cycles` cycles re-sending the same command every 10 (as an operator's 100 Hz stream).
@@ -455,7 +455,7 @@ fn the_real_thread_faults_on_emcy_and_resumes_after_reset() {
     let ctl = Controller::start_with(&cfg, bus, Some(rig.measured.clone())).unwrap();
     let wait = |what: &str, f: &dyn Fn(&Telemetry) -> bool| common::wait_for(&ctl, what, Duration::from_secs(20), f);
     wait("holding", &|t| t.state == State::Holding);
-    ctl.command(Command { kappa: [30.0, 0.0], eps: Some(0.1), seq: 1 });
+    ctl.command(Command::new([30.0, 0.0], Some(0.1), 1));
     wait("running", &|t| t.state == State::Running);
     rig.sim.inject(1, Fault::Emcy(0x5000));
     let t = wait("fault", &|t| t.state == State::Fault);
@@ -467,7 +467,7 @@ fn the_real_thread_faults_on_emcy_and_resumes_after_reset() {
     rig.sim.clear(1);
     ctl.reset();
     wait("holding after reset", &|t| t.state == State::Holding);
-    ctl.command(Command { kappa: [10.0, 0.0], eps: Some(0.1), seq: 2 });
+    ctl.command(Command::new([10.0, 0.0], Some(0.1), 2));
     wait("running after reset", &|t| t.state == State::Running);
     let stats = ctl.finish();
     assert!(stats.cycles > 0 && stats.frames_sent > 0 && stats.frames_received > 0);
@@ -497,12 +497,12 @@ fn a_command_the_model_cannot_take_holds_and_is_reported_without_a_fault() {
     // A finite but huge curvature (the parser refuses it; here it bypasses the parser):
     // kappa 100 / kappa used to overflow to inf and quick-stop every drive (solve_error).
     // It is clipped to max_curvature = 100 1/m and followed.
-    r.link.command(Command { kappa: [1e307, 0.0], eps: Some(0.1), seq: 7 });
+    r.link.command(Command::new([1e307, 0.0], Some(0.1), 7));
     r.until("clipped to kappa 100", 10, |t| t.q.v[0] == 100.0);
     let mut t = *r.core.telemetry();
     for k in 0..600 {
         if k % 10 == 0 {
-            r.link.command(Command { kappa: [1e307, 0.0], eps: Some(0.1), seq: 7 });
+            r.link.command(Command::new([1e307, 0.0], Some(0.1), 7));
         }
         t = r.cycle();
     }
@@ -513,7 +513,7 @@ fn a_command_the_model_cannot_take_holds_and_is_reported_without_a_fault() {
     // A command no resolver can take (NaN, as a buggy client of the link would send): the
     // targets hold where they are, the drives keep operation enabled (0x0F), and telemetry
     // names the command and why.
-    r.link.command(Command { kappa: [f64::NAN, 0.0], eps: Some(0.1), seq: 8 });
+    r.link.command(Command::new([f64::NAN, 0.0], Some(0.1), 8));
     for _ in 0..50 {
         let t = r.cycle();
         assert_eq!(t.state, State::Running);

@@ -40,7 +40,7 @@ fn settle(ctl: &Controller, model: &mut Model, kappa: f64, eps: f64) -> (Telemet
     let mut seq = 0;
     loop {
         seq += 1;
-        ctl.command(Command { kappa: [kappa, 0.0], eps: Some(eps), seq });
+        ctl.command(Command::new([kappa, 0.0], Some(eps), seq));
         let t = ctl.telemetry();
         let on_target = t.counts_cmd() == s.counts()
             && t.counts_actual().iter().zip(s.counts()).all(|(a, c)| (a - c).abs() <= 2)
@@ -191,13 +191,14 @@ fn play_prints_telemetry_lines_and_logs_candump() {
     let script = tendon_teleop::wire::parse_script(
         "# a short script\n{\"t\": 0.0, \"kappa\": 20.0, \"eps\": 0.1}\n\n{\"t\": 0.3, \"kappa\": -20.0}\n",
         false,
+        1,
     )
     .unwrap();
     assert_eq!(script.len(), 2);
     assert_eq!(script[1].command.eps, None);
-    assert!(tendon_teleop::wire::parse_script("{\"t\": 1}\n{\"t\": 0.5, \"kappa\": 1}", false).is_err());
+    assert!(tendon_teleop::wire::parse_script("{\"t\": 1}\n{\"t\": 0.5, \"kappa\": 1}", false, 1).is_err());
     assert!(
-        tendon_teleop::wire::parse_script("{\"t\": 0, \"kappa\": 1, \"x\": 2}", false)
+        tendon_teleop::wire::parse_script("{\"t\": 0, \"kappa\": 1, \"x\": 2}", false, 1)
             .unwrap_err()
             .to_string()
             .contains("line 1")

@@ -48,7 +48,7 @@ fn model(mc: &ManipulatorConfig, kind: ResolverKind, limits: FilterLimits) -> Mo
 #[test]
 fn two_planar_sections_of_two_tendons_by_hand() {
     let want = [4.543666666666667, 11.770333333333333, 3.026333333333333, 10.659666666666666];
-    let q = Q::from_slice(&[10.0, 0.01, 20.0, 0.006]);
+    let q = Q { k: 2, ..Q::from_slice(&[10.0, 0.01, 20.0, 0.006]) };
     for kind in [ResolverKind::Unique, ResolverKind::MinNorm, ResolverKind::Minimax, ResolverKind::MinimaxLp] {
         let mut m = model(&two_by_two(), kind, FilterLimits::NONE);
         assert_eq!((m.man.k, m.man.m, m.man.n), (2, 4, 4));
@@ -84,7 +84,7 @@ fn two_planar_sections_of_two_tendons_by_hand() {
 #[test]
 fn strains_are_raised_tip_first() {
     let mut m = model(&two_by_two(), ResolverKind::Minimax, FilterLimits::NONE);
-    let s = m.solve(&Q::from_slice(&[10.0, 0.0, 20.0, 0.0])).unwrap();
+    let s = m.solve(&Q { k: 2, ..Q::from_slice(&[10.0, 0.0, 20.0, 0.0]) }).unwrap();
     let e2 = 4.58e-4 * 20.0 / 1.2e-3 / 2281.0;
     let e1 = ((2e-3 * 10.0 - 4.58e-4 * 20.0) / 1.5e-3 + 2281.0 * e2) / 3000.0;
     assert!((s.q.v[3] - e2).abs() <= 1e-12, "{:?} vs {e2}", s.q);
@@ -317,6 +317,22 @@ proptest! {
             let strain = r % sm == sm - 1;
             let tol = 1e-6 * (big(strain) + if strain { 1e-4 } else { 1e-2 });
             prop_assert!((f.q.v[r] - s.q.v[r]).abs() <= tol, "row {r}: {:?} vs {:?}", f.q, s.q);
+        }
+    }
+
+    /// With a tension ceiling the filtered command's tensions stay within it, and where the
+    /// filter shortened the curvatures, a little more curvature would have exceeded it.
+    #[test]
+    fn coupled_filter_keeps_the_ceiling(d in design(), ceiling in 5.0..60.0f64) {
+        let limits = FilterLimits { max_curvature: None, min_tension: d.lo, max_tension: Some(ceiling) };
+        let mut mm = model(&d.mc, ResolverKind::Minimax, limits);
+        let s = mm.solve(&Q::from_slice(&d.q)).unwrap();
+        prop_assert!(s.max_tension <= ceiling * (1.0 + 1e-9), "{} over the ceiling {ceiling}", s.max_tension);
+        let sm = if matches!(d.mc.tendons[0].position, Position::Spatial(_)) { 3 } else { 2 };
+        let bent = (0..s.q.m).any(|r| r % sm != sm - 1 && s.q.v[r] != 0.0);
+        if s.reasons.contains(tendon_teleop::model::ClipReason::MAX_TENSION) && bent {
+            // Shortened (not the straight fallback): shortened only as far as the ceiling.
+            prop_assert!(s.max_tension >= ceiling * (1.0 - 1e-6), "{} well below {ceiling}: {:?}", s.max_tension, s.q);
         }
     }
 

@@ -161,3 +161,68 @@ fn serve_fault_needs_the_virtual_bus() {
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(err.contains("--fault needs the virtual bus") && err.contains("mock-drives"), "{err}");
 }
+
+/// The two-section catheter through the real binary: a command in the sections form
+/// drives all eight simulated drives to `solve`'s counts, and telemetry's q, q_des and
+/// measured q come back section by section; a one-section command is refused by name.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_sections_through_the_real_binary() {
+    let port = free_port();
+    let _serve = Proc::spawn(
+        "serve",
+        Command::new(env!("CARGO_BIN_EXE_tendon-teleop"))
+            .args(["serve", "--config", "config/two-section.toml", "--bind", &format!("127.0.0.1:{port}")])
+            .env("TENDON_TELEOP_TOKEN", TOKEN)
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit()),
+    );
+    let mut ws = connect_when_up(port).await;
+    let hello = next_json(&mut ws).await;
+    assert_eq!(hello["tendons"].as_array().unwrap().len(), 8);
+    ws.send(Message::text(json!({"type": "auth", "token": TOKEN}).to_string())).await.unwrap();
+    loop {
+        let v = next_json(&mut ws).await;
+        if v["type"] == "auth" {
+            assert_eq!(v["ok"], true, "{v}");
+            break;
+        }
+    }
+    ws.send(Message::text(json!({"type": "command", "kappa": [20.0, 0.0], "seq": 1}).to_string())).await.unwrap();
+    loop {
+        let v = next_json(&mut ws).await;
+        if v["type"] == "error" {
+            assert_eq!(v["code"], "bad_request");
+            assert!(v["message"].as_str().unwrap().contains("2 sections"), "{v}");
+            break;
+        }
+    }
+    let cfg = Config::load(std::path::Path::new("config/two-section.toml")).unwrap();
+    let mut model = Model::from_config(&cfg, None).unwrap();
+    let line = r#"{"sections": [{"kappa": [20.0, 0.0]}, {"kappa": [0.0, 40.0]}]}"#;
+    let want = tendon_teleop::wire::solve_line(&mut model, line).unwrap();
+    let want_counts: Vec<i64> = want.counts().iter().map(|&c| i64::from(c)).collect();
+    let mut settled = None;
+    for seq in 2..600u64 {
+        let cmd = json!({"type": "command", "sections": [{"kappa": [20.0, 0.0]}, {"kappa": [0.0, 40.0]}], "seq": seq});
+        ws.send(Message::text(cmd.to_string())).await.unwrap();
+        let t = telemetry_where(&mut ws, |_| true).await;
+        if t["state"] == "running" && ints(&t["counts_cmd"]) == want_counts && ints(&t["counts_actual"]) == want_counts
+        {
+            settled = Some(t);
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let t = settled.expect("the eight drives settle on solve's counts");
+    assert_eq!(t["q_des"]["sections"][1]["kappa"], json!([0.0, 40.0]), "{}", t["q_des"]);
+    let q = &t["q"]["sections"];
+    assert_eq!(q.as_array().unwrap().len(), 2, "{}", t["q"]);
+    let measured = &t["measured"]["q"]["sections"];
+    for j in 0..2 {
+        for c in 0..2 {
+            let (a, b) = (measured[j]["kappa"][c].as_f64().unwrap(), q[j]["kappa"][c].as_f64().unwrap());
+            assert!((a - b).abs() <= 0.05 + 0.01 * b.abs(), "section {j} kappa[{c}]: measured {a} vs {b}");
+        }
+    }
+}

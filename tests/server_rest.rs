@@ -308,3 +308,31 @@ async fn dashboard_modules_are_served_as_javascript() {
     }
     srv.stop().await;
 }
+
+/// A two-section design over REST: `POST /api/solve` takes the sections form and answers
+/// with it, a one-section command is refused by name, GET -> PUT of the configuration
+/// round-trips the sections list, and the feasible region comes section by section.
+#[tokio::test]
+async fn two_sections_over_rest() {
+    let cfg = Config::load(std::path::Path::new("config/two-section.toml")).unwrap();
+    let srv = Server::start_with(cfg, ServerOptions::default()).await;
+    let line = r#"{"sections": [{"kappa": [20.0, 0.0]}, {"kappa": [0.0, 40.0], "eps": 0.01}]}"#;
+    let v = srv.http("POST", "/api/solve", &[JSON], line).await.json();
+    assert_eq!(v["tensions"].as_array().unwrap().len(), 8, "{v}");
+    assert_eq!(v["q"]["sections"][1]["kappa"], json!([0.0, 40.0]), "{v}");
+    let r = srv.http("POST", "/api/solve", &[JSON], r#"{"kappa": [20.0, 0.0]}"#).await;
+    assert_eq!(r.status, 422, "{}", r.body);
+    assert!(r.body.contains("2 sections"), "{}", r.body);
+    let doc = srv.http("GET", "/api/config", &[], "").await.body;
+    assert!(doc.contains("\"sections\""), "{doc}");
+    let put = srv.http("PUT", "/api/config", &[JSON, BEARER], &doc).await;
+    assert_eq!(put.status, 200, "{}", put.body);
+    assert_eq!(srv.http("GET", "/api/config", &[], "").await.body, doc);
+    let f = srv.http("GET", "/api/feasibility", &[], "").await.json();
+    let sections = f["sections"].as_array().expect("one region per section");
+    assert_eq!(sections.len(), 2);
+    assert_eq!(sections[0]["max_curvature"], 40.0);
+    assert_eq!(sections[1]["max_curvature"], 80.0);
+    assert_eq!(sections[1]["directions"].as_array().unwrap().len(), 16);
+    srv.stop().await;
+}

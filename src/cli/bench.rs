@@ -24,8 +24,8 @@ pub struct BenchDesign {
     pub config: Config,
 }
 
-/// The built-in designs: the paper's three- and four-tendon ones, the catheter, and an
-/// eight-tendon spatial ring.
+/// The built-in designs: the paper's three- and four-tendon ones, the catheter, an
+/// eight-tendon spatial ring, and the two- and three-section catheters.
 pub fn builtin_designs() -> Vec<BenchDesign> {
     let parse = |s: &str| Config::from_toml_str(s).expect("shipped configs are valid");
     vec![
@@ -33,6 +33,14 @@ pub fn builtin_designs() -> Vec<BenchDesign> {
         BenchDesign { name: "fig12d (4 planar)".into(), config: parse(include_str!("../../config/fig12d.toml")) },
         BenchDesign { name: "catheter (4 spatial)".into(), config: parse(include_str!("../../config/catheter.toml")) },
         BenchDesign { name: "ring (8 spatial)".into(), config: parse(include_str!("../../config/ring8.toml")) },
+        BenchDesign {
+            name: "two sections (2 x 4 spatial)".into(),
+            config: parse(include_str!("../../config/two-section.toml")),
+        },
+        BenchDesign {
+            name: "three sections (3 x 4 spatial)".into(),
+            config: parse(include_str!("../../config/three-section.toml")),
+        },
     ]
 }
 
@@ -47,8 +55,14 @@ fn commands(model: &Model, kmax: f64, count: usize) -> Vec<Q> {
     };
     (0..count)
         .map(|_| {
-            let k = [(2.0 * next() - 1.0) * kmax, (2.0 * next() - 1.0) * kmax];
-            model.q_des(k, Some(model.default_eps * (0.5 + next())))
+            // Each section its own curvature and strain.
+            let sections: Vec<([f64; 2], Option<f64>)> = (0..model.man.k)
+                .map(|_| {
+                    let k = [(2.0 * next() - 1.0) * kmax, (2.0 * next() - 1.0) * kmax];
+                    (k, Some(model.default_eps * (0.5 + next())))
+                })
+                .collect();
+            if model.man.k == 1 { model.q_des(sections[0].0, sections[0].1) } else { model.q_of_sections(sections) }
         })
         .collect()
 }
@@ -111,7 +125,8 @@ pub fn run(designs: &[BenchDesign], quick: bool) -> Value {
         out.push(json!({
             "design": d.name,
             "tendons": man.n,
-            "spatial": man.m == 3,
+            "sections": man.k,
+            "spatial": man.sec_m == 3,
             "resolvers": resolvers,
             "control_step": {"median_ns": round1(step_med), "p90_ns": round1(step_p90),
                              "what": "filter (35) + minimax + displacements (28) + counts"},
@@ -137,7 +152,7 @@ pub fn bench_loop(cfg: &Config, seconds: f64) -> Result<LoopReport, CliError> {
         let t = t0.elapsed().as_secs_f64();
         seq += 1;
         let k = 0.5 * cfg.controller.max_curvature * (0.5 * t).sin();
-        ctl.command(Command { kappa: [k, 0.0], eps: None, seq });
+        ctl.command(Command::new([k, 0.0], None, seq));
         std::thread::sleep(Duration::from_millis(20));
     }
     let faults = ctl.telemetry().faults.as_slice().len() as u64;

@@ -301,7 +301,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Some(Cmd::Play { can, can_log, seconds, script }) => {
             let cfg = load(config.as_deref())?;
             let text = read(&script)?;
-            let lines = crate::wire::parse_script(&text, cfg.is_spatial())
+            let lines = crate::wire::parse_script(&text, cfg.is_spatial(), cfg.n_sections())
                 .map_err(|e| CliError::Usage(format!("{}: {e}", script.display())))?;
             if let Some(s) = seconds {
                 if !(s.is_finite() && s >= 0.0) {

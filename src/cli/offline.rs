@@ -91,29 +91,46 @@ pub fn config_report(cfg: &Config) -> String {
             .collect::<Vec<_>>()
             .join("; ")
     );
-    s += "feasible region (Fig. 10, tau >= min_tension):\n";
-    let dirs: Vec<(String, [f64; 2])> = if cfg.is_spatial() {
-        (0..8)
-            .map(|k| {
-                let a = k as f64 * 45.0;
-                (format!("direction {a:>5.1} deg"), [a.to_radians().cos(), a.to_radians().sin()])
+    // One section: its feasible region. Several: each section's, for its own tendons with
+    // the sections beyond it straight and unstrained (its own moment is then Kb_j kappa_j).
+    let limits = FilterLimits { max_curvature: None, min_tension: c.min_tension, max_tension: None };
+    let sections = cfg.manipulator.section_list();
+    let parts: Vec<(String, Manipulator, f64)> = if man.k == 1 {
+        vec![(String::new(), man.clone(), c.max_curvature)]
+    } else {
+        (0..man.k)
+            .map(|j| {
+                let name = sections[j].name.clone().unwrap_or_else(|| format!("section {}", j + 1));
+                let label = format!("section {} ({name}), its own tendons, the sections beyond it straight: ", j + 1);
+                (label, man.section_alone(j).0, sections[j].max_curvature.unwrap_or(c.max_curvature))
             })
             .collect()
-    } else {
-        vec![("kappa > 0".into(), [1.0, 0.0]), ("kappa < 0".into(), [-1.0, 0.0])]
     };
-    for (label, dir) in &dirs {
-        let k = c.max_curvature;
-        match (filter.eps_range([dir[0] * k, dir[1] * k]), man.d_max_towards(*dir)) {
-            (Some((lo, hi)), Some(dmax)) => {
-                let hi = if hi.is_finite() { format!("{hi:.6}") } else { "unbounded".into() };
-                s += &format!(
-                    "  {label}: producible; eps_min slope (eq. 33) = {:.6e} m (d_max = {:.4} mm); at |kappa| = {k} 1/m eps in [{lo:.6}, {hi}]\n",
-                    man.eps_min_slope(dmax),
-                    dmax * 1e3
-                );
+    for (label, sec, k) in &parts {
+        let filter = if man.k == 1 { filter.clone() } else { InputFilter::new(sec, limits) };
+        s += &format!("{label}feasible region (Fig. 10, tau >= min_tension):\n");
+        let dirs: Vec<(String, [f64; 2])> = if cfg.is_spatial() {
+            (0..8)
+                .map(|k| {
+                    let a = k as f64 * 45.0;
+                    (format!("direction {a:>5.1} deg"), [a.to_radians().cos(), a.to_radians().sin()])
+                })
+                .collect()
+        } else {
+            vec![("kappa > 0".into(), [1.0, 0.0]), ("kappa < 0".into(), [-1.0, 0.0])]
+        };
+        for (label, dir) in &dirs {
+            match (filter.eps_range([dir[0] * k, dir[1] * k]), sec.d_max_towards(*dir)) {
+                (Some((lo, hi)), Some(dmax)) => {
+                    let hi = if hi.is_finite() { format!("{hi:.6}") } else { "unbounded".into() };
+                    s += &format!(
+                        "  {label}: producible; eps_min slope (eq. 33) = {:.6e} m (d_max = {:.4} mm); at |kappa| = {k} 1/m eps in [{lo:.6}, {hi}]\n",
+                        sec.eps_min_slope(dmax),
+                        dmax * 1e3
+                    );
+                }
+                _ => s += &format!("  {label}: not producible (no tendon on its flexion side; clipped by eq. 35)\n"),
             }
-            _ => s += &format!("  {label}: not producible (no tendon on its flexion side; clipped by eq. 35)\n"),
         }
     }
     s += &format!(
@@ -130,10 +147,12 @@ pub fn config_report(cfg: &Config) -> String {
             Position::Spatial(p) => p[0].hypot(p[1]),
         };
         if d > 0.0 {
+            // In the section where the tendon ends (its Kb / Ka).
+            let own = &parts[if man.k == 1 { 0 } else { man.section[i] }].1;
             s += &format!(
                 "neutral axis under {} alone (eq. 19): {:.6} mm; drive node {}: {:.1} counts/mm\n",
                 names[i],
-                man.neutral_axis(d) * 1e3,
+                own.neutral_axis(d) * 1e3,
                 t.node_id,
                 man.counts_per_m[i] / 1e3
             );

@@ -607,4 +607,46 @@ mod tests {
         b.server.telemetry_hz = 10;
         assert_eq!(b.restart_only_changes(&a), vec!["server.bind", "can.bitrate"]);
     }
+
+    /// The several-section form: never with the scalars, a tendon's section within the
+    /// list, each section spanned by its own tendons; every refusal names its key path.
+    #[test]
+    fn sections_are_checked_by_key_path() {
+        let two = include_str!("../../config/two-section.toml");
+        assert!(Config::from_toml_str(two).is_ok());
+        let issues = |toml: &str| -> Vec<(String, String)> {
+            match Config::from_toml_str(toml) {
+                Err(ConfigError::Invalid(v)) => v.into_iter().map(|i| (i.path, i.message)).collect(),
+                other => panic!("expected issues, got {other:?}"),
+            }
+        };
+        // Both forms.
+        let both = two.replacen(
+            "[[manipulator.sections]]",
+            "[manipulator]\nbending_stiffness = 1e-3\n\n[[manipulator.sections]]",
+            1,
+        );
+        let e = issues(&both);
+        assert_eq!(e[0].0, "manipulator.bending_stiffness", "{e:?}");
+        assert!(e[0].1.contains("not both"), "{e:?}");
+        // A section past the last, and 0.
+        let e = issues(&two.replacen("section = 2 ", "section = 3 ", 1));
+        assert!(e.iter().any(|(p, m)| p == "manipulator.tendons[4].section" && m.contains("1..=2")), "{e:?}");
+        let e = issues(&two.replacen("section = 1 ", "section = 0 ", 1));
+        assert!(e.iter().any(|(p, _)| p == "manipulator.tendons[0].section"), "{e:?}");
+        // The distal section with only two tendons of its own: its rows lack rank.
+        let fewer = two.replacen("section = 2 ", "section = 1 ", 2);
+        let e = issues(&fewer);
+        assert!(
+            e.iter().any(|(p, m)| p == "manipulator.sections[1]" && m.contains("span its curvature and strain")),
+            "{e:?}"
+        );
+        // A section's own curvature limit is ranged like controller.max_curvature.
+        let e = issues(&two.replacen("max_curvature = 40.0", "max_curvature = -1.0", 1));
+        assert!(e.iter().any(|(p, _)| p == "manipulator.sections[0].max_curvature"), "{e:?}");
+        // The one-section form still needs its scalars.
+        let one = include_str!("../../config/default.toml").replacen("bending_stiffness", "# bending_stiffness", 1);
+        let e = issues(&one);
+        assert!(e.iter().any(|(p, m)| p == "manipulator.bending_stiffness" && m.contains("missing")), "{e:?}");
+    }
 }

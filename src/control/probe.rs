@@ -194,7 +194,7 @@ mod tests {
             rig.step(k as f64 * 1e-3 + 0.4e-3, 1e-3);
         }
         assert_eq!(probe.written(), 0);
-        link.command(Command { kappa: [20.0, 0.0], eps: None, seq: 7 });
+        link.command(Command::new([20.0, 0.0], None, 7));
         for _ in 0..5 {
             k += 1;
             core.cycle(k * 1_000_000);

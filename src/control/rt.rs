@@ -173,12 +173,12 @@ impl ControlCore {
         for (o, t) in nodes.iter_mut().zip(&cfg.manipulator.tendons) {
             *o = t.node_id;
         }
-        let mut telemetry = Telemetry::initial(model.m(), n, params.rate_hz);
+        let mut telemetry = Telemetry::initial(model.man.k, model.man.sec_m, n, params.rate_hz);
         telemetry.nodes = nodes;
         let home: [i32; N_MAX] = std::array::from_fn(|i| if i < n { cfg.drive_params(i).homing_offset } else { 0 });
         let step = StepState::at_counts(&model, &home[..n]);
         let link = Arc::new(Link {
-            command: SeqLock::new(Command { kappa: [0.0; 2], eps: None, seq: 0 }),
+            command: SeqLock::new(Command::new([0.0; 2], None, 0)),
             requests: AtomicU32::new(0),
             telemetry: SeqLock::new(telemetry),
             pending: BoxSlot::default(),

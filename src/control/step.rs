@@ -66,7 +66,7 @@ impl StepState {
 
 /// The configuration q_des of a command under `model` (eps defaulted).
 pub fn q_des(model: &Model, c: &Command) -> Q {
-    model.q_des(c.kappa, c.eps)
+    c.q_des(model)
 }
 
 /// One controller step: resolve `command` if given (a new command, or the current one
@@ -76,7 +76,7 @@ pub fn q_des(model: &Model, c: &Command) -> Q {
 pub fn step(model: &mut Model, state: &mut StepState, command: Option<&Command>, max_step: f64) -> StepOutput {
     let mut error = None;
     if let Some(c) = command {
-        let finite = c.kappa.iter().all(|k| k.is_finite()) && c.eps.is_none_or(f64::is_finite);
+        let finite = c.is_finite();
         let q = q_des(model, c);
         match if finite { model.solve(&q) } else { Err(ResolveError::NotFinite) } {
             Ok(s) => {
@@ -126,7 +126,7 @@ mod tests {
         let cfg = Config::default_config();
         let mut model = Model::from_config(&cfg, None).unwrap();
         let mut st = StepState::at_counts(&model, &[0, 0, 0]);
-        let c = Command { kappa: [40.0, 0.0], eps: Some(0.1), seq: 1 };
+        let c = Command::new([40.0, 0.0], Some(0.1), 1);
         let want = model.solve(&q_des(&model, &c)).unwrap();
         let max_step = cfg.controller.max_tendon_speed / f64::from(cfg.controller.rate_hz);
         let limit = (max_step * cfg.drive_params(0).counts_per_metre()).ceil() as i32 + 1;
@@ -144,7 +144,7 @@ mod tests {
         }
         assert_eq!(&out.counts[..3], want.counts());
         // A bad command holds and reports.
-        let bad = Command { kappa: [f64::NAN, 0.0], eps: None, seq: 2 };
+        let bad = Command::new([f64::NAN, 0.0], None, 2);
         let out2 = step(&mut model, &mut st, Some(&bad), max_step);
         assert!(out2.error.is_some());
         assert_eq!(out2.counts, out.counts);

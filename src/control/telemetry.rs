@@ -54,14 +54,14 @@ pub struct Telemetry {
 
 impl Telemetry {
     /// The snapshot before the first cycle: state `init`, everything zero.
-    pub fn initial(m: usize, n: usize, rate_hz: u32) -> Telemetry {
+    pub fn initial(k: usize, sec_m: usize, n: usize, rate_hz: u32) -> Telemetry {
         Telemetry {
             t: 0.0,
             seq: 0,
             state: State::Init,
             n,
-            q_des: Q::zeros(m),
-            q: Q::zeros(m),
+            q_des: Q::zeros_sections(k, sec_m),
+            q: Q::zeros_sections(k, sec_m),
             clipped: false,
             reasons: ClipReason::default(),
             tensions: TendonVec::zeros(n),
@@ -70,7 +70,7 @@ impl Telemetry {
             counts_actual: [0; N_MAX],
             statuswords: [0; N_MAX],
             nodes: [0; N_MAX],
-            measured: Measured::rest(m, n),
+            measured: Measured::rest(k, sec_m, n),
             faults: FaultList::default(),
             command_seq: 0,
             command_error: None,

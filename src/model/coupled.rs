@@ -23,7 +23,9 @@
 //!   curvatures at once: a projection onto a polyhedron of at most 8 half-spaces, by
 //!   enumerating active sets); (3) strains are clamped tip first into the range the
 //!   section's own tendons can hold, given the strain of the section after it; (4) with a
-//!   tension ceiling, all curvatures are shortened together along their direction.
+//!   tension ceiling, the strains are lowered towards the least ones as far as needed, and
+//!   only where even those exceed it are all curvatures shortened together along their
+//!   direction.
 //!
 //! For one section this is not used: the one-section filter and resolvers are exactly
 //! the paper's, bit for bit.
@@ -165,7 +167,7 @@ impl Coupled {
     }
 
     fn join(&self, kappa: &[[f64; 2]; S_MAX], eps: &[f64; S_MAX]) -> Q {
-        let mut q = Q::zeros(self.k * self.sec_m);
+        let mut q = Q::zeros_sections(self.k, self.sec_m);
         for j in 0..self.k {
             let s = if self.sec_m == 2 {
                 Q::planar(kappa[j][0], eps[j])
@@ -217,36 +219,48 @@ impl Coupled {
             return Filtered { q: q1, reasons };
         }
         reasons |= ClipReason::MAX_TENSION;
-        // 4. Shorten every curvature together along its direction: the largest s in [0, 1]
-        // whose filtered configuration is within the ceiling (bisection, 48 steps).
+        // 4. The ceiling. As with one section, a strain alone never straightens it: first
+        // the strains move from the commanded ones towards the least ones (a segment of
+        // feasible strains: their constraints are linear) as far as the ceiling needs; only
+        // when the least strains exceed it too are all curvatures shortened together along
+        // their direction, at the least strains. The peak along either path is continuous,
+        // so the largest parameter within the ceiling is the root `largest_within` brackets.
+        let mut rl = ClipReason::default();
+        let ql = self.strains(&kappa, &[f64::NEG_INFINITY; S_MAX], &mut rl);
+        let gl = peak(&ql) - hi;
+        if gl <= hi * 1e-12 {
+            let mix = |t: f64| {
+                let mut q = ql;
+                for j in 0..self.k {
+                    let r = j * self.sec_m + self.sec_m - 1;
+                    q.v[r] = ql.v[r] + t * (q1.v[r] - ql.v[r]);
+                }
+                q
+            };
+            let g1 = peak(&q1) - hi;
+            let t = largest_within(|t| peak(&mix(t)) - hi, gl, g1, hi);
+            return Filtered { q: mix(t), reasons: reasons | ClipReason::EPS_LOWERED };
+        }
         let at = |s: f64, r: &mut ClipReason| {
             let mut ks = kappa;
             for kj in ks.iter_mut().take(self.k) {
                 *kj = [kj[0] * s, kj[1] * s];
             }
             let ks = self.producible(ks, r);
-            self.strains(&ks, &eps_des, r)
+            self.strains(&ks, &[f64::NEG_INFINITY; S_MAX], r)
         };
         let mut r0 = ClipReason::default();
         let q0 = at(0.0, &mut r0);
-        if peak(&q0) > hi * (1.0 + 1e-12) {
-            // Even straight, the strains exceed the ceiling: the straight pose at its least strains.
-            let q = self.strains(&[[0.0; 2]; S_MAX], &[f64::NEG_INFINITY; S_MAX], &mut ClipReason::default());
-            return Filtered { q, reasons: reasons | ClipReason::EPS_LOWERED };
+        let g0 = peak(&q0) - hi;
+        if g0 > hi * 1e-12 {
+            // Even the straightest producible pose (straight, unless the pretension alone
+            // bends a section) at its least strains exceeds the ceiling: that pose.
+            return Filtered { q: q0, reasons: reasons | r0 | ClipReason::EPS_LOWERED };
         }
-        let (mut best, mut best_r) = (q0, r0);
-        let (mut lo_s, mut hi_s) = (0.0, 1.0);
-        for _ in 0..48 {
-            let mid = 0.5 * (lo_s + hi_s);
-            let mut r = ClipReason::default();
-            let q = at(mid, &mut r);
-            if peak(&q) <= hi * (1.0 + 1e-12) {
-                (lo_s, best, best_r) = (mid, q, r);
-            } else {
-                hi_s = mid;
-            }
-        }
-        Filtered { q: best, reasons: reasons | best_r }
+        let s = largest_within(|s| peak(&at(s, &mut ClipReason::default())) - hi, g0, gl, hi);
+        let mut r = ClipReason::default();
+        let q = at(s, &mut r);
+        Filtered { q, reasons: reasons | r | ClipReason::EPS_LOWERED }
     }
 
     /// Step 3: the strains, tip first, each clamped into the range its section's own
@@ -317,6 +331,42 @@ impl Coupled {
         }
         out
     }
+}
+
+/// The largest x in [0, 1] with g(x) <= 0 for a continuous g with g(0) = `g0` <= 0 < g(1)
+/// = `g1` (within `hi` 1e-12): regula falsi with the Illinois rule, always keeping the end
+/// within, at most 48 evaluations (bisection's count; it takes about 10), stopping once
+/// g(x) is within 1e-9 `hi` of 0.
+fn largest_within(mut g: impl FnMut(f64) -> f64, g0: f64, g1: f64, hi: f64) -> f64 {
+    let (mut a, mut ga, mut b, mut gb) = (0.0, g0, 1.0, g1);
+    let mut side = 0;
+    for _ in 0..48 {
+        if b - a <= 1e-12 {
+            break;
+        }
+        let mut c = if gb != ga { b - gb * (b - a) / (gb - ga) } else { 0.5 * (a + b) };
+        if !(c > a && c < b) {
+            c = 0.5 * (a + b);
+        }
+        let gc = g(c);
+        if gc <= hi * 1e-12 {
+            (a, ga) = (c, gc);
+            if side == 1 {
+                gb *= 0.5;
+            }
+            side = 1;
+            if gc >= -hi * 1e-9 {
+                break;
+            }
+        } else {
+            (b, gb) = (c, gc);
+            if side == -1 {
+                ga *= 0.5;
+            }
+            side = -1;
+        }
+    }
+    a
 }
 
 /// The Euclidean projection of `x0` onto {x : a_c . x >= b_c for every c} (a nonempty

@@ -196,7 +196,7 @@ impl Manipulator {
     /// q = Km^-1 D tau (eq. 27).
     pub fn q_of_tensions(&self, tau: &[f64]) -> Q {
         let w = self.d_tau(tau);
-        let mut q = Q::zeros(self.m);
+        let mut q = Q::zeros_sections(self.k, self.sec_m);
         for r in 0..self.m {
             q.v[r] = w[r] / self.km[r];
         }

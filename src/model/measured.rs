@@ -28,10 +28,10 @@ impl Measured {
         &self.slack[..self.tensions.len()]
     }
 
-    /// The straight, unloaded section of `n` tendons (before the first measurement).
-    pub fn rest(m: usize, n: usize) -> Measured {
+    /// The straight, unloaded manipulator of `k` sections and `n` tendons (before the first measurement).
+    pub fn rest(k: usize, sec_m: usize, n: usize) -> Measured {
         Measured {
-            q: Q::zeros(m),
+            q: Q::zeros_sections(k, sec_m),
             tensions: TendonVec::zeros(n),
             slack: [false; N_MAX],
             displacements: TendonVec::zeros(n),

@@ -96,6 +96,8 @@ impl std::fmt::Debug for TendonVec {
 pub struct Q {
     /// Dimension m (2 planar, 3 spatial; k times that with k sections).
     pub m: usize,
+    /// Number of sections k (m / k rows each).
+    pub k: usize,
     /// The components; only the first `m` are used.
     pub v: [f64; M_MAX],
 }
@@ -114,7 +116,17 @@ impl Q {
     /// q of dimension m, all zero.
     pub fn zeros(m: usize) -> Q {
         assert!(m <= M_MAX, "at most {M_MAX} components");
-        Q { m, v: [0.0; M_MAX] }
+        Q { m, k: 1, v: [0.0; M_MAX] }
+    }
+
+    /// q of `k` sections of `sec_m` components each, all zero.
+    pub fn zeros_sections(k: usize, sec_m: usize) -> Q {
+        Q { k, ..Q::zeros(k * sec_m) }
+    }
+
+    /// Rows per section (2 planar, 3 spatial).
+    pub fn sec_m(&self) -> usize {
+        self.m / self.k.max(1)
     }
 
     /// q with the components `v` (at most [`M_MAX`]).

@@ -102,10 +102,29 @@ impl Model {
         self.man.m
     }
 
-    /// q_des from a command: curvature [1/m] (planar uses `kappa[0]`) and eps (default when absent).
+    /// q_des from a one-section command: curvature [1/m] (planar uses `kappa[0]`) and eps
+    /// (default when absent). With several sections, every section gets it.
     pub fn q_des(&self, kappa: [f64; 2], eps: Option<f64>) -> Q {
         let e = eps.unwrap_or(self.default_eps);
-        if self.man.m == 2 { Q::planar(kappa[0], e) } else { Q::spatial(kappa[0], kappa[1], e) }
+        let one = if self.man.sec_m == 2 { Q::planar(kappa[0], e) } else { Q::spatial(kappa[0], kappa[1], e) };
+        let mut q = Q::zeros_sections(self.man.k, self.man.sec_m);
+        for j in 0..self.man.k {
+            q.set_section(j, &one);
+        }
+        q
+    }
+
+    /// q_des of a command given section by section, base first: each section's curvature
+    /// [1/m] and eps (default when absent). Sections past the design's are ignored, missing
+    /// ones are straight at the default strain (the parsers give exactly k).
+    pub fn q_of_sections(&self, sections: impl IntoIterator<Item = ([f64; 2], Option<f64>)>) -> Q {
+        let mut q = self.q_des([0.0, 0.0], None);
+        for (j, (kappa, eps)) in sections.into_iter().enumerate().take(self.man.k) {
+            let e = eps.unwrap_or(self.default_eps);
+            let one = if self.man.sec_m == 2 { Q::planar(kappa[0], e) } else { Q::spatial(kappa[0], kappa[1], e) };
+            q.set_section(j, &one);
+        }
+        q
     }
 
     /// Filter, resolve, and map one command to displacements and counts; a non-finite value

@@ -28,8 +28,12 @@ impl LiveControl {
             faults_seen: AtomicU64::new(0),
             last_fault_seq: AtomicU64::new(0),
             last: Mutex::new({
-                let mut t =
-                    Telemetry::initial(if cfg.is_spatial() { 3 } else { 2 }, cfg.n_tendons(), cfg.controller.rate_hz);
+                let mut t = Telemetry::initial(
+                    cfg.n_sections(),
+                    if cfg.is_spatial() { 3 } else { 2 },
+                    cfg.n_tendons(),
+                    cfg.controller.rate_hz,
+                );
                 t.state = State::Stopped;
                 t
             }),

@@ -182,13 +182,13 @@ impl FakeControl {
 
 impl ControlPort for FakeControl {
     fn command(&self, c: Command) {
-        let Command { kappa, eps, seq } = c;
+        let seq = c.seq;
         let mut g = self.lock();
         g.commands.push(c);
         if g.state == FakeState::Fault {
             return; // a fault holds until reset, whatever the operator sends
         }
-        let q_des = g.model.q_des(kappa, eps);
+        let q_des = c.q_des(&g.model);
         if let Ok(s) = g.model.solve(&q_des) {
             g.solution = s; // a command the resolver cannot take keeps the last solution, as a hold
         }

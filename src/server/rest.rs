@@ -179,28 +179,49 @@ type Column = (Vec<bool>, Vec<Option<f64>>, Vec<Option<f64>>);
 async fn get_feasibility(State(state): State<AppState>) -> Result<Response, ApiError> {
     let cfg = state.config();
     let model = current_model(&state)?;
-    let kmax = cfg.controller.max_curvature;
+    let limits = FeasibilityLimits {
+        max_curvature: cfg.controller.max_curvature,
+        default_eps: model.default_eps,
+        min_tension: cfg.controller.min_tension,
+    };
+    if model.man.k == 1 {
+        return Ok(
+            axum::Json(region(&model.filter, cfg.is_spatial(), cfg.controller.max_curvature, limits)).into_response()
+        );
+    }
+    // Several sections: each section's own region, for its own tendons with the sections
+    // beyond it straight and unstrained (its own moment is then Kb_j kappa_j).
+    let lim =
+        crate::model::FilterLimits { max_curvature: None, min_tension: cfg.controller.min_tension, max_tension: None };
+    let list = cfg.manipulator.section_list();
+    let sections: Vec<Value> = (0..model.man.k)
+        .map(|j| {
+            let sec = model.man.section_alone(j).0;
+            let filter = crate::model::filter::InputFilter::new(&sec, lim);
+            let kmax = list[j].max_curvature.unwrap_or(cfg.controller.max_curvature);
+            region(&filter, cfg.is_spatial(), kmax, FeasibilityLimits { max_curvature: kmax, ..limits })
+        })
+        .collect();
+    Ok(axum::Json(serde_json::json!({ "spatial": cfg.is_spatial(), "sections": sections })).into_response())
+}
+
+/// The feasible region of one section's `filter` up to curvature `kmax`, as JSON.
+fn region(filter: &crate::model::filter::InputFilter, spatial: bool, kmax: f64, limits: FeasibilityLimits) -> Value {
     let finite = |x: f64| Some(x).filter(|x| x.is_finite());
     let column = |ks: &[[f64; 2]]| -> Column {
-        let r: Vec<_> = ks.iter().map(|&k| model.filter.eps_range(k)).collect();
+        let r: Vec<_> = ks.iter().map(|&k| filter.eps_range(k)).collect();
         (
             r.iter().map(Option::is_some).collect(),
             r.iter().map(|x| x.and_then(|(lo, _)| finite(lo))).collect(),
             r.iter().map(|x| x.and_then(|(_, hi)| finite(hi))).collect(),
         )
     };
-    let limits = FeasibilityLimits {
-        max_curvature: kmax,
-        default_eps: model.default_eps,
-        min_tension: cfg.controller.min_tension,
-    };
-    if !cfg.is_spatial() {
+    let body = if !spatial {
         let kappa: Vec<f64> =
             (0..PLANAR_SAMPLES).map(|i| -kmax + 2.0 * kmax * i as f64 / (PLANAR_SAMPLES - 1) as f64).collect();
         let ks: Vec<[f64; 2]> = kappa.iter().map(|&k| [k, 0.0]).collect();
         let (producible, eps_min, eps_max) = column(&ks);
-        let body = PlanarFeasibility { spatial: false, kappa, producible, eps_min, eps_max, limits };
-        Ok(axum::Json(body).into_response())
+        serde_json::to_value(PlanarFeasibility { spatial: false, kappa, producible, eps_min, eps_max, limits })
     } else {
         let kappa: Vec<f64> = (0..SPATIAL_SAMPLES).map(|i| kmax * i as f64 / (SPATIAL_SAMPLES - 1) as f64).collect();
         let directions = (0..SPATIAL_DIRECTIONS)
@@ -212,9 +233,9 @@ async fn get_feasibility(State(state): State<AppState>) -> Result<Response, ApiE
                 FeasibilityDirection { angle_deg: a.to_degrees(), direction, producible, eps_min, eps_max }
             })
             .collect();
-        let body = SpatialFeasibility { spatial: true, kappa, directions, limits };
-        Ok(axum::Json(body).into_response())
-    }
+        serde_json::to_value(SpatialFeasibility { spatial: true, kappa, directions, limits })
+    };
+    body.expect("the feasible region serialises")
 }
 
 async fn get_metrics(State(state): State<AppState>) -> Response {

@@ -600,8 +600,8 @@ impl Conn {
     }
 
     async fn command(&mut self, obj: &Map<String, Value>) -> Next {
-        let spatial = self.state.config().is_spatial();
-        match parse_command(obj, spatial, &["type", "seq"]) {
+        let cfg = self.state.config();
+        match parse_command(obj, cfg.is_spatial(), cfg.n_sections(), &["type", "seq"]) {
             Ok(_) if self.state.inner.token_stopped.load(Ordering::Acquire) == self.conn => {
                 self.reject(
                     "stopped",

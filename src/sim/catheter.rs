@@ -28,7 +28,7 @@ impl Catheter {
     /// The catheter of `cfg`'s manipulator, and a reader of its measurements.
     pub fn new(cfg: &Config) -> (Catheter, MeasuredReader) {
         let man = Manipulator::from_config(cfg);
-        let slot = Arc::new(SeqLock::new(Measured::rest(man.m, man.n)));
+        let slot = Arc::new(SeqLock::new(Measured::rest(man.k, man.sec_m, man.n)));
         (Catheter { man, slot: slot.clone(), updates: 0 }, SlotReader::new(slot))
     }
 

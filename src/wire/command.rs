@@ -8,6 +8,7 @@
 //! model downstream.
 
 use super::kind_of;
+use crate::model::S_MAX;
 use serde::de::{self, DeserializeSeed, Deserializer, MapAccess, SeqAccess, Visitor};
 use serde_json::{Map, Value};
 use std::cell::RefCell;
@@ -20,15 +21,69 @@ pub const MAX_KAPPA: f64 = 1e6;
 /// length) up to, not including, 1 (compressed to zero length).
 pub const EPS_RANGE: (f64, f64) = (-1.0, 1.0);
 
-/// An operator's curvature command, the one command type from the wire to the control step.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Command {
+/// One section's part of a command.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SectionCommand {
     /// Curvature [1/m]; planar designs use `kappa[0]`.
     pub kappa: [f64; 2],
     /// Axial strain [-]; `None` = the configured default.
     pub eps: Option<f64>,
+}
+
+/// An operator's curvature command, the one command type from the wire to the control step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Command {
+    /// Curvature [1/m] of the first (base) section, the only one of a one-section design;
+    /// planar designs use `kappa[0]`.
+    pub kappa: [f64; 2],
+    /// Axial strain [-] of the first section; `None` = the configured default.
+    pub eps: Option<f64>,
     /// The operator's sequence number (echoed in telemetry; 0 when not given).
     pub seq: u64,
+    /// Sections given, k (1: the one-section form).
+    pub k: u8,
+    /// Sections 2..=k, base to tip.
+    pub rest: [SectionCommand; S_MAX - 1],
+}
+
+impl Command {
+    /// A one-section command.
+    pub fn new(kappa: [f64; 2], eps: Option<f64>, seq: u64) -> Command {
+        Command { kappa, eps, seq, k: 1, rest: [SectionCommand::default(); S_MAX - 1] }
+    }
+
+    /// A command of `sections` (base first, 1 to [`S_MAX`] of them).
+    pub fn of_sections(sections: &[SectionCommand], seq: u64) -> Command {
+        assert!((1..=S_MAX).contains(&sections.len()), "1 to {S_MAX} sections");
+        let mut c = Command::new(sections[0].kappa, sections[0].eps, seq);
+        c.k = sections.len() as u8;
+        c.rest[..sections.len() - 1].copy_from_slice(&sections[1..]);
+        c
+    }
+
+    /// Section `j` (0-based, below `k`).
+    pub fn section(&self, j: usize) -> SectionCommand {
+        if j == 0 { SectionCommand { kappa: self.kappa, eps: self.eps } } else { self.rest[j - 1] }
+    }
+
+    /// q_des of this command under `model` (each section's eps defaulted when absent).
+    pub fn q_des(&self, model: &crate::model::Model) -> crate::model::Q {
+        if model.man.k == 1 {
+            return model.q_des(self.kappa, self.eps);
+        }
+        model.q_of_sections((0..usize::from(self.k)).map(|j| {
+            let s = self.section(j);
+            (s.kappa, s.eps)
+        }))
+    }
+
+    /// True when every number in it is finite.
+    pub fn is_finite(&self) -> bool {
+        (0..usize::from(self.k)).all(|j| {
+            let s = self.section(j);
+            s.kappa.iter().all(|k| k.is_finite()) && s.eps.is_none_or(f64::is_finite)
+        })
+    }
 }
 
 /// Why a line or message was refused; the text is what the user sees.
@@ -155,60 +210,122 @@ impl<'de> Visitor<'de> for UniqueKeys<'_> {
     }
 }
 
-/// Parse a command object's `kappa`, `eps` and (when `allowed` lists it) `seq`; `allowed`
-/// lists the other keys the caller accepts (e.g. `type`, `seq`, `t`).
-pub fn parse_command(obj: &Map<String, Value>, spatial: bool, allowed: &[&str]) -> Result<Command, ParseError> {
+/// Parse a command object's `kappa`, `eps` and (when `allowed` lists it) `seq`, for a
+/// design of `k` sections; `allowed` lists the other keys the caller accepts (e.g. `type`,
+/// `seq`, `t`). One section: `{"kappa": K, "eps": E}`, or the sections form with one entry.
+/// Several: `{"sections": [{"kappa": K, "eps": E}, ...]}`, base first, one entry per
+/// section, `eps` optional in each; errors name the field (`sections[1].kappa`).
+pub fn parse_command(
+    obj: &Map<String, Value>,
+    spatial: bool,
+    k: usize,
+    allowed: &[&str],
+) -> Result<Command, ParseError> {
     let seq = match obj.get("seq") {
         Some(v) if allowed.contains(&"seq") => {
             v.as_u64().ok_or_else(|| ParseError::Invalid("seq must be a non-negative integer".into()))?
         }
         _ => 0,
     };
-    for k in obj.keys() {
-        if k != "kappa" && k != "eps" && !allowed.contains(&k.as_str()) {
-            return Err(ParseError::UnknownField(k.clone()));
+    for key in obj.keys() {
+        if key != "kappa" && key != "eps" && key != "sections" && !allowed.contains(&key.as_str()) {
+            return Err(ParseError::UnknownField(key.clone()));
         }
     }
-    let kv = obj.get("kappa").ok_or(ParseError::Missing("kappa"))?;
+    let Some(list) = obj.get("sections") else {
+        if k > 1 {
+            return Err(ParseError::Invalid(format!(
+                "this design has {k} sections: send {{\"sections\": [{{\"kappa\": ..., \"eps\": ...}}, ...]}}, base first"
+            )));
+        }
+        let one = section_command(obj, spatial, "")?;
+        return Ok(Command::new(one.kappa, one.eps, seq));
+    };
+    if let Some(key) = ["kappa", "eps"].iter().find(|key| obj.contains_key(**key)) {
+        return Err(ParseError::Invalid(format!("give either \"sections\" or \"{key}\" at the top, not both")));
+    }
+    let Some(list) = list.as_array() else {
+        return Err(ParseError::Invalid(format!("sections must be an array, got {}", kind_of(list))));
+    };
+    if list.len() != k {
+        return Err(ParseError::Invalid(format!(
+            "sections must have one entry per section of this design: {k}, got {}",
+            list.len()
+        )));
+    }
+    let mut parts = [SectionCommand::default(); S_MAX];
+    for (j, entry) in list.iter().enumerate() {
+        let prefix = format!("sections[{j}].");
+        let Some(o) = entry.as_object() else {
+            return Err(ParseError::Invalid(format!("sections[{j}] must be an object, got {}", kind_of(entry))));
+        };
+        if let Some(key) = o.keys().find(|key| *key != "kappa" && *key != "eps") {
+            return Err(ParseError::UnknownField(format!("{prefix}{key}")));
+        }
+        parts[j] = section_command(o, spatial, &prefix)?;
+    }
+    Ok(Command::of_sections(&parts[..k], seq))
+}
+
+/// One section's `kappa` and optional `eps` from `obj`, the fields named with `prefix`.
+fn section_command(obj: &Map<String, Value>, spatial: bool, prefix: &str) -> Result<SectionCommand, ParseError> {
+    let name = |f: &str| format!("{prefix}{f}");
+    let Some(kv) = obj.get("kappa") else {
+        return Err(if prefix.is_empty() {
+            ParseError::Missing("kappa")
+        } else {
+            ParseError::Invalid(format!("missing field \"{}\"", name("kappa")))
+        });
+    };
     let kappa = if spatial {
         match kv.as_array() {
-            Some(a) if a.len() == 2 => [
-                within(finite(&a[0], "kappa[0]", "1/m")?, "kappa[0]", MAX_KAPPA, "1/m")?,
-                within(finite(&a[1], "kappa[1]", "1/m")?, "kappa[1]", MAX_KAPPA, "1/m")?,
-            ],
+            Some(a) if a.len() == 2 => {
+                let (k0, k1) = (name("kappa[0]"), name("kappa[1]"));
+                [
+                    within(finite(&a[0], &k0, "1/m")?, &k0, MAX_KAPPA, "1/m")?,
+                    within(finite(&a[1], &k1, "1/m")?, &k1, MAX_KAPPA, "1/m")?,
+                ]
+            }
             Some(a) => {
                 return Err(ParseError::Invalid(format!(
-                    "kappa must be [kappa_x, kappa_y] for this spatial design, got {} values",
+                    "{} must be [kappa_x, kappa_y] for this spatial design, got {} values",
+                    name("kappa"),
                     a.len()
                 )));
             }
             None => {
                 return Err(ParseError::Invalid(format!(
-                    "kappa must be an array [kappa_x, kappa_y] [1/m] for this spatial design, got {}",
+                    "{} must be an array [kappa_x, kappa_y] [1/m] for this spatial design, got {}",
+                    name("kappa"),
                     kind_of(kv)
                 )));
             }
         }
     } else {
         if kv.is_array() {
-            return Err(ParseError::Invalid("kappa must be a number [1/m]: this design is planar".into()));
+            return Err(ParseError::Invalid(format!(
+                "{} must be a number [1/m]: this design is planar",
+                name("kappa")
+            )));
         }
-        [within(finite(kv, "kappa", "1/m")?, "kappa", MAX_KAPPA, "1/m")?, 0.0]
+        let kn = name("kappa");
+        [within(finite(kv, &kn, "1/m")?, &kn, MAX_KAPPA, "1/m")?, 0.0]
     };
     let eps = match obj.get("eps") {
         None | Some(Value::Null) => None,
         Some(v) => {
-            let e = finite(v, "eps", "-")?;
+            let en = name("eps");
+            let e = finite(v, &en, "-")?;
             let (lo, hi) = EPS_RANGE;
             if !(lo..hi).contains(&e) {
                 return Err(ParseError::Invalid(format!(
-                    "eps must be at least {lo} and below {hi} [-] (1 = compressed to zero length), got {e}"
+                    "{en} must be at least {lo} and below {hi} [-] (1 = compressed to zero length), got {e}"
                 )));
             }
             Some(e)
         }
     };
-    Ok(Command { kappa, eps, seq })
+    Ok(SectionCommand { kappa, eps })
 }
 
 /// Parse `{"displacements": [...]}` for a design of `n` tendons [m].
@@ -248,7 +365,7 @@ pub struct ScriptError {
 
 /// Parse a `play` script: one JSON object a line (blank lines and `#` comments skipped),
 /// times non-decreasing; errors name the line (`line 3: ...`).
-pub fn parse_script(text: &str, spatial: bool) -> Result<Vec<ScriptLine>, ScriptError> {
+pub fn parse_script(text: &str, spatial: bool, k: usize) -> Result<Vec<ScriptLine>, ScriptError> {
     let mut out: Vec<ScriptLine> = Vec::new();
     for (i, line) in text.lines().enumerate() {
         let line = line.trim();
@@ -262,7 +379,7 @@ pub fn parse_script(text: &str, spatial: bool) -> Result<Vec<ScriptLine>, Script
         if out.last().is_some_and(|l| l.t > t) {
             return Err(err(ParseError::Invalid("times must not decrease".into())));
         }
-        let mut command = parse_command(&obj, spatial, &["t"]).map_err(err)?;
+        let mut command = parse_command(&obj, spatial, k, &["t"]).map_err(err)?;
         command.seq = out.len() as u64 + 1;
         out.push(ScriptLine { t, command });
     }
@@ -295,7 +412,7 @@ mod tests {
 
     #[test]
     fn numbers_past_the_physical_bounds_are_refused_naming_the_field() {
-        let cmd = |s: &str, spatial: bool| parse_command(&parse_object(s).unwrap(), spatial, &[]);
+        let cmd = |s: &str, spatial: bool| parse_command(&parse_object(s).unwrap(), spatial, 1, &[]);
         // 1e307 is finite; it used to overflow to inf in the filter and fault the drives.
         for (line, spatial, field) in [
             (r#"{"kappa":1e307}"#, false, "kappa must be between"),
@@ -313,5 +430,45 @@ mod tests {
         // The bounds themselves are taken (MAX_KAPPA inclusive, EPS_RANGE half-open).
         assert_eq!(cmd(r#"{"kappa":1e6,"eps":-1}"#, false).unwrap().kappa[0], MAX_KAPPA);
         assert_eq!(cmd(r#"{"kappa":[-1e6,1e6],"eps":0.999}"#, true).unwrap().eps, Some(0.999));
+    }
+}
+
+#[cfg(test)]
+mod section_tests {
+    use super::*;
+
+    fn cmd(s: &str, spatial: bool, k: usize) -> Result<Command, String> {
+        parse_command(&parse_object(s).unwrap(), spatial, k, &["seq"]).map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn the_sections_form_names_the_bad_field() {
+        let c = cmd(r#"{"sections":[{"kappa":10,"eps":0.01},{"kappa":-20}],"seq":4}"#, false, 2).unwrap();
+        assert_eq!((c.k, c.seq, c.kappa, c.eps), (2, 4, [10.0, 0.0], Some(0.01)));
+        assert_eq!(c.section(1), SectionCommand { kappa: [-20.0, 0.0], eps: None });
+        let c = cmd(r#"{"sections":[{"kappa":[1,2]},{"kappa":[3,4],"eps":0.2}]}"#, true, 2).unwrap();
+        assert_eq!(c.section(1).kappa, [3.0, 4.0]);
+        // One section takes either form.
+        assert_eq!(
+            cmd(r#"{"sections":[{"kappa":5,"eps":0.1}]}"#, false, 1).unwrap(),
+            cmd(r#"{"kappa":5,"eps":0.1}"#, false, 1).unwrap()
+        );
+        for (line, spatial, k, want) in [
+            (r#"{"kappa":10}"#, false, 2, "this design has 2 sections"),
+            (r#"{"sections":[{"kappa":10}]}"#, false, 2, "one entry per section of this design: 2, got 1"),
+            (r#"{"sections":[{"kappa":1},{"kappa":2},{"kappa":3}]}"#, false, 2, "2, got 3"),
+            (r#"{"sections":[{"kappa":1},{"kappa":[1,2]}]}"#, false, 2, "sections[1].kappa must be a number"),
+            (r#"{"sections":[{"kappa":[1,2]},{"kappa":3}]}"#, true, 2, "sections[1].kappa must be an array"),
+            (r#"{"sections":[{"kappa":1},{"eps":0.1}]}"#, false, 2, "missing field \"sections[1].kappa\""),
+            (r#"{"sections":[{"kappa":1},{"kappa":1e307}]}"#, false, 2, "sections[1].kappa must be between"),
+            (r#"{"sections":[{"kappa":1,"eps":1.5},{"kappa":1}]}"#, false, 2, "sections[0].eps must be at least"),
+            (r#"{"sections":[{"kappa":1},{"kappa":1,"x":2}]}"#, false, 2, "unknown field \"sections[1].x\""),
+            (r#"{"sections":[{"kappa":1},3]}"#, false, 2, "sections[1] must be an object"),
+            (r#"{"sections":{"kappa":1}}"#, false, 2, "sections must be an array"),
+            (r#"{"kappa":1,"sections":[{"kappa":1},{"kappa":2}]}"#, false, 2, "either \"sections\" or \"kappa\""),
+        ] {
+            let e = cmd(line, spatial, k).unwrap_err();
+            assert!(e.contains(want), "{line}: {e}");
+        }
     }
 }

@@ -109,7 +109,7 @@ pub struct ErrorBody<'a, I: Serialize> {
 }
 
 /// What every feasibility answer carries.
-#[derive(Serialize)]
+#[derive(Clone, Copy, Serialize)]
 pub struct FeasibilityLimits {
     /// `controller.max_curvature` [1/m].
     pub max_curvature: f64,

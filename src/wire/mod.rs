@@ -13,8 +13,8 @@ mod output;
 mod telemetry;
 
 pub use command::{
-    Command, EPS_RANGE, MAX_KAPPA, ParseError, ScriptError, ScriptLine, parse_command, parse_displacements,
-    parse_object, parse_script,
+    Command, EPS_RANGE, MAX_KAPPA, ParseError, ScriptError, ScriptLine, SectionCommand, parse_command,
+    parse_displacements, parse_object, parse_script,
 };
 pub use messages::{
     AuthReply, ErrorBody, ErrorMsg, FeasibilityDirection, FeasibilityLimits, Hello, LeaseLost, LoopReport,
@@ -27,19 +27,40 @@ use crate::model::Q;
 use serde::Serialize;
 use serde_json::Value;
 
-/// q as JSON: planar `{"kappa": k, "eps": e}`, spatial `{"kappa": [kx, ky], "eps": e}`.
+/// One section's q as JSON: planar `{"kappa": k, "eps": e}`, spatial `{"kappa": [kx, ky], "eps": e}`.
 #[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct QJson {
+pub struct SectionQJson {
     /// Curvature [1/m]: a number (planar) or `[kappa_x, kappa_y]` (spatial).
     pub kappa: Value,
     /// Axial strain [-], compression positive.
     pub eps: f64,
 }
 
+/// q as JSON: one section as [`SectionQJson`]; several as `{"sections": [...]}`, base first.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(untagged)]
+pub enum QJson {
+    /// One section.
+    One(SectionQJson),
+    /// Several sections, base first.
+    Sections {
+        /// Each section's q.
+        sections: Vec<SectionQJson>,
+    },
+}
+
 impl From<&Q> for QJson {
     fn from(q: &Q) -> Self {
-        let kappa = if q.m == 2 { Value::from(q.v[0]) } else { Value::from(vec![q.v[0], q.v[1]]) };
-        QJson { kappa, eps: q.eps() }
+        let sm = q.sec_m();
+        let one = |s: &Q| {
+            let kappa = if sm == 2 { Value::from(s.v[0]) } else { Value::from(vec![s.v[0], s.v[1]]) };
+            SectionQJson { kappa, eps: s.eps() }
+        };
+        if q.k <= 1 {
+            QJson::One(one(q))
+        } else {
+            QJson::Sections { sections: (0..q.k).map(|j| one(&q.section(j, sm))).collect() }
+        }
     }
 }
 
@@ -52,5 +73,24 @@ pub fn kind_of(v: &Value) -> &'static str {
         Value::String(_) => "a string",
         Value::Array(_) => "an array",
         Value::Object(_) => "an object",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn q_json_of_one_section_and_of_several() {
+        let one = serde_json::to_value(QJson::from(&Q::planar(40.0, 0.1))).unwrap();
+        assert_eq!(one, serde_json::json!({"kappa": 40.0, "eps": 0.1}));
+        let mut q = Q::zeros_sections(2, 3);
+        q.set_section(0, &Q::spatial(1.0, 2.0, 0.01));
+        q.set_section(1, &Q::spatial(3.0, 4.0, 0.02));
+        let two = serde_json::to_value(QJson::from(&q)).unwrap();
+        assert_eq!(
+            two,
+            serde_json::json!({"sections": [{"kappa": [1.0, 2.0], "eps": 0.01}, {"kappa": [3.0, 4.0], "eps": 0.02}]})
+        );
     }
 }

@@ -66,8 +66,8 @@ pub fn solve_line(model: &mut Model, line: &str) -> Result<Solution, SolveLineEr
 
 /// Solve a command object with `model`; `allowed` names the other keys the caller takes.
 pub fn solve_object(model: &mut Model, obj: &Map<String, Value>, allowed: &[&str]) -> Result<Solution, SolveLineError> {
-    let cmd = parse_command(obj, model.m() == 3, allowed)?;
-    let q_des = model.q_des(cmd.kappa, cmd.eps);
+    let cmd = parse_command(obj, model.man.sec_m == 3, model.man.k, allowed)?;
+    let q_des = cmd.q_des(model);
     model.solve(&q_des).map_err(|e| SolveLineError::Resolve(e.to_string()))
 }
 
