@@ -1,5 +1,6 @@
 //! A counting allocator proves the per-command path allocates nothing: 1000 control
-//! steps (filter (35), resolver, displacements (28), counts) on each design and resolver.
+//! steps (filter (35), resolver, displacements (28), counts) on each design and resolver,
+//! the two- and three-section catheters included.
 
 mod common;
 
@@ -16,16 +17,27 @@ fn allocations_during(f: impl FnOnce()) -> u64 {
 
 #[test]
 fn a_thousand_control_steps_allocate_nothing() {
-    for cfg in [common::fig11(), common::fig12d(), common::catheter()] {
+    let two = tendon_teleop::config::Config::load(std::path::Path::new("config/two-section.toml")).unwrap();
+    let three = tendon_teleop::config::Config::load(std::path::Path::new("config/three-section.toml")).unwrap();
+    for cfg in [common::fig11(), common::fig12d(), common::catheter(), two, three] {
         for kind in [ResolverKind::Minimax, ResolverKind::MinNorm] {
             let mut model = Model::from_config(&cfg, Some(kind)).unwrap();
-            // Commands across the range, past max_curvature and the tension ceiling too.
+            // Commands across the range, past max_curvature and the tension ceiling too;
+            // each section of a coupled design its own.
             let qs: Vec<_> = (0..1000)
                 .map(|i| {
-                    let a = i as f64 * 0.37;
-                    let k = 160.0 * (a.sin());
-                    model
-                        .q_des([k * a.cos(), k * a.sin()], if i % 3 == 0 { None } else { Some(0.02 * (i % 11) as f64) })
+                    let sections: Vec<([f64; 2], Option<f64>)> = (0..model.man.k)
+                        .map(|j| {
+                            let a = i as f64 * 0.37 + j as f64 * 1.3;
+                            let k = 160.0 * (a.sin());
+                            ([k * a.cos(), k * a.sin()], if i % 3 == 0 { None } else { Some(0.02 * (i % 11) as f64) })
+                        })
+                        .collect();
+                    if model.man.k == 1 {
+                        model.q_des(sections[0].0, sections[0].1)
+                    } else {
+                        model.q_of_sections(sections)
+                    }
                 })
                 .collect();
             let mut sum = 0.0;

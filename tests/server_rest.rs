@@ -328,6 +328,12 @@ async fn two_sections_over_rest() {
     let put = srv.http("PUT", "/api/config", &[JSON, BEARER], &doc).await;
     assert_eq!(put.status, 200, "{}", put.body);
     assert_eq!(srv.http("GET", "/api/config", &[], "").await.body, doc);
+    // Where a tendon ends changes the shape of every command: not while the drives are enabled.
+    let moved = with(&serde_json::from_str(&doc).unwrap(), &["manipulator", "tendons", "7", "section"], json!(1));
+    let r = srv.http("PUT", "/api/config", &[JSON, BEARER], &moved.to_string()).await;
+    assert_eq!(r.status, 409, "{}", r.body);
+    assert!(r.body.contains("sections"), "{}", r.body);
+    assert_eq!(srv.http("GET", "/api/config", &[], "").await.body, doc);
     let f = srv.http("GET", "/api/feasibility", &[], "").await.json();
     let sections = f["sections"].as_array().expect("one region per section");
     assert_eq!(sections.len(), 2);

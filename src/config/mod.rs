@@ -636,6 +636,15 @@ impl Config {
         self.manipulator.section_count()
     }
 
+    /// The shape of a command and of q: spatial or planar, the number of sections, and
+    /// the section each tendon ends in. A running controller keeps it.
+    pub fn shape(&self) -> (bool, Vec<usize>) {
+        let mc = &self.manipulator;
+        let mut v = vec![mc.section_count()];
+        v.extend((0..mc.tendons.len()).map(|i| mc.section_of(i)));
+        (self.is_spatial(), v)
+    }
+
     /// Number of tendons n.
     pub fn n_tendons(&self) -> usize {
         self.manipulator.tendons.len()

@@ -117,6 +117,11 @@ impl Controller {
         if cfg.controller.rate_hz != cur.controller.rate_hz {
             return Err(ControlError::Conflict("controller.rate_hz"));
         }
+        if cfg.shape() != cur.shape() {
+            return Err(ControlError::Conflict(
+                "the sections (their number, where each tendon ends) or planar/spatial",
+            ));
+        }
         let model = crate::model::Model::from_config(&cfg, None).map_err(ControlError::Model)?;
         drop(self.link.retired.take());
         drop(self.link.pending.replace(Box::new(rt::Pending { model, params: Params::of(&cfg) })));

@@ -260,6 +260,12 @@ impl ControlPort for FakeControl {
         if ids(&cfg) != ids(old) {
             return Err(SwapError::Conflict(format!("node ids cannot change while the drives are enabled{RESTART}")));
         }
+        if cfg.shape() != old.shape() {
+            return Err(SwapError::Conflict(format!(
+                "the sections (their number, where each tendon ends) and planar/spatial cannot change while the \
+                 drives are enabled: the operator's commands would change shape{RESTART}"
+            )));
+        }
         if cfg.controller.rate_hz != old.controller.rate_hz {
             return Err(SwapError::Conflict(format!(
                 "controller.rate_hz cannot change while the drives are enabled ({} -> {} Hz){RESTART}",
