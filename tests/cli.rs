@@ -284,3 +284,24 @@ fn a_closed_stdout_ends_quietly() {
         assert!(!err.contains("panicked") && !err.contains("Broken pipe"), "{args:?}: {err}");
     }
 }
+
+/// `sweep` of the two-section catheter: the distal section bends towards +y, the proximal
+/// stays straight, and every tendon's tension is drawn: the distal tendons on the -y side
+/// pull, and the proximal north tendon takes up their moment on the proximal section.
+#[test]
+fn sweep_of_one_section_of_a_coupled_design() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_str().unwrap();
+    let args = ["sweep", "--config", "config/two-section.toml", "--section", "2", "--direction", "90", "--out", out];
+    let (code, _, err) = run(&args, "");
+    assert_eq!(code, 0, "{err}");
+    let csv = std::fs::read_to_string(dir.path().join("fig12b_minimax.csv")).unwrap();
+    let rows: Vec<Vec<f64>> = csv.lines().skip(1).map(|l| l.split(',').map(|v| v.parse().unwrap()).collect()).collect();
+    assert!(csv.starts_with("kappa_per_m,p-east_N,p-north_N,p-west_N,p-south_N,d-ne_N,d-nw_N,d-sw_N,d-se_N"), "{csv}");
+    let (first, last) = (&rows[0], &rows[rows.len() - 1]);
+    assert!(last[7] > first[7] + 1.0 && last[8] > first[8] + 1.0, "d-sw, d-se pull: {first:?} -> {last:?}");
+    assert!(last[2] > first[2] + 1.0, "p-north takes up the distal moment: {first:?} -> {last:?}");
+    let (code, _, err) = run(&["sweep", "--config", "config/two-section.toml", "--section", "3", "--out", out], "");
+    assert_eq!(code, 2);
+    assert!(err.contains("sections 1..=2"), "{err}");
+}

@@ -155,6 +155,9 @@ enum Cmd {
         /// Spatial designs: curvature direction [deg] from the x axis.
         #[arg(long, default_value_t = 0.0)]
         direction: f64,
+        /// Several sections: the section that bends (1-based; default the last, the tip).
+        #[arg(long)]
+        section: Option<usize>,
         /// Output directory.
         #[arg(long)]
         out: PathBuf,
@@ -262,9 +265,9 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
             out.flush()?;
             Ok(())
         }
-        Some(Cmd::Sweep { eps, kappa_max, steps, direction, out }) => {
+        Some(Cmd::Sweep { eps, kappa_max, steps, direction, section, out }) => {
             let cfg = load(config.as_deref())?;
-            offline::sweep(&cfg, eps, kappa_max, steps, direction, &out)
+            offline::sweep(&cfg, eps, kappa_max, steps, direction, section, &out)
         }
         Some(Cmd::CheckConfig { file }) => {
             let Some(file) = file.or(config) else {

@@ -191,6 +191,21 @@ pub fn sweep_data(
     steps: usize,
     direction: [f64; 2],
 ) -> (Vec<f64>, Vec<SweepSeries>) {
+    sweep_section(cfg, eps, kappa_max, steps, direction, cfg.n_sections() - 1)
+}
+
+/// [`sweep_data`] of a design of several sections: section `swept` (0-based) bends, every
+/// other one stays straight, every section at strain `eps` (raised by the filter where
+/// needed); every tendon's tension is drawn, so the coupling shows: a distal bend loads
+/// the proximal tendons too. With one section, `swept` is 0.
+pub fn sweep_section(
+    cfg: &Config,
+    eps: f64,
+    kappa_max: f64,
+    steps: usize,
+    direction: [f64; 2],
+    swept: usize,
+) -> (Vec<f64>, Vec<SweepSeries>) {
     let man = Manipulator::from_config(cfg);
     let lo = cfg.controller.min_tension;
     let limits = FilterLimits { max_curvature: None, min_tension: lo, max_tension: None };
@@ -198,6 +213,22 @@ pub fn sweep_data(
     let kappa: Vec<f64> = (0..steps).map(|i| kappa_max * i as f64 / (steps - 1) as f64).collect();
     let names: Vec<String> = cfg.manipulator.tendons.iter().map(|t| t.name.clone()).collect();
     let run = |man: &Manipulator, kind: ResolverKind| -> Option<Vec<Vec<f64>>> {
+        if man.k > 1 {
+            let axial = crate::config::AxialStrain::Value(eps);
+            let mut model = Model::with_sections(man.clone(), limits, kind, axial, &[]).ok()?;
+            let mut cols = vec![Vec::with_capacity(steps); man.n];
+            for &k in &kappa {
+                let q_des = model.q_of_sections((0..man.k).map(|j| {
+                    let s = if j == swept { k } else { 0.0 };
+                    ([s * direction[0], s * direction[1]], Some(eps))
+                }));
+                match model.solve(&q_des) {
+                    Ok(res) => res.tensions.iter().zip(cols.iter_mut()).for_each(|(t, c)| c.push(*t)),
+                    Err(_) => cols.iter_mut().for_each(|c| c.push(f64::NAN)),
+                }
+            }
+            return Some(cols);
+        }
         let mut r = Resolver::new(kind, man, lo).ok()?;
         let filter = InputFilter::new(man, limits);
         let mut cols = vec![Vec::with_capacity(steps); man.n];
@@ -216,7 +247,11 @@ pub fn sweep_data(
         Some(cols)
     };
     let mut out = Vec::new();
-    let title_design = format!("{} tendons, eps = {:.3}", man.n, eps);
+    let title_design = if man.k > 1 {
+        format!("{} tendons, section {} of {} swept, eps = {:.3}", man.n, swept + 1, man.k, eps)
+    } else {
+        format!("{} tendons, eps = {:.3}", man.n, eps)
+    };
     if let Some(t) = run(&man, ResolverKind::MinNorm) {
         out.push(SweepSeries {
             stem: "fig12a_min_norm".into(),
@@ -235,7 +270,9 @@ pub fn sweep_data(
     }
     // (c) the unique solution of the outermost antagonistic tendons (planar: the largest
     // and smallest d; spatial: the square design of three tendons when n = 3).
-    let sub: Option<Vec<usize>> = if man.m == 2 {
+    let sub: Option<Vec<usize>> = if man.k > 1 {
+        None
+    } else if man.m == 2 {
         let (mut imin, mut imax) = (0, 0);
         for i in 0..man.n {
             if man.positions[i][0] < man.positions[imin][0] {
@@ -306,8 +343,14 @@ pub fn sweep(
     kappa_max: Option<f64>,
     steps: usize,
     direction_deg: f64,
+    section: Option<usize>,
     out: &Path,
 ) -> Result<(), CliError> {
+    let k = cfg.n_sections();
+    let swept = section.unwrap_or(k);
+    if !(1..=k).contains(&swept) {
+        return Err(CliError::Usage(format!("--section {swept}: this design has sections 1..={k}")));
+    }
     let model = Model::from_config(cfg, Some(ResolverKind::MinNorm)).map_err(|e| CliError::failed("model", e))?;
     let eps = eps.unwrap_or(model.default_eps);
     let kmax = kappa_max.unwrap_or(cfg.controller.max_curvature);
@@ -316,7 +359,7 @@ pub fn sweep(
     }
     let dir = [direction_deg.to_radians().cos(), direction_deg.to_radians().sin()];
     std::fs::create_dir_all(out).map_err(|e| CliError::failed(format!("cannot create {}", out.display()), e))?;
-    let (kappa, series) = sweep_data(cfg, eps, kmax, steps, dir);
+    let (kappa, series) = sweep_section(cfg, eps, kmax, steps, dir, swept - 1);
     for s in &series {
         write_sweep(out, &kappa, s)?;
     }
