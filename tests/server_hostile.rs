@@ -723,20 +723,22 @@ async fn websocket_token_guessing_is_backed_off_per_address() {
     srv.stop().await;
 }
 
+/// A whole `PUT /api/config` request with `body` and the Bearer `token`.
+fn put_config(addr: SocketAddr, token: &str, body: &str) -> String {
+    format!(
+        "PUT /api/config HTTP/1.1\r\nHost: {addr}\r\nAuthorization: Bearer {token}\r\nContent-Type: application/json\r\n\
+         Content-Length: {}\r\nConnection: close\r\n\r\n{body}",
+        body.len()
+    )
+}
+
 /// Guessing the Bearer token: after the burst, 429 with `Retry-After` (and the token
 /// unchecked); the operator's address still changes the configuration.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn bearer_token_guessing_gets_429() {
     let srv = Server::start().await;
     let body = srv.http("GET", "/api/config", &[], "").await.body;
-    let put = |token: &str| {
-        format!(
-            "PUT /api/config HTTP/1.1\r\nHost: {}\r\nAuthorization: Bearer {token}\r\nContent-Type: application/json\r\n\
-             Content-Length: {}\r\nConnection: close\r\n\r\n{body}",
-            srv.addr,
-            body.len()
-        )
-    };
+    let put = |token: &str| put_config(srv.addr, token, &body);
     let (mut unauthorized, mut limited) = (0, 0);
     let t0 = Instant::now();
     for _ in 0..60 {
@@ -761,14 +763,7 @@ async fn bearer_token_guessing_gets_429() {
     // not checked); the operator's address changes the configuration.
     let slow = ServerOptions { auth_burst: 2.0, auth_per_s: 0.01, ..ServerOptions::default() };
     let srv = Server::start_with(Config::default_config(), slow).await;
-    let put = |token: &str| {
-        format!(
-            "PUT /api/config HTTP/1.1\r\nHost: {}\r\nAuthorization: Bearer {token}\r\nContent-Type: application/json\r\n\
-             Content-Length: {}\r\nConnection: close\r\n\r\n{body}",
-            srv.addr,
-            body.len()
-        )
-    };
+    let put = |token: &str| put_config(srv.addr, token, &body);
     for want in [401, 401, 429] {
         assert_eq!(raw_http(ip(3), srv.addr, &put("wrong-guess-000000000")).await.0, want);
     }

@@ -64,25 +64,9 @@ impl Manipulator {
         let sections = mc.section_list();
         let k = sections.len();
         assert!(k <= S_MAX, "at most {S_MAX} sections");
-        let m = k * sec_m;
         let n = mc.tendons.len();
         assert!(n <= N_MAX, "at most {N_MAX} tendons");
-        let mut man = Manipulator {
-            m,
-            n,
-            k,
-            sec_m,
-            section: [0; N_MAX],
-            d: [[0.0; M_MAX]; N_MAX],
-            positions: [[0.0; 2]; N_MAX],
-            km: [0.0; M_MAX],
-            l0: [0.0; M_MAX],
-            lt_kt: [0.0; N_MAX],
-            cm: [[0.0; N_MAX]; N_MAX],
-            ddt_inv: [[0.0; M_MAX]; M_MAX],
-            counts_per_m: [1.0; N_MAX],
-            homing: [0; N_MAX],
-        };
+        let mut man = Manipulator::empty(k, sec_m, n);
         for (i, t) in mc.tendons.iter().enumerate() {
             let p = match t.position {
                 Position::Planar(d) => [d, 0.0],
@@ -110,17 +94,13 @@ impl Manipulator {
         man
     }
 
-    /// Section `j` (0-based) alone, as a one-section manipulator of the tendons that end
-    /// in it (its own Km_j, L0_j; D_j their columns), with their indices in `self`: the
-    /// subproblem a coupled design decouples into (see [`super::coupled`]).
-    pub fn section_alone(&self, j: usize) -> (Manipulator, [usize; N_MAX]) {
-        let sm = self.sec_m;
-        let mut own = [0usize; N_MAX];
-        let mut man = Manipulator {
-            m: sm,
-            n: 0,
-            k: 1,
-            sec_m: sm,
+    /// `k` sections of `sec_m` rows and `n` tendons, every value zero (counts 1 per metre).
+    fn empty(k: usize, sec_m: usize, n: usize) -> Manipulator {
+        Manipulator {
+            m: k * sec_m,
+            n,
+            k,
+            sec_m,
             section: [0; N_MAX],
             d: [[0.0; M_MAX]; N_MAX],
             positions: [[0.0; 2]; N_MAX],
@@ -131,7 +111,16 @@ impl Manipulator {
             ddt_inv: [[0.0; M_MAX]; M_MAX],
             counts_per_m: [1.0; N_MAX],
             homing: [0; N_MAX],
-        };
+        }
+    }
+
+    /// Section `j` (0-based) alone, as a one-section manipulator of the tendons that end
+    /// in it (its own Km_j, L0_j; D_j their columns), with their indices in `self`: the
+    /// subproblem a coupled design decouples into (see [`super::coupled`]).
+    pub fn section_alone(&self, j: usize) -> (Manipulator, [usize; N_MAX]) {
+        let sm = self.sec_m;
+        let mut own = [0usize; N_MAX];
+        let mut man = Manipulator::empty(1, sm, 0);
         for i in (0..self.n).filter(|&i| self.section[i] == j) {
             let a = man.n;
             own[a] = i;
