@@ -732,3 +732,28 @@ test("STOP for everyone: an observer's STOP asks for the token, then holds the c
   await page.close();
   await op.page.close();
 });
+
+test("a design of several sections: live tensions of all its tendons, the one-section instruments give way to a note, no console error", async () => {
+  const { base } = await startServer("minimax", undefined, { file: "two-section.toml" });
+  const { page, errors } = await openPage(base);
+  await page.waitForSelector('[data-tendon="d-se"]');
+  await page.waitForFunction(() => !document.getElementById("design-note").hidden);
+  const hidden = await page.$$eval("#shape-panel,#feasible-panel,#control-panel", (els) => els.map((e) => e.hidden));
+  assert.deepEqual(hidden, [true, true, true]);
+  assert.equal((await page.$$("[data-tendon]")).length, 8);
+  // A script on the page's origin commands both sections (the distal one towards +y): the
+  // bars of the distal -y tendons rise.
+  await page.evaluate(async (token) => {
+    const ws = new WebSocket(`ws://${location.host}/ws`);
+    await new Promise((r) => { ws.onopen = r; });
+    ws.send(JSON.stringify({ type: "auth", token }));
+    window.__sectionsTimer = setInterval(() => ws.send(JSON.stringify({
+      type: "command", sections: [{ kappa: [10, 0] }, { kappa: [0, 40] }],
+    })), 50);
+  }, TOKEN);
+  await page.waitForFunction(() => Number(document.querySelector('[data-tendon="d-se"]').dataset.tension) > 3
+    && Number(document.querySelector('[data-tendon="d-sw"]').dataset.tension) > 3, null, { timeout: 15000 });
+  await page.evaluate(() => clearInterval(window.__sectionsTimer));
+  assert.deepEqual(errors, []);
+  await page.close();
+});

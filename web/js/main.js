@@ -40,6 +40,15 @@ function render(controls) {
   if (!t) return;
   renderStatus(t);
   renderBars(t, state.config, tensionCeiling());
+  // A design of several sections sends q section by section (read as null here): this
+  // console's shape, feasible region and curvature controls draw and command one section,
+  // so they give way to a note saying so; the tensions stay live, STOP stays.
+  const one = F.telemetry.q(t) !== null;
+  for (const id of ["shape-panel", "feasible-panel", "control-panel"]) {
+    if ($(id).hidden === one) $(id).hidden = !one;
+  }
+  if ($("design-note").hidden !== one) $("design-note").hidden = one;
+  if (!one) return;
   drawShape(t, state.config, isSpatial());
   drawFeasible($("feasible"), t, state.feas, { maxCurvature: maxCurvature(), spatial: isSpatial(), eps: controls.currentEps() });
 }
