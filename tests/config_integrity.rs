@@ -17,20 +17,6 @@ use tendon_teleop::server::ServerOptions;
 /// A key path and the value to put there.
 type Edit = (&'static [&'static str], Value);
 
-/// `doc` without the key at `path`.
-fn without(doc: &Value, path: &[&str]) -> Value {
-    let mut d = doc.clone();
-    let mut p = &mut d;
-    for k in &path[..path.len() - 1] {
-        p = match k.parse::<usize>() {
-            Ok(i) => &mut p[i],
-            Err(_) => &mut p[*k],
-        };
-    }
-    p.as_object_mut().unwrap().remove(path[path.len() - 1]).expect("the key was there");
-    d
-}
-
 async fn get(srv: &Server) -> Value {
     let r = srv.http("GET", "/api/config", &[], "").await;
     assert_eq!(r.status, 200, "{}", r.body);

@@ -31,6 +31,18 @@ async fn connect_when_up(port: u16) -> common::Ws {
     }
 }
 
+/// Send the token and wait for the granted `auth` reply.
+async fn authenticate(ws: &mut common::Ws) {
+    ws.send(Message::text(json!({"type": "auth", "token": TOKEN}).to_string())).await.unwrap();
+    loop {
+        let v = next_json(ws).await;
+        if v["type"] == "auth" {
+            assert_eq!(v["ok"], true, "{v}");
+            return;
+        }
+    }
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn command_to_bus_and_deadman_through_the_real_binary() {
     let dir = tempfile::tempdir().unwrap();
@@ -53,14 +65,7 @@ async fn command_to_bus_and_deadman_through_the_real_binary() {
     let (mut observer, _) = tokio_tungstenite::connect_async(url.as_str()).await.unwrap();
     assert_eq!(next_json(&mut observer).await["type"], "hello");
 
-    operator.send(Message::text(json!({"type": "auth", "token": TOKEN}).to_string())).await.unwrap();
-    loop {
-        let v = next_json(&mut operator).await;
-        if v["type"] == "auth" {
-            assert_eq!(v["ok"], true, "{v}");
-            break;
-        }
-    }
+    authenticate(&mut operator).await;
     // What `solve` gives for the same command on the same (default) configuration.
     let mut model = Model::from_config(&Config::default_config(), None).unwrap();
     let want = model.solve(&model.q_des([40.0, 0.0], Some(0.1))).unwrap();
@@ -180,14 +185,7 @@ async fn two_sections_through_the_real_binary() {
     let mut ws = connect_when_up(port).await;
     let hello = next_json(&mut ws).await;
     assert_eq!(hello["tendons"].as_array().unwrap().len(), 8);
-    ws.send(Message::text(json!({"type": "auth", "token": TOKEN}).to_string())).await.unwrap();
-    loop {
-        let v = next_json(&mut ws).await;
-        if v["type"] == "auth" {
-            assert_eq!(v["ok"], true, "{v}");
-            break;
-        }
-    }
+    authenticate(&mut ws).await;
     ws.send(Message::text(json!({"type": "command", "kappa": [20.0, 0.0], "seq": 1}).to_string())).await.unwrap();
     loop {
         let v = next_json(&mut ws).await;

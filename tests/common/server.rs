@@ -25,17 +25,29 @@ pub const JSON: (&str, &str) = ("Content-Type", "application/json");
 /// The operator's Bearer header (`TOKEN`).
 pub const BEARER: (&str, &str) = ("Authorization", "Bearer test-token-0123456789abcdef");
 
-/// `doc` with the value at `path` (keys, or array indices as numbers) set to `v`.
-pub fn with(doc: &Value, path: &[&str], v: Value) -> Value {
-    let mut d = doc.clone();
-    let mut p = &mut d;
+/// The value that holds the last key of `path` (keys, or array indices as numbers).
+fn parent<'a>(doc: &'a mut Value, path: &[&str]) -> &'a mut Value {
+    let mut p = doc;
     for k in &path[..path.len() - 1] {
         p = match k.parse::<usize>() {
             Ok(i) => &mut p[i],
             Err(_) => &mut p[*k],
         };
     }
-    p[path[path.len() - 1]] = v;
+    p
+}
+
+/// `doc` with the value at `path` (keys, or array indices as numbers) set to `v`.
+pub fn with(doc: &Value, path: &[&str], v: Value) -> Value {
+    let mut d = doc.clone();
+    parent(&mut d, path)[path[path.len() - 1]] = v;
+    d
+}
+
+/// `doc` without the key at `path`.
+pub fn without(doc: &Value, path: &[&str]) -> Value {
+    let mut d = doc.clone();
+    parent(&mut d, path).as_object_mut().unwrap().remove(path[path.len() - 1]).expect("the key was there");
     d
 }
 /// An Origin the default configuration allows.
