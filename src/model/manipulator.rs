@@ -284,8 +284,8 @@ impl Manipulator {
 
 /// Inverse of the leading m x m block of an invertible matrix: closed forms for m <= 3
 /// (one section), LU with partial pivoting beyond (several sections; built once per design).
-pub(crate) fn invert_small(a: &[[f64; M_MAX]; M_MAX], m: usize) -> [[f64; M_MAX]; M_MAX] {
-    let mut out = [[0.0; M_MAX]; M_MAX];
+pub(crate) fn invert_small<const N: usize>(a: &[[f64; N]; N], m: usize) -> [[f64; N]; N] {
+    let mut out = [[0.0; N]; N];
     if m > 3 {
         let inv = nalgebra::DMatrix::from_fn(m, m, |r, c| a[r][c]).lu().try_inverse();
         let inv = inv.unwrap_or_else(|| nalgebra::DMatrix::from_element(m, m, f64::NAN));
@@ -309,8 +309,8 @@ pub(crate) fn invert_small(a: &[[f64; M_MAX]; M_MAX], m: usize) -> [[f64; M_MAX]
             a[i1][j1] * a[i2][j2] - a[i1][j2] * a[i2][j1]
         };
         let det = a[0][0] * c(0, 0) + a[0][1] * c(0, 1) + a[0][2] * c(0, 2);
-        for (i, row) in out.iter_mut().enumerate() {
-            for (j, v) in row.iter_mut().enumerate() {
+        for (i, row) in out.iter_mut().enumerate().take(3) {
+            for (j, v) in row.iter_mut().enumerate().take(3) {
                 *v = c(j, i) / det;
             }
         }
@@ -319,9 +319,9 @@ pub(crate) fn invert_small(a: &[[f64; M_MAX]; M_MAX], m: usize) -> [[f64; M_MAX]
 }
 
 /// Solve the m x m system a x = b through [`invert_small`] (Cramer's rule for m <= 3).
-pub(crate) fn solve_small(a: &[[f64; M_MAX]; M_MAX], b: &[f64; M_MAX], m: usize) -> [f64; M_MAX] {
+pub(crate) fn solve_small<const N: usize>(a: &[[f64; N]; N], b: &[f64; N], m: usize) -> [f64; N] {
     let inv = invert_small(a, m);
-    let mut x = [0.0; M_MAX];
+    let mut x = [0.0; N];
     for r in 0..m {
         x[r] = (0..m).map(|s| inv[r][s] * b[s]).sum();
     }

@@ -337,16 +337,7 @@ fn solve_columns(c: &[[f64; M3]], r: &[f64; M3], m: usize) -> Option<[f64; M3]> 
             }
             let det = dot(&c[0], &cross(&c[1], &c[2]), 3);
             let scale = norm(&c[0], 3) * norm(&c[1], 3) * norm(&c[2], 3);
-            (det.abs() > 1e-12 * scale).then(|| {
-                let mut ap = [[0.0; M_MAX]; M_MAX];
-                let mut rp = [0.0; M_MAX];
-                for row in 0..3 {
-                    ap[row][..3].copy_from_slice(&a[row]);
-                    rp[row] = r[row];
-                }
-                let x = solve_small(&ap, &rp, 3);
-                [x[0], x[1], x[2]]
-            })
+            (det.abs() > 1e-12 * scale).then(|| solve_small(&a, r, 3))
         }
         _ => None,
     }

@@ -4,7 +4,6 @@
 //! `minimax` is eq. (37) solved exactly (see [`super::minimax`]); `minimax-lp` is the
 //! same problem as the LP (38)-(39) in clarabel; `unique` inverts a square D.
 
-use super::manipulator::solve_small;
 use super::minimax::{MinimaxError, MinimaxTable};
 use super::{M_MAX, Manipulator, Q, TendonVec};
 use crate::config::ResolverKind;
@@ -70,7 +69,7 @@ pub enum Resolver {
     CoupledMinimax(Box<super::coupled::Coupled>),
     /// The LP (38)-(39) in clarabel, built once, updated in place.
     MinimaxLp(Box<super::lp::MinimaxLp>),
-    /// tau = D^-1 Km q, D square (D itself; m > 3: its inverse, see [`Resolver::new`]).
+    /// tau = D^-1 Km q, D square: D^-1, computed once.
     Unique(Box<[[f64; M_MAX]; M_MAX]>),
 }
 
@@ -99,8 +98,8 @@ impl Resolver {
                         dm[r][j] = col[r];
                     }
                 }
-                // Several sections: the inverse, computed once (no factorisation per command).
-                Resolver::Unique(Box::new(if man.m > 3 { super::manipulator::invert_small(&dm, man.m) } else { dm }))
+                // Its inverse, once (solving per command did the same arithmetic every time).
+                Resolver::Unique(Box::new(super::manipulator::invert_small(&dm, man.m)))
             }
         })
     }
@@ -131,7 +130,7 @@ impl Resolver {
             Resolver::CoupledMinimax(c) => c.solve(man, q, lo, &mut tau)?,
             Resolver::MinimaxLp(lp) => lp.solve(&w[..man.m], &mut tau)?,
             Resolver::Unique(dm) => {
-                let x = if man.m > 3 { mul_small(dm, &w, man.m) } else { solve_small(dm, &w, man.m) };
+                let x = mul_small(dm, &w, man.m);
                 tau.copy_from_slice(&x[..man.n]);
                 tau.max()
             }
