@@ -76,7 +76,7 @@ pub fn config_report(cfg: &Config) -> String {
     let c = &cfg.controller;
     // The report needs the filter and mechanics only; min-norm fits every valid design.
     let model = Model::from_config(cfg, Some(ResolverKind::MinNorm)).expect("min-norm fits every valid design");
-    let (man, filter) = (&model.man, &model.filter);
+    let man = &model.man;
     let mut s = String::new();
     let names: Vec<&str> = cfg.manipulator.tendons.iter().map(|t| t.name.as_str()).collect();
     s += &format!(
@@ -91,23 +91,18 @@ pub fn config_report(cfg: &Config) -> String {
             .collect::<Vec<_>>()
             .join("; ")
     );
-    // One section: its feasible region. Several: each section's, for its own tendons with
-    // the sections beyond it straight and unstrained (its own moment is then Kb_j kappa_j).
-    let limits = FilterLimits { max_curvature: None, min_tension: c.min_tension, max_tension: None };
+    // One section: its feasible region. Several: each section's (see `SectionView`).
     let sections = cfg.manipulator.section_list();
-    let parts: Vec<(String, Manipulator, f64)> = if man.k == 1 {
-        vec![(String::new(), man.clone(), c.max_curvature)]
-    } else {
-        (0..man.k)
-            .map(|j| {
-                let name = sections[j].name.clone().unwrap_or_else(|| format!("section {}", j + 1));
-                let label = format!("section {} ({name}), its own tendons, the sections beyond it straight: ", j + 1);
-                (label, man.section_alone(j).0, sections[j].max_curvature.unwrap_or(c.max_curvature))
-            })
-            .collect()
-    };
-    for (label, sec, k) in &parts {
-        let filter = if man.k == 1 { filter.clone() } else { InputFilter::new(sec, limits) };
+    let parts = model.sections();
+    for (j, part) in parts.iter().enumerate() {
+        let (sec, filter) = (part.man, part.filter);
+        let k = part.max_curvature.unwrap_or(c.max_curvature);
+        let label = if man.k == 1 {
+            String::new()
+        } else {
+            let name = sections[j].name.clone().unwrap_or_else(|| format!("section {}", j + 1));
+            format!("section {} ({name}), its own tendons, the sections beyond it straight: ", j + 1)
+        };
         s += &format!("{label}feasible region (Fig. 10, tau >= min_tension):\n");
         let dirs: Vec<(String, [f64; 2])> = if cfg.is_spatial() {
             (0..8)
@@ -148,7 +143,7 @@ pub fn config_report(cfg: &Config) -> String {
         };
         if d > 0.0 {
             // In the section where the tendon ends (its Kb / Ka).
-            let own = &parts[if man.k == 1 { 0 } else { man.section[i] }].1;
+            let own = parts[if man.k == 1 { 0 } else { man.section[i] }].man;
             s += &format!(
                 "neutral axis under {} alone (eq. 19): {:.6} mm; drive node {}: {:.1} counts/mm\n",
                 names[i],

@@ -61,6 +61,20 @@ pub struct Coupled {
     parts: Vec<Part>,
 }
 
+/// One section of a design as the tools show it: the section alone (the tendons that end
+/// in it), its filter (the floor `min_tension`, no ceiling) and its curvature limit. With
+/// several sections, what it can hold is what it holds with the sections beyond it straight
+/// and unstrained (its own moment is then Kb_j kappa_j).
+#[derive(Clone, Copy)]
+pub struct SectionView<'a> {
+    /// The section alone.
+    pub man: &'a Manipulator,
+    /// Its producible moments and strain ranges.
+    pub filter: &'a InputFilter,
+    /// Its curvature limit [1/m].
+    pub max_curvature: Option<f64>,
+}
+
 /// Most half-space constraints of the curvature projection: two per section.
 const C_MAX: usize = 2 * S_MAX;
 /// Most curvature unknowns: two per section.
@@ -91,6 +105,11 @@ impl Coupled {
     /// The limits this filter applies.
     pub fn limits(&self) -> FilterLimits {
         self.limits
+    }
+
+    /// Each section, base first, as [`SectionView`].
+    pub fn sections(&self) -> impl Iterator<Item = SectionView<'_>> {
+        self.parts.iter().map(|p| SectionView { man: &p.man, filter: &p.filter, max_curvature: p.kmax })
     }
 
     /// The decoupled loads u_j = w_j - w_(j+1) of q, each in its section's first rows, and

@@ -2,7 +2,7 @@
 //! displacements (28) -> motor counts. Built once per configuration; `solve` allocates
 //! nothing and runs in bounded time.
 
-use super::coupled::Coupled;
+use super::coupled::{Coupled, SectionView};
 use super::filter::{ClipReason, FilterLimits, InputFilter};
 use super::resolve::{ResolveError, Resolver};
 use super::{Manipulator, N_MAX, Q, TendonVec};
@@ -95,6 +95,18 @@ impl Model {
             AxialStrain::Auto => filter.auto_eps(limits.max_curvature.unwrap_or(0.0)),
         };
         Ok(Model { man, filter, coupled, resolver, min_tension: limits.min_tension, default_eps })
+    }
+
+    /// Each section, base first: the design itself when it has one.
+    pub fn sections(&self) -> Vec<SectionView<'_>> {
+        match &self.coupled {
+            Some(c) => c.sections().collect(),
+            None => vec![SectionView {
+                man: &self.man,
+                filter: &self.filter,
+                max_curvature: self.filter.limits().max_curvature,
+            }],
+        }
     }
 
     /// Configuration dimension m (2 planar, 3 spatial).

@@ -184,24 +184,18 @@ async fn get_feasibility(State(state): State<AppState>) -> Result<Response, ApiE
         default_eps: model.default_eps,
         min_tension: cfg.controller.min_tension,
     };
-    if model.man.k == 1 {
-        return Ok(
-            axum::Json(region(&model.filter, cfg.is_spatial(), cfg.controller.max_curvature, limits)).into_response()
-        );
-    }
-    // Several sections: each section's own region, for its own tendons with the sections
-    // beyond it straight and unstrained (its own moment is then Kb_j kappa_j).
-    let lim =
-        crate::model::FilterLimits { max_curvature: None, min_tension: cfg.controller.min_tension, max_tension: None };
-    let list = cfg.manipulator.section_list();
-    let sections: Vec<Value> = (0..model.man.k)
-        .map(|j| {
-            let sec = model.man.section_alone(j).0;
-            let filter = crate::model::filter::InputFilter::new(&sec, lim);
-            let kmax = list[j].max_curvature.unwrap_or(cfg.controller.max_curvature);
-            region(&filter, cfg.is_spatial(), kmax, FeasibilityLimits { max_curvature: kmax, ..limits })
+    // Several sections: each section's own region (see `SectionView`).
+    let mut sections: Vec<Value> = model
+        .sections()
+        .iter()
+        .map(|s| {
+            let kmax = s.max_curvature.unwrap_or(cfg.controller.max_curvature);
+            region(s.filter, cfg.is_spatial(), kmax, FeasibilityLimits { max_curvature: kmax, ..limits })
         })
         .collect();
+    if sections.len() == 1 {
+        return Ok(axum::Json(sections.remove(0)).into_response());
+    }
     Ok(axum::Json(serde_json::json!({ "spatial": cfg.is_spatial(), "sections": sections })).into_response())
 }
 
