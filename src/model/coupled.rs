@@ -102,11 +102,6 @@ impl Coupled {
         Coupled { k: man.k, sec_m: man.sec_m, limits, parts }
     }
 
-    /// The limits this filter applies.
-    pub fn limits(&self) -> FilterLimits {
-        self.limits
-    }
-
     /// Each section, base first, as [`SectionView`].
     pub fn sections(&self) -> impl Iterator<Item = SectionView<'_>> {
         self.parts.iter().map(|p| SectionView { man: &p.man, filter: &p.filter, max_curvature: p.kmax })
