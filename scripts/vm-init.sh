@@ -1,6 +1,6 @@
 #!/bin/sh
 # /init of the vcan test VM (copied into the initramfs by scripts/vcan-vm-test.sh):
-# mount the pseudo file systems, load the CAN modules, bring up lo and vcan0, run every
+# mount the pseudo file systems, load the CAN modules, bring up lo, vcan0 and vcan1, run every
 # test executable listed in /etc/vm-tests with the arguments in /etc/vm-test-args, print
 # VM-TESTS-EXIT=<code> and power off. Everything goes to the serial console.
 export PATH=/usr/sbin:/usr/bin:/sbin:/bin
@@ -33,8 +33,11 @@ while read -r m; do
     insmod "/lib/modules/$m.ko" || setup_failed "insmod $m"
 done </lib/modules/order
 "$ip" link set lo up || setup_failed "ip link set lo up"
-"$ip" link add dev vcan0 type vcan || setup_failed "ip link add dev vcan0 type vcan"
-"$ip" link set up vcan0 || setup_failed "ip link set up vcan0"
+# vcan0 for every test, vcan1 for the design on two buses.
+for i in vcan0 vcan1; do
+    "$ip" link add dev $i type vcan || setup_failed "ip link add dev $i type vcan"
+    "$ip" link set up $i || setup_failed "ip link set up $i"
+done
 "$ip" -details link show vcan0
 
 rc=0

@@ -7,7 +7,19 @@ use std::process::ExitCode;
 use tendon_teleop::cli::{self, Cli};
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    // A bad flag is one line and exit 2, as every other mistake of the user's; --help and
+    // --version print as clap writes them.
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) if !e.use_stderr() => e.exit(),
+        Err(e) => {
+            // clap's first paragraph (the error and what it names), on one line.
+            let text = e.to_string();
+            let para: Vec<&str> = text.lines().map(str::trim).take_while(|l| !l.is_empty()).collect();
+            eprintln!("tendon-teleop: {} (see --help)", para.join(" ").trim_start_matches("error: "));
+            return ExitCode::from(2);
+        }
+    };
     // RUST_LOG (default info), less the WebSocket library's frame dumps (they carry tokens).
     use tracing_subscriber::layer::SubscriberExt;
     use tracing_subscriber::util::SubscriberInitExt;

@@ -3,13 +3,14 @@
 //! sending SYNC + RPDO1s through a [`LoggedBus`] over the virtual bus, the simulated rig
 //! answering, and the master decoding every reply.
 //!
-//! Fixture: the compiled-in default configuration (three drives, nodes 1, 2, 3).
+//! Fixture: the compiled-in default configuration (three drives, nodes 1, 2, 3), on one
+//! bus, and on two ([`MultiBus`] on both sides, node 3 on the second bus).
 
 mod common;
 
 use tendon_teleop::Config;
 use tendon_teleop::can::cia402::*;
-use tendon_teleop::can::{CanBus, LoggedBus, VirtualBus};
+use tendon_teleop::can::{CanBus, LoggedBus, MultiBus, VirtualBus};
 use tendon_teleop::sim::SimRig;
 
 #[global_allocator]
@@ -24,8 +25,28 @@ fn allocated() -> u64 {
 fn a_thousand_cycles_allocate_nothing() {
     let cfg = Config::default_config();
     let bus = VirtualBus::new();
-    let mut master = LoggedBus::new(bus.node(), std::io::sink(), "vcan0");
-    let mut rig = SimRig::new(&cfg, bus.node());
+    let master = LoggedBus::new(bus.node(), std::io::sink(), &["vcan0"]);
+    cycles(master, SimRig::new(&cfg, bus.node()));
+}
+
+#[test]
+fn a_thousand_cycles_on_two_buses_allocate_nothing() {
+    let mut cfg = Config::default_config();
+    cfg.can.interface = None;
+    cfg.can.interfaces = Some(vec!["vcan0".into(), "vcan1".into()]);
+    cfg.manipulator.tendons[2].bus = Some(1);
+    cfg.validate().unwrap();
+    let buses = [VirtualBus::new(), VirtualBus::new()];
+    let multi = || {
+        let nodes: Vec<Box<dyn CanBus>> = buses.iter().map(|b| Box::new(b.node()) as Box<dyn CanBus>).collect();
+        MultiBus::new(nodes, &cfg.node_buses())
+    };
+    let master = LoggedBus::new(multi(), std::io::sink(), &["vcan0", "vcan1"]);
+    cycles(master, SimRig::new(&cfg, multi()));
+}
+
+/// Start-up, then a thousand counted cycles of the master and the rig.
+fn cycles<M: CanBus, R: CanBus>(mut master: LoggedBus<M>, mut rig: SimRig<R>) {
     let mut t = 0.0;
     let dt = 1e-3;
     // Start-up (allocations allowed here): boot, NMT start, CSP, enable.

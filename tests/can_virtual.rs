@@ -445,7 +445,7 @@ fn logged_bus_writes_candump_lines_for_both_directions() {
         1_700_000_000_123_456
     }
     let file = std::fs::File::create(&path).unwrap();
-    let mut logged = LoggedBus::with_options(bus.node(), file, "vcan0", 64, clock);
+    let mut logged = LoggedBus::with_options(bus.node(), file, &["vcan0"], 64, clock);
     logged.send(&rpdo1(3, 0x000F, 1000)).unwrap();
     peer.send(&tpdo1(3, 0x0037, 999)).unwrap();
     assert_eq!(logged.try_recv().unwrap(), Some(tpdo1(3, 0x0037, 999)));

@@ -171,7 +171,14 @@ fn user_mistakes_exit_2_with_a_clear_line() {
     let script = dir.path().join("script.jsonl");
     std::fs::write(&script, "{\"t\": 0, \"kappa\": 1}\n{\"t\": 0.1, \"kapa\": 1}\n").unwrap();
     let (s, m, sc) = (syntax.to_str().unwrap(), missing.to_str().unwrap(), script.to_str().unwrap());
-    let cases: [(&[&str], &str); 7] = [
+    let two = "config/two-section.toml";
+    let cases: [(&[&str], &str); 10] = [
+        (
+            &["serve", "--config", two, "--can", "socketcan:vcan0"],
+            "this design has 3 buses (can.interfaces), so give 3",
+        ),
+        (&["mock-drives", "--config", two, "--can", "socketcan:vcan0,vcan1"], "so give 3 interfaces"),
+        (&["play", "--config", two, "--can", "socketcan:vcan0,,vcan1", sc], "one interface per bus"),
         (&["solve", "--config", m], "cannot read"),
         (&["check-config", m], "cannot read"),
         (&["solve", "--config", s], "line 2, column"),

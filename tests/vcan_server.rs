@@ -37,20 +37,25 @@ const WAIT: Duration = Duration::from_secs(60);
 /// How far the drives' position may lag the command once settled [counts].
 const SETTLED: i64 = 3;
 
-/// What the watching socket has seen on `vcan0`, per node 1..=3 (index node - 1).
+/// Nodes a [`Watcher`] keeps apart (1..=NODES).
+const NODES: usize = 8;
+
+/// What a watching socket has seen on its interface, per node 1..=8 (index node - 1).
 #[derive(Debug, Default, Clone)]
 struct Seen {
     /// Latest RPDO1 target [counts].
-    rpdo_target: [Option<i32>; 3],
+    rpdo_target: [Option<i32>; NODES],
     /// Latest TPDO1 position actual [counts].
-    tpdo_position: [Option<i32>; 3],
-    rpdo: [u64; 3],
-    tpdo: [u64; 3],
+    tpdo_position: [Option<i32>; NODES],
+    rpdo: [u64; NODES],
+    tpdo: [u64; NODES],
     /// Boot-up heartbeats.
-    boot: [u64; 3],
+    boot: [u64; NODES],
+    /// SYNC frames.
+    syncs: u64,
 }
 
-/// A raw socket on `vcan0` read on its own thread into [`Seen`].
+/// A raw socket on an interface (`vcan0`, ...) read on its own thread into [`Seen`].
 struct Watcher {
     seen: Arc<Mutex<Seen>>,
     stop: Arc<AtomicBool>,
@@ -69,8 +74,9 @@ impl Watcher {
                 while let Ok(Some(f)) = bus.try_recv() {
                     any = true;
                     let mut g = s.lock().unwrap();
-                    let slot = |node: u8| (1..=3).contains(&node).then(|| usize::from(node - 1));
+                    let slot = |node: u8| (1..=NODES as u8).contains(&node).then(|| usize::from(node - 1));
                     match cia402::decode(&f) {
+                        Ok(Message::Sync { .. }) => g.syncs += 1,
                         Ok(Message::Rpdo1 { node, target, .. }) => {
                             if let Some(i) = slot(node) {
                                 g.rpdo_target[i] = Some(target);
@@ -193,7 +199,7 @@ struct Client {
     last: Option<Value>,
     /// The command streamed (as an operator's input device does: the server holds after
     /// command_timeout_ms without one), and when it was last sent.
-    streaming: Option<(f64, f64)>,
+    streaming: Option<Value>,
     sent: Instant,
     seq: u64,
 }
@@ -216,15 +222,22 @@ impl Client {
     /// Stream `{"type": "command", "kappa": kappa, "eps": eps}` every 50 ms from now on
     /// (while reading), or stop streaming.
     async fn stream(&mut self, command: Option<(f64, f64)>) {
-        self.streaming = command;
+        self.stream_q(command.map(|(kappa, eps)| json!({"kappa": kappa, "eps": eps}))).await;
+    }
+
+    /// [`Client::stream`] of any q object (the sections form, say).
+    async fn stream_q(&mut self, q: Option<Value>) {
+        self.streaming = q;
         self.send_command().await;
     }
 
     async fn send_command(&mut self) {
-        if let Some((kappa, eps)) = self.streaming {
+        if let Some(q) = &self.streaming {
             self.seq += 1;
-            let seq = self.seq;
-            self.send(json!({"type": "command", "kappa": kappa, "eps": eps, "seq": seq})).await;
+            let mut cmd = q.clone();
+            cmd["type"] = json!("command");
+            cmd["seq"] = json!(self.seq);
+            self.send(cmd).await;
             self.sent = Instant::now();
         }
     }
@@ -481,4 +494,91 @@ async fn fault_injection(watch: Watcher) {
     drop(c);
     let st = server.signal_and_wait(libc::SIGTERM, WAIT).await;
     assert!(st.success(), "serve on SIGTERM: {st}");
+}
+
+/// `config/two-section.toml` (eight drives, coupled sections) on two buses for the VM:
+/// vcan0 carries nodes 1-3, vcan1 nodes 4-8 (the design's third bus folded into the
+/// second), at 250 Hz without a spin, targets ramped at 10 mm/s. The design, the resolver
+/// and every safety limit are the shipped file's.
+fn two_bus_config() -> tempfile::NamedTempFile {
+    let mut text = include_str!("../config/two-section.toml").to_string();
+    for (from, to) in [
+        ("rate_hz = 1000", "rate_hz = 250"),
+        ("spin_margin_us = 200", "spin_margin_us = 0"),
+        ("max_tendon_speed = 0.02", "max_tendon_speed = 0.01"),
+        (r#"interfaces = ["can0", "can1", "can2"]"#, r#"interfaces = ["vcan0", "vcan1"]"#),
+    ] {
+        assert!(text.contains(from), "config/two-section.toml has no {from:?}");
+        text = text.replacen(from, to, 1);
+    }
+    text = text.replace("bus = 2 ", "bus = 1 ");
+    let mut f = tempfile::Builder::new().suffix(".toml").tempfile().unwrap();
+    f.write_all(text.as_bytes()).unwrap();
+    f.flush().unwrap();
+    f
+}
+
+#[test]
+fn serve_and_mock_drives_on_two_buses_vcan0_and_vcan1() {
+    with_vcan(two_buses);
+}
+
+async fn two_buses(watch0: Watcher) {
+    let watch1 = match SocketCanBus::open("vcan1") {
+        Ok(b) => Watcher::start(b),
+        Err(e) if strict() => panic!("cannot open vcan1: {e}"),
+        Err(e) => {
+            eprintln!("NOTE: test did nothing: cannot open vcan1 ({e}); run `sudo scripts/vcan-up.sh vcan1`");
+            return;
+        }
+    };
+    let cfg_file = two_bus_config();
+    let cfg = cfg_file.path().to_str().unwrap();
+    let q = json!({"sections": [{"kappa": [15.0, 0.0]}, {"kappa": [0.0, 30.0]}]});
+    let counts = ints(&solve(cfg, std::slice::from_ref(&q))[0]["counts"]);
+    assert_eq!(counts.len(), 8);
+    assert!(counts.iter().all(|&c| c != 0), "every tendon pulled: {counts:?}");
+
+    // The drives on both interfaces, each saying where its drives are.
+    let mut drives = spawn("mock-drives", &["mock-drives", "--config", cfg, "--can", "socketcan:vcan0,vcan1"]);
+    assert_eq!(drives.wait_line("mock-drives: ", WAIT).await, "mock-drives: 3 drives on vcan0 (nodes 1,2,3)");
+    assert_eq!(drives.wait_line("mock-drives: ", WAIT).await, "mock-drives: 5 drives on vcan1 (nodes 4,5,6,7,8)");
+    let port = free_port();
+    let bind = format!("127.0.0.1:{port}");
+    let mut server = spawn("serve", &["serve", "--config", cfg, "--can", "socketcan:vcan0,vcan1", "--bind", &bind]);
+    server.wait_line("console at", WAIT).await;
+
+    let mut c = Client::connect(port).await;
+    c.send(json!({"type": "auth", "token": TOKEN})).await;
+    assert_eq!(c.next_non_telemetry().await["ok"], true);
+    c.until("the eight drives enabled (holding)", enabled).await;
+    c.stream_q(Some(q)).await;
+    let t = c.until("counts_actual settled at solve's counts", |t| settled_at(t, &counts)).await;
+    assert_eq!(t["q"]["sections"].as_array().map(Vec::len), Some(2), "{t}");
+
+    // On the wire: each drive is driven and answers on its own interface, and nowhere else;
+    // both interfaces carry their SYNC.
+    let (b0, b1) = (watch0.seen(), watch1.seen());
+    let deadline = Instant::now() + WAIT;
+    loop {
+        c.pump(Duration::from_millis(200)).await;
+        let (s0, s1) = (watch0.seen(), watch1.seen());
+        let on = |s: &Seen, i: usize| {
+            s.rpdo_target[i].map(i64::from) == Some(counts[i])
+                && s.tpdo_position[i].is_some_and(|p| (i64::from(p) - counts[i]).abs() <= SETTLED)
+        };
+        let own = (0..3).all(|i| on(&s0, i)) && (3..8).all(|i| on(&s1, i));
+        if own && s0.syncs > b0.syncs && s1.syncs > b1.syncs {
+            assert!((3..8).all(|i| s0.rpdo[i] == 0 && s0.tpdo[i] == 0), "nodes 4-8 on vcan0: {s0:?}");
+            assert!((0..3).all(|i| s1.rpdo[i] == 0 && s1.tpdo[i] == 0), "nodes 1-3 on vcan1: {s1:?}");
+            break;
+        }
+        assert!(Instant::now() < deadline, "CAN traffic never matched solve's counts {counts:?}: {s0:?} {s1:?}");
+    }
+
+    drop(c);
+    let st = server.signal_and_wait(libc::SIGTERM, WAIT).await;
+    assert!(st.success(), "serve on SIGTERM: {st}");
+    let st = drives.signal_and_wait(libc::SIGTERM, WAIT).await;
+    assert!(st.success(), "mock-drives on SIGTERM: {st}");
 }

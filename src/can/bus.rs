@@ -76,6 +76,24 @@ pub trait CanBus: Send {
     fn send(&mut self, f: &CanFrame) -> Result<(), BusError>;
     /// The next received frame, `Ok(None)` when none is waiting; never blocks.
     fn try_recv(&mut self) -> Result<Option<CanFrame>, BusError>;
+
+    /// How many buses this handle spans: 1 for a single bus, more for a
+    /// [`MultiBus`](super::MultiBus).
+    fn bus_count(&self) -> usize {
+        1
+    }
+    /// The buses [`CanBus::send`] puts `f` on, as a bit mask (bit b = bus b).
+    fn route(&self, _f: &CanFrame) -> u32 {
+        1
+    }
+    /// Queue `f` on bus `bus` alone (a single bus ignores the index).
+    fn send_on(&mut self, _bus: usize, f: &CanFrame) -> Result<(), BusError> {
+        self.send(f)
+    }
+    /// The next received frame with the index of the bus it came from.
+    fn try_recv_on(&mut self) -> Result<Option<(usize, CanFrame)>, BusError> {
+        Ok(self.try_recv()?.map(|f| (0, f)))
+    }
 }
 
 impl<B: CanBus + ?Sized> CanBus for Box<B> {
@@ -85,6 +103,18 @@ impl<B: CanBus + ?Sized> CanBus for Box<B> {
     fn try_recv(&mut self) -> Result<Option<CanFrame>, BusError> {
         (**self).try_recv()
     }
+    fn bus_count(&self) -> usize {
+        (**self).bus_count()
+    }
+    fn route(&self, f: &CanFrame) -> u32 {
+        (**self).route(f)
+    }
+    fn send_on(&mut self, bus: usize, f: &CanFrame) -> Result<(), BusError> {
+        (**self).send_on(bus, f)
+    }
+    fn try_recv_on(&mut self) -> Result<Option<(usize, CanFrame)>, BusError> {
+        (**self).try_recv_on()
+    }
 }
 
 impl<B: CanBus + ?Sized> CanBus for &mut B {
@@ -93,6 +123,18 @@ impl<B: CanBus + ?Sized> CanBus for &mut B {
     }
     fn try_recv(&mut self) -> Result<Option<CanFrame>, BusError> {
         (**self).try_recv()
+    }
+    fn bus_count(&self) -> usize {
+        (**self).bus_count()
+    }
+    fn route(&self, f: &CanFrame) -> u32 {
+        (**self).route(f)
+    }
+    fn send_on(&mut self, bus: usize, f: &CanFrame) -> Result<(), BusError> {
+        (**self).send_on(bus, f)
+    }
+    fn try_recv_on(&mut self) -> Result<Option<(usize, CanFrame)>, BusError> {
+        (**self).try_recv_on()
     }
 }
 
@@ -105,13 +147,15 @@ pub enum Direction {
     Rx,
 }
 
-/// One logged frame: time stamp [us since the Unix epoch], direction, frame.
+/// One logged frame: time stamp [us since the Unix epoch], direction, bus, frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct LogRecord {
     /// Time stamp [us since the Unix epoch].
     pub ts_us: u64,
     /// Sent or received.
     pub dir: Direction,
+    /// Index of the bus it went on (0 for a single bus).
+    pub bus: u8,
     /// The frame.
     pub frame: CanFrame,
 }
@@ -167,7 +211,7 @@ impl LogRing {
             Direction::Rx => 1u64,
         };
         s.ts.store(r.ts_us, Ordering::Relaxed);
-        s.head.store(u64::from(head) | dir << 32, Ordering::Relaxed);
+        s.head.store(u64::from(head) | dir << 32 | u64::from(r.bus) << 40, Ordering::Relaxed);
         s.data.store(data, Ordering::Relaxed);
         self.head.store(h.wrapping_add(1), Ordering::Release);
         true
@@ -186,7 +230,7 @@ impl LogRing {
         let data = s.data.load(Ordering::Relaxed);
         self.tail.store(t.wrapping_add(1), Ordering::Release);
         let dir = if head >> 32 & 1 == 1 { Direction::Rx } else { Direction::Tx };
-        Some(LogRecord { ts_us, dir, frame: CanFrame::from_words(head as u32, data) })
+        Some(LogRecord { ts_us, dir, bus: (head >> 40) as u8, frame: CanFrame::from_words(head as u32, data) })
     }
 }
 
@@ -199,6 +243,8 @@ pub fn unix_time_us() -> u64 {
 pub const LOG_RING_CAPACITY: usize = 8192;
 
 /// A bus that writes every frame sent and received, candump `-L` format, to a file.
+/// Over a [`MultiBus`](super::MultiBus) each line names the interface the frame went on
+/// (a SYNC sent to every bus is one line per bus, as `candump any` shows it).
 ///
 /// The hot path pushes a `Copy` record into a fixed ring; a writer thread formats and
 /// writes. A full ring drops the record and counts it ([`LoggedBus::dropped`]).
@@ -212,31 +258,36 @@ pub struct LoggedBus<B: CanBus> {
 }
 
 impl<B: CanBus> LoggedBus<B> {
-    /// Log `inner`'s traffic to `out` as interface `iface`, wall-clock stamps, default capacity.
-    pub fn new(inner: B, out: impl Write + Send + 'static, iface: &str) -> Self {
-        Self::with_options(inner, out, iface, LOG_RING_CAPACITY, unix_time_us)
+    /// Log `inner`'s traffic to `out`, bus b named `ifaces[b]`, wall-clock stamps, default
+    /// capacity.
+    pub fn new(inner: B, out: impl Write + Send + 'static, ifaces: &[&str]) -> Self {
+        Self::with_options(inner, out, ifaces, LOG_RING_CAPACITY, unix_time_us)
     }
 
     /// Create (truncate) the file at `path` and log to it.
-    pub fn create(inner: B, path: &Path, iface: &str) -> io::Result<Self> {
+    pub fn create(inner: B, path: &Path, ifaces: &[&str]) -> io::Result<Self> {
         let f = std::fs::File::create(path)?;
-        Ok(Self::new(inner, f, iface))
+        Ok(Self::new(inner, f, ifaces))
     }
 
     /// Full control: ring `capacity` [records] and the `clock` [us since the Unix epoch].
+    /// A bus without a name in `ifaces` is logged as `canB`.
     pub fn with_options(
         inner: B,
         out: impl Write + Send + 'static,
-        iface: &str,
+        ifaces: &[&str],
         capacity: usize,
         clock: fn() -> u64,
     ) -> Self {
         let ring = Arc::new(LogRing::new(capacity));
         let stop = Arc::new(AtomicBool::new(false));
-        let (r, s, iface) = (ring.clone(), stop.clone(), iface.to_string());
+        let names: Vec<String> = (0..inner.bus_count().max(ifaces.len()))
+            .map(|b| ifaces.get(b).map_or_else(|| format!("can{b}"), |s| s.to_string()))
+            .collect();
+        let (r, s) = (ring.clone(), stop.clone());
         let writer = std::thread::Builder::new()
             .name("can-log".into())
-            .spawn(move || writer_loop(&r, &s, &iface, out))
+            .spawn(move || writer_loop(&r, &s, &names, out))
             .expect("spawn the CAN log writer thread");
         LoggedBus { inner, ring, stop, writer: Some(writer), clock, pushed: 0 }
     }
@@ -275,23 +326,56 @@ impl<B: CanBus> LoggedBus<B> {
         }
     }
 
-    fn log(&mut self, dir: Direction, frame: &CanFrame) {
+    fn log(&mut self, dir: Direction, bus: usize, frame: &CanFrame) {
         self.pushed += 1;
-        self.ring.push(&LogRecord { ts_us: (self.clock)(), dir, frame: *frame });
+        self.ring.push(&LogRecord { ts_us: (self.clock)(), dir, bus: bus as u8, frame: *frame });
     }
 }
 
 impl<B: CanBus> CanBus for LoggedBus<B> {
+    /// Sends, then logs one line per bus the frame went on: a frame for several buses (a
+    /// SYNC) is sent on each in turn, logged where it was sent, and the first error returned.
     fn send(&mut self, f: &CanFrame) -> Result<(), BusError> {
-        self.inner.send(f)?;
-        self.log(Direction::Tx, f);
-        Ok(())
+        let mut mask = self.inner.route(f);
+        if mask.count_ones() <= 1 {
+            self.inner.send(f)?;
+            self.log(Direction::Tx, if mask == 0 { 0 } else { mask.trailing_zeros() as usize }, f);
+            return Ok(());
+        }
+        let mut first = Ok(());
+        while mask != 0 {
+            let b = mask.trailing_zeros() as usize;
+            mask &= mask - 1;
+            match self.inner.send_on(b, f) {
+                Ok(()) => self.log(Direction::Tx, b, f),
+                Err(e) => first = first.and(Err(e)),
+            }
+        }
+        first
     }
 
     fn try_recv(&mut self) -> Result<Option<CanFrame>, BusError> {
-        let r = self.inner.try_recv()?;
-        if let Some(f) = &r {
-            self.log(Direction::Rx, f);
+        Ok(self.try_recv_on()?.map(|(_, f)| f))
+    }
+
+    fn bus_count(&self) -> usize {
+        self.inner.bus_count()
+    }
+
+    fn route(&self, f: &CanFrame) -> u32 {
+        self.inner.route(f)
+    }
+
+    fn send_on(&mut self, bus: usize, f: &CanFrame) -> Result<(), BusError> {
+        self.inner.send_on(bus, f)?;
+        self.log(Direction::Tx, bus, f);
+        Ok(())
+    }
+
+    fn try_recv_on(&mut self) -> Result<Option<(usize, CanFrame)>, BusError> {
+        let r = self.inner.try_recv_on()?;
+        if let Some((b, f)) = &r {
+            self.log(Direction::Rx, *b, f);
         }
         Ok(r)
     }
@@ -308,13 +392,14 @@ impl<B: CanBus> Drop for LoggedBus<B> {
 }
 
 /// The writer thread: drain, write, flush; park up to 5 ms when idle; drain once more on stop.
-fn writer_loop(ring: &LogRing, stop: &AtomicBool, iface: &str, out: impl Write) {
+fn writer_loop(ring: &LogRing, stop: &AtomicBool, ifaces: &[String], out: impl Write) {
     let mut w = io::BufWriter::with_capacity(64 * 1024, out);
     loop {
         let stopping = stop.load(Ordering::Acquire);
         let mut n = 0u64;
         while let Some(r) = ring.pop() {
             if !ring.failed.load(Ordering::Relaxed) {
+                let iface = ifaces.get(usize::from(r.bus)).map_or("can?", String::as_str);
                 let line = CandumpLine { ts_us: r.ts_us, iface, frame: r.frame };
                 if writeln!(w, "{line}").is_err() {
                     ring.failed.store(true, Ordering::Relaxed);
@@ -362,7 +447,12 @@ mod tests {
     #[test]
     fn ring_is_fifo_and_counts_drops_when_full() {
         let ring = LogRing::new(4);
-        let rec = |i: u64| LogRecord { ts_us: i, dir: Direction::Rx, frame: CanFrame::fixed(i as u16, [i as u8]) };
+        let rec = |i: u64| LogRecord {
+            ts_us: i,
+            dir: Direction::Rx,
+            bus: i as u8 % 3,
+            frame: CanFrame::fixed(i as u16, [i as u8]),
+        };
         for i in 0..6 {
             ring.push(&rec(i));
         }

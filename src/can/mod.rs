@@ -5,6 +5,7 @@
 //! - [`cia402`]: pure CANopen / CiA 402 encoding and decoding (NMT, SYNC, SDO, PDOs,
 //!   heartbeat, EMCY, statusword and controlword).
 //! - [`bus`]: the one [`CanBus`] trait, its `Copy` [`BusError`], and [`LoggedBus`].
+//! - [`multi`]: several buses behind one [`CanBus`], routed by node id ([`MultiBus`]).
 //! - [`virtual_bus`]: the in-process bus ([`VirtualBus`], one [`VirtualNode`] per node).
 //! - [`socketcan_bus`]: Linux SocketCAN ([`SocketCanBus`]).
 //!
@@ -19,6 +20,7 @@
 pub mod bus;
 pub mod cia402;
 pub mod frame;
+pub mod multi;
 pub mod socketcan_bus;
 pub mod timing;
 pub mod virtual_bus;
@@ -26,6 +28,7 @@ pub mod virtual_bus;
 pub use bus::{BusError, CanBus, Direction, LogRecord, LoggedBus};
 pub use cia402::{DecodeError, DriveState, Message, NmtCommand, NmtState};
 pub use frame::{CanFrame, CandumpError, CandumpLine, FrameError};
+pub use multi::{MAX_BUSES, MultiBus};
 pub use socketcan_bus::SocketCanBus;
 pub use timing::{MAX_BUS_LOAD, bus_load, frame_bits};
 pub use virtual_bus::{NodeControl, VirtualBus, VirtualNode};

@@ -67,33 +67,71 @@ impl From<std::io::Error> for CliError {
     }
 }
 
-/// `--can`: the virtual rig or a SocketCAN interface.
+/// `--can`: the virtual rig or SocketCAN interfaces.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub enum CanArg {
-    /// `virtual`: the simulated drives and catheter on an in-process bus.
+    /// `virtual`: the simulated drives and catheter on in-process buses.
     Virtual,
-    /// `socketcan:IFACE`.
-    SocketCan(String),
+    /// `socketcan:IFACE[,IFACE...]`: one interface per bus, bus 0 first.
+    SocketCan(Vec<String>),
 }
 
 impl CanArg {
-    /// The bus `can.backend` and `can.interface` name.
+    /// The bus `can.backend` and `can.interface` (or `can.interfaces`) name.
     pub fn of_config(cfg: &Config) -> CanArg {
         match cfg.can.backend {
             crate::config::CanBackend::Virtual => CanArg::Virtual,
-            crate::config::CanBackend::Socketcan => CanArg::SocketCan(cfg.can.interface.clone()),
+            crate::config::CanBackend::Socketcan => {
+                CanArg::SocketCan(cfg.can.names().into_iter().map(str::to_string).collect())
+            }
         }
+    }
+
+    /// Put this bus into `cfg` (backend, interface names), so the configuration in force
+    /// says what runs; a list whose length is not the design's number of buses is the
+    /// user's mistake.
+    pub fn apply(&self, cfg: &mut Config) -> Result<(), CliError> {
+        match self {
+            CanArg::Virtual => cfg.can.backend = crate::config::CanBackend::Virtual,
+            CanArg::SocketCan(names) => {
+                let k = cfg.can.n_buses();
+                if names.len() != k {
+                    return Err(CliError::Usage(format!(
+                        "--can socketcan:{}: this design has {k} bus{} (can.interfaces), so give {k} interface{}, \
+                         bus 0 first, comma-separated",
+                        names.join(","),
+                        if k == 1 { "" } else { "es" },
+                        if k == 1 { "" } else { "s" },
+                    )));
+                }
+                cfg.can.backend = crate::config::CanBackend::Socketcan;
+                if k == 1 && cfg.can.interfaces.is_none() {
+                    cfg.can.interface = Some(names[0].clone());
+                } else {
+                    cfg.can.interfaces = Some(names.clone());
+                }
+                cfg.validate().map_err(|e| CliError::Usage(format!("--can: {e}")))?;
+            }
+        }
+        Ok(())
     }
 }
 
 impl FromStr for CanArg {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
+        let bad = || format!("expected virtual or socketcan:IFACE[,IFACE...] (one interface per bus), got {s:?}");
         match s {
             "virtual" => Ok(CanArg::Virtual),
             _ => match s.strip_prefix("socketcan:") {
-                Some(iface) if !iface.is_empty() => Ok(CanArg::SocketCan(iface.to_string())),
-                _ => Err(format!("expected virtual or socketcan:IFACE, got {s:?}")),
+                Some(list) => {
+                    let names: Vec<String> = list.split(',').map(str::to_string).collect();
+                    if names.iter().any(String::is_empty) || names.len() > crate::can::MAX_BUSES {
+                        return Err(bad());
+                    }
+                    Ok(CanArg::SocketCan(names))
+                }
+                None => Err(bad()),
             },
         }
     }
@@ -122,7 +160,7 @@ enum Cmd {
         /// Address to bind (default: server.bind, loopback).
         #[arg(long)]
         bind: Option<String>,
-        /// virtual | socketcan:IFACE (default: can.backend of the configuration).
+        /// virtual | socketcan:IFACE[,IFACE...], one per bus (default: can.backend of the configuration).
         #[arg(long)]
         can: Option<CanArg>,
         /// Write every frame sent and received in candump -L format.
@@ -177,7 +215,7 @@ enum Cmd {
     /// Play a script of timed commands ({"t": 0.5, "kappa": 40.0, "eps": 0.1} lines) through
     /// the real controller and bus, printing telemetry lines at telemetry_hz.
     Play {
-        /// virtual | socketcan:IFACE (default: can.backend of the configuration).
+        /// virtual | socketcan:IFACE[,IFACE...], one per bus (default: can.backend of the configuration).
         #[arg(long)]
         can: Option<CanArg>,
         /// Write every frame sent and received in candump -L format.
@@ -192,7 +230,7 @@ enum Cmd {
     /// until SIGINT/SIGTERM. SIGUSR1 toggles every drive silent, SIGUSR2 raises an EMCY on
     /// the first drive.
     MockDrives {
-        /// socketcan:IFACE, e.g. socketcan:vcan0.
+        /// socketcan:IFACE[,IFACE...], one per bus, e.g. socketcan:vcan0.
         #[arg(long)]
         can: CanArg,
         /// Inject a fault at a time after start: NODE:KIND@SECONDS, KIND silent, emcy or
@@ -327,13 +365,15 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
             Ok(())
         }
         Some(Cmd::MockDrives { can, faults }) => {
-            let cfg = load(config.as_deref())?;
-            let CanArg::SocketCan(iface) = can else {
+            let mut cfg = load(config.as_deref())?;
+            if can == CanArg::Virtual {
                 return Err(CliError::Usage(
                     "--can must be socketcan:IFACE (the mock drives need a real CAN interface), got \"virtual\"".into(),
                 ));
-            };
-            crate::sim::mock::run(&cfg, &iface, &faults).map_err(|e| CliError::failed("mock-drives", e))
+            }
+            can.apply(&mut cfg)?;
+            let names: Vec<String> = cfg.can.names().into_iter().map(str::to_string).collect();
+            crate::sim::mock::run(&cfg, &names, &faults).map_err(|e| CliError::failed("mock-drives", e))
         }
     }
 }

@@ -153,14 +153,19 @@ pub fn config_report(cfg: &Config) -> String {
             );
         }
     }
-    s += &format!(
-        "CAN bus load: {:.1} % (SYNC + {n} RPDO1 + {n} TPDO1 per cycle at {} Hz on {} bit/s; limit {:.0} %)\n",
-        cfg.bus_load() * 100.0,
-        c.rate_hz,
-        cfg.can.bitrate,
-        crate::can::timing::MAX_BUS_LOAD * 100.0,
-        n = man.n
-    );
+    let (loads, drives, names) = (cfg.bus_loads(), cfg.drives_per_bus(), cfg.can.names());
+    for (j, load) in loads.iter().enumerate() {
+        let on =
+            if loads.len() > 1 { format!(" on bus {j} ({})", names.get(j).unwrap_or(&"?")) } else { String::new() };
+        s += &format!(
+            "CAN bus load{on}: {:.1} % (SYNC + {n} RPDO1 + {n} TPDO1 per cycle at {} Hz on {} bit/s; limit {:.0} %)\n",
+            load * 100.0,
+            c.rate_hz,
+            cfg.can.bitrate,
+            crate::can::timing::MAX_BUS_LOAD * 100.0,
+            n = drives[j]
+        );
+    }
     s
 }
 

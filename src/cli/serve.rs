@@ -3,8 +3,8 @@
 //! bus of `--can` that `serve` and `play` share.
 
 use super::{CanArg, CliError, load};
-use crate::can::{CanBus, LoggedBus, SocketCanBus};
-use crate::config::{CanBackend, Config};
+use crate::can::{CanBus, LoggedBus, MultiBus, SocketCanBus};
+use crate::config::Config;
 use crate::control::Controller;
 use crate::model::Measured;
 use crate::server::{self, AppState, LiveControl, Token};
@@ -45,14 +45,7 @@ pub fn serve(
     }
     // The bus in force is the configuration GET /api/config shows.
     let can = can.unwrap_or_else(|| CanArg::of_config(&cfg));
-    match &can {
-        CanArg::Virtual => cfg.can.backend = CanBackend::Virtual,
-        CanArg::SocketCan(iface) => {
-            cfg.can.backend = CanBackend::Socketcan;
-            cfg.can.interface = iface.clone();
-            cfg.validate().map_err(|e| CliError::Usage(format!("--can: {e}")))?;
-        }
-    }
+    can.apply(&mut cfg)?;
     if !faults.is_empty() && can != CanArg::Virtual {
         return Err(CliError::Usage(
             "--fault needs the virtual bus (--can virtual); on SocketCAN, `mock-drives --fault` injects them".into(),
@@ -104,7 +97,7 @@ pub fn serve(
 
 /// The controller's bus: the virtual rig (simulated drives and catheter) or SocketCAN.
 pub struct OpenBus {
-    /// The controller's end of the bus.
+    /// The controller's end of the bus (a [`MultiBus`] over several).
     pub bus: Box<dyn CanBus>,
     /// The simulated catheter's measurements (virtual rig only).
     pub measured: Option<SlotReader<Measured>>,
@@ -112,8 +105,8 @@ pub struct OpenBus {
     pub rig: Option<VirtualRig>,
 }
 
-/// Open the bus of `can` (default: `can.backend`), logging frames in candump `-L` format to
-/// `log` when given.
+/// Open the buses of `can` (default: `can.backend` and its interfaces), logging frames in
+/// candump `-L` format to `log` when given, each line naming its interface.
 pub fn open_bus(cfg: &Config, can: Option<CanArg>, log: Option<&Path>) -> Result<OpenBus, CliError> {
     let can = can.unwrap_or_else(|| CanArg::of_config(cfg));
     let log_error =
@@ -123,12 +116,26 @@ pub fn open_bus(cfg: &Config, can: Option<CanArg>, log: Option<&Path>) -> Result
             let (bus, rig) = virtual_rig(cfg, log).map_err(|e| log_error(log.unwrap_or(Path::new("")), e))?;
             Ok(OpenBus { bus, measured: Some(rig.measured.clone()), rig: Some(rig) })
         }
-        CanArg::SocketCan(iface) => {
-            let sock = SocketCanBus::open(&iface)
-                .map_err(|e| CliError::failed(format!("cannot open SocketCAN interface {iface}"), e))?;
+        CanArg::SocketCan(names) => {
+            let mut cfg = cfg.clone();
+            CanArg::SocketCan(names.clone()).apply(&mut cfg)?;
+            let mut buses: Vec<Box<dyn CanBus>> = Vec::with_capacity(names.len());
+            for iface in &names {
+                let sock = SocketCanBus::open(iface)
+                    .map_err(|e| CliError::failed(format!("cannot open SocketCAN interface {iface}"), e))?;
+                buses.push(Box::new(sock));
+            }
+            let bus: Box<dyn CanBus> = if buses.len() == 1 {
+                buses.pop().expect("one bus")
+            } else {
+                Box::new(MultiBus::new(buses, &cfg.node_buses()))
+            };
             let bus: Box<dyn CanBus> = match log {
-                Some(p) => Box::new(LoggedBus::create(sock, p, &iface).map_err(|e| log_error(p, e))?),
-                None => Box::new(sock),
+                Some(p) => {
+                    let names: Vec<&str> = names.iter().map(String::as_str).collect();
+                    Box::new(LoggedBus::create(bus, p, &names).map_err(|e| log_error(p, e))?)
+                }
+                None => bus,
             };
             Ok(OpenBus { bus, measured: None, rig: None })
         }

@@ -241,6 +241,9 @@ pub struct TendonConfig {
     /// before it); default the last.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub section: Option<u8>,
+    /// The 0-based index into `can.interfaces` of the bus its drive is on; default 0.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bus: Option<u8>,
     /// Override of `drive.gear_ratio`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gear_ratio: Option<f64>,
@@ -268,6 +271,7 @@ impl TendonConfig {
             length,
             node_id,
             section: None,
+            bus: None,
             gear_ratio: None,
             counts_per_rev: None,
             pulley_radius: None,
@@ -466,7 +470,7 @@ impl Default for ControllerConfig {
 pub enum CanBackend {
     /// In-process virtual bus with simulated drives and catheter.
     Virtual,
-    /// Linux SocketCAN on `can.interface`.
+    /// Linux SocketCAN on `can.interface` (or each of `can.interfaces`).
     Socketcan,
 }
 
@@ -476,15 +480,40 @@ pub enum CanBackend {
 pub struct CanConfig {
     /// Backend.
     pub backend: CanBackend,
-    /// SocketCAN interface name.
-    pub interface: String,
+    /// SocketCAN interface name (one bus).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub interface: Option<String>,
+    /// SocketCAN interface names, bus 0 first (several buses; a tendon's `bus` indexes it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub interfaces: Option<Vec<String>>,
     /// Bit rate [bit/s].
     pub bitrate: u32,
 }
 
 impl Default for CanConfig {
     fn default() -> Self {
-        CanConfig { backend: CanBackend::Virtual, interface: "vcan0".into(), bitrate: 1_000_000 }
+        CanConfig {
+            backend: CanBackend::Virtual,
+            interface: Some("vcan0".into()),
+            interfaces: None,
+            bitrate: 1_000_000,
+        }
+    }
+}
+
+impl CanConfig {
+    /// The interface of each bus, bus 0 first: `interfaces`, else `[interface]` (one bus).
+    pub fn names(&self) -> Vec<&str> {
+        match (&self.interfaces, &self.interface) {
+            (Some(list), _) => list.iter().map(String::as_str).collect(),
+            (None, Some(one)) => vec![one.as_str()],
+            (None, None) => vec![],
+        }
+    }
+
+    /// Number of buses (at least 1).
+    pub fn n_buses(&self) -> usize {
+        self.interfaces.as_ref().map_or(1, |l| l.len().max(1))
     }
 }
 
@@ -602,6 +631,12 @@ impl Config {
             if doc.pointer("/manipulator/sections").is_some() {
                 sections_form(&mut whole);
             }
+            if doc.pointer("/can/interfaces").is_some() {
+                if let Some(can) = whole.get_mut("can").and_then(|c| c.as_object_mut()) {
+                    can.remove("interface");
+                    can.insert("interfaces".into(), serde_json::json!(["vcan0"]));
+                }
+            }
             let mut out = Vec::new();
             missing_keys(&whole, &doc, "", &mut out);
             if !out.is_empty() {
@@ -670,15 +705,50 @@ impl Config {
         differs("server.max_clients", a.server.max_clients != b.server.max_clients);
         differs("can.backend", a.can.backend != b.can.backend);
         differs("can.interface", a.can.interface != b.can.interface);
+        differs("can.interfaces", a.can.interfaces != b.can.interfaces);
+        differs(
+            "manipulator.tendons[].bus",
+            (0..a.n_tendons()).map(|i| a.bus_of(i)).ne((0..b.n_tendons()).map(|i| b.bus_of(i))),
+        );
         differs("can.bitrate", a.can.bitrate != b.can.bitrate);
         differs("drive.max_velocity", a.drive.max_velocity.to_bits() != b.drive.max_velocity.to_bits());
         differs("drive.max_acceleration", a.drive.max_acceleration.to_bits() != b.drive.max_acceleration.to_bits());
         keys
     }
 
-    /// CAN bus load at `controller.rate_hz` on `can.bitrate` [fraction], see [`crate::can::timing::bus_load`].
+    /// The 0-based bus of tendon `i`'s drive (its `bus`, default 0).
+    pub fn bus_of(&self, i: usize) -> usize {
+        self.manipulator.tendons.get(i).and_then(|t| t.bus).map_or(0, usize::from)
+    }
+
+    /// Drives on each bus, bus 0 first.
+    pub fn drives_per_bus(&self) -> Vec<usize> {
+        let mut v = vec![0; self.can.n_buses()];
+        for i in 0..self.n_tendons() {
+            if let Some(c) = v.get_mut(self.bus_of(i)) {
+                *c += 1;
+            }
+        }
+        v
+    }
+
+    /// CAN load of each bus at `controller.rate_hz` on `can.bitrate` [fraction], bus 0
+    /// first, see [`crate::can::timing::bus_load`].
+    pub fn bus_loads(&self) -> Vec<f64> {
+        self.drives_per_bus()
+            .into_iter()
+            .map(|n| crate::can::timing::bus_load(n, self.controller.rate_hz, self.can.bitrate))
+            .collect()
+    }
+
+    /// The highest load of any bus [fraction].
     pub fn bus_load(&self) -> f64 {
-        crate::can::timing::bus_load(self.n_tendons(), self.controller.rate_hz, self.can.bitrate)
+        self.bus_loads().into_iter().fold(0.0, f64::max)
+    }
+
+    /// `(node id, bus)` of every tendon's drive, in tendon order.
+    pub fn node_buses(&self) -> Vec<(u8, usize)> {
+        self.manipulator.tendons.iter().enumerate().map(|(i, t)| (t.node_id, self.bus_of(i))).collect()
     }
 }
 

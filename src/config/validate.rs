@@ -10,10 +10,10 @@
 //! [`timing::bus_load`].
 
 use super::{
-    AxialStrain, CanConfig, Config, ConfigError, ConfigIssue, ControllerConfig, DriveConfig, MAX_SECTIONS, MAX_TENDONS,
+    AxialStrain, Config, ConfigError, ConfigIssue, ControllerConfig, DriveConfig, MAX_SECTIONS, MAX_TENDONS,
     ManipulatorConfig, Position, ResolverKind, ServerConfig, TendonConfig, issue,
 };
-use crate::can::timing;
+use crate::can::{MAX_BUSES, timing};
 use crate::model::rank;
 use std::net::SocketAddr;
 
@@ -29,7 +29,7 @@ impl Config {
         if out.is_empty() {
             targets(&mut out, self);
         }
-        bus(&mut out, &self.can, &self.controller, n);
+        bus(&mut out, self);
         server(&mut out, &self.server, self.controller.rate_hz);
         if out.is_empty() { Ok(()) } else { Err(ConfigError::Invalid(out)) }
     }
@@ -384,27 +384,76 @@ fn reach_message(travel: f64, cpm: f64, home: i32, reach: f64) -> String {
     )
 }
 
-/// `[can]`, and the load its bitrate takes at the control rate with `n` drives (reported
-/// against `controller.rate_hz`, the value an operator would lower).
-fn bus(out: &mut Vec<ConfigIssue>, b: &CanConfig, c: &ControllerConfig, n: usize) {
-    if b.interface.trim().is_empty() || b.interface.len() > 15 {
-        out.push(issue("can.interface", "must be an interface name of 1 to 15 characters"));
+/// `[can]`: one of `interface` / `interfaces`, every tendon's `bus` within the list, and
+/// the load each bus takes at the control rate with its drives (reported against
+/// `controller.rate_hz`, the value an operator would lower).
+fn bus(out: &mut Vec<ConfigIssue>, cfg: &Config) {
+    let (b, c) = (&cfg.can, &cfg.controller);
+    let name_ok = |s: &str| !s.trim().is_empty() && s.len() <= 15;
+    let mut names_ok = true;
+    match (&b.interface, &b.interfaces) {
+        (Some(_), Some(_)) => {
+            names_ok = false;
+            out.push(issue("can.interfaces", "give can.interface (one bus) or can.interfaces (several), not both"));
+        }
+        (None, None) => {
+            names_ok = false;
+            out.push(issue("can.interface", "missing: give can.interface (one bus) or can.interfaces (several)"));
+        }
+        (Some(one), None) => {
+            if !name_ok(one) {
+                out.push(issue("can.interface", "must be an interface name of 1 to 15 characters"));
+            }
+        }
+        (None, Some(list)) => {
+            if !(1..=MAX_BUSES).contains(&list.len()) {
+                names_ok = false;
+                out.push(issue("can.interfaces", format!("must list 1 to {MAX_BUSES} interfaces, got {}", list.len())));
+            }
+            for (i, n) in list.iter().enumerate().take(MAX_BUSES) {
+                if !name_ok(n) {
+                    out.push(issue(format!("can.interfaces[{i}]"), "must be an interface name of 1 to 15 characters"));
+                } else if list[..i].contains(n) {
+                    out.push(issue(
+                        format!("can.interfaces[{i}]"),
+                        format!("{n:?} is listed twice: one bus per interface"),
+                    ));
+                }
+            }
+        }
+    }
+    let n_buses = b.interfaces.as_ref().map_or(1, Vec::len);
+    let mut buses_ok = names_ok;
+    for (i, t) in cfg.manipulator.tendons.iter().enumerate() {
+        if let Some(bus) = t.bus.filter(|&bus| usize::from(bus) >= n_buses) {
+            buses_ok = false;
+            let has = match &b.interfaces {
+                Some(_) => format!("can.interfaces has {n_buses}, so 0 to {}", n_buses - 1),
+                None => "can.interface is one bus, bus 0; list several in can.interfaces".to_string(),
+            };
+            out.push(issue(format!("manipulator.tendons[{i}].bus"), format!("bus {bus} has no interface ({has})")));
+        }
     }
     if !(10_000..=1_000_000).contains(&b.bitrate) {
         out.push(issue("can.bitrate", format!("must be in [10000, 1000000] bit/s, got {}", b.bitrate)));
-    } else if (1..=20_000).contains(&c.rate_hz) {
-        let load = timing::bus_load(n, c.rate_hz, b.bitrate);
-        if !(load <= timing::MAX_BUS_LOAD) {
-            out.push(issue(
-                "controller.rate_hz",
-                format!(
-                    "CAN bus load {:.1} % at {} Hz on {} bit/s exceeds {:.0} % (SYNC + {n} RPDO1 + {n} TPDO1 per cycle)",
-                    load * 100.0,
-                    c.rate_hz,
-                    b.bitrate,
-                    timing::MAX_BUS_LOAD * 100.0,
-                ),
-            ));
+    } else if (1..=20_000).contains(&c.rate_hz) && buses_ok {
+        let names = b.names();
+        for (j, n) in cfg.drives_per_bus().into_iter().enumerate() {
+            let load = timing::bus_load(n, c.rate_hz, b.bitrate);
+            if !(load <= timing::MAX_BUS_LOAD) {
+                let on = if n_buses > 1 { format!(" on bus {j} ({})", names[j]) } else { String::new() };
+                out.push(issue(
+                    "controller.rate_hz",
+                    format!(
+                        "CAN bus load {:.1} %{on} at {} Hz on {} bit/s exceeds {:.0} % (SYNC + {n} RPDO1 + {n} TPDO1 per cycle){}",
+                        load * 100.0,
+                        c.rate_hz,
+                        b.bitrate,
+                        timing::MAX_BUS_LOAD * 100.0,
+                        if n > 3 { ": spread the drives over more buses (can.interfaces, a tendon's bus)" } else { "" },
+                    ),
+                ));
+            }
         }
     }
 }

@@ -234,7 +234,7 @@ impl ControlCore {
     fn send(&mut self, f: &CanFrame) -> bool {
         match self.bus.send(f) {
             Ok(()) => {
-                self.frames_sent += 1;
+                self.frames_sent += u64::from(self.bus.route(f).count_ones().max(1)); // a SYNC counts once per bus
                 true
             }
             Err(e) => {

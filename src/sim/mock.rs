@@ -20,7 +20,7 @@ use super::catheter::Catheter;
 use super::drive::Fault;
 use super::rig::{self, SimHandle};
 use crate::can::BusError;
-use crate::can::SocketCanBus;
+use crate::can::{CanBus, MultiBus, SocketCanBus};
 use crate::config::Config;
 use std::str::FromStr;
 use std::sync::Arc;
@@ -128,18 +128,31 @@ fn node_list(nodes: &[u8]) -> String {
     nodes.iter().map(u8::to_string).collect::<Vec<_>>().join(",")
 }
 
-/// Run the simulated drives and catheter of `cfg` on SocketCAN interface `iface` until
-/// SIGINT or SIGTERM, with `faults` injected at their times; says on stderr when ready.
-pub fn run(cfg: &Config, iface: &str, faults: &[TimedFault]) -> Result<(), MockError> {
+/// Run the simulated drives and catheter of `cfg` on SocketCAN interfaces `ifaces` (one
+/// per bus, bus 0 first; each drive on its tendon's bus) until SIGINT or SIGTERM, with
+/// `faults` injected at their times; says on stderr when ready.
+pub fn run(cfg: &Config, ifaces: &[String], faults: &[TimedFault]) -> Result<(), MockError> {
     let nodes: Vec<u8> = cfg.manipulator.tendons.iter().map(|t| t.node_id).collect();
     FaultSchedule::new(faults, &nodes)?;
-    let bus = SocketCanBus::open(iface).map_err(|err| MockError::Open { iface: iface.to_string(), err })?;
+    let mut buses: Vec<Box<dyn CanBus>> = Vec::with_capacity(ifaces.len());
+    for iface in ifaces {
+        let bus = SocketCanBus::open(iface).map_err(|err| MockError::Open { iface: iface.clone(), err })?;
+        buses.push(Box::new(bus));
+    }
+    let bus: Box<dyn CanBus> = if buses.len() == 1 {
+        buses.pop().expect("one bus")
+    } else {
+        Box::new(MultiBus::new(buses, &cfg.node_buses()))
+    };
     install_handlers().map_err(MockError::Signal)?;
     let (catheter, _measured) = Catheter::new(cfg);
     let stop = Arc::new(AtomicBool::new(false));
     let (join, handle) = rig::spawn_with(cfg, bus, stop.clone(), Some(catheter.into_hook()));
     let nodes = handle.nodes().to_vec();
-    eprintln!("mock-drives: {} drives on {iface} (nodes {})", nodes.len(), node_list(&nodes));
+    for (b, iface) in ifaces.iter().enumerate() {
+        let on: Vec<u8> = (0..nodes.len()).filter(|&i| cfg.bus_of(i) == b).map(|i| nodes[i]).collect();
+        eprintln!("mock-drives: {} drives on {iface} (nodes {})", on.len(), node_list(&on));
+    }
 
     let mut schedule = FaultSchedule::new(faults, &nodes)?;
     let (mut usr1_seen, mut usr2_seen) = (0u32, 0u32);

@@ -1,6 +1,7 @@
 //! The simulated rig: one [`DriveSim`] per tendon (node ids from the configuration) on
 //! one bus handle, all stepped from one thread, plus the hook where the simulated
-//! catheter plugs in.
+//! catheter plugs in. Over a [`MultiBus`](crate::can::MultiBus) each drive is on its
+//! tendon's `bus`: it hears only that bus's frames and answers on it.
 //!
 //! [`SimRig::step`] is pure apart from the bus (the caller gives the time), so tests
 //! drive it exactly; [`spawn`] runs it on its own thread against the wall clock. A
@@ -113,6 +114,8 @@ impl SimHandle {
 /// The simulated drives of a configuration on one bus handle.
 pub struct SimRig<B: CanBus> {
     drives: Vec<DriveSim>,
+    /// Each drive's bus (all 0 when the handle is one bus).
+    drive_bus: [u8; MAX_TENDONS],
     bus: B,
     shared: Arc<Shared>,
     catheter: Option<CatheterHook>,
@@ -141,7 +144,13 @@ impl<B: CanBus> SimRig<B> {
             tx_errors: AtomicU64::new(0),
             rx_errors: AtomicU64::new(0),
         });
-        SimRig { drives, bus, shared, catheter: None, positions: [0; MAX_TENDONS] }
+        let mut drive_bus = [0u8; MAX_TENDONS];
+        if bus.bus_count() > 1 {
+            for (i, b) in drive_bus.iter_mut().enumerate().take(n) {
+                *b = config.bus_of(i).min(bus.bus_count() - 1) as u8;
+            }
+        }
+        SimRig { drives, drive_bus, bus, shared, catheter: None, positions: [0; MAX_TENDONS] }
     }
 
     /// Plug in the simulated catheter (see [`CatheterHook`]).
@@ -171,9 +180,9 @@ impl<B: CanBus> SimRig<B> {
 
     /// One step at simulated time `now_s` [s], `dt` [s] after the previous: apply injected
     /// faults, hand every waiting frame to every drive, tick every drive, publish positions,
-    /// call the catheter hook.
+    /// call the catheter hook. A frame reaches only the drives on the bus it came from.
     pub fn step(&mut self, now_s: f64, dt: f64) {
-        let SimRig { drives, bus, shared, catheter, positions } = self;
+        let SimRig { drives, drive_bus, bus, shared, catheter, positions } = self;
         for (d, cell) in drives.iter_mut().zip(&shared.commands) {
             let cmd = cell.swap(CMD_NONE, Ordering::AcqRel);
             match cmd & 0xFF {
@@ -186,25 +195,29 @@ impl<B: CanBus> SimRig<B> {
         }
         let tx_errors = &shared.tx_errors;
         for _ in 0..MAX_FRAMES_PER_STEP {
-            let f = match bus.try_recv() {
-                Ok(Some(f)) => f,
+            let (on, f) = match bus.try_recv_on() {
+                Ok(Some(x)) => x,
                 Ok(None) => break,
                 Err(_) => {
                     shared.rx_errors.fetch_add(1, Ordering::Relaxed);
                     break;
                 }
             };
-            for d in drives.iter_mut() {
+            for (d, &b) in drives.iter_mut().zip(drive_bus.iter()) {
+                if usize::from(b) != on {
+                    continue;
+                }
                 d.on_frame(&f, now_s, &mut |o| {
-                    if bus.send(&o).is_err() {
+                    if bus.send_on(on, &o).is_err() {
                         tx_errors.fetch_add(1, Ordering::Relaxed);
                     }
                 });
             }
         }
         for (i, d) in drives.iter_mut().enumerate() {
+            let b = usize::from(drive_bus[i]);
             d.tick(now_s, dt, &mut |o| {
-                if bus.send(&o).is_err() {
+                if bus.send_on(b, &o).is_err() {
                     tx_errors.fetch_add(1, Ordering::Relaxed);
                 }
             });
