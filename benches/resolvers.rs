@@ -10,14 +10,12 @@ use tendon_teleop::ResolverKind;
 use tendon_teleop::cli::bench::builtin_designs;
 use tendon_teleop::model::{Manipulator, Model, Q, Resolver};
 
+/// The `bench` subcommand's commands (each section its own curvature and strain), filtered,
+/// so every resolver sees feasible configurations.
 fn commands(model: &mut Model, kmax: f64) -> Vec<Q> {
-    (0..256)
-        .map(|i| {
-            let a = i as f64 * 0.61;
-            let q =
-                model.q_des([kmax * a.sin(), kmax * (1.3 * a).cos()], Some(model.default_eps * (1.0 + 0.3 * a.cos())));
-            model.solve(&q).map(|s| s.q).unwrap_or(q)
-        })
+    tendon_teleop::cli::bench::commands(model, kmax, 256)
+        .into_iter()
+        .map(|q| model.solve(&q).map(|s| s.q).unwrap_or(q))
         .collect()
 }
 

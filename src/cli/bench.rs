@@ -45,7 +45,7 @@ pub fn builtin_designs() -> Vec<BenchDesign> {
 }
 
 /// Deterministic pseudo-random commands within the design's curvature range.
-fn commands(model: &Model, kmax: f64, count: usize) -> Vec<Q> {
+pub fn commands(model: &Model, kmax: f64, count: usize) -> Vec<Q> {
     let mut state = 0x9E37_79B9_7F4A_7C15u64;
     let mut next = move || {
         state ^= state << 13;

@@ -15,8 +15,9 @@
 //!   (a gauge over its dual vertices, bounded time). The least-norm point among the optima
 //!   is, section by section, the least-norm tau_j with G_j tau_j = u_j and lo <= tau_j <= z*:
 //!   the section's own least-norm minimax where z_j* = z*, else a box-constrained
-//!   least-norm solve ([`box_least_norm`]: a semismooth Newton iteration on the dual, in at
-//!   most 3 unknowns, with exact line search).
+//!   least-norm solve: in closed form when the section has one tendon more than rows (its
+//!   solutions a line, [`line_least_norm`]), else [`box_least_norm`], a semismooth Newton
+//!   iteration on the dual, in at most 3 unknowns, with exact line search.
 //! - The filter, generalising (35), section by section from the loads u_j: (1) each
 //!   section's curvature magnitude is limited; (2) curvatures that no tau >= lo can produce
 //!   are moved to the nearest producible curvature vector (Euclidean in all the sections'
@@ -50,6 +51,9 @@ struct Part {
     ka: f64,
     /// The section's curvature limit [1/m].
     kmax: Option<f64>,
+    /// A unit vector spanning the null space of G_j when it is one-dimensional (one tendon
+    /// more than the section has rows, the usual design), else `None`.
+    null: Option<TendonVec>,
 }
 
 /// Everything a coupled design precomputes: built once per design, no allocation after.
@@ -94,6 +98,7 @@ impl Coupled {
                     kb: sec.km[0],
                     ka: sec.km[sec.m - 1],
                     kmax: kmax.get(j).copied().flatten().or(limits.max_curvature),
+                    null: null_line(&sec),
                     man: sec,
                     own,
                 }
@@ -164,7 +169,13 @@ impl Coupled {
             // The section's own least-norm minimax where it sets the optimum, or where its
             // own tendons can hold u_j in one way only (the box solve then has no interior
             // to work in and stops short): the same point, its tensions within z*.
-            if zs[j] >= z - 1e-12 * z.abs() || !box_least_norm(&p.man, &u[j], lo, z, &mut t) {
+            let sets = zs[j] >= z - 1e-12 * z.abs();
+            let boxed = !sets
+                && match &p.null {
+                    Some(nu) => line_least_norm(&p.man, nu, &u[j], lo, z, &mut t),
+                    None => box_least_norm(&p.man, &u[j], lo, z, &mut t),
+                };
+            if !boxed {
                 p.table.solve_within(&u[j], lo, size[j], &mut t)?;
             }
             for (a, &v) in t.iter().enumerate() {
@@ -468,6 +479,86 @@ fn gauss(g: &mut [[f64; C_MAX + 1]; C_MAX], n: usize) -> Option<[f64; C_MAX]> {
     Some(x)
 }
 
+/// A unit vector spanning D's null space when it is one-dimensional (n = m + 1): the
+/// largest projection of a unit vector e_i onto it, (I - D^T (D D^T)^-1 D) e_i, normalised.
+/// Built once per design.
+fn null_line(man: &Manipulator) -> Option<TendonVec> {
+    let (m, n) = (man.m, man.n);
+    if n != m + 1 {
+        return None;
+    }
+    let mut best = TendonVec::zeros(n);
+    let mut best_norm = 0.0;
+    for i in 0..n {
+        // lambda = (D D^T)^-1 d_i; v = e_i - D^T lambda.
+        let mut lam = [0.0; M_MAX];
+        for r in 0..m {
+            lam[r] = (0..m).map(|s| man.ddt_inv[r][s] * man.d[i][s]).sum();
+        }
+        let mut v = TendonVec::zeros(n);
+        for (a, va) in v.iter_mut().enumerate() {
+            *va = if a == i { 1.0 } else { 0.0 } - (0..m).map(|r| man.d[a][r] * lam[r]).sum::<f64>();
+        }
+        let norm = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        if norm > best_norm {
+            best_norm = norm;
+            best = v;
+        }
+    }
+    (best_norm > 1e-9).then(|| {
+        for x in best.iter_mut() {
+            *x /= best_norm;
+        }
+        best
+    })
+}
+
+/// [`box_least_norm`] in closed form when D's null space is the line of the unit vector
+/// `nu`: every tau with D tau = u is tau0 + t nu, tau0 = D^T (D D^T)^-1 u the least-norm one
+/// (orthogonal to nu), so |tau|^2 = |tau0|^2 + t^2 and the least-norm point in the box is t
+/// = 0 clamped into the interval of t the box allows. False when that interval is empty.
+fn line_least_norm(man: &Manipulator, nu: &TendonVec, u: &[f64; M_MAX], lo: f64, hi: f64, tau: &mut TendonVec) -> bool {
+    let (m, n) = (man.m, man.n);
+    let mut lam = [0.0; M_MAX];
+    for r in 0..m {
+        lam[r] = (0..m).map(|s| man.ddt_inv[r][s] * u[s]).sum();
+    }
+    // Rounding of the tensions' size: a box just wide enough still holds its point, and a
+    // component of the unit nu this small is a zero (two tendons at one position leave the
+    // others' components at 1e-17, which would otherwise pin t).
+    let slack = 1e-12 * (hi.abs() + lo.abs() + 1.0);
+    let (mut tmin, mut tmax) = (f64::NEG_INFINITY, f64::INFINITY);
+    let mut t0 = TendonVec::zeros(n);
+    for i in 0..n {
+        t0[i] = (0..m).map(|r| man.d[i][r] * lam[r]).sum();
+        let v = nu[i];
+        if v > 1e-12 {
+            tmin = tmin.max((lo - t0[i]) / v);
+            tmax = tmax.min((hi - t0[i]) / v);
+        } else if v < -1e-12 {
+            tmin = tmin.max((hi - t0[i]) / v);
+            tmax = tmax.min((lo - t0[i]) / v);
+        } else if !(t0[i] >= lo - slack && t0[i] <= hi + slack) {
+            return false;
+        }
+    }
+    if !(tmin <= tmax + slack) {
+        return false;
+    }
+    let t = if tmin > 0.0 {
+        tmin
+    } else if tmax < 0.0 {
+        tmax
+    } else {
+        0.0
+    };
+    *tau = TendonVec::zeros(n);
+    for i in 0..n {
+        tau[i] = (t0[i] + t * nu[i]).clamp(lo, hi);
+    }
+    true
+}
+
 /// The least-norm tau with D tau = u and lo <= tau <= hi for a one-section `man` (m <= 3),
 /// when that box is not tight (hi above the section's own minimax optimum). By the KKT
 /// conditions tau = clip(D^T lambda, lo, hi) where lambda maximises the concave, piecewise
@@ -583,4 +674,71 @@ fn box_least_norm(man: &Manipulator, u: &[f64; M_MAX], lo: f64, hi: f64, tau: &m
     }
     let (res, _) = eval(&lam, tau);
     dot(&res, &res).sqrt() <= tol
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The closed form on a line agrees with the Newton iteration wherever the box has room:
+    /// on the spatial catheter, and on a planar section with two tendons at one position
+    /// (its null vector has a component of rounding size, which must not pin the line).
+    #[test]
+    fn the_line_is_the_newton_iterations_point() {
+        use crate::config::{Config, Position};
+        let catheter = Config::load(std::path::Path::new("config/catheter.toml")).unwrap();
+        let twin_again = || {
+            let mut twin = Config::default_config();
+            for (t, d) in twin.manipulator.tendons.iter_mut().zip([
+                0.0012542610672664643,
+                -0.0012542610672664643,
+                -0.0012542610672664643,
+            ]) {
+                t.position = Position::Planar(d);
+            }
+            twin
+        };
+        for cfg in [catheter, twin_again()] {
+            let man = Manipulator::from_config(&cfg);
+            let nu = null_line(&man).expect("one tendon more than rows");
+            let mut state = 7u64;
+            let mut next = || {
+                state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                (state >> 11) as f64 / (1u64 << 53) as f64
+            };
+            let mut compared = 0;
+            for _ in 0..2000 {
+                let mut u = [0.0; M_MAX];
+                for r in 0..man.m - 1 {
+                    u[r] = (2.0 * next() - 1.0) * 0.02;
+                }
+                u[man.m - 1] = next() * 120.0;
+                let lo = 0.5;
+                let hi = lo + next() * 120.0;
+                let (mut a, mut b) = (TendonVec::zeros(man.n), TendonVec::zeros(man.n));
+                let ok_a = line_least_norm(&man, &nu, &u, lo, hi, &mut a);
+                let ok_b = box_least_norm(&man, &u, lo, hi, &mut b);
+                if ok_a && ok_b {
+                    compared += 1;
+                    for i in 0..man.n {
+                        assert!((a[i] - b[i]).abs() <= 1e-6 * (1.0 + b[i].abs()), "{u:?} [{lo}, {hi}]: {a:?} vs {b:?}");
+                    }
+                }
+            }
+            assert!(compared > 100, "{compared}");
+        }
+        // Found by tests/model_sections.rs: the lone tendon exactly at the floor (a filtered
+        // load on the boundary), where the rounding component of nu pinned t far off zero.
+        let man = Manipulator::from_config(&twin_again());
+        let nu = null_line(&man).unwrap();
+        let mut u = [0.0; M_MAX];
+        (u[0], u[1]) = (0.14862085558141255, 119.05285573985915);
+        let (lo, hi) = (0.2800478856904423, 118.41028946759815);
+        let (mut a, mut b) = (TendonVec::zeros(3), TendonVec::zeros(3));
+        let (ra, rb) = (line_least_norm(&man, &nu, &u, lo, hi, &mut a), box_least_norm(&man, &u, lo, hi, &mut b));
+        assert!(ra && rb, "{ra} {a:?}, {rb} {b:?}, {nu:?}");
+        for i in 0..3 {
+            assert!((a[i] - b[i]).abs() <= 1e-9 * (1.0 + b[i].abs()), "{a:?} vs {b:?}");
+        }
+    }
 }
