@@ -1,5 +1,7 @@
 // The operator panel: the token and the lease, the curvature slider (planar) or pad
 // (spatial), the axial strain, stop and reset, keys and gamepad, and the command stream.
+// A design of several sections has a pad (or slider) and a strain per section instead
+// (section-pads.js), commanded in the sections form at the same cadence, under the same rules.
 //
 // Safety rules this panel keeps:
 // - nothing is sent that could move the catheter unless this page holds the operator lease
@@ -17,8 +19,10 @@ import { $ } from "./dom.js";
 import { fmt } from "./format.js";
 import {
   state, setRole, setTouched, setKappa, setKappaFromQ, nextSeq, isSpatial, maxCurvature, setToken, noteAction,
-  setError, setTokenStopped,
+  setError, setTokenStopped, resetSections,
 } from "./state.js";
+import { designSections } from "./sections.js";
+import { createSectionPads } from "./section-pads.js";
 
 /** Commands per second while operator: well inside command_timeout_ms; the server holds if these stop. */
 const SEND_HZ = 20;
@@ -32,6 +36,7 @@ export function createControls(conn) {
   const kappaRange = $("kappa"); // the planar slider; spatial designs hand the id #kappa to the pad
   const pad = $("pad");
   const eps = $("eps"), epsAuto = $("eps-auto");
+  const pads = createSectionPads();
   let sendTimer = null;
 
   function role(r) {
@@ -41,12 +46,17 @@ export function createControls(conn) {
     for (const id of ["eps", "eps-auto", "reset", "release"]) $(id).disabled = !op;
     kappaRange.disabled = !op;
     eps.disabled = !op || epsAuto.checked;
+    pads.enable(op);
     if (op && was !== "operator") {
       // Start the controls at the current commanded pose: no jump on taking control.
-      const q = state.telemetry ? F.telemetry.q(state.telemetry) : null;
-      if (q) {
-        setKappaFromQ(q);
-        if (!epsAuto.checked) eps.value = q.eps;
+      if (pads.active) {
+        pads.startAt(state.telemetry ? F.telemetrySections.q(state.telemetry) : null);
+      } else {
+        const q = state.telemetry ? F.telemetry.q(state.telemetry) : null;
+        if (q) {
+          setKappaFromQ(q);
+          if (!epsAuto.checked) eps.value = q.eps;
+        }
       }
       setTouched(false);
       sync();
@@ -74,6 +84,12 @@ export function createControls(conn) {
 
   function commandNow() {
     if (state.role !== "operator" || !state.touched) return;
+    if (pads.active) {
+      // Exactly one entry per section, base first.
+      const sections = pads.command();
+      if (sections) conn.send({ type: "command", sections, seq: nextSeq() });
+      return;
+    }
     const e = currentEps();
     if (!Number.isFinite(e)) return;
     const kappa = isSpatial() ? [state.kappa[0], state.kappa[1]] : state.kappa[0];
@@ -93,6 +109,12 @@ export function createControls(conn) {
   function move(k) {
     setKappa(k);
     sync();
+  }
+
+  /** Keys and stick: the curvature by (dx, dy) [1/m]; on several sections, the selected one's. */
+  function nudge(dx, dy) {
+    if (pads.active) pads.nudge(dx, dy);
+    else move([state.kappa[0] + dx, state.kappa[1] + (isSpatial() ? dy : 0)]);
   }
 
   function sync() {
@@ -135,6 +157,7 @@ export function createControls(conn) {
   }
 
   // Gamepad: the left stick is a curvature *rate*, so letting go holds the pose.
+  const shoulders = {};
   function pollGamepad(dt) {
     if (state.role !== "operator" || !navigator.getGamepads) return;
     for (const gp of navigator.getGamepads()) {
@@ -142,9 +165,14 @@ export function createControls(conn) {
       const dz = (v) => (Math.abs(v) < 0.15 ? 0 : v);
       const ax = dz(gp.axes[0] || 0), ay = dz(-(gp.axes[1] || 0));
       if (ax || ay) {
-        const rate = maxCurvature(); // full stick: full range in one second
-        move([state.kappa[0] + ax * rate * dt, state.kappa[1] + (isSpatial() ? ay * rate * dt : 0)]);
+        const rate = pads.active ? pads.selectedMax() : maxCurvature(); // full stick: full range in one second
+        nudge(ax * rate * dt, ay * rate * dt);
       }
+      // Several sections: the shoulder buttons select the previous or next section.
+      const edge = (i) => gp.buttons[i] && gp.buttons[i].pressed && !shoulders[i];
+      if (pads.active && edge(4)) pads.select(Math.max(0, state.selected - 1));
+      if (pads.active && edge(5)) pads.select(Math.min(pads.count - 1, state.selected + 1));
+      for (const i of [4, 5]) shoulders[i] = !!(gp.buttons[i] && gp.buttons[i].pressed);
       if (gp.buttons[1] && gp.buttons[1].pressed) $("stop").click();
       break;
     }
@@ -204,13 +232,25 @@ export function createControls(conn) {
     setError(code, message, performance.now());
   }
 
-  /** The design changed: the slider (planar) or the pad (spatial) takes the id #kappa. */
+  /**
+   * The design changed: the slider (planar) or the pad (spatial) takes the id #kappa; a
+   * design of several sections gets a pad (or slider) and a strain per section instead.
+   */
   function designChanged() {
     const sp = isSpatial();
-    $("kappa-row").hidden = sp;
-    $("pad-row").hidden = !sp;
+    const secs = designSections(state.config);
+    const multi = !!secs;
+    resetSections(multi ? secs.length : 0);
+    pads.build(secs);
+    $("kappa-row").hidden = sp || multi;
+    $("pad-row").hidden = !sp || multi;
+    $("eps-row").hidden = multi;
+    $("section-controls").hidden = !multi;
     kappaRange.id = sp ? "kappa-range" : "kappa";
     pad.id = sp ? "kappa" : "pad";
+    $("keys-hint").textContent = multi
+      ? `keys: 1-${secs.length} select a section, ${sp ? "arrows" : "\u2190/\u2192"} its curvature, shift = faster, space = stop; gamepad left stick, shoulder buttons select`
+      : "keys: \u2190/\u2192 (\u2191/\u2193) curvature, shift = faster, space = stop; gamepad left stick";
     sync();
   }
 
@@ -250,18 +290,22 @@ export function createControls(conn) {
   document.addEventListener("keydown", (e) => {
     if (state.role !== "operator" || (e.target.tagName === "INPUT" && e.target.type !== "range")) return;
     const step = e.shiftKey ? 10 : 1;
-    let [x, y] = state.kappa;
-    if (e.key === "ArrowRight") x += step;
-    else if (e.key === "ArrowLeft") x -= step;
-    else if (e.key === "ArrowUp" && isSpatial()) y += step;
-    else if (e.key === "ArrowDown" && isSpatial()) y -= step;
+    let dx = 0, dy = 0;
+    if (e.key === "ArrowRight") dx = step;
+    else if (e.key === "ArrowLeft") dx = -step;
+    else if (e.key === "ArrowUp" && isSpatial()) dy = step;
+    else if (e.key === "ArrowDown" && isSpatial()) dy = -step;
     else if (e.key === " ") {
       $("stop").click();
       e.preventDefault();
       return;
+    } else if (pads.active && /^[1-9]$/.test(e.key) && Number(e.key) <= pads.count) {
+      pads.select(Number(e.key) - 1);
+      e.preventDefault();
+      return;
     } else return;
     e.preventDefault();
-    move([x, y]);
+    nudge(dx, dy);
   });
 
   return {
@@ -275,5 +319,7 @@ export function createControls(conn) {
     sync,
     pollGamepad,
     currentEps,
+    /** Section j's strain as the controls would command it now (NaN: the server's default). */
+    sectionEps: (j) => pads.eps(j),
   };
 }

@@ -26,12 +26,27 @@ export const SOURCES = {
   feasibility_spatial: "GET /api/feasibility of a spatial design",
   http_error: "an HTTP error body (401, 409, 422 of PUT /api/config)",
   config_error: "the 422 body of PUT /api/config with an invalid configuration",
+  telemetry_sections: "WebSocket telemetry (and GET /api/state) of a design of several sections",
+  config_sections: "GET /api/config of a design of several sections",
+  feasibility_sections: "GET /api/feasibility of a design of several sections, both kinds",
+  feasibility_sections_planar: "GET /api/feasibility of a planar design of several sections",
+  feasibility_sections_spatial: "GET /api/feasibility of a spatial design of several sections",
 };
 
-function declare(type, path) {
+/**
+ * Paths of READS the server may leave out (its optional keys, skipped when unset): the
+ * drift check requires each to be seen at least once, not in every message.
+ */
+export const OPTIONAL = {};
+
+function declare(type, path, optional = false) {
   if (!SOURCES[type]) throw new Error(`fields.js: unknown message type ${type}`);
   const list = (READS[type] ||= []);
   if (!list.includes(path)) list.push(path);
+  if (optional) {
+    const opt = (OPTIONAL[type] ||= []);
+    if (!opt.includes(path)) opt.push(path);
+  }
 }
 
 /** telemetry.command_error as `{seq, message}`, or null. */
@@ -68,9 +83,9 @@ function list(type, path) {
   };
 }
 
-/** An accessor of field `sub` of one element of the array at `arrayPath`. */
-function item(type, arrayPath, sub) {
-  declare(type, `${arrayPath}[].${sub}`);
+/** An accessor of field `sub` of one element of the array at `arrayPath`; `optional`: see OPTIONAL. */
+function item(type, arrayPath, sub, optional = false) {
+  declare(type, `${arrayPath}[].${sub}`, optional);
   return (el) => at(el, sub);
 }
 
@@ -90,12 +105,30 @@ function itemList(type, arrayPath, sub) {
 function qField(type, path) {
   declare(type, `${path}.kappa`);
   declare(type, `${path}.eps`);
+  return (msg) => readQ(at(msg, path));
+}
+
+/** A q element `{"kappa": k, "eps": e}` as qField reads it, or null. */
+function readQ(q) {
+  if (!q || typeof q !== "object" || q.kappa === undefined || q.kappa === null) return null;
+  const k = q.kappa;
+  const spatial = Array.isArray(k);
+  return { kappa: spatial ? [k[0], k[1]] : [k, 0], eps: q.eps, spatial };
+}
+
+/**
+ * An accessor of a configuration q of a design of several sections,
+ * `{"sections": [{"kappa": k, "eps": e}, ...]}` (base first): an array of what qField
+ * gives, one per section, or null when absent (or in the one-section form).
+ */
+function sectionsQField(type, path) {
+  declare(type, `${path}.sections[].kappa`);
+  declare(type, `${path}.sections[].eps`);
   return (msg) => {
-    const q = at(msg, path);
-    if (!q || typeof q !== "object" || q.kappa === undefined || q.kappa === null) return null;
-    const k = q.kappa;
-    const spatial = Array.isArray(k);
-    return { kappa: spatial ? [k[0], k[1]] : [k, 0], eps: q.eps, spatial };
+    const list = at(msg, `${path}.sections`);
+    if (!Array.isArray(list) || list.length === 0) return null;
+    const qs = list.map(readQ);
+    return qs.every((q) => q !== null) ? qs : null;
   };
 }
 
@@ -170,6 +203,58 @@ export const config = {
   resolver: field("config", "controller.resolver"),
   /** A number, or "auto" = eps_min(max_curvature), eq. (36). */
   axialStrain: field("config", "controller.axial_strain"),
+};
+
+/**
+ * Telemetry of a design of several sections: q_des, q and measured.q section by section
+ * (the other fields are the one-section form's, read through `telemetry`).
+ */
+export const telemetrySections = {
+  qDes: sectionsQField("telemetry_sections", "q_des"),
+  q: sectionsQField("telemetry_sections", "q"),
+  measuredQ: sectionsQField("telemetry_sections", "measured.q"),
+};
+
+/** GET /api/config of a design of several sections: the sections, and where each tendon ends. */
+export const configSections = {
+  sections: list("config_sections", "manipulator.sections"),
+  section: {
+    /** Absent: the server's default name ("section j"). */
+    name: item("config_sections", "manipulator.sections", "name", true),
+    bendingLength: item("config_sections", "manipulator.sections", "bending_length"),
+    /** Absent: controller.max_curvature. */
+    maxCurvature: item("config_sections", "manipulator.sections", "max_curvature", true),
+  },
+  /** The 1-based section where a tendon ends; absent: the last. */
+  tendonSection: item("config_sections", "manipulator.tendons", "section", true),
+  // Read with `config` accessors too (tendons, names, positions, max_curvature): declared here
+  // as well so that the drift check sees them in this form of the document.
+  tendons: list("config_sections", "manipulator.tendons"),
+  tendonName: item("config_sections", "manipulator.tendons", "name"),
+  tendonPosition: item("config_sections", "manipulator.tendons", "position"),
+  maxCurvature: field("config_sections", "controller.max_curvature"),
+};
+
+/**
+ * GET /api/feasibility of a design of several sections: `{spatial, sections: [R_1, ...]}`,
+ * each R_j of the one-section response's shape: section j alone, the sections beyond it
+ * straight. `region` reads one R_j the way feasible.js reads a one-section response.
+ */
+export const feasibilitySections = {
+  spatial: field("feasibility_sections", "spatial"),
+  sections: list("feasibility_sections", "sections"),
+  region: {
+    kappa: itemList("feasibility_sections", "sections", "kappa"),
+    defaultEps: item("feasibility_sections", "sections", "default_eps"),
+    epsMin: itemList("feasibility_sections_planar", "sections", "eps_min"),
+    epsMax: itemList("feasibility_sections_planar", "sections", "eps_max"),
+    directions: itemList("feasibility_sections_spatial", "sections", "directions"),
+    direction: {
+      angleDeg: item("feasibility_sections_spatial", "sections[].directions", "angle_deg"),
+      epsMin: itemList("feasibility_sections_spatial", "sections[].directions", "eps_min"),
+      epsMax: itemList("feasibility_sections_spatial", "sections[].directions", "eps_max"),
+    },
+  },
 };
 
 export const feasibility = {

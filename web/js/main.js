@@ -14,9 +14,23 @@ import { createConnection } from "./connection.js";
 import { createControls } from "./controls.js";
 import { buildBars, renderBars } from "./tensions.js";
 import { drawShape } from "./shape.js";
-import { drawFeasible } from "./feasible.js";
+import { drawFeasible, buildSectionRegions, drawSectionRegions } from "./feasible.js";
+import { designSections, sectionColour } from "./sections.js";
+import { drawBackbone } from "./backbone.js";
 import { buildConfigForm, saveConfig } from "./config-form.js";
 import { setConn, renderStatus, renderNotices } from "./status.js";
+
+/** The design's sections (sections.js) when it has several, else null; set with the configuration. */
+let design = null;
+
+/** The one-section instruments, or those of a design of several sections. */
+function showPanels(multi) {
+  const main = document.querySelector("main");
+  if (main.classList.contains("multi") !== multi) main.classList.toggle("multi", multi);
+  for (const [id, show] of [["shape-panel", !multi], ["feasible-panel", !multi], ["backbone-panel", multi], ["regions-panel", multi]]) {
+    if ($(id).hidden === show) $(id).hidden = !show;
+  }
+}
 
 /** GET /api/config and /api/feasibility, and rebuild what depends on the design. */
 async function loadDesign(controls) {
@@ -24,8 +38,13 @@ async function loadDesign(controls) {
     const [c, f] = await Promise.all([fetch("/api/config"), fetch("/api/feasibility")]);
     if (c.ok) {
       setConfig(await c.json());
-      buildBars(tendonNames());
+      design = designSections(state.config);
+      // Several sections: the bars grouped by the section where each tendon ends.
+      const groups = design && design.map((s, j) => ({ name: s.name, colour: sectionColour(j), tendons: s.tendons }));
+      buildBars(tendonNames(), groups);
+      buildSectionRegions(design || []);
       buildConfigForm(state.config);
+      showPanels(!!design);
     }
     if (f.ok) setFeasibility(await f.json());
     controls.designChanged();
@@ -40,15 +59,16 @@ function render(controls) {
   if (!t) return;
   renderStatus(t);
   renderBars(t, state.config, tensionCeiling());
-  // A design of several sections sends q section by section (read as null here): this
-  // console's shape, feasible region and curvature controls draw and command one section,
-  // so they give way to a note saying so; the tensions stay live, STOP stays.
-  const one = F.telemetry.q(t) !== null;
-  for (const id of ["shape-panel", "feasible-panel", "control-panel"]) {
-    if ($(id).hidden === one) $(id).hidden = !one;
+  // A design of several sections sends q section by section: its backbone and a region per
+  // section instead of the one-section shape and region.
+  const multi = F.telemetrySections.q(t) !== null;
+  showPanels(multi);
+  if (multi) {
+    if (!design) return; // the configuration is not loaded yet: nothing to draw it with
+    drawBackbone(t, state.config, design);
+    drawSectionRegions(t, state.feas, design, { spatial: isSpatial(), eps: controls.sectionEps });
+    return;
   }
-  if ($("design-note").hidden !== one) $("design-note").hidden = one;
-  if (!one) return;
   drawShape(t, state.config, isSpatial());
   drawFeasible($("feasible"), t, state.feas, { maxCurvature: maxCurvature(), spatial: isSpatial(), eps: controls.currentEps() });
 }

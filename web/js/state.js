@@ -40,6 +40,13 @@ export const state = {
   touched: false,
   /** The commanded curvature [1/m], [kx, ky] (ky = 0 on planar designs). */
   kappa: [0, 0],
+  /**
+   * Designs of several sections: each section's commanded curvature [1/m], [kx, ky] (ky = 0
+   * on planar designs), base first; empty on one-section designs.
+   */
+  sectionKappa: [],
+  /** The section (0-based) the keys and the gamepad move on a design of several sections. */
+  selected: 0,
   /** The last command's sequence number. */
   seq: 0,
   /** Reconnection attempts since the last open connection. */
@@ -165,6 +172,39 @@ export function setKappa([x, y], touched = true) {
 /** Start the controls at q (the current commanded pose). */
 export function setKappaFromQ(q) {
   state.kappa = [q.kappa[0], q.kappa[1]];
+}
+
+/** A design of `k` sections (0 or 1: none): every section straight, the proximal one selected. */
+export function resetSections(k) {
+  state.sectionKappa = k >= 2 ? Array.from({ length: k }, () => [0, 0]) : [];
+  state.selected = 0;
+}
+
+/**
+ * Set section j's commanded curvature, clipped to `max` (its max_curvature); planar designs
+ * keep ky = 0. `touched`: the operator moved it (commands may be sent).
+ */
+export function setSectionKappa(j, [x, y], max, touched = true) {
+  if (j < 0 || j >= state.sectionKappa.length || !Number.isFinite(x) || !Number.isFinite(y)) return;
+  const n = Math.hypot(x, y);
+  if (n > max) {
+    x *= max / n;
+    y *= max / n;
+  }
+  state.sectionKappa[j] = [x, isSpatial() ? y : 0];
+  state.selected = j;
+  if (touched) setTouched(true);
+}
+
+/** Start the section controls at `qs` (the current q, section by section). */
+export function setSectionsFromQ(qs) {
+  if (!qs || qs.length !== state.sectionKappa.length) return;
+  state.sectionKappa = qs.map((q) => [q.kappa[0], q.kappa[1]]);
+}
+
+/** The section the keys and the gamepad move. */
+export function selectSection(j) {
+  if (j >= 0 && j < state.sectionKappa.length) state.selected = j;
 }
 
 export function nextSeq() {

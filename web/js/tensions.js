@@ -1,26 +1,52 @@
-// The tendon tension bars: one row per tendon, in the configuration's order.
+// The tendon tension bars: one row per tendon, in the configuration's order; on a design of
+// several sections, grouped by the section where each tendon ends.
 
 import * as F from "./fields.js";
 import { $ } from "./dom.js";
 import { fmt } from "./format.js";
 
-/** One bar per tendon name. */
-export function buildBars(names) {
+/** The bar rows in tendon order (config order), whatever groups hold them. */
+let rows = [];
+
+/**
+ * One bar per tendon name. `groups` (designs of several sections): `[{name, colour,
+ * tendons: [i, ...]}]`, base first; each is a .bar-group (data-section, 1-based) headed by
+ * its name, holding the bars of the tendons that end in that section.
+ */
+export function buildBars(names, groups = null) {
   const root = $("bars");
   root.innerHTML = "";
-  for (const name of names) {
-    const row = document.createElement("div");
-    row.className = "bar";
-    row.dataset.tendon = name;
-    row.dataset.tension = "0";
-    row.dataset.slack = "false";
-    row.innerHTML =
-      `<span class="name"></span><div class="track"><div class="fill"></div><span class="tag"></span></div>` +
-      `<span class="value">-</span><span class="detail"></span>`;
-    row.querySelector(".name").textContent = name;
-    root.append(row);
+  rows = names.map((name, i) => barRow(name, i));
+  if (!groups) {
+    root.append(...rows);
+  } else {
+    groups.forEach((g, j) => {
+      const box = document.createElement("div");
+      box.className = "bar-group";
+      box.dataset.section = String(j + 1);
+      const h = document.createElement("h3");
+      h.textContent = `${j + 1} ${g.name}`;
+      h.style.borderColor = g.colour; // CSSOM, allowed under the CSP
+      box.append(h, ...g.tendons.filter((i) => i < rows.length).map((i) => rows[i]));
+      root.append(box);
+    });
   }
   drawnScale = "";
+}
+
+/** The row of tendon `i`, `name`. */
+function barRow(name, i) {
+  const row = document.createElement("div");
+  row.className = "bar";
+  row.dataset.tendon = name;
+  row.dataset.index = String(i);
+  row.dataset.tension = "0";
+  row.dataset.slack = "false";
+  row.innerHTML =
+    `<span class="name"></span><div class="track"><div class="fill"></div><span class="tag"></span></div>` +
+    `<span class="value">-</span><span class="detail"></span>`;
+  row.querySelector(".name").textContent = name;
+  return row;
 }
 
 /** A round step (1, 2 or 5 times a power of ten) near `x`. */
@@ -74,7 +100,6 @@ export function renderBars(t, config, ceiling) {
   renderScale(ceiling);
   const slack = T.measuredSlack(t);
   const ys = T.displacements(t), cmd = T.countsCmd(t), act = T.countsActual(t), mts = T.measuredTensions(t);
-  const rows = $("bars").children;
   for (let i = 0; i < rows.length; i++) {
     const row = rows[i], tau = tensions[i];
     if (typeof tau !== "number") continue;
