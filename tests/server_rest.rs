@@ -334,6 +334,23 @@ async fn two_sections_over_rest() {
     assert_eq!(r.status, 409, "{}", r.body);
     assert!(r.body.contains("sections"), "{}", r.body);
     assert_eq!(srv.http("GET", "/api/config", &[], "").await.body, doc);
+    // Its drives' buses: an index without an interface is a 422 by key path; moving a drive
+    // to another bus, or renaming a bus, needs a restart.
+    let doc_v: Value = serde_json::from_str(&doc).unwrap();
+    let past = with(&doc_v, &["manipulator", "tendons", "7", "bus"], json!(5));
+    let r = srv.http("PUT", "/api/config", &[JSON, BEARER], &past.to_string()).await;
+    assert_eq!(r.status, 422, "{}", r.body);
+    assert!(r.body.contains("manipulator.tendons[7].bus") && r.body.contains("0 to 2"), "{}", r.body);
+    let moved = with(&doc_v, &["manipulator", "tendons", "7", "bus"], json!(1));
+    let moved = with(&moved, &["manipulator", "tendons", "3", "bus"], json!(2));
+    let r = srv.http("PUT", "/api/config", &[JSON, BEARER], &moved.to_string()).await;
+    assert_eq!(r.status, 409, "{}", r.body);
+    assert!(r.body.contains("manipulator.tendons[].bus"), "{}", r.body);
+    let renamed = with(&doc_v, &["can", "interfaces"], json!(["can0", "can1", "can7"]));
+    let r = srv.http("PUT", "/api/config", &[JSON, BEARER], &renamed.to_string()).await;
+    assert_eq!(r.status, 409, "{}", r.body);
+    assert!(r.body.contains("can.interfaces"), "{}", r.body);
+    assert_eq!(srv.http("GET", "/api/config", &[], "").await.body, doc);
     let f = srv.http("GET", "/api/feasibility", &[], "").await.json();
     let sections = f["sections"].as_array().expect("one region per section");
     assert_eq!(sections.len(), 2);
