@@ -79,7 +79,9 @@ export function createControls(conn) {
   }
 
   function currentEps() {
-    return epsAuto.checked ? autoEps() : Number(eps.value);
+    if (epsAuto.checked) return autoEps();
+    // An emptied box is no strain (Number("") would be 0): nothing is sent until it is one.
+    return eps.value.trim() === "" ? NaN : Number(eps.value);
   }
 
   function commandNow() {

@@ -37,7 +37,9 @@ export function createSectionPads() {
   function eps(j) {
     const b = boxes[j];
     if (!b) return NaN;
-    return b.auto.checked ? autoEps(j) : Number(b.eps.value);
+    if (b.auto.checked) return autoEps(j);
+    // An emptied box is no strain (Number("") would be 0), so no command is formed.
+    return b.eps.value.trim() === "" ? NaN : Number(b.eps.value);
   }
 
   /** Build the controls for `secs` (sections.js), or remove them (null: one section). */
