@@ -39,6 +39,9 @@ const ASSETS: &[Asset] = &[
     asset!("/js/dom.js", JS),
     asset!("/js/format.js", JS),
     asset!("/js/messages.js", JS),
+    asset!("/js/backbone.js", JS),
+    asset!("/js/section-pads.js", JS),
+    asset!("/js/sections.js", JS),
 ];
 
 /// The compiled-in file at a URL path (`/` is `/index.html`).
