@@ -332,8 +332,8 @@ fn main() {
     let n_cmds = (a.rate * a.seconds).round() as u64;
 
     // Controller on the virtual rig, with the probe.
-    let (bus, rig) = tendon_teleop::sim::virtual_rig(&cfg, None).expect("virtual rig");
-    let ctl = Controller::start_with(&cfg, bus, Some(rig.measured.clone())).expect("controller starts");
+    let (bus, mut rig) = tendon_teleop::sim::virtual_rig(&cfg, None).expect("virtual rig");
+    let ctl = Controller::start_on(&cfg, bus, Some(rig.measured.clone()), rig.plant()).expect("controller starts");
     let probe = Arc::new(Probe::new(1 << 16));
     assert!(ctl.attach_probe(probe.clone()));
     let port = Arc::new(LiveControl::new(ctl, &cfg));

@@ -19,6 +19,7 @@ pub mod cli;
 pub mod config;
 pub mod control;
 pub mod model;
+pub mod record;
 pub mod server;
 pub mod sim;
 pub mod sync;

@@ -206,3 +206,148 @@ mod tests {
         assert_eq!(s.replace(Box::new(3)), None);
     }
 }
+
+/// A fixed-capacity single-producer single-consumer ring of `Copy` values, split into its
+/// two ends by [`ring`]: a [`RingProducer`] (the real-time thread) that never blocks, never
+/// allocates and counts what does not fit, and a [`RingConsumer`] (a writer thread).
+///
+/// The producer writes a slot, then publishes it by storing `head` (Release); the consumer
+/// reads slots below `head` (Acquire) and frees them by storing `tail` (Release), which the
+/// producer reads (Acquire) before reusing a slot. Each end is one value, not `Clone`, so
+/// there is exactly one of each.
+struct RingShared<T: Copy> {
+    slots: Box<[UnsafeCell<MaybeUninit<T>>]>,
+    head: std::sync::atomic::AtomicUsize,
+    tail: std::sync::atomic::AtomicUsize,
+    dropped: AtomicU64,
+}
+
+// SAFETY: a slot is written only by the one producer while it is free (index in
+// [tail + cap, ...) excluded by the head/tail check) and read only by the one consumer after
+// its publication; `T: Copy` has no drop glue, so abandoned slots need no cleanup.
+unsafe impl<T: Copy + Send> Sync for RingShared<T> {}
+// SAFETY: as above.
+unsafe impl<T: Copy + Send> Send for RingShared<T> {}
+
+/// The writing end of a [`ring`].
+pub struct RingProducer<T: Copy> {
+    shared: Arc<RingShared<T>>,
+}
+
+/// The reading end of a [`ring`].
+pub struct RingConsumer<T: Copy> {
+    shared: Arc<RingShared<T>>,
+}
+
+/// A ring of `capacity` slots (at least 2), allocated here once.
+pub fn ring<T: Copy>(capacity: usize) -> (RingProducer<T>, RingConsumer<T>) {
+    let slots = (0..capacity.max(2)).map(|_| UnsafeCell::new(MaybeUninit::uninit())).collect();
+    let shared = Arc::new(RingShared {
+        slots,
+        head: std::sync::atomic::AtomicUsize::new(0),
+        tail: std::sync::atomic::AtomicUsize::new(0),
+        dropped: AtomicU64::new(0),
+    });
+    (RingProducer { shared: shared.clone() }, RingConsumer { shared })
+}
+
+impl<T: Copy> RingProducer<T> {
+    /// Append `v`, or count it dropped when the ring is full; false when dropped.
+    pub fn push(&mut self, v: &T) -> bool {
+        let s = &*self.shared;
+        let h = s.head.load(Ordering::Relaxed);
+        let t = s.tail.load(Ordering::Acquire);
+        if h.wrapping_sub(t) >= s.slots.len() {
+            s.dropped.fetch_add(1, Ordering::Relaxed);
+            return false;
+        }
+        // SAFETY: slot h is free (h - t < capacity) and only this producer writes slots.
+        unsafe { (*s.slots[h % s.slots.len()].get()).write(*v) };
+        s.head.store(h.wrapping_add(1), Ordering::Release);
+        true
+    }
+
+    /// Values dropped because the ring was full.
+    pub fn dropped(&self) -> u64 {
+        self.shared.dropped.load(Ordering::Relaxed)
+    }
+
+    /// Free slots now (at least this many pushes will succeed).
+    pub fn room(&self) -> usize {
+        let s = &*self.shared;
+        s.slots.len() - s.head.load(Ordering::Relaxed).wrapping_sub(s.tail.load(Ordering::Acquire))
+    }
+}
+
+impl<T: Copy> RingConsumer<T> {
+    /// The oldest value, if any.
+    pub fn pop(&mut self) -> Option<T> {
+        let s = &*self.shared;
+        let t = s.tail.load(Ordering::Relaxed);
+        let h = s.head.load(Ordering::Acquire);
+        if t == h {
+            return None;
+        }
+        // SAFETY: slot t was written and published by the producer (t < head, Acquire
+        // above) and is not reused before the tail store below.
+        let v = unsafe { (*s.slots[t % s.slots.len()].get()).assume_init() };
+        s.tail.store(t.wrapping_add(1), Ordering::Release);
+        Some(v)
+    }
+
+    /// Values waiting.
+    pub fn len(&self) -> usize {
+        let s = &*self.shared;
+        s.head.load(Ordering::Acquire).wrapping_sub(s.tail.load(Ordering::Acquire))
+    }
+
+    /// True when nothing waits.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Values the producer dropped because the ring was full.
+    pub fn dropped(&self) -> u64 {
+        self.shared.dropped.load(Ordering::Relaxed)
+    }
+}
+
+#[cfg(test)]
+mod ring_tests {
+    use super::*;
+
+    #[test]
+    fn ring_is_fifo_counts_drops_and_crosses_threads() {
+        let (mut p, mut c) = ring::<u64>(4);
+        for i in 0..6 {
+            p.push(&i);
+        }
+        assert_eq!((p.dropped(), c.len()), (2, 4));
+        assert_eq!(std::iter::from_fn(|| c.pop()).collect::<Vec<_>>(), [0, 1, 2, 3]);
+        // A million values through a small ring between two threads arrive in order, or
+        // are counted dropped: never torn, never twice.
+        let (mut p, mut c) = ring::<[u64; 4]>(64);
+        let t = std::thread::spawn(move || {
+            for i in 0..1_000_000u64 {
+                p.push(&[i, i * 3, i * 5, !i]);
+            }
+            p
+        });
+        let mut last = None::<u64>;
+        let mut got = 0u64;
+        loop {
+            match c.pop() {
+                Some(v) => {
+                    assert_eq!(v, [v[0], v[0] * 3, v[0] * 5, !v[0]], "torn");
+                    assert!(last.is_none_or(|l| v[0] > l), "out of order");
+                    last = Some(v[0]);
+                    got += 1;
+                }
+                None if t.is_finished() && c.is_empty() => break,
+                None => std::hint::spin_loop(),
+            }
+        }
+        let p = t.join().unwrap();
+        assert_eq!(got + p.dropped(), 1_000_000);
+    }
+}

@@ -451,8 +451,8 @@ fn pending(next: &Config) -> tendon_teleop::control::rt::Pending {
 #[test]
 fn the_real_thread_faults_on_emcy_and_resumes_after_reset() {
     let cfg = fig11();
-    let (bus, rig) = virtual_rig(&cfg, None).unwrap();
-    let ctl = Controller::start_with(&cfg, bus, Some(rig.measured.clone())).unwrap();
+    let (bus, mut rig) = virtual_rig(&cfg, None).unwrap();
+    let ctl = Controller::start_on(&cfg, bus, Some(rig.measured.clone()), rig.plant()).unwrap();
     let wait = |what: &str, f: &dyn Fn(&Telemetry) -> bool| common::wait_for(&ctl, what, Duration::from_secs(20), f);
     wait("holding", &|t| t.state == State::Holding);
     ctl.command(Command::new([30.0, 0.0], Some(0.1), 1));

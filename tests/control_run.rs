@@ -58,9 +58,9 @@ fn settle(ctl: &Controller, model: &mut Model, kappa: f64, eps: f64) -> (Telemet
 fn start_up_then_a_command_reaches_the_drives_and_the_catheter() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let cfg = fig11();
-    let (bus, rig) = virtual_rig(&cfg, None).unwrap();
+    let (bus, mut rig) = virtual_rig(&cfg, None).unwrap();
     let mut sniffer = rig.bus.node();
-    let ctl = Controller::start_with(&cfg, bus, Some(rig.measured.clone())).unwrap();
+    let ctl = Controller::start_on(&cfg, bus, Some(rig.measured.clone()), rig.plant()).unwrap();
 
     // The start-up sequence, in order, as a sniffer on the bus sees it.
     let mut seen: Vec<String> = Vec::new();
@@ -156,8 +156,8 @@ fn min_norm_goes_slack_past_66_7_and_minimax_does_not() {
         let mut cfg = fig11();
         cfg.controller.resolver = kind;
         cfg.controller.min_tension = floor;
-        let (bus, rig) = virtual_rig(&cfg, None).unwrap();
-        let ctl = Controller::start_with(&cfg, bus, Some(rig.measured.clone())).unwrap();
+        let (bus, mut rig) = virtual_rig(&cfg, None).unwrap();
+        let ctl = Controller::start_on(&cfg, bus, Some(rig.measured.clone()), rig.plant()).unwrap();
         wait(&ctl, "holding", 20, |t| t.state == State::Holding);
         let mut model = Model::from_config(&cfg, None).unwrap();
         let (t, s) = settle(&ctl, &mut model, 90.0, 0.1);
@@ -206,9 +206,11 @@ fn play_prints_telemetry_lines_and_logs_candump() {
 
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("can.log");
-    let (bus, rig) = virtual_rig(&cfg, Some(&log)).unwrap();
+    let (bus, mut rig) = virtual_rig(&cfg, Some(&log)).unwrap();
     let mut out = Vec::new();
-    tendon_teleop::cli::play::play(&cfg, bus, Some(rig.measured.clone()), &script, Some(0.8), 30, &mut out).unwrap();
+    let plant = rig.plant();
+    let options = tendon_teleop::cli::play::PlayOptions { plant, seconds: Some(0.8), record: None };
+    tendon_teleop::cli::play::play(&cfg, bus, Some(rig.measured.clone()), &script, options, 30, &mut out).unwrap();
     let lines: Vec<serde_json::Value> =
         String::from_utf8(out).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
     assert!(lines.len() >= 20, "{} lines at 30 Hz over 0.8 s", lines.len());

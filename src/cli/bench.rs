@@ -143,8 +143,8 @@ fn round1(x: f64) -> f64 {
 /// `bench loop`: the controller on the virtual rig for `seconds` [s], commanded along a
 /// slow curvature sweep; its loop figures.
 pub fn bench_loop(cfg: &Config, seconds: f64) -> Result<LoopReport, CliError> {
-    let (bus, rig) = virtual_rig(cfg, None).map_err(|e| CliError::failed("cannot build the virtual rig", e))?;
-    let ctl = Controller::start_with(cfg, bus, Some(rig.measured.clone()))
+    let (bus, mut rig) = virtual_rig(cfg, None).map_err(|e| CliError::failed("cannot build the virtual rig", e))?;
+    let ctl = Controller::start_on(cfg, bus, Some(rig.measured.clone()), rig.plant())
         .map_err(|e| CliError::failed("cannot start the controller", e))?;
     let t0 = Instant::now();
     let mut seq = 0;

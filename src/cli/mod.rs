@@ -37,6 +37,9 @@ pub enum CliError {
     /// The work failed: the bus, the controller, the server, writing output (exit 1).
     #[error("{0}")]
     Failed(String),
+    /// A comparison found differences (`replay`): said on stderr, exit 1.
+    #[error("{0}")]
+    Differs(String),
     /// Standard output was closed by its reader (`| head`): not an error (exit 0, silent).
     #[error("standard output closed")]
     OutputClosed,
@@ -47,7 +50,7 @@ impl CliError {
     pub fn exit_code(&self) -> u8 {
         match self {
             CliError::Usage(_) | CliError::Config { .. } => 2,
-            CliError::Failed(_) => 1,
+            CliError::Failed(_) | CliError::Differs(_) => 1,
             CliError::OutputClosed => 0,
         }
     }
@@ -170,6 +173,10 @@ enum Cmd {
         /// NODE:KIND@SECONDS, KIND silent, emcy or following (e.g. 2:emcy@5). Repeatable.
         #[arg(long = "fault", value_name = "NODE:KIND@SECONDS")]
         faults: Vec<crate::sim::mock::TimedFault>,
+        /// Record every cycle, frame, command and event to this MCAP file (Foxglove) from
+        /// the start; stopped and closed on shutdown.
+        #[arg(long, value_name = "FILE.mcap")]
+        record: Option<PathBuf>,
     },
     /// Resolve JSON command lines from stdin: {"kappa": 80.0, "eps": 0.05}.
     Solve {
@@ -224,7 +231,31 @@ enum Cmd {
         /// Stop after this many seconds (default: last t + 1 s).
         #[arg(long)]
         seconds: Option<f64>,
+        /// Record the run to this MCAP file (as serve --record).
+        #[arg(long, value_name = "FILE.mcap")]
+        record: Option<PathBuf>,
         script: PathBuf,
+    },
+    /// Re-run a recording's commands at their recorded cycles through the controller on the
+    /// virtual rig; compare every cycle's q, tensions and counts_cmd; one JSON summary
+    /// (exit 0 when nothing differs, 1 when something does).
+    Replay {
+        /// The recording (MCAP).
+        file: PathBuf,
+        /// A what-if: another resolver (minimax | min-norm | minimax-lp | unique).
+        #[arg(long)]
+        resolver: Option<String>,
+        /// Write the replayed run as a recording.
+        #[arg(long, value_name = "FILE.mcap")]
+        out: Option<PathBuf>,
+    },
+    /// A recording as one CSV per channel (telemetry, command, can, config, event).
+    Export {
+        /// The recording (MCAP).
+        file: PathBuf,
+        /// Directory for the CSV files (created if missing).
+        #[arg(long)]
+        out: PathBuf,
     },
     /// The simulated drives and catheter as their own process on a real CAN interface,
     /// until SIGINT/SIGTERM. SIGUSR1 toggles every drive silent, SIGUSR2 raises an EMCY on
@@ -274,9 +305,9 @@ fn read(path: &Path) -> Result<String, CliError> {
 pub fn run(cli: Cli) -> Result<(), CliError> {
     let config = cli.config;
     match cli.cmd {
-        None => serve::serve(config.as_deref(), None, None, None, &[]),
-        Some(Cmd::Serve { bind, can, can_log, faults }) => {
-            serve::serve(config.as_deref(), bind.as_deref(), can, can_log.as_deref(), &faults)
+        None => serve::serve(config.as_deref(), None, None, None, &[], None),
+        Some(Cmd::Serve { bind, can, can_log, faults, record }) => {
+            serve::serve(config.as_deref(), bind.as_deref(), can, can_log.as_deref(), &faults, record.as_deref())
         }
         Some(Cmd::Solve { resolver }) => {
             let cfg = load(config.as_deref())?;
@@ -339,7 +370,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
             say(&(serde_json::to_string_pretty(&v).expect("a report serialises") + "\n"))?;
             Ok(())
         }
-        Some(Cmd::Play { can, can_log, seconds, script }) => {
+        Some(Cmd::Play { can, can_log, seconds, record, script }) => {
             let cfg = load(config.as_deref())?;
             let text = read(&script)?;
             let lines = crate::wire::parse_script(&text, cfg.is_spatial(), cfg.n_sections())
@@ -349,19 +380,55 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
                     return Err(CliError::Usage("--seconds must be a number >= 0".into()));
                 }
             }
-            let bus = serve::open_bus(&cfg, can, can_log.as_deref())?;
+            let mut bus = serve::open_bus(&cfg, can, can_log.as_deref())?;
+            let plant = bus.rig.as_mut().and_then(|r| r.plant());
             let stdout = std::io::stdout();
             play::play(
                 &cfg,
                 bus.bus,
                 bus.measured,
                 &lines,
-                seconds,
+                play::PlayOptions { plant, seconds, record: record.as_deref() },
                 cfg.server.telemetry_hz,
                 BufWriter::new(stdout.lock()),
             )
-            .map_err(|e| CliError::failed("play", e))?;
+            .map_err(|e| match e {
+                play::PlayError::Record(e) => CliError::Usage(format!("--record: {e}")),
+                e => CliError::failed("play", e),
+            })?;
             drop(bus.rig);
+            Ok(())
+        }
+        Some(Cmd::Replay { file, resolver, out }) => {
+            use crate::record::replay::{self, ReplayError};
+            let kind = match resolver.as_deref() {
+                None => None,
+                Some(r) => Some(ResolverKind::from_name(r).ok_or_else(|| {
+                    CliError::Usage(format!("unknown resolver {r:?}: minimax, min-norm, minimax-lp or unique"))
+                })?),
+            };
+            let cfg = match &config {
+                Some(p) => Some(load(Some(p))?),
+                None => None,
+            };
+            let usage = |e: ReplayError| match e {
+                ReplayError::Config(m) => CliError::Usage(m),
+                e => CliError::Usage(e.to_string()),
+            };
+            let rec = replay::read(&file).map_err(usage)?;
+            let s = replay::replay(&rec, cfg, kind, out.as_deref()).map_err(usage)?;
+            say(&(serde_json::to_string(&s).expect("a summary serialises") + "\n"))?;
+            if s.mismatches > 0 {
+                return Err(CliError::Differs(format!(
+                    "{} of {} compared cycles differ from the recording",
+                    s.mismatches, s.compared
+                )));
+            }
+            Ok(())
+        }
+        Some(Cmd::Export { file, out }) => {
+            let e = crate::record::export::export(&file, &out).map_err(|e| CliError::Usage(e.to_string()))?;
+            say(&(serde_json::to_string(&e).expect("a summary serialises") + "\n"))?;
             Ok(())
         }
         Some(Cmd::MockDrives { can, faults }) => {

@@ -18,6 +18,20 @@ pub enum PlayError {
     /// Writing telemetry failed.
     #[error("cannot write telemetry: {0}")]
     Io(#[from] std::io::Error),
+    /// The recording could not start.
+    #[error("--record: {0}")]
+    Record(#[from] crate::record::RecordError),
+}
+
+/// Options of [`play`] beyond the script.
+#[derive(Default)]
+pub struct PlayOptions<'a> {
+    /// The virtual rig's plant, stepped with the controller ([`crate::sim::VirtualRig::plant`]).
+    pub plant: Option<crate::sim::Plant>,
+    /// Stop at this many seconds (default: last t + 1 s).
+    pub seconds: Option<f64>,
+    /// Record the run to this MCAP file.
+    pub record: Option<&'a std::path::Path>,
 }
 
 /// Send `script`'s commands at their times through a controller on `bus` (the current one
@@ -28,12 +42,22 @@ pub fn play(
     bus: Box<dyn CanBus>,
     measured: Option<SlotReader<Measured>>,
     script: &[ScriptLine],
-    seconds: Option<f64>,
+    options: PlayOptions<'_>,
     telemetry_hz: u32,
     mut out: impl Write,
 ) -> Result<(), PlayError> {
     let names: Vec<String> = cfg.manipulator.tendons.iter().map(|t| t.name.clone()).collect();
-    let ctl = Controller::start_with(cfg, bus, measured)?;
+    let seconds = options.seconds;
+    let ctl = Controller::start_on(cfg, bus, measured, options.plant)?;
+    let recorder = match options.record {
+        Some(p) => {
+            let r = crate::record::Recorder::new(ctl.tap_slot(), cfg, ctl.epoch_ns())
+                .ok_or(crate::record::RecordError::Unavailable)?;
+            r.start(p)?;
+            Some(r)
+        }
+        None => None,
+    };
     let end = seconds.unwrap_or_else(|| script.last().map_or(0.0, |l| l.t) + 1.0);
     let period = 1.0 / f64::from(telemetry_hz.max(1));
     let t0 = Instant::now();
@@ -56,6 +80,12 @@ pub fn play(
         k += 1;
     }
     out.flush()?;
+    if let Some(r) = recorder {
+        r.stop();
+        if let Some(e) = r.status().error {
+            eprintln!("tendon-teleop: the recording stopped early: {e}");
+        }
+    }
     ctl.shutdown();
     Ok(())
 }

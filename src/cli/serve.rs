@@ -22,6 +22,7 @@ pub fn serve(
     can: Option<CanArg>,
     can_log: Option<&Path>,
     faults: &[TimedFault],
+    record: Option<&Path>,
 ) -> Result<(), CliError> {
     let mut cfg = load(config)?;
     // Before anything starts: a weak token is the user's mistake, and said in one line.
@@ -51,7 +52,7 @@ pub fn serve(
             "--fault needs the virtual bus (--can virtual); on SocketCAN, `mock-drives --fault` injects them".into(),
         ));
     }
-    let bus = open_bus(&cfg, Some(can), can_log)?;
+    let mut bus = open_bus(&cfg, Some(can), can_log)?;
     // `--fault`: timed faults into the simulated drives, as `mock-drives` injects them on CAN.
     let schedule_stop = Arc::new(AtomicBool::new(false));
     let schedule = match &bus.rig {
@@ -61,9 +62,19 @@ pub fn serve(
         }
         _ => None,
     };
-    let ctl = Controller::start_with(&cfg, bus.bus, bus.measured.clone())
+    let plant = bus.rig.as_mut().and_then(|r| r.plant());
+    let ctl = Controller::start_on(&cfg, bus.bus, bus.measured.clone(), plant)
         .map_err(|e| CliError::failed("cannot start the controller", e))?;
     let port = Arc::new(LiveControl::new(ctl, &cfg));
+    if let Some(p) = record {
+        use crate::server::ControlPort;
+        let r = port.recorder().ok_or_else(|| CliError::Failed("this controller cannot record".into()))?;
+        if let Err(e) = r.start(p) {
+            port.shutdown();
+            return Err(CliError::Usage(format!("--record: {e}")));
+        }
+        tracing::info!("recording to {}", p.display());
+    }
     let state = AppState::with_options(cfg.clone(), port.clone(), token, options);
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)

@@ -12,6 +12,7 @@ pub mod rt;
 pub mod safety;
 pub mod stats;
 pub mod step;
+pub mod tap;
 pub mod telemetry;
 
 pub use probe::Probe;
@@ -49,11 +50,14 @@ pub enum ControlError {
     Thread(String),
 }
 
+pub use crate::sim::Plant;
+
 /// The running controller: owns the real-time thread (see [`rt`]).
 pub struct Controller {
     link: Arc<Link>,
     thread: Option<JoinHandle<LoopStats>>,
     config: Mutex<Config>,
+    epoch_ns: u64,
 }
 
 impl Controller {
@@ -69,12 +73,25 @@ impl Controller {
         bus: Box<dyn CanBus>,
         measured: Option<SlotReader<Measured>>,
     ) -> Result<Controller, ControlError> {
+        Self::start_on(cfg, bus, measured, None)
+    }
+
+    /// [`Controller::start_with`] with a simulated `plant` stepped after every cycle (the
+    /// virtual rig's, [`crate::sim::VirtualRig::plant`]).
+    pub fn start_on(
+        cfg: &Config,
+        bus: Box<dyn CanBus>,
+        measured: Option<SlotReader<Measured>>,
+        plant: Option<Plant>,
+    ) -> Result<Controller, ControlError> {
         let (core, link) = ControlCore::new(cfg, bus, measured)?;
+        let epoch_ns =
+            std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64);
         let thread = std::thread::Builder::new()
             .name("control-rt".into())
-            .spawn(move || rt::run(core))
+            .spawn(move || rt::run(core, plant))
             .map_err(|e| ControlError::Thread(e.to_string()))?;
-        Ok(Controller { link, thread: Some(thread), config: Mutex::new(cfg.clone()) })
+        Ok(Controller { link, thread: Some(thread), config: Mutex::new(cfg.clone()), epoch_ns })
     }
 
     /// Post a command; the latest wins.
@@ -127,6 +144,17 @@ impl Controller {
         drop(self.link.pending.replace(Box::new(rt::Pending { model, params: Params::of(&cfg) })));
         *cur = cfg;
         Ok(())
+    }
+
+    /// Where a recorder puts the producing end of its tap ([`tap::tap`]), once.
+    pub fn tap_slot(&self) -> &crate::sync::BoxSlot<tap::TapProducer> {
+        &self.link.tap
+    }
+
+    /// The wall clock [ns since the Unix epoch] when the loop's cycle clock was 0 (within
+    /// the thread's start-up).
+    pub fn epoch_ns(&self) -> u64 {
+        self.epoch_ns
     }
 
     /// Attach a measurement [`Probe`] (load benches); false if one is already attached.

@@ -18,9 +18,10 @@ use super::probe::Probe;
 use super::safety::{FaultKind, Limits, Request, RunChange, Safety, State};
 use super::stats::{Histogram, LoopStats, WaitMode};
 use super::step::{Command, StepState, step};
+use super::tap::{EventKind, TapProducer};
 use super::telemetry::Telemetry;
 use crate::can::cia402::{self, NmtCommand, SdoValue};
-use crate::can::{CanBus, CanFrame};
+use crate::can::{CanBus, CanFrame, Direction};
 use crate::config::Config;
 use crate::model::{Measured, Model, N_MAX, ResolveError};
 use crate::sync::{BoxSlot, SeqLock, SlotReader};
@@ -107,6 +108,9 @@ pub struct Link {
     pub retired: BoxSlot<Pending>,
     /// An optional measurement probe (load benches): set once, never removed.
     pub probe: OnceLock<Arc<Probe>>,
+    /// The recording tap's producing end, put here once by a recorder and taken by the
+    /// real-time thread at its next cycle (kept in its box: nothing is freed there).
+    pub tap: BoxSlot<TapProducer>,
 }
 
 impl Link {
@@ -155,6 +159,11 @@ pub struct ControlCore {
     mode: WaitMode,
     sched_fifo: bool,
     mlockall: bool,
+    /// The recording tap, once a recorder installed it.
+    tap: Option<Box<TapProducer>>,
+    /// State and fault count of the previous cycle (for the tap's events).
+    last_state: State,
+    faults_seen: usize,
 }
 
 impl ControlCore {
@@ -184,6 +193,7 @@ impl ControlCore {
             pending: BoxSlot::default(),
             retired: BoxSlot::default(),
             probe: OnceLock::new(),
+            tap: BoxSlot::default(),
         });
         let safety = Safety::new(&nodes[..n], params.limits(), 0);
         let core = ControlCore {
@@ -212,6 +222,9 @@ impl ControlCore {
             mode: WaitMode::Sleep,
             sched_fifo: false,
             mlockall: false,
+            tap: None,
+            last_state: State::Init,
+            faults_seen: 0,
         };
         Ok((core, link))
     }
@@ -226,6 +239,12 @@ impl ControlCore {
         self.params
     }
 
+    /// True unless a recording tap's rings are near full (a replay writing its run waits
+    /// on this; the real-time loop never asks).
+    pub fn tap_has_room(&self) -> bool {
+        self.tap.as_deref().is_none_or(TapProducer::has_room)
+    }
+
     /// The latest snapshot this core built.
     pub fn telemetry(&self) -> &Telemetry {
         &self.telemetry
@@ -234,7 +253,15 @@ impl ControlCore {
     fn send(&mut self, f: &CanFrame) -> bool {
         match self.bus.send(f) {
             Ok(()) => {
-                self.frames_sent += u64::from(self.bus.route(f).count_ones().max(1)); // a SYNC counts once per bus
+                let mut mask = self.bus.route(f);
+                self.frames_sent += u64::from(mask.count_ones().max(1)); // a SYNC counts once per bus
+                if let Some(tap) = self.tap.as_deref_mut().filter(|t| t.on) {
+                    mask = mask.max(1);
+                    while mask != 0 {
+                        tap.frame(self.seq, mask.trailing_zeros() as usize, Direction::Tx, f);
+                        mask &= mask - 1;
+                    }
+                }
                 true
             }
             Err(e) => {
@@ -262,6 +289,9 @@ impl ControlCore {
             return;
         }
         let Some(mut p) = self.link.pending.take() else { return };
+        if let Some(tap) = self.tap.as_deref_mut() {
+            tap.event(self.seq, EventKind::ConfigApplied);
+        }
         std::mem::swap(&mut self.model, &mut p.model);
         self.params = p.params;
         self.safety.set_limits(p.params.limits());
@@ -304,13 +334,27 @@ impl ControlCore {
         self.seq += 1;
         self.now_ns = now_ns;
         let seq = self.seq;
+        if self.tap.is_none() {
+            self.tap = self.link.tap.take();
+        }
+        if let Some(tap) = self.tap.as_deref_mut() {
+            tap.begin();
+        }
         self.take_pending();
         let requests = self.link.requests.swap(0, Ordering::AcqRel);
+        if requests != 0 {
+            if let Some(tap) = self.tap.as_deref_mut() {
+                tap.event(seq, EventKind::Request(requests));
+            }
+        }
 
         // 1. Drain the bus.
         for _ in 0..MAX_RX_PER_CYCLE {
-            match self.bus.try_recv() {
-                Ok(Some(f)) => {
+            match self.bus.try_recv_on() {
+                Ok(Some((bus, f))) => {
+                    if let Some(tap) = self.tap.as_deref_mut() {
+                        tap.frame(seq, bus, Direction::Rx, &f);
+                    }
                     self.frames_received += 1;
                     if let Ok(m) = cia402::decode(&f) {
                         self.safety.on_message(&m, now_ns, seq);
@@ -335,6 +379,9 @@ impl ControlCore {
         let mut fresh = false;
         if version != self.seen_version {
             if let Some(c) = self.link.command.try_read() {
+                if let Some(tap) = self.tap.as_deref_mut() {
+                    tap.command(seq, &c);
+                }
                 self.cmd = Some(c);
                 self.seen_version = version;
                 self.safety.command_arrived(now_ns);
@@ -485,6 +532,26 @@ impl ControlCore {
             t.loop_stats.compute = self.compute.percentiles();
         }
         self.link.telemetry.write(&self.telemetry);
+        self.tap_cycle(now_ns);
+    }
+
+    /// The cycle's events (state change, new faults) and record, to a recording tap.
+    fn tap_cycle(&mut self, now_ns: u64) {
+        let Some(tap) = self.tap.as_deref_mut() else { return };
+        let t = &self.telemetry;
+        if t.state != self.last_state {
+            tap.event(self.seq, EventKind::State { from: self.last_state, to: t.state });
+            self.last_state = t.state;
+        }
+        let n = t.faults.iter().count();
+        if n < self.faults_seen {
+            self.faults_seen = 0; // cleared by a reset
+        }
+        for f in t.faults.iter().skip(self.faults_seen) {
+            tap.event(self.seq, EventKind::Fault(*f));
+        }
+        self.faults_seen = n;
+        tap.cycle(now_ns, t);
     }
 
     /// Count one cycle's timing: wake-up jitter and compute time [ns], and whether it overran.
@@ -589,8 +656,9 @@ pub fn setup_realtime_thread() -> RtGrant {
     RtGrant { sched_fifo: fifo, mlockall: mlock }
 }
 
-/// The real-time thread: run `core` on absolute deadlines until shutdown finishes; returns the final stats.
-pub fn run(mut core: ControlCore) -> LoopStats {
+/// The real-time thread: run `core` on absolute deadlines until shutdown finishes, the
+/// `plant` (if any) stepped after each cycle with the same clock; returns the final stats.
+pub fn run(mut core: ControlCore, mut plant: Option<super::Plant>) -> LoopStats {
     let grant = setup_realtime_thread();
     core.sched_fifo = grant.sched_fifo;
     core.mlockall = grant.mlockall;
@@ -601,6 +669,9 @@ pub fn run(mut core: ControlCore) -> LoopStats {
         core.mode = if margin == 0 { WaitMode::Sleep } else { WaitMode::Spin };
         let wake = wait_for(deadline, margin);
         core.cycle(deadline - t0);
+        if let Some(p) = plant.as_mut() {
+            p(deadline - t0);
+        }
         let end = monotonic_ns();
         let period = core.params.period_ns;
         let next = deadline + period;

@@ -5,6 +5,7 @@
 use super::port::{ControlPort, LoopMetrics, SwapError};
 use crate::config::Config;
 use crate::control::{Command, ControlError, Controller, State, Telemetry};
+use crate::record::Recorder;
 use serde_json::Value;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Mutex, RwLock};
@@ -12,6 +13,7 @@ use std::sync::{Mutex, RwLock};
 /// A running [`Controller`] as the server sees it.
 pub struct LiveControl {
     ctl: RwLock<Option<Controller>>,
+    recorder: Option<Recorder>,
     names: Mutex<Vec<String>>,
     faults_seen: AtomicU64,
     last_fault_seq: AtomicU64,
@@ -23,6 +25,7 @@ impl LiveControl {
     /// Wrap a started controller; `cfg` names the tendons in telemetry.
     pub fn new(ctl: Controller, cfg: &Config) -> LiveControl {
         LiveControl {
+            recorder: Recorder::new(ctl.tap_slot(), cfg, ctl.epoch_ns()),
             ctl: RwLock::new(Some(ctl)),
             names: Mutex::new(cfg.manipulator.tendons.iter().map(|t| t.name.clone()).collect()),
             faults_seen: AtomicU64::new(0),
@@ -49,6 +52,11 @@ impl LiveControl {
     pub fn shutdown(&self) {
         let ctl = self.ctl.write().unwrap_or_else(|e| e.into_inner()).take();
         if let Some(c) = ctl {
+            // Closed with its index and summary before the drives go: a recording
+            // survives Ctrl-C. (The shutdown cycles themselves are not in it.)
+            if let Some(r) = &self.recorder {
+                r.stop();
+            }
             let mut t = c.telemetry();
             c.shutdown();
             t.state = State::Stopped;
@@ -90,7 +98,11 @@ impl ControlPort for LiveControl {
         self.with(|c| {
             let t = c.telemetry();
             self.note_faults(&t);
-            t.to_json(&names)
+            let mut v = t.to_json(&names);
+            if let Some(r) = &self.recorder {
+                v["recording"] = recording_brief(r);
+            }
+            v
         })
         .unwrap_or_else(|| self.last.lock().unwrap_or_else(|e| e.into_inner()).to_json(&names))
     }
@@ -101,11 +113,15 @@ impl ControlPort for LiveControl {
 
     fn swap_config(&self, cfg: Config) -> Result<(), SwapError> {
         let names: Vec<String> = cfg.manipulator.tendons.iter().map(|t| t.name.clone()).collect();
+        let kept = self.recorder.as_ref().map(|_| cfg.clone());
         let r =
             self.with(|c| c.swap_config(cfg)).unwrap_or(Err(ControlError::Thread("the controller has stopped".into())));
         match r {
             Ok(()) => {
                 *self.names.lock().unwrap_or_else(|e| e.into_inner()) = names;
+                if let (Some(rec), Some(c)) = (&self.recorder, kept) {
+                    rec.note(crate::record::Note::Config(Box::new(c)));
+                }
                 Ok(())
             }
             Err(ControlError::Conflict(what)) => Err(SwapError::Conflict(format!(
@@ -114,6 +130,10 @@ impl ControlPort for LiveControl {
             ))),
             Err(e) => Err(SwapError::Invalid(e.to_string())),
         }
+    }
+
+    fn recorder(&self) -> Option<&Recorder> {
+        self.recorder.as_ref()
     }
 
     fn metrics(&self) -> LoopMetrics {
@@ -136,6 +156,13 @@ impl ControlPort for LiveControl {
     }
 }
 
+/// What every client's telemetry says of the recording: its state, size and duration
+/// (the path and the counters in full are `GET /api/recording`'s, with the token).
+fn recording_brief(r: &Recorder) -> Value {
+    let s = r.status();
+    serde_json::json!({"state": s.state, "bytes": s.bytes, "seconds": s.seconds, "dropped": s.dropped})
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -145,8 +172,8 @@ mod tests {
     #[test]
     fn telemetry_after_shutdown_is_the_last_snapshot_stopped() {
         let cfg = Config::default_config();
-        let (bus, rig) = crate::sim::virtual_rig(&cfg, None).unwrap();
-        let ctl = Controller::start_with(&cfg, bus, Some(rig.measured.clone())).unwrap();
+        let (bus, mut rig) = crate::sim::virtual_rig(&cfg, None).unwrap();
+        let ctl = Controller::start_on(&cfg, bus, Some(rig.measured.clone()), rig.plant()).unwrap();
         let live = LiveControl::new(ctl, &cfg);
         let t0 = std::time::Instant::now();
         while live.state() != "holding" {

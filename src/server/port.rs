@@ -66,6 +66,10 @@ pub trait ControlPort: Send + Sync + 'static {
     fn swap_config(&self, cfg: Config) -> Result<(), SwapError>;
     /// Loop timing and bus counters.
     fn metrics(&self) -> LoopMetrics;
+    /// The recorder, for a controller that can record (the real one).
+    fn recorder(&self) -> Option<&crate::record::Recorder> {
+        None
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -85,6 +85,7 @@ pub(super) fn router(state: AppState) -> Router {
         .route("/api/state", get(get_state))
         .route("/api/solve", post(post_solve))
         .route("/api/feasibility", get(get_feasibility))
+        .route("/api/recording", get(get_recording).post(post_recording))
         .route("/metrics", get(get_metrics))
         .route("/healthz", get(|| async { "ok" }))
         .fallback_service(web)
@@ -129,6 +130,81 @@ async fn put_config(State(state): State<AppState>, headers: HeaderMap, body: Str
     tracing::info!("configuration replaced");
     state.set_config(cfg.clone());
     Ok(axum::Json(cfg).into_response())
+}
+
+fn bearer(state: &AppState, headers: &HeaderMap) -> Result<(), ApiError> {
+    let auth = headers.get(header::AUTHORIZATION).and_then(|v| v.to_str().ok());
+    if state.inner.token.matches_bearer(auth) { Ok(()) } else { Err(ApiError::Unauthorized) }
+}
+
+fn recorder_of(state: &AppState) -> Result<&crate::record::Recorder, ApiError> {
+    state.control().recorder().ok_or_else(|| ApiError::Unavailable("this server's controller cannot record".into()))
+}
+
+/// `GET /api/recording`: Bearer token; the recording's state, path, messages, dropped,
+/// bytes, seconds and error.
+async fn get_recording(State(state): State<AppState>, headers: HeaderMap) -> Result<Response, ApiError> {
+    bearer(&state, &headers)?;
+    Ok(axum::Json(recorder_of(&state)?.status()).into_response())
+}
+
+/// `POST /api/recording`: Bearer token; `{"action": "start", "path": "run.mcap"}` or
+/// `{"action": "stop"}`; answers the state after it (as GET). A path that cannot be
+/// written is a 422 with the reason, a start while recording a 409; the loop goes on.
+async fn post_recording(State(state): State<AppState>, headers: HeaderMap, body: String) -> Result<Response, ApiError> {
+    use crate::record::RecordError;
+    bearer(&state, &headers)?;
+    recorder_of(&state)?;
+    let obj = match parse_object(&body) {
+        Ok(o) => o,
+        Err(ParseError::NotObject(_)) => return Err(ApiError::BadRequest("expected one JSON object".into())),
+        Err(e) => return Err(ApiError::BadRequest(e.to_string())),
+    };
+    if let Some(k) = obj.keys().find(|k| !matches!(k.as_str(), "action" | "path")) {
+        return Err(ApiError::BadRequest(format!("unknown key {k:?}: expected \"action\" and, to start, \"path\"")));
+    }
+    let control = state.control().clone();
+    match obj.get("action").and_then(Value::as_str) {
+        Some("start") => {
+            let Some(path) = obj.get("path").and_then(Value::as_str) else {
+                return Err(ApiError::BadRequest("start needs \"path\": the .mcap file to write".into()));
+            };
+            let path = std::path::PathBuf::from(path);
+            let r =
+                tokio::task::spawn_blocking(move || control.recorder().map(|r| r.start(&path).map(|()| r.status())))
+                    .await
+                    .map_err(|_| ApiError::Unavailable("the recorder failed".into()))?;
+            match r {
+                Some(Ok(s)) => {
+                    tracing::info!("recording to {}", s.path.as_deref().unwrap_or(""));
+                    Ok(axum::Json(s).into_response())
+                }
+                Some(Err(RecordError::Busy(p))) => {
+                    Err(ApiError::Conflict(format!("already recording to {p}: stop it first")))
+                }
+                Some(Err(RecordError::Unavailable)) | None => {
+                    Err(ApiError::Unavailable("this server's controller cannot record".into()))
+                }
+                Some(Err(e)) => Err(ApiError::Unprocessable(e.to_string())),
+            }
+        }
+        Some("stop") => {
+            if obj.contains_key("path") {
+                return Err(ApiError::BadRequest("stop takes no \"path\"".into()));
+            }
+            let s = tokio::task::spawn_blocking(move || {
+                control.recorder().map(|r| {
+                    r.stop();
+                    r.status()
+                })
+            })
+            .await
+            .map_err(|_| ApiError::Unavailable("the recorder failed".into()))?;
+            s.map(|s| axum::Json(s).into_response())
+                .ok_or_else(|| ApiError::Unavailable("this server's controller cannot record".into()))
+        }
+        _ => Err(ApiError::BadRequest("\"action\" must be \"start\" or \"stop\"".into())),
+    }
 }
 
 async fn get_state(State(state): State<AppState>) -> axum::Json<Value> {

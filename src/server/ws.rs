@@ -219,6 +219,7 @@ where
     if shared.lease.release(conn) {
         tracing::warn!(conn, "operator disconnected: holding");
         shared.control.stop();
+        note_lease(&shared.control, "released", conn);
     }
     drop(conn_state);
     // The send task ends once the reply channel is closed (after a final close frame).
@@ -489,11 +490,13 @@ impl Conn {
         match shared.lease.acquire(self.conn, &self.lost, take_over) {
             Acquire::Granted => {
                 tracing::info!(conn = self.conn, "operator authenticated");
+                note_lease(&shared.control, "granted", self.conn);
                 self.reply(text(AuthReply::OPERATOR)).await;
             }
             Acquire::TookOver => {
                 tracing::warn!(conn = self.conn, "operator lease taken over: holding");
                 shared.control.stop();
+                note_lease(&shared.control, "taken_over", self.conn);
                 self.reply(text(AuthReply::OPERATOR)).await;
             }
             Acquire::Held => {
@@ -616,6 +619,15 @@ impl Conn {
             Err(e) => self.reject("bad_request", e.to_string()).await,
         }
         Next::Continue
+    }
+}
+
+/// A lease change, for a recording's `/event` channel (nothing when not recording).
+fn note_lease(control: &Arc<dyn super::ControlPort>, action: &str, conn: u64) {
+    if let Some(r) = control.recorder() {
+        if r.is_recording() {
+            r.note(crate::record::Note::Event("lease", serde_json::json!({"action": action, "conn": conn})));
+        }
     }
 }
 

@@ -22,10 +22,17 @@ use crate::can::{CanBus, LoggedBus, MultiBus, NodeControl, VirtualBus};
 use crate::config::Config;
 use std::path::Path;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 use std::thread::JoinHandle;
 
-/// The simulated rig behind a [`virtual_rig`] bus; dropping it stops the simulated drives.
+/// A simulated plant stepped on the controller's real-time thread right after each cycle,
+/// with the cycle's clock [ns since the controller started]: the drives and catheter in
+/// lockstep with the controller, so a run is determined by its cycle clock and commands
+/// (what `replay` relies on), not by how two threads happened to interleave.
+pub type Plant = Box<dyn FnMut(u64) + Send>;
+
+/// The simulated rig behind a [`virtual_rig`] bus: its drives and catheter, stepped by the
+/// controller in lockstep ([`VirtualRig::plant`]).
 pub struct VirtualRig {
     /// Fault injection into the simulated drives, and their positions.
     pub sim: SimHandle,
@@ -39,24 +46,40 @@ pub struct VirtualRig {
     pub bus: VirtualBus,
     /// Every bus, bus 0 first (one per `can.interfaces` entry).
     pub buses: Vec<VirtualBus>,
-    stop: Arc<AtomicBool>,
-    thread: Option<JoinHandle<()>>,
+    rig: Option<SimRig<Box<dyn CanBus>>>,
+    period_s: f64,
 }
 
-impl Drop for VirtualRig {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Release);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
+impl VirtualRig {
+    /// The drives and catheter as the controller's [`Plant`]: after each cycle at `now_ns`
+    /// they take the cycle's frames and answer, at simulated time now + 0.4 period, so
+    /// every SYNC is answered before the next cycle drains the bus. `None` once taken.
+    pub fn plant(&mut self) -> Option<Plant> {
+        let mut rig = self.rig.take()?;
+        let period = self.period_s;
+        let mut last: Option<f64> = None;
+        Some(Box::new(move |now_ns: u64| {
+            let t = now_ns as f64 * 1e-9 + 0.4 * period;
+            let dt = last.map_or(period, |l| t - l);
+            last = Some(t);
+            rig.step(t, dt);
+        }))
+    }
+
+    /// Run the drives on their own thread against the wall clock instead (a bus without
+    /// a controller of this process, e.g. a test's own master); stops when `stop` is set.
+    pub fn spawn_free(&mut self, cfg: &Config, stop: Arc<AtomicBool>) -> Option<JoinHandle<()>> {
+        let rig = self.rig.take()?;
+        Some(rig::spawn_rig(cfg, rig, stop))
     }
 }
 
 /// The virtual rig of `cfg`: one [`VirtualBus`] per bus of the design, the simulated drives
-/// (each on its tendon's bus) and catheter on their own thread, and the controller's nodes
-/// behind one [`CanBus`] ([`MultiBus`] when there are several; wrapped in a candump `-L`
-/// [`LoggedBus`] writing to `log` when given, lines named by `can.interfaces`). Fails only
-/// when the log file cannot be created.
+/// (each on its tendon's bus) and catheter, and the controller's nodes behind one [`CanBus`]
+/// ([`MultiBus`] when there are several; wrapped in a candump `-L` [`LoggedBus`] writing to
+/// `log` when given, lines named by `can.interfaces`). Start the controller with
+/// [`VirtualRig::plant`] ([`crate::control::Controller::start_on`]), or nothing answers.
+/// Fails only when the log file cannot be created.
 pub fn virtual_rig(cfg: &Config, log: Option<&Path>) -> std::io::Result<(Box<dyn CanBus>, VirtualRig)> {
     let buses: Vec<VirtualBus> = (0..cfg.can.n_buses()).map(|_| VirtualBus::new()).collect();
     // The controller's nodes first, so they hear the drives' boot-up.
@@ -77,9 +100,11 @@ pub fn virtual_rig(cfg: &Config, log: Option<&Path>) -> std::io::Result<(Box<dyn
         None => controller,
     };
     let (catheter, measured) = Catheter::new(cfg);
-    let stop = Arc::new(AtomicBool::new(false));
-    let drives = multi(buses.iter().map(VirtualBus::node).collect());
-    let (thread, sim) = rig::spawn_with(cfg, drives, stop.clone(), Some(catheter.into_hook()));
+    let mut rig = SimRig::new(cfg, multi(buses.iter().map(VirtualBus::node).collect()));
+    rig.set_catheter(catheter.into_hook());
+    // Boot-up: the drives' first heartbeat, before the controller's first cycle.
+    rig.step(0.0, 0.0);
+    let sim = rig.handle();
     Ok((
         boxed,
         VirtualRig {
@@ -89,8 +114,8 @@ pub fn virtual_rig(cfg: &Config, log: Option<&Path>) -> std::io::Result<(Box<dyn
             measured,
             bus: buses[0].clone(),
             buses,
-            stop,
-            thread: Some(thread),
+            rig: Some(rig),
+            period_s: 1.0 / f64::from(cfg.controller.rate_hz.max(1)),
         },
     ))
 }

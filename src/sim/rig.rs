@@ -255,8 +255,13 @@ pub fn spawn_with(
         rig.set_catheter(h);
     }
     let handle = rig.handle();
+    (spawn_rig(config, rig, stop), handle)
+}
+
+/// Run `rig` on its own thread against the wall clock at [`sim_rate_hz`] until `stop` is set.
+pub fn spawn_rig<B: CanBus + 'static>(config: &Config, mut rig: SimRig<B>, stop: Arc<AtomicBool>) -> JoinHandle<()> {
     let period = Duration::from_secs_f64(1.0 / sim_rate_hz(config));
-    let join = std::thread::Builder::new()
+    std::thread::Builder::new()
         .name("can-sim".into())
         .spawn(move || {
             // The simulated drives stand in for hardware that no other process can starve:
@@ -283,6 +288,5 @@ pub fn spawn_with(
                 last = t;
             }
         })
-        .expect("spawn the simulated drives' thread");
-    (join, handle)
+        .expect("spawn the simulated drives' thread")
 }

@@ -1,0 +1,301 @@
+//! Recording: every control cycle, frame, command, configuration and event to an MCAP file
+//! that Foxglove and the `mcap` Python package read, written on a thread of its own.
+//!
+//! What it owns:
+//! - [`Recorder`]: the one per controller. It puts the producing end of the controller's
+//!   [tap](crate::control::tap) in place once, and for each recording starts a writer thread
+//!   with the consuming end, which it gets back when the recording stops.
+//! - [`writer`]: the writer thread: drains the tap's rings, turns records into JSON messages
+//!   on the channels below, closes a chunk (and flushes the file) at least every 250 ms, so a
+//!   file cut short by a kill or a power loss still streams up to its last closed chunk.
+//! - [`scene`]: the backbone as `foxglove.SceneUpdate` for Foxglove's 3D panel.
+//!
+//! Channels (JSON, a JSON Schema each): `/telemetry` (every cycle: the telemetry message
+//! plus `cycle` and `t_ns`), `/command` (each operator command the controller took, with
+//! its cycle), `/can` (every frame sent and received), `/config` (the whole configuration
+//! at the start and after each change), `/event` (state changes, faults, operator requests,
+//! lease changes, recording start and stop) and `/scene` (the backbone at `telemetry_hz`).
+//! Log time is the loop's clock, offset to the wall clock at the controller's start.
+//!
+//! The real-time thread never waits on any of this: see [`crate::control::tap`].
+
+pub mod export;
+pub mod replay;
+pub mod scene;
+pub mod writer;
+
+use crate::config::Config;
+use crate::control::tap::{TapConsumer, TapFlag, tap};
+use crate::sync::BoxSlot;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc;
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+
+/// Why a recording cannot start.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    /// Already recording (to this path).
+    #[error("already recording to {0}")]
+    Busy(String),
+    /// The file cannot be created.
+    #[error("cannot create the recording {path}: {reason}")]
+    Create {
+        /// The path asked for.
+        path: String,
+        /// The operating system's reason.
+        reason: String,
+    },
+    /// The path is not acceptable (empty, not ending in .mcap, too long).
+    #[error("recording path {0:?}: {1}")]
+    BadPath(String, &'static str),
+    /// The controller cannot record (its tap was taken).
+    #[error("this controller cannot record")]
+    Unavailable,
+}
+
+/// The state `GET /api/recording` shows.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct RecordingStatus {
+    /// `"off"`, `"recording"`, or `"failed"` (the last recording stopped on an error).
+    pub state: &'static str,
+    /// The file being (or last) written.
+    pub path: Option<String>,
+    /// Messages written so far.
+    pub messages: u64,
+    /// Records the controller could not hand over (its rings were full).
+    pub dropped: u64,
+    /// Bytes written to the file so far.
+    pub bytes: u64,
+    /// Seconds since the recording started (of the last one, when off).
+    pub seconds: f64,
+    /// Why the last recording stopped early, if it did.
+    pub error: Option<String>,
+}
+
+/// Counters the writer thread updates and everyone reads.
+#[derive(Debug, Default)]
+pub struct Counters {
+    /// Messages written.
+    pub messages: AtomicU64,
+    /// Bytes written.
+    pub bytes: AtomicU64,
+    /// Records dropped by the controller's side during this recording.
+    pub dropped: AtomicU64,
+}
+
+/// Something the server side tells a recording (written on `/event` or `/config`).
+#[derive(Debug, Clone)]
+pub enum Note {
+    /// An event: its kind and fields (a JSON object).
+    Event(&'static str, serde_json::Value),
+    /// A configuration now in force.
+    Config(Box<Config>),
+}
+
+struct Running {
+    path: String,
+    started: std::time::Instant,
+    stop: Arc<AtomicBool>,
+    notes: mpsc::Sender<Note>,
+    counters: Arc<Counters>,
+    thread: JoinHandle<writer::Outcome>,
+}
+
+struct Inner {
+    consumer: Option<TapConsumer>,
+    running: Option<Running>,
+    last: Option<RecordingStatus>,
+}
+
+/// The recorder of one controller.
+pub struct Recorder {
+    flag: Arc<TapFlag>,
+    inner: Mutex<Inner>,
+    config: Mutex<Config>,
+    /// Wall clock [ns since the Unix epoch] at the controller's cycle clock 0.
+    epoch_ns: u64,
+    failed: Arc<AtomicBool>,
+}
+
+/// The longest recording path accepted [bytes].
+pub const MAX_PATH: usize = 4096;
+
+impl Recorder {
+    /// A recorder for the controller whose tap slot is `slot`, running `cfg`; `epoch_ns` is
+    /// the wall clock at its cycle clock 0. `None` when the slot is already taken.
+    pub fn new(slot: &BoxSlot<crate::control::tap::TapProducer>, cfg: &Config, epoch_ns: u64) -> Option<Recorder> {
+        let (producer, consumer) = tap();
+        let flag = consumer.flag.clone();
+        slot.put_if_empty(Box::new(producer)).ok()?;
+        Some(Recorder {
+            flag,
+            inner: Mutex::new(Inner { consumer: Some(consumer), running: None, last: None }),
+            config: Mutex::new(cfg.clone()),
+            epoch_ns,
+            failed: Arc::new(AtomicBool::new(false)),
+        })
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, Inner> {
+        self.inner.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Start recording to `path` (created or truncated; must end in `.mcap`).
+    pub fn start(&self, path: &Path) -> Result<(), RecordError> {
+        let shown = path.display().to_string();
+        if shown.is_empty() || shown.len() > MAX_PATH {
+            return Err(RecordError::BadPath(shown, "must be 1 to 4096 bytes"));
+        }
+        if path.extension().and_then(|e| e.to_str()) != Some("mcap") {
+            return Err(RecordError::BadPath(shown, "must end in .mcap"));
+        }
+        let mut inner = self.lock();
+        self.reap(&mut inner);
+        if let Some(r) = &inner.running {
+            return Err(RecordError::Busy(r.path.clone()));
+        }
+        let Some(mut consumer) = inner.consumer.take() else { return Err(RecordError::Unavailable) };
+        let file = match std::fs::File::create(path) {
+            Ok(f) => f,
+            Err(e) => {
+                inner.consumer = Some(consumer);
+                return Err(RecordError::Create { path: shown, reason: e.to_string() });
+            }
+        };
+        // Leftovers of an earlier recording's last cycles are not this one's.
+        writer::discard(&mut consumer);
+        let (tx, rx) = mpsc::channel();
+        let stop = Arc::new(AtomicBool::new(false));
+        let counters = Arc::new(Counters::default());
+        let cfg = self.config.lock().unwrap_or_else(|e| e.into_inner()).clone();
+        let job = writer::Job {
+            file,
+            path: PathBuf::from(path),
+            consumer,
+            notes: rx,
+            stop: stop.clone(),
+            counters: counters.clone(),
+            config: cfg,
+            epoch_ns: self.epoch_ns,
+            flag: self.flag.clone(),
+            failed: self.failed.clone(),
+        };
+        let thread = std::thread::Builder::new()
+            .name("recorder".into())
+            .spawn(move || writer::run(job))
+            .map_err(|e| RecordError::Create { path: shown.clone(), reason: e.to_string() })?;
+        self.failed.store(false, Ordering::Release);
+        inner.running =
+            Some(Running { path: shown, started: std::time::Instant::now(), stop, notes: tx, counters, thread });
+        Ok(())
+    }
+
+    /// Stop recording (write the index and summary, close the file); false when not recording.
+    pub fn stop(&self) -> bool {
+        let mut inner = self.lock();
+        let Some(r) = inner.running.take() else {
+            self.reap(&mut inner);
+            return false;
+        };
+        r.stop.store(true, Ordering::Release);
+        let status = Self::status_of(&r, "off", None);
+        let outcome = r.thread.join();
+        match outcome {
+            Ok(o) => {
+                inner.last = Some(RecordingStatus {
+                    state: if o.error.is_some() { "failed" } else { "off" },
+                    messages: o.messages,
+                    bytes: o.bytes,
+                    dropped: o.dropped,
+                    error: o.error,
+                    ..status
+                });
+                inner.consumer = Some(o.consumer);
+            }
+            Err(_) => {
+                inner.last =
+                    Some(RecordingStatus { state: "failed", error: Some("the writer failed".into()), ..status })
+            }
+        }
+        true
+    }
+
+    /// A recording that ended on its own (a write error): take its consumer back.
+    fn reap(&self, inner: &mut Inner) {
+        if inner.running.as_ref().is_some_and(|r| r.thread.is_finished()) {
+            let r = inner.running.take().expect("checked");
+            let status = Self::status_of(&r, "failed", None);
+            if let Ok(o) = r.thread.join() {
+                inner.last = Some(RecordingStatus {
+                    state: if o.error.is_some() { "failed" } else { "off" },
+                    messages: o.messages,
+                    bytes: o.bytes,
+                    dropped: o.dropped,
+                    error: o.error,
+                    ..status
+                });
+                inner.consumer = Some(o.consumer);
+            }
+        }
+    }
+
+    fn status_of(r: &Running, state: &'static str, error: Option<String>) -> RecordingStatus {
+        RecordingStatus {
+            state,
+            path: Some(r.path.clone()),
+            messages: r.counters.messages.load(Ordering::Relaxed),
+            dropped: r.counters.dropped.load(Ordering::Relaxed),
+            bytes: r.counters.bytes.load(Ordering::Relaxed),
+            seconds: r.started.elapsed().as_secs_f64(),
+            error,
+        }
+    }
+
+    /// The state now.
+    pub fn status(&self) -> RecordingStatus {
+        let mut inner = self.lock();
+        self.reap(&mut inner);
+        match &inner.running {
+            Some(r) => Self::status_of(r, "recording", None),
+            None => inner.last.clone().unwrap_or(RecordingStatus {
+                state: "off",
+                path: None,
+                messages: 0,
+                dropped: 0,
+                bytes: 0,
+                seconds: 0.0,
+                error: None,
+            }),
+        }
+    }
+
+    /// True while recording.
+    pub fn is_recording(&self) -> bool {
+        self.status().state == "recording"
+    }
+
+    /// Tell the recording (if any) about `note`; a new configuration is also kept for the
+    /// next recording's `/config`.
+    pub fn note(&self, note: Note) {
+        if let Note::Config(c) = &note {
+            *self.config.lock().unwrap_or_else(|e| e.into_inner()) = (**c).clone();
+        }
+        if let Some(r) = &self.lock().running {
+            let _ = r.notes.send(note);
+        }
+    }
+}
+
+impl Drop for Recorder {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
+
+/// Wall clock now [ns since the Unix epoch].
+pub fn unix_ns() -> u64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
+}

@@ -1,0 +1,425 @@
+//! The recorder's writer thread: the tap's rings and the server's notes in, MCAP out.
+//!
+//! Every 5 ms it drains what the controller handed over and writes it; at least every
+//! 250 ms (and whenever a chunk reaches 1 MiB uncompressed) it closes the chunk and
+//! flushes the file, so a reader streaming a file cut short gets everything up to there.
+//! On stop it turns the tap off, takes the last records, writes the chunk and message
+//! indexes and the summary, and hands the tap's consuming end back. A write error (a full
+//! disk) ends the recording there: the tap goes off, the loop goes on, the error is kept.
+
+use super::{Counters, Note, scene};
+use crate::can::Direction;
+use crate::config::Config;
+use crate::control::rt::{REQ_RESET, REQ_SHUTDOWN, REQ_STOP};
+use crate::control::tap::{CommandRecord, EventKind, EventRecord, FrameRecord, TapConsumer};
+use crate::model::Q;
+use crate::wire::QJson;
+use serde_json::{Value, json};
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::fs::File;
+use std::io::{BufWriter, Seek, SeekFrom, Write};
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::Receiver;
+use std::time::{Duration, Instant};
+
+/// What a recording needs.
+pub struct Job {
+    /// The file, created.
+    pub file: File,
+    /// Its path (for messages).
+    pub path: PathBuf,
+    /// The tap's consuming end.
+    pub consumer: TapConsumer,
+    /// Notes from the server (lease changes, configurations).
+    pub notes: Receiver<Note>,
+    /// Set to stop.
+    pub stop: Arc<AtomicBool>,
+    /// Progress for `GET /api/recording`.
+    pub counters: Arc<Counters>,
+    /// The configuration at the start.
+    pub config: Config,
+    /// Wall clock [ns] at the controller's cycle clock 0.
+    pub epoch_ns: u64,
+    /// The tap's on/off flag.
+    pub flag: Arc<crate::control::tap::TapFlag>,
+    /// Set when the recording ended on an error.
+    pub failed: Arc<AtomicBool>,
+}
+
+/// How a recording ended.
+pub struct Outcome {
+    /// The tap's consuming end, for the next recording.
+    pub consumer: TapConsumer,
+    /// Messages written.
+    pub messages: u64,
+    /// Bytes written.
+    pub bytes: u64,
+    /// Records dropped by the controller during the recording.
+    pub dropped: u64,
+    /// Why it ended early, if it did.
+    pub error: Option<String>,
+}
+
+/// Drop whatever waits in the rings (records of an earlier recording's last cycles).
+pub fn discard(c: &mut TapConsumer) {
+    while c.cycles.pop().is_some() {}
+    while c.frames.pop().is_some() {}
+    while c.commands.pop().is_some() {}
+    while c.events.pop().is_some() {}
+}
+
+/// The file, counting the bytes that reached it (its furthest position) in `end`.
+struct Counted {
+    file: File,
+    pos: u64,
+    end: Arc<Counters>,
+}
+
+impl Write for Counted {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let n = self.file.write(buf)?;
+        self.pos += n as u64;
+        self.end.bytes.fetch_max(self.pos, Ordering::Relaxed);
+        Ok(n)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.file.flush()
+    }
+}
+
+impl Seek for Counted {
+    fn seek(&mut self, to: SeekFrom) -> std::io::Result<u64> {
+        self.pos = self.file.seek(to)?;
+        Ok(self.pos)
+    }
+}
+
+/// The JSON Schemas of the channels (the telemetry schema names the fields every message has).
+pub mod schemas {
+    /// `/telemetry`.
+    pub const TELEMETRY: &str = r#"{"$schema":"https://json-schema.org/draft/2020-12/schema","title":"tendon_teleop.Telemetry","description":"One control cycle: the telemetry message, plus the cycle index and the loop clock [ns].","type":"object","required":["cycle","t_ns","t","seq","state","q_des","q","clipped","tensions","displacements","counts_cmd","counts_actual","measured","faults","loop"],"properties":{"cycle":{"type":"integer","minimum":1},"t_ns":{"type":"integer","description":"loop clock [ns since the controller started]"},"t":{"type":"number","description":"[s]"},"seq":{"type":"integer"},"state":{"type":"string","enum":["init","enabling","holding","running","fault","stopped"]},"q_des":{"type":"object"},"q":{"type":"object"},"clipped":{"type":"boolean"},"tensions":{"type":"array","items":{"type":"number"},"description":"[N]"},"displacements":{"type":"array","items":{"type":"number"},"description":"[m]"},"counts_cmd":{"type":"array","items":{"type":"integer"}},"counts_actual":{"type":"array","items":{"type":"integer"}},"measured":{"type":"object"},"faults":{"type":"array"},"command_error":{"type":["object","null"]},"loop":{"type":"object"}}}"#;
+    /// `/command`.
+    pub const COMMAND: &str = r#"{"$schema":"https://json-schema.org/draft/2020-12/schema","title":"tendon_teleop.Command","description":"An operator command as the controller took it, at the cycle that read it.","type":"object","required":["cycle","seq","q"],"properties":{"cycle":{"type":"integer"},"seq":{"type":"integer"},"q":{"type":"object","description":"kappa [1/m] and eps (null: the configured default), or sections of them"}}}"#;
+    /// `/can`.
+    pub const CAN: &str = r#"{"$schema":"https://json-schema.org/draft/2020-12/schema","title":"tendon_teleop.CanFrame","type":"object","required":["cycle","bus","id","data","dir"],"properties":{"cycle":{"type":"integer"},"bus":{"type":"integer","minimum":0},"id":{"type":"integer","minimum":0,"maximum":2047},"data":{"type":"string","pattern":"^([0-9A-F]{2})*$"},"dir":{"type":"string","enum":["tx","rx"]}}}"#;
+    /// `/config`.
+    pub const CONFIG: &str = r#"{"$schema":"https://json-schema.org/draft/2020-12/schema","title":"tendon_teleop.Config","description":"The whole configuration in force from this cycle on (the TOML's keys and nesting).","type":"object","required":["cycle","config"],"properties":{"cycle":{"type":"integer"},"config":{"type":"object"}}}"#;
+    /// `/event`.
+    pub const EVENT: &str = r#"{"$schema":"https://json-schema.org/draft/2020-12/schema","title":"tendon_teleop.Event","type":"object","required":["cycle","kind"],"properties":{"cycle":{"type":"integer"},"kind":{"type":"string","enum":["state","fault","request","config_applied","lease","recording_started","recording_stopped","recording_failed"]}}}"#;
+}
+
+/// How often a chunk is closed and the file flushed at the latest.
+const FLUSH_EVERY: Duration = Duration::from_millis(250);
+/// How long the thread sleeps when nothing waits.
+const IDLE: Duration = Duration::from_millis(5);
+
+struct Channels {
+    telemetry: u16,
+    command: u16,
+    can: u16,
+    config: u16,
+    event: u16,
+    scene: u16,
+}
+
+struct Out {
+    w: mcap::Writer<BufWriter<Counted>>,
+    ch: Channels,
+    seq: u32,
+    messages: u64,
+    buf: String,
+}
+
+impl Out {
+    fn put(&mut self, channel: u16, log_time: u64, data: &[u8]) -> Result<(), String> {
+        self.seq = self.seq.wrapping_add(1);
+        let header =
+            mcap::records::MessageHeader { channel_id: channel, sequence: self.seq, log_time, publish_time: log_time };
+        self.w.write_to_known_channel(&header, data).map_err(|e| e.to_string())?;
+        self.messages += 1;
+        Ok(())
+    }
+
+    fn put_json(&mut self, channel: u16, log_time: u64, v: &Value) -> Result<(), String> {
+        let bytes = serde_json::to_vec(v).map_err(|e| e.to_string())?;
+        self.put(channel, log_time, &bytes)
+    }
+}
+
+fn open(file: File, counters: Arc<Counters>) -> Result<Out, String> {
+    let sink = BufWriter::with_capacity(1 << 20, Counted { file, pos: 0, end: counters });
+    let opts =
+        mcap::WriteOptions::new().profile("").compression(Some(mcap::Compression::Zstd)).chunk_size(Some(1 << 20));
+    let mut w = mcap::Writer::with_options(sink, opts).map_err(|e| e.to_string())?;
+    let none = BTreeMap::new();
+    let mut channel = |topic: &str, schema: &str, data: &str| -> Result<u16, String> {
+        let s = w.add_schema(schema, "jsonschema", data.as_bytes()).map_err(|e| e.to_string())?;
+        w.add_channel(s, topic, "json", &none).map_err(|e| e.to_string())
+    };
+    let ch = Channels {
+        telemetry: channel("/telemetry", "tendon_teleop.Telemetry", schemas::TELEMETRY)?,
+        command: channel("/command", "tendon_teleop.Command", schemas::COMMAND)?,
+        can: channel("/can", "tendon_teleop.CanFrame", schemas::CAN)?,
+        config: channel("/config", "tendon_teleop.Config", schemas::CONFIG)?,
+        event: channel("/event", "tendon_teleop.Event", schemas::EVENT)?,
+        scene: channel("/scene", "foxglove.SceneUpdate", scene::SCENE_UPDATE_SCHEMA)?,
+    };
+    Ok(Out { w, ch, seq: 0, messages: 0, buf: String::with_capacity(256) })
+}
+
+/// The state a recording keeps between batches.
+struct Clock {
+    epoch_ns: u64,
+    last_cycle: u64,
+    last_ns: u64,
+    period_ns: u64,
+}
+
+impl Clock {
+    /// Log time of cycle `c` [ns since the Unix epoch].
+    fn at(&self, c: u64) -> u64 {
+        let d = c as i128 - self.last_cycle as i128;
+        (self.epoch_ns as i128 + self.last_ns as i128 + d * self.period_ns as i128).max(0) as u64
+    }
+}
+
+/// Run one recording to its end.
+pub fn run(job: Job) -> Outcome {
+    let Job { file, path, mut consumer, notes, stop, counters, config, epoch_ns, flag, failed } = job;
+    let dropped0 = consumer.dropped();
+    let mut out = match open(file, counters.clone()) {
+        Ok(o) => o,
+        Err(e) => {
+            failed.store(true, Ordering::Release);
+            return Outcome {
+                consumer,
+                messages: 0,
+                bytes: 0,
+                dropped: 0,
+                error: Some(format!("{}: {e}", path.display())),
+            };
+        }
+    };
+    let period_ns = 1_000_000_000 / u64::from(config.controller.rate_hz.max(1));
+    let mut clock = Clock { epoch_ns, last_cycle: 0, last_ns: 0, period_ns };
+    let mut st = Stream::new(config);
+    let started = super::unix_ns();
+    let mut result = st.config(&mut out, 0, started);
+    if result.is_ok() {
+        result = out.put_json(
+            out.ch.event,
+            started,
+            &json!({"cycle": 0, "kind": "recording_started", "path": path.display().to_string()}),
+        );
+    }
+    flag.set(result.is_ok());
+    let mut last_flush = Instant::now();
+    let mut stopping_since: Option<Instant> = None;
+    while result.is_ok() {
+        let n = match st.batch(&mut out, &mut consumer, &notes, &mut clock) {
+            Ok(n) => n,
+            Err(e) => {
+                result = Err(e);
+                break;
+            }
+        };
+        counters.messages.store(out.messages, Ordering::Relaxed);
+        counters.dropped.store(consumer.dropped() - dropped0, Ordering::Relaxed);
+        if last_flush.elapsed() >= FLUSH_EVERY {
+            if let Err(e) = out.w.flush() {
+                result = Err(e.to_string());
+                break;
+            }
+            last_flush = Instant::now();
+        }
+        if stop.load(Ordering::Acquire) {
+            match stopping_since {
+                None => {
+                    // Off at the next cycle boundary; the cycle in flight still lands.
+                    flag.set(false);
+                    stopping_since = Some(Instant::now());
+                }
+                Some(t) if n == 0 && t.elapsed() >= Duration::from_millis(20) => break,
+                Some(_) => {}
+            }
+        }
+        if n == 0 {
+            std::thread::sleep(IDLE);
+        }
+    }
+    flag.set(false);
+    let end = clock.at(clock.last_cycle).max(started);
+    let error = match result {
+        Ok(()) => {
+            let stopped = json!({"cycle": clock.last_cycle, "kind": "recording_stopped", "messages": out.messages + 1});
+            out.put_json(out.ch.event, end, &stopped).err()
+        }
+        Err(e) => {
+            // Say why in the file too, if it still takes it.
+            let _ = out.put_json(
+                out.ch.event,
+                end,
+                &json!({"cycle": clock.last_cycle, "kind": "recording_failed", "reason": e}),
+            );
+            Some(e)
+        }
+    };
+    let finish = out.w.finish().map_err(|e| e.to_string());
+    let bytes = counters.bytes.load(Ordering::Relaxed);
+    let error = error.or(finish.err()).map(|e| format!("{}: {e}", path.display()));
+    if let Some(e) = &error {
+        failed.store(true, Ordering::Release);
+        tracing::warn!("recording stopped: {e}");
+    }
+    let dropped = consumer.dropped() - dropped0;
+    discard(&mut consumer);
+    Outcome { consumer, messages: out.messages, bytes, dropped, error }
+}
+
+/// Turning records into messages.
+struct Stream {
+    config: Config,
+    names: Vec<String>,
+    spatial: bool,
+    scene_every: u64,
+}
+
+impl Stream {
+    fn new(config: Config) -> Stream {
+        let names = config.manipulator.tendons.iter().map(|t| t.name.clone()).collect();
+        let spatial = config.is_spatial();
+        let scene_every = u64::from((config.controller.rate_hz / config.server.telemetry_hz.max(1)).max(1));
+        Stream { config, names, spatial, scene_every }
+    }
+
+    fn config(&mut self, out: &mut Out, cycle: u64, t: u64) -> Result<(), String> {
+        let v = json!({"cycle": cycle, "config": self.config});
+        out.put_json(out.ch.config, t, &v)
+    }
+
+    /// Everything waiting; returns how many records it wrote.
+    fn batch(
+        &mut self,
+        out: &mut Out,
+        c: &mut TapConsumer,
+        notes: &Receiver<Note>,
+        clock: &mut Clock,
+    ) -> Result<usize, String> {
+        let mut n = 0;
+        // Commands and events first: they belong to cycles at or before the ones drained next.
+        while let Some(r) = c.commands.pop() {
+            self.command(out, &r, clock)?;
+            n += 1;
+        }
+        while let Some(r) = c.events.pop() {
+            self.event(out, &r, clock)?;
+            n += 1;
+        }
+        while let Some(r) = c.cycles.pop() {
+            let t = &r.telemetry;
+            if clock.last_cycle == 0 {
+                // The state the recording starts in (its changes follow as they happen).
+                let v = json!({"cycle": t.seq, "kind": "state", "from": null, "to": t.state.name()});
+                out.put_json(out.ch.event, clock.epoch_ns + r.now_ns, &v)?;
+            }
+            clock.last_cycle = t.seq;
+            clock.last_ns = r.now_ns;
+            let log = clock.at(t.seq);
+            let mut v = t.to_json(&self.names);
+            v["cycle"] = json!(t.seq);
+            v["t_ns"] = json!(r.now_ns);
+            out.put_json(out.ch.telemetry, log, &v)?;
+            if t.seq % self.scene_every == 0 {
+                let measured = (t.measured.updates > 0).then_some(&t.measured.q);
+                let s = scene::scene_update(&self.config, &t.q, measured, log);
+                out.put_json(out.ch.scene, log, &s)?;
+            }
+            n += 1;
+        }
+        while let Some(r) = c.frames.pop() {
+            self.frame(out, &r, clock)?;
+            n += 1;
+        }
+        while let Ok(note) = notes.try_recv() {
+            let log = clock.at(clock.last_cycle);
+            match note {
+                Note::Event(kind, mut fields) => {
+                    if !fields.is_object() {
+                        fields = json!({});
+                    }
+                    fields["cycle"] = json!(clock.last_cycle);
+                    fields["kind"] = json!(kind);
+                    out.put_json(out.ch.event, log, &fields)?;
+                }
+                Note::Config(cfg) => {
+                    self.config = *cfg;
+                    self.names = self.config.manipulator.tendons.iter().map(|t| t.name.clone()).collect();
+                    self.config(out, clock.last_cycle, log)?;
+                }
+            }
+            n += 1;
+        }
+        Ok(n)
+    }
+
+    fn command(&self, out: &mut Out, r: &CommandRecord, clock: &Clock) -> Result<(), String> {
+        let c = &r.command;
+        let section = |j: usize| {
+            let s = c.section(j);
+            let kappa = if self.spatial { json!([s.kappa[0], s.kappa[1]]) } else { json!(s.kappa[0]) };
+            match s.eps {
+                Some(e) => json!({"kappa": kappa, "eps": e}),
+                None => json!({"kappa": kappa}),
+            }
+        };
+        let q = if c.k <= 1 {
+            section(0)
+        } else {
+            json!({"sections": (0..usize::from(c.k)).map(section).collect::<Vec<_>>()})
+        };
+        out.put_json(out.ch.command, clock.at(r.cycle), &json!({"cycle": r.cycle, "seq": c.seq, "q": q}))
+    }
+
+    fn event(&self, out: &mut Out, r: &EventRecord, clock: &Clock) -> Result<(), String> {
+        let v = match r.kind {
+            EventKind::State { from, to } => json!({"kind": "state", "from": from.name(), "to": to.name()}),
+            EventKind::Fault(f) => json!({"kind": "fault", "name": f.name(), "node": f.node, "code": f.code}),
+            EventKind::Request(bits) => json!({
+                "kind": "request",
+                "stop": bits & REQ_STOP != 0,
+                "reset": bits & REQ_RESET != 0,
+                "shutdown": bits & REQ_SHUTDOWN != 0,
+            }),
+            EventKind::ConfigApplied => json!({"kind": "config_applied"}),
+        };
+        let mut v = v;
+        v["cycle"] = json!(r.cycle);
+        out.put_json(out.ch.event, clock.at(r.cycle), &v)
+    }
+
+    fn frame(&self, out: &mut Out, r: &FrameRecord, clock: &Clock) -> Result<(), String> {
+        let f = &r.frame;
+        let mut buf = std::mem::take(&mut out.buf);
+        buf.clear();
+        let dir = match r.dir {
+            Direction::Tx => "tx",
+            Direction::Rx => "rx",
+        };
+        let _ = write!(buf, r#"{{"cycle":{},"bus":{},"id":{},"data":""#, r.cycle, r.bus, f.id);
+        for b in f.payload() {
+            let _ = write!(buf, "{b:02X}");
+        }
+        let _ = write!(buf, r#"","dir":"{dir}"}}"#);
+        let res = out.put(out.ch.can, clock.at(r.cycle), buf.as_bytes());
+        out.buf = buf;
+        res
+    }
+}
+
+/// q as the recording's JSON (the wire's form).
+pub fn q_json(q: &Q) -> Value {
+    serde_json::to_value(QJson::from(q)).unwrap_or(Value::Null)
+}
