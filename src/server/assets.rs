@@ -42,6 +42,7 @@ const ASSETS: &[Asset] = &[
     asset!("/js/backbone.js", JS),
     asset!("/js/section-pads.js", JS),
     asset!("/js/sections.js", JS),
+    asset!("/js/recording.js", JS),
 ];
 
 /// The compiled-in file at a URL path (`/` is `/index.html`).

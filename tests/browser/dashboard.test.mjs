@@ -390,6 +390,35 @@ async function captureRest(base, spatial, sections = false) {
   return { ...kind, state: [st], http_error: [unauthorized, invalid, conflict], config_error: [invalid] };
 }
 
+/**
+ * Real answers of GET and POST /api/recording (Bearer): off, a start (to a temp file),
+ * recording (once bytes are written), the stop; the refusals (409 a second start, 422 an
+ * unwritable path, 401 no token); GET /api/state while recording (the telemetry object).
+ */
+async function captureRecording(base) {
+  const dir = mkdtempSync(join(tmpdir(), "tt-rec-drift-"));
+  const call = async (method, body, status, auth = true) => {
+    const headers = {};
+    if (auth) headers.authorization = `Bearer ${TOKEN}`;
+    if (body) headers["content-type"] = "application/json";
+    const r = await fetch(`${base}/api/recording`, { method, headers, body: body ? JSON.stringify(body) : undefined });
+    const j = await r.json();
+    assert.equal(r.status, status, `${method} /api/recording ${JSON.stringify(body)}: ${r.status} ${JSON.stringify(j)}`);
+    return j;
+  };
+  const off = await call("GET", null, 200);
+  const started = await call("POST", { action: "start", path: join(dir, "drift.mcap") }, 200);
+  const recording = await waitFor(async () => { const j = await call("GET", null, 200); return j.bytes > 0 && j; }, "a recording with bytes written");
+  const st = await state(base);
+  assert.equal(st.recording.state, "recording", JSON.stringify(st.recording));
+  const busy = await call("POST", { action: "start", path: join(dir, "other.mcap") }, 409);
+  const stopped = await call("POST", { action: "stop" }, 200);
+  const unwritable = await call("POST", { action: "start", path: "/nonexistent-dir/x.mcap" }, 422);
+  const unauthorized = await call("POST", { action: "stop" }, 401, false);
+  assert.deepEqual([off.state, started.state, recording.state, stopped.state], ["off", "recording", "recording", "off"]);
+  return { recording: [off, started, recording, stopped], http_error: [busy, unwritable, unauthorized], telemetry: [st] };
+}
+
 test("drift check: every JSON field the dashboard reads (web/js/fields.js) is in the server's real messages, planar and spatial, one section and several", async () => {
   const fields = await loadFields();
   // Planar: fig11, with a following-error limit of one count so that a move faults and the
@@ -406,11 +435,14 @@ test("drift check: every JSON field the dashboard reads (web/js/fields.js) is in
     const { base, proc } = await startServer("minimax", undefined, design);
     const ws = await captureWs(base, !spatial && !sections);
     const rest = await captureRest(base, spatial, sections);
+    // The recording: once, on the first design (its telemetry while recording, its REST answers).
+    const rec = name.startsWith("fig11") ? await captureRecording(base) : { recording: [], http_error: [], telemetry: [] };
     await stopServer(proc);
     assert.equal(ws.hello[0].spatial, spatial, `${name}: hello.spatial`);
     // GET /api/state is the telemetry object: the same fields.
-    const telemetry = [...ws.telemetry, ...rest.state];
-    const captured = { ...ws, ...rest, [sections ? "telemetry_sections" : "telemetry"]: telemetry };
+    const telemetry = [...ws.telemetry, ...rest.state, ...rec.telemetry];
+    const captured = { ...ws, ...rest, http_error: [...rest.http_error, ...rec.http_error], [sections ? "telemetry_sections" : "telemetry"]: telemetry };
+    if (rec.recording.length) captured.recording = rec.recording;
     delete captured.state;
     if (sections) delete captured.telemetry;
     for (const [type, msgs] of Object.entries(captured)) for (const msg of msgs) (seen[type] ||= []).push({ design: name, msg });
@@ -448,6 +480,8 @@ test("drift check: every JSON field the dashboard reads (web/js/fields.js) is in
   // Spot checks that the capture is what it claims.
   assert.ok(seen.telemetry.some(({ msg }) => msg.faults.some((f) => f.name === "following_error")), "a real fault was captured");
   assert.ok(seen.feasibility_spatial.every(({ msg }) => msg.spatial === true && msg.directions.length === 16));
+  assert.ok(seen.telemetry.some(({ msg }) => msg.recording.state === "recording" && msg.recording.bytes > 0), "telemetry while recording was captured");
+  assert.ok(seen.recording.some(({ msg }) => msg.state === "off" && typeof msg.path === "string"), "the stop's answer names the file");
 });
 
 /** The region #feasible draws, mapped back to (kappa, eps) through its data attributes. */
@@ -588,6 +622,26 @@ test("messages.js says the server's own code; format.js never prints -0", async 
   assert.equal(Fm.fmt(-0.0004, 3), "0.000");
   assert.equal(Fm.fmt(-0.0006, 3), "-0.001");
   assert.equal(Fm.fmt(NaN, 3), "-");
+  // The recording badge: REC with size and m:ss, the failure with its reason when known,
+  // nothing when off, never a live REC on stale telemetry.
+  assert.equal(Fm.bytesText(0), "0 kB");
+  assert.equal(Fm.bytesText(119017), "119.0 kB");
+  assert.equal(Fm.bytesText(2345678), "2.35 MB");
+  assert.equal(Fm.bytesText(undefined), "-");
+  assert.equal(Fm.durationText(7.9), "0:07");
+  assert.equal(Fm.durationText(723.2), "12:03");
+  assert.equal(Fm.durationText(4500), "75:00");
+  const badge = (rec, o = {}) => M.recordingBadge(rec, { stale: false, error: null, bytesText: Fm.bytesText, durationText: Fm.durationText, ...o });
+  const rec = { state: "recording", bytes: 119017, seconds: 63.4, dropped: 0 };
+  assert.deepEqual(badge(rec), { id: "recording", text: "REC 119.0 kB 1:03" });
+  assert.equal(badge({ ...rec, dropped: 3 }).text, "REC 119.0 kB 1:03, 3 dropped");
+  assert.deepEqual(badge(rec, { stale: true }), { id: "stale", text: "REC? no data" });
+  assert.equal(badge({ ...rec, state: "off" }).id, "off");
+  assert.equal(badge(null).id, "off");
+  assert.equal(badge({ ...rec, state: "off" }, { stale: true }).id, "off");
+  assert.deepEqual(badge({ ...rec, state: "failed" }), { id: "failed", text: "Recording stopped on an error" });
+  assert.equal(badge({ ...rec, state: "failed" }, { error: "No space left on device (os error 28)" }).text, "Recording stopped: No space left on device (os error 28)");
+  assert.equal(badge({ ...rec, state: "failed" }, { stale: true }).id, "stale");
 });
 
 test("the operator message follows the state: lease_held is not a wrong token, stop and config notes go with their state", async () => {
@@ -932,3 +986,105 @@ async function threeSectionsAndPlanar() {
   assert.deepEqual(errors, []);
   await page.close();
 }
+
+test("recording: the operator starts and stops an MCAP recording from the console; REC in the header for everyone; the server's 422 shown; no live REC on stale telemetry", async () => {
+  const { base, proc } = await startServer("minimax");
+  const { page, errors } = await openPage(base);
+  const obs = await openPage(base);
+  await page.waitForSelector('[data-tendon="flexor"]');
+  await obs.page.waitForSelector('[data-tendon="flexor"]');
+  await page.waitForFunction(() => window.__console.telemetry && window.__console.telemetry.recording);
+  const badge = (p = page) => p.$eval("#rec", (e) => ({ hidden: e.hidden, rec: e.dataset.rec, text: e.textContent }));
+  const buttons = (p = page) => p.evaluate(() => ({ start: document.querySelector("#rec-start").disabled, stop: document.querySelector("#rec-stop").disabled }));
+  const msg = (p = page) => p.$eval("#rec-msg", (e) => ({ kind: e.dataset.kind, text: e.textContent }));
+  // Off: no badge; without the token neither button, and the page says why.
+  assert.deepEqual(await badge(), { hidden: true, rec: "off", text: "" });
+  assert.match(await page.$eval("#rec-path", (e) => e.value), /^recording-\d{8}-\d{6}\.mcap$/, "a default name from the time");
+  assert.deepEqual(await buttons(), { start: true, stop: true });
+  assert.match((await msg()).text, /Enter the operator token/);
+  await page.fill("#token", TOKEN);
+  await page.waitForSelector("#rec-start:not([disabled])");
+  assert.equal((await buttons()).stop, true, "nothing to stop while off");
+
+  // A path the server cannot write: its 422 reason, verbatim.
+  const bad = "/nonexistent-dir/x.mcap";
+  const direct = await fetch(`${base}/api/recording`, { method: "POST", headers: { authorization: `Bearer ${TOKEN}` }, body: JSON.stringify({ action: "start", path: bad }) });
+  assert.equal(direct.status, 422);
+  const reason = (await direct.json()).error;
+  await page.fill("#rec-path", bad);
+  await page.click("#rec-start");
+  await page.waitForFunction(() => document.querySelector("#rec-msg").dataset.kind === "error");
+  assert.equal((await msg()).text, `Not started (HTTP 422): ${reason}.`);
+  assert.equal((await badge()).hidden, true, "still off");
+
+  // Start: REC with a size > 0 and a duration, for the operator and the observer alike.
+  const dir = mkdtempSync(join(tmpdir(), "tt-rec-"));
+  const file = join(dir, "console.mcap");
+  await page.fill("#rec-path", file);
+  await page.click("#rec-start");
+  await page.waitForFunction(() => /^Started/.test(document.querySelector("#rec-msg").textContent));
+  const live = /^REC (\d+(\.\d+)?) (kB|MB) (\d+):(\d\d)$/;
+  const until = (p) => p.waitForFunction((re) => {
+    const e = document.querySelector("#rec");
+    const m = new RegExp(re).exec(e.textContent);
+    return !e.hidden && e.dataset.rec === "recording" && m && Number(m[1]) > 0 && (Number(m[4]) > 0 || Number(m[5]) >= 1);
+  }, live.source, { timeout: 10000 });
+  await until(page);
+  await until(obs.page);
+  const b = await badge();
+  const t = await page.evaluate(() => window.__console.telemetry.recording);
+  assert.equal(t.state, "recording");
+  const [, size, , unit] = live.exec(b.text);
+  assert.ok(Math.abs(Number(size) * (unit === "MB" ? 1e6 : 1e3) - t.bytes) < Math.max(2e4, t.bytes * 0.2), `${b.text} vs ${t.bytes} B`);
+  assert.equal(await page.$eval("#rec-file", (e) => e.textContent), `Writing ${file}`);
+  assert.deepEqual(await buttons(), { start: true, stop: false }, "Stop while recording");
+  assert.deepEqual(await buttons(obs.page), { start: true, stop: true }, "the observer without the token can do neither");
+  assert.match(await obs.page.$eval("#rec-file", (e) => e.textContent), /enter the token to see the file/);
+  await takeControl(page);
+  await setKappa(page, 40);
+  await page.waitForFunction(() => Number(document.querySelector('[data-tendon="flexor"]').dataset.tension) > 4);
+  await page.screenshot({ path: join(shots, "recording.png"), fullPage: true });
+
+  // Stop: the badge goes, the file is closed (MCAP magic at both ends).
+  await page.click("#rec-stop");
+  await page.waitForFunction(() => document.querySelector("#rec").hidden && document.querySelector("#rec").dataset.rec === "off");
+  await obs.page.waitForFunction(() => document.querySelector("#rec").hidden);
+  assert.match((await msg()).text, /^Stopped/);
+  const last = await page.$eval("#rec-file", (e) => e.textContent);
+  assert.ok(last.startsWith(`Last recording: ${file}, `), last);
+  assert.match(last.slice(`Last recording: ${file}, `.length), /^[0-9.]+ (kB|MB), \d+:\d\d, \d+ messages\.$/);
+  const st = await (await fetch(`${base}/api/recording`, { headers: { authorization: `Bearer ${TOKEN}` } })).json();
+  assert.equal(st.state, "off");
+  assert.equal(st.path, file);
+  const bytes = readFileSync(file);
+  const magic = Buffer.from("\x89MCAP0\r\n", "latin1");
+  assert.ok(bytes.length > 8 && bytes.length === st.bytes, `${bytes.length} B on disk, ${st.bytes} B reported`);
+  assert.deepEqual(bytes.subarray(0, 8), magic, "MCAP magic first");
+  assert.deepEqual(bytes.subarray(bytes.length - 8), magic, "and last: the file was closed");
+  await page.waitForSelector("#rec-start:not([disabled])");
+  assert.equal((await buttons()).stop, true);
+
+  // Stale telemetry shows no live REC: record again, then the server stops answering
+  // (SIGSTOP: the connection stays open, nothing arrives); it comes back live with SIGCONT.
+  await page.fill("#rec-path", join(dir, "second.mcap"));
+  await page.click("#rec-start");
+  await until(page);
+  proc.kill("SIGSTOP");
+  try {
+    await page.waitForFunction(() => document.querySelector("#rec").dataset.rec === "stale", null, { timeout: 10000 });
+    assert.deepEqual(await badge(), { hidden: false, rec: "stale", text: "REC? no data" });
+    assert.deepEqual(await buttons(), { start: true, stop: true }, "nothing to press without live telemetry");
+  } finally {
+    proc.kill("SIGCONT");
+  }
+  await page.waitForFunction(() => document.querySelector("#rec").dataset.rec === "recording", null, { timeout: 10000 });
+  await page.click("#rec-stop");
+  await page.waitForFunction(() => document.querySelector("#rec").hidden);
+  assert.deepEqual(readFileSync(join(dir, "second.mcap")).subarray(0, 8), magic);
+  // The browser's own log line for the one 422 this test provokes; nothing else.
+  assert.deepEqual(errors.filter((e) => !/status of 422/.test(e)), []);
+  assert.equal(errors.length, 1, JSON.stringify(errors));
+  assert.deepEqual(obs.errors, []);
+  await page.close();
+  await obs.page.close();
+});

@@ -24,13 +24,14 @@ export const SOURCES = {
   feasibility: "GET /api/feasibility, both kinds of design",
   feasibility_planar: "GET /api/feasibility of a planar design",
   feasibility_spatial: "GET /api/feasibility of a spatial design",
-  http_error: "an HTTP error body (401, 409, 422 of PUT /api/config)",
+  http_error: "an HTTP error body (401, 409, 422 of PUT /api/config; 401, 409, 422 of POST /api/recording)",
   config_error: "the 422 body of PUT /api/config with an invalid configuration",
   telemetry_sections: "WebSocket telemetry (and GET /api/state) of a design of several sections",
   config_sections: "GET /api/config of a design of several sections",
   feasibility_sections: "GET /api/feasibility of a design of several sections, both kinds",
   feasibility_sections_planar: "GET /api/feasibility of a planar design of several sections",
   feasibility_sections_spatial: "GET /api/feasibility of a spatial design of several sections",
+  recording: "GET /api/recording and the answer of POST /api/recording (Bearer), off and recording",
 };
 
 /**
@@ -188,6 +189,27 @@ export const telemetry = {
   // sees the key only; its two fields are the server's CommandErrorJson, checked in
   // tests/control_faults.rs.
   commandError: commandErrorField(),
+  /** The server's MCAP recording: "off", "recording" or "failed". */
+  recordingState: field("telemetry", "recording.state"),
+  /** Bytes written so far. */
+  recordingBytes: field("telemetry", "recording.bytes"),
+  /** Seconds since the recording started. */
+  recordingSeconds: field("telemetry", "recording.seconds"),
+  /** Records the controller could not hand to the recorder. */
+  recordingDropped: field("telemetry", "recording.dropped"),
+};
+
+/** GET /api/recording and POST /api/recording's answer (the same object). */
+export const recording = {
+  state: field("recording", "state"),
+  /** The file being (or last) written; null before any recording. */
+  path: field("recording", "path"),
+  messages: field("recording", "messages"),
+  dropped: field("recording", "dropped"),
+  bytes: field("recording", "bytes"),
+  seconds: field("recording", "seconds"),
+  /** Why the last recording stopped early; null when it did not. */
+  error: field("recording", "error"),
 };
 
 export const config = {

@@ -16,3 +16,17 @@ export function qs(q) {
   const k = q.spatial ? `[${fmt(q.kappa[0], 1)}, ${fmt(q.kappa[1], 1)}]` : fmt(q.kappa[0], 1);
   return `kappa ${k} 1/m, eps ${fmt(q.eps, 4)}`;
 }
+
+/** A size in bytes as "0 kB", "119.0 kB" or "2.34 MB" (1 kB = 1000 B); "-" when not a number. */
+export function bytesText(n) {
+  if (typeof n !== "number" || !Number.isFinite(n) || n < 0) return "-";
+  if (n < 1e6) return `${(n / 1e3).toFixed(n === 0 ? 0 : 1)} kB`;
+  return `${(n / 1e6).toFixed(n < 1e8 ? 2 : 1)} MB`;
+}
+
+/** A duration in seconds as m:ss ("0:07", "12:03", "75:00"; whole seconds, rounded down). */
+export function durationText(s) {
+  if (typeof s !== "number" || !Number.isFinite(s) || s < 0) return "-:--";
+  const t = Math.floor(s);
+  return `${Math.floor(t / 60)}:${String(t % 60).padStart(2, "0")}`;
+}

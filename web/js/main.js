@@ -19,6 +19,7 @@ import { designSections, sectionColour } from "./sections.js";
 import { drawBackbone } from "./backbone.js";
 import { buildConfigForm, saveConfig } from "./config-form.js";
 import { setConn, renderStatus, renderNotices } from "./status.js";
+import { createRecording, renderRecording } from "./recording.js";
 
 /** The design's sections (sections.js) when it has several, else null; set with the configuration. */
 let design = null;
@@ -95,6 +96,7 @@ export function start() {
     closed: () => controls.role("observer"),
   });
   controls = createControls(conn);
+  createRecording();
 
   $("config-save").addEventListener("click", (e) => {
     e.preventDefault();
@@ -111,6 +113,7 @@ export function start() {
     controls.pollGamepad(Math.min(0.1, (now - (last || now)) / 1000));
     last = now;
     renderNotices(now);
+    renderRecording(now);
     if (takeDirty()) {
       const t0 = performance.now();
       render(controls);

@@ -100,3 +100,26 @@ export function staleText(lastWallMs, nowWallMs) {
   const ago = Math.max(0, Math.round((nowWallMs - lastWallMs) / 1000));
   return `Stale: no data since ${clock(lastWallMs)} (${ago} s ago). The instruments show the last values received.`;
 }
+
+/**
+ * The header's recording badge for telemetry's `recording` (`{state, bytes, seconds,
+ * dropped}`, or null when the server sends none):
+ * - stale: the telemetry is stale (a recording it showed may have ended since);
+ * - error: why the last recording stopped, from GET /api/recording (null: not known here).
+ * Returns `{id, text}`; id "off" (nothing to show), "recording", "failed" or "stale".
+ * `bytesText` and `durationText` are format.js's (passed in: this module stays a leaf).
+ */
+export function recordingBadge(rec, { stale, error, bytesText, durationText }) {
+  if (!rec || !rec.state || rec.state === "off") return { id: "off", text: "" };
+  if (stale) {
+    return { id: "stale", text: rec.state === "recording" ? "REC? no data" : "recording: no data" };
+  }
+  if (rec.state === "recording") {
+    const dropped = Number.isInteger(rec.dropped) && rec.dropped > 0 ? `, ${rec.dropped} dropped` : "";
+    return { id: "recording", text: `REC ${bytesText(rec.bytes)} ${durationText(rec.seconds)}${dropped}` };
+  }
+  if (rec.state === "failed") {
+    return { id: "failed", text: error ? `Recording stopped: ${error}` : "Recording stopped on an error" };
+  }
+  return { id: "other", text: `recording: ${rec.state}` };
+}

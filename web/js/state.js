@@ -53,6 +53,17 @@ export const state = {
   retry: 0,
   /** Render times of the last frames [ms]. */
   frames: [],
+  /**
+   * The recording as GET or POST /api/recording last answered (`{state, path, error, ...}`)
+   * and when [performance.now() ms], or null: the path and the error detail, which
+   * telemetry does not carry.
+   */
+  recording: null,
+  recordingAt: 0,
+  /** A request to /api/recording is on its way. */
+  recordingBusy: false,
+  /** The recording panel's note: `{text, error, state, at}`, shown while the recording's state is `state`. */
+  recordingNote: null,
 };
 
 // ---------- updates ----------
@@ -220,6 +231,21 @@ export function recordFrame(dt) {
   const f = [...fr].sort((x, y) => x - y);
   const p = (q) => f[Math.min(f.length - 1, Math.floor(q * f.length))];
   return { n: f.length, p50_ms: p(0.5), p99_ms: p(0.99), max_ms: f[f.length - 1] };
+}
+
+/** GET or POST /api/recording answered `status` (at `now`, performance.now()). */
+export function setRecording(status, now) {
+  state.recording = status;
+  state.recordingAt = now;
+}
+
+export function setRecordingBusy(b) {
+  state.recordingBusy = b;
+}
+
+/** The recording panel's note, about the recording state `recState` (after the request). */
+export function setRecordingNote(text, error, recState, now) {
+  state.recordingNote = { text, error, state: recState, at: now };
 }
 
 // ---------- derived ----------
