@@ -2,7 +2,8 @@
 //! wraps 10 000 cycles of [`ControlCore::cycle`] (drain frames, safety machine, step,
 //! encode, send, publish telemetry) on the virtual bus, through start-up, commands across
 //! the range, a stop, a fault (EMCY) and a reset, with the simulated drives and catheter
-//! stepped in the same thread between cycles (their steps are not counted).
+//! stepped in the same thread between cycles (their steps are not counted), and recording
+//! on: every cycle's records go into the tap's rings.
 //!
 //! Fixture: `config/fig11.toml`, 1 kHz, simulated time.
 
@@ -31,6 +32,12 @@ fn ten_thousand_cycles_of_the_loop_body_allocate_nothing() {
     rig.set_catheter(catheter.into_hook());
     rig.step(0.0, 0.0);
     let (mut core, link) = ControlCore::new(&cfg, Box::new(node), Some(measured)).unwrap();
+    // Recording on from the first cycle: the tap's rings drained here between cycles (as
+    // the recorder's thread would), outside the counted region.
+    let (producer, mut consumer) = tendon_teleop::control::tap::tap();
+    assert!(link.tap.put_if_empty(Box::new(producer)).is_ok());
+    consumer.flag.set(true);
+    let mut recorded = [0u64; 4];
     let handle = rig.handle();
     let before = count();
     assert!(before > 0, "the counter sees set-up allocations");
@@ -65,7 +72,15 @@ fn ten_thousand_cycles_of_the_loop_body_allocate_nothing() {
             states.push(s);
         }
         rig.step(t_ns as f64 * 1e-9 + 0.4e-3, dt);
+        recorded[0] += std::iter::from_fn(|| consumer.cycles.pop()).count() as u64;
+        recorded[1] += std::iter::from_fn(|| consumer.frames.pop()).count() as u64;
+        recorded[2] += std::iter::from_fn(|| consumer.commands.pop()).count() as u64;
+        recorded[3] += std::iter::from_fn(|| consumer.events.pop()).count() as u64;
     }
+    // The tap saw every cycle, the frames, the commands and the state changes and faults.
+    assert_eq!(recorded[0], 10_000);
+    assert!(recorded[1] > 60_000 && recorded[2] >= 400 && recorded[3] >= 6, "{recorded:?}");
+    assert_eq!(consumer.dropped(), 0);
     assert_eq!(in_cycles, 0, "{in_cycles} allocations in 10 000 cycles");
     // The run went through every state it was meant to.
     for s in [State::Enabling, State::Holding, State::Running, State::Fault] {

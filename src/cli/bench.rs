@@ -14,7 +14,8 @@ use std::time::{Duration, Instant};
 use super::CliError;
 use crate::control::{Command, Controller};
 use crate::sim::virtual_rig;
-use crate::wire::{LoopReport, PercentilesJson};
+use crate::wire::{LoopReport, PercentilesJson, RecordingCost};
+use std::path::Path;
 
 /// A design to time, by name.
 pub struct BenchDesign {
@@ -140,12 +141,40 @@ fn round1(x: f64) -> f64 {
     (x * 10.0).round() / 10.0
 }
 
+/// CPU time [s] of this process's threads named `name` (Linux `/proc/self/task/*/stat`).
+fn thread_cpu_s(name: &str) -> f64 {
+    let tick = 100.0; // USER_HZ on Linux
+    let Ok(dir) = std::fs::read_dir("/proc/self/task") else { return 0.0 };
+    let mut total = 0.0;
+    for e in dir.flatten() {
+        let stat = std::fs::read_to_string(e.path().join("stat")).unwrap_or_default();
+        let (Some(open), Some(close)) = (stat.find('('), stat.rfind(')')) else { continue };
+        if &stat[open + 1..close] != name {
+            continue;
+        }
+        let f: Vec<&str> = stat[close + 2..].split(' ').collect();
+        // Fields 14 and 15 of stat (utime, stime), here 11 and 12 after the name and state.
+        let t = |i: usize| f.get(i).and_then(|x| x.parse::<f64>().ok()).unwrap_or(0.0);
+        total += (t(11) + t(12)) / tick;
+    }
+    total
+}
+
 /// `bench loop`: the controller on the virtual rig for `seconds` [s], commanded along a
-/// slow curvature sweep; its loop figures.
-pub fn bench_loop(cfg: &Config, seconds: f64) -> Result<LoopReport, CliError> {
+/// slow curvature sweep; its loop figures; with `record`, recording all of it there.
+pub fn bench_loop(cfg: &Config, seconds: f64, record: Option<&Path>) -> Result<LoopReport, CliError> {
     let (bus, mut rig) = virtual_rig(cfg, None).map_err(|e| CliError::failed("cannot build the virtual rig", e))?;
     let ctl = Controller::start_on(cfg, bus, Some(rig.measured.clone()), rig.plant())
         .map_err(|e| CliError::failed("cannot start the controller", e))?;
+    let recorder = match record {
+        Some(p) => {
+            let r = crate::record::Recorder::new(ctl.tap_slot(), cfg, ctl.epoch_ns())
+                .ok_or_else(|| CliError::Failed("cannot record".into()))?;
+            r.start(p).map_err(|e| CliError::Usage(format!("--record: {e}")))?;
+            Some(r)
+        }
+        None => None,
+    };
     let t0 = Instant::now();
     let mut seq = 0;
     while t0.elapsed().as_secs_f64() < seconds {
@@ -156,6 +185,20 @@ pub fn bench_loop(cfg: &Config, seconds: f64) -> Result<LoopReport, CliError> {
         std::thread::sleep(Duration::from_millis(20));
     }
     let faults = ctl.telemetry().faults.as_slice().len() as u64;
+    let recording = recorder.map(|r| {
+        // The writer thread's CPU before it exits, over the run's wall time.
+        let cpu = thread_cpu_s("recorder");
+        let wall = t0.elapsed().as_secs_f64();
+        r.stop();
+        let st = r.status();
+        RecordingCost {
+            messages: st.messages,
+            dropped: st.dropped,
+            bytes: st.bytes,
+            mb_per_minute: round1(st.bytes as f64 / 1e6 / (st.seconds / 60.0).max(1e-9)),
+            writer_cpu_percent: round1(100.0 * cpu / wall.max(1e-9)),
+        }
+    });
     let s = ctl.finish();
     Ok(LoopReport {
         rate_hz: s.rate_hz,
@@ -174,5 +217,6 @@ pub fn bench_loop(cfg: &Config, seconds: f64) -> Result<LoopReport, CliError> {
         frames_sent: s.frames_sent,
         frames_received: s.frames_received,
         faults,
+        recording,
     })
 }

@@ -277,6 +277,9 @@ enum BenchCmd {
     Loop {
         #[arg(long, default_value_t = 10.0)]
         seconds: f64,
+        /// Record the run to this MCAP file and report what it cost.
+        #[arg(long, value_name = "FILE.mcap")]
+        record: Option<PathBuf>,
     },
 }
 
@@ -352,12 +355,12 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
                 Err(e) => Err(CliError::Config { path: file, issues: e.issues() }),
             }
         }
-        Some(Cmd::Bench { what: Some(BenchCmd::Loop { seconds }), .. }) => {
+        Some(Cmd::Bench { what: Some(BenchCmd::Loop { seconds, record }), .. }) => {
             let cfg = load(config.as_deref())?;
             if !(seconds.is_finite() && seconds > 0.0) {
                 return Err(CliError::Usage("--seconds must be a positive number".into()));
             }
-            let report = bench::bench_loop(&cfg, seconds)?;
+            let report = bench::bench_loop(&cfg, seconds, record.as_deref())?;
             say(&(serde_json::to_string_pretty(&report).expect("a report serialises") + "\n"))?;
             Ok(())
         }

@@ -94,7 +94,8 @@ pub fn export(path: &Path, dir: &Path) -> Result<Exported, ReplayError> {
         rows.push(row);
     }
     if read == 0 {
-        return Err(ReplayError::Foreign(shown, truncated.unwrap_or_else(|| "no messages".into())));
+        let why = truncated.map_or_else(|| "no messages".to_string(), |t| t.replace("after 0 messages: ", ""));
+        return Err(ReplayError::Foreign(shown, format!("not an MCAP file with messages ({why})")));
     }
     std::fs::create_dir_all(dir).map_err(|e| ReplayError::Read(dir.display().to_string(), e.to_string()))?;
     let mut files = BTreeMap::new();

@@ -216,8 +216,9 @@ impl Recorder {
                 inner.consumer = Some(o.consumer);
             }
             Err(_) => {
+                self.flag.set(false);
                 inner.last =
-                    Some(RecordingStatus { state: "failed", error: Some("the writer failed".into()), ..status })
+                    Some(RecordingStatus { state: "failed", error: Some("the recorder failed".into()), ..status })
             }
         }
         true
@@ -228,16 +229,23 @@ impl Recorder {
         if inner.running.as_ref().is_some_and(|r| r.thread.is_finished()) {
             let r = inner.running.take().expect("checked");
             let status = Self::status_of(&r, "failed", None);
-            if let Ok(o) = r.thread.join() {
-                inner.last = Some(RecordingStatus {
-                    state: if o.error.is_some() { "failed" } else { "off" },
-                    messages: o.messages,
-                    bytes: o.bytes,
-                    dropped: o.dropped,
-                    error: o.error,
-                    ..status
-                });
-                inner.consumer = Some(o.consumer);
+            match r.thread.join() {
+                Ok(o) => {
+                    inner.last = Some(RecordingStatus {
+                        state: if o.error.is_some() { "failed" } else { "off" },
+                        messages: o.messages,
+                        bytes: o.bytes,
+                        dropped: o.dropped,
+                        error: o.error,
+                        ..status
+                    });
+                    inner.consumer = Some(o.consumer);
+                }
+                // The tap's consuming end went with the thread: no more recordings.
+                Err(_) => {
+                    self.flag.set(false);
+                    inner.last = Some(RecordingStatus { error: Some("the recorder failed".into()), ..status });
+                }
             }
         }
     }

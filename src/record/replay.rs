@@ -125,11 +125,9 @@ pub fn read(path: &Path) -> Result<Recording, ReplayError> {
             _ => {}
         }
     }
-    if rec.messages == 0 && rec.truncated.is_some() {
-        return Err(ReplayError::Foreign(
-            shown,
-            format!("no message could be read ({})", rec.truncated.unwrap_or_default()),
-        ));
+    if rec.messages == 0 {
+        let why = rec.truncated.map_or_else(|| "no messages".to_string(), |t| t.replace("after 0 messages: ", ""));
+        return Err(ReplayError::Foreign(shown, format!("not an MCAP file with messages ({why})")));
     }
     Ok(rec)
 }

@@ -72,27 +72,72 @@ pub fn discard(c: &mut TapConsumer) {
 }
 
 /// The file, counting the bytes that reached it (its furthest position) in `end`.
+///
+/// The first I/O error (a full disk) is kept in `failed` and every later write is taken
+/// and discarded: the MCAP writer never sees an error (it cannot be finished or even
+/// dropped cleanly after one), and the recording loop ends on `failed` at its next check.
 struct Counted {
     file: File,
+    /// Position and end as the writer sees them (kept after a failure, when nothing
+    /// reaches the file any more).
     pos: u64,
+    virtual_end: u64,
     end: Arc<Counters>,
+    failed: Arc<std::sync::Mutex<Option<String>>>,
+}
+
+impl Counted {
+    fn fail(&self, e: &std::io::Error) {
+        let mut f = self.failed.lock().unwrap_or_else(|p| p.into_inner());
+        if f.is_none() {
+            *f = Some(e.to_string());
+        }
+    }
+
+    fn has_failed(&self) -> bool {
+        self.failed.lock().unwrap_or_else(|p| p.into_inner()).is_some()
+    }
 }
 
 impl Write for Counted {
     fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
-        let n = self.file.write(buf)?;
-        self.pos += n as u64;
-        self.end.bytes.fetch_max(self.pos, Ordering::Relaxed);
-        Ok(n)
+        if !self.has_failed() {
+            match self.file.write_all(buf) {
+                Ok(()) => self.end.bytes.fetch_max(self.pos + buf.len() as u64, Ordering::Relaxed),
+                Err(e) => {
+                    self.fail(&e);
+                    0
+                }
+            };
+        }
+        // After a failure the file is virtual: positions stay consistent for the writer.
+        self.pos += buf.len() as u64;
+        self.virtual_end = self.virtual_end.max(self.pos);
+        Ok(buf.len())
     }
     fn flush(&mut self) -> std::io::Result<()> {
-        self.file.flush()
+        if !self.has_failed() {
+            if let Err(e) = self.file.flush() {
+                self.fail(&e);
+            }
+        }
+        Ok(())
     }
 }
 
 impl Seek for Counted {
     fn seek(&mut self, to: SeekFrom) -> std::io::Result<u64> {
-        self.pos = self.file.seek(to)?;
+        let target = match to {
+            SeekFrom::Start(p) => p as i128,
+            SeekFrom::Current(d) => self.pos as i128 + d as i128,
+            SeekFrom::End(d) => self.virtual_end as i128 + d as i128,
+        };
+        self.pos = target.clamp(0, u64::MAX as i128) as u64;
+        if !self.has_failed() {
+            if let Err(e) = self.file.seek(SeekFrom::Start(self.pos)) {
+                self.fail(&e);
+            }
+        }
         Ok(self.pos)
     }
 }
@@ -149,8 +194,8 @@ impl Out {
     }
 }
 
-fn open(file: File, counters: Arc<Counters>) -> Result<Out, String> {
-    let sink = BufWriter::with_capacity(1 << 20, Counted { file, pos: 0, end: counters });
+fn open(file: File, counters: Arc<Counters>, failed: Arc<std::sync::Mutex<Option<String>>>) -> Result<Out, String> {
+    let sink = BufWriter::with_capacity(1 << 20, Counted { file, pos: 0, virtual_end: 0, end: counters, failed });
     let opts =
         mcap::WriteOptions::new().profile("").compression(Some(mcap::Compression::Zstd)).chunk_size(Some(1 << 20));
     let mut w = mcap::Writer::with_options(sink, opts).map_err(|e| e.to_string())?;
@@ -190,7 +235,9 @@ impl Clock {
 pub fn run(job: Job) -> Outcome {
     let Job { file, path, mut consumer, notes, stop, counters, config, epoch_ns, flag, failed } = job;
     let dropped0 = consumer.dropped();
-    let mut out = match open(file, counters.clone()) {
+    let io_error = Arc::new(std::sync::Mutex::new(None::<String>));
+    let io_failed = || io_error.lock().unwrap_or_else(|p| p.into_inner()).clone();
+    let mut out = match open(file, counters.clone(), io_error.clone()) {
         Ok(o) => o,
         Err(e) => {
             failed.store(true, Ordering::Release);
@@ -235,6 +282,10 @@ pub fn run(job: Job) -> Outcome {
             }
             last_flush = Instant::now();
         }
+        if let Some(e) = io_failed() {
+            result = Err(e);
+            break;
+        }
         if stop.load(Ordering::Acquire) {
             match stopping_since {
                 None => {
@@ -269,7 +320,7 @@ pub fn run(job: Job) -> Outcome {
     };
     let finish = out.w.finish().map_err(|e| e.to_string());
     let bytes = counters.bytes.load(Ordering::Relaxed);
-    let error = error.or(finish.err()).map(|e| format!("{}: {e}", path.display()));
+    let error = error.or(finish.err()).or_else(io_failed).map(|e| format!("{}: {e}", path.display()));
     if let Some(e) = &error {
         failed.store(true, Ordering::Release);
         tracing::warn!("recording stopped: {e}");
@@ -285,6 +336,8 @@ struct Stream {
     names: Vec<String>,
     spatial: bool,
     scene_every: u64,
+    /// A state change has been written (else the first cycle says the state it starts in).
+    state_seen: bool,
 }
 
 impl Stream {
@@ -292,7 +345,7 @@ impl Stream {
         let names = config.manipulator.tendons.iter().map(|t| t.name.clone()).collect();
         let spatial = config.is_spatial();
         let scene_every = u64::from((config.controller.rate_hz / config.server.telemetry_hz.max(1)).max(1));
-        Stream { config, names, spatial, scene_every }
+        Stream { config, names, spatial, scene_every, state_seen: false }
     }
 
     fn config(&mut self, out: &mut Out, cycle: u64, t: u64) -> Result<(), String> {
@@ -320,7 +373,7 @@ impl Stream {
         }
         while let Some(r) = c.cycles.pop() {
             let t = &r.telemetry;
-            if clock.last_cycle == 0 {
+            if clock.last_cycle == 0 && !self.state_seen {
                 // The state the recording starts in (its changes follow as they happen).
                 let v = json!({"cycle": t.seq, "kind": "state", "from": null, "to": t.state.name()});
                 out.put_json(out.ch.event, clock.epoch_ns + r.now_ns, &v)?;
@@ -383,9 +436,12 @@ impl Stream {
         out.put_json(out.ch.command, clock.at(r.cycle), &json!({"cycle": r.cycle, "seq": c.seq, "q": q}))
     }
 
-    fn event(&self, out: &mut Out, r: &EventRecord, clock: &Clock) -> Result<(), String> {
+    fn event(&mut self, out: &mut Out, r: &EventRecord, clock: &Clock) -> Result<(), String> {
         let v = match r.kind {
-            EventKind::State { from, to } => json!({"kind": "state", "from": from.name(), "to": to.name()}),
+            EventKind::State { from, to } => {
+                self.state_seen = true;
+                json!({"kind": "state", "from": from.name(), "to": to.name()})
+            }
             EventKind::Fault(f) => json!({"kind": "fault", "name": f.name(), "node": f.node, "code": f.code}),
             EventKind::Request(bits) => json!({
                 "kind": "request",

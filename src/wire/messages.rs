@@ -208,4 +208,22 @@ pub struct LoopReport {
     pub frames_received: u64,
     /// Faults raised during the run.
     pub faults: u64,
+    /// With `--record`: what the recording cost.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub recording: Option<RecordingCost>,
+}
+
+/// What a recording cost a `bench loop` run.
+#[derive(Debug, Clone, Serialize)]
+pub struct RecordingCost {
+    /// Messages written.
+    pub messages: u64,
+    /// Records the controller could not hand over.
+    pub dropped: u64,
+    /// File size [bytes].
+    pub bytes: u64,
+    /// File size per minute of recording [MB].
+    pub mb_per_minute: f64,
+    /// The writer thread's CPU time over the run's wall time [% of one core].
+    pub writer_cpu_percent: f64,
 }

@@ -18,7 +18,7 @@ pub use command::{
 };
 pub use messages::{
     AuthReply, ErrorBody, ErrorMsg, FeasibilityDirection, FeasibilityLimits, Hello, LeaseLost, LoopReport,
-    Percentiles as PercentilesJson, PlanarFeasibility, SpatialFeasibility, Stopped,
+    Percentiles as PercentilesJson, PlanarFeasibility, RecordingCost, SpatialFeasibility, Stopped,
 };
 pub use output::{ForwardOutput, LineError, SolveLineError, SolveOutput, requested_resolver, solve_line, solve_object};
 pub use telemetry::{CommandErrorJson, FaultJson, LoopJson, TelemetryJson};

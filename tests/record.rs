@@ -1,0 +1,353 @@
+//! Recording and replay, through the real binary: `play --record` and `serve --record`
+//! write MCAP; `replay` re-runs it bit for bit (and a what-if with another resolver does
+//! not); the `mcap` Python package reads what `serve` wrote (every cycle without a gap,
+//! commands, frames, configuration, events, Foxglove's schema on `/scene`); a server killed
+//! mid-recording leaves a file a streaming reader reads up to the cut; the REST API's
+//! refusals; a full disk stops the recording and not the loop.
+//!
+//! The Python checks need `python3` with the `mcap` package (CI installs it): without it a
+//! test says so and skips that part, unless `CI` is set, where that is a failure.
+
+mod common;
+#[path = "common/server.rs"]
+mod support;
+
+use common::{Proc, free_port, next_json};
+use futures_util::SinkExt;
+use serde_json::{Value, json};
+use std::net::SocketAddr;
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+use tendon_teleop::record::replay;
+use tokio_tungstenite::tungstenite::Message;
+
+const BIN: &str = env!("CARGO_BIN_EXE_tendon-teleop");
+const TOKEN: &str = "record-test-token-0123456789";
+const BEARER: (&str, &str) = ("Authorization", "Bearer record-test-token-0123456789");
+
+fn run(args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(BIN).args(args).stdin(Stdio::null()).output().unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into(),
+        String::from_utf8_lossy(&out.stderr).into(),
+    )
+}
+
+/// A script: a curvature, then another with a strain, then a third, over 2 s.
+fn script(dir: &Path, lines: &[Value]) -> String {
+    let p = dir.join("script.jsonl");
+    std::fs::write(&p, lines.iter().map(|l| l.to_string() + "\n").collect::<String>()).unwrap();
+    p.to_str().unwrap().to_string()
+}
+
+/// `python3 tests/record_check.py FILE [--stream]`, parsed; `None` (said) when python3 or its
+/// `mcap` package is missing outside CI.
+fn python_check(file: &Path, stream: bool) -> Option<Value> {
+    let mut cmd = Command::new("python3");
+    cmd.arg("tests/record_check.py").arg(file);
+    if stream {
+        cmd.arg("--stream");
+    }
+    let out = match cmd.output() {
+        Ok(o) => o,
+        Err(e) => return skip(&format!("python3: {e}")),
+    };
+    let err = String::from_utf8_lossy(&out.stderr);
+    if !out.status.success() {
+        if err.contains("No module named 'mcap'") {
+            return skip("the mcap package is not installed (pip install mcap)");
+        }
+        panic!("record_check.py failed: {err}");
+    }
+    Some(serde_json::from_slice(&out.stdout).unwrap())
+}
+
+fn skip(why: &str) -> Option<Value> {
+    assert!(std::env::var("CI").is_err(), "CI must read recordings in Python: {why}");
+    eprintln!("NOTE: the Python reader part did nothing: {why}");
+    None
+}
+
+fn cycles_without_gaps(cycles: &[u64]) {
+    assert!(!cycles.is_empty());
+    for w in cycles.windows(2) {
+        assert_eq!(w[1], w[0] + 1, "a gap in /telemetry's cycles at {}", w[0]);
+    }
+}
+
+#[test]
+fn play_records_and_replay_reproduces_it_bit_for_bit_and_a_what_if_differs() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = script(
+        dir.path(),
+        &[
+            json!({"t": 0.2, "kappa": 40.0, "eps": 0.1}),
+            json!({"t": 0.8, "kappa": -60.0}),
+            json!({"t": 1.4, "kappa": 90.0, "eps": 0.05}),
+        ],
+    );
+    for design in ["config/default.toml", "config/two-section.toml"] {
+        let file = dir.path().join("run.mcap");
+        let f = file.to_str().unwrap();
+        let script = if design.contains("two") {
+            let lines = [
+                json!({"t": 0.2, "sections": [{"kappa": [10.0, 0.0]}, {"kappa": [0.0, 30.0]}]}),
+                json!({"t": 1.0, "sections": [{"kappa": [0.0, -20.0], "eps": 0.01}, {"kappa": [40.0, 0.0]}]}),
+            ];
+            self::script(dir.path(), &lines)
+        } else {
+            s.clone()
+        };
+        let (code, _, err) = run(&["play", "--config", design, "--record", f, "--seconds", "2", &script]);
+        assert_eq!(code, 0, "{design}: {err}");
+        let (code, out, err) = run(&["replay", f]);
+        let v: Value = serde_json::from_str(out.trim()).unwrap_or_else(|e| panic!("{design}: {e}: {out} {err}"));
+        assert_eq!(code, 0, "{design}: {v} {err}");
+        assert_eq!(v["mismatches"], 0, "{design}: {v}");
+        assert_eq!(v["first_mismatch"], Value::Null);
+        assert_eq!(v["compared"], v["cycles"]);
+        assert!(v["cycles"].as_u64().unwrap() > 1000, "{design}: {v}");
+        // The same commands with the minimum-norm resolver: other tensions from the first command on.
+        let (code, out, _) = run(&["replay", f, "--resolver", "min-norm"]);
+        let w: Value = serde_json::from_str(out.trim()).unwrap();
+        assert_eq!(code, 1, "{w}");
+        assert!(w["mismatches"].as_u64().unwrap() > 0, "{w}");
+        assert_eq!(w["resolver"], "min-norm");
+        assert_eq!(w["first_mismatch"]["field"], "tensions", "{w}");
+    }
+}
+
+#[test]
+fn a_broken_recorded_value_is_named_as_the_first_mismatch_and_the_replayed_run_is_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = script(dir.path(), &[json!({"t": 0.1, "kappa": 50.0, "eps": 0.1})]);
+    let file = dir.path().join("run.mcap");
+    let (code, _, err) = run(&["play", "--record", file.to_str().unwrap(), "--seconds", "1.2", &s]);
+    assert_eq!(code, 0, "{err}");
+    let mut rec = replay::read(&file).unwrap();
+    assert!(rec.truncated.is_none());
+    let clean = replay::replay(&rec, None, None, None).unwrap();
+    assert_eq!(clean.mismatches, 0, "{clean:?}");
+    // One tension of one late cycle, one ulp off.
+    let i = rec.cycles.len() - 100;
+    let cycle = rec.cycles[i].cycle;
+    let t = rec.cycles[i].fields[1][2].as_f64().unwrap();
+    rec.cycles[i].fields[1][2] = json!(f64::from_bits(t.to_bits() + 1));
+    let s = replay::replay(&rec, None, None, None).unwrap();
+    assert_eq!(s.mismatches, 1, "{s:?}");
+    let m = s.first_mismatch.unwrap();
+    assert_eq!((m.cycle, m.field), (cycle, "tensions"));
+    assert_eq!(m.replayed[2], json!(t));
+    // --out: the replayed run is a recording of its own, and replays clean.
+    let out = dir.path().join("replayed.mcap");
+    let clean = replay::replay(&replay::read(&file).unwrap(), None, None, Some(&out)).unwrap();
+    assert_eq!(clean.mismatches, 0);
+    let again = replay::read(&out).unwrap();
+    // Every replayed cycle, from the first (the original began recording a little later).
+    let cycles: Vec<u64> = again.cycles.iter().map(|c| c.cycle).collect();
+    cycles_without_gaps(&cycles);
+    assert_eq!((cycles[0], cycles.last()), (1, rec.cycles.last().map(|c| c.cycle).as_ref()));
+    assert_eq!(replay::replay(&again, None, None, None).unwrap().mismatches, 0);
+    // export: a CSV per channel, a row per message.
+    let csv = dir.path().join("csv");
+    let (code, out, err) = run(&["export", file.to_str().unwrap(), "--out", csv.to_str().unwrap()]);
+    assert_eq!(code, 0, "{err}");
+    let v: Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(v["files"]["telemetry.csv"], rec.cycles.len() as u64);
+    let text = std::fs::read_to_string(csv.join("telemetry.csv")).unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    for col in ["log_time_ns", "cycle", "t_ns", "state", "tensions.0", "counts_cmd.2", "q.kappa", "q.eps"] {
+        assert!(header.contains(&col), "{col} not in {header:?}");
+    }
+    assert_eq!(text.lines().count(), rec.cycles.len() + 1);
+}
+
+#[test]
+fn replay_of_a_foreign_or_missing_file_is_one_clear_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let junk = dir.path().join("junk.mcap");
+    std::fs::write(&junk, b"not an mcap file at all").unwrap();
+    for (args, want) in [
+        (vec!["replay", junk.to_str().unwrap()], "not an MCAP file"),
+        (vec!["replay", "/nonexistent/x.mcap"], "cannot read"),
+        (vec!["export", junk.to_str().unwrap(), "--out", dir.path().to_str().unwrap()], "not an MCAP file"),
+        (vec!["replay", junk.to_str().unwrap(), "--resolver", "fastest"], "unknown resolver"),
+    ] {
+        let (code, _, err) = run(&args);
+        assert_eq!(code, 2, "{args:?}: {err}");
+        assert!(err.contains(want), "{args:?}: {err}");
+        assert_eq!(err.lines().count(), 1, "{args:?}: {err}");
+    }
+}
+
+/// `serve --record FILE` on a free port, up.
+async fn serve(args: &[&str]) -> (Proc, SocketAddr) {
+    let port = free_port();
+    let bind = format!("127.0.0.1:{port}");
+    let mut all = vec!["serve", "--bind", &bind];
+    all.extend_from_slice(args);
+    let p = Proc::spawn(
+        "serve",
+        Command::new(BIN)
+            .args(&all)
+            .env("TENDON_TELEOP_TOKEN", TOKEN)
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit()),
+    );
+    let addr: SocketAddr = bind.parse().unwrap();
+    let t0 = Instant::now();
+    while tokio::net::TcpStream::connect(addr).await.is_err() {
+        assert!(t0.elapsed() < Duration::from_secs(30), "serve did not come up");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    (p, addr)
+}
+
+/// An operator on `addr` sending `n` commands 20 ms apart.
+async fn operate(addr: SocketAddr, n: u64) {
+    let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/ws")).await.unwrap();
+    ws.send(Message::text(json!({"type": "auth", "token": TOKEN}).to_string())).await.unwrap();
+    loop {
+        let v = next_json(&mut ws).await;
+        if v["type"] == "auth" {
+            assert_eq!(v["ok"], true);
+            break;
+        }
+    }
+    for seq in 1..=n {
+        let kappa = 60.0 * (seq as f64 * 0.05).sin();
+        ws.send(Message::text(json!({"type": "command", "kappa": kappa, "eps": 0.1, "seq": seq}).to_string()))
+            .await
+            .unwrap();
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn serve_records_what_the_python_mcap_reader_reads_and_the_api_refuses_bad_requests() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("serve.mcap");
+    let (mut srv, addr) = serve(&["--record", file.to_str().unwrap()]).await;
+    operate(addr, 60).await;
+    let http = |m: &'static str, body: String, auth: bool| async move {
+        let h: Vec<(&str, &str)> = if auth { vec![BEARER] } else { vec![] };
+        support::http(addr, m, "/api/recording", &h, &body).await
+    };
+    // The API: the token, the path, one recording at a time.
+    assert_eq!(http("GET", String::new(), false).await.status, 401);
+    let st = http("GET", String::new(), true).await.json();
+    assert_eq!(st["state"], "recording", "{st}");
+    assert_eq!(st["path"], file.to_str().unwrap());
+    let again = json!({"action": "start", "path": dir.path().join("b.mcap")}).to_string();
+    let r = http("POST", again, true).await;
+    assert_eq!(r.status, 409, "{}", r.body);
+    assert_eq!(http("POST", json!({"action": "stop"}).to_string(), false).await.status, 401);
+    let r = http("POST", json!({"action": "stop"}).to_string(), true).await;
+    assert_eq!(r.status, 200, "{}", r.body);
+    let st = r.json();
+    assert_eq!(st["state"], "off", "{st}");
+    assert!(st["bytes"].as_u64().unwrap() > 1000 && st["messages"].as_u64().unwrap() > 1000, "{st}");
+    assert_eq!(st["dropped"], 0, "{st}");
+    for (body, status, want) in [
+        (json!({"action": "start", "path": "/nonexistent-dir/x.mcap"}), 422, "cannot create"),
+        (json!({"action": "start", "path": dir.path().join("x.txt")}), 422, "must end in .mcap"),
+        (json!({"action": "start"}), 400, "path"),
+        (json!({"action": "pause"}), 400, "action"),
+        (json!({"action": "stop", "force": true}), 400, "unknown key"),
+    ] {
+        let r = http("POST", body.to_string(), true).await;
+        assert_eq!(r.status, status, "{body}: {}", r.body);
+        assert!(r.body.contains(want), "{body}: {}", r.body);
+    }
+    // The loop went on through all of it.
+    let t = support::http(addr, "GET", "/api/state", &[], "").await.json();
+    assert!(t["state"] == "holding" || t["state"] == "running", "{t}");
+    assert_eq!(t["recording"]["state"], "off", "{t}");
+    srv.signal(libc::SIGTERM);
+    let _ = srv.exit_within(Duration::from_secs(20)).await;
+
+    // Our own reader: every recorded cycle, in order.
+    let rec = replay::read(&file).unwrap();
+    assert!(rec.truncated.is_none(), "{:?}", rec.truncated);
+    cycles_without_gaps(&rec.cycles.iter().map(|c| c.cycle).collect::<Vec<_>>());
+    assert!(!rec.commands.is_empty());
+    // The Python package's.
+    let Some(py) = python_check(&file, false) else { return };
+    cycles_without_gaps(&serde_json::from_value::<Vec<u64>>(py["cycles"].clone()).unwrap());
+    assert_eq!(py["cycles"].as_array().unwrap().len(), rec.cycles.len());
+    assert_eq!(py["schemas"]["/scene"], "foxglove.SceneUpdate", "{}", py["schemas"]);
+    for topic in ["/telemetry", "/command", "/can", "/config", "/event", "/scene"] {
+        assert_eq!(py["encodings"][topic], "json", "{topic}");
+        assert_eq!(py["schema_encodings"][topic], "jsonschema", "{topic}");
+        assert!(py["topics"][topic].as_u64().unwrap_or(0) > 0, "{topic}: {}", py["topics"]);
+    }
+    assert_eq!(py["compression"], json!(["zstd"]));
+    // Every command the controller took (the operator sent 60; a cycle takes the newest).
+    let seqs: Vec<u64> = py["commands"].as_array().unwrap().iter().map(|c| c["seq"].as_u64().unwrap()).collect();
+    assert!(seqs.len() >= 30 && seqs.windows(2).all(|w| w[1] > w[0]), "{seqs:?}");
+    assert!(py["can_dirs"]["tx"].as_u64().unwrap() > 0 && py["can_dirs"]["rx"].as_u64().unwrap() > 0);
+    assert_eq!(py["config"]["controller"]["rate_hz"], 1000);
+    let kinds: Vec<&str> = py["events"].as_array().unwrap().iter().filter_map(|e| e["kind"].as_str()).collect();
+    for k in ["recording_started", "state", "lease", "recording_stopped"] {
+        assert!(kinds.contains(&k), "{k} not in {kinds:?}");
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_server_killed_mid_recording_leaves_every_closed_chunk_readable() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("killed.mcap");
+    let (mut srv, addr) = serve(&["--record", file.to_str().unwrap()]).await;
+    operate(addr, 40).await;
+    // At least a few 250 ms chunks closed and flushed, then no chance to finish.
+    let st = support::http(addr, "GET", "/api/recording", &[BEARER], "").await.json();
+    assert!(st["bytes"].as_u64().unwrap() > 0, "{st}");
+    srv.kill();
+    let rec = replay::read(&file).unwrap();
+    let cycles: Vec<u64> = rec.cycles.iter().map(|c| c.cycle).collect();
+    cycles_without_gaps(&cycles);
+    assert!(cycles.len() > 200, "{} cycles before the kill", cycles.len());
+    let Some(py) = python_check(&file, true) else { return };
+    let got: Vec<u64> = serde_json::from_value(py["cycles"].clone()).unwrap();
+    cycles_without_gaps(&got);
+    assert!(got.len() > 200, "{}", py);
+    assert_eq!(py["schemas"]["/scene"], "foxglove.SceneUpdate");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_full_disk_stops_the_recording_with_its_reason_and_the_loop_goes_on() {
+    let dir = tempfile::tempdir().unwrap();
+    let full = dir.path().join("full.mcap");
+    std::os::unix::fs::symlink("/dev/full", &full).unwrap();
+    let (mut srv, addr) = serve(&[]).await;
+    let start = json!({"action": "start", "path": full}).to_string();
+    let r = support::http(addr, "POST", "/api/recording", &[BEARER], &start).await;
+    assert_eq!(r.status, 200, "{}", r.body);
+    let t0 = Instant::now();
+    let st = loop {
+        let st = support::http(addr, "GET", "/api/recording", &[BEARER], "").await.json();
+        if st["state"] != "recording" {
+            break st;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(20), "still recording onto /dev/full: {st}");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    assert_eq!(st["state"], "failed", "{st}");
+    assert!(st["error"].as_str().unwrap().contains("No space left"), "{st}");
+    operate(addr, 10).await;
+    let t = support::http(addr, "GET", "/api/state", &[], "").await.json();
+    assert!(t["state"] == "running" || t["state"] == "holding", "{t}");
+    assert_eq!(t["recording"]["state"], "failed");
+    // A new recording to a good path works after it.
+    let good = json!({"action": "start", "path": dir.path().join("good.mcap")}).to_string();
+    assert_eq!(support::http(addr, "POST", "/api/recording", &[BEARER], &good).await.status, 200);
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let r = support::http(addr, "POST", "/api/recording", &[BEARER], &json!({"action": "stop"}).to_string()).await;
+    assert_eq!(r.json()["state"], "off", "{}", r.body);
+    srv.signal(libc::SIGTERM);
+    let _ = srv.exit_within(Duration::from_secs(20)).await;
+    assert!(replay::read(&dir.path().join("good.mcap")).unwrap().cycles.len() > 10);
+}
