@@ -128,6 +128,7 @@ fn a_broken_recorded_value_is_named_as_the_first_mismatch_and_the_replayed_run_i
     assert_eq!(code, 0, "{err}");
     let mut rec = replay::read(&file).unwrap();
     assert!(rec.truncated.is_none());
+    assert_eq!(rec.cycles[0].cycle, 1, "play --record holds the run from its first cycle");
     let clean = replay::replay(&rec, None, None, None).unwrap();
     assert_eq!(clean.mismatches, 0, "{clean:?}");
     // One tension of one late cycle, one ulp off.
@@ -145,10 +146,10 @@ fn a_broken_recorded_value_is_named_as_the_first_mismatch_and_the_replayed_run_i
     let clean = replay::replay(&replay::read(&file).unwrap(), None, None, Some(&out)).unwrap();
     assert_eq!(clean.mismatches, 0);
     let again = replay::read(&out).unwrap();
-    // Every replayed cycle, from the first (the original began recording a little later).
+    // Every replayed cycle.
     let cycles: Vec<u64> = again.cycles.iter().map(|c| c.cycle).collect();
     cycles_without_gaps(&cycles);
-    assert_eq!((cycles[0], cycles.last()), (1, rec.cycles.last().map(|c| c.cycle).as_ref()));
+    assert_eq!(cycles, rec.cycles.iter().map(|c| c.cycle).collect::<Vec<_>>());
     assert_eq!(replay::replay(&again, None, None, None).unwrap().mismatches, 0);
     // export: a CSV per channel, a row per message.
     let csv = dir.path().join("csv");
@@ -262,6 +263,10 @@ async fn serve_records_what_the_python_mcap_reader_reads_and_the_api_refuses_bad
         assert_eq!(r.status, status, "{body}: {}", r.body);
         assert!(r.body.contains(want), "{body}: {}", r.body);
     }
+    let metrics = support::http(addr, "GET", "/metrics", &[], "").await.body;
+    for want in ["tendon_teleop_recording 0", "tendon_teleop_recording_dropped 0", "tendon_teleop_recording_bytes "] {
+        assert!(metrics.contains(want), "{want} not in /metrics");
+    }
     // The loop went on through all of it.
     let t = support::http(addr, "GET", "/api/state", &[], "").await.json();
     assert!(t["state"] == "holding" || t["state"] == "running", "{t}");
@@ -273,6 +278,10 @@ async fn serve_records_what_the_python_mcap_reader_reads_and_the_api_refuses_bad
     let rec = replay::read(&file).unwrap();
     assert!(rec.truncated.is_none(), "{:?}", rec.truncated);
     cycles_without_gaps(&rec.cycles.iter().map(|c| c.cycle).collect::<Vec<_>>());
+    assert_eq!(rec.cycles[0].cycle, 1, "serve --record holds the run from its first cycle");
+    // And it replays exactly: the operator's commands at the cycles that took them.
+    let s = replay::replay(&rec, None, None, None).unwrap();
+    assert_eq!((s.mismatches, s.compared), (0, rec.cycles.len() as u64), "{s:?}");
     assert!(!rec.commands.is_empty());
     // The Python package's.
     let Some(py) = python_check(&file, false) else { return };

@@ -164,17 +164,20 @@ fn thread_cpu_s(name: &str) -> f64 {
 /// slow curvature sweep; its loop figures; with `record`, recording all of it there.
 pub fn bench_loop(cfg: &Config, seconds: f64, record: Option<&Path>) -> Result<LoopReport, CliError> {
     let (bus, mut rig) = virtual_rig(cfg, None).map_err(|e| CliError::failed("cannot build the virtual rig", e))?;
-    let ctl = Controller::start_on(cfg, bus, Some(rig.measured.clone()), rig.plant())
-        .map_err(|e| CliError::failed("cannot start the controller", e))?;
+    let (r, tap) = crate::record::Recorder::detached(cfg);
     let recorder = match record {
         Some(p) => {
-            let r = crate::record::Recorder::new(ctl.tap_slot(), cfg, ctl.epoch_ns())
-                .ok_or_else(|| CliError::Failed("cannot record".into()))?;
             r.start(p).map_err(|e| CliError::Usage(format!("--record: {e}")))?;
             Some(r)
         }
         None => None,
     };
+    let ctl =
+        Controller::start_tapped(cfg, bus, Some(rig.measured.clone()), rig.plant(), recorder.as_ref().map(|_| tap))
+            .map_err(|e| CliError::failed("cannot start the controller", e))?;
+    if let Some(r) = &recorder {
+        r.set_epoch(ctl.epoch_ns());
+    }
     let t0 = Instant::now();
     let mut seq = 0;
     while t0.elapsed().as_secs_f64() < seconds {

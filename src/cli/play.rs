@@ -48,16 +48,19 @@ pub fn play(
 ) -> Result<(), PlayError> {
     let names: Vec<String> = cfg.manipulator.tendons.iter().map(|t| t.name.clone()).collect();
     let seconds = options.seconds;
-    let ctl = Controller::start_on(cfg, bus, measured, options.plant)?;
+    // Recording before the first cycle, so the file holds the whole run.
+    let (r, tap) = crate::record::Recorder::detached(cfg);
     let recorder = match options.record {
         Some(p) => {
-            let r = crate::record::Recorder::new(ctl.tap_slot(), cfg, ctl.epoch_ns())
-                .ok_or(crate::record::RecordError::Unavailable)?;
             r.start(p)?;
             Some(r)
         }
         None => None,
     };
+    let ctl = Controller::start_tapped(cfg, bus, measured, options.plant, recorder.as_ref().map(|_| tap))?;
+    if let Some(r) = &recorder {
+        r.set_epoch(ctl.epoch_ns());
+    }
     let end = seconds.unwrap_or_else(|| script.last().map_or(0.0, |l| l.t) + 1.0);
     let period = 1.0 / f64::from(telemetry_hz.max(1));
     let t0 = Instant::now();

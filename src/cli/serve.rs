@@ -63,18 +63,16 @@ pub fn serve(
         _ => None,
     };
     let plant = bus.rig.as_mut().and_then(|r| r.plant());
-    let ctl = Controller::start_on(&cfg, bus.bus, bus.measured.clone(), plant)
-        .map_err(|e| CliError::failed("cannot start the controller", e))?;
-    let port = Arc::new(LiveControl::new(ctl, &cfg));
+    // `--record`: recording before the first cycle, so the file holds the whole run.
+    let (recorder, tap) = crate::record::Recorder::detached(&cfg);
     if let Some(p) = record {
-        use crate::server::ControlPort;
-        let r = port.recorder().ok_or_else(|| CliError::Failed("this controller cannot record".into()))?;
-        if let Err(e) = r.start(p) {
-            port.shutdown();
-            return Err(CliError::Usage(format!("--record: {e}")));
-        }
+        recorder.start(p).map_err(|e| CliError::Usage(format!("--record: {e}")))?;
         tracing::info!("recording to {}", p.display());
     }
+    let ctl = Controller::start_tapped(&cfg, bus.bus, bus.measured.clone(), plant, Some(tap))
+        .map_err(|e| CliError::failed("cannot start the controller", e))?;
+    recorder.set_epoch(ctl.epoch_ns());
+    let port = Arc::new(LiveControl::with_recorder(ctl, &cfg, Some(recorder)));
     let state = AppState::with_options(cfg.clone(), port.clone(), token, options);
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)

@@ -84,7 +84,22 @@ impl Controller {
         measured: Option<SlotReader<Measured>>,
         plant: Option<Plant>,
     ) -> Result<Controller, ControlError> {
+        Self::start_tapped(cfg, bus, measured, plant, None)
+    }
+
+    /// [`Controller::start_on`] with a recording tap in place before the first cycle (a
+    /// recorder made for it, already recording, holds every cycle).
+    pub fn start_tapped(
+        cfg: &Config,
+        bus: Box<dyn CanBus>,
+        measured: Option<SlotReader<Measured>>,
+        plant: Option<Plant>,
+        tap: Option<Box<tap::TapProducer>>,
+    ) -> Result<Controller, ControlError> {
         let (core, link) = ControlCore::new(cfg, bus, measured)?;
+        if let Some(t) = tap {
+            let _ = link.tap.put_if_empty(t);
+        }
         let epoch_ns =
             std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64);
         let thread = std::thread::Builder::new()

@@ -116,7 +116,7 @@ pub struct Recorder {
     inner: Mutex<Inner>,
     config: Mutex<Config>,
     /// Wall clock [ns since the Unix epoch] at the controller's cycle clock 0.
-    epoch_ns: u64,
+    epoch_ns: Arc<AtomicU64>,
     failed: Arc<AtomicBool>,
 }
 
@@ -127,16 +127,32 @@ impl Recorder {
     /// A recorder for the controller whose tap slot is `slot`, running `cfg`; `epoch_ns` is
     /// the wall clock at its cycle clock 0. `None` when the slot is already taken.
     pub fn new(slot: &BoxSlot<crate::control::tap::TapProducer>, cfg: &Config, epoch_ns: u64) -> Option<Recorder> {
+        let (r, producer) = Self::detached(cfg);
+        r.set_epoch(epoch_ns);
+        slot.put_if_empty(producer).ok()?;
+        Some(r)
+    }
+
+    /// A recorder and the producing end of its tap, for a controller not started yet
+    /// (`Controller::start_tapped`): a recording started before the controller holds
+    /// every cycle from the first, which is what lets `replay` reproduce it exactly. Set the
+    /// controller's [`Recorder::set_epoch`] once it runs.
+    pub fn detached(cfg: &Config) -> (Recorder, Box<crate::control::tap::TapProducer>) {
         let (producer, consumer) = tap();
         let flag = consumer.flag.clone();
-        slot.put_if_empty(Box::new(producer)).ok()?;
-        Some(Recorder {
+        let r = Recorder {
             flag,
             inner: Mutex::new(Inner { consumer: Some(consumer), running: None, last: None }),
             config: Mutex::new(cfg.clone()),
-            epoch_ns,
+            epoch_ns: Arc::new(AtomicU64::new(unix_ns())),
             failed: Arc::new(AtomicBool::new(false)),
-        })
+        };
+        (r, Box::new(producer))
+    }
+
+    /// The wall clock [ns since the Unix epoch] at the controller's cycle clock 0.
+    pub fn set_epoch(&self, epoch_ns: u64) {
+        self.epoch_ns.store(epoch_ns, Ordering::Release);
     }
 
     fn lock(&self) -> std::sync::MutexGuard<'_, Inner> {
@@ -179,7 +195,7 @@ impl Recorder {
             stop: stop.clone(),
             counters: counters.clone(),
             config: cfg,
-            epoch_ns: self.epoch_ns,
+            epoch_ns: self.epoch_ns.clone(),
             flag: self.flag.clone(),
             failed: self.failed.clone(),
         };
@@ -188,6 +204,11 @@ impl Recorder {
             .spawn(move || writer::run(job))
             .map_err(|e| RecordError::Create { path: shown.clone(), reason: e.to_string() })?;
         self.failed.store(false, Ordering::Release);
+        // On when the writer has the file's header and configuration down (or has failed).
+        let t0 = std::time::Instant::now();
+        while !self.flag.is_on() && !thread.is_finished() && t0.elapsed() < std::time::Duration::from_secs(2) {
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
         inner.running =
             Some(Running { path: shown, started: std::time::Instant::now(), stop, notes: tx, counters, thread });
         Ok(())

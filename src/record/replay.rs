@@ -225,7 +225,7 @@ pub fn replay(
                 stop: stop.clone(),
                 counters: Arc::new(super::Counters::default()),
                 config: cfg.clone(),
-                epoch_ns: 0,
+                epoch_ns: Arc::new(std::sync::atomic::AtomicU64::new(0)),
                 flag: flag.clone(),
                 failed: Arc::new(AtomicBool::new(false)),
             };

@@ -41,8 +41,8 @@ pub struct Job {
     pub counters: Arc<Counters>,
     /// The configuration at the start.
     pub config: Config,
-    /// Wall clock [ns] at the controller's cycle clock 0.
-    pub epoch_ns: u64,
+    /// Wall clock [ns] at the controller's cycle clock 0 (set once the controller runs).
+    pub epoch_ns: Arc<std::sync::atomic::AtomicU64>,
     /// The tap's on/off flag.
     pub flag: Arc<crate::control::tap::TapFlag>,
     /// Set when the recording ended on an error.
@@ -217,7 +217,7 @@ fn open(file: File, counters: Arc<Counters>, failed: Arc<std::sync::Mutex<Option
 
 /// The state a recording keeps between batches.
 struct Clock {
-    epoch_ns: u64,
+    epoch: Arc<std::sync::atomic::AtomicU64>,
     last_cycle: u64,
     last_ns: u64,
     period_ns: u64,
@@ -227,7 +227,11 @@ impl Clock {
     /// Log time of cycle `c` [ns since the Unix epoch].
     fn at(&self, c: u64) -> u64 {
         let d = c as i128 - self.last_cycle as i128;
-        (self.epoch_ns as i128 + self.last_ns as i128 + d * self.period_ns as i128).max(0) as u64
+        (self.epoch() as i128 + self.last_ns as i128 + d * self.period_ns as i128).max(0) as u64
+    }
+
+    fn epoch(&self) -> u64 {
+        self.epoch.load(Ordering::Acquire)
     }
 }
 
@@ -251,7 +255,7 @@ pub fn run(job: Job) -> Outcome {
         }
     };
     let period_ns = 1_000_000_000 / u64::from(config.controller.rate_hz.max(1));
-    let mut clock = Clock { epoch_ns, last_cycle: 0, last_ns: 0, period_ns };
+    let mut clock = Clock { epoch: epoch_ns, last_cycle: 0, last_ns: 0, period_ns };
     let mut st = Stream::new(config);
     let started = super::unix_ns();
     let mut result = st.config(&mut out, 0, started);
@@ -376,7 +380,7 @@ impl Stream {
             if clock.last_cycle == 0 && !self.state_seen {
                 // The state the recording starts in (its changes follow as they happen).
                 let v = json!({"cycle": t.seq, "kind": "state", "from": null, "to": t.state.name()});
-                out.put_json(out.ch.event, clock.epoch_ns + r.now_ns, &v)?;
+                out.put_json(out.ch.event, clock.epoch() + r.now_ns, &v)?;
             }
             clock.last_cycle = t.seq;
             clock.last_ns = r.now_ns;

@@ -24,8 +24,15 @@ pub struct LiveControl {
 impl LiveControl {
     /// Wrap a started controller; `cfg` names the tendons in telemetry.
     pub fn new(ctl: Controller, cfg: &Config) -> LiveControl {
+        let recorder = Recorder::new(ctl.tap_slot(), cfg, ctl.epoch_ns());
+        Self::with_recorder(ctl, cfg, recorder)
+    }
+
+    /// [`LiveControl::new`] with the controller's recorder made before it started
+    /// ([`Recorder::detached`]).
+    pub fn with_recorder(ctl: Controller, cfg: &Config, recorder: Option<Recorder>) -> LiveControl {
         LiveControl {
-            recorder: Recorder::new(ctl.tap_slot(), cfg, ctl.epoch_ns()),
+            recorder,
             ctl: RwLock::new(Some(ctl)),
             names: Mutex::new(cfg.manipulator.tendons.iter().map(|t| t.name.clone()).collect()),
             faults_seen: AtomicU64::new(0),
@@ -150,6 +157,15 @@ impl ControlPort for LiveControl {
                 frames_sent: s.frames_sent,
                 frames_received: s.frames_received,
                 faults: self.faults_seen.load(Ordering::Relaxed),
+                recording: self.recorder.as_ref().map(|r| {
+                    let s = r.status();
+                    super::port::RecordingMetrics {
+                        on: s.state == "recording",
+                        bytes: s.bytes,
+                        messages: s.messages,
+                        dropped: s.dropped,
+                    }
+                }),
             }
         })
         .unwrap_or_default()

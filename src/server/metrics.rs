@@ -58,6 +58,18 @@ pub fn render(c: &Counters, m: &LoopMetrics) -> String {
     line(&mut s, "can_frames_sent_total", "counter", "CAN frames sent.", m.frames_sent);
     line(&mut s, "can_frames_received_total", "counter", "CAN frames received.", m.frames_received);
     line(&mut s, "faults_total", "counter", "Faults raised.", m.faults);
+    if let Some(r) = &m.recording {
+        line(&mut s, "recording", "gauge", "1 while recording to MCAP, else 0.", u8::from(r.on));
+        line(&mut s, "recording_bytes", "gauge", "Bytes written by the current (or last) recording.", r.bytes);
+        line(&mut s, "recording_messages", "gauge", "Messages written by the current (or last) recording.", r.messages);
+        line(
+            &mut s,
+            "recording_dropped",
+            "gauge",
+            "Records the controller could not hand to the current (or last) recording.",
+            r.dropped,
+        );
+    }
     let ld = |a: &AtomicU64| a.load(Ordering::Relaxed);
     line(&mut s, "ws_clients", "gauge", "WebSocket clients connected.", c.ws_clients.load(Ordering::Relaxed));
     line(&mut s, "ws_commands_total", "counter", "Operator commands passed to the controller.", ld(&c.ws_commands));

@@ -47,6 +47,21 @@ pub struct LoopMetrics {
     pub frames_received: u64,
     /// Faults raised since start.
     pub faults: u64,
+    /// The recording's state, for a controller that can record.
+    pub recording: Option<RecordingMetrics>,
+}
+
+/// A recording's figures for `/metrics`.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct RecordingMetrics {
+    /// Recording now.
+    pub on: bool,
+    /// Bytes written by the current (or last) recording.
+    pub bytes: u64,
+    /// Messages written.
+    pub messages: u64,
+    /// Records dropped.
+    pub dropped: u64,
 }
 
 /// What the server needs from the controller. Every method returns promptly.

@@ -78,7 +78,7 @@ impl VirtualRig {
 /// (each on its tendon's bus) and catheter, and the controller's nodes behind one [`CanBus`]
 /// ([`MultiBus`] when there are several; wrapped in a candump `-L` [`LoggedBus`] writing to
 /// `log` when given, lines named by `can.interfaces`). Start the controller with
-/// [`VirtualRig::plant`] ([`crate::control::Controller::start_on`]), or nothing answers.
+/// [`VirtualRig::plant`] (the controller's `start_on`), or nothing answers.
 /// Fails only when the log file cannot be created.
 pub fn virtual_rig(cfg: &Config, log: Option<&Path>) -> std::io::Result<(Box<dyn CanBus>, VirtualRig)> {
     let buses: Vec<VirtualBus> = (0..cfg.can.n_buses()).map(|_| VirtualBus::new()).collect();
