@@ -172,7 +172,9 @@ fn user_mistakes_exit_2_with_a_clear_line() {
     std::fs::write(&script, "{\"t\": 0, \"kappa\": 1}\n{\"t\": 0.1, \"kapa\": 1}\n").unwrap();
     let (s, m, sc) = (syntax.to_str().unwrap(), missing.to_str().unwrap(), script.to_str().unwrap());
     let two = "config/two-section.toml";
-    let cases: [(&[&str], &str); 10] = [
+    let cases: [(&[&str], &str); 12] = [
+        (&["serve", "--record", "/nonexistent-dir/run.mcap"], "--record: cannot create the recording"),
+        (&["serve", "--record", "run.txt"], "must end in .mcap"),
         (
             &["serve", "--config", two, "--can", "socketcan:vcan0"],
             "this design has 3 buses (can.interfaces), so give 3",
