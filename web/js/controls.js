@@ -22,7 +22,7 @@ import {
   setError, setTokenStopped, resetSections,
 } from "./state.js";
 import { designSections } from "./sections.js";
-import { createSectionPads } from "./section-pads.js";
+import { createSectionPads, drawPad as drawPadOn, INACTIVE } from "./section-pads.js";
 
 /** Commands per second while operator: well inside command_timeout_ms; the server holds if these stop. */
 const SEND_HZ = 20;
@@ -131,24 +131,9 @@ export function createControls(conn) {
 
   // ---------- the 2-D pad (spatial designs) ----------
   function drawPad() {
-    const g = pad.getContext("2d"), w = pad.width, h = pad.height, m = maxCurvature();
-    g.clearRect(0, 0, w, h);
-    g.strokeStyle = "#ccd";
-    g.beginPath();
-    g.arc(w / 2, h / 2, w / 2 - 4, 0, 2 * Math.PI);
-    g.stroke();
-    g.beginPath();
-    g.moveTo(w / 2, 4);
-    g.lineTo(w / 2, h - 4);
-    g.moveTo(4, h / 2);
-    g.lineTo(w - 4, h / 2);
-    g.stroke();
-    const px = w / 2 + (state.kappa[0] / m) * (w / 2 - 4), py = h / 2 - (state.kappa[1] / m) * (h / 2 - 4);
-    g.fillStyle = state.role === "operator" ? "#2f7dd1" : "#9aa3ae";
-    g.beginPath();
-    g.arc(px, py, 7, 0, 2 * Math.PI);
-    g.fill();
+    drawPadOn(pad, state.kappa, maxCurvature(), state.role === "operator" ? "#2f7dd1" : INACTIVE);
   }
+
 
   function padEvent(e) {
     if (state.role !== "operator" || !(e.buttons & 1)) return;

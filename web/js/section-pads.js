@@ -16,6 +16,30 @@ import { sectionColour } from "./sections.js";
 
 const PAD = 170; // pad size [px]
 
+/** Pad colour when the controls are not the operator's. */
+export const INACTIVE = "#9aa3ae";
+
+/** A curvature pad: its circle of radius `m` [1/m], its axes, and a dot at `k` in `colour`. */
+export function drawPad(pad, k, m, colour) {
+  const g = pad.getContext("2d"), w = pad.width, h = pad.height;
+  g.clearRect(0, 0, w, h);
+  g.strokeStyle = "#ccd";
+  g.beginPath();
+  g.arc(w / 2, h / 2, w / 2 - 4, 0, 2 * Math.PI);
+  g.stroke();
+  g.beginPath();
+  g.moveTo(w / 2, 4);
+  g.lineTo(w / 2, h - 4);
+  g.moveTo(4, h / 2);
+  g.lineTo(w - 4, h / 2);
+  g.stroke();
+  const px = w / 2 + (k[0] / m) * (w / 2 - 4), py = h / 2 - (k[1] / m) * (h / 2 - 4);
+  g.fillStyle = colour;
+  g.beginPath();
+  g.arc(px, py, 7, 0, 2 * Math.PI);
+  g.fill();
+}
+
 export function createSectionPads() {
   let sections = []; // sections.js, [] on one-section designs
   let boxes = []; // per section: { box, pad, range, out, eps, auto }
@@ -190,29 +214,10 @@ export function createSectionPads() {
       b.box.classList.toggle("selected", j === state.selected);
       b.out.textContent = isSpatial() ? `[${fmt(k[0], 1)}, ${fmt(k[1], 1)}] 1/m` : `${fmt(k[0], 1)} 1/m`;
       if (b.range) b.range.value = String(k[0]);
-      if (b.pad) drawPad(b.pad, k, m, op, sectionColour(j));
+      if (b.pad) drawPad(b.pad, k, m, op ? sectionColour(j) : INACTIVE);
     });
   }
 
-  function drawPad(pad, k, m, op, colour) {
-    const g = pad.getContext("2d"), w = pad.width, h = pad.height;
-    g.clearRect(0, 0, w, h);
-    g.strokeStyle = "#ccd";
-    g.beginPath();
-    g.arc(w / 2, h / 2, w / 2 - 4, 0, 2 * Math.PI);
-    g.stroke();
-    g.beginPath();
-    g.moveTo(w / 2, 4);
-    g.lineTo(w / 2, h - 4);
-    g.moveTo(4, h / 2);
-    g.lineTo(w - 4, h / 2);
-    g.stroke();
-    const px = w / 2 + (k[0] / m) * (w / 2 - 4), py = h / 2 - (k[1] / m) * (h / 2 - 4);
-    g.fillStyle = op ? colour : "#9aa3ae";
-    g.beginPath();
-    g.arc(px, py, 7, 0, 2 * Math.PI);
-    g.fill();
-  }
 
   function padEvent(j, e) {
     if (state.role !== "operator" || !(e.buttons & 1)) return;
