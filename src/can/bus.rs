@@ -70,6 +70,17 @@ impl BusError {
     }
 }
 
+/// The bus indices of a [`CanBus::route`] mask, lowest first (no allocation).
+pub fn buses_of(mut mask: u32) -> impl Iterator<Item = usize> {
+    std::iter::from_fn(move || {
+        (mask != 0).then(|| {
+            let b = mask.trailing_zeros() as usize;
+            mask &= mask - 1;
+            b
+        })
+    })
+}
+
 /// A CAN bus as the real-time thread sees it: non-blocking, allocation-free send and receive.
 pub trait CanBus: Send {
     /// Queue one frame for transmission; never blocks (a full queue is [`BusError::TxQueueFull`]).
@@ -336,16 +347,14 @@ impl<B: CanBus> CanBus for LoggedBus<B> {
     /// Sends, then logs one line per bus the frame went on: a frame for several buses (a
     /// SYNC) is sent on each in turn, logged where it was sent, and the first error returned.
     fn send(&mut self, f: &CanFrame) -> Result<(), BusError> {
-        let mut mask = self.inner.route(f);
+        let mask = self.inner.route(f);
         if mask.count_ones() <= 1 {
             self.inner.send(f)?;
             self.log(Direction::Tx, if mask == 0 { 0 } else { mask.trailing_zeros() as usize }, f);
             return Ok(());
         }
         let mut first = Ok(());
-        while mask != 0 {
-            let b = mask.trailing_zeros() as usize;
-            mask &= mask - 1;
+        for b in buses_of(mask) {
             match self.inner.send_on(b, f) {
                 Ok(()) => self.log(Direction::Tx, b, f),
                 Err(e) => first = first.and(Err(e)),

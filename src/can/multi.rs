@@ -10,7 +10,7 @@
 //! Real-time: the buses and the route table are fixed when it is built; `send` and
 //! `try_recv` only index and call the buses, no allocation.
 
-use super::bus::{BusError, CanBus};
+use super::bus::{BusError, CanBus, buses_of};
 use super::frame::CanFrame;
 
 /// Most buses one [`MultiBus`] spans (a bit each in [`CanBus::route`]'s mask).
@@ -57,11 +57,8 @@ impl CanBus for MultiBus {
     /// Send on every bus [`CanBus::route`] names; the first error is returned after the
     /// frame has been offered to every one of them.
     fn send(&mut self, f: &CanFrame) -> Result<(), BusError> {
-        let mut mask = self.route(f);
         let mut first = Ok(());
-        while mask != 0 {
-            let b = mask.trailing_zeros() as usize;
-            mask &= mask - 1;
+        for b in buses_of(self.route(f)) {
             if let Err(e) = self.buses[b].send(f) {
                 first = first.and(Err(e));
             }

@@ -20,6 +20,7 @@ use super::stats::{Histogram, LoopStats, WaitMode};
 use super::step::{Command, StepState, step};
 use super::tap::{EventKind, TapProducer};
 use super::telemetry::Telemetry;
+use crate::can::bus::buses_of;
 use crate::can::cia402::{self, NmtCommand, SdoValue};
 use crate::can::{CanBus, CanFrame, Direction};
 use crate::config::Config;
@@ -253,13 +254,11 @@ impl ControlCore {
     fn send(&mut self, f: &CanFrame) -> bool {
         match self.bus.send(f) {
             Ok(()) => {
-                let mut mask = self.bus.route(f);
-                self.frames_sent += u64::from(mask.count_ones().max(1)); // a SYNC counts once per bus
+                let mask = self.bus.route(f).max(1);
+                self.frames_sent += u64::from(mask.count_ones()); // a SYNC counts once per bus
                 if let Some(tap) = self.tap.as_deref_mut().filter(|t| t.on) {
-                    mask = mask.max(1);
-                    while mask != 0 {
-                        tap.frame(self.seq, mask.trailing_zeros() as usize, Direction::Tx, f);
-                        mask &= mask - 1;
+                    for b in buses_of(mask) {
+                        tap.frame(self.seq, b, Direction::Tx, f);
                     }
                 }
                 true

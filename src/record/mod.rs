@@ -117,7 +117,6 @@ pub struct Recorder {
     config: Mutex<Config>,
     /// Wall clock [ns since the Unix epoch] at the controller's cycle clock 0.
     epoch_ns: Arc<AtomicU64>,
-    failed: Arc<AtomicBool>,
 }
 
 /// The longest recording path accepted [bytes].
@@ -145,7 +144,6 @@ impl Recorder {
             inner: Mutex::new(Inner { consumer: Some(consumer), running: None, last: None }),
             config: Mutex::new(cfg.clone()),
             epoch_ns: Arc::new(AtomicU64::new(unix_ns())),
-            failed: Arc::new(AtomicBool::new(false)),
         };
         (r, Box::new(producer))
     }
@@ -196,14 +194,11 @@ impl Recorder {
             counters: counters.clone(),
             config: cfg,
             epoch_ns: self.epoch_ns.clone(),
-            flag: self.flag.clone(),
-            failed: self.failed.clone(),
         };
         let thread = std::thread::Builder::new()
             .name("recorder".into())
             .spawn(move || writer::run(job))
             .map_err(|e| RecordError::Create { path: shown.clone(), reason: e.to_string() })?;
-        self.failed.store(false, Ordering::Release);
         // On when the writer has the file's header and configuration down (or has failed).
         let t0 = std::time::Instant::now();
         while !self.flag.is_on() && !thread.is_finished() && t0.elapsed() < std::time::Duration::from_secs(2) {
@@ -222,9 +217,23 @@ impl Recorder {
             return false;
         };
         r.stop.store(true, Ordering::Release);
-        let status = Self::status_of(&r, "off", None);
-        let outcome = r.thread.join();
-        match outcome {
+        self.end(&mut inner, r);
+        true
+    }
+
+    /// A recording that ended on its own (a write error): take its consumer back.
+    fn reap(&self, inner: &mut Inner) {
+        if inner.running.as_ref().is_some_and(|r| r.thread.is_finished()) {
+            let r = inner.running.take().expect("checked");
+            self.end(inner, r);
+        }
+    }
+
+    /// Join a recording's writer (stopped, or ended on its own): keep how it ended, and take
+    /// the tap's consuming end back for the next one.
+    fn end(&self, inner: &mut Inner, r: Running) {
+        let status = Self::status_of(&r, "failed", None);
+        match r.thread.join() {
             Ok(o) => {
                 inner.last = Some(RecordingStatus {
                     state: if o.error.is_some() { "failed" } else { "off" },
@@ -236,37 +245,10 @@ impl Recorder {
                 });
                 inner.consumer = Some(o.consumer);
             }
+            // The tap's consuming end went with the thread: no more recordings.
             Err(_) => {
                 self.flag.set(false);
-                inner.last =
-                    Some(RecordingStatus { state: "failed", error: Some("the recorder failed".into()), ..status })
-            }
-        }
-        true
-    }
-
-    /// A recording that ended on its own (a write error): take its consumer back.
-    fn reap(&self, inner: &mut Inner) {
-        if inner.running.as_ref().is_some_and(|r| r.thread.is_finished()) {
-            let r = inner.running.take().expect("checked");
-            let status = Self::status_of(&r, "failed", None);
-            match r.thread.join() {
-                Ok(o) => {
-                    inner.last = Some(RecordingStatus {
-                        state: if o.error.is_some() { "failed" } else { "off" },
-                        messages: o.messages,
-                        bytes: o.bytes,
-                        dropped: o.dropped,
-                        error: o.error,
-                        ..status
-                    });
-                    inner.consumer = Some(o.consumer);
-                }
-                // The tap's consuming end went with the thread: no more recordings.
-                Err(_) => {
-                    self.flag.set(false);
-                    inner.last = Some(RecordingStatus { error: Some("the recorder failed".into()), ..status });
-                }
+                inner.last = Some(RecordingStatus { error: Some("the recorder failed".into()), ..status });
             }
         }
     }

@@ -226,8 +226,6 @@ pub fn replay(
                 counters: Arc::new(super::Counters::default()),
                 config: cfg.clone(),
                 epoch_ns: Arc::new(std::sync::atomic::AtomicU64::new(0)),
-                flag: flag.clone(),
-                failed: Arc::new(AtomicBool::new(false)),
             };
             let t = std::thread::spawn(move || writer::run(job));
             while !flag.is_on() && !t.is_finished() {

@@ -12,8 +12,6 @@ use crate::can::Direction;
 use crate::config::Config;
 use crate::control::rt::{REQ_RESET, REQ_SHUTDOWN, REQ_STOP};
 use crate::control::tap::{CommandRecord, EventKind, EventRecord, FrameRecord, TapConsumer};
-use crate::model::Q;
-use crate::wire::QJson;
 use serde_json::{Value, json};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -43,10 +41,6 @@ pub struct Job {
     pub config: Config,
     /// Wall clock [ns] at the controller's cycle clock 0 (set once the controller runs).
     pub epoch_ns: Arc<std::sync::atomic::AtomicU64>,
-    /// The tap's on/off flag.
-    pub flag: Arc<crate::control::tap::TapFlag>,
-    /// Set when the recording ended on an error.
-    pub failed: Arc<AtomicBool>,
 }
 
 /// How a recording ended.
@@ -237,14 +231,14 @@ impl Clock {
 
 /// Run one recording to its end.
 pub fn run(job: Job) -> Outcome {
-    let Job { file, path, mut consumer, notes, stop, counters, config, epoch_ns, flag, failed } = job;
+    let Job { file, path, mut consumer, notes, stop, counters, config, epoch_ns } = job;
+    let flag = consumer.flag.clone();
     let dropped0 = consumer.dropped();
     let io_error = Arc::new(std::sync::Mutex::new(None::<String>));
     let io_failed = || io_error.lock().unwrap_or_else(|p| p.into_inner()).clone();
     let mut out = match open(file, counters.clone(), io_error.clone()) {
         Ok(o) => o,
         Err(e) => {
-            failed.store(true, Ordering::Release);
             return Outcome {
                 consumer,
                 messages: 0,
@@ -326,7 +320,6 @@ pub fn run(job: Job) -> Outcome {
     let bytes = counters.bytes.load(Ordering::Relaxed);
     let error = error.or(finish.err()).or_else(io_failed).map(|e| format!("{}: {e}", path.display()));
     if let Some(e) = &error {
-        failed.store(true, Ordering::Release);
         tracing::warn!("recording stopped: {e}");
     }
     let dropped = consumer.dropped() - dropped0;
@@ -477,9 +470,4 @@ impl Stream {
         out.buf = buf;
         res
     }
-}
-
-/// q as the recording's JSON (the wire's form).
-pub fn q_json(q: &Q) -> Value {
-    serde_json::to_value(QJson::from(q)).unwrap_or(Value::Null)
 }
