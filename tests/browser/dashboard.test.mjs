@@ -1031,11 +1031,20 @@ test("recording: the operator starts and stops an MCAP recording from the consol
   }, live.source, { timeout: 10000 });
   await until(page);
   await until(obs.page);
-  const b = await badge();
+  // The badge against the telemetry it was drawn from: read both in one page turn, after a
+  // frame has rendered the latest telemetry (two separate reads straddle a 250 ms flush of
+  // the file, which alone grows it by more than the bound).
+  const agree = await page.waitForFunction((re) => {
+    const text = document.querySelector("#rec").textContent;
+    const t = window.__console.telemetry.recording;
+    const m = new RegExp(re).exec(text);
+    if (!m || t.state !== "recording") return false;
+    const shown = Number(m[1]) * (m[3] === "MB" ? 1e6 : 1e3);
+    return Math.abs(shown - t.bytes) < Math.max(2e4, t.bytes * 0.2) ? { text, bytes: t.bytes } : false;
+  }, live.source, { timeout: 10000 }).then((h) => h.jsonValue(), () => null);
+  assert.ok(agree, "the REC badge's size never matched telemetry's recording.bytes");
   const t = await page.evaluate(() => window.__console.telemetry.recording);
   assert.equal(t.state, "recording");
-  const [, size, , unit] = live.exec(b.text);
-  assert.ok(Math.abs(Number(size) * (unit === "MB" ? 1e6 : 1e3) - t.bytes) < Math.max(2e4, t.bytes * 0.2), `${b.text} vs ${t.bytes} B`);
   assert.equal(await page.$eval("#rec-file", (e) => e.textContent), `Writing ${file}`);
   assert.deepEqual(await buttons(), { start: true, stop: false }, "Stop while recording");
   assert.deepEqual(await buttons(obs.page), { start: true, stop: true }, "the observer without the token can do neither");
