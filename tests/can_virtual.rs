@@ -465,7 +465,7 @@ fn bench_thread_boots_the_drives_and_feeds_the_catheter_hook() {
     let stop = Arc::new(AtomicBool::new(false));
     let calls = Arc::new(AtomicU64::new(0));
     let c = calls.clone();
-    let hook = Box::new(move |counts: &[i32]| {
+    let hook = Box::new(move |counts: &[i32], _t: f64| {
         assert_eq!(counts, &[0, 0, 0]);
         c.fetch_add(1, Ordering::Relaxed);
     });

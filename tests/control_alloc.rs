@@ -88,3 +88,79 @@ fn ten_thousand_cycles_of_the_loop_body_allocate_nothing() {
     }
     assert_eq!(core.telemetry().state, State::Running);
 }
+
+/// The imperfect plant and the feedback loop allocate nothing either: 5000 cycles on
+/// `config/catheter-bench.toml` (conduit friction, the shape sensor at 40 Hz) with
+/// `feedback = "integral"`, counting the control cycle AND the plant's step (which runs on
+/// the control thread in lockstep), through commands across the range.
+#[test]
+fn the_plant_and_the_feedback_loop_allocate_nothing() {
+    let mut cfg = common::catheter_bench();
+    cfg.controller.feedback = tendon_teleop::config::Feedback::Integral;
+    let bus = VirtualBus::new();
+    let node = bus.node();
+    let mut rig = SimRig::new(&cfg, bus.node());
+    let (catheter, measured) = Catheter::new(&cfg);
+    rig.set_catheter(catheter.into_hook());
+    rig.step(0.0, 0.0);
+    let (mut core, link) = ControlCore::new(&cfg, Box::new(node), Some(measured)).unwrap();
+    let mut in_cycles = 0;
+    let period = 2_000_000u64; // 500 Hz
+    for k in 1..=5_000u64 {
+        let t_ns = k * period;
+        if k % 50 == 0 {
+            let a = k as f64 * 2e-3;
+            link.command(Command::new([40.0 * (0.5 * a).sin(), 30.0 * (0.3 * a).cos()], None, k));
+        }
+        let a = count();
+        core.cycle(t_ns);
+        rig.step(t_ns as f64 * 1e-9 + 0.8e-3, 2e-3);
+        in_cycles += count() - a;
+    }
+    let t = core.telemetry();
+    assert_eq!(t.state, State::Running);
+    assert!(t.sensor_counts.0 > 150, "the sensor was heard: {:?}", t.sensor_counts);
+    assert!(t.q_correction.as_slice().iter().any(|v| *v != 0.0), "feedback corrected");
+    assert_eq!(in_cycles, 0, "{in_cycles} allocations in 5000 cycles with the plant");
+}
+
+/// Task space allocates nothing either: 3000 cycles on `config/two-section.toml` with a
+/// tip command every 10 cycles along a circle (each one the controller's inverse
+/// kinematics, then the step), the clutch out and in, and tip deltas.
+#[test]
+fn the_loop_with_inverse_kinematics_allocates_nothing() {
+    use tendon_teleop::wire::TipCommand;
+    let cfg = tendon_teleop::config::Config::from_toml_str(include_str!("../config/two-section.toml")).unwrap();
+    let (bus, mut rig) = tendon_teleop::sim::virtual_rig(&cfg, None).unwrap();
+    let mut plant = rig.plant().unwrap();
+    let (mut core, link) = ControlCore::new(&cfg, bus, Some(rig.measured.clone())).unwrap();
+    let period = 1_000_000_000 / u64::from(cfg.controller.rate_hz);
+    let mut in_cycles = 0;
+    let mut tips = 0;
+    for k in 1..=3_000u64 {
+        let t_ns = k * period;
+        if k > 200 && k % 10 == 0 {
+            let a = k as f64 * 0.002;
+            let c = if k % 100 == 0 {
+                TipCommand::Delta([0.0005, 0.0, 0.0])
+            } else {
+                TipCommand::At([0.006 * a.cos() - 0.006, 0.006 * a.sin(), 0.095])
+            };
+            link.command(Command::tip(c, k));
+            tips += 1;
+        }
+        match k {
+            1500 => link.request(rt::REQ_CLUTCH_OUT),
+            1700 => link.request(rt::REQ_CLUTCH_IN),
+            _ => {}
+        }
+        let a = count();
+        core.cycle(t_ns);
+        in_cycles += count() - a;
+        plant(t_ns);
+    }
+    let t = core.telemetry();
+    assert_eq!(t.state, State::Running);
+    assert!(t.tip_target.is_some() && tips > 250);
+    assert_eq!(in_cycles, 0, "{in_cycles} allocations in 3000 cycles with inverse kinematics");
+}

@@ -192,13 +192,14 @@ fn play_prints_telemetry_lines_and_logs_candump() {
         "# a short script\n{\"t\": 0.0, \"kappa\": 20.0, \"eps\": 0.1}\n\n{\"t\": 0.3, \"kappa\": -20.0}\n",
         false,
         1,
+        3,
     )
     .unwrap();
     assert_eq!(script.len(), 2);
     assert_eq!(script[1].command.eps, None);
-    assert!(tendon_teleop::wire::parse_script("{\"t\": 1}\n{\"t\": 0.5, \"kappa\": 1}", false, 1).is_err());
+    assert!(tendon_teleop::wire::parse_script("{\"t\": 1}\n{\"t\": 0.5, \"kappa\": 1}", false, 1, 3).is_err());
     assert!(
-        tendon_teleop::wire::parse_script("{\"t\": 0, \"kappa\": 1, \"x\": 2}", false, 1)
+        tendon_teleop::wire::parse_script("{\"t\": 0, \"kappa\": 1, \"x\": 2}", false, 1, 3)
             .unwrap_err()
             .to_string()
             .contains("line 1")

@@ -119,6 +119,22 @@ pub fn run(designs: &[BenchDesign], quick: bool) -> Value {
         let (step_med, step_p90) = time_per_call(samples, batch, |i| {
             let _ = black_box(mm.solve(black_box(&raw[i % raw.len()])));
         });
+        // Task space: the inverse kinematics per command along a path of tip targets (the
+        // tips of a slow walk between the feasible commands above, 1 mm apart at most, as
+        // an operator's stream of tip commands), warm-started from the previous answer as in
+        // the loop; and the whole step with it (IK, then filter, minimax, displacements).
+        let targets = tip_path(&man, &qs, 1e-3);
+        let mut here = Q::zeros_sections(man.k, man.sec_m);
+        let (ik_med, ik_p90) = time_per_call(samples, batch, |i| {
+            let r = crate::model::ik(&mut mm, black_box(targets[i % targets.len()]), &here);
+            here = r.q;
+        });
+        let mut here = Q::zeros_sections(man.k, man.sec_m);
+        let (ikstep_med, ikstep_p90) = time_per_call(samples, batch, |i| {
+            let r = crate::model::ik(&mut mm, black_box(targets[i % targets.len()]), &here);
+            here = r.q;
+            let _ = black_box(mm.solve(&r.q));
+        });
         let speedup = match (medians.get(&ResolverKind::MinimaxLp), medians.get(&ResolverKind::Minimax)) {
             (Some(lp), Some(mx)) => json!(round1(lp / mx)),
             _ => Value::Null,
@@ -132,9 +148,28 @@ pub fn run(designs: &[BenchDesign], quick: bool) -> Value {
             "control_step": {"median_ns": round1(step_med), "p90_ns": round1(step_p90),
                              "what": "filter (35) + minimax + displacements (28) + counts"},
             "minimax_speedup_vs_lp": speedup,
+            "inverse_kinematics": {"median_ns": round1(ik_med), "p90_ns": round1(ik_p90),
+                                   "what": "tip target -> feasible q, warm-started, targets <= 1 mm apart"},
+            "control_step_with_ik": {"median_ns": round1(ikstep_med), "p90_ns": round1(ikstep_p90),
+                                     "what": "inverse kinematics + the control step"},
         }));
     }
     json!({"unit": "ns per call", "samples": samples, "batch": batch, "designs": out})
+}
+
+/// Tip targets along straight walks between the tips of `qs`, at most `step` [m] apart.
+fn tip_path(man: &Manipulator, qs: &[Q], step: f64) -> Vec<[f64; 3]> {
+    let mut out = Vec::new();
+    for w in qs.windows(2).take(64) {
+        let (a, b) = (crate::model::tip(man, &w[0]), crate::model::tip(man, &w[1]));
+        let d = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2) + (b[2] - a[2]).powi(2)).sqrt();
+        let n = (d / step).ceil().max(1.0) as usize;
+        for i in 0..n {
+            let t = i as f64 / n as f64;
+            out.push([a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1]), a[2] + t * (b[2] - a[2])]);
+        }
+    }
+    out
 }
 
 fn round1(x: f64) -> f64 {

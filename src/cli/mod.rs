@@ -5,13 +5,20 @@
 //!
 //! The rooms: [`offline`] (`solve`, `forward`, `check-config`, `sweep`), [`plot`] (the SVG
 //! plots of `sweep`), [`bench`] (`bench` and `bench loop`), [`play`] (`play`), [`serve`]
-//! (`serve` and the bus it opens), and `mock-drives`, which runs [`crate::sim::mock`].
+//! (`serve` and the bus it opens), [`identify`] (`identify`, the stiffness identification
+//! of Fig. 6, with [`protocol`], its run on the simulated plant), [`ik`] (`ik`, tip targets
+//! through the inverse kinematics), and `mock-drives`, which runs [`crate::sim::mock`].
 
 pub mod bench;
+pub mod identify;
+pub mod ik;
 pub mod offline;
 pub mod play;
 pub mod plot;
+pub mod protocol;
 pub mod serve;
+pub mod simrun;
+pub mod track;
 
 use crate::config::{Config, ConfigIssue, ResolverKind};
 use crate::model::{Manipulator, Model};
@@ -186,6 +193,12 @@ enum Cmd {
     },
     /// Forward kinematics with slack of JSON lines from stdin: {"displacements": [...]}.
     Forward,
+    /// Inverse kinematics of JSON lines from stdin: {"tip": [x, y, z]} [m] (base frame, z
+    /// along the straight manipulator). Each gets the line `solve` prints for the feasible
+    /// configuration whose tip is nearest, with "tip" and "tip_error" [m]; out of reach:
+    /// "tip_unreachable" in "clip". Each line starts from the previous line's configuration
+    /// (the first from straight).
+    Ik,
     /// The paper's Fig. 12 for this design: CSV and SVG plots of each resolver's tensions.
     Sweep {
         /// Axial strain held during the sweep (default: the configured axial strain).
@@ -236,6 +249,16 @@ enum Cmd {
         record: Option<PathBuf>,
         script: PathBuf,
     },
+    /// The paper's tracking experiment (Fig. 13): play a script of poses through the
+    /// controller to the simulated plant (simulated time); per pose the commanded, true and
+    /// sensed q at the end of its hold, and the RMS error, as JSON.
+    Track {
+        /// A play script: {"t": 0.0, "kappa": ..., "eps": ...} a line, each pose held until the next.
+        script: PathBuf,
+        /// Write track.csv and Fig. 13-style SVG plots here.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Re-run a recording's commands at their recorded cycles through the controller on the
     /// virtual rig; compare every cycle's q, tensions and counts_cmd; one JSON summary
     /// (exit 0 when nothing differs, 1 when something does).
@@ -256,6 +279,29 @@ enum Cmd {
         /// Directory for the CSV files (created if missing).
         #[arg(long)]
         out: PathBuf,
+    },
+    /// The paper's stiffness identification (Section II-C, Fig. 6): Ka and Kb from
+    /// single-tendon data; one JSON object on stdout.
+    ///
+    /// Per direction (flexion, extension), the least-squares line with intercept of
+    /// F = tension over eps (slope ka_flex, ka_extend [N]) and of M = tension x moment_arm
+    /// over kappa (slope kb_flex, kb_extend [N m^2]). ka and kb are the arithmetic means of
+    /// the two directions' slopes (the paper's estimate), ka_geometric and kb_geometric
+    /// their geometric means (null when the signs differ). hysteresis_n [N] is the vertical
+    /// gap F_flex(e) - F_extend(e) between the flexion and the extension F-lines at e = the
+    /// mean eps of all points; points is the number of data points used. Without --data,
+    /// the points come from the identification protocol run on the simulated plant.
+    Identify {
+        /// CSV with a header row naming the columns direction (flex | extend), tension [N],
+        /// moment_arm [m], kappa [1/m] and eps [-], in any order; at most 64 MiB and
+        /// 1,000,000 rows; each direction needs at least 3 points with differing eps and kappa.
+        #[arg(long, value_name = "FILE.csv")]
+        data: Option<PathBuf>,
+        /// Also write identify.csv (the points), fig6c.svg (F [N] over eps) and fig6d.svg
+        /// (M [N mm] over kappa [1/m]): flexion diamonds, extension crosses, the fitted lines
+        /// and their slopes in the legend. Created if missing.
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
     },
     /// The simulated drives and catheter as their own process on a real CAN interface,
     /// until SIGINT/SIGTERM. SIGUSR1 toggles every drive silent, SIGUSR2 raises an EMCY on
@@ -328,6 +374,16 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
             out.flush()?;
             Ok(())
         }
+        Some(Cmd::Ik) => {
+            let cfg = load(config.as_deref())?;
+            let mut model = Model::from_config(&cfg, None)
+                .map_err(|e| CliError::Usage(format!("{e} (this design has {} tendons)", cfg.n_tendons())))?;
+            let stdout = std::io::stdout();
+            let mut out = BufWriter::with_capacity(1 << 16, stdout.lock());
+            ik::run_ik(&mut model, std::io::stdin().lock(), &mut out)?;
+            out.flush()?;
+            Ok(())
+        }
         Some(Cmd::Forward) => {
             let cfg = load(config.as_deref())?;
             let man = Manipulator::from_config(&cfg);
@@ -376,7 +432,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Some(Cmd::Play { can, can_log, seconds, record, script }) => {
             let cfg = load(config.as_deref())?;
             let text = read(&script)?;
-            let lines = crate::wire::parse_script(&text, cfg.is_spatial(), cfg.n_sections())
+            let lines = crate::wire::parse_script(&text, cfg.is_spatial(), cfg.n_sections(), cfg.n_tendons())
                 .map_err(|e| CliError::Usage(format!("{}: {e}", script.display())))?;
             if let Some(s) = seconds {
                 if !(s.is_finite() && s >= 0.0) {
@@ -401,6 +457,18 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
             })?;
             drop(bus.rig);
             Ok(())
+        }
+        Some(Cmd::Track { script, out }) => {
+            let cfg = load(config.as_deref())?;
+            let text = read(&script)?;
+            let lines = crate::wire::parse_script(&text, cfg.is_spatial(), cfg.n_sections(), cfg.n_tendons())
+                .map_err(|e| CliError::Usage(format!("{}: {e}", script.display())))?;
+            let poses = track::track(&cfg, &lines)?;
+            if let Some(dir) = &out {
+                let title = format!("tracking, feedback {}", cfg.controller.feedback.name());
+                track::write_outputs(dir, &poses, &title)?;
+            }
+            say(&(serde_json::to_string(&track::report(&poses)).expect("a report serialises") + "\n"))
         }
         Some(Cmd::Replay { file, resolver, out }) => {
             use crate::record::replay::{self, ReplayError};
@@ -434,6 +502,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
             say(&(serde_json::to_string(&e).expect("a summary serialises") + "\n"))?;
             Ok(())
         }
+        Some(Cmd::Identify { data, out }) => identify::run(config.as_deref(), data.as_deref(), out.as_deref()),
         Some(Cmd::MockDrives { can, faults }) => {
             let mut cfg = load(config.as_deref())?;
             if can == CanArg::Virtual {

@@ -65,6 +65,7 @@ pub fn play(
     let period = 1.0 / f64::from(telemetry_hz.max(1));
     let t0 = Instant::now();
     let mut k = 0u64;
+    let mut sent: Option<usize> = None;
     loop {
         let target = k as f64 * period;
         if target > end {
@@ -75,8 +76,18 @@ pub fn play(
             std::thread::sleep(Duration::from_secs_f64(target - now));
         }
         let t = t0.elapsed().as_secs_f64();
-        if let Some(l) = script.iter().rev().find(|l| l.t <= t) {
-            ctl.command(l.command);
+        if let Some(i) = script.iter().rposition(|l| l.t <= t) {
+            // The current line again, so it never times out; a tip delta is incremental, so
+            // each delta line is sent once. (The controller takes the newest command a cycle:
+            // delta lines closer together than a telemetry period may merge into the last.)
+            let from = sent.map_or(0, |s| s + 1);
+            for l in &script[from.min(i)..=i] {
+                let delta = matches!(l.command.tip, Some(crate::wire::TipCommand::Delta(_)));
+                if !delta || sent.is_none_or(|s| i > s) {
+                    ctl.command(l.command);
+                }
+            }
+            sent = Some(i);
         }
         let line = ctl.telemetry().to_json(&names);
         writeln!(out, "{line}")?;

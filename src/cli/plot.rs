@@ -7,6 +7,9 @@
 //! squares, triangles, cycling), the legend goes into the emptiest corner (or above the data when none is free), the y range
 //! always holds 0 and every value with a margin, and a line marks y = 0 when any value is
 //! negative (the fictitious pushing tendons of the minimum-norm solution, Fig. 12(a)).
+//!
+//! [`scatter_fit_svg`] draws the scatter plots of Fig. 6(c) and 6(d) in the same style:
+//! groups of points (diamonds, then crosses) each with its fitted line.
 
 use std::ops::Range;
 use std::path::Path;
@@ -227,16 +230,27 @@ fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
 /// left) and the top of the y range, raised to make room above the data when every corner
 /// is taken.
 fn place_legend(x: &[f64], series: &[Series<'_>], xr: &Range<f64>, yr: &Range<f64>) -> (SeriesLabelPosition, f64) {
+    let chars = series.iter().map(|s| s.name.chars().count()).max().unwrap_or(0);
+    let points = || series.iter().flat_map(|s| x.iter().copied().zip(s.y.iter().copied()));
+    place_legend_over(points, series.len(), chars, xr, yr)
+}
+
+/// [`place_legend`] for any data: `points` yields every point the legend should avoid,
+/// `entries` legend entries of at most `chars` characters.
+fn place_legend_over<I: Iterator<Item = (f64, f64)>>(
+    points: impl Fn() -> I,
+    entries: usize,
+    chars: usize,
+    xr: &Range<f64>,
+    yr: &Range<f64>,
+) -> (SeriesLabelPosition, f64) {
     // The legend box as a fraction of the plotting area (about 700 x 375 px): a 60 px
     // sample line plus about 9 px per character, 23 px per entry plus padding.
-    let chars = series.iter().map(|s| s.name.chars().count()).max().unwrap_or(0);
     let w = ((60.0 + 9.0 * chars as f64) / 700.0).min(0.9);
-    let h = ((16.0 + 23.0 * series.len() as f64) / 375.0).min(0.6);
+    let h = ((16.0 + 23.0 * entries as f64) / 375.0).min(0.6);
     let count = |right: bool, upper: bool| {
-        series
-            .iter()
-            .flat_map(|s| x.iter().zip(s.y))
-            .filter(|&(&px, &py)| {
+        points()
+            .filter(|&(px, py)| {
                 let fx = (px - xr.start) / (xr.end - xr.start);
                 let fy = (py - yr.start) / (yr.end - yr.start);
                 let in_x = if right { fx >= 1.0 - w } else { fx <= w };
@@ -263,4 +277,172 @@ fn place_legend(x: &[f64], series: &[Series<'_>], xr: &Range<f64>, yr: &Range<f6
         let top = yr.start + (yr.end - yr.start) / (1.0 - h);
         (SeriesLabelPosition::UpperLeft, top)
     }
+}
+
+// ---------------------------------------------------------------------------------------
+// Scatter plots with fitted lines, in the style of the paper's Fig. 6(c) and 6(d).
+
+/// One group of data points and its fitted line, for [`scatter_fit_svg`].
+pub struct Scatter<'a> {
+    /// Legend text, e.g. `flexion: Ka = 2350 N`.
+    pub name: &'a str,
+    /// The points' x values.
+    pub x: &'a [f64],
+    /// The points' y values, one per x.
+    pub y: &'a [f64],
+    /// The fitted line as (slope, intercept): y = slope x + intercept.
+    pub line: (f64, f64),
+}
+
+/// Most points drawn per group of [`scatter_fit_svg`]: more are thinned to an even stride
+/// through them, so a million points still make a small SVG (the lines are given, not fitted here).
+pub const MAX_SCATTER_POINTS: usize = 5000;
+
+/// The points of `g` that are drawn: every one up to [`MAX_SCATTER_POINTS`], else an even stride.
+fn drawn(g: &Scatter<'_>) -> impl Iterator<Item = (f64, f64)> + Clone {
+    let step = g.x.len().div_ceil(MAX_SCATTER_POINTS).max(1);
+    g.x.iter().copied().zip(g.y.iter().copied()).step_by(step)
+}
+
+/// Write an SVG scatter plot of groups of points, each with its fitted line drawn across
+/// the plot, like the paper's Fig. 6: the first group as diamonds, the second as crosses
+/// (then alternating), each group in its own colour, one legend entry per group (its
+/// marker on its line). Both axes hold 0, so the lines' intercepts show; the legend goes
+/// into the corner with the fewest points and line samples, or above them. Text is SVG
+/// `<text>` as in [`line_plot_svg`].
+pub fn scatter_fit_svg(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    groups: &[Scatter<'_>],
+) -> Result<(), PlotError> {
+    if groups.is_empty() || groups.iter().any(|g| g.x.is_empty()) {
+        return Err(PlotError::Input("need at least one group, each with at least one point"));
+    }
+    if groups.iter().any(|g| g.x.len() != g.y.len()) {
+        return Err(PlotError::Input("every group needs one y per x"));
+    }
+    let (x0, x1) = bounds(groups.iter().flat_map(|g| g.x.iter().copied()).chain([0.0]));
+    let ends = groups.iter().flat_map(|g| [g.line.0 * x0 + g.line.1, g.line.0 * x1 + g.line.1]);
+    let values = groups.iter().flat_map(|g| g.x.iter().chain(g.y).copied()).chain(ends);
+    if !(x0.is_finite() && x1.is_finite() && values.into_iter().all(f64::is_finite)) {
+        return Err(PlotError::Input("values and lines must be finite"));
+    }
+    let root = SVGBackend::new(path, SIZE).into_drawing_area();
+    draw_scatter(&root, title, x_label, y_label, (x0, x1), groups)
+        .and_then(|()| root.present())
+        .map_err(|e| PlotError::Draw(e.to_string()))
+}
+
+fn draw_scatter<'r, DB: DrawingBackend + 'r>(
+    root: &'r DrawingArea<DB, Shift>,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    (x0, x1): (f64, f64),
+    groups: &[Scatter<'_>],
+) -> DrawResult<DB::ErrorType> {
+    root.fill(&WHITE)?;
+
+    let at = |g: &Scatter<'_>, x: f64| g.line.0 * x + g.line.1;
+    let (y_lo, y_hi) =
+        bounds(groups.iter().flat_map(|g| g.y.iter().copied().chain([at(g, x0), at(g, x1)])).chain([0.0]));
+    let x_pad = 0.02 * if x1 > x0 { x1 - x0 } else { 1.0 };
+    let y_pad = 0.08 * if y_hi > y_lo { y_hi - y_lo } else { 1.0 };
+    let (x_range, y_range) = (x0 - x_pad..x1 + x_pad, y_lo - y_pad..y_hi + y_pad);
+    // The legend avoids the drawn points and 21 samples along each line.
+    let avoid = || {
+        groups.iter().flat_map(move |g| {
+            let samples = (0..=20).map(move |i| {
+                let x = x0 + (x1 - x0) * i as f64 / 20.0;
+                (x, g.line.0 * x + g.line.1)
+            });
+            drawn(g).chain(samples)
+        })
+    };
+    let chars = groups.iter().map(|g| g.name.chars().count()).max().unwrap_or(0);
+    let (corner, y_top) = place_legend_over(avoid, groups.len(), chars, &x_range, &y_range);
+    let y_range = y_range.start..y_top;
+
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, (FONT, 28))
+        .margin(16)
+        .x_label_area_size(52)
+        .y_label_area_size(70)
+        .build_cartesian_2d(x_range.clone(), y_range.clone())?;
+
+    chart
+        .configure_mesh()
+        .x_desc(x_label)
+        .y_desc(y_label)
+        .axis_desc_style((FONT, 22))
+        .label_style((FONT, 18))
+        .light_line_style(TRANSPARENT)
+        .bold_line_style(RGBColor(225, 225, 225))
+        .axis_style(BLACK.stroke_width(1))
+        .x_labels(11)
+        .y_labels(9)
+        .x_label_formatter(&|v| tick(*v, x1 - x0))
+        .y_label_formatter(&|v| tick(*v, y_hi - y_lo))
+        .draw()?;
+
+    if y_lo < 0.0 {
+        chart.draw_series(std::iter::once(PathElement::new(
+            vec![(x_range.start, 0.0), (x_range.end, 0.0)],
+            BLACK.stroke_width(1),
+        )))?;
+    }
+
+    for (k, g) in groups.iter().enumerate() {
+        let color = COLORS[k % COLORS.len()];
+        let stroke = color.stroke_width(2);
+        if k % 2 == 0 {
+            // A hollow diamond: a closed path, as line_plot_svg's squares.
+            scatter_group(&mut chart, g, (x0, x1), color, move |(cx, cy)| {
+                PathElement::new(vec![(cx, cy - 6), (cx + 6, cy), (cx, cy + 6), (cx - 6, cy), (cx, cy - 6)], stroke)
+            })?;
+        } else {
+            scatter_group(&mut chart, g, (x0, x1), color, move |c| Cross::new(c, 5, stroke))?;
+        }
+    }
+
+    chart
+        .configure_series_labels()
+        .position(corner)
+        .margin(12)
+        .legend_area_size(36)
+        .label_font((FONT, 18))
+        .background_style(WHITE.mix(0.9))
+        .border_style(RGBColor(150, 150, 150))
+        .draw()?;
+    Ok(())
+}
+
+/// Draws group `g`: its line from `x0` to `x1` in `color`, its points with `marker` (a
+/// pixel offset -> element), and its legend entry (the marker on a line stub).
+fn scatter_group<'a, DB, E, M>(
+    chart: &mut Chart<'a, DB>,
+    g: &Scatter<'_>,
+    (x0, x1): (f64, f64),
+    color: RGBColor,
+    marker: M,
+) -> DrawResult<DB::ErrorType>
+where
+    DB: DrawingBackend + 'a,
+    E: Drawable<DB> + 'a,
+    for<'b> &'b E: PointCollection<'b, BackendCoord>,
+    M: Fn(BackendCoord) -> E + Copy + 'a,
+{
+    let (slope, intercept) = g.line;
+    let ends = vec![(x0, slope * x0 + intercept), (x1, slope * x1 + intercept)];
+    chart.draw_series(std::iter::once(PathElement::new(ends, color.stroke_width(2))))?.label(g.name).legend(
+        move |(lx, ly)| {
+            // Explicit `Add` type: inference would otherwise pick `E` from the where clause.
+            let stub = PathElement::new(vec![(-14, 0), (14, 0)], color.stroke_width(2));
+            std::ops::Add::<PathElement<BackendCoord>>::add(EmptyElement::at((lx + 14, ly)), stub) + marker((0, 0))
+        },
+    );
+    chart.draw_series(drawn(g).map(|p| EmptyElement::at(p) + marker((0, 0))))?;
+    Ok(())
 }

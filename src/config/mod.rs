@@ -74,6 +74,73 @@ pub struct Config {
     pub can: CanConfig,
     /// The network server.
     pub server: ServerConfig,
+    /// The simulated plant's non-idealities (virtual bus only); off by default.
+    #[serde(default)]
+    pub simulation: SimulationConfig,
+}
+
+/// `[simulation]`: what makes the simulated catheter differ from the model that drives it
+/// (conduit friction, stiffness error, a noisy shape sensor). Every key is optional; the
+/// defaults leave the plant exactly the model (the paper's numbers hold). Restart to change.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimulationConfig {
+    /// Coulomb friction of each tendon in its conduit [N].
+    pub friction: f64,
+    /// Friction coefficient over the tendon's wrap angle (capstan law: e^(mu theta)) [-].
+    pub capstan_mu: f64,
+    /// Extra wrap angle of the proximal shaft [rad].
+    pub shaft_bend: f64,
+    /// The plant's Ka, Kb, Kt differ from the model's by up to this fraction [-].
+    pub stiffness_error: f64,
+    /// Rate of the simulated shape sensor [Hz].
+    pub sensor_hz: f64,
+    /// 1-sigma noise of the shape sensor on kappa [1/m] and eps [-].
+    pub sensor_noise: [f64; 2],
+    /// Seed of the stiffness error and the sensor noise.
+    pub seed: u64,
+}
+
+impl Default for SimulationConfig {
+    fn default() -> Self {
+        SimulationConfig {
+            friction: 0.0,
+            capstan_mu: 0.0,
+            shaft_bend: 0.0,
+            stiffness_error: 0.0,
+            sensor_hz: 40.0,
+            sensor_noise: [0.5, 0.0005],
+            seed: 1,
+        }
+    }
+}
+
+impl SimulationConfig {
+    /// True when the plant is not the model: friction or a stiffness error.
+    pub fn imperfect(&self) -> bool {
+        self.friction != 0.0 || self.capstan_mu != 0.0 || self.stiffness_error != 0.0
+    }
+}
+
+/// `controller.feedback`: the outer loop on the shape sensor.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Feedback {
+    /// The model alone (open loop).
+    #[default]
+    Off,
+    /// An integral correction of q from the shape sensor, bounded, with anti-windup.
+    Integral,
+}
+
+impl Feedback {
+    /// The name in the configuration and in telemetry.
+    pub fn name(self) -> &'static str {
+        match self {
+            Feedback::Off => "off",
+            Feedback::Integral => "integral",
+        }
+    }
 }
 
 /// `[manipulator]`: a tendon-driven continuum manipulator of one section (the four scalars)
@@ -446,6 +513,35 @@ pub struct ControllerConfig {
     /// Sleep to this long before each deadline, then spin on the clock [us]; 0 = pure sleep.
     #[serde(default = "defaults::spin_margin_us")]
     pub spin_margin_us: u32,
+    /// The outer loop on the shape sensor ("off" or "integral").
+    #[serde(default)]
+    pub feedback: Feedback,
+    /// Integral gain of the feedback [1/s]: the correction grows by gain x error x dt.
+    #[serde(default = "defaults::feedback_gain")]
+    pub feedback_gain: f64,
+    /// Largest correction, on each curvature component [1/m] and on eps [-].
+    #[serde(default = "defaults::feedback_limit")]
+    pub feedback_limit: [f64; 2],
+    /// No sensor sample for this long: the correction holds [ms].
+    #[serde(default = "defaults::sensor_timeout_ms")]
+    pub sensor_timeout_ms: u32,
+    /// A sensor sample that moves faster than this from the last accepted one is rejected
+    /// and counted, on curvature [1/m per s] and on eps [1/s].
+    #[serde(default = "defaults::sensor_max_rate")]
+    pub sensor_max_rate: [f64; 2],
+    /// Time constant of the low-pass filter on the sensed q that feedback uses [ms] (0: none).
+    #[serde(default = "defaults::sensor_filter_ms")]
+    pub sensor_filter_ms: u32,
+    /// Errors within this band integrate nothing: curvature [1/m], eps [-].
+    #[serde(default = "defaults::feedback_deadband")]
+    pub feedback_deadband: [f64; 2],
+    /// Scale of a master device's `tip_delta` [-] (0.5: the tip moves half the hand's motion).
+    #[serde(default = "defaults::motion_scale")]
+    pub motion_scale: f64,
+    /// Largest scaled `tip_delta` one command may move the target [m]; a larger one (a
+    /// master device's glitch) is clipped to it, counted and said in the reply.
+    #[serde(default = "defaults::max_tip_step")]
+    pub max_tip_step: f64,
 }
 
 impl Default for ControllerConfig {
@@ -460,6 +556,15 @@ impl Default for ControllerConfig {
             command_timeout_ms: 250,
             max_tendon_speed: 0.05,
             spin_margin_us: 200,
+            feedback: Feedback::Off,
+            feedback_gain: 6.0,
+            feedback_limit: [20.0, 0.05],
+            sensor_timeout_ms: 200,
+            sensor_max_rate: [2000.0, 2.0],
+            sensor_filter_ms: 50,
+            feedback_deadband: [0.0, 0.001],
+            motion_scale: 1.0,
+            max_tip_step: 0.005,
         }
     }
 }
@@ -569,6 +674,30 @@ mod defaults {
     pub fn spin_margin_us() -> u32 {
         super::ControllerConfig::default().spin_margin_us
     }
+    pub fn feedback_gain() -> f64 {
+        super::ControllerConfig::default().feedback_gain
+    }
+    pub fn feedback_limit() -> [f64; 2] {
+        super::ControllerConfig::default().feedback_limit
+    }
+    pub fn sensor_timeout_ms() -> u32 {
+        super::ControllerConfig::default().sensor_timeout_ms
+    }
+    pub fn sensor_max_rate() -> [f64; 2] {
+        super::ControllerConfig::default().sensor_max_rate
+    }
+    pub fn motion_scale() -> f64 {
+        super::ControllerConfig::default().motion_scale
+    }
+    pub fn max_tip_step() -> f64 {
+        super::ControllerConfig::default().max_tip_step
+    }
+    pub fn feedback_deadband() -> [f64; 2] {
+        super::ControllerConfig::default().feedback_deadband
+    }
+    pub fn sensor_filter_ms() -> u32 {
+        super::ControllerConfig::default().sensor_filter_ms
+    }
     pub fn max_clients() -> u32 {
         ServerConfig::default().max_clients
     }
@@ -598,6 +727,19 @@ mod ceiling {
         }
     }
 }
+
+/// The `[controller]` keys a JSON document may leave out (the feedback loop's: off).
+const OPTIONAL_IN_JSON: &[&str] = &[
+    "feedback",
+    "feedback_gain",
+    "feedback_limit",
+    "sensor_timeout_ms",
+    "sensor_max_rate",
+    "sensor_filter_ms",
+    "feedback_deadband",
+    "motion_scale",
+    "max_tip_step",
+];
 
 fn issue(path: impl Into<String>, message: impl Into<String>) -> ConfigIssue {
     ConfigIssue { path: path.into(), message: message.into() }
@@ -635,6 +777,13 @@ impl Config {
                 if let Some(can) = whole.get_mut("can").and_then(|c| c.as_object_mut()) {
                     can.remove("interface");
                     can.insert("interfaces".into(), serde_json::json!(["vcan0"]));
+                }
+            }
+            // The plant's and the sensor loop's keys may be left out (their defaults: off).
+            whole.as_object_mut().map(|o| o.remove("simulation"));
+            if let Some(c) = whole.get_mut("controller").and_then(|c| c.as_object_mut()) {
+                for k in OPTIONAL_IN_JSON {
+                    c.remove(*k);
                 }
             }
             let mut out = Vec::new();
@@ -713,6 +862,7 @@ impl Config {
         differs("can.bitrate", a.can.bitrate != b.can.bitrate);
         differs("drive.max_velocity", a.drive.max_velocity.to_bits() != b.drive.max_velocity.to_bits());
         differs("drive.max_acceleration", a.drive.max_acceleration.to_bits() != b.drive.max_acceleration.to_bits());
+        differs("simulation", a.simulation != b.simulation);
         keys
     }
 

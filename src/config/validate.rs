@@ -31,6 +31,7 @@ impl Config {
         }
         bus(&mut out, self);
         server(&mut out, &self.server, self.controller.rate_hz);
+        simulation(&mut out, &self.simulation);
         if out.is_empty() { Ok(()) } else { Err(ConfigError::Invalid(out)) }
     }
 }
@@ -76,6 +77,32 @@ pub const MAX_TENSION: (f64, f64) = (1e-3, 1e5);
 pub const COMMAND_TIMEOUT_MS: (i64, i64) = (1, 600_000);
 /// `controller.max_tendon_speed` [m/s].
 pub const MAX_TENDON_SPEED: (f64, f64) = (1e-6, 1.0);
+/// `simulation.friction` [N].
+pub const FRICTION: (f64, f64) = (0.0, 1e3);
+/// `simulation.capstan_mu` [-].
+pub const CAPSTAN_MU: (f64, f64) = (0.0, 2.0);
+/// `simulation.shaft_bend` [rad]: up to four full turns of shaft.
+pub const SHAFT_BEND: (f64, f64) = (0.0, 8.0 * std::f64::consts::PI);
+/// `simulation.stiffness_error` [-]: below 1, so every plant stiffness stays positive.
+pub const STIFFNESS_ERROR: (f64, f64) = (0.0, 0.9);
+/// `simulation.sensor_hz` [Hz].
+pub const SENSOR_HZ: (f64, f64) = (0.1, 1000.0);
+/// `simulation.sensor_noise` [1/m, -].
+pub const SENSOR_NOISE: [(f64, f64); 2] = [(0.0, 100.0), (0.0, 0.1)];
+/// `controller.feedback_gain` [1/s].
+pub const FEEDBACK_GAIN: (f64, f64) = (0.0, 1000.0);
+/// `controller.feedback_limit` [1/m, -].
+pub const FEEDBACK_LIMIT: [(f64, f64); 2] = [(0.0, 1e3), (0.0, 0.5)];
+/// `controller.sensor_timeout_ms` [ms].
+pub const SENSOR_TIMEOUT_MS: (i64, i64) = (1, 60_000);
+/// `controller.motion_scale` [-].
+pub const MOTION_SCALE: (f64, f64) = (1e-3, 100.0);
+/// `controller.max_tip_step` [m].
+pub const MAX_TIP_STEP: (f64, f64) = (1e-6, 0.1);
+/// `controller.sensor_filter_ms` [ms].
+pub const SENSOR_FILTER_MS: (i64, i64) = (0, 10_000);
+/// `controller.sensor_max_rate` [1/m per s, 1/s].
+pub const SENSOR_MAX_RATE: [(f64, f64); 2] = [(1e-3, 1e7), (1e-6, 1e3)];
 /// `server.telemetry_hz` [Hz].
 pub const TELEMETRY_HZ: (i64, i64) = (1, 1000);
 /// `server.max_clients`.
@@ -323,12 +350,34 @@ fn controller(out: &mut Vec<ConfigIssue>, c: &ControllerConfig, n: usize, rows: 
     }
     within_int(out, "controller.command_timeout_ms", c.command_timeout_ms.into(), COMMAND_TIMEOUT_MS, "ms");
     within(out, "controller.max_tendon_speed", c.max_tendon_speed, MAX_TENDON_SPEED, "m/s");
+    within(out, "controller.feedback_gain", c.feedback_gain, FEEDBACK_GAIN, "1/s");
+    within(out, "controller.feedback_limit[0]", c.feedback_limit[0], FEEDBACK_LIMIT[0], "1/m");
+    within(out, "controller.feedback_limit[1]", c.feedback_limit[1], FEEDBACK_LIMIT[1], "-");
+    within_int(out, "controller.sensor_timeout_ms", c.sensor_timeout_ms.into(), SENSOR_TIMEOUT_MS, "ms");
+    within(out, "controller.sensor_max_rate[0]", c.sensor_max_rate[0], SENSOR_MAX_RATE[0], "1/m per s");
+    within(out, "controller.sensor_max_rate[1]", c.sensor_max_rate[1], SENSOR_MAX_RATE[1], "1/s");
+    within_int(out, "controller.sensor_filter_ms", c.sensor_filter_ms.into(), SENSOR_FILTER_MS, "ms");
+    within(out, "controller.feedback_deadband[0]", c.feedback_deadband[0], FEEDBACK_LIMIT[0], "1/m");
+    within(out, "controller.feedback_deadband[1]", c.feedback_deadband[1], FEEDBACK_LIMIT[1], "-");
+    within(out, "controller.motion_scale", c.motion_scale, MOTION_SCALE, "-");
+    within(out, "controller.max_tip_step", c.max_tip_step, MAX_TIP_STEP, "m");
     if c.rate_hz > 0 && u64::from(c.spin_margin_us) * u64::from(c.rate_hz) >= 1_000_000 {
         out.push(issue(
             "controller.spin_margin_us",
             format!("must be shorter than one control period, in [0, 1e6 / rate_hz) us, got {}", c.spin_margin_us),
         ));
     }
+}
+
+/// `[simulation]`: the plant's non-idealities.
+fn simulation(out: &mut Vec<ConfigIssue>, s: &super::SimulationConfig) {
+    within(out, "simulation.friction", s.friction, FRICTION, "N");
+    within(out, "simulation.capstan_mu", s.capstan_mu, CAPSTAN_MU, "-");
+    within(out, "simulation.shaft_bend", s.shaft_bend, SHAFT_BEND, "rad");
+    within(out, "simulation.stiffness_error", s.stiffness_error, STIFFNESS_ERROR, "-");
+    within(out, "simulation.sensor_hz", s.sensor_hz, SENSOR_HZ, "Hz");
+    within(out, "simulation.sensor_noise[0]", s.sensor_noise[0], SENSOR_NOISE[0], "1/m");
+    within(out, "simulation.sensor_noise[1]", s.sensor_noise[1], SENSOR_NOISE[1], "-");
 }
 
 /// Every tendon's motor targets must stay inside the drives' i32 position range with margin:

@@ -7,6 +7,7 @@
 //! thread, takes commands, stop, reset and configuration swaps, and hands out telemetry,
 //! all without blocking the thread. Nothing here imports tokio or axum.
 
+pub mod feedback;
 pub mod probe;
 pub mod rt;
 pub mod safety;
@@ -112,6 +113,18 @@ impl Controller {
     /// Post a command; the latest wins.
     pub fn command(&self, c: Command) {
         self.link.command(c);
+    }
+
+    /// The operator's clutch out (`engaged` false: tip deltas move nothing, the target
+    /// follows the tip) or in.
+    pub fn clutch(&self, engaged: bool) {
+        self.link.request(if engaged { rt::REQ_CLUTCH_IN } else { rt::REQ_CLUTCH_OUT });
+    }
+
+    /// Post a shape sensor sample (a tracker's q at its time `t` [s]); the real-time
+    /// thread's gate accepts or rejects it.
+    pub fn sensor(&self, q: crate::model::Q, t: f64) {
+        self.link.post_sensor(q, t);
     }
 
     /// Stop: hold the current targets; the next command after this one resumes.

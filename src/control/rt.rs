@@ -14,6 +14,7 @@
 //! same way, to be freed by the thread that swapped it in.
 
 use super::ControlError;
+use super::feedback::{Feedback, FeedbackParams};
 use super::probe::Probe;
 use super::safety::{FaultKind, Limits, Request, RunChange, Safety, State};
 use super::stats::{Histogram, LoopStats, WaitMode};
@@ -24,7 +25,7 @@ use crate::can::bus::buses_of;
 use crate::can::cia402::{self, NmtCommand, SdoValue};
 use crate::can::{CanBus, CanFrame, Direction};
 use crate::config::Config;
-use crate::model::{Measured, Model, N_MAX, ResolveError};
+use crate::model::{Measured, Model, N_MAX, Q, ResolveError, SensorSample};
 use crate::sync::{BoxSlot, SeqLock, SlotReader};
 use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
 use std::sync::{Arc, OnceLock};
@@ -35,6 +36,10 @@ pub const REQ_STOP: u32 = 1;
 pub const REQ_RESET: u32 = 2;
 /// Request bit: shut down (hold, disable, end the thread).
 pub const REQ_SHUTDOWN: u32 = 4;
+/// Request bit: the operator's clutch out (tip deltas move nothing; the target follows the tip).
+pub const REQ_CLUTCH_OUT: u32 = 8;
+/// Request bit: the operator's clutch in again.
+pub const REQ_CLUTCH_IN: u32 = 16;
 
 /// Most frames one cycle takes from the bus; the rest wait for the next cycle.
 pub const MAX_RX_PER_CYCLE: usize = 512;
@@ -59,6 +64,12 @@ pub struct Params {
     pub following_error_limit: u32,
     /// Control rate [Hz].
     pub rate_hz: u32,
+    /// The outer loop on the shape sensor.
+    pub feedback: FeedbackParams,
+    /// Scale of a master device's tip deltas [-].
+    pub motion_scale: f64,
+    /// Largest scaled tip delta per command [m].
+    pub max_tip_step: f64,
 }
 
 impl Params {
@@ -74,6 +85,9 @@ impl Params {
             heartbeat_ms: cfg.drive.heartbeat_ms,
             following_error_limit: cfg.drive.following_error_limit,
             rate_hz: rate,
+            feedback: FeedbackParams::of(cfg),
+            motion_scale: c.motion_scale,
+            max_tip_step: c.max_tip_step,
         }
     }
 
@@ -112,6 +126,10 @@ pub struct Link {
     /// The recording tap's producing end, put here once by a recorder and taken by the
     /// real-time thread at its next cycle (kept in its box: nothing is freed there).
     pub tap: BoxSlot<TapProducer>,
+    /// The latest sample of a shape sensor client (a tracker over WebSocket).
+    pub sensor: SeqLock<SensorSample>,
+    /// Serialises the writers of `sensor` (several sensor clients may post; only they lock).
+    pub sensor_writer: std::sync::Mutex<u64>,
 }
 
 impl Link {
@@ -123,6 +141,14 @@ impl Link {
     /// Post a request (`REQ_*`).
     pub fn request(&self, bit: u32) {
         self.requests.fetch_or(bit, Ordering::AcqRel);
+    }
+
+    /// Post a shape sensor sample `q` taken at the sender's time `t` [s] (off the real-time
+    /// thread; writers queue on a mutex, the controller reads lock-free).
+    pub fn post_sensor(&self, q: Q, t: f64) {
+        let mut n = self.sensor_writer.lock().unwrap_or_else(|e| e.into_inner());
+        *n += 1;
+        self.sensor.write(&SensorSample { q, t, seq: *n });
     }
 
     /// Latest telemetry.
@@ -165,6 +191,26 @@ pub struct ControlCore {
     /// State and fault count of the previous cycle (for the tap's events).
     last_state: State,
     faults_seen: usize,
+    /// The outer loop's state.
+    fb: Feedback,
+    /// The operator's filtered q that feedback corrects toward (None: no curvature command
+    /// being followed, e.g. a tendon-space one).
+    q_goal: Option<Q>,
+    /// The simulated sensor's last sample number taken, and the WebSocket slot's version.
+    sim_sensor_seen: u64,
+    ws_sensor_seen: u64,
+    /// Where the last accepted sample came from: 1 simulated, 2 WebSocket.
+    sensor_source: u8,
+    /// When a WebSocket tracker's sample last arrived [ns].
+    ws_heard_ns: Option<u64>,
+    /// The task-space target of the tip commands being followed [m] (None: none).
+    tip_target: Option<[f64; 3]>,
+    /// Whether the last tip target was out of reach.
+    tip_reasons: crate::model::ClipReason,
+    /// The operator's clutch is out: tip deltas move nothing.
+    clutch_out: bool,
+    /// Tip deltas clipped to `max_tip_step`.
+    tip_clipped: u64,
 }
 
 impl ControlCore {
@@ -195,8 +241,11 @@ impl ControlCore {
             retired: BoxSlot::default(),
             probe: OnceLock::new(),
             tap: BoxSlot::default(),
+            sensor: SeqLock::new(SensorSample::none(model.man.k, model.man.sec_m)),
+            sensor_writer: std::sync::Mutex::new(0),
         });
         let safety = Safety::new(&nodes[..n], params.limits(), 0);
+        let (k, sec_m) = (model.man.k, model.man.sec_m);
         let core = ControlCore {
             bus,
             link: link.clone(),
@@ -226,6 +275,16 @@ impl ControlCore {
             tap: None,
             last_state: State::Init,
             faults_seen: 0,
+            fb: Feedback::new(k, sec_m),
+            q_goal: None,
+            sim_sensor_seen: 0,
+            ws_sensor_seen: 0,
+            sensor_source: 0,
+            ws_heard_ns: None,
+            tip_target: None,
+            tip_reasons: Default::default(),
+            clutch_out: false,
+            tip_clipped: 0,
         };
         Ok((core, link))
     }
@@ -308,6 +367,10 @@ impl ControlCore {
             if let Some(c) = self.cmd {
                 let out = step(&mut self.model, &mut self.step, Some(&c), 0.0);
                 self.after_step(Some(&c), out.error);
+                if out.error.is_none() {
+                    // The new model's goal, with feedback's correction carried over.
+                    self.goal_changed(&c);
+                }
             }
         }
     }
@@ -325,6 +388,152 @@ impl ControlCore {
             Some(e) => self.telemetry.command_error = Some((command.map_or(0, |c| c.seq), e)),
             None if command.is_some() => self.telemetry.command_error = None,
             None => {}
+        }
+    }
+
+    /// Take the shape sensors' new samples (the simulated catheter's, a WebSocket
+    /// tracker's) through the gate; true in `self.fresh_sample` when one was accepted.
+    fn read_sensors(&mut self, now_ns: u64) {
+        let p = self.params.feedback;
+        if let Some(r) = &self.measured {
+            if let Some(m) = r.try_read() {
+                self.telemetry.measured = m;
+            }
+        }
+        // A tracker over WebSocket takes precedence over the simulated sensor: while one
+        // was heard within the timeout, the simulated samples are not offered (two sources
+        // in one gate would judge each other's noise as jumps).
+        let v = self.link.sensor.version();
+        if v != self.ws_sensor_seen {
+            if let Some(ws) = self.link.sensor.try_read() {
+                self.ws_sensor_seen = v;
+                if ws.seq != 0 {
+                    self.ws_heard_ns = Some(now_ns);
+                    if self.fb.offer(&p, &ws.q, now_ns) {
+                        self.sensor_source = 2;
+                    }
+                }
+            }
+        }
+        let tracker = self.ws_heard_ns.is_some_and(|t| now_ns.saturating_sub(t) <= p.timeout_ns);
+        let sim = self.telemetry.measured.sensor;
+        if sim.seq != 0 && sim.seq != self.sim_sensor_seen {
+            self.sim_sensor_seen = sim.seq;
+            if !tracker && self.fb.offer(&p, &sim.q, now_ns) {
+                self.sensor_source = 1;
+            }
+        }
+    }
+
+    /// A command resolved: a curvature command is the new goal feedback corrects toward
+    /// (the correction carried over, applied at once); a tendon-space one turns it off.
+    fn goal_changed(&mut self, c: &Command) {
+        if c.tendon.is_some() {
+            self.q_goal = None;
+            self.fb.clear();
+            return;
+        }
+        let Some(s) = self.step.solution else { return };
+        self.q_goal = Some(s.q);
+        if self.fb.c.as_slice().iter().any(|v| *v != 0.0) {
+            let c = self.fb.c;
+            if !self.resolve_corrected(&c) {
+                self.fb.clear();
+            }
+        }
+    }
+
+    /// The configuration command for tip command `c`: the target (absolute, or the current
+    /// target plus the scaled delta, clipped to `max_tip_step`), then the inverse
+    /// kinematics from the configuration being driven to. None for a delta while the clutch
+    /// is out (nothing moves).
+    fn task_command(&mut self, c: &Command) -> Option<Command> {
+        let t = c.tip?;
+        // Before any command the drives are at home: straight and unstrained (what telemetry shows).
+        let here = match self.step.solution {
+            Some(s) => s.q,
+            None => Q::zeros_sections(self.model.man.k, self.model.man.sec_m),
+        };
+        let target = match t {
+            crate::wire::TipCommand::At(p) => p,
+            crate::wire::TipCommand::Delta(d) => {
+                if self.clutch_out {
+                    return None;
+                }
+                let base = self.tip_target.unwrap_or_else(|| crate::model::tip(&self.model.man, &here));
+                let mut step = d.map(|v| v * self.params.motion_scale);
+                let norm = step.iter().map(|v| v * v).sum::<f64>().sqrt();
+                if norm > self.params.max_tip_step {
+                    step = step.map(|v| v * self.params.max_tip_step / norm);
+                    self.tip_clipped += 1;
+                }
+                [base[0] + step[0], base[1] + step[1], base[2] + step[2]]
+            }
+        };
+        if !target.iter().all(|v| v.is_finite()) {
+            return Some(*c); // the step refuses it and reports
+        }
+        let r = crate::model::ik(&mut self.model, target, &here);
+        self.tip_target = Some(target);
+        self.tip_reasons = r.reasons();
+        let sm = self.model.man.sec_m;
+        let mut parts = [crate::wire::SectionCommand::default(); crate::model::S_MAX];
+        for (j, part) in parts.iter_mut().enumerate().take(self.model.man.k) {
+            let q = r.q.section(j, sm);
+            *part = crate::wire::SectionCommand { kappa: q.kappa(), eps: Some(q.eps()) };
+        }
+        Some(Command::of_sections(&parts[..self.model.man.k], c.seq))
+    }
+
+    /// One cycle of the outer loop: integrate the newest accepted sample into the
+    /// correction and resolve the corrected goal, once the targets have `settled` on the
+    /// goal (while they still move at the rate limit the error is the motion's, not the
+    /// model's: integrating it would wind up); with feedback off, drop any correction.
+    fn feedback_cycle(&mut self, now_ns: u64, settled: bool) {
+        let p = self.params.feedback;
+        let Some(goal) = self.q_goal else { return };
+        if p.mode == crate::config::Feedback::Off {
+            if self.fb.c.as_slice().iter().any(|v| *v != 0.0) {
+                self.fb.clear();
+                let zero = self.fb.c;
+                self.resolve_corrected(&zero);
+            }
+            return;
+        }
+        let Some((last, at)) = self.fb.last else { return };
+        if !settled {
+            // While the targets move, the filter follows the raw samples, so it does not
+            // carry the motion's lag into the integral once they settle.
+            self.fb.filtered = last;
+        }
+        if at != now_ns {
+            return; // no sample accepted this cycle
+        }
+        match self.fb.propose(&p, &goal, now_ns).filter(|_| settled) {
+            Some(c) => {
+                let ok = self.resolve_corrected(&c);
+                self.fb.accept(ok.then_some(c));
+            }
+            None => self.fb.accept(None),
+        }
+    }
+
+    /// Resolve the goal plus correction `c` and head there; false (nothing changed) when
+    /// the corrected q does not resolve or the filter clips it (anti-windup).
+    fn resolve_corrected(&mut self, c: &Q) -> bool {
+        let (Some(goal), Some(prev)) = (self.q_goal, self.step.solution) else { return false };
+        let mut q = goal;
+        for i in 0..q.m {
+            q.v[i] += c.v[i];
+        }
+        match self.model.solve(&q) {
+            Ok(mut s) if !s.reasons.any() || c.as_slice().iter().all(|v| *v == 0.0) => {
+                s.q_des = prev.q_des;
+                self.step.goal = s.displacements;
+                self.step.solution = Some(s);
+                true
+            }
+            _ => false,
         }
     }
 
@@ -366,6 +575,7 @@ impl ControlCore {
                 }
             }
         }
+        self.read_sensors(now_ns);
         // 2. Checks, operator requests, the newest command.
         self.safety.check(&self.step.counts[..self.n], now_ns, seq);
         if requests & REQ_SHUTDOWN != 0 {
@@ -373,6 +583,12 @@ impl ControlCore {
         }
         if requests & REQ_RESET != 0 {
             self.safety.reset(now_ns, seq);
+        }
+        if requests & REQ_CLUTCH_OUT != 0 {
+            self.clutch_out = true;
+        }
+        if requests & REQ_CLUTCH_IN != 0 {
+            self.clutch_out = false;
         }
         let version = self.link.command.version();
         let mut fresh = false;
@@ -403,6 +619,8 @@ impl ControlCore {
         if enabled_now {
             let a = self.actual();
             self.step.rebase(&self.model, &a[..self.n]);
+            self.fb.clear();
+            self.q_goal = None;
             if self.was_fault {
                 // After a fault only a command sent after the reset moves the catheter.
                 self.ignore_upto = self.seen_version;
@@ -421,11 +639,26 @@ impl ControlCore {
         match self.safety.state() {
             State::Running => {
                 let c = if fresh { self.cmd } else { None };
+                // A tip command becomes the configuration the inverse kinematics finds (or
+                // nothing, a delta with the clutch out); any other command ends task space.
+                let c = match c {
+                    Some(c) if c.tip.is_some() => self.task_command(&c),
+                    Some(c) => {
+                        self.tip_target = None;
+                        self.tip_reasons = Default::default();
+                        Some(c)
+                    }
+                    None => None,
+                };
                 let out = step(&mut self.model, &mut self.step, c.as_ref(), self.params.max_step);
                 if out.error.is_none() {
                     applied = c.map(|c| c.seq);
                 }
                 self.after_step(c.as_ref(), out.error);
+                if let Some(c) = c.filter(|_| out.error.is_none()) {
+                    self.goal_changed(&c);
+                }
+                self.feedback_cycle(now_ns, out.settled);
             }
             State::Holding => {
                 let out = step(&mut self.model, &mut self.step, None, self.params.max_step);
@@ -505,12 +738,26 @@ impl ControlCore {
         }
         t.faults = *self.safety.faults();
         t.command_seq = self.cmd.map_or(0, |c| c.seq);
+        t.tip = crate::model::tip(&self.model.man, &t.q);
+        t.tip_measured = crate::model::tip(&self.model.man, &t.measured.q);
+        if self.clutch_out && self.tip_target.is_some() {
+            self.tip_target = Some(t.tip);
+        }
+        t.tip_target = self.tip_target;
+        t.reasons |= self.tip_reasons;
+        t.clipped = t.reasons.any();
+        t.clutch_out = self.clutch_out;
+        t.tip_clipped = self.tip_clipped;
+        t.feedback = self.params.feedback.mode;
+        t.q_correction = self.fb.c;
+        t.sensor_state = self.fb.sensor_state(&self.params.feedback, now_ns);
+        if let Some((q, _)) = self.fb.last {
+            t.sensor_q = q;
+        }
+        t.sensor_counts = (self.fb.accepted, self.fb.rejected);
+        t.sensor_source = self.sensor_source;
         match &self.measured {
-            Some(r) => {
-                if let Some(m) = r.try_read() {
-                    t.measured = m;
-                }
-            }
+            Some(_) => {} // read at the cycle's start (read_sensors)
             None => {
                 if self.safety.drives().iter().all(|d| d.has_tpdo) {
                     t.measured = self.model.man.measure(&t.counts_actual[..n], t.measured.updates + 1);

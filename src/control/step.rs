@@ -77,8 +77,15 @@ pub fn step(model: &mut Model, state: &mut StepState, command: Option<&Command>,
     let mut error = None;
     if let Some(c) = command {
         let finite = c.is_finite();
-        let q = q_des(model, c);
-        match if finite { model.solve(&q) } else { Err(ResolveError::NotFinite) } {
+        let solved = match (&c.tendon, finite) {
+            (_, false) => Err(ResolveError::NotFinite),
+            // A task-space command reaches the step only as the configuration the inverse
+            // kinematics found for it; one that did not is refused, never taken as straight.
+            _ if c.tip.is_some() => Err(ResolveError::Design("a tip command needs the inverse kinematics")),
+            (Some(y), true) => model.solve_displacements(y),
+            (None, true) => model.solve(&q_des(model, c)),
+        };
+        match solved {
             Ok(s) => {
                 state.goal = s.displacements;
                 state.solution = Some(s);

@@ -5,7 +5,7 @@
 use super::safety::{FaultList, State};
 use super::stats::LoopStats;
 use crate::model::{ClipReason, Measured, N_MAX, Q, ResolveError, TendonVec};
-use crate::wire::{CommandErrorJson, FaultJson, ForwardOutput, LoopJson, QJson, TelemetryJson};
+use crate::wire::{CommandErrorJson, FaultJson, ForwardOutput, LoopJson, QJson, SensorJson, TelemetryJson};
 use serde_json::Value;
 
 /// One cycle's state of the controller.
@@ -50,6 +50,28 @@ pub struct Telemetry {
     pub command_error: Option<(u64, ResolveError)>,
     /// Loop timing.
     pub loop_stats: LoopStats,
+    /// The outer loop's mode.
+    pub feedback: crate::config::Feedback,
+    /// Its correction of q.
+    pub q_correction: Q,
+    /// The shape sensor: state, last accepted sample and the counts of the gate.
+    pub sensor_state: super::feedback::SensorState,
+    /// The last accepted sample's q.
+    pub sensor_q: Q,
+    /// Samples accepted and rejected.
+    pub sensor_counts: (u64, u64),
+    /// Where the last accepted sample came from: 0 none, 1 simulated, 2 WebSocket.
+    pub sensor_source: u8,
+    /// The tip of `q` [m], base frame.
+    pub tip: [f64; 3],
+    /// The task-space target being followed [m] (None: not in task space).
+    pub tip_target: Option<[f64; 3]>,
+    /// The tip of the measured q [m].
+    pub tip_measured: [f64; 3],
+    /// The operator's clutch is out.
+    pub clutch_out: bool,
+    /// Tip deltas clipped to `controller.max_tip_step` so far.
+    pub tip_clipped: u64,
 }
 
 impl Telemetry {
@@ -75,6 +97,17 @@ impl Telemetry {
             command_seq: 0,
             command_error: None,
             loop_stats: LoopStats { rate_hz, ..LoopStats::default() },
+            feedback: crate::config::Feedback::Off,
+            q_correction: Q::zeros_sections(k, sec_m),
+            sensor_state: super::feedback::SensorState::None,
+            sensor_q: Q::zeros_sections(k, sec_m),
+            sensor_counts: (0, 0),
+            sensor_source: 0,
+            tip: [0.0; 3],
+            tip_target: None,
+            tip_measured: [0.0; 3],
+            clutch_out: false,
+            tip_clipped: 0,
         }
     }
 
@@ -132,6 +165,25 @@ impl Telemetry {
                 jitter_p99_us: self.loop_stats.jitter.p99,
                 overruns: self.loop_stats.overruns,
             },
+            feedback: self.feedback.name(),
+            q_correction: (self.feedback != crate::config::Feedback::Off).then(|| QJson::from(&self.q_correction)),
+            sensor: SensorJson {
+                state: self.sensor_state.name(),
+                source: match self.sensor_source {
+                    1 => Some("simulated"),
+                    2 => Some("websocket"),
+                    _ => None,
+                },
+                q: (self.sensor_state != super::feedback::SensorState::None).then(|| QJson::from(&self.sensor_q)),
+                accepted: self.sensor_counts.0,
+                rejected: self.sensor_counts.1,
+            },
+            clip: self.reasons.names().collect(),
+            tip: self.tip,
+            tip_target: self.tip_target,
+            tip_measured: self.tip_measured,
+            clutch: if self.clutch_out { "out" } else { "engaged" },
+            tip_clipped: self.tip_clipped,
         };
         serde_json::to_value(msg).expect("telemetry serialises")
     }

@@ -26,6 +26,9 @@ impl ClipReason {
     pub const EPS_LOWERED: ClipReason = ClipReason(8);
     /// The resolved tensions would exceed `max_tension`; the curvature was shortened.
     pub const MAX_TENSION: ClipReason = ClipReason(16);
+    /// A task-space target lies beyond the feasible configurations: the tip went to the
+    /// nearest point the inverse kinematics found ([`super::tip::ik`]; never set by the filter).
+    pub const TIP_UNREACHABLE: ClipReason = ClipReason(32);
 
     /// True when any flag is set.
     pub fn any(self) -> bool {
@@ -39,8 +42,9 @@ impl ClipReason {
 
     /// The names of the set flags, for telemetry and the command line.
     pub fn names(self) -> impl Iterator<Item = &'static str> {
-        const NAMES: [&str; 5] = ["max_curvature", "direction", "eps_raised", "eps_lowered", "max_tension"];
-        (0..5).filter(move |b| self.0 & (1 << b) != 0).map(|b| NAMES[b])
+        const NAMES: [&str; 6] =
+            ["max_curvature", "direction", "eps_raised", "eps_lowered", "max_tension", "tip_unreachable"];
+        (0..NAMES.len()).filter(move |b| self.0 & (1 << b) != 0).map(|b| NAMES[b])
     }
 }
 

@@ -20,6 +20,27 @@ pub struct Measured {
     pub counts: [i32; N_MAX],
     /// Measurements taken so far (0 = nothing measured yet).
     pub updates: u64,
+    /// The shape sensor's latest sample (`seq` 0: none yet).
+    pub sensor: SensorSample,
+}
+
+/// One sample of a shape sensor (the simulated one, or a tracker over WebSocket): the
+/// configuration it measured, when, and its number.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SensorSample {
+    /// The measured configuration.
+    pub q: Q,
+    /// When it was taken [s] (the sender's clock).
+    pub t: f64,
+    /// Samples so far from this source (0 = none).
+    pub seq: u64,
+}
+
+impl SensorSample {
+    /// No sample yet, of `k` sections of `sec_m` rows.
+    pub fn none(k: usize, sec_m: usize) -> SensorSample {
+        SensorSample { q: Q::zeros_sections(k, sec_m), t: 0.0, seq: 0 }
+    }
 }
 
 impl Measured {
@@ -37,6 +58,7 @@ impl Measured {
             displacements: TendonVec::zeros(n),
             counts: [0; N_MAX],
             updates: 0,
+            sensor: SensorSample::none(k, sec_m),
         }
     }
 }
@@ -53,6 +75,14 @@ impl Manipulator {
             c[i] = counts[i];
         }
         let f = self.forward(&y);
-        Measured { q: f.q, tensions: f.tensions, slack: self.measured_slack(&f), displacements: y, counts: c, updates }
+        Measured {
+            q: f.q,
+            tensions: f.tensions,
+            slack: self.measured_slack(&f),
+            displacements: y,
+            counts: c,
+            updates,
+            sensor: SensorSample::none(self.k, self.sec_m),
+        }
     }
 }

@@ -5,7 +5,8 @@
 //! allocation on the per-command path. The pipeline of one command is
 //! [`filter`] (eq. 35) -> a resolver of [`resolve`] (D-dagger, eqs. 27, 37) ->
 //! [`Manipulator::displacements`] (eqs. 28-29) -> [`Manipulator::counts`];
-//! [`forward`] inverts it honestly, with slack tendons.
+//! [`forward`] inverts it honestly, with slack tendons. [`tip`] is the task space: the tip
+//! of the chained arcs, its Jacobian, and the inverse kinematics over feasible q.
 
 pub mod coupled;
 pub mod filter;
@@ -17,13 +18,15 @@ pub mod minimax;
 pub mod pipeline;
 pub mod rank;
 pub mod resolve;
+pub mod tip;
 
 pub use filter::{ClipReason, FilterLimits, Filtered};
 pub use forward::Forward;
 pub use manipulator::Manipulator;
-pub use measured::Measured;
+pub use measured::{Measured, SensorSample};
 pub use pipeline::{Model, Solution};
 pub use resolve::{ResolveError, Resolved, Resolver};
+pub use tip::{IkOptions, IkResult, ik, ik_metric, ik_with, tip, tip_frame, tip_jacobian, workspace};
 
 /// Largest number of sections k.
 pub const S_MAX: usize = crate::config::MAX_SECTIONS;

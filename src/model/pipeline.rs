@@ -139,6 +139,18 @@ impl Model {
         q
     }
 
+    /// The input filter (35) alone: q_clip and why it differs from `q` (the design's
+    /// filter, one section or coupled, with the resolver's largest tension for the
+    /// ceiling). A feasible q is one this leaves unchanged. No allocation.
+    pub fn filter_q(&mut self, q: &Q) -> (Q, ClipReason) {
+        let (man, resolver, lo) = (&self.man, &mut self.resolver, self.min_tension);
+        let f = match &self.coupled {
+            Some(c) => c.filter(q, |q| resolver.peak(man, q, lo)),
+            None => self.filter.apply(q, |q| resolver.peak(man, q, lo)),
+        };
+        (f.q, f.reasons)
+    }
+
     /// Filter, resolve, and map one command to displacements and counts; a non-finite value
     /// on the way or a motor target beyond i32 is an error, never a saturated result.
     pub fn solve(&mut self, q_des: &Q) -> Result<Solution, ResolveError> {
@@ -164,6 +176,33 @@ impl Model {
             tensions: r.tensions,
             max_tension: r.max_tension,
             displacements,
+            counts,
+        })
+    }
+
+    /// A tendon-space command: displacement targets `y` [m] taken as they are, checked by
+    /// the model's forward kinematics with slack (no tension above the filter's
+    /// `max_tension`) and the drives' range. The solution's q is the model's prediction.
+    pub fn solve_displacements(&self, y: &TendonVec) -> Result<Solution, ResolveError> {
+        let man = &self.man;
+        if y.len() != man.n || !y.iter().all(|v| v.is_finite()) {
+            return Err(ResolveError::NotFinite);
+        }
+        let f = man.forward(y);
+        if let Some(hi) = self.filter.limits().max_tension {
+            if let Some(i) = f.tensions.iter().position(|&t| t > hi) {
+                return Err(ResolveError::OverTension(i as u8));
+            }
+        }
+        let mut counts = [0i32; N_MAX];
+        man.counts(y, &mut counts[..man.n]).map_err(|i| ResolveError::TargetOverflow(i as u8))?;
+        Ok(Solution {
+            q_des: f.q,
+            q: f.q,
+            reasons: Default::default(),
+            tensions: f.tensions,
+            max_tension: f.tensions.max(),
+            displacements: *y,
             counts,
         })
     }

@@ -27,6 +27,10 @@ pub enum ResolveError {
     /// The clarabel LP failed.
     #[error("minimax LP failed: {0}")]
     Lp(&'static str),
+    /// A tendon-space command would pull tendon `.0` (from 0) past `controller.max_tension`
+    /// by the model's forward kinematics.
+    #[error("the displacements would pull tendon {0} above controller.max_tension")]
+    OverTension(u8),
     /// The resolver does not fit the design (e.g. `unique` with n != m).
     #[error("resolver does not fit this design: {0}")]
     Design(&'static str),

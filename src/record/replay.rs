@@ -259,7 +259,7 @@ pub fn replay(
         while mi < rec.commands.len() && rec.commands[mi].0 <= c {
             let (cy, seq, q) = &rec.commands[mi];
             if *cy == c {
-                match crate::wire::parse_command(q, spatial, k, &[]) {
+                match crate::wire::parse_any_command(q, spatial, k, cfg.n_tendons(), &[]) {
                     Ok(mut cmd) => {
                         cmd.seq = *seq;
                         link.command(cmd);

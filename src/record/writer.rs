@@ -141,7 +141,7 @@ pub mod schemas {
     /// `/telemetry`.
     pub const TELEMETRY: &str = r#"{"$schema":"https://json-schema.org/draft/2020-12/schema","title":"tendon_teleop.Telemetry","description":"One control cycle: the telemetry message, plus the cycle index and the loop clock [ns].","type":"object","required":["cycle","t_ns","t","seq","state","q_des","q","clipped","tensions","displacements","counts_cmd","counts_actual","measured","faults","loop"],"properties":{"cycle":{"type":"integer","minimum":1},"t_ns":{"type":"integer","description":"loop clock [ns since the controller started]"},"t":{"type":"number","description":"[s]"},"seq":{"type":"integer"},"state":{"type":"string","enum":["init","enabling","holding","running","fault","stopped"]},"q_des":{"type":"object"},"q":{"type":"object"},"clipped":{"type":"boolean"},"tensions":{"type":"array","items":{"type":"number"},"description":"[N]"},"displacements":{"type":"array","items":{"type":"number"},"description":"[m]"},"counts_cmd":{"type":"array","items":{"type":"integer"}},"counts_actual":{"type":"array","items":{"type":"integer"}},"measured":{"type":"object"},"faults":{"type":"array"},"command_error":{"type":["object","null"]},"loop":{"type":"object"}}}"#;
     /// `/command`.
-    pub const COMMAND: &str = r#"{"$schema":"https://json-schema.org/draft/2020-12/schema","title":"tendon_teleop.Command","description":"An operator command as the controller took it, at the cycle that read it.","type":"object","required":["cycle","seq","q"],"properties":{"cycle":{"type":"integer"},"seq":{"type":"integer"},"q":{"type":"object","description":"kappa [1/m] and eps (null: the configured default), or sections of them"}}}"#;
+    pub const COMMAND: &str = r#"{"$schema":"https://json-schema.org/draft/2020-12/schema","title":"tendon_teleop.Command","description":"An operator command as the controller took it, at the cycle that read it.","type":"object","required":["cycle","seq","q"],"properties":{"cycle":{"type":"integer"},"seq":{"type":"integer"},"q":{"type":"object","description":"kappa [1/m] and eps (null: the configured default), or sections of them, or a tendon-space command's displacements [m], or a task-space tip or tip_delta [m]"}}}"#;
     /// `/can`.
     pub const CAN: &str = r#"{"$schema":"https://json-schema.org/draft/2020-12/schema","title":"tendon_teleop.CanFrame","type":"object","required":["cycle","bus","id","data","dir"],"properties":{"cycle":{"type":"integer"},"bus":{"type":"integer","minimum":0},"id":{"type":"integer","minimum":0,"maximum":2047},"data":{"type":"string","pattern":"^([0-9A-F]{2})*$"},"dir":{"type":"string","enum":["tx","rx"]}}}"#;
     /// `/config`.
@@ -425,7 +425,14 @@ impl Stream {
                 None => json!({"kappa": kappa}),
             }
         };
-        let q = if c.k <= 1 {
+        let q = if let Some(y) = &c.tendon {
+            json!({"displacements": &y[..]})
+        } else if let Some(t) = &c.tip {
+            match t {
+                crate::wire::TipCommand::At(p) => json!({"tip": p}),
+                crate::wire::TipCommand::Delta(d) => json!({"tip_delta": d}),
+            }
+        } else if c.k <= 1 {
             section(0)
         } else {
             json!({"sections": (0..usize::from(c.k)).map(section).collect::<Vec<_>>()})

@@ -43,6 +43,8 @@ const ASSETS: &[Asset] = &[
     asset!("/js/section-pads.js", JS),
     asset!("/js/sections.js", JS),
     asset!("/js/recording.js", JS),
+    asset!("/js/plant.js", JS),
+    asset!("/js/cartesian.js", JS),
 ];
 
 /// The compiled-in file at a URL path (`/` is `/index.html`).

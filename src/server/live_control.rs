@@ -96,6 +96,14 @@ impl ControlPort for LiveControl {
         self.with(|c| c.stop());
     }
 
+    fn clutch(&self, engaged: bool) {
+        self.with(|c| c.clutch(engaged));
+    }
+
+    fn sensor(&self, q: crate::model::Q, t: f64) {
+        self.with(|c| c.sensor(q, t));
+    }
+
     fn reset(&self) {
         self.with(|c| c.reset());
     }

@@ -16,6 +16,14 @@ pub struct Counters {
     pub ws_commands: AtomicU64,
     /// WebSocket messages refused (bad_request, not_operator, rate_limited, too large).
     pub ws_rejected: AtomicU64,
+    /// Shape sensor samples passed to the controller (its gate may still reject them).
+    pub ws_sensor_samples: AtomicU64,
+    /// Messages from sensor sessions refused as malformed (`bad_request`: bad JSON, a bad sample).
+    pub ws_sensor_rejected: AtomicU64,
+    /// Messages of sensor sessions dropped over their rate limits (samples, mostly).
+    pub ws_sensor_dropped: AtomicU64,
+    /// Operator `tip_delta`s clipped to `controller.max_tip_step` (a master device's glitch).
+    pub ws_tip_deltas_clipped: AtomicU64,
     /// `stop`s honoured from a connection without the lease, on the operator token.
     pub ws_token_stops: AtomicU64,
     /// HTTP requests served (the WebSocket upgrades included).
@@ -74,6 +82,14 @@ pub fn render(c: &Counters, m: &LoopMetrics) -> String {
     line(&mut s, "ws_clients", "gauge", "WebSocket clients connected.", c.ws_clients.load(Ordering::Relaxed));
     line(&mut s, "ws_commands_total", "counter", "Operator commands passed to the controller.", ld(&c.ws_commands));
     line(&mut s, "ws_rejected_total", "counter", "WebSocket messages refused.", ld(&c.ws_rejected));
+    let samples = ld(&c.ws_sensor_samples);
+    line(&mut s, "ws_sensor_samples_total", "counter", "Shape sensor samples passed to the controller.", samples);
+    let bad = ld(&c.ws_sensor_rejected);
+    line(&mut s, "ws_sensor_rejected_total", "counter", "Malformed messages from sensor sessions refused.", bad);
+    let over = ld(&c.ws_sensor_dropped);
+    line(&mut s, "ws_sensor_dropped_total", "counter", "Sensor session messages dropped over the rate limits.", over);
+    let clipped = ld(&c.ws_tip_deltas_clipped);
+    line(&mut s, "ws_tip_deltas_clipped_total", "counter", "Operator tip deltas clipped to max_tip_step.", clipped);
     line(
         &mut s,
         "ws_token_stops_total",

@@ -9,7 +9,7 @@
 
 use crate::config::Config;
 use crate::model::{Model, Solution};
-use crate::wire::{Command, ForwardOutput, LoopJson, QJson, TelemetryJson};
+use crate::wire::{Command, ForwardOutput, LoopJson, QJson, SensorJson, TelemetryJson};
 use serde_json::Value;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
@@ -81,6 +81,15 @@ pub trait ControlPort: Send + Sync + 'static {
     fn swap_config(&self, cfg: Config) -> Result<(), SwapError>;
     /// Loop timing and bus counters.
     fn metrics(&self) -> LoopMetrics;
+    /// The operator's clutch: out (tip deltas move nothing, the target follows the tip) or in.
+    fn clutch(&self, engaged: bool) {
+        let _ = engaged;
+    }
+    /// A shape sensor sample from a sensor client: q (already checked for shape and
+    /// finiteness) at the sender's time `t` [s]. The controller's own gate judges it.
+    fn sensor(&self, q: crate::model::Q, t: f64) {
+        let _ = (q, t);
+    }
     /// The recorder, for a controller that can record (the real one).
     fn recorder(&self) -> Option<&crate::record::Recorder> {
         None
@@ -255,6 +264,15 @@ impl ControlPort for FakeControl {
             faults: &g.faults,
             command_error: None,
             loop_: LoopJson { rate_hz: g.cfg.controller.rate_hz, jitter_p99_us: 0.0, overruns: 0 },
+            feedback: g.cfg.controller.feedback.name(),
+            q_correction: None,
+            sensor: SensorJson { state: "none", source: None, q: None, accepted: 0, rejected: 0 },
+            clip: s.reasons.names().collect(),
+            tip: crate::model::tip(&g.model.man, &s.q),
+            tip_target: None,
+            tip_measured: crate::model::tip(&g.model.man, &fwd.q),
+            clutch: "engaged",
+            tip_clipped: 0,
         };
         serde_json::to_value(msg).expect("telemetry serialises")
     }

@@ -85,6 +85,7 @@ pub(super) fn router(state: AppState) -> Router {
         .route("/api/state", get(get_state))
         .route("/api/solve", post(post_solve))
         .route("/api/feasibility", get(get_feasibility))
+        .route("/api/workspace", get(get_workspace))
         .route("/api/recording", get(get_recording).post(post_recording))
         .route("/metrics", get(get_metrics))
         .route("/healthz", get(|| async { "ok" }))
@@ -273,6 +274,33 @@ async fn get_feasibility(State(state): State<AppState>) -> Result<Response, ApiE
         return Ok(axum::Json(sections.remove(0)).into_response());
     }
     Ok(axum::Json(serde_json::json!({ "spatial": cfg.is_spatial(), "sections": sections })).into_response())
+}
+
+/// Points `GET /api/workspace` samples (each one a filter call, off the async threads).
+const WORKSPACE_SAMPLES: usize = 2000;
+
+/// `GET /api/workspace`: sampled reachable tip positions for plotting, in the base frame
+/// (z along the straight manipulator) [m]: `{"points": [[x, y, z], ...], "spatial", "sections"}`.
+async fn get_workspace(State(state): State<AppState>) -> Result<Response, ApiError> {
+    // One sampling per configuration: a flood of requests costs a lock and a clone each.
+    static CACHE: std::sync::Mutex<Option<(crate::config::Config, Value)>> = std::sync::Mutex::new(None);
+    let cfg = state.config();
+    if let Some((c, v)) = CACHE.lock().unwrap_or_else(|e| e.into_inner()).as_ref() {
+        if *c == *cfg {
+            return Ok(axum::Json(v.clone()).into_response());
+        }
+    }
+    let mut model = current_model(&state)?;
+    let points = tokio::task::spawn_blocking(move || crate::model::workspace(&mut model, WORKSPACE_SAMPLES))
+        .await
+        .map_err(|e| ApiError::Unprocessable(format!("the workspace could not be sampled: {e}")))?;
+    let v = serde_json::json!({
+        "points": points,
+        "spatial": cfg.is_spatial(),
+        "sections": cfg.n_sections(),
+    });
+    *CACHE.lock().unwrap_or_else(|e| e.into_inner()) = Some(((*cfg).clone(), v.clone()));
+    Ok(axum::Json(v).into_response())
 }
 
 /// The feasible region of one section's `filter` up to curvature `kmax`, as JSON.

@@ -1,10 +1,12 @@
-//! `/ws`: the operator's and the dashboards' WebSocket.
+//! `/ws`: the operator's, the dashboards' and the shape sensors' WebSocket.
 //!
 //! A connection starts as an observer: it gets `hello`, then telemetry at
 //! `server.telemetry_hz`. `auth` with the operator token takes the one operator lease
 //! (`take_over: true` displaces the holder, who is told `lease_lost`); the operator may
-//! then send `command`, `stop` and `reset`. Every bad message gets an error and the
-//! connection goes on; nothing invalid reaches the controller.
+//! then send `command`, `stop` and `reset`. `auth` with the token and `"role": "sensor"`
+//! makes the connection a sensor session instead (a shape tracker feeding the controller's
+//! feedback loop), which may then send `sensor` samples. Every bad message gets an error
+//! and the connection goes on; nothing invalid reaches the controller.
 //!
 //! Decisions the protocol leaves open:
 //! - A request without `Origin` is allowed (non-browser clients: scripts, tests; browsers
@@ -42,12 +44,33 @@
 //!   stop the lease holder's commands get `stopped` (and do not reach the controller)
 //!   until it sends a `stop` of its own: the operator's steady command stream does not
 //!   undo a stop from the room.
+//! - The sensor role (`{"type":"auth","token":"...","role":"sensor"}`, answered
+//!   `{"type":"auth","ok":true,"role":"sensor"}`): `role` is `"operator"` (the default
+//!   when absent) or `"sensor"`, anything else is `bad_request`. A sensor session holds no
+//!   lease and needs none: an operator connected at the same time keeps its lease. Its
+//!   token is checked exactly as an operator's (same replies, same back-off, same 20 per
+//!   connection), so the role is no guessing oracle. `take_over: true` with role sensor
+//!   is refused as `bad_request` (there is no lease to take; `false` is accepted), and so
+//!   is a sensor auth from the lease holder's own connection (a sensor needs a connection
+//!   of its own). Several sensor sessions may be open; their samples reach the one gate.
+//! - A sensor session sends `{"type":"sensor","q":{...},"t":12.5}` only (q in telemetry's
+//!   shape, `t` the sender's time [s], [`crate::wire::parse_sensor`]); its `auth`,
+//!   `command`, `stop` and `reset` get `not_operator` (a token stop too: the tracker is
+//!   not the room). A `sensor` message from any other connection, the operator's
+//!   included, gets `not_sensor`; a malformed one `bad_request`. Valid samples go to
+//!   [`super::ControlPort::sensor`] with no reply: telemetry's `sensor` shows what the
+//!   controller's gate made of them. More than [`SENSOR_SAMPLES_PER_S`] samples a second
+//!   (burst [`SENSOR_BURST`]) are dropped, and so is whatever else the connection sends
+//!   over its message rate; a sensor session is told `rate_limited` at most once a second
+//!   however much it sends.
 
 use super::AppState;
 use super::auth::Acquire;
 use super::conn::Peer;
 use super::slots::{Take, WsSlot};
-use crate::wire::{AuthReply, ErrorMsg, Hello, LeaseLost, ParseError, Stopped, parse_command, parse_object};
+use crate::wire::{
+    AuthReply, ErrorMsg, Hello, LeaseLost, ParseError, Stopped, parse_any_command, parse_object, parse_sensor,
+};
 use axum::Extension;
 use axum::extract::State;
 use axum::extract::ws::{CloseFrame, Message, Utf8Bytes, WebSocketUpgrade, close_code};
@@ -77,6 +100,14 @@ const READ_BUFFER: usize = 16 * 1024;
 pub const PINGS_PER_S: f64 = 20.0;
 /// ... and at once.
 pub const PING_BURST: f64 = 100.0;
+/// Shape sensor samples a sensor session may send per second on average...
+pub const SENSOR_SAMPLES_PER_S: f64 = 1000.0;
+/// ... and at once.
+pub const SENSOR_BURST: f64 = 200.0;
+/// A sensor session over its rate is told so at most this often.
+const RATE_NOTICE_PERIOD: Duration = Duration::from_secs(1);
+/// The reply to a sensor's accepted `auth`.
+const SENSOR_AUTH: AuthReply = AuthReply { kind: "auth", ok: true, role: "sensor" };
 
 /// `GET /ws`: check the Origin, take a client slot (making room if need be), then upgrade.
 pub(super) async fn handler(
@@ -212,7 +243,17 @@ where
 
     let sender = tokio::spawn(send_task(state.clone(), sink, out_rx, lost.clone()));
     let abort = sender.abort_handle();
-    let mut conn_state = Conn { state: state.clone(), conn, lost, out: out_tx, bad_tokens: 0, slot };
+    let mut conn_state = Conn {
+        state: state.clone(),
+        conn,
+        lost,
+        out: out_tx,
+        bad_tokens: 0,
+        slot,
+        role: Role::Observer,
+        samples: Bucket::new(SENSOR_SAMPLES_PER_S, SENSOR_BURST),
+        rate_notice: None,
+    };
     conn_state.receive(stream).await;
 
     // Deadman: the operator gone means hold now.
@@ -313,6 +354,21 @@ struct Conn {
     out: mpsc::Sender<Message>,
     bad_tokens: u32,
     slot: WsSlot,
+    /// Observer (or operator: that is the lease's to say) or sensor session.
+    role: Role,
+    /// A sensor session's samples.
+    samples: Bucket,
+    /// When a sensor session was last told `rate_limited`.
+    rate_notice: Option<Instant>,
+}
+
+/// What a connection authenticated as, besides the operator (whom the lease names).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Role {
+    /// Not authenticated, or the operator, or an operator that lost the lease.
+    Observer,
+    /// A shape sensor: sends `sensor` samples only.
+    Sensor,
 }
 
 /// What to do after a message.
@@ -328,6 +384,9 @@ impl Conn {
 
     async fn reject(&self, code: &str, message: impl Into<String>) {
         self.state.counters().ws_rejected.fetch_add(1, Ordering::Relaxed);
+        if self.role == Role::Sensor && code == "bad_request" {
+            self.state.counters().ws_sensor_rejected.fetch_add(1, Ordering::Relaxed);
+        }
         self.reply(error(code, message)).await;
     }
 
@@ -365,7 +424,11 @@ impl Conn {
                 Message::Text(t) if t.len() > opts.max_message_bytes => Next::Close(TOO_BIG, "message over 64 KiB"),
                 Message::Binary(b) if b.len() > opts.max_message_bytes => Next::Close(TOO_BIG, "message over 64 KiB"),
                 Message::Text(_) | Message::Binary(_) if !bucket.take() => {
-                    self.reject("rate_limited", "too many messages; this one was dropped").await;
+                    if self.role == Role::Sensor {
+                        self.sensor_over_rate().await;
+                    } else {
+                        self.reject("rate_limited", "too many messages; this one was dropped").await;
+                    }
                     Next::Continue
                 }
                 Message::Text(t) => self.handle_text(t.as_str()).await,
@@ -427,10 +490,19 @@ impl Conn {
                 return Next::Continue;
             }
         };
+        if self.role == Role::Sensor && matches!(ty, "auth" | "command" | "stop" | "reset" | "clutch") {
+            self.reject(
+                "not_operator",
+                format!("this is a sensor session: it sends only sensor samples; {ty} needs a connection of its own"),
+            )
+            .await;
+            return Next::Continue;
+        }
         match ty {
             "auth" => self.auth(&obj).await,
+            "sensor" => self.sensor(&obj).await,
             "stop" => self.stop(&obj).await,
-            "command" | "reset" => {
+            "command" | "reset" | "clutch" => {
                 if !self.state.inner.lease.is_holder(self.conn) {
                     self.reject("not_operator", format!("{ty} needs the operator lease: send auth with the token"))
                         .await;
@@ -438,6 +510,7 @@ impl Conn {
                 }
                 match ty {
                     "command" => return self.command(&obj).await,
+                    "clutch" => return self.clutch(&obj).await,
                     other => {
                         if let Some(k) = obj.keys().find(|k| *k != "type") {
                             self.reject("bad_request", format!("unknown field {k:?}")).await;
@@ -454,7 +527,7 @@ impl Conn {
                 let shown: String = other.chars().take(40).collect();
                 self.reject(
                     "bad_request",
-                    format!("unknown message type {shown:?}; expected auth, command, stop or reset"),
+                    format!("unknown message type {shown:?}; expected auth, command, stop, reset, clutch or sensor"),
                 )
                 .await;
                 Next::Continue
@@ -462,8 +535,10 @@ impl Conn {
         }
     }
 
+    /// `auth`: the operator's (the lease), or with `"role": "sensor"` a sensor session's
+    /// (no lease; `take_over: true` refused as `bad_request`, see the module's notes).
     async fn auth(&mut self, obj: &Map<String, Value>) -> Next {
-        if let Some(k) = obj.keys().find(|k| !matches!(k.as_str(), "type" | "token" | "take_over")) {
+        if let Some(k) = obj.keys().find(|k| !matches!(k.as_str(), "type" | "token" | "take_over" | "role")) {
             self.reject("bad_request", format!("unknown field {k:?}")).await;
             return Next::Continue;
         }
@@ -482,9 +557,37 @@ impl Conn {
                 return Next::Continue;
             }
         };
+        let sensor = match obj.get("role") {
+            None => false,
+            Some(Value::String(r)) if r == "operator" => false,
+            Some(Value::String(r)) if r == "sensor" => true,
+            Some(_) => {
+                self.reject("bad_request", "\"role\" must be \"operator\" (the default) or \"sensor\"").await;
+                return Next::Continue;
+            }
+        };
+        if sensor && take_over {
+            self.reject("bad_request", "\"take_over\" is the operator's: a sensor session holds no lease").await;
+            return Next::Continue;
+        }
+        if sensor && self.state.inner.lease.is_holder(self.conn) {
+            self.reject(
+                "bad_request",
+                "this connection holds the operator lease: a sensor needs a connection of its own",
+            )
+            .await;
+            return Next::Continue;
+        }
         let observer = AuthReply::OBSERVER;
+        // The same replies for a wrong token whatever the role: no oracle, one back-off.
         if let Err(next) = self.check_token(token, Some(text(observer)), "wrong operator token").await {
             return next;
+        }
+        if sensor {
+            tracing::info!(conn = self.conn, "shape sensor authenticated");
+            self.role = Role::Sensor;
+            self.reply(text(SENSOR_AUTH)).await;
+            return Next::Continue;
         }
         let shared = &self.state.inner;
         match shared.lease.acquire(self.conn, &self.lost, take_over) {
@@ -602,9 +705,52 @@ impl Conn {
         Next::Continue
     }
 
+    /// `sensor`: a sensor session's sample, parsed and passed to the controller (no reply);
+    /// from any other connection `not_sensor`; over the session's rate, dropped.
+    async fn sensor(&mut self, obj: &Map<String, Value>) -> Next {
+        if self.role != Role::Sensor {
+            self.reject(
+                "not_sensor",
+                "sensor samples need a sensor session: send auth with the token and \"role\": \"sensor\"",
+            )
+            .await;
+            return Next::Continue;
+        }
+        if !self.samples.take() {
+            self.sensor_over_rate().await;
+            return Next::Continue;
+        }
+        let cfg = self.state.config();
+        match parse_sensor(obj, cfg.is_spatial(), cfg.n_sections()) {
+            Ok((q, t)) => {
+                self.state.inner.control.sensor(q, t);
+                self.state.counters().ws_sensor_samples.fetch_add(1, Ordering::Relaxed);
+            }
+            Err(e) => self.reject("bad_request", e.to_string()).await,
+        }
+        Next::Continue
+    }
+
+    /// A sensor session's message dropped over a rate limit: counted, and answered
+    /// `rate_limited` at most once per [`RATE_NOTICE_PERIOD`].
+    async fn sensor_over_rate(&mut self) {
+        let counters = self.state.counters();
+        counters.ws_rejected.fetch_add(1, Ordering::Relaxed);
+        counters.ws_sensor_dropped.fetch_add(1, Ordering::Relaxed);
+        let now = Instant::now();
+        if self.rate_notice.is_none_or(|t| now - t >= RATE_NOTICE_PERIOD) {
+            self.rate_notice = Some(now);
+            let m = format!(
+                "more than {SENSOR_SAMPLES_PER_S} sensor samples a second (burst {SENSOR_BURST}): the excess is \
+                 dropped (this notice at most once a second)"
+            );
+            self.reply(error("rate_limited", m)).await;
+        }
+    }
+
     async fn command(&mut self, obj: &Map<String, Value>) -> Next {
         let cfg = self.state.config();
-        match parse_command(obj, cfg.is_spatial(), cfg.n_sections(), &["type", "seq"]) {
+        match parse_any_command(obj, cfg.is_spatial(), cfg.n_sections(), cfg.n_tendons(), &["type", "seq"]) {
             Ok(_) if self.state.inner.token_stopped.load(Ordering::Acquire) == self.conn => {
                 self.reject(
                     "stopped",
@@ -613,10 +759,40 @@ impl Conn {
                 .await;
             }
             Ok(c) => {
+                // A master device's glitch: a scaled delta beyond max_tip_step is clipped to
+                // it by the controller (counted in telemetry's tip_clipped); said and counted here.
+                if let Some(crate::wire::TipCommand::Delta(d)) = c.tip {
+                    let (scale, max) = (cfg.controller.motion_scale, cfg.controller.max_tip_step);
+                    let norm = d.iter().map(|v| (v * scale).powi(2)).sum::<f64>().sqrt();
+                    if norm > max {
+                        self.state.counters().ws_tip_deltas_clipped.fetch_add(1, Ordering::Relaxed);
+                        let m = format!(
+                            "tip_delta of {:.3} mm (x motion_scale {scale}) clipped to controller.max_tip_step = {:.3} mm",
+                            norm * 1e3,
+                            max * 1e3
+                        );
+                        self.reply(text(ErrorMsg::new("tip_delta_clipped", &m))).await;
+                    }
+                }
                 self.state.inner.control.command(c);
                 self.state.counters().ws_commands.fetch_add(1, Ordering::Relaxed);
             }
             Err(e) => self.reject("bad_request", e.to_string()).await,
+        }
+        Next::Continue
+    }
+
+    /// `clutch`: `{"type": "clutch", "engaged": true|false}` from the operator. Out, tip
+    /// deltas move nothing and the target follows the tip; in, deltas move it again from
+    /// where the tip is.
+    async fn clutch(&mut self, obj: &Map<String, Value>) -> Next {
+        if let Some(k) = obj.keys().find(|k| !matches!(k.as_str(), "type" | "engaged")) {
+            self.reject("bad_request", format!("unknown field {k:?}")).await;
+            return Next::Continue;
+        }
+        match obj.get("engaged") {
+            Some(Value::Bool(b)) => self.state.inner.control.clutch(*b),
+            _ => self.reject("bad_request", "clutch needs \"engaged\": true or false").await,
         }
         Next::Continue
     }

@@ -12,6 +12,7 @@
 pub mod catheter;
 pub mod drive;
 pub mod mock;
+pub mod plant;
 pub mod rig;
 
 pub use catheter::{Catheter, MeasuredReader};

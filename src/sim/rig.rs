@@ -18,8 +18,8 @@ use std::time::{Duration, Instant};
 
 /// Where the simulated catheter plugs in (drive counts -> tendon displacements -> forward
 /// kinematics, written with the mechanics model elsewhere): called after every step with
-/// every drive's position actual [counts], in tendon order.
-pub type CatheterHook = Box<dyn FnMut(&[i32]) + Send>;
+/// every drive's position actual [counts], in tendon order, and the step's time [s].
+pub type CatheterHook = Box<dyn FnMut(&[i32], f64) + Send>;
 
 /// Most frames one step takes from the bus (the rest wait for the next step).
 const MAX_FRAMES_PER_STEP: usize = 1024;
@@ -227,7 +227,7 @@ impl<B: CanBus> SimRig<B> {
         }
         shared.steps.fetch_add(1, Ordering::Release);
         if let Some(hook) = catheter {
-            hook(&positions[..drives.len()]);
+            hook(&positions[..drives.len()], now_s);
         }
     }
 }

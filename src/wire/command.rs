@@ -8,7 +8,7 @@
 //! model downstream.
 
 use super::kind_of;
-use crate::model::S_MAX;
+use crate::model::{S_MAX, TendonVec};
 use serde::de::{self, DeserializeSeed, Deserializer, MapAccess, SeqAccess, Visitor};
 use serde_json::{Map, Value};
 use std::cell::RefCell;
@@ -16,6 +16,13 @@ use std::cell::RefCell;
 /// Largest curvature component a command may give [1/m]: a bend radius of 1 um, far past
 /// any catheter (the filter clips to `controller.max_curvature` anyway).
 pub const MAX_KAPPA: f64 = 1e6;
+
+/// Largest tendon displacement a tendon-space command may give [m] (the model then refuses
+/// any that would pull a tendon past `controller.max_tension`).
+pub const MAX_DISPLACEMENT: f64 = 1.0;
+
+/// Largest |coordinate| of a tip target or a tip delta a command may give [m].
+pub const MAX_TIP: f64 = 10.0;
 
 /// Strains a command may give [-], compression positive: from -1 (stretched to twice its
 /// length) up to, not including, 1 (compressed to zero length).
@@ -44,12 +51,39 @@ pub struct Command {
     pub k: u8,
     /// Sections 2..=k, base to tip.
     pub rest: [SectionCommand; S_MAX - 1],
+    /// A tendon-space command instead (calibration, homing): each tendon's displacement
+    /// target [m], positive = pulled in; the curvature fields are unused.
+    pub tendon: Option<TendonVec>,
+    /// A task-space command instead: where the tip should go (the controller's inverse
+    /// kinematics finds q); the curvature fields are unused.
+    pub tip: Option<TipCommand>,
+}
+
+/// A task-space command [m], in the base frame (z along the straight manipulator).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum TipCommand {
+    /// `"tip": [x, y, z]`: the tip's target.
+    At([f64; 3]),
+    /// `"tip_delta": [dx, dy, dz]`: a master device's motion, scaled by
+    /// `controller.motion_scale` and added to the current target (nothing while the
+    /// clutch is out).
+    Delta([f64; 3]),
 }
 
 impl Command {
     /// A one-section command.
     pub fn new(kappa: [f64; 2], eps: Option<f64>, seq: u64) -> Command {
-        Command { kappa, eps, seq, k: 1, rest: [SectionCommand::default(); S_MAX - 1] }
+        Command { kappa, eps, seq, k: 1, rest: [SectionCommand::default(); S_MAX - 1], tendon: None, tip: None }
+    }
+
+    /// A task-space command.
+    pub fn tip(t: TipCommand, seq: u64) -> Command {
+        Command { tip: Some(t), ..Command::new([0.0; 2], None, seq) }
+    }
+
+    /// A tendon-space command: displacement targets `y` [m], one per tendon.
+    pub fn displacements(y: &[f64], seq: u64) -> Command {
+        Command { tendon: Some(TendonVec::from_slice(y)), ..Command::new([0.0; 2], None, seq) }
     }
 
     /// A command of `sections` (base first, 1 to [`S_MAX`] of them).
@@ -79,6 +113,12 @@ impl Command {
 
     /// True when every number in it is finite.
     pub fn is_finite(&self) -> bool {
+        if let Some(y) = &self.tendon {
+            return y.iter().all(|v| v.is_finite());
+        }
+        if let Some(TipCommand::At(p) | TipCommand::Delta(p)) = &self.tip {
+            return p.iter().all(|v| v.is_finite());
+        }
         (0..usize::from(self.k)).all(|j| {
             let s = self.section(j);
             s.kappa.iter().all(|k| k.is_finite()) && s.eps.is_none_or(f64::is_finite)
@@ -267,6 +307,88 @@ pub fn parse_command(
     Ok(Command::of_sections(&parts[..k], seq))
 }
 
+/// Parse a command object of either form: curvature ([`parse_command`]) or, with a
+/// `displacements` key, tendon space: `{"displacements": [y_1, ..., y_n]}` [m], one per
+/// tendon of the design's `n`, each finite and within [`MAX_DISPLACEMENT`].
+pub fn parse_any_command(
+    obj: &Map<String, Value>,
+    spatial: bool,
+    k: usize,
+    n: usize,
+    allowed: &[&str],
+) -> Result<Command, ParseError> {
+    for (key, delta) in [("tip", false), ("tip_delta", true)] {
+        if let Some(v) = obj.get(key) {
+            return parse_tip(obj, key, v, delta, allowed);
+        }
+    }
+    let Some(v) = obj.get("displacements") else {
+        return parse_command(obj, spatial, k, allowed);
+    };
+    let seq = match obj.get("seq") {
+        Some(v) if allowed.contains(&"seq") => {
+            v.as_u64().ok_or_else(|| ParseError::Invalid("seq must be a non-negative integer".into()))?
+        }
+        _ => 0,
+    };
+    for key in obj.keys() {
+        if key != "displacements" && !allowed.contains(&key.as_str()) {
+            return Err(if ["kappa", "eps", "sections"].contains(&key.as_str()) {
+                ParseError::Invalid(format!("give either \"displacements\" or \"{key}\", not both"))
+            } else {
+                ParseError::UnknownField(key.clone())
+            });
+        }
+    }
+    let a = v.as_array().ok_or_else(|| {
+        ParseError::Invalid(format!("displacements must be an array of {n} numbers [m], got {}", kind_of(v)))
+    })?;
+    if a.len() != n {
+        return Err(ParseError::Invalid(format!("displacements must have one value per tendon: {n}, got {}", a.len())));
+    }
+    let mut y = [0.0; crate::model::N_MAX];
+    for (i, x) in a.iter().enumerate() {
+        let name = format!("displacements[{i}]");
+        y[i] = within(finite(x, &name, "m")?, &name, MAX_DISPLACEMENT, "m")?;
+    }
+    Ok(Command::displacements(&y[..n], seq))
+}
+
+/// `{"tip": [x, y, z]}` or `{"tip_delta": [dx, dy, dz]}` [m], each finite and within [`MAX_TIP`].
+fn parse_tip(
+    obj: &Map<String, Value>,
+    key: &str,
+    v: &Value,
+    delta: bool,
+    allowed: &[&str],
+) -> Result<Command, ParseError> {
+    let seq = match obj.get("seq") {
+        Some(v) if allowed.contains(&"seq") => {
+            v.as_u64().ok_or_else(|| ParseError::Invalid("seq must be a non-negative integer".into()))?
+        }
+        _ => 0,
+    };
+    for k in obj.keys() {
+        if k != key && !allowed.contains(&k.as_str()) {
+            return Err(if ["kappa", "eps", "sections", "displacements", "tip", "tip_delta"].contains(&k.as_str()) {
+                ParseError::Invalid(format!("give either \"{key}\" or \"{k}\", not both"))
+            } else {
+                ParseError::UnknownField(k.clone())
+            });
+        }
+    }
+    let a = match v.as_array() {
+        Some(a) if a.len() == 3 => a,
+        _ => return Err(ParseError::Invalid(format!("{key} must be an array of 3 numbers [x, y, z] [m]"))),
+    };
+    let mut p = [0.0; 3];
+    for (i, x) in a.iter().enumerate() {
+        let name = format!("{key}[{i}]");
+        p[i] = within(finite(x, &name, "m")?, &name, MAX_TIP, "m")?;
+    }
+    Ok(Command::tip(if delta { TipCommand::Delta(p) } else { TipCommand::At(p) }, seq))
+}
+
 /// One section's `kappa` and optional `eps` from `obj`, the fields named with `prefix`.
 fn section_command(obj: &Map<String, Value>, spatial: bool, prefix: &str) -> Result<SectionCommand, ParseError> {
     let name = |f: &str| format!("{prefix}{f}");
@@ -365,7 +487,8 @@ pub struct ScriptError {
 
 /// Parse a `play` script: one JSON object a line (blank lines and `#` comments skipped),
 /// times non-decreasing; errors name the line (`line 3: ...`).
-pub fn parse_script(text: &str, spatial: bool, k: usize) -> Result<Vec<ScriptLine>, ScriptError> {
+/// A line may be a tendon-space command (`{"t": 0, "displacements": [...]}`, `n` values).
+pub fn parse_script(text: &str, spatial: bool, k: usize, n: usize) -> Result<Vec<ScriptLine>, ScriptError> {
     let mut out: Vec<ScriptLine> = Vec::new();
     for (i, line) in text.lines().enumerate() {
         let line = line.trim();
@@ -379,7 +502,7 @@ pub fn parse_script(text: &str, spatial: bool, k: usize) -> Result<Vec<ScriptLin
         if out.last().is_some_and(|l| l.t > t) {
             return Err(err(ParseError::Invalid("times must not decrease".into())));
         }
-        let mut command = parse_command(&obj, spatial, k, &["t"]).map_err(err)?;
+        let mut command = parse_any_command(&obj, spatial, k, n, &["t"]).map_err(err)?;
         command.seq = out.len() as u64 + 1;
         out.push(ScriptLine { t, command });
     }
@@ -469,6 +592,30 @@ mod section_tests {
         ] {
             let e = cmd(line, spatial, k).unwrap_err();
             assert!(e.contains(want), "{line}: {e}");
+        }
+    }
+
+    #[test]
+    fn tendon_space_commands_are_bounded_and_name_the_field() {
+        let any = |s: &str| parse_any_command(&parse_object(s).unwrap(), true, 1, 4, &["type", "seq"]);
+        let c = any(r#"{"type":"command","displacements":[0.001,0,-0.002,0],"seq":3}"#).unwrap();
+        assert_eq!(c.tendon.as_ref().map(|y| y.len()), Some(4));
+        assert_eq!(c.seq, 3);
+        assert!(c.is_finite());
+        for (text, want) in [
+            (r#"{"displacements":[0,0,0]}"#, "one value per tendon: 4, got 3"),
+            (r#"{"displacements":[0,0,0,1.5]}"#, "displacements[3] must be between"),
+            (r#"{"displacements":[0,0,"x",0]}"#, "displacements[2] must be a number"),
+            (r#"{"displacements":[0,0,1e999,0]}"#, "not JSON"),
+            (r#"{"displacements":5}"#, "must be an array of 4 numbers"),
+            (r#"{"displacements":[0,0,0,0],"kappa":[1,0]}"#, "either \"displacements\" or \"kappa\""),
+            (r#"{"displacements":[0,0,0,0],"x":1}"#, "unknown field"),
+        ] {
+            let e = match parse_object(text) {
+                Ok(o) => parse_any_command(&o, true, 1, 4, &["type", "seq"]).unwrap_err().to_string(),
+                Err(e) => e.to_string(),
+            };
+            assert!(e.contains(want), "{text}: {e}");
         }
     }
 }

@@ -10,18 +10,20 @@
 mod command;
 mod messages;
 mod output;
+mod sensor;
 mod telemetry;
 
 pub use command::{
-    Command, EPS_RANGE, MAX_KAPPA, ParseError, ScriptError, ScriptLine, SectionCommand, parse_command,
-    parse_displacements, parse_object, parse_script,
+    Command, EPS_RANGE, MAX_DISPLACEMENT, MAX_KAPPA, MAX_TIP, ParseError, ScriptError, ScriptLine, SectionCommand,
+    TipCommand, parse_any_command, parse_command, parse_displacements, parse_object, parse_script,
 };
 pub use messages::{
     AuthReply, ErrorBody, ErrorMsg, FeasibilityDirection, FeasibilityLimits, Hello, LeaseLost, LoopReport,
     Percentiles as PercentilesJson, PlanarFeasibility, RecordingCost, SpatialFeasibility, Stopped,
 };
 pub use output::{ForwardOutput, LineError, SolveLineError, SolveOutput, requested_resolver, solve_line, solve_object};
-pub use telemetry::{CommandErrorJson, FaultJson, LoopJson, TelemetryJson};
+pub use sensor::parse_sensor;
+pub use telemetry::{CommandErrorJson, FaultJson, LoopJson, SensorJson, TelemetryJson};
 
 use crate::model::Q;
 use serde::Serialize;

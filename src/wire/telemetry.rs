@@ -40,6 +40,41 @@ pub struct TelemetryJson<'a, F: Serialize> {
     /// Loop timing.
     #[serde(rename = "loop")]
     pub loop_: LoopJson,
+    /// The outer loop on the shape sensor: `"off"` or `"integral"`.
+    pub feedback: &'static str,
+    /// The correction feedback adds to the operator's filtered q, in q's shape (null when
+    /// feedback is off).
+    pub q_correction: Option<QJson>,
+    /// The shape sensor as the controller hears it.
+    pub sensor: SensorJson,
+    /// Why `q` differs from `q_des` (the filter's reasons, and `tip_unreachable`).
+    pub clip: Vec<&'static str>,
+    /// The tip of `q` [m], base frame (z along the straight manipulator).
+    pub tip: [f64; 3],
+    /// The task-space target being followed [m] (null: none).
+    pub tip_target: Option<[f64; 3]>,
+    /// The tip of `measured.q` [m].
+    pub tip_measured: [f64; 3],
+    /// The operator's clutch: `"engaged"` or `"out"` (tip deltas move nothing).
+    pub clutch: &'static str,
+    /// Tip deltas clipped to `controller.max_tip_step` so far.
+    pub tip_clipped: u64,
+}
+
+/// `sensor`: the shape sensor's state in telemetry.
+#[derive(Serialize)]
+pub struct SensorJson {
+    /// `"none"` (never heard), `"live"`, or `"silent"` (past `controller.sensor_timeout_ms`:
+    /// the correction holds).
+    pub state: &'static str,
+    /// Where the last accepted sample came from: `"simulated"` or `"websocket"` (null: none).
+    pub source: Option<&'static str>,
+    /// The last accepted sample's q (null: none).
+    pub q: Option<QJson>,
+    /// Samples accepted.
+    pub accepted: u64,
+    /// Samples rejected: not finite, or implausibly fast (`controller.sensor_max_rate`).
+    pub rejected: u64,
 }
 
 /// `loop`: the real-time loop's rate and timing.

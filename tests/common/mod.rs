@@ -130,6 +130,15 @@ pub const FIG12D: &str = include_str!("../../config/fig12d.toml");
 /// `config/catheter.toml`: the paper's experimental catheter (four tendons, spatial).
 pub const CATHETER: &str = include_str!("../../config/catheter.toml");
 
+/// `config/catheter-bench.toml`: the paper's catheter on the virtual bus with conduit
+/// friction and a shape sensor (the imperfect plant).
+pub const CATHETER_BENCH: &str = include_str!("../../config/catheter-bench.toml");
+
+/// The configuration of [`CATHETER_BENCH`].
+pub fn catheter_bench() -> Config {
+    Config::from_toml_str(CATHETER_BENCH).unwrap()
+}
+
 /// The configuration of [`FIG11`].
 pub fn fig11() -> Config {
     Config::from_toml_str(FIG11).unwrap()

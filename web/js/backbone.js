@@ -15,13 +15,17 @@
 // data-px); per view (data-view "xz" or "yz") each section's arc of q as
 // path.arc.commanded[data-section (1-based)][data-name][data-base-mm][data-mid-mm][data-tip-mm]
 // ("x y z" of its base, middle and tip [mm], the same in both views) and of measured.q as
-// path.arc.measured; each tendon as path.tendon-mark[data-name][data-section] ending
-// in circle.tendon-end.
+// path.arc.measured, and of the shape sensor's last sample (faint, while it is live) as
+// path.arc.sensor; each tendon as path.tendon-mark[data-name][data-section] ending
+// in circle.tendon-end. The arcs of "commanded" are the operator's q: telemetry's q less
+// the feedback's correction (plant.js); the tendons run along q, what the model drives to.
 
 import * as F from "./fields.js";
 import { $ } from "./dom.js";
 import { fmt, qs } from "./format.js";
 import { sectionColour, tendonXY } from "./sections.js";
+import { plantQs } from "./plant.js";
+import { STYLE } from "./shape.js";
 
 // ---------- forward kinematics ----------
 
@@ -111,12 +115,14 @@ export function drawBackbone(t, config, sections) {
   const lengths = sections.map((s) => s.bendingLength);
   const total = lengths.reduce((a, b) => a + (Number.isFinite(b) ? b : 0), 0) || 0.1;
   const tendons = F.configSections.tendons(config);
+  const P = plantQs(t);
   const solved = chain(q, lengths), meas = chain(measured, lengths);
+  const commanded = chain(P.target, lengths), sensed = chain(P.sensor, lengths);
   // The scale is the design's, so poses compare at a glance: the straight backbone fills
   // the height above the base, 0.7 of its length to either side, 0.2 below (the mount).
   // Only a pose that leaves that box shrinks it, so nothing drawn is ever cut off.
   let hMax = 0.7 * total, zTop = 1.0 * total, zBot = -0.2 * total;
-  for (const fr of [solved, meas]) {
+  for (const fr of [solved, commanded, meas, sensed]) {
     for (const f of fr ? fr.flat() : []) {
       hMax = Math.max(hMax, Math.abs(f.p[0]) * 1.04, Math.abs(f.p[1]) * 1.04);
       zTop = Math.max(zTop, f.p[2] + 0.02 * total);
@@ -166,12 +172,15 @@ export function drawBackbone(t, config, sections) {
           // The name beside the middle of the arc, on the outer side of the view.
           const right = mid[v.axis] >= 0;
           svg += `<text class="arc-name" x="${(Number(X(mid)) + (right ? 9 : -9)).toFixed(1)}" y="${Y(mid)}" font-size="11" fill="${sectionColour(j)}" text-anchor="${right ? "start" : "end"}">${esc(s.name)}</text>`;
-        } else {
+        } else if (cls === "measured") {
           svg += `<path class="arc measured" ${attrs} d="${path(pts)}" fill="none" stroke="#c62828" stroke-width="1.6" stroke-dasharray="5 4"/>`;
+        } else {
+          svg += `<path class="arc sensor" ${attrs} d="${path(pts)}" fill="none" ${STYLE.sensor.attrs}/>`;
         }
       });
     };
-    series(solved, "commanded");
+    series(sensed, "sensor");
+    series(commanded, "commanded");
     series(meas, "measured");
     svg += `</g>`;
     svg += `<text x="${x0 + 8}" y="16" font-size="12" fill="#444">${v.label}</text>`;
@@ -186,30 +195,44 @@ export function drawBackbone(t, config, sections) {
     `<line x1="${bx0}" y1="${by - 5}" x2="${bx0}" y2="${by + 5}"/><line x1="${bx1.toFixed(1)}" y1="${by - 5}" x2="${bx1.toFixed(1)}" y2="${by + 5}"/></g>`;
   svg += `<text x="${(bx1 + 8).toFixed(1)}" y="${by + 4}" font-size="12" fill="#333">${mm} mm (both views)</text>`;
 
-  svg += inset(2 * VW, tendons, sections);
+  svg += inset(2 * VW, tendons, sections, !!sensed);
   svg += `</svg>`;
   $("backbone").innerHTML = svg;
 
   // q as text, section by section.
-  const lines = sections.map((s, j) => `${s.name}: q_des ${qs(qDes && qDes[j])}   q ${qs(q && q[j])}   measured ${qs(measured && measured[j])}`);
+  const lines = sections.map((s, j) => {
+    const corr = P.correction ? `   correction ${qs(P.correction[j])}` : "";
+    const sens = P.sensor ? `   sensor ${qs(P.sensor[j])}` : "";
+    return `${s.name}: q_des ${qs(qDes && qDes[j])}   q ${qs(q && q[j])}${corr}   measured ${qs(measured && measured[j])}${sens}`;
+  });
   $("backbone-text").textContent = lines.join("\n") + (F.telemetry.clipped(t) ? "\n(clipped: the filter changed q_des into q)" : "");
 }
 
-/** The key and cross-section inset at x0: each section's colour, name and length; the tendons by name. */
-function inset(x0, tendons, sections) {
-  let s = `<g class="section-key">`;
+/**
+ * The key and cross-section inset at x0: commanded (each section's colour, name and
+ * length), measured, the sensor (while it is drawn); the tendons by name.
+ */
+function inset(x0, tendons, sections, withSensor) {
+  let s = `<g class="section-key"><text data-key="commanded" x="${x0 + 8}" y="14" font-size="11" fill="#333">commanded:</text>`;
   sections.forEach((sec, j) => {
-    const y = 22 + 18 * j;
+    const y = 30 + 18 * j;
     s += `<line x1="${x0 + 8}" y1="${y - 4}" x2="${x0 + 26}" y2="${y - 4}" stroke="${sectionColour(j)}" stroke-width="3"/>`;
     s += `<text x="${x0 + 32}" y="${y}" font-size="11" fill="#333">${j + 1} ${esc(sec.name)}, ${fmt(sec.bendingLength * 1e3, 0)} mm</text>`;
   });
-  const ky = 22 + 18 * sections.length;
+  let ky = 30 + 18 * sections.length;
   s += `<line x1="${x0 + 8}" y1="${ky - 4}" x2="${x0 + 26}" y2="${ky - 4}" stroke="#c62828" stroke-width="1.6" stroke-dasharray="5 4"/>`;
-  s += `<text x="${x0 + 32}" y="${ky}" font-size="11" fill="#333">measured</text></g>`;
+  s += `<text data-key="measured" x="${x0 + 32}" y="${ky}" font-size="11" fill="#333">measured (plant)</text>`;
+  if (withSensor) {
+    ky += 18;
+    s += `<line x1="${x0 + 8}" y1="${ky - 4}" x2="${x0 + 26}" y2="${ky - 4}" ${STYLE.sensor.attrs}/>`;
+    s += `<text data-key="sensor" x="${x0 + 32}" y="${ky}" font-size="11" fill="#333">sensor (last sample)</text>`;
+  }
+  s += `</g>`;
   if (!tendons.length) return s;
   const maxOff = Math.max(0.0005, ...tendons.map((t) => Math.hypot(...tendonXY(t))));
   const planar = tendons.every((t) => tendonXY(t)[1] === 0);
-  const R = 48, icx = x0 + INSET_W / 2, icy = ky + 24 + R, k = (R * 0.62) / maxOff;
+  // Below the key's place for the sensor's line, drawn or not: the inset does not move.
+  const R = 48, icx = x0 + INSET_W / 2, icy = 30 + 18 * (sections.length + 1) + 24 + R, k = (R * 0.62) / maxOff;
   s += `<g class="section-inset"><circle cx="${icx}" cy="${icy}" r="${R}" fill="#f3f5f7" stroke="#9aa3ae"/>`;
   tendons.forEach((tn, i) => {
     const j = sections.findIndex((sec) => sec.tendons.includes(i));

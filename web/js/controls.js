@@ -2,12 +2,16 @@
 // (spatial), the axial strain, stop and reset, keys and gamepad, and the command stream.
 // A design of several sections has a pad (or slider) and a strain per section instead
 // (section-pads.js), commanded in the sections form at the same cadence, under the same rules.
+// The mode switch "curvature | tip (Cartesian)" trades them for the task-space controls
+// (cartesian.js): tip targets and tip deltas on the same stream, under the same rules.
 //
 // Safety rules this panel keeps:
 // - nothing is sent that could move the catheter unless this page holds the operator lease
 //   and the operator has touched a control since taking it;
 // - on taking control the controls start at the catheter's current commanded q, so the
 //   steady command stream holds the pose instead of jumping;
+// - switching the mode sends nothing by itself: the task-space target starts at the tip,
+//   the curvature controls at the current q, and nothing is sent until a control moves;
 // - losing the lease or the connection disables every control at once;
 // - STOP (in the header) is everyone's: the operator's plain stop, or for anyone else a
 //   stop with the token (asked for when the page holds none).
@@ -19,10 +23,12 @@ import { $ } from "./dom.js";
 import { fmt } from "./format.js";
 import {
   state, setRole, setTouched, setKappa, setKappaFromQ, nextSeq, isSpatial, maxCurvature, setToken, noteAction,
-  setError, setTokenStopped, resetSections,
+  setError, setTokenStopped, resetSections, setMode, markDirty,
 } from "./state.js";
 import { designSections } from "./sections.js";
+import { plantQs } from "./plant.js";
 import { createSectionPads, drawPad as drawPadOn, INACTIVE } from "./section-pads.js";
+import { createCartesian, KEY_STEP_MM, KEY_SHIFT } from "./cartesian.js";
 
 /** Commands per second while operator: well inside command_timeout_ms; the server holds if these stop. */
 const SEND_HZ = 20;
@@ -37,7 +43,9 @@ export function createControls(conn) {
   const pad = $("pad");
   const eps = $("eps"), epsAuto = $("eps-auto");
   const pads = createSectionPads();
+  const cart = createCartesian(conn);
   let sendTimer = null;
+  let multiDesign = false;
 
   function role(r) {
     const was = setRole(r);
@@ -47,22 +55,72 @@ export function createControls(conn) {
     kappaRange.disabled = !op;
     eps.disabled = !op || epsAuto.checked;
     pads.enable(op);
+    cart.enable(op);
     if (op && was !== "operator") {
-      // Start the controls at the current commanded pose: no jump on taking control.
-      if (pads.active) {
-        pads.startAt(state.telemetry ? F.telemetrySections.q(state.telemetry) : null);
-      } else {
-        const q = state.telemetry ? F.telemetry.q(state.telemetry) : null;
-        if (q) {
-          setKappaFromQ(q);
-          if (!epsAuto.checked) eps.value = q.eps;
-        }
-      }
+      // Start the controls at the current pose: no jump on taking control.
+      if (state.mode === "tip") cart.enter();
+      else startCurvature();
       setTouched(false);
       sync();
       startSending();
     }
     if (!op) stopSending();
+  }
+
+  /**
+   * Start the curvature controls at the current commanded pose. That is q less the
+   * feedback's correction (q itself without feedback): sent back as a command, q would add
+   * the correction to the target a second time.
+   */
+  function startCurvature() {
+    const target = state.telemetry ? plantQs(state.telemetry).target : null;
+    if (pads.active) {
+      pads.startAt(target);
+    } else {
+      const q = target && target.length === 1 ? target[0] : null;
+      if (q) {
+        setKappaFromQ(q);
+        if (!epsAuto.checked) eps.value = q.eps;
+      }
+    }
+  }
+
+  /** The mode switch: "curvature" or "tip". Nothing is sent until a control moves. */
+  function switchMode(m) {
+    if (m === state.mode) return;
+    setMode(m);
+    if (state.mode === "tip") cart.enter();
+    else startCurvature();
+    setTouched(false);
+    layout();
+    sync();
+    pads.sync();
+    markDirty();
+  }
+
+  /** Which controls show: the mode's, and of the curvature ones the design's. */
+  function layout() {
+    const sp = isSpatial(), multi = multiDesign, tip = state.mode === "tip";
+    const show = (id, on) => {
+      if ($(id).hidden === on) $(id).hidden = !on;
+    };
+    show("kappa-row", !tip && !sp && !multi);
+    show("pad-row", !tip && sp && !multi);
+    show("eps-row", !tip && !multi);
+    show("section-controls", !tip && multi);
+    show("tip-controls", tip);
+    show("tip-panel", tip);
+    const main = document.querySelector("main");
+    if (main.classList.contains("tip") !== tip) main.classList.toggle("tip", tip);
+    $("mode-curvature").setAttribute("aria-checked", String(!tip));
+    $("mode-tip").setAttribute("aria-checked", String(tip));
+    $("control-panel").dataset.mode = state.mode;
+    const k = pads.count;
+    $("keys-hint").textContent = tip
+      ? `keys: ${sp ? "arrows x/y" : "\u2190/\u2192 x"}, PageUp/PageDown z (${KEY_STEP_MM} mm a press, shift ${KEY_STEP_MM * KEY_SHIFT} mm), C clutch, space = stop; gamepad left stick${sp ? "" : " (x)"}, right stick z, A held = clutch out`
+      : multi
+        ? `keys: 1-${k} select a section, ${sp ? "arrows" : "\u2190/\u2192"} its curvature, shift = faster, space = stop; gamepad left stick, shoulder buttons select`
+        : "keys: \u2190/\u2192 (\u2191/\u2193) curvature, shift = faster, space = stop; gamepad left stick";
   }
 
   // ---------- commands ----------
@@ -86,6 +144,11 @@ export function createControls(conn) {
 
   function commandNow() {
     if (state.role !== "operator" || !state.touched) return;
+    if (state.mode === "tip") {
+      const m = cart.command(performance.now());
+      if (m) conn.send(m);
+      return;
+    }
     if (pads.active) {
       // Exactly one entry per section, base first.
       const sections = pads.command();
@@ -149,6 +212,12 @@ export function createControls(conn) {
     if (state.role !== "operator" || !navigator.getGamepads) return;
     for (const gp of navigator.getGamepads()) {
       if (!gp) continue;
+      if (state.mode === "tip") {
+        // Task space: the sticks move the tip (tip deltas), button 0 is the clutch.
+        cart.gamepad(gp, dt);
+        if (gp.buttons[1] && gp.buttons[1].pressed) $("stop").click();
+        break;
+      }
       const dz = (v) => (Math.abs(v) < 0.15 ? 0 : v);
       const ax = dz(gp.axes[0] || 0), ay = dz(-(gp.axes[1] || 0));
       if (ax || ay) {
@@ -206,6 +275,11 @@ export function createControls(conn) {
   }
 
   function serverError(code, message) {
+    if (code === "tip_delta_clipped") {
+      // A master device's glitch, clipped and said: a notice in the task-space panel, not an alarm.
+      cart.serverNote(message);
+      return;
+    }
     if (code === "bad_token" && state.action && state.action.kind === "stop") {
       // The token this page held is wrong: ask again at the next STOP.
       setToken("");
@@ -229,15 +303,11 @@ export function createControls(conn) {
     const multi = !!secs;
     resetSections(multi ? secs.length : 0);
     pads.build(secs);
-    $("kappa-row").hidden = sp || multi;
-    $("pad-row").hidden = !sp || multi;
-    $("eps-row").hidden = multi;
-    $("section-controls").hidden = !multi;
+    multiDesign = multi;
     kappaRange.id = sp ? "kappa-range" : "kappa";
     pad.id = sp ? "kappa" : "pad";
-    $("keys-hint").textContent = multi
-      ? `keys: 1-${secs.length} select a section, ${sp ? "arrows" : "\u2190/\u2192"} its curvature, shift = faster, space = stop; gamepad left stick, shoulder buttons select`
-      : "keys: \u2190/\u2192 (\u2191/\u2193) curvature, shift = faster, space = stop; gamepad left stick";
+    layout();
+    cart.build();
     sync();
   }
 
@@ -272,10 +342,19 @@ export function createControls(conn) {
     $("stop-ask").hidden = true;
   });
   $("reset").addEventListener("click", () => conn.send({ type: "reset" }));
+  $("mode-curvature").addEventListener("click", () => switchMode("curvature"));
+  $("mode-tip").addEventListener("click", () => switchMode("tip"));
   pad.addEventListener("pointerdown", padEvent);
   pad.addEventListener("pointermove", padEvent);
   document.addEventListener("keydown", (e) => {
     if (state.role !== "operator" || (e.target.tagName === "INPUT" && e.target.type !== "range")) return;
+    if (state.mode === "tip") {
+      if (e.key === " ") {
+        $("stop").click();
+        e.preventDefault();
+      } else if (cart.key(e)) e.preventDefault();
+      return;
+    }
     const step = e.shiftKey ? 10 : 1;
     let dx = 0, dy = 0;
     if (e.key === "ArrowRight") dx = step;
@@ -308,5 +387,12 @@ export function createControls(conn) {
     currentEps,
     /** Section j's strain as the controls would command it now (NaN: the server's default). */
     sectionEps: (j) => pads.eps(j),
+    /** Task space: telemetry `t`'s readouts and markers (in tip mode), and every frame's part. */
+    renderTip: (t) => {
+      if (state.mode === "tip") cart.render(t);
+    },
+    tipFrame: (now) => {
+      if (state.mode === "tip") cart.frame(now);
+    },
   };
 }

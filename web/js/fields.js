@@ -32,6 +32,7 @@ export const SOURCES = {
   feasibility_sections_planar: "GET /api/feasibility of a planar design of several sections",
   feasibility_sections_spatial: "GET /api/feasibility of a spatial design of several sections",
   recording: "GET /api/recording and the answer of POST /api/recording (Bearer), off and recording",
+  workspace: "GET /api/workspace (sampled reachable tip positions), every kind of design",
 };
 
 /**
@@ -133,6 +134,40 @@ function sectionsQField(type, path) {
   };
 }
 
+/**
+ * A q in either form, `{"kappa": k, "eps": e}` or `{"sections": [...]}`, as an array of what
+ * readQ gives (one element per section, base first), or null when absent or malformed.
+ */
+export function readQs(v) {
+  if (!v || typeof v !== "object") return null;
+  if (Array.isArray(v.sections)) {
+    const qs = v.sections.map(readQ);
+    return qs.length && qs.every((q) => q !== null) ? qs : null;
+  }
+  const q = readQ(v);
+  return q ? [q] : null;
+}
+
+/**
+ * An accessor of a q that may be null (telemetry's q_correction, sensor.q), in either form:
+ * readQs of it. Only the key is declared: its fields cannot be checked while it is null.
+ */
+function qsField(type, path) {
+  declare(type, path);
+  return (msg) => readQs(at(msg, path));
+}
+
+/** `[x, y, z]` of three finite numbers (a tip position [m]), else null. */
+export function readVec3(v) {
+  return Array.isArray(v) && v.length === 3 && v.every((x) => typeof x === "number" && Number.isFinite(x)) ? [v[0], v[1], v[2]] : null;
+}
+
+/** An accessor of a tip position `[x, y, z]` [m] (readVec3: null when absent, null or malformed). */
+function vec3Field(type, path) {
+  declare(type, path);
+  return (msg) => readVec3(at(msg, path));
+}
+
 /** The `type` of a WebSocket message (declared for each type the dashboard handles). */
 export const WS_TYPES = ["hello", "auth", "lease_lost", "error", "stopped", "telemetry"];
 for (const t of WS_TYPES) declare(t, "type");
@@ -197,6 +232,42 @@ export const telemetry = {
   recordingSeconds: field("telemetry", "recording.seconds"),
   /** Records the controller could not hand to the recorder. */
   recordingDropped: field("telemetry", "recording.dropped"),
+  /** The cycle counter: which telemetry a drawing was made from (test hook). */
+  seq: field("telemetry", "seq"),
+  /** The outer loop on the shape sensor: "off" or "integral". */
+  feedback: field("telemetry", "feedback"),
+  /** The feedback's correction of q (readQs: one per section), null while feedback is off. */
+  qCorrection: qsField("telemetry", "q_correction"),
+  /** The shape sensor: "none" (never heard), "live" or "silent" (the correction holds). */
+  sensorState: field("telemetry", "sensor.state"),
+  /** Where its last accepted sample came from: "simulated", "websocket" or null. */
+  sensorSource: field("telemetry", "sensor.source"),
+  /** Its last accepted sample's q (readQs), null before any. */
+  sensorQ: qsField("telemetry", "sensor.q"),
+  /** Samples the gate accepted and rejected. */
+  sensorAccepted: field("telemetry", "sensor.accepted"),
+  sensorRejected: field("telemetry", "sensor.rejected"),
+  // Task space. The tips are the base frame's [x, y, z] [m] (z along the straight
+  // manipulator), each the forward kinematics of a q.
+  /** The tip of q (the commanded configuration). */
+  tip: vec3Field("telemetry", "tip"),
+  /** The task-space target being followed, null when not in task space. */
+  tipTarget: vec3Field("telemetry", "tip_target"),
+  /** The tip of measured.q: where the catheter's tip truly is. */
+  tipMeasured: vec3Field("telemetry", "tip_measured"),
+  /** The operator's clutch: "engaged" or "out" (tip deltas move nothing). */
+  clutch: field("telemetry", "clutch"),
+  /** Tip deltas clipped to controller.max_tip_step so far. */
+  tipClipped: field("telemetry", "tip_clipped"),
+  /** Why q differs from q_des: the filter's reasons and "tip_unreachable". */
+  clip: list("telemetry", "clip"),
+};
+
+/** GET /api/workspace: sampled reachable tip positions [m], base frame (readVec3 each). */
+export const workspace = {
+  points: list("workspace", "points"),
+  spatial: field("workspace", "spatial"),
+  sections: field("workspace", "sections"),
 };
 
 /** GET /api/recording and POST /api/recording's answer (the same object). */
@@ -225,7 +296,24 @@ export const config = {
   resolver: field("config", "controller.resolver"),
   /** A number, or "auto" = eps_min(max_curvature), eq. (36). */
   axialStrain: field("config", "controller.axial_strain"),
+  /** The outer loop: "off" or "integral". */
+  feedback: field("config", "controller.feedback"),
+  /** Task space: the factor on a tip_delta [-], and the largest scaled tip_delta [m]. */
+  motionScale: field("config", "controller.motion_scale"),
+  maxTipStep: field("config", "controller.max_tip_step"),
 };
+
+/** Set controller.feedback = `mode` in the configuration document `doc` (GET /api/config), in place. */
+export function setFeedback(doc, mode) {
+  if (doc && doc.controller && typeof doc.controller === "object") doc.controller.feedback = mode;
+}
+
+/** A copy of the configuration document `doc` with controller.feedback = `mode`, for PUT. */
+export function withFeedback(doc, mode) {
+  const c = JSON.parse(JSON.stringify(doc));
+  setFeedback(c, mode);
+  return c;
+}
 
 /**
  * Telemetry of a design of several sections: q_des, q and measured.q section by section
@@ -255,6 +343,8 @@ export const configSections = {
   tendonName: item("config_sections", "manipulator.tendons", "name"),
   tendonPosition: item("config_sections", "manipulator.tendons", "position"),
   maxCurvature: field("config_sections", "controller.max_curvature"),
+  motionScale: field("config_sections", "controller.motion_scale"),
+  maxTipStep: field("config_sections", "controller.max_tip_step"),
 };
 
 /**

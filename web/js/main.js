@@ -20,6 +20,7 @@ import { drawBackbone } from "./backbone.js";
 import { buildConfigForm, saveConfig } from "./config-form.js";
 import { setConn, renderStatus, renderNotices } from "./status.js";
 import { createRecording, renderRecording } from "./recording.js";
+import { createFeedbackSwitch, renderFeedback, renderPlant } from "./plant.js";
 
 /** The design's sections (sections.js) when it has several, else null; set with the configuration. */
 let design = null;
@@ -59,11 +60,14 @@ function render(controls) {
   const t = state.telemetry;
   if (!t) return;
   renderStatus(t);
+  controls.renderTip(t);
   renderBars(t, state.config, tensionCeiling());
   // A design of several sections sends q section by section: its backbone and a region per
   // section instead of the one-section shape and region.
   const multi = F.telemetrySections.q(t) !== null;
   showPanels(multi);
+  // The plant's error, the sensor and the correction, section by section (one on a one-section design).
+  renderPlant(t, multi ? (design || []).map((s) => s.name) : ["section"]);
   if (multi) {
     if (!design) return; // the configuration is not loaded yet: nothing to draw it with
     drawBackbone(t, state.config, design);
@@ -97,6 +101,7 @@ export function start() {
   });
   controls = createControls(conn);
   createRecording();
+  createFeedbackSwitch();
 
   $("config-save").addEventListener("click", (e) => {
     e.preventDefault();
@@ -114,6 +119,8 @@ export function start() {
     last = now;
     renderNotices(now);
     renderRecording(now);
+    renderFeedback(now);
+    controls.tipFrame(now);
     if (takeDirty()) {
       const t0 = performance.now();
       render(controls);

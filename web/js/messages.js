@@ -123,3 +123,42 @@ export function recordingBadge(rec, { stale, error, bytesText, durationText }) {
   }
   return { id: "other", text: `recording: ${rec.state}` };
 }
+
+/**
+ * The shape sensor's badge for telemetry's `sensor` (`{state, source}`, or null when the
+ * server sends none): "sensor: live (simulated)", "sensor: silent — correction held" (only
+ * while feedback is "integral": with it off there is no correction to hold), "sensor: none".
+ * `stale`: the telemetry is stale (the sensor's state now is not known).
+ * Returns `{id, text}`; id "absent", "stale", "live", "silent", "none" or "other".
+ */
+export function sensorBadge(sensor, { stale, feedback }) {
+  if (!sensor || typeof sensor.state !== "string") return { id: "absent", text: "sensor: not reported" };
+  if (stale) return { id: "stale", text: "sensor: ? (no data)" };
+  switch (sensor.state) {
+    case "live":
+      return { id: "live", text: `sensor: live${sensor.source ? ` (${sensor.source})` : ""}` };
+    case "silent":
+      return { id: "silent", text: feedback === "integral" ? "sensor: silent \u2014 correction held" : "sensor: silent" };
+    case "none":
+      return { id: "none", text: "sensor: none" };
+    default:
+      return { id: "other", text: `sensor: ${sensor.state}` };
+  }
+}
+
+/**
+ * What the feedback is doing, from telemetry alone: `mode` ("off", "integral", undefined when
+ * the server sends none, null when the telemetry is not live) and the sensor's state.
+ * Returns `{id, text}`; nothing here says "on" unless telemetry says "integral".
+ */
+export function feedbackStatus(mode, sensorState) {
+  if (mode === undefined) return { id: "absent", text: "This server does not report a feedback mode." };
+  if (mode === null) return { id: "unknown", text: "Feedback: not known (no live telemetry)." };
+  if (mode === "off") return { id: "off", text: "Feedback off: the model alone drives the plant (open loop)." };
+  if (mode === "integral") {
+    if (sensorState === "live") return { id: "integral", text: "Feedback integral: q is corrected from the shape sensor." };
+    if (sensorState === "silent") return { id: "integral-silent", text: "Feedback integral, but the sensor is silent: the correction holds." };
+    return { id: "integral-no-sensor", text: "Feedback integral, but no sensor sample yet: nothing corrects q." };
+  }
+  return { id: "other", text: `Feedback: ${mode}.` };
+}

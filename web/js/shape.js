@@ -1,14 +1,21 @@
-// The shape panel: the commanded and measured arcs, to scale, and q as text.
+// The shape panel: the commanded and measured arcs (and the shape sensor's last sample,
+// faint, while it is live), to scale, with a key; and q as text. Commanded is the
+// operator's q (telemetry's q less the feedback's correction, plant.js); measured is the
+// plant's true shape.
 //
 // The section leaves the mount (the rigid shaft, drawn below the base to the tendons'
 // width) upwards; the tendons run as thin lines at their offsets from the backbone, to
 // scale, and a cross-section inset names them. A scale bar gives millimetres. Test hooks
 // on the svg: data-scale [px per m]; on the scale bar data-mm and data-px; the mount has
-// class "mount"; each tendon's line class "tendon-mark" with data-name and data-offset-mm.
+// class "mount"; each tendon's line class "tendon-mark" with data-name and data-offset-mm;
+// the arcs path.backbone.commanded, .measured and .sensor, each with data-view (0: x or the
+// bend plane, 1: y) and data-tip-mm ("h z", the tip in the view [mm] from the base); the key
+// g.shape-key with a text[data-key] per entry.
 
 import * as F from "./fields.js";
 import { $ } from "./dom.js";
 import { fmt, qs } from "./format.js";
+import { plantQs } from "./plant.js";
 
 // A constant-curvature arc of length lb (1 - eps) bending towards -kappa (the sign
 // convention: a tensioned tendon at d < 0 gives kappa > 0 and the section bends towards it).
@@ -53,6 +60,8 @@ export function drawShape(t, config, spatial) {
   }));
   const hw = Math.max(4, maxOff * 1.6 * scale);
   const q = F.telemetry.q(t), measured = F.telemetry.measuredQ(t);
+  const P = plantQs(t);
+  const commanded = P.target ? P.target[0] : null, sensor = P.sensor ? P.sensor[0] : null;
   const path = (pts, cx) => pts.map(([x, y], i) => `${i ? "L" : "M"}${(cx + x * scale).toFixed(1)},${(base - y * scale).toFixed(1)}`).join(" ");
   let svg = `<svg viewBox="0 0 ${W} ${H}" xmlns="http://www.w3.org/2000/svg" data-scale="${scale.toFixed(3)}">`;
   views.forEach(([label, c], vi) => {
@@ -75,19 +84,21 @@ export function drawShape(t, config, spatial) {
         svg += `<path class="tendon-mark" data-name="${esc(name)}" data-offset-mm="${fmt(offs[i] * 1e3, 3)}" d="${path(arcPoints(q.kappa[c], q.eps, L, offs[i]), cx)}" fill="none" stroke="#4b5563" stroke-width="1.3"/>`;
       });
     }
-    const draw = (qq, cls, color) => {
+    const draw = (qq, cls) => {
       if (!qq) return;
+      const st = STYLE[cls];
       const pts = arcPoints(qq.kappa[c], qq.eps, L);
-      const dashed = cls === "measured";
-      svg += `<path class="backbone ${cls}" d="${path(pts, cx)}" fill="none" stroke="${color}" stroke-width="${dashed ? 2 : 2.5}"${dashed ? ' stroke-dasharray="6 4"' : ""} stroke-linecap="round" stroke-opacity="${dashed ? 1 : 0.8}"/>`;
-      if (!dashed) {
-        const [x, y] = pts[pts.length - 1];
-        svg += `<circle class="tip" cx="${(cx + x * scale).toFixed(1)}" cy="${(base - y * scale).toFixed(1)}" r="4" fill="${color}"/>`;
+      const [x, y] = pts[pts.length - 1];
+      svg += `<path class="backbone ${cls}" data-view="${vi}" data-tip-mm="${fmt(x * 1e3, 3)} ${fmt(y * 1e3, 3)}" d="${path(pts, cx)}" fill="none" ${st.attrs} stroke-linecap="round"/>`;
+      if (cls === "commanded") {
+        svg += `<circle class="tip" cx="${(cx + x * scale).toFixed(1)}" cy="${(base - y * scale).toFixed(1)}" r="4" fill="${st.colour}"/>`;
       }
     };
-    draw(q, "commanded", "#2f7dd1");
-    draw(measured, "measured", "#c62828");
+    draw(sensor, "sensor");
+    draw(commanded, "commanded");
+    draw(measured, "measured");
   });
+  svg += shapeKey(12, top + 12, !!sensor);
   // The millimetre scale bar, bottom right.
   const mm = barMm(scale), px = mm * 1e-3 * scale, x1 = W - 14, x0 = x1 - px, y = H - 26;
   svg += `<g class="scalebar" data-mm="${mm}" data-px="${px.toFixed(3)}" stroke="#333" stroke-width="1.5">` +
@@ -112,5 +123,26 @@ export function drawShape(t, config, spatial) {
   svg += `</svg>`;
   $("shape").innerHTML = svg;
   const qd = F.telemetry.qDes(t);
-  $("qtext").textContent = `q_des ${qs(qd)}   q ${qs(q)}${F.telemetry.clipped(t) ? " (clipped)" : ""}   measured ${qs(measured)}`;
+  const corr = P.correction ? `   correction ${qs(P.correction[0])}   commanded ${qs(commanded)}` : "";
+  $("qtext").textContent = `q_des ${qs(qd)}   q ${qs(q)}${F.telemetry.clipped(t) ? " (clipped)" : ""}${corr}   measured ${qs(measured)}${sensor ? `   sensor ${qs(sensor)}` : ""}`;
+}
+
+/** How each arc is drawn: commanded solid blue, measured dashed red, the sensor faint dotted green. */
+export const STYLE = {
+  commanded: { colour: "#2f7dd1", attrs: 'stroke="#2f7dd1" stroke-width="2.5" stroke-opacity="0.8"' },
+  measured: { colour: "#c62828", attrs: 'stroke="#c62828" stroke-width="2" stroke-dasharray="6 4"' },
+  sensor: { colour: "#1f8a4c", attrs: 'stroke="#1f8a4c" stroke-width="4" stroke-opacity="0.35" stroke-dasharray="1 5"' },
+};
+
+/** The key at (x, y): commanded, measured and (while it is drawn) the sensor. */
+function shapeKey(x, y, withSensor) {
+  const entries = [["commanded", "commanded"], ["measured", "measured (plant)"]];
+  if (withSensor) entries.push(["sensor", "sensor (last sample)"]);
+  let s = `<g class="shape-key">`;
+  entries.forEach(([cls, label], i) => {
+    const yy = y + 16 * i;
+    s += `<line x1="${x}" y1="${yy - 4}" x2="${x + 26}" y2="${yy - 4}" fill="none" ${STYLE[cls].attrs}/>`;
+    s += `<text data-key="${cls}" x="${x + 32}" y="${yy}" font-size="11" fill="#333">${label}</text>`;
+  });
+  return s + `</g>`;
 }

@@ -64,6 +64,37 @@ export const state = {
   recordingBusy: false,
   /** The recording panel's note: `{text, error, state, at}`, shown while the recording's state is `state`. */
   recordingNote: null,
+  /** The feedback switch's GET and PUT of /api/config are on their way. */
+  feedbackBusy: false,
+  /**
+   * The feedback mode the server took from this page and when [performance.now() ms]:
+   * `{mode, at}` until telemetry shows it, else null.
+   */
+  feedbackWant: null,
+  /** The feedback switch's note: `{text, error, mode, at}`, shown while telemetry's feedback is `mode`. */
+  feedbackNote: null,
+  /** What the operator commands: "curvature" (q, the pads and sliders) or "tip" (task space). */
+  mode: "curvature",
+  /**
+   * Task space: the tip target this page commands, [x, y, z] [m] in the base frame (y = 0 on
+   * planar designs), or null until telemetry gives the tip it starts at.
+   */
+  tipTarget: null,
+  /**
+   * What the task-space stream sends: "tip" (the absolute target: pad, side view, slider,
+   * typed) or "delta" (keys and gamepad: tip_delta, through the clutch).
+   */
+  tipInput: "tip",
+  /** The absolute target moved since the stream last sent it. */
+  tipDirty: false,
+  /** Keys' and the gamepad's motion not sent yet, [dx, dy, dz] [m] before motion_scale. */
+  tipPending: [0, 0, 0],
+  /** The clutch this page asked for: `{engaged, at}` until telemetry shows it, else null. */
+  clutchWant: null,
+  /** GET /api/workspace (fields.js workspace) and the configuration it was sampled for: `{data, config}`, or null. */
+  workspace: null,
+  /** The task-space note (a clipped tip_delta, a key with the clutch out): `{text, at, kind}`, or null. */
+  tipNote: null,
 };
 
 // ---------- updates ----------
@@ -218,6 +249,71 @@ export function selectSection(j) {
   if (j >= 0 && j < state.sectionKappa.length) state.selected = j;
 }
 
+/** "curvature" or "tip": what the operator commands. */
+export function setMode(m) {
+  state.mode = m === "tip" ? "tip" : "curvature";
+}
+
+/**
+ * Set the task-space target [m] (null: none yet); planar designs keep y = 0. `touched`: the
+ * operator moved it (commands may be sent); an absolute target takes over from the keys'
+ * deltas not sent yet.
+ */
+export function setTipTarget(p, touched = true) {
+  if (p !== null && !(Array.isArray(p) && p.length === 3 && p.every(Number.isFinite))) return;
+  state.tipTarget = p ? [p[0], isSpatial() ? p[1] : 0, p[2]] : null;
+  if (touched) {
+    state.tipInput = "tip";
+    state.tipDirty = true;
+    state.tipPending = [0, 0, 0];
+    setTouched(true);
+  }
+}
+
+/** Keys or stick moved the tip by `d` [m] (before motion_scale): a delta to send; planar: dy = 0. */
+export function addTipDelta(d, scale) {
+  const dd = [d[0], isSpatial() ? d[1] : 0, d[2]];
+  state.tipPending = state.tipPending.map((v, i) => v + dd[i]);
+  // The target as the server will make it (telemetry corrects it once the deltas are in).
+  if (state.tipTarget) state.tipTarget = state.tipTarget.map((v, i) => v + dd[i] * scale);
+  state.tipInput = "delta";
+  setTouched(true);
+}
+
+/** The deltas not sent yet (cleared). */
+export function takeTipPending() {
+  const d = state.tipPending;
+  state.tipPending = [0, 0, 0];
+  return d;
+}
+
+/** The stream sent the absolute target. */
+export function tipSent() {
+  state.tipDirty = false;
+}
+
+/** Start task space at `tip` (telemetry's; null: at the first telemetry), nothing to send. */
+export function resetTip(tip) {
+  state.tipTarget = tip ? [tip[0], isSpatial() ? tip[1] : 0, tip[2]] : null;
+  state.tipInput = "tip";
+  state.tipDirty = false;
+  state.tipPending = [0, 0, 0];
+}
+
+/** The clutch this page asked for (null: nothing awaited). */
+export function setClutchWant(engaged, now) {
+  state.clutchWant = engaged === null ? null : { engaged, at: now };
+}
+
+export function setWorkspace(data) {
+  state.workspace = data ? { data, config: state.config } : null;
+}
+
+/** The task-space note; `kind` "clutch": it goes once the clutch is engaged again. */
+export function setTipNote(text, now, kind = "") {
+  state.tipNote = text ? { text, at: now, kind } : null;
+}
+
 export function nextSeq() {
   return ++state.seq;
 }
@@ -246,6 +342,28 @@ export function setRecordingBusy(b) {
 /** The recording panel's note, about the recording state `recState` (after the request). */
 export function setRecordingNote(text, error, recState, now) {
   state.recordingNote = { text, error, state: recState, at: now };
+}
+
+export function setFeedbackBusy(b) {
+  state.feedbackBusy = b;
+}
+
+/** The server took feedback = `mode` at `now` (null: nothing awaited). */
+export function setFeedbackWant(mode, now) {
+  state.feedbackWant = mode ? { mode, at: now } : null;
+}
+
+/** The feedback switch's note, about telemetry's feedback mode `mode`. */
+export function setFeedbackNote(text, error, mode, now) {
+  state.feedbackNote = { text, error, mode, at: now };
+}
+
+/**
+ * The server took a configuration with controller.feedback = `mode`: the loaded
+ * configuration says so too (the form shows its own copy; see plant.js).
+ */
+export function setConfigFeedback(mode) {
+  if (state.config) F.setFeedback(state.config, mode);
 }
 
 // ---------- derived ----------

@@ -9,7 +9,7 @@ import { state, setConn as setConnState, currentError, isStale } from "./state.j
 import { operatorMessage, staleText, commandErrorText, ERROR_TTL_MS } from "./messages.js";
 
 /** The panels that show telemetry: greyed (class "stale") while it is stale. */
-const INSTRUMENTS = ["tensions-panel", "shape-panel", "feasible-panel", "backbone-panel", "regions-panel"];
+const INSTRUMENTS = ["tensions-panel", "shape-panel", "feasible-panel", "backbone-panel", "regions-panel", "plant-panel", "tip-panel"];
 
 function setText(el, t) {
   if (el.textContent !== t) el.textContent = t;

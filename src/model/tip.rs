@@ -1,0 +1,1216 @@
+//! Task-space kinematics of the tip: forward kinematics, its Jacobian, the inverse
+//! kinematics the control thread runs, and a sampled workspace.
+//!
+//! # Conventions
+//!
+//! The base frame has z along the straight manipulator; x and y are the axes in which the
+//! tendon positions `[x, y]` are given. Section j (base first) is a circular arc (the
+//! paper's constant curvature, Section II-A) of length s_j = lb_j (1 - eps_j), eps
+//! compression positive (eq. 25's strain), whose curvature vector k_j = (kappa_x, kappa_y)_j
+//! is given in its own base frame. The frames chain base to tip without twist: section j's
+//! base frame is section j-1's tip frame. A section bends toward the tendons that carry its
+//! moment, i.e. toward u = -k / |k| in its cross-section (a positive kappa_x moves the tip
+//! toward -x; [`Manipulator::d_max_towards`] uses the same rule). Planar designs
+//! (q = [kappa, eps] per section) bend in the x-z plane with the same sign rule.
+//!
+//! For one section, with kappa = |k| and theta = kappa s:
+//!
+//! ```text
+//!   p = u (1 - cos theta) / kappa + z sin theta / kappa                      (T1)
+//!   R = exp([w]x),  w = s (kappa_y, -kappa_x, 0) = theta (z x u)             (T2)
+//! ```
+//!
+//! i.e. the tip frame is the base frame rotated about z x u by theta (Rodrigues:
+//! R = I + A [w]x + B [w]x^2 with A = sin theta / theta and B = (1 - cos theta) / theta^2),
+//! and p = s (B w_y, -B w_x, A). A and B and their derivatives are evaluated as functions
+//! of t = theta^2, by Taylor series below t = 1/4, so nothing divides by kappa and every
+//! derivative is continuous through the straight pose. The whole chain is
+//! p = p_1 + R_1 (p_2 + R_2 (p_3 + ...)) (T3), and its Jacobian (T4) is
+//! dp/dq_j = R_1 ... R_(j-1) (dp_j/dq_j + dR_j/dq_j r_j), r_j the tip in section j's tip frame.
+//!
+//! # Inverse kinematics
+//!
+//! [`ik`] takes, among the feasible configurations (those the input filter (35) leaves
+//! unchanged, [`Model::filter_q`]), the one whose tip is nearest the target and, where
+//! several reach it, the one nearest the current configuration. It is a trust-region
+//! Levenberg-Marquardt iteration on the tip error e, warm-started from the current
+//! configuration, with the filter as the projection after every trial step. In the
+//! weighted coordinates x = W q of [`ik_metric`] (a unit of each row moves the tip about a
+//! metre), with G = J W^-1 and P the projector onto the free rows less the normals of the
+//! bounds the step would push past, a step solves
+//!
+//! ```text
+//!   (P (G^T G - S_w) P + mu P + (I - P)) dx = P G^T e + mu x0                 (T5)
+//! ```
+//!
+//! With S = 0 this is damped least squares, dx = x0 + G^T (G G^T + mu)^-1 (e - G x0) on the
+//! free rows: the least-norm step, plus x0, the pull toward the reference (the current
+//! curvatures, the default strains) in the null space of G, so a reached target converges
+//! to the reaching configuration nearest the current one (to first order; the pull is
+//! capped at the tip error, so it never drives a step). A step is kept only when it brings
+//! the tip nearer (mu shrinks, the trust radius grows), else retried with more damping and
+//! a quarter of the radius; the radius starts at four times the tip error.
+//!
+//! Bounds: at each point the iteration asks which are active and takes each one's exact
+//! outward normal: a section's curvature at its limit (radial), a strain at the least or
+//! largest of its range (with several sections that range moves with both sections'
+//! curvatures and the next section's strain: [`super::coupled`]'s step 3), and the tension
+//! ceiling (the gradient of the resolver's largest tension). The strain range and the
+//! minimax optimum are piecewise linear in q, so forward differences give the gradient of
+//! the piece. A bound met by a rejected trial is respected by the retry when it holds near
+//! the current point too (within 1e-5, as one cut by the step just kept: a step may end a
+//! hair inside a bound whose normal changes across it), else the retry stops short of it.
+//! So the iteration slides along the boundary toward the nearest reachable tip, and stops
+//! there once its step or its gain is below 1e-3 of the tolerance (10 nm).
+//!
+//! Far out of reach (the error above 100 tolerances and Gauss-Newton gaining under 20 % a
+//! step), S_w is the residual's curvature, S = sum_i e_i d^2 p_i / dq^2 (forward differences
+//! of the analytic Jacobian, no filter calls), which Gauss-Newton leaves out: Newton's
+//! step; at a saddle (no gradient: a target on the axis of the straight pose) the step
+//! follows the most negative curvature.
+//!
+//! Strains are kept as the filter makes of the default strain while the curvatures alone
+//! can reach (phase A, two or more sections: they reach a volume); only when they cannot
+//! does the iteration free the strains too (phase B; always for one section, whose tip at
+//! a fixed strain lies on a thin shell). Phase B starts from the better of phase A's end
+//! and the current configuration, so a held target never moves the tip away. A target
+//! more than 5 % of the length away (a cold start) is also tried from the arc through it.
+//! Everything is fixed-size: no allocation, at most [`IkOptions::max_iter`] filter calls.
+//!
+//! It is a local method. From a cold start, a target behind the base (a long curl away)
+//! takes several solves, each warm-started from the last (a held target, as the control
+//! thread does), and one deep inside the workspace that needs an S of several sections may
+//! end in a local optimum; along a path, where the control thread works, it follows.
+
+use super::coupled::Coupled;
+use super::filter::{ClipReason, InputFilter};
+use super::{M_MAX, Manipulator, Model, Q, S_MAX};
+use std::f64::consts::TAU;
+
+/// A point or vector in the base frame [m].
+pub type Vec3 = [f64; 3];
+
+/// A rotation, row-major: `r[i][c]` is component i (in the base frame) of the rotated
+/// frame's axis c.
+pub type Mat3 = [[f64; 3]; 3];
+
+/// The tip Jacobian dp/dq [m per unit of q]: 3 rows (x, y, z), the first m columns used,
+/// one per row of q (kappa [1/m] and eps [-] columns, section by section, base first).
+pub type TipJacobian = [[f64; M_MAX]; 3];
+
+/// The arc lengths and layout of a design: what the kinematics needs of a [`Manipulator`].
+#[derive(Clone, Copy, Debug)]
+struct Chain {
+    k: usize,
+    sm: usize,
+    lb: [f64; S_MAX],
+}
+
+impl Chain {
+    fn of(man: &Manipulator) -> Chain {
+        let mut lb = [0.0; S_MAX];
+        for (j, l) in lb.iter_mut().enumerate().take(man.k) {
+            *l = man.l0[j * man.sec_m];
+        }
+        Chain { k: man.k, sm: man.sec_m, lb }
+    }
+
+    /// Section j's curvature vector and arc length s_j = lb_j (1 - eps_j).
+    fn section(&self, q: &Q, j: usize) -> (f64, f64, f64) {
+        let o = j * self.sm;
+        let ky = if self.sm == 3 { q.v[o + 1] } else { 0.0 };
+        (q.v[o], ky, self.lb[j] * (1.0 - q.v[o + self.sm - 1]))
+    }
+
+    fn frame(&self, q: &Q) -> (Vec3, Mat3) {
+        let mut p = [0.0; 3];
+        let mut r = IDENTITY;
+        for j in 0..self.k {
+            let (kx, ky, s) = self.section(q, j);
+            let a = local(kx, ky, s);
+            p = add(p, mul_v(&r, a.p));
+            r = mul_m(&r, &a.r);
+        }
+        (p, r)
+    }
+
+    fn jacobian(&self, q: &Q) -> (Vec3, TipJacobian) {
+        let mut jac = [[0.0; M_MAX]; 3];
+        let mut rpre = [IDENTITY; S_MAX + 1];
+        let mut ppre = [[0.0; 3]; S_MAX + 1];
+        let mut d = [LocalDerivs::default(); S_MAX];
+        for j in 0..self.k {
+            let (kx, ky, s) = self.section(q, j);
+            let (a, dj) = local_derivs(kx, ky, s);
+            d[j] = dj;
+            ppre[j + 1] = add(ppre[j], mul_v(&rpre[j], a.p));
+            rpre[j + 1] = mul_m(&rpre[j], &a.r);
+        }
+        let tip = ppre[self.k];
+        for j in 0..self.k {
+            // The tip in section j's tip frame.
+            let rj = mul_tv(&rpre[j + 1], sub(tip, ppre[j + 1]));
+            let mut cols = [[0.0; 3]; 3];
+            for (c, col) in cols.iter_mut().enumerate() {
+                *col = mul_v(&rpre[j], add(d[j].dp[c], mul_v(&d[j].dr[c], rj)));
+            }
+            let o = j * self.sm;
+            let eps_col = scale(cols[2], -self.lb[j]);
+            let used: &[Vec3] = if self.sm == 3 { &[cols[0], cols[1], eps_col] } else { &[cols[0], eps_col] };
+            for (c, col) in used.iter().enumerate() {
+                for i in 0..3 {
+                    jac[i][o + c] = col[i];
+                }
+            }
+        }
+        (tip, jac)
+    }
+
+    /// The whole length at the strains of `q` [m].
+    fn length(&self, q: &Q) -> f64 {
+        (0..self.k).map(|j| self.section(q, j).2).sum()
+    }
+}
+
+/// The tip position p(q) [m] in the base frame (T1, T3).
+pub fn tip(man: &Manipulator, q: &Q) -> Vec3 {
+    Chain::of(man).frame(q).0
+}
+
+/// The tip position [m] and the tip frame's orientation (T2, T3): column c of the matrix is
+/// the tip frame's axis c in the base frame (column 2 the tangent at the tip).
+pub fn tip_frame(man: &Manipulator, q: &Q) -> (Vec3, Mat3) {
+    Chain::of(man).frame(q)
+}
+
+/// The tip position [m] and the Jacobian dp/dq (T4), analytic.
+pub fn tip_jacobian(man: &Manipulator, q: &Q) -> (Vec3, TipJacobian) {
+    Chain::of(man).jacobian(q)
+}
+
+// ---------------------------------------------------------------------------------------
+// One arc.
+
+const IDENTITY: Mat3 = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+
+/// One section's tip position and frame in its base frame.
+#[derive(Clone, Copy, Debug, Default)]
+struct Local {
+    p: Vec3,
+    r: Mat3,
+}
+
+/// Derivatives of [`Local`] with respect to kappa_x, kappa_y and s.
+#[derive(Clone, Copy, Debug, Default)]
+struct LocalDerivs {
+    dp: [Vec3; 3],
+    dr: [Mat3; 3],
+}
+
+/// A(t) = sin(theta)/theta, B(t) = (1 - cos theta)/theta^2 of t = theta^2, and dA/dt, dB/dt.
+fn arc_coeffs(t: f64) -> [f64; 4] {
+    if t < 0.25 {
+        // Taylor series in t: A = sum (-t)^n / (2n+1)!, B = sum (-t)^n / (2n+2)!; the first
+        // term left out is below 1e-17 at t = 1/4.
+        const FA: [f64; 8] = [1.0, 6.0, 120.0, 5040.0, 362880.0, 39916800.0, 6227020800.0, 1307674368000.0];
+        const FB: [f64; 8] = [2.0, 24.0, 720.0, 40320.0, 3628800.0, 479001600.0, 87178291200.0, 20922789888000.0];
+        let (mut a, mut b, mut da, mut db) = (0.0, 0.0, 0.0, 0.0);
+        for n in (0..8).rev() {
+            let sign = if n % 2 == 0 { 1.0 } else { -1.0 };
+            a = a * t + sign / FA[n];
+            b = b * t + sign / FB[n];
+            if n >= 1 {
+                da = da * t + sign * n as f64 / FA[n];
+                db = db * t + sign * n as f64 / FB[n];
+            }
+        }
+        [a, b, da, db]
+    } else {
+        let th = t.sqrt();
+        let (s, c) = th.sin_cos();
+        let h = (0.5 * th).sin();
+        // 1 - cos theta without cancellation.
+        let omc = 2.0 * h * h;
+        [s / th, omc / t, (th * c - s) / (2.0 * th * t), (th * s - 2.0 * omc) / (2.0 * t * t)]
+    }
+}
+
+/// (T1, T2) of one arc: curvature (kx, ky) [1/m], length s [m].
+fn local(kx: f64, ky: f64, s: f64) -> Local {
+    let (a, b) = (s * ky, -s * kx);
+    let t = a * a + b * b;
+    let [ca, cb, _, _] = arc_coeffs(t);
+    Local {
+        p: [s * cb * b, -s * cb * a, s * ca],
+        r: [
+            [1.0 - cb * b * b, cb * a * b, ca * b],
+            [cb * a * b, 1.0 - cb * a * a, -ca * a],
+            [-ca * b, ca * a, 1.0 - cb * t],
+        ],
+    }
+}
+
+/// [`local`] and its derivatives with respect to kx, ky and s.
+fn local_derivs(kx: f64, ky: f64, s: f64) -> (Local, LocalDerivs) {
+    let (a, b) = (s * ky, -s * kx);
+    let t = a * a + b * b;
+    let [ca, cb, da, db] = arc_coeffs(t);
+    let l = local(kx, ky, s);
+    // With respect to the rotation vector's components a = s ky and b = -s kx.
+    let pa = [2.0 * a * db * b, -(2.0 * a * db * a + cb), 2.0 * a * da];
+    let pb = [2.0 * b * db * b + cb, -2.0 * b * db * a, 2.0 * b * da];
+    let r01a = 2.0 * a * db * a * b + cb * b;
+    let r02a = 2.0 * a * da * b;
+    let ra = [
+        [-2.0 * a * db * b * b, r01a, r02a],
+        [r01a, -2.0 * a * db * a * a - 2.0 * cb * a, -2.0 * a * da * a - ca],
+        [-r02a, 2.0 * a * da * a + ca, -2.0 * a * db * t - 2.0 * a * cb],
+    ];
+    let r01b = 2.0 * b * db * a * b + cb * a;
+    let r02b = 2.0 * b * da * b + ca;
+    let rb = [
+        [-2.0 * b * db * b * b - 2.0 * cb * b, r01b, r02b],
+        [r01b, -2.0 * b * db * a * a, -2.0 * b * da * a],
+        [-r02b, 2.0 * b * da * a, -2.0 * b * db * t - 2.0 * b * cb],
+    ];
+    let unit_p = [cb * b, -cb * a, ca];
+    let mut d = LocalDerivs::default();
+    for i in 0..3 {
+        d.dp[0][i] = -s * s * pb[i];
+        d.dp[1][i] = s * s * pa[i];
+        d.dp[2][i] = unit_p[i] + s * (ky * pa[i] - kx * pb[i]);
+        for c in 0..3 {
+            d.dr[0][i][c] = -s * rb[i][c];
+            d.dr[1][i][c] = s * ra[i][c];
+            d.dr[2][i][c] = ky * ra[i][c] - kx * rb[i][c];
+        }
+    }
+    (l, d)
+}
+
+/// The one arc from the origin, tangent to z, through `p`: its curvature vector (T1's
+/// -kappa u) and length, or `None` when no such arc exists (p on or behind the base axis).
+fn arc_through(p: Vec3) -> Option<(f64, f64, f64)> {
+    let r = p[0].hypot(p[1]);
+    let d2 = r * r + p[2] * p[2];
+    if !(r > 1e-12 * d2.sqrt()) {
+        return (p[2] > 0.0).then_some((0.0, 0.0, p[2]));
+    }
+    // The circle through the origin tangent to z: (r - 1/kappa)^2 + z^2 = 1/kappa^2, and
+    // theta = 2 atan2(r, z) in [0, 2 pi).
+    let kappa = 2.0 * r / d2;
+    let s = d2 * r.atan2(p[2]) / r;
+    Some((-kappa * p[0] / r, -kappa * p[1] / r, s))
+}
+
+// ---------------------------------------------------------------------------------------
+// Small dense algebra.
+
+fn add(a: Vec3, b: Vec3) -> Vec3 {
+    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
+}
+
+fn sub(a: Vec3, b: Vec3) -> Vec3 {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+
+fn scale(a: Vec3, s: f64) -> Vec3 {
+    [a[0] * s, a[1] * s, a[2] * s]
+}
+
+fn norm(a: Vec3) -> f64 {
+    (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt()
+}
+
+fn mul_v(r: &Mat3, v: Vec3) -> Vec3 {
+    [
+        r[0][0] * v[0] + r[0][1] * v[1] + r[0][2] * v[2],
+        r[1][0] * v[0] + r[1][1] * v[1] + r[1][2] * v[2],
+        r[2][0] * v[0] + r[2][1] * v[1] + r[2][2] * v[2],
+    ]
+}
+
+/// r^T v.
+fn mul_tv(r: &Mat3, v: Vec3) -> Vec3 {
+    [
+        r[0][0] * v[0] + r[1][0] * v[1] + r[2][0] * v[2],
+        r[0][1] * v[0] + r[1][1] * v[1] + r[2][1] * v[2],
+        r[0][2] * v[0] + r[1][2] * v[1] + r[2][2] * v[2],
+    ]
+}
+
+fn mul_m(a: &Mat3, b: &Mat3) -> Mat3 {
+    let mut c = [[0.0; 3]; 3];
+    for i in 0..3 {
+        for j in 0..3 {
+            c[i][j] = a[i][0] * b[0][j] + a[i][1] * b[1][j] + a[i][2] * b[2][j];
+        }
+    }
+    c
+}
+
+/// a b for the leading m x m blocks.
+fn mul_n(a: &[[f64; M_MAX]; M_MAX], b: &[[f64; M_MAX]; M_MAX], m: usize) -> [[f64; M_MAX]; M_MAX] {
+    let mut c = [[0.0; M_MAX]; M_MAX];
+    for i in 0..m {
+        for k in 0..m {
+            if a[i][k] != 0.0 {
+                for j in 0..m {
+                    c[i][j] += a[i][k] * b[k][j];
+                }
+            }
+        }
+    }
+    c
+}
+
+/// a v for the leading m x m block.
+fn mul_nv(a: &[[f64; M_MAX]; M_MAX], v: &[f64; M_MAX], m: usize) -> [f64; M_MAX] {
+    let mut y = [0.0; M_MAX];
+    for i in 0..m {
+        y[i] = (0..m).map(|k| a[i][k] * v[k]).sum();
+    }
+    y
+}
+
+/// Solve the symmetric positive definite m x m system a x = b (Cholesky); `None` when a
+/// is not numerically positive definite.
+fn solve_spd(a: &[[f64; M_MAX]; M_MAX], b: &[f64; M_MAX], m: usize) -> Option<[f64; M_MAX]> {
+    let mut l = [[0.0; M_MAX]; M_MAX];
+    for i in 0..m {
+        for j in 0..=i {
+            let s = a[i][j] - (0..j).map(|k| l[i][k] * l[j][k]).sum::<f64>();
+            if i == j {
+                if !(s > 1e-14 * a[i][i].abs()) {
+                    return None;
+                }
+                l[i][i] = s.sqrt();
+            } else {
+                l[i][j] = s / l[j][j];
+            }
+        }
+    }
+    let mut y = [0.0; M_MAX];
+    for i in 0..m {
+        y[i] = (b[i] - (0..i).map(|k| l[i][k] * y[k]).sum::<f64>()) / l[i][i];
+    }
+    let mut x = [0.0; M_MAX];
+    for i in (0..m).rev() {
+        x[i] = (y[i] - (i + 1..m).map(|k| l[k][i] * x[k]).sum::<f64>()) / l[i][i];
+    }
+    Some(x)
+}
+
+/// The unit eigenvector of the most negative eigenvalue of the symmetric m x m block of
+/// `a`, or `None` when none is below -1e-9 of the largest (fixed-size, no allocation).
+fn most_negative_curvature(a: &[[f64; M_MAX]; M_MAX], m: usize) -> Option<[f64; M_MAX]> {
+    let mat = nalgebra::SMatrix::<f64, M_MAX, M_MAX>::from_fn(|r, c| if r < m && c < m { a[r][c] } else { 0.0 });
+    let eig = nalgebra::SymmetricEigen::new(mat);
+    let top = eig.eigenvalues.iter().fold(0.0f64, |t, v| t.max(v.abs()));
+    let (i, lam) = eig.eigenvalues.iter().enumerate().min_by(|x, y| x.1.total_cmp(y.1))?;
+    if !(*lam < -1e-9 * top) {
+        return None;
+    }
+    let mut v = [0.0; M_MAX];
+    for r in 0..m {
+        v[r] = eig.eigenvectors[(r, i)];
+    }
+    Some(v)
+}
+
+// ---------------------------------------------------------------------------------------
+// Inverse kinematics.
+
+/// The settings of [`ik_with`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct IkOptions {
+    /// Most filter calls (trial steps and the cold-start candidate) per solve: the bound
+    /// on its time [-].
+    pub max_iter: usize,
+    /// A tip within this distance of the target has reached it [m].
+    pub tol: f64,
+}
+
+impl Default for IkOptions {
+    /// 20 filter calls; reached within 10 um.
+    fn default() -> Self {
+        IkOptions { max_iter: 20, tol: 10e-6 }
+    }
+}
+
+/// What [`ik`] found.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct IkResult {
+    /// The configuration, feasible (the input filter leaves it unchanged).
+    pub q: Q,
+    /// Its tip [m].
+    pub tip: Vec3,
+    /// The distance from the tip to the target [m].
+    pub error: f64,
+    /// The tip is within [`IkOptions::tol`] of the target.
+    pub reached: bool,
+    /// The strains were free variables (phase B): always for one section (at a fixed
+    /// strain its tip lies on a thin shell), and for several when their curvatures alone,
+    /// at the filter's strains of the default, did not reach.
+    pub strains_freed: bool,
+    /// Filter calls made (at most [`IkOptions::max_iter`]): the start, the cold-start
+    /// candidate and each trial step.
+    pub iterations: usize,
+}
+
+impl IkResult {
+    /// [`ClipReason::TIP_UNREACHABLE`] when the target was not reached, else nothing.
+    pub fn reasons(&self) -> ClipReason {
+        if self.reached { ClipReason::default() } else { ClipReason::TIP_UNREACHABLE }
+    }
+}
+
+/// The inverse kinematics keeps every strain within +-EPS_BOX [-]: each section between
+/// half and one and a half times its length. The filter alone allows more on an axially
+/// soft design (config/fig11.toml, Ka = 100 N: up to n max_tension / Ka = 1.5, a negative
+/// arc length), where the paper's linear model has long stopped meaning anything, and
+/// commands refuse |eps| >= 1.
+pub const EPS_BOX: f64 = 0.5;
+
+/// Most constraint normals one step respects: a curvature and a strain bound per section,
+/// and the tension ceiling.
+const NC_MAX: usize = 2 * S_MAX + 1;
+
+/// Outward normals of bounds, in the weighted coordinates (unit length, zero outside the
+/// free rows), each with the bound it belongs to.
+#[derive(Clone, Copy)]
+struct Normals {
+    n: usize,
+    v: [[f64; M_MAX]; NC_MAX],
+    id: [usize; NC_MAX],
+}
+
+/// The bound ids of [`Normals`]: the ceiling, then each section's curvature, then its strain.
+const CEILING: usize = 0;
+
+impl Normals {
+    const NONE: Normals = Normals { n: 0, v: [[0.0; M_MAX]; NC_MAX], id: [0; NC_MAX] };
+
+    /// Add the direction `v` of bound `id` (normalised), replacing an older one of the same
+    /// bound; nothing when `v` is zero.
+    fn put(&mut self, id: usize, v: &[f64; M_MAX], m: usize) {
+        let len = v[..m].iter().map(|x| x * x).sum::<f64>().sqrt();
+        if !(len > 0.0) {
+            return;
+        }
+        let i = match self.id[..self.n].iter().position(|&x| x == id) {
+            Some(i) => i,
+            None if self.n < NC_MAX => {
+                self.n += 1;
+                self.n - 1
+            }
+            None => return,
+        };
+        for r in 0..M_MAX {
+            self.v[i][r] = if r < m { v[r] / len } else { 0.0 };
+        }
+        self.id[i] = id;
+    }
+
+    /// Add (or replace with) every bound of `o`.
+    fn merge(&mut self, o: &Normals, m: usize) {
+        for i in 0..o.n {
+            self.put(o.id[i], &o.v[i], m);
+        }
+    }
+
+    /// `o` holds a bound that `self` does not.
+    fn lacks_any_of(&self, o: &Normals) -> bool {
+        (0..o.n).any(|i| !self.id[..self.n].contains(&o.id[i]))
+    }
+}
+
+/// The fixed data of one solve.
+struct Ctx {
+    chain: Chain,
+    target: Vec3,
+    /// The weight of each row of q: kappa_j's [m^2], eps_j's [m].
+    w: [f64; M_MAX],
+    /// The configuration the solution should be nearest: the current curvatures, the
+    /// default strains.
+    q_ref: Q,
+    default_eps: f64,
+    /// Each section's curvature limit [1/m] (infinite: none).
+    kmax: [f64; S_MAX],
+    /// The iterate stops once within `stop` of the target with a step below `tol` [m].
+    stop: f64,
+    tol: f64,
+}
+
+/// One iterate: a feasible q, its tip and its error.
+#[derive(Clone, Copy)]
+struct Point {
+    q: Q,
+    tip: Vec3,
+    err: f64,
+}
+
+impl Ctx {
+    fn m(&self) -> usize {
+        self.chain.k * self.chain.sm
+    }
+
+    fn point(&self, q: Q) -> Point {
+        let tip = self.chain.frame(&q).0;
+        Point { q, tip, err: norm(sub(self.target, tip)) }
+    }
+
+    /// With every strain the default one (phase A's request).
+    fn with_default_eps(&self, mut q: Q) -> Q {
+        for j in 0..self.chain.k {
+            q.v[j * self.chain.sm + self.chain.sm - 1] = self.default_eps;
+        }
+        q
+    }
+
+    /// `q` with each strain within [`EPS_BOX`] and each section's curvature at most
+    /// 1 - 1e-12 of its limit: the filter scales a longer one to the limit, which rounding
+    /// may leave an ulp past it (so the filter would clip its own output again); inside by
+    /// 1e-12, the answer is a fixed point.
+    fn clamp(&self, mut q: Q) -> Q {
+        let sm = self.chain.sm;
+        for j in 0..self.chain.k {
+            let o = j * sm;
+            q.v[o + sm - 1] = q.v[o + sm - 1].clamp(-EPS_BOX, EPS_BOX);
+            let ky = if sm == 3 { q.v[o + 1] } else { 0.0 };
+            let n = q.v[o].hypot(ky);
+            let lim = self.kmax[j] * (1.0 - 1e-12);
+            if n > lim {
+                q.v[o] *= lim / n;
+                if sm == 3 {
+                    q.v[o + 1] *= lim / n;
+                }
+            }
+        }
+        q
+    }
+
+    /// Row r is a strain.
+    fn is_eps(&self, r: usize) -> bool {
+        r % self.chain.sm == self.chain.sm - 1
+    }
+
+    /// The residual curvature S = sum_i e_i d^2 p_i / dq^2 at `at` (e the tip error), by
+    /// forward differences of the analytic Jacobian over the free rows: the term
+    /// Gauss-Newton leaves out, which matters when the target is far out of reach.
+    fn residual_curvature(&self, at: &Point, jac: &TipJacobian, free_eps: bool) -> [[f64; M_MAX]; M_MAX] {
+        let m = self.m();
+        let e = self.error_vector(at);
+        let mut s = [[0.0; M_MAX]; M_MAX];
+        for c in (0..m).filter(|&c| free_eps || !self.is_eps(c)) {
+            let h = 1e-6 * (1.0 + at.q.v[c].abs());
+            let mut qh = at.q;
+            qh.v[c] += h;
+            let (_, jh) = self.chain.jacobian(&qh);
+            for r in 0..m {
+                s[r][c] = (0..3).map(|i| e[i] * (jh[i][r] - jac[i][r])).sum::<f64>() / h;
+            }
+        }
+        for r in 0..m {
+            for c in 0..r {
+                let v = 0.5 * (s[r][c] + s[c][r]);
+                s[r][c] = v;
+                s[c][r] = v;
+            }
+        }
+        s
+    }
+
+    /// The tip error target - p, less its y component on a planar design (beyond any q).
+    fn error_vector(&self, at: &Point) -> Vec3 {
+        let mut e = sub(self.target, at.tip);
+        if self.chain.sm == 2 {
+            e[1] = 0.0;
+        }
+        e
+    }
+
+    /// The step (T5) from `at`, in the free rows (the strains only with `free_eps`),
+    /// orthogonal to the normals `cut`, limited to `radius`: the change of q and the step's
+    /// weighted length. With `s` (the residual curvature) a Newton step, else damped least
+    /// squares. Where the matrix is not positive definite mu grows until it is, and at a
+    /// saddle (no gradient, negative curvature) the step follows the most negative curvature.
+    #[allow(clippy::too_many_arguments)]
+    fn step(
+        &self,
+        at: &Point,
+        jac: &TipJacobian,
+        s: Option<&[[f64; M_MAX]; M_MAX]>,
+        free_eps: bool,
+        cut: &Normals,
+        rho: f64,
+        radius: f64,
+    ) -> ([f64; M_MAX], f64) {
+        let m = self.m();
+        let e = self.error_vector(at);
+        let free = |r: usize| free_eps || !self.is_eps(r);
+        // The projector P onto the free rows less the (orthonormal) normals.
+        let mut p = [[0.0; M_MAX]; M_MAX];
+        for r in (0..m).filter(|&r| free(r)) {
+            p[r][r] = 1.0;
+        }
+        for n in &cut.v[..cut.n] {
+            for r in 0..m {
+                for c in 0..m {
+                    p[r][c] -= n[r] * n[c];
+                }
+            }
+        }
+        // G^T G - S_w over the free rows, the gradient G^T e and the pull.
+        let mut gw = [[0.0; M_MAX]; 3];
+        let mut x0 = [0.0; M_MAX];
+        for r in (0..m).filter(|&r| free(r)) {
+            for i in 0..3 {
+                gw[i][r] = jac[i][r] / self.w[r];
+            }
+            x0[r] = self.w[r] * (self.q_ref.v[r] - at.q.v[r]);
+        }
+        let mut h = [[0.0; M_MAX]; M_MAX];
+        let mut grad = [0.0; M_MAX];
+        let mut big: f64 = 0.0;
+        for r in 0..m {
+            grad[r] = (0..3).map(|i| gw[i][r] * e[i]).sum();
+            for c in 0..m {
+                h[r][c] = (0..3).map(|i| gw[i][r] * gw[i][c]).sum::<f64>();
+                if let Some(s) = s {
+                    if free(r) && free(c) {
+                        h[r][c] -= s[r][c] / (self.w[r] * self.w[c]);
+                    }
+                }
+            }
+            big = big.max((0..3).map(|i| gw[i][r] * gw[i][r]).sum::<f64>());
+        }
+        let ph = mul_n(&p, &mul_n(&h, &p, m), m);
+        let grad = mul_nv(&p, &grad, m);
+        let mut x0 = mul_nv(&p, &x0, m);
+        // The pull is a secondary goal: no longer than the tip error (or the tolerance) and
+        // half the trust radius, so it never drives the step.
+        let pull = x0[..m].iter().map(|v| v * v).sum::<f64>().sqrt();
+        let cap = (0.5 * radius).min(norm(e).max(self.tol));
+        if pull > cap {
+            for v in &mut x0[..m] {
+                *v *= cap / pull;
+            }
+        }
+        let big = big.max(1e-300);
+        let mut mu = rho * big;
+        let mut x = None;
+        for _ in 0..40 {
+            let mut a = ph;
+            let mut rhs = [0.0; M_MAX];
+            for r in 0..m {
+                for c in 0..m {
+                    let i = if r == c { 1.0 } else { 0.0 };
+                    a[r][c] += mu * p[r][c] + (i - p[r][c]);
+                }
+                rhs[r] = grad[r] + mu * x0[r];
+            }
+            if let Some(v) = solve_spd(&a, &rhs, m) {
+                x = Some(v);
+                break;
+            }
+            mu = (mu * 10.0).max(1e-12 * big);
+        }
+        let mut x = x.unwrap_or([0.0; M_MAX]);
+        let gn = grad[..m].iter().map(|v| v * v).sum::<f64>().sqrt();
+        if s.is_some() && gn <= 1e-9 * norm(e) * big.sqrt() {
+            // A saddle: follow the most negative curvature of P H P, if any.
+            if let Some(v) = most_negative_curvature(&ph, m) {
+                for r in 0..m {
+                    x[r] = radius * v[r];
+                }
+            }
+        }
+        let x = mul_nv(&p, &x, m);
+        let len = x[..m].iter().map(|v| v * v).sum::<f64>().sqrt();
+        let shrink = if len > radius { radius / len } else { 1.0 };
+        let mut dq = [0.0; M_MAX];
+        for r in 0..m {
+            dq[r] = x[r] * shrink / self.w[r];
+        }
+        (dq, len * shrink)
+    }
+
+    /// The outward normals (in the weighted coordinates, over the free rows) of the bounds
+    /// active at the feasible q, each the gradient of its bound g(q) <= 0: a section's
+    /// curvature at its limit (radial), with free strains a strain at the least or largest
+    /// of its range (`strains(q, j)`; with several sections the range moves with the
+    /// curvatures and the next section's strain), and the tension ceiling `hi` (the
+    /// gradient of the largest tension, `peak`). The strain bounds and the minimax optimum
+    /// are piecewise linear in q, so forward differences give the gradient of the piece.
+    ///
+    /// A bound counts as active within 1e-9 of its limit (relative), or within 1e-5 when
+    /// it is in `keep` (cut by the step just kept, or met by a rejected trial: such a step
+    /// may end a hair inside a bound whose normal changes across it, and the next would
+    /// meet it again at once).
+    #[allow(clippy::too_many_arguments)]
+    fn active_at(
+        &self,
+        q: &Q,
+        free_eps: bool,
+        keep: &Normals,
+        hi: Option<f64>,
+        mut peak: impl FnMut(&Q) -> f64,
+        strains: impl Fn(&Q, usize) -> (f64, f64),
+    ) -> Normals {
+        let (k, sm, m) = (self.chain.k, self.chain.sm, self.m());
+        let band = |id: usize| if keep.id[..keep.n].contains(&id) { 1e-5 } else { 1e-9 };
+        let free = |r: usize| free_eps || !self.is_eps(r);
+        let mut out = Normals::NONE;
+        let gradient = |g: &mut dyn FnMut(&Q) -> f64| -> Option<[f64; M_MAX]> {
+            let base = g(q);
+            let mut grad = [0.0; M_MAX];
+            for r in (0..m).filter(|&r| free(r)) {
+                let h = 1e-7 * (1.0 + q.v[r].abs());
+                let mut qh = *q;
+                qh.v[r] += h;
+                grad[r] = (g(&qh) - base) / h / self.w[r];
+            }
+            grad[..m].iter().all(|v| v.is_finite()).then_some(grad)
+        };
+        for j in 0..k {
+            let o = j * sm;
+            let ky = if sm == 3 { q.v[o + 1] } else { 0.0 };
+            let n = q.v[o].hypot(ky);
+            if n > 0.0 && n >= self.kmax[j] * (1.0 - band(1 + j)) {
+                let mut v = [0.0; M_MAX];
+                v[o] = q.v[o] / n / self.w[o];
+                if sm == 3 {
+                    v[o + 1] = ky / n / self.w[o + 1];
+                }
+                out.put(1 + j, &v, m);
+            }
+            if free_eps {
+                let e = o + sm - 1;
+                let (lo, up) = strains(q, j);
+                let b = band(1 + S_MAX + j);
+                let at_lo = q.v[e] <= lo + b * (1e-3 + lo.abs());
+                let at_up = up.is_finite() && q.v[e] >= up - b * (1e-3 + up.abs());
+                if at_lo || at_up {
+                    let mut g = |x: &Q| {
+                        let (lo, up) = strains(x, j);
+                        if at_lo { lo - x.v[e] } else { x.v[e] - up }
+                    };
+                    if let Some(grad) = gradient(&mut g) {
+                        out.put(1 + S_MAX + j, &grad, m);
+                    }
+                }
+            }
+        }
+        if let Some(hi) = hi {
+            if peak(q) >= hi * (1.0 - band(CEILING)) {
+                if let Some(grad) = gradient(&mut peak) {
+                    out.put(CEILING, &grad, m);
+                }
+            }
+        }
+        out
+    }
+}
+
+/// Section j's strain range [-] at q as the filter bounds it: the axial force its own
+/// tendons can hold at its own moment M_j = Kb_j kappa_j - Kb_(j+1) kappa_(j+1), plus the
+/// next section's Ka_(j+1) eps_(j+1), over Ka_j ([`super::coupled`]'s step 3; one
+/// section: eq. 33 generalised), within [`EPS_BOX`].
+fn strain_range(man: &Manipulator, filter: &InputFilter, coupled: Option<&Coupled>, q: &Q, j: usize) -> (f64, f64) {
+    let (k, sm) = (man.k, man.sec_m);
+    let section = |i: usize| -> (&InputFilter, f64, f64) {
+        match coupled {
+            Some(c) => {
+                let v = c.sections().nth(i).expect("a section of the design");
+                (v.filter, v.man.km[0], v.man.km[v.man.m - 1])
+            }
+            None => (filter, man.km[0], man.km[man.m - 1]),
+        }
+    };
+    let (f, kb, ka) = section(j);
+    let kj = q.section(j, sm).kappa();
+    let mut moment = [kb * kj[0], kb * kj[1]];
+    let mut next = 0.0;
+    if j + 1 < k {
+        let (_, kb1, ka1) = section(j + 1);
+        let k1 = q.section(j + 1, sm).kappa();
+        moment[0] -= kb1 * k1[0];
+        moment[1] -= kb1 * k1[1];
+        next = ka1 * q.v[(j + 1) * sm + sm - 1];
+    }
+    let (lo, hi) =
+        f.axial_force_range(moment).or_else(|| f.axial_force_range(f.nearest_moment(moment))).unwrap_or((0.0, 0.0));
+    // Within the inverse kinematics' own box (unless the filter demands more).
+    let lo = ((lo + next) / ka).max(-EPS_BOX);
+    (lo, ((hi + next) / ka).min(EPS_BOX).max(lo))
+}
+
+/// The running state of one solve.
+struct Run<'a> {
+    model: &'a mut Model,
+    ctx: Ctx,
+    best: Point,
+    calls: usize,
+    max_calls: usize,
+}
+
+impl Run<'_> {
+    fn filter(&mut self, q: &Q) -> (Q, ClipReason) {
+        self.calls += 1;
+        self.model.filter_q(q)
+    }
+
+    /// The bounds active at the feasible `q` ([`Ctx::active_at`] with the model's filter
+    /// and resolver).
+    fn active_at(&mut self, q: &Q, free_eps: bool, keep: &Normals) -> Normals {
+        let Model { man, resolver, min_tension, filter, coupled, .. } = &mut *self.model;
+        let (man, filter, coupled) = (&*man, &*filter, coupled.as_deref());
+        let hi = filter.limits().max_tension;
+        let peak = |q: &Q| resolver.peak(man, q, *min_tension);
+        let strains = |x: &Q, j: usize| strain_range(man, filter, coupled, x, j);
+        self.ctx.active_at(q, free_eps, keep, hi, peak, strains)
+    }
+
+    /// After a rejected trial that met the bounds `met`: the bounds active at `q` with
+    /// those of `active` and `met` in the loose band ([`Ctx::active_at`]), when that adds
+    /// one to `active` (a bound met far from `q` does not hold the retry back).
+    fn bounds_met_near(&mut self, q: &Q, free_eps: bool, active: &Normals, met: &Normals) -> Option<Normals> {
+        if !active.lacks_any_of(met) {
+            return None;
+        }
+        let mut keep = *active;
+        keep.merge(met, self.ctx.m());
+        let near = self.active_at(q, free_eps, &keep);
+        active.lacks_any_of(&near).then_some(near)
+    }
+
+    /// Levenberg-Marquardt from `self.best` with the strains fixed at the filter's of the
+    /// default (phase A) or free (phase B), until the target is reached to `ctx.stop` with
+    /// a step below `ctx.tol`, the iteration stalls (phase A) or cannot go on, or `limit`
+    /// filter calls have been made in all.
+    fn phase(&mut self, free_eps: bool, limit: usize) {
+        let limit = limit.min(self.max_calls);
+        let m = self.ctx.m();
+        let length = self.ctx.chain.length(&self.best.q).max(1e-9);
+        // The metric makes a unit step move the tip about a metre, so a first step longer
+        // than a few times the error is suspect: the trust radius starts at 4 errors.
+        let (mut rho, mut radius) = (1e-6, (4.0 * self.best.err).min(0.5 * length).max(self.ctx.tol));
+        // The bounds active at the current point (after a rejected trial, also those it met
+        // that are within the loose band here).
+        let start = self.best.q;
+        let mut active = self.active_at(&start, free_eps, &Normals::NONE);
+        // The error before each of the last calls, to tell a stall.
+        let mut history = [f64::INFINITY; 3];
+        let mut newton = false;
+        while self.calls < limit {
+            let at = self.best;
+            let (_, jac) = self.ctx.chain.jacobian(&at.q);
+            // Newton once Gauss-Newton is seen to crawl with the tip far from the target (a
+            // large residual: the target is likely out of reach, and the residual's
+            // curvature, which Gauss-Newton leaves out, matters), or finds no step at all.
+            let far = at.err > 100.0 * self.ctx.tol;
+            let s = (newton && far).then(|| self.ctx.residual_curvature(&at, &jac, free_eps));
+            // The step, orthogonal to each bound it would push past (orthonormalised).
+            let mut cut = Normals::NONE;
+            let mut used = [false; NC_MAX];
+            let near = active;
+            let (dq, len) = loop {
+                let (dq, len) = self.ctx.step(&at, &jac, s.as_ref(), free_eps, &cut, rho, radius);
+                let mut more = false;
+                for (i, n) in near.v[..near.n].iter().enumerate() {
+                    let out: f64 = (0..m).map(|r| dq[r] * self.ctx.w[r] * n[r]).sum();
+                    if !used[i] && out > 1e-12 * len {
+                        used[i] = true;
+                        // Gram-Schmidt against the normals already cut.
+                        let mut v = *n;
+                        for c in &cut.v[..cut.n] {
+                            let d: f64 = (0..m).map(|r| v[r] * c[r]).sum();
+                            for r in 0..m {
+                                v[r] -= d * c[r];
+                            }
+                        }
+                        if v[..m].iter().map(|x| x * x).sum::<f64>() > 1e-6 {
+                            cut.put(i, &v, m);
+                            more = true;
+                        }
+                    }
+                }
+                if !more {
+                    break (dq, len);
+                }
+            };
+            if at.err <= self.ctx.stop && len <= self.ctx.tol {
+                return;
+            }
+            // Settled out of reach: the step has shrunk below 1e-3 tolerance (10 nm).
+            if at.err > self.ctx.tol && len <= 1e-3 * self.ctx.tol {
+                return;
+            }
+            if !(len > 1e-15 * length) {
+                if far && !newton {
+                    newton = true;
+                    continue;
+                }
+                return;
+            }
+            let mut trial = at.q;
+            for r in 0..m {
+                trial.v[r] += dq[r];
+            }
+            if !free_eps {
+                trial = self.ctx.with_default_eps(trial);
+            }
+            let (q, _) = self.filter(&self.ctx.clamp(trial));
+            // The bounds this step was cut by (their ids).
+            let mut kept = Normals::NONE;
+            for (i, used) in used.iter().enumerate().take(near.n) {
+                if *used {
+                    kept.id[kept.n] = near.id[i];
+                    kept.n += 1;
+                }
+            }
+            let met = self.active_at(&q, free_eps, &kept);
+            let p = self.ctx.point(q);
+            // Three calls that took the error down by less than a tenth: a stall (below).
+            let before = history[0];
+            history = [history[1], history[2], at.err];
+            if p.err < at.err || (p.err <= self.ctx.stop && at.err <= self.ctx.stop) {
+                newton |= far && p.err > 0.8 * at.err;
+                // Settled out of reach: a step under the tolerance that gained under 1e-3 of
+                // it (10 nm), the nearest tip found to that.
+                let settled = p.err > self.ctx.tol && len <= self.ctx.tol && at.err - p.err <= 1e-2 * self.ctx.tol;
+                self.best = p;
+                active = met;
+                rho = (rho * 0.1).max(1e-12);
+                radius = (radius * 2.0).min(length);
+                if settled {
+                    return;
+                }
+            } else if let Some(more) = self.bounds_met_near(&at.q, free_eps, &active, &met) {
+                // Bounds met on the way that hold near here too: the retry respects them, at
+                // the same damping.
+                active = more;
+            } else if active.lacks_any_of(&met) {
+                // A bound met far from here: the retry stops short of it.
+                radius = 0.5 * len;
+            } else {
+                rho *= 10.0;
+                radius *= 0.25;
+                if rho > 1e4 {
+                    return;
+                }
+            }
+            // Phase A hands a stall to phase B; phase B goes on to the cap.
+            if !free_eps && self.best.err > 0.9 * before && self.best.err > self.ctx.stop {
+                return;
+            }
+        }
+    }
+}
+
+/// The weights w of the metric |W dq| (W = diag(w)) in which [`ik`] measures how near
+/// two configurations are, and its trust region: per section, lb_j (lb_j / 2 + the bending
+/// length beyond section j) [m^2] for each curvature row and lb_j [m] for the strain row,
+/// so a unit of each moves the tip by about a metre near the straight pose.
+pub fn ik_metric(man: &Manipulator) -> [f64; M_MAX] {
+    let chain = Chain::of(man);
+    let (k, sm) = (chain.k, chain.sm);
+    let mut w = [0.0; M_MAX];
+    for j in 0..k {
+        let beyond: f64 = chain.lb[j + 1..k].iter().sum();
+        for c in 0..sm - 1 {
+            w[j * sm + c] = chain.lb[j] * (0.5 * chain.lb[j] + beyond);
+        }
+        w[j * sm + sm - 1] = chain.lb[j];
+    }
+    w
+}
+
+/// A start for a far target (planar: toward its projection on the x-z plane): the arc
+/// from the base through the target ([`arc_through`]), its own length for one section;
+/// with several, each section at its curvature and the default strain. (The design's own
+/// length bent uniformly, or alternately as an S, at the best of sampled curvatures, led
+/// into a wrong basin more often.)
+fn cold_start(ctx: &Ctx) -> Option<Q> {
+    let (k, sm) = (ctx.chain.k, ctx.chain.sm);
+    let t = ctx.target;
+    let (kx, ky, s) = arc_through(if sm == 2 { [t[0], 0.0, t[2]] } else { t })?;
+    let eps = if k == 1 { 1.0 - s / ctx.chain.lb[0] } else { ctx.default_eps };
+    let mut c = Q::zeros_sections(k, sm);
+    for j in 0..k {
+        let o = j * sm;
+        c.v[o] = kx;
+        if sm == 3 {
+            c.v[o + 1] = ky;
+        }
+        c.v[o + sm - 1] = eps;
+    }
+    Some(c)
+}
+
+/// The inverse kinematics with [`IkOptions::default`]: see [`ik_with`].
+pub fn ik(model: &mut Model, target: Vec3, current: &Q) -> IkResult {
+    ik_with(model, target, current, &IkOptions::default())
+}
+
+/// The feasible configuration whose tip is nearest `target` [m] and, of several, the one
+/// nearest `current` (the module doc's T5), warm-started from `current`. Bounded: at most
+/// `opts.max_iter` filter calls, no allocation. An unreachable target gives the nearest
+/// tip the iteration finds with `reached` false (report it as
+/// [`ClipReason::TIP_UNREACHABLE`]); a non-finite target gives `current` (filtered),
+/// unreached.
+pub fn ik_with(model: &mut Model, target: Vec3, current: &Q, opts: &IkOptions) -> IkResult {
+    let chain = Chain::of(&model.man);
+    let (k, sm) = (chain.k, chain.sm);
+    debug_assert_eq!(current.m, k * sm, "current has the design's dimension");
+    let w = ik_metric(&model.man);
+    let default_eps = model.default_eps;
+    let mut q_ref = *current;
+    for j in 0..k {
+        q_ref.v[j * sm + sm - 1] = default_eps;
+    }
+    let mut kmax = [f64::INFINITY; S_MAX];
+    match &model.coupled {
+        Some(c) => {
+            for (j, s) in c.sections().enumerate() {
+                kmax[j] = s.max_curvature.unwrap_or(f64::INFINITY);
+            }
+        }
+        None => kmax[0] = model.filter.limits().max_curvature.unwrap_or(f64::INFINITY),
+    }
+    let ctx = Ctx { chain, target, w, q_ref, default_eps, kmax, stop: opts.tol * 1e-2, tol: opts.tol };
+    let max_calls = opts.max_iter.max(1);
+    let finite = target.iter().all(|v| v.is_finite());
+    // Several sections start at the filter's strains of the default (phase A's).
+    let start = ctx.clamp(if k > 1 && finite { ctx.with_default_eps(*current) } else { *current });
+    let (q0, _) = model.filter_q(&start);
+    let mut run = Run { model, best: ctx.point(q0), ctx, calls: 1, max_calls };
+    if !finite {
+        let b = run.best;
+        return IkResult {
+            q: b.q,
+            tip: b.tip,
+            error: f64::INFINITY,
+            reached: false,
+            strains_freed: false,
+            iterations: 1,
+        };
+    }
+    // A far target (a cold start): a start from the target's shape, if that is nearer.
+    let length = chain.length(&q0);
+    if run.best.err > 0.05 * length && run.calls < max_calls {
+        if let Some(c) = cold_start(&run.ctx) {
+            let (cq, _) = run.filter(&run.ctx.clamp(c));
+            let cp = run.ctx.point(cq);
+            if cp.err < run.best.err {
+                run.best = cp;
+            }
+        }
+    }
+    // Phase A (several sections) may use all but a third of the calls.
+    if k > 1 {
+        run.phase(false, max_calls - max_calls / 3);
+    }
+    let freed = k == 1 || run.best.err > opts.tol;
+    if freed && run.best.err > opts.tol {
+        // Phase B from the better of phase A's end and the current configuration as it is
+        // (its strains perhaps freed by the last solve): a held target never moves away.
+        if k > 1 && run.calls < max_calls {
+            let (qc, _) = run.filter(&run.ctx.clamp(*current));
+            let pc = run.ctx.point(qc);
+            if pc.err < run.best.err {
+                run.best = pc;
+            }
+        }
+        run.phase(true, max_calls);
+    }
+    let b = run.best;
+    IkResult {
+        q: b.q,
+        tip: b.tip,
+        error: b.err,
+        reached: b.err <= opts.tol,
+        strains_freed: freed,
+        iterations: run.calls,
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Workspace.
+
+/// Sampled reachable tip positions [m], for plotting (`GET /api/workspace`): each
+/// section's curvature on a grid over its curvature limit (a square grid clipped to the
+/// disk |kappa| <= max_curvature; planar: the interval), every combination of the
+/// sections' grids, each at the default strain and passed through the input filter, so
+/// every tip is reachable. About `samples` points, at most `samples` (at least one
+/// curvature per section: the straight pose). A section without a curvature limit is
+/// sampled up to one full turn (kappa = 2 pi / lb).
+pub fn workspace(model: &mut Model, samples: usize) -> Vec<[f64; 3]> {
+    let chain = Chain::of(&model.man);
+    let (k, sm) = (chain.k, chain.sm);
+    let kmax: Vec<f64> =
+        model.sections().iter().enumerate().map(|(j, s)| s.max_curvature.unwrap_or(TAU / chain.lb[j])).collect();
+    // Points per section n with n^k <= samples; a grid of g per axis gives about
+    // (pi/4) g^2 points in the disk (planar: g points).
+    let per = (samples.max(1) as f64).powf(1.0 / k as f64).floor().max(1.0);
+    let grids: Vec<Vec<[f64; 2]>> = (0..k)
+        .map(|j| {
+            let km = kmax[j];
+            let mut pts = Vec::new();
+            if sm == 2 {
+                // Odd, so the straight pose is among them.
+                let g = (per as usize - 1) | 1;
+                for i in 0..g {
+                    let x = if g == 1 { 0.0 } else { -km + 2.0 * km * i as f64 / (g - 1) as f64 };
+                    pts.push([x, 0.0]);
+                }
+            } else {
+                // The largest odd g (the straight pose on the grid) whose disk holds at
+                // most `per` points.
+                let in_disk = |g: usize| -> Vec<[f64; 2]> {
+                    if g <= 1 {
+                        return vec![[0.0, 0.0]];
+                    }
+                    let h = 2.0 * km / (g - 1) as f64;
+                    let mut v = Vec::new();
+                    for a in 0..g {
+                        for b in 0..g {
+                            let (x, y) = (-km + h * a as f64, -km + h * b as f64);
+                            if x.hypot(y) <= km * (1.0 + 1e-12) {
+                                v.push([x, y]);
+                            }
+                        }
+                    }
+                    v
+                };
+                let mut g = ((per * 4.0 / std::f64::consts::PI).sqrt().ceil() as usize + 2) | 1;
+                while g > 1 && in_disk(g).len() > per as usize {
+                    g -= 2;
+                }
+                pts = in_disk(g);
+                if pts.is_empty() {
+                    pts.push([0.0, 0.0]);
+                }
+            }
+            pts
+        })
+        .collect();
+    let total: usize = grids.iter().map(Vec::len).product();
+    let mut out = Vec::with_capacity(total);
+    let mut idx = vec![0usize; k];
+    for _ in 0..total {
+        let sections = (0..k).map(|j| (grids[j][idx[j]], None));
+        let q = model.q_of_sections(sections);
+        let (q, _) = model.filter_q(&q);
+        out.push(chain.frame(&q).0);
+        for j in 0..k {
+            idx[j] += 1;
+            if idx[j] < grids[j].len() {
+                break;
+            }
+            idx[j] = 0;
+        }
+    }
+    out
+}
