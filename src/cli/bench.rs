@@ -68,6 +68,40 @@ pub fn commands(model: &Model, kmax: f64, count: usize) -> Vec<Q> {
         .collect()
 }
 
+/// Per-call times [ns] of calls timed one by one.
+struct Each {
+    median: f64,
+    p90: f64,
+    p99: f64,
+    max: f64,
+    mean: f64,
+}
+
+impl Each {
+    fn json(&self, what: &str) -> Value {
+        json!({"median_ns": round1(self.median), "p90_ns": round1(self.p90), "p99_ns": round1(self.p99),
+               "max_ns": round1(self.max), "mean_ns": round1(self.mean), "what": what})
+    }
+}
+
+/// Time `calls` calls of `f` one by one, after a warm-up of a tenth as many.
+fn time_each(calls: usize, mut f: impl FnMut(usize)) -> Each {
+    let warm = calls / 10;
+    for i in 0..warm {
+        f(i);
+    }
+    let mut t = Vec::with_capacity(calls);
+    for i in warm..warm + calls {
+        let start = Instant::now();
+        f(i);
+        t.push(start.elapsed().as_nanos() as f64);
+    }
+    let mean = t.iter().sum::<f64>() / calls.max(1) as f64;
+    t.sort_by(f64::total_cmp);
+    let at = |p: f64| t[((t.len() - 1) as f64 * p).round() as usize];
+    Each { median: at(0.5), p90: at(0.9), p99: at(0.99), max: at(1.0), mean }
+}
+
 /// Median and 90th percentile of per-call times [ns] over `samples` batches of `batch` calls.
 fn time_per_call(samples: usize, batch: usize, mut f: impl FnMut(usize)) -> (f64, f64) {
     let mut t = Vec::with_capacity(samples);
@@ -123,14 +157,19 @@ pub fn run(designs: &[BenchDesign], quick: bool) -> Value {
         // tips of a slow walk between the feasible commands above, 1 mm apart at most, as
         // an operator's stream of tip commands), warm-started from the previous answer as in
         // the loop; and the whole step with it (IK, then filter, minimax, displacements).
+        // Each command is timed on its own (a call takes microseconds, the clock tens of
+        // nanoseconds): the median per command, the tail, and the mean over the path.
         let targets = tip_path(&man, &qs, 1e-3);
+        let calls = if quick { 2 * targets.len() } else { 6 * targets.len() };
         let mut here = Q::zeros_sections(man.k, man.sec_m);
-        let (ik_med, ik_p90) = time_per_call(samples, batch, |i| {
+        let mut reached = 0usize;
+        let ik_t = time_each(calls, |i| {
             let r = crate::model::ik(&mut mm, black_box(targets[i % targets.len()]), &here);
+            reached += usize::from(r.reached);
             here = r.q;
         });
         let mut here = Q::zeros_sections(man.k, man.sec_m);
-        let (ikstep_med, ikstep_p90) = time_per_call(samples, batch, |i| {
+        let ikstep_t = time_each(calls, |i| {
             let r = crate::model::ik(&mut mm, black_box(targets[i % targets.len()]), &here);
             here = r.q;
             let _ = black_box(mm.solve(&r.q));
@@ -148,10 +187,12 @@ pub fn run(designs: &[BenchDesign], quick: bool) -> Value {
             "control_step": {"median_ns": round1(step_med), "p90_ns": round1(step_p90),
                              "what": "filter (35) + minimax + displacements (28) + counts"},
             "minimax_speedup_vs_lp": speedup,
-            "inverse_kinematics": {"median_ns": round1(ik_med), "p90_ns": round1(ik_p90),
-                                   "what": "tip target -> feasible q, warm-started, targets <= 1 mm apart"},
-            "control_step_with_ik": {"median_ns": round1(ikstep_med), "p90_ns": round1(ikstep_p90),
-                                     "what": "inverse kinematics + the control step"},
+            "inverse_kinematics": ik_t.json("tip target -> feasible q, warm-started, targets <= 1 mm apart, each call timed")
+                .as_object().cloned().map(|mut o| {
+                    o.insert("reached_fraction".into(), json!((1000.0 * reached as f64 / calls as f64).round() / 1000.0));
+                    Value::Object(o)
+                }).unwrap_or(Value::Null),
+            "control_step_with_ik": ikstep_t.json("inverse kinematics + the control step, each call timed"),
         }));
     }
     json!({"unit": "ns per call", "samples": samples, "batch": batch, "designs": out})

@@ -846,6 +846,14 @@ fn strain_range(man: &Manipulator, filter: &InputFilter, coupled: Option<&Couple
     (lo, ((hi + next) / ka).min(EPS_BOX).max(lo))
 }
 
+/// The tip's linearisation at one iterate: its Jacobian, and the residual curvature once
+/// Newton needs it.
+struct Linear {
+    q: Q,
+    jac: TipJacobian,
+    s: Option<[[f64; M_MAX]; M_MAX]>,
+}
+
 /// The running state of one solve.
 struct Run<'a> {
     model: &'a mut Model,
@@ -903,14 +911,25 @@ impl Run<'_> {
         // The error before each of the last calls, to tell a stall.
         let mut history = [f64::INFINITY; 3];
         let mut newton = false;
+        let mut lin: Option<Linear> = None;
         while self.calls < limit {
             let at = self.best;
-            let (_, jac) = self.ctx.chain.jacobian(&at.q);
+            // The linearisation at `at`, kept across refused trials (they retry from the same
+            // point).
+            if lin.as_ref().is_none_or(|l: &Linear| l.q != at.q) {
+                let (_, jac) = self.ctx.chain.jacobian(&at.q);
+                lin = Some(Linear { q: at.q, jac, s: None });
+            }
+            let l = lin.as_mut().expect("just set");
             // Newton once Gauss-Newton is seen to crawl with the tip far from the target (a
             // large residual: the target is likely out of reach, and the residual's
             // curvature, which Gauss-Newton leaves out, matters), or finds no step at all.
             let far = at.err > 100.0 * self.ctx.tol;
-            let s = (newton && far).then(|| self.ctx.residual_curvature(&at, &jac, free_eps));
+            if newton && far && l.s.is_none() {
+                l.s = Some(self.ctx.residual_curvature(&at, &l.jac, free_eps));
+            }
+            let s = if newton && far { l.s } else { None };
+            let jac = l.jac;
             // The step, orthogonal to each bound it would push past (orthonormalised).
             let mut cut = Normals::NONE;
             let mut used = [false; NC_MAX];
@@ -1079,7 +1098,7 @@ pub fn ik_with(model: &mut Model, target: Vec3, current: &Q, opts: &IkOptions) -
         }
         None => kmax[0] = model.filter.limits().max_curvature.unwrap_or(f64::INFINITY),
     }
-    let ctx = Ctx { chain, target, w, q_ref, default_eps, kmax, stop: opts.tol * 1e-2, tol: opts.tol };
+    let ctx = Ctx { chain, target, w, q_ref, default_eps, kmax, stop: opts.tol * 0.1, tol: opts.tol };
     let max_calls = opts.max_iter.max(1);
     let finite = target.iter().all(|v| v.is_finite());
     // Several sections start at the filter's strains of the default (phase A's).
