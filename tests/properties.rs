@@ -2,8 +2,9 @@
 //! 10 000 designs in all, some snapped to a coarse grid so that duplicate, centred and
 //! collinear tendons (the degenerate faces of minimax) occur often.
 //!
-//! - exact `minimax` reaches clarabel's `minimax-lp` optimum within 1e-7 relative, with
-//!   D tau = Km q to 1e-9 and tau >= min_tension;
+//! - exact `minimax` reaches clarabel's `minimax-lp` optimum within 1e-7 relative (plus ten
+//!   times the LP's own relative residual: see `check_minimax`), with D tau = Km q to 1e-9
+//!   and tau >= min_tension;
 //! - forward(inverse(q)) = q_clip;
 //! - forward kinematics with slack equals a brute-force search over slack sets (n <= 6).
 
@@ -95,14 +96,25 @@ fn check_minimax(d: &Design) -> Result<(), TestCaseError> {
         })?;
         let b = lp.resolve(man, &q, d.lo).map_err(|e| TestCaseError::fail(format!("lp: {e} at {q:?}")))?;
         let z = b.max_tension;
+        // The LP meets D tau = Km q only to its feasibility tolerance, and where the feasible
+        // set is nearly a point (every tendon on one side, the command at the edge) its
+        // optimum moves by about as much: one such case, found once in 100 000, had the LP
+        // 7.5e-8 (relative) infeasible and 1.1e-7 below the exact z*, whose tensions are
+        // exact (all on the innermost tendon, the only feasible distribution). So the
+        // bound widens by ten times the LP's own relative residual, nothing on a well-posed
+        // design (1e-10 and below).
+        let w = man.km_q(&q);
+        let wmax = (0..man.m).map(|r| w[r].abs()).fold(1e-300, f64::max);
+        let lp_dt = man.d_tau(&b.tensions);
+        let lp_res = (0..man.m).map(|r| (lp_dt[r] - w[r]).abs()).fold(0.0, f64::max) / wmax;
         prop_assert!(
-            (a.max_tension - z).abs() <= 1e-7 * z.abs().max(1e-6),
-            "z* {} != LP {} at {:?}",
+            (a.max_tension - z).abs() <= 1e-7 * z.abs().max(1e-6) + 10.0 * lp_res * z.abs(),
+            "z* {} != LP {} at {:?} (LP residual {:e} relative)",
             a.max_tension,
             z,
-            q
+            q,
+            lp_res
         );
-        let w = man.km_q(&q);
         let dt = man.d_tau(&a.tensions);
         let scale = (0..man.m).map(|r| w[r].abs()).fold(a.max_tension * 1e-3, f64::max);
         for r in 0..man.m {
@@ -265,4 +277,27 @@ proptest! {
     fn filter_is_continuous_and_monotone_in_eps_spatial(d in design(true), hi in 1.0..200.0f64) {
         check_filter_continuity(&d, hi)?;
     }
+}
+
+/// The case proptest found once in 100 000: every tendon on one side, the command at the
+/// edge of what they can hold, so the only feasible tensions put everything on the
+/// innermost tendon. The exact minimax finds them exactly; the LP is off by its own
+/// feasibility tolerance (7.5e-8 relative) and its optimum 1.1e-7 below, which the bound
+/// of `check_minimax` now allows for and no more.
+#[test]
+fn a_feasible_set_of_one_point_exact_minimax_is_exact_and_the_lp_within_its_tolerance() {
+    let xs = [0.0015, 0.002, 0.001, 0.0015, 0.0005];
+    let tendons = xs.iter().enumerate().map(|(i, x)| tendon(i, Position::Planar(*x), 1000.0, 0.4)).collect();
+    let mc = ManipulatorConfig::single(2.2797267947624983e-5, 50.0, 0.02, 0.02, tendons);
+    let man = Manipulator::from_manipulator(&mc);
+    let filter = InputFilter::new(&man, FilterLimits { max_curvature: None, min_tension: 0.0, max_tension: None });
+    let q = filter.apply(&Q::planar(-0.015046861168441169, 0.20802785091947965), |_| 0.0).q;
+    let a = Resolver::new(ResolverKind::Minimax, &man, 0.0).unwrap().resolve(&man, &q, 0.0).unwrap();
+    let w = man.km_q(&q);
+    // All on tendon 5 (x = 0.5 mm): sum x tau / sum tau = Kb kappa / Ka eps = 0.5 mm.
+    assert_eq!(&a.tensions[..4], &[0.0; 4]);
+    assert_eq!(a.tensions[4], w[1]);
+    assert_eq!(a.max_tension, w[1]);
+    let d = Design { man: man.clone(), commands: vec![([-0.015046861168441169, 0.0], 0.20802785091947965)], lo: 0.0 };
+    check_minimax(&d).unwrap();
 }
