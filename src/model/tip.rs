@@ -685,9 +685,12 @@ impl Ctx {
             }
             big = big.max((0..3).map(|i| gw[i][r] * gw[i][r]).sum::<f64>());
         }
-        let ph = mul_n(&p, &mul_n(&h, &p, m), m);
-        let grad = mul_nv(&p, &grad, m);
-        let mut x0 = mul_nv(&p, &x0, m);
+        // Without normals P is the free rows' diagonal, which H, the gradient and the pull
+        // already keep to: the products would return them unchanged.
+        let plain = cut.n == 0;
+        let ph = if plain { h } else { mul_n(&p, &mul_n(&h, &p, m), m) };
+        let grad = if plain { grad } else { mul_nv(&p, &grad, m) };
+        let mut x0 = if plain { x0 } else { mul_nv(&p, &x0, m) };
         // The pull is a secondary goal: no longer than the tip error (or the tolerance) and
         // half the trust radius, so it never drives the step.
         let pull = x0[..m].iter().map(|v| v * v).sum::<f64>().sqrt();
@@ -726,7 +729,7 @@ impl Ctx {
                 }
             }
         }
-        let x = mul_nv(&p, &x, m);
+        let x = if plain { x } else { mul_nv(&p, &x, m) };
         let len = x[..m].iter().map(|v| v * v).sum::<f64>().sqrt();
         let shrink = if len > radius { radius / len } else { 1.0 };
         let mut dq = [0.0; M_MAX];
@@ -762,8 +765,8 @@ impl Ctx {
         let band = |id: usize| if keep.id[..keep.n].contains(&id) { 1e-5 } else { 1e-9 };
         let free = |r: usize| free_eps || !self.is_eps(r);
         let mut out = Normals::NONE;
-        let gradient = |g: &mut dyn FnMut(&Q) -> f64| -> Option<[f64; M_MAX]> {
-            let base = g(q);
+        // The gradient of g at q by forward differences from its value `base` there.
+        let gradient = |g: &mut dyn FnMut(&Q) -> f64, base: f64| -> Option<[f64; M_MAX]> {
             let mut grad = [0.0; M_MAX];
             for r in (0..m).filter(|&r| free(r)) {
                 let h = 1e-7 * (1.0 + q.v[r].abs());
@@ -796,15 +799,17 @@ impl Ctx {
                         let (lo, up) = strains(x, j);
                         if at_lo { lo - x.v[e] } else { x.v[e] - up }
                     };
-                    if let Some(grad) = gradient(&mut g) {
+                    let base = g(q);
+                    if let Some(grad) = gradient(&mut g, base) {
                         out.put(1 + S_MAX + j, &grad, m);
                     }
                 }
             }
         }
         if let Some(hi) = hi {
-            if peak(q) >= hi * (1.0 - band(CEILING)) {
-                if let Some(grad) = gradient(&mut peak) {
+            let top = peak(q);
+            if top >= hi * (1.0 - band(CEILING)) {
+                if let Some(grad) = gradient(&mut peak, top) {
                     out.put(CEILING, &grad, m);
                 }
             }
