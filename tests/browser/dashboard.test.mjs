@@ -854,10 +854,17 @@ async function drawnArcs(page) {
 /** Drag on the canvas `sel` from its centre to the fraction (fx, fy) of its box (y down). */
 async function drag(page, sel, fx, fy) {
   await page.$eval(sel, (e) => e.scrollIntoView({ block: "center" }));
-  const r = await page.$eval(sel, (e) => { const b = e.getBoundingClientRect(); return { x: b.x, y: b.y, w: b.width, h: b.height }; });
+  const rect = () => page.$eval(sel, (e) => { const b = e.getBoundingClientRect(); return { x: b.x, y: b.y, w: b.width, h: b.height }; });
+  let r = await rect();
   await page.mouse.move(r.x + r.w / 2, r.y + r.h / 2);
   await page.mouse.down();
-  await page.mouse.move(r.x + r.w * fx, r.y + r.h * fy, { steps: 6 });
+  // Six steps from the centre, each placed on the element where it is now (the page may
+  // move under the pointer while it drags: a line of text appearing above it).
+  for (let i = 1; i <= 6; i++) {
+    r = await rect();
+    const f = i / 6;
+    await page.mouse.move(r.x + r.w * (0.5 + (fx - 0.5) * f), r.y + r.h * (0.5 + (fy - 0.5) * f));
+  }
   await page.mouse.up();
 }
 
@@ -1546,7 +1553,8 @@ test("task space: on the two-section catheter the Cartesian mode starts at the t
   assert.ok(Math.abs(want[2] - 0.085) < 1e-12, `the depth stays: ${want}`);
   assert.ok(Math.abs(want[0] * 1e3 - end[0]) < 2 / s && Math.abs(want[1] * 1e3 - end[1]) < 2 / s, `the target ${want} is where the drag ended, ${end} mm`);
   assert.ok(dist3(want, [0.02, -0.01, 0.085]) < 0.002, `the target ${want} near (20, -10, 85) mm`);
-  assert.ok(sent.some((f) => f.m.type === "command" && f.m.tip && dist3(f.m.tip, want) < 1e-12), "the tip command was sent");
+  // (The console may send the last target a moment after the pointer stops.)
+  await waitFor(() => sent.some((f) => f.m.type === "command" && f.m.tip && dist3(f.m.tip, want) < 1e-12), "the tip command was sent", 2000);
   const t0 = Date.now();
   await telemetryWhere(page, (t, w) => t.tip_target && Math.hypot(...t.tip_target.map((x, i) => x - w[i])) < 1e-12 && Math.hypot(...t.tip.map((x, i) => x - w[i])) < 1e-4, want, "the tip within 0.1 mm of the target", 10000);
   console.log(`task space: the tip within 0.1 mm of a target ${(dist3(want, before.tip) * 1e3).toFixed(1)} mm away after ${Date.now() - t0} ms`);
