@@ -117,35 +117,7 @@ fn draw<'r, DB: DrawingBackend + 'r>(
     let (x_range, y_range) = (x0 - x_pad..x1 + x_pad, y_lo - y_pad..y_hi + y_pad);
     let (corner, y_top) = place_legend(x, series, &x_range, &y_range);
     let y_range = y_range.start..y_top;
-
-    let mut chart = ChartBuilder::on(root)
-        .caption(title, (FONT, 28))
-        .margin(16)
-        .x_label_area_size(52)
-        .y_label_area_size(70)
-        .build_cartesian_2d(x_range.clone(), y_range.clone())?;
-
-    chart
-        .configure_mesh()
-        .x_desc(x_label)
-        .y_desc(y_label)
-        .axis_desc_style((FONT, 22))
-        .label_style((FONT, 18))
-        .light_line_style(TRANSPARENT)
-        .bold_line_style(RGBColor(225, 225, 225))
-        .axis_style(BLACK.stroke_width(1))
-        .x_labels(11)
-        .y_labels(9)
-        .x_label_formatter(&|v| tick(*v, x1 - x0))
-        .y_label_formatter(&|v| tick(*v, y_hi - y_lo))
-        .draw()?;
-
-    if y_lo < 0.0 {
-        chart.draw_series(std::iter::once(PathElement::new(
-            vec![(x_range.start, 0.0), (x_range.end, 0.0)],
-            BLACK.stroke_width(1),
-        )))?;
-    }
+    let mut chart = frame(root, title, (x_label, y_label), (x_range, y_range), (x1 - x0, y_hi - y_lo), y_lo < 0.0)?;
 
     let step = x.len().div_ceil(MAX_MARKERS).max(1);
     for (k, s) in series.iter().enumerate() {
@@ -211,6 +183,47 @@ where
 
 /// A tick label for `v` on an axis spanning `span`: as many decimals as ticks about a
 /// tenth of the span apart need, without trailing zeros (`20`, `2.5`, `0.004`).
+/// The chart both plots draw on: caption, axes with their labels and ticks (spaced for
+/// `spans`, the data's x and y extents), a light grid, and the zero line when `zero_line`.
+fn frame<'a, 'r, DB: DrawingBackend + 'r>(
+    root: &'a DrawingArea<DB, Shift>,
+    title: &str,
+    (x_label, y_label): (&str, &str),
+    (x_range, y_range): (Range<f64>, Range<f64>),
+    (x_span, y_span): (f64, f64),
+    zero_line: bool,
+) -> Result<Chart<'a, DB>, DrawingAreaErrorKind<DB::ErrorType>> {
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, (FONT, 28))
+        .margin(16)
+        .x_label_area_size(52)
+        .y_label_area_size(70)
+        .build_cartesian_2d(x_range.clone(), y_range)?;
+
+    chart
+        .configure_mesh()
+        .x_desc(x_label)
+        .y_desc(y_label)
+        .axis_desc_style((FONT, 22))
+        .label_style((FONT, 18))
+        .light_line_style(TRANSPARENT)
+        .bold_line_style(RGBColor(225, 225, 225))
+        .axis_style(BLACK.stroke_width(1))
+        .x_labels(11)
+        .y_labels(9)
+        .x_label_formatter(&|v| tick(*v, x_span))
+        .y_label_formatter(&|v| tick(*v, y_span))
+        .draw()?;
+
+    if zero_line {
+        chart.draw_series(std::iter::once(PathElement::new(
+            vec![(x_range.start, 0.0), (x_range.end, 0.0)],
+            BLACK.stroke_width(1),
+        )))?;
+    }
+    Ok(chart)
+}
+
 fn tick(v: f64, span: f64) -> String {
     let step = if span > 0.0 { span / 10.0 } else { v.abs().max(1.0) };
     let decimals = (1.0 - step.log10().floor()).clamp(0.0, 12.0) as usize;
@@ -364,35 +377,7 @@ fn draw_scatter<'r, DB: DrawingBackend + 'r>(
     let chars = groups.iter().map(|g| g.name.chars().count()).max().unwrap_or(0);
     let (corner, y_top) = place_legend_over(avoid, groups.len(), chars, &x_range, &y_range);
     let y_range = y_range.start..y_top;
-
-    let mut chart = ChartBuilder::on(root)
-        .caption(title, (FONT, 28))
-        .margin(16)
-        .x_label_area_size(52)
-        .y_label_area_size(70)
-        .build_cartesian_2d(x_range.clone(), y_range.clone())?;
-
-    chart
-        .configure_mesh()
-        .x_desc(x_label)
-        .y_desc(y_label)
-        .axis_desc_style((FONT, 22))
-        .label_style((FONT, 18))
-        .light_line_style(TRANSPARENT)
-        .bold_line_style(RGBColor(225, 225, 225))
-        .axis_style(BLACK.stroke_width(1))
-        .x_labels(11)
-        .y_labels(9)
-        .x_label_formatter(&|v| tick(*v, x1 - x0))
-        .y_label_formatter(&|v| tick(*v, y_hi - y_lo))
-        .draw()?;
-
-    if y_lo < 0.0 {
-        chart.draw_series(std::iter::once(PathElement::new(
-            vec![(x_range.start, 0.0), (x_range.end, 0.0)],
-            BLACK.stroke_width(1),
-        )))?;
-    }
+    let mut chart = frame(root, title, (x_label, y_label), (x_range, y_range), (x1 - x0, y_hi - y_lo), y_lo < 0.0)?;
 
     for (k, g) in groups.iter().enumerate() {
         let color = COLORS[k % COLORS.len()];
