@@ -473,8 +473,8 @@ impl IkResult {
 pub const EPS_BOX: f64 = 0.5;
 
 /// Most constraint normals one step respects: a curvature and a strain bound per section,
-/// and the tension ceiling.
-const NC_MAX: usize = 2 * S_MAX + 1;
+/// the tension ceiling, and three more pieces of those past a kink ([`OTHER_PIECE`]).
+const NC_MAX: usize = 2 * S_MAX + 4;
 
 /// Outward normals of bounds, in the weighted coordinates (unit length, zero outside the
 /// free rows), each with the bound it belongs to.
@@ -487,6 +487,58 @@ struct Normals {
 
 /// The bound ids of [`Normals`]: the ceiling, then each section's curvature, then its strain.
 const CEILING: usize = 0;
+
+/// A bound's id plus this: its normal at a trial point beyond a kink (the tension ceiling
+/// and the strain ranges are piecewise linear in q: past a kink another piece holds).
+const OTHER_PIECE: usize = 64;
+
+/// A set of bound ids (as in [`Normals`]).
+#[derive(Clone, Copy, PartialEq)]
+struct Ids {
+    n: usize,
+    id: [usize; NC_MAX],
+}
+
+impl Ids {
+    const NONE: Ids = Ids { n: 0, id: [0; NC_MAX] };
+
+    fn has(&self, id: usize) -> bool {
+        self.id[..self.n].contains(&id)
+    }
+
+    /// Add `id` (once; nothing when full).
+    fn add(&mut self, id: usize) {
+        if !self.has(id) && self.n < NC_MAX {
+            self.id[self.n] = id;
+            self.n += 1;
+        }
+    }
+
+    /// The ids of `self` that are also in `o`.
+    fn and(&self, o: &Ids) -> Ids {
+        let mut out = Ids::NONE;
+        for &id in &self.id[..self.n] {
+            if o.has(id) {
+                out.add(id);
+            }
+        }
+        out
+    }
+
+    /// The ids of `self` and of `o`.
+    fn or(&self, o: &Ids) -> Ids {
+        let mut out = *self;
+        for &id in &o.id[..o.n] {
+            out.add(id);
+        }
+        out
+    }
+
+    /// The same set as `o`.
+    fn same(&self, o: &Ids) -> bool {
+        self.n == o.n && o.id[..o.n].iter().all(|&id| self.has(id))
+    }
+}
 
 impl Normals {
     const NONE: Normals = Normals { n: 0, v: [[0.0; M_MAX]; NC_MAX], id: [0; NC_MAX] };
@@ -519,9 +571,33 @@ impl Normals {
         }
     }
 
+    /// Add, for each bound of `met` (normals at another point) also in `self` with a
+    /// normal of another direction, that normal as [`OTHER_PIECE`] + its id.
+    fn add_other_pieces(&mut self, met: &Normals, m: usize) {
+        for i in 0..met.n {
+            if let Some(a) = self.id[..self.n].iter().position(|&x| x == met.id[i]) {
+                let dot: f64 = (0..m).map(|r| self.v[a][r] * met.v[i][r]).sum();
+                if dot < 0.999 {
+                    self.put(OTHER_PIECE + met.id[i], &met.v[i], m);
+                }
+            }
+        }
+    }
+
+    /// `self` with [`Normals::add_other_pieces`] of `met`, when that adds one.
+    fn with_other_pieces(&self, met: &Normals, m: usize) -> Option<Normals> {
+        let mut more = *self;
+        more.add_other_pieces(met, m);
+        self.lacks_any_of(&more).then_some(more)
+    }
+
     /// `o` holds a bound that `self` does not.
     fn lacks_any_of(&self, o: &Normals) -> bool {
         (0..o.n).any(|i| !self.id[..self.n].contains(&o.id[i]))
+    }
+
+    fn ids(&self) -> Ids {
+        Ids { n: self.n, id: self.id }
     }
 }
 
@@ -645,7 +721,7 @@ impl Ctx {
         cut: &Normals,
         rho: f64,
         radius: f64,
-    ) -> ([f64; M_MAX], f64) {
+    ) -> ([f64; M_MAX], f64, f64) {
         let m = self.m();
         let e = self.error_vector(at);
         let free = |r: usize| free_eps || !self.is_eps(r);
@@ -685,6 +761,34 @@ impl Ctx {
             }
             big = big.max((0..3).map(|i| gw[i][r] * gw[i][r]).sum::<f64>());
         }
+        // A section's curvature limit is a circle in (kappa_x, kappa_y): the step along it
+        // sees its curvature, the Lagrangian's lambda d^2 g (lambda the gradient's push
+        // against the bound, 1/R the circle's curvature in the weighted coordinates), so a
+        // tangent step that the filter scales back onto the circle lands where it aimed.
+        if self.chain.sm == 3 {
+            for &id in &cut.id[..cut.n] {
+                if !(1..=S_MAX).contains(&id) {
+                    continue;
+                }
+                let o = (id - 1) * 3;
+                let (kx, ky) = (at.q.v[o], at.q.v[o + 1]);
+                let kn = kx.hypot(ky);
+                let big_r = self.w[o] * kn;
+                if !(big_r > 0.0) {
+                    continue;
+                }
+                let nv = [kx / kn, ky / kn];
+                let lambda = grad[o] * nv[0] + grad[o + 1] * nv[1];
+                if lambda > 0.0 {
+                    for a in 0..2 {
+                        for b in 0..2 {
+                            let i = if a == b { 1.0 } else { 0.0 };
+                            h[o + a][o + b] += lambda / big_r * (i - nv[a] * nv[b]);
+                        }
+                    }
+                }
+            }
+        }
         // Without normals P is the free rows' diagonal, which H, the gradient and the pull
         // already keep to: the products would return them unchanged.
         let plain = cut.n == 0;
@@ -703,7 +807,9 @@ impl Ctx {
         let big = big.max(1e-300);
         let mut mu = rho * big;
         let mut x = None;
-        for _ in 0..40 {
+        // The model is convex at the damping asked for (else its gain means nothing).
+        let mut convex = false;
+        for tries in 0..40 {
             let mut a = ph;
             let mut rhs = [0.0; M_MAX];
             for r in 0..m {
@@ -715,6 +821,7 @@ impl Ctx {
             }
             if let Some(v) = solve_spd(&a, &rhs, m) {
                 x = Some(v);
+                convex = tries == 0;
                 break;
             }
             mu = (mu * 10.0).max(1e-12 * big);
@@ -727,16 +834,20 @@ impl Ctx {
                 for r in 0..m {
                     x[r] = radius * v[r];
                 }
+                convex = false;
             }
         }
         let x = if plain { x } else { mul_nv(&p, &x, m) };
+        // The model's decrease of |e|^2 / 2 over the whole step, before the trust radius.
+        let hx = mul_nv(&ph, &x, m);
+        let gain = if convex { (0..m).map(|r| x[r] * (grad[r] - 0.5 * hx[r])).sum::<f64>() } else { f64::INFINITY };
         let len = x[..m].iter().map(|v| v * v).sum::<f64>().sqrt();
         let shrink = if len > radius { radius / len } else { 1.0 };
         let mut dq = [0.0; M_MAX];
         for r in 0..m {
             dq[r] = x[r] * shrink / self.w[r];
         }
-        (dq, len * shrink)
+        (dq, len * shrink, gain)
     }
 
     /// The outward normals (in the weighted coordinates, over the free rows) of the bounds
@@ -756,14 +867,22 @@ impl Ctx {
         &self,
         q: &Q,
         free_eps: bool,
-        keep: &Normals,
+        keep: &Ids,
+        loose: f64,
+        reach: f64,
+        skip: &Ids,
         hi: Option<f64>,
         mut peak: impl FnMut(&Q) -> f64,
         strains: impl Fn(&Q, usize) -> (f64, f64),
     ) -> Normals {
         let (k, sm, m) = (self.chain.k, self.chain.sm, self.m());
-        let band = |id: usize| if keep.id[..keep.n].contains(&id) { 1e-5 } else { 1e-9 };
+        let band = |id: usize| if keep.has(id) { loose } else { 1e-9 };
         let free = |r: usize| free_eps || !self.is_eps(r);
+        // A bound of `keep` counts only within `reach` (weighted) of q, by its linearisation.
+        let within = |id: usize, g: f64, grad: &[f64; M_MAX]| {
+            let gn = grad[..m].iter().map(|v| v * v).sum::<f64>().sqrt();
+            !reach.is_finite() || !keep.has(id) || -g <= reach * gn
+        };
         let mut out = Normals::NONE;
         // The gradient of g at q by forward differences from its value `base` there.
         let gradient = |g: &mut dyn FnMut(&Q) -> f64, base: f64| -> Option<[f64; M_MAX]> {
@@ -780,20 +899,24 @@ impl Ctx {
             let o = j * sm;
             let ky = if sm == 3 { q.v[o + 1] } else { 0.0 };
             let n = q.v[o].hypot(ky);
-            if n > 0.0 && n >= self.kmax[j] * (1.0 - band(1 + j)) {
+            if n > 0.0 && !skip.has(1 + j) && n >= self.kmax[j] * (1.0 - band(1 + j)) {
                 let mut v = [0.0; M_MAX];
                 v[o] = q.v[o] / n / self.w[o];
                 if sm == 3 {
                     v[o + 1] = ky / n / self.w[o + 1];
                 }
-                out.put(1 + j, &v, m);
+                if within(1 + j, n - self.kmax[j], &v) {
+                    out.put(1 + j, &v, m);
+                }
             }
-            if free_eps {
+            if free_eps && !skip.has(1 + S_MAX + j) {
                 let e = o + sm - 1;
                 let (lo, up) = strains(q, j);
                 let b = band(1 + S_MAX + j);
                 let at_lo = q.v[e] <= lo + b * (1e-3 + lo.abs());
                 let at_up = up.is_finite() && q.v[e] >= up - b * (1e-3 + up.abs());
+                // Within the band of both (a loose band, or a range of a point): the nearer.
+                let at_lo = at_lo && !(at_up && up - q.v[e] < q.v[e] - lo);
                 if at_lo || at_up {
                     let mut g = |x: &Q| {
                         let (lo, up) = strains(x, j);
@@ -801,16 +924,20 @@ impl Ctx {
                     };
                     let base = g(q);
                     if let Some(grad) = gradient(&mut g, base) {
-                        out.put(1 + S_MAX + j, &grad, m);
+                        if within(1 + S_MAX + j, base, &grad) {
+                            out.put(1 + S_MAX + j, &grad, m);
+                        }
                     }
                 }
             }
         }
-        if let Some(hi) = hi {
+        if let Some(hi) = hi.filter(|_| !skip.has(CEILING)) {
             let top = peak(q);
             if top >= hi * (1.0 - band(CEILING)) {
                 if let Some(grad) = gradient(&mut peak, top) {
-                    out.put(CEILING, &grad, m);
+                    if within(CEILING, top - hi, &grad) {
+                        out.put(CEILING, &grad, m);
+                    }
                 }
             }
         }
@@ -876,13 +1003,21 @@ impl Run<'_> {
 
     /// The bounds active at the feasible `q` ([`Ctx::active_at`] with the model's filter
     /// and resolver).
-    fn active_at(&mut self, q: &Q, free_eps: bool, keep: &Normals) -> Normals {
+    fn active_at(&mut self, q: &Q, free_eps: bool, keep: &Ids) -> Normals {
+        self.active_within(q, free_eps, keep, 1e-5, f64::INFINITY, &Ids::NONE)
+    }
+
+    /// [`Run::active_at`] with the bounds of `keep` active within `loose` (relative) of
+    /// their limits and, by their linearisation, within `reach` (weighted) of q; the
+    /// bounds of `skip` (known already) left out.
+    #[allow(clippy::too_many_arguments)]
+    fn active_within(&mut self, q: &Q, free_eps: bool, keep: &Ids, loose: f64, reach: f64, skip: &Ids) -> Normals {
         let Model { man, resolver, min_tension, filter, coupled, .. } = &mut *self.model;
         let (man, filter, coupled) = (&*man, &*filter, coupled.as_deref());
         let hi = filter.limits().max_tension;
         let peak = |q: &Q| resolver.peak(man, q, *min_tension);
         let strains = |x: &Q, j: usize| strain_range(man, filter, coupled, x, j);
-        self.ctx.active_at(q, free_eps, keep, hi, peak, strains)
+        self.ctx.active_at(q, free_eps, keep, loose, reach, skip, hi, peak, strains)
     }
 
     /// After a rejected trial that met the bounds `met`: the bounds active at `q` with
@@ -892,9 +1027,7 @@ impl Run<'_> {
         if !active.lacks_any_of(met) {
             return None;
         }
-        let mut keep = *active;
-        keep.merge(met, self.ctx.m());
-        let near = self.active_at(q, free_eps, &keep);
+        let near = self.active_at(q, free_eps, &active.ids().or(&met.ids()));
         active.lacks_any_of(&near).then_some(near)
     }
 
@@ -912,11 +1045,20 @@ impl Run<'_> {
         // The bounds active at the current point (after a rejected trial, also those it met
         // that are within the loose band here).
         let start = self.best.q;
-        let mut active = self.active_at(&start, free_eps, &Normals::NONE);
+        let mut active = self.active_at(&start, free_eps, &Ids::NONE);
         // The error before each of the last calls, to tell a stall.
-        let mut history = [f64::INFINITY; 3];
+        let mut history = [f64::INFINITY; 2];
         let mut newton = false;
         let mut lin: Option<Linear> = None;
+        // Trials refused in a row for meeting a bound far from the iterate.
+        let mut far_refusals = 0;
+        // Bounds made active that way, kept so while each step is cut by them.
+        let mut forced = Ids::NONE;
+        // When bounds were just made active so: the bounds and radius before, to go back to
+        // if they leave no step (their linearisation may say more than the bounds do), and
+        // the point where that happened (no second try there).
+        let mut prior: Option<(Normals, f64)> = None;
+        let mut tried: Option<(Q, Ids)> = None;
         while self.calls < limit {
             let at = self.best;
             // The linearisation at `at`, kept across refused trials (they retry from the same
@@ -939,8 +1081,8 @@ impl Run<'_> {
             let mut cut = Normals::NONE;
             let mut used = [false; NC_MAX];
             let near = active;
-            let (dq, len) = loop {
-                let (dq, len) = self.ctx.step(&at, &jac, s.as_ref(), free_eps, &cut, rho, radius);
+            let (dq, len, gain) = loop {
+                let (dq, len, gain) = self.ctx.step(&at, &jac, s.as_ref(), free_eps, &cut, rho, radius);
                 let mut more = false;
                 for (i, n) in near.v[..near.n].iter().enumerate() {
                     let out: f64 = (0..m).map(|r| dq[r] * self.ctx.w[r] * n[r]).sum();
@@ -955,20 +1097,34 @@ impl Run<'_> {
                             }
                         }
                         if v[..m].iter().map(|x| x * x).sum::<f64>() > 1e-6 {
-                            cut.put(i, &v, m);
+                            cut.put(near.id[i], &v, m);
                             more = true;
                         }
                     }
                 }
                 if !more {
-                    break (dq, len);
+                    break (dq, len, gain);
                 }
             };
             if at.err <= self.ctx.stop && len <= self.ctx.tol {
                 return;
             }
-            // Settled out of reach: the step has shrunk below 1e-3 tolerance (10 nm).
-            if at.err > self.ctx.tol && len <= 1e-3 * self.ctx.tol {
+            // Settled out of reach: the step has shrunk below 1e-3 tolerance (10 nm), or the
+            // Newton model, which knows the residual's curvature, expects the whole step to
+            // bring the tip nearer by under 1e-2 tolerance (0.1 um).
+            let out = at.err > self.ctx.tol;
+            let settled = out && (len <= 1e-3 * self.ctx.tol || (s.is_some() && gain < 1e-2 * self.ctx.tol * at.err));
+            if let (true, Some((before, refused))) = (settled || !(len > 1e-15 * length), prior) {
+                // The bounds met leave no step. Met by a step within the tolerance, they
+                // hold here: settled. Else back to the bounds before, a tenth of the step.
+                if out && refused <= self.ctx.tol {
+                    return;
+                }
+                tried = Some((at.q, active.ids()));
+                (active, radius, prior, forced) = (before, (0.1 * refused).min(self.ctx.tol), None, Ids::NONE);
+                continue;
+            }
+            if settled {
                 return;
             }
             if !(len > 1e-15 * length) {
@@ -987,18 +1143,17 @@ impl Run<'_> {
             }
             let (q, _) = self.filter(&self.ctx.clamp(trial));
             // The bounds this step was cut by (their ids).
-            let mut kept = Normals::NONE;
+            let mut kept = Ids::NONE;
             for (i, used) in used.iter().enumerate().take(near.n) {
                 if *used {
-                    kept.id[kept.n] = near.id[i];
-                    kept.n += 1;
+                    kept.add(near.id[i]);
                 }
             }
             let met = self.active_at(&q, free_eps, &kept);
             let p = self.ctx.point(q);
             // Three calls that took the error down by less than a tenth: a stall (below).
             let before = history[0];
-            history = [history[1], history[2], at.err];
+            history = [history[1], at.err];
             if p.err < at.err || (p.err <= self.ctx.stop && at.err <= self.ctx.stop) {
                 newton |= far && p.err > 0.8 * at.err;
                 // Settled out of reach: a step under the tolerance that gained under 1e-3 of
@@ -1006,6 +1161,13 @@ impl Run<'_> {
                 let settled = p.err > self.ctx.tol && len <= self.ctx.tol && at.err - p.err <= 1e-2 * self.ctx.tol;
                 self.best = p;
                 active = met;
+                far_refusals = 0;
+                prior = None;
+                forced = forced.and(&kept);
+                if forced.n > 0 {
+                    let more = self.active_within(&p.q, free_eps, &forced, f64::INFINITY, radius, &met.ids());
+                    active.merge(&more, m);
+                }
                 rho = (rho * 0.1).max(1e-12);
                 radius = (radius * 2.0).min(length);
                 if settled {
@@ -1016,8 +1178,38 @@ impl Run<'_> {
                 // the same damping.
                 active = more;
             } else if active.lacks_any_of(&met) {
-                // A bound met far from here: the retry stops short of it.
-                radius = 0.5 * len;
+                // A bound met far from here: the retry stops short of it. A second time,
+                // the bound is nearer than the step's length (or the direction the filter
+                // folds the step into is uphill at first order, which no shorter step
+                // mends): the retry respects it as if it were active.
+                far_refusals += 1;
+                let mut widened = None;
+                if far_refusals >= 2 {
+                    let keep = active.ids().or(&met.ids());
+                    // Within the step's reach by their linearisation; from the third time on
+                    // at any distance (the filter may fold the step onto a bound its own
+                    // linearisation puts farther).
+                    let reach = if far_refusals == 2 { len } else { f64::INFINITY };
+                    let mut all = active;
+                    all.merge(&self.active_within(&at.q, free_eps, &keep, f64::INFINITY, reach, &active.ids()), m);
+                    all.add_other_pieces(&met, m);
+                    let again = tried.as_ref().is_some_and(|(q, t)| *q == at.q && t.same(&all.ids()));
+                    widened = (active.lacks_any_of(&all) && (!again || len <= self.ctx.tol)).then_some(all);
+                }
+                match widened {
+                    Some(all) => {
+                        forced = forced.or(&all.ids());
+                        prior = Some((active, len));
+                        active = all;
+                        far_refusals = 0;
+                    }
+                    None => radius = 0.5 * len,
+                }
+            } else if let Some(more) = prior.is_none().then(|| active.with_other_pieces(&met, m)).flatten() {
+                // The trial met a bound of the working set on another piece: the retry
+                // respects both pieces, at the same damping.
+                prior = Some((active, len));
+                active = more;
             } else {
                 rho *= 10.0;
                 radius *= 0.25;
