@@ -854,17 +854,11 @@ async function drawnArcs(page) {
 /** Drag on the canvas `sel` from its centre to the fraction (fx, fy) of its box (y down). */
 async function drag(page, sel, fx, fy) {
   await page.$eval(sel, (e) => e.scrollIntoView({ block: "center" }));
-  const rect = () => page.$eval(sel, (e) => { const b = e.getBoundingClientRect(); return { x: b.x, y: b.y, w: b.width, h: b.height }; });
-  let r = await rect();
+  // The box is read once, as an operator's hand would: the page must not move under the pointer.
+  const r = await page.$eval(sel, (e) => { const b = e.getBoundingClientRect(); return { x: b.x, y: b.y, w: b.width, h: b.height }; });
   await page.mouse.move(r.x + r.w / 2, r.y + r.h / 2);
   await page.mouse.down();
-  // Six steps from the centre, each placed on the element where it is now (the page may
-  // move under the pointer while it drags: a line of text appearing above it).
-  for (let i = 1; i <= 6; i++) {
-    r = await rect();
-    const f = i / 6;
-    await page.mouse.move(r.x + r.w * (0.5 + (fx - 0.5) * f), r.y + r.h * (0.5 + (fy - 0.5) * f));
-  }
+  await page.mouse.move(r.x + r.w * fx, r.y + r.h * fy, { steps: 6 });
   await page.mouse.up();
 }
 
@@ -1464,6 +1458,48 @@ async function watchReach(page) {
   });
 }
 
+/**
+ * Watch the task-space views' boxes (relative to <main>, so the test's own scrolling does not
+ * count) every frame from now: window.__viewMoves.moves lists each change, with the panels and
+ * tension bars whose height changed with it. The notices above <main> (stale, fault, command
+ * error) are alarms and may push the page; nothing inside it may move the views.
+ */
+async function watchTaskViews(page) {
+  await page.evaluate(() => {
+    const main = document.querySelector("main");
+    const box = () => {
+      const m = main.getBoundingClientRect();
+      return ["#tip-pad", "#tip-side"].map((sel) => {
+        const b = document.querySelector(sel).getBoundingClientRect();
+        return [b.left - m.left, b.top - m.top, b.width, b.height].map((v) => v.toFixed(1)).join(" ");
+      }).join(" | ");
+    };
+    const heights = () => Object.fromEntries([...document.querySelectorAll("main > .panel:not([hidden]), #bars .bar")]
+      .map((e) => [e.id || `bar ${e.dataset.tendon}`, e.getBoundingClientRect().height.toFixed(1)]));
+    const w = (window.__viewMoves = { first: box(), seen: 0, moves: [] });
+    let last = w.first, lastH = heights();
+    const check = () => {
+      w.seen++;
+      const now = box(), h = heights();
+      if (now !== last) {
+        const grew = Object.keys(h).filter((k) => h[k] !== lastH[k]).map((k) => `${k} ${lastH[k]} -> ${h[k]} px`);
+        w.moves.push(`${last} -> ${now} (height: ${grew.join(", ") || "none changed"})`);
+        last = now;
+      }
+      lastH = h;
+      if (w.moves.length < 20) requestAnimationFrame(check);
+    };
+    requestAnimationFrame(check);
+  });
+}
+
+/** The moves watchTaskViews saw (none, to pass), and that it watched. */
+async function assertViewsStill(page, label) {
+  const w = await page.evaluate(() => window.__viewMoves);
+  assert.ok(w.seen > 10, `${label}: the watcher saw ${w.seen} frames`);
+  assert.deepEqual(w.moves, [], `${label}: the task-space views (left top width height, px in <main>: ${w.first}) moved`);
+}
+
 /** Frames this page sent on its WebSocket: `{at, m}`, in order. */
 function recordSent(list) {
   return (page) => page.on("websocket", (ws) => ws.on("framesent", (f) => {
@@ -1544,9 +1580,13 @@ test("task space: on the two-section catheter the Cartesian mode starts at the t
   assert.equal(v.clutch, "engaged");
 
   // A target inside the workspace: the depth slider to 85 mm, then a drag on the top view to about (20, -10) mm.
+  // From here the views stay where they are while the tendons move (the tension bars' detail
+  // lines once wrapped as their counts grew, and the views moved 61 px under the pointer).
+  await watchTaskViews(page);
   await page.$eval("#tip-z", (el) => { el.value = "85"; el.dispatchEvent(new Event("input", { bubbles: true })); });
   const [fx, fy] = await viewFraction(page, "#tip-pad", 20, -10);
   await drag(page, "#tip-pad", fx, fy);
+  await assertViewsStill(page, "the drag");
   const want = await page.evaluate(() => window.__console.tipTarget);
   const end = await viewPoint(page, "#tip-pad", fx, fy);
   const s = await page.$eval("#tip-pad", (e) => Number(e.dataset.scale));
@@ -1559,6 +1599,7 @@ test("task space: on the two-section catheter the Cartesian mode starts at the t
   await telemetryWhere(page, (t, w) => t.tip_target && Math.hypot(...t.tip_target.map((x, i) => x - w[i])) < 1e-12 && Math.hypot(...t.tip.map((x, i) => x - w[i])) < 1e-4, want, "the tip within 0.1 mm of the target", 10000);
   console.log(`task space: the tip within 0.1 mm of a target ${(dist3(want, before.tip) * 1e3).toFixed(1)} mm away after ${Date.now() - t0} ms`);
   await sleep(500);
+  await assertViewsStill(page, "the tip at the dragged target");
   v = await tipView(page);
   assertTipView(v, "reached");
   assert.ok(dist3(v.t.tip, want) < 1e-4, `telemetry's tip ${v.t.tip} within 0.1 mm of ${want}`);
@@ -1678,6 +1719,7 @@ test("task space: on the two-section catheter the Cartesian mode starts at the t
   assertTipView(v, "inside again");
   assert.deepEqual(await page.evaluate(() => window.__reachMismatch), [], "the out-of-reach message shown exactly while clip has tip_unreachable");
   assert.ok(await page.evaluate(() => window.__reachSeen) > 20, "the watcher saw the panel");
+  await assertViewsStill(page, "keys, the clutch, a gamepad, a target out of reach and back");
   // The README's figure (web/figures/task-space.png) is this screenshot, copied by hand: the
   // page down to the Task space panel's bottom.
   await page.setViewportSize({ width: 1400, height: 1600 });

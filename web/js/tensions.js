@@ -42,11 +42,22 @@ function barRow(name, i) {
   row.dataset.index = String(i);
   row.dataset.tension = "0";
   row.dataset.slack = "false";
+  // The detail line's numbers sit in fields of a fixed width (style.css), so the line wraps
+  // (or not) by the panel's width alone: a line that grew with its digits (counts cmd 0 at
+  // rest, 12259 once the tendons move) wrapped to two lines, the bars grew, and the panels
+  // below them (the Task space views) moved under the operator's pointer.
   row.innerHTML =
     `<span class="name"></span><div class="track"><div class="fill"></div><span class="tag"></span></div>` +
-    `<span class="value">-</span><span class="detail"></span>`;
+    `<span class="value">-</span><span class="detail">` +
+    `<span class="group">y <span class="num y">-</span> mm</span> ` +
+    `<span class="group">counts cmd <span class="num cmd">-</span> act <span class="num act">-</span></span> ` +
+    `<span class="group">measured <span class="num mt">-</span> N</span></span>`;
   row.querySelector(".name").textContent = name;
   return row;
+}
+
+function setText(el, t) {
+  if (el.textContent !== t) el.textContent = t;
 }
 
 /** A round step (1, 2 or 5 times a power of ten) near `x`. */
@@ -114,8 +125,10 @@ export function renderBars(t, config, ceiling) {
     const y = i < ys.length ? ys[i] : NaN;
     const cc = i < cmd.length ? cmd[i] : "-", ca = i < act.length ? act[i] : "-";
     const mt = i < mts.length ? mts[i] : NaN;
-    row.querySelector(".detail").textContent =
-      `y ${fmt(y * 1e3, 3)} mm  counts cmd ${cc} act ${ca}  measured ${fmt(mt, 2)} N`;
+    setText(row.querySelector(".num.y"), fmt(y * 1e3, 3));
+    setText(row.querySelector(".num.cmd"), String(cc));
+    setText(row.querySelector(".num.act"), String(ca));
+    setText(row.querySelector(".num.mt"), fmt(mt, 2));
   }
   $("resolver").textContent = config ? `resolver: ${F.config.resolver(config)}` : "";
 }
