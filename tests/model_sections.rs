@@ -371,3 +371,63 @@ proptest! {
         }
     }
 }
+
+/// The exact minimax resolvers' closed-form gradient of the peak tension (the inverse
+/// kinematics' ceiling normal) is a subgradient of the peak: z*(q) is convex and piecewise
+/// linear in q (a gauge of Km q, per section, then the largest), so along any direction d its
+/// slope lies between the one-sided difference quotients, and equals both on a piece.
+#[test]
+fn the_minimax_peak_gradient_is_a_subgradient_of_the_peak() {
+    for file in ["config/catheter.toml", "config/two-section.toml", "config/three-section.toml"] {
+        let cfg = tendon_teleop::Config::load(std::path::Path::new(file)).unwrap();
+        let mut model = Model::from_config(&cfg, Some(ResolverKind::Minimax)).unwrap();
+        let qs = tendon_teleop::cli::bench::commands(&model, cfg.controller.max_curvature, 300);
+        let mut state = 0x2545_F491_4F6C_DD1Du64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let (lo, sm) = (model.min_tension, model.man.sec_m);
+        let (mut on_a_piece, mut checked) = (0, 0);
+        for q in &qs {
+            let q = model.filter_q(q).0;
+            let Some((z, g)) = model.resolver.peak_gradient(&model.man, &q, lo) else {
+                continue;
+            };
+            assert!(
+                (z - model.resolver.peak(&model.man, &q, lo)).abs() <= 1e-12 * z.abs().max(1.0),
+                "{file}: the value is peak's"
+            );
+            let mut d = Q::zeros_sections(model.man.k, sm);
+            for r in 0..model.man.m {
+                d.v[r] = next() * if r % sm == sm - 1 { 1e-3 } else { 10.0 };
+            }
+            let h = 1e-6;
+            let mut at = |s: f64| {
+                let mut x = q;
+                for r in 0..model.man.m {
+                    x.v[r] += s * d.v[r];
+                }
+                model.resolver.peak(&model.man, &x, lo)
+            };
+            let (up, down) = (at(h), at(-h));
+            if !(up.is_finite() && down.is_finite()) {
+                continue;
+            }
+            let (right, left) = ((up - z) / h, (z - down) / h);
+            let slope: f64 = (0..model.man.m).map(|r| g[r] * d.v[r]).sum();
+            let tol = 1e-6 * (1.0 + left.abs() + right.abs());
+            assert!(
+                left - tol <= slope && slope <= right + tol,
+                "{file} at {:?}: slope {slope} outside [{left}, {right}]",
+                &q.v[..model.man.m]
+            );
+            checked += 1;
+            on_a_piece += usize::from((right - left).abs() <= tol && slope.abs() > 1e-3);
+        }
+        assert!(checked >= 250 && on_a_piece >= 200, "{file}: {checked} checked, {on_a_piece} on a piece with a slope");
+        println!("{file}: {checked} checked, {on_a_piece} on one piece");
+    }
+}

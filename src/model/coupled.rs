@@ -154,6 +154,29 @@ impl Coupled {
         Ok(z)
     }
 
+    /// [`Self::optimum`] and its gradient dz*/dq: the largest section's optimal dual vertex
+    /// lambda through its load u_j = w_j - w_(j+1), w = Km q (zero where the floor sets z*).
+    pub fn optimum_gradient(&self, man: &Manipulator, q: &Q, lo: f64) -> Result<(f64, [f64; M_MAX]), MinimaxError> {
+        let (u, size) = self.loads(man, q);
+        let sm = self.sec_m;
+        let mut z = lo;
+        let mut grad = [0.0; M_MAX];
+        for (j, p) in self.parts.iter().enumerate() {
+            let (zj, lambda) = p.table.optimum_gradient_within(&u[j], lo, size[j])?;
+            if zj > z {
+                z = zj;
+                grad = [0.0; M_MAX];
+                for r in 0..sm {
+                    grad[j * sm + r] = lambda[r] * man.km[j * sm + r];
+                    if j + 1 < self.k {
+                        grad[(j + 1) * sm + r] = -lambda[r] * man.km[(j + 1) * sm + r];
+                    }
+                }
+            }
+        }
+        Ok((z, grad))
+    }
+
     /// The least-norm minimax tensions for q with floor `lo`: writes tau, returns z*.
     pub fn solve(&self, man: &Manipulator, q: &Q, lo: f64, tau: &mut TendonVec) -> Result<f64, MinimaxError> {
         let (u, size) = self.loads(man, q);

@@ -170,6 +170,25 @@ impl MinimaxTable {
         self.gauge(w, lo, extra).map(|(_, zs)| lo + zs)
     }
 
+    /// [`Self::optimum_within`] and its gradient dz*/dw: the optimal dual vertex (z* is
+    /// piecewise linear in w, the maximum of lambda_k . w' over the vertices; at a tie, one
+    /// of them), zero where the floor sets z*.
+    pub fn optimum_gradient_within(
+        &self,
+        w: &[f64; M_MAX],
+        lo: f64,
+        extra: f64,
+    ) -> Result<(f64, [f64; M3]), MinimaxError> {
+        let (ws, zs) = self.gauge(&[w[0], w[1], w[2]], lo, extra)?;
+        let mut grad = [0.0; M3];
+        if zs > 0.0 {
+            if let Some(v) = self.vertices[..self.n_vertices].iter().find(|v| dot(v, &ws, self.m) >= zs) {
+                grad[..self.m].copy_from_slice(&v[..self.m]);
+            }
+        }
+        Ok((lo + zs, grad))
+    }
+
     /// w' = w - lo D 1 and its gauge z* - lo = max over the dual vertices of lambda . w',
     /// after checking that w' lies in the cone of D: r . w' <= 0 on every recession ray, up
     /// to rounding relative to the loads involved (|w| + lo sum |d_i|).

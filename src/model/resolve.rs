@@ -142,6 +142,23 @@ impl Resolver {
         Ok(Resolved { tensions: tau, max_tension: z })
     }
 
+    /// [`Self::peak`] and its gradient with respect to q, for the exact minimax resolvers
+    /// (one section or several); `None` for the others, and where q has no tensions.
+    pub fn peak_gradient(&self, man: &Manipulator, q: &Q, lo: f64) -> Option<(f64, [f64; M_MAX])> {
+        match self {
+            Resolver::Minimax(table) => {
+                let (z, lambda) = table.optimum_gradient_within(&man.km_q(q), lo, 0.0).ok()?;
+                let mut grad = [0.0; M_MAX];
+                for r in 0..man.m {
+                    grad[r] = lambda[r] * man.km[r];
+                }
+                Some((z, grad))
+            }
+            Resolver::CoupledMinimax(c) => c.optimum_gradient(man, q, lo).ok(),
+            _ => None,
+        }
+    }
+
     /// The largest tension this resolver would give q (for the filter's ceiling) [N];
     /// +inf when it has none.
     pub fn peak(&mut self, man: &Manipulator, q: &Q, lo: f64) -> f64 {

@@ -855,7 +855,7 @@ impl Ctx {
     /// curvature at its limit (radial), with free strains a strain at the least or largest
     /// of its range (`strains(q, j)`; with several sections the range moves with the
     /// curvatures and the next section's strain), and the tension ceiling `hi` (the
-    /// gradient of the largest tension, `peak`). The strain bounds and the minimax optimum
+    /// gradient of the largest tension: `peak_grad`, the resolver's closed form at q, else of `peak`). The strain bounds and the minimax optimum
     /// are piecewise linear in q, so forward differences give the gradient of the piece.
     ///
     /// A bound counts as active within 1e-9 of its limit (relative), or within 1e-5 when
@@ -872,6 +872,7 @@ impl Ctx {
         reach: f64,
         skip: &Ids,
         hi: Option<f64>,
+        peak_grad: Option<(f64, [f64; M_MAX])>,
         mut peak: impl FnMut(&Q) -> f64,
         strains: impl Fn(&Q, usize) -> (f64, f64),
     ) -> Normals {
@@ -932,9 +933,20 @@ impl Ctx {
             }
         }
         if let Some(hi) = hi.filter(|_| !skip.has(CEILING)) {
-            let top = peak(q);
+            let top = peak_grad.map_or_else(|| peak(q), |(top, _)| top);
             if top >= hi * (1.0 - band(CEILING)) {
-                if let Some(grad) = gradient(&mut peak, top) {
+                let weighted = |(_, g): (f64, [f64; M_MAX])| {
+                    let mut grad = [0.0; M_MAX];
+                    for r in (0..m).filter(|&r| free(r)) {
+                        grad[r] = g[r] / self.w[r];
+                    }
+                    grad
+                };
+                let grad = match peak_grad {
+                    Some(pg) => Some(weighted(pg)),
+                    None => gradient(&mut peak, top),
+                };
+                if let Some(grad) = grad {
                     if within(CEILING, top - hi, &grad) {
                         out.put(CEILING, &grad, m);
                     }
@@ -1015,9 +1027,11 @@ impl Run<'_> {
         let Model { man, resolver, min_tension, filter, coupled, .. } = &mut *self.model;
         let (man, filter, coupled) = (&*man, &*filter, coupled.as_deref());
         let hi = filter.limits().max_tension;
+        // The ceiling's gradient in closed form where the resolver has one.
+        let peak_grad = hi.filter(|_| !skip.has(CEILING)).and_then(|_| resolver.peak_gradient(man, q, *min_tension));
         let peak = |q: &Q| resolver.peak(man, q, *min_tension);
         let strains = |x: &Q, j: usize| strain_range(man, filter, coupled, x, j);
-        self.ctx.active_at(q, free_eps, keep, loose, reach, skip, hi, peak, strains)
+        self.ctx.active_at(q, free_eps, keep, loose, reach, skip, hi, peak_grad, peak, strains)
     }
 
     /// After a rejected trial that met the bounds `met`: the bounds active at `q` with
