@@ -399,39 +399,18 @@ fn section_command(obj: &Map<String, Value>, spatial: bool, prefix: &str) -> Res
             ParseError::Invalid(format!("missing field \"{}\"", name("kappa")))
         });
     };
-    let kappa = if spatial {
-        match kv.as_array() {
-            Some(a) if a.len() == 2 => {
-                let (k0, k1) = (name("kappa[0]"), name("kappa[1]"));
-                [
-                    within(finite(&a[0], &k0, "1/m")?, &k0, MAX_KAPPA, "1/m")?,
-                    within(finite(&a[1], &k1, "1/m")?, &k1, MAX_KAPPA, "1/m")?,
-                ]
-            }
-            Some(a) => {
-                return Err(ParseError::Invalid(format!(
-                    "{} must be [kappa_x, kappa_y] for this spatial design, got {} values",
-                    name("kappa"),
-                    a.len()
-                )));
-            }
-            None => {
-                return Err(ParseError::Invalid(format!(
-                    "{} must be an array [kappa_x, kappa_y] [1/m] for this spatial design, got {}",
-                    name("kappa"),
-                    kind_of(kv)
-                )));
-            }
+    let kappa = match super::kappa_values(kv, spatial, &name("kappa"))? {
+        (kx, Some(ky)) => {
+            let (k0, k1) = (name("kappa[0]"), name("kappa[1]"));
+            [
+                within(finite(kx, &k0, "1/m")?, &k0, MAX_KAPPA, "1/m")?,
+                within(finite(ky, &k1, "1/m")?, &k1, MAX_KAPPA, "1/m")?,
+            ]
         }
-    } else {
-        if kv.is_array() {
-            return Err(ParseError::Invalid(format!(
-                "{} must be a number [1/m]: this design is planar",
-                name("kappa")
-            )));
+        (kv, None) => {
+            let kn = name("kappa");
+            [within(finite(kv, &kn, "1/m")?, &kn, MAX_KAPPA, "1/m")?, 0.0]
         }
-        let kn = name("kappa");
-        [within(finite(kv, &kn, "1/m")?, &kn, MAX_KAPPA, "1/m")?, 0.0]
     };
     let eps = match obj.get("eps") {
         None | Some(Value::Null) => None,
@@ -582,6 +561,13 @@ mod section_tests {
             (r#"{"sections":[{"kappa":1},{"kappa":2},{"kappa":3}]}"#, false, 2, "2, got 3"),
             (r#"{"sections":[{"kappa":1},{"kappa":[1,2]}]}"#, false, 2, "sections[1].kappa must be a number"),
             (r#"{"sections":[{"kappa":[1,2]},{"kappa":3}]}"#, true, 2, "sections[1].kappa must be an array"),
+            (
+                r#"{"sections":[{"kappa":[1,2]},{"kappa":[1,2,3]}]}"#,
+                true,
+                2,
+                "sections[1].kappa must be [kappa_x, kappa_y] for this spatial design, got 3 values",
+            ),
+            (r#"{"sections":[{"kappa":[1,2]},{"kappa":[1,"a"]}]}"#, true, 2, "sections[1].kappa[1] must be a number"),
             (r#"{"sections":[{"kappa":1},{"eps":0.1}]}"#, false, 2, "missing field \"sections[1].kappa\""),
             (r#"{"sections":[{"kappa":1},{"kappa":1e307}]}"#, false, 2, "sections[1].kappa must be between"),
             (r#"{"sections":[{"kappa":1,"eps":1.5},{"kappa":1}]}"#, false, 2, "sections[0].eps must be at least"),

@@ -66,6 +66,33 @@ impl From<&Q> for QJson {
     }
 }
 
+/// A section's `kappa` in the design's shape: `(kappa_x, Some(kappa_y))` of a spatial
+/// `[kappa_x, kappa_y]`, `(kappa, None)` of a planar number (not yet checked as numbers);
+/// else the error that says what it is instead. `name` is the field's full name.
+pub(crate) fn kappa_values<'a>(
+    kv: &'a Value,
+    spatial: bool,
+    name: &str,
+) -> Result<(&'a Value, Option<&'a Value>), ParseError> {
+    if !spatial {
+        if kv.is_array() {
+            return Err(ParseError::Invalid(format!("{name} must be a number [1/m]: this design is planar")));
+        }
+        return Ok((kv, None));
+    }
+    match kv.as_array() {
+        Some(a) if a.len() == 2 => Ok((&a[0], Some(&a[1]))),
+        Some(a) => Err(ParseError::Invalid(format!(
+            "{name} must be [kappa_x, kappa_y] for this spatial design, got {} values",
+            a.len()
+        ))),
+        None => Err(ParseError::Invalid(format!(
+            "{name} must be an array [kappa_x, kappa_y] [1/m] for this spatial design, got {}",
+            kind_of(kv)
+        ))),
+    }
+}
+
 /// What kind of JSON value `v` is, for error messages ("a string", "an array", ...).
 pub fn kind_of(v: &Value) -> &'static str {
     match v {

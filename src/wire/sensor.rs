@@ -11,7 +11,7 @@
 //! field (`q.sections[1].kappa[0]`). The controller's own gate then judges the sample's
 //! plausibility; this parser only refuses what is malformed.
 
-use super::{EPS_RANGE, MAX_KAPPA, ParseError, kind_of};
+use super::{EPS_RANGE, MAX_KAPPA, ParseError, kappa_values, kind_of};
 use crate::model::{Q, S_MAX};
 use serde_json::{Map, Value};
 
@@ -90,35 +90,9 @@ fn section(o: &Map<String, Value>, spatial: bool, prefix: &str) -> Result<Q, Par
             name("eps")
         )));
     }
-    if spatial {
-        let a = match kv.as_array() {
-            Some(a) if a.len() == 2 => a,
-            Some(a) => {
-                return Err(ParseError::Invalid(format!(
-                    "{} must be [kappa_x, kappa_y] for this spatial design, got {} values",
-                    name("kappa"),
-                    a.len()
-                )));
-            }
-            None => {
-                return Err(ParseError::Invalid(format!(
-                    "{} must be an array [kappa_x, kappa_y] [1/m] for this spatial design, got {}",
-                    name("kappa"),
-                    kind_of(kv)
-                )));
-            }
-        };
-        let kx = curvature(&a[0], &name("kappa[0]"))?;
-        let ky = curvature(&a[1], &name("kappa[1]"))?;
-        Ok(Q::spatial(kx, ky, eps))
-    } else {
-        if kv.is_array() {
-            return Err(ParseError::Invalid(format!(
-                "{} must be a number [1/m]: this design is planar",
-                name("kappa")
-            )));
-        }
-        Ok(Q::planar(curvature(kv, &name("kappa"))?, eps))
+    match kappa_values(kv, spatial, &name("kappa"))? {
+        (kx, Some(ky)) => Ok(Q::spatial(curvature(kx, &name("kappa[0]"))?, curvature(ky, &name("kappa[1]"))?, eps)),
+        (kv, None) => Ok(Q::planar(curvature(kv, &name("kappa"))?, eps)),
     }
 }
 
