@@ -55,13 +55,25 @@
 //! outward normal: a section's curvature at its limit (radial), a strain at the least or
 //! largest of its range (with several sections that range moves with both sections'
 //! curvatures and the next section's strain: [`super::coupled`]'s step 3), and the tension
-//! ceiling (the gradient of the resolver's largest tension). The strain range and the
+//! ceiling (the gradient of the resolver's largest tension: the optimal dual vertex of
+//! exact minimax in closed form, else forward differences). The strain range and the
 //! minimax optimum are piecewise linear in q, so forward differences give the gradient of
 //! the piece. A bound met by a rejected trial is respected by the retry when it holds near
 //! the current point too (within 1e-5, as one cut by the step just kept: a step may end a
 //! hair inside a bound whose normal changes across it), else the retry stops short of it.
-//! So the iteration slides along the boundary toward the nearest reachable tip, and stops
-//! there once its step or its gain is below 1e-3 of the tolerance (10 nm).
+//!
+//! Out of reach the iteration slides along the boundary toward the nearest reachable tip,
+//! with the boundary's shape in the step: a section's curvature limit is a circle, whose
+//! curvature enters the matrix as the Lagrangian's lambda d^2 g (lambda the gradient's push
+//! against the bound), so a tangent step that the filter scales back onto the circle lands
+//! where it aimed. A bound met twice in a row from the same point joins the working set
+//! (first if its linearisation puts it within the step's reach, then at any distance: the
+//! filter may fold a step onto a bound) and stays while the steps are cut by it; a bound of
+//! the working set met on another piece (past a kink of the ceiling or a strain range) adds
+//! that piece's normal. A working set that leaves no step is the optimum when a step within
+//! the tolerance met its bounds; else the retry goes back to the bounds before, at a tenth
+//! of the step. It stops once its step or its gain is below 1e-3 of the tolerance (10 nm),
+//! or the Newton model (below) expects the whole step to gain under 1e-2 of it.
 //!
 //! Far out of reach (the error above 100 tolerances and Gauss-Newton gaining under 20 % a
 //! step), S_w is the residual's curvature, S = sum_i e_i d^2 p_i / dq^2 (forward differences
