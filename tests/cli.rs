@@ -314,3 +314,39 @@ fn sweep_of_one_section_of_a_coupled_design() {
     assert_eq!(code, 2);
     assert!(err.contains("sections 1..=2"), "{err}");
 }
+
+/// Bytes through the real binary, for lines that are not text.
+fn run_bytes(args: &[&str], stdin: &[u8]) -> (i32, String) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_tendon-teleop"))
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child.stdin.take().unwrap().write_all(stdin).unwrap();
+    let out = child.wait_with_output().unwrap();
+    (out.status.code().unwrap_or(-1), String::from_utf8(out.stdout).unwrap())
+}
+
+#[test]
+fn solve_forward_and_ik_say_which_line_is_not_text_and_go_on() {
+    for (args, good) in [
+        (vec!["solve"], "{\"kappa\": 10.0}"),
+        (vec!["forward"], "{\"displacements\": [0, 0, 0]}"),
+        (vec!["ik", "--config", "config/two-section.toml"], "{\"tip\": [0.0, 0.0, 0.09]}"),
+    ] {
+        // Line 1 is not UTF-8, line 2 blank, line 3 a NUL then text (UTF-8: a parse error,
+        // not a decoding one), line 4 good.
+        let input = [b"\xff\xfe{\n\n\x00{}\n".as_slice(), good.as_bytes(), b"\n"].concat();
+        let (code, out) = run_bytes(&args, &input);
+        assert_eq!(code, 0, "{args:?}");
+        let v = json_lines(&out);
+        assert_eq!(v.len(), 3, "{args:?}: {out}");
+        assert_eq!(v[0]["error"], "line is not UTF-8 text", "{args:?}");
+        assert_eq!(v[0]["line"], 1);
+        assert_eq!(v[1]["line"], 3);
+        assert_ne!(v[1]["error"], "line is not UTF-8 text", "{args:?}: a NUL is text");
+        assert!(v[2].get("error").is_none(), "{args:?}: {}", v[2]);
+    }
+}

@@ -7,8 +7,9 @@
 //! lines is a continuous motion. A bad line gets `{"error": "...", "line": N}` and the batch
 //! goes on.
 
+use super::offline::{lines, write_error};
 use crate::model::{Model, Q, tip};
-use crate::wire::{LineError, SolveOutput, kind_of, parse_object};
+use crate::wire::{SolveOutput, kind_of, parse_object};
 use serde::Serialize;
 use serde_json::Value;
 use std::io::{BufRead, Write};
@@ -62,38 +63,15 @@ fn describe(v: &Value) -> String {
     }
 }
 
-fn write_error(out: &mut impl Write, msg: &str, line: usize) -> std::io::Result<()> {
-    serde_json::to_writer(&mut *out, &LineError { error: msg, line })?;
-    out.write_all(b"\n")
-}
-
 /// `ik`: one target per input line -> one result (or error) line each; blank lines are
 /// skipped, line numbers count from 1.
 pub fn run_ik(model: &mut Model, input: impl BufRead, out: &mut impl Write) -> std::io::Result<()> {
     let kind = model.resolver.kind();
     let mut q: Q = model.q_des([0.0, 0.0], None);
-    let mut input = input;
-    let mut buf = Vec::new();
-    let mut n = 0;
-    loop {
-        buf.clear();
-        if input.read_until(b'\n', &mut buf)? == 0 {
-            return Ok(());
-        }
-        n += 1;
-        let Ok(text) = std::str::from_utf8(&buf) else {
-            write_error(out, "line is not UTF-8 text", n)?;
-            continue;
-        };
-        if text.trim().is_empty() {
-            continue;
-        }
-        let target = match parse_tip(text.trim_end()) {
+    lines(input, out, |text, n, out| {
+        let target = match parse_tip(text) {
             Ok(t) => t,
-            Err(e) => {
-                write_error(out, &e, n)?;
-                continue;
-            }
+            Err(e) => return write_error(out, &e, n),
         };
         let r = tip::ik(model, target, &q);
         match model.solve(&r.q) {
@@ -102,9 +80,9 @@ pub fn run_ik(model: &mut Model, input: impl BufRead, out: &mut impl Write) -> s
                 q = r.q;
                 let line = IkOutput { solve: SolveOutput::new(&s, kind), tip: r.tip, tip_error: r.error };
                 serde_json::to_writer(&mut *out, &line)?;
-                out.write_all(b"\n")?;
+                out.write_all(b"\n")
             }
-            Err(e) => write_error(out, &e.to_string(), n)?,
+            Err(e) => write_error(out, &e.to_string(), n),
         }
-    }
+    })
 }

@@ -12,12 +12,20 @@ use crate::wire::{ForwardOutput, LineError, SolveOutput, parse_displacements, so
 use std::io::{BufRead, Write};
 use std::path::Path;
 
-fn write_error(out: &mut impl Write, msg: &str, line: usize) -> std::io::Result<()> {
+/// `{"error": msg, "line": N}` and a newline.
+pub(super) fn write_error(out: &mut impl Write, msg: &str, line: usize) -> std::io::Result<()> {
     serde_json::to_writer(&mut *out, &LineError { error: msg, line })?;
     out.write_all(b"\n")
 }
 
-fn lines(input: impl BufRead, mut f: impl FnMut(&str, usize) -> std::io::Result<()>) -> std::io::Result<()> {
+/// Each line of `input` that is not blank, to `f` with its number (from 1) and its trailing
+/// white space trimmed; a line that is not UTF-8 gets `"line is not UTF-8 text"` written
+/// to `out` instead.
+pub(super) fn lines<W: Write>(
+    input: impl BufRead,
+    out: &mut W,
+    mut f: impl FnMut(&str, usize, &mut W) -> std::io::Result<()>,
+) -> std::io::Result<()> {
     let mut input = input;
     let mut buf = Vec::new();
     let mut n = 0;
@@ -29,8 +37,8 @@ fn lines(input: impl BufRead, mut f: impl FnMut(&str, usize) -> std::io::Result<
         n += 1;
         match std::str::from_utf8(&buf) {
             Ok(s) if s.trim().is_empty() => continue,
-            Ok(s) => f(s.trim_end(), n)?,
-            Err(_) => f("\u{0}not UTF-8", n)?,
+            Ok(s) => f(s.trim_end(), n, out)?,
+            Err(_) => write_error(out, "line is not UTF-8 text", n)?,
         }
     }
 }
@@ -38,35 +46,25 @@ fn lines(input: impl BufRead, mut f: impl FnMut(&str, usize) -> std::io::Result<
 /// `solve`: one JSON command per input line -> one JSON result (or error) per line.
 pub fn run_solve(model: &mut Model, input: impl BufRead, out: &mut impl Write) -> std::io::Result<()> {
     let kind = model.resolver.kind();
-    lines(input, |line, n| {
-        if line.starts_with('\u{0}') {
-            return write_error(out, "line is not UTF-8 text", n);
+    lines(input, out, |line, n, out| match solve_line(model, line) {
+        Ok(s) => {
+            serde_json::to_writer(&mut *out, &SolveOutput::new(&s, kind))?;
+            out.write_all(b"\n")
         }
-        match solve_line(model, line) {
-            Ok(s) => {
-                serde_json::to_writer(&mut *out, &SolveOutput::new(&s, kind))?;
-                out.write_all(b"\n")
-            }
-            Err(e) => write_error(out, &e.to_string(), n),
-        }
+        Err(e) => write_error(out, &e.to_string(), n),
     })
 }
 
 /// `forward`: one `{"displacements": [...]}` per line -> q, tensions and slack.
 pub fn run_forward(man: &Manipulator, input: impl BufRead, out: &mut impl Write) -> std::io::Result<()> {
-    lines(input, |line, n| {
-        if line.starts_with('\u{0}') {
-            return write_error(out, "line is not UTF-8 text", n);
+    lines(input, out, |line, n, out| match parse_displacements(line, man.n) {
+        Ok(y) => {
+            let f = man.forward(&y);
+            let o = ForwardOutput { q: (&f.q).into(), tensions: &f.tensions, slack: f.slack() };
+            serde_json::to_writer(&mut *out, &o)?;
+            out.write_all(b"\n")
         }
-        match parse_displacements(line, man.n) {
-            Ok(y) => {
-                let f = man.forward(&y);
-                let o = ForwardOutput { q: (&f.q).into(), tensions: &f.tensions, slack: f.slack() };
-                serde_json::to_writer(&mut *out, &o)?;
-                out.write_all(b"\n")
-            }
-            Err(e) => write_error(out, &e.to_string(), n),
-        }
+        Err(e) => write_error(out, &e.to_string(), n),
     })
 }
 
