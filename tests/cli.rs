@@ -5,17 +5,10 @@ use serde_json::Value;
 use std::io::Write;
 use std::process::{Command, Stdio};
 
+mod common;
+
 fn run(args: &[&str], stdin: &str) -> (i32, String, String) {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_tendon-teleop"))
-        .args(args)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    child.stdin.take().unwrap().write_all(stdin.as_bytes()).unwrap();
-    let out = child.wait_with_output().unwrap();
-    (out.status.code().unwrap_or(-1), String::from_utf8(out.stdout).unwrap(), String::from_utf8(out.stderr).unwrap())
+    common::run_binary(args, stdin.as_bytes())
 }
 
 fn json_lines(s: &str) -> Vec<Value> {
@@ -315,20 +308,6 @@ fn sweep_of_one_section_of_a_coupled_design() {
     assert!(err.contains("sections 1..=2"), "{err}");
 }
 
-/// Bytes through the real binary, for lines that are not text.
-fn run_bytes(args: &[&str], stdin: &[u8]) -> (i32, String) {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_tendon-teleop"))
-        .args(args)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    child.stdin.take().unwrap().write_all(stdin).unwrap();
-    let out = child.wait_with_output().unwrap();
-    (out.status.code().unwrap_or(-1), String::from_utf8(out.stdout).unwrap())
-}
-
 #[test]
 fn solve_forward_and_ik_say_which_line_is_not_text_and_go_on() {
     for (args, good) in [
@@ -339,7 +318,7 @@ fn solve_forward_and_ik_say_which_line_is_not_text_and_go_on() {
         // Line 1 is not UTF-8, line 2 blank, line 3 a NUL then text (UTF-8: a parse error,
         // not a decoding one), line 4 good.
         let input = [b"\xff\xfe{\n\n\x00{}\n".as_slice(), good.as_bytes(), b"\n"].concat();
-        let (code, out) = run_bytes(&args, &input);
+        let (code, out, _) = common::run_binary(&args, &input);
         assert_eq!(code, 0, "{args:?}");
         let v = json_lines(&out);
         assert_eq!(v.len(), 3, "{args:?}: {out}");

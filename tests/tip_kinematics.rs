@@ -10,8 +10,6 @@ mod common;
 use common::XorShift;
 use serde_json::Value;
 use std::f64::consts::{FRAC_PI_2, PI, TAU};
-use std::io::Write;
-use std::process::{Command, Stdio};
 use tendon_teleop::config::Config;
 use tendon_teleop::model::{ClipReason, IkOptions, Model, Q, ik, ik_metric, tip, tip_frame, tip_jacobian, workspace};
 
@@ -653,18 +651,8 @@ fn the_workspace_samples_reachable_tips() {
 // The `ik` command.
 
 fn run_ik(config: &str, stdin: &str) -> (i32, Vec<Value>, String) {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_tendon-teleop"))
-        .args(["ik", "--config", config])
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    child.stdin.take().unwrap().write_all(stdin.as_bytes()).unwrap();
-    let out = child.wait_with_output().unwrap();
-    let text = String::from_utf8(out.stdout).unwrap();
-    let lines = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
-    (out.status.code().unwrap(), lines, String::from_utf8(out.stderr).unwrap())
+    let (code, text, err) = common::run_binary(&["ik", "--config", config], stdin.as_bytes());
+    (code, text.lines().map(|l| serde_json::from_str(l).unwrap()).collect(), err)
 }
 
 #[test]

@@ -15,7 +15,8 @@
 //!   [`Messages`] source), with [`telemetry_where`] its short form;
 //! - the vcan tests' [`lock`] (one test on `vcan0` at a time) and [`strict`] (checks that
 //!   only hold in the VM);
-//! - [`Proc`]: a child process killed and reaped on drop, optionally forwarding its stderr.
+//! - [`Proc`]: a child process killed and reaped on drop, optionally forwarding its stderr;
+//! - [`run_binary`]: the real binary run to its end on some stdin: exit code, stdout, stderr.
 //!
 //! The `server_*` tests' server fixture is `tests/common/server.rs`, which they include
 //! with `#[path]` (it is not a submodule here, so the other tests do not compile it).
@@ -172,6 +173,23 @@ pub fn wait_for(ctl: &Controller, what: &str, limit: Duration, mut f: impl FnMut
 // Ports, JSON and random numbers.
 
 /// A free TCP port on loopback (bound and released: the server binds it next).
+/// Run the real `tendon-teleop` with `args` and `stdin` to its end: its exit code (-1 when
+/// killed by a signal), stdout and stderr.
+pub fn run_binary(args: &[&str], stdin: &[u8]) -> (i32, String, String) {
+    use std::io::Write;
+    use std::process::{Command, Stdio};
+    let mut child = Command::new(env!("CARGO_BIN_EXE_tendon-teleop"))
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child.stdin.take().unwrap().write_all(stdin).unwrap();
+    let out = child.wait_with_output().unwrap();
+    (out.status.code().unwrap_or(-1), String::from_utf8(out.stdout).unwrap(), String::from_utf8(out.stderr).unwrap())
+}
+
 pub fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
 }
