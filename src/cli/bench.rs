@@ -162,10 +162,13 @@ pub fn run(designs: &[BenchDesign], quick: bool) -> Value {
         let targets = tip_path(&man, &qs, 1e-3);
         let calls = if quick { 2 * targets.len() } else { 6 * targets.len() };
         let mut here = Q::zeros_sections(man.k, man.sec_m);
-        let mut reached = 0usize;
+        let (mut reached, mut filter_calls, mut at_cap) = (0usize, 0usize, 0usize);
+        let cap = crate::model::IkOptions::default().max_iter;
         let ik_t = time_each(calls, |i| {
             let r = crate::model::ik(&mut mm, black_box(targets[i % targets.len()]), &here);
             reached += usize::from(r.reached);
+            filter_calls += r.iterations;
+            at_cap += usize::from(r.iterations >= cap);
             here = r.q;
         });
         let mut here = Q::zeros_sections(man.k, man.sec_m);
@@ -190,6 +193,8 @@ pub fn run(designs: &[BenchDesign], quick: bool) -> Value {
             "inverse_kinematics": ik_t.json("tip target -> feasible q, warm-started, targets <= 1 mm apart, each call timed")
                 .as_object().cloned().map(|mut o| {
                     o.insert("reached_fraction".into(), json!((1000.0 * reached as f64 / calls as f64).round() / 1000.0));
+                    o.insert("filter_calls_mean".into(), json!((100.0 * filter_calls as f64 / calls as f64).round() / 100.0));
+                    o.insert("at_cap_fraction".into(), json!((1000.0 * at_cap as f64 / calls as f64).round() / 1000.0));
                     Value::Object(o)
                 }).unwrap_or(Value::Null),
             "control_step_with_ik": ikstep_t.json("inverse kinematics + the control step, each call timed"),
