@@ -485,8 +485,9 @@ impl IkResult {
 pub const EPS_BOX: f64 = 0.5;
 
 /// Most constraint normals one step respects: a curvature and a strain bound per section,
-/// the tension ceiling, and three more pieces of those past a kink ([`OTHER_PIECE`]).
-const NC_MAX: usize = 2 * S_MAX + 4;
+/// the tension ceiling, and another piece of one past a kink ([`OTHER_PIECE`]; more where there
+/// are fewer sections).
+const NC_MAX: usize = 2 * S_MAX + 2;
 
 /// Outward normals of bounds, in the weighted coordinates (unit length, zero outside the
 /// free rows), each with the bound it belongs to.
@@ -719,8 +720,8 @@ impl Ctx {
     }
 
     /// The step (T5) from `at`, in the free rows (the strains only with `free_eps`),
-    /// orthogonal to the normals `cut`, limited to `radius`: the change of q and the step's
-    /// weighted length. With `s` (the residual curvature) a Newton step, else damped least
+    /// orthogonal to the normals `cut`, limited to `radius`: the change of q, the step's
+    /// weighted length and (Newton only, else infinite) the model's gain. With `s` (the residual curvature) a Newton step, else damped least
     /// squares. Where the matrix is not positive definite mu grows until it is, and at a
     /// saddle (no gradient, negative curvature) the step follows the most negative curvature.
     #[allow(clippy::too_many_arguments)]
@@ -850,9 +851,14 @@ impl Ctx {
             }
         }
         let x = if plain { x } else { mul_nv(&p, &x, m) };
-        // The model's decrease of |e|^2 / 2 over the whole step, before the trust radius.
-        let hx = mul_nv(&ph, &x, m);
-        let gain = if convex { (0..m).map(|r| x[r] * (grad[r] - 0.5 * hx[r])).sum::<f64>() } else { f64::INFINITY };
+        // The Newton model's decrease of |e|^2 / 2 over the whole step, before the trust
+        // radius (only Newton's is used).
+        let gain = if convex && s.is_some() {
+            let hx = mul_nv(&ph, &x, m);
+            (0..m).map(|r| x[r] * (grad[r] - 0.5 * hx[r])).sum::<f64>()
+        } else {
+            f64::INFINITY
+        };
         let len = x[..m].iter().map(|v| v * v).sum::<f64>().sqrt();
         let shrink = if len > radius { radius / len } else { 1.0 };
         let mut dq = [0.0; M_MAX];
