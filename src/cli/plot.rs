@@ -138,16 +138,7 @@ fn draw<'r, DB: DrawingBackend + 'r>(
         }
     }
 
-    chart
-        .configure_series_labels()
-        .position(corner)
-        .margin(12)
-        .legend_area_size(36)
-        .label_font((FONT, 18))
-        .background_style(WHITE.mix(0.9))
-        .border_style(RGBColor(150, 150, 150))
-        .draw()?;
-    Ok(())
+    legend(&mut chart, corner)
 }
 
 /// The chart type every series is drawn on.
@@ -183,6 +174,22 @@ where
 
 /// A tick label for `v` on an axis spanning `span`: as many decimals as ticks about a
 /// tenth of the span apart need, without trailing zeros (`20`, `2.5`, `0.004`).
+/// The legend box both plots draw, in `corner`.
+fn legend<'a, DB: DrawingBackend + 'a>(
+    chart: &mut Chart<'a, DB>,
+    corner: SeriesLabelPosition,
+) -> DrawResult<DB::ErrorType> {
+    chart
+        .configure_series_labels()
+        .position(corner)
+        .margin(12)
+        .legend_area_size(36)
+        .label_font((FONT, 18))
+        .background_style(WHITE.mix(0.9))
+        .border_style(RGBColor(150, 150, 150))
+        .draw()
+}
+
 /// The chart both plots draw on: caption, axes with their labels and ticks (spaced for
 /// `spans`, the data's x and y extents), a light grid, and the zero line when `zero_line`.
 fn frame<'a, 'r, DB: DrawingBackend + 'r>(
@@ -392,16 +399,7 @@ fn draw_scatter<'r, DB: DrawingBackend + 'r>(
         }
     }
 
-    chart
-        .configure_series_labels()
-        .position(corner)
-        .margin(12)
-        .legend_area_size(36)
-        .label_font((FONT, 18))
-        .background_style(WHITE.mix(0.9))
-        .border_style(RGBColor(150, 150, 150))
-        .draw()?;
-    Ok(())
+    legend(&mut chart, corner)
 }
 
 /// Draws group `g`: its line from `x0` to `x1` in `color`, its points with `marker` (a
