@@ -721,9 +721,10 @@ impl Ctx {
 
     /// The step (T5) from `at`, in the free rows (the strains only with `free_eps`),
     /// orthogonal to the normals `cut`, limited to `radius`: the change of q, the step's
-    /// weighted length and (Newton only, else infinite) the model's gain. With `s` (the residual curvature) a Newton step, else damped least
-    /// squares. Where the matrix is not positive definite mu grows until it is, and at a
-    /// saddle (no gradient, negative curvature) the step follows the most negative curvature.
+    /// weighted length and (Newton only, else infinite) the model's gain. With `s` (the
+    /// residual curvature) a Newton step, else damped least squares. Where the matrix is
+    /// not positive definite mu grows until it is, and at a saddle (no gradient, negative
+    /// curvature) the step follows the most negative curvature.
     #[allow(clippy::too_many_arguments)]
     fn step(
         &self,
@@ -873,8 +874,9 @@ impl Ctx {
     /// curvature at its limit (radial), with free strains a strain at the least or largest
     /// of its range (`strains(q, j)`; with several sections the range moves with the
     /// curvatures and the next section's strain), and the tension ceiling `hi` (the
-    /// gradient of the largest tension: `peak_grad`, the resolver's closed form at q, else of `peak`). The strain bounds and the minimax optimum
-    /// are piecewise linear in q, so forward differences give the gradient of the piece.
+    /// gradient of the largest tension: `peak_grad`, the resolver's closed form at q, else
+    /// of `peak`). The strain bounds and the minimax optimum are piecewise linear in q, so
+    /// forward differences give the gradient of the piece.
     ///
     /// A bound counts as active within 1e-9 of its limit (relative), or within 1e-5 when
     /// it is in `keep` (cut by the step just kept, or met by a rejected trial: such a step
