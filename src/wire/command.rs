@@ -149,7 +149,8 @@ pub enum ParseError {
     Invalid(String),
 }
 
-fn finite(v: &Value, what: &str, unit: &str) -> Result<f64, ParseError> {
+/// A finite number, or an error naming `what`.
+pub(super) fn finite(v: &Value, what: &str, unit: &str) -> Result<f64, ParseError> {
     match v.as_f64() {
         Some(x) if x.is_finite() => Ok(x),
         Some(_) => Err(ParseError::Invalid(format!("{what} must be a finite number [{unit}]"))),
@@ -164,6 +165,11 @@ fn within(x: f64, what: &str, max: f64, unit: &str) -> Result<f64, ParseError> {
     } else {
         Err(ParseError::Invalid(format!("{what} must be between -{max:e} and {max:e} [{unit}], got {x:e}")))
     }
+}
+
+/// A curvature component: finite and within [`MAX_KAPPA`] [1/m].
+pub(super) fn curvature(v: &Value, what: &str) -> Result<f64, ParseError> {
+    within(finite(v, what, "1/m")?, what, MAX_KAPPA, "1/m")
 }
 
 /// Parse a line as a JSON object; a key repeated in any object at any depth is refused.
@@ -400,17 +406,8 @@ fn section_command(obj: &Map<String, Value>, spatial: bool, prefix: &str) -> Res
         });
     };
     let kappa = match super::kappa_values(kv, spatial, &name("kappa"))? {
-        (kx, Some(ky)) => {
-            let (k0, k1) = (name("kappa[0]"), name("kappa[1]"));
-            [
-                within(finite(kx, &k0, "1/m")?, &k0, MAX_KAPPA, "1/m")?,
-                within(finite(ky, &k1, "1/m")?, &k1, MAX_KAPPA, "1/m")?,
-            ]
-        }
-        (kv, None) => {
-            let kn = name("kappa");
-            [within(finite(kv, &kn, "1/m")?, &kn, MAX_KAPPA, "1/m")?, 0.0]
-        }
+        (kx, Some(ky)) => [curvature(kx, &name("kappa[0]"))?, curvature(ky, &name("kappa[1]"))?],
+        (kv, None) => [curvature(kv, &name("kappa"))?, 0.0],
     };
     let eps = match obj.get("eps") {
         None | Some(Value::Null) => None,

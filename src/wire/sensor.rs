@@ -11,7 +11,8 @@
 //! field (`q.sections[1].kappa[0]`). The controller's own gate then judges the sample's
 //! plausibility; this parser only refuses what is malformed.
 
-use super::{EPS_RANGE, MAX_KAPPA, ParseError, kappa_values, kind_of};
+use super::command::{curvature, finite};
+use super::{EPS_RANGE, ParseError, kappa_values, kind_of};
 use crate::model::{Q, S_MAX};
 use serde_json::{Map, Value};
 
@@ -26,7 +27,7 @@ pub fn parse_sensor(obj: &Map<String, Value>, spatial: bool, k: usize) -> Result
     }
     let qv = obj.get("q").ok_or(ParseError::Missing("q"))?;
     let tv = obj.get("t").ok_or(ParseError::Missing("t"))?;
-    let t = number(tv, "t", "s")?;
+    let t = finite(tv, "t", "s")?;
     if t < 0.0 {
         return Err(ParseError::Invalid(format!("t must be a time >= 0 [s], got {t}")));
     }
@@ -82,7 +83,7 @@ fn section(o: &Map<String, Value>, spatial: bool, prefix: &str) -> Result<Q, Par
     let missing = |f: &str| ParseError::Invalid(format!("missing field \"{}\"", name(f)));
     let kv = o.get("kappa").ok_or_else(|| missing("kappa"))?;
     let ev = o.get("eps").ok_or_else(|| missing("eps"))?;
-    let eps = number(ev, &name("eps"), "-")?;
+    let eps = finite(ev, &name("eps"), "-")?;
     let (lo, hi) = EPS_RANGE;
     if !(lo..hi).contains(&eps) {
         return Err(ParseError::Invalid(format!(
@@ -93,25 +94,6 @@ fn section(o: &Map<String, Value>, spatial: bool, prefix: &str) -> Result<Q, Par
     match kappa_values(kv, spatial, &name("kappa"))? {
         (kx, Some(ky)) => Ok(Q::spatial(curvature(kx, &name("kappa[0]"))?, curvature(ky, &name("kappa[1]"))?, eps)),
         (kv, None) => Ok(Q::planar(curvature(kv, &name("kappa"))?, eps)),
-    }
-}
-
-/// A finite number, or an error naming `what`.
-fn number(v: &Value, what: &str, unit: &str) -> Result<f64, ParseError> {
-    match v.as_f64() {
-        Some(x) if x.is_finite() => Ok(x),
-        Some(_) => Err(ParseError::Invalid(format!("{what} must be a finite number [{unit}]"))),
-        None => Err(ParseError::Invalid(format!("{what} must be a number [{unit}], got {}", kind_of(v)))),
-    }
-}
-
-/// A curvature component within [`MAX_KAPPA`].
-fn curvature(v: &Value, what: &str) -> Result<f64, ParseError> {
-    let x = number(v, what, "1/m")?;
-    if (-MAX_KAPPA..=MAX_KAPPA).contains(&x) {
-        Ok(x)
-    } else {
-        Err(ParseError::Invalid(format!("{what} must be between -{MAX_KAPPA:e} and {MAX_KAPPA:e} [1/m], got {x:e}")))
     }
 }
 
