@@ -172,8 +172,6 @@ where
     Ok(())
 }
 
-/// A tick label for `v` on an axis spanning `span`: as many decimals as ticks about a
-/// tenth of the span apart need, without trailing zeros (`20`, `2.5`, `0.004`).
 /// The legend box both plots draw, in `corner`.
 fn legend<'a, DB: DrawingBackend + 'a>(
     chart: &mut Chart<'a, DB>,
@@ -231,6 +229,8 @@ fn frame<'a, 'r, DB: DrawingBackend + 'r>(
     Ok(chart)
 }
 
+/// A tick label for `v` on an axis spanning `span`: as many decimals as ticks about a
+/// tenth of the span apart need, without trailing zeros (`20`, `2.5`, `0.004`).
 fn tick(v: f64, span: f64) -> String {
     let step = if span > 0.0 { span / 10.0 } else { v.abs().max(1.0) };
     let decimals = (1.0 - step.log10().floor()).clamp(0.0, 12.0) as usize;
