@@ -901,8 +901,7 @@ impl Ctx {
         let free = |r: usize| free_eps || !self.is_eps(r);
         // A bound of `keep` counts only within `reach` (weighted) of q, by its linearisation.
         let within = |id: usize, g: f64, grad: &[f64; M_MAX]| {
-            let gn = grad[..m].iter().map(|v| v * v).sum::<f64>().sqrt();
-            !reach.is_finite() || !keep.has(id) || -g <= reach * gn
+            !reach.is_finite() || !keep.has(id) || -g <= reach * grad[..m].iter().map(|v| v * v).sum::<f64>().sqrt()
         };
         let mut out = Normals::NONE;
         // The gradient of g at q by forward differences from its value `base` there.
@@ -1088,9 +1087,10 @@ impl Run<'_> {
         let mut far_refusals = 0;
         // Bounds made active that way, kept so while each step is cut by them.
         let mut forced = Ids::NONE;
-        // When bounds were just made active so: the bounds and radius before, to go back to
-        // if they leave no step (their linearisation may say more than the bounds do), and
-        // the point where that happened (no second try there).
+        // When bounds were just made active so: the bounds before and the length of the
+        // step refused, to go back to if they leave no step (their linearisation may say
+        // more than the bounds do); and the point and the set where that happened (that set
+        // is not tried there again, unless the step refused is within the tolerance).
         let mut prior: Option<(Normals, f64)> = None;
         let mut tried: Option<(Q, Ids)> = None;
         while self.calls < limit {
@@ -1185,7 +1185,7 @@ impl Run<'_> {
             }
             let met = self.active_at(&q, free_eps, &kept);
             let p = self.ctx.point(q);
-            // Three calls that took the error down by less than a tenth: a stall (below).
+            // Two calls that took the error down by less than a tenth: a stall (below).
             let before = history[0];
             history = [history[1], at.err];
             if p.err < at.err || (p.err <= self.ctx.stop && at.err <= self.ctx.stop) {
