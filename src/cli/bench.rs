@@ -177,6 +177,11 @@ pub fn run(designs: &[BenchDesign], quick: bool) -> Value {
             here = r.q;
             let _ = black_box(mm.solve(&r.q));
         });
+        let mut ik_json = ik_t.json("tip target -> feasible q, warm-started, targets <= 1 mm apart, each call timed");
+        let share = |count: usize, digits: f64| json!((digits * count as f64 / calls as f64).round() / digits);
+        ik_json["reached_fraction"] = share(reached, 1000.0);
+        ik_json["filter_calls_mean"] = share(filter_calls, 100.0);
+        ik_json["at_cap_fraction"] = share(at_cap, 1000.0);
         let speedup = match (medians.get(&ResolverKind::MinimaxLp), medians.get(&ResolverKind::Minimax)) {
             (Some(lp), Some(mx)) => json!(round1(lp / mx)),
             _ => Value::Null,
@@ -190,13 +195,7 @@ pub fn run(designs: &[BenchDesign], quick: bool) -> Value {
             "control_step": {"median_ns": round1(step_med), "p90_ns": round1(step_p90),
                              "what": "filter (35) + minimax + displacements (28) + counts"},
             "minimax_speedup_vs_lp": speedup,
-            "inverse_kinematics": ik_t.json("tip target -> feasible q, warm-started, targets <= 1 mm apart, each call timed")
-                .as_object().cloned().map(|mut o| {
-                    o.insert("reached_fraction".into(), json!((1000.0 * reached as f64 / calls as f64).round() / 1000.0));
-                    o.insert("filter_calls_mean".into(), json!((100.0 * filter_calls as f64 / calls as f64).round() / 100.0));
-                    o.insert("at_cap_fraction".into(), json!((1000.0 * at_cap as f64 / calls as f64).round() / 1000.0));
-                    Value::Object(o)
-                }).unwrap_or(Value::Null),
+            "inverse_kinematics": ik_json,
             "control_step_with_ik": ikstep_t.json("inverse kinematics + the control step, each call timed"),
         }));
     }
