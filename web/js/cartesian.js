@@ -31,7 +31,7 @@
 // (telemetry's clutch); #tip-note.
 
 import * as F from "./fields.js";
-import { $ } from "./dom.js";
+import { $, setText } from "./dom.js";
 import { fmt } from "./format.js";
 import {
   state, setTipTarget, addTipDelta, takeTipPending, tipSent, resetTip, setClutchWant, setWorkspace, setTipNote,
@@ -61,10 +61,6 @@ const COLOURS = { target: "#e08a00", commanded: "#2f7dd1", measured: "#c62828", 
 const mm = (p) => (p ? p.map((v) => v * 1e3) : null);
 const mmText = (p) => (p ? `[${fmt(p[0] * 1e3, 2)}, ${fmt(p[1] * 1e3, 2)}, ${fmt(p[2] * 1e3, 2)}]` : "-");
 const dist = (a, b) => (a && b ? Math.hypot(a[0] - b[0], a[1] - b[1], a[2] - b[2]) : NaN);
-
-function setText(el, t) {
-  if (el.textContent !== t) el.textContent = t;
-}
 
 function setAttr(el, k, v) {
   if (el.getAttribute(k) !== v) el.setAttribute(k, v);

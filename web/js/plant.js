@@ -19,7 +19,7 @@
 // #feedback-switch[data-mode][aria-checked]; #feedback-msg[data-kind].
 
 import * as F from "./fields.js";
-import { $ } from "./dom.js";
+import { $, setText } from "./dom.js";
 import { fmt } from "./format.js";
 import { sensorBadge, feedbackStatus } from "./messages.js";
 import { state, isStale, setFeedbackBusy, setFeedbackWant, setFeedbackNote, setConfigFeedback } from "./state.js";
@@ -71,10 +71,6 @@ export function plantQs(t) {
 }
 
 // ---------- drawing ----------
-
-function setText(el, t) {
-  if (el.textContent !== t) el.textContent = t;
-}
 
 function setData(el, key, v) {
   if (el.dataset[key] !== v) el.dataset[key] = v;

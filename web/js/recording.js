@@ -5,7 +5,7 @@
 // needs the token: telemetry carries neither.
 
 import * as F from "./fields.js";
-import { $ } from "./dom.js";
+import { $, setText } from "./dom.js";
 import { bytesText, durationText } from "./format.js";
 import { recordingBadge } from "./messages.js";
 import { state, isStale, setToken, setRecording, setRecordingBusy, setRecordingNote } from "./state.js";
@@ -21,10 +21,6 @@ const DEFAULT_PATH = /^recording-\d{8}-\d{6}\.mcap$/;
 const NOTE_GRACE_MS = 2000;
 /** A POST's answer is newer than telemetry for this long [ms]. */
 const ANSWER_FRESH_MS = 1000;
-
-function setText(el, t) {
-  if (el.textContent !== t) el.textContent = t;
-}
 
 function setData(el, key, v) {
   if (el.dataset[key] !== v) el.dataset[key] = v;

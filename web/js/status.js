@@ -3,17 +3,13 @@
 // but the banner is derived from the state each frame (renderNotices).
 
 import * as F from "./fields.js";
-import { $ } from "./dom.js";
+import { $, setText } from "./dom.js";
 import { fmt } from "./format.js";
 import { state, setConn as setConnState, currentError, isStale } from "./state.js";
 import { operatorMessage, staleText, commandErrorText, ERROR_TTL_MS } from "./messages.js";
 
 /** The panels that show telemetry: greyed (class "stale") while it is stale. */
 const INSTRUMENTS = ["tensions-panel", "shape-panel", "feasible-panel", "backbone-panel", "regions-panel", "plant-panel", "tip-panel"];
-
-function setText(el, t) {
-  if (el.textContent !== t) el.textContent = t;
-}
 
 export function setBanner(s) {
   const el = $("state");

@@ -2,7 +2,7 @@
 // several sections, grouped by the section where each tendon ends.
 
 import * as F from "./fields.js";
-import { $ } from "./dom.js";
+import { $, setText } from "./dom.js";
 import { fmt } from "./format.js";
 
 /** The bar rows in tendon order (config order), whatever groups hold them. */
@@ -54,10 +54,6 @@ function barRow(name, i) {
     `<span class="group">measured <span class="num mt">-</span> N</span></span>`;
   row.querySelector(".name").textContent = name;
   return row;
-}
-
-function setText(el, t) {
-  if (el.textContent !== t) el.textContent = t;
 }
 
 /** A round step (1, 2 or 5 times a power of ten) near `x`. */
