@@ -2,6 +2,8 @@
 //! list against the scalar form bit for bit, and proptest over random coupled designs
 //! against the clarabel LP (minimax's optimum) and a clarabel QP (its least-norm point).
 
+mod common;
+
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus, ZeroConeT};
 use proptest::prelude::*;
@@ -382,13 +384,7 @@ fn the_minimax_peak_gradient_is_a_subgradient_of_the_peak() {
         let cfg = tendon_teleop::Config::load(std::path::Path::new(file)).unwrap();
         let mut model = Model::from_config(&cfg, Some(ResolverKind::Minimax)).unwrap();
         let qs = tendon_teleop::cli::bench::commands(&model, cfg.controller.max_curvature, 300);
-        let mut state = 0x2545_F491_4F6C_DD1Du64;
-        let mut next = move || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        };
+        let mut rng = common::XorShift(0x2545_F491_4F6C_DD1D);
         let (lo, sm) = (model.min_tension, model.man.sec_m);
         let (mut on_a_piece, mut checked) = (0, 0);
         for q in &qs {
@@ -402,7 +398,7 @@ fn the_minimax_peak_gradient_is_a_subgradient_of_the_peak() {
             );
             let mut d = Q::zeros_sections(model.man.k, sm);
             for r in 0..model.man.m {
-                d.v[r] = next() * if r % sm == sm - 1 { 1e-3 } else { 10.0 };
+                d.v[r] = (rng.uniform() - 0.5) * if r % sm == sm - 1 { 1e-3 } else { 10.0 };
             }
             let h = 1e-6;
             let mut at = |s: f64| {
