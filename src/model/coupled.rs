@@ -251,7 +251,7 @@ impl Coupled {
             eps_des[j] = ej;
             // 1. The section's curvature magnitude.
             if let Some(kmax) = self.parts[j].kmax {
-                let norm = kj[0].hypot(kj[1]);
+                let norm = super::hypot(kj[0], kj[1]);
                 if norm > kmax {
                     reasons |= ClipReason::MAX_CURVATURE;
                     kappa[j] = scale_to(kj, norm, kmax);

@@ -230,7 +230,7 @@ impl InputFilter {
     /// The range [v_min, v_max] of sum tau' over tau' >= 0 with sum c_i tau'_i = u'
     /// (v_max = inf when unbounded); `None` when u' is not producible.
     fn axial_range(&self, u: [f64; 2]) -> Option<(f64, f64)> {
-        let un = u[0].hypot(u[1]);
+        let un = super::hypot(u[0], u[1]);
         let tiny = TOL * self.scale * (1.0 + un / self.scale);
         if self.m == 2 {
             let u = u[0];
@@ -308,7 +308,7 @@ impl InputFilter {
         match self.cone {
             Cone::Plane => true,
             Cone::Wedge { a, b } => {
-                let un = u[0].hypot(u[1]);
+                let un = super::hypot(u[0], u[1]);
                 let tol = 1e-12 * un;
                 let ab = cross2(a, b);
                 if ab.abs() <= 1e-12 {

@@ -147,24 +147,46 @@ impl Chain {
     }
 
     fn jacobian(&self, q: &Q) -> (Vec3, TipJacobian) {
+        self.assemble(&self.locals(q), None)
+    }
+
+    /// Each section's arc and its derivatives at q.
+    fn locals(&self, q: &Q) -> [(Local, LocalDerivs); S_MAX] {
+        let mut out = [(Local::default(), LocalDerivs::default()); S_MAX];
+        for (j, o) in out.iter_mut().enumerate().take(self.k) {
+            let (kx, ky, s) = self.section(q, j);
+            *o = local_derivs(kx, ky, s);
+        }
+        out
+    }
+
+    /// The tip and its Jacobian from each section's arc (section j's replaced by `other`'s
+    /// second when given: the others are the same when only section j's q changes).
+    fn assemble(
+        &self,
+        locals: &[(Local, LocalDerivs); S_MAX],
+        other: Option<(usize, &(Local, LocalDerivs))>,
+    ) -> (Vec3, TipJacobian) {
+        let at = |j: usize| match other {
+            Some((i, o)) if i == j => o,
+            _ => &locals[j],
+        };
         let mut jac = [[0.0; M_MAX]; 3];
         let mut rpre = [IDENTITY; S_MAX + 1];
         let mut ppre = [[0.0; 3]; S_MAX + 1];
-        let mut d = [LocalDerivs::default(); S_MAX];
         for j in 0..self.k {
-            let (kx, ky, s) = self.section(q, j);
-            let (a, dj) = local_derivs(kx, ky, s);
-            d[j] = dj;
+            let a = &at(j).0;
             ppre[j + 1] = add(ppre[j], mul_v(&rpre[j], a.p));
             rpre[j + 1] = mul_m(&rpre[j], &a.r);
         }
         let tip = ppre[self.k];
         for j in 0..self.k {
+            let d = &at(j).1;
             // The tip in section j's tip frame.
             let rj = mul_tv(&rpre[j + 1], sub(tip, ppre[j + 1]));
             let mut cols = [[0.0; 3]; 3];
             for (c, col) in cols.iter_mut().enumerate() {
-                *col = mul_v(&rpre[j], add(d[j].dp[c], mul_v(&d[j].dr[c], rj)));
+                *col = mul_v(&rpre[j], add(d.dp[c], mul_v(&d.dr[c], rj)));
             }
             let o = j * self.sm;
             let eps_col = scale(cols[2], -self.lb[j]);
@@ -239,10 +261,11 @@ fn arc_coeffs(t: f64) -> [f64; 4] {
         [a, b, da, db]
     } else {
         let th = t.sqrt();
-        let (s, c) = th.sin_cos();
-        let h = (0.5 * th).sin();
-        // 1 - cos theta without cancellation.
-        let omc = 2.0 * h * h;
+        // From the half angle: sin theta = 2 sin(theta/2) cos(theta/2) and 1 - cos theta =
+        // 2 sin^2(theta/2) without cancellation.
+        let (h, hc) = (0.5 * th).sin_cos();
+        let (s, omc) = (2.0 * h * hc, 2.0 * h * h);
+        let c = 1.0 - omc;
         [s / th, omc / t, (th * c - s) / (2.0 * th * t), (th * s - 2.0 * omc) / (2.0 * t * t)]
     }
 }
@@ -252,6 +275,11 @@ fn local(kx: f64, ky: f64, s: f64) -> Local {
     let (a, b) = (s * ky, -s * kx);
     let t = a * a + b * b;
     let [ca, cb, _, _] = arc_coeffs(t);
+    local_of(a, b, t, ca, cb, s)
+}
+
+/// [`local`] from the rotation vector (a, b), t = a^2 + b^2 and A(t), B(t).
+fn local_of(a: f64, b: f64, t: f64, ca: f64, cb: f64, s: f64) -> Local {
     Local {
         p: [s * cb * b, -s * cb * a, s * ca],
         r: [
@@ -267,7 +295,7 @@ fn local_derivs(kx: f64, ky: f64, s: f64) -> (Local, LocalDerivs) {
     let (a, b) = (s * ky, -s * kx);
     let t = a * a + b * b;
     let [ca, cb, da, db] = arc_coeffs(t);
-    let l = local(kx, ky, s);
+    let l = local_of(a, b, t, ca, cb, s);
     // With respect to the rotation vector's components a = s ky and b = -s kx.
     let pa = [2.0 * a * db * b, -(2.0 * a * db * a + cb), 2.0 * a * da];
     let pb = [2.0 * b * db * b + cb, -2.0 * b * db * a, 2.0 * b * da];
@@ -376,6 +404,21 @@ fn mul_n(a: &[[f64; M_MAX]; M_MAX], b: &[[f64; M_MAX]; M_MAX], m: usize) -> [[f6
     c
 }
 
+/// P H P for symmetric P and H (leading m x m blocks): H P, then P of it on and above
+/// the diagonal, mirrored.
+fn project(p: &[[f64; M_MAX]; M_MAX], h: &[[f64; M_MAX]; M_MAX], m: usize) -> [[f64; M_MAX]; M_MAX] {
+    let t = mul_n(h, p, m);
+    let mut c = [[0.0; M_MAX]; M_MAX];
+    for i in 0..m {
+        for j in i..m {
+            let v: f64 = (0..m).map(|k| p[i][k] * t[k][j]).sum();
+            c[i][j] = v;
+            c[j][i] = v;
+        }
+    }
+    c
+}
+
 /// a v for the leading m x m block.
 fn mul_nv(a: &[[f64; M_MAX]; M_MAX], v: &[f64; M_MAX], m: usize) -> [f64; M_MAX] {
     let mut y = [0.0; M_MAX];
@@ -385,16 +428,29 @@ fn mul_nv(a: &[[f64; M_MAX]; M_MAX], v: &[f64; M_MAX], m: usize) -> [f64; M_MAX]
     y
 }
 
-/// Solve the symmetric positive definite m x m system a x = b (Cholesky); `None` when a
-/// is not numerically positive definite.
-fn solve_spd(a: &[[f64; M_MAX]; M_MAX], b: &[f64; M_MAX], m: usize) -> Option<[f64; M_MAX]> {
-    let mut l = [[0.0; M_MAX]; M_MAX];
+/// Solve the symmetric positive definite m x m system a x = b (Cholesky). When a is not
+/// numerically positive definite: the first pivot that fails (its value s) and the vector
+/// u = (-B^-1 b, 1, 0...) of the leading block [[B, b], [b^T, c]] where it failed, so
+/// u^T a u = s: the witness that a is not positive definite.
+fn solve_spd(mut a: [[f64; M_MAX]; M_MAX], b: &[f64; M_MAX], m: usize) -> Result<[f64; M_MAX], (f64, [f64; M_MAX])> {
+    // In place: L overwrites the lower triangle of a as it is computed (each entry read
+    // before it is written).
+    let l = &mut a;
     for i in 0..m {
         for j in 0..=i {
-            let s = a[i][j] - (0..j).map(|k| l[i][k] * l[j][k]).sum::<f64>();
+            let s = l[i][j] - (0..j).map(|k| l[i][k] * l[j][k]).sum::<f64>();
             if i == j {
-                if !(s > 1e-14 * a[i][i].abs()) {
-                    return None;
+                if !(s > 1e-14 * l[i][i].abs()) {
+                    // Row i of L so far is L_B^-1 b; B^-1 b = L_B^-T of it.
+                    let mut u = [0.0; M_MAX];
+                    for r in (0..i).rev() {
+                        u[r] = (l[i][r] - (r + 1..i).map(|k| l[k][r] * u[k]).sum::<f64>()) / l[r][r];
+                    }
+                    for v in &mut u[..i] {
+                        *v = -*v;
+                    }
+                    u[i] = 1.0;
+                    return Err((s, u));
                 }
                 l[i][i] = s.sqrt();
             } else {
@@ -410,7 +466,7 @@ fn solve_spd(a: &[[f64; M_MAX]; M_MAX], b: &[f64; M_MAX], m: usize) -> Option<[f
     for i in (0..m).rev() {
         x[i] = (y[i] - (i + 1..m).map(|k| l[k][i] * x[k]).sum::<f64>()) / l[i][i];
     }
-    Some(x)
+    Ok(x)
 }
 
 /// The unit eigenvector of the most negative eigenvalue of the symmetric m x m block of
@@ -639,6 +695,16 @@ struct Point {
     err: f64,
 }
 
+/// [`Ctx::quad`]: the quadratic model at one iterate.
+#[derive(Clone, Copy)]
+struct Quad {
+    h: [[f64; M_MAX]; M_MAX],
+    grad: [f64; M_MAX],
+    x0: [f64; M_MAX],
+    big: f64,
+    newton: bool,
+}
+
 impl Ctx {
     fn m(&self) -> usize {
         self.chain.k * self.chain.sm
@@ -667,7 +733,7 @@ impl Ctx {
             let o = j * sm;
             q.v[o + sm - 1] = q.v[o + sm - 1].clamp(-EPS_BOX, EPS_BOX);
             let ky = if sm == 3 { q.v[o + 1] } else { 0.0 };
-            let n = q.v[o].hypot(ky);
+            let n = super::hypot(q.v[o], ky);
             let lim = self.kmax[j] * (1.0 - 1e-12);
             if n > lim {
                 q.v[o] *= lim / n;
@@ -687,15 +753,24 @@ impl Ctx {
     /// The residual curvature S = sum_i e_i d^2 p_i / dq^2 at `at` (e the tip error), by
     /// forward differences of the analytic Jacobian over the free rows: the term
     /// Gauss-Newton leaves out, which matters when the target is far out of reach.
-    fn residual_curvature(&self, at: &Point, jac: &TipJacobian, free_eps: bool) -> [[f64; M_MAX]; M_MAX] {
+    fn residual_curvature(
+        &self,
+        at: &Point,
+        jac: &TipJacobian,
+        locals: &[(Local, LocalDerivs); S_MAX],
+        free_eps: bool,
+    ) -> [[f64; M_MAX]; M_MAX] {
         let m = self.m();
         let e = self.error_vector(at);
         let mut s = [[0.0; M_MAX]; M_MAX];
+        // A change of q_c changes only its own section's arc (`locals`: each one's at q).
         for c in (0..m).filter(|&c| free_eps || !self.is_eps(c)) {
             let h = 1e-6 * (1.0 + at.q.v[c].abs());
             let mut qh = at.q;
             qh.v[c] += h;
-            let (_, jh) = self.chain.jacobian(&qh);
+            let j = c / self.chain.sm;
+            let (kx, ky, sj) = self.chain.section(&qh, j);
+            let (_, jh) = self.chain.assemble(locals, Some((j, &local_derivs(kx, ky, sj))));
             for r in 0..m {
                 s[r][c] = (0..3).map(|i| e[i] * (jh[i][r] - jac[i][r])).sum::<f64>() / h;
             }
@@ -719,39 +794,13 @@ impl Ctx {
         e
     }
 
-    /// The step (T5) from `at`, in the free rows (the strains only with `free_eps`),
-    /// orthogonal to the normals `cut`, limited to `radius`: the change of q, the step's
-    /// weighted length and (Newton only, else infinite) the model's gain. With `s` (the
-    /// residual curvature) a Newton step, else damped least squares. Where the matrix is
-    /// not positive definite mu grows until it is, and at a saddle (no gradient, negative
-    /// curvature) the step follows the most negative curvature.
-    #[allow(clippy::too_many_arguments)]
-    fn step(
-        &self,
-        at: &Point,
-        jac: &TipJacobian,
-        s: Option<&[[f64; M_MAX]; M_MAX]>,
-        free_eps: bool,
-        cut: &Normals,
-        rho: f64,
-        radius: f64,
-    ) -> ([f64; M_MAX], f64, f64) {
+    /// The quadratic model of |e|^2 / 2 at `at` in the weighted coordinates over the free
+    /// rows: G^T G less the residual curvature `s` (Newton) or not (Gauss-Newton), the
+    /// gradient G^T e and the pull toward the reference (G the weighted Jacobian).
+    fn quad(&self, at: &Point, jac: &TipJacobian, s: Option<&[[f64; M_MAX]; M_MAX]>, free_eps: bool) -> Quad {
         let m = self.m();
         let e = self.error_vector(at);
         let free = |r: usize| free_eps || !self.is_eps(r);
-        // The projector P onto the free rows less the (orthonormal) normals.
-        let mut p = [[0.0; M_MAX]; M_MAX];
-        for r in (0..m).filter(|&r| free(r)) {
-            p[r][r] = 1.0;
-        }
-        for n in &cut.v[..cut.n] {
-            for r in 0..m {
-                for c in 0..m {
-                    p[r][c] -= n[r] * n[c];
-                }
-            }
-        }
-        // G^T G - S_w over the free rows, the gradient G^T e and the pull.
         let mut gw = [[0.0; M_MAX]; 3];
         let mut x0 = [0.0; M_MAX];
         for r in (0..m).filter(|&r| free(r)) {
@@ -775,6 +824,44 @@ impl Ctx {
             }
             big = big.max((0..3).map(|i| gw[i][r] * gw[i][r]).sum::<f64>());
         }
+        Quad { h, grad, x0, big, newton: s.is_some() }
+    }
+
+    /// The step (T5) from `at`, in the free rows (the strains only with `free_eps`),
+    /// orthogonal to the normals `cut`, limited to `radius`: the change of q, the step's
+    /// weighted length and (Newton only, else infinite) the model's gain. With `s` (the
+    /// residual curvature) a Newton step, else damped least squares. Where the matrix is
+    /// not positive definite mu grows until it is, and at a saddle (no gradient, negative
+    /// curvature) the step follows the most negative curvature.
+    #[allow(clippy::too_many_arguments)]
+    fn step(
+        &self,
+        at: &Point,
+        quad: &Quad,
+        free_eps: bool,
+        cut: &Normals,
+        rho: f64,
+        radius: f64,
+    ) -> ([f64; M_MAX], f64, f64) {
+        let m = self.m();
+        let e = self.error_vector(at);
+        let free = |r: usize| free_eps || !self.is_eps(r);
+        // The projector P onto the free rows less the (orthonormal) normals.
+        let mut p = [[0.0; M_MAX]; M_MAX];
+        for r in (0..m).filter(|&r| free(r)) {
+            p[r][r] = 1.0;
+        }
+        for n in &cut.v[..cut.n] {
+            for r in 0..m {
+                for c in 0..m {
+                    p[r][c] -= n[r] * n[c];
+                }
+            }
+        }
+        let Quad { ref h, grad, x0, big, newton } = *quad;
+        // H, with the curvature along the circles of the curvature limits cut (a copy only
+        // then).
+        let mut bent: Option<[[f64; M_MAX]; M_MAX]> = None;
         // A section's curvature limit is a circle in (kappa_x, kappa_y): the step along it
         // sees its curvature, the Lagrangian's lambda d^2 g (lambda the gradient's push
         // against the bound, 1/R the circle's curvature in the weighted coordinates), so a
@@ -786,7 +873,7 @@ impl Ctx {
                 }
                 let o = (id - 1) * 3;
                 let (kx, ky) = (at.q.v[o], at.q.v[o + 1]);
-                let kn = kx.hypot(ky);
+                let kn = super::hypot(kx, ky);
                 let big_r = self.w[o] * kn;
                 if !(big_r > 0.0) {
                     continue;
@@ -794,6 +881,7 @@ impl Ctx {
                 let nv = [kx / kn, ky / kn];
                 let lambda = grad[o] * nv[0] + grad[o + 1] * nv[1];
                 if lambda > 0.0 {
+                    let h = bent.get_or_insert(*h);
                     for a in 0..2 {
                         for b in 0..2 {
                             let i = if a == b { 1.0 } else { 0.0 };
@@ -806,7 +894,14 @@ impl Ctx {
         // Without normals P is the free rows' diagonal, which H, the gradient and the pull
         // already keep to: the products would return them unchanged.
         let plain = cut.n == 0;
-        let ph = if plain { h } else { mul_n(&p, &mul_n(&h, &p, m), m) };
+        let h = bent.as_ref().unwrap_or(h);
+        let projected;
+        let ph = if plain {
+            h
+        } else {
+            projected = project(&p, h, m);
+            &projected
+        };
         let grad = if plain { grad } else { mul_nv(&p, &grad, m) };
         let mut x0 = if plain { x0 } else { mul_nv(&p, &x0, m) };
         // The pull is a secondary goal: no longer than the tip error (or the tolerance) and
@@ -824,27 +919,44 @@ impl Ctx {
         // The model is convex at the damping asked for (else its gain means nothing).
         let mut convex = false;
         for tries in 0..40 {
-            let mut a = ph;
+            let mut a = *ph;
             let mut rhs = [0.0; M_MAX];
             for r in 0..m {
-                for c in 0..m {
-                    let i = if r == c { 1.0 } else { 0.0 };
-                    a[r][c] += mu * p[r][c] + (i - p[r][c]);
+                // mu P + (I - P): on the diagonal alone when P is (no normals).
+                if plain {
+                    a[r][r] += mu * p[r][r] + (1.0 - p[r][r]);
+                } else {
+                    for c in 0..m {
+                        let i = if r == c { 1.0 } else { 0.0 };
+                        a[r][c] += mu * p[r][c] + (i - p[r][c]);
+                    }
                 }
                 rhs[r] = grad[r] + mu * x0[r];
             }
-            if let Some(v) = solve_spd(&a, &rhs, m) {
-                x = Some(v);
-                convex = tries == 0;
-                break;
+            match solve_spd(a, &rhs, m) {
+                Ok(v) => {
+                    x = Some(v);
+                    convex = tries == 0;
+                    break;
+                }
+                Err((piv, u)) => {
+                    // u^T a u = piv and raising mu by d adds d u^T P u to it: every rung of
+                    // the ladder below mu - piv / u^T P u fails too, so it is skipped (the
+                    // same mu as climbing it, in fewer factorisations).
+                    let upu: f64 = (0..m).map(|r| u[r] * (0..m).map(|c| p[r][c] * u[c]).sum::<f64>()).sum();
+                    let need = if upu > 0.0 && piv < 0.0 { mu - 0.5 * piv / upu } else { 0.0 };
+                    mu = (mu * 10.0).max(1e-12 * big);
+                    while mu < need {
+                        mu = (mu * 10.0).max(1e-12 * big);
+                    }
+                }
             }
-            mu = (mu * 10.0).max(1e-12 * big);
         }
         let mut x = x.unwrap_or([0.0; M_MAX]);
         let gn = grad[..m].iter().map(|v| v * v).sum::<f64>().sqrt();
-        if s.is_some() && gn <= 1e-9 * norm(e) * big.sqrt() {
+        if newton && gn <= 1e-9 * norm(e) * big.sqrt() {
             // A saddle: follow the most negative curvature of P H P, if any.
-            if let Some(v) = most_negative_curvature(&ph, m) {
+            if let Some(v) = most_negative_curvature(ph, m) {
                 for r in 0..m {
                     x[r] = radius * v[r];
                 }
@@ -854,8 +966,8 @@ impl Ctx {
         let x = if plain { x } else { mul_nv(&p, &x, m) };
         // The Newton model's decrease of |e|^2 / 2 over the whole step, before the trust
         // radius (only Newton's is used).
-        let gain = if convex && s.is_some() {
-            let hx = mul_nv(&ph, &x, m);
+        let gain = if convex && newton {
+            let hx = mul_nv(ph, &x, m);
             (0..m).map(|r| x[r] * (grad[r] - 0.5 * hx[r])).sum::<f64>()
         } else {
             f64::INFINITY
@@ -874,9 +986,10 @@ impl Ctx {
     /// curvature at its limit (radial), with free strains a strain at the least or largest
     /// of its range (`strains(q, j)`; with several sections the range moves with the
     /// curvatures and the next section's strain), and the tension ceiling `hi` (the
-    /// gradient of the largest tension: `peak_grad`, the resolver's closed form at q, else
-    /// of `peak`). The strain bounds and the minimax optimum are piecewise linear in q, so
-    /// forward differences give the gradient of the piece.
+    /// gradient of the largest tension: `ceiling(q, true)`, the resolver's closed form, else
+    /// forward differences of `ceiling(q, false)`, computed only near the ceiling). The
+    /// strain bounds and the minimax optimum are piecewise linear in q, so forward
+    /// differences give the gradient of the piece.
     ///
     /// A bound counts as active within 1e-9 of its limit (relative), or within 1e-5 when
     /// it is in `keep` (cut by the step just kept, or met by a rejected trial: such a step
@@ -892,8 +1005,7 @@ impl Ctx {
         reach: f64,
         skip: &Ids,
         hi: Option<f64>,
-        peak_grad: Option<(f64, [f64; M_MAX])>,
-        mut peak: impl FnMut(&Q) -> f64,
+        mut ceiling: impl FnMut(&Q, bool) -> (f64, Option<[f64; M_MAX]>),
         strains: impl Fn(&Q, usize) -> (f64, f64),
     ) -> Normals {
         let (k, sm, m) = (self.chain.k, self.chain.sm, self.m());
@@ -918,7 +1030,7 @@ impl Ctx {
         for j in 0..k {
             let o = j * sm;
             let ky = if sm == 3 { q.v[o + 1] } else { 0.0 };
-            let n = q.v[o].hypot(ky);
+            let n = super::hypot(q.v[o], ky);
             if n > 0.0 && !skip.has(1 + j) && n >= self.kmax[j] * (1.0 - band(1 + j)) {
                 let mut v = [0.0; M_MAX];
                 v[o] = q.v[o] / n / self.w[o];
@@ -952,18 +1064,17 @@ impl Ctx {
             }
         }
         if let Some(hi) = hi.filter(|_| !skip.has(CEILING)) {
-            let top = peak_grad.map_or_else(|| peak(q), |(top, _)| top);
+            let top = ceiling(q, false).0;
             if top >= hi * (1.0 - band(CEILING)) {
-                let weighted = |(_, g): (f64, [f64; M_MAX])| {
-                    let mut grad = [0.0; M_MAX];
-                    for r in (0..m).filter(|&r| free(r)) {
-                        grad[r] = g[r] / self.w[r];
+                let grad = match ceiling(q, true) {
+                    (_, Some(g)) => {
+                        let mut grad = [0.0; M_MAX];
+                        for r in (0..m).filter(|&r| free(r)) {
+                            grad[r] = g[r] / self.w[r];
+                        }
+                        Some(grad)
                     }
-                    grad
-                };
-                let grad = match peak_grad {
-                    Some(pg) => Some(weighted(pg)),
-                    None => gradient(&mut peak, top),
+                    (_, None) => gradient(&mut |x: &Q| ceiling(x, false).0, top),
                 };
                 if let Some(grad) = grad {
                     if within(CEILING, top - hi, &grad) {
@@ -1014,7 +1125,26 @@ fn strain_range(man: &Manipulator, filter: &InputFilter, coupled: Option<&Couple
 struct Linear {
     q: Q,
     jac: TipJacobian,
+    /// Each section's arc and its derivatives at q.
+    locals: [(Local, LocalDerivs); S_MAX],
     s: Option<[[f64; M_MAX]; M_MAX]>,
+    /// The quadratic model at q, Newton's or Gauss-Newton's.
+    quad: Option<Quad>,
+}
+
+/// How a [`Run::phase`] ended.
+#[derive(Clone, Copy, PartialEq, Debug)]
+enum End {
+    /// Within the stopping distance of the target.
+    Reached,
+    /// Out of reach, at the nearest tip it finds.
+    Settled,
+    /// Two calls that took the error down by less than a tenth (only when asked).
+    Stalled,
+    /// No step left, or one refused at every damping.
+    Stuck,
+    /// At its limit of filter calls.
+    Cap,
 }
 
 /// The running state of one solve.
@@ -1024,12 +1154,29 @@ struct Run<'a> {
     best: Point,
     calls: usize,
     max_calls: usize,
+    /// The last largest tension the filter computed, and where.
+    last_peak: Option<(Q, f64)>,
 }
 
 impl Run<'_> {
     fn filter(&mut self, q: &Q) -> (Q, ClipReason) {
         self.calls += 1;
-        self.model.filter_q(q)
+        // As [`Model::filter_q`], keeping the last largest tension the filter computed (at
+        // its answer, unless the ceiling cut the command), which the bounds then reuse.
+        let Model { man, resolver, min_tension, filter, coupled, .. } = &mut *self.model;
+        let (man, lo) = (&*man, *min_tension);
+        let mut last = self.last_peak;
+        let mut peak = |x: &Q| {
+            let v = resolver.peak(man, x, lo);
+            last = Some((*x, v));
+            v
+        };
+        let f = match coupled {
+            Some(c) => c.filter(q, &mut peak),
+            None => filter.apply(q, &mut peak),
+        };
+        self.last_peak = last;
+        (f.q, f.reasons)
     }
 
     /// The bounds active at the feasible `q` ([`Ctx::active_at`] with the model's filter
@@ -1046,11 +1193,18 @@ impl Run<'_> {
         let Model { man, resolver, min_tension, filter, coupled, .. } = &mut *self.model;
         let (man, filter, coupled) = (&*man, &*filter, coupled.as_deref());
         let hi = filter.limits().max_tension;
-        // The ceiling's gradient in closed form where the resolver has one.
-        let peak_grad = hi.filter(|_| !skip.has(CEILING)).and_then(|_| resolver.peak_gradient(man, q, *min_tension));
-        let peak = |q: &Q| resolver.peak(man, q, *min_tension);
+        // The largest tension at q and, when asked, its gradient in closed form where the
+        // resolver has one.
+        let last = self.last_peak;
+        let ceiling = |x: &Q, grad: bool| match grad.then(|| resolver.peak_gradient(man, x, *min_tension)).flatten() {
+            Some((top, g)) => (top, Some(g)),
+            None => match last {
+                Some((lq, v)) if !grad && lq == *x => (v, None),
+                _ => (resolver.peak(man, x, *min_tension), None),
+            },
+        };
         let strains = |x: &Q, j: usize| strain_range(man, filter, coupled, x, j);
-        self.ctx.active_at(q, free_eps, keep, loose, reach, skip, hi, peak_grad, peak, strains)
+        self.ctx.active_at(q, free_eps, keep, loose, reach, skip, hi, ceiling, strains)
     }
 
     /// After a rejected trial that met the bounds `met`: the bounds active at `q` with
@@ -1068,7 +1222,7 @@ impl Run<'_> {
     /// default (phase A) or free (phase B), until the target is reached to `ctx.stop` with
     /// a step below `ctx.tol`, the iteration stalls (phase A) or cannot go on, or `limit`
     /// filter calls have been made in all.
-    fn phase(&mut self, free_eps: bool, limit: usize) {
+    fn phase(&mut self, free_eps: bool, limit: usize, stall: bool) -> End {
         let limit = limit.min(self.max_calls);
         let m = self.ctx.m();
         let length = self.ctx.chain.length(&self.best.q).max(1e-9);
@@ -1078,7 +1232,13 @@ impl Run<'_> {
         // The bounds active at the current point (after a rejected trial, also those it met
         // that are within the loose band here).
         let start = self.best.q;
-        let mut active = self.active_at(&start, free_eps, &Ids::NONE);
+        let mut every = Ids::NONE;
+        every.add(CEILING);
+        for j in 0..self.ctx.chain.k {
+            every.add(1 + j);
+            every.add(1 + S_MAX + j);
+        }
+        let mut active = self.active_within(&start, free_eps, &every, f64::INFINITY, self.ctx.tol, &Ids::NONE);
         // The error before each of the last calls, to tell a stall.
         let mut history = [f64::INFINITY; 2];
         let mut newton = false;
@@ -1098,8 +1258,9 @@ impl Run<'_> {
             // The linearisation at `at`, kept across refused trials (they retry from the same
             // point).
             if lin.as_ref().is_none_or(|l: &Linear| l.q != at.q) {
-                let (_, jac) = self.ctx.chain.jacobian(&at.q);
-                lin = Some(Linear { q: at.q, jac, s: None });
+                let locals = self.ctx.chain.locals(&at.q);
+                let (_, jac) = self.ctx.chain.assemble(&locals, None);
+                lin = Some(Linear { q: at.q, jac, locals, s: None, quad: None });
             }
             let l = lin.as_mut().expect("just set");
             // Newton once Gauss-Newton is seen to crawl with the tip far from the target (a
@@ -1107,18 +1268,20 @@ impl Run<'_> {
             // curvature, which Gauss-Newton leaves out, matters), or finds no step at all.
             let far = at.err > 100.0 * self.ctx.tol;
             if newton && far && l.s.is_none() {
-                l.s = Some(self.ctx.residual_curvature(&at, &l.jac, free_eps));
+                l.s = Some(self.ctx.residual_curvature(&at, &l.jac, &l.locals, free_eps));
             }
-            let s = if newton && far { l.s } else { None };
-            let jac = l.jac;
+            let s = if newton && far { l.s.as_ref() } else { None };
+            if l.quad.is_none_or(|qd| qd.newton != s.is_some()) {
+                l.quad = Some(self.ctx.quad(&at, &l.jac, s, free_eps));
+            }
+            let quad = l.quad.as_ref().expect("just set");
             // The step, orthogonal to each bound it would push past (orthonormalised).
             let mut cut = Normals::NONE;
             let mut used = [false; NC_MAX];
-            let near = active;
             let (dq, len, gain) = loop {
-                let (dq, len, gain) = self.ctx.step(&at, &jac, s.as_ref(), free_eps, &cut, rho, radius);
+                let (dq, len, gain) = self.ctx.step(&at, quad, free_eps, &cut, rho, radius);
                 let mut more = false;
-                for (i, n) in near.v[..near.n].iter().enumerate() {
+                for (i, n) in active.v[..active.n].iter().enumerate() {
                     let out: f64 = (0..m).map(|r| dq[r] * self.ctx.w[r] * n[r]).sum();
                     if !used[i] && out > 1e-12 * len {
                         used[i] = true;
@@ -1131,7 +1294,7 @@ impl Run<'_> {
                             }
                         }
                         if v[..m].iter().map(|x| x * x).sum::<f64>() > 1e-6 {
-                            cut.put(near.id[i], &v, m);
+                            cut.put(active.id[i], &v, m);
                             more = true;
                         }
                     }
@@ -1141,32 +1304,35 @@ impl Run<'_> {
                 }
             };
             if at.err <= self.ctx.stop && len <= self.ctx.tol {
-                return;
+                return End::Reached;
             }
             // Settled out of reach: the step has shrunk below 1e-3 tolerance (10 nm), or the
             // Newton model, which knows the residual's curvature, expects the whole step to
             // bring the tip nearer by under 1e-2 tolerance (0.1 um).
             let out = at.err > self.ctx.tol;
-            let settled = out && (len <= 1e-3 * self.ctx.tol || (s.is_some() && gain < 1e-2 * self.ctx.tol * at.err));
-            if let (true, Some((before, refused))) = (settled || !(len > 1e-15 * length), prior) {
-                // The bounds met leave no step. Met by a step within the tolerance, they
-                // hold here: settled. Else back to the bounds before, a tenth of the step.
-                if out && refused <= self.ctx.tol {
-                    return;
+            let settled = out && (len <= 1e-3 * self.ctx.tol || (s.is_some() && gain < 1e-1 * self.ctx.tol * at.err));
+            if settled || !(len > 1e-15 * length) {
+                if let Some((before, refused)) = prior.take() {
+                    // The bounds met leave no step. Met by a step within the tolerance,
+                    // they hold here: settled. Else back to the bounds before, a tenth of
+                    // the step.
+                    if out && refused <= self.ctx.tol {
+                        return End::Settled;
+                    }
+                    tried = Some((at.q, active.ids()));
+                    (active, radius, forced) = (before, (0.1 * refused).min(self.ctx.tol), Ids::NONE);
+                    continue;
                 }
-                tried = Some((at.q, active.ids()));
-                (active, radius, prior, forced) = (before, (0.1 * refused).min(self.ctx.tol), None, Ids::NONE);
-                continue;
             }
             if settled {
-                return;
+                return End::Settled;
             }
             if !(len > 1e-15 * length) {
                 if far && !newton {
                     newton = true;
                     continue;
                 }
-                return;
+                return End::Stuck;
             }
             let mut trial = at.q;
             for r in 0..m {
@@ -1178,9 +1344,9 @@ impl Run<'_> {
             let (q, _) = self.filter(&self.ctx.clamp(trial));
             // The bounds this step was cut by (their ids).
             let mut kept = Ids::NONE;
-            for (i, used) in used.iter().enumerate().take(near.n) {
+            for (i, used) in used.iter().enumerate().take(active.n) {
                 if *used {
-                    kept.add(near.id[i]);
+                    kept.add(active.id[i]);
                 }
             }
             let met = self.active_at(&q, free_eps, &kept);
@@ -1202,10 +1368,22 @@ impl Run<'_> {
                     let more = self.active_within(&p.q, free_eps, &forced, f64::INFINITY, radius, &met.ids());
                     active.merge(&more, m);
                 }
+                // The other bounds that cut the step, where the filter left the point within
+                // the tolerance of them (the next step would meet them again at once).
+                let mut rest = Ids::NONE;
+                for &id in &kept.id[..kept.n] {
+                    if !forced.has(id) && !active.ids().has(id) {
+                        rest.add(id);
+                    }
+                }
+                if rest.n > 0 {
+                    let more = self.active_within(&p.q, free_eps, &rest, f64::INFINITY, self.ctx.tol, &active.ids());
+                    active.merge(&more, m);
+                }
                 rho = (rho * 0.1).max(1e-12);
                 radius = (radius * 2.0).min(length);
                 if settled {
-                    return;
+                    return End::Settled;
                 }
             } else if let Some(more) = self.bounds_met_near(&at.q, free_eps, &active, &met) {
                 // Bounds met on the way that hold near here too: the retry respects them, at
@@ -1246,16 +1424,17 @@ impl Run<'_> {
                 active = more;
             } else {
                 rho *= 10.0;
-                radius *= 0.25;
+                radius = 0.25 * radius.min(len);
                 if rho > 1e4 {
-                    return;
+                    return End::Stuck;
                 }
             }
-            // Phase A hands a stall to phase B; phase B goes on to the cap.
-            if !free_eps && self.best.err > 0.9 * before && self.best.err > self.ctx.stop {
-                return;
+            // With `stall`, a stall ends the phase (phase A hands it to phase B).
+            if stall && self.best.err > 0.9 * before && self.best.err > self.ctx.stop {
+                return End::Stalled;
             }
         }
+        End::Cap
     }
 }
 
@@ -1334,8 +1513,9 @@ pub fn ik_with(model: &mut Model, target: Vec3, current: &Q, opts: &IkOptions) -
     let finite = target.iter().all(|v| v.is_finite());
     // Several sections start at the filter's strains of the default (phase A's).
     let start = ctx.clamp(if k > 1 && finite { ctx.with_default_eps(*current) } else { *current });
-    let (q0, _) = model.filter_q(&start);
-    let mut run = Run { model, best: ctx.point(q0), ctx, calls: 1, max_calls };
+    let mut run = Run { model, best: ctx.point(start), ctx, calls: 0, max_calls, last_peak: None };
+    let (q0, _) = run.filter(&start);
+    run.best = run.ctx.point(q0);
     if !finite {
         let b = run.best;
         return IkResult {
@@ -1360,7 +1540,7 @@ pub fn ik_with(model: &mut Model, target: Vec3, current: &Q, opts: &IkOptions) -
     }
     // Phase A (several sections) may use all but a third of the calls.
     if k > 1 {
-        run.phase(false, max_calls - max_calls / 3);
+        run.phase(false, max_calls - max_calls / 3, true);
     }
     let freed = k == 1 || run.best.err > opts.tol;
     if freed && run.best.err > opts.tol {
@@ -1373,7 +1553,7 @@ pub fn ik_with(model: &mut Model, target: Vec3, current: &Q, opts: &IkOptions) -
                 run.best = pc;
             }
         }
-        run.phase(true, max_calls);
+        run.phase(true, max_calls, false);
     }
     let b = run.best;
     IkResult {
