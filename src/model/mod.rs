@@ -32,6 +32,9 @@ pub use tip::{IkOptions, IkResult, ik, ik_metric, ik_with, tip, tip_frame, tip_j
 pub const S_MAX: usize = crate::config::MAX_SECTIONS;
 /// Largest configuration dimension m (k sections of planar 2 or spatial 3 rows).
 pub const M_MAX: usize = 3 * S_MAX;
+/// Largest tendon count n.
+pub const N_MAX: usize = crate::config::MAX_TENDONS;
+
 /// |(x, y)|: the square root of x^2 + y^2, with `f64::hypot`'s care (a few times the cost)
 /// only where the squares overflow, underflow or are not numbers.
 #[inline]
@@ -39,9 +42,6 @@ pub(crate) fn hypot(x: f64, y: f64) -> f64 {
     let s = x * x + y * y;
     if s.is_finite() && s > 1e-300 { s.sqrt() } else { x.hypot(y) }
 }
-
-/// Largest tendon count n.
-pub const N_MAX: usize = crate::config::MAX_TENDONS;
 
 /// A fixed-capacity vector of per-tendon values (tensions [N], displacements [m], ...).
 #[derive(Clone, Copy, PartialEq)]

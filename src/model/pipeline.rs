@@ -143,10 +143,20 @@ impl Model {
     /// filter, one section or coupled, with the resolver's largest tension for the
     /// ceiling). A feasible q is one this leaves unchanged. No allocation.
     pub fn filter_q(&mut self, q: &Q) -> (Q, ClipReason) {
+        self.filter_q_seen(q, |_, _| {})
+    }
+
+    /// [`Model::filter_q`], telling `seen` each largest tension [N] it computes and where.
+    pub fn filter_q_seen(&mut self, q: &Q, mut seen: impl FnMut(&Q, f64)) -> (Q, ClipReason) {
         let (man, resolver, lo) = (&self.man, &mut self.resolver, self.min_tension);
+        let mut peak = |x: &Q| {
+            let v = resolver.peak(man, x, lo);
+            seen(x, v);
+            v
+        };
         let f = match &self.coupled {
-            Some(c) => c.filter(q, |q| resolver.peak(man, q, lo)),
-            None => self.filter.apply(q, |q| resolver.peak(man, q, lo)),
+            Some(c) => c.filter(q, &mut peak),
+            None => self.filter.apply(q, &mut peak),
         };
         (f.q, f.reasons)
     }
@@ -154,16 +164,13 @@ impl Model {
     /// Filter, resolve, and map one command to displacements and counts; a non-finite value
     /// on the way or a motor target beyond i32 is an error, never a saturated result.
     pub fn solve(&mut self, q_des: &Q) -> Result<Solution, ResolveError> {
-        let (man, resolver, lo) = (&self.man, &mut self.resolver, self.min_tension);
-        let f = match &self.coupled {
-            Some(c) => c.filter(q_des, |q| resolver.peak(man, q, lo)),
-            None => self.filter.apply(q_des, |q| resolver.peak(man, q, lo)),
-        };
-        if !f.q.as_slice().iter().all(|x| x.is_finite()) {
+        let (q, reasons) = self.filter_q(q_des);
+        if !q.as_slice().iter().all(|x| x.is_finite()) {
             return Err(ResolveError::NotFinite);
         }
-        let r = resolver.resolve(man, &f.q, lo)?;
-        let displacements = man.displacements(&f.q, &r.tensions);
+        let (man, resolver, lo) = (&self.man, &mut self.resolver, self.min_tension);
+        let r = resolver.resolve(man, &q, lo)?;
+        let displacements = man.displacements(&q, &r.tensions);
         if !(r.tensions.iter().chain(displacements.iter()).all(|x| x.is_finite()) && r.max_tension.is_finite()) {
             return Err(ResolveError::NotFinite);
         }
@@ -171,8 +178,8 @@ impl Model {
         man.counts(&displacements, &mut counts[..man.n]).map_err(|i| ResolveError::TargetOverflow(i as u8))?;
         Ok(Solution {
             q_des: *q_des,
-            q: f.q,
-            reasons: f.reasons,
+            q,
+            reasons,
             tensions: r.tensions,
             max_tension: r.max_tension,
             displacements,

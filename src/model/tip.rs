@@ -1132,21 +1132,6 @@ struct Linear {
     quad: Option<Quad>,
 }
 
-/// How a [`Run::phase`] ended.
-#[derive(Clone, Copy, PartialEq, Debug)]
-enum End {
-    /// Within the stopping distance of the target.
-    Reached,
-    /// Out of reach, at the nearest tip it finds.
-    Settled,
-    /// Two calls that took the error down by less than a tenth (only when asked).
-    Stalled,
-    /// No step left, or one refused at every damping.
-    Stuck,
-    /// At its limit of filter calls.
-    Cap,
-}
-
 /// The running state of one solve.
 struct Run<'a> {
     model: &'a mut Model,
@@ -1161,22 +1146,12 @@ struct Run<'a> {
 impl Run<'_> {
     fn filter(&mut self, q: &Q) -> (Q, ClipReason) {
         self.calls += 1;
-        // As [`Model::filter_q`], keeping the last largest tension the filter computed (at
-        // its answer, unless the ceiling cut the command), which the bounds then reuse.
-        let Model { man, resolver, min_tension, filter, coupled, .. } = &mut *self.model;
-        let (man, lo) = (&*man, *min_tension);
+        // Keeping the last largest tension the filter computed (at its answer, unless the
+        // ceiling cut the command), which the bounds then reuse.
         let mut last = self.last_peak;
-        let mut peak = |x: &Q| {
-            let v = resolver.peak(man, x, lo);
-            last = Some((*x, v));
-            v
-        };
-        let f = match coupled {
-            Some(c) => c.filter(q, &mut peak),
-            None => filter.apply(q, &mut peak),
-        };
+        let f = self.model.filter_q_seen(q, |x, v| last = Some((*x, v)));
         self.last_peak = last;
-        (f.q, f.reasons)
+        f
     }
 
     /// The bounds active at the feasible `q` ([`Ctx::active_at`] with the model's filter
@@ -1222,7 +1197,7 @@ impl Run<'_> {
     /// default (phase A) or free (phase B), until the target is reached to `ctx.stop` with
     /// a step below `ctx.tol`, the iteration stalls (phase A) or cannot go on, or `limit`
     /// filter calls have been made in all.
-    fn phase(&mut self, free_eps: bool, limit: usize, stall: bool) -> End {
+    fn phase(&mut self, free_eps: bool, limit: usize) {
         let limit = limit.min(self.max_calls);
         let m = self.ctx.m();
         let length = self.ctx.chain.length(&self.best.q).max(1e-9);
@@ -1304,11 +1279,11 @@ impl Run<'_> {
                 }
             };
             if at.err <= self.ctx.stop && len <= self.ctx.tol {
-                return End::Reached;
+                return;
             }
             // Settled out of reach: the step has shrunk below 1e-3 tolerance (10 nm), or the
             // Newton model, which knows the residual's curvature, expects the whole step to
-            // bring the tip nearer by under 1e-2 tolerance (0.1 um).
+            // bring the tip nearer by under 1e-1 tolerance (1 um).
             let out = at.err > self.ctx.tol;
             let settled = out && (len <= 1e-3 * self.ctx.tol || (s.is_some() && gain < 1e-1 * self.ctx.tol * at.err));
             if settled || !(len > 1e-15 * length) {
@@ -1317,7 +1292,7 @@ impl Run<'_> {
                     // they hold here: settled. Else back to the bounds before, a tenth of
                     // the step.
                     if out && refused <= self.ctx.tol {
-                        return End::Settled;
+                        return;
                     }
                     tried = Some((at.q, active.ids()));
                     (active, radius, forced) = (before, (0.1 * refused).min(self.ctx.tol), Ids::NONE);
@@ -1325,14 +1300,14 @@ impl Run<'_> {
                 }
             }
             if settled {
-                return End::Settled;
+                return;
             }
             if !(len > 1e-15 * length) {
                 if far && !newton {
                     newton = true;
                     continue;
                 }
-                return End::Stuck;
+                return;
             }
             let mut trial = at.q;
             for r in 0..m {
@@ -1356,8 +1331,8 @@ impl Run<'_> {
             history = [history[1], at.err];
             if p.err < at.err || (p.err <= self.ctx.stop && at.err <= self.ctx.stop) {
                 newton |= far && p.err > 0.8 * at.err;
-                // Settled out of reach: a step under the tolerance that gained under 1e-3 of
-                // it (10 nm), the nearest tip found to that.
+                // Settled out of reach: a step under the tolerance that gained under 1e-2 of
+                // it (0.1 um), the nearest tip found to that.
                 let settled = p.err > self.ctx.tol && len <= self.ctx.tol && at.err - p.err <= 1e-2 * self.ctx.tol;
                 self.best = p;
                 active = met;
@@ -1383,7 +1358,7 @@ impl Run<'_> {
                 rho = (rho * 0.1).max(1e-12);
                 radius = (radius * 2.0).min(length);
                 if settled {
-                    return End::Settled;
+                    return;
                 }
             } else if let Some(more) = self.bounds_met_near(&at.q, free_eps, &active, &met) {
                 // Bounds met on the way that hold near here too: the retry respects them, at
@@ -1426,15 +1401,14 @@ impl Run<'_> {
                 rho *= 10.0;
                 radius = 0.25 * radius.min(len);
                 if rho > 1e4 {
-                    return End::Stuck;
+                    return;
                 }
             }
-            // With `stall`, a stall ends the phase (phase A hands it to phase B).
-            if stall && self.best.err > 0.9 * before && self.best.err > self.ctx.stop {
-                return End::Stalled;
+            // Phase A hands a stall to phase B; phase B goes on to the cap.
+            if !free_eps && self.best.err > 0.9 * before && self.best.err > self.ctx.stop {
+                return;
             }
         }
-        End::Cap
     }
 }
 
@@ -1513,7 +1487,9 @@ pub fn ik_with(model: &mut Model, target: Vec3, current: &Q, opts: &IkOptions) -
     let finite = target.iter().all(|v| v.is_finite());
     // Several sections start at the filter's strains of the default (phase A's).
     let start = ctx.clamp(if k > 1 && finite { ctx.with_default_eps(*current) } else { *current });
-    let mut run = Run { model, best: ctx.point(start), ctx, calls: 0, max_calls, last_peak: None };
+    // `best` is the filtered start, set at once below.
+    let unset = Point { q: start, tip: [0.0; 3], err: f64::INFINITY };
+    let mut run = Run { model, best: unset, ctx, calls: 0, max_calls, last_peak: None };
     let (q0, _) = run.filter(&start);
     run.best = run.ctx.point(q0);
     if !finite {
@@ -1540,7 +1516,7 @@ pub fn ik_with(model: &mut Model, target: Vec3, current: &Q, opts: &IkOptions) -
     }
     // Phase A (several sections) may use all but a third of the calls.
     if k > 1 {
-        run.phase(false, max_calls - max_calls / 3, true);
+        run.phase(false, max_calls - max_calls / 3);
     }
     let freed = k == 1 || run.best.err > opts.tol;
     if freed && run.best.err > opts.tol {
@@ -1553,7 +1529,7 @@ pub fn ik_with(model: &mut Model, target: Vec3, current: &Q, opts: &IkOptions) -
                 run.best = pc;
             }
         }
-        run.phase(true, max_calls, false);
+        run.phase(true, max_calls);
     }
     let b = run.best;
     IkResult {
