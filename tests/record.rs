@@ -204,7 +204,24 @@ async fn serve(args: &[&str]) -> (Proc, SocketAddr) {
         assert!(t0.elapsed() < Duration::from_secs(30), "serve did not come up");
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
+    // The server listens before its control thread's first cycle; a loaded machine can
+    // hold that thread back for a while. Up means the loop holds.
+    loop_at_least(addr, 0.0).await;
     (p, addr)
+}
+
+/// Wait (20 s at most) until the control loop on `addr` holds or runs at a loop time past
+/// `t` [s]; its telemetry.
+async fn loop_at_least(addr: SocketAddr, t: f64) -> Value {
+    let t0 = Instant::now();
+    loop {
+        let v = support::http(addr, "GET", "/api/state", &[], "").await.json();
+        if (v["state"] == "holding" || v["state"] == "running") && v["t"].as_f64().unwrap_or(0.0) > t {
+            return v;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(20), "the loop is not past t = {t} s: {v}");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
 }
 
 /// An operator on `addr` sending `n` commands 20 ms apart.
@@ -346,10 +363,11 @@ async fn a_full_disk_stops_the_recording_with_its_reason_and_the_loop_goes_on() 
     };
     assert_eq!(st["state"], "failed", "{st}");
     assert!(st["error"].as_str().unwrap().contains("No space left"), "{st}");
+    // The loop goes on: its clock moves past where it was when the recording failed.
+    let before = support::http(addr, "GET", "/api/state", &[], "").await.json()["t"].as_f64().unwrap();
     operate(addr, 10).await;
-    let t = support::http(addr, "GET", "/api/state", &[], "").await.json();
-    assert!(t["state"] == "running" || t["state"] == "holding", "{t}");
-    assert_eq!(t["recording"]["state"], "failed");
+    let t = loop_at_least(addr, before + 0.1).await;
+    assert_eq!(t["recording"]["state"], "failed", "{t}");
     // A new recording to a good path works after it.
     let good = json!({"action": "start", "path": dir.path().join("good.mcap")}).to_string();
     assert_eq!(support::http(addr, "POST", "/api/recording", &[BEARER], &good).await.status, 200);
