@@ -1,6 +1,6 @@
-//! `serve` (the default subcommand): the control thread on the bus, then the server; on
-//! Ctrl-C or SIGTERM hold, close the connections, disable the drives. [`open_bus`] is the
-//! bus of `--can` that `serve` and `play` share.
+//! `serve` (the default subcommand): the control thread on the bus, then (once it has run its
+//! first cycle) the server; on Ctrl-C or SIGTERM hold, close the connections, disable the
+//! drives. [`open_bus`] is the bus of `--can` that `serve` and `play` share.
 
 use super::{CanArg, CliError, load};
 use crate::can::{CanBus, LoggedBus, MultiBus, SocketCanBus};
@@ -14,6 +14,27 @@ use crate::sync::SlotReader;
 use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// How long `serve` waits for the control thread's first cycle before it opens the port.
+const FIRST_CYCLE_WAIT: Duration = Duration::from_secs(5);
+
+/// Wait until the control thread has run its first cycle, so that a client that finds the
+/// port open finds a loop that cycles; after [`FIRST_CYCLE_WAIT`] say so and go on (the
+/// console then shows `init` until it does).
+fn first_cycle(ctl: &Controller) {
+    let t0 = Instant::now();
+    while ctl.loop_stats().cycles == 0 {
+        if t0.elapsed() > FIRST_CYCLE_WAIT {
+            tracing::warn!(
+                "the control thread has not run its first cycle after {} s; serving anyway (state init)",
+                FIRST_CYCLE_WAIT.as_secs()
+            );
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+}
 
 /// Run the server until Ctrl-C or SIGTERM.
 pub fn serve(
@@ -72,6 +93,7 @@ pub fn serve(
     let ctl = Controller::start_tapped(&cfg, bus.bus, bus.measured.clone(), plant, Some(tap))
         .map_err(|e| CliError::failed("cannot start the controller", e))?;
     recorder.set_epoch(ctl.epoch_ns());
+    first_cycle(&ctl);
     let port = Arc::new(LiveControl::with_recorder(ctl, &cfg, Some(recorder)));
     let state = AppState::with_options(cfg.clone(), port.clone(), token, options);
     let rt = tokio::runtime::Builder::new_multi_thread()
