@@ -378,3 +378,96 @@ async fn a_full_disk_stops_the_recording_with_its_reason_and_the_loop_goes_on() 
     let _ = srv.exit_within(Duration::from_secs(20)).await;
     assert!(replay::read(&dir.path().join("good.mcap")).unwrap().cycles.len() > 10);
 }
+
+/// A hung disk (here a FIFO: its open waits for a reader, and a reader that never reads
+/// stalls every write once the pipe is full) holds neither the console nor the drives.
+/// While the file will not open and while its writer cannot close it, telemetry and the
+/// API answer; start and stop answer 202 with `starting` and `stopping`; another start is
+/// refused with 409; and SIGTERM still disables the drives.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_hung_disk_holds_neither_the_console_nor_the_shutdown() {
+    use tendon_teleop::can::CandumpLine;
+    use tendon_teleop::can::cia402::{Message as CanMessage, decode};
+    let dir = tempfile::tempdir().unwrap();
+    let fifo = dir.path().join("hung.mcap");
+    let c = std::ffi::CString::new(fifo.to_str().unwrap()).unwrap();
+    // SAFETY: a valid NUL-terminated path.
+    assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
+    let log = dir.path().join("frames.log");
+    let (mut srv, addr) = serve(&["--can-log", log.to_str().unwrap()]).await;
+    let post =
+        |body: Value| async move { support::http(addr, "POST", "/api/recording", &[BEARER], &body.to_string()).await };
+    let recording = || async move { support::http(addr, "GET", "/api/recording", &[BEARER], "").await.json() };
+    let clock = || async move { support::http(addr, "GET", "/api/state", &[], "").await.json()["t"].as_f64().unwrap() };
+
+    // The open hangs: the start answers 202 `starting`, the loop and the API go on.
+    let r = post(json!({"action": "start", "path": fifo})).await;
+    assert_eq!((r.status, r.json()["state"].clone()), (202, json!("starting")), "{}", r.body);
+    let t = loop_at_least(addr, clock().await + 0.1).await;
+    assert_eq!(t["recording"]["state"], "starting", "{t}");
+    let r = post(json!({"action": "start", "path": dir.path().join("other.mcap")})).await;
+    assert_eq!(r.status, 409, "{}", r.body);
+    assert!(r.body.contains("still creating"), "{}", r.body);
+
+    // A reader that never reads, on a pipe of one page: the recording starts, then its
+    // writes stall.
+    let f = fifo.clone();
+    let reader = tokio::task::spawn_blocking(move || {
+        use std::os::fd::AsRawFd;
+        let r = std::fs::File::open(f).unwrap();
+        // SAFETY: a valid descriptor; F_SETPIPE_SZ takes an int.
+        assert!(unsafe { libc::fcntl(r.as_raw_fd(), libc::F_SETPIPE_SZ, 4096) } >= 4096);
+        r
+    })
+    .await
+    .unwrap();
+    let t0 = Instant::now();
+    while recording().await["state"] != "recording" {
+        assert!(t0.elapsed() < Duration::from_secs(20), "{}", recording().await);
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    // Until the pipe is full: the bytes written stop growing.
+    let mut last = (recording().await["bytes"].as_u64().unwrap(), Instant::now());
+    while last.1.elapsed() < Duration::from_millis(700) {
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        let b = recording().await["bytes"].as_u64().unwrap();
+        if b != last.0 {
+            last = (b, Instant::now());
+        }
+        assert!(t0.elapsed() < Duration::from_secs(30), "the writes never stalled: {}", recording().await);
+    }
+
+    // The stop cannot close the file. While it waits the console answers, and says so.
+    let stop = tokio::spawn(post(json!({"action": "stop"})));
+    let t0 = Instant::now();
+    let during = loop {
+        let t = support::http(addr, "GET", "/api/state", &[], "").await.json();
+        if t["recording"]["state"] == "stopping" {
+            break t;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(20), "{t}");
+    };
+    assert!(!stop.is_finished(), "/api/state answered while the stop was waiting: {during}");
+    let r = stop.await.unwrap();
+    assert_eq!((r.status, r.json()["state"].clone()), (202, json!("stopping")), "{}", r.body);
+    let r = post(json!({"action": "start", "path": dir.path().join("other.mcap")})).await;
+    assert_eq!(r.status, 409, "{}", r.body);
+    assert!(r.body.contains("still closing"), "{}", r.body);
+    loop_at_least(addr, clock().await + 0.1).await;
+
+    // SIGTERM: shutdown gives the writer its time, then disables the drives anyway.
+    srv.signal(libc::SIGTERM);
+    let _ = srv.exit_within(Duration::from_secs(40)).await;
+    drop(reader);
+    let text = std::fs::read_to_string(&log).unwrap();
+    let mut last_cw = [None; 3];
+    for line in text.lines() {
+        let l = CandumpLine::parse(line).unwrap_or_else(|e| panic!("candump line {line:?}: {e:?}"));
+        if let Ok(CanMessage::Rpdo1 { node, controlword, .. }) = decode(&l.frame) {
+            if (1..=3).contains(&node) {
+                last_cw[usize::from(node) - 1] = Some(controlword);
+            }
+        }
+    }
+    assert_eq!(last_cw, [Some(0); 3], "each drive's last controlword disables its voltage");
+}

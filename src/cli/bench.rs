@@ -272,7 +272,7 @@ pub fn bench_loop(cfg: &Config, seconds: f64, record: Option<&Path>) -> Result<L
         // The writer thread's CPU before it exits, over the run's wall time.
         let cpu = thread_cpu_s("recorder");
         let wall = t0.elapsed().as_secs_f64();
-        r.stop();
+        r.stop_within(Duration::MAX);
         let st = r.status();
         RecordingCost {
             messages: st.messages,

@@ -95,7 +95,7 @@ pub fn play(
     }
     out.flush()?;
     if let Some(r) = recorder {
-        r.stop();
+        r.stop_within(std::time::Duration::MAX); // the whole file, however long the disk takes
         if let Some(e) = r.status().error {
             eprintln!("tendon-teleop: the recording stopped early: {e}");
         }

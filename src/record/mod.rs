@@ -40,6 +40,12 @@ pub enum RecordError {
     /// Already recording (to this path).
     #[error("already recording to {0}")]
     Busy(String),
+    /// Another start is still creating this file.
+    #[error("a start is still creating {0} (a slow disk): try again when it is recording or off")]
+    Opening(String),
+    /// The last recording (this path) is still writing its index and summary.
+    #[error("the last recording ({0}) is still closing: try again when it is off")]
+    Closing(String),
     /// The file cannot be created.
     #[error("cannot create the recording {path}: {reason}")]
     Create {
@@ -59,7 +65,8 @@ pub enum RecordError {
 /// The state `GET /api/recording` shows.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct RecordingStatus {
-    /// `"off"`, `"recording"`, or `"failed"` (the last recording stopped on an error).
+    /// `"off"`, `"starting"` (creating the file), `"recording"`, `"stopping"` (writing the
+    /// index and summary), or `"failed"` (the last recording stopped on an error).
     pub state: &'static str,
     /// The file being (or last) written.
     pub path: Option<String>,
@@ -104,9 +111,16 @@ struct Running {
     thread: JoinHandle<writer::Outcome>,
 }
 
+/// The recorder's state. Its lock is only ever held for moments: opening the file and
+/// waiting for a writer to close it (a slow or hung disk) happen without it, so the
+/// telemetry and the API that read the state never wait on the disk.
 struct Inner {
     consumer: Option<TapConsumer>,
+    /// A start creating this file.
+    opening: Option<String>,
     running: Option<Running>,
+    /// A stopped recording whose writer is still writing its index and summary.
+    closing: Option<Running>,
     last: Option<RecordingStatus>,
 }
 
@@ -118,6 +132,9 @@ pub struct Recorder {
     /// Wall clock [ns since the Unix epoch] at the controller's cycle clock 0.
     epoch_ns: Arc<AtomicU64>,
 }
+
+/// How long [`Recorder::stop`] waits for the writer to close the file.
+pub const STOP_WAIT: std::time::Duration = std::time::Duration::from_secs(3);
 
 /// The longest recording path accepted [bytes].
 pub const MAX_PATH: usize = 4096;
@@ -141,7 +158,13 @@ impl Recorder {
         let flag = consumer.flag.clone();
         let r = Recorder {
             flag,
-            inner: Mutex::new(Inner { consumer: Some(consumer), running: None, last: None }),
+            inner: Mutex::new(Inner {
+                consumer: Some(consumer),
+                opening: None,
+                running: None,
+                closing: None,
+                last: None,
+            }),
             config: Mutex::new(cfg.clone()),
             epoch_ns: Arc::new(AtomicU64::new(unix_ns())),
         };
@@ -171,8 +194,20 @@ impl Recorder {
         if let Some(r) = &inner.running {
             return Err(RecordError::Busy(r.path.clone()));
         }
+        if let Some(p) = &inner.opening {
+            return Err(RecordError::Opening(p.clone()));
+        }
+        if let Some(r) = &inner.closing {
+            return Err(RecordError::Closing(r.path.clone()));
+        }
         let Some(mut consumer) = inner.consumer.take() else { return Err(RecordError::Unavailable) };
-        let file = match std::fs::File::create(path) {
+        inner.opening = Some(shown.clone());
+        drop(inner);
+        // Created without the lock: a hung disk holds this start only.
+        let created = std::fs::File::create(path);
+        let mut inner = self.lock();
+        inner.opening = None;
+        let file = match created {
             Ok(f) => f,
             Err(e) => {
                 inner.consumer = Some(consumer);
@@ -199,32 +234,69 @@ impl Recorder {
             .name("recorder".into())
             .spawn(move || writer::run(job))
             .map_err(|e| RecordError::Create { path: shown.clone(), reason: e.to_string() })?;
-        // On when the writer has the file's header and configuration down (or has failed).
-        let t0 = std::time::Instant::now();
-        while !self.flag.is_on() && !thread.is_finished() && t0.elapsed() < std::time::Duration::from_secs(2) {
-            std::thread::sleep(std::time::Duration::from_millis(1));
-        }
         inner.running =
             Some(Running { path: shown, started: std::time::Instant::now(), stop, notes: tx, counters, thread });
+        drop(inner);
+        // Answered when the writer has the file's header and configuration down (or has
+        // failed, or 2 s went by).
+        let t0 = std::time::Instant::now();
+        let writing = || self.lock().running.as_ref().is_some_and(|r| !r.thread.is_finished());
+        while !self.flag.is_on() && writing() && t0.elapsed() < std::time::Duration::from_secs(2) {
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
         Ok(())
     }
 
-    /// Stop recording (write the index and summary, close the file); false when not recording.
+    /// [`Recorder::stop_within`] [`STOP_WAIT`]: what the API's stop waits for.
     pub fn stop(&self) -> bool {
-        let mut inner = self.lock();
-        let Some(r) = inner.running.take() else {
-            self.reap(&mut inner);
-            return false;
-        };
-        r.stop.store(true, Ordering::Release);
-        self.end(&mut inner, r);
-        true
+        self.stop_within(STOP_WAIT)
     }
 
-    /// A recording that ended on its own (a write error): take its consumer back.
+    /// Stop recording (the writer writes the index and summary and closes the file) and
+    /// wait up to `wait` for it, or for an earlier stop's writer, to finish; false when not
+    /// recording. A writer still closing after `wait` (a slow or hung disk) goes on alone,
+    /// `"stopping"` until it is done.
+    pub fn stop_within(&self, wait: std::time::Duration) -> bool {
+        let mut inner = self.lock();
+        self.reap(&mut inner);
+        let was_recording = match inner.running.take() {
+            Some(r) => {
+                r.stop.store(true, Ordering::Release);
+                inner.closing = Some(r);
+                true
+            }
+            None => false,
+        };
+        let Some(path) = inner.closing.as_ref().map(|r| r.path.clone()) else { return was_recording };
+        drop(inner);
+        let t0 = std::time::Instant::now();
+        loop {
+            let mut inner = self.lock();
+            self.reap(&mut inner);
+            if inner.closing.is_none() {
+                return was_recording;
+            }
+            drop(inner);
+            if t0.elapsed() >= wait {
+                tracing::warn!(
+                    "the recording {path} is still closing after {:.1} s; it goes on alone",
+                    wait.as_secs_f64()
+                );
+                return was_recording;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(2));
+        }
+    }
+
+    /// A recording that ended on its own (a write error) or finished closing: take its
+    /// consumer back (the join is immediate: the thread has finished).
     fn reap(&self, inner: &mut Inner) {
         if inner.running.as_ref().is_some_and(|r| r.thread.is_finished()) {
             let r = inner.running.take().expect("checked");
+            self.end(inner, r);
+        }
+        if inner.closing.as_ref().is_some_and(|r| r.thread.is_finished()) {
+            let r = inner.closing.take().expect("checked");
             self.end(inner, r);
         }
     }
@@ -269,17 +341,16 @@ impl Recorder {
     pub fn status(&self) -> RecordingStatus {
         let mut inner = self.lock();
         self.reap(&mut inner);
-        match &inner.running {
-            Some(r) => Self::status_of(r, "recording", None),
-            None => inner.last.clone().unwrap_or(RecordingStatus {
-                state: "off",
-                path: None,
-                messages: 0,
-                dropped: 0,
-                bytes: 0,
-                seconds: 0.0,
-                error: None,
-            }),
+        let off =
+            RecordingStatus { state: "off", path: None, messages: 0, dropped: 0, bytes: 0, seconds: 0.0, error: None };
+        if let Some(r) = &inner.running {
+            Self::status_of(r, "recording", None)
+        } else if let Some(r) = &inner.closing {
+            Self::status_of(r, "stopping", None)
+        } else if let Some(p) = &inner.opening {
+            RecordingStatus { state: "starting", path: Some(p.clone()), ..off }
+        } else {
+            inner.last.clone().unwrap_or(off)
         }
     }
 
@@ -301,8 +372,12 @@ impl Recorder {
 }
 
 impl Drop for Recorder {
+    /// A recording still running is stopped and waited for ([`Recorder::stop`]); one
+    /// already closing was waited for by the stop that closed it.
     fn drop(&mut self) {
-        self.stop();
+        if self.lock().running.is_some() {
+            self.stop();
+        }
     }
 }
 

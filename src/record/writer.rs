@@ -76,6 +76,9 @@ struct Counted {
     /// reaches the file any more).
     pos: u64,
     virtual_end: u64,
+    /// Where the file itself is: a seek to there (the writer asking its position) is not
+    /// passed on; it would cost a system call, and fail for nothing on a pipe.
+    file_pos: u64,
     end: Arc<Counters>,
     failed: Arc<std::sync::Mutex<Option<String>>>,
 }
@@ -97,7 +100,10 @@ impl Write for Counted {
     fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
         if !self.has_failed() {
             match self.file.write_all(buf) {
-                Ok(()) => self.end.bytes.fetch_max(self.pos + buf.len() as u64, Ordering::Relaxed),
+                Ok(()) => {
+                    self.file_pos = self.pos + buf.len() as u64;
+                    self.end.bytes.fetch_max(self.file_pos, Ordering::Relaxed)
+                }
                 Err(e) => {
                     self.fail(&e);
                     0
@@ -127,9 +133,10 @@ impl Seek for Counted {
             SeekFrom::End(d) => self.virtual_end as i128 + d as i128,
         };
         self.pos = target.clamp(0, u64::MAX as i128) as u64;
-        if !self.has_failed() {
-            if let Err(e) = self.file.seek(SeekFrom::Start(self.pos)) {
-                self.fail(&e);
+        if !self.has_failed() && self.pos != self.file_pos {
+            match self.file.seek(SeekFrom::Start(self.pos)) {
+                Ok(p) => self.file_pos = p,
+                Err(e) => self.fail(&e),
             }
         }
         Ok(self.pos)
@@ -189,7 +196,8 @@ impl Out {
 }
 
 fn open(file: File, counters: Arc<Counters>, failed: Arc<std::sync::Mutex<Option<String>>>) -> Result<Out, String> {
-    let sink = BufWriter::with_capacity(1 << 20, Counted { file, pos: 0, virtual_end: 0, end: counters, failed });
+    let sink =
+        BufWriter::with_capacity(1 << 20, Counted { file, pos: 0, virtual_end: 0, file_pos: 0, end: counters, failed });
     let opts =
         mcap::WriteOptions::new().profile("").compression(Some(mcap::Compression::Zstd)).chunk_size(Some(1 << 20));
     let mut w = mcap::Writer::with_options(sink, opts).map_err(|e| e.to_string())?;

@@ -10,6 +10,10 @@ use serde_json::Value;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Mutex, RwLock};
 
+/// How long shutdown waits for a recording to close before it disables the drives anyway
+/// (a hung disk must not keep them enabled).
+const SHUTDOWN_CLOSE_WAIT: std::time::Duration = std::time::Duration::from_secs(10);
+
 /// A running [`Controller`] as the server sees it.
 pub struct LiveControl {
     ctl: RwLock<Option<Controller>>,
@@ -62,7 +66,7 @@ impl LiveControl {
             // Closed with its index and summary before the drives go: a recording
             // survives Ctrl-C. (The shutdown cycles themselves are not in it.)
             if let Some(r) = &self.recorder {
-                r.stop();
+                r.stop_within(SHUTDOWN_CLOSE_WAIT);
             }
             let mut t = c.telemetry();
             c.shutdown();

@@ -9,6 +9,7 @@ use super::AppState;
 use super::port::SwapError;
 use crate::config::{Config, ConfigIssue};
 use crate::model::Model;
+use crate::record::STOP_WAIT;
 use crate::wire::{
     ErrorBody, FeasibilityDirection, FeasibilityLimits, ParseError, PlanarFeasibility, SolveOutput, SpatialFeasibility,
     parse_object, requested_resolver, solve_object,
@@ -151,7 +152,10 @@ async fn get_recording(State(state): State<AppState>, headers: HeaderMap) -> Res
 
 /// `POST /api/recording`: Bearer token; `{"action": "start", "path": "run.mcap"}` or
 /// `{"action": "stop"}`; answers the state after it (as GET). A path that cannot be
-/// written is a 422 with the reason, a start while recording a 409; the loop goes on.
+/// written is a 422 with the reason, a start while recording (or while the last recording
+/// still closes) a 409; the loop goes on. A start still creating its file, or a stop whose
+/// file is still closing, after [`STOP_WAIT`] (a slow or hung disk) is a 202 with the state
+/// `"starting"` or `"stopping"`: it goes on without the request.
 async fn post_recording(State(state): State<AppState>, headers: HeaderMap, body: String) -> Result<Response, ApiError> {
     use crate::record::RecordError;
     bearer(&state, &headers)?;
@@ -171,10 +175,12 @@ async fn post_recording(State(state): State<AppState>, headers: HeaderMap, body:
                 return Err(ApiError::BadRequest("start needs \"path\": the .mcap file to write".into()));
             };
             let path = std::path::PathBuf::from(path);
-            let r =
-                tokio::task::spawn_blocking(move || control.recorder().map(|r| r.start(&path).map(|()| r.status())))
-                    .await
-                    .map_err(|_| ApiError::Unavailable("the recorder failed".into()))?;
+            let started =
+                tokio::task::spawn_blocking(move || control.recorder().map(|r| r.start(&path).map(|()| r.status())));
+            let Ok(r) = tokio::time::timeout(STOP_WAIT, started).await else {
+                return Ok(accepted(recorder_of(&state)?.status()));
+            };
+            let r = r.map_err(|_| ApiError::Unavailable("the recorder failed".into()))?;
             match r {
                 Some(Ok(s)) => {
                     tracing::info!("recording to {}", s.path.as_deref().unwrap_or(""));
@@ -182,6 +188,9 @@ async fn post_recording(State(state): State<AppState>, headers: HeaderMap, body:
                 }
                 Some(Err(RecordError::Busy(p))) => {
                     Err(ApiError::Conflict(format!("already recording to {p}: stop it first")))
+                }
+                Some(Err(e @ (RecordError::Closing(_) | RecordError::Opening(_)))) => {
+                    Err(ApiError::Conflict(e.to_string()))
                 }
                 Some(Err(RecordError::Unavailable)) | None => {
                     Err(ApiError::Unavailable("this server's controller cannot record".into()))
@@ -201,11 +210,19 @@ async fn post_recording(State(state): State<AppState>, headers: HeaderMap, body:
             })
             .await
             .map_err(|_| ApiError::Unavailable("the recorder failed".into()))?;
-            s.map(|s| axum::Json(s).into_response())
-                .ok_or_else(|| ApiError::Unavailable("this server's controller cannot record".into()))
+            match s {
+                Some(s) if s.state == "stopping" => Ok(accepted(s)),
+                Some(s) => Ok(axum::Json(s).into_response()),
+                None => Err(ApiError::Unavailable("this server's controller cannot record".into())),
+            }
         }
         _ => Err(ApiError::BadRequest("\"action\" must be \"start\" or \"stop\"".into())),
     }
+}
+
+/// 202 with the recording's state: a start or stop the disk has not let finish yet.
+fn accepted(s: crate::record::RecordingStatus) -> Response {
+    (StatusCode::ACCEPTED, axum::Json(s)).into_response()
 }
 
 async fn get_state(State(state): State<AppState>) -> axum::Json<Value> {

@@ -607,6 +607,13 @@ test("messages.js says the server's own code; format.js never prints -0", async 
   assert.match(say({ error: { ...backedOff, action: "auth" } }).text, /wrong tokens.*not checked.*in 7 s/);
   assert.match(say({ error: { ...backedOff, action: "stop" } }).text, /in 7 s/);
   assert.equal(say({ error: { code: "rate_limited", message: "too many messages", action: null } }).text, "Too many messages: wait a few seconds.");
+  // What the recording panel says of the server's answer: only what its state makes true.
+  assert.deepEqual(M.answerNote("start", "recording", null), ["Started.", false]);
+  assert.match(M.answerNote("start", "starting", null)[0], /^Starting: .*still creating the file/);
+  assert.match(M.answerNote("stop", "stopping", null)[0], /^Stopping: .*still writing/);
+  assert.deepEqual(M.answerNote("stop", "off", null), ["Stopped: the file is closed.", false]);
+  assert.deepEqual(M.answerNote("start", "failed", "No space left on device (os error 28)"),
+    ["The recording failed: No space left on device (os error 28).", true]);
   // A command the loop could not take.
   assert.equal(M.commandErrorText(null), "");
   assert.equal(M.commandErrorText({ seq: 8, message: "the command overflows the model (a non-finite value)" }),

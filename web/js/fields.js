@@ -224,7 +224,7 @@ export const telemetry = {
   // sees the key only; its two fields are the server's CommandErrorJson, checked in
   // tests/control_faults.rs.
   commandError: commandErrorField(),
-  /** The server's MCAP recording: "off", "recording" or "failed". */
+  /** The server's MCAP recording: "off", "starting", "recording", "stopping" or "failed". */
   recordingState: field("telemetry", "recording.state"),
   /** Bytes written so far. */
   recordingBytes: field("telemetry", "recording.bytes"),

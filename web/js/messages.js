@@ -162,3 +162,16 @@ export function feedbackStatus(mode, sensorState) {
   }
   return { id: "other", text: `Feedback: ${mode}.` };
 }
+
+/**
+ * What the panel says of a start or stop the server took, by the state it answered
+ * (`[text, is_bad]`): only what that state makes true.
+ */
+export function answerNote(action, s, error) {
+  if (s === "recording") return ["Started.", false];
+  if (s === "starting") return ["Starting: the server is still creating the file (a slow disk).", false];
+  if (s === "stopping") return ["Stopping: the server is still writing the file's index (a slow disk).", false];
+  if (s === "failed") return [`The recording failed: ${error || "no reason given"}.`, true];
+  if (s === "off") return [action === "stop" ? "Stopped: the file is closed." : "Not recording.", action !== "stop"];
+  return [`The recording is ${s}.`, false];
+}

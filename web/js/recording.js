@@ -7,7 +7,7 @@
 import * as F from "./fields.js";
 import { $, setText } from "./dom.js";
 import { bytesText, durationText } from "./format.js";
-import { recordingBadge } from "./messages.js";
+import { answerNote, recordingBadge } from "./messages.js";
 import { state, isStale, setToken, setRecording, setRecordingBusy, setRecordingNote } from "./state.js";
 
 /** The default file name, in the server's working directory: recording-YYYYMMDD-HHMMSS.mcap (local time). */
@@ -91,12 +91,10 @@ async function post(body, known) {
     setRecording(r.json, now);
     setToken(token); // the server took it
     const s = F.recording.state(r.json);
-    if (body.action === "start") setRecordingNote("Started.", false, s, now);
-    else {
-      setRecordingNote("Stopped: the file is closed.", false, s, now);
-      // A fresh default name for the next recording (a name the operator typed stays).
-      if (DEFAULT_PATH.test($("rec-path").value.trim())) $("rec-path").value = defaultPath(new Date());
-    }
+    const [note, bad] = answerNote(body.action, s, F.recording.error(r.json));
+    setRecordingNote(note, bad, s, now);
+    // A fresh default name for the next recording (a name the operator typed stays).
+    if (body.action === "stop" && DEFAULT_PATH.test($("rec-path").value.trim())) $("rec-path").value = defaultPath(new Date());
   } catch (e) {
     setRecordingNote(`${verb}: the server did not answer (${e.message}).`, true, known, performance.now());
   } finally {
