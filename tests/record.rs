@@ -149,7 +149,13 @@ fn a_broken_recorded_value_is_named_as_the_first_mismatch_and_the_replayed_run_i
     // Every replayed cycle.
     let cycles: Vec<u64> = again.cycles.iter().map(|c| c.cycle).collect();
     cycles_without_gaps(&cycles);
-    assert_eq!(cycles, rec.cycles.iter().map(|c| c.cycle).collect::<Vec<_>>());
+    assert_eq!(
+        cycles,
+        rec.cycles.iter().map(|c| c.cycle).collect::<Vec<_>>(),
+        "{} replayed, {} recorded",
+        cycles.len(),
+        rec.cycles.len()
+    );
     assert_eq!(replay::replay(&again, None, None, None).unwrap().mismatches, 0);
     // export: a CSV per channel, a row per message.
     let csv = dir.path().join("csv");
@@ -210,6 +216,26 @@ async fn serve(args: &[&str]) -> (Proc, SocketAddr) {
     (p, addr)
 }
 
+/// POST stop, and the state once the file is closed: at once (200), or, when closing took
+/// the server longer than its 3 s (202 `stopping`, a loaded machine), when GET says so.
+async fn stop_recording(addr: SocketAddr) -> Value {
+    let r = support::http(addr, "POST", "/api/recording", &[BEARER], &json!({"action": "stop"}).to_string()).await;
+    match r.status {
+        200 => return r.json(),
+        202 => assert_eq!(r.json()["state"], "stopping", "{}", r.body),
+        _ => panic!("stop: {} {}", r.status, r.body),
+    }
+    let t0 = Instant::now();
+    loop {
+        let st = support::http(addr, "GET", "/api/recording", &[BEARER], "").await.json();
+        if st["state"] != "stopping" {
+            return st;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(30), "still closing: {st}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
 /// Wait (20 s at most) until the control loop on `addr` holds or runs at a loop time past
 /// `t` [s]; its telemetry.
 async fn loop_at_least(addr: SocketAddr, t: f64) -> Value {
@@ -263,9 +289,7 @@ async fn serve_records_what_the_python_mcap_reader_reads_and_the_api_refuses_bad
     let r = http("POST", again, true).await;
     assert_eq!(r.status, 409, "{}", r.body);
     assert_eq!(http("POST", json!({"action": "stop"}).to_string(), false).await.status, 401);
-    let r = http("POST", json!({"action": "stop"}).to_string(), true).await;
-    assert_eq!(r.status, 200, "{}", r.body);
-    let st = r.json();
+    let st = stop_recording(addr).await;
     assert_eq!(st["state"], "off", "{st}");
     assert!(st["bytes"].as_u64().unwrap() > 1000 && st["messages"].as_u64().unwrap() > 1000, "{st}");
     assert_eq!(st["dropped"], 0, "{st}");
@@ -372,8 +396,8 @@ async fn a_full_disk_stops_the_recording_with_its_reason_and_the_loop_goes_on() 
     let good = json!({"action": "start", "path": dir.path().join("good.mcap")}).to_string();
     assert_eq!(support::http(addr, "POST", "/api/recording", &[BEARER], &good).await.status, 200);
     tokio::time::sleep(Duration::from_millis(500)).await;
-    let r = support::http(addr, "POST", "/api/recording", &[BEARER], &json!({"action": "stop"}).to_string()).await;
-    assert_eq!(r.json()["state"], "off", "{}", r.body);
+    let st = stop_recording(addr).await;
+    assert_eq!(st["state"], "off", "{st}");
     srv.signal(libc::SIGTERM);
     let _ = srv.exit_within(Duration::from_secs(20)).await;
     assert!(replay::read(&dir.path().join("good.mcap")).unwrap().cycles.len() > 10);
