@@ -352,14 +352,21 @@ async fn a_server_killed_mid_recording_leaves_every_closed_chunk_readable() {
     let file = dir.path().join("killed.mcap");
     let (mut srv, addr) = serve(&["--record", file.to_str().unwrap()]).await;
     operate(addr, 40).await;
-    // At least a few 250 ms chunks closed and flushed, then no chance to finish.
-    let st = support::http(addr, "GET", "/api/recording", &[BEARER], "").await.json();
-    assert!(st["bytes"].as_u64().unwrap() > 0, "{st}");
+    // Chunks closed and flushed with over 200 cycles in them (a loaded machine's writer
+    // may lag), then no chance to finish.
+    let t0 = Instant::now();
+    let before = loop {
+        match replay::read(&file) {
+            Ok(r) if r.cycles.len() > 200 => break r.cycles.len(),
+            r => assert!(t0.elapsed() < Duration::from_secs(30), "{:?}", r.map(|r| r.cycles.len())),
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
     srv.kill();
     let rec = replay::read(&file).unwrap();
     let cycles: Vec<u64> = rec.cycles.iter().map(|c| c.cycle).collect();
     cycles_without_gaps(&cycles);
-    assert!(cycles.len() > 200, "{} cycles before the kill", cycles.len());
+    assert!(cycles.len() >= before, "{} cycles after the kill, {before} read before it", cycles.len());
     let Some(py) = python_check(&file, true) else { return };
     let got: Vec<u64> = serde_json::from_value(py["cycles"].clone()).unwrap();
     cycles_without_gaps(&got);
