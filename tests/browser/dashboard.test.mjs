@@ -35,20 +35,26 @@ function config(port, resolver, file = "fig11.toml", edit = (t) => t) {
   return p;
 }
 
-/** `tendon-teleop serve` on the virtual bus; `design`: { file, edit } as for config(). */
+/**
+ * `tendon-teleop serve` on the virtual bus; `design`: { file, edit } as for config(). A
+ * random port below the kernel's ephemeral range (32768 up, where the browser's own client
+ * sockets sit); one taken anyway (the server exits: cannot bind) is tried again elsewhere.
+ */
 async function startServer(resolver, fixedPort, design = {}) {
-  const port = fixedPort || 20000 + Math.floor(Math.random() * 20000);
-  const cfg = config(port, resolver, design.file, design.edit);
-  const proc = spawn(bin, ["serve", "--config", cfg, "--bind", `127.0.0.1:${port}`, "--can", "virtual"], {
-    cwd: root, env: { ...process.env, TENDON_TELEOP_TOKEN: TOKEN, RUST_LOG: "warn" }, stdio: ["ignore", "inherit", "inherit"],
-  });
-  servers.push(proc);
-  const base = `http://127.0.0.1:${port}`;
-  for (let i = 0; i < 200; i++) {
-    try { if ((await fetch(`${base}/healthz`)).ok) return { base, proc }; } catch (e) { /* not yet */ }
-    await new Promise((r) => setTimeout(r, 100));
+  for (let attempt = 1; ; attempt++) {
+    const port = fixedPort || 20000 + Math.floor(Math.random() * 12000);
+    const cfg = config(port, resolver, design.file, design.edit);
+    const proc = spawn(bin, ["serve", "--config", cfg, "--bind", `127.0.0.1:${port}`, "--can", "virtual"], {
+      cwd: root, env: { ...process.env, TENDON_TELEOP_TOKEN: TOKEN, RUST_LOG: "warn" }, stdio: ["ignore", "inherit", "inherit"],
+    });
+    servers.push(proc);
+    const base = `http://127.0.0.1:${port}`;
+    for (let i = 0; i < 200 && proc.exitCode === null; i++) {
+      try { if ((await fetch(`${base}/healthz`)).ok && proc.exitCode === null) return { base, proc }; } catch (e) { /* not yet */ }
+      await new Promise((r) => setTimeout(r, 100));
+    }
+    if (proc.exitCode === null || fixedPort || attempt === 5) throw new Error(`server did not start (attempt ${attempt})`);
   }
-  throw new Error("server did not start");
 }
 
 async function stopServer(proc) {
