@@ -22,7 +22,9 @@
 #
 # Environment: VM_CACHE (download cache), VM_TIMEOUT (seconds, default 300), KERNEL_PKG
 # (e.g. linux-image-6.1.0-58-amd64; default: what linux-image-amd64 depends on, or the
-# one already cached), VM_MEM (default 1G), NO_INSTALL=1 (never apt-get).
+# one already cached), VM_MEM (default 1G), VM_CPUS (default 2: with one, the real-time
+# threads of serve and mock-drives starve everything else in the emulated VM), NO_INSTALL=1
+# (never apt-get).
 set -euo pipefail
 
 root=$(cd "$(dirname "$0")/.." && pwd)
@@ -178,7 +180,7 @@ log=$out/console.log
 say "booting the VM (TCG, timeout ${vm_timeout}s); console log: $log"
 set +e
 timeout --kill-after=10 "$vm_timeout" qemu-system-x86_64 \
-    -accel tcg -cpu max -m "${VM_MEM:-1G}" -smp 1 \
+    -accel tcg -cpu max -m "${VM_MEM:-1G}" -smp "${VM_CPUS:-2}" \
     -nodefaults -no-user-config -display none -no-reboot \
     -serial stdio -monitor none \
     -kernel "$kdir/vmlinuz" -initrd "$out/initrd.cpio.gz" \
