@@ -225,13 +225,18 @@ async fn stop_recording(addr: SocketAddr) -> Value {
         202 => assert_eq!(r.json()["state"], "stopping", "{}", r.body),
         _ => panic!("stop: {} {}", r.status, r.body),
     }
+    recording_until(addr, "the file closed", |st| st["state"] != "stopping").await
+}
+
+/// Poll `GET /api/recording` on `addr` (30 s at most) until `pred` holds of its answer; the answer.
+async fn recording_until(addr: SocketAddr, what: &str, pred: impl Fn(&Value) -> bool) -> Value {
     let t0 = Instant::now();
     loop {
         let st = support::http(addr, "GET", "/api/recording", &[BEARER], "").await.json();
-        if st["state"] != "stopping" {
+        if pred(&st) {
             return st;
         }
-        assert!(t0.elapsed() < Duration::from_secs(30), "still closing: {st}");
+        assert!(t0.elapsed() < Duration::from_secs(30), "waiting for {what}: {st}");
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
 }
@@ -383,15 +388,7 @@ async fn a_full_disk_stops_the_recording_with_its_reason_and_the_loop_goes_on() 
     let start = json!({"action": "start", "path": full}).to_string();
     let r = support::http(addr, "POST", "/api/recording", &[BEARER], &start).await;
     assert_eq!(r.status, 200, "{}", r.body);
-    let t0 = Instant::now();
-    let st = loop {
-        let st = support::http(addr, "GET", "/api/recording", &[BEARER], "").await.json();
-        if st["state"] != "recording" {
-            break st;
-        }
-        assert!(t0.elapsed() < Duration::from_secs(20), "still recording onto /dev/full: {st}");
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    };
+    let st = recording_until(addr, "the recording onto /dev/full to end", |st| st["state"] != "recording").await;
     assert_eq!(st["state"], "failed", "{st}");
     assert!(st["error"].as_str().unwrap().contains("No space left"), "{st}");
     // The loop goes on: its clock moves past where it was when the recording failed.
@@ -452,11 +449,8 @@ async fn a_hung_disk_holds_neither_the_console_nor_the_shutdown() {
     })
     .await
     .unwrap();
+    recording_until(addr, "the recording to start", |st| st["state"] == "recording").await;
     let t0 = Instant::now();
-    while recording().await["state"] != "recording" {
-        assert!(t0.elapsed() < Duration::from_secs(20), "{}", recording().await);
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
     // Until the pipe is full: the bytes written stop growing.
     let mut last = (recording().await["bytes"].as_u64().unwrap(), Instant::now());
     while last.1.elapsed() < Duration::from_millis(700) {
