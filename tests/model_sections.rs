@@ -95,6 +95,52 @@ fn strains_are_raised_tip_first() {
     assert!(s.tensions[0].abs() <= 1e-9 && s.tensions[2].abs() <= 1e-9, "{:?}", s.tensions);
 }
 
+/// Two sections whose tendons all lie on one side (each bends one way only) and a command
+/// bent the other way: the filter goes to the apex of what they can produce, straight and
+/// unstrained, and nearly straight commands (curvatures of 1e-14 to 1e-9 1/m) stay feasible
+/// too. Found by proptest: the projection's rounding of the far command (1e-12 1/m) and a
+/// moment zeroed while its axial force was not left loads outside the cone, `Infeasible`.
+#[test]
+fn one_sided_sections_near_straight_stay_feasible() {
+    let sections = vec![
+        SectionConfig::new(1.0335907917904933e-4, 2023.2096901764946, 0.056358098009218, 0.056358098009218),
+        SectionConfig::new(3.079492047861308e-3, 5752.962095084611, 0.07223589847757851, 0.07223589847757851),
+    ];
+    let tendons = vec![
+        tendon(0, Position::Planar(-2.21305711191377e-3), 1),
+        tendon(1, Position::Planar(-1.3911972350581744e-3), 1),
+        tendon(2, Position::Planar(-1.1804909335645577e-3), 2),
+        tendon(3, Position::Planar(-1.3263577955101673e-3), 2),
+    ];
+    let mc = ManipulatorConfig::coupled(sections, tendons);
+    let mut m = model(&mc, ResolverKind::Minimax, FilterLimits::NONE);
+    let far = Q {
+        k: 2,
+        ..Q::from_slice(&[-41.29503787893915, 0.018113780686494413, -17.265564304046688, 0.009570312599882677])
+    };
+    let s = m.solve(&far).expect("the apex is feasible");
+    assert!(s.q.as_slice().iter().all(|v| v.abs() <= 1e-20), "{:?}", s.q);
+    assert!(s.tensions.iter().all(|&t| t == 0.0), "{:?}", s.tensions);
+    let mut checked = 0;
+    for k2 in [1e-14, 4.547e-13, 1e-12, 3e-12, 1e-11, 1e-10, 1e-9, 1.0] {
+        for k1 in [0.0, 1e-11, 1e-9, 1.0, 50.0] {
+            for (e1, e2) in [(0.0, 0.0096), (0.02, 0.0), (0.01, 0.01)] {
+                let q = Q { k: 2, ..Q::from_slice(&[k1, e1, k2, e2]) };
+                let s = m.solve(&q).unwrap_or_else(|e| panic!("{e:?} at {q:?}"));
+                let w = m.man.km_q(&s.q);
+                let back = m.man.d_tau(&s.tensions);
+                let big = w[..4].iter().fold(0.0f64, |a, v| a.max(v.abs()));
+                for r in 0..4 {
+                    assert!((back[r] - w[r]).abs() <= 1e-9 * big + 1e-12, "row {r} at {q:?}: {back:?} vs {w:?}");
+                }
+                assert!(s.tensions.iter().all(|&t| t >= -1e-12), "{:?} at {q:?}", s.tensions);
+                checked += 1;
+            }
+        }
+    }
+    assert_eq!(checked, 120);
+}
+
 /// A list of one section is the scalar form: the same numbers, bit for bit, for every
 /// resolver, the filter and forward kinematics.
 #[test]
@@ -329,6 +375,13 @@ proptest! {
         let limits = FilterLimits { max_curvature: None, min_tension: d.lo, max_tension: Some(ceiling) };
         let mut mm = model(&d.mc, ResolverKind::Minimax, limits);
         let s = mm.solve(&Q::from_slice(&d.q)).unwrap();
+        let rest = mm.solve(&Q::zeros_sections(mm.man.k, mm.man.sec_m)).unwrap();
+        if rest.max_tension > ceiling * (1.0 + 1e-9) {
+            // The floor on one-sided sections needs more than the ceiling even straight (a
+            // configuration refuses such a ceiling): the filter's last resort, that pose.
+            prop_assert_eq!(s.q, rest.q);
+            return Ok(());
+        }
         prop_assert!(s.max_tension <= ceiling * (1.0 + 1e-9), "{} over the ceiling {ceiling}", s.max_tension);
         let sm = if matches!(d.mc.tendons[0].position, Position::Spatial(_)) { 3 } else { 2 };
         let bent = (0..s.q.m).any(|r| r % sm != sm - 1 && s.q.v[r] != 0.0);

@@ -29,6 +29,9 @@ impl Config {
         if out.is_empty() {
             targets(&mut out, self);
         }
+        if out.is_empty() {
+            ceiling_holds_straight(&mut out, self);
+        }
         bus(&mut out, self);
         server(&mut out, &self.server, self.controller.rate_hz);
         simulation(&mut out, &self.simulation);
@@ -423,6 +426,35 @@ fn targets(out: &mut Vec<ConfigIssue>, cfg: &Config) {
     }
 }
 
+/// `controller.max_tension` must hold the straight pose: with `min_tension` on a section
+/// whose tendons all lie on one side, the floor alone bends it, and holding the design
+/// straight (or as straight as it can be, at its least strains) may need more than the
+/// ceiling. The input filter's last resort is that pose, so such a ceiling would be
+/// exceeded at rest, and is refused here instead.
+fn ceiling_holds_straight(out: &mut Vec<ConfigIssue>, cfg: &Config) {
+    let c = &cfg.controller;
+    let Some(hi) = c.max_tension else { return };
+    if !(c.min_tension > 0.0) {
+        return; // tau = 0 holds the straight pose
+    }
+    // A model that cannot be built or solved is reported where it is used (e.g. the
+    // `unique` resolver on a design with n != m).
+    let Ok(mut model) = crate::model::Model::from_config(cfg, None) else { return };
+    let straight = crate::model::Q::zeros_sections(model.man.k, model.man.sec_m);
+    let Ok(s) = model.solve(&straight) else { return };
+    if s.max_tension > hi * (1.0 + 1e-9) {
+        out.push(issue(
+            "controller.max_tension",
+            format!(
+                "{hi} N cannot be held: this design needs {:.4} N when straight (min_tension {} N pulls on a \
+                 section whose tendons all lie on one side, and other tendons must hold it); raise max_tension \
+                 above that or lower min_tension",
+                s.max_tension, c.min_tension
+            ),
+        ));
+    }
+}
+
 fn reach_message(travel: f64, cpm: f64, home: i32, reach: f64) -> String {
     format!(
         "motor targets could reach {reach:.3e} counts (travel {travel:.4} m = |position| max_curvature \
@@ -691,6 +723,42 @@ mod tests {
         let j = serde_json::to_value(Config::default_config()).unwrap();
         assert!(j["manipulator"]["tendons"][0].get("gear_ratio").is_none());
         assert!(Config::from_json_str(&j.to_string()).is_ok());
+    }
+
+    /// A ceiling below what the straight pose needs is refused by key path: the distal
+    /// section's tendons all lie on one side, so min_tension bends it, and the proximal
+    /// section's own tendons (at +-0.27 mm) must hold its moment. A ceiling above that, or
+    /// no floor, is accepted.
+    #[test]
+    fn a_ceiling_the_straight_pose_exceeds_is_refused() {
+        use crate::config::SectionConfig;
+        let mut c = Config::default_config();
+        let tendon = |i: usize, d: f64, section: u8| {
+            let mut t = TendonConfig::new(format!("t{i}"), Position::Planar(d), 1e5, 1.0, i as u8 + 1);
+            t.section = Some(section);
+            t
+        };
+        c.manipulator = ManipulatorConfig::coupled(
+            vec![SectionConfig::new(3e-4, 900.0, 0.03, 0.03), SectionConfig::new(6.6e-4, 7700.0, 0.05, 0.05)],
+            vec![tendon(0, 2.7e-4, 1), tendon(1, -2.7e-4, 1), tendon(2, -1.5e-3, 2), tendon(3, -7.7e-4, 2)],
+        );
+        c.controller.rate_hz = 500; // four drives on the one bus
+        c.controller.min_tension = 0.44;
+        c.controller.max_tension = Some(50.0);
+        c.validate().unwrap();
+        let mut model = crate::model::Model::from_config(&c, None).unwrap();
+        let rest = model.solve(&crate::model::Q::zeros_sections(2, 2)).unwrap().max_tension;
+        assert!(rest > 2.0 && rest < 50.0, "{rest}");
+        c.controller.max_tension = Some(0.9 * rest);
+        let e = c.validate().unwrap_err().issues();
+        assert_eq!(e.len(), 1, "{e:?}");
+        assert_eq!(e[0].path, "controller.max_tension");
+        assert!(e[0].message.contains("cannot be held") && e[0].message.contains(&format!("{rest:.4} N")), "{e:?}");
+        c.controller.max_tension = Some(1.01 * rest);
+        c.validate().unwrap();
+        c.controller.max_tension = Some(0.9 * rest);
+        c.controller.min_tension = 0.0;
+        c.validate().unwrap();
     }
 
     /// Restart-only keys are listed by path, and only they.

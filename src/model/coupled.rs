@@ -114,8 +114,11 @@ impl Coupled {
 
     /// The decoupled loads u_j = w_j - w_(j+1) of q, each in its section's first rows, and
     /// the size of the loads they are differences of (|w|). A component within rounding of
-    /// the largest load of its kind (moments, axial forces), or below 1e-12, is zero: a filtered
-    /// configuration on a section's boundary (its own tendons slack, say) stays on it.
+    /// the largest load of its kind (moments, axial forces) is zero, and so is a section's
+    /// whole load when every component of it is below 1e-12: a filtered configuration on a
+    /// section's boundary (its own tendons slack, say) stays on it. (Never one component
+    /// alone for its size: a section whose tendons all lie on one side holds an axial force
+    /// only with its moment, and a nearly straight command has both tiny.)
     fn loads(&self, man: &Manipulator, q: &Q) -> ([[f64; M_MAX]; S_MAX], [f64; S_MAX]) {
         let w = man.km_q(q);
         let sm = self.sec_m;
@@ -130,16 +133,19 @@ impl Coupled {
             for r in 0..sm {
                 let (a, b) = (w[j * sm + r], if j + 1 < self.k { w[(j + 1) * sm + r] } else { 0.0 });
                 let d = a - b;
-                // Below 1e-12 (N, N m) a load is nothing a tendon could carry (1e-9 N at a
-                // 1 mm arm) and only rounding of the filter's boundary.
-                uj[r] = if d.abs() <= 1e-12 * (big[usize::from(r == sm - 1)] + 1.0) { 0.0 } else { d };
+                uj[r] = if d.abs() <= 1e-12 * big[usize::from(r == sm - 1)] { 0.0 } else { d };
                 size[j] += a * a + b * b;
             }
-            // The loads u_j is the difference of, plus an absolute floor: a load of 1e-6
-            // (N, N m) misjudged by 1e-9 of it is a tension of picograms, while a filtered
-            // pose at rest (every load near zero) would otherwise be judged against its own
-            // rounding.
-            size[j] = size[j].sqrt() + 1e-6;
+            // Below 1e-12 (N, N m) a load is nothing a tendon could carry (1e-9 N at a 1 mm
+            // arm) and only rounding of the filter's boundary.
+            if uj[..sm].iter().all(|v| v.abs() <= 1e-12) {
+                uj[..sm].fill(0.0);
+            }
+            // The loads u_j is the difference of, plus an absolute floor: minimax allows
+            // 1e-9 of this for rounding, and the floor makes that 1e-12 (N, N m), the size
+            // zeroed above, so that a nearly straight pose (every load near zero) is not
+            // judged against its own rounding.
+            size[j] = size[j].sqrt() + 1e-3;
         }
         (u, size)
     }
@@ -428,50 +434,65 @@ fn project_polyhedron(a: &[[f64; X_MAX]], b: &[f64], x0: &[f64]) -> [f64; X_MAX]
         (0..nx).map(|i| a[c][i].abs()).fold(0.0, f64::max) * (1.0 + x0.iter().fold(0.0f64, |m, v| m.max(v.abs())))
     };
     let feasible = |x: &[f64; X_MAX]| (0..nc).all(|c| dot(&a[c], &x[..nx]) >= b[c] - 1e-9 * (scale(c) + b[c].abs()));
-    let mut best = [0.0; X_MAX];
-    let mut best_d = f64::INFINITY;
-    for mask in 1u32..(1 << nc) {
-        let set: [usize; C_MAX] = {
-            let mut s = [0; C_MAX];
-            let mut n = 0;
-            for c in 0..nc {
-                if mask & (1 << c) != 0 {
-                    s[n] = c;
-                    n += 1;
-                }
+    let active = |mask: u32| {
+        let mut s = [0; C_MAX];
+        let mut n = 0;
+        for c in 0..nc {
+            if mask & (1 << c) != 0 {
+                s[n] = c;
+                n += 1;
             }
-            s
-        };
-        let ns = mask.count_ones() as usize;
-        if ns > nx {
-            continue;
         }
-        // (A_S A_S^T) mu = b_S - A_S x0, then x = x0 + A_S^T mu.
+        (s, n)
+    };
+    // The step from x onto the affine set {A_S y = b_S}: (A_S A_S^T) mu = b_S - A_S x,
+    // then x + A_S^T mu (x and mu unchanged when A_S A_S^T is singular).
+    let onto = |set: &[usize], x: &mut [f64; X_MAX]| -> Option<[f64; C_MAX]> {
+        let ns = set.len();
         let mut g = [[0.0; C_MAX + 1]; C_MAX];
         for r in 0..ns {
             for c in 0..ns {
                 g[r][c] = dot(&a[set[r]], &a[set[c]][..nx]);
             }
-            g[r][ns] = b[set[r]] - dot(&a[set[r]], x0);
+            g[r][ns] = b[set[r]] - dot(&a[set[r]], &x[..nx]);
         }
-        let Some(mu) = gauss(&mut g, ns) else { continue };
-        if mu[..ns].iter().any(|&m| m < -1e-12 * (1.0 + m.abs())) {
-            continue;
-        }
-        let mut x = [0.0; X_MAX];
-        x[..nx].copy_from_slice(x0);
+        let mu = gauss(&mut g, ns)?;
         for r in 0..ns {
             for i in 0..nx {
                 x[i] += a[set[r]][i] * mu[r];
             }
+        }
+        Some(mu)
+    };
+    let mut best = [0.0; X_MAX];
+    let mut best_mask = 0;
+    let mut best_d = f64::INFINITY;
+    for mask in 1u32..(1 << nc) {
+        let (set, ns) = active(mask);
+        if ns > nx {
+            continue;
+        }
+        let mut x = [0.0; X_MAX];
+        x[..nx].copy_from_slice(x0);
+        let Some(mu) = onto(&set[..ns], &mut x) else { continue };
+        if mu[..ns].iter().any(|&m| m < -1e-12 * (1.0 + m.abs())) {
+            continue;
         }
         if !feasible(&x) {
             continue;
         }
         let d: f64 = (0..nx).map(|i| (x[i] - x0[i]).powi(2)).sum();
         if d < best_d {
-            (best, best_d) = (x, d);
+            (best, best_mask, best_d) = (x, mask, d);
         }
+    }
+    // One step of refinement: x0 + A_S^T mu holds the active constraints to the rounding
+    // of x0, which near the apex of the cone (every moment nearly zero, x far smaller than
+    // x0) is far larger than x; from x they hold to the rounding of x itself (at the apex,
+    // zero), so a section left with no moment is left with none.
+    if best_mask != 0 {
+        let (set, ns) = active(best_mask);
+        let _ = onto(&set[..ns], &mut best);
     }
     best
 }
