@@ -726,9 +726,10 @@ mod tests {
     }
 
     /// A ceiling below what the straight pose needs is refused by key path: the distal
-    /// section's tendons all lie on one side, so min_tension bends it, and the proximal
-    /// section's own tendons (at +-0.27 mm) must hold its moment. A ceiling above that, or
-    /// no floor, is accepted.
+    /// section's tendons (at -1.5 and -0.77 mm) all lie on one side, so min_tension = 0.44 N
+    /// bends it with a moment of 0.44 (1.5 + 0.77) mm N, and the proximal section, held
+    /// straight, carries that moment on its own tendons at +-0.27 mm: one of them at
+    /// 0.44 + 0.44 * 2.27 / 0.27 = 4.139 N. A ceiling above that, or no floor, is accepted.
     #[test]
     fn a_ceiling_the_straight_pose_exceeds_is_refused() {
         use crate::config::SectionConfig;
@@ -747,8 +748,9 @@ mod tests {
         c.controller.max_tension = Some(50.0);
         c.validate().unwrap();
         let mut model = crate::model::Model::from_config(&c, None).unwrap();
-        let rest = model.solve(&crate::model::Q::zeros_sections(2, 2)).unwrap().max_tension;
-        assert!(rest > 2.0 && rest < 50.0, "{rest}");
+        let rest = 0.44 + 0.44 * 2.27e-3 / 2.7e-4;
+        let solved = model.solve(&crate::model::Q::zeros_sections(2, 2)).unwrap().max_tension;
+        assert!((solved - rest).abs() <= 1e-9 * rest, "{solved} vs {rest} by hand");
         c.controller.max_tension = Some(0.9 * rest);
         let e = c.validate().unwrap_err().issues();
         assert_eq!(e.len(), 1, "{e:?}");
