@@ -180,7 +180,7 @@ fn a_silent_drive_on_the_third_bus_and_a_bus_error_on_the_second_are_faults() {
     for _ in 0..50 {
         b.cycle();
     }
-    b.link.request(rt::REQ_RESET);
+    b.link.request(rt::Request::Reset);
     b.until(State::Holding, 3000);
     b.controls[1].fail_send(Some(BusError::BusOff));
     b.until(State::Fault, 10);

@@ -53,13 +53,15 @@ fn ten_thousand_cycles_of_the_loop_body_allocate_nothing() {
             link.command(Command::new([kappa, 0.0], if k % 60 == 0 { None } else { Some(0.1) }, k));
         }
         match k {
-            3000 => link.request(rt::REQ_STOP),
+            3000 => {
+                link.request(rt::Request::Stop);
+            }
             5000 => {
                 handle.inject(2, Fault::Emcy(0x2310));
             }
             5500 => {
                 handle.clear(2);
-                link.request(rt::REQ_RESET);
+                link.request(rt::Request::Reset);
             }
             _ => {}
         }
@@ -150,8 +152,12 @@ fn the_loop_with_inverse_kinematics_allocates_nothing() {
             tips += 1;
         }
         match k {
-            1500 => link.request(rt::REQ_CLUTCH_OUT),
-            1700 => link.request(rt::REQ_CLUTCH_IN),
+            1500 => {
+                link.request(rt::Request::ClutchOut);
+            }
+            1700 => {
+                link.request(rt::Request::ClutchIn);
+            }
             _ => {}
         }
         let a = count();

@@ -142,7 +142,7 @@ fn assert_reset_resumes(r: &mut Rig) {
     for _ in 0..50 {
         assert_eq!(r.cycle().state, State::Fault);
     }
-    r.link.request(tendon_teleop::control::rt::REQ_RESET);
+    r.link.request(tendon_teleop::control::rt::Request::Reset);
     let t = r.until("holding after reset", 2000, |t| t.state == State::Holding);
     assert!(t.faults.is_empty(), "faults cleared by a successful reset: {:?}", t.faults);
     // The command sent before the fault does not resume on its own; a new one does.
@@ -210,7 +210,7 @@ fn emcy_faults_within_three_cycles_and_only_reset_resumes() {
     assert_faulted(&r, &t, "emcy", possible_at);
     assert_eq!(t.faults.find(tendon_teleop::control::FaultKind::Emcy).unwrap().code, 0x2310);
     // The drive refuses a reset while its fault persists: still fault.
-    r.link.request(tendon_teleop::control::rt::REQ_RESET);
+    r.link.request(tendon_teleop::control::rt::Request::Reset);
     let t = r.until("fault again", 1000, |t| t.state == State::Fault && t.seq > possible_at + 5);
     assert_eq!(t.state, State::Fault);
     r.sim.handle().clear(2);
@@ -390,7 +390,7 @@ fn a_command_timeout_holds_without_a_fault_and_stop_holds() {
     r.command(-30.0, 0.1, 2);
     r.until("running again", 5, |t| t.state == State::Running);
     r.cycle();
-    r.link.request(tendon_teleop::control::rt::REQ_STOP);
+    r.link.request(tendon_teleop::control::rt::Request::Stop);
     let t = r.cycle();
     assert_eq!(t.state, State::Holding);
     let held = t.counts_cmd;
@@ -546,7 +546,7 @@ fn a_target_beyond_i32_holds_and_is_target_overflow_not_a_saturated_jump() {
     // jump past max_tendon_speed.
     // Swapped in while holding (a swap while running re-resolves the command at once, and
     // faults the same way).
-    r.link.request(tendon_teleop::control::rt::REQ_STOP);
+    r.link.request(tendon_teleop::control::rt::Request::Stop);
     r.until("holding", 5, |t| t.state == State::Holding);
     let mut next = cfg.clone();
     next.drive.gear_ratio = 1e300;

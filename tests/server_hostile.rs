@@ -657,7 +657,7 @@ async fn concurrent_upgrades_never_exceed_max_clients() {
 
 /// Guessing over WebSocket from one address, reconnecting at each close: after a burst
 /// of 5, about one token a second is checked; the rest get `rate_limited` unchecked (the
-/// right token too). Another address is not affected.
+/// right auth token too; a stop's token is always compared). Another address is not affected.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn websocket_token_guessing_is_backed_off_per_address() {
     let srv = Server::start().await;
@@ -705,18 +705,21 @@ async fn websocket_token_guessing_is_backed_off_per_address() {
     let e = reply(&mut ws, Duration::from_secs(5)).await.unwrap();
     assert_eq!(e["code"], "rate_limited", "{e}");
     assert!(e["message"].as_str().unwrap().contains("retry in"), "{e}");
-    // A token stop is no way around it: from the backed-off address even the right
-    // token is not checked (no `stopped`), so stop cannot serve as a guessing oracle.
+    // The room's STOP is never refused: from the backed-off address the right token
+    // still stops (and counts as no failure) ...
     send_json(&mut ws, &json!({"type": "stop", "token": TOKEN})).await;
     let e = reply(&mut ws, Duration::from_secs(5)).await.unwrap();
-    assert_eq!(e["code"], "rate_limited", "{e}");
-    // And wrong stop tokens back an address off as wrong auth tokens do.
+    assert_eq!(e, json!({"type": "stopped", "by": "token"}));
+    // ... so a stop is one guess a connection there: a wrong stop token from a backed-off
+    // address is compared, refused and closes the connection (1008). Wrong stop tokens
+    // back an address off as wrong auth tokens do.
     let mut guesser = ws_from(ip(4), srv.addr).await.unwrap();
     reply(&mut guesser, Duration::from_secs(5)).await.unwrap();
-    for want in ["bad_token", "bad_token", "rate_limited"] {
+    for want in ["bad_token", "bad_token", "bad_token"] {
         send_json(&mut guesser, &json!({"type": "stop", "token": "wrong-guess-000000000"})).await;
         assert_eq!(reply(&mut guesser, Duration::from_secs(5)).await.unwrap()["code"], want);
     }
+    assert_eq!(reply(&mut guesser, Duration::from_secs(5)).await, None, "closed after the guess while backed off");
     let mut op = ws_from(ip(1), srv.addr).await.unwrap();
     reply(&mut op, Duration::from_secs(5)).await.unwrap();
     assert_eq!(authenticate(&mut op).await["ok"], true);

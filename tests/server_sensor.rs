@@ -1,5 +1,5 @@
-//! The WebSocket sensor role: a shape tracker authenticates with `"role": "sensor"` and
-//! sends `{"type": "sensor", "q": {...}, "t": ...}`; the samples reach the real controller
+//! The WebSocket sensor role: a shape tracker authenticates with `"role": "sensor"` and the
+//! trackers' own credential (never the operator's), one session at a time, and sends `{"type": "sensor", "q": {...}, "t": ...}`; the samples reach the real controller
 //! (on the virtual bus) and its gate, and show in telemetry's `sensor`, while an operator
 //! keeps its lease. Bad samples, samples from the wrong connection, commands from the
 //! sensor, silence, the rate limit and wrong tokens.
@@ -38,12 +38,18 @@ impl LiveServer {
     async fn start() -> LiveServer {
         let mut cfg = Config::default_config();
         cfg.controller.sensor_max_rate = [100.0, 1.0];
+        LiveServer::start_with(cfg).await
+    }
+
+    async fn start_with(mut cfg: Config) -> LiveServer {
+        cfg.server.telemetry_hz = cfg.server.telemetry_hz.max(50);
         cfg.validate().expect("the test configuration is valid");
         let (bus, mut rig) = virtual_rig(&cfg, None).unwrap();
         // No `measured` reader: the simulated shape sensor stays out of the gate.
         let ctl = Controller::start_on(&cfg, bus, None, rig.plant()).unwrap();
         let live = Arc::new(LiveControl::new(ctl, &cfg));
-        let state = AppState::with_options(cfg, live.clone(), Token::new(TOKEN), ServerOptions::default());
+        let state =
+            AppState::with_options(cfg, live.clone(), Token::new(TOKEN), with_sensor_token(ServerOptions::default()));
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
         let addr = listener.local_addr().unwrap();
         let (tx, rx) = tokio::sync::oneshot::channel::<()>();
@@ -74,7 +80,7 @@ impl LiveServer {
 
     async fn sensor(&self) -> Ws {
         let mut ws = self.ws().await;
-        send_json(&mut ws, &json!({"type": "auth", "token": TOKEN, "role": "sensor"})).await;
+        send_json(&mut ws, &json!({"type": "auth", "token": SENSOR_TOKEN, "role": "sensor"})).await;
         assert_eq!(next_non_telemetry(&mut ws).await.unwrap(), json!({"type": "auth", "ok": true, "role": "sensor"}));
         ws
     }
@@ -118,10 +124,13 @@ async fn a_sensor_feeds_telemetry_while_the_operator_keeps_the_lease() {
     let srv = LiveServer::start().await;
     let mut op = srv.operator().await;
     let before = telemetry_where(&mut op, |_| true).await;
-    assert_eq!(before["sensor"], json!({"state": "none", "source": null, "q": null, "accepted": 0, "rejected": 0}));
+    assert_eq!(
+        before["sensor"],
+        json!({"state": "none", "source": null, "q": null, "accepted": 0, "rejected": 0, "at_limit": false, "address": null})
+    );
     // The sensor authenticates beside the operator; `take_over: false` is accepted.
     let mut sensor = srv.ws().await;
-    send_json(&mut sensor, &json!({"type": "auth", "token": TOKEN, "role": "sensor", "take_over": false})).await;
+    send_json(&mut sensor, &json!({"type": "auth", "token": SENSOR_TOKEN, "role": "sensor", "take_over": false})).await;
     assert_eq!(next_non_telemetry(&mut sensor).await.unwrap(), json!({"type": "auth", "ok": true, "role": "sensor"}));
     // The operator still holds the lease: its command runs.
     send_json(&mut op, &json!({"type": "command", "kappa": 20.0, "eps": 0.01, "seq": 7})).await;
@@ -207,9 +216,9 @@ async fn bad_samples_and_wrong_senders_are_refused_and_never_counted() {
     // Auth's own checks: a role that is neither, take_over with the sensor role, and a
     // sensor auth from the lease holder's connection (which keeps its lease).
     for (from_op, m, want) in [
-        (false, json!({"type": "auth", "token": TOKEN, "role": "tracker"}), "\"role\" must be"),
-        (false, json!({"type": "auth", "token": TOKEN, "role": "sensor", "take_over": true}), "take_over"),
-        (true, json!({"type": "auth", "token": TOKEN, "role": "sensor"}), "holds the operator lease"),
+        (false, json!({"type": "auth", "token": SENSOR_TOKEN, "role": "tracker"}), "\"role\" must be"),
+        (false, json!({"type": "auth", "token": SENSOR_TOKEN, "role": "sensor", "take_over": true}), "take_over"),
+        (true, json!({"type": "auth", "token": SENSOR_TOKEN, "role": "sensor"}), "holds the operator lease"),
     ] {
         let ws = if from_op { &mut op } else { &mut obs };
         send_json(ws, &m).await;
@@ -222,7 +231,10 @@ async fn bad_samples_and_wrong_senders_are_refused_and_never_counted() {
         .await;
     // None of it reached the gate: nothing accepted, nothing rejected ...
     let tel = telemetry_where(&mut op, |_| true).await;
-    assert_eq!(tel["sensor"], json!({"state": "none", "source": null, "q": null, "accepted": 0, "rejected": 0}));
+    let none = json!({"state": "none", "source": null, "q": null, "accepted": 0, "rejected": 0, "at_limit": false});
+    let mut shown = tel["sensor"].clone();
+    assert_eq!(shown.as_object_mut().unwrap().remove("address"), Some(json!("127.0.0.1")), "{tel}");
+    assert_eq!(shown, none);
     let m = srv.metrics().await;
     assert_eq!(metric(&m, "ws_sensor_samples_total"), 0, "{m}");
     assert_eq!(metric(&m, "ws_sensor_rejected_total"), bad.len() as u64 + 2, "{m}");
@@ -273,22 +285,26 @@ async fn a_silent_sensor_goes_silent_in_telemetry() {
 async fn a_wrong_sensor_token_is_a_wrong_operator_token_and_is_backed_off() {
     // Two wrong tokens from one address, then it is backed off (slow refill).
     let slow = ServerOptions { auth_burst: 2.0, auth_per_s: 0.01, ..ServerOptions::default() };
-    let srv = Server::start_with(Config::default_config(), slow).await;
+    let srv = Server::start_with(Config::default_config(), with_sensor_token(slow)).await;
     let (mut a, _) = srv.ws(None).await;
     let (mut b, _) = srv.ws(None).await;
     send_json(&mut a, &json!({"type": "auth", "token": "guess-1"})).await;
     let op_reply = (next_non_telemetry(&mut a).await.unwrap(), next_non_telemetry(&mut a).await.unwrap());
     send_json(&mut b, &json!({"type": "auth", "token": "guess-2", "role": "sensor"})).await;
     let sensor_reply = (next_non_telemetry(&mut b).await.unwrap(), next_non_telemetry(&mut b).await.unwrap());
-    assert_eq!(op_reply, sensor_reply, "the role is no oracle");
+    assert_eq!(op_reply.0, sensor_reply.0, "the same refusal whatever the role");
+    assert_eq!(op_reply.1["code"], sensor_reply.1["code"]);
     assert_eq!(sensor_reply.0, json!({"type": "auth", "ok": false, "role": "observer"}));
     assert_eq!(sensor_reply.1["code"], "bad_token");
     // Both counted against the address: now even the right token is refused unchecked,
     // with the sensor role as with the operator's.
-    for role in ["sensor", "operator"] {
-        send_json(&mut b, &json!({"type": "auth", "token": TOKEN, "role": role})).await;
+    for (role, token) in [("sensor", SENSOR_TOKEN), ("operator", TOKEN)] {
+        send_json(&mut b, &json!({"type": "auth", "token": token, "role": role})).await;
         assert_eq!(next_non_telemetry(&mut b).await.unwrap()["ok"], false);
-        assert_eq!(next_non_telemetry(&mut b).await.unwrap()["code"], "rate_limited", "{role}");
+        let e = next_non_telemetry(&mut b).await.unwrap();
+        assert_eq!(e["code"], "rate_limited", "{role}");
+        // b sent a wrong token itself: the message says so.
+        assert!(e["message"].as_str().unwrap().starts_with("too many wrong tokens from this address"), "{e}");
     }
     // Still an observer: its samples are not_sensor.
     send_json(&mut b, &sample(1.0, 0.01, 0.0)).await;
@@ -303,9 +319,9 @@ async fn a_wrong_sensor_token_is_a_wrong_operator_token_and_is_backed_off() {
 async fn a_flooding_sensor_is_rate_limited_without_a_flood_of_replies() {
     use futures_util::SinkExt;
     use tokio_tungstenite::tungstenite::Message;
-    let srv = Server::start().await;
+    let srv = Server::start_with(Config::default_config(), with_sensor_token(ServerOptions::default())).await;
     let (mut sensor, _) = srv.ws(None).await;
-    send_json(&mut sensor, &json!({"type": "auth", "token": TOKEN, "role": "sensor"})).await;
+    send_json(&mut sensor, &json!({"type": "auth", "token": SENSOR_TOKEN, "role": "sensor"})).await;
     assert_eq!(next_non_telemetry(&mut sensor).await.unwrap()["role"], "sensor");
     // Far more than the burst (200) at once: most are dropped.
     const SENT: u64 = 5000;
@@ -336,5 +352,148 @@ async fn a_flooding_sensor_is_rate_limited_without_a_flood_of_replies() {
         notices += 1;
     }
     assert!(notices >= 1 && notices <= elapsed.as_secs() + 2, "{notices} notices over {elapsed:?}");
+    srv.stop().await;
+}
+
+#[tokio::test]
+async fn the_operator_token_does_not_make_a_sensor_and_without_a_sensor_token_none_is_taken() {
+    let srv = Server::start_with(Config::default_config(), with_sensor_token(ServerOptions::default())).await;
+    let (mut ws, _) = srv.ws(None).await;
+    send_json(&mut ws, &json!({"type": "auth", "token": TOKEN, "role": "sensor"})).await;
+    assert_eq!(next_non_telemetry(&mut ws).await.unwrap(), json!({"type": "auth", "ok": false, "role": "observer"}));
+    assert_eq!(next_non_telemetry(&mut ws).await.unwrap()["code"], "bad_token");
+    send_json(&mut ws, &sample(1.0, 0.01, 0.0)).await;
+    assert_eq!(next_non_telemetry(&mut ws).await.unwrap()["code"], "not_sensor");
+    // The trackers' credential is not the operator's either.
+    send_json(&mut ws, &json!({"type": "auth", "token": SENSOR_TOKEN})).await;
+    assert_eq!(next_non_telemetry(&mut ws).await.unwrap()["ok"], false);
+    assert_eq!(next_non_telemetry(&mut ws).await.unwrap()["code"], "bad_token");
+    srv.stop().await;
+    // A server started without TENDON_TELEOP_SENSOR_TOKEN takes no WebSocket sensor at all.
+    let srv = Server::start().await;
+    let (mut ws, _) = srv.ws(None).await;
+    for token in [TOKEN, SENSOR_TOKEN] {
+        send_json(&mut ws, &json!({"type": "auth", "token": token, "role": "sensor"})).await;
+        assert_eq!(next_non_telemetry(&mut ws).await.unwrap()["ok"], false);
+        let e = next_non_telemetry(&mut ws).await.unwrap();
+        assert_eq!(e["code"], "sensor_disabled", "{e}");
+        assert!(e["message"].as_str().unwrap().contains("TENDON_TELEOP_SENSOR_TOKEN"), "{e}");
+    }
+    srv.stop().await;
+}
+
+#[tokio::test]
+async fn one_sensor_session_at_a_time() {
+    let srv = LiveServer::start().await;
+    let mut obs = srv.ws().await;
+    let first = srv.sensor().await;
+    let mut second = srv.ws().await;
+    send_json(&mut second, &json!({"type": "auth", "token": SENSOR_TOKEN, "role": "sensor"})).await;
+    assert_eq!(next_non_telemetry(&mut second).await.unwrap()["ok"], false);
+    let e = next_non_telemetry(&mut second).await.unwrap();
+    assert_eq!(e["code"], "sensor_held", "{e}");
+    assert!(e["message"].as_str().unwrap().contains("127.0.0.1"), "{e}");
+    // Telemetry names the session's address.
+    telemetry_until(&mut obs, "the session's address", LONG, |v| v["sensor"]["address"] == "127.0.0.1").await;
+    // The first gone, the second may take its place.
+    drop(first);
+    let mut ok = false;
+    for _ in 0..100 {
+        send_json(&mut second, &json!({"type": "auth", "token": SENSOR_TOKEN, "role": "sensor"})).await;
+        let r = next_non_telemetry(&mut second).await.unwrap();
+        if r["ok"] == true {
+            ok = true;
+            break;
+        }
+        assert_eq!(next_non_telemetry(&mut second).await.unwrap()["code"], "sensor_held");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    assert!(ok, "the second session never got in after the first left");
+    srv.stop().await;
+}
+
+#[tokio::test]
+async fn a_sample_whose_time_does_not_increase_is_rejected_and_counted() {
+    let srv = LiveServer::start().await;
+    let (mut obs, mut sensor) = (srv.ws().await, srv.sensor().await);
+    send_json(&mut sensor, &sample(10.0, 0.01, 5.0)).await;
+    telemetry_until(&mut obs, "the first sample", LONG, |v| accepted(v) == 1).await;
+    // The same time again, then an earlier one (a replay): both rejected.
+    for (i, t) in [5.0, 4.0].into_iter().enumerate() {
+        send_json(&mut sensor, &sample(10.1, 0.01, t)).await;
+        let tel = telemetry_until(&mut obs, "the stale sample rejected", LONG, |v| rejected(v) == i as u64 + 1).await;
+        assert_eq!(accepted(&tel), 1, "{tel}");
+        assert_eq!(tel["sensor"]["q"], json!({"kappa": 10.0, "eps": 0.01}), "{tel}");
+    }
+    // A later one is taken again.
+    send_json(&mut sensor, &sample(10.1, 0.01, 5.5)).await;
+    telemetry_until(&mut obs, "the later sample", LONG, |v| accepted(v) == 2).await;
+    srv.stop().await;
+}
+
+#[tokio::test]
+async fn a_sample_far_from_the_model_is_rejected_and_a_lying_sensor_is_dropped() {
+    let mut cfg = Config::default_config();
+    cfg.controller.sensor_max_rate = [100.0, 1.0];
+    cfg.controller.feedback = tendon_teleop::config::Feedback::Integral;
+    cfg.controller.feedback_limit = [3.0, 0.01];
+    cfg.controller.feedback_gain = 20.0;
+    cfg.controller.sensor_filter_ms = 0;
+    let srv = LiveServer::start_with(cfg).await;
+    let mut op = srv.operator().await;
+    let mut sensor = srv.sensor().await;
+    send_json(&mut op, &json!({"type": "command", "kappa": 30.0, "eps": 0.01, "seq": 1})).await;
+    // Settled: at 30 1/m, the motor targets no longer moving (the model's prediction is
+    // then the goal).
+    let mut last = Value::Null;
+    telemetry_until(&mut op, "the command settled", LONG, |v| {
+        let done =
+            v["q"]["kappa"].as_f64().is_some_and(|k| (k - 30.0).abs() < 1e-6) && v["counts_cmd"] == last["counts_cmd"];
+        last = v.clone();
+        done
+    })
+    .await;
+    // 20 1/m short of the model's 30: beyond sensor_max_error (15), rejected, nothing corrected.
+    let mut t = 1.0;
+    for _ in 0..5 {
+        t += 0.02;
+        send_json(&mut sensor, &sample(10.0, 0.01, t)).await;
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let tel = telemetry_until(&mut op, "the far samples rejected", LONG, |v| rejected(v) >= 1).await;
+    assert_eq!(accepted(&tel), 0, "{tel}");
+    assert_eq!(tel["q_correction"], json!({"kappa": 0.0, "eps": 0.0}), "{tel}");
+    // 10 short: within the bound, taken; feedback corrects up to its limit and the
+    // console is told the correction sits there.
+    let tel = loop {
+        t += 0.02;
+        send_json(&mut sensor, &sample(20.0, 0.01, t)).await;
+        tokio::time::sleep(Duration::from_millis(20)).await;
+        let v = telemetry_where(&mut op, |_| true).await;
+        if v["sensor"]["at_limit"] == true {
+            break v;
+        }
+        assert!(t < 60.0, "the correction never reached its limit: {v}");
+    };
+    assert_eq!(tel["q_correction"]["kappa"], 3.0, "{tel}");
+    assert_eq!(tel["sensor"]["source"], "websocket");
+    // The operator drops it: the session is closed (1008), its address leaves telemetry,
+    // and the correction it built is taken away.
+    send_json(&mut op, &json!({"type": "drop_sensor"})).await;
+    let closed = loop {
+        match next_event(&mut sensor).await {
+            Seen::Json(_) => continue,
+            other => break other,
+        }
+    };
+    assert!(matches!(closed, Seen::Close(Some(1008))), "{closed:?}");
+    let tel = telemetry_until(&mut op, "the correction taken away", LONG, |v| {
+        v["q_correction"] == json!({"kappa": 0.0, "eps": 0.0}) && v["sensor"]["address"].is_null()
+    })
+    .await;
+    assert_eq!(tel["sensor"]["at_limit"], false, "{tel}");
+    // Nothing left to drop.
+    send_json(&mut op, &json!({"type": "drop_sensor"})).await;
+    assert_eq!(next_non_telemetry(&mut op).await.unwrap()["code"], "no_sensor");
     srv.stop().await;
 }

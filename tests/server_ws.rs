@@ -176,17 +176,24 @@ async fn anyone_with_the_token_can_stop_without_the_lease() {
     send_json(&mut op, &json!({"type": "stop"})).await;
     send_json(&mut op, &json!({"type": "command", "kappa": 20.0, "seq": 3})).await;
     telemetry_where(&mut op, |v| v["seq"] == 3 && v["state"] == "running").await;
-    // Wrong tokens on stop count with auth's: the 20th closes the connection (1008).
-    for _ in 0..19 {
+    // Wrong tokens on stop count with auth's and back the address off (after 5); a wrong
+    // stop token from a backed-off address closes the connection (1008): one guess each.
+    let mut refused = 0;
+    let closed = 'guessing: loop {
         send_json(&mut obs, &json!({"type": "stop", "token": "guess"})).await;
-    }
-    let closed = loop {
-        match next_event(&mut obs).await {
-            Seen::Json(_) => continue,
-            other => break other,
+        loop {
+            match next_event(&mut obs).await {
+                Seen::Json(v) if v["code"] == "bad_token" => {
+                    refused += 1;
+                    break;
+                }
+                Seen::Json(_) => continue,
+                other => break 'guessing other,
+            }
         }
     };
     assert!(matches!(closed, Seen::Close(Some(1008))), "{closed:?}");
+    assert!(refused <= 20, "{refused} wrong stop tokens answered before the close");
     assert_eq!(srv.fake.stop_count(), 2, "the token stop and the operator's acknowledgement");
     srv.stop().await;
 }
@@ -280,5 +287,112 @@ async fn a_silent_connection_is_closed_and_releases_the_lease() {
     send_json(&mut next, &json!({"type": "command", "kappa": 1.0, "seq": 4})).await;
     telemetry_where(&mut next, |v| v["seq"] == 4).await;
     drop(hung);
+    srv.stop().await;
+}
+
+/// The room's STOP (a console with the token, not the lease) while another client at the
+/// same address floods wrong tokens: every stop is compared and honoured at once, none is
+/// counted as a failure, the console is never closed, and what is refused says truly why.
+#[tokio::test]
+async fn a_right_stop_token_is_honoured_while_the_address_is_backed_off() {
+    let srv = Server::start().await;
+    let mut op = srv.operator().await;
+    let (mut console, _) = srv.ws(None).await;
+    let (mut attacker, _) = srv.ws(None).await;
+    let mut stops = 0;
+    for round in 0..30 {
+        send_json(&mut op, &json!({"type": "stop"})).await; // acknowledge the last token stop
+        send_json(&mut op, &json!({"type": "command", "kappa": 50.0, "seq": round + 1})).await;
+        assert!(eventually(Duration::from_secs(5), || srv.fake.state() == "running").await);
+        // A volley of wrong tokens from the same address (127.0.0.1) ...
+        for _ in 0..4 {
+            send_json(&mut attacker, &json!({"type": "auth", "token": "guess-guess-guess"})).await;
+            let (_, e) =
+                (next_non_telemetry(&mut attacker).await.unwrap(), next_non_telemetry(&mut attacker).await.unwrap());
+            assert!(e["code"] == "bad_token" || e["code"] == "rate_limited", "{e}");
+        }
+        // ... and the console's STOP with the right token holds at once.
+        send_json(&mut console, &json!({"type": "stop", "token": TOKEN})).await;
+        assert_eq!(
+            next_non_telemetry(&mut console).await.unwrap(),
+            json!({"type": "stopped", "by": "token"}),
+            "round {round}"
+        );
+        stops += 1;
+        assert_eq!(srv.fake.state(), "holding", "round {round}");
+    }
+    // 30 stops, all honoured; the operator's 30 acknowledgements are stops too.
+    assert_eq!(srv.fake.stop_count(), 2 * stops);
+    // The address is backed off now: a fresh console's auth with the right token is
+    // refused unchecked, and told it was another client's wrong tokens.
+    let (mut fresh, _) = srv.ws(None).await;
+    send_json(&mut fresh, &json!({"type": "auth", "token": TOKEN, "take_over": true})).await;
+    assert_eq!(next_non_telemetry(&mut fresh).await.unwrap()["ok"], false);
+    let e = next_non_telemetry(&mut fresh).await.unwrap();
+    assert_eq!(e["code"], "rate_limited", "{e}");
+    assert!(e["message"].as_str().unwrap().starts_with("another client at this address sent wrong tokens"), "{e}");
+    // Such refusals do not count against the connection: 40 of them and it stays open ...
+    for _ in 0..40 {
+        send_json(&mut fresh, &json!({"type": "auth", "token": TOKEN})).await;
+        next_non_telemetry(&mut fresh).await.unwrap();
+        assert_eq!(next_non_telemetry(&mut fresh).await.unwrap()["code"], "rate_limited");
+    }
+    send_json(&mut fresh, &json!({"type": "stop", "token": TOKEN})).await;
+    assert_eq!(next_non_telemetry(&mut fresh).await.unwrap(), json!({"type": "stopped", "by": "token"}));
+    // ... while one wrong stop token from the backed-off address closes it (one guess).
+    send_json(&mut fresh, &json!({"type": "stop", "token": "guess-guess-guess"})).await;
+    assert_eq!(next_non_telemetry(&mut fresh).await.unwrap()["code"], "bad_token");
+    let closed = loop {
+        match next_event(&mut fresh).await {
+            Seen::Json(_) => continue,
+            other => break other,
+        }
+    };
+    assert!(matches!(closed, Seen::Close(Some(1008))), "{closed:?}");
+    // The console that only ever sent right tokens is still open and still stops.
+    send_json(&mut console, &json!({"type": "stop", "token": TOKEN})).await;
+    assert_eq!(next_non_telemetry(&mut console).await.unwrap(), json!({"type": "stopped", "by": "token"}));
+    srv.stop().await;
+}
+
+/// Stop, reset and clutch never wait behind (or drop with) a burst of commands.
+#[tokio::test]
+async fn a_stop_after_a_burst_of_commands_is_never_dropped() {
+    use futures_util::SinkExt;
+    use tokio_tungstenite::tungstenite::Message;
+    let srv = Server::start().await;
+    let mut op = srv.operator().await;
+    for (burst, last, what) in [
+        (1000u64, json!({"type": "stop"}), "stop"),
+        (1000, json!({"type": "reset"}), "reset"),
+        (3000, json!({"type": "stop", "token": TOKEN}), "stop with the token"),
+    ] {
+        let (stops, resets) = (srv.fake.stop_count(), srv.fake.reset_count());
+        for i in 0..burst {
+            let c = json!({"type": "command", "kappa": 10.0 + (i % 50) as f64, "seq": i + 1});
+            op.feed(Message::text(c.to_string())).await.unwrap();
+        }
+        op.feed(Message::text(last.to_string())).await.unwrap();
+        op.flush().await.unwrap();
+        let want = |s: &Server| match what {
+            "reset" => s.fake.reset_count() == resets + 1,
+            _ => s.fake.stop_count() == stops + 1,
+        };
+        assert!(
+            eventually(Duration::from_secs(20), || want(&srv)).await,
+            "the {what} after {burst} commands was dropped"
+        );
+        // Many commands over the rate were refused; the last message was not.
+        let mut limited = 0;
+        while let Ok(Some(v)) = tokio::time::timeout(Duration::from_millis(300), next_non_telemetry(&mut op)).await {
+            assert!(v["code"] == "rate_limited" || v["type"] == "stopped", "{v}");
+            limited += u64::from(v["code"] == "rate_limited");
+        }
+        assert!(limited > 0 && limited < burst, "{limited} rate_limited of {burst}");
+        if what != "reset" {
+            assert_eq!(srv.fake.state(), "holding", "{what}");
+        }
+        tokio::time::sleep(Duration::from_millis(200)).await; // the buckets refill
+    }
     srv.stop().await;
 }

@@ -10,7 +10,7 @@ mod common;
 
 use tendon_teleop::cli::simrun::SimRun;
 use tendon_teleop::config::Config;
-use tendon_teleop::control::rt::{REQ_CLUTCH_IN, REQ_CLUTCH_OUT};
+use tendon_teleop::control::rt::Request;
 use tendon_teleop::wire::{Command, TipCommand};
 
 fn two_section() -> Config {
@@ -65,7 +65,7 @@ fn deltas_move_the_target_scaled_only_with_the_clutch_in_and_glitches_are_clippe
     assert!(dist(t.tip_target.unwrap(), want) < 1e-12, "{:?}", t.tip_target);
     assert!(dist(t.tip, want) < 10e-6, "{:?}", t.tip);
     // Clutch out: deltas move nothing, and the target follows the tip.
-    run.request(REQ_CLUTCH_OUT);
+    assert!(run.request(Request::ClutchOut));
     run.run(0.1);
     let held = run.telemetry().tip;
     run.command(Command::tip(TipCommand::Delta([-0.004, 0.0, 0.0]), 0));
@@ -74,7 +74,7 @@ fn deltas_move_the_target_scaled_only_with_the_clutch_in_and_glitches_are_clippe
     assert!(dist(t.tip, held) < 1e-12, "nothing moved: {:?} vs {held:?}", t.tip);
     assert_eq!(t.tip_target, Some(t.tip));
     // Clutch in: deltas move it again, from where the tip is.
-    run.request(REQ_CLUTCH_IN);
+    assert!(run.request(Request::ClutchIn));
     run.run(0.1);
     run.command(Command::tip(TipCommand::Delta([0.0, 0.002, 0.0]), 0));
     run.run(1.0);
@@ -144,4 +144,110 @@ fn a_play_script_of_tip_commands_records_and_replays_bit_for_bit() {
     let out = std::process::Command::new(bin).arg("replay").arg(&rec).output().unwrap();
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["mismatches"], 0, "{v}");
+}
+
+/// Every design the repository ships.
+fn every_design() -> Vec<(String, Config)> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/config")).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_some_and(|x| x == "toml") {
+            let cfg = Config::from_toml_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+            out.push((p.file_name().unwrap().to_string_lossy().into_owned(), cfg));
+        }
+    }
+    out.sort_by(|a, b| a.0.cmp(&b.0));
+    assert!(out.len() >= 8, "{} designs", out.len());
+    out
+}
+
+/// Ten 0.5 mm deltas along the design's bending direction, one every 50 ms.
+fn ten_deltas(run: &mut SimRun) {
+    for _ in 0..10 {
+        run.command(Command::tip(TipCommand::Delta([0.0005, 0.0, 0.0]), 0));
+        run.run(0.05);
+    }
+    run.run(0.5);
+}
+
+#[test]
+fn a_bouncing_clutch_ends_where_the_last_request_left_it_on_every_design() {
+    for (name, cfg) in every_design() {
+        let mut run = SimRun::new(&cfg).unwrap();
+        // Engaged, the deltas move the tip (so the check below could fail).
+        let before = run.telemetry().tip;
+        ten_deltas(&mut run);
+        let moved = run.telemetry().tip;
+        assert!(dist(moved, before) > 1e-3, "{name}: ten engaged deltas moved the tip only {:?} -> {moved:?}", before);
+        // Out, in, out again before the controller's next cycle: it ends out.
+        for r in [Request::ClutchOut, Request::ClutchIn, Request::ClutchOut] {
+            assert!(run.request(r), "{name}");
+        }
+        run.run(0.1);
+        assert!(run.telemetry().clutch_out, "{name}: the clutch ended engaged");
+        let held = run.telemetry().tip;
+        ten_deltas(&mut run);
+        let t = run.telemetry();
+        assert!(dist(t.tip, held) < 1e-12, "{name}: the deltas moved the tip {held:?} -> {:?}", t.tip);
+        // In, out, in: it ends engaged, and the deltas move it again.
+        for r in [Request::ClutchIn, Request::ClutchOut, Request::ClutchIn] {
+            assert!(run.request(r), "{name}");
+        }
+        run.run(0.1);
+        assert!(!run.telemetry().clutch_out, "{name}: the clutch ended out");
+        ten_deltas(&mut run);
+        assert!(dist(run.telemetry().tip, held) > 1e-3, "{name}: engaged again, the deltas moved nothing");
+    }
+}
+
+#[test]
+fn a_delta_sent_before_a_clutch_out_moves_and_one_after_does_not() {
+    let cfg = two_section();
+    let mut run = SimRun::new(&cfg).unwrap();
+    let home = run.telemetry().tip;
+    run.command(Command::tip(TipCommand::At([-0.005, 0.0, home[2] - 0.004]), 0));
+    run.run(2.0);
+    let start = run.telemetry().tip_target.unwrap();
+    // The delta, then the clutch out, both before the next cycle: the delta applies.
+    run.command(Command::tip(TipCommand::Delta([0.001, 0.0, 0.0]), 0));
+    assert!(run.request(Request::ClutchOut));
+    run.run(1.0);
+    let t = run.telemetry();
+    assert!(t.clutch_out);
+    assert!(dist(t.tip, [start[0] + 0.001, start[1], start[2]]) < 10e-6, "{:?} from {start:?}", t.tip);
+    // The clutch out, then a delta: nothing moves.
+    let held = t.tip;
+    assert!(run.request(Request::ClutchIn));
+    run.run(0.1);
+    assert!(run.request(Request::ClutchOut));
+    run.command(Command::tip(TipCommand::Delta([0.001, 0.0, 0.0]), 0));
+    run.run(1.0);
+    assert!(dist(run.telemetry().tip, held) < 1e-12, "{:?} vs {held:?}", run.telemetry().tip);
+}
+
+#[test]
+fn deltas_past_the_workspace_do_not_wind_the_target_up() {
+    let cfg = two_section();
+    let max = cfg.controller.max_tip_step;
+    let mut run = SimRun::new(&cfg).unwrap();
+    // 400 presses of +5 mm: far past the reach of a 100 mm catheter.
+    let mut worst = 0.0f64;
+    for _ in 0..400 {
+        run.command(Command::tip(TipCommand::Delta([0.005, 0.0, 0.0]), 0));
+        run.run(0.005);
+        let t = run.telemetry();
+        let target = t.tip_target.unwrap();
+        worst = worst.max(dist(target, t.tip));
+    }
+    let t = run.telemetry();
+    assert!(t.reasons.names().any(|n| n == "tip_unreachable"), "{:?}", t.reasons);
+    // The target never leaves the reachable set by more than max_tip_step.
+    assert!(worst <= max * (1.0 + 1e-9), "the target ran {worst} m beyond the reachable tip (max_tip_step {max})");
+    // One press back answers at once: the tip moves back toward the base.
+    let far = t.tip;
+    run.command(Command::tip(TipCommand::Delta([-0.005, 0.0, 0.0]), 0));
+    run.run(0.5);
+    let back = run.telemetry();
+    assert!(back.tip[0] < far[0] - 1e-3, "one reversing press moved the tip {far:?} -> {:?}", back.tip);
+    assert!(!back.reasons.names().any(|n| n == "tip_unreachable"), "{:?}", back.reasons);
 }

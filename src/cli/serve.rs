@@ -48,13 +48,15 @@ pub fn serve(
     let mut cfg = load(config)?;
     // Before anything starts: a weak token is the user's mistake, and said in one line.
     let token = Token::from_env_or_generate().map_err(CliError::Usage)?;
+    let sensor_token = Token::sensor_from_env(&token).map_err(CliError::Usage)?;
     if let Some(b) = bind {
         let addr: std::net::SocketAddr =
             b.parse().map_err(|_| CliError::Usage(format!("--bind {b:?}: expected an address like 127.0.0.1:8080")))?;
         server::bind_to(&mut cfg, addr);
         cfg.validate().map_err(|e| CliError::Usage(format!("--bind: {e}")))?;
     }
-    let mut options = server::ServerOptions { max_clients: cfg.server.max_clients as usize, ..Default::default() };
+    let mut options =
+        server::ServerOptions { max_clients: cfg.server.max_clients as usize, sensor_token, ..Default::default() };
     // Every WebSocket client is a connection: keep room for REST requests beside them.
     options.max_connections = options.max_connections.max(options.max_clients + options.max_clients / 4 + 64);
     options.max_connections_per_address = options.max_connections_per_address.max(options.max_clients + 16);

@@ -92,9 +92,10 @@ impl SimRun {
         false
     }
 
-    /// Post a request (`rt::REQ_*`: stop, reset, clutch) for the next cycle.
-    pub fn request(&self, bit: u32) {
-        self.link.request(bit);
+    /// Post a request (stop, reset, clutch) for the next cycle; false when the queue was
+    /// full and it was not a safe one.
+    pub fn request(&self, r: crate::control::rt::Request) -> bool {
+        self.link.request(r)
     }
 
     /// The latest telemetry snapshot.

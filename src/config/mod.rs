@@ -529,6 +529,10 @@ pub struct ControllerConfig {
     /// and counted, on curvature [1/m per s] and on eps [1/s].
     #[serde(default = "defaults::sensor_max_rate")]
     pub sensor_max_rate: [f64; 2],
+    /// A sensor sample farther than this from the model's prediction (the configuration
+    /// the targets have settled on) is rejected and counted: curvature [1/m], eps [-].
+    #[serde(default = "defaults::sensor_max_error")]
+    pub sensor_max_error: [f64; 2],
     /// Time constant of the low-pass filter on the sensed q that feedback uses [ms] (0: none).
     #[serde(default = "defaults::sensor_filter_ms")]
     pub sensor_filter_ms: u32,
@@ -561,6 +565,7 @@ impl Default for ControllerConfig {
             feedback_limit: [20.0, 0.05],
             sensor_timeout_ms: 200,
             sensor_max_rate: [2000.0, 2.0],
+            sensor_max_error: [15.0, 0.02],
             sensor_filter_ms: 50,
             feedback_deadband: [0.0, 0.001],
             motion_scale: 1.0,
@@ -686,6 +691,10 @@ mod defaults {
     pub fn sensor_max_rate() -> [f64; 2] {
         super::ControllerConfig::default().sensor_max_rate
     }
+
+    pub fn sensor_max_error() -> [f64; 2] {
+        super::ControllerConfig::default().sensor_max_error
+    }
     pub fn motion_scale() -> f64 {
         super::ControllerConfig::default().motion_scale
     }
@@ -735,6 +744,7 @@ const OPTIONAL_IN_JSON: &[&str] = &[
     "feedback_limit",
     "sensor_timeout_ms",
     "sensor_max_rate",
+    "sensor_max_error",
     "sensor_filter_ms",
     "feedback_deadband",
     "motion_scale",

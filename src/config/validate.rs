@@ -106,6 +106,8 @@ pub const MAX_TIP_STEP: (f64, f64) = (1e-6, 0.1);
 pub const SENSOR_FILTER_MS: (i64, i64) = (0, 10_000);
 /// `controller.sensor_max_rate` [1/m per s, 1/s].
 pub const SENSOR_MAX_RATE: [(f64, f64); 2] = [(1e-3, 1e7), (1e-6, 1e3)];
+/// `controller.sensor_max_error` [1/m, -].
+pub const SENSOR_MAX_ERROR: [(f64, f64); 2] = [(1e-3, 1e4), (1e-6, 1.0)];
 /// `server.telemetry_hz` [Hz].
 pub const TELEMETRY_HZ: (i64, i64) = (1, 1000);
 /// `server.max_clients`.
@@ -359,6 +361,8 @@ fn controller(out: &mut Vec<ConfigIssue>, c: &ControllerConfig, n: usize, rows: 
     within_int(out, "controller.sensor_timeout_ms", c.sensor_timeout_ms.into(), SENSOR_TIMEOUT_MS, "ms");
     within(out, "controller.sensor_max_rate[0]", c.sensor_max_rate[0], SENSOR_MAX_RATE[0], "1/m per s");
     within(out, "controller.sensor_max_rate[1]", c.sensor_max_rate[1], SENSOR_MAX_RATE[1], "1/s");
+    within(out, "controller.sensor_max_error[0]", c.sensor_max_error[0], SENSOR_MAX_ERROR[0], "1/m");
+    within(out, "controller.sensor_max_error[1]", c.sensor_max_error[1], SENSOR_MAX_ERROR[1], "-");
     within_int(out, "controller.sensor_filter_ms", c.sensor_filter_ms.into(), SENSOR_FILTER_MS, "ms");
     within(out, "controller.feedback_deadband[0]", c.feedback_deadband[0], FEEDBACK_LIMIT[0], "1/m");
     within(out, "controller.feedback_deadband[1]", c.feedback_deadband[1], FEEDBACK_LIMIT[1], "-");

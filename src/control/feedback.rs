@@ -4,7 +4,10 @@
 //! - **The gate** ([`Feedback::offer`]): a sample with a value that is not finite, or that
 //!   moves faster than `controller.sensor_max_rate` from the last accepted one (a tracker
 //!   glitch, a swapped coil), is rejected and counted, never fed to the loop. The rate is
-//!   taken over the controller's own clock between the two, not the sender's.
+//!   taken over the controller's own clock between the two, not the sender's. So is one
+//!   farther than `controller.sensor_max_error` from the model's prediction (the
+//!   configuration the targets have settled on; while they move it is not judged so): a
+//!   tracker that lies cannot pull the loop further than the model allows.
 //! - **The integral** ([`Feedback::propose`]): on each accepted sample, the correction c
 //!   moves by gain x (q_target - q_sensed) x dt, each component clamped to
 //!   `controller.feedback_limit`; the caller keeps it only when the corrected q resolves
@@ -34,6 +37,9 @@ pub struct FeedbackParams {
     pub timeout_ns: u64,
     /// Largest plausible rate of a sample's curvature [1/m per s] and eps [1/s].
     pub max_rate: [f64; 2],
+    /// Largest plausible distance of a sample from the model's prediction: curvature
+    /// [1/m], eps [-].
+    pub max_error: [f64; 2],
     /// Time constant of the low-pass filter on the sensed q [s] (0: none).
     pub filter_s: f64,
     /// Errors within this band integrate nothing, on curvature [1/m] and eps [-].
@@ -50,6 +56,7 @@ impl FeedbackParams {
             limit: c.feedback_limit,
             timeout_ns: u64::from(c.sensor_timeout_ms) * 1_000_000,
             max_rate: c.sensor_max_rate,
+            max_error: c.sensor_max_error,
             filter_s: f64::from(c.sensor_filter_ms) * 1e-3,
             deadband: c.feedback_deadband,
         }
@@ -78,6 +85,16 @@ impl SensorState {
     }
 }
 
+/// True when every component of `q` is within `controller.sensor_max_error` of `model`'s.
+fn near(p: &FeedbackParams, q: &Q, model: &Q) -> bool {
+    let sec_m = q.sec_m();
+    q.m == model.m
+        && q.as_slice().iter().zip(model.as_slice()).enumerate().all(|(i, (a, b))| {
+            let max = if i % sec_m == sec_m - 1 { p.max_error[1] } else { p.max_error[0] };
+            (a - b).abs() <= max
+        })
+}
+
 /// The loop's state.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Feedback {
@@ -102,9 +119,13 @@ impl Feedback {
         Feedback { c: zero, last: None, accepted: 0, rejected: 0, integrated_ns: None, filtered: zero }
     }
 
-    /// Offer a sample `q` at controller time `now_ns`; true when accepted.
-    pub fn offer(&mut self, p: &FeedbackParams, q: &Q, now_ns: u64) -> bool {
-        let ok = q.m == self.c.m && q.as_slice().iter().all(|v| v.is_finite()) && self.plausible(p, q, now_ns);
+    /// Offer a sample `q` at controller time `now_ns`, judged against the model's
+    /// `predicted` q when there is one; true when accepted.
+    pub fn offer(&mut self, p: &FeedbackParams, q: &Q, now_ns: u64, predicted: Option<&Q>) -> bool {
+        let ok = q.m == self.c.m
+            && q.as_slice().iter().all(|v| v.is_finite())
+            && self.plausible(p, q, now_ns)
+            && predicted.is_none_or(|m| near(p, q, m));
         if ok {
             // The low-pass filter restarts from the sample after silence (or the first).
             match self.last {
@@ -125,6 +146,21 @@ impl Feedback {
         ok
     }
 
+    /// Count a sample rejected before the gate (its sender's time did not increase).
+    pub fn reject(&mut self) {
+        self.rejected += 1;
+    }
+
+    /// True while some component of the correction sits at its limit (the loop can
+    /// correct no further that way: the console warns).
+    pub fn at_limit(&self, p: &FeedbackParams) -> bool {
+        let sec_m = self.c.sec_m();
+        self.c.as_slice().iter().enumerate().any(|(i, v)| {
+            let lim = if i % sec_m == sec_m - 1 { p.limit[1] } else { p.limit[0] };
+            *v != 0.0 && v.abs() >= lim
+        })
+    }
+
     fn plausible(&self, p: &FeedbackParams, q: &Q, now_ns: u64) -> bool {
         let Some((prev, at)) = self.last else { return true };
         // At least 1 ms between the two, so a burst of samples in one cycle is judged over
@@ -135,6 +171,14 @@ impl Feedback {
             let rate = if i % sec_m == sec_m - 1 { p.max_rate[1] } else { p.max_rate[0] };
             (a - b).abs() <= rate * dt
         })
+    }
+
+    /// Drop the sensor: no sample, no correction (the caller resolves the uncorrected goal).
+    pub fn forget(&mut self) {
+        self.last = None;
+        self.integrated_ns = None;
+        self.c = Q::zeros_sections(self.c.k, self.c.sec_m());
+        self.filtered = self.c;
     }
 
     /// The sensor's state at `now_ns`.
@@ -202,6 +246,7 @@ mod tests {
             limit: [5.0, 0.01],
             timeout_ns: 200_000_000,
             max_rate: [1000.0, 1.0],
+            max_error: [15.0, 0.02],
             filter_s: 0.0,
             deadband: [0.0, 0.0],
         }
@@ -216,7 +261,7 @@ mod tests {
         // The plant bends 2 1/m short: the correction grows toward +2 ... up to the limit 5.
         for _ in 0..200 {
             t += 25_000_000;
-            assert!(f.offer(&p, &Q::planar(38.0, 0.1), t));
+            assert!(f.offer(&p, &Q::planar(38.0, 0.1), t, Some(&target)));
             let c = f.propose(&p, &target, t);
             f.accept(c);
         }
@@ -233,12 +278,19 @@ mod tests {
     fn the_gate_rejects_jumps_and_non_finite_samples() {
         let p = params();
         let mut f = Feedback::new(1, 2);
-        assert!(f.offer(&p, &Q::planar(10.0, 0.1), 0));
+        assert!(f.offer(&p, &Q::planar(10.0, 0.1), 0, None));
         // 25 ms later: 1000 1/m per s allows 25 1/m.
-        assert!(!f.offer(&p, &Q::planar(40.0, 0.1), 25_000_000));
-        assert!(!f.offer(&p, &Q::planar(f64::NAN, 0.1), 25_000_000));
-        assert!(f.offer(&p, &Q::planar(30.0, 0.1), 25_000_000));
+        assert!(!f.offer(&p, &Q::planar(40.0, 0.1), 25_000_000, None));
+        assert!(!f.offer(&p, &Q::planar(f64::NAN, 0.1), 25_000_000, None));
+        assert!(f.offer(&p, &Q::planar(30.0, 0.1), 25_000_000, None));
         assert_eq!((f.accepted, f.rejected), (2, 2));
+        // The model predicts 30 1/m: a sample 20 1/m short is beyond sensor_max_error (15),
+        // one 14 short within it; eps 0.03 off is beyond 0.02.
+        let model = Q::planar(30.0, 0.1);
+        assert!(!f.offer(&p, &Q::planar(10.0, 0.1), 50_000_000, Some(&model)));
+        assert!(f.offer(&p, &Q::planar(16.0, 0.1), 50_000_000, Some(&model)));
+        assert!(!f.offer(&p, &Q::planar(16.0, 0.13), 75_000_000, Some(&model)));
+        assert_eq!((f.accepted, f.rejected), (3, 4));
         // Off: nothing proposed even with a live sensor.
         let off = FeedbackParams { mode: Mode::Off, ..p };
         assert_eq!(f.propose(&off, &Q::planar(0.0, 0.1), 25_000_000), None);

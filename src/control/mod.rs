@@ -17,7 +17,7 @@ pub mod tap;
 pub mod telemetry;
 
 pub use probe::Probe;
-pub use rt::{ControlCore, Link, Params};
+pub use rt::{ControlCore, Link, Params, Request};
 pub use safety::{FaultKind, FaultList, FaultRecord, State};
 pub use stats::{LoopStats, Percentiles, WaitMode};
 pub use step::Command;
@@ -117,24 +117,33 @@ impl Controller {
 
     /// The operator's clutch out (`engaged` false: tip deltas move nothing, the target
     /// follows the tip) or in.
-    pub fn clutch(&self, engaged: bool) {
-        self.link.request(if engaged { rt::REQ_CLUTCH_IN } else { rt::REQ_CLUTCH_OUT });
+    /// Requests apply in the order posted; false (nothing changed) only for a clutch in
+    /// that found the request queue full.
+    pub fn clutch(&self, engaged: bool) -> bool {
+        self.link.request(if engaged { Request::ClutchIn } else { Request::ClutchOut })
     }
 
     /// Post a shape sensor sample (a tracker's q at its time `t` [s]); the real-time
     /// thread's gate accepts or rejects it.
-    pub fn sensor(&self, q: crate::model::Q, t: f64) {
-        self.link.post_sensor(q, t);
+    /// `session` names the sender: each sender's `t` must increase.
+    pub fn sensor(&self, q: crate::model::Q, t: f64, session: u64) {
+        self.link.post_sensor(q, t, session);
+    }
+
+    /// Drop tracker `session`: its samples are ignored and its correction taken away.
+    pub fn drop_sensor(&self, session: u64) {
+        self.link.drop_sensor(session);
     }
 
     /// Stop: hold the current targets; the next command after this one resumes.
     pub fn stop(&self) {
-        self.link.request(rt::REQ_STOP);
+        self.link.request(Request::Stop);
     }
 
     /// Clear a fault: fault reset, re-enable, then hold (ignored unless in `fault`).
-    pub fn reset(&self) {
-        self.link.request(rt::REQ_RESET);
+    /// False (nothing changed) when the request queue was full.
+    pub fn reset(&self) -> bool {
+        self.link.request(Request::Reset)
     }
 
     /// The latest telemetry snapshot.
@@ -207,7 +216,7 @@ impl Controller {
 
     fn join(&mut self) -> Option<LoopStats> {
         let t = self.thread.take()?;
-        self.link.request(rt::REQ_SHUTDOWN);
+        self.link.request(Request::Shutdown);
         let stats = t.join().ok();
         drop(self.link.retired.take());
         stats

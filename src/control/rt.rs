@@ -9,14 +9,17 @@
 //! `mlockall` when the system grants them.
 //!
 //! What a cycle must never do: allocate, free, lock a mutex, block, or wait on the network.
-//! Commands arrive and telemetry leaves through single-slot seqlocks ([`SeqLock`]); a new
+//! Commands arrive and telemetry leaves through single-slot seqlocks ([`SeqLock`]); the
+//! operator's requests (stop, reset, clutch, shutdown) through a bounded ring, in the order
+//! posted, each marked with the command version it followed (the producers take turns on a
+//! mutex the real-time thread never touches); a new
 //! configuration arrives built and boxed through a [`BoxSlot`] and the old one leaves the
 //! same way, to be freed by the thread that swapped it in.
 
 use super::ControlError;
 use super::feedback::{Feedback, FeedbackParams};
 use super::probe::Probe;
-use super::safety::{FaultKind, Limits, Request, RunChange, Safety, State};
+use super::safety::{BringUp, FaultKind, Limits, RunChange, Safety, State};
 use super::stats::{Histogram, LoopStats, WaitMode};
 use super::step::{Command, StepState, step};
 use super::tap::{EventKind, TapProducer};
@@ -26,20 +29,71 @@ use crate::can::cia402::{self, NmtCommand, SdoValue};
 use crate::can::{CanBus, CanFrame, Direction};
 use crate::config::Config;
 use crate::model::{Measured, Model, N_MAX, Q, ResolveError, SensorSample};
-use crate::sync::{BoxSlot, SeqLock, SlotReader};
+use crate::sync::{BoxSlot, RingConsumer, RingProducer, SeqLock, SlotReader, ring};
 use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
 use std::sync::{Arc, OnceLock};
 
-/// Request bit: stop (hold).
-pub const REQ_STOP: u32 = 1;
-/// Request bit: reset a fault.
-pub const REQ_RESET: u32 = 2;
-/// Request bit: shut down (hold, disable, end the thread).
-pub const REQ_SHUTDOWN: u32 = 4;
-/// Request bit: the operator's clutch out (tip deltas move nothing; the target follows the tip).
-pub const REQ_CLUTCH_OUT: u32 = 8;
-/// Request bit: the operator's clutch in again.
-pub const REQ_CLUTCH_IN: u32 = 16;
+/// A request to the control thread. Requests are applied in the order they were posted
+/// (a bounded queue, not a set of bits: a clutch bounced out, in and out ends out), and each
+/// in its place among the operator's commands: one posted after a command applies after it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Request {
+    /// Quick stop: hold where the targets are; commands sent before it are dropped.
+    Stop,
+    /// Clear a fault: fault reset, re-enable, then hold.
+    Reset,
+    /// Shut down: hold, disable the drives, end the thread.
+    Shutdown,
+    /// The operator's clutch out: tip deltas move nothing, the target follows the tip.
+    ClutchOut,
+    /// The operator's clutch in again: deltas move the target from where the tip is.
+    ClutchIn,
+}
+
+impl Request {
+    /// Every request, in the order of [`Request::bit`].
+    pub const ALL: [Request; 5] =
+        [Request::Stop, Request::Reset, Request::Shutdown, Request::ClutchOut, Request::ClutchIn];
+
+    /// The name on the wire and in a recording's `/event` channel.
+    pub fn name(self) -> &'static str {
+        match self {
+            Request::Stop => "stop",
+            Request::Reset => "reset",
+            Request::Shutdown => "shutdown",
+            Request::ClutchOut => "clutch_out",
+            Request::ClutchIn => "clutch_in",
+        }
+    }
+
+    /// The request of this name.
+    pub fn from_name(name: &str) -> Option<Request> {
+        Request::ALL.into_iter().find(|r| r.name() == name)
+    }
+
+    /// True for the requests that only ever make the catheter move less (stop, shutdown,
+    /// clutch out): when the queue is full they are kept anyway (see [`Link::request`]).
+    pub fn is_safe(self) -> bool {
+        matches!(self, Request::Stop | Request::Shutdown | Request::ClutchOut)
+    }
+
+    fn bit(self) -> u32 {
+        1 << self as u32
+    }
+}
+
+/// A request as posted: what, and the command slot's version at the time (the commands
+/// up to that version were posted before it).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Posted {
+    /// The request.
+    pub request: Request,
+    /// [`SeqLock::version`] of the command slot when it was posted.
+    pub after_version: u64,
+}
+
+/// Requests the queue holds between two cycles; a cycle takes them all.
+pub const REQUEST_QUEUE: usize = 64;
 
 /// Most frames one cycle takes from the bus; the rest wait for the next cycle.
 pub const MAX_RX_PER_CYCLE: usize = 512;
@@ -113,8 +167,12 @@ pub struct Pending {
 pub struct Link {
     /// Latest operator command (latest wins).
     pub command: SeqLock<Command>,
-    /// Pending requests (`REQ_*` bits), taken at each cycle.
-    pub requests: AtomicU32,
+    /// Pending requests in the order posted (producers take turns on the mutex; the
+    /// real-time thread holds the consuming end and never locks).
+    requests: std::sync::Mutex<RingProducer<Posted>>,
+    /// The safe requests ([`Request::is_safe`]) posted while the queue was full, as bits:
+    /// applied after the queue's, never lost.
+    overflow: AtomicU32,
     /// Latest telemetry snapshot.
     pub telemetry: SeqLock<Telemetry>,
     /// A configuration waiting to be applied.
@@ -127,9 +185,19 @@ pub struct Link {
     /// real-time thread at its next cycle (kept in its box: nothing is freed there).
     pub tap: BoxSlot<TapProducer>,
     /// The latest sample of a shape sensor client (a tracker over WebSocket).
-    pub sensor: SeqLock<SensorSample>,
-    /// Serialises the writers of `sensor` (several sensor clients may post; only they lock).
-    pub sensor_writer: std::sync::Mutex<u64>,
+    sensor: SeqLock<TrackerSample>,
+    /// Serialises the writers of `sensor` (only they lock).
+    sensor_writer: std::sync::Mutex<u64>,
+    /// The tracker session the operator dropped (0: none): its samples are ignored.
+    sensor_dropped: std::sync::atomic::AtomicU64,
+}
+
+/// A tracker's sample as posted: its q, its time, and the session it came from.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct TrackerSample {
+    sample: SensorSample,
+    /// The sending session (a new one restarts the check that `t` increases).
+    session: u64,
 }
 
 impl Link {
@@ -138,17 +206,35 @@ impl Link {
         self.command.write(&c);
     }
 
-    /// Post a request (`REQ_*`).
-    pub fn request(&self, bit: u32) {
-        self.requests.fetch_or(bit, Ordering::AcqRel);
+    /// Post a request; it applies at the next cycle after everything posted before it.
+    /// False only when the queue is full and the request is not a safe one (a reset or a
+    /// clutch in: the caller says so); stop, shutdown and clutch out are never refused.
+    pub fn request(&self, r: Request) -> bool {
+        let mut q = self.requests.lock().unwrap_or_else(|e| e.into_inner());
+        // The version is read under the lock, so the queue's order is the versions' order.
+        if q.push(&Posted { request: r, after_version: self.command.version() }) {
+            return true;
+        }
+        drop(q);
+        if r.is_safe() {
+            self.overflow.fetch_or(r.bit(), Ordering::AcqRel);
+        }
+        r.is_safe()
     }
 
     /// Post a shape sensor sample `q` taken at the sender's time `t` [s] (off the real-time
     /// thread; writers queue on a mutex, the controller reads lock-free).
-    pub fn post_sensor(&self, q: Q, t: f64) {
+    /// `session` names the sender (each sender's `t` must increase; see [`ControlCore`]).
+    pub fn post_sensor(&self, q: Q, t: f64, session: u64) {
         let mut n = self.sensor_writer.lock().unwrap_or_else(|e| e.into_inner());
         *n += 1;
-        self.sensor.write(&SensorSample { q, t, seq: *n });
+        self.sensor.write(&TrackerSample { sample: SensorSample { q, t, seq: *n }, session });
+    }
+
+    /// The operator dropped tracker `session`: its samples are ignored from the next cycle
+    /// and the correction they built is taken away (the targets move back at the rate limit).
+    pub fn drop_sensor(&self, session: u64) {
+        self.sensor_dropped.store(session, Ordering::Release);
     }
 
     /// Latest telemetry.
@@ -161,6 +247,8 @@ impl Link {
 pub struct ControlCore {
     bus: Box<dyn CanBus>,
     link: Arc<Link>,
+    /// The consuming end of the link's request queue.
+    requests: RingConsumer<Posted>,
     model: Model,
     params: Params,
     nodes: [u8; N_MAX],
@@ -203,8 +291,17 @@ pub struct ControlCore {
     sensor_source: u8,
     /// When a WebSocket tracker's sample last arrived [ns].
     ws_heard_ns: Option<u64>,
+    /// The tracker session heard last, and its last sample's time [s, the sender's clock].
+    ws_session: u64,
+    ws_last_t: f64,
+    /// The targets reached the goal at the last cycle (the model's prediction is the goal).
+    settled: bool,
     /// The task-space target of the tip commands being followed [m] (None: none).
     tip_target: Option<[f64; 3]>,
+    /// The nearest reachable tip the inverse kinematics found for a target out of reach
+    /// (None: the target was reached): the next delta adds to it, so the target never
+    /// winds up beyond the workspace.
+    tip_nearest: Option<[f64; 3]>,
     /// Whether the last tip target was out of reach.
     tip_reasons: crate::model::ClipReason,
     /// The operator's clutch is out: tip deltas move nothing.
@@ -233,22 +330,29 @@ impl ControlCore {
         telemetry.nodes = nodes;
         let home: [i32; N_MAX] = std::array::from_fn(|i| if i < n { cfg.drive_params(i).homing_offset } else { 0 });
         let step = StepState::at_counts(&model, &home[..n]);
+        let (producer, requests) = ring(REQUEST_QUEUE);
         let link = Arc::new(Link {
             command: SeqLock::new(Command::new([0.0; 2], None, 0)),
-            requests: AtomicU32::new(0),
+            requests: std::sync::Mutex::new(producer),
+            overflow: AtomicU32::new(0),
             telemetry: SeqLock::new(telemetry),
             pending: BoxSlot::default(),
             retired: BoxSlot::default(),
             probe: OnceLock::new(),
             tap: BoxSlot::default(),
-            sensor: SeqLock::new(SensorSample::none(model.man.k, model.man.sec_m)),
+            sensor: SeqLock::new(TrackerSample {
+                sample: SensorSample::none(model.man.k, model.man.sec_m),
+                session: 0,
+            }),
             sensor_writer: std::sync::Mutex::new(0),
+            sensor_dropped: std::sync::atomic::AtomicU64::new(0),
         });
         let safety = Safety::new(&nodes[..n], params.limits(), 0);
         let (k, sec_m) = (model.man.k, model.man.sec_m);
         let core = ControlCore {
             bus,
             link: link.clone(),
+            requests,
             model,
             params,
             nodes,
@@ -280,8 +384,12 @@ impl ControlCore {
             sim_sensor_seen: 0,
             ws_sensor_seen: 0,
             sensor_source: 0,
+            ws_session: 0,
+            ws_last_t: f64::NEG_INFINITY,
+            settled: false,
             ws_heard_ns: None,
             tip_target: None,
+            tip_nearest: None,
             tip_reasons: Default::default(),
             clutch_out: false,
             tip_clipped: 0,
@@ -400,6 +508,17 @@ impl ControlCore {
                 self.telemetry.measured = m;
             }
         }
+        // The model's prediction, once the targets have settled on the goal (while they
+        // move, the catheter lags the goal by the motion: not judged so).
+        let predicted = self.step.solution.filter(|_| self.settled).map(|s| s.q);
+        let dropped = self.link.sensor_dropped.load(Ordering::Acquire);
+        if dropped != 0 && dropped == self.ws_session && self.ws_heard_ns.is_some() {
+            // The operator dropped the tracker: forget it and take its correction away.
+            self.ws_heard_ns = None;
+            self.fb.forget();
+            let zero = self.fb.c;
+            self.resolve_corrected(&zero);
+        }
         // A tracker over WebSocket takes precedence over the simulated sensor: while one
         // was heard within the timeout, the simulated samples are not offered (two sources
         // in one gate would judge each other's noise as jumps).
@@ -407,10 +526,20 @@ impl ControlCore {
         if v != self.ws_sensor_seen {
             if let Some(ws) = self.link.sensor.try_read() {
                 self.ws_sensor_seen = v;
-                if ws.seq != 0 {
+                if ws.sample.seq != 0 && ws.session != dropped {
+                    if ws.session != self.ws_session {
+                        self.ws_session = ws.session;
+                        self.ws_last_t = f64::NEG_INFINITY;
+                    }
                     self.ws_heard_ns = Some(now_ns);
-                    if self.fb.offer(&p, &ws.q, now_ns) {
-                        self.sensor_source = 2;
+                    if ws.sample.t <= self.ws_last_t {
+                        // Replayed or reordered: its time must increase.
+                        self.fb.reject();
+                    } else {
+                        self.ws_last_t = ws.sample.t;
+                        if self.fb.offer(&p, &ws.sample.q, now_ns, predicted.as_ref()) {
+                            self.sensor_source = 2;
+                        }
                     }
                 }
             }
@@ -419,7 +548,7 @@ impl ControlCore {
         let sim = self.telemetry.measured.sensor;
         if sim.seq != 0 && sim.seq != self.sim_sensor_seen {
             self.sim_sensor_seen = sim.seq;
-            if !tracker && self.fb.offer(&p, &sim.q, now_ns) {
+            if !tracker && self.fb.offer(&p, &sim.q, now_ns, predicted.as_ref()) {
                 self.sensor_source = 1;
             }
         }
@@ -447,7 +576,7 @@ impl ControlCore {
     /// target plus the scaled delta, clipped to `max_tip_step`), then the inverse
     /// kinematics from the configuration being driven to. None for a delta while the clutch
     /// is out (nothing moves).
-    fn task_command(&mut self, c: &Command) -> Option<Command> {
+    fn task_command(&mut self, c: &Command, clutch_out: bool) -> Option<Command> {
         let t = c.tip?;
         // Before any command the drives are at home: straight and unstrained (what telemetry shows).
         let here = match self.step.solution {
@@ -457,10 +586,13 @@ impl ControlCore {
         let target = match t {
             crate::wire::TipCommand::At(p) => p,
             crate::wire::TipCommand::Delta(d) => {
-                if self.clutch_out {
+                if clutch_out {
                     return None;
                 }
-                let base = self.tip_target.unwrap_or_else(|| crate::model::tip(&self.model.man, &here));
+                // Out of reach, the target is pulled back to the nearest reachable tip
+                // before the delta adds: reversing a delta answers at once.
+                let base =
+                    self.tip_nearest.or(self.tip_target).unwrap_or_else(|| crate::model::tip(&self.model.man, &here));
                 let mut step = d.map(|v| v * self.params.motion_scale);
                 let norm = step.iter().map(|v| v * v).sum::<f64>().sqrt();
                 if norm > self.params.max_tip_step {
@@ -475,6 +607,7 @@ impl ControlCore {
         }
         let r = crate::model::ik(&mut self.model, target, &here);
         self.tip_target = Some(target);
+        self.tip_nearest = (!r.reached).then_some(r.tip);
         self.tip_reasons = r.reasons();
         let sm = self.model.man.sec_m;
         let mut parts = [crate::wire::SectionCommand::default(); crate::model::S_MAX];
@@ -549,12 +682,27 @@ impl ControlCore {
             tap.begin();
         }
         self.take_pending();
-        let requests = self.link.requests.swap(0, Ordering::AcqRel);
-        if requests != 0 {
-            if let Some(tap) = self.tap.as_deref_mut() {
-                tap.event(seq, EventKind::Request(requests));
+        // The requests posted since the last cycle, in order (a fixed array: no allocation).
+        let mut taken = [Posted { request: Request::Stop, after_version: 0 }; REQUEST_QUEUE + 5];
+        let mut n_taken = 0;
+        while n_taken < REQUEST_QUEUE {
+            match self.requests.pop() {
+                Some(p) => {
+                    taken[n_taken] = p;
+                    n_taken += 1;
+                }
+                None => break,
             }
         }
+        // Safe requests that found the queue full, after the queue's (never lost).
+        let overflow = self.link.overflow.swap(0, Ordering::AcqRel);
+        for r in Request::ALL {
+            if overflow & r.bit() != 0 {
+                taken[n_taken] = Posted { request: r, after_version: u64::MAX };
+                n_taken += 1;
+            }
+        }
+        let taken = &taken[..n_taken];
 
         // 1. Drain the bus.
         for _ in 0..MAX_RX_PER_CYCLE {
@@ -578,20 +726,9 @@ impl ControlCore {
         self.read_sensors(now_ns);
         // 2. Checks, operator requests, the newest command.
         self.safety.check(&self.step.counts[..self.n], now_ns, seq);
-        if requests & REQ_SHUTDOWN != 0 {
-            self.safety.shutdown(now_ns, seq);
-        }
-        if requests & REQ_RESET != 0 {
-            self.safety.reset(now_ns, seq);
-        }
-        if requests & REQ_CLUTCH_OUT != 0 {
-            self.clutch_out = true;
-        }
-        if requests & REQ_CLUTCH_IN != 0 {
-            self.clutch_out = false;
-        }
         let version = self.link.command.version();
         let mut fresh = false;
+        let mut read = None;
         if version != self.seen_version {
             if let Some(c) = self.link.command.try_read() {
                 if let Some(tap) = self.tap.as_deref_mut() {
@@ -600,21 +737,44 @@ impl ControlCore {
                 self.cmd = Some(c);
                 self.seen_version = version;
                 self.safety.command_arrived(now_ns);
-                fresh = version > self.ignore_upto;
+                read = Some(version);
             }
         }
-        if requests & REQ_STOP != 0 {
-            self.ignore_upto = self.seen_version;
-            fresh = false;
-            if self.safety.stop(now_ns, seq) == RunChange::Held {
-                self.step.hold();
+        // The requests in the order posted; the clutch as it stood when this cycle's command
+        // was sent is the one that command meets (a delta sent before a clutch out moves).
+        let mut clutch_for_command = self.clutch_out;
+        for p in taken {
+            let before_command = read.is_some_and(|v| p.after_version < v);
+            if let Some(tap) = self.tap.as_deref_mut() {
+                tap.event(seq, EventKind::Request(p.request, before_command));
             }
+            match p.request {
+                Request::Shutdown => self.safety.shutdown(now_ns, seq),
+                Request::Reset => self.safety.reset(now_ns, seq),
+                Request::ClutchOut => self.clutch_out = true,
+                Request::ClutchIn => self.clutch_out = false,
+                Request::Stop => {
+                    // Commands posted before the stop never move the catheter.
+                    self.ignore_upto = self.ignore_upto.max(p.after_version);
+                    if self.safety.stop(now_ns, seq) == RunChange::Held {
+                        self.step.hold();
+                    }
+                }
+            }
+            if before_command {
+                clutch_for_command = self.clutch_out;
+            }
+        }
+        if read.is_some() {
+            fresh = self.seen_version > self.ignore_upto;
+        } else {
+            clutch_for_command = self.clutch_out;
         }
         // 3. Enabling and shutdown steps.
         let (mut nmt, mut sdo) = (false, false);
         let enabled_now = self.safety.advance(now_ns, seq, |r| match r {
-            Request::NmtStart => nmt = true,
-            Request::SdoCsp => sdo = true,
+            BringUp::NmtStart => nmt = true,
+            BringUp::SdoCsp => sdo = true,
         });
         if enabled_now {
             let a = self.actual();
@@ -642,9 +802,10 @@ impl ControlCore {
                 // A tip command becomes the configuration the inverse kinematics finds (or
                 // nothing, a delta with the clutch out); any other command ends task space.
                 let c = match c {
-                    Some(c) if c.tip.is_some() => self.task_command(&c),
+                    Some(c) if c.tip.is_some() => self.task_command(&c, clutch_for_command),
                     Some(c) => {
                         self.tip_target = None;
+                        self.tip_nearest = None;
                         self.tip_reasons = Default::default();
                         Some(c)
                     }
@@ -659,12 +820,14 @@ impl ControlCore {
                     self.goal_changed(&c);
                 }
                 self.feedback_cycle(now_ns, out.settled);
+                self.settled = out.settled;
             }
             State::Holding => {
                 let out = step(&mut self.model, &mut self.step, None, self.params.max_step);
                 self.after_step(None, out.error);
+                self.settled = out.settled;
             }
-            _ => {}
+            _ => self.settled = false,
         }
         if self.safety.targets_follow_drives() {
             // Targets held at the drives' current positions.
@@ -742,6 +905,7 @@ impl ControlCore {
         t.tip_measured = crate::model::tip(&self.model.man, &t.measured.q);
         if self.clutch_out && self.tip_target.is_some() {
             self.tip_target = Some(t.tip);
+            self.tip_nearest = None;
         }
         t.tip_target = self.tip_target;
         t.reasons |= self.tip_reasons;
@@ -756,6 +920,7 @@ impl ControlCore {
         }
         t.sensor_counts = (self.fb.accepted, self.fb.rejected);
         t.sensor_source = self.sensor_source;
+        t.correction_at_limit = self.fb.at_limit(&self.params.feedback);
         match &self.measured {
             Some(_) => {} // read at the cycle's start (read_sensors)
             None => {

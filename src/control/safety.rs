@@ -289,7 +289,7 @@ const NS_PER_MS: u64 = 1_000_000;
 
 /// One frame the machine wants sent this cycle besides SYNC and RPDO1.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Request {
+pub enum BringUp {
     /// NMT start to every drive.
     NmtStart,
     /// SDO 0x6060 = 8 to every drive.
@@ -599,7 +599,7 @@ impl Safety {
     /// Advance enabling and shutdown by time and drive states; `send` gets the one-shot
     /// requests (NMT start, SDO) of this cycle. Returns true when the drives just became
     /// operation enabled (the caller re-anchors the targets).
-    pub fn advance(&mut self, now_ns: u64, seq: u64, mut send: impl FnMut(Request)) -> bool {
+    pub fn advance(&mut self, now_ns: u64, seq: u64, mut send: impl FnMut(BringUp)) -> bool {
         let elapsed = now_ns.saturating_sub(self.since_ns);
         let timed_out = elapsed > PHASE_TIMEOUT_NS;
         match self.mode {
@@ -607,7 +607,7 @@ impl Safety {
                 self.go(Mode::Enabling(EnablePhase::Nmt), now_ns, seq);
             }
             Mode::Enabling(EnablePhase::Nmt) => {
-                send(Request::NmtStart);
+                send(BringUp::NmtStart);
                 self.sdo_tries = 0;
                 self.sdo_sent_ns = now_ns;
                 self.go(Mode::Enabling(EnablePhase::Sdo), now_ns, seq);
@@ -623,9 +623,9 @@ impl Safety {
                         self.raise(FaultKind::EnableFailed, d.node, 0, seq, now_ns);
                     } else {
                         if self.sdo_tries > 0 {
-                            send(Request::NmtStart);
+                            send(BringUp::NmtStart);
                         }
-                        send(Request::SdoCsp);
+                        send(BringUp::SdoCsp);
                         self.sdo_tries += 1;
                         self.sdo_sent_ns = now_ns;
                     }
@@ -716,9 +716,9 @@ mod tests {
 
     use super::*;
     use crate::can::cia402::NmtState;
+    use BringUp::{NmtStart, SdoCsp};
     use EnablePhase as E;
     use Mode::{Enabling, Fault as Faulted, Holding, Init, Running, Stopped};
-    use Request::{NmtStart, SdoCsp};
 
     const NODES: [u8; 2] = [1, 2];
     /// Heartbeat period [ms].
@@ -794,7 +794,7 @@ mod tests {
     /// What one cycle produced besides the new mode.
     #[derive(Debug, PartialEq)]
     struct Out {
-        sent: Vec<Request>,
+        sent: Vec<BringUp>,
         faults: Vec<(FaultKind, u8, u32)>,
         run: RunChange,
         enabled: bool,
@@ -1020,7 +1020,7 @@ mod tests {
     }
 
     impl Row {
-        fn sent(mut self, r: &[Request]) -> Row {
+        fn sent(mut self, r: &[BringUp]) -> Row {
             self.out.sent = r.to_vec();
             self
         }
@@ -1307,7 +1307,7 @@ mod tests {
     }
 
     /// (event, mode, controlword, requests) cycle after cycle from `from`.
-    fn check_steps(from: Start, steps: &[(Ev, Mode, Option<u16>, &[Request])]) {
+    fn check_steps(from: Start, steps: &[(Ev, Mode, Option<u16>, &[BringUp])]) {
         let mut b = reach(from);
         for (k, &(ev, mode, cw, sent)) in steps.iter().enumerate() {
             let out = b.cycle(ev);

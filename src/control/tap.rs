@@ -61,8 +61,9 @@ pub enum EventKind {
     },
     /// A fault was raised.
     Fault(FaultRecord),
-    /// Operator requests (`REQ_*` bits) taken this cycle.
-    Request(u32),
+    /// An operator request taken this cycle, in the order posted; true when it was posted
+    /// before the command this cycle read (and so applies before it).
+    Request(super::rt::Request, bool),
     /// A new configuration took effect at this cycle.
     ConfigApplied,
 }

@@ -62,6 +62,8 @@ pub struct Telemetry {
     pub sensor_counts: (u64, u64),
     /// Where the last accepted sample came from: 0 none, 1 simulated, 2 WebSocket.
     pub sensor_source: u8,
+    /// Some component of the feedback correction sits at `controller.feedback_limit`.
+    pub correction_at_limit: bool,
     /// The tip of `q` [m], base frame.
     pub tip: [f64; 3],
     /// The task-space target being followed [m] (None: not in task space).
@@ -103,6 +105,7 @@ impl Telemetry {
             sensor_q: Q::zeros_sections(k, sec_m),
             sensor_counts: (0, 0),
             sensor_source: 0,
+            correction_at_limit: false,
             tip: [0.0; 3],
             tip_target: None,
             tip_measured: [0.0; 3],
@@ -177,6 +180,8 @@ impl Telemetry {
                 q: (self.sensor_state != super::feedback::SensorState::None).then(|| QJson::from(&self.sensor_q)),
                 accepted: self.sensor_counts.0,
                 rejected: self.sensor_counts.1,
+                at_limit: self.correction_at_limit,
+                address: None,
             },
             clip: self.reasons.names().collect(),
             tip: self.tip,

@@ -15,8 +15,8 @@
 
 use super::writer;
 use crate::config::{Config, ResolverKind};
-use crate::control::ControlCore;
 use crate::control::tap::tap;
+use crate::control::{ControlCore, Request};
 use crate::sim::virtual_rig;
 use serde::Serialize;
 use serde_json::Value;
@@ -66,8 +66,9 @@ pub struct Recording {
     pub cycles: Vec<Recorded>,
     /// Commands with the cycle that took them (raw q objects and seq).
     pub commands: Vec<(u64, u64, serde_json::Map<String, Value>)>,
-    /// Operator requests (`REQ_*` bits) with their cycle.
-    pub requests: Vec<(u64, u32)>,
+    /// Operator requests in the order posted, with their cycle and whether each was posted
+    /// before that cycle's command.
+    pub requests: Vec<(u64, Request, bool)>,
     /// Messages read.
     pub messages: u64,
     /// Where reading stopped early (a file cut short), if it did.
@@ -106,10 +107,18 @@ pub fn read(path: &Path) -> Result<Recording, ReplayError> {
                 }
             }
             "/event" if v.get("kind").and_then(Value::as_str) == Some("request") => {
-                let bit = |k: &str, b: u32| if v.get(k).and_then(Value::as_bool) == Some(true) { b } else { 0 };
-                use crate::control::rt::{REQ_RESET, REQ_SHUTDOWN, REQ_STOP};
-                rec.requests
-                    .push((cycle, bit("stop", REQ_STOP) | bit("reset", REQ_RESET) | bit("shutdown", REQ_SHUTDOWN)));
+                // One request per event (`"request": "stop"`); older recordings carry the
+                // cycle's requests as flags, applied after its command.
+                if let Some(r) = v.get("request").and_then(Value::as_str).and_then(Request::from_name) {
+                    let before = v.get("before_command").and_then(Value::as_bool).unwrap_or(false);
+                    rec.requests.push((cycle, r, before));
+                } else {
+                    for r in [Request::Shutdown, Request::Reset, Request::Stop] {
+                        if v.get(r.name()).and_then(Value::as_bool) == Some(true) {
+                            rec.requests.push((cycle, r, false));
+                        }
+                    }
+                }
             }
             "/config" => {
                 let c = v.get("config").map(|c| Config::from_json_str(&c.to_string()));
@@ -256,6 +265,14 @@ pub fn replay(
         }
         let recorded = rec.cycles.get(ci).filter(|r| r.cycle == c);
         let now = recorded.map_or(c * period, |r| r.t_ns);
+        // The requests posted before this cycle's command, the command, then the rest.
+        while ri < rec.requests.len() && rec.requests[ri].0 < c {
+            ri += 1;
+        }
+        while ri < rec.requests.len() && rec.requests[ri].0 == c && rec.requests[ri].2 {
+            link.request(rec.requests[ri].1);
+            ri += 1;
+        }
         while mi < rec.commands.len() && rec.commands[mi].0 <= c {
             let (cy, seq, q) = &rec.commands[mi];
             if *cy == c {
@@ -269,10 +286,8 @@ pub fn replay(
             }
             mi += 1;
         }
-        while ri < rec.requests.len() && rec.requests[ri].0 <= c {
-            if rec.requests[ri].0 == c {
-                link.request(rec.requests[ri].1);
-            }
+        while ri < rec.requests.len() && rec.requests[ri].0 == c {
+            link.request(rec.requests[ri].1);
             ri += 1;
         }
         while !core.tap_has_room() {

@@ -10,7 +10,6 @@
 use super::{Counters, Note, scene};
 use crate::can::Direction;
 use crate::config::Config;
-use crate::control::rt::{REQ_RESET, REQ_SHUTDOWN, REQ_STOP};
 use crate::control::tap::{CommandRecord, EventKind, EventRecord, FrameRecord, TapConsumer};
 use serde_json::{Value, json};
 use std::collections::BTreeMap;
@@ -455,11 +454,10 @@ impl Stream {
                 json!({"kind": "state", "from": from.name(), "to": to.name()})
             }
             EventKind::Fault(f) => json!({"kind": "fault", "name": f.name(), "node": f.node, "code": f.code}),
-            EventKind::Request(bits) => json!({
+            EventKind::Request(r, before_command) => json!({
                 "kind": "request",
-                "stop": bits & REQ_STOP != 0,
-                "reset": bits & REQ_RESET != 0,
-                "shutdown": bits & REQ_SHUTDOWN != 0,
+                "request": r.name(),
+                "before_command": before_command,
             }),
             EventKind::ConfigApplied => json!({"kind": "config_applied"}),
         };

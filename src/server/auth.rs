@@ -16,6 +16,8 @@ use tokio::sync::Notify;
 
 /// Environment variable that sets the operator token.
 pub const TOKEN_ENV: &str = "TENDON_TELEOP_TOKEN";
+/// The environment variable holding the shape trackers' credential.
+pub const SENSOR_TOKEN_ENV: &str = "TENDON_TELEOP_SENSOR_TOKEN";
 /// Shortest token accepted from [`TOKEN_ENV`] [characters].
 pub const MIN_TOKEN_CHARS: usize = 16;
 
@@ -61,6 +63,30 @@ impl Token {
                 eprintln!("operator token: {} (set {TOKEN_ENV} to choose one)", t.0);
                 Ok(t)
             }
+        }
+    }
+
+    /// The trackers' credential from `TENDON_TELEOP_SENSOR_TOKEN`, None when unset or
+    /// blank (WebSocket sensors are then refused); one shorter than [`MIN_TOKEN_CHARS`], or
+    /// equal to the operator's `operator` token, is refused with one line saying so.
+    pub fn sensor_from_env(operator: &Token) -> Result<Option<Token>, String> {
+        match std::env::var(SENSOR_TOKEN_ENV) {
+            Ok(v) if !v.trim().is_empty() => {
+                let n = v.trim().chars().count();
+                if n < MIN_TOKEN_CHARS {
+                    return Err(format!(
+                        "{SENSOR_TOKEN_ENV} has {n} characters; it must have at least {MIN_TOKEN_CHARS} \
+                         (use a long random token, or unset it to refuse WebSocket sensors)"
+                    ));
+                }
+                if operator.matches(v.trim()) {
+                    return Err(format!(
+                        "{SENSOR_TOKEN_ENV} equals the operator token: a tracker needs a credential of its own"
+                    ));
+                }
+                Ok(Some(Token::new(v.trim())))
+            }
+            _ => Ok(None),
         }
     }
 

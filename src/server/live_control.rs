@@ -101,15 +101,26 @@ impl ControlPort for LiveControl {
     }
 
     fn clutch(&self, engaged: bool) {
-        self.with(|c| c.clutch(engaged));
+        // A clutch in the full request queue refused changes nothing (the console shows the
+        // clutch as it is); a clutch out is never refused.
+        self.with(|c| {
+            c.clutch(engaged);
+        });
     }
 
-    fn sensor(&self, q: crate::model::Q, t: f64) {
-        self.with(|c| c.sensor(q, t));
+    fn sensor(&self, q: crate::model::Q, t: f64, session: u64) {
+        self.with(|c| c.sensor(q, t, session));
+    }
+
+    fn drop_sensor(&self, session: u64) {
+        self.with(|c| c.drop_sensor(session));
     }
 
     fn reset(&self) {
-        self.with(|c| c.reset());
+        // A reset the full request queue refused leaves the fault shown; the operator retries.
+        self.with(|c| {
+            c.reset();
+        });
     }
 
     fn telemetry_json(&self) -> Value {

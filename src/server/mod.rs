@@ -98,6 +98,9 @@ pub struct ServerOptions {
     pub auth_burst: f64,
     /// ... and per second on average after that ([`auth::Backoff`]).
     pub auth_per_s: f64,
+    /// The shape trackers' credential (`TENDON_TELEOP_SENSOR_TOKEN`); None: WebSocket
+    /// sensor sessions are refused.
+    pub sensor_token: Option<Token>,
 }
 
 impl Default for ServerOptions {
@@ -116,6 +119,7 @@ impl Default for ServerOptions {
             max_connections_per_address: 256,
             auth_burst: auth::AUTH_BURST,
             auth_per_s: auth::AUTH_RATE_PER_S,
+            sensor_token: None,
         }
     }
 }
@@ -201,11 +205,31 @@ struct Shared {
     conns: Arc<conn::Conns>,
     ws_slots: Arc<slots::WsSlots>,
     backoff: auth::Backoff,
+    /// The one tracker session (its connection, address, and how to close it).
+    sensor_session: std::sync::Mutex<Option<SensorSession>>,
     logs: metrics::Logs,
     local_addr: OnceLock<SocketAddr>,
 }
 
+/// The tracker session authenticated now: one at a time.
+struct SensorSession {
+    conn: u64,
+    addr: std::net::IpAddr,
+    /// Notified when the operator drops the sensor: the session closes.
+    dropped: Arc<tokio::sync::Notify>,
+}
+
 impl AppState {
+    /// The latest telemetry object, with the tracker session's address in `sensor`.
+    fn telemetry_json(&self) -> serde_json::Value {
+        let mut v = self.inner.control.telemetry_json();
+        let addr = self.inner.sensor_session.lock().unwrap_or_else(|e| e.into_inner()).as_ref().map(|s| s.addr);
+        if let (Some(a), Some(s)) = (addr, v.get_mut("sensor").and_then(|s| s.as_object_mut())) {
+            s.insert("address".into(), serde_json::Value::String(a.to_string()));
+        }
+        v
+    }
+
     /// The server's state for a validated configuration, the controller and the operator
     /// token, with default [`ServerOptions`].
     pub fn new(config: Config, control: Arc<dyn ControlPort>, token: Token) -> AppState {
@@ -235,6 +259,7 @@ impl AppState {
                 conns: conn::Conns::new(options.max_connections, options.max_connections_per_address),
                 ws_slots: slots::WsSlots::new(options.max_clients),
                 backoff: auth::Backoff::new(auth::BACKOFF_TABLE, options.auth_burst, options.auth_per_s),
+                sensor_session: std::sync::Mutex::new(None),
                 logs: metrics::Logs::default(),
                 local_addr: OnceLock::new(),
                 options,
@@ -316,7 +341,7 @@ async fn broadcast_telemetry(state: AppState) {
             ticker.tick().await;
         }
         if state.inner.telemetry.receiver_count() > 0 {
-            let text = state.inner.control.telemetry_json().to_string();
+            let text = state.telemetry_json().to_string();
             state.inner.telemetry.send_replace(Utf8Bytes::from(text));
         }
     }

@@ -87,8 +87,15 @@ pub trait ControlPort: Send + Sync + 'static {
     }
     /// A shape sensor sample from a sensor client: q (already checked for shape and
     /// finiteness) at the sender's time `t` [s]. The controller's own gate judges it.
-    fn sensor(&self, q: crate::model::Q, t: f64) {
-        let _ = (q, t);
+    /// `session` names the sender: each sender's `t` must increase (the controller
+    /// rejects and counts a sample whose `t` does not).
+    fn sensor(&self, q: crate::model::Q, t: f64, session: u64) {
+        let _ = (q, t, session);
+    }
+    /// The operator dropped tracker `session`: its samples are ignored and the correction
+    /// they built is taken away.
+    fn drop_sensor(&self, session: u64) {
+        let _ = session;
     }
     /// The recorder, for a controller that can record (the real one).
     fn recorder(&self) -> Option<&crate::record::Recorder> {
@@ -266,7 +273,15 @@ impl ControlPort for FakeControl {
             loop_: LoopJson { rate_hz: g.cfg.controller.rate_hz, jitter_p99_us: 0.0, overruns: 0 },
             feedback: g.cfg.controller.feedback.name(),
             q_correction: None,
-            sensor: SensorJson { state: "none", source: None, q: None, accepted: 0, rejected: 0 },
+            sensor: SensorJson {
+                state: "none",
+                source: None,
+                q: None,
+                accepted: 0,
+                rejected: 0,
+                at_limit: false,
+                address: None,
+            },
             clip: s.reasons.names().collect(),
             tip: crate::model::tip(&g.model.man, &s.q),
             tip_target: None,

@@ -226,7 +226,7 @@ fn accepted(s: crate::record::RecordingStatus) -> Response {
 }
 
 async fn get_state(State(state): State<AppState>) -> axum::Json<Value> {
-    axum::Json(state.control().telemetry_json())
+    axum::Json(state.telemetry_json())
 }
 
 fn current_model(state: &AppState) -> Result<Model, ApiError> {

@@ -14,7 +14,11 @@
 //! - Messages over 64 KiB close the connection with code 1009; the transport refuses
 //!   messages over 1 MiB outright (also closed with 1009).
 //! - More than `max_messages_per_s` (burst `message_burst`) messages from one connection
-//!   get `rate_limited` and are dropped. More than [`PINGS_PER_S`] pings a second (burst
+//!   get `rate_limited` and are dropped; but a message of at most [`URGENT_PEEK_BYTES`] is
+//!   read first, and a stop (the lease holder's, or one with a token) or a clutch out is
+//!   never limited, while a reset, a clutch in or a `drop_sensor` from the lease holder
+//!   spends a budget of its own ([`PRIORITY_PER_S`], burst [`PRIORITY_BURST`]): none of
+//!   them waits behind, or is dropped with, a burst of commands. More than [`PINGS_PER_S`] pings a second (burst
 //!   [`PING_BURST`]) close the connection (1008): each one costs a pong.
 //! - Slots: at most `max_clients`, taken before the upgrade; when all are taken the
 //!   oldest unauthenticated observer is closed (1013) to make room (`slots`), so the
@@ -31,8 +35,10 @@
 //! - Every `auth` gets one `auth` reply; a refused one (`ok: false`) is followed by an
 //!   error saying why: `bad_token`, `lease_held`, or `rate_limited` when the client's
 //!   address is backed off for wrong tokens ([`super::auth::Backoff`]: its token is then
-//!   not checked). A wrong token never costs a connection the lease it holds; 20 refused
-//!   tokens on one connection close it (code 1008). Neither the token nor any message is
+//!   not checked, the message says whether this connection or another at its address
+//!   sent the wrong ones, and the refusal does not count against the connection). A wrong
+//!   token never costs a connection the lease it holds; 20 wrong tokens on one connection
+//!   close it (code 1008). Neither the token nor any message is
 //!   ever logged, and lines about refused clients are rate-limited.
 //! - `seq` is optional (0 when absent); a present one must be a non-negative integer.
 //!   Accepted commands, stops and resets get no reply: telemetry's `seq` and `state` show them.
@@ -40,19 +46,27 @@
 //!   checked. `stop` is everyone's who has the token: `{"type":"stop","token":"..."}`
 //!   from a connection without the lease holds the controller and is answered
 //!   `{"type":"stopped","by":"token"}`; a wrong token is `bad_token` (and counts towards
-//!   the 20); a stop without a token from an observer is `not_operator`. After a token
+//!   the 20); a stop without a token from an observer is `not_operator`. A stop's token is
+//!   compared even while the address is backed off (the room's STOP is never refused for
+//!   another client's guesses); a wrong one then closes the connection (1008), so a stop
+//!   is one guess a connection there. A stop is never refused for an unknown field either
+//!   (it stops, then says so). After a token
 //!   stop the lease holder's commands get `stopped` (and do not reach the controller)
 //!   until it sends a `stop` of its own: the operator's steady command stream does not
 //!   undo a stop from the room.
 //! - The sensor role (`{"type":"auth","token":"...","role":"sensor"}`, answered
 //!   `{"type":"auth","ok":true,"role":"sensor"}`): `role` is `"operator"` (the default
-//!   when absent) or `"sensor"`, anything else is `bad_request`. A sensor session holds no
-//!   lease and needs none: an operator connected at the same time keeps its lease. Its
-//!   token is checked exactly as an operator's (same replies, same back-off, same 20 per
-//!   connection), so the role is no guessing oracle. `take_over: true` with role sensor
+//!   when absent) or `"sensor"`, anything else is `bad_request`. Its token is the
+//!   trackers' own credential (`TENDON_TELEOP_SENSOR_TOKEN`, [`super::ServerOptions`]),
+//!   never the operator's; without one every sensor auth is `sensor_disabled`. It is
+//!   checked as an operator's is (same replies, same back-off, same 20 per connection).
+//!   One session at a time: a second is `sensor_held` (naming the first's address, which
+//!   telemetry's `sensor.address` shows too). The operator's `{"type":"drop_sensor"}`
+//!   closes it (1008) and the controller takes its correction away. A sensor session
+//!   holds no lease and needs none: an operator connected at the same time keeps its lease. `take_over: true` with role sensor
 //!   is refused as `bad_request` (there is no lease to take; `false` is accepted), and so
 //!   is a sensor auth from the lease holder's own connection (a sensor needs a connection
-//!   of its own). Several sensor sessions may be open; their samples reach the one gate.
+//!   of its own).
 //! - A sensor session sends `{"type":"sensor","q":{...},"t":12.5}` only (q in telemetry's
 //!   shape, `t` the sender's time [s], [`crate::wire::parse_sensor`]); its `auth`,
 //!   `command`, `stop` and `reset` get `not_operator` (a token stop too: the tracker is
@@ -104,6 +118,13 @@ pub const PING_BURST: f64 = 100.0;
 pub const SENSOR_SAMPLES_PER_S: f64 = 1000.0;
 /// ... and at once.
 pub const SENSOR_BURST: f64 = 200.0;
+/// Messages at most this long are read before the rate limits, so a stop, a clutch out
+/// and a reset are never dropped behind a burst of commands [bytes].
+pub const URGENT_PEEK_BYTES: usize = 4096;
+/// Resets, clutch-ins and sensor drops a connection may send per second on average...
+pub const PRIORITY_PER_S: f64 = 200.0;
+/// ... and at once.
+pub const PRIORITY_BURST: f64 = 50.0;
 /// A sensor session over its rate is told so at most this often.
 const RATE_NOTICE_PERIOD: Duration = Duration::from_secs(1);
 /// The reply to a sensor's accepted `auth`.
@@ -253,8 +274,16 @@ where
         role: Role::Observer,
         samples: Bucket::new(SENSOR_SAMPLES_PER_S, SENSOR_BURST),
         rate_notice: None,
+        sensor_dropped: Arc::new(Notify::new()),
     };
     conn_state.receive(stream).await;
+    if conn_state.role == Role::Sensor {
+        let mut held = shared.sensor_session.lock().unwrap_or_else(|e| e.into_inner());
+        if held.as_ref().is_some_and(|s| s.conn == conn) {
+            *held = None;
+            tracing::info!(conn, "shape sensor disconnected");
+        }
+    }
 
     // Deadman: the operator gone means hold now.
     if shared.lease.release(conn) {
@@ -360,6 +389,29 @@ struct Conn {
     samples: Bucket,
     /// When a sensor session was last told `rate_limited`.
     rate_notice: Option<Instant>,
+    /// Notified when the operator drops this sensor session.
+    sensor_dropped: Arc<Notify>,
+}
+
+/// How a message meets the rate limits.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Urgency {
+    /// A stop (the lease holder's, or one with a token) or a clutch out: never limited.
+    Urgent,
+    /// A reset, a clutch in, a sensor drop: a bucket of their own, never behind commands.
+    Priority,
+    /// Everything else: the connection's message rate.
+    Normal,
+}
+
+/// The urgency of message `obj` from a connection that `holder` (holds the lease) or not.
+fn urgency(obj: &Map<String, Value>, holder: bool) -> Urgency {
+    match obj.get("type").and_then(Value::as_str) {
+        Some("stop") if holder || obj.contains_key("token") => Urgency::Urgent,
+        Some("clutch") if holder && obj.get("engaged") == Some(&Value::Bool(false)) => Urgency::Urgent,
+        Some("reset" | "clutch" | "drop_sensor") if holder => Urgency::Priority,
+        _ => Urgency::Normal,
+    }
 }
 
 /// What a connection authenticated as, besides the operator (whom the lease names).
@@ -397,14 +449,17 @@ impl Conn {
         let opts = self.state.options().clone();
         let mut bucket = Bucket::new(opts.max_messages_per_s, opts.message_burst);
         let mut pings = Bucket::new(PINGS_PER_S, PING_BURST);
+        let mut priority = Bucket::new(PRIORITY_PER_S, PRIORITY_BURST);
         let mut shutdown = self.state.inner.shutdown.subscribe();
         let shed = self.slot.shed.clone();
+        let sensor_dropped = self.sensor_dropped.clone();
         let next = loop {
             let item = tokio::select! {
                 r = tokio::time::timeout(opts.idle_timeout, stream.next()) => r,
                 _ = self.out.closed() => return, // the send side is gone
                 _ = super::until_true(&mut shutdown) => break Next::Close(close_code::AWAY, "server shutting down"),
                 _ = shed.notified() => break Next::Close(close_code::AGAIN, "server full: room made for a new client"),
+                _ = sensor_dropped.notified() => break Next::Close(close_code::POLICY, "sensor dropped by the operator"),
             };
             let msg = match item {
                 Err(_) => break Next::Close(close_code::AWAY, "idle: no message or pong"),
@@ -423,15 +478,31 @@ impl Conn {
             let step = match msg {
                 Message::Text(t) if t.len() > opts.max_message_bytes => Next::Close(TOO_BIG, "message over 64 KiB"),
                 Message::Binary(b) if b.len() > opts.max_message_bytes => Next::Close(TOO_BIG, "message over 64 KiB"),
-                Message::Text(_) | Message::Binary(_) if !bucket.take() => {
-                    if self.role == Role::Sensor {
-                        self.sensor_over_rate().await;
+                Message::Text(t) => {
+                    // A short message is read first: a stop, a clutch out or a reset never
+                    // waits behind (or is dropped with) a burst of commands. A long one
+                    // over the rate is dropped unread.
+                    let parsed = (t.len() <= URGENT_PEEK_BYTES).then(|| parse_object(t.as_str()));
+                    let holder = self.role != Role::Sensor && self.state.inner.lease.is_holder(self.conn);
+                    let allowed = match parsed.as_ref().and_then(|p| p.as_ref().ok()).map(|o| urgency(o, holder)) {
+                        Some(Urgency::Urgent) => true,
+                        Some(Urgency::Priority) => priority.take(),
+                        _ => bucket.take(),
+                    };
+                    if !allowed {
+                        self.over_rate().await;
+                        Next::Continue
                     } else {
-                        self.reject("rate_limited", "too many messages; this one was dropped").await;
+                        match parsed {
+                            Some(p) => self.handle_parsed(p).await,
+                            None => self.handle_parsed(parse_object(t.as_str())).await,
+                        }
                     }
+                }
+                Message::Binary(_) if !bucket.take() => {
+                    self.over_rate().await;
                     Next::Continue
                 }
-                Message::Text(t) => self.handle_text(t.as_str()).await,
                 Message::Binary(_) => {
                     self.reject("bad_request", "binary frames are not accepted; send JSON text").await;
                     Next::Continue
@@ -467,8 +538,18 @@ impl Conn {
         }
     }
 
-    async fn handle_text(&mut self, text: &str) -> Next {
-        let obj = match parse_object(text) {
+    /// A message over the connection's rate: dropped, and said (to a sensor session at
+    /// most once a second).
+    async fn over_rate(&mut self) {
+        if self.role == Role::Sensor {
+            self.sensor_over_rate().await;
+        } else {
+            self.reject("rate_limited", "too many messages; this one was dropped").await;
+        }
+    }
+
+    async fn handle_parsed(&mut self, parsed: Result<Map<String, Value>, ParseError>) -> Next {
+        let obj = match parsed {
             Ok(o) => o,
             Err(ParseError::NotObject(_)) => {
                 self.reject("bad_request", "expected a JSON object with a \"type\"").await;
@@ -490,7 +571,7 @@ impl Conn {
                 return Next::Continue;
             }
         };
-        if self.role == Role::Sensor && matches!(ty, "auth" | "command" | "stop" | "reset" | "clutch") {
+        if self.role == Role::Sensor && matches!(ty, "auth" | "command" | "stop" | "reset" | "clutch" | "drop_sensor") {
             self.reject(
                 "not_operator",
                 format!("this is a sensor session: it sends only sensor samples; {ty} needs a connection of its own"),
@@ -502,7 +583,7 @@ impl Conn {
             "auth" => self.auth(&obj).await,
             "sensor" => self.sensor(&obj).await,
             "stop" => self.stop(&obj).await,
-            "command" | "reset" | "clutch" => {
+            "command" | "reset" | "clutch" | "drop_sensor" => {
                 if !self.state.inner.lease.is_holder(self.conn) {
                     self.reject("not_operator", format!("{ty} needs the operator lease: send auth with the token"))
                         .await;
@@ -511,6 +592,7 @@ impl Conn {
                 match ty {
                     "command" => return self.command(&obj).await,
                     "clutch" => return self.clutch(&obj).await,
+                    "drop_sensor" => return self.drop_sensor(&obj).await,
                     other => {
                         if let Some(k) = obj.keys().find(|k| *k != "type") {
                             self.reject("bad_request", format!("unknown field {k:?}")).await;
@@ -527,7 +609,9 @@ impl Conn {
                 let shown: String = other.chars().take(40).collect();
                 self.reject(
                     "bad_request",
-                    format!("unknown message type {shown:?}; expected auth, command, stop, reset, clutch or sensor"),
+                    format!(
+                        "unknown message type {shown:?}; expected auth, command, stop, reset, clutch, drop_sensor or sensor"
+                    ),
                 )
                 .await;
                 Next::Continue
@@ -579,15 +663,13 @@ impl Conn {
             return Next::Continue;
         }
         let observer = AuthReply::OBSERVER;
-        // The same replies for a wrong token whatever the role: no oracle, one back-off.
-        if let Err(next) = self.check_token(token, Some(text(observer)), "wrong operator token").await {
-            return next;
-        }
         if sensor {
-            tracing::info!(conn = self.conn, "shape sensor authenticated");
-            self.role = Role::Sensor;
-            self.reply(text(SENSOR_AUTH)).await;
-            return Next::Continue;
+            return self.sensor_auth(token).await;
+        }
+        let expected = self.state.inner.token.clone();
+        if let Err(next) = self.check_token(token, &expected, Some(text(observer)), "wrong operator token", false).await
+        {
+            return next;
         }
         let shared = &self.state.inner;
         match shared.lease.acquire(self.conn, &self.lost, take_over) {
@@ -614,17 +696,70 @@ impl Conn {
         Next::Continue
     }
 
-    /// A token presented by `auth` or `stop`, the one place tokens are checked. From an
-    /// address backed off for wrong tokens it is not compared at all (`rate_limited`);
-    /// a wrong one backs the address off further (`bad_token`, with `wrong` as the
-    /// message). A refusal sends `before` (auth's reply) and then the error, and counts
-    /// towards the connection's 20; the right token marks the client authenticated (it
-    /// keeps its slot). A wrong token never costs a connection the lease it holds.
-    /// `Err` is what to do next.
-    async fn check_token(&mut self, token: &str, before: Option<Message>, wrong: &str) -> Result<(), Next> {
+    /// A sensor session's `auth`: the trackers' credential (never the operator's), one
+    /// session at a time (`sensor_held`); refused (`sensor_disabled`) when the server was
+    /// started without one.
+    async fn sensor_auth(&mut self, token: &str) -> Next {
+        let observer = text(AuthReply::OBSERVER);
+        let Some(expected) = self.state.options().sensor_token.clone() else {
+            self.reply(observer).await;
+            self.reject(
+                "sensor_disabled",
+                "WebSocket sensors are off: the server was started without TENDON_TELEOP_SENSOR_TOKEN",
+            )
+            .await;
+            return Next::Continue;
+        };
+        if let Err(next) = self.check_token(token, &expected, Some(observer.clone()), "wrong sensor token", false).await
+        {
+            return next;
+        }
+        let shared = &self.state.inner;
+        let held = {
+            let mut session = shared.sensor_session.lock().unwrap_or_else(|e| e.into_inner());
+            match session.as_ref() {
+                Some(s) if s.conn != self.conn => Some(s.addr),
+                _ => {
+                    let addr = self.slot.addr;
+                    *session =
+                        Some(super::SensorSession { conn: self.conn, addr, dropped: self.sensor_dropped.clone() });
+                    None
+                }
+            }
+        };
+        if let Some(addr) = held {
+            self.reply(observer).await;
+            self.reject("sensor_held", format!("a sensor session from {addr} is open: one at a time")).await;
+            return Next::Continue;
+        }
+        tracing::info!(conn = self.conn, addr = %self.slot.addr, "shape sensor authenticated");
+        self.role = Role::Sensor;
+        self.reply(text(SENSOR_AUTH)).await;
+        Next::Continue
+    }
+
+    /// A token presented by `auth` or `stop`, the one place tokens are checked, against
+    /// `expected`. From an address backed off for wrong tokens an auth's token is not
+    /// compared at all (`rate_limited`, saying truly whether this connection or another at
+    /// its address sent the wrong ones; not counted against the connection); a stop's
+    /// (`always`) is compared anyway: the right one is honoured, a wrong one closes the
+    /// connection (one guess a connection while backed off). A wrong token backs the
+    /// address off further (`bad_token`, with `wrong` as the message), sends `before`
+    /// (auth's reply) and then the error, and counts towards the connection's 20; the
+    /// right token marks the client authenticated (it keeps its slot) and never counts. A
+    /// wrong token never costs a connection the lease it holds. `Err` is what to do next.
+    async fn check_token(
+        &mut self,
+        token: &str,
+        expected: &super::Token,
+        before: Option<Message>,
+        wrong: &str,
+        always: bool,
+    ) -> Result<(), Next> {
         let shared = &self.state.inner;
         let addr = self.slot.addr;
-        let refusal = if let Err(wait) = shared.backoff.check(addr) {
+        let backed_off = shared.backoff.check(addr).err();
+        if let (Some(wait), false) = (backed_off, always) {
             shared.counters.auth_backed_off.fetch_add(1, Ordering::Relaxed);
             if let Some(n) = shared.logs.backed_off.hit() {
                 tracing::warn!(
@@ -634,24 +769,32 @@ impl Conn {
                 );
             }
             let secs = wait.as_secs_f64().ceil().max(1.0);
-            ("rate_limited", format!("too many wrong tokens from this address; retry in {secs} s"))
-        } else if !shared.token.matches(token) {
-            shared.backoff.fail(addr);
-            shared.counters.auth_failures.fetch_add(1, Ordering::Relaxed);
-            if let Some(n) = shared.logs.auth_failed.hit() {
-                tracing::warn!(conn = self.conn, "wrong token from {addr}{}", super::metrics::more(n));
+            let why = if self.bad_tokens == 0 {
+                format!("another client at this address sent wrong tokens; retry in {secs} s")
+            } else {
+                format!("too many wrong tokens from this address; retry in {secs} s")
+            };
+            if let Some(m) = before {
+                self.reply(m).await;
             }
-            ("bad_token", wrong.to_string())
-        } else {
+            self.reject("rate_limited", why).await;
+            return Err(Next::Continue);
+        }
+        if expected.matches(token) {
             self.slot.authenticated();
             return Ok(());
-        };
+        }
+        shared.backoff.fail(addr);
+        shared.counters.auth_failures.fetch_add(1, Ordering::Relaxed);
+        if let Some(n) = shared.logs.auth_failed.hit() {
+            tracing::warn!(conn = self.conn, "wrong token from {addr}{}", super::metrics::more(n));
+        }
         self.bad_tokens += 1;
         if let Some(m) = before {
             self.reply(m).await;
         }
-        self.reject(refusal.0, refusal.1).await;
-        if self.bad_tokens >= 20 {
+        self.reject("bad_token", wrong.to_string()).await;
+        if self.bad_tokens >= 20 || backed_off.is_some() {
             Err(Next::Close(close_code::POLICY, "too many wrong tokens"))
         } else {
             Err(Next::Continue)
@@ -660,9 +803,10 @@ impl Conn {
 
     /// `stop`: the operator's, or anyone's with the operator token. The lease holder needs
     /// no token (and gets no reply: telemetry shows `holding`). Another connection's
-    /// `"token"` is checked like an auth's: the right one holds the controller, is counted
-    /// (`ws_token_stops_total`) and answered `stopped`; a wrong one is `bad_token` and
-    /// counts as a wrong token of this connection. Without a token: `not_operator`.
+    /// `"token"` is always compared, whatever the address's back-off: the right one holds
+    /// the controller, is counted (`ws_token_stops_total`) and answered `stopped`; a wrong
+    /// one is `bad_token` and counts as a wrong token of this connection (see
+    /// [`Conn::check_token`]). Without a token: `not_operator`.
     async fn stop(&mut self, obj: &Map<String, Value>) -> Next {
         let holder = self.state.inner.lease.is_holder(self.conn);
         let token = match obj.get("token") {
@@ -674,14 +818,6 @@ impl Conn {
             }
             Some(_) => None,
         };
-        if !holder && token.is_none() {
-            self.reject("not_operator", "stop needs the operator lease or the token: send stop with \"token\"").await;
-            return Next::Continue;
-        }
-        if let Some(k) = obj.keys().find(|k| !matches!(k.as_str(), "type" | "token")) {
-            self.reject("bad_request", format!("unknown field {k:?}")).await;
-            return Next::Continue;
-        }
         if holder {
             // The lease holder's stop never fails, whatever else it carries; it also
             // acknowledges a token stop, so its commands are taken again.
@@ -690,8 +826,12 @@ impl Conn {
             let _ = self.state.inner.token_stopped.compare_exchange(self.conn, 0, Ordering::AcqRel, Ordering::Relaxed);
             return Next::Continue;
         }
-        if let Err(next) = self.check_token(token.unwrap_or_default(), None, "wrong operator token: not stopped").await
-        {
+        let Some(token) = token else {
+            self.reject("not_operator", "stop needs the operator lease or the token: send stop with \"token\"").await;
+            return Next::Continue;
+        };
+        let expected = self.state.inner.token.clone();
+        if let Err(next) = self.check_token(token, &expected, None, "wrong operator token: not stopped", true).await {
             return next;
         }
         let shared = &self.state.inner;
@@ -702,6 +842,31 @@ impl Conn {
         shared.token_stopped.store(shared.lease.holder().unwrap_or(0), Ordering::Release);
         shared.counters.ws_token_stops.fetch_add(1, Ordering::Relaxed);
         self.reply(text(Stopped::BY_TOKEN)).await;
+        if let Some(k) = obj.keys().find(|k| !matches!(k.as_str(), "type" | "token")) {
+            // Stopped all the same: a stop is never refused for what else it carries.
+            self.reject("bad_request", format!("unknown field {k:?} (ignored: stopped)")).await;
+        }
+        Next::Continue
+    }
+
+    /// `drop_sensor`: the operator drops the tracker session (closed, code 1008); the
+    /// controller ignores its samples and takes its correction away. `no_sensor` when
+    /// no tracker session is open.
+    async fn drop_sensor(&mut self, obj: &Map<String, Value>) -> Next {
+        if let Some(k) = obj.keys().find(|k| *k != "type") {
+            self.reject("bad_request", format!("unknown field {k:?}")).await;
+            return Next::Continue;
+        }
+        let shared = &self.state.inner;
+        let session = shared.sensor_session.lock().unwrap_or_else(|e| e.into_inner()).take();
+        match session {
+            Some(s) => {
+                tracing::warn!(conn = self.conn, sensor = s.conn, addr = %s.addr, "operator dropped the shape sensor");
+                shared.control.drop_sensor(s.conn);
+                s.dropped.notify_one();
+            }
+            None => self.reject("no_sensor", "no sensor session is open").await,
+        }
         Next::Continue
     }
 
@@ -723,7 +888,7 @@ impl Conn {
         let cfg = self.state.config();
         match parse_sensor(obj, cfg.is_spatial(), cfg.n_sections()) {
             Ok((q, t)) => {
-                self.state.inner.control.sensor(q, t);
+                self.state.inner.control.sensor(q, t, self.conn);
                 self.state.counters().ws_sensor_samples.fetch_add(1, Ordering::Relaxed);
             }
             Err(e) => self.reject("bad_request", e.to_string()).await,

@@ -73,8 +73,16 @@ pub struct SensorJson {
     pub q: Option<QJson>,
     /// Samples accepted.
     pub accepted: u64,
-    /// Samples rejected: not finite, or implausibly fast (`controller.sensor_max_rate`).
+    /// Samples rejected: not finite, implausibly fast (`controller.sensor_max_rate`), too
+    /// far from the model's prediction (`controller.sensor_max_error`), or with a `t` that
+    /// did not increase.
     pub rejected: u64,
+    /// The feedback correction sits at `controller.feedback_limit` in some component: the
+    /// sensor asks for more than the loop may correct (the console warns).
+    pub at_limit: bool,
+    /// The address of the tracker's WebSocket session while one is authenticated (the
+    /// server fills it in; null: none).
+    pub address: Option<String>,
 }
 
 /// `loop`: the real-time loop's rate and timing.

@@ -612,6 +612,10 @@ test("messages.js says the server's own code; format.js never prints -0", async 
   const backedOff = { code: "rate_limited", message: "too many wrong tokens from this address; retry in 7 s" };
   assert.match(say({ error: { ...backedOff, action: "auth" } }).text, /wrong tokens.*not checked.*in 7 s/);
   assert.match(say({ error: { ...backedOff, action: "stop" } }).text, /in 7 s/);
+  // Refused for another client's wrong tokens: the console says whose.
+  const other = { code: "rate_limited", message: "another client at this address sent wrong tokens; retry in 3 s" };
+  assert.match(say({ error: { ...other, action: "auth" } }).text, /^Another client at this address sent wrong tokens.*in 3 s/);
+  assert.match(say({ error: { code: "sensor_held", action: null } }).text, /sensor session is already open/);
   assert.equal(say({ error: { code: "rate_limited", message: "too many messages", action: null } }).text, "Too many messages: wait a few seconds.");
   // What the recording panel says of the server's answer: only what its state makes true.
   assert.deepEqual(M.answerNote("start", "recording", null), ["Started.", false]);

@@ -20,6 +20,13 @@ use tokio_tungstenite::tungstenite::Message;
 
 /// The operator token of every test server.
 pub const TOKEN: &str = "test-token-0123456789abcdef";
+/// The shape trackers' credential the test servers take.
+pub const SENSOR_TOKEN: &str = "sensor-token-9876543210fedcba";
+
+/// Server options with the trackers' credential set.
+pub fn with_sensor_token(options: ServerOptions) -> ServerOptions {
+    ServerOptions { sensor_token: Some(Token::new(SENSOR_TOKEN)), ..options }
+}
 /// The JSON content type header.
 pub const JSON: (&str, &str) = ("Content-Type", "application/json");
 /// The operator's Bearer header (`TOKEN`).

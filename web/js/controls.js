@@ -342,6 +342,7 @@ export function createControls(conn) {
     $("stop-ask").hidden = true;
   });
   $("reset").addEventListener("click", () => conn.send({ type: "reset" }));
+  $("sensor-drop").addEventListener("click", () => conn.send({ type: "drop_sensor" }));
   $("mode-curvature").addEventListener("click", () => switchMode("curvature"));
   $("mode-tip").addEventListener("click", () => switchMode("tip"));
   pad.addEventListener("pointerdown", padEvent);

@@ -247,6 +247,10 @@ export const telemetry = {
   /** Samples the gate accepted and rejected. */
   sensorAccepted: field("telemetry", "sensor.accepted"),
   sensorRejected: field("telemetry", "sensor.rejected"),
+  /** The correction sits at controller.feedback_limit in some component (true/false). */
+  sensorAtLimit: field("telemetry", "sensor.at_limit"),
+  /** The tracker session's address while one is authenticated, else null. */
+  sensorAddress: field("telemetry", "sensor.address"),
   // Task space. The tips are the base frame's [x, y, z] [m] (z along the straight
   // manipulator), each the forward kinematics of a q.
   /** The tip of q (the commanded configuration). */

@@ -23,8 +23,11 @@ export function errorText(code, message, action) {
     case "rate_limited": {
       // A token refused unchecked (the address is backed off), or a message flood.
       const wait = /retry in (\d+)/.exec(message || "");
+      if (/another client at this address/.test(message || "")) {
+        return `Another client at this address sent wrong tokens: the token was not checked. Try again in ${wait ? wait[1] : "a few"} s.`;
+      }
       if (action === "auth" || action === "stop") {
-        return `Too many wrong tokens from this computer: the token was not checked. Try again in ${wait ? wait[1] : "a few"} s.`;
+        return `Too many wrong tokens from this address: the token was not checked. Try again in ${wait ? wait[1] : "a few"} s.`;
       }
       return "Too many messages: wait a few seconds.";
     }
@@ -32,6 +35,10 @@ export function errorText(code, message, action) {
       return "You lost control: another operator took over.";
     case "stopped":
       return "Stopped by someone with the token: holding. Move a control to command again.";
+    case "sensor_held":
+      return "A sensor session is already open: one at a time.";
+    case "no_sensor":
+      return "No sensor session is open: nothing to drop.";
     case "not_operator":
       return "Only the operator can do that: take control first.";
     default:

@@ -145,10 +145,19 @@ export function renderPlant(t, names) {
 
   // The sensor's gate.
   const acc = F.telemetry.sensorAccepted(t), rej = F.telemetry.sensorRejected(t);
-  const src = F.telemetry.sensorSource(t);
+  const src = F.telemetry.sensorSource(t), addr = F.telemetry.sensorAddress(t);
+  const from = typeof addr === "string" ? `; a tracker session from ${addr} is open` : "";
   setText($("sensor-counts"), Number.isInteger(acc)
-    ? `samples accepted ${acc}, rejected ${Number.isInteger(rej) ? rej : "-"}${src ? `; last from the ${src} sensor` : ""}`
+    ? `samples accepted ${acc}, rejected ${Number.isInteger(rej) ? rej : "-"}${src ? `; last from the ${src} sensor` : ""}${from}`
     : "");
+  // The correction at its limit: the sensor asks for more than feedback may correct.
+  const limit = $("sensor-limit");
+  const atLimit = F.telemetry.sensorAtLimit(t) === true && F.telemetry.feedback(t) === "integral";
+  if (limit.hidden !== !atLimit) limit.hidden = !atLimit;
+  // The operator may drop a tracker session.
+  const drop = $("sensor-drop");
+  const canDrop = typeof addr === "string" && state.role === "operator";
+  if (drop.hidden !== !canDrop) drop.hidden = !canDrop;
 }
 
 // ---------- the switch ----------
