@@ -107,6 +107,7 @@ async fn the_whole_document_or_nothing() {
         (&["drive", "homing_offset"], "drive.homing_offset"),
         (&["drive", "max_velocity"], "drive.max_velocity"),
         (&["server", "max_clients"], "server.max_clients"),
+        (&["server", "recordings_dir"], "server.recordings_dir"),
         (&["manipulator", "tendons", "1", "length"], "manipulator.tendons[1].length"),
     ];
     for (path, named) in &cases {
@@ -178,6 +179,7 @@ async fn restart_only_keys_are_409_and_get_keeps_the_truth() {
     let groups: Vec<(Vec<Edit>, Vec<&str>)> = vec![
         (vec![(&["server", "bind"], json!("127.0.0.1:9999"))], vec!["server.bind"]),
         (vec![(&["server", "max_clients"], json!(5))], vec!["server.max_clients"]),
+        (vec![(&["server", "recordings_dir"], json!("/srv/elsewhere"))], vec!["server.recordings_dir"]),
         (vec![(&["can", "backend"], json!("socketcan"))], vec!["can.backend"]),
         (vec![(&["can", "interface"], json!("can1"))], vec!["can.interface"]),
         (vec![(&["can", "bitrate"], json!(950000))], vec!["can.bitrate"]),

@@ -3,7 +3,9 @@
 //! not); the `mcap` Python package reads what `serve` wrote (every cycle without a gap,
 //! commands, frames, configuration, events, Foxglove's schema on `/scene`); a server killed
 //! mid-recording leaves a file a streaming reader reads up to the cut; the REST API's
-//! refusals; a full disk stops the recording and not the loop.
+//! refusals, and that it never destroys a file (names in `server.recordings_dir` only,
+//! created new); `--record` keeps an existing file unless `--overwrite`; a full disk stops
+//! the recording and not the loop, and the stop says it failed.
 //!
 //! The Python checks need `python3` with the `mcap` package (CI installs it): without it a
 //! test says so and skips that part, unless `CI` is set, where that is a failure.
@@ -89,7 +91,7 @@ fn play_records_and_replay_reproduces_it_bit_for_bit_and_a_what_if_differs() {
         ],
     );
     for design in ["config/default.toml", "config/two-section.toml"] {
-        let file = dir.path().join("run.mcap");
+        let file = dir.path().join(format!("run-{}.mcap", design.len()));
         let f = file.to_str().unwrap();
         let script = if design.contains("two") {
             let lines = [
@@ -189,8 +191,9 @@ fn replay_of_a_foreign_or_missing_file_is_one_clear_line() {
     }
 }
 
-/// `serve --record FILE` on a free port, up.
-async fn serve(args: &[&str]) -> (Proc, SocketAddr) {
+/// `serve` with `args` on a free port in the working directory `cwd` (its recordings
+/// directory is `cwd/recordings`), up.
+async fn serve(cwd: &Path, args: &[&str]) -> (Proc, SocketAddr) {
     let port = free_port();
     let bind = format!("127.0.0.1:{port}");
     let mut all = vec!["serve", "--bind", &bind];
@@ -199,6 +202,7 @@ async fn serve(args: &[&str]) -> (Proc, SocketAddr) {
         "serve",
         Command::new(BIN)
             .args(&all)
+            .current_dir(cwd)
             .env("TENDON_TELEOP_TOKEN", TOKEN)
             .env("RUST_LOG", "warn")
             .stdout(Stdio::null())
@@ -279,7 +283,7 @@ async fn operate(addr: SocketAddr, n: u64) {
 async fn serve_records_what_the_python_mcap_reader_reads_and_the_api_refuses_bad_requests() {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("serve.mcap");
-    let (mut srv, addr) = serve(&["--record", file.to_str().unwrap()]).await;
+    let (mut srv, addr) = serve(dir.path(), &["--record", file.to_str().unwrap()]).await;
     operate(addr, 60).await;
     let http = |m: &'static str, body: String, auth: bool| async move {
         let h: Vec<(&str, &str)> = if auth { vec![BEARER] } else { vec![] };
@@ -290,7 +294,7 @@ async fn serve_records_what_the_python_mcap_reader_reads_and_the_api_refuses_bad
     let st = http("GET", String::new(), true).await.json();
     assert_eq!(st["state"], "recording", "{st}");
     assert_eq!(st["path"], file.to_str().unwrap());
-    let again = json!({"action": "start", "path": dir.path().join("b.mcap")}).to_string();
+    let again = json!({"action": "start", "path": "b.mcap"}).to_string();
     let r = http("POST", again, true).await;
     assert_eq!(r.status, 409, "{}", r.body);
     assert_eq!(http("POST", json!({"action": "stop"}).to_string(), false).await.status, 401);
@@ -299,8 +303,8 @@ async fn serve_records_what_the_python_mcap_reader_reads_and_the_api_refuses_bad
     assert!(st["bytes"].as_u64().unwrap() > 1000 && st["messages"].as_u64().unwrap() > 1000, "{st}");
     assert_eq!(st["dropped"], 0, "{st}");
     for (body, status, want) in [
-        (json!({"action": "start", "path": "/nonexistent-dir/x.mcap"}), 422, "cannot create"),
-        (json!({"action": "start", "path": dir.path().join("x.txt")}), 422, "must end in .mcap"),
+        (json!({"action": "start", "path": "/nonexistent-dir/x.mcap"}), 400, "without / or"),
+        (json!({"action": "start", "path": "x.txt"}), 400, "must end in .mcap"),
         (json!({"action": "start"}), 400, "path"),
         (json!({"action": "pause"}), 400, "action"),
         (json!({"action": "stop", "force": true}), 400, "unknown key"),
@@ -355,7 +359,7 @@ async fn serve_records_what_the_python_mcap_reader_reads_and_the_api_refuses_bad
 async fn a_server_killed_mid_recording_leaves_every_closed_chunk_readable() {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("killed.mcap");
-    let (mut srv, addr) = serve(&["--record", file.to_str().unwrap()]).await;
+    let (mut srv, addr) = serve(dir.path(), &["--record", file.to_str().unwrap()]).await;
     operate(addr, 40).await;
     // Chunks closed and flushed with over 200 cycles in them (a loaded machine's writer
     // may lag), then no chance to finish.
@@ -379,41 +383,178 @@ async fn a_server_killed_mid_recording_leaves_every_closed_chunk_readable() {
     assert_eq!(py["schemas"]["/scene"], "foxglove.SceneUpdate");
 }
 
+/// A full disk (`--record full.mcap --overwrite`, a link to /dev/full: the command line may
+/// name any path) stops the recording with its reason; the stop answers that it failed
+/// (500, the error), not that it stopped; the loop goes on and a new recording works after.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_full_disk_stops_the_recording_with_its_reason_and_the_loop_goes_on() {
     let dir = tempfile::tempdir().unwrap();
     let full = dir.path().join("full.mcap");
     std::os::unix::fs::symlink("/dev/full", &full).unwrap();
-    let (mut srv, addr) = serve(&[]).await;
-    let start = json!({"action": "start", "path": full}).to_string();
-    let r = support::http(addr, "POST", "/api/recording", &[BEARER], &start).await;
-    assert_eq!(r.status, 200, "{}", r.body);
+    let (mut srv, addr) = serve(dir.path(), &["--record", full.to_str().unwrap(), "--overwrite"]).await;
     let st = recording_until(addr, "the recording onto /dev/full to end", |st| st["state"] != "recording").await;
     assert_eq!(st["state"], "failed", "{st}");
     assert!(st["error"].as_str().unwrap().contains("No space left"), "{st}");
+    // The stop says what the recorder reached: failed, with the writer's error.
+    let r = support::http(addr, "POST", "/api/recording", &[BEARER], &json!({"action": "stop"}).to_string()).await;
+    assert_eq!(r.status, 500, "{}", r.body);
+    let v = r.json();
+    assert_eq!(v["state"], "failed", "{v}");
+    assert!(v["error"].as_str().unwrap().contains("No space left"), "{v}");
     // The loop goes on: its clock moves past where it was when the recording failed.
     let before = support::http(addr, "GET", "/api/state", &[], "").await.json()["t"].as_f64().unwrap();
     operate(addr, 10).await;
     let t = loop_at_least(addr, before + 0.1).await;
     assert_eq!(t["recording"]["state"], "failed", "{t}");
-    // A new recording to a good path works after it.
-    let good = json!({"action": "start", "path": dir.path().join("good.mcap")}).to_string();
+    // A new recording to a good name works after it, and its stop is a plain 200 "off".
+    let good = json!({"action": "start", "path": "good.mcap"}).to_string();
     assert_eq!(support::http(addr, "POST", "/api/recording", &[BEARER], &good).await.status, 200);
     tokio::time::sleep(Duration::from_millis(500)).await;
     let st = stop_recording(addr).await;
     assert_eq!(st["state"], "off", "{st}");
     srv.signal(libc::SIGTERM);
     let _ = srv.exit_within(Duration::from_secs(20)).await;
-    assert!(replay::read(&dir.path().join("good.mcap")).unwrap().cycles.len() > 10);
+    assert!(replay::read(&dir.path().join("recordings/good.mcap")).unwrap().cycles.len() > 10);
 }
 
-/// A hung disk (here a FIFO: its open waits for a reader, and a reader that never reads
-/// stalls every write once the pipe is full) holds neither the console nor the drives.
-/// While the file will not open and while its writer cannot close it, telemetry and the
-/// API answer; start and stop answer 202 with `starting` and `stopping`; another start is
-/// refused with 409; and SIGTERM still disables the drives.
+/// `POST /api/recording` never destroys a file: its path is a file name in
+/// `server.recordings_dir` (default `recordings/` in the working directory, created at the
+/// start), each other form a 400; the file is created new, so an existing file, a symbolic
+/// link (to a file outside) or a FIFO of that name is a 409 naming it, its contents as they
+/// were, and the recorder is free for the next start at once (a FIFO used to leave it
+/// `starting` for good).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn rest_recordings_are_new_files_in_the_recordings_dir_and_nothing_is_overwritten() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut srv, addr) = serve(dir.path(), &[]).await;
+    let recordings = dir.path().join("recordings");
+    assert!(recordings.is_dir(), "the recordings directory is created at the start");
+    let post = |body: Value| async move {
+        let r = support::http(addr, "POST", "/api/recording", &[BEARER], &body.to_string()).await;
+        (r.status, r.json())
+    };
+    let start = |name: &str| json!({"action": "start", "path": name});
+    // Names that are not a file in the directory: 400, and nothing is created anywhere.
+    let long = format!("{}.mcap", "a".repeat(251));
+    for (name, want) in [
+        ("/tmp/abs.mcap", "without / or \\"),
+        ("/dev/full", "without / or \\"),
+        ("../up.mcap", "without / or \\"),
+        ("sub/in.mcap", "without / or \\"),
+        ("back\\slash.mcap", "without / or \\"),
+        ("..mcap", "must not contain .."),
+        (".hidden.mcap", "must not start with ."),
+        ("", "empty"),
+        (long.as_str(), "longer than 255 bytes"),
+        ("notes.txt", "must end in .mcap"),
+        ("tab\there.mcap", "control characters"),
+    ] {
+        let (status, v) = post(start(name)).await;
+        assert_eq!(status, 400, "{name:?}: {v}");
+        assert!(v["error"].as_str().unwrap().contains(want), "{name:?}: {v}");
+    }
+    assert!(!Path::new("/tmp/abs.mcap").exists() && !dir.path().join("up.mcap").exists());
+    assert_eq!(std::fs::read_dir(&recordings).unwrap().count(), 0, "nothing was created");
+    // 255 bytes is still a name.
+    let (status, v) = post(start(&format!("{}.mcap", "a".repeat(250)))).await;
+    assert_eq!(status, 200, "{v}");
+    stop_recording(addr).await;
+
+    // Names that exist: a file, a link to a text file outside, a FIFO. 409 naming each,
+    // nothing written, the recorder off.
+    std::fs::write(recordings.join("precious.mcap"), b"a week of data").unwrap();
+    let outside = dir.path().join("notes.txt");
+    std::fs::write(&outside, b"my notes").unwrap();
+    std::os::unix::fs::symlink(&outside, recordings.join("link.mcap")).unwrap();
+    std::os::unix::fs::symlink(dir.path().join("nowhere"), recordings.join("dangling.mcap")).unwrap();
+    let fifo = std::ffi::CString::new(recordings.join("fifo.mcap").to_str().unwrap()).unwrap();
+    // SAFETY: a valid NUL-terminated path.
+    assert_eq!(unsafe { libc::mkfifo(fifo.as_ptr(), 0o600) }, 0);
+    for name in ["precious.mcap", "link.mcap", "dangling.mcap", "fifo.mcap"] {
+        let (status, v) = post(start(name)).await;
+        assert_eq!(status, 409, "{name}: {v}");
+        let e = v["error"].as_str().unwrap();
+        assert!(e.contains(name) && e.contains("already exists"), "{name}: {e}");
+        let st = support::http(addr, "GET", "/api/recording", &[BEARER], "").await.json();
+        assert_ne!(st["state"], "starting", "{name}: {st}");
+        assert_ne!(st["state"], "recording", "{name}: {st}");
+    }
+    assert_eq!(std::fs::read(recordings.join("precious.mcap")).unwrap(), b"a week of data");
+    assert_eq!(std::fs::read(&outside).unwrap(), b"my notes");
+    assert!(!dir.path().join("nowhere").exists(), "a dangling link's target is not created");
+    // The recorder is free: a new name records, and the same name again is a 409.
+    let (status, v) = post(start("run.mcap")).await;
+    assert_eq!((status, v["state"].as_str()), (200, Some("recording")), "{v}");
+    assert!(v["path"].as_str().unwrap().ends_with("recordings/run.mcap"), "{v}");
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let st = stop_recording(addr).await;
+    assert_eq!(st["state"], "off", "{st}");
+    let (status, v) = post(start("run.mcap")).await;
+    assert_eq!(status, 409, "{v}");
+    // A stop with nothing recording answers the state it finds: off.
+    let (status, v) = post(json!({"action": "stop"})).await;
+    assert_eq!((status, v["state"].as_str()), (200, Some("off")), "{v}");
+    srv.signal(libc::SIGTERM);
+    let _ = srv.exit_within(Duration::from_secs(20)).await;
+    assert!(replay::read(&recordings.join("run.mcap")).unwrap().cycles.len() > 10);
+}
+
+/// `--record FILE` may name any path, but an existing FILE is refused in one line (exit 2)
+/// unless `--overwrite` is given; `--help` says so.
+#[test]
+fn record_on_the_command_line_refuses_an_existing_file_without_overwrite() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = script(dir.path(), &[json!({"t": 0.1, "kappa": 20.0})]);
+    let file = dir.path().join("kept.mcap");
+    std::fs::write(&file, b"an earlier run").unwrap();
+    let f = file.to_str().unwrap();
+    for args in [
+        vec!["play", "--record", f, "--seconds", "0.3", &s],
+        vec!["serve", "--bind", "127.0.0.1:0", "--record", f],
+        vec!["bench", "loop", "--seconds", "0.3", "--record", f],
+    ] {
+        let out = Command::new(BIN)
+            .args(&args)
+            .current_dir(dir.path())
+            .env("RUST_BACKTRACE", "1")
+            .env("RUST_LOG", "warn")
+            .env("TENDON_TELEOP_TOKEN", TOKEN)
+            .stdin(Stdio::null())
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert_eq!(err.lines().count(), 1, "{args:?}: {err}");
+        assert!(err.contains("kept.mcap already exists") && err.contains("--overwrite"), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{err}");
+        assert_eq!(std::fs::read(&file).unwrap(), b"an earlier run", "{args:?}");
+    }
+    // A link is an existing name too.
+    let link = dir.path().join("link.mcap");
+    std::os::unix::fs::symlink(&file, &link).unwrap();
+    let (code, _, err) = run(&["play", "--record", link.to_str().unwrap(), "--seconds", "0.3", &s]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("already exists"), "{err}");
+    // --overwrite replaces it.
+    let (code, _, err) = run(&["play", "--record", f, "--overwrite", "--seconds", "0.3", &s]);
+    assert_eq!(code, 0, "{err}");
+    assert!(replay::read(&file).unwrap().cycles.len() > 10);
+    for cmd in [vec!["serve", "--help"], vec!["play", "--help"], vec!["bench", "loop", "--help"]] {
+        let (code, out, _) = run(&cmd);
+        assert_eq!(code, 0);
+        assert!(out.contains("--overwrite"), "{cmd:?}: {out}");
+    }
+}
+
+/// A hung disk (here a FIFO, named by `--record FIFO --overwrite`, with a reader that never
+/// reads: every write stalls once the pipe is full) holds neither the console nor the
+/// drives. While its writer cannot close the file, telemetry and the API answer; the stop
+/// answers 202 with `stopping`; another start is refused with 409; and SIGTERM still
+/// disables the drives. (Over REST a FIFO is an existing name, refused at once: see
+/// `rest_recordings_are_new_files_in_the_recordings_dir_and_nothing_is_overwritten`.)
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_hung_disk_holds_neither_the_console_nor_the_shutdown() {
+    use std::os::unix::fs::OpenOptionsExt;
     use tendon_teleop::can::CandumpLine;
     use tendon_teleop::can::cia402::{Message as CanMessage, decode};
     let dir = tempfile::tempdir().unwrap();
@@ -421,34 +562,23 @@ async fn a_hung_disk_holds_neither_the_console_nor_the_shutdown() {
     let c = std::ffi::CString::new(fifo.to_str().unwrap()).unwrap();
     // SAFETY: a valid NUL-terminated path.
     assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
+    // A reader that never reads, on a pipe of one page (opened without waiting for a writer).
+    let reader = {
+        use std::os::fd::AsRawFd;
+        let r = std::fs::OpenOptions::new().read(true).custom_flags(libc::O_NONBLOCK).open(&fifo).unwrap();
+        // SAFETY: a valid descriptor; F_SETPIPE_SZ takes an int.
+        assert!(unsafe { libc::fcntl(r.as_raw_fd(), libc::F_SETPIPE_SZ, 4096) } >= 4096);
+        r
+    };
     let log = dir.path().join("frames.log");
-    let (mut srv, addr) = serve(&["--can-log", log.to_str().unwrap()]).await;
+    let (mut srv, addr) =
+        serve(dir.path(), &["--can-log", log.to_str().unwrap(), "--record", fifo.to_str().unwrap(), "--overwrite"])
+            .await;
     let post =
         |body: Value| async move { support::http(addr, "POST", "/api/recording", &[BEARER], &body.to_string()).await };
     let recording = || async move { support::http(addr, "GET", "/api/recording", &[BEARER], "").await.json() };
     let clock = || async move { support::http(addr, "GET", "/api/state", &[], "").await.json()["t"].as_f64().unwrap() };
 
-    // The open hangs: the start answers 202 `starting`, the loop and the API go on.
-    let r = post(json!({"action": "start", "path": fifo})).await;
-    assert_eq!((r.status, r.json()["state"].clone()), (202, json!("starting")), "{}", r.body);
-    let t = loop_at_least(addr, clock().await + 0.1).await;
-    assert_eq!(t["recording"]["state"], "starting", "{t}");
-    let r = post(json!({"action": "start", "path": dir.path().join("other.mcap")})).await;
-    assert_eq!(r.status, 409, "{}", r.body);
-    assert!(r.body.contains("still creating"), "{}", r.body);
-
-    // A reader that never reads, on a pipe of one page: the recording starts, then its
-    // writes stall.
-    let f = fifo.clone();
-    let reader = tokio::task::spawn_blocking(move || {
-        use std::os::fd::AsRawFd;
-        let r = std::fs::File::open(f).unwrap();
-        // SAFETY: a valid descriptor; F_SETPIPE_SZ takes an int.
-        assert!(unsafe { libc::fcntl(r.as_raw_fd(), libc::F_SETPIPE_SZ, 4096) } >= 4096);
-        r
-    })
-    .await
-    .unwrap();
     recording_until(addr, "the recording to start", |st| st["state"] == "recording").await;
     let t0 = Instant::now();
     // Until the pipe is full: the bytes written stop growing.
@@ -475,7 +605,7 @@ async fn a_hung_disk_holds_neither_the_console_nor_the_shutdown() {
     assert!(!stop.is_finished(), "/api/state answered while the stop was waiting: {during}");
     let r = stop.await.unwrap();
     assert_eq!((r.status, r.json()["state"].clone()), (202, json!("stopping")), "{}", r.body);
-    let r = post(json!({"action": "start", "path": dir.path().join("other.mcap")})).await;
+    let r = post(json!({"action": "start", "path": "other.mcap"})).await;
     assert_eq!(r.status, 409, "{}", r.body);
     assert!(r.body.contains("still closing"), "{}", r.body);
     loop_at_least(addr, clock().await + 0.1).await;

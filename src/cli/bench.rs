@@ -241,13 +241,18 @@ fn thread_cpu_s(name: &str) -> f64 {
 }
 
 /// `bench loop`: the controller on the virtual rig for `seconds` [s], commanded along a
-/// slow curvature sweep; its loop figures; with `record`, recording all of it there.
-pub fn bench_loop(cfg: &Config, seconds: f64, record: Option<&Path>) -> Result<LoopReport, CliError> {
+/// slow curvature sweep; its loop figures; with `record`, recording all of it to that file,
+/// opened as its [`crate::record::Create`] says.
+pub fn bench_loop(
+    cfg: &Config,
+    seconds: f64,
+    record: Option<(&Path, crate::record::Create)>,
+) -> Result<LoopReport, CliError> {
     let (bus, mut rig) = virtual_rig(cfg, None).map_err(|e| CliError::failed("cannot build the virtual rig", e))?;
     let (r, tap) = crate::record::Recorder::detached(cfg);
     let recorder = match record {
-        Some(p) => {
-            r.start(p).map_err(|e| CliError::Usage(format!("--record: {e}")))?;
+        Some((p, create)) => {
+            r.start(p, create).map_err(super::record_error)?;
             Some(r)
         }
         None => None,

@@ -181,9 +181,13 @@ enum Cmd {
         #[arg(long = "fault", value_name = "NODE:KIND@SECONDS")]
         faults: Vec<crate::sim::mock::TimedFault>,
         /// Record every cycle, frame, command and event to this MCAP file (Foxglove) from
-        /// the start; stopped and closed on shutdown.
+        /// the start; stopped and closed on shutdown. An existing FILE is refused unless
+        /// --overwrite is given.
         #[arg(long, value_name = "FILE.mcap")]
         record: Option<PathBuf>,
+        /// With --record: replace FILE if it exists (without it, an existing FILE is refused).
+        #[arg(long, requires = "record")]
+        overwrite: bool,
     },
     /// Resolve JSON command lines from stdin: {"kappa": 80.0, "eps": 0.05}.
     Solve {
@@ -244,9 +248,13 @@ enum Cmd {
         /// Stop after this many seconds (default: last t + 1 s).
         #[arg(long)]
         seconds: Option<f64>,
-        /// Record the run to this MCAP file (as serve --record).
+        /// Record the run to this MCAP file (as serve --record; an existing FILE is refused
+        /// unless --overwrite is given).
         #[arg(long, value_name = "FILE.mcap")]
         record: Option<PathBuf>,
+        /// With --record: replace FILE if it exists.
+        #[arg(long, requires = "record")]
+        overwrite: bool,
         script: PathBuf,
     },
     /// The paper's tracking experiment (Fig. 13): play a script of poses through the
@@ -323,9 +331,13 @@ enum BenchCmd {
     Loop {
         #[arg(long, default_value_t = 10.0)]
         seconds: f64,
-        /// Record the run to this MCAP file and report what it cost.
+        /// Record the run to this MCAP file and report what it cost (an existing FILE is
+        /// refused unless --overwrite is given).
         #[arg(long, value_name = "FILE.mcap")]
         record: Option<PathBuf>,
+        /// With --record: replace FILE if it exists.
+        #[arg(long, requires = "record")]
+        overwrite: bool,
     },
 }
 
@@ -346,6 +358,21 @@ pub(crate) fn say(text: &str) -> Result<(), CliError> {
     out.write_all(text.as_bytes()).and_then(|()| out.flush()).map_err(CliError::from)
 }
 
+/// How `--record FILE` opens FILE: created new, or replaced with `--overwrite`.
+pub(crate) fn record_create(overwrite: bool) -> crate::record::Create {
+    if overwrite { crate::record::Create::Overwrite } else { crate::record::Create::New }
+}
+
+/// A `--record` that cannot start, as one line for the user (exit 2).
+pub(crate) fn record_error(e: crate::record::RecordError) -> CliError {
+    match e {
+        crate::record::RecordError::Exists(p) => {
+            CliError::Usage(format!("--record: {p} already exists: name a new file, or give --overwrite to replace it"))
+        }
+        e => CliError::Usage(format!("--record: {e}")),
+    }
+}
+
 fn read(path: &Path) -> Result<String, CliError> {
     std::fs::read_to_string(path).map_err(|e| CliError::Usage(format!("cannot read {}: {e}", path.display())))
 }
@@ -355,8 +382,9 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
     let config = cli.config;
     match cli.cmd {
         None => serve::serve(config.as_deref(), None, None, None, &[], None),
-        Some(Cmd::Serve { bind, can, can_log, faults, record }) => {
-            serve::serve(config.as_deref(), bind.as_deref(), can, can_log.as_deref(), &faults, record.as_deref())
+        Some(Cmd::Serve { bind, can, can_log, faults, record, overwrite }) => {
+            let record = record.as_deref().map(|p| (p, record_create(overwrite)));
+            serve::serve(config.as_deref(), bind.as_deref(), can, can_log.as_deref(), &faults, record)
         }
         Some(Cmd::Solve { resolver }) => {
             let cfg = load(config.as_deref())?;
@@ -411,12 +439,13 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
                 Err(e) => Err(CliError::Config { path: file, issues: e.issues() }),
             }
         }
-        Some(Cmd::Bench { what: Some(BenchCmd::Loop { seconds, record }), .. }) => {
+        Some(Cmd::Bench { what: Some(BenchCmd::Loop { seconds, record, overwrite }), .. }) => {
             let cfg = load(config.as_deref())?;
             if !(seconds.is_finite() && seconds > 0.0) {
                 return Err(CliError::Usage("--seconds must be a positive number".into()));
             }
-            let report = bench::bench_loop(&cfg, seconds, record.as_deref())?;
+            let record = record.as_deref().map(|p| (p, record_create(overwrite)));
+            let report = bench::bench_loop(&cfg, seconds, record)?;
             say(&(serde_json::to_string_pretty(&report).expect("a report serialises") + "\n"))?;
             Ok(())
         }
@@ -429,7 +458,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
             say(&(serde_json::to_string_pretty(&v).expect("a report serialises") + "\n"))?;
             Ok(())
         }
-        Some(Cmd::Play { can, can_log, seconds, record, script }) => {
+        Some(Cmd::Play { can, can_log, seconds, record, overwrite, script }) => {
             let cfg = load(config.as_deref())?;
             let text = read(&script)?;
             let lines = crate::wire::parse_script(&text, cfg.is_spatial(), cfg.n_sections(), cfg.n_tendons())
@@ -447,12 +476,12 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
                 bus.bus,
                 bus.measured,
                 &lines,
-                play::PlayOptions { plant, seconds, record: record.as_deref() },
+                play::PlayOptions { plant, seconds, record: record.as_deref().map(|p| (p, record_create(overwrite))) },
                 cfg.server.telemetry_hz,
                 BufWriter::new(stdout.lock()),
             )
             .map_err(|e| match e {
-                play::PlayError::Record(e) => CliError::Usage(format!("--record: {e}")),
+                play::PlayError::Record(e) => record_error(e),
                 e => CliError::failed("play", e),
             })?;
             drop(bus.rig);

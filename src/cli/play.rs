@@ -30,8 +30,8 @@ pub struct PlayOptions<'a> {
     pub plant: Option<crate::sim::Plant>,
     /// Stop at this many seconds (default: last t + 1 s).
     pub seconds: Option<f64>,
-    /// Record the run to this MCAP file.
-    pub record: Option<&'a std::path::Path>,
+    /// Record the run to this MCAP file, opened as the [`crate::record::Create`] says.
+    pub record: Option<(&'a std::path::Path, crate::record::Create)>,
 }
 
 /// Send `script`'s commands at their times through a controller on `bus` (the current one
@@ -51,8 +51,8 @@ pub fn play(
     // Recording before the first cycle, so the file holds the whole run.
     let (r, tap) = crate::record::Recorder::detached(cfg);
     let recorder = match options.record {
-        Some(p) => {
-            r.start(p)?;
+        Some((p, create)) => {
+            r.start(p, create)?;
             Some(r)
         }
         None => None,

@@ -43,9 +43,12 @@ pub fn serve(
     can: Option<CanArg>,
     can_log: Option<&Path>,
     faults: &[TimedFault],
-    record: Option<&Path>,
+    record: Option<(&Path, crate::record::Create)>,
 ) -> Result<(), CliError> {
     let mut cfg = load(config)?;
+    // Where POST /api/recording writes: there, and a directory, before anything starts.
+    crate::record::prepare_dir(Path::new(&cfg.server.recordings_dir))
+        .map_err(|e| CliError::Usage(format!("server.recordings_dir: {e}")))?;
     // Before anything starts: a weak token is the user's mistake, and said in one line.
     let token = Token::from_env_or_generate().map_err(CliError::Usage)?;
     if let Some(b) = bind {
@@ -86,8 +89,8 @@ pub fn serve(
     let plant = bus.rig.as_mut().and_then(|r| r.plant());
     // `--record`: recording before the first cycle, so the file holds the whole run.
     let (recorder, tap) = crate::record::Recorder::detached(&cfg);
-    if let Some(p) = record {
-        recorder.start(p).map_err(|e| CliError::Usage(format!("--record: {e}")))?;
+    if let Some((p, create)) = record {
+        recorder.start(p, create).map_err(super::record_error)?;
         tracing::info!("recording to {}", p.display());
     }
     let ctl = Controller::start_tapped(&cfg, bus.bus, bus.measured.clone(), plant, Some(tap))

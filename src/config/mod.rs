@@ -635,6 +635,10 @@ pub struct ServerConfig {
     /// Most WebSocket clients at once (operator and observers); more get HTTP 503.
     #[serde(default = "defaults::max_clients")]
     pub max_clients: u32,
+    /// The directory `POST /api/recording` writes into (its `path` is a file name in it),
+    /// relative to the working directory unless absolute; created at the server's start.
+    #[serde(default = "defaults::recordings_dir")]
+    pub recordings_dir: String,
 }
 
 impl Default for ServerConfig {
@@ -644,6 +648,7 @@ impl Default for ServerConfig {
             allowed_origins: vec!["http://127.0.0.1:8080".into(), "http://localhost:8080".into()],
             telemetry_hz: 30,
             max_clients: 128,
+            recordings_dir: "recordings".into(),
         }
     }
 }
@@ -700,6 +705,9 @@ mod defaults {
     }
     pub fn max_clients() -> u32 {
         ServerConfig::default().max_clients
+    }
+    pub fn recordings_dir() -> String {
+        ServerConfig::default().recordings_dir
     }
 }
 
@@ -792,6 +800,13 @@ impl Config {
                 return Err(ConfigError::Invalid(out));
             }
         }
+        Self::from_recorded_json(s)
+    }
+
+    /// Parse and validate a JSON document as a file is read: the keys a TOML file may leave
+    /// out take their documented defaults. A recording's `/config` is read so, so that a
+    /// recording made before a key existed (`server.recordings_dir`) still replays.
+    pub fn from_recorded_json(s: &str) -> Result<Config, ConfigError> {
         let mut de = serde_json::Deserializer::from_str(s);
         let cfg: Config = serde_path_to_error::deserialize(&mut de).map_err(|e| {
             let path = e.path().to_string();
@@ -852,6 +867,7 @@ impl Config {
         };
         differs("server.bind", a.server.bind != b.server.bind);
         differs("server.max_clients", a.server.max_clients != b.server.max_clients);
+        differs("server.recordings_dir", a.server.recordings_dir != b.server.recordings_dir);
         differs("can.backend", a.can.backend != b.can.backend);
         differs("can.interface", a.can.interface != b.can.interface);
         differs("can.interfaces", a.can.interfaces != b.can.interfaces);

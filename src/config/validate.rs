@@ -110,6 +110,8 @@ pub const SENSOR_MAX_RATE: [(f64, f64); 2] = [(1e-3, 1e7), (1e-6, 1e3)];
 pub const TELEMETRY_HZ: (i64, i64) = (1, 1000);
 /// `server.max_clients`.
 pub const MAX_CLIENTS: (i64, i64) = (1, 10_000);
+/// `server.recordings_dir`: the longest path [bytes] (Linux's PATH_MAX).
+pub const RECORDINGS_DIR_BYTES: usize = 4096;
 
 /// Rows m of D: 2 planar, 3 spatial; also the fewest tendons a design needs.
 fn rows(spatial: bool) -> usize {
@@ -560,6 +562,17 @@ fn server(out: &mut Vec<ConfigIssue>, s: &ServerConfig, rate_hz: u32) {
         ));
     }
     within_int(out, "server.max_clients", s.max_clients.into(), MAX_CLIENTS, "clients");
+    let d = &s.recordings_dir;
+    if d.is_empty() || d.len() > RECORDINGS_DIR_BYTES || d.chars().any(char::is_control) {
+        let shown: String = d.chars().take(64).collect();
+        out.push(issue(
+            "server.recordings_dir",
+            format!(
+                "must be a directory path of 1 to {RECORDINGS_DIR_BYTES} bytes without control characters, got {shown:?}{}",
+                if d.chars().count() > 64 { "..." } else { "" }
+            ),
+        ));
+    }
 }
 
 /// Push an issue at `path` unless `v` is in the closed range `r` of `unit`; a range whose
@@ -697,7 +710,13 @@ mod tests {
     #[test]
     fn files_may_omit_only_the_added_keys() {
         let full = crate::config::DEFAULT_TOML;
-        for line in ["heartbeat_ms = 100", "max_clients = 128", "spin_margin_us = 200", "max_velocity = 2.0e6"] {
+        for line in [
+            "heartbeat_ms = 100",
+            "max_clients = 128",
+            "recordings_dir = \"recordings\"",
+            "spin_margin_us = 200",
+            "max_velocity = 2.0e6",
+        ] {
             let t = full.lines().filter(|l| !l.starts_with(line)).collect::<Vec<_>>().join("\n");
             assert_eq!(Config::from_toml_str(&t).unwrap(), Config::default_config(), "{line}");
         }
@@ -816,5 +835,22 @@ mod tests {
         let one = include_str!("../../config/default.toml").replacen("bending_stiffness", "# bending_stiffness", 1);
         let e = issues(&one);
         assert!(e.iter().any(|(p, m)| p == "manipulator.bending_stiffness" && m.contains("missing")), "{e:?}");
+    }
+
+    /// `server.recordings_dir`: a path of 1 to 4096 bytes without control characters; the
+    /// default `recordings` (relative to the working directory), and an absolute one, pass.
+    #[test]
+    fn recordings_dir_is_a_bounded_path() {
+        assert_eq!(Config::default_config().server.recordings_dir, "recordings");
+        for good in ["/var/lib/tendon-teleop/recordings", "runs", "a b/c"] {
+            assert!(paths(&with("server.recordings_dir", json!(good))).is_empty(), "{good}");
+        }
+        let long = "d/".repeat(2049);
+        for bad in ["", "runs\n", "a\u{0}b", long.as_str()] {
+            let got = paths(&with("server.recordings_dir", json!(bad)));
+            assert_eq!(got, vec!["server.recordings_dir".to_string()], "{bad:?}");
+        }
+        let e = Config::from_json_str(&with("server.recordings_dir", json!(""))).unwrap_err();
+        assert!(e.to_string().contains("1 to 4096 bytes"), "{e}");
     }
 }

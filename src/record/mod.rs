@@ -46,6 +46,10 @@ pub enum RecordError {
     /// The last recording (this path) is still writing its index and summary.
     #[error("the last recording ({0}) is still closing: try again when it is off")]
     Closing(String),
+    /// The name is taken (a file, a symbolic link, a FIFO, anything): a recording is a new
+    /// file and never replaces one.
+    #[error("{0} already exists: a recording is created new and never replaces a file")]
+    Exists(String),
     /// The file cannot be created.
     #[error("cannot create the recording {path}: {reason}")]
     Create {
@@ -57,6 +61,10 @@ pub enum RecordError {
     /// The path is not acceptable (empty, not ending in .mcap, too long).
     #[error("recording path {0:?}: {1}")]
     BadPath(String, &'static str),
+    /// A name for [`Recorder::start`] in the recordings directory that is not a plain file
+    /// name ([`file_name`]).
+    #[error("recording name {0:?}: {1}")]
+    BadName(String, &'static str),
     /// The controller cannot record (its tap was taken).
     #[error("this controller cannot record")]
     Unavailable,
@@ -139,6 +147,91 @@ pub const STOP_WAIT: std::time::Duration = std::time::Duration::from_secs(3);
 /// The longest recording path accepted [bytes].
 pub const MAX_PATH: usize = 4096;
 
+/// The longest file name `POST /api/recording` takes [bytes] (Linux's NAME_MAX).
+pub const MAX_NAME: usize = 255;
+
+/// How [`Recorder::start`] opens its file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Create {
+    /// A new regular file only, opened with O_CREAT | O_EXCL | O_NOFOLLOW: a name that exists
+    /// in any form (a file, a symbolic link, even a dangling one, a FIFO, a device) is
+    /// [`RecordError::Exists`]. Nothing is overwritten, and the open never waits on a FIFO
+    /// (an exclusive create never opens one). What the REST API and `--record` use.
+    New,
+    /// `--overwrite` on the command line: the path as the user named it, truncated if it
+    /// exists (a FIFO or a device is opened as it is).
+    Overwrite,
+}
+
+/// `name` if it is a plain file name for the recordings directory (`server.recordings_dir`):
+/// 1 to [`MAX_NAME`] bytes ending in `.mcap`, no `/` or `\`, no `..`, not starting with
+/// `.`, no control characters. Else [`RecordError::BadName`] saying which rule it breaks.
+pub fn file_name(name: &str) -> Result<&str, RecordError> {
+    let bad = |why: &'static str| Err(RecordError::BadName(name.chars().take(64).collect(), why));
+    if name.is_empty() {
+        return bad("empty: give a file name like run.mcap");
+    }
+    if name.len() > MAX_NAME {
+        return bad("longer than 255 bytes");
+    }
+    if name.contains(['/', '\\']) {
+        return bad("must be a file name in the recordings directory, without / or \\");
+    }
+    if name.contains("..") {
+        return bad("must not contain ..");
+    }
+    if name.starts_with('.') {
+        return bad("must not start with . (no hidden files)");
+    }
+    if name.chars().any(char::is_control) {
+        return bad("must not contain control characters");
+    }
+    if !name.ends_with(".mcap") {
+        return bad("must end in .mcap");
+    }
+    Ok(name)
+}
+
+/// Create `dir` (and its parents) if it is missing, and check that it is a directory: the
+/// server's start does this for `server.recordings_dir`; the message names the directory.
+pub fn prepare_dir(dir: &Path) -> Result<(), String> {
+    std::fs::create_dir_all(dir).map_err(|e| format!("cannot create the directory {}: {e}", dir.display()))?;
+    match std::fs::metadata(dir) {
+        Ok(m) if m.is_dir() => Ok(()),
+        Ok(_) => Err(format!("{} is not a directory", dir.display())),
+        Err(e) => Err(format!("cannot read {}: {e}", dir.display())),
+    }
+}
+
+/// Open `path` for a recording as `create` says; an existing name under [`Create::New`] is
+/// [`RecordError::Exists`].
+pub fn create_file(path: &Path, create: Create) -> Result<std::fs::File, RecordError> {
+    use std::os::unix::fs::OpenOptionsExt;
+    let shown = || path.display().to_string();
+    let mut o = std::fs::OpenOptions::new();
+    o.write(true);
+    match create {
+        // create_new is O_CREAT | O_EXCL; O_NOFOLLOW on top refuses a link at the last component.
+        Create::New => o.create_new(true).custom_flags(libc::O_NOFOLLOW),
+        Create::Overwrite => o.create(true).truncate(true),
+    };
+    let file = o.open(path).map_err(|e| {
+        if e.kind() == std::io::ErrorKind::AlreadyExists || e.raw_os_error() == Some(libc::ELOOP) {
+            RecordError::Exists(shown())
+        } else {
+            RecordError::Create { path: shown(), reason: e.to_string() }
+        }
+    })?;
+    if create == Create::New {
+        // What an exclusive create made is a regular file; anything else is refused.
+        let regular = file.metadata().map(|m| m.is_file()).unwrap_or(false);
+        if !regular {
+            return Err(RecordError::Create { path: shown(), reason: "not a regular file".into() });
+        }
+    }
+    Ok(file)
+}
+
 impl Recorder {
     /// A recorder for the controller whose tap slot is `slot`, running `cfg`; `epoch_ns` is
     /// the wall clock at its cycle clock 0. `None` when the slot is already taken.
@@ -180,8 +273,8 @@ impl Recorder {
         self.inner.lock().unwrap_or_else(|e| e.into_inner())
     }
 
-    /// Start recording to `path` (created or truncated; must end in `.mcap`).
-    pub fn start(&self, path: &Path) -> Result<(), RecordError> {
+    /// Start recording to `path` (must end in `.mcap`), opened as `create` says.
+    pub fn start(&self, path: &Path, create: Create) -> Result<(), RecordError> {
         let shown = path.display().to_string();
         if shown.is_empty() || shown.len() > MAX_PATH {
             return Err(RecordError::BadPath(shown, "must be 1 to 4096 bytes"));
@@ -204,14 +297,14 @@ impl Recorder {
         inner.opening = Some(shown.clone());
         drop(inner);
         // Created without the lock: a hung disk holds this start only.
-        let created = std::fs::File::create(path);
+        let created = create_file(path, create);
         let mut inner = self.lock();
         inner.opening = None;
         let file = match created {
             Ok(f) => f,
             Err(e) => {
                 inner.consumer = Some(consumer);
-                return Err(RecordError::Create { path: shown, reason: e.to_string() });
+                return Err(e);
             }
         };
         // Leftovers of an earlier recording's last cycles are not this one's.

@@ -112,7 +112,7 @@ pub fn read(path: &Path) -> Result<Recording, ReplayError> {
                     .push((cycle, bit("stop", REQ_STOP) | bit("reset", REQ_RESET) | bit("shutdown", REQ_SHUTDOWN)));
             }
             "/config" => {
-                let c = v.get("config").map(|c| Config::from_json_str(&c.to_string()));
+                let c = v.get("config").map(|c| Config::from_recorded_json(&c.to_string()));
                 match (c, &rec.config) {
                     (Some(Ok(c)), None) => rec.config = Some(c),
                     (Some(Ok(_)), Some(_)) => rec.later_configs.push(cycle),

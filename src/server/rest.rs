@@ -151,13 +151,22 @@ async fn get_recording(State(state): State<AppState>, headers: HeaderMap) -> Res
 }
 
 /// `POST /api/recording`: Bearer token; `{"action": "start", "path": "run.mcap"}` or
-/// `{"action": "stop"}`; answers the state after it (as GET). A path that cannot be
-/// written is a 422 with the reason, a start while recording (or while the last recording
-/// still closes) a 409; the loop goes on. A start still creating its file, or a stop whose
-/// file is still closing, after [`STOP_WAIT`] (a slow or hung disk) is a 202 with the state
-/// `"starting"` or `"stopping"`: it goes on without the request.
+/// `{"action": "stop"}`; answers the state after it (as GET).
+///
+/// A start's `path` is a file name in `server.recordings_dir` ([`crate::record::file_name`]:
+/// no directories, no hidden names, ending in `.mcap`; else 400), created new
+/// ([`Create::New`]): a name that exists in any form is a 409 naming it, a file that cannot
+/// be created a 422 with the reason, a start while recording (or while the last recording
+/// still closes) a 409; the loop goes on. A start still creating its file after
+/// [`STOP_WAIT`] (a slow or hung disk) is a 202 with the state `"starting"`.
+///
+/// A stop answers the state the recorder reached: 200 `"off"` (the file is closed, or
+/// nothing was recording), 500 `"failed"` with the writer's error (the recording ended on
+/// it, before the stop or while closing), 202 `"stopping"` (still closing after
+/// [`STOP_WAIT`]; it goes on without the request), 409 while a start is still creating its
+/// file (there is nothing to stop yet).
 async fn post_recording(State(state): State<AppState>, headers: HeaderMap, body: String) -> Result<Response, ApiError> {
-    use crate::record::RecordError;
+    use crate::record::{Create, RecordError};
     bearer(&state, &headers)?;
     recorder_of(&state)?;
     let obj = match parse_object(&body) {
@@ -171,12 +180,16 @@ async fn post_recording(State(state): State<AppState>, headers: HeaderMap, body:
     let control = state.control().clone();
     match obj.get("action").and_then(Value::as_str) {
         Some("start") => {
-            let Some(path) = obj.get("path").and_then(Value::as_str) else {
-                return Err(ApiError::BadRequest("start needs \"path\": the .mcap file to write".into()));
+            let Some(name) = obj.get("path").and_then(Value::as_str) else {
+                return Err(ApiError::BadRequest(
+                    "start needs \"path\": the .mcap file name to write in the recordings directory".into(),
+                ));
             };
-            let path = std::path::PathBuf::from(path);
-            let started =
-                tokio::task::spawn_blocking(move || control.recorder().map(|r| r.start(&path).map(|()| r.status())));
+            let name = crate::record::file_name(name).map_err(|e| ApiError::BadRequest(e.to_string()))?;
+            let path = std::path::Path::new(&state.config().server.recordings_dir).join(name);
+            let started = tokio::task::spawn_blocking(move || {
+                control.recorder().map(|r| r.start(&path, Create::New).map(|()| r.status()))
+            });
             let Ok(r) = tokio::time::timeout(STOP_WAIT, started).await else {
                 return Ok(accepted(recorder_of(&state)?.status()));
             };
@@ -189,11 +202,17 @@ async fn post_recording(State(state): State<AppState>, headers: HeaderMap, body:
                 Some(Err(RecordError::Busy(p))) => {
                     Err(ApiError::Conflict(format!("already recording to {p}: stop it first")))
                 }
+                Some(Err(RecordError::Exists(p))) => Err(ApiError::Conflict(format!(
+                    "{p} already exists: recordings are created new, never overwritten; choose another name"
+                ))),
                 Some(Err(e @ (RecordError::Closing(_) | RecordError::Opening(_)))) => {
                     Err(ApiError::Conflict(e.to_string()))
                 }
                 Some(Err(RecordError::Unavailable)) | None => {
                     Err(ApiError::Unavailable("this server's controller cannot record".into()))
+                }
+                Some(Err(e @ (RecordError::BadName(..) | RecordError::BadPath(..)))) => {
+                    Err(ApiError::BadRequest(e.to_string()))
                 }
                 Some(Err(e)) => Err(ApiError::Unprocessable(e.to_string())),
             }
@@ -210,10 +229,22 @@ async fn post_recording(State(state): State<AppState>, headers: HeaderMap, body:
             })
             .await
             .map_err(|_| ApiError::Unavailable("the recorder failed".into()))?;
-            match s {
-                Some(s) if s.state == "stopping" => Ok(accepted(s)),
-                Some(s) => Ok(axum::Json(s).into_response()),
-                None => Err(ApiError::Unavailable("this server's controller cannot record".into())),
+            let Some(s) = s else {
+                return Err(ApiError::Unavailable("this server's controller cannot record".into()));
+            };
+            match s.state {
+                "stopping" => Ok(accepted(s)),
+                "failed" => Ok((StatusCode::INTERNAL_SERVER_ERROR, axum::Json(s)).into_response()),
+                "off" => Ok(axum::Json(s).into_response()),
+                "starting" => Err(ApiError::Conflict(format!(
+                    "a start is still creating {} (a slow disk): nothing records yet; stop it once it records",
+                    s.path.as_deref().unwrap_or("the file")
+                ))),
+                // A start from another request between this stop and its answer.
+                _ => Err(ApiError::Conflict(format!(
+                    "another start began recording to {} meanwhile: stop again to stop it",
+                    s.path.as_deref().unwrap_or("a file")
+                ))),
             }
         }
         _ => Err(ApiError::BadRequest("\"action\" must be \"start\" or \"stop\"".into())),

@@ -19,8 +19,12 @@ const TOKEN = "browser-test-token-0123456789";
 let browser;
 const servers = [];
 
-/** A copy of config/`file` on `port` with `resolver`; `edit(text)` changes it further. */
+/**
+ * A copy of config/`file` on `port` with `resolver`, recording into `recordings/` beside
+ * it (server.recordings_dir); `edit(text)` changes it further. Returns the file's path.
+ */
 function config(port, resolver, file = "fig11.toml", edit = (t) => t) {
+  const dir = mkdtempSync(join(tmpdir(), "tt-browser-"));
   let t = readFileSync(join(root, "config", file), "utf8");
   t = t.replace('resolver = "minimax"', `resolver = "${resolver}"`);
   t = t.replace('bind = "127.0.0.1:8080"', `bind = "127.0.0.1:${port}"`);
@@ -28,8 +32,8 @@ function config(port, resolver, file = "fig11.toml", edit = (t) => t) {
   // Pure sleep between cycles: a spinning SCHED_FIFO loop per server would starve the
   // browser on a 2-core machine.
   t = t.replace(/spin_margin_us = \d+/, "spin_margin_us = 0");
+  t = t.replace(/^(max_clients = .*)$/m, `$1\nrecordings_dir = ${JSON.stringify(join(dir, "recordings"))}`);
   t = edit(t);
-  const dir = mkdtempSync(join(tmpdir(), "tt-browser-"));
   const p = join(dir, `${file.replace(/\.toml$/, "")}-${resolver}.toml`);
   writeFileSync(p, t);
   return p;
@@ -49,8 +53,9 @@ async function startServer(resolver, fixedPort, design = {}) {
     });
     servers.push(proc);
     const base = `http://127.0.0.1:${port}`;
+    const recordings = join(dirname(cfg), "recordings");
     for (let i = 0; i < 200 && proc.exitCode === null; i++) {
-      try { if ((await fetch(`${base}/healthz`)).ok && proc.exitCode === null) return { base, proc }; } catch (e) { /* not yet */ }
+      try { if ((await fetch(`${base}/healthz`)).ok && proc.exitCode === null) return { base, proc, recordings }; } catch (e) { /* not yet */ }
       await new Promise((r) => setTimeout(r, 100));
     }
     if (proc.exitCode === null || fixedPort || attempt === 5) throw new Error(`server did not start (attempt ${attempt})`);
@@ -401,12 +406,12 @@ async function captureRest(base, spatial, sections = false) {
 }
 
 /**
- * Real answers of GET and POST /api/recording (Bearer): off, a start (to a temp file),
- * recording (once bytes are written), the stop; the refusals (409 a second start, 422 an
- * unwritable path, 401 no token); GET /api/state while recording (the telemetry object).
+ * Real answers of GET and POST /api/recording (Bearer): off, a start (a file in the
+ * server's recordings directory), recording (once bytes are written), the stop; the
+ * refusals (409 a second start, 400 a path that is not a file name, 401 no token); GET
+ * /api/state while recording (the telemetry object).
  */
 async function captureRecording(base) {
-  const dir = mkdtempSync(join(tmpdir(), "tt-rec-drift-"));
   const call = async (method, body, status, auth = true) => {
     const headers = {};
     if (auth) headers.authorization = `Bearer ${TOKEN}`;
@@ -417,13 +422,13 @@ async function captureRecording(base) {
     return j;
   };
   const off = await call("GET", null, 200);
-  const started = await call("POST", { action: "start", path: join(dir, "drift.mcap") }, 200);
+  const started = await call("POST", { action: "start", path: "drift.mcap" }, 200);
   const recording = await waitFor(async () => { const j = await call("GET", null, 200); return j.bytes > 0 && j; }, "a recording with bytes written");
   const st = await state(base);
   assert.equal(st.recording.state, "recording", JSON.stringify(st.recording));
-  const busy = await call("POST", { action: "start", path: join(dir, "other.mcap") }, 409);
+  const busy = await call("POST", { action: "start", path: "other.mcap" }, 409);
   const stopped = await call("POST", { action: "stop" }, 200);
-  const unwritable = await call("POST", { action: "start", path: "/nonexistent-dir/x.mcap" }, 422);
+  const unwritable = await call("POST", { action: "start", path: "/nonexistent-dir/x.mcap" }, 400);
   const unauthorized = await call("POST", { action: "stop" }, 401, false);
   assert.deepEqual([off.state, started.state, recording.state, stopped.state], ["off", "recording", "recording", "off"]);
   return { recording: [off, started, recording, stopped], http_error: [busy, unwritable, unauthorized], telemetry: [st] };
@@ -1024,8 +1029,8 @@ async function threeSectionsAndPlanar() {
   await page.close();
 }
 
-test("recording: the operator starts and stops an MCAP recording from the console; REC in the header for everyone; the server's 422 shown; no live REC on stale telemetry", async () => {
-  const { base, proc } = await startServer("minimax");
+test("recording: the operator starts and stops an MCAP recording from the console; REC in the header for everyone; the server's 400 shown; no live REC on stale telemetry", async () => {
+  const { base, proc, recordings } = await startServer("minimax");
   const { page, errors } = await openPage(base);
   const obs = await openPage(base);
   await page.waitForSelector('[data-tendon="flexor"]');
@@ -1043,21 +1048,21 @@ test("recording: the operator starts and stops an MCAP recording from the consol
   await page.waitForSelector("#rec-start:not([disabled])");
   assert.equal((await buttons()).stop, true, "nothing to stop while off");
 
-  // A path the server cannot write: its 422 reason, verbatim.
+  // A path that is not a file name in the recordings directory: its 400 reason, verbatim.
   const bad = "/nonexistent-dir/x.mcap";
   const direct = await fetch(`${base}/api/recording`, { method: "POST", headers: { authorization: `Bearer ${TOKEN}` }, body: JSON.stringify({ action: "start", path: bad }) });
-  assert.equal(direct.status, 422);
+  assert.equal(direct.status, 400);
   const reason = (await direct.json()).error;
   await page.fill("#rec-path", bad);
   await page.click("#rec-start");
   await page.waitForFunction(() => document.querySelector("#rec-msg").dataset.kind === "error");
-  assert.equal((await msg()).text, `Not started (HTTP 422): ${reason}.`);
+  assert.equal((await msg()).text, `Not started (HTTP 400): ${reason}.`);
   assert.equal((await badge()).hidden, true, "still off");
 
   // Start: REC with a size > 0 and a duration, for the operator and the observer alike.
-  const dir = mkdtempSync(join(tmpdir(), "tt-rec-"));
-  const file = join(dir, "console.mcap");
-  await page.fill("#rec-path", file);
+  // A file name: the server writes it in its recordings directory and shows where.
+  const file = join(recordings, "console.mcap");
+  await page.fill("#rec-path", "console.mcap");
   await page.click("#rec-start");
   await page.waitForFunction(() => /^Started/.test(document.querySelector("#rec-msg").textContent));
   const live = /^REC (\d+(\.\d+)?) (kB|MB) (\d+):(\d\d)$/;
@@ -1112,7 +1117,7 @@ test("recording: the operator starts and stops an MCAP recording from the consol
 
   // Stale telemetry shows no live REC: record again, then the server stops answering
   // (SIGSTOP: the connection stays open, nothing arrives); it comes back live with SIGCONT.
-  await page.fill("#rec-path", join(dir, "second.mcap"));
+  await page.fill("#rec-path", "second.mcap");
   await page.click("#rec-start");
   await until(page);
   proc.kill("SIGSTOP");
@@ -1126,9 +1131,9 @@ test("recording: the operator starts and stops an MCAP recording from the consol
   await page.waitForFunction(() => document.querySelector("#rec").dataset.rec === "recording", null, { timeout: 10000 });
   await page.click("#rec-stop");
   await page.waitForFunction(() => document.querySelector("#rec").hidden);
-  assert.deepEqual(readFileSync(join(dir, "second.mcap")).subarray(0, 8), magic);
-  // The browser's own log line for the one 422 this test provokes; nothing else.
-  assert.deepEqual(errors.filter((e) => !/status of 422/.test(e)), []);
+  assert.deepEqual(readFileSync(join(recordings, "second.mcap")).subarray(0, 8), magic);
+  // The browser's own log line for the one 400 this test provokes; nothing else.
+  assert.deepEqual(errors.filter((e) => !/status of 400/.test(e)), []);
   assert.equal(errors.length, 1, JSON.stringify(errors));
   assert.deepEqual(obs.errors, []);
   await page.close();

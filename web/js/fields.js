@@ -24,7 +24,7 @@ export const SOURCES = {
   feasibility: "GET /api/feasibility, both kinds of design",
   feasibility_planar: "GET /api/feasibility of a planar design",
   feasibility_spatial: "GET /api/feasibility of a spatial design",
-  http_error: "an HTTP error body (401, 409, 422 of PUT /api/config; 401, 409, 422 of POST /api/recording)",
+  http_error: "an HTTP error body (401, 409, 422 of PUT /api/config; 400, 401, 409, 422 of POST /api/recording)",
   config_error: "the 422 body of PUT /api/config with an invalid configuration",
   telemetry_sections: "WebSocket telemetry (and GET /api/state) of a design of several sections",
   config_sections: "GET /api/config of a design of several sections",

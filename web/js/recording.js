@@ -10,7 +10,7 @@ import { bytesText, durationText } from "./format.js";
 import { answerNote, recordingBadge } from "./messages.js";
 import { state, isStale, setToken, setRecording, setRecordingBusy, setRecordingNote } from "./state.js";
 
-/** The default file name, in the server's working directory: recording-YYYYMMDD-HHMMSS.mcap (local time). */
+/** The default file name, in the server's recordings directory (server.recordings_dir): recording-YYYYMMDD-HHMMSS.mcap (local time). */
 export function defaultPath(d) {
   const p = (n) => String(n).padStart(2, "0");
   return `recording-${d.getFullYear()}${p(d.getMonth() + 1)}${p(d.getDate())}-${p(d.getHours())}${p(d.getMinutes())}${p(d.getSeconds())}.mcap`;
@@ -82,7 +82,9 @@ async function post(body, known) {
   try {
     const r = await call("POST", token, body);
     const now = performance.now();
-    if (!r.ok) {
+    // A stop whose recording failed is a 500 that carries the recorder's state and its error.
+    const answered = r.ok || (r.status === 500 && typeof F.recording.state(r.json) === "string");
+    if (!answered) {
       const why = F.httpError.error(r.json) || "no reason given";
       const hint = r.status === 401 ? " Check the operator token above." : "";
       setRecordingNote(`${verb} (HTTP ${r.status}): ${why}.${hint}`, true, known, now);
