@@ -6,7 +6,7 @@
 //! messages' keys, in first-seen order; a value a message lacks is an empty cell. The
 //! `/scene` channel (Foxglove drawing primitives) is left out: `/telemetry` has its q.
 
-use super::replay::{ReplayError, read_bounded};
+use super::replay::{ReplayError, check_size};
 use serde_json::Value;
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -60,25 +60,13 @@ fn cell(s: &str) -> String {
 /// Export the recording at `path` into `dir` (created if missing).
 pub fn export(path: &Path, dir: &Path) -> Result<Exported, ReplayError> {
     let shown = path.display().to_string();
-    let bytes = read_bounded(path)?;
-    let stream = mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
-        .map_err(|e| ReplayError::Foreign(shown.clone(), format!("not an MCAP file ({e})")))?;
+    check_size(path)?;
     // Per channel: the column order, and the rows as key -> value.
     let mut tables: BTreeMap<&str, Table> = BTreeMap::new();
-    let mut truncated = None;
-    let mut read = 0u64;
-    for m in stream {
-        let m = match m {
-            Ok(m) => m,
-            Err(e) => {
-                truncated = Some(format!("after {read} messages: {e}"));
-                break;
-            }
-        };
-        read += 1;
-        let Some(&(topic, _)) = CHANNELS.iter().find(|(t, _)| *t == m.channel.topic) else { continue };
-        let Ok(v) = serde_json::from_slice::<Value>(&m.data) else { continue };
-        let mut cells = vec![("log_time_ns".to_string(), m.log_time.to_string())];
+    let pass = super::reader::messages(path, |topic, log_time, data| {
+        let Some(&(topic, _)) = CHANNELS.iter().find(|(t, _)| *t == topic) else { return Ok(()) };
+        let Ok(v) = serde_json::from_slice::<Value>(data) else { return Ok(()) };
+        let mut cells = vec![("log_time_ns".to_string(), log_time.to_string())];
         flatten("", &v, &mut cells);
         let (cols, index, rows) = tables.entry(topic).or_default();
         let row = cells
@@ -92,7 +80,9 @@ pub fn export(path: &Path, dir: &Path) -> Result<Exported, ReplayError> {
             })
             .collect();
         rows.push(row);
-    }
+        Ok(())
+    })?;
+    let (read, truncated) = (pass.messages, pass.truncated);
     if read == 0 {
         let why = truncated.map_or_else(|| "no messages".to_string(), |t| t.replace("after 0 messages: ", ""));
         return Err(ReplayError::Foreign(shown, format!("not an MCAP file with messages ({why})")));

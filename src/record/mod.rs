@@ -20,6 +20,7 @@
 //! The real-time thread never waits on any of this: see [`crate::control::tap`].
 
 pub mod export;
+pub mod reader;
 pub mod replay;
 pub mod scene;
 pub mod writer;

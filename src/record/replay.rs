@@ -24,7 +24,8 @@ use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
-/// The largest recording `replay` and `export` read [bytes] (it is read whole).
+/// The largest recording `replay` and `export` read [bytes] (in one pass, a chunk at a
+/// time; replay keeps every recorded cycle's compared fields).
 pub const MAX_FILE: u64 = 4 << 30;
 
 /// Why a recording cannot be read or replayed.
@@ -36,6 +37,9 @@ pub enum ReplayError {
     /// Not an MCAP file, or not one of ours.
     #[error("{0}: {1}")]
     Foreign(String, String),
+    /// A chunk or record past what this tool reads ([`super::reader::MAX_CHUNK`]).
+    #[error("{0}: {1}")]
+    TooLarge(String, String),
     /// The configuration cannot run.
     #[error("{0}")]
     Config(String),
@@ -78,22 +82,12 @@ pub struct Recording {
 /// what could be read and says where it stopped.
 pub fn read(path: &Path) -> Result<Recording, ReplayError> {
     let shown = path.display().to_string();
-    let bytes = read_bounded(path)?;
+    check_size(path)?;
     let mut rec = Recording::default();
-    let stream = mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
-        .map_err(|e| ReplayError::Foreign(shown.clone(), format!("not an MCAP file ({e})")))?;
-    for m in stream {
-        let m = match m {
-            Ok(m) => m,
-            Err(e) => {
-                rec.truncated = Some(format!("after {} messages: {e}", rec.messages));
-                break;
-            }
-        };
-        rec.messages += 1;
-        let Ok(v) = serde_json::from_slice::<Value>(&m.data) else { continue };
+    let pass = super::reader::messages(path, |topic, _, data| {
+        let Ok(v) = serde_json::from_slice::<Value>(data) else { return Ok(()) };
         let cycle = v.get("cycle").and_then(Value::as_u64).unwrap_or(0);
-        match m.channel.topic.as_str() {
+        match topic {
             "/telemetry" => {
                 let t_ns = v.get("t_ns").and_then(Value::as_u64).unwrap_or(0);
                 let get = |k: &str| v.get(k).cloned().unwrap_or(Value::Null);
@@ -117,14 +111,20 @@ pub fn read(path: &Path) -> Result<Recording, ReplayError> {
                     (Some(Ok(c)), None) => rec.config = Some(c),
                     (Some(Ok(_)), Some(_)) => rec.later_configs.push(cycle),
                     (Some(Err(e)), _) => {
-                        return Err(ReplayError::Foreign(shown, format!("its configuration does not load: {e}")));
+                        return Err(ReplayError::Foreign(
+                            shown.clone(),
+                            format!("its configuration does not load: {e}"),
+                        ));
                     }
                     (None, _) => {}
                 }
             }
             _ => {}
         }
-    }
+        Ok(())
+    })?;
+    rec.messages = pass.messages;
+    rec.truncated = pass.truncated;
     if rec.messages == 0 {
         let why = rec.truncated.map_or_else(|| "no messages".to_string(), |t| t.replace("after 0 messages: ", ""));
         return Err(ReplayError::Foreign(shown, format!("not an MCAP file with messages ({why})")));
@@ -132,14 +132,14 @@ pub fn read(path: &Path) -> Result<Recording, ReplayError> {
     Ok(rec)
 }
 
-/// The whole file, refusing one over [`MAX_FILE`].
-pub fn read_bounded(path: &Path) -> Result<Vec<u8>, ReplayError> {
+/// Refuse a file over [`MAX_FILE`] (or one that cannot be read).
+pub fn check_size(path: &Path) -> Result<(), ReplayError> {
     let shown = path.display().to_string();
     let meta = std::fs::metadata(path).map_err(|e| ReplayError::Read(shown.clone(), e.to_string()))?;
     if meta.len() > MAX_FILE {
         return Err(ReplayError::Read(shown, format!("{} bytes, over the {MAX_FILE} this tool reads", meta.len())));
     }
-    std::fs::read(path).map_err(|e| ReplayError::Read(shown, e.to_string()))
+    Ok(())
 }
 
 /// The first cycle whose value differs.

@@ -1,0 +1,194 @@
+//! Reading a recording, bounded, for `replay` and `export`: the file's MCAP records one by
+//! one (the file is never held whole), every chunk decompressed on its own into a buffer no
+//! larger than [`MAX_CHUNK`], and the messages in it handed to the caller in order.
+//!
+//! What it refuses ([`ReplayError::TooLarge`], one line): a record over [`MAX_CHUNK`] as
+//! stored, a chunk that declares more than [`MAX_CHUNK`] uncompressed (checked from its
+//! header before a byte of it is decompressed), and a chunk whose data inflates past the
+//! size it declares (the decompressor's output is cut at that size, so a lying header costs
+//! nothing more). Our writer closes a chunk at 1 MiB; a compression bomb (50 kB inflating to
+//! 1.5 GiB) is refused at its first chunk. What it tolerates, as before: a file cut short
+//! (a record running past its end: the chunk being written when the recorder was killed),
+//! or damaged after some messages, gives what could be read and says where it stopped.
+
+use super::replay::ReplayError;
+use mcap::records::{Record, op};
+use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
+use std::collections::HashMap;
+use std::io::Read;
+use std::path::Path;
+
+/// The largest chunk (after decompression) or record read [bytes]: 64 MiB, 64 times the
+/// chunks our writer closes.
+pub const MAX_CHUNK: u64 = 64 << 20;
+
+/// What one pass over a recording read.
+#[derive(Debug, Default)]
+pub struct Pass {
+    /// Messages handed over.
+    pub messages: u64,
+    /// Where reading stopped early (a file cut short or damaged), if it did.
+    pub truncated: Option<String>,
+}
+
+/// Why a pass stopped at a record: the file is refused, or reading ends where it is.
+enum Stop {
+    Refuse(ReplayError),
+    Cut(String),
+}
+
+/// The channels seen so far (id -> topic) and the caller's handler.
+struct Messages<'f, F> {
+    topics: HashMap<u16, String>,
+    handle: &'f mut F,
+    count: u64,
+}
+
+impl<F> Messages<'_, F>
+where
+    F: FnMut(&str, u64, &[u8]) -> Result<(), ReplayError>,
+{
+    /// One record outside a chunk, or inside one (`in_chunk`: where a chunk is not allowed,
+    /// MCAP nests none, and one inside would keep its parent's buffer alive).
+    fn record(&mut self, shown: &str, opcode: u8, body: &[u8], in_chunk: bool) -> Result<(), Stop> {
+        if in_chunk && opcode == op::CHUNK {
+            return Err(Stop::Cut("a chunk inside a chunk".into()));
+        }
+        let record = mcap::parse_record(opcode, body).map_err(|e| Stop::Cut(e.to_string()))?;
+        match record {
+            Record::Channel(c) => {
+                self.topics.insert(c.id, c.topic);
+            }
+            Record::Message { header, data } => {
+                let Some(topic) = self.topics.get(&header.channel_id) else {
+                    return Err(Stop::Cut(format!(
+                        "a message on channel {} before its channel record",
+                        header.channel_id
+                    )));
+                };
+                (self.handle)(topic, header.log_time, &data).map_err(Stop::Refuse)?;
+                self.count += 1;
+            }
+            Record::Chunk { header, data } => self.chunk(shown, &header, &data)?,
+            _ => {}
+        }
+        Ok(())
+    }
+
+    /// A chunk: its declared size checked, decompressed into at most that many bytes, its
+    /// records read in order.
+    fn chunk(&mut self, shown: &str, header: &mcap::records::ChunkHeader, data: &[u8]) -> Result<(), Stop> {
+        let declared = header.uncompressed_size;
+        if declared > MAX_CHUNK {
+            return Err(Stop::Refuse(ReplayError::TooLarge(
+                shown.to_string(),
+                format!(
+                    "a chunk declares {declared} bytes uncompressed, over the {} MiB this tool decompresses \
+                     (refused before decompressing it)",
+                    MAX_CHUNK >> 20
+                ),
+            )));
+        }
+        let mut buf = Vec::with_capacity(declared as usize);
+        let cut = |e: std::io::Error| Stop::Cut(format!("a {} chunk does not decompress: {e}", header.compression));
+        // One byte past the declared size tells a chunk that inflates past it.
+        let limit = declared + 1;
+        match header.compression.as_str() {
+            "" => buf.extend_from_slice(&data[..data.len().min(limit as usize)]),
+            "zstd" => {
+                zstd::stream::read::Decoder::with_buffer(data)
+                    .map_err(cut)?
+                    .take(limit)
+                    .read_to_end(&mut buf)
+                    .map_err(cut)?;
+            }
+            "lz4" => {
+                lz4::Decoder::new(data).map_err(cut)?.take(limit).read_to_end(&mut buf).map_err(cut)?;
+            }
+            other => {
+                return Err(Stop::Cut(format!("a chunk compressed with {other:?}, which this tool does not read")));
+            }
+        }
+        if buf.len() as u64 > declared {
+            return Err(Stop::Refuse(ReplayError::TooLarge(
+                shown.to_string(),
+                format!("a chunk inflates past the {declared} bytes it declares (refused at that size)"),
+            )));
+        }
+        let mut rest = &buf[..];
+        while !rest.is_empty() {
+            let Some((&opcode, tail)) = rest.split_first() else { break };
+            let Some((len, tail)) = tail.split_first_chunk::<8>() else {
+                return Err(Stop::Cut("a record cut short inside a chunk".into()));
+            };
+            let len = u64::from_le_bytes(*len);
+            if len > tail.len() as u64 {
+                return Err(Stop::Cut("a record longer than its chunk".into()));
+            }
+            let (body, tail) = tail.split_at(len as usize);
+            self.record(shown, opcode, body, true)?;
+            rest = tail;
+        }
+        Ok(())
+    }
+}
+
+/// Hand every message of the recording at `path` to `handle` (topic, log time [ns], data)
+/// in file order. A handler's error ends the pass with it. The file must open and start as
+/// an MCAP file; past that, a file cut short or damaged gives the messages before the damage
+/// and says where it stopped ([`Pass::truncated`]); a chunk or record over [`MAX_CHUNK`] is
+/// [`ReplayError::TooLarge`].
+pub fn messages<F>(path: &Path, mut handle: F) -> Result<Pass, ReplayError>
+where
+    F: FnMut(&str, u64, &[u8]) -> Result<(), ReplayError>,
+{
+    let shown = path.display().to_string();
+    let mut file = std::fs::File::open(path).map_err(|e| ReplayError::Read(shown.clone(), e.to_string()))?;
+    let file_len = file.metadata().map_err(|e| ReplayError::Read(shown.clone(), e.to_string()))?.len();
+    let options = LinearReaderOptions::default().with_emit_chunks(true).with_record_length_limit(MAX_CHUNK as usize);
+    let mut reader = LinearReader::new_with_options(options);
+    let mut m = Messages { topics: HashMap::new(), handle: &mut handle, count: 0 };
+    let mut records = 0u64;
+    let mut truncated = None;
+    while let Some(event) = reader.next_event() {
+        let stop = match event {
+            Ok(LinearReadEvent::ReadRequest(n)) => {
+                let got = file.read(reader.insert(n)).map_err(|e| ReplayError::Read(shown.clone(), e.to_string()))?;
+                reader.notify_read(got);
+                continue;
+            }
+            Ok(LinearReadEvent::Record { opcode, data }) => {
+                records += 1;
+                match m.record(&shown, opcode, data, false) {
+                    Ok(()) => continue,
+                    Err(s) => s,
+                }
+            }
+            // Longer than the whole file: not there to read, the file was cut while it was
+            // written (our writer's open chunk says u64::MAX until it is closed).
+            Err(mcap::McapError::RecordTooLarge { len, .. }) if len > file_len => {
+                Stop::Cut(format!("a record of {len} bytes runs past the end of the file (cut short)"))
+            }
+            Err(mcap::McapError::RecordTooLarge { opcode, len }) => Stop::Refuse(ReplayError::TooLarge(
+                shown.clone(),
+                format!(
+                    "a record{} of {len} bytes, over the {} MiB this tool reads",
+                    if opcode == op::CHUNK { " (a chunk)" } else { "" },
+                    MAX_CHUNK >> 20
+                ),
+            )),
+            Err(e) if records == 0 => {
+                return Err(ReplayError::Foreign(shown, format!("not an MCAP file ({e})")));
+            }
+            Err(e) => Stop::Cut(e.to_string()),
+        };
+        match stop {
+            Stop::Refuse(e) => return Err(e),
+            Stop::Cut(why) => {
+                truncated = Some(format!("after {} messages: {why}", m.count));
+                break;
+            }
+        }
+    }
+    Ok(Pass { messages: m.count, truncated })
+}

@@ -1,0 +1,160 @@
+//! `replay` and `export` on hostile recordings, each built here byte by byte: a compression bomb (a chunk declaring, or inflating to, 100 MiB) is
+//! refused at 64 MiB before it is decompressed (a stored record over 64 MiB unread, one
+//! longer than the file taken for a file cut short).
+
+mod common;
+
+use common::run_binary;
+use std::io::Write;
+use std::path::Path;
+
+/// A refusal: exit 2 and one line on stderr holding every `want`, nothing on stdout.
+fn refused(args: &[&str], want: &[&str]) {
+    let (code, out, err) = run_binary(args, b"");
+    assert_eq!(code, 2, "{args:?}: {out} {err}");
+    assert!(out.is_empty(), "{args:?}: {out}");
+    assert_eq!(err.lines().count(), 1, "{args:?}: {err}");
+    assert!(!err.contains("panicked") && !err.contains("backtrace"), "{err}");
+    for w in want {
+        assert!(err.contains(w), "{args:?}: {err:?} should say {w:?}");
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// MCAP by hand (the spec's records, little-endian), for files our writer would never make.
+
+const MAGIC: &[u8] = b"\x89MCAP0\r\n";
+
+fn string(out: &mut Vec<u8>, s: &str) {
+    out.extend_from_slice(&(s.len() as u32).to_le_bytes());
+    out.extend_from_slice(s.as_bytes());
+}
+
+fn record(out: &mut Vec<u8>, opcode: u8, body: &[u8]) {
+    out.push(opcode);
+    out.extend_from_slice(&(body.len() as u64).to_le_bytes());
+    out.extend_from_slice(body);
+}
+
+/// The magic, a header and channel 1 on `/telemetry` (JSON, no schema).
+fn start() -> Vec<u8> {
+    let mut f = MAGIC.to_vec();
+    let mut header = Vec::new();
+    string(&mut header, "");
+    string(&mut header, "hostile");
+    record(&mut f, 0x01, &header);
+    let mut channel = Vec::new();
+    channel.extend_from_slice(&1u16.to_le_bytes());
+    channel.extend_from_slice(&0u16.to_le_bytes());
+    string(&mut channel, "/telemetry");
+    string(&mut channel, "json");
+    channel.extend_from_slice(&0u32.to_le_bytes());
+    record(&mut f, 0x04, &channel);
+    f
+}
+
+/// Data end, footer (no summary), magic.
+fn finish(mut f: Vec<u8>) -> Vec<u8> {
+    record(&mut f, 0x0F, &0u32.to_le_bytes());
+    let mut footer = vec![0u8; 16];
+    footer.extend_from_slice(&0u32.to_le_bytes());
+    record(&mut f, 0x02, &footer);
+    f.extend_from_slice(MAGIC);
+    f
+}
+
+/// One message record on channel 1 whose data is `zeros` zero bytes, zstd-compressed as it
+/// is written (the test never holds it uncompressed): (compressed, uncompressed length).
+fn zstd_message_of_zeros(zeros: u64) -> (Vec<u8>, u64) {
+    let mut head = Vec::new();
+    head.extend_from_slice(&1u16.to_le_bytes()); // channel
+    head.extend_from_slice(&0u32.to_le_bytes()); // sequence
+    head.extend_from_slice(&0u64.to_le_bytes()); // log time
+    head.extend_from_slice(&0u64.to_le_bytes()); // publish time
+    let body_len = head.len() as u64 + zeros;
+    let mut z = zstd::stream::write::Encoder::new(Vec::new(), 3).unwrap();
+    z.write_all(&[0x05]).unwrap();
+    z.write_all(&body_len.to_le_bytes()).unwrap();
+    z.write_all(&head).unwrap();
+    let block = vec![0u8; 1 << 20];
+    let mut left = zeros;
+    while left > 0 {
+        let n = left.min(block.len() as u64) as usize;
+        z.write_all(&block[..n]).unwrap();
+        left -= n as u64;
+    }
+    (z.finish().unwrap(), 9 + body_len)
+}
+
+/// A chunk record of zstd `data` that says it holds `declared` bytes.
+fn chunk(f: &mut Vec<u8>, data: &[u8], declared: u64) {
+    let mut body = Vec::new();
+    body.extend_from_slice(&0u64.to_le_bytes()); // message start time
+    body.extend_from_slice(&0u64.to_le_bytes()); // message end time
+    body.extend_from_slice(&declared.to_le_bytes());
+    body.extend_from_slice(&0u32.to_le_bytes()); // no CRC
+    string(&mut body, "zstd");
+    body.extend_from_slice(&(data.len() as u64).to_le_bytes());
+    body.extend_from_slice(data);
+    record(f, 0x06, &body);
+}
+
+/// A 100 MiB message in a few kB of zstd: refused by `replay` and `export` at 64 MiB, one
+/// line, exit 2: from the chunk's header when it declares its size, at the declared size
+/// when it lies about it, and a stored record over 64 MiB likewise. (These used to be read:
+/// replay decompressed the whole chunk, export wrote it out.)
+#[test]
+fn a_compression_bomb_is_refused_at_64_mib_before_it_is_decompressed() {
+    let dir = tempfile::tempdir().unwrap();
+    let (zipped, size) = zstd_message_of_zeros(100 << 20);
+    assert!(zipped.len() < 100_000 && size > 100 << 20, "{} bytes compressed", zipped.len());
+    let write = |name: &str, f: Vec<u8>| {
+        let p = dir.path().join(name);
+        std::fs::write(&p, f).unwrap();
+        p.to_str().unwrap().to_string()
+    };
+    // Honest: the header declares the 100 MiB.
+    let mut f = start();
+    chunk(&mut f, &zipped, size);
+    let honest = write("honest.mcap", finish(f));
+    // Lying: it declares 1 MiB and inflates to 100 MiB.
+    let mut f = start();
+    chunk(&mut f, &zipped, 1 << 20);
+    let lying = write("lying.mcap", finish(f));
+    // A stored record of 65 MiB (zeros, the file sparse): refused unread.
+    let mut f = start();
+    f.push(0x05);
+    f.extend_from_slice(&(65u64 << 20).to_le_bytes());
+    let huge = write("huge.mcap", f);
+    let file = std::fs::OpenOptions::new().write(true).open(&huge).unwrap();
+    file.set_len(file.metadata().unwrap().len() + (65 << 20)).unwrap();
+    drop(file);
+    // A record whose length runs past the end of the file (a chunk still being written when
+    // the recorder was killed says u64::MAX) is a file cut short, not a refusal.
+    let mut f = start();
+    f.push(0x06);
+    f.extend_from_slice(&u64::MAX.to_le_bytes());
+    f.extend_from_slice(&[0u8; 64]);
+    let cut = write("cut.mcap", f);
+    let out = dir.path().join("csv");
+    let out = out.to_str().unwrap();
+    for (file, want) in [
+        (&honest, vec!["a chunk declares 104857631 bytes uncompressed", "over the 64 MiB", "before decompressing"]),
+        (&lying, vec!["a chunk inflates past the 1048576 bytes it declares"]),
+        (&huge, vec!["a record of 68157440 bytes, over the 64 MiB"]),
+    ] {
+        let mut want = want.clone();
+        want.push(file);
+        refused(&["replay", file], &want);
+        refused(&["export", file, "--out", out], &want);
+    }
+    assert!(!Path::new(out).exists(), "export wrote nothing");
+    refused(&["replay", &cut], &["not an MCAP file with messages", "past the end of the file"]);
+    // The same file with the chunk at 64 MiB less a byte of zeros is read (and is foreign).
+    let (zipped, size) = zstd_message_of_zeros((64 << 20) - 40);
+    assert!(size <= 64 << 20);
+    let mut f = start();
+    chunk(&mut f, &zipped, size);
+    let fits = write("fits.mcap", finish(f));
+    refused(&["replay", &fits], &["the recording has no /config"]);
+}
