@@ -1,12 +1,17 @@
-//! `replay` and `export` on hostile recordings, each built here byte by byte: a compression bomb (a chunk declaring, or inflating to, 100 MiB) is
+//! `replay` and `export` on hostile recordings, each built here byte by byte or with the
+//! `mcap` writer: a compression bomb (a chunk declaring, or inflating to, 100 MiB) is
 //! refused at 64 MiB before it is decompressed (a stored record over 64 MiB unread, one
-//! longer than the file taken for a file cut short).
+//! longer than the file taken for a file cut short); cycle numbers no controller reaches
+//! (going back, a leap, 2^63) are refused before a cycle runs.
 
 mod common;
 
 use common::run_binary;
+use serde_json::{Value, json};
+use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::Path;
+use tendon_teleop::config::Config;
 
 /// A refusal: exit 2 and one line on stderr holding every `want`, nothing on stdout.
 fn refused(args: &[&str], want: &[&str]) {
@@ -157,4 +162,77 @@ fn a_compression_bomb_is_refused_at_64_mib_before_it_is_decompressed() {
     chunk(&mut f, &zipped, size);
     let fits = write("fits.mcap", finish(f));
     refused(&["replay", &fits], &["the recording has no /config"]);
+}
+
+// ---------------------------------------------------------------------------------------
+// Recordings through the mcap writer.
+
+/// A recording of `messages` (topic, JSON) with a `/config` first, as our writer lays it
+/// out (zstd chunks of 1 MiB). Its configuration is the default one as a recording made
+/// before `server.recordings_dir` existed holds it: without that key (it still loads).
+fn recording(path: &Path, messages: impl IntoIterator<Item = (&'static str, Value)>) {
+    let file = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
+    let opts = mcap::WriteOptions::new().compression(Some(mcap::Compression::Zstd)).chunk_size(Some(1 << 20));
+    let mut w = mcap::Writer::with_options(file, opts).unwrap();
+    let mut channels = BTreeMap::new();
+    let mut seq = 0;
+    let mut config = json!({"cycle": 0, "config": Config::default_config()});
+    config["config"]["server"].as_object_mut().unwrap().remove("recordings_dir").unwrap();
+    for (topic, v) in std::iter::once(("/config", config)).chain(messages) {
+        let id = *channels.entry(topic).or_insert_with(|| w.add_channel(0, topic, "json", &BTreeMap::new()).unwrap());
+        seq += 1;
+        let h = mcap::records::MessageHeader { channel_id: id, sequence: seq, log_time: seq as u64, publish_time: 0 };
+        w.write_to_known_channel(&h, &serde_json::to_vec(&v).unwrap()).unwrap();
+    }
+    w.finish().unwrap();
+}
+
+fn telemetry(cycle: u64) -> (&'static str, Value) {
+    let v = json!({"cycle": cycle, "t_ns": cycle.wrapping_mul(1_000_000), "q": {"kappa": 0.0, "eps": 0.1},
+        "tensions": [0.0, 0.0, 0.0], "counts_cmd": [0, 0, 0]});
+    ("/telemetry", v)
+}
+
+/// Cycle numbers no controller at 1 kHz reaches are refused before a cycle is replayed,
+/// naming the cycle: going back (or repeating), a leap of over a minute of cycles between
+/// two recorded ones (199 cycles, then 10^7: replay used to run all 10^7 and report "200
+/// cycles"), a last cycle over a day of cycles from the start (2^63: replay never ended).
+#[test]
+fn cycles_no_controller_reaches_are_refused_naming_the_cycle() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases: Vec<(&str, Vec<u64>, Vec<&str>)> = vec![
+        ("back", vec![1, 2, 3, 5, 4, 6], vec!["/telemetry cycle 4 follows cycle 5", "only increase"]),
+        ("again", vec![1, 2, 2, 3], vec!["/telemetry cycle 2 follows cycle 2"]),
+        (
+            "leap",
+            (1..200).chain([10_000_000]).collect(),
+            vec![
+                "/telemetry cycle 10000000 follows cycle 199",
+                "a gap of 9999801 cycles",
+                "60 s (60000 cycles at 1000 Hz)",
+            ],
+        ),
+        (
+            "far",
+            vec![1 << 63],
+            vec!["/telemetry cycle 9223372036854775808 is over a day of control cycles (86400000 at 1000 Hz)"],
+        ),
+        ("late-start", vec![86_400_001, 86_400_002], vec!["cycle 86400002 is over a day"]),
+    ];
+    for (name, cycles, want) in cases {
+        let p = dir.path().join(format!("{name}.mcap"));
+        recording(&p, cycles.into_iter().map(telemetry));
+        let f = p.to_str().unwrap();
+        let mut want = want.clone();
+        want.push(f);
+        refused(&["replay", f], &want);
+    }
+    // A recording started late in a run (a REST start 100 s in) is a recording: read and
+    // replayed from the controller's start (its made-up values differ: not a refusal).
+    let p = dir.path().join("late.mcap");
+    recording(&p, (100_000..100_050).map(telemetry));
+    let (code, out, err) = run_binary(&["replay", p.to_str().unwrap()], b"");
+    assert_ne!(code, 2, "{out} {err}");
+    let v: Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!((v["cycles"].as_u64(), v["compared"].as_u64()), (Some(50), Some(50)), "{v}");
 }

@@ -513,6 +513,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
             };
             let usage = |e: ReplayError| match e {
                 ReplayError::Config(m) => CliError::Usage(m),
+                ReplayError::Implausible(m) => CliError::Usage(format!("{}: {m}", file.display())),
                 e => CliError::Usage(e.to_string()),
             };
             let rec = replay::read(&file).map_err(usage)?;

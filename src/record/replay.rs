@@ -28,6 +28,17 @@ use std::sync::atomic::AtomicBool;
 /// time; replay keeps every recorded cycle's compared fields).
 pub const MAX_FILE: u64 = 4 << 30;
 
+/// The most control cycles replay runs, in seconds of the configuration's `rate_hz`: a
+/// day. Replay runs every cycle from the controller's first to the last recorded one (at
+/// 1 kHz a day is 86.4 million cycles, about a minute and a half of replay); a recording
+/// whose last cycle lies beyond that is refused at once, naming the cycle.
+pub const MAX_REPLAY_S: u64 = 86_400;
+
+/// The longest gap between two consecutive recorded cycles, in seconds of `rate_hz`: a
+/// minute. Cycles are missing from a recording only where its writer fell behind (a
+/// stalled disk) and the controller dropped them; a longer gap is not a recording of ours.
+pub const MAX_GAP_S: u64 = 60;
+
 /// Why a recording cannot be read or replayed.
 #[derive(Debug, thiserror::Error)]
 pub enum ReplayError {
@@ -40,6 +51,9 @@ pub enum ReplayError {
     /// A chunk or record past what this tool reads ([`super::reader::MAX_CHUNK`]).
     #[error("{0}: {1}")]
     TooLarge(String, String),
+    /// The recorded cycles cannot be a run of the controller (they go back, or leap).
+    #[error("{0}")]
+    Implausible(String),
     /// The configuration cannot run.
     #[error("{0}")]
     Config(String),
@@ -142,6 +156,36 @@ pub fn check_size(path: &Path) -> Result<(), ReplayError> {
     Ok(())
 }
 
+/// Check that `rec`'s cycles can be a run of a controller at `rate_hz` before replaying
+/// them: each recorded cycle after the one before it, no gap between two of more than
+/// [`MAX_GAP_S`] of cycles, the last within [`MAX_REPLAY_S`] of cycles of the start.
+pub fn plausible(rec: &Recording, rate_hz: u32) -> Result<(), ReplayError> {
+    let rate = u64::from(rate_hz.max(1));
+    let (max_gap, max_last) = (MAX_GAP_S * rate, MAX_REPLAY_S * rate);
+    for w in rec.cycles.windows(2) {
+        let (a, b) = (w[0].cycle, w[1].cycle);
+        if b <= a {
+            return Err(ReplayError::Implausible(format!(
+                "/telemetry cycle {b} follows cycle {a}: a recording's cycles only increase"
+            )));
+        }
+        if b - a > max_gap {
+            return Err(ReplayError::Implausible(format!(
+                "/telemetry cycle {b} follows cycle {a}: a gap of {} cycles, over the {MAX_GAP_S} s ({max_gap} cycles at \
+                 {rate} Hz) a recording can miss",
+                b - a
+            )));
+        }
+    }
+    if let Some(last) = rec.cycles.last().map(|r| r.cycle).filter(|&c| c > max_last) {
+        return Err(ReplayError::Implausible(format!(
+            "/telemetry cycle {last} is over a day of control cycles ({max_last} at {rate} Hz) after the controller's \
+             start: replay runs every cycle from the first and refuses more"
+        )));
+    }
+    Ok(())
+}
+
 /// The first cycle whose value differs.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct Mismatch {
@@ -194,6 +238,8 @@ pub fn replay(
     if let Some(k) = resolver {
         cfg.controller.resolver = k;
     }
+    // Before a cycle runs: a cycle number no controller reaches would keep replay going for ever.
+    plausible(rec, cfg.controller.rate_hz)?;
     // Replay writes no bus log and drives no hardware: the virtual rig, whatever was recorded on.
     cfg.can.backend = crate::config::CanBackend::Virtual;
     let (bus, mut rig) = virtual_rig(&cfg, None).map_err(|e| ReplayError::Config(e.to_string()))?;
