@@ -2,7 +2,8 @@
 //! `mcap` writer: a compression bomb (a chunk declaring, or inflating to, 100 MiB) is
 //! refused at 64 MiB before it is decompressed (a stored record over 64 MiB unread, one
 //! longer than the file taken for a file cut short); cycle numbers no controller reaches
-//! (going back, a leap, 2^63) are refused before a cycle runs.
+//! (going back, a leap, 2^63) are refused before a cycle runs; 30 000 events with distinct
+//! keys export to CSV linear in their number (512 columns, then one `extra`).
 
 mod common;
 
@@ -12,6 +13,7 @@ use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::Path;
 use tendon_teleop::config::Config;
+use tendon_teleop::record::export::{self, MAX_COLUMNS};
 
 /// A refusal: exit 2 and one line on stderr holding every `want`, nothing on stdout.
 fn refused(args: &[&str], want: &[&str]) {
@@ -235,4 +237,45 @@ fn cycles_no_controller_reaches_are_refused_naming_the_cycle() {
     assert_ne!(code, 2, "{out} {err}");
     let v: Value = serde_json::from_str(out.trim()).unwrap();
     assert_eq!((v["cycles"].as_u64(), v["compared"].as_u64()), (Some(50), Some(50)), "{v}");
+}
+
+/// 30 000 `/event` messages, each with a key of its own: `event.csv` has the first
+/// [`MAX_COLUMNS`] keys as columns and one `extra` (JSON of the rest of each row), and its
+/// size is linear in the events: three times the events, three times the bytes (it was
+/// quadratic: 859 MB of CSV from 497 kB).
+#[test]
+fn distinct_keys_export_linearly_into_capped_columns_and_extra() {
+    let dir = tempfile::tempdir().unwrap();
+    let export_events = |n: u64| -> (u64, u64, String) {
+        let p = dir.path().join(format!("events-{n}.mcap"));
+        let events = (0..n).map(|i| ("/event", json!({"cycle": i, "kind": "request", format!("key_{i}"): i})));
+        let json_bytes: u64 = (0..n)
+            .map(|i| json!({"cycle": i, "kind": "request", format!("key_{i}"): i}).to_string().len() as u64)
+            .sum();
+        recording(&p, events);
+        let out = dir.path().join(format!("csv-{n}"));
+        let e = export::export(&p, &out).unwrap();
+        assert_eq!(e.files["event.csv"], n);
+        let csv = std::fs::read_to_string(out.join("event.csv")).unwrap();
+        (csv.len() as u64, json_bytes, csv)
+    };
+    let (small, _, _) = export_events(10_000);
+    let (big, json_bytes, csv) = export_events(30_000);
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    assert_eq!(header.len(), MAX_COLUMNS + 1, "the capped columns and extra");
+    assert_eq!(header[0], "log_time_ns");
+    for col in ["cycle", "kind", "key_0", "key_508"] {
+        assert!(header.contains(&col), "{col}");
+    }
+    assert_eq!(header.last(), Some(&"extra"));
+    // Row 30 000 (cycle 29 999): its own key in extra, as JSON.
+    let last = lines.last().unwrap();
+    assert!(last.ends_with(r#","{""key_29999"":29999}""#), "{last}");
+    // Linear: each row at most one cell per column plus its own values twice over; three
+    // times the events, three times the bytes (quadratic would be nine).
+    let rows = 30_000u64;
+    assert!(big <= rows * (MAX_COLUMNS as u64 + 1) + 3 * json_bytes, "{big} bytes for {rows} rows");
+    let ratio = big as f64 / small as f64;
+    assert!((2.9..3.2).contains(&ratio), "30 000 events give {big} bytes, 10 000 give {small}: x{ratio:.2}");
 }
