@@ -317,6 +317,21 @@ fn every_bad_input_is_one_line_and_exit_2() {
         ),
         ("fields", format!("{h}{good_flex}{good_extend}flex,1,2\n"), vec!["row 8: 3 fields where the header has 5"]),
         ("twice", "direction,tension,moment_arm,kappa,eps,tension\n".into(), vec!["\"tension\" appears twice"]),
+        (
+            "negative-tension",
+            format!("{h}flex,-10,0.001,10,0.004\nflex,-20,0.001,20,0.008\nflex,-30,0.001,30,0.012\n{good_extend}"),
+            vec!["rows 2, 3 and 4: a negative tension", "a tendon only pulls"],
+        ),
+        (
+            "no-moment-arm",
+            format!("{h}{good_flex}extend,9,0,9,0.004\nextend,19,-0.001,19,0.008\nextend,29,0.001,29,0.012\n"),
+            vec!["rows 5 and 6: a moment_arm that is not positive"],
+        ),
+        (
+            "negative-slope",
+            format!("{h}flex,30,0.001,10,0.004\nflex,21,0.001,20,0.008\nflex,12,0.001,30,0.012\n{good_extend}"),
+            vec!["flexion points (the rows with direction = flex) fit Ka = -2250 N", "a stiffness is positive"],
+        ),
         ("empty", String::new(), vec!["empty file", "header"]),
         ("header-only", h.into(), vec!["no data points"]),
     ];

@@ -8,8 +8,10 @@
 //! `Kb` [N m^2] (eq. 14). The two directions differ by the hysteresis (friction,
 //! viscoelasticity), which the mean of their slopes subtracts out: that mean is the paper's
 //! estimate ([`Identified::ka`], [`Identified::kb`]; the geometric means are given beside
-//! it). `moment_arm` and `kappa` must share one sign convention, so that `M` and `kappa`
-//! have the same sign (magnitudes work).
+//! it). The data must be physical: a tendon only pulls (`tension` >= 0), its `moment_arm`
+//! is its distance from the neutral axis (> 0) and `kappa` the curvature toward it, so `M`
+//! and `kappa` share a sign, and every fitted stiffness is positive; data that is not is
+//! refused, naming the rows (a sign flipped in a column, not a stiffness of -2250 N).
 //!
 //! The pure parts are a library API: [`read_csv`] (or [`parse_csv`] on text), [`fit`]
 //! (with [`lines`], the four fitted [`Line`]s, and [`least_squares`]), and
@@ -28,6 +30,8 @@ pub const MAX_BYTES: u64 = 64 << 20;
 pub const MAX_ROWS: usize = 1_000_000;
 /// Fewest points a direction needs for its lines.
 pub const MIN_POINTS: usize = 3;
+/// Most row numbers a message lists before it says how many more.
+const ROWS_LISTED: usize = 10;
 /// The CSV columns, in the order [`csv_text`] writes them (a file may give them in any order).
 pub const COLUMNS: [&str; 5] = ["direction", "tension", "moment_arm", "kappa", "eps"];
 
@@ -256,6 +260,41 @@ pub fn lines(points: &[Point]) -> Result<Lines, CliError> {
     })
 }
 
+/// Rows for a message: `row 5`, `rows 5 and 7`, `rows 5, 7 and 9`, or the first
+/// [`ROWS_LISTED`] and how many more.
+fn rows_text(rows: &[usize]) -> String {
+    let shown: Vec<String> = rows.iter().take(ROWS_LISTED).map(usize::to_string).collect();
+    match rows.len() {
+        0 => String::new(),
+        1 => format!("row {}", shown[0]),
+        n if n <= ROWS_LISTED => format!("rows {} and {}", shown[..n - 1].join(", "), shown[n - 1]),
+        n => format!("rows {} and {} more", shown.join(", "), n - ROWS_LISTED),
+    }
+}
+
+/// Refuse a slope that no stiffness has: each of the four must be positive. The message
+/// names the direction's rows (`direction = flex`) and what to check.
+fn physical_slopes(l: &Lines) -> Result<(), CliError> {
+    let (f, e) = (Direction::Flex, Direction::Extend);
+    for (d, name, slope, unit, x) in [
+        (f, "Ka", l.axial_flex.slope, "N", "eps"),
+        (e, "Ka", l.axial_extend.slope, "N", "eps"),
+        (f, "Kb", l.bending_flex.slope, "N m^2", "kappa"),
+        (e, "Kb", l.bending_extend.slope, "N m^2", "kappa"),
+    ] {
+        if !(slope > 0.0) {
+            return Err(CliError::Usage(format!(
+                "the {} points (the rows with direction = {}) fit {name} = {} {unit}: a stiffness is positive \
+                 (the fitted line must rise with {x}); check the columns' signs and units",
+                d.noun(),
+                d.name(),
+                significant(slope)
+            )));
+        }
+    }
+    Ok(())
+}
+
 /// sqrt(a b), keeping the common sign of `a` and `b`; NaN when their signs differ.
 fn geometric(a: f64, b: f64) -> f64 {
     if a >= 0.0 && b >= 0.0 {
@@ -269,9 +308,11 @@ fn geometric(a: f64, b: f64) -> f64 {
 
 /// The stiffness identification of `points`: the per-direction slopes of [`lines`], their
 /// arithmetic means (the paper's Ka and Kb), their geometric means, and the hysteresis
-/// F_flex(e) - F_extend(e) at e = the mean eps of all points. Errors as [`lines`].
+/// F_flex(e) - F_extend(e) at e = the mean eps of all points. Errors as [`lines`], and the
+/// user's error when a slope is not positive (no stiffness is zero or negative).
 pub fn fit(points: &[Point]) -> Result<Identified, CliError> {
     let l = lines(points)?;
+    physical_slopes(&l)?;
     let eps: Vec<f64> = points.iter().map(|p| p.eps).collect();
     let e = mean(&eps);
     let (ka_flex, ka_extend) = (l.axial_flex.slope, l.axial_extend.slope);
@@ -306,9 +347,10 @@ fn quoted(field: &str) -> String {
 /// include each of [`COLUMNS`] exactly once, in any order (other columns are ignored).
 /// Fields are not quoted; surrounding spaces and a trailing `\r` are ignored, and so are
 /// blank lines. `direction` is `flex` or `extend`, every other column a finite number in
-/// SI units. Rows are numbered as lines of the file, the header being row 1 when it is the
-/// first line. More than [`MAX_ROWS`] data rows is refused. Every error is the user's
-/// ([`CliError::Usage`]) and names the row and column.
+/// SI units, `tension` at least 0 and `moment_arm` above 0 (rows that are not are refused
+/// together, by number). Rows are numbered as lines of the file, the header being row 1 when
+/// it is the first line. More than [`MAX_ROWS`] data rows is refused. Every error is the
+/// user's ([`CliError::Usage`]) and names the row and column.
 pub fn parse_csv(text: &str, source: &str) -> Result<Vec<Point>, CliError> {
     let usage = |m: String| CliError::Usage(format!("{source}: {m}"));
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
@@ -333,6 +375,7 @@ pub fn parse_csv(text: &str, source: &str) -> Result<Vec<Point>, CliError> {
         }
     }
     let mut points = Vec::new();
+    let (mut pushing, mut armless) = (Vec::new(), Vec::new());
     for (row, line) in rows {
         if points.len() == MAX_ROWS {
             return Err(usage(format!("more than {MAX_ROWS} data rows (row {row}): split the data")));
@@ -361,13 +404,27 @@ pub fn parse_csv(text: &str, source: &str) -> Result<Vec<Point>, CliError> {
         let direction = Direction::from_name(field).ok_or_else(|| {
             usage(format!("row {row}, column \"direction\": {} is not flex or extend", quoted(field)))
         })?;
-        points.push(Point {
-            direction,
-            tension: number(1)?,
-            moment_arm: number(2)?,
-            kappa: number(3)?,
-            eps: number(4)?,
-        });
+        let p = Point { direction, tension: number(1)?, moment_arm: number(2)?, kappa: number(3)?, eps: number(4)? };
+        if p.tension < 0.0 {
+            pushing.push(row);
+        }
+        if !(p.moment_arm > 0.0) {
+            armless.push(row);
+        }
+        points.push(p);
+    }
+    let mut wrong = Vec::new();
+    if !pushing.is_empty() {
+        wrong.push(format!("{}: a negative tension (a tendon only pulls: tension >= 0 N)", rows_text(&pushing)));
+    }
+    if !armless.is_empty() {
+        wrong.push(format!(
+            "{}: a moment_arm that is not positive (the tendon's distance from the neutral axis, > 0 m)",
+            rows_text(&armless)
+        ));
+    }
+    if !wrong.is_empty() {
+        return Err(usage(wrong.join("; ")));
     }
     Ok(points)
 }
@@ -636,7 +693,7 @@ mod tests {
     fn csv_round_trips_and_names_rows() {
         let pts = vec![
             point(Direction::Flex, 12.5, 1.2e-3, 33.3, 0.1 + 0.2),
-            point(Direction::Extend, 1e-300, -0.0, 1.0 / 3.0, 5e-324),
+            point(Direction::Extend, 1e-300, 5e-324, 1.0 / 3.0, -0.0),
         ];
         assert_eq!(parse_csv(&csv_text(&pts), "x").unwrap(), pts);
         let text = "\u{feff}eps, kappa ,note,moment_arm,tension,direction\r\n\r\n0.01,20,a,0.001,12,flex\r\n";
@@ -659,6 +716,50 @@ mod tests {
         let long = "y".repeat(1000);
         let m = err(&format!("{h}flex,{long},1,1,1\n"));
         assert!(m.len() < 200 && m.contains("(1000 characters)"), "{m}");
+    }
+
+    /// Data no catheter gives is refused, naming the rows: a negative tension (a tendon only
+    /// pulls), a moment arm that is not positive, a slope that makes a stiffness negative
+    /// (these rows gave Ka = -2250 N, exit 0).
+    #[test]
+    fn non_physical_data_is_refused_naming_the_rows() {
+        let err = |t: &str| match parse_csv(t, "f.csv") {
+            Err(CliError::Usage(m)) => m,
+            r => panic!("{r:?}"),
+        };
+        let h = "direction,tension,moment_arm,kappa,eps\n";
+        let m = err(&format!("{h}flex,-10,0.001,10,0.004\nflex,20,0.001,20,0.008\nflex,-30,0.001,30,0.012\n"));
+        assert_eq!(m, "f.csv: rows 2 and 4: a negative tension (a tendon only pulls: tension >= 0 N)");
+        let m = err(&format!("{h}flex,10,0,10,0.004\nflex,-1,-0.001,20,0.008\n"));
+        assert!(m.starts_with("f.csv: row 3: a negative tension"), "{m}");
+        assert!(m.contains("; rows 2 and 3: a moment_arm that is not positive"), "{m}");
+        let many: String = (0..25).map(|i| format!("flex,-1,0.001,{i},0.01\n")).collect();
+        let m = err(&format!("{h}{many}"));
+        assert!(m.contains("rows 2, 3, 4, 5, 6, 7, 8, 9, 10, 11 and 15 more:"), "{m}");
+        assert!(m.lines().count() == 1 && m.len() < 200, "{m}");
+        // Zero tension (a slack tendon) is a measurement.
+        assert!(parse_csv(&format!("{h}flex,0,0.001,1,0.01\n"), "f.csv").is_ok());
+
+        // Tension falling as eps rises: Ka < 0 for flexion, named with its rows.
+        let f = Direction::Flex;
+        let e = Direction::Extend;
+        let mut pts: Vec<Point> =
+            (0..3).map(|i| point(f, 30.0 - 9.0 * i as f64, 1e-3, 10.0 + i as f64, 0.004 * (1 + i) as f64)).collect();
+        pts.extend(
+            (0..3).map(|i| point(e, 10.0 + 9.0 * i as f64, 1e-3, 10.0 + 9.0 * i as f64, 0.004 * (1 + i) as f64)),
+        );
+        let m = usage(fit(&pts));
+        assert!(m.contains("flexion points (the rows with direction = flex) fit Ka = -2250 N"), "{m}");
+        assert!(m.contains("a stiffness is positive"), "{m}");
+        // Moments falling with kappa: Kb < 0 for extension.
+        for p in &mut pts[..3] {
+            p.tension = 10.0 + 9.0 * (p.eps / 0.004 - 1.0);
+        }
+        for p in &mut pts[3..] {
+            p.kappa = 40.0 - p.kappa;
+        }
+        let m = usage(fit(&pts));
+        assert!(m.contains("extension points (the rows with direction = extend) fit Kb = -"), "{m}");
     }
 
     #[test]

@@ -303,6 +303,8 @@ enum Cmd {
         /// CSV with a header row naming the columns direction (flex | extend), tension [N],
         /// moment_arm [m], kappa [1/m] and eps [-], in any order; at most 64 MiB and
         /// 1,000,000 rows; each direction needs at least 3 points with differing eps and kappa.
+        /// Physical data only: tension >= 0, moment_arm > 0 (the tendon's distance from the
+        /// neutral axis), and every fitted slope positive.
         #[arg(long, value_name = "FILE.csv")]
         data: Option<PathBuf>,
         /// Also write identify.csv (the points), fig6c.svg (F [N] over eps) and fig6d.svg
