@@ -164,8 +164,16 @@ fn user_mistakes_exit_2_with_a_clear_line() {
     let script = dir.path().join("script.jsonl");
     std::fs::write(&script, "{\"t\": 0, \"kappa\": 1}\n{\"t\": 0.1, \"kapa\": 1}\n").unwrap();
     let (s, m, sc) = (syntax.to_str().unwrap(), missing.to_str().unwrap(), script.to_str().unwrap());
+    // Times past a day: play would wait for them in real time, track simulate up to them.
+    let late = dir.path().join("late.jsonl");
+    std::fs::write(&late, "{\"t\": 0, \"kappa\": 1}\n{\"t\": 1e300, \"kappa\": 2}\n").unwrap();
+    let later = dir.path().join("later.jsonl");
+    std::fs::write(&later, "{\"t\": 0, \"kappa\": 1}\n# a comment\n{\"t\": 1e12, \"kappa\": 2}\n").unwrap();
+    let ok = dir.path().join("ok.jsonl");
+    std::fs::write(&ok, "{\"t\": 0, \"kappa\": 1}\n").unwrap();
+    let (late, later, ok) = (late.to_str().unwrap(), later.to_str().unwrap(), ok.to_str().unwrap());
     let two = "config/two-section.toml";
-    let cases: [(&[&str], &str); 12] = [
+    let cases: [(&[&str], &str); 15] = [
         (&["serve", "--record", "/nonexistent-dir/run.mcap"], "--record: cannot create the recording"),
         (&["serve", "--record", "run.txt"], "must end in .mcap"),
         (
@@ -181,6 +189,10 @@ fn user_mistakes_exit_2_with_a_clear_line() {
         (&["serve", "--bind", "not-an-address"], "expected an address"),
         (&["mock-drives", "--can", "virtual"], "socketcan:IFACE"),
         (&["play", sc], "line 2"),
+        // (--seconds 1: the old play ended after a second, exit 0, instead of refusing the line.)
+        (&["play", "--seconds", "1", late], "line 2: \"t\" must be a number of seconds in [0, 86400] (a day)"),
+        (&["track", later], "line 3: \"t\" must be a number of seconds in [0, 86400] (a day)"),
+        (&["play", "--seconds", "1e300", ok], "--seconds must be a number in [0, 86400] (a day)"),
     ];
     for (args, want) in cases {
         let out = Command::new(env!("CARGO_BIN_EXE_tendon-teleop"))

@@ -466,8 +466,11 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
             let lines = crate::wire::parse_script(&text, cfg.is_spatial(), cfg.n_sections(), cfg.n_tendons())
                 .map_err(|e| CliError::Usage(format!("{}: {e}", script.display())))?;
             if let Some(s) = seconds {
-                if !(s.is_finite() && s >= 0.0) {
-                    return Err(CliError::Usage("--seconds must be a number >= 0".into()));
+                if !(0.0..=crate::wire::MAX_SCRIPT_T).contains(&s) {
+                    return Err(CliError::Usage(format!(
+                        "--seconds must be a number in [0, {}] (a day), got {s}",
+                        crate::wire::MAX_SCRIPT_T
+                    )));
                 }
             }
             let mut bus = serve::open_bus(&cfg, can, can_log.as_deref())?;

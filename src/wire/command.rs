@@ -461,8 +461,13 @@ pub struct ScriptError {
     pub error: ParseError,
 }
 
+/// The latest time a script line may have [s]: a day. `play` waits in real time and
+/// `track` simulates until the last line's time; a later one is a mistake (`1e300`), never
+/// a script to wait for.
+pub const MAX_SCRIPT_T: f64 = 86_400.0;
+
 /// Parse a `play` script: one JSON object a line (blank lines and `#` comments skipped),
-/// times non-decreasing; errors name the line (`line 3: ...`).
+/// times in [0, [`MAX_SCRIPT_T`]] and non-decreasing; errors name the line (`line 3: ...`).
 /// A line may be a tendon-space command (`{"t": 0, "displacements": [...]}`, `n` values).
 pub fn parse_script(text: &str, spatial: bool, k: usize, n: usize) -> Result<Vec<ScriptLine>, ScriptError> {
     let mut out: Vec<ScriptLine> = Vec::new();
@@ -473,8 +478,12 @@ pub fn parse_script(text: &str, spatial: bool, k: usize, n: usize) -> Result<Vec
         }
         let err = |error: ParseError| ScriptError { line: i + 1, error };
         let obj = parse_object(line).map_err(err)?;
-        let t = obj.get("t").and_then(Value::as_f64).filter(|t| t.is_finite() && *t >= 0.0);
-        let Some(t) = t else { return Err(err(ParseError::Invalid("\"t\" must be a number of seconds >= 0".into()))) };
+        let t = obj.get("t").and_then(Value::as_f64).filter(|t| (0.0..=MAX_SCRIPT_T).contains(t));
+        let Some(t) = t else {
+            return Err(err(ParseError::Invalid(format!(
+                "\"t\" must be a number of seconds in [0, {MAX_SCRIPT_T}] (a day)"
+            ))));
+        };
         if out.last().is_some_and(|l| l.t > t) {
             return Err(err(ParseError::Invalid("times must not decrease".into())));
         }
@@ -599,6 +608,21 @@ mod section_tests {
                 Err(e) => e.to_string(),
             };
             assert!(e.contains(want), "{text}: {e}");
+        }
+    }
+
+    /// A script time past a day (`1e300`, `1e12`: `play` and `track` would wait or simulate
+    /// for ever) is refused naming its line; a day itself is a time.
+    #[test]
+    fn a_script_time_past_a_day_is_refused_naming_the_line() {
+        let ok = "{\"t\": 0, \"kappa\": 1}\n{\"t\": 86400, \"kappa\": 2}\n";
+        assert_eq!(parse_script(ok, false, 1, 3).unwrap().len(), 2);
+        for late in ["1e300", "1e12", "86400.001", "-0.5"] {
+            // Line 3, after a blank line 2.
+            let text = format!("{{\"t\": 0, \"kappa\": 1}}\n\n{{\"t\": {late}, \"kappa\": 2}}\n");
+            let e = parse_script(&text, false, 1, 3).unwrap_err();
+            assert_eq!(e.line, 3, "{late}: {e}");
+            assert!(e.to_string().contains("in [0, 86400] (a day)"), "{late}: {e}");
         }
     }
 }
