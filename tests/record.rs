@@ -133,6 +133,25 @@ fn a_broken_recorded_value_is_named_as_the_first_mismatch_and_the_replayed_run_i
     assert_eq!(rec.cycles[0].cycle, 1, "play --record holds the run from its first cycle");
     let clean = replay::replay(&rec, None, None, None).unwrap();
     assert_eq!(clean.mismatches, 0, "{clean:?}");
+    // As another writer puts whole floats (0 for 0.0 and for -0.0, 40 for 40.0): still the
+    // same numbers, no mismatch (a recorded 0 against a replayed 0.0 used to be one).
+    fn integers(v: &mut Value) -> u64 {
+        match v {
+            Value::Number(n) if n.is_f64() && n.as_f64().is_some_and(|f| f.fract() == 0.0 && f.abs() < 1e15) => {
+                let whole = n.as_f64().unwrap() as i64;
+                *v = json!(whole);
+                1
+            }
+            Value::Array(a) => a.iter_mut().map(integers).sum(),
+            Value::Object(o) => o.values_mut().map(integers).sum(),
+            _ => 0,
+        }
+    }
+    let mut whole = rec.clone();
+    let changed: u64 = whole.cycles.iter_mut().flat_map(|c| c.fields.iter_mut()).map(integers).sum();
+    assert!(changed > 1000, "{changed} whole floats written as integers");
+    let s = replay::replay(&whole, None, None, None).unwrap();
+    assert_eq!(s.mismatches, 0, "{s:?}");
     // One tension of one late cycle, one ulp off.
     let i = rec.cycles.len() - 100;
     let cycle = rec.cycles[i].cycle;

@@ -74,7 +74,7 @@ pub struct Recorded {
 pub const FIELDS: [&str; 3] = ["q", "tensions", "counts_cmd"];
 
 /// A recording, read.
-#[derive(Debug, Default)]
+#[derive(Debug, Default, Clone)]
 pub struct Recording {
     /// The configuration at the start.
     pub config: Option<Config>,
@@ -184,6 +184,41 @@ pub fn plausible(rec: &Recording, rate_hz: u32) -> Result<(), ReplayError> {
         )));
     }
     Ok(())
+}
+
+/// Whether a recorded value and a replayed one are the same, comparing JSON numbers as
+/// numbers. Two floats (`0.5`, `-0.0`) are the same only bit for bit: `0.1` and
+/// `0.1000000001` differ, and so do `0.0` and `-0.0` (our writer keeps the sign). An
+/// integer (`0`, `-3`, as another writer may put a whole float) is the same as a float of
+/// exactly its value: `0` is `0.0` and also `-0.0`, since an integer cannot carry the sign
+/// of a zero (a writer that drops `.0` drops it too). Two integers compare exactly.
+/// Everything else compares as JSON does, arrays and objects element by element.
+pub fn same(recorded: &Value, replayed: &Value) -> bool {
+    use serde_json::Number;
+    fn int(n: &Number) -> Option<i128> {
+        n.as_i64().map(i128::from).or_else(|| n.as_u64().map(i128::from))
+    }
+    /// A float of exactly the integer `i`'s value, compared in i128 (an f64 has 53 bits of
+    /// mantissa, so `i as f64` could round; an integral f64 of i64 or u64 size is exact in i128).
+    fn float_is(f: f64, i: i128) -> bool {
+        f.is_finite() && f.fract() == 0.0 && f as i128 == i
+    }
+    match (recorded, replayed) {
+        (Value::Number(a), Value::Number(b)) => match (int(a), int(b)) {
+            (Some(x), Some(y)) => x == y,
+            (Some(x), None) => b.as_f64().is_some_and(|f| float_is(f, x)),
+            (None, Some(y)) => a.as_f64().is_some_and(|f| float_is(f, y)),
+            (None, None) => match (a.as_f64(), b.as_f64()) {
+                (Some(x), Some(y)) => x.to_bits() == y.to_bits(),
+                _ => false,
+            },
+        },
+        (Value::Array(a), Value::Array(b)) => a.len() == b.len() && a.iter().zip(b).all(|(x, y)| same(x, y)),
+        (Value::Object(a), Value::Object(b)) => {
+            a.len() == b.len() && a.iter().all(|(k, x)| b.get(k).is_some_and(|y| same(x, y)))
+        }
+        (a, b) => a == b,
+    }
 }
 
 /// The first cycle whose value differs.
@@ -331,7 +366,7 @@ pub fn replay(
             let v = core.telemetry().to_json(&names);
             let mut first = None;
             for (i, f) in FIELDS.iter().enumerate() {
-                if v[*f] != r.fields[i] && first.is_none() {
+                if first.is_none() && !same(&r.fields[i], &v[*f]) {
                     first =
                         Some(Mismatch { cycle: c, field: f, recorded: r.fields[i].clone(), replayed: v[*f].clone() });
                 }
@@ -359,4 +394,52 @@ pub fn replay(
         }
     }
     Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    /// Numbers compare as numbers: a recorded integer is the float of its value (0 == 0.0,
+    /// and -0.0: an integer has no signed zero), floats bit for bit (0.1 is not
+    /// 0.1000000001, 0.0 is not -0.0), inside arrays and objects as well.
+    #[test]
+    fn json_numbers_compare_as_numbers_and_floats_bit_for_bit() {
+        let p = |s: &str| serde_json::from_str::<Value>(s).unwrap();
+        for (a, b) in [
+            ("0", "0.0"),
+            ("0", "-0.0"),
+            ("3", "3.0"),
+            ("-7", "-7.0"),
+            ("0.1", "0.1"),
+            ("[1, 2.5, 0]", "[1.0, 2.5, 0.0]"),
+            (r#"{"kappa": 40, "eps": 0.1}"#, r#"{"eps": 0.1, "kappa": 40.0}"#),
+            ("9007199254740993", "9007199254740993"),
+            ("null", "null"),
+        ] {
+            assert!(same(&p(a), &p(b)), "{a} vs {b}");
+            assert!(same(&p(b), &p(a)), "{b} vs {a}");
+        }
+        for (a, b) in [
+            ("0.1", "0.1000000001"),
+            ("0.0", "-0.0"),
+            ("1", "1.5"),
+            ("0", "5e-324"),
+            // 2^53 + 1 is no f64: the nearest float, 2^53, is another number.
+            ("9007199254740993", "9007199254740992.0"),
+            ("18446744073709551615", "1.8446744073709552e19"),
+            ("[1, 2]", "[1, 2, 3]"),
+            (r#"{"kappa": 40}"#, r#"{"kappa": 40, "eps": 0.1}"#),
+            ("0", "false"),
+            ("0", "null"),
+            ("\"0\"", "0"),
+        ] {
+            assert!(!same(&p(a), &p(b)), "{a} vs {b}");
+            assert!(!same(&p(b), &p(a)), "{b} vs {a}");
+        }
+        // The replayed side is what serde_json makes of an f64: 0.0 stays a float.
+        assert!(same(&json!(0), &json!(0.0_f64)));
+        assert!(!same(&json!(0.1), &json!(f64::from_bits(0.1_f64.to_bits() + 1))));
+    }
 }
