@@ -9,7 +9,7 @@
 //! cell. The `/scene` channel (Foxglove drawing primitives) is left out: `/telemetry` has
 //! its q.
 
-use super::replay::{ReplayError, check_size};
+use super::replay::ReplayError;
 use serde_json::Value;
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -122,8 +122,6 @@ fn cell(s: &str) -> String {
 
 /// Export the recording at `path` into `dir` (created if missing).
 pub fn export(path: &Path, dir: &Path) -> Result<Exported, ReplayError> {
-    let shown = path.display().to_string();
-    check_size(path)?;
     // Per channel: the columns, and the rows.
     let mut tables: BTreeMap<&str, Table> = BTreeMap::new();
     let pass = super::reader::messages(path, |topic, log_time, data| {
@@ -134,10 +132,6 @@ pub fn export(path: &Path, dir: &Path) -> Result<Exported, ReplayError> {
         tables.entry(topic).or_default().push(cells);
         Ok(())
     })?;
-    if pass.messages == 0 {
-        let why = pass.truncated.map_or_else(|| "no messages".to_string(), |t| t.replace("after 0 messages: ", ""));
-        return Err(ReplayError::Foreign(shown, format!("not an MCAP file with messages ({why})")));
-    }
     std::fs::create_dir_all(dir).map_err(|e| ReplayError::Read(dir.display().to_string(), e.to_string()))?;
     let mut files = BTreeMap::new();
     for (topic, name) in CHANNELS {

@@ -22,6 +22,10 @@ use std::path::Path;
 /// chunks our writer closes.
 pub const MAX_CHUNK: u64 = 64 << 20;
 
+/// The largest recording read [bytes] (in one pass, a chunk at a time; replay keeps every
+/// recorded cycle's compared fields).
+pub const MAX_FILE: u64 = 4 << 30;
+
 /// What one pass over a recording read.
 #[derive(Debug, Default)]
 pub struct Pass {
@@ -134,10 +138,10 @@ where
 }
 
 /// Hand every message of the recording at `path` to `handle` (topic, log time [ns], data)
-/// in file order. A handler's error ends the pass with it. The file must open and start as
-/// an MCAP file; past that, a file cut short or damaged gives the messages before the damage
-/// and says where it stopped ([`Pass::truncated`]); a chunk or record over [`MAX_CHUNK`] is
-/// [`ReplayError::TooLarge`].
+/// in file order. A handler's error ends the pass with it. The file must open, be at most
+/// [`MAX_FILE`], start as an MCAP file and hold a message; past that, a file cut short or
+/// damaged gives the messages before the damage and says where it stopped
+/// ([`Pass::truncated`]); a chunk or record over [`MAX_CHUNK`] is [`ReplayError::TooLarge`].
 pub fn messages<F>(path: &Path, mut handle: F) -> Result<Pass, ReplayError>
 where
     F: FnMut(&str, u64, &[u8]) -> Result<(), ReplayError>,
@@ -145,6 +149,9 @@ where
     let shown = path.display().to_string();
     let mut file = std::fs::File::open(path).map_err(|e| ReplayError::Read(shown.clone(), e.to_string()))?;
     let file_len = file.metadata().map_err(|e| ReplayError::Read(shown.clone(), e.to_string()))?.len();
+    if file_len > MAX_FILE {
+        return Err(ReplayError::Read(shown, format!("{file_len} bytes, over the {MAX_FILE} this tool reads")));
+    }
     let options = LinearReaderOptions::default().with_emit_chunks(true).with_record_length_limit(MAX_CHUNK as usize);
     let mut reader = LinearReader::new_with_options(options);
     let mut m = Messages { topics: HashMap::new(), handle: &mut handle, count: 0 };
@@ -189,6 +196,10 @@ where
                 break;
             }
         }
+    }
+    if m.count == 0 {
+        let why = truncated.map_or_else(|| "no messages".to_string(), |t| t.replace("after 0 messages: ", ""));
+        return Err(ReplayError::Foreign(shown, format!("not an MCAP file with messages ({why})")));
     }
     Ok(Pass { messages: m.count, truncated })
 }

@@ -24,10 +24,6 @@ use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
-/// The largest recording `replay` and `export` read [bytes] (in one pass, a chunk at a
-/// time; replay keeps every recorded cycle's compared fields).
-pub const MAX_FILE: u64 = 4 << 30;
-
 /// The most control cycles replay runs, in seconds of the configuration's `rate_hz`: a
 /// day. Replay runs every cycle from the controller's first to the last recorded one (at
 /// 1 kHz a day is 86.4 million cycles, about a minute and a half of replay); a recording
@@ -96,7 +92,6 @@ pub struct Recording {
 /// what could be read and says where it stopped.
 pub fn read(path: &Path) -> Result<Recording, ReplayError> {
     let shown = path.display().to_string();
-    check_size(path)?;
     let mut rec = Recording::default();
     let pass = super::reader::messages(path, |topic, _, data| {
         let Ok(v) = serde_json::from_slice::<Value>(data) else { return Ok(()) };
@@ -139,21 +134,7 @@ pub fn read(path: &Path) -> Result<Recording, ReplayError> {
     })?;
     rec.messages = pass.messages;
     rec.truncated = pass.truncated;
-    if rec.messages == 0 {
-        let why = rec.truncated.map_or_else(|| "no messages".to_string(), |t| t.replace("after 0 messages: ", ""));
-        return Err(ReplayError::Foreign(shown, format!("not an MCAP file with messages ({why})")));
-    }
     Ok(rec)
-}
-
-/// Refuse a file over [`MAX_FILE`] (or one that cannot be read).
-pub fn check_size(path: &Path) -> Result<(), ReplayError> {
-    let shown = path.display().to_string();
-    let meta = std::fs::metadata(path).map_err(|e| ReplayError::Read(shown.clone(), e.to_string()))?;
-    if meta.len() > MAX_FILE {
-        return Err(ReplayError::Read(shown, format!("{} bytes, over the {MAX_FILE} this tool reads", meta.len())));
-    }
-    Ok(())
 }
 
 /// Check that `rec`'s cycles can be a run of a controller at `rate_hz` before replaying
