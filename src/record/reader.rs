@@ -93,10 +93,11 @@ where
                 ),
             )));
         }
-        let mut buf = Vec::with_capacity(declared as usize);
-        let cut = |e: std::io::Error| Stop::Cut(format!("a {} chunk does not decompress: {e}", header.compression));
-        // One byte past the declared size tells a chunk that inflates past it.
+        // One byte past the declared size tells a chunk that inflates past it (room for it
+        // from the start: the buffer never grows, whatever the data).
         let limit = declared + 1;
+        let mut buf = Vec::with_capacity(limit as usize);
+        let cut = |e: std::io::Error| Stop::Cut(format!("a {} chunk does not decompress: {e}", header.compression));
         match header.compression.as_str() {
             "" => buf.extend_from_slice(&data[..data.len().min(limit as usize)]),
             "zstd" => {
