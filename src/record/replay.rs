@@ -24,8 +24,16 @@ use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
-/// The largest recording `replay` and `export` read [bytes] (it is read whole).
-pub const MAX_FILE: u64 = 4 << 30;
+/// The most control cycles replay runs, in seconds of the configuration's `rate_hz`: a
+/// day. Replay runs every cycle from the controller's first to the last recorded one (at
+/// 1 kHz a day is 86.4 million cycles, about a minute and a half of replay); a recording
+/// whose last cycle lies beyond that is refused at once, naming the cycle.
+pub const MAX_REPLAY_S: u64 = 86_400;
+
+/// The longest gap between two consecutive recorded cycles, in seconds of `rate_hz`: a
+/// minute. Cycles are missing from a recording only where its writer fell behind (a
+/// stalled disk) and the controller dropped them; a longer gap is not a recording of ours.
+pub const MAX_GAP_S: u64 = 60;
 
 /// Why a recording cannot be read or replayed.
 #[derive(Debug, thiserror::Error)]
@@ -36,6 +44,12 @@ pub enum ReplayError {
     /// Not an MCAP file, or not one of ours.
     #[error("{0}: {1}")]
     Foreign(String, String),
+    /// A chunk or record past what this tool reads ([`super::reader::MAX_CHUNK`]).
+    #[error("{0}: {1}")]
+    TooLarge(String, String),
+    /// The recorded cycles cannot be a run of the controller (they go back, or leap).
+    #[error("{0}")]
+    Implausible(String),
     /// The configuration cannot run.
     #[error("{0}")]
     Config(String),
@@ -56,7 +70,7 @@ pub struct Recorded {
 pub const FIELDS: [&str; 3] = ["q", "tensions", "counts_cmd"];
 
 /// A recording, read.
-#[derive(Debug, Default)]
+#[derive(Debug, Default, Clone)]
 pub struct Recording {
     /// The configuration at the start.
     pub config: Option<Config>,
@@ -79,22 +93,11 @@ pub struct Recording {
 /// what could be read and says where it stopped.
 pub fn read(path: &Path) -> Result<Recording, ReplayError> {
     let shown = path.display().to_string();
-    let bytes = read_bounded(path)?;
     let mut rec = Recording::default();
-    let stream = mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
-        .map_err(|e| ReplayError::Foreign(shown.clone(), format!("not an MCAP file ({e})")))?;
-    for m in stream {
-        let m = match m {
-            Ok(m) => m,
-            Err(e) => {
-                rec.truncated = Some(format!("after {} messages: {e}", rec.messages));
-                break;
-            }
-        };
-        rec.messages += 1;
-        let Ok(v) = serde_json::from_slice::<Value>(&m.data) else { continue };
+    let pass = super::reader::messages(path, |topic, _, data| {
+        let Ok(v) = serde_json::from_slice::<Value>(data) else { return Ok(()) };
         let cycle = v.get("cycle").and_then(Value::as_u64).unwrap_or(0);
-        match m.channel.topic.as_str() {
+        match topic {
             "/telemetry" => {
                 let t_ns = v.get("t_ns").and_then(Value::as_u64).unwrap_or(0);
                 let get = |k: &str| v.get(k).cloned().unwrap_or(Value::Null);
@@ -121,34 +124,91 @@ pub fn read(path: &Path) -> Result<Recording, ReplayError> {
                 }
             }
             "/config" => {
-                let c = v.get("config").map(|c| Config::from_json_str(&c.to_string()));
+                let c = v.get("config").map(|c| Config::from_recorded_json(&c.to_string()));
                 match (c, &rec.config) {
                     (Some(Ok(c)), None) => rec.config = Some(c),
                     (Some(Ok(_)), Some(_)) => rec.later_configs.push(cycle),
                     (Some(Err(e)), _) => {
-                        return Err(ReplayError::Foreign(shown, format!("its configuration does not load: {e}")));
+                        return Err(ReplayError::Foreign(
+                            shown.clone(),
+                            format!("its configuration does not load: {e}"),
+                        ));
                     }
                     (None, _) => {}
                 }
             }
             _ => {}
         }
-    }
-    if rec.messages == 0 {
-        let why = rec.truncated.map_or_else(|| "no messages".to_string(), |t| t.replace("after 0 messages: ", ""));
-        return Err(ReplayError::Foreign(shown, format!("not an MCAP file with messages ({why})")));
-    }
+        Ok(())
+    })?;
+    rec.messages = pass.messages;
+    rec.truncated = pass.truncated;
     Ok(rec)
 }
 
-/// The whole file, refusing one over [`MAX_FILE`].
-pub fn read_bounded(path: &Path) -> Result<Vec<u8>, ReplayError> {
-    let shown = path.display().to_string();
-    let meta = std::fs::metadata(path).map_err(|e| ReplayError::Read(shown.clone(), e.to_string()))?;
-    if meta.len() > MAX_FILE {
-        return Err(ReplayError::Read(shown, format!("{} bytes, over the {MAX_FILE} this tool reads", meta.len())));
+/// Check that `rec`'s cycles can be a run of a controller at `rate_hz` before replaying
+/// them: each recorded cycle after the one before it, no gap between two of more than
+/// [`MAX_GAP_S`] of cycles, the last within [`MAX_REPLAY_S`] of cycles of the start.
+pub fn plausible(rec: &Recording, rate_hz: u32) -> Result<(), ReplayError> {
+    let rate = u64::from(rate_hz.max(1));
+    let (max_gap, max_last) = (MAX_GAP_S * rate, MAX_REPLAY_S * rate);
+    for w in rec.cycles.windows(2) {
+        let (a, b) = (w[0].cycle, w[1].cycle);
+        if b <= a {
+            return Err(ReplayError::Implausible(format!(
+                "/telemetry cycle {b} follows cycle {a}: a recording's cycles only increase"
+            )));
+        }
+        if b - a > max_gap {
+            return Err(ReplayError::Implausible(format!(
+                "/telemetry cycle {b} follows cycle {a}: a gap of {} cycles, over the {MAX_GAP_S} s ({max_gap} cycles at \
+                 {rate} Hz) a recording can miss",
+                b - a
+            )));
+        }
     }
-    std::fs::read(path).map_err(|e| ReplayError::Read(shown, e.to_string()))
+    if let Some(last) = rec.cycles.last().map(|r| r.cycle).filter(|&c| c > max_last) {
+        return Err(ReplayError::Implausible(format!(
+            "/telemetry cycle {last} is over a day of control cycles ({max_last} at {rate} Hz) after the controller's \
+             start: replay runs every cycle from the first and refuses more"
+        )));
+    }
+    Ok(())
+}
+
+/// Whether a recorded value and a replayed one are the same, comparing JSON numbers as
+/// numbers. Two floats (`0.5`, `-0.0`) are the same only bit for bit: `0.1` and
+/// `0.1000000001` differ, and so do `0.0` and `-0.0` (our writer keeps the sign). An
+/// integer (`0`, `-3`, as another writer may put a whole float) is the same as a float of
+/// exactly its value: `0` is `0.0` and also `-0.0`, since an integer cannot carry the sign
+/// of a zero (a writer that drops `.0` drops it too). Two integers compare exactly.
+/// Everything else compares as JSON does, arrays and objects element by element.
+pub fn same(recorded: &Value, replayed: &Value) -> bool {
+    use serde_json::Number;
+    fn int(n: &Number) -> Option<i128> {
+        n.as_i64().map(i128::from).or_else(|| n.as_u64().map(i128::from))
+    }
+    /// A float of exactly the integer `i`'s value, compared in i128 (an f64 has 53 bits of
+    /// mantissa, so `i as f64` could round; an integral f64 of i64 or u64 size is exact in i128).
+    fn float_is(f: f64, i: i128) -> bool {
+        f.is_finite() && f.fract() == 0.0 && f as i128 == i
+    }
+    match (recorded, replayed) {
+        (Value::Number(a), Value::Number(b)) => match (int(a), int(b)) {
+            (Some(x), Some(y)) => x == y,
+            (Some(x), None) => b.as_f64().is_some_and(|f| float_is(f, x)),
+            (None, Some(y)) => a.as_f64().is_some_and(|f| float_is(f, y)),
+            (None, None) => match (a.as_f64(), b.as_f64()) {
+                (Some(x), Some(y)) => x.to_bits() == y.to_bits(),
+                _ => false,
+            },
+        },
+        (Value::Array(a), Value::Array(b)) => a.len() == b.len() && a.iter().zip(b).all(|(x, y)| same(x, y)),
+        (Value::Object(a), Value::Object(b)) => {
+            a.len() == b.len() && a.iter().all(|(k, x)| b.get(k).is_some_and(|y| same(x, y)))
+        }
+        (a, b) => a == b,
+    }
 }
 
 /// The first cycle whose value differs.
@@ -203,6 +263,8 @@ pub fn replay(
     if let Some(k) = resolver {
         cfg.controller.resolver = k;
     }
+    // Before a cycle runs: a cycle number no controller reaches would keep replay going for ever.
+    plausible(rec, cfg.controller.rate_hz)?;
     // Replay writes no bus log and drives no hardware: the virtual rig, whatever was recorded on.
     cfg.can.backend = crate::config::CanBackend::Virtual;
     let (bus, mut rig) = virtual_rig(&cfg, None).map_err(|e| ReplayError::Config(e.to_string()))?;
@@ -300,7 +362,7 @@ pub fn replay(
             let v = core.telemetry().to_json(&names);
             let mut first = None;
             for (i, f) in FIELDS.iter().enumerate() {
-                if v[*f] != r.fields[i] && first.is_none() {
+                if first.is_none() && !same(&r.fields[i], &v[*f]) {
                     first =
                         Some(Mismatch { cycle: c, field: f, recorded: r.fields[i].clone(), replayed: v[*f].clone() });
                 }
@@ -328,4 +390,52 @@ pub fn replay(
         }
     }
     Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    /// Numbers compare as numbers: a recorded integer is the float of its value (0 == 0.0,
+    /// and -0.0: an integer has no signed zero), floats bit for bit (0.1 is not
+    /// 0.1000000001, 0.0 is not -0.0), inside arrays and objects as well.
+    #[test]
+    fn json_numbers_compare_as_numbers_and_floats_bit_for_bit() {
+        let p = |s: &str| serde_json::from_str::<Value>(s).unwrap();
+        for (a, b) in [
+            ("0", "0.0"),
+            ("0", "-0.0"),
+            ("3", "3.0"),
+            ("-7", "-7.0"),
+            ("0.1", "0.1"),
+            ("[1, 2.5, 0]", "[1.0, 2.5, 0.0]"),
+            (r#"{"kappa": 40, "eps": 0.1}"#, r#"{"eps": 0.1, "kappa": 40.0}"#),
+            ("9007199254740993", "9007199254740993"),
+            ("null", "null"),
+        ] {
+            assert!(same(&p(a), &p(b)), "{a} vs {b}");
+            assert!(same(&p(b), &p(a)), "{b} vs {a}");
+        }
+        for (a, b) in [
+            ("0.1", "0.1000000001"),
+            ("0.0", "-0.0"),
+            ("1", "1.5"),
+            ("0", "5e-324"),
+            // 2^53 + 1 is no f64: the nearest float, 2^53, is another number.
+            ("9007199254740993", "9007199254740992.0"),
+            ("18446744073709551615", "1.8446744073709552e19"),
+            ("[1, 2]", "[1, 2, 3]"),
+            (r#"{"kappa": 40}"#, r#"{"kappa": 40, "eps": 0.1}"#),
+            ("0", "false"),
+            ("0", "null"),
+            ("\"0\"", "0"),
+        ] {
+            assert!(!same(&p(a), &p(b)), "{a} vs {b}");
+            assert!(!same(&p(b), &p(a)), "{b} vs {a}");
+        }
+        // The replayed side is what serde_json makes of an f64: 0.0 stays a float.
+        assert!(same(&json!(0), &json!(0.0_f64)));
+        assert!(!same(&json!(0.1), &json!(f64::from_bits(0.1_f64.to_bits() + 1))));
+    }
 }
