@@ -119,9 +119,15 @@ async fn a_thousand_bad_messages_reach_nothing() {
     let (mut obs, _) = srv.ws(Some(GOOD_ORIGIN)).await;
     let mut codes = std::collections::BTreeMap::<String, usize>::new();
     let mut total = 0;
+    // A stop is never refused for an unknown field: the operator's stops with one hold the
+    // controller (and say the field was ignored).
+    let mut stops = 0;
+    let is_stop = |b: &Bad| matches!(b, Bad::Text(t) if t.starts_with("{\"type\":\"stop\","));
     for i in 0..1200 {
         let ws = if i % 6 == 5 { &mut obs } else { &mut op };
-        match bad_message(&mut rng) {
+        let m = bad_message(&mut rng);
+        stops += usize::from(i % 6 != 5 && is_stop(&m));
+        match m {
             Bad::Text(t) => ws.send(Message::text(t)).await.unwrap(),
             Bad::Binary(b) => ws.send(Message::binary(b)).await.unwrap(),
         }
@@ -136,7 +142,9 @@ async fn a_thousand_bad_messages_reach_nothing() {
     }
     // A flood: 400 bad messages without waiting, then 400 errors.
     for _ in 0..400 {
-        if let Bad::Text(t) = bad_message(&mut rng) {
+        let m = bad_message(&mut rng);
+        stops += usize::from(is_stop(&m));
+        if let Bad::Text(t) = m {
             op.send(Message::text(t)).await.unwrap();
         } else {
             op.send(Message::binary(vec![0xff; 8])).await.unwrap();
@@ -152,7 +160,8 @@ async fn a_thousand_bad_messages_reach_nothing() {
     assert!(codes["bad_request"] > 1400, "{codes:?}");
     assert!(!codes.contains_key("rate_limited"), "{codes:?}");
     assert_eq!(srv.fake.command_count(), 0, "a bad message reached the controller");
-    assert_eq!(srv.fake.stop_count(), 0);
+    assert!(stops > 0);
+    assert_eq!(srv.fake.stop_count() as usize, stops);
     assert_eq!(srv.fake.reset_count(), 0);
     // The server, the connection and the lease go on: a good command works.
     send_json(&mut op, &json!({"type": "command", "kappa": 30.0, "eps": 0.05, "seq": 99})).await;

@@ -824,6 +824,10 @@ impl Conn {
             tracing::info!(conn = self.conn, "operator stop");
             self.state.inner.control.stop();
             let _ = self.state.inner.token_stopped.compare_exchange(self.conn, 0, Ordering::AcqRel, Ordering::Relaxed);
+            if let Some(k) = obj.keys().find(|k| !matches!(k.as_str(), "type" | "token")) {
+                // Stopped all the same: a stop is never refused for what else it carries.
+                self.reject("bad_request", format!("unknown field {k:?} (ignored: stopped)")).await;
+            }
             return Next::Continue;
         }
         let Some(token) = token else {
