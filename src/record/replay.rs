@@ -77,10 +77,18 @@ pub struct Recording {
 /// Read every message of the recording at `path` that replay needs; a file cut short gives
 /// what could be read and says where it stopped.
 pub fn read(path: &Path) -> Result<Recording, ReplayError> {
-    let shown = path.display().to_string();
     let bytes = read_bounded(path)?;
+    read_bytes(&bytes).map_err(|e| match e {
+        ReplayError::Foreign(_, why) => ReplayError::Foreign(path.display().to_string(), why),
+        e => e,
+    })
+}
+
+/// [`read`] of a recording already in memory; its errors call it "the recording".
+pub fn read_bytes(bytes: &[u8]) -> Result<Recording, ReplayError> {
+    let shown = String::from("the recording");
     let mut rec = Recording::default();
-    let stream = mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
+    let stream = mcap::MessageStream::new_with_options(bytes, mcap::read::Options::IgnoreEndMagic.into())
         .map_err(|e| ReplayError::Foreign(shown.clone(), format!("not an MCAP file ({e})")))?;
     for m in stream {
         let m = match m {
