@@ -93,7 +93,11 @@ async fn config_get_put_and_refusals() {
     // A good one: swapped into the controller, then GET returns it.
     let r = srv.http("PUT", "/api/config", &[JSON, BEARER], &body).await;
     assert_eq!(r.status, 200, "{}", r.body);
-    assert_eq!(r.json(), new);
+    let v = r.json();
+    assert_eq!(v["config"], new);
+    // This server has no configuration file: the answer says the change lasts until restart.
+    assert_eq!(v["persisted"], false, "{v}");
+    assert!(v["note"].as_str().unwrap().contains("lost at restart"), "{v}");
     assert_eq!(srv.http("GET", "/api/config", &[], "").await.json(), new);
     assert_eq!(srv.fake.swap_count(), 1);
     // ... and /api/solve uses it: kappa 90 is now clipped to max_curvature 80.

@@ -54,7 +54,13 @@ pub fn serve(
         server::bind_to(&mut cfg, addr);
         cfg.validate().map_err(|e| CliError::Usage(format!("--bind: {e}")))?;
     }
-    let mut options = server::ServerOptions { max_clients: cfg.server.max_clients as usize, ..Default::default() };
+    let mut options = server::ServerOptions {
+        max_clients: cfg.server.max_clients as usize,
+        // Absolute, so that the answers of PUT /api/config name the file whatever the
+        // directory `serve` was started in.
+        config_file: config.map(|p| std::fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf())),
+        ..Default::default()
+    };
     // Every WebSocket client is a connection: keep room for REST requests beside them.
     options.max_connections = options.max_connections.max(options.max_clients + options.max_clients / 4 + 64);
     options.max_connections_per_address = options.max_connections_per_address.max(options.max_clients + 16);

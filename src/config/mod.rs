@@ -10,6 +10,7 @@
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use std::fmt;
 
+pub mod persist;
 pub mod validate;
 
 /// The compiled-in default configuration: the paper's Fig. 11 design on three drives at 1 kHz.
@@ -635,6 +636,10 @@ pub struct ServerConfig {
     /// Most WebSocket clients at once (operator and observers); more get HTTP 503.
     #[serde(default = "defaults::max_clients")]
     pub max_clients: u32,
+    /// Write a configuration accepted by `PUT /api/config` back into the `--config` file
+    /// (its comments kept, replaced atomically); off: a change made there lasts until restart.
+    #[serde(default)]
+    pub persist_config: bool,
 }
 
 impl Default for ServerConfig {
@@ -644,6 +649,7 @@ impl Default for ServerConfig {
             allowed_origins: vec!["http://127.0.0.1:8080".into(), "http://localhost:8080".into()],
             telemetry_hz: 30,
             max_clients: 128,
+            persist_config: false,
         }
     }
 }

@@ -98,6 +98,9 @@ pub struct ServerOptions {
     pub auth_burst: f64,
     /// ... and per second on average after that ([`auth::Backoff`]).
     pub auth_per_s: f64,
+    /// The `--config` file the configuration came from: where `PUT /api/config` writes an
+    /// accepted change back when `server.persist_config` is true (none: it cannot).
+    pub config_file: Option<PathBuf>,
 }
 
 impl Default for ServerOptions {
@@ -116,6 +119,7 @@ impl Default for ServerOptions {
             max_connections_per_address: 256,
             auth_burst: auth::AUTH_BURST,
             auth_per_s: auth::AUTH_RATE_PER_S,
+            config_file: None,
         }
     }
 }
@@ -198,6 +202,9 @@ struct Shared {
     /// refused (`stopped`) until it acknowledges with its own `stop`.
     token_stopped: AtomicU64,
     put_lock: tokio::sync::Mutex<()>,
+    /// Held by the blocking task that writes the configuration file, so that writes land in
+    /// the order of the changes even when one outlasts its request.
+    file_lock: Arc<std::sync::Mutex<()>>,
     conns: Arc<conn::Conns>,
     ws_slots: Arc<slots::WsSlots>,
     backoff: auth::Backoff,
@@ -232,6 +239,7 @@ impl AppState {
                 next_conn: AtomicU64::new(1),
                 token_stopped: AtomicU64::new(0),
                 put_lock: tokio::sync::Mutex::new(()),
+                file_lock: Arc::default(),
                 conns: conn::Conns::new(options.max_connections, options.max_connections_per_address),
                 ws_slots: slots::WsSlots::new(options.max_clients),
                 backoff: auth::Backoff::new(auth::BACKOFF_TABLE, options.auth_burst, options.auth_per_s),

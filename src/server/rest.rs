@@ -7,12 +7,12 @@
 
 use super::AppState;
 use super::port::SwapError;
-use crate::config::{Config, ConfigIssue};
+use crate::config::{Config, ConfigIssue, persist};
 use crate::model::Model;
 use crate::record::STOP_WAIT;
 use crate::wire::{
-    ErrorBody, FeasibilityDirection, FeasibilityLimits, ParseError, PlanarFeasibility, SolveOutput, SpatialFeasibility,
-    parse_object, requested_resolver, solve_object,
+    ConfigSaved, ErrorBody, FeasibilityDirection, FeasibilityLimits, ParseError, PlanarFeasibility, SolveOutput,
+    SpatialFeasibility, parse_object, requested_resolver, solve_object,
 };
 use axum::Router;
 use axum::body::Body;
@@ -29,6 +29,9 @@ use tower_http::trace::TraceLayer;
 
 /// Largest request body [bytes].
 const MAX_BODY: usize = 256 * 1024;
+/// How long `PUT /api/config` waits for the configuration file to be written: past it the
+/// answer says the write has not finished (a slow or hung disk holds only the file).
+const PERSIST_WAIT: std::time::Duration = std::time::Duration::from_secs(3);
 
 /// An API error: a status and a message for the client.
 #[derive(Debug)]
@@ -110,6 +113,8 @@ async fn get_config(State(state): State<AppState>) -> axum::Json<Config> {
 /// one is a 422 at its path), the same validation as the loader; a change of a key that
 /// cannot apply while the server runs is a 409 naming the keys, so GET never shows a value
 /// that is not in force; swapped into the controller first, stored only when it took it.
+/// Answers `{"config", "persisted", "note"}`: the change applies whether or not it could be
+/// written back to the configuration file ([`write_back`]), and the answer says which.
 async fn put_config(State(state): State<AppState>, headers: HeaderMap, body: String) -> Result<Response, ApiError> {
     let auth = headers.get(header::AUTHORIZATION).and_then(|v| v.to_str().ok());
     if !state.inner.token.matches_bearer(auth) {
@@ -118,7 +123,8 @@ async fn put_config(State(state): State<AppState>, headers: HeaderMap, body: Str
     }
     let cfg = Config::from_json_str(&body).map_err(|e| ApiError::InvalidConfig(e.issues()))?;
     let _guard = state.inner.put_lock.lock().await;
-    let restart = cfg.restart_only_changes(&state.config());
+    let running = state.config();
+    let restart = cfg.restart_only_changes(&running);
     if !restart.is_empty() {
         return Err(ApiError::Conflict(format!(
             "{} cannot change while the server runs: restart the server with the new configuration file",
@@ -131,7 +137,48 @@ async fn put_config(State(state): State<AppState>, headers: HeaderMap, body: Str
     })?;
     tracing::info!("configuration replaced");
     state.set_config(cfg.clone());
-    Ok(axum::Json(cfg).into_response())
+    let (persisted, note) = write_back(&state, &running, &cfg).await;
+    if persisted {
+        tracing::info!("configuration: {note}");
+    } else {
+        tracing::warn!("configuration: {note}");
+    }
+    Ok(axum::Json(ConfigSaved { config: &cfg, persisted, note }).into_response())
+}
+
+/// Write the change from `running` to `accepted` back into the `--config` file when
+/// `server.persist_config` is true in either (so the change that turns it on or off is
+/// written too); whether every changed value is now in the file, and the note that says so
+/// or why not. A write still unfinished after [`PERSIST_WAIT`] is answered as not written
+/// (it may still land); writes run one at a time, in the order of the changes.
+async fn write_back(state: &AppState, running: &Config, accepted: &Config) -> (bool, String) {
+    const LOST: &str = "the change applies now and is lost at restart";
+    let Some(path) = state.options().config_file.clone() else {
+        return (false, format!("not written to a file: the server runs without --config, so {LOST}"));
+    };
+    let shown = path.display().to_string();
+    if !(running.server.persist_config || accepted.server.persist_config) {
+        return (false, format!("not written to {shown}: server.persist_config is false, so {LOST}"));
+    }
+    let (running, accepted, lock) = (running.clone(), accepted.clone(), state.inner.file_lock.clone());
+    let job = tokio::task::spawn_blocking(move || {
+        let _one = lock.lock().unwrap_or_else(|e| e.into_inner());
+        persist::persist(&path, &running, &accepted)
+    });
+    match tokio::time::timeout(PERSIST_WAIT, job).await {
+        Ok(Ok(Ok(true))) => (true, format!("written to {shown}")),
+        Ok(Ok(Ok(false))) => (true, format!("nothing changed: {shown} needs no write")),
+        Ok(Ok(Err(e))) => (false, format!("not written: {e}; {LOST}")),
+        Ok(Err(_)) => (false, format!("not written to {shown}: the write failed; {LOST}")),
+        Err(_) => (
+            false,
+            format!(
+                "not written yet: the write to {shown} has not finished after {} s (a slow or hung disk; it may \
+                 still complete); {LOST} unless it does",
+                PERSIST_WAIT.as_secs()
+            ),
+        ),
+    }
 }
 
 fn bearer(state: &AppState, headers: &HeaderMap) -> Result<(), ApiError> {

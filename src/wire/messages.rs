@@ -108,6 +108,19 @@ pub struct ErrorBody<'a, I: Serialize> {
     pub issues: Option<I>,
 }
 
+/// The answer of a `PUT /api/config` the server took: the configuration now in force, and
+/// whether the change was written back to the configuration file (`server.persist_config`).
+#[derive(Serialize)]
+pub struct ConfigSaved<'a, C: Serialize> {
+    /// The configuration in force.
+    pub config: &'a C,
+    /// True when every value the change changed is in the `--config` file, so a restart
+    /// keeps it; false when it lasts only until the server stops.
+    pub persisted: bool,
+    /// What happened to the file, for a person: where it was written, or why not.
+    pub note: String,
+}
+
 /// What every feasibility answer carries.
 #[derive(Clone, Copy, Serialize)]
 pub struct FeasibilityLimits {

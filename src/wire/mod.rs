@@ -18,7 +18,7 @@ pub use command::{
     TipCommand, parse_any_command, parse_command, parse_displacements, parse_object, parse_script,
 };
 pub use messages::{
-    AuthReply, ErrorBody, ErrorMsg, FeasibilityDirection, FeasibilityLimits, Hello, LeaseLost, LoopReport,
+    AuthReply, ConfigSaved, ErrorBody, ErrorMsg, FeasibilityDirection, FeasibilityLimits, Hello, LeaseLost, LoopReport,
     Percentiles as PercentilesJson, PlanarFeasibility, RecordingCost, SpatialFeasibility, Stopped,
 };
 pub use output::{ForwardOutput, LineError, SolveLineError, SolveOutput, requested_resolver, solve_line, solve_object};
