@@ -386,6 +386,8 @@ async function captureRest(base, spatial, sections = false) {
     return r.json();
   };
   const unauthorized = await put(config, false, 401);
+  const saved = await put(config, true, 200);
+  assert.equal(saved.persisted, false, `this server's file has persist_config off: ${JSON.stringify(saved).slice(-300)}`);
   const bad = structuredClone(config);
   bad.manipulator.tendons[0].stiffness = -5;
   const invalid = await put(bad, true, 422);
@@ -397,7 +399,7 @@ async function captureRest(base, spatial, sections = false) {
   const kind = sections
     ? { config_sections: [config], feasibility_sections: [feas], [spatial ? "feasibility_sections_spatial" : "feasibility_sections_planar"]: [feas] }
     : { config: [config], feasibility: [feas], [spatial ? "feasibility_spatial" : "feasibility_planar"]: [feas] };
-  return { ...kind, state: [st], http_error: [unauthorized, invalid, conflict], config_error: [invalid], workspace: [workspace] };
+  return { ...kind, state: [st], http_error: [unauthorized, invalid, conflict], config_error: [invalid], config_saved: [saved], workspace: [workspace] };
 }
 
 /**
@@ -715,6 +717,11 @@ test("the operator message follows the state: lease_held is not a wrong token, s
   assert.deepEqual(second.errors, []);
   await second.page.close();
 
+  // A save the server took says whether a restart keeps it: this server's file has
+  // server.persist_config = false, so it does not, and the page says why.
+  await page.click("#config-save");
+  await page.waitForFunction(() => /^Applied at the next cycle boundary; NOT kept at restart: not written to .*server\.persist_config is false/.test(document.querySelector("#config-msg").textContent));
+
   // "Not saved" belongs to the form it was about: Reload takes it away.
   await page.fill('input[name="manipulator.tendons[0].stiffness"]', "-5");
   await page.click("#config-save");
@@ -728,6 +735,24 @@ test("the operator message follows the state: lease_held is not a wrong token, s
   await page.waitForFunction(() => !/You have control/.test(document.querySelector("#op-msg").textContent), null, { timeout: 10000 });
   assert.deepEqual(errors.filter((e) => !/status of 422|ERR_CONNECTION_REFUSED|WebSocket connection|Failed to fetch|status of 5/.test(e)), []);
   await page.close();
+});
+
+test("with server.persist_config, a save from the form is written to the file and the page says so", async () => {
+  const persist = (t) => t.replace(/^max_clients = .*$/m, (l) => `${l}\npersist_config = true`);
+  const { base, proc } = await startServer("minimax", undefined, { edit: persist });
+  const file = proc.spawnargs[proc.spawnargs.indexOf("--config") + 1];
+  const { page, errors } = await openPage(base);
+  await page.waitForSelector('[data-tendon="flexor"]');
+  await takeControl(page);
+  await page.fill('input[name="controller.max_curvature"]', "90");
+  await page.click("#config-save");
+  await page.waitForFunction(() => /^Applied at the next cycle boundary; kept at restart \(written to .*\)\.$/.test(document.querySelector("#config-msg").textContent));
+  const text = readFileSync(file, "utf8");
+  assert.match(text, /^max_curvature = 90\.0 .*# /m, "written in place, its comment kept");
+  assert.equal((await (await fetch(`${base}/api/config`)).json()).controller.max_curvature, 90);
+  assert.deepEqual(errors, []);
+  await page.close();
+  await stopServer(proc);
 });
 
 test("instruments: the shape is to scale with a mm bar, the mount at the base, tendons marked; eps axis labelled; no -0.000", async () => {

@@ -1,6 +1,7 @@
 // The configuration form: every scalar (and array) of GET /api/config as an input named by
 // its key path; Save sends the whole document back with PUT and shows each 422 issue beside
-// its field.
+// its field, and after a save the server took, whether it is kept at restart (written to
+// the configuration file) or not and why.
 
 import * as F from "./fields.js";
 import { $ } from "./dom.js";
@@ -91,16 +92,16 @@ export async function saveConfig(base, token, reload, note) {
     headers: { "content-type": "application/json", authorization: `Bearer ${token}` },
     body,
   });
-  if (r.ok) {
-    await reload();
-    note("Saved: applied at the next cycle boundary.");
-    return;
-  }
   let j = {};
   try {
     j = await r.json();
   } catch (e) {
     /* empty */
+  }
+  if (r.ok) {
+    await reload();
+    note(`Applied at the next cycle boundary; ${F.savedText(j)}.`);
+    return;
   }
   const error = F.httpError.error(j);
   if (r.status === 401) note("Not saved: the operator token is required (enter it above).");

@@ -26,6 +26,7 @@ export const SOURCES = {
   feasibility_spatial: "GET /api/feasibility of a spatial design",
   http_error: "an HTTP error body (401, 409, 422 of PUT /api/config; 401, 409, 422 of POST /api/recording)",
   config_error: "the 422 body of PUT /api/config with an invalid configuration",
+  config_saved: "the 200 body of PUT /api/config (the configuration in force, and whether it was written to the file)",
   telemetry_sections: "WebSocket telemetry (and GET /api/state) of a design of several sections",
   config_sections: "GET /api/config of a design of several sections",
   feasibility_sections: "GET /api/feasibility of a design of several sections, both kinds",
@@ -394,6 +395,24 @@ export const feasibilitySpatial = {
 export const httpError = {
   error: field("http_error", "error"),
 };
+
+export const configSaved = {
+  /** True when the change is in the server's configuration file (it survives a restart). */
+  persisted: field("config_saved", "persisted"),
+  /** Where it was written, or why not, for a person. */
+  note: field("config_saved", "note"),
+};
+
+/**
+ * What a PUT the server took means for a restart, in one sentence for the page: written
+ * to the file, or applied until the server stops and why.
+ */
+export function savedText(j) {
+  const note = configSaved.note(j);
+  if (configSaved.persisted(j) === true) return `kept at restart (${note || "written to the configuration file"})`;
+  if (configSaved.persisted(j) === false) return `NOT kept at restart: ${note || "not written to the configuration file"}`;
+  return "the server did not say whether it is kept at restart";
+}
 
 export const configError = {
   issues: list("config_error", "issues"),

@@ -212,7 +212,7 @@ async function change(want, known) {
     setConfigFeedback(want);
     const input = document.querySelector('#config-form input[name="controller.feedback"]');
     if (input) input.value = want;
-    setFeedbackWant(want, performance.now());
+    setFeedbackWant(want, performance.now(), F.savedText(j));
     state.feedbackNote = null;
   } catch (e) {
     note(`Feedback not changed: the server did not answer (${e.message}).`, true, known);
@@ -263,7 +263,8 @@ export function renderFeedback(now) {
   const w = state.feedbackWant;
   let pending = "";
   if (w && mode === w.mode) {
-    setFeedbackNote(w.mode === "integral" ? "Feedback on: telemetry shows integral." : "Feedback off: telemetry shows off.", false, w.mode, now);
+    const said = w.mode === "integral" ? "Feedback on: telemetry shows integral" : "Feedback off: telemetry shows off";
+    setFeedbackNote(w.saved ? `${said}; ${w.saved}.` : `${said}.`, false, w.mode, now);
     setFeedbackWant(null);
   } else if (w) {
     const said = typeof mode === "string" ? `still shows "${mode}"` : "has not shown it";

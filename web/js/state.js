@@ -348,9 +348,12 @@ export function setFeedbackBusy(b) {
   state.feedbackBusy = b;
 }
 
-/** The server took feedback = `mode` at `now` (null: nothing awaited). */
-export function setFeedbackWant(mode, now) {
-  state.feedbackWant = mode ? { mode, at: now } : null;
+/**
+ * The server took feedback = `mode` at `now` (null: nothing awaited); `saved`: what its
+ * answer said about a restart (configSaved's savedText).
+ */
+export function setFeedbackWant(mode, now, saved = "") {
+  state.feedbackWant = mode ? { mode, at: now, saved } : null;
 }
 
 /** The feedback switch's note, about telemetry's feedback mode `mode`. */
