@@ -138,7 +138,8 @@ async fn put_config(State(state): State<AppState>, headers: HeaderMap, body: Str
     tracing::info!("configuration replaced");
     state.set_config(cfg.clone());
     let (persisted, note) = write_back(&state, &running, &cfg).await;
-    if persisted {
+    // A write that was wanted and did not happen is a warning; persistence off is a choice.
+    if persisted || !(running.server.persist_config || cfg.server.persist_config) {
         tracing::info!("configuration: {note}");
     } else {
         tracing::warn!("configuration: {note}");
