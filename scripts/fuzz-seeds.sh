@@ -75,12 +75,13 @@ for b in target/release/tendon-teleop target/debug/tendon-teleop; do
 done
 if [ -n "$bin" ]; then
   if [ ! -s "$c/replay/data-track.mcap" ]; then
-    printf '{"t": 0, "kappa": [20, 0]}\n{"t": 0.02, "kappa": [40, 10]}\n' >"$c/replay/.script.jsonl"
-    "$bin" play --config config/catheter.toml --seconds 0.04 --record "$c/replay/data-track.mcap" \
-      "$c/replay/.script.jsonl" >/dev/null
+    printf '{"t": 0, "kappa": [20, 0]}\n{"t": 0.005, "kappa": [40, 10]}\n' >"$c/replay/.script.jsonl"
+    "$bin" play --config config/catheter.toml --can virtual --seconds 0.05 --record "$c/replay/data-track.mcap" \
+      "$c/replay/.script.jsonl" >/dev/null ||
+      echo "fuzz-seeds: play --record failed: the replay corpus starts empty"
     rm -f "$c/replay/.script.jsonl"
   fi
 else
-  echo "fuzz-seeds: no tendon-teleop binary built: the replay corpus has only its committed seeds"
+  echo "fuzz-seeds: no tendon-teleop binary built: the replay corpus starts empty"
 fi
 echo "fuzz-seeds: $(find $c -type f | wc -l) seeds in $c"
