@@ -6,7 +6,7 @@
 //! messages' keys, in first-seen order; a value a message lacks is an empty cell. The
 //! `/scene` channel (Foxglove drawing primitives) is left out: `/telemetry` has its q.
 
-use super::replay::{ReplayError, read_bounded};
+use super::replay::{ReplayError, messages, read_bounded};
 use serde_json::Value;
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -61,13 +61,11 @@ fn cell(s: &str) -> String {
 pub fn export(path: &Path, dir: &Path) -> Result<Exported, ReplayError> {
     let shown = path.display().to_string();
     let bytes = read_bounded(path)?;
-    let stream = mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
-        .map_err(|e| ReplayError::Foreign(shown.clone(), format!("not an MCAP file ({e})")))?;
     // Per channel: the column order, and the rows as key -> value.
     let mut tables: BTreeMap<&str, Table> = BTreeMap::new();
     let mut truncated = None;
     let mut read = 0u64;
-    for m in stream {
+    for m in messages(&bytes) {
         let m = match m {
             Ok(m) => m,
             Err(e) => {
@@ -76,7 +74,7 @@ pub fn export(path: &Path, dir: &Path) -> Result<Exported, ReplayError> {
             }
         };
         read += 1;
-        let Some(&(topic, _)) = CHANNELS.iter().find(|(t, _)| *t == m.channel.topic) else { continue };
+        let Some(&(topic, _)) = CHANNELS.iter().find(|(t, _)| *t == &*m.topic) else { continue };
         let Ok(v) = serde_json::from_slice::<Value>(&m.data) else { continue };
         let mut cells = vec![("log_time_ns".to_string(), m.log_time.to_string())];
         flatten("", &v, &mut cells);

@@ -26,6 +26,9 @@ use std::sync::atomic::AtomicBool;
 
 /// The largest recording `replay` and `export` read [bytes] (it is read whole).
 pub const MAX_FILE: u64 = 4 << 30;
+/// The largest chunk, and record, `replay` and `export` read [bytes] (the recorder's chunks
+/// are 1 MiB uncompressed).
+pub const MAX_RECORD: usize = 64 << 20;
 
 /// Why a recording cannot be read or replayed.
 #[derive(Debug, thiserror::Error)]
@@ -88,9 +91,7 @@ pub fn read(path: &Path) -> Result<Recording, ReplayError> {
 pub fn read_bytes(bytes: &[u8]) -> Result<Recording, ReplayError> {
     let shown = String::from("the recording");
     let mut rec = Recording::default();
-    let stream = mcap::MessageStream::new_with_options(bytes, mcap::read::Options::IgnoreEndMagic.into())
-        .map_err(|e| ReplayError::Foreign(shown.clone(), format!("not an MCAP file ({e})")))?;
-    for m in stream {
+    for m in messages(bytes) {
         let m = match m {
             Ok(m) => m,
             Err(e) => {
@@ -101,7 +102,7 @@ pub fn read_bytes(bytes: &[u8]) -> Result<Recording, ReplayError> {
         rec.messages += 1;
         let Ok(v) = serde_json::from_slice::<Value>(&m.data) else { continue };
         let cycle = v.get("cycle").and_then(Value::as_u64).unwrap_or(0);
-        match m.channel.topic.as_str() {
+        match &*m.topic {
             "/telemetry" => {
                 let t_ns = v.get("t_ns").and_then(Value::as_u64).unwrap_or(0);
                 let get = |k: &str| v.get(k).cloned().unwrap_or(Value::Null);
@@ -138,6 +139,72 @@ pub fn read_bytes(bytes: &[u8]) -> Result<Recording, ReplayError> {
         return Err(ReplayError::Foreign(shown, format!("not an MCAP file with messages ({why})")));
     }
     Ok(rec)
+}
+
+/// One message of a recording: its channel's topic, its log time [ns] and its payload.
+pub(super) struct Msg {
+    /// The channel's topic (`/telemetry`, ...).
+    pub topic: std::sync::Arc<str>,
+    /// Log time [ns].
+    pub log_time: u64,
+    /// The payload (JSON).
+    pub data: Vec<u8>,
+}
+
+/// The messages of the MCAP file `bytes` (its end magic not required: a file cut short
+/// gives what it holds, then the error), read as `mcap::MessageStream` reads them but with
+/// every chunk and record bounded by [`MAX_RECORD`]: mcap 0.24's stream bounds neither, so
+/// a damaged length made it allocate what the length said (exabytes) and abort the process.
+/// The first error ends the stream.
+pub(super) fn messages(bytes: &[u8]) -> impl Iterator<Item = Result<Msg, mcap::McapError>> + '_ {
+    use mcap::records::Record;
+    use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
+    let mut reader = LinearReader::new_with_options(
+        LinearReaderOptions::default()
+            .with_record_length_limit(MAX_RECORD)
+            .with_skip_end_magic(true)
+            .with_validate_chunk_crcs(true),
+    );
+    let mut rest = bytes;
+    let mut topics: std::collections::HashMap<u16, std::sync::Arc<str>> = Default::default();
+    let mut done = false;
+    std::iter::from_fn(move || {
+        if done {
+            return None;
+        }
+        while let Some(event) = reader.next_event() {
+            let record = match event {
+                Ok(LinearReadEvent::ReadRequest(need)) => {
+                    let n = need.min(rest.len());
+                    reader.insert(n).copy_from_slice(&rest[..n]);
+                    reader.notify_read(n);
+                    rest = &rest[n..];
+                    continue;
+                }
+                Ok(LinearReadEvent::Record { data, opcode }) => mcap::parse_record(opcode, data),
+                Err(e) => Err(e),
+            };
+            match record {
+                Ok(Record::Channel(c)) => {
+                    topics.insert(c.id, c.topic.into());
+                }
+                Ok(Record::Message { header, data }) => {
+                    done = !topics.contains_key(&header.channel_id);
+                    return Some(match topics.get(&header.channel_id) {
+                        Some(t) => Ok(Msg { topic: t.clone(), log_time: header.log_time, data: data.into_owned() }),
+                        None => Err(mcap::McapError::UnknownChannel(header.sequence, header.channel_id)),
+                    });
+                }
+                Ok(_) => {}
+                Err(e) => {
+                    done = true;
+                    return Some(Err(e));
+                }
+            }
+        }
+        done = true;
+        None
+    })
 }
 
 /// The whole file, refusing one over [`MAX_FILE`].
