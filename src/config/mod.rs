@@ -10,6 +10,7 @@
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use std::fmt;
 
+pub mod persist;
 pub mod validate;
 
 /// The compiled-in default configuration: the paper's Fig. 11 design on three drives at 1 kHz.
@@ -644,6 +645,10 @@ pub struct ServerConfig {
     /// relative to the working directory unless absolute; created at the server's start.
     #[serde(default = "defaults::recordings_dir")]
     pub recordings_dir: String,
+    /// Write a configuration accepted by `PUT /api/config` back into the `--config` file
+    /// (its comments kept, replaced atomically); off: a change made there lasts until restart.
+    #[serde(default)]
+    pub persist_config: bool,
 }
 
 impl Default for ServerConfig {
@@ -654,6 +659,7 @@ impl Default for ServerConfig {
             telemetry_hz: 30,
             max_clients: 128,
             recordings_dir: "recordings".into(),
+            persist_config: false,
         }
     }
 }

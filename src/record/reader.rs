@@ -143,13 +143,30 @@ where
 /// [`MAX_FILE`], start as an MCAP file and hold a message; past that, a file cut short or
 /// damaged gives the messages before the damage and says where it stopped
 /// ([`Pass::truncated`]); a chunk or record over [`MAX_CHUNK`] is [`ReplayError::TooLarge`].
-pub fn messages<F>(path: &Path, mut handle: F) -> Result<Pass, ReplayError>
+pub fn messages<F>(path: &Path, handle: F) -> Result<Pass, ReplayError>
 where
     F: FnMut(&str, u64, &[u8]) -> Result<(), ReplayError>,
 {
     let shown = path.display().to_string();
-    let mut file = std::fs::File::open(path).map_err(|e| ReplayError::Read(shown.clone(), e.to_string()))?;
+    let file = std::fs::File::open(path).map_err(|e| ReplayError::Read(shown.clone(), e.to_string()))?;
     let file_len = file.metadata().map_err(|e| ReplayError::Read(shown.clone(), e.to_string()))?.len();
+    messages_from(file, file_len, shown, handle)
+}
+
+/// [`messages`] of a recording already in memory (the fuzz target's way in); its errors
+/// call it "the recording".
+pub fn messages_of_bytes<F>(bytes: &[u8], handle: F) -> Result<Pass, ReplayError>
+where
+    F: FnMut(&str, u64, &[u8]) -> Result<(), ReplayError>,
+{
+    messages_from(bytes, bytes.len() as u64, "the recording".to_string(), handle)
+}
+
+fn messages_from<R, F>(mut file: R, file_len: u64, shown: String, mut handle: F) -> Result<Pass, ReplayError>
+where
+    R: Read,
+    F: FnMut(&str, u64, &[u8]) -> Result<(), ReplayError>,
+{
     if file_len > MAX_FILE {
         return Err(ReplayError::Read(shown, format!("{file_len} bytes, over the {MAX_FILE} this tool reads")));
     }

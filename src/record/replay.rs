@@ -93,8 +93,23 @@ pub struct Recording {
 /// what could be read and says where it stopped.
 pub fn read(path: &Path) -> Result<Recording, ReplayError> {
     let shown = path.display().to_string();
+    read_with(shown, |handle| super::reader::messages(path, handle))
+}
+
+/// [`read`] of a recording already in memory; its errors call it "the recording".
+pub fn read_bytes(bytes: &[u8]) -> Result<Recording, ReplayError> {
+    read_with("the recording".into(), |handle| super::reader::messages_of_bytes(bytes, handle))
+}
+
+/// A message handler of [`super::reader::messages`].
+type Handler<'a> = &'a mut dyn FnMut(&str, u64, &[u8]) -> Result<(), ReplayError>;
+
+fn read_with(
+    shown: String,
+    pass: impl FnOnce(Handler<'_>) -> Result<super::reader::Pass, ReplayError>,
+) -> Result<Recording, ReplayError> {
     let mut rec = Recording::default();
-    let pass = super::reader::messages(path, |topic, _, data| {
+    let pass = pass(&mut |topic, _, data| {
         let Ok(v) = serde_json::from_slice::<Value>(data) else { return Ok(()) };
         let cycle = v.get("cycle").and_then(Value::as_u64).unwrap_or(0);
         match topic {
