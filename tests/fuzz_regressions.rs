@@ -58,7 +58,7 @@ fn replay_a_record_claiming_exabytes_is_an_error_not_an_abort() {
     }
     // A length within the bound is no error by itself: the chunk then ends early.
     let mut within = mcap_head();
-    within.extend(chunk_with_a_record_of(MAX_RECORD as u64));
+    within.extend(chunk_with_a_record_of(MAX_RECORD));
     assert!(read_bytes(&within).is_err(), "a chunk cut short has no messages");
     // The binary: one line, exit code 2, for replay and export alike.
     let dir = tempfile::tempdir().unwrap();
