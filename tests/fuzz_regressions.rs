@@ -4,6 +4,8 @@
 mod common;
 
 use common::run_binary;
+use tendon_teleop::config::Config;
+use tendon_teleop::model::{IkOptions, Model, Q, ik};
 use tendon_teleop::record::replay::{MAX_RECORD, ReplayError, read_bytes};
 
 /// An MCAP file's opening: the magic, then a header record (empty profile and library).
@@ -71,4 +73,18 @@ fn replay_a_record_claiming_exabytes_is_an_error_not_an_abort() {
         assert_eq!(err.lines().count(), 1, "{args:?}: {err}");
         assert!(err.contains("damaged.mcap") && err.contains("8007514634332435064"), "{args:?}: {err}");
     }
+}
+
+/// fuzz target `ik`, crash-222e19c8: a finite target 2.2e173 m away gave `error: inf`, the
+/// distance's sum of squares having overflowed (the solver itself stayed within its cap).
+/// Now the distance is finite for every finite target, and the solve as bounded as ever.
+#[test]
+fn ik_a_target_at_1e173_m_has_a_finite_distance() {
+    let mut model = Model::from_config(&Config::default_config(), None).unwrap();
+    let target = [0.0, -1.537_328_177_604_341_9e173, -1.537_328_181_705_375e173];
+    let r = ik(&mut model, target, &Q::planar(0.0, 0.0));
+    let want = (target[1].abs() / 1e173).hypot(target[2].abs() / 1e173) * 1e173;
+    assert!(r.error.is_finite() && (r.error - want).abs() <= 1e-12 * want, "{r:?}");
+    assert!(!r.reached && r.iterations <= IkOptions::default().max_iter, "{r:?}");
+    assert!(r.q.as_slice().iter().chain(&r.tip).all(|v| v.is_finite()), "{r:?}");
 }

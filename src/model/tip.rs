@@ -358,8 +358,19 @@ fn scale(a: Vec3, s: f64) -> Vec3 {
     [a[0] * s, a[1] * s, a[2] * s]
 }
 
+/// The Euclidean length of `a`, finite for every finite `a` (the sum of squares overflows
+/// past 1.3e154 m: then it is taken on `a` scaled by its largest component).
 fn norm(a: Vec3) -> f64 {
-    (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt()
+    let s = a[0] * a[0] + a[1] * a[1] + a[2] * a[2];
+    if s.is_finite() {
+        return s.sqrt();
+    }
+    let m = a[0].abs().max(a[1].abs()).max(a[2].abs());
+    if !m.is_finite() {
+        return m;
+    }
+    let (x, y, z) = (a[0] / m, a[1] / m, a[2] / m);
+    m * (x * x + y * y + z * z).sqrt()
 }
 
 fn mul_v(r: &Mat3, v: Vec3) -> Vec3 {
