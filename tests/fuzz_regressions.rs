@@ -4,6 +4,8 @@
 mod common;
 
 use common::run_binary;
+use tendon_teleop::config::Config;
+use tendon_teleop::model::{IkOptions, Model, Q, ik};
 use tendon_teleop::record::reader::MAX_CHUNK as MAX_RECORD;
 use tendon_teleop::record::replay::{ReplayError, read_bytes};
 
@@ -72,4 +74,18 @@ fn replay_a_record_claiming_exabytes_is_an_error_not_an_abort() {
         assert_eq!(err.lines().count(), 1, "{args:?}: {err}");
         assert!(err.contains("damaged.mcap") && err.contains("a record longer than its chunk"), "{args:?}: {err}");
     }
+}
+
+/// fuzz target `ik`, crash-222e19c8: a finite target 2.2e173 m away gave `error: inf`, the
+/// distance's sum of squares having overflowed (the solver itself stayed within its cap).
+/// Now the distance is finite for every finite target, and the solve as bounded as ever.
+#[test]
+fn ik_a_target_at_1e173_m_has_a_finite_distance() {
+    let mut model = Model::from_config(&Config::default_config(), None).unwrap();
+    let target = [0.0, -1.537_328_177_604_341_9e173, -1.537_328_181_705_375e173];
+    let r = ik(&mut model, target, &Q::planar(0.0, 0.0));
+    let want = (target[1].abs() / 1e173).hypot(target[2].abs() / 1e173) * 1e173;
+    assert!(r.error.is_finite() && (r.error - want).abs() <= 1e-12 * want, "{r:?}");
+    assert!(!r.reached && r.iterations <= IkOptions::default().max_iter, "{r:?}");
+    assert!(r.q.as_slice().iter().chain(&r.tip).all(|v| v.is_finite()), "{r:?}");
 }
