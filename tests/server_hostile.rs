@@ -670,6 +670,12 @@ async fn websocket_token_guessing_is_backed_off_per_address() {
         loop {
             send_json(&mut ws, &json!({"type": "auth", "token": "wrong-guess-000000000"})).await;
             let Some(r) = reply(&mut ws, Duration::from_secs(2)).await else { break };
+            // Refusals of unchecked tokens do not close the connection, so a fast guesser
+            // meets the message rate too: dropped unread, no auth reply.
+            if r["code"] == "rate_limited" && r["message"] == "too many messages; this one was dropped" {
+                limited += 1;
+                continue;
+            }
             assert_eq!(r, json!({"type": "auth", "ok": false, "role": "observer"}));
             let Some(e) = reply(&mut ws, Duration::from_secs(2)).await else { break };
             match e["code"].as_str() {
