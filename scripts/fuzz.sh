@@ -4,8 +4,9 @@
 # when any target crashes (a panic, a failed assertion, a timeout or running out of
 # memory), naming the target; the input that did it is left in fuzz/artifacts/<target>/
 # (reproduce: cargo +nightly fuzz run <target> fuzz/artifacts/<target>/<file>).
-# FUZZ_TARGETS="wire ik" runs only those. Each target prints one summary line:
+# FUZZ_TARGETS="wire ik" runs only those, FUZZ_SKIP="replay" all but those. Each target prints one summary line:
 #   fuzz <target>: <executions> executions in <s> s, corpus <n> inputs, <findings> findings
+# (<findings>: the files in fuzz/artifacts/<target>/, earlier runs' included).
 # Needs cargo-fuzz (installed when missing) and, for AddressSanitizer, the nightly toolchain.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -13,6 +14,12 @@ export CARGO_TERM_COLOR=never
 secs=${FUZZ_SECONDS:-30}
 all="wire config_toml config_json replay identify_csv can_frames ik"
 targets=${FUZZ_TARGETS:-$all}
+# FUZZ_SKIP="replay": targets left out, each said (a target with an open finding, see the
+# README's "Fuzzing"), so that the others still gate.
+for t in ${FUZZ_SKIP:-}; do
+  targets=$(echo " $targets " | sed "s/ $t / /")
+  echo "fuzz $t: SKIPPED (FUZZ_SKIP)"
+done
 
 # AddressSanitizer needs the nightly toolchain; where it is missing and cannot be
 # installed, the targets run on stable without a sanitizer (-s none), which still finds
@@ -54,9 +61,12 @@ for t in $targets; do
   took=$(sed -n 's/^Done [0-9]* runs in \([0-9]*\) second.*/\1/p' "$log" | tail -1)
   corpus=$(find "fuzz/corpus/$t" -type f | wc -l)
   findings=$(find "fuzz/artifacts/$t" -type f | wc -l)
-  echo "fuzz $t: ${runs:-?} executions in ${took:-$secs} s, corpus $corpus inputs, $findings findings"
-  if [ "$status" != 0 ]; then
-    echo "fuzz $t FAILED (exit $status); the end of its log:"
+  if [ "$status" = 0 ]; then
+    echo "fuzz $t: ${runs:-?} executions in ${took:-$secs} s, corpus $corpus inputs, $findings findings"
+  else
+    echo "fuzz $t: crashed after ${runs:-?} executions, corpus $corpus inputs, $findings findings"
+    echo "fuzz $t FAILED (exit $status): what failed, then the end of its log:"
+    grep -a -m1 -A3 "panicked at\|ERROR: AddressSanitizer\|ERROR: libFuzzer" "$log" || true
     tail -n 40 "$log"
     failed+=("$t")
   fi
