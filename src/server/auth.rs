@@ -47,18 +47,9 @@ impl Token {
     /// printed once on stderr so the operator can paste it into the dashboard. A set token
     /// shorter than [`MIN_TOKEN_CHARS`] is refused with one line saying so (not the token).
     pub fn from_env_or_generate() -> Result<Token, String> {
-        match std::env::var(TOKEN_ENV) {
-            Ok(v) if !v.trim().is_empty() => {
-                let n = v.trim().chars().count();
-                if n < MIN_TOKEN_CHARS {
-                    return Err(format!(
-                        "{TOKEN_ENV} has {n} characters; it must have at least {MIN_TOKEN_CHARS} \
-                         (use a long random token, or unset it to have one generated)"
-                    ));
-                }
-                Ok(Token::new(v.trim()))
-            }
-            _ => {
+        match Token::from_env(TOKEN_ENV, "have one generated")? {
+            Some(t) => Ok(t),
+            None => {
                 let t = Token::generate();
                 eprintln!("operator token: {} (set {TOKEN_ENV} to choose one)", t.0);
                 Ok(t)
@@ -70,18 +61,26 @@ impl Token {
     /// blank (WebSocket sensors are then refused); one shorter than [`MIN_TOKEN_CHARS`], or
     /// equal to the operator's `operator` token, is refused with one line saying so.
     pub fn sensor_from_env(operator: &Token) -> Result<Option<Token>, String> {
-        match std::env::var(SENSOR_TOKEN_ENV) {
+        let t = Token::from_env(SENSOR_TOKEN_ENV, "refuse WebSocket sensors")?;
+        if t.as_ref().is_some_and(|t| operator.matches(&t.0)) {
+            return Err(format!(
+                "{SENSOR_TOKEN_ENV} equals the operator token: a tracker needs a credential of its own"
+            ));
+        }
+        Ok(t)
+    }
+
+    /// The token in environment variable `var`, trimmed; None when unset or blank. One
+    /// shorter than [`MIN_TOKEN_CHARS`] is refused in one line (not the token) saying that
+    /// unsetting it would `unset_does`.
+    fn from_env(var: &str, unset_does: &str) -> Result<Option<Token>, String> {
+        match std::env::var(var) {
             Ok(v) if !v.trim().is_empty() => {
                 let n = v.trim().chars().count();
                 if n < MIN_TOKEN_CHARS {
                     return Err(format!(
-                        "{SENSOR_TOKEN_ENV} has {n} characters; it must have at least {MIN_TOKEN_CHARS} \
-                         (use a long random token, or unset it to refuse WebSocket sensors)"
-                    ));
-                }
-                if operator.matches(v.trim()) {
-                    return Err(format!(
-                        "{SENSOR_TOKEN_ENV} equals the operator token: a tracker needs a credential of its own"
+                        "{var} has {n} characters; it must have at least {MIN_TOKEN_CHARS} \
+                         (use a long random token, or unset it to {unset_does})"
                     ));
                 }
                 Ok(Some(Token::new(v.trim())))
