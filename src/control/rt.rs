@@ -683,7 +683,7 @@ impl ControlCore {
         }
         self.take_pending();
         // The requests posted since the last cycle, in order (a fixed array: no allocation).
-        let mut taken = [Posted { request: Request::Stop, after_version: 0 }; REQUEST_QUEUE + 5];
+        let mut taken = [Posted { request: Request::Stop, after_version: 0 }; REQUEST_QUEUE + Request::ALL.len()];
         let mut n_taken = 0;
         while n_taken < REQUEST_QUEUE {
             match self.requests.pop() {
