@@ -3,7 +3,10 @@
 
 mod common;
 
-use common::run_binary;
+#[global_allocator]
+static A: common::Counting = common::Counting;
+
+use common::{counts_during, run_binary};
 use tendon_teleop::config::Config;
 use tendon_teleop::model::{IkOptions, Model, Q, ik};
 use tendon_teleop::record::reader::MAX_CHUNK as MAX_RECORD;
@@ -88,4 +91,30 @@ fn ik_a_target_at_1e173_m_has_a_finite_distance() {
     assert!(r.error.is_finite() && (r.error - want).abs() <= 1e-12 * want, "{r:?}");
     assert!(!r.reached && r.iterations <= IkOptions::default().max_iter, "{r:?}");
     assert!(r.q.as_slice().iter().chain(&r.tip).all(|v| v.is_finite()), "{r:?}");
+}
+
+/// fuzz target `replay`, oom-b9f5271c: a header record whose profile string claims
+/// 3 589 870 793 bytes made mcap's record parser reserve that much before reading it (an
+/// out-of-memory at libFuzzer's 2 GiB limit). Now only channels, messages and chunks are
+/// parsed, by hand within their record: the bytes asked of the allocator stay far below
+/// the claim.
+#[test]
+fn replay_a_string_claiming_gigabytes_is_not_reserved() {
+    let mut header = vec![0x89, b'M', b'C', b'A', b'P', b'0', b'\r', b'\n', 0x01];
+    header.extend_from_slice(&8u64.to_le_bytes());
+    header.extend_from_slice(&3_589_870_793u32.to_le_bytes()); // profile: its length ...
+    header.extend_from_slice(&[0; 4]); // ... and 4 bytes of it
+    // The same claim in a channel's topic, after a good header.
+    let mut channel = mcap_head();
+    channel.push(0x04);
+    channel.extend_from_slice(&12u64.to_le_bytes());
+    channel.extend_from_slice(&[1, 0, 0, 0]); // id 1, schema 0
+    channel.extend_from_slice(&3_589_870_793u32.to_le_bytes());
+    channel.extend_from_slice(&[b'/'; 4]);
+    for bytes in [header, channel] {
+        let mut result = None;
+        let asked = counts_during(|| result = Some(read_bytes(&bytes)));
+        assert!(result.unwrap().is_err(), "no messages");
+        assert!(asked.bytes < 1 << 20, "{} bytes asked for", asked.bytes);
+    }
 }

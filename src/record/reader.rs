@@ -12,7 +12,7 @@
 //! or damaged after some messages, gives what could be read and says where it stopped.
 
 use super::replay::ReplayError;
-use mcap::records::{Record, op};
+use mcap::records::op;
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
 use std::collections::HashMap;
 use std::io::Read;
@@ -58,30 +58,26 @@ where
         if in_chunk && opcode == op::CHUNK {
             return Err(Stop::Cut("a chunk inside a chunk".into()));
         }
-        let record = mcap::parse_record(opcode, body).map_err(|e| Stop::Cut(e.to_string()))?;
-        match record {
-            Record::Channel(c) => {
-                self.topics.insert(c.id, c.topic);
+        match parse(opcode, body).map_err(Stop::Cut)? {
+            Rec::Channel(id, topic) => {
+                self.topics.insert(id, topic);
             }
-            Record::Message { header, data } => {
-                let Some(topic) = self.topics.get(&header.channel_id) else {
-                    return Err(Stop::Cut(format!(
-                        "a message on channel {} before its channel record",
-                        header.channel_id
-                    )));
+            Rec::Message { channel, log_time, data } => {
+                let Some(topic) = self.topics.get(&channel) else {
+                    return Err(Stop::Cut(format!("a message on channel {channel} before its channel record")));
                 };
-                (self.handle)(topic, header.log_time, &data).map_err(Stop::Refuse)?;
+                (self.handle)(topic, log_time, data).map_err(Stop::Refuse)?;
                 self.count += 1;
             }
-            Record::Chunk { header, data } => self.chunk(shown, &header, &data)?,
-            _ => {}
+            Rec::Chunk(header, data) => self.chunk(shown, &header, data)?,
+            Rec::Other => {}
         }
         Ok(())
     }
 
     /// A chunk: its declared size checked, decompressed into at most that many bytes, its
     /// records read in order.
-    fn chunk(&mut self, shown: &str, header: &mcap::records::ChunkHeader, data: &[u8]) -> Result<(), Stop> {
+    fn chunk(&mut self, shown: &str, header: &ChunkHeader, data: &[u8]) -> Result<(), Stop> {
         let declared = header.uncompressed_size;
         if declared > MAX_CHUNK {
             return Err(Stop::Refuse(ReplayError::TooLarge(
@@ -98,7 +94,7 @@ where
         let limit = declared + 1;
         let mut buf = Vec::with_capacity(limit as usize);
         let cut = |e: std::io::Error| Stop::Cut(format!("a {} chunk does not decompress: {e}", header.compression));
-        match header.compression.as_str() {
+        match header.compression {
             "" => buf.extend_from_slice(&data[..data.len().min(limit as usize)]),
             "zstd" => {
                 zstd::stream::read::Decoder::with_buffer(data)
@@ -135,6 +131,71 @@ where
             rest = tail;
         }
         Ok(())
+    }
+}
+
+/// What a pass takes from a record.
+enum Rec<'b> {
+    /// A channel: its id and topic.
+    Channel(u16, String),
+    /// A message: its channel, log time [ns] and payload.
+    Message { channel: u16, log_time: u64, data: &'b [u8] },
+    /// A chunk: its header and its (compressed) records.
+    Chunk(ChunkHeader<'b>, &'b [u8]),
+    /// Any other record (skipped unread).
+    Other,
+}
+
+/// What a chunk's header says.
+struct ChunkHeader<'b> {
+    uncompressed_size: u64,
+    compression: &'b str,
+}
+
+/// The channel, message or chunk record `body` of `opcode`, read by hand within the body:
+/// mcap's `parse_record` reserves a string's or a map's declared length (up to 4 GB) before
+/// it reads it, so one damaged length made it allocate gigabytes. A length that runs past
+/// its record ends the pass there; other records are skipped unread.
+fn parse(opcode: u8, body: &[u8]) -> Result<Rec<'_>, String> {
+    let name = match opcode {
+        op::CHANNEL => "channel",
+        op::MESSAGE => "message",
+        op::CHUNK => "chunk",
+        _ => return Ok(Rec::Other),
+    };
+    let short = || format!("a {name} record of {} bytes cut short inside it", body.len());
+    let at = |from: usize, n: usize| from.checked_add(n).and_then(|end| body.get(from..end)).ok_or_else(short);
+    let u16_at = |from| at(from, 2).map(|b| u16::from_le_bytes([b[0], b[1]]));
+    let u32_at = |from| at(from, 4).map(|b| u32::from_le_bytes(b.try_into().expect("4 bytes")));
+    let u64_at = |from| at(from, 8).map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes")));
+    let length = |n: u64| usize::try_from(n).map_err(|_| short());
+    match opcode {
+        op::CHANNEL => {
+            // id u16, schema id u16, topic (u32 length + bytes), ...
+            let id = u16_at(0)?;
+            let len = length(u64::from(u32_at(4)?))?;
+            let topic = std::str::from_utf8(at(8, len)?).map_err(|_| "a channel's topic is not UTF-8".to_string())?;
+            Ok(Rec::Channel(id, topic.to_string()))
+        }
+        op::MESSAGE => {
+            // channel u16, sequence u32, log time u64, publish time u64, data
+            let channel = u16_at(0)?;
+            let log_time = u64_at(6)?;
+            at(14, 8)?;
+            Ok(Rec::Message { channel, log_time, data: &body[22..] })
+        }
+        _ => {
+            // start u64, end u64, uncompressed size u64, crc u32, compression (u32 length +
+            // bytes), records (u64 length + bytes)
+            let uncompressed_size = u64_at(16)?;
+            let len = length(u64::from(u32_at(28)?))?;
+            let compression =
+                std::str::from_utf8(at(32, len)?).map_err(|_| "a chunk's compression is not UTF-8".to_string())?;
+            let from = 32 + len;
+            let records = length(u64_at(from)?)?;
+            let data = at(from + 8, records)?;
+            Ok(Rec::Chunk(ChunkHeader { uncompressed_size, compression }, data))
+        }
     }
 }
 

@@ -32,7 +32,10 @@ function config(port, resolver, file = "fig11.toml", edit = (t) => t) {
   // Pure sleep between cycles: a spinning SCHED_FIFO loop per server would starve the
   // browser on a 2-core machine.
   t = t.replace(/spin_margin_us = \d+/, "spin_margin_us = 0");
-  t = t.replace(/^(max_clients = .*)$/m, `$1\nrecordings_dir = ${JSON.stringify(join(dir, "recordings"))}`);
+  const recordings = `recordings_dir = ${JSON.stringify(join(dir, "recordings"))}`;
+  t = /^recordings_dir = /m.test(t)
+    ? t.replace(/^recordings_dir = .*$/m, recordings)
+    : t.replace(/^(max_clients = .*)$/m, `$1\n${recordings}`);
   t = edit(t);
   const p = join(dir, `${file.replace(/\.toml$/, "")}-${resolver}.toml`);
   writeFileSync(p, t);
@@ -1525,7 +1528,14 @@ async function watchTaskViews(page) {
       .map((e) => [e.id || `bar ${e.dataset.tendon}`, e.getBoundingClientRect().height.toFixed(1)]));
     const w = (window.__viewMoves = { first: box(), seen: 0, moves: [] });
     let last = w.first, lastH = heights();
+    const width = innerWidth;
     const check = () => {
+      // A full-page screenshot re-lays the page out at another viewport for its capture
+      // (innerWidth 1 here): those frames are the screenshot's, not the operator's.
+      if (innerWidth !== width) {
+        requestAnimationFrame(check);
+        return;
+      }
       w.seen++;
       const now = box(), h = heights();
       if (now !== last) {
