@@ -55,8 +55,8 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use tendon_teleop::config::Config;
 use tendon_teleop::control::probe::{Applied, CycleSnapshot};
-use tendon_teleop::control::rt::{monotonic_ns, sleep_until};
-use tendon_teleop::control::{Command, Controller, Probe};
+use tendon_teleop::control::realtime::{monotonic_ns, sleep_until};
+use tendon_teleop::control::{Command, Controller, Probe, StartOptions};
 use tendon_teleop::server::{self, AppState, ControlPort, LiveControl, LoopMetrics, ServerOptions, SwapError, Token};
 use tokio_tungstenite::tungstenite::Message;
 
@@ -333,7 +333,12 @@ fn main() {
 
     // Controller on the virtual rig, with the probe.
     let (bus, mut rig) = tendon_teleop::sim::virtual_rig(&cfg, None).expect("virtual rig");
-    let ctl = Controller::start_on(&cfg, bus, Some(rig.measured.clone()), rig.plant()).expect("controller starts");
+    let ctl = Controller::start(
+        &cfg,
+        bus,
+        StartOptions { measured: Some(rig.measured.clone()), plant: rig.plant(), ..Default::default() },
+    )
+    .expect("controller starts");
     let probe = Arc::new(Probe::new(1 << 16));
     assert!(ctl.attach_probe(probe.clone()));
     let port = Arc::new(LiveControl::new(ctl, &cfg));

@@ -13,7 +13,7 @@ mod common;
 use std::collections::BTreeMap;
 use tendon_teleop::can::cia402;
 use tendon_teleop::can::{BusError, CanBus, CanFrame, CandumpLine, LoggedBus, MultiBus, VirtualBus, VirtualNode};
-use tendon_teleop::control::{Command, ControlCore, FaultKind, State, rt};
+use tendon_teleop::control::{Command, ControlCore, FaultKind, Request, State};
 use tendon_teleop::sim::{Catheter, SimRig};
 use tendon_teleop::wire::SectionCommand;
 use tendon_teleop::{Config, Model};
@@ -44,7 +44,7 @@ fn node_of(f: &CanFrame) -> Option<u8> {
 struct Bench {
     cfg: Config,
     core: ControlCore,
-    link: std::sync::Arc<rt::Link>,
+    link: std::sync::Arc<tendon_teleop::control::Link>,
     rig: SimRig<MultiBus>,
     listeners: Vec<VirtualNode>,
     controls: Vec<tendon_teleop::can::NodeControl>,
@@ -180,7 +180,7 @@ fn a_silent_drive_on_the_third_bus_and_a_bus_error_on_the_second_are_faults() {
     for _ in 0..50 {
         b.cycle();
     }
-    b.link.request(rt::Request::Reset);
+    b.link.request(Request::Reset);
     b.until(State::Holding, 3000);
     b.controls[1].fail_send(Some(BusError::BusOff));
     b.until(State::Fault, 10);

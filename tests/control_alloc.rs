@@ -10,7 +10,7 @@
 mod common;
 
 use tendon_teleop::can::VirtualBus;
-use tendon_teleop::control::{Command, ControlCore, State, rt};
+use tendon_teleop::control::{Command, ControlCore, Request, State};
 use tendon_teleop::sim::Catheter;
 use tendon_teleop::sim::{Fault, SimRig};
 
@@ -54,14 +54,14 @@ fn ten_thousand_cycles_of_the_loop_body_allocate_nothing() {
         }
         match k {
             3000 => {
-                link.request(rt::Request::Stop);
+                link.request(Request::Stop);
             }
             5000 => {
                 handle.inject(2, Fault::Emcy(0x2310));
             }
             5500 => {
                 handle.clear(2);
-                link.request(rt::Request::Reset);
+                link.request(Request::Reset);
             }
             _ => {}
         }
@@ -98,7 +98,7 @@ fn ten_thousand_cycles_of_the_loop_body_allocate_nothing() {
 #[test]
 fn the_plant_and_the_feedback_loop_allocate_nothing() {
     let mut cfg = common::catheter_bench();
-    cfg.controller.feedback = tendon_teleop::config::Feedback::Integral;
+    cfg.controller.feedback = tendon_teleop::config::FeedbackMode::Integral;
     let bus = VirtualBus::new();
     let node = bus.node();
     let mut rig = SimRig::new(&cfg, bus.node());
@@ -153,10 +153,10 @@ fn the_loop_with_inverse_kinematics_allocates_nothing() {
         }
         match k {
             1500 => {
-                link.request(rt::Request::ClutchOut);
+                link.request(Request::ClutchOut);
             }
             1700 => {
-                link.request(rt::Request::ClutchIn);
+                link.request(Request::ClutchIn);
             }
             _ => {}
         }

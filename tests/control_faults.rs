@@ -16,7 +16,7 @@ use std::time::Duration;
 use tendon_teleop::Config;
 use tendon_teleop::can::cia402::{self, Message};
 use tendon_teleop::can::{BusError, CanBus, CanFrame, NodeControl, VirtualBus, VirtualNode};
-use tendon_teleop::control::{Command, ControlCore, Controller, Link, State, Telemetry};
+use tendon_teleop::control::{Command, ControlCore, Controller, Link, StartOptions, State, Telemetry};
 use tendon_teleop::sim::virtual_rig;
 use tendon_teleop::sim::{Fault, SimRig};
 
@@ -142,7 +142,7 @@ fn assert_reset_resumes(r: &mut Rig) {
     for _ in 0..50 {
         assert_eq!(r.cycle().state, State::Fault);
     }
-    r.link.request(tendon_teleop::control::rt::Request::Reset);
+    r.link.request(tendon_teleop::control::Request::Reset);
     let t = r.until("holding after reset", 2000, |t| t.state == State::Holding);
     assert!(t.faults.is_empty(), "faults cleared by a successful reset: {:?}", t.faults);
     // The command sent before the fault does not resume on its own; a new one does.
@@ -210,7 +210,7 @@ fn emcy_faults_within_three_cycles_and_only_reset_resumes() {
     assert_faulted(&r, &t, "emcy", possible_at);
     assert_eq!(t.faults.find(tendon_teleop::control::FaultKind::Emcy).unwrap().code, 0x2310);
     // The drive refuses a reset while its fault persists: still fault.
-    r.link.request(tendon_teleop::control::rt::Request::Reset);
+    r.link.request(tendon_teleop::control::Request::Reset);
     let t = r.until("fault again", 1000, |t| t.state == State::Fault && t.seq > possible_at + 5);
     assert_eq!(t.state, State::Fault);
     r.sim.handle().clear(2);
@@ -390,7 +390,7 @@ fn a_command_timeout_holds_without_a_fault_and_stop_holds() {
     r.command(-30.0, 0.1, 2);
     r.until("running again", 5, |t| t.state == State::Running);
     r.cycle();
-    r.link.request(tendon_teleop::control::rt::Request::Stop);
+    r.link.request(tendon_teleop::control::Request::Stop);
     let t = r.cycle();
     assert_eq!(t.state, State::Holding);
     let held = t.counts_cmd;
@@ -443,16 +443,21 @@ fn a_config_swap_never_makes_a_target_jump() {
 }
 
 /// A configuration built as `Controller::swap_config` builds it.
-fn pending(next: &Config) -> tendon_teleop::control::rt::Pending {
+fn pending(next: &Config) -> tendon_teleop::control::link::Pending {
     let model = tendon_teleop::model::Model::from_config(next, None).unwrap();
-    tendon_teleop::control::rt::Pending { model, params: tendon_teleop::control::Params::of(next) }
+    tendon_teleop::control::link::Pending { model, params: tendon_teleop::control::Params::of(next) }
 }
 
 #[test]
 fn the_real_thread_faults_on_emcy_and_resumes_after_reset() {
     let cfg = fig11();
     let (bus, mut rig) = virtual_rig(&cfg, None).unwrap();
-    let ctl = Controller::start_on(&cfg, bus, Some(rig.measured.clone()), rig.plant()).unwrap();
+    let ctl = Controller::start(
+        &cfg,
+        bus,
+        StartOptions { measured: Some(rig.measured.clone()), plant: rig.plant(), ..Default::default() },
+    )
+    .unwrap();
     let wait = |what: &str, f: &dyn Fn(&Telemetry) -> bool| common::wait_for(&ctl, what, Duration::from_secs(20), f);
     wait("holding", &|t| t.state == State::Holding);
     ctl.command(Command::new([30.0, 0.0], Some(0.1), 1));
@@ -546,7 +551,7 @@ fn a_target_beyond_i32_holds_and_is_target_overflow_not_a_saturated_jump() {
     // jump past max_tendon_speed.
     // Swapped in while holding (a swap while running re-resolves the command at once, and
     // faults the same way).
-    r.link.request(tendon_teleop::control::rt::Request::Stop);
+    r.link.request(tendon_teleop::control::Request::Stop);
     r.until("holding", 5, |t| t.state == State::Holding);
     let mut next = cfg.clone();
     next.drive.gear_ratio = 1e300;

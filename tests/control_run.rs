@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 use tendon_teleop::ResolverKind;
 use tendon_teleop::can::cia402::{self, Message};
 use tendon_teleop::can::{CanBus, VirtualNode};
-use tendon_teleop::control::{Command, ControlError, Controller, State, Telemetry};
+use tendon_teleop::control::{Command, ControlError, Controller, StartOptions, State, Telemetry};
 use tendon_teleop::model::Model;
 use tendon_teleop::sim::virtual_rig;
 
@@ -60,7 +60,12 @@ fn start_up_then_a_command_reaches_the_drives_and_the_catheter() {
     let cfg = fig11();
     let (bus, mut rig) = virtual_rig(&cfg, None).unwrap();
     let mut sniffer = rig.bus.node();
-    let ctl = Controller::start_on(&cfg, bus, Some(rig.measured.clone()), rig.plant()).unwrap();
+    let ctl = Controller::start(
+        &cfg,
+        bus,
+        StartOptions { measured: Some(rig.measured.clone()), plant: rig.plant(), ..Default::default() },
+    )
+    .unwrap();
 
     // The start-up sequence, in order, as a sniffer on the bus sees it.
     let mut seen: Vec<String> = Vec::new();
@@ -157,7 +162,12 @@ fn min_norm_goes_slack_past_66_7_and_minimax_does_not() {
         cfg.controller.resolver = kind;
         cfg.controller.min_tension = floor;
         let (bus, mut rig) = virtual_rig(&cfg, None).unwrap();
-        let ctl = Controller::start_on(&cfg, bus, Some(rig.measured.clone()), rig.plant()).unwrap();
+        let ctl = Controller::start(
+            &cfg,
+            bus,
+            StartOptions { measured: Some(rig.measured.clone()), plant: rig.plant(), ..Default::default() },
+        )
+        .unwrap();
         wait(&ctl, "holding", 20, |t| t.state == State::Holding);
         let mut model = Model::from_config(&cfg, None).unwrap();
         let (t, s) = settle(&ctl, &mut model, 90.0, 0.1);

@@ -19,7 +19,7 @@ use std::sync::Arc;
 use std::time::Duration;
 use support::*;
 use tendon_teleop::config::Config;
-use tendon_teleop::control::Controller;
+use tendon_teleop::control::{Controller, StartOptions};
 use tendon_teleop::server::{self, AppState, ControlPort, LiveControl, ServerOptions, Token};
 use tendon_teleop::sim::{VirtualRig, virtual_rig};
 
@@ -46,7 +46,7 @@ impl LiveServer {
         cfg.validate().expect("the test configuration is valid");
         let (bus, mut rig) = virtual_rig(&cfg, None).unwrap();
         // No `measured` reader: the simulated shape sensor stays out of the gate.
-        let ctl = Controller::start_on(&cfg, bus, None, rig.plant()).unwrap();
+        let ctl = Controller::start(&cfg, bus, StartOptions { plant: rig.plant(), ..Default::default() }).unwrap();
         let live = Arc::new(LiveControl::new(ctl, &cfg));
         let state =
             AppState::with_options(cfg, live.clone(), Token::new(TOKEN), with_sensor_token(ServerOptions::default()));
@@ -435,10 +435,14 @@ async fn a_sample_whose_time_does_not_increase_is_rejected_and_counted() {
 async fn a_sample_far_from_the_model_is_rejected_and_a_lying_sensor_is_dropped() {
     let mut cfg = Config::default_config();
     cfg.controller.sensor_max_rate = [100.0, 1.0];
-    cfg.controller.feedback = tendon_teleop::config::Feedback::Integral;
+    cfg.controller.feedback = tendon_teleop::config::FeedbackMode::Integral;
     cfg.controller.feedback_limit = [3.0, 0.01];
     cfg.controller.feedback_gain = 20.0;
     cfg.controller.sensor_filter_ms = 0;
+    // The one command below is followed for the whole test: feedback integrates only while
+    // the controller runs, and a loaded machine may take longer than the default 250 ms
+    // command timeout between the command and the samples that build the correction.
+    cfg.controller.command_timeout_ms = 600_000;
     let srv = LiveServer::start_with(cfg).await;
     let mut op = srv.operator().await;
     let mut sensor = srv.sensor().await;

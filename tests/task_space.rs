@@ -10,7 +10,7 @@ mod common;
 
 use tendon_teleop::cli::simrun::SimRun;
 use tendon_teleop::config::Config;
-use tendon_teleop::control::rt::Request;
+use tendon_teleop::control::Request;
 use tendon_teleop::wire::{Command, TipCommand};
 
 fn two_section() -> Config {

@@ -12,7 +12,7 @@ use std::hint::black_box;
 use std::time::{Duration, Instant};
 
 use super::CliError;
-use crate::control::{Command, Controller};
+use crate::control::{Command, Controller, StartOptions};
 use crate::sim::virtual_rig;
 use crate::wire::{LoopReport, PercentilesJson, RecordingCost};
 use std::path::Path;
@@ -257,9 +257,12 @@ pub fn bench_loop(
         }
         None => None,
     };
-    let ctl =
-        Controller::start_tapped(cfg, bus, Some(rig.measured.clone()), rig.plant(), recorder.as_ref().map(|_| tap))
-            .map_err(|e| CliError::failed("cannot start the controller", e))?;
+    let ctl = Controller::start(
+        cfg,
+        bus,
+        StartOptions { measured: Some(rig.measured.clone()), plant: rig.plant(), tap: recorder.as_ref().map(|_| tap) },
+    )
+    .map_err(|e| CliError::failed("cannot start the controller", e))?;
     if let Some(r) = &recorder {
         r.set_epoch(ctl.epoch_ns());
     }

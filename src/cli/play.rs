@@ -2,7 +2,7 @@
 
 use crate::can::CanBus;
 use crate::config::Config;
-use crate::control::{ControlError, Controller};
+use crate::control::{ControlError, Controller, StartOptions};
 use crate::model::Measured;
 use crate::sync::SlotReader;
 use crate::wire::ScriptLine;
@@ -27,7 +27,7 @@ pub enum PlayError {
 #[derive(Default)]
 pub struct PlayOptions<'a> {
     /// The virtual rig's plant, stepped with the controller ([`crate::sim::VirtualRig::plant`]).
-    pub plant: Option<crate::sim::Plant>,
+    pub plant: Option<crate::sim::PlantStep>,
     /// Stop at this many seconds (default: last t + 1 s).
     pub seconds: Option<f64>,
     /// Record the run to this MCAP file, opened as the [`crate::record::Create`] says.
@@ -57,7 +57,11 @@ pub fn play(
         }
         None => None,
     };
-    let ctl = Controller::start_tapped(cfg, bus, measured, options.plant, recorder.as_ref().map(|_| tap))?;
+    let ctl = Controller::start(
+        cfg,
+        bus,
+        StartOptions { measured, plant: options.plant, tap: recorder.as_ref().map(|_| tap) },
+    )?;
     if let Some(r) = &recorder {
         r.set_epoch(ctl.epoch_ns());
     }

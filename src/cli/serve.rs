@@ -5,7 +5,7 @@
 use super::{CanArg, CliError, load};
 use crate::can::{CanBus, LoggedBus, MultiBus, SocketCanBus};
 use crate::config::Config;
-use crate::control::Controller;
+use crate::control::{Controller, StartOptions};
 use crate::model::Measured;
 use crate::server::{self, AppState, LiveControl, Token};
 use crate::sim::mock::{FaultSchedule, TimedFault};
@@ -101,7 +101,7 @@ pub fn serve(
         recorder.start(p, create).map_err(super::record_error)?;
         tracing::info!("recording to {}", p.display());
     }
-    let ctl = Controller::start_tapped(&cfg, bus.bus, bus.measured.clone(), plant, Some(tap))
+    let ctl = Controller::start(&cfg, bus.bus, StartOptions { measured: bus.measured.clone(), plant, tap: Some(tap) })
         .map_err(|e| CliError::failed("cannot start the controller", e))?;
     recorder.set_epoch(ctl.epoch_ns());
     first_cycle(&ctl);

@@ -6,10 +6,10 @@
 
 use super::CliError;
 use crate::config::{CanBackend, Config};
-use crate::control::rt::{ControlCore, Link};
 use crate::control::safety::State;
 use crate::control::telemetry::Telemetry;
-use crate::sim::{Plant, virtual_rig};
+use crate::control::{ControlCore, Link};
+use crate::sim::{PlantStep, virtual_rig};
 use crate::wire::Command;
 use std::sync::Arc;
 
@@ -20,7 +20,7 @@ const RESEND_S: f64 = 0.1;
 pub struct SimRun {
     core: ControlCore,
     link: Arc<Link>,
-    plant: Plant,
+    plant: PlantStep,
     period_ns: u64,
     now_ns: u64,
     command: Option<Command>,
@@ -94,7 +94,7 @@ impl SimRun {
 
     /// Post a request (stop, reset, clutch) for the next cycle; false when the queue was
     /// full and it was not a safe one.
-    pub fn request(&self, r: crate::control::rt::Request) -> bool {
+    pub fn request(&self, r: crate::control::Request) -> bool {
         self.link.request(r)
     }
 

@@ -126,7 +126,7 @@ impl SimulationConfig {
 /// `controller.feedback`: the outer loop on the shape sensor.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
-pub enum Feedback {
+pub enum FeedbackMode {
     /// The model alone (open loop).
     #[default]
     Off,
@@ -134,12 +134,12 @@ pub enum Feedback {
     Integral,
 }
 
-impl Feedback {
+impl FeedbackMode {
     /// The name in the configuration and in telemetry.
     pub fn name(self) -> &'static str {
         match self {
-            Feedback::Off => "off",
-            Feedback::Integral => "integral",
+            FeedbackMode::Off => "off",
+            FeedbackMode::Integral => "integral",
         }
     }
 }
@@ -516,7 +516,7 @@ pub struct ControllerConfig {
     pub spin_margin_us: u32,
     /// The outer loop on the shape sensor ("off" or "integral").
     #[serde(default)]
-    pub feedback: Feedback,
+    pub feedback: FeedbackMode,
     /// Integral gain of the feedback [1/s]: the correction grows by gain x error x dt.
     #[serde(default = "defaults::feedback_gain")]
     pub feedback_gain: f64,
@@ -561,7 +561,7 @@ impl Default for ControllerConfig {
             command_timeout_ms: 250,
             max_tendon_speed: 0.05,
             spin_margin_us: 200,
-            feedback: Feedback::Off,
+            feedback: FeedbackMode::Off,
             feedback_gain: 6.0,
             feedback_limit: [20.0, 0.05],
             sensor_timeout_ms: 200,

@@ -300,7 +300,7 @@ pub fn write_atomic(path: &Path, text: &str) -> std::io::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::{DEFAULT_TOML, Feedback};
+    use crate::config::{DEFAULT_TOML, FeedbackMode};
 
     /// A change of live keys is written in place: the comments and the untouched values'
     /// spelling stay, the file loads as the accepted configuration.
@@ -309,7 +309,7 @@ mod tests {
         let running = Config::default_config();
         let mut accepted = running.clone();
         accepted.controller.max_curvature = 80.0;
-        accepted.controller.feedback = Feedback::Integral;
+        accepted.controller.feedback = FeedbackMode::Integral;
         accepted.manipulator.tendons[1].stiffness = 4000.0;
         accepted.manipulator.tendons[2].gear_ratio = Some(58.0);
         accepted.server.allowed_origins.push("http://127.0.0.1:9000".into());

@@ -1,14 +1,14 @@
 //! The outer loop on the shape sensor (`controller.feedback = "integral"`): pure state,
 //! stepped by the real-time thread with the cycle's clock; no allocation.
 //!
-//! - **The gate** ([`Feedback::offer`]): a sample with a value that is not finite, or that
+//! - **The gate** ([`OuterLoop::offer`]): a sample with a value that is not finite, or that
 //!   moves faster than `controller.sensor_max_rate` from the last accepted one (a tracker
 //!   glitch, a swapped coil), is rejected and counted, never fed to the loop. The rate is
 //!   taken over the controller's own clock between the two, not the sender's. So is one
 //!   farther than `controller.sensor_max_error` from the model's prediction (the
 //!   configuration the targets have settled on; while they move it is not judged so): a
 //!   tracker that lies cannot pull the loop further than the model allows.
-//! - **The integral** ([`Feedback::propose`]): on each accepted sample, the correction c
+//! - **The integral** ([`OuterLoop::propose`]): on each accepted sample, the correction c
 //!   moves by gain x (q_target - q_sensed) x dt, each component clamped to
 //!   `controller.feedback_limit`; the caller keeps it only when the corrected q resolves
 //!   without the filter clipping it (anti-windup: conditional integration).
@@ -21,10 +21,10 @@
 //! - **Silence**: no accepted sample for `controller.sensor_timeout_ms` and the correction
 //!   holds where it is (nothing integrates, nothing jumps).
 
-use crate::config::{Config, Feedback as Mode};
+use crate::config::{Config, FeedbackMode as Mode};
 use crate::model::Q;
 
-/// The loop's settings (part of the swappable [`super::rt::Params`]).
+/// The loop's settings (part of the swappable [`super::params::Params`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct FeedbackParams {
     /// Off or integral.
@@ -95,9 +95,32 @@ fn near(p: &FeedbackParams, q: &Q, model: &Q) -> bool {
         })
 }
 
+/// Where the last accepted shape sample came from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum SensorSource {
+    /// No sample accepted yet.
+    #[default]
+    None,
+    /// The simulated catheter's sensor.
+    Simulated,
+    /// A tracker over WebSocket.
+    Tracker,
+}
+
+impl SensorSource {
+    /// The name telemetry gives it (`sensor.source`); none before the first sample.
+    pub fn name(self) -> Option<&'static str> {
+        match self {
+            SensorSource::None => None,
+            SensorSource::Simulated => Some("simulated"),
+            SensorSource::Tracker => Some("websocket"),
+        }
+    }
+}
+
 /// The loop's state.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Feedback {
+pub struct OuterLoop {
     /// The correction added to the operator's filtered q.
     pub c: Q,
     /// The last accepted sample's q, and when it was accepted [ns, controller clock].
@@ -112,11 +135,11 @@ pub struct Feedback {
     pub filtered: Q,
 }
 
-impl Feedback {
+impl OuterLoop {
     /// No correction, no sample, for q of `k` sections of `sec_m` rows.
-    pub fn new(k: usize, sec_m: usize) -> Feedback {
+    pub fn new(k: usize, sec_m: usize) -> OuterLoop {
         let zero = Q::zeros_sections(k, sec_m);
-        Feedback { c: zero, last: None, accepted: 0, rejected: 0, integrated_ns: None, filtered: zero }
+        OuterLoop { c: zero, last: None, accepted: 0, rejected: 0, integrated_ns: None, filtered: zero }
     }
 
     /// Offer a sample `q` at controller time `now_ns`, judged against the model's
@@ -192,7 +215,7 @@ impl Feedback {
 
     /// The correction the newest sample asks for, toward `target` (the operator's filtered
     /// q), or None (loop off, sensor silent, or no sample): the caller applies it with
-    /// [`Feedback::accept`] when the corrected q resolves unclipped.
+    /// [`OuterLoop::accept`] when the corrected q resolves unclipped.
     pub fn propose(&self, p: &FeedbackParams, target: &Q, now_ns: u64) -> Option<Q> {
         if p.mode != Mode::Integral || self.sensor_state(p, now_ns) != SensorState::Live {
             return None;
@@ -255,7 +278,7 @@ mod tests {
     #[test]
     fn integrates_toward_the_target_within_the_limit_and_holds_when_silent() {
         let p = params();
-        let mut f = Feedback::new(1, 2);
+        let mut f = OuterLoop::new(1, 2);
         let target = Q::planar(40.0, 0.1);
         let mut t = 0u64;
         // The plant bends 2 1/m short: the correction grows toward +2 ... up to the limit 5.
@@ -277,7 +300,7 @@ mod tests {
     #[test]
     fn the_gate_rejects_jumps_and_non_finite_samples() {
         let p = params();
-        let mut f = Feedback::new(1, 2);
+        let mut f = OuterLoop::new(1, 2);
         assert!(f.offer(&p, &Q::planar(10.0, 0.1), 0, None));
         // 25 ms later: 1000 1/m per s allows 25 1/m.
         assert!(!f.offer(&p, &Q::planar(40.0, 0.1), 25_000_000, None));

@@ -775,7 +775,7 @@ mod tests {
         SdoAckAll,
         /// One cycle, SDO 0x6060 aborted by node 1 with this code.
         SdoAbort(u32),
-        /// One cycle, a fault raised by the loop itself (node 0), as rt.rs raises bus and solve errors.
+        /// One cycle, a fault raised by the loop itself (node 0), as the loop body (`control::core`) raises bus and solve errors.
         Raise(FaultKind, u32),
         /// One cycle, an operator command read and not ignored.
         Command,
@@ -800,7 +800,7 @@ mod tests {
         enabled: bool,
     }
 
-    /// The machine with the loop's call order (rt.rs `cycle`): frames, checks, shutdown,
+    /// The machine with the loop's call order (`ControlCore::cycle`): frames, checks, shutdown,
     /// reset, commands and stop, advance, then holding <-> running.
     struct Bench {
         s: Safety,

@@ -63,7 +63,7 @@ pub enum EventKind {
     Fault(FaultRecord),
     /// An operator request taken this cycle, in the order posted; true when it was posted
     /// before the command this cycle read (and so applies before it).
-    Request(super::rt::Request, bool),
+    Request(super::request::Request, bool),
     /// A new configuration took effect at this cycle.
     ConfigApplied,
 }

@@ -51,7 +51,7 @@ pub struct Telemetry {
     /// Loop timing.
     pub loop_stats: LoopStats,
     /// The outer loop's mode.
-    pub feedback: crate::config::Feedback,
+    pub feedback: crate::config::FeedbackMode,
     /// Its correction of q.
     pub q_correction: Q,
     /// The shape sensor: state, last accepted sample and the counts of the gate.
@@ -60,8 +60,8 @@ pub struct Telemetry {
     pub sensor_q: Q,
     /// Samples accepted and rejected.
     pub sensor_counts: (u64, u64),
-    /// Where the last accepted sample came from: 0 none, 1 simulated, 2 WebSocket.
-    pub sensor_source: u8,
+    /// Where the last accepted sample came from.
+    pub sensor_source: super::feedback::SensorSource,
     /// Some component of the feedback correction sits at `controller.feedback_limit`.
     pub correction_at_limit: bool,
     /// The tip of `q` [m], base frame.
@@ -99,12 +99,12 @@ impl Telemetry {
             command_seq: 0,
             command_error: None,
             loop_stats: LoopStats { rate_hz, ..LoopStats::default() },
-            feedback: crate::config::Feedback::Off,
+            feedback: crate::config::FeedbackMode::Off,
             q_correction: Q::zeros_sections(k, sec_m),
             sensor_state: super::feedback::SensorState::None,
             sensor_q: Q::zeros_sections(k, sec_m),
             sensor_counts: (0, 0),
-            sensor_source: 0,
+            sensor_source: super::feedback::SensorSource::None,
             correction_at_limit: false,
             tip: [0.0; 3],
             tip_target: None,
@@ -169,14 +169,10 @@ impl Telemetry {
                 overruns: self.loop_stats.overruns,
             },
             feedback: self.feedback.name(),
-            q_correction: (self.feedback != crate::config::Feedback::Off).then(|| QJson::from(&self.q_correction)),
+            q_correction: (self.feedback != crate::config::FeedbackMode::Off).then(|| QJson::from(&self.q_correction)),
             sensor: SensorJson {
                 state: self.sensor_state.name(),
-                source: match self.sensor_source {
-                    1 => Some("simulated"),
-                    2 => Some("websocket"),
-                    _ => None,
-                },
+                source: self.sensor_source.name(),
                 q: (self.sensor_state != super::feedback::SensorState::None).then(|| QJson::from(&self.sensor_q)),
                 accepted: self.sensor_counts.0,
                 rejected: self.sensor_counts.1,

@@ -25,6 +25,8 @@ pub mod replay;
 pub mod scene;
 pub mod writer;
 
+pub use writer::{Counters, Note, unix_ns};
+
 use crate::config::Config;
 use crate::control::tap::{TapConsumer, TapFlag, tap};
 use crate::sync::BoxSlot;
@@ -89,26 +91,6 @@ pub struct RecordingStatus {
     pub seconds: f64,
     /// Why the last recording stopped early, if it did.
     pub error: Option<String>,
-}
-
-/// Counters the writer thread updates and everyone reads.
-#[derive(Debug, Default)]
-pub struct Counters {
-    /// Messages written.
-    pub messages: AtomicU64,
-    /// Bytes written.
-    pub bytes: AtomicU64,
-    /// Records dropped by the controller's side during this recording.
-    pub dropped: AtomicU64,
-}
-
-/// Something the server side tells a recording (written on `/event` or `/config`).
-#[derive(Debug, Clone)]
-pub enum Note {
-    /// An event: its kind and fields (a JSON object).
-    Event(&'static str, serde_json::Value),
-    /// A configuration now in force.
-    Config(Box<Config>),
 }
 
 struct Running {
@@ -244,7 +226,7 @@ impl Recorder {
     }
 
     /// A recorder and the producing end of its tap, for a controller not started yet
-    /// (`Controller::start_tapped`): a recording started before the controller holds
+    /// (`StartOptions::tap`): a recording started before the controller holds
     /// every cycle from the first, which is what lets `replay` reproduce it exactly. Set the
     /// controller's [`Recorder::set_epoch`] once it runs.
     pub fn detached(cfg: &Config) -> (Recorder, Box<crate::control::tap::TapProducer>) {
@@ -473,9 +455,4 @@ impl Drop for Recorder {
             self.stop();
         }
     }
-}
-
-/// Wall clock now [ns since the Unix epoch].
-pub fn unix_ns() -> u64 {
-    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
 }

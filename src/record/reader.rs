@@ -11,12 +11,31 @@
 //! (a record running past its end: the chunk being written when the recorder was killed),
 //! or damaged after some messages, gives what could be read and says where it stopped.
 
-use super::replay::ReplayError;
 use mcap::records::op;
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
 use std::collections::HashMap;
 use std::io::Read;
 use std::path::Path;
+
+/// Why a recording cannot be read or replayed.
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    /// The file cannot be read.
+    #[error("cannot read {0}: {1}")]
+    Read(String, String),
+    /// Not an MCAP file, or not one of ours.
+    #[error("{0}: {1}")]
+    Foreign(String, String),
+    /// A chunk or record past what this tool reads ([`MAX_CHUNK`]).
+    #[error("{0}: {1}")]
+    TooLarge(String, String),
+    /// The recorded cycles cannot be a run of the controller (they go back, or leap).
+    #[error("{0}")]
+    Implausible(String),
+    /// The configuration cannot run.
+    #[error("{0}")]
+    Config(String),
+}
 
 /// The largest chunk (after decompression) or record read [bytes]: 64 MiB, 64 times the
 /// chunks our writer closes.

@@ -35,25 +35,7 @@ pub const MAX_REPLAY_S: u64 = 86_400;
 /// stalled disk) and the controller dropped them; a longer gap is not a recording of ours.
 pub const MAX_GAP_S: u64 = 60;
 
-/// Why a recording cannot be read or replayed.
-#[derive(Debug, thiserror::Error)]
-pub enum ReplayError {
-    /// The file cannot be read.
-    #[error("cannot read {0}: {1}")]
-    Read(String, String),
-    /// Not an MCAP file, or not one of ours.
-    #[error("{0}: {1}")]
-    Foreign(String, String),
-    /// A chunk or record past what this tool reads ([`super::reader::MAX_CHUNK`]).
-    #[error("{0}: {1}")]
-    TooLarge(String, String),
-    /// The recorded cycles cannot be a run of the controller (they go back, or leap).
-    #[error("{0}")]
-    Implausible(String),
-    /// The configuration cannot run.
-    #[error("{0}")]
-    Config(String),
-}
+pub use super::reader::ReplayError;
 
 /// One recorded cycle: what replay compares.
 #[derive(Debug, Clone)]
@@ -309,7 +291,7 @@ pub fn replay(
                 consumer,
                 notes: rx,
                 stop: stop.clone(),
-                counters: Arc::new(super::Counters::default()),
+                counters: Arc::new(super::writer::Counters::default()),
                 config: cfg.clone(),
                 epoch_ns: Arc::new(std::sync::atomic::AtomicU64::new(0)),
             };

@@ -7,7 +7,7 @@
 //! indexes and the summary, and hands the tap's consuming end back. A write error (a full
 //! disk) ends the recording there: the tap goes off, the loop goes on, the error is kept.
 
-use super::{Counters, Note, scene};
+use super::scene;
 use crate::can::Direction;
 use crate::config::Config;
 use crate::control::tap::{CommandRecord, EventKind, EventRecord, FrameRecord, TapConsumer};
@@ -18,9 +18,34 @@ use std::fs::File;
 use std::io::{BufWriter, Seek, SeekFrom, Write};
 use std::path::PathBuf;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::Receiver;
 use std::time::{Duration, Instant};
+
+/// Counters the writer thread updates and everyone reads.
+#[derive(Debug, Default)]
+pub struct Counters {
+    /// Messages written.
+    pub messages: AtomicU64,
+    /// Bytes written.
+    pub bytes: AtomicU64,
+    /// Records dropped by the controller's side during this recording.
+    pub dropped: AtomicU64,
+}
+
+/// Something the server side tells a recording (written on `/event` or `/config`).
+#[derive(Debug, Clone)]
+pub enum Note {
+    /// An event: its kind and fields (a JSON object).
+    Event(&'static str, serde_json::Value),
+    /// A configuration now in force.
+    Config(Box<Config>),
+}
+
+/// Wall clock now [ns since the Unix epoch].
+pub fn unix_ns() -> u64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
+}
 
 /// What a recording needs.
 pub struct Job {
@@ -258,7 +283,7 @@ pub fn run(job: Job) -> Outcome {
     let period_ns = 1_000_000_000 / u64::from(config.controller.rate_hz.max(1));
     let mut clock = Clock { epoch: epoch_ns, last_cycle: 0, last_ns: 0, period_ns };
     let mut st = Stream::new(config);
-    let started = super::unix_ns();
+    let started = unix_ns();
     let mut result = st.config(&mut out, 0, started);
     if result.is_ok() {
         result = out.put_json(

@@ -212,7 +212,16 @@ mod tests {
     fn telemetry_after_shutdown_is_the_last_snapshot_stopped() {
         let cfg = Config::default_config();
         let (bus, mut rig) = crate::sim::virtual_rig(&cfg, None).unwrap();
-        let ctl = Controller::start_on(&cfg, bus, Some(rig.measured.clone()), rig.plant()).unwrap();
+        let ctl = Controller::start(
+            &cfg,
+            bus,
+            crate::control::StartOptions {
+                measured: Some(rig.measured.clone()),
+                plant: rig.plant(),
+                ..Default::default()
+            },
+        )
+        .unwrap();
         let live = LiveControl::new(ctl, &cfg);
         let t0 = std::time::Instant::now();
         while live.state() != "holding" {

@@ -30,7 +30,7 @@ use std::thread::JoinHandle;
 /// with the cycle's clock [ns since the controller started]: the drives and catheter in
 /// lockstep with the controller, so a run is determined by its cycle clock and commands
 /// (what `replay` relies on), not by how two threads happened to interleave.
-pub type Plant = Box<dyn FnMut(u64) + Send>;
+pub type PlantStep = Box<dyn FnMut(u64) + Send>;
 
 /// The simulated rig behind a [`virtual_rig`] bus: its drives and catheter, stepped by the
 /// controller in lockstep ([`VirtualRig::plant`]).
@@ -52,10 +52,10 @@ pub struct VirtualRig {
 }
 
 impl VirtualRig {
-    /// The drives and catheter as the controller's [`Plant`]: after each cycle at `now_ns`
+    /// The drives and catheter as the controller's [`PlantStep`]: after each cycle at `now_ns`
     /// they take the cycle's frames and answer, at simulated time now + 0.4 period, so
     /// every SYNC is answered before the next cycle drains the bus. `None` once taken.
-    pub fn plant(&mut self) -> Option<Plant> {
+    pub fn plant(&mut self) -> Option<PlantStep> {
         let mut rig = self.rig.take()?;
         let period = self.period_s;
         let mut last: Option<f64> = None;
@@ -79,7 +79,7 @@ impl VirtualRig {
 /// (each on its tendon's bus) and catheter, and the controller's nodes behind one [`CanBus`]
 /// ([`MultiBus`] when there are several; wrapped in a candump `-L` [`LoggedBus`] writing to
 /// `log` when given, lines named by `can.interfaces`). Start the controller with
-/// [`VirtualRig::plant`] (the controller's `start_on`), or nothing answers.
+/// [`VirtualRig::plant`] (the controller's [`crate::control::StartOptions::plant`]), or nothing answers.
 /// Fails only when the log file cannot be created.
 pub fn virtual_rig(cfg: &Config, log: Option<&Path>) -> std::io::Result<(Box<dyn CanBus>, VirtualRig)> {
     let buses: Vec<VirtualBus> = (0..cfg.can.n_buses()).map(|_| VirtualBus::new()).collect();

@@ -1,25 +1,22 @@
-//! The real-time control thread and its loop body.
+//! The loop body of the controller ([`ControlCore`]).
 //!
 //! [`ControlCore::cycle`] is one whole control cycle: take a pending configuration at the
 //! cycle boundary, drain every received frame (`try_recv` until empty), update the drive
-//! states and the safety machine, run the pure step, then send SYNC and one RPDO1
-//! (controlword + target) per drive, and publish telemetry. [`run`] calls it on absolute
-//! `CLOCK_MONOTONIC` deadlines (`clock_nanosleep` with `TIMER_ABSTIME`, timer slack 1 ns,
-//! optionally a spin on the clock for the last `spin_margin_us`), under SCHED_FIFO and
-//! `mlockall` when the system grants them.
+//! states and the safety machine, take the operator's requests and newest command, run the
+//! pure step, then send SYNC and one RPDO1 (controlword + target) per drive, and publish
+//! telemetry. [`super::realtime::run`] calls it on absolute deadlines.
 //!
 //! What a cycle must never do: allocate, free, lock a mutex, block, or wait on the network.
-//! Commands arrive and telemetry leaves through single-slot seqlocks ([`SeqLock`]); the
-//! operator's requests (stop, reset, clutch, shutdown) through a bounded ring, in the order
-//! posted, each marked with the command version it followed (the producers take turns on a
-//! mutex the real-time thread never touches); a new
-//! configuration arrives built and boxed through a [`BoxSlot`] and the old one leaves the
-//! same way, to be freed by the thread that swapped it in.
+//! What it shares with the rest of the program goes through [`Link`].
 
-use super::ControlError;
-use super::feedback::{Feedback, FeedbackParams};
+use super::error::ControlError;
+use super::feedback::{OuterLoop, SensorSource};
+use super::link::Link;
+use super::params::Params;
 use super::probe::Probe;
-use super::safety::{BringUp, FaultKind, Limits, RunChange, Safety, State};
+use super::realtime::{RtGrant, monotonic_ns};
+use super::request::{Posted, REQUEST_QUEUE, Request};
+use super::safety::{BringUp, FaultKind, RunChange, Safety, State};
 use super::stats::{Histogram, LoopStats, WaitMode};
 use super::step::{Command, StepState, step};
 use super::tap::{EventKind, TapProducer};
@@ -29,219 +26,18 @@ use crate::can::cia402::{self, NmtCommand, SdoValue};
 use crate::can::{CanBus, CanFrame, Direction};
 use crate::config::Config;
 use crate::model::{Measured, Model, N_MAX, Q, ResolveError, SensorSample};
-use crate::sync::{BoxSlot, RingConsumer, RingProducer, SeqLock, SlotReader, ring};
-use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
-use std::sync::{Arc, OnceLock};
-
-/// A request to the control thread. Requests are applied in the order they were posted
-/// (a bounded queue, not a set of bits: a clutch bounced out, in and out ends out), and each
-/// in its place among the operator's commands: one posted after a command applies after it.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Request {
-    /// Quick stop: hold where the targets are; commands sent before it are dropped.
-    Stop,
-    /// Clear a fault: fault reset, re-enable, then hold.
-    Reset,
-    /// Shut down: hold, disable the drives, end the thread.
-    Shutdown,
-    /// The operator's clutch out: tip deltas move nothing, the target follows the tip.
-    ClutchOut,
-    /// The operator's clutch in again: deltas move the target from where the tip is.
-    ClutchIn,
-}
-
-impl Request {
-    /// Every request, in the order of [`Request::bit`].
-    pub const ALL: [Request; 5] =
-        [Request::Stop, Request::Reset, Request::Shutdown, Request::ClutchOut, Request::ClutchIn];
-
-    /// The name on the wire and in a recording's `/event` channel.
-    pub fn name(self) -> &'static str {
-        match self {
-            Request::Stop => "stop",
-            Request::Reset => "reset",
-            Request::Shutdown => "shutdown",
-            Request::ClutchOut => "clutch_out",
-            Request::ClutchIn => "clutch_in",
-        }
-    }
-
-    /// The request of this name.
-    pub fn from_name(name: &str) -> Option<Request> {
-        Request::ALL.into_iter().find(|r| r.name() == name)
-    }
-
-    /// True for the requests that only ever make the catheter move less (stop, shutdown,
-    /// clutch out): when the queue is full they are kept anyway (see [`Link::request`]).
-    pub fn is_safe(self) -> bool {
-        matches!(self, Request::Stop | Request::Shutdown | Request::ClutchOut)
-    }
-
-    fn bit(self) -> u32 {
-        1 << self as u32
-    }
-}
-
-/// A request as posted: what, and the command slot's version at the time (the commands
-/// up to that version were posted before it).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Posted {
-    /// The request.
-    pub request: Request,
-    /// [`SeqLock::version`] of the command slot when it was posted.
-    pub after_version: u64,
-}
-
-/// Requests the queue holds between two cycles; a cycle takes them all.
-pub const REQUEST_QUEUE: usize = 64;
+use crate::sync::{RingConsumer, SlotReader};
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
 
 /// Most frames one cycle takes from the bus; the rest wait for the next cycle.
 pub const MAX_RX_PER_CYCLE: usize = 512;
 
+/// The most requests one cycle takes: the queue's, then each safe request once more.
+const TAKEN_MAX: usize = REQUEST_QUEUE + Request::ALL.len();
+
 /// Cycles between recomputations of the published loop percentiles.
 const STATS_EVERY: u64 = 100;
-
-/// The settings of a configuration that may change while the drives are enabled.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Params {
-    /// Control period [ns].
-    pub period_ns: u64,
-    /// Largest target move per cycle: `max_tendon_speed` / `rate_hz` [m].
-    pub max_step: f64,
-    /// No command for this long: hold [ns].
-    pub command_timeout_ns: u64,
-    /// Spin this long before each deadline [ns]; 0 = pure sleep.
-    pub spin_margin_ns: u64,
-    /// Heartbeat period [ms].
-    pub heartbeat_ms: u32,
-    /// Following error limit [counts].
-    pub following_error_limit: u32,
-    /// Control rate [Hz].
-    pub rate_hz: u32,
-    /// The outer loop on the shape sensor.
-    pub feedback: FeedbackParams,
-    /// Scale of a master device's tip deltas [-].
-    pub motion_scale: f64,
-    /// Largest scaled tip delta per command [m].
-    pub max_tip_step: f64,
-}
-
-impl Params {
-    /// The swappable settings of `cfg`.
-    pub fn of(cfg: &Config) -> Params {
-        let c = &cfg.controller;
-        let rate = c.rate_hz.max(1);
-        Params {
-            period_ns: 1_000_000_000 / u64::from(rate),
-            max_step: c.max_tendon_speed / f64::from(rate),
-            command_timeout_ns: u64::from(c.command_timeout_ms) * 1_000_000,
-            spin_margin_ns: u64::from(c.spin_margin_us) * 1000,
-            heartbeat_ms: cfg.drive.heartbeat_ms,
-            following_error_limit: cfg.drive.following_error_limit,
-            rate_hz: rate,
-            feedback: FeedbackParams::of(cfg),
-            motion_scale: c.motion_scale,
-            max_tip_step: c.max_tip_step,
-        }
-    }
-
-    /// The limits the safety machine applies.
-    pub fn limits(&self) -> Limits {
-        Limits {
-            heartbeat_ms: self.heartbeat_ms,
-            following_error_limit: self.following_error_limit,
-            command_timeout_ns: self.command_timeout_ns,
-        }
-    }
-}
-
-/// A configuration built off the real-time thread, waiting for a cycle boundary.
-pub struct Pending {
-    /// The new model.
-    pub model: Model,
-    /// Its settings.
-    pub params: Params,
-}
-
-/// What the real-time thread shares with everything else: lock-free single slots only.
-pub struct Link {
-    /// Latest operator command (latest wins).
-    pub command: SeqLock<Command>,
-    /// Pending requests in the order posted (producers take turns on the mutex; the
-    /// real-time thread holds the consuming end and never locks).
-    requests: std::sync::Mutex<RingProducer<Posted>>,
-    /// The safe requests ([`Request::is_safe`]) posted while the queue was full, as bits:
-    /// applied after the queue's, never lost.
-    overflow: AtomicU32,
-    /// Latest telemetry snapshot.
-    pub telemetry: SeqLock<Telemetry>,
-    /// A configuration waiting to be applied.
-    pub pending: BoxSlot<Pending>,
-    /// The configuration a swap replaced, to be freed off the real-time thread.
-    pub retired: BoxSlot<Pending>,
-    /// An optional measurement probe (load benches): set once, never removed.
-    pub probe: OnceLock<Arc<Probe>>,
-    /// The recording tap's producing end, put here once by a recorder and taken by the
-    /// real-time thread at its next cycle (kept in its box: nothing is freed there).
-    pub tap: BoxSlot<TapProducer>,
-    /// The latest sample of a shape sensor client (a tracker over WebSocket).
-    sensor: SeqLock<TrackerSample>,
-    /// Serialises the writers of `sensor` (only they lock).
-    sensor_writer: std::sync::Mutex<u64>,
-    /// The tracker session the operator dropped (0: none): its samples are ignored.
-    sensor_dropped: std::sync::atomic::AtomicU64,
-}
-
-/// A tracker's sample as posted: its q, its time, and the session it came from.
-#[derive(Clone, Copy, Debug, PartialEq)]
-struct TrackerSample {
-    sample: SensorSample,
-    /// The sending session (a new one restarts the check that `t` increases).
-    session: u64,
-}
-
-impl Link {
-    /// Post a command (latest wins).
-    pub fn command(&self, c: Command) {
-        self.command.write(&c);
-    }
-
-    /// Post a request; it applies at the next cycle after everything posted before it.
-    /// False only when the queue is full and the request is not a safe one (a reset or a
-    /// clutch in: the caller says so); stop, shutdown and clutch out are never refused.
-    pub fn request(&self, r: Request) -> bool {
-        let mut q = self.requests.lock().unwrap_or_else(|e| e.into_inner());
-        // The version is read under the lock, so the queue's order is the versions' order.
-        if q.push(&Posted { request: r, after_version: self.command.version() }) {
-            return true;
-        }
-        drop(q);
-        if r.is_safe() {
-            self.overflow.fetch_or(r.bit(), Ordering::AcqRel);
-        }
-        r.is_safe()
-    }
-
-    /// Post a shape sensor sample `q` taken at the sender's time `t` [s] (off the real-time
-    /// thread; writers queue on a mutex, the controller reads lock-free).
-    /// `session` names the sender (each sender's `t` must increase; see [`ControlCore`]).
-    pub fn post_sensor(&self, q: Q, t: f64, session: u64) {
-        let mut n = self.sensor_writer.lock().unwrap_or_else(|e| e.into_inner());
-        *n += 1;
-        self.sensor.write(&TrackerSample { sample: SensorSample { q, t, seq: *n }, session });
-    }
-
-    /// The operator dropped tracker `session`: its samples are ignored from the next cycle
-    /// and the correction they built is taken away (the targets move back at the rate limit).
-    pub fn drop_sensor(&self, session: u64) {
-        self.sensor_dropped.store(session, Ordering::Release);
-    }
-
-    /// Latest telemetry.
-    pub fn telemetry(&self) -> Telemetry {
-        self.telemetry.read()
-    }
-}
 
 /// The whole loop body of the controller; see the module documentation.
 pub struct ControlCore {
@@ -280,15 +76,15 @@ pub struct ControlCore {
     last_state: State,
     faults_seen: usize,
     /// The outer loop's state.
-    fb: Feedback,
+    fb: OuterLoop,
     /// The operator's filtered q that feedback corrects toward (None: no curvature command
     /// being followed, e.g. a tendon-space one).
     q_goal: Option<Q>,
     /// The simulated sensor's last sample number taken, and the WebSocket slot's version.
     sim_sensor_seen: u64,
     ws_sensor_seen: u64,
-    /// Where the last accepted sample came from: 1 simulated, 2 WebSocket.
-    sensor_source: u8,
+    /// Where the last accepted sample came from.
+    sensor_source: SensorSource,
     /// When a WebSocket tracker's sample last arrived [ns].
     ws_heard_ns: Option<u64>,
     /// The tracker session heard last, and its last sample's time [s, the sender's clock].
@@ -330,23 +126,7 @@ impl ControlCore {
         telemetry.nodes = nodes;
         let home: [i32; N_MAX] = std::array::from_fn(|i| if i < n { cfg.drive_params(i).homing_offset } else { 0 });
         let step = StepState::at_counts(&model, &home[..n]);
-        let (producer, requests) = ring(REQUEST_QUEUE);
-        let link = Arc::new(Link {
-            command: SeqLock::new(Command::new([0.0; 2], None, 0)),
-            requests: std::sync::Mutex::new(producer),
-            overflow: AtomicU32::new(0),
-            telemetry: SeqLock::new(telemetry),
-            pending: BoxSlot::default(),
-            retired: BoxSlot::default(),
-            probe: OnceLock::new(),
-            tap: BoxSlot::default(),
-            sensor: SeqLock::new(TrackerSample {
-                sample: SensorSample::none(model.man.k, model.man.sec_m),
-                session: 0,
-            }),
-            sensor_writer: std::sync::Mutex::new(0),
-            sensor_dropped: std::sync::atomic::AtomicU64::new(0),
-        });
+        let (link, requests) = Link::new(telemetry, SensorSample::none(model.man.k, model.man.sec_m));
         let safety = Safety::new(&nodes[..n], params.limits(), 0);
         let (k, sec_m) = (model.man.k, model.man.sec_m);
         let core = ControlCore {
@@ -379,11 +159,11 @@ impl ControlCore {
             tap: None,
             last_state: State::Init,
             faults_seen: 0,
-            fb: Feedback::new(k, sec_m),
+            fb: OuterLoop::new(k, sec_m),
             q_goal: None,
             sim_sensor_seen: 0,
             ws_sensor_seen: 0,
-            sensor_source: 0,
+            sensor_source: SensorSource::None,
             ws_session: 0,
             ws_last_t: f64::NEG_INFINITY,
             settled: false,
@@ -538,7 +318,7 @@ impl ControlCore {
                     } else {
                         self.ws_last_t = ws.sample.t;
                         if self.fb.offer(&p, &ws.sample.q, now_ns, predicted.as_ref()) {
-                            self.sensor_source = 2;
+                            self.sensor_source = SensorSource::Tracker;
                         }
                     }
                 }
@@ -549,7 +329,7 @@ impl ControlCore {
         if sim.seq != 0 && sim.seq != self.sim_sensor_seen {
             self.sim_sensor_seen = sim.seq;
             if !tracker && self.fb.offer(&p, &sim.q, now_ns, predicted.as_ref()) {
-                self.sensor_source = 1;
+                self.sensor_source = SensorSource::Simulated;
             }
         }
     }
@@ -625,7 +405,7 @@ impl ControlCore {
     fn feedback_cycle(&mut self, now_ns: u64, settled: bool) {
         let p = self.params.feedback;
         let Some(goal) = self.q_goal else { return };
-        if p.mode == crate::config::Feedback::Off {
+        if p.mode == crate::config::FeedbackMode::Off {
             if self.fb.c.as_slice().iter().any(|v| *v != 0.0) {
                 self.fb.clear();
                 let zero = self.fb.c;
@@ -683,7 +463,34 @@ impl ControlCore {
         }
         self.take_pending();
         // The requests posted since the last cycle, in order (a fixed array: no allocation).
-        let mut taken = [Posted { request: Request::Stop, after_version: 0 }; REQUEST_QUEUE + Request::ALL.len()];
+        let mut taken = [Posted { request: Request::Stop, after_version: 0 }; TAKEN_MAX];
+        let n_taken = self.take_requests(&mut taken);
+        // 1. Drain the bus.
+        self.drain_bus(now_ns, seq);
+        self.read_sensors(now_ns);
+        // 2. Checks, operator requests, the newest command.
+        self.safety.check(&self.step.counts[..self.n], now_ns, seq);
+        let read = self.read_command(now_ns, seq);
+        let (mut fresh, clutch_for_command) = self.apply_requests(&taken[..n_taken], read, now_ns, seq);
+        // 3. Enabling and shutdown steps.
+        let (nmt, sdo) = self.bring_up(now_ns, seq);
+        // 4. Hold, run, or follow the drives.
+        let have_new = self.cmd.is_some() && self.seen_version > self.ignore_upto;
+        match self.safety.follow_commands(have_new, now_ns, seq) {
+            RunChange::Started => fresh = true,
+            RunChange::Held => self.step.hold(),
+            RunChange::Unchanged => {}
+        }
+        let applied = self.move_targets(fresh, clutch_for_command, now_ns);
+        // 5. Encode and send.
+        self.send_frames(nmt, sdo, applied, seq);
+        // 6. Telemetry.
+        self.publish(now_ns);
+    }
+
+    /// Take the requests posted since the last cycle into `taken`, in order, then the safe
+    /// ones that found the queue full (never lost); how many.
+    fn take_requests(&mut self, taken: &mut [Posted; TAKEN_MAX]) -> usize {
         let mut n_taken = 0;
         while n_taken < REQUEST_QUEUE {
             match self.requests.pop() {
@@ -694,7 +501,6 @@ impl ControlCore {
                 None => break,
             }
         }
-        // Safe requests that found the queue full, after the queue's (never lost).
         let overflow = self.link.overflow.swap(0, Ordering::AcqRel);
         for r in Request::ALL {
             if overflow & r.bit() != 0 {
@@ -702,9 +508,12 @@ impl ControlCore {
                 n_taken += 1;
             }
         }
-        let taken = &taken[..n_taken];
+        n_taken
+    }
 
-        // 1. Drain the bus.
+    /// Every frame received since the last cycle (at most [`MAX_RX_PER_CYCLE`]) into the
+    /// safety machine.
+    fn drain_bus(&mut self, now_ns: u64, seq: u64) {
         for _ in 0..MAX_RX_PER_CYCLE {
             match self.bus.try_recv_on() {
                 Ok(Some((bus, f))) => {
@@ -723,25 +532,29 @@ impl ControlCore {
                 }
             }
         }
-        self.read_sensors(now_ns);
-        // 2. Checks, operator requests, the newest command.
-        self.safety.check(&self.step.counts[..self.n], now_ns, seq);
+    }
+
+    /// The operator's newest command, if one came since the last cycle: its slot version.
+    fn read_command(&mut self, now_ns: u64, seq: u64) -> Option<u64> {
         let version = self.link.command.version();
-        let mut fresh = false;
-        let mut read = None;
-        if version != self.seen_version {
-            if let Some(c) = self.link.command.try_read() {
-                if let Some(tap) = self.tap.as_deref_mut() {
-                    tap.command(seq, &c);
-                }
-                self.cmd = Some(c);
-                self.seen_version = version;
-                self.safety.command_arrived(now_ns);
-                read = Some(version);
-            }
+        if version == self.seen_version {
+            return None;
         }
-        // The requests in the order posted; the clutch as it stood when this cycle's command
-        // was sent is the one that command meets (a delta sent before a clutch out moves).
+        let c = self.link.command.try_read()?;
+        if let Some(tap) = self.tap.as_deref_mut() {
+            tap.command(seq, &c);
+        }
+        self.cmd = Some(c);
+        self.seen_version = version;
+        self.safety.command_arrived(now_ns);
+        Some(version)
+    }
+
+    /// Apply the requests `taken` in the order posted, among the command `read` this cycle
+    /// (if any). Returns whether that command is fresh (posted after every stop) and the
+    /// clutch as it stood when it was sent, the one it meets (a delta sent before a clutch
+    /// out moves).
+    fn apply_requests(&mut self, taken: &[Posted], read: Option<u64>, now_ns: u64, seq: u64) -> (bool, bool) {
         let mut clutch_for_command = self.clutch_out;
         for p in taken {
             let before_command = read.is_some_and(|v| p.after_version < v);
@@ -765,12 +578,16 @@ impl ControlCore {
                 clutch_for_command = self.clutch_out;
             }
         }
-        if read.is_some() {
-            fresh = self.seen_version > self.ignore_upto;
-        } else {
-            clutch_for_command = self.clutch_out;
+        match read {
+            Some(_) => (self.seen_version > self.ignore_upto, clutch_for_command),
+            None => (false, self.clutch_out),
         }
-        // 3. Enabling and shutdown steps.
+    }
+
+    /// The safety machine's enabling and shutdown steps; which frames they ask for this
+    /// cycle: (NMT start, the SDO of the mode of operation). A drive set enabled now has
+    /// its targets rebased on where it is.
+    fn bring_up(&mut self, now_ns: u64, seq: u64) -> (bool, bool) {
         let (mut nmt, mut sdo) = (false, false);
         let enabled_now = self.safety.advance(now_ns, seq, |r| match r {
             BringUp::NmtStart => nmt = true,
@@ -787,14 +604,14 @@ impl ControlCore {
                 self.was_fault = false;
             }
         }
-        // 4. Hold, run, or follow the drives.
-        let have_new = self.cmd.is_some() && self.seen_version > self.ignore_upto;
-        match self.safety.follow_commands(have_new, now_ns, seq) {
-            RunChange::Started => fresh = true,
-            RunChange::Held => self.step.hold(),
-            RunChange::Unchanged => {}
-        }
-        // The operator seq this cycle applied (resolved and moved toward), for the probe.
+        (nmt, sdo)
+    }
+
+    /// Move the targets as the state says: toward the command (`fresh`: a new one to take;
+    /// a tip command through the inverse kinematics, `clutch_out` as it met it), hold, or
+    /// follow the drives. Returns the operator seq applied this cycle (resolved and moved
+    /// toward), for the probe.
+    fn move_targets(&mut self, fresh: bool, clutch_out: bool, now_ns: u64) -> Option<u64> {
         let mut applied: Option<u64> = None;
         match self.safety.state() {
             State::Running => {
@@ -802,7 +619,7 @@ impl ControlCore {
                 // A tip command becomes the configuration the inverse kinematics finds (or
                 // nothing, a delta with the clutch out); any other command ends task space.
                 let c = match c {
-                    Some(c) if c.tip.is_some() => self.task_command(&c, clutch_for_command),
+                    Some(c) if c.tip.is_some() => self.task_command(&c, clutch_out),
                     Some(c) => {
                         self.tip_target = None;
                         self.tip_nearest = None;
@@ -839,7 +656,13 @@ impl ControlCore {
         if self.safety.state() == State::Fault {
             self.was_fault = true;
         }
-        // 5. Encode and send.
+        applied
+    }
+
+    /// The cycle's frames: NMT start and the mode SDO when the bring-up asks, then SYNC and
+    /// one RPDO1 (controlword + target) per drive while the safety machine gives a
+    /// controlword. A send that fails stops the rest (the bus error is raised).
+    fn send_frames(&mut self, nmt: bool, sdo: bool, applied: Option<u64>, seq: u64) {
         let n = self.n;
         if nmt {
             for i in 0..n {
@@ -875,8 +698,6 @@ impl ControlCore {
                 }
             }
         }
-        // 6. Telemetry.
-        self.publish(now_ns);
     }
 
     fn publish(&mut self, now_ns: u64) {
@@ -965,6 +786,27 @@ impl ControlCore {
         tap.cycle(now_ns, t);
     }
 
+    /// What the operating system granted the thread that runs this core (for telemetry).
+    pub fn granted(&mut self, grant: RtGrant) {
+        self.sched_fifo = grant.sched_fifo;
+        self.mlockall = grant.mlockall;
+    }
+
+    /// How the thread waits for each deadline (for telemetry).
+    pub fn set_wait_mode(&mut self, mode: WaitMode) {
+        self.mode = mode;
+    }
+
+    /// The measurement probe attached to the link, if any (load benches).
+    pub fn probe(&self) -> Option<&Arc<Probe>> {
+        self.link.probe.get()
+    }
+
+    /// Count a deadline missed whole: the thread skips that cycle.
+    pub fn skipped_cycle(&mut self) {
+        self.skipped += 1;
+    }
+
     /// Count one cycle's timing: wake-up jitter and compute time [ns], and whether it overran.
     pub fn record_timing(&mut self, jitter_ns: u64, compute_ns: u64, overrun: bool) {
         self.jitter.record(jitter_ns);
@@ -985,119 +827,4 @@ impl ControlCore {
             ..self.telemetry.loop_stats
         }
     }
-}
-
-/// CLOCK_MONOTONIC now [ns].
-pub fn monotonic_ns() -> u64 {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
-    // SAFETY: clock_gettime writes the timespec we pass; CLOCK_MONOTONIC always exists on Linux.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-}
-
-/// Sleep until the absolute CLOCK_MONOTONIC time `t_ns` [ns] (`clock_nanosleep`, `TIMER_ABSTIME`).
-pub fn sleep_until(t_ns: u64) {
-    let ts = libc::timespec { tv_sec: (t_ns / 1_000_000_000) as libc::time_t, tv_nsec: (t_ns % 1_000_000_000) as _ };
-    loop {
-        // SAFETY: a plain system call on a valid timespec; no remainder is needed with TIMER_ABSTIME.
-        let r = unsafe { libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut()) };
-        if r != libc::EINTR {
-            return;
-        }
-    }
-}
-
-/// Wait for `deadline_ns`: pure sleep when `margin_ns` is 0, else sleep to `margin_ns`
-/// before it and spin on the clock. Returns the wake-up time [ns].
-pub fn wait_for(deadline_ns: u64, margin_ns: u64) -> u64 {
-    if margin_ns == 0 {
-        sleep_until(deadline_ns);
-        return monotonic_ns();
-    }
-    let now = monotonic_ns();
-    if deadline_ns > now + margin_ns {
-        sleep_until(deadline_ns - margin_ns);
-    }
-    loop {
-        let now = monotonic_ns();
-        if now >= deadline_ns {
-            return now;
-        }
-        std::hint::spin_loop();
-    }
-}
-
-/// What the operating system granted the real-time thread.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct RtGrant {
-    /// SCHED_FIFO was granted.
-    pub sched_fifo: bool,
-    /// mlockall(MCL_CURRENT | MCL_FUTURE) succeeded.
-    pub mlockall: bool,
-}
-
-static WARNED: AtomicBool = AtomicBool::new(false);
-
-/// Ask for timer slack 1 ns, SCHED_FIFO and locked memory; say once per process what was refused.
-pub fn setup_realtime_thread() -> RtGrant {
-    // SAFETY: prctl, sched_setscheduler and mlockall take plain values and only change
-    // this thread's / process's scheduling and paging attributes.
-    let (fifo, mlock) = unsafe {
-        libc::prctl(
-            libc::PR_SET_TIMERSLACK,
-            1 as libc::c_ulong,
-            0 as libc::c_ulong,
-            0 as libc::c_ulong,
-            0 as libc::c_ulong,
-        );
-        let p = libc::sched_param { sched_priority: 50 };
-        let fifo = libc::sched_setscheduler(0, libc::SCHED_FIFO, &p) == 0;
-        let fifo_err = std::io::Error::last_os_error();
-        let mlock = libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) == 0;
-        let mlock_err = std::io::Error::last_os_error();
-        if (!fifo || !mlock) && !WARNED.swap(true, Ordering::Relaxed) {
-            let f = if fifo { "granted".to_string() } else { format!("refused ({fifo_err})") };
-            let m = if mlock { "granted".to_string() } else { format!("refused ({mlock_err})") };
-            eprintln!(
-                "tendon-teleop: control thread runs on without full real-time support: SCHED_FIFO {f}, mlockall {m}"
-            );
-        }
-        (fifo, mlock)
-    };
-    RtGrant { sched_fifo: fifo, mlockall: mlock }
-}
-
-/// The real-time thread: run `core` on absolute deadlines until shutdown finishes, the
-/// `plant` (if any) stepped after each cycle with the same clock; returns the final stats.
-pub fn run(mut core: ControlCore, mut plant: Option<super::Plant>) -> LoopStats {
-    let grant = setup_realtime_thread();
-    core.sched_fifo = grant.sched_fifo;
-    core.mlockall = grant.mlockall;
-    let t0 = monotonic_ns();
-    let mut deadline = t0 + core.params.period_ns;
-    loop {
-        let margin = core.params.spin_margin_ns;
-        core.mode = if margin == 0 { WaitMode::Sleep } else { WaitMode::Spin };
-        let wake = wait_for(deadline, margin);
-        core.cycle(deadline - t0);
-        if let Some(p) = plant.as_mut() {
-            p(deadline - t0);
-        }
-        let end = monotonic_ns();
-        let period = core.params.period_ns;
-        let next = deadline + period;
-        core.record_timing(wake.saturating_sub(deadline), end.saturating_sub(wake), end > next);
-        if let Some(p) = core.link.probe.get() {
-            p.cycle(wake.saturating_sub(deadline), end > next);
-        }
-        if core.finished() {
-            break;
-        }
-        deadline = next;
-        while deadline <= end {
-            deadline += period;
-            core.skipped += 1;
-        }
-    }
-    core.loop_stats()
 }
