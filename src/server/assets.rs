@@ -57,6 +57,6 @@ fn find(path: &str) -> Option<&'static Asset> {
 pub(super) async fn builtin(uri: Uri) -> Response {
     match find(uri.path()) {
         Some(a) => ([(header::CONTENT_TYPE, a.content_type)], a.body).into_response(),
-        None => super::rest::ApiError::NotFound.into_response(),
+        None => super::error::ApiError::NotFound.into_response(),
     }
 }

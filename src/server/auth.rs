@@ -18,7 +18,7 @@ use tokio::sync::Notify;
 pub const TOKEN_ENV: &str = "TENDON_TELEOP_TOKEN";
 /// The environment variable holding the shape trackers' credential.
 pub const SENSOR_TOKEN_ENV: &str = "TENDON_TELEOP_SENSOR_TOKEN";
-/// Shortest token accepted from [`TOKEN_ENV`] [characters].
+/// Shortest token accepted from [`TOKEN_ENV`] \[characters\].
 pub const MIN_TOKEN_CHARS: usize = 16;
 
 /// The operator token, compared in constant time.
@@ -120,7 +120,7 @@ pub const BACKOFF_TABLE: usize = 4096;
 /// The back-off on failed authentication, per client address: a token bucket of
 /// [`AUTH_BURST`] refilled at [`AUTH_RATE_PER_S`], where each wrong token takes one and
 /// may leave it in debt (so concurrent guesses pay for themselves, up to
-/// [`AUTH_MAX_BACKOFF_S`] of waiting). While an address has less than one, its tokens are
+/// `AUTH_MAX_BACKOFF_S` of waiting). While an address has less than one, its tokens are
 /// not checked at all. IPv6 addresses count by their /64 (one host's usual share).
 ///
 /// The table holds at most [`BACKOFF_TABLE`] addresses: when full, addresses whose bucket

@@ -12,10 +12,9 @@
 //! - Every response carries `Content-Security-Policy` ([`CSP`]), `X-Content-Type-Options:
 //!   nosniff` and `X-Frame-Options: DENY`.
 
-use super::AppState;
 use super::conn::Peer;
-use super::rest::ApiError;
-use crate::wire::ErrorBody;
+use super::error::ApiError;
+use super::state::AppState;
 use axum::extract::{Request, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::middleware::Next;
@@ -28,11 +27,6 @@ use std::sync::atomic::Ordering;
 /// never inside a frame. The browser test runs the page under it.
 pub const CSP: &str = "default-src 'none'; script-src 'self'; style-src 'self'; img-src 'self' data:; \
                        connect-src 'self'; form-action 'none'; base-uri 'none'; frame-ancestors 'none'";
-
-/// A JSON error body `{"error": message}` with `status`.
-pub(super) fn json_error(status: StatusCode, message: &str) -> Response {
-    (status, axum::Json(ErrorBody::<()> { error: message, issues: None })).into_response()
-}
 
 /// The middleware: the checks above, the handler, the headers.
 pub(super) async fn guard(State(state): State<AppState>, req: Request, next: Next) -> Response {
@@ -65,13 +59,8 @@ async fn with_backoff(state: &AppState, peer: Option<SocketAddr>, req: Request, 
             if let Some(n) = state.inner.logs.backed_off.hit() {
                 tracing::warn!("token from {ip} refused unchecked: backed off{}", super::metrics::more(n));
             }
-            let secs = wait.as_secs_f64().ceil().max(1.0) as u64;
-            let mut r = json_error(
-                StatusCode::TOO_MANY_REQUESTS,
-                &format!("too many wrong tokens from this address; retry in {secs} s"),
-            );
-            r.headers_mut().insert(header::RETRY_AFTER, HeaderValue::from(secs));
-            return r;
+            let retry_after_s = wait.as_secs_f64().ceil().max(1.0) as u64;
+            return ApiError::BackedOff { retry_after_s }.into_response();
         }
     }
     let resp = next.run(req).await;

@@ -2,7 +2,7 @@
 //! the controller's lock-free slots, telemetry comes out of its seqlock; nothing here
 //! blocks the async runtime or the real-time thread.
 
-use super::port::{ControlPort, LoopMetrics, SwapError};
+use super::control_port::{ControlPort, LoopMetrics, SwapError};
 use crate::config::Config;
 use crate::control::{Command, ControlError, Controller, State, Telemetry};
 use crate::record::Recorder;
@@ -182,7 +182,7 @@ impl ControlPort for LiveControl {
                 faults: self.faults_seen.load(Ordering::Relaxed),
                 recording: self.recorder.as_ref().map(|r| {
                     let s = r.status();
-                    super::port::RecordingMetrics {
+                    super::control_port::RecordingMetrics {
                         on: s.state == "recording",
                         bytes: s.bytes,
                         messages: s.messages,

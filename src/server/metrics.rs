@@ -1,7 +1,7 @@
-//! The server's counters, `/metrics` in the Prometheus text exposition format, and the
-//! rate limit on log lines about clients.
+//! The server's counters, `/metrics` in the Prometheus text exposition format, the rate
+//! limit on log lines about clients, and the log filter that keeps tokens out of the log.
 
-use super::port::LoopMetrics;
+use super::control_port::LoopMetrics;
 use std::fmt::Write;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicI64, AtomicU64, Ordering};
@@ -182,6 +182,18 @@ impl Default for Logs {
             accept_error: r(),
         }
     }
+}
+
+/// The log filter for `RUST_LOG` (default `info`) with the WebSocket library's frame and
+/// message traces cut off at any level: they print every frame's payload, tokens included.
+pub fn log_filter() -> impl tracing_subscriber::layer::Filter<tracing_subscriber::Registry> + Send + Sync + 'static {
+    use tracing_subscriber::filter::{EnvFilter, FilterExt, LevelFilter, Targets};
+    let env = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    let quiet = Targets::new()
+        .with_default(LevelFilter::TRACE)
+        .with_target("tungstenite", LevelFilter::DEBUG)
+        .with_target("tokio_tungstenite", LevelFilter::DEBUG);
+    env.and(quiet)
 }
 
 #[cfg(test)]

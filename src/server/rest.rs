@@ -1,111 +1,30 @@
-//! The REST API, `/metrics`, `/healthz` and the static files, and the
-//! router that puts them together with `/ws`.
+//! The REST handlers: `/api/config`, `/api/state`, `/api/solve`, `/api/feasibility`,
+//! `/api/workspace`, `/api/recording` and `/metrics` (the routes are [`super::router`]'s).
 //!
-//! Errors are JSON, `{"error": "..."}` (422 on a configuration adds `"issues"`, each with
-//! its key `path` and `message`), and describe what was wrong with the request, never an
-//! internal detail.
+//! Every error is an [`ApiError`] (JSON, see [`super::error`]).
 
-use super::AppState;
-use super::port::SwapError;
-use crate::config::{Config, ConfigIssue, persist};
+use super::error::ApiError;
+use super::state::AppState;
+use crate::config::{Config, persist};
 use crate::model::Model;
 use crate::record::STOP_WAIT;
 use crate::wire::{
-    ConfigSaved, ErrorBody, FeasibilityDirection, FeasibilityLimits, ParseError, PlanarFeasibility, SolveOutput,
+    ConfigSaved, FeasibilityDirection, FeasibilityLimits, ParseError, PlanarFeasibility, SolveOutput,
     SpatialFeasibility, parse_object, requested_resolver, solve_object,
 };
-use axum::Router;
 use axum::body::Body;
-use axum::extract::{DefaultBodyLimit, Request, State};
-use axum::handler::HandlerWithoutStateExt;
-use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
-use axum::middleware::{self, Next};
+use axum::extract::State;
+use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::{IntoResponse, Response};
-use axum::routing::{get, post};
 use serde_json::Value;
-use std::sync::atomic::Ordering;
-use tower_http::services::ServeDir;
-use tower_http::trace::TraceLayer;
 
 /// Largest request body [bytes].
-const MAX_BODY: usize = 256 * 1024;
+pub(super) const MAX_BODY: usize = 256 * 1024;
 /// How long `PUT /api/config` waits for the configuration file to be written: past it the
 /// answer says the write has not finished (a slow or hung disk holds only the file).
 const PERSIST_WAIT: std::time::Duration = std::time::Duration::from_secs(3);
 
-/// An API error: a status and a message for the client.
-#[derive(Debug)]
-pub(super) enum ApiError {
-    /// 400: the body is not what the endpoint takes.
-    BadRequest(String),
-    /// 401: no or a wrong Bearer token.
-    Unauthorized,
-    /// 403.
-    Forbidden(String),
-    /// 404.
-    NotFound,
-    /// 409: the controller cannot take the change now.
-    Conflict(String),
-    /// 422: a configuration that does not validate.
-    InvalidConfig(Vec<ConfigIssue>),
-    /// 422: a well-formed request with a bad value.
-    Unprocessable(String),
-    /// 503.
-    Unavailable(String),
-}
-
-impl IntoResponse for ApiError {
-    fn into_response(self) -> Response {
-        let error = |status: StatusCode, m: &str| {
-            (status, axum::Json(ErrorBody::<()> { error: m, issues: None })).into_response()
-        };
-        match self {
-            ApiError::BadRequest(m) => error(StatusCode::BAD_REQUEST, &m),
-            ApiError::Unauthorized => {
-                let mut r =
-                    error(StatusCode::UNAUTHORIZED, "missing or wrong operator token (Authorization: Bearer <token>)");
-                r.headers_mut().insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer"));
-                r
-            }
-            ApiError::Forbidden(m) => error(StatusCode::FORBIDDEN, &m),
-            ApiError::NotFound => error(StatusCode::NOT_FOUND, "not found"),
-            ApiError::Conflict(m) => error(StatusCode::CONFLICT, &m),
-            ApiError::InvalidConfig(issues) => {
-                let body = ErrorBody { error: "invalid configuration", issues: Some(issues) };
-                (StatusCode::UNPROCESSABLE_ENTITY, axum::Json(body)).into_response()
-            }
-            ApiError::Unprocessable(m) => error(StatusCode::UNPROCESSABLE_ENTITY, &m),
-            ApiError::Unavailable(m) => error(StatusCode::SERVICE_UNAVAILABLE, &m),
-        }
-    }
-}
-
-/// The router of [`super::app`].
-pub(super) fn router(state: AppState) -> Router {
-    let web = ServeDir::new(&state.options().web_dir).fallback(super::assets::builtin.into_service());
-    Router::new()
-        .route("/ws", get(super::ws::handler))
-        .route("/api/config", get(get_config).put(put_config))
-        .route("/api/state", get(get_state))
-        .route("/api/solve", post(post_solve))
-        .route("/api/feasibility", get(get_feasibility))
-        .route("/api/workspace", get(get_workspace))
-        .route("/api/recording", get(get_recording).post(post_recording))
-        .route("/metrics", get(get_metrics))
-        .route("/healthz", get(|| async { "ok" }))
-        .fallback_service(web)
-        .layer(DefaultBodyLimit::max(MAX_BODY))
-        .layer(middleware::from_fn_with_state(state.clone(), count_requests))
-        .layer(TraceLayer::new_for_http())
-        .with_state(state)
-}
-
-async fn count_requests(State(state): State<AppState>, req: Request, next: Next) -> Response {
-    state.counters().http_requests.fetch_add(1, Ordering::Relaxed);
-    next.run(req).await
-}
-
-async fn get_config(State(state): State<AppState>) -> axum::Json<Config> {
+pub(super) async fn get_config(State(state): State<AppState>) -> axum::Json<Config> {
     axum::Json((*state.config()).clone())
 }
 
@@ -115,13 +34,17 @@ async fn get_config(State(state): State<AppState>) -> axum::Json<Config> {
 /// that is not in force; swapped into the controller first, stored only when it took it.
 /// Answers `{"config", "persisted", "note"}`: the change applies whether or not it could be
 /// written back to the configuration file ([`write_back`]), and the answer says which.
-async fn put_config(State(state): State<AppState>, headers: HeaderMap, body: String) -> Result<Response, ApiError> {
+pub(super) async fn put_config(
+    State(state): State<AppState>,
+    headers: HeaderMap,
+    body: String,
+) -> Result<Response, ApiError> {
     let auth = headers.get(header::AUTHORIZATION).and_then(|v| v.to_str().ok());
     if !state.inner.token.matches_bearer(auth) {
         tracing::warn!("PUT /api/config without a valid token");
         return Err(ApiError::Unauthorized);
     }
-    let cfg = Config::from_json_str(&body).map_err(|e| ApiError::InvalidConfig(e.issues()))?;
+    let cfg = Config::from_json_str(&body)?;
     let _guard = state.inner.put_lock.lock().await;
     let running = state.config();
     let restart = cfg.restart_only_changes(&running);
@@ -131,10 +54,7 @@ async fn put_config(State(state): State<AppState>, headers: HeaderMap, body: Str
             restart.join(", ")
         )));
     }
-    state.control().swap_config(cfg.clone()).map_err(|e| match e {
-        SwapError::Conflict(m) => ApiError::Conflict(m),
-        SwapError::Invalid(m) => ApiError::Unprocessable(m),
-    })?;
+    state.control().swap_config(cfg.clone())?;
     tracing::info!("configuration replaced");
     state.set_config(cfg.clone());
     let (persisted, note) = write_back(&state, &running, &cfg).await;
@@ -193,7 +113,7 @@ fn recorder_of(state: &AppState) -> Result<&crate::record::Recorder, ApiError> {
 
 /// `GET /api/recording`: Bearer token; the recording's state, path, messages, dropped,
 /// bytes, seconds and error.
-async fn get_recording(State(state): State<AppState>, headers: HeaderMap) -> Result<Response, ApiError> {
+pub(super) async fn get_recording(State(state): State<AppState>, headers: HeaderMap) -> Result<Response, ApiError> {
     bearer(&state, &headers)?;
     Ok(axum::Json(recorder_of(&state)?.status()).into_response())
 }
@@ -213,7 +133,11 @@ async fn get_recording(State(state): State<AppState>, headers: HeaderMap) -> Res
 /// it, before the stop or while closing), 202 `"stopping"` (still closing after
 /// [`STOP_WAIT`]; it goes on without the request), 409 while a start is still creating its
 /// file (there is nothing to stop yet).
-async fn post_recording(State(state): State<AppState>, headers: HeaderMap, body: String) -> Result<Response, ApiError> {
+pub(super) async fn post_recording(
+    State(state): State<AppState>,
+    headers: HeaderMap,
+    body: String,
+) -> Result<Response, ApiError> {
     use crate::record::{Create, RecordError};
     bearer(&state, &headers)?;
     recorder_of(&state)?;
@@ -304,7 +228,7 @@ fn accepted(s: crate::record::RecordingStatus) -> Response {
     (StatusCode::ACCEPTED, axum::Json(s)).into_response()
 }
 
-async fn get_state(State(state): State<AppState>) -> axum::Json<Value> {
+pub(super) async fn get_state(State(state): State<AppState>) -> axum::Json<Value> {
     axum::Json(state.telemetry_json())
 }
 
@@ -314,7 +238,7 @@ fn current_model(state: &AppState) -> Result<Model, ApiError> {
 }
 
 /// `POST /api/solve`: one command object, a dry run, the `solve` subcommand's output line.
-async fn post_solve(State(state): State<AppState>, body: Body) -> Result<Response, ApiError> {
+pub(super) async fn post_solve(State(state): State<AppState>, body: Body) -> Result<Response, ApiError> {
     let bytes = axum::body::to_bytes(body, MAX_BODY)
         .await
         .map_err(|_| ApiError::BadRequest(format!("body over {MAX_BODY} bytes")))?;
@@ -349,7 +273,7 @@ type Column = (Vec<bool>, Vec<Option<f64>>, Vec<Option<f64>>);
 /// `GET /api/feasibility`: for each sampled curvature, the least and largest strain that
 /// tensions within the design's pretension floor can hold (eq. 33 generalised, Fig. 10);
 /// `eps_max` null = unbounded, both null = curvature not producible (clipped by eq. 35).
-async fn get_feasibility(State(state): State<AppState>) -> Result<Response, ApiError> {
+pub(super) async fn get_feasibility(State(state): State<AppState>) -> Result<Response, ApiError> {
     let cfg = state.config();
     let model = current_model(&state)?;
     let limits = FeasibilityLimits {
@@ -377,7 +301,7 @@ const WORKSPACE_SAMPLES: usize = 2000;
 
 /// `GET /api/workspace`: sampled reachable tip positions for plotting, in the base frame
 /// (z along the straight manipulator) [m]: `{"points": [[x, y, z], ...], "spatial", "sections"}`.
-async fn get_workspace(State(state): State<AppState>) -> Result<Response, ApiError> {
+pub(super) async fn get_workspace(State(state): State<AppState>) -> Result<Response, ApiError> {
     // One sampling per configuration: a flood of requests costs a lock and a clone each.
     static CACHE: std::sync::Mutex<Option<(crate::config::Config, Value)>> = std::sync::Mutex::new(None);
     let cfg = state.config();
@@ -432,7 +356,7 @@ fn region(filter: &crate::model::filter::InputFilter, spatial: bool, kmax: f64, 
     body.expect("the feasible region serialises")
 }
 
-async fn get_metrics(State(state): State<AppState>) -> Response {
+pub(super) async fn get_metrics(State(state): State<AppState>) -> Response {
     let text = super::metrics::render(state.counters(), &state.control().metrics());
     ([(header::CONTENT_TYPE, "text/plain; version=0.0.4; charset=utf-8")], text).into_response()
 }

@@ -4,7 +4,7 @@
 // every path the dashboard reads: "a.b" is field b of object a, "a[].b" is field b of each
 // element of array a. The other modules read server JSON only through these accessors.
 // tests/browser/dashboard.test.mjs loads this file and checks each path against real
-// messages from the server (src/server/ws.rs, rest.rs, src/control/telemetry.rs).
+// messages from the server (src/server/ws/, rest.rs, src/control/telemetry.rs).
 //
 // This module is a leaf: no imports, no DOM, nothing but the declarations and small
 // pure functions, so Node can load it as well as the browser.

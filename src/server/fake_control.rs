@@ -1,107 +1,14 @@
-//! The server's view of the real-time controller: the [`ControlPort`] trait, and
-//! [`FakeControl`], the in-process stand-in the server's own tests run against.
-//!
-//! The server never touches the control thread, the bus or the model's hot path directly:
-//! it hands commands to a `ControlPort` and reads telemetry and metrics back. Every method
-//! must return promptly (no waiting on the control cycle or the bus); the real controller's
-//! adapter passes commands through its lock-free single-slot buffer and reads the latest
-//! telemetry from its ring.
+//! [`FakeControl`], the in-process stand-in for the real-time controller that the server's
+//! own tests run against. Built for the crate's tests and with the `test-util` feature
+//! (which the integration tests enable); never part of the binary.
 
+use super::control_port::{ControlPort, LoopMetrics, SwapError};
 use crate::config::Config;
 use crate::model::{Model, Solution};
 use crate::wire::{Command, ForwardOutput, LoopJson, QJson, SensorJson, TelemetryJson};
 use serde_json::Value;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
-
-/// Why a configuration could not be swapped into the running controller.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum SwapError {
-    /// The change cannot apply while the drives are enabled (tendon count, node ids,
-    /// `rate_hz`): HTTP 409.
-    #[error("{0}")]
-    Conflict(String),
-    /// The controller could not build its model from the configuration: HTTP 422.
-    #[error("{0}")]
-    Invalid(String),
-}
-
-/// The control loop's timing and bus counters, for `/metrics`.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct LoopMetrics {
-    /// Control rate [Hz].
-    pub rate_hz: u32,
-    /// Median wake-up jitter [us].
-    pub jitter_p50_us: f64,
-    /// 99th percentile wake-up jitter [us].
-    pub jitter_p99_us: f64,
-    /// Largest wake-up jitter [us].
-    pub jitter_max_us: f64,
-    /// Cycles that missed their deadline.
-    pub overruns: u64,
-    /// Cycles run.
-    pub cycles: u64,
-    /// CAN frames sent.
-    pub frames_sent: u64,
-    /// CAN frames received.
-    pub frames_received: u64,
-    /// Faults raised since start.
-    pub faults: u64,
-    /// The recording's state, for a controller that can record.
-    pub recording: Option<RecordingMetrics>,
-}
-
-/// A recording's figures for `/metrics`.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct RecordingMetrics {
-    /// Recording now.
-    pub on: bool,
-    /// Bytes written by the current (or last) recording.
-    pub bytes: u64,
-    /// Messages written.
-    pub messages: u64,
-    /// Records dropped.
-    pub dropped: u64,
-}
-
-/// What the server needs from the controller. Every method returns promptly.
-pub trait ControlPort: Send + Sync + 'static {
-    /// A new operator command (already checked to be finite; the controller's input
-    /// filter (35) clips it).
-    fn command(&self, c: Command);
-    /// Quick stop: hold the last configuration.
-    fn stop(&self);
-    /// Clear a fault; the controller resumes holding.
-    fn reset(&self);
-    /// The latest telemetry object (`"type": "telemetry"`).
-    fn telemetry_json(&self) -> Value;
-    /// The safety state: `"running"`, `"holding"`, `"fault"` or `"stopped"`.
-    fn state(&self) -> &'static str;
-    /// Apply a validated configuration at the next cycle boundary.
-    fn swap_config(&self, cfg: Config) -> Result<(), SwapError>;
-    /// Loop timing and bus counters.
-    fn metrics(&self) -> LoopMetrics;
-    /// The operator's clutch: out (tip deltas move nothing, the target follows the tip) or in.
-    fn clutch(&self, engaged: bool) {
-        let _ = engaged;
-    }
-    /// A shape sensor sample from a sensor client: q (already checked for shape and
-    /// finiteness) at the sender's time `t` [s]. The controller's own gate judges it.
-    /// `session` names the sender: each sender's `t` must increase (the controller
-    /// rejects and counts a sample whose `t` does not).
-    fn sensor(&self, q: crate::model::Q, t: f64, session: u64) {
-        let _ = (q, t, session);
-    }
-    /// The operator dropped tracker `session`: its samples are ignored and the correction
-    /// they built is taken away.
-    fn drop_sensor(&self, session: u64) {
-        let _ = session;
-    }
-    /// The recorder, for a controller that can record (the real one).
-    fn recorder(&self) -> Option<&crate::record::Recorder> {
-        None
-    }
-}
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum FakeState {
@@ -138,7 +45,7 @@ impl FakeInner {
 }
 
 /// The in-process stand-in for the real-time controller, used by the server's own tests
-/// (and usable for a demo without the control thread).
+/// (with the `test-util` feature, the integration tests' too).
 ///
 /// It records every command, stop and reset; keeps the safety state machine (holding until
 /// a command; running while commands arrive within `command_timeout_ms`; holding on stop or
