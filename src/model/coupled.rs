@@ -31,6 +31,7 @@
 //! For one section this is not used: the one-section filter and resolvers are exactly
 //! the paper's, bit for bit.
 
+use super::dense::{dot, dot2, hypot, mul_nv, norm};
 use super::filter::{ClipReason, FilterLimits, Filtered, InputFilter, scale_to};
 use super::minimax::{MinimaxError, MinimaxTable};
 use super::{M_MAX, Manipulator, N_MAX, Q, S_MAX, TendonVec};
@@ -257,10 +258,10 @@ impl Coupled {
             eps_des[j] = ej;
             // 1. The section's curvature magnitude.
             if let Some(kmax) = self.parts[j].kmax {
-                let norm = super::hypot(kj[0], kj[1]);
-                if norm > kmax {
+                let kn = hypot(kj[0], kj[1]);
+                if kn > kmax {
                     reasons |= ClipReason::MAX_CURVATURE;
-                    kappa[j] = scale_to(kj, norm, kmax);
+                    kappa[j] = scale_to(kj, kn, kmax);
                 }
             }
         }
@@ -374,7 +375,7 @@ impl Coupled {
                         a[nc][(j + 1) * dk + c] = -v[c] * self.parts[j + 1].kb;
                     }
                 }
-                b[nc] = v[0] * pre[0] + v[1] * pre[1];
+                b[nc] = dot2(*v, pre);
                 nc += 1;
             }
         }
@@ -535,13 +536,10 @@ fn null_line(man: &Manipulator) -> Option<TendonVec> {
     let mut best_norm = 0.0;
     for i in 0..n {
         // lambda = (D D^T)^-1 d_i; v = e_i - D^T lambda.
-        let mut lam = [0.0; M_MAX];
-        for r in 0..m {
-            lam[r] = (0..m).map(|s| man.ddt_inv[r][s] * man.d[i][s]).sum();
-        }
+        let lam = mul_nv(&man.ddt_inv, &man.d[i], m);
         let mut v = TendonVec::zeros(n);
         for (a, va) in v.iter_mut().enumerate() {
-            *va = if a == i { 1.0 } else { 0.0 } - (0..m).map(|r| man.d[a][r] * lam[r]).sum::<f64>();
+            *va = if a == i { 1.0 } else { 0.0 } - dot(&man.d[a], &lam, m);
         }
         let norm = v.iter().map(|x| x * x).sum::<f64>().sqrt();
         if norm > best_norm {
@@ -563,10 +561,7 @@ fn null_line(man: &Manipulator) -> Option<TendonVec> {
 /// = 0 clamped into the interval of t the box allows. False when that interval is empty.
 fn line_least_norm(man: &Manipulator, nu: &TendonVec, u: &[f64; M_MAX], lo: f64, hi: f64, tau: &mut TendonVec) -> bool {
     let (m, n) = (man.m, man.n);
-    let mut lam = [0.0; M_MAX];
-    for r in 0..m {
-        lam[r] = (0..m).map(|s| man.ddt_inv[r][s] * u[s]).sum();
-    }
+    let lam = mul_nv(&man.ddt_inv, u, m);
     // Rounding of the tensions' size: a box just wide enough still holds its point, and a
     // component of the unit nu this small is a zero (two tendons at one position leave the
     // others' components at 1e-17, which would otherwise pin t).
@@ -574,7 +569,7 @@ fn line_least_norm(man: &Manipulator, nu: &TendonVec, u: &[f64; M_MAX], lo: f64,
     let (mut tmin, mut tmax) = (f64::NEG_INFINITY, f64::INFINITY);
     let mut t0 = TendonVec::zeros(n);
     for i in 0..n {
-        t0[i] = (0..m).map(|r| man.d[i][r] * lam[r]).sum();
+        t0[i] = dot(&man.d[i], &lam, m);
         let v = nu[i];
         if v > 1e-12 {
             tmin = tmin.max((lo - t0[i]) / v);
@@ -613,13 +608,9 @@ fn line_least_norm(man: &Manipulator, nu: &TendonVec, u: &[f64; M_MAX], lo: f64,
 /// derivative: at most 64 steps; false when the residual is not small by then.
 fn box_least_norm(man: &Manipulator, u: &[f64; M_MAX], lo: f64, hi: f64, tau: &mut TendonVec) -> bool {
     let (m, n) = (man.m, man.n);
-    let dot = |a: &[f64; M_MAX], b: &[f64; M_MAX]| -> f64 { (0..m).map(|r| a[r] * b[r]).sum() };
-    let dmax = man.d[..n].iter().map(|c| dot(c, c).sqrt()).fold(0.0, f64::max);
-    let tol = 1e-11 * (dot(u, u).sqrt() + n as f64 * hi.abs().max(lo.abs()) * dmax).max(f64::MIN_POSITIVE);
-    let mut lam = [0.0; M_MAX];
-    for r in 0..m {
-        lam[r] = (0..m).map(|s| man.ddt_inv[r][s] * u[s]).sum();
-    }
+    let dmax = man.d[..n].iter().map(|c| norm(c, m)).fold(0.0, f64::max);
+    let tol = 1e-11 * (norm(u, m) + n as f64 * hi.abs().max(lo.abs()) * dmax).max(f64::MIN_POSITIVE);
+    let mut lam = mul_nv(&man.ddt_inv, u, m);
     *tau = TendonVec::zeros(n);
     // tau(lambda), the residual and the Hessian of the free tendons.
     let eval = |lam: &[f64; M_MAX], tau: &mut TendonVec| -> ([f64; M_MAX], [[f64; 3]; 3]) {
@@ -627,7 +618,7 @@ fn box_least_norm(man: &Manipulator, u: &[f64; M_MAX], lo: f64, hi: f64, tau: &m
         let mut h = [[0.0; 3]; 3];
         for i in 0..n {
             let c = &man.d[i];
-            let s = dot(c, lam);
+            let s = dot(c, lam, m);
             let t = s.clamp(lo, hi);
             tau[i] = t;
             for r in 0..m {
@@ -645,7 +636,7 @@ fn box_least_norm(man: &Manipulator, u: &[f64; M_MAX], lo: f64, hi: f64, tau: &m
     };
     for _ in 0..64 {
         let (res, h) = eval(&lam, tau);
-        if dot(&res, &res).sqrt() <= tol {
+        if norm(&res, m) <= tol {
             return true;
         }
         // Newton direction (H + mu I) delta = res.
@@ -669,12 +660,12 @@ fn box_least_norm(man: &Manipulator, u: &[f64; M_MAX], lo: f64, hi: f64, tau: &m
             }
             let mut t = TendonVec::zeros(n);
             let (r, _) = eval(&l, &mut t);
-            dot(&dl, &r)
+            dot(&dl, &r, m)
         };
         let mut bp = [0.0; 2 * N_MAX];
         let mut nb = 0;
         for c in &man.d[..n] {
-            let (s, gd) = (dot(c, &lam), dot(c, &dl));
+            let (s, gd) = (dot(c, &lam, m), dot(c, &dl, m));
             if gd != 0.0 {
                 for bound in [lo, hi] {
                     let a = (bound - s) / gd;
@@ -717,7 +708,7 @@ fn box_least_norm(man: &Manipulator, u: &[f64; M_MAX], lo: f64, hi: f64, tau: &m
         }
     }
     let (res, _) = eval(&lam, tau);
-    dot(&res, &res).sqrt() <= tol
+    norm(&res, m) <= tol
 }
 
 #[cfg(test)]

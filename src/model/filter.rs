@@ -9,6 +9,7 @@
 //! a tension ceiling shortens the curvature along its direction until the resolved
 //! tensions fit. Everything is precomputed per design; a command costs O(n) planar.
 
+use super::dense::{cross2, dot2, hypot};
 use super::{M_MAX, Manipulator, N_MAX, Q};
 
 /// Why the filter changed a command (bit flags).
@@ -136,14 +137,6 @@ enum Cone {
     Wedge { a: [f64; 2], b: [f64; 2] },
 }
 
-fn cross2(a: [f64; 2], b: [f64; 2]) -> f64 {
-    a[0] * b[1] - a[1] * b[0]
-}
-
-fn dot2(a: [f64; 2], b: [f64; 2]) -> f64 {
-    a[0] * b[0] + a[1] * b[1]
-}
-
 impl InputFilter {
     /// Precompute the filter of `man` with `limits`.
     pub fn new(man: &Manipulator, limits: FilterLimits) -> InputFilter {
@@ -230,7 +223,7 @@ impl InputFilter {
     /// The range [v_min, v_max] of sum tau' over tau' >= 0 with sum c_i tau'_i = u'
     /// (v_max = inf when unbounded); `None` when u' is not producible.
     fn axial_range(&self, u: [f64; 2]) -> Option<(f64, f64)> {
-        let un = super::hypot(u[0], u[1]);
+        let un = hypot(u[0], u[1]);
         let tiny = TOL * self.scale * (1.0 + un / self.scale);
         if self.m == 2 {
             let u = u[0];
@@ -308,7 +301,7 @@ impl InputFilter {
         match self.cone {
             Cone::Plane => true,
             Cone::Wedge { a, b } => {
-                let un = super::hypot(u[0], u[1]);
+                let un = hypot(u[0], u[1]);
                 let tol = 1e-12 * un;
                 let ab = cross2(a, b);
                 if ab.abs() <= 1e-12 {

@@ -9,6 +9,7 @@
 //! s_i has its column [-x_i, -y_i, 1] in the rows of sections 1..=s_i and zeros below the
 //! tip of its own: it runs through, and loads, every section before its own.
 
+use super::dense::invert_small;
 use super::{M_MAX, N_MAX, Q, S_MAX, TendonVec};
 use crate::config::{Config, ManipulatorConfig, Position};
 
@@ -280,50 +281,4 @@ impl Manipulator {
             .map(|r| (0..n).map(|j| (0..n).map(|k| self.d[k][r] * cm_inv[(k, j)]).sum::<f64>() / self.km[r]).collect())
             .collect()
     }
-}
-
-/// Inverse of the leading m x m block of an invertible matrix: closed forms for m <= 3
-/// (one section), LU with partial pivoting beyond (several sections; built once per design).
-pub(crate) fn invert_small<const N: usize>(a: &[[f64; N]; N], m: usize) -> [[f64; N]; N] {
-    let mut out = [[0.0; N]; N];
-    if m > 3 {
-        let inv = nalgebra::DMatrix::from_fn(m, m, |r, c| a[r][c]).lu().try_inverse();
-        let inv = inv.unwrap_or_else(|| nalgebra::DMatrix::from_element(m, m, f64::NAN));
-        for (r, row) in out.iter_mut().enumerate().take(m) {
-            for (c, v) in row.iter_mut().enumerate().take(m) {
-                *v = inv[(r, c)];
-            }
-        }
-        return out;
-    }
-    if m == 2 {
-        let det = a[0][0] * a[1][1] - a[0][1] * a[1][0];
-        out[0][0] = a[1][1] / det;
-        out[1][1] = a[0][0] / det;
-        out[0][1] = -a[0][1] / det;
-        out[1][0] = -a[1][0] / det;
-    } else {
-        let c = |i: usize, j: usize| {
-            let (i1, i2) = ((i + 1) % 3, (i + 2) % 3);
-            let (j1, j2) = ((j + 1) % 3, (j + 2) % 3);
-            a[i1][j1] * a[i2][j2] - a[i1][j2] * a[i2][j1]
-        };
-        let det = a[0][0] * c(0, 0) + a[0][1] * c(0, 1) + a[0][2] * c(0, 2);
-        for (i, row) in out.iter_mut().enumerate().take(3) {
-            for (j, v) in row.iter_mut().enumerate().take(3) {
-                *v = c(j, i) / det;
-            }
-        }
-    }
-    out
-}
-
-/// Solve the m x m system a x = b through [`invert_small`] (Cramer's rule for m <= 3).
-pub(crate) fn solve_small<const N: usize>(a: &[[f64; N]; N], b: &[f64; N], m: usize) -> [f64; N] {
-    let inv = invert_small(a, m);
-    let mut x = [0.0; N];
-    for r in 0..m {
-        x[r] = (0..m).map(|s| inv[r][s] * b[s]).sum();
-    }
-    x
 }

@@ -10,7 +10,7 @@
 //! small linear solve, or in degenerate designs (three or more free tendons on one line)
 //! from a semismooth Newton iteration on clip(D^T mu, lo, z*) with exact line search.
 
-use super::manipulator::solve_small;
+use super::dense::{cross, dot, norm, solve_small};
 use super::{M_MAX, Manipulator, N_MAX, TendonVec};
 
 /// Rows of one section's D (the table is one section's; several are [`super::coupled`]'s).
@@ -51,14 +51,6 @@ pub enum MinimaxError {
     NotConverged,
 }
 
-fn dot(a: &[f64; M3], b: &[f64; M3], m: usize) -> f64 {
-    (0..m).map(|r| a[r] * b[r]).sum()
-}
-
-fn norm(a: &[f64; M3], m: usize) -> f64 {
-    dot(a, a, m).sqrt()
-}
-
 impl MinimaxTable {
     /// Precompute the dual vertices of `man`'s D.
     pub fn new(man: &Manipulator) -> MinimaxTable {
@@ -96,7 +88,7 @@ impl MinimaxTable {
             for i in 0..n {
                 for j in i + 1..n {
                     let (a, b) = (&t.d[i], &t.d[j]);
-                    let r = [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
+                    let r = cross(*a, *b);
                     if norm(&r, 3) > 1e-12 * norm(a, 3) * norm(b, 3) {
                         rays[n_rays] = r;
                         n_rays += 1;
@@ -327,12 +319,9 @@ impl MinimaxTable {
 /// The coefficients s with sum_k s_k c_k = r for g <= 3 independent columns c_k
 /// (r assumed in their span): projection, cross products, or Cramer's rule.
 fn solve_columns(c: &[[f64; M3]], r: &[f64; M3], m: usize) -> Option<[f64; M3]> {
-    let cross = |a: &[f64; M3], b: &[f64; M3]| -> [f64; M3] {
-        if m == 2 {
-            [a[0] * b[1] - a[1] * b[0], 0.0, 0.0]
-        } else {
-            [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-        }
+    // a x b of the leading m rows (planar, m = 2: the z component alone).
+    let cross_m = |a: &[f64; M3], b: &[f64; M3]| -> [f64; M3] {
+        if m == 2 { [a[0] * b[1] - a[1] * b[0], 0.0, 0.0] } else { cross(*a, *b) }
     };
     match c.len() {
         1 => {
@@ -340,12 +329,12 @@ fn solve_columns(c: &[[f64; M3]], r: &[f64; M3], m: usize) -> Option<[f64; M3]> 
             (nn > 0.0).then(|| [dot(&c[0], r, m) / nn, 0.0, 0.0])
         }
         2 => {
-            let n = cross(&c[0], &c[1]);
+            let n = cross_m(&c[0], &c[1]);
             let nn = dot(&n, &n, 3);
             if !(nn > 1e-24 * dot(&c[0], &c[0], m) * dot(&c[1], &c[1], m)) {
                 return None;
             }
-            Some([dot(&cross(r, &c[1]), &n, 3) / nn, dot(&cross(&c[0], r), &n, 3) / nn, 0.0])
+            Some([dot(&cross_m(r, &c[1]), &n, 3) / nn, dot(&cross_m(&c[0], r), &n, 3) / nn, 0.0])
         }
         3 if m == 3 => {
             let mut a = [[0.0; M3]; M3];
@@ -354,7 +343,7 @@ fn solve_columns(c: &[[f64; M3]], r: &[f64; M3], m: usize) -> Option<[f64; M3]> 
                     a[row][k] = col[row];
                 }
             }
-            let det = dot(&c[0], &cross(&c[1], &c[2]), 3);
+            let det = dot(&c[0], &cross_m(&c[1], &c[2]), 3);
             let scale = norm(&c[0], 3) * norm(&c[1], 3) * norm(&c[2], 3);
             (det.abs() > 1e-12 * scale).then(|| solve_small(&a, r, 3))
         }

@@ -6,9 +6,12 @@
 //! [`filter`] (eq. 35) -> a resolver of [`resolve`] (D-dagger, eqs. 27, 37) ->
 //! [`Manipulator::displacements`] (eqs. 28-29) -> [`Manipulator::counts`];
 //! [`forward`] inverts it honestly, with slack tendons. [`tip`] is the task space: the tip
-//! of the chained arcs, its Jacobian, and the inverse kinematics over feasible q.
+//! of the chained arcs, its Jacobian, and the inverse kinematics over feasible q. The small
+//! dense algebra they share (vectors, rotations, the leading blocks of fixed-size matrices)
+//! is one module, `dense`.
 
 pub mod coupled;
+pub(crate) mod dense;
 pub mod filter;
 pub mod forward;
 pub mod lp;
@@ -34,14 +37,6 @@ pub const S_MAX: usize = crate::config::MAX_SECTIONS;
 pub const M_MAX: usize = 3 * S_MAX;
 /// Largest tendon count n.
 pub const N_MAX: usize = crate::config::MAX_TENDONS;
-
-/// |(x, y)|: the square root of x^2 + y^2, with `f64::hypot`'s care (a few times the cost)
-/// only where the squares overflow, underflow or are not numbers.
-#[inline]
-pub(crate) fn hypot(x: f64, y: f64) -> f64 {
-    let s = x * x + y * y;
-    if s.is_finite() && s > 1e-300 { s.sqrt() } else { x.hypot(y) }
-}
 
 /// A fixed-capacity vector of per-tendon values (tensions [N], displacements [m], ...).
 #[derive(Clone, Copy, PartialEq)]

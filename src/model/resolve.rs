@@ -4,6 +4,7 @@
 //! `minimax` is eq. (37) solved exactly (see [`super::minimax`]); `minimax-lp` is the
 //! same problem as the LP (38)-(39) in clarabel; `unique` inverts a square D.
 
+use super::dense::{dot, invert_small, mul_nv};
 use super::minimax::{MinimaxError, MinimaxTable};
 use super::{M_MAX, Manipulator, Q, TendonVec};
 use crate::config::ResolverKind;
@@ -103,7 +104,7 @@ impl Resolver {
                     }
                 }
                 // Its inverse, once (solving per command did the same arithmetic every time).
-                Resolver::Unique(Box::new(super::manipulator::invert_small(&dm, man.m)))
+                Resolver::Unique(Box::new(invert_small(&dm, man.m)))
             }
         })
     }
@@ -124,9 +125,9 @@ impl Resolver {
         let mut tau = TendonVec::zeros(man.n);
         let z = match self {
             Resolver::MinNorm => {
-                let nu = mul_small(&man.ddt_inv, &w, man.m);
+                let nu = mul_nv(&man.ddt_inv, &w, man.m);
                 for (t, col) in tau.iter_mut().zip(&man.d[..man.n]) {
-                    *t = (0..man.m).map(|r| col[r] * nu[r]).sum();
+                    *t = dot(col, &nu, man.m);
                 }
                 tau.max()
             }
@@ -134,7 +135,7 @@ impl Resolver {
             Resolver::CoupledMinimax(c) => c.solve(man, q, lo, &mut tau)?,
             Resolver::MinimaxLp(lp) => lp.solve(&w[..man.m], &mut tau)?,
             Resolver::Unique(dm) => {
-                let x = mul_small(dm, &w, man.m);
+                let x = mul_nv(dm, &w, man.m);
                 tau.copy_from_slice(&x[..man.n]);
                 tau.max()
             }
@@ -169,12 +170,4 @@ impl Resolver {
         }
         self.resolve(man, q, lo).map(|r| r.max_tension).unwrap_or(f64::INFINITY)
     }
-}
-
-fn mul_small(a: &[[f64; M_MAX]; M_MAX], x: &[f64; M_MAX], m: usize) -> [f64; M_MAX] {
-    let mut y = [0.0; M_MAX];
-    for r in 0..m {
-        y[r] = (0..m).map(|s| a[r][s] * x[s]).sum();
-    }
-    y
 }
