@@ -11,7 +11,7 @@
 
 use super::M_MAX;
 
-/// A point or vector in the base frame [m].
+/// A point or vector in the base frame \[m\].
 pub type Vec3 = [f64; 3];
 
 /// A rotation, row-major: `r[i][c]` is component i (in the base frame) of the rotated

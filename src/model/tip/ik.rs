@@ -16,7 +16,7 @@ pub struct IkOptions {
     /// Most filter calls (trial steps and the cold-start candidate) per solve: the bound
     /// on its time [-].
     pub max_iter: usize,
-    /// A tip within this distance of the target has reached it [m].
+    /// A tip within this distance of the target has reached it \[m\].
     pub tol: f64,
 }
 
@@ -32,9 +32,9 @@ impl Default for IkOptions {
 pub struct IkResult {
     /// The configuration, feasible (the input filter leaves it unchanged).
     pub q: Q,
-    /// Its tip [m].
+    /// Its tip \[m\].
     pub tip: Vec3,
-    /// The distance from the tip to the target [m].
+    /// The distance from the tip to the target \[m\].
     pub error: f64,
     /// The tip is within [`IkOptions::tol`] of the target.
     pub reached: bool,
@@ -252,7 +252,7 @@ impl Ctx {
 
 /// The weights w of the metric |W dq| (W = diag(w)) in which [`ik`] measures how near
 /// two configurations are, and its trust region: per section, lb_j (lb_j / 2 + the bending
-/// length beyond section j) [m^2] for each curvature row and lb_j [m] for the strain row,
+/// length beyond section j) [m^2] for each curvature row and lb_j \[m\] for the strain row,
 /// so a unit of each moves the tip by about a metre near the straight pose.
 pub fn ik_metric(man: &Manipulator) -> [f64; M_MAX] {
     let chain = Chain::of(man);
@@ -295,7 +295,7 @@ pub fn ik(model: &mut Model, target: Vec3, current: &Q) -> IkResult {
     ik_with(model, target, current, &IkOptions::default())
 }
 
-/// The feasible configuration whose tip is nearest `target` [m] and, of several, the one
+/// The feasible configuration whose tip is nearest `target` \[m\] and, of several, the one
 /// nearest `current` (the module doc's T5), warm-started from `current`. Bounded: at most
 /// `opts.max_iter` filter calls, no allocation. An unreachable target gives the nearest
 /// tip the iteration finds with `reached` false (report it as

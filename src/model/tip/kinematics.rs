@@ -108,18 +108,18 @@ impl Chain {
     }
 }
 
-/// The tip position p(q) [m] in the base frame (T1, T3).
+/// The tip position p(q) \[m\] in the base frame (T1, T3).
 pub fn tip(man: &Manipulator, q: &Q) -> Vec3 {
     Chain::of(man).frame(q).0
 }
 
-/// The tip position [m] and the tip frame's orientation (T2, T3): column c of the matrix is
+/// The tip position \[m\] and the tip frame's orientation (T2, T3): column c of the matrix is
 /// the tip frame's axis c in the base frame (column 2 the tangent at the tip).
 pub fn tip_frame(man: &Manipulator, q: &Q) -> (Vec3, Mat3) {
     Chain::of(man).frame(q)
 }
 
-/// The tip position [m] and the Jacobian dp/dq (T4), analytic.
+/// The tip position \[m\] and the Jacobian dp/dq (T4), analytic.
 pub fn tip_jacobian(man: &Manipulator, q: &Q) -> (Vec3, TipJacobian) {
     Chain::of(man).jacobian(q)
 }

@@ -21,7 +21,7 @@
 //! ```
 //!
 //! i.e. the tip frame is the base frame rotated about z x u by theta (Rodrigues:
-//! R = I + A [w]x + B [w]x^2 with A = sin theta / theta and B = (1 - cos theta) / theta^2),
+//! R = I + A \[w\]x + B \[w\]x^2 with A = sin theta / theta and B = (1 - cos theta) / theta^2),
 //! and p = s (B w_y, -B w_x, A). A and B and their derivatives are evaluated as functions
 //! of t = theta^2, by Taylor series below t = 1/4, so nothing divides by kappa and every
 //! derivative is continuous through the straight pose. The whole chain is
@@ -100,7 +100,7 @@
 //! [`tip_jacobian`]. `bounds.rs`: the bounds' outward normals and ids, the strain range.
 //! `ik.rs`: [`IkOptions`], [`IkResult`], the fixed data of one solve and [`ik_with`].
 //! `step.rs`: one trust-region step (T5). `phase.rs`: the iteration of one phase.
-//! `workspace.rs`: [`workspace`]. The small dense algebra is [`super::dense`]'s.
+//! `workspace.rs`: [`workspace`]. The small dense algebra is the model's `dense` module.
 
 mod bounds;
 mod ik;

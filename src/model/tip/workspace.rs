@@ -4,7 +4,7 @@ use super::kinematics::Chain;
 use crate::model::Model;
 use std::f64::consts::TAU;
 
-/// Sampled reachable tip positions [m], for plotting (`GET /api/workspace`): each
+/// Sampled reachable tip positions \[m\], for plotting (`GET /api/workspace`): each
 /// section's curvature on a grid over its curvature limit (a square grid clipped to the
 /// disk |kappa| <= max_curvature; planar: the interval), every combination of the
 /// sections' grids, each at the default strain and passed through the input filter, so
