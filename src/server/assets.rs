@@ -38,6 +38,7 @@ const ASSETS: &[Asset] = &[
     asset!("/js/status.js", JS),
     asset!("/js/dom.js", JS),
     asset!("/js/format.js", JS),
+    asset!("/js/http.js", JS),
     asset!("/js/messages.js", JS),
     asset!("/js/backbone.js", JS),
     asset!("/js/section-pads.js", JS),
@@ -45,6 +46,9 @@ const ASSETS: &[Asset] = &[
     asset!("/js/recording.js", JS),
     asset!("/js/plant.js", JS),
     asset!("/js/cartesian.js", JS),
+    asset!("/js/cartesian-views.js", JS),
+    asset!("/js/cartesian-input.js", JS),
+    asset!("/js/cartesian-stream.js", JS),
 ];
 
 /// The compiled-in file at a URL path (`/` is `/index.html`).
@@ -58,5 +62,26 @@ pub(super) async fn builtin(uri: Uri) -> Response {
     match find(uri.path()) {
         Some(a) => ([(header::CONTENT_TYPE, a.content_type)], a.body).into_response(),
         None => super::rest::ApiError::NotFound.into_response(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::ASSETS;
+
+    /// Every module of `web/js/` is compiled in: one left out loads only where the server
+    /// finds the web directory, and the binary alone would serve a console whose imports fail.
+    #[test]
+    fn every_module_of_web_js_is_compiled_in() {
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/web/js");
+        let mut missing = Vec::new();
+        for entry in std::fs::read_dir(dir).unwrap() {
+            let name = entry.unwrap().file_name().into_string().unwrap();
+            let path = format!("/js/{name}");
+            if name.ends_with(".js") && !ASSETS.iter().any(|a| a.path == path) {
+                missing.push(path);
+            }
+        }
+        assert!(missing.is_empty(), "in web/js/ but not in ASSETS: {missing:?}");
     }
 }

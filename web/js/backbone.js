@@ -21,8 +21,8 @@
 // the feedback's correction (plant.js); the tendons run along q, what the model drives to.
 
 import * as F from "./fields.js";
-import { $ } from "./dom.js";
-import { fmt, qs } from "./format.js";
+import { $, esc } from "./dom.js";
+import { fmt, qs, barMm } from "./format.js";
 import { sectionColour, tendonXY } from "./sections.js";
 import { plantQs } from "./plant.js";
 import { STYLE } from "./shape.js";
@@ -89,14 +89,7 @@ export function chain(qs, lengths) {
 
 // ---------- drawing ----------
 
-const esc = (x) => String(x).replace(/[&<>"]/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;" })[c]);
 const mm3 = (p) => p.map((v) => fmt(v * 1e3, 3)).join(" ");
-
-/** Millimetres for the scale bar: a round length between 25 and 160 px (as shape.js). */
-function barMm(scale) {
-  for (const mm of [1, 2, 5, 10, 20, 50, 100]) if (mm * 1e-3 * scale >= 25 && mm * 1e-3 * scale <= 160) return mm;
-  return 10;
-}
 
 // Layout: two views VW x VH side by side, then the inset column.
 const VW = 330, VH = 380, TOP = 24, BOTTOM = 44, INSET_W = 170;

@@ -5,6 +5,7 @@
 
 import * as F from "./fields.js";
 import { $ } from "./dom.js";
+import { putConfig } from "./http.js";
 
 /** Build the form for the configuration `c`. */
 export function buildConfigForm(c) {
@@ -86,18 +87,7 @@ export async function saveConfig(base, token, reload, note) {
   const form = $("config-form");
   for (const e of form.querySelectorAll(".error")) e.remove();
   for (const e of form.querySelectorAll(".invalid")) e.classList.remove("invalid");
-  const body = JSON.stringify(readConfigForm(base));
-  const r = await fetch("/api/config", {
-    method: "PUT",
-    headers: { "content-type": "application/json", authorization: `Bearer ${token}` },
-    body,
-  });
-  let j = {};
-  try {
-    j = await r.json();
-  } catch (e) {
-    /* empty */
-  }
+  const { r, j } = await putConfig(token, JSON.stringify(readConfigForm(base)));
   if (r.ok) {
     await reload();
     note(`Applied at the next cycle boundary; ${F.savedText(j)}.`);

@@ -3,7 +3,7 @@
 // Every accessor below declares the field path it reads, so READS lists, per message type,
 // every path the dashboard reads: "a.b" is field b of object a, "a[].b" is field b of each
 // element of array a. The other modules read server JSON only through these accessors.
-// tests/browser/dashboard.test.mjs loads this file and checks each path against real
+// tests/browser/messages.test.mjs loads this file and checks each path against real
 // messages from the server (src/server/ws.rs, rest.rs, src/control/telemetry.rs).
 //
 // This module is a leaf: no imports, no DOM, nothing but the declarations and small
@@ -77,13 +77,13 @@ function field(type, path) {
   return (msg) => at(msg, path);
 }
 
+/** `v` if it is an array, else []. */
+const asArray = (v) => (Array.isArray(v) ? v : []);
+
 /** An accessor of an array field of a message: the array, or [] when absent. */
 function list(type, path) {
   declare(type, path);
-  return (msg) => {
-    const v = at(msg, path);
-    return Array.isArray(v) ? v : [];
-  };
+  return (msg) => asArray(at(msg, path));
 }
 
 /** An accessor of field `sub` of one element of the array at `arrayPath`; `optional`: see OPTIONAL. */
@@ -95,10 +95,7 @@ function item(type, arrayPath, sub, optional = false) {
 /** As item, for an array field of each element: the array, or [] when absent. */
 function itemList(type, arrayPath, sub) {
   declare(type, `${arrayPath}[].${sub}`);
-  return (el) => {
-    const v = at(el, sub);
-    return Array.isArray(v) ? v : [];
-  };
+  return (el) => asArray(at(el, sub));
 }
 
 /**
@@ -128,10 +125,8 @@ function sectionsQField(type, path) {
   declare(type, `${path}.sections[].kappa`);
   declare(type, `${path}.sections[].eps`);
   return (msg) => {
-    const list = at(msg, `${path}.sections`);
-    if (!Array.isArray(list) || list.length === 0) return null;
-    const qs = list.map(readQ);
-    return qs.every((q) => q !== null) ? qs : null;
+    const v = at(msg, path);
+    return v && Array.isArray(v.sections) ? readQs(v) : null;
   };
 }
 
@@ -438,11 +433,9 @@ export function checkPath(msg, path) {
     const [head, ...rest] = parts;
     const each = head.endsWith("[]");
     const key = each ? head.slice(0, -2) : head;
-    if (v === null || typeof v !== "object" || Array.isArray(v) || !Object.hasOwn(v, key)) {
-      return { result: "missing", where: `${where}${where ? "." : ""}${key}` };
-    }
-    const next = v[key];
     const here = `${where}${where ? "." : ""}${key}`;
+    if (v === null || typeof v !== "object" || Array.isArray(v) || !Object.hasOwn(v, key)) return { result: "missing", where: here };
+    const next = v[key];
     if (!each) return walk(next, rest, here);
     if (!Array.isArray(next)) return { result: "missing", where: `${here} (not an array)` };
     if (next.length === 0) return { result: "empty", where: here };

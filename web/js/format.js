@@ -1,4 +1,5 @@
-// Number and configuration text for the panels.
+// Number and configuration text for the panels, and the round steps of their axes and
+// scale bars. A leaf (no imports): Node loads it too (the browser tests).
 
 /**
  * x with d decimals, "-" when it is not a finite number. A value that rounds to zero is
@@ -29,4 +30,17 @@ export function durationText(s) {
   if (typeof s !== "number" || !Number.isFinite(s) || s < 0) return "-:--";
   const t = Math.floor(s);
   return `${Math.floor(t / 60)}:${String(t % 60).padStart(2, "0")}`;
+}
+
+/** A round step (1, 2 or 5 times a power of ten) near `x`. */
+export function niceStep(x) {
+  const p = 10 ** Math.floor(Math.log10(x));
+  const f = x / p;
+  return (f < 1.5 ? 1 : f < 3.5 ? 2 : f < 7.5 ? 5 : 10) * p;
+}
+
+/** Millimetres for a scale bar at `scale` [px per m]: a round length between 25 and 160 px. */
+export function barMm(scale) {
+  for (const mm of [1, 2, 5, 10, 20, 50, 100]) if (mm * 1e-3 * scale >= 25 && mm * 1e-3 * scale <= 160) return mm;
+  return 10;
 }

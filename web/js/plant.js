@@ -19,8 +19,9 @@
 // #feedback-switch[data-mode][aria-checked]; #feedback-msg[data-kind].
 
 import * as F from "./fields.js";
-import { $, setText } from "./dom.js";
+import { $, setText, setData } from "./dom.js";
 import { fmt } from "./format.js";
+import { putConfig } from "./http.js";
 import { sensorBadge, feedbackStatus } from "./messages.js";
 import { state, isStale, setFeedbackBusy, setFeedbackWant, setFeedbackNote, setConfigFeedback } from "./state.js";
 
@@ -71,10 +72,6 @@ export function plantQs(t) {
 }
 
 // ---------- drawing ----------
-
-function setData(el, key, v) {
-  if (el.dataset[key] !== v) el.dataset[key] = v;
-}
 
 const kText = (q, d = 1) => (q ? (q.spatial ? `[${fmt(q.kappa[0], d)}, ${fmt(q.kappa[1], d)}]` : fmt(q.kappa[0], d)) : "-");
 const signed = (x, d) => {
@@ -199,17 +196,7 @@ async function change(want, known) {
       return;
     }
     const doc = F.withFeedback(await g.json(), want);
-    const r = await fetch("/api/config", {
-      method: "PUT",
-      headers: { "content-type": "application/json", authorization: `Bearer ${token}` },
-      body: JSON.stringify(doc),
-    });
-    let j = {};
-    try {
-      j = await r.json();
-    } catch (e) {
-      /* empty */
-    }
+    const { r, j } = await putConfig(token, JSON.stringify(doc));
     if (!r.ok) {
       const why = F.httpError.error(j) || "no reason given";
       const issues = F.configError.issues(j).map((is) => `${F.configError.issue.path(is)}: ${F.configError.issue.message(is)}`);

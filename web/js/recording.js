@@ -5,8 +5,9 @@
 // needs the token: telemetry carries neither.
 
 import * as F from "./fields.js";
-import { $, setText } from "./dom.js";
+import { $, setText, setData } from "./dom.js";
 import { bytesText, durationText } from "./format.js";
+import { readJson } from "./http.js";
 import { answerNote, recordingBadge } from "./messages.js";
 import { state, isStale, setToken, setRecording, setRecordingBusy, setRecordingNote } from "./state.js";
 
@@ -21,10 +22,6 @@ const DEFAULT_PATH = /^recording-\d{8}-\d{6}\.mcap$/;
 const NOTE_GRACE_MS = 2000;
 /** A POST's answer is newer than telemetry for this long [ms]. */
 const ANSWER_FRESH_MS = 1000;
-
-function setData(el, key, v) {
-  if (el.dataset[key] !== v) el.dataset[key] = v;
-}
 
 /** Telemetry's recording `{state, bytes, seconds, dropped}`, or null (none yet, or a server without it). */
 function telemetryRecording() {
@@ -49,13 +46,7 @@ async function call(method, token, body) {
   const headers = { authorization: `Bearer ${token}` };
   if (body) headers["content-type"] = "application/json";
   const r = await fetch("/api/recording", { method, headers, body: body ? JSON.stringify(body) : undefined });
-  let j = {};
-  try {
-    j = await r.json();
-  } catch (e) {
-    /* empty */
-  }
-  return { ok: r.ok, status: r.status, json: j };
+  return { ok: r.ok, status: r.status, json: await readJson(r) };
 }
 
 /** What the automatic GET was last sent for (the recording state and the token held). */

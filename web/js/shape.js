@@ -13,8 +13,8 @@
 // g.shape-key with a text[data-key] per entry.
 
 import * as F from "./fields.js";
-import { $ } from "./dom.js";
-import { fmt, qs } from "./format.js";
+import { $, esc } from "./dom.js";
+import { fmt, qs, barMm } from "./format.js";
 import { plantQs } from "./plant.js";
 
 // A constant-curvature arc of length lb (1 - eps) bending towards -kappa (the sign
@@ -28,14 +28,6 @@ function arcPoints(k, eps, L, off = 0) {
     pts.push([-(1 - Math.cos(a)) / kk + off * Math.cos(a), Math.sin(a) / kk + off * Math.sin(a)]);
   }
   return pts;
-}
-
-const esc = (x) => String(x).replace(/[&<>"]/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;" })[c]);
-
-/** Millimetres for the scale bar: a round length between 25 and 160 px. */
-function barMm(scale) {
-  for (const mm of [1, 2, 5, 10, 20, 50, 100]) if (mm * 1e-3 * scale >= 25 && mm * 1e-3 * scale <= 160) return mm;
-  return 10;
 }
 
 /** Draw telemetry `t` for the design `config` (may be null); `spatial`: two projections. */

@@ -3,7 +3,7 @@
 
 import * as F from "./fields.js";
 import { $, setText } from "./dom.js";
-import { fmt } from "./format.js";
+import { fmt, niceStep } from "./format.js";
 
 /** The bar rows in tendon order (config order), whatever groups hold them. */
 let rows = [];
@@ -54,13 +54,6 @@ function barRow(name, i) {
     `<span class="group">measured <span class="num mt">-</span> N</span></span>`;
   row.querySelector(".name").textContent = name;
   return row;
-}
-
-/** A round step (1, 2 or 5 times a power of ten) near `x`. */
-function niceStep(x) {
-  const p = 10 ** Math.floor(Math.log10(x));
-  const f = x / p;
-  return (f < 1.5 ? 1 : f < 3.5 ? 2 : f < 7.5 ? 5 : 10) * p;
 }
 
 let drawnScale = "";
