@@ -33,7 +33,7 @@ for i, l in enumerate(lines):
 for f in sorted(pathlib.Path("config").glob("*.toml")):
     put("config_json", f.stem + ".json", json.dumps(tomllib.loads(f.read_text())))
 
-# identify: the synthetic data set of tests/identify.rs (40 points per direction on known
+# identify: the synthetic data set of tests/cli/identify.rs (40 points per direction on known
 # lines, with pseudo-noise), columns in another order than identify writes them.
 rng = random.Random(7)
 rows = ["eps,kappa,moment_arm,tension,direction"]

@@ -2,7 +2,7 @@
 # Bring up a virtual CAN interface (default vcan0) on a Linux host whose kernel has CAN:
 #   sudo scripts/vcan-up.sh [iface]
 # Idempotent: an existing interface is left as it is and only set up. Then run
-#   cargo test --features vcan-tests --test vcan_socketcan
+#   cargo test --features vcan-tests --test vcan -- socketcan::
 # On a kernel without CAN (socket(AF_CAN) fails with EAFNOSUPPORT) use
 # scripts/vcan-vm-test.sh instead, which runs the same tests in a QEMU micro-VM.
 set -eu

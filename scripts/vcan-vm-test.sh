@@ -1,11 +1,11 @@
 #!/usr/bin/env bash
-# Run the vcan test targets (tests/vcan_*.rs, feature `vcan-tests`) against real SocketCAN
+# Run the vcan test binary (tests/vcan/, feature `vcan-tests`) against real SocketCAN
 # in a QEMU micro-VM, for hosts whose kernel has no CAN (no KVM needed: TCG emulation).
 #
 #   scripts/vcan-vm-test.sh [TEST-HARNESS-ARGS...]    e.g. scripts/vcan-vm-test.sh frames_go
 #
 # What it does:
-#  1. builds the test executables: cargo test --no-run --features vcan-tests --test 'vcan_*'
+#  1. builds the test executable: cargo test --no-run --features vcan-tests --test vcan
 #     --message-format=json (plus the crate's binary, for tests that spawn it);
 #  2. makes sure qemu-system-x86_64, a static busybox and cpio are there (as root it
 #     apt-get installs qemu-system-x86 busybox-static cpio if missing);
@@ -41,15 +41,15 @@ die() { say "error: $*"; exit 1; }
 elapsed() { echo "$(( $(date +%s) - t_start ))s"; }
 
 # --- 1. the test executables --------------------------------------------------------
-say "building the vcan test targets"
-json=$(cargo test --no-run --features vcan-tests --test 'vcan_*' --message-format=json-render-diagnostics) \
+say "building the vcan test binary"
+json=$(cargo test --no-run --features vcan-tests --test vcan --message-format=json-render-diagnostics) \
     || die "cargo test --no-run failed"
-# Executables of test targets named vcan_* and of the crate's binaries (for CARGO_BIN_EXE_*).
+# The executable of the test target vcan and those of the crate's binaries (for CARGO_BIN_EXE_*).
 mapfile -t tests < <(jq -r 'select(.reason == "compiler-artifact" and .executable != null
-        and (.target.kind | index("test")) and (.target.name | startswith("vcan_"))) | .executable' <<<"$json")
+        and (.target.kind | index("test")) and .target.name == "vcan") | .executable' <<<"$json")
 mapfile -t bins < <(jq -r 'select(.reason == "compiler-artifact" and .executable != null
         and (.target.kind | index("bin"))) | .executable' <<<"$json")
-[ ${#tests[@]} -gt 0 ] || die "no vcan_* test executables in cargo's output"
+[ ${#tests[@]} -gt 0 ] || die "no vcan test executable in cargo's output"
 say "test executables: $(printf '%s ' "${tests[@]##*/}")($(elapsed))"
 
 # --- 2. host tools --------------------------------------------------------------------

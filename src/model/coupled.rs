@@ -771,7 +771,7 @@ mod tests {
             }
             assert!(compared > 100, "{compared}");
         }
-        // Found by tests/model_sections.rs: the lone tendon exactly at the floor (a filtered
+        // Found by tests/model/sections.rs: the lone tendon exactly at the floor (a filtered
         // load on the boundary), where the rounding component of nu pinned t far off zero.
         let man = Manipulator::from_config(&twin_again());
         let nu = null_line(&man).unwrap();

@@ -1,9 +1,13 @@
-//! Helpers shared by the integration tests (`mod common;` in each test file; Cargo does not
-//! build `tests/common/mod.rs` as a test binary of its own). It holds:
+//! Helpers shared by the integration tests. The tests are one binary per area, each a
+//! directory of `tests/` (`model`, `control`, `can`, `vcan`, `server`, `cli`, `record`) whose
+//! `main.rs` includes this file with `#[path = "../common/mod.rs"] mod common;` and names
+//! one module per concern (Cargo builds no binary of `tests/common/`). It holds:
 //!
 //! - [`Counting`]: the counting global allocator (allocation calls, deallocation calls and
-//!   bytes, per thread), with [`counts`]; each alloc test declares
-//!   `#[global_allocator] static GLOBAL: common::Counting = common::Counting;` itself;
+//!   bytes, per thread), with [`counts`]; a binary whose tests count declares
+//!   `#[global_allocator] static GLOBAL: common::Counting = common::Counting;` once, in its
+//!   `main.rs` (the counts being per thread, each test counts only its own thread, whatever
+//!   the binary's other tests do meanwhile);
 //! - the designs of `config/`: [`fig11`] (the paper's Fig. 11 three-tendon design),
 //!   [`fig12d`], [`catheter`], and their TOML texts;
 //! - [`wait_for`]: poll a [`Controller`]'s telemetry until a condition holds;
@@ -15,11 +19,14 @@
 //!   [`Messages`] source), with [`telemetry_where`] its short form;
 //! - the vcan tests' [`lock`] (one test on `vcan0` at a time) and [`strict`] (checks that
 //!   only hold in the VM);
+//! - [`real_time`]: one `control` test at a time that runs the controller's real-time thread
+//!   in the test process;
 //! - [`Proc`]: a child process killed and reaped on drop, optionally forwarding its stderr;
 //! - [`run_binary`]: the real binary run to its end on some stdin: exit code, stdout, stderr.
 //!
-//! The `server_*` tests' server fixture is `tests/common/server.rs`, which they include
-//! with `#[path]` (it is not a submodule here, so the other tests do not compile it).
+//! The server fixture is `tests/common/server.rs`, which the `server` and `record` binaries
+//! include with `#[path]` as `support` (it is not a submodule here, so the other binaries do
+//! not compile it).
 #![allow(dead_code)]
 
 use futures_util::StreamExt;
@@ -319,8 +326,9 @@ pub async fn telemetry_where(ws: &mut Ws, pred: impl FnMut(&Value) -> bool) -> V
 // ---------------------------------------------------------------------------------------
 // vcan.
 
-/// Serialises the tests of a vcan test binary: every socket on `vcan0` sees every other
-/// socket's frames, so tests must not overlap even when the harness runs them on threads.
+/// Serialises the tests of the vcan binary (both its modules): every socket on `vcan0` sees
+/// every other socket's frames, so tests must not overlap even when the harness runs them
+/// on threads.
 static VCAN: Mutex<()> = Mutex::new(());
 
 /// Take the vcan lock (a test that panicked while holding it does not poison the others).
@@ -331,6 +339,23 @@ pub fn lock() -> MutexGuard<'static, ()> {
 /// `VCAN_TESTS_STRICT=1` (set in the VM): what cannot be done here is a failure, not a note.
 pub fn strict() -> bool {
     std::env::var("VCAN_TESTS_STRICT").is_ok_and(|v| v == "1")
+}
+
+// ---------------------------------------------------------------------------------------
+// The real-time controller in the test process.
+
+/// Serialises the `control` binary's tests that run the controller's real-time thread in
+/// the test process ([`Controller::start_on`] on the virtual rig, `play`, `bench loop`):
+/// with the simulated drives' thread, that is two SCHED_FIFO threads each where the system
+/// grants them, and two such tests at once would leave the binary's other tests little of
+/// the two cores. (When each test file was a binary of its own, run one after another,
+/// `run`'s tests took a lock of their own; this one covers `faults`' real-thread test too.
+/// `server::sensor` runs its controllers two tests at a time, as it always did.)
+static REAL_TIME: Mutex<()> = Mutex::new(());
+
+/// Take the real-time lock (a test that panicked while holding it does not poison the others).
+pub fn real_time() -> MutexGuard<'static, ()> {
+    REAL_TIME.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 // ---------------------------------------------------------------------------------------

@@ -1,7 +1,8 @@
-//! Fixture shared by the `server_*` tests, which include it with
-//! `#[path = "common/server.rs"] mod support;` next to `mod common;` (whose WebSocket
-//! helpers it uses; under `tests/common/` it is no test binary of its own, and only the
-//! server tests compile it): a real server on 127.0.0.1:0 with a [`FakeControl`],
+//! Fixture shared by the server tests, which include it with
+//! `#[path = "../common/server.rs"] mod support;` next to `mod common;` (whose WebSocket
+//! helpers it uses) in `tests/server/main.rs` and `tests/record/main.rs` (under
+//! `tests/common/` it is no test binary of its own, and only those two binaries compile
+//! it): a real server on 127.0.0.1:0 with a [`FakeControl`],
 //! a tiny HTTP/1.1 client over `TcpStream`, sending JSON, reading past telemetry, and
 //! [`eventually`].
 #![allow(dead_code)]

@@ -223,7 +223,7 @@ export const telemetry = {
   // client can send produces one (the parser's bounds and the filter keep every command
   // resolvable; it is the loop's defence against the model failing), so the drift check
   // sees the key only; its two fields are the server's CommandErrorJson, checked in
-  // tests/control_faults.rs.
+  // tests/control/faults.rs.
   commandError: commandErrorField(),
   /** The server's MCAP recording: "off", "starting", "recording", "stopping" or "failed". */
   recordingState: field("telemetry", "recording.state"),
