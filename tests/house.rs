@@ -147,10 +147,7 @@ fn group_item(prefix: &[String], item: &[char]) -> Vec<Vec<String>> {
     }
     let chars: Vec<char> = s.chars().collect();
     let (inner, _) = path_at(&chars, 0);
-    inner
-        .into_iter()
-        .map(|p| prefix.iter().cloned().chain(p.into_iter().filter(|x| x != "self")).collect())
-        .collect()
+    inner.into_iter().map(|p| prefix.iter().cloned().chain(p.into_iter().filter(|x| x != "self")).collect()).collect()
 }
 
 /// The code of a file split by the inline modules in it (`mod tests { ... }`, `mod
@@ -210,9 +207,10 @@ fn reexports(mods: &BTreeMap<Module, String>) -> BTreeMap<Module, BTreeMap<Strin
         let mut names = BTreeMap::new();
         for stmt in code.split(';') {
             let t = stmt.trim();
-            let Some(body) = t.strip_prefix("pub use ").or_else(|| {
-                t.strip_prefix("pub(crate) use ").or_else(|| t.strip_prefix("pub(super) use "))
-            }) else {
+            let Some(body) = t
+                .strip_prefix("pub use ")
+                .or_else(|| t.strip_prefix("pub(crate) use ").or_else(|| t.strip_prefix("pub(super) use ")))
+            else {
                 continue;
             };
             let chars: Vec<char> = body.chars().collect();
@@ -237,11 +235,7 @@ struct Graph {
 
 impl Graph {
     fn children(&self, m: &Module) -> BTreeSet<String> {
-        self.mods
-            .keys()
-            .filter(|k| k.len() == m.len() + 1 && k.starts_with(m))
-            .map(|k| k[m.len()].clone())
-            .collect()
+        self.mods.keys().filter(|k| k.len() == m.len() + 1 && k.starts_with(m)).map(|k| k[m.len()].clone()).collect()
     }
 
     /// The file that defines what `path`, written in `m`, names.
@@ -461,4 +455,3 @@ fn at_most_ten_integration_test_binaries() {
     binaries.sort();
     assert!(!binaries.is_empty() && binaries.len() <= 10, "{} binaries: {binaries:?}", binaries.len());
 }
-

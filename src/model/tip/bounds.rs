@@ -1,19 +1,12 @@
-//! The bounds the inverse kinematics respects: the strain box, the outward normals of the
+//! The bounds the inverse kinematics respects: the outward normals of the
 //! active bounds and their ids ([`Normals`], [`Ids`]), a section's strain range as the
 //! filter bounds it, and which bounds are active at a point ([`Ctx::active_at`]).
 
-use super::ik::Ctx;
+use super::context::{Ctx, EPS_BOX};
 use crate::model::coupled::Coupled;
 use crate::model::dense::{dot, hypot, norm};
 use crate::model::filter::InputFilter;
 use crate::model::{M_MAX, Manipulator, Q, S_MAX};
-
-/// The inverse kinematics keeps every strain within +-EPS_BOX [-]: each section between
-/// half and one and a half times its length. The filter alone allows more on an axially
-/// soft design (config/fig11.toml, Ka = 100 N: up to n max_tension / Ka = 1.5, a negative
-/// arc length), where the paper's linear model has long stopped meaning anything, and
-/// commands refuse |eps| >= 1.
-pub const EPS_BOX: f64 = 0.5;
 
 /// Most constraint normals one step respects: a curvature and a strain bound per section,
 /// the tension ceiling, and another piece of one past a kink ([`OTHER_PIECE`]; more where there

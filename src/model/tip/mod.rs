@@ -97,12 +97,14 @@
 //! # Where each part is
 //!
 //! `kinematics.rs`: the chain of arcs (T1-T4) and [`tip`], [`tip_frame`],
-//! [`tip_jacobian`]. `bounds.rs`: the bounds' outward normals and ids, the strain range.
-//! `ik.rs`: [`IkOptions`], [`IkResult`], the fixed data of one solve and [`ik_with`].
+//! [`tip_jacobian`]. `context.rs`: the fixed data of one solve and the strain box.
+//! `bounds.rs`: the bounds' outward normals and ids, the strain range.
+//! `ik.rs`: [`IkOptions`], [`IkResult`] and [`ik_with`].
 //! `step.rs`: one trust-region step (T5). `phase.rs`: the iteration of one phase.
 //! `workspace.rs`: [`workspace`]. The small dense algebra is the model's `dense` module.
 
 mod bounds;
+mod context;
 mod ik;
 mod kinematics;
 mod phase;
@@ -110,8 +112,8 @@ mod step;
 mod workspace;
 
 pub use super::dense::{Mat3, Vec3};
-pub use bounds::EPS_BOX;
-pub use ik::{IkOptions, IkResult, ik, ik_metric, ik_with};
+pub use context::{EPS_BOX, ik_metric};
+pub use ik::{IkOptions, IkResult, ik, ik_with};
 pub use kinematics::{tip, tip_frame, tip_jacobian};
 pub use workspace::workspace;
 

@@ -5,7 +5,7 @@
 
 use super::TipJacobian;
 use super::bounds::{CEILING, Ids, NC_MAX, Normals, strain_range};
-use super::ik::{Ctx, Point, Quad};
+use super::context::{Ctx, Point, Quad};
 use super::kinematics::{Local, LocalDerivs};
 use crate::model::dense::{MatM, dot};
 use crate::model::filter::ClipReason;

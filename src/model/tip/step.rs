@@ -4,7 +4,7 @@
 //! most negative curvature.
 
 use super::bounds::Normals;
-use super::ik::{Ctx, Point, Quad};
+use super::context::{Ctx, Point, Quad};
 use crate::model::dense::{MatM, dot, hypot, most_negative_curvature, mul_nv, norm, norm3_guarded, project, solve_spd};
 use crate::model::{M_MAX, S_MAX};
 
