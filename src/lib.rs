@@ -11,13 +11,17 @@
 //! - [`can`]: CAN frames, CiA 402 encoding, the bus trait, SocketCAN and virtual buses;
 //! - [`sim`]: the simulated plant: drives, catheter, the virtual rig, the mock-drives process;
 //! - [`control`]: the controller step, the safety state machine, the real-time thread;
+//! - [`record`]: MCAP recording of the loop, reading, replay and CSV export;
+//! - [`lab`]: the lab's experiments in simulated time (identification, tracking) and
+//!   their plots;
 //! - [`server`]: the axum app (WebSocket, REST, metrics, dashboard);
-//! - [`cli`]: the subcommands.
+//! - [`cli`]: the subcommands, each its flags turned into calls of the rooms above.
 
 pub mod can;
 pub mod cli;
 pub mod config;
 pub mod control;
+pub mod lab;
 pub mod model;
 pub mod record;
 pub mod server;

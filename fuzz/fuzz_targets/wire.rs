@@ -13,7 +13,7 @@ mod designs;
 use libfuzzer_sys::fuzz_target;
 use tendon_teleop::model::{IkOptions, Q, ik};
 use tendon_teleop::wire::{
-    TipCommand, parse_any_command, parse_displacements, parse_object, parse_script, parse_sensor, solve_line,
+    Goal, parse_any_command, parse_displacements, parse_object, parse_script, parse_sensor, solve_line,
 };
 
 fuzz_target!(|data: &[u8]| {
@@ -33,12 +33,12 @@ fuzz_target!(|data: &[u8]| {
     }
     let Ok(c) = parse_any_command(&obj, spatial, k, n, &["type", "seq"]) else { return };
     assert!(c.is_finite(), "{text:?}: {c:?}");
-    if let Some(y) = &c.tendon {
+    if let Goal::Tendons(y) = &c.goal {
         assert_eq!(y.len(), n, "{text:?}: one displacement per tendon");
         if let Ok(s) = model.solve_displacements(y) {
             assert!(s.tensions.iter().all(|v| v.is_finite()), "{text:?}: {s:?}");
         }
-    } else if let Some(TipCommand::At(p) | TipCommand::Delta(p)) = c.tip {
+    } else if let Goal::Tip(p) | Goal::TipDelta(p) = c.goal {
         let (start, _) = model.filter_q(&model.q_des([0.0; 2], None));
         let r = ik(&mut model, p, &start);
         assert!(r.q.as_slice().iter().all(|v| v.is_finite()), "{text:?}: {r:?}");

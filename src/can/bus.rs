@@ -250,7 +250,7 @@ pub fn unix_time_us() -> u64 {
     std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_micros() as u64).unwrap_or(0)
 }
 
-/// Default log ring capacity [records]: 16 cycles of 7 drives' traffic at 20 kHz and more.
+/// Default log ring capacity \[records\]: 16 cycles of 7 drives' traffic at 20 kHz and more.
 pub const LOG_RING_CAPACITY: usize = 8192;
 
 /// A bus that writes every frame sent and received, candump `-L` format, to a file.
@@ -281,7 +281,7 @@ impl<B: CanBus> LoggedBus<B> {
         Ok(Self::new(inner, f, ifaces))
     }
 
-    /// Full control: ring `capacity` [records] and the `clock` [us since the Unix epoch].
+    /// Full control: ring `capacity` \[records\] and the `clock` [us since the Unix epoch].
     /// A bus without a name in `ifaces` is logged as `canB`.
     pub fn with_options(
         inner: B,

@@ -32,9 +32,9 @@ pub const OD_STATUSWORD: u16 = 0x6041;
 pub const OD_MODES_OF_OPERATION: u16 = 0x6060;
 /// Object 0x6061: modes of operation display (i8).
 pub const OD_MODES_DISPLAY: u16 = 0x6061;
-/// Object 0x6064: position actual value [counts] (i32).
+/// Object 0x6064: position actual value \[counts\] (i32).
 pub const OD_POSITION_ACTUAL: u16 = 0x6064;
-/// Object 0x607A: target position [counts] (i32).
+/// Object 0x607A: target position \[counts\] (i32).
 pub const OD_TARGET_POSITION: u16 = 0x607A;
 /// Mode of operation 8: cyclic synchronous position (CSP).
 pub const MODE_CSP: i8 = 8;
@@ -291,7 +291,7 @@ pub enum Message {
         node: u8,
         /// Statusword 0x6041.
         statusword: u16,
-        /// Position actual 0x6064 [counts].
+        /// Position actual 0x6064 \[counts\].
         position: i32,
     },
     /// RPDO1 to `node`: controlword and target position.
@@ -300,7 +300,7 @@ pub enum Message {
         node: u8,
         /// Controlword 0x6040.
         controlword: u16,
-        /// Target position 0x607A [counts].
+        /// Target position 0x607A \[counts\].
         target: i32,
     },
     /// SDO request to `node`.
@@ -375,14 +375,14 @@ pub fn emcy(node: u8, e: &Emcy) -> CanFrame {
     CanFrame::fixed(EMCY_BASE + u16::from(node), [c[0], c[1], e.register, m[0], m[1], m[2], m[3], m[4]])
 }
 
-/// RPDO1 to `node`: id 0x200 + node, controlword u16 LE, target position i32 LE [counts].
+/// RPDO1 to `node`: id 0x200 + node, controlword u16 LE, target position i32 LE \[counts\].
 pub fn rpdo1(node: u8, controlword: u16, target: i32) -> CanFrame {
     let c = controlword.to_le_bytes();
     let t = target.to_le_bytes();
     CanFrame::fixed(RPDO1_BASE + u16::from(node), [c[0], c[1], t[0], t[1], t[2], t[3]])
 }
 
-/// TPDO1 of `node`: id 0x180 + node, statusword u16 LE, position actual i32 LE [counts].
+/// TPDO1 of `node`: id 0x180 + node, statusword u16 LE, position actual i32 LE \[counts\].
 pub fn tpdo1(node: u8, statusword: u16, position: i32) -> CanFrame {
     let s = statusword.to_le_bytes();
     let p = position.to_le_bytes();

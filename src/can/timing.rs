@@ -5,21 +5,21 @@
 /// Bus load above which a configuration is refused [fraction of the bitrate].
 pub const MAX_BUS_LOAD: f64 = 0.80;
 
-/// Data bytes of a SYNC frame [bytes].
+/// Data bytes of a SYNC frame \[bytes\].
 pub const SYNC_BYTES: u32 = 0;
 
 /// Data bytes of an RPDO1 (controlword, target position) and of a TPDO1 (statusword,
-/// position actual), see [`super::cia402::rpdo1`] and [`super::cia402::tpdo1`] [bytes].
+/// position actual), see [`super::cia402::rpdo1`] and [`super::cia402::tpdo1`] \[bytes\].
 pub const PDO1_BYTES: u32 = 6;
 
 /// Worst-case bits of a standard CAN frame with `n` data bytes, bit stuffing included
-/// (Davis et al. 2007): 8n + 44 + floor((34 + 8n - 1) / 4) [bit].
+/// (Davis et al. 2007): 8n + 44 + floor((34 + 8n - 1) / 4) \[bit\].
 pub const fn frame_bits(n: u32) -> u32 {
     8 * n + 44 + (34 + 8 * n - 1) / 4
 }
 
 /// Bus load of one SYNC plus one RPDO1 and one TPDO1 per tendon, `rate_hz` times a
-/// second, on a `bitrate` bit/s bus [fraction]: bits per cycle x rate / bitrate.
+/// second, on a `bitrate` bit/s bus \[fraction\]: bits per cycle x rate / bitrate.
 pub fn bus_load(n_tendons: usize, rate_hz: u32, bitrate: u32) -> f64 {
     let n = n_tendons as f64;
     let bits = f64::from(frame_bits(SYNC_BYTES)) + 2.0 * n * f64::from(frame_bits(PDO1_BYTES));

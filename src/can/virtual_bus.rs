@@ -16,7 +16,7 @@ use super::frame::CanFrame;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU32, AtomicU64, Ordering, fence};
 
-/// Default medium capacity [frames]: about a second of 3 drives' traffic at 1 kHz.
+/// Default medium capacity \[frames\]: about a second of 3 drives' traffic at 1 kHz.
 pub const DEFAULT_CAPACITY: usize = 4096;
 
 /// Bit 63 of a fault cell: fail only the next call.

@@ -11,7 +11,7 @@ use serde_json::{Value, json};
 use std::hint::black_box;
 use std::time::{Duration, Instant};
 
-use super::CliError;
+use super::error::CliError;
 use crate::control::{Command, Controller, StartOptions};
 use crate::sim::virtual_rig;
 use crate::wire::{LoopReport, PercentilesJson, RecordingCost};
@@ -240,7 +240,7 @@ fn thread_cpu_s(name: &str) -> f64 {
     total
 }
 
-/// `bench loop`: the controller on the virtual rig for `seconds` [s], commanded along a
+/// `bench loop`: the controller on the virtual rig for `seconds` \[s\], commanded along a
 /// slow curvature sweep; its loop figures; with `record`, recording all of it to that file,
 /// opened as its [`crate::record::Create`] says.
 pub fn bench_loop(
@@ -252,7 +252,7 @@ pub fn bench_loop(
     let (r, tap) = crate::record::Recorder::detached(cfg);
     let recorder = match record {
         Some((p, create)) => {
-            r.start(p, create).map_err(super::record_error)?;
+            r.start(p, create).map_err(super::io::record_error)?;
             Some(r)
         }
         None => None,

@@ -1,7 +1,7 @@
 //! `ik`: task-space targets over JSON lines. Each input line `{"tip": [x, y, z]}` [m, base
 //! frame: z along the straight manipulator] gets the line `solve` prints for the
 //! configuration the inverse kinematics ([`crate::model::tip::ik`]) finds, plus `"tip"` (the
-//! tip it reaches) and `"tip_error"` (its distance from the target) [m]; a target out of
+//! tip it reaches) and `"tip_error"` (its distance from the target) \[m\]; a target out of
 //! reach gets the nearest tip found and `"tip_unreachable"` in `"clip"`. Successive lines
 //! warm-start from the previous line's configuration (the first from straight), so a path of
 //! lines is a continuous motion. A bad line gets `{"error": "...", "line": N}` and the batch
@@ -14,7 +14,7 @@ use serde::Serialize;
 use serde_json::Value;
 use std::io::{BufRead, Write};
 
-/// Largest |coordinate| of a target [m]: far beyond any catheter, small enough that every
+/// Largest |coordinate| of a target \[m\]: far beyond any catheter, small enough that every
 /// distance stays exact to well below the reach tolerance.
 pub const MAX_TIP: f64 = 10.0;
 
@@ -24,9 +24,9 @@ pub struct IkOutput<'a> {
     /// What `solve` prints for the configuration found.
     #[serde(flatten)]
     pub solve: SolveOutput<'a>,
-    /// The tip of that configuration [m].
+    /// The tip of that configuration \[m\].
     pub tip: [f64; 3],
-    /// Its distance from the target [m].
+    /// Its distance from the target \[m\].
     pub tip_error: f64,
 }
 

@@ -4,7 +4,7 @@
 //! Each line is parsed by [`crate::wire`] with an error that names the problem; a bad line
 //! gets an error line and never stops the batch.
 
-use super::CliError;
+use super::error::CliError;
 use crate::config::{Config, Position, ResolverKind};
 use crate::model::filter::{FilterLimits, InputFilter};
 use crate::model::{Manipulator, Model, Q, Resolver};
@@ -175,7 +175,7 @@ pub struct SweepSeries {
     pub title: String,
     /// Tendon names, one per column.
     pub names: Vec<String>,
-    /// Tensions [N], `tensions[tendon][step]`; NaN where the resolver has no answer.
+    /// Tensions \[N\], `tensions[tendon][step]`; NaN where the resolver has no answer.
     pub tensions: Vec<Vec<f64>>,
 }
 
@@ -368,11 +368,11 @@ fn write_sweep(dir: &Path, kappa: &[f64], s: &SweepSeries) -> Result<(), CliErro
     let csv = dir.join(format!("{}.csv", s.stem));
     std::fs::write(&csv, sweep_csv(kappa, s))
         .map_err(|e| CliError::failed(format!("cannot write {}", csv.display()), e))?;
-    let series: Vec<super::plot::Series> =
-        s.names.iter().zip(&s.tensions).map(|(n, y)| super::plot::Series { name: n, y }).collect();
+    let series: Vec<crate::lab::plot::Series> =
+        s.names.iter().zip(&s.tensions).map(|(n, y)| crate::lab::plot::Series { name: n, y }).collect();
     let svg = dir.join(format!("{}.svg", s.stem));
-    super::plot::line_plot_svg(&svg, &s.title, "curvature kappa [1/m]", "tension [N]", kappa, &series)
+    crate::lab::plot::line_plot_svg(&svg, &s.title, "curvature kappa [1/m]", "tension [N]", kappa, &series)
         .map_err(|e| CliError::Failed(format!("cannot plot {}: {e:?}", svg.display())))?;
-    super::say(&format!("{}\n{}\n", csv.display(), svg.display()))?;
+    super::io::say(&format!("{}\n{}\n", csv.display(), svg.display()))?;
     Ok(())
 }

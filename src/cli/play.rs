@@ -36,7 +36,7 @@ pub struct PlayOptions<'a> {
 
 /// Send `script`'s commands at their times through a controller on `bus` (the current one
 /// repeated so it never times out), and write one telemetry JSON line to `out` at
-/// `telemetry_hz`, for `seconds` [s] (default: last t + 1 s).
+/// `telemetry_hz`, for `seconds` \[s\] (default: last t + 1 s).
 pub fn play(
     cfg: &Config,
     bus: Box<dyn CanBus>,
@@ -86,7 +86,7 @@ pub fn play(
             // delta lines closer together than a telemetry period may merge into the last.)
             let from = sent.map_or(0, |s| s + 1);
             for l in &script[from.min(i)..=i] {
-                let delta = matches!(l.command.tip, Some(crate::wire::TipCommand::Delta(_)));
+                let delta = l.command.is_tip_delta();
                 if !delta || sent.is_none_or(|s| i > s) {
                     ctl.command(l.command);
                 }

@@ -2,13 +2,15 @@
 //! first cycle) the server; on Ctrl-C or SIGTERM hold, close the connections, disable the
 //! drives. [`open_bus`] is the bus of `--can` that `serve` and `play` share.
 
-use super::{CanArg, CliError, load};
+use super::args::{CanArg, ServeArgs};
+use super::error::CliError;
+use super::io::{load, record_create, record_error};
 use crate::can::{CanBus, LoggedBus, MultiBus, SocketCanBus};
 use crate::config::Config;
 use crate::control::{Controller, StartOptions};
 use crate::model::Measured;
 use crate::server::{self, AppState, LiveControl, Token};
-use crate::sim::mock::{FaultSchedule, TimedFault};
+use crate::sim::mock::FaultSchedule;
 use crate::sim::{VirtualRig, virtual_rig};
 use crate::sync::SlotReader;
 use std::path::Path;
@@ -36,15 +38,12 @@ fn first_cycle(ctl: &Controller) {
     }
 }
 
-/// Run the server until Ctrl-C or SIGTERM.
-pub fn serve(
-    config: Option<&Path>,
-    bind: Option<&str>,
-    can: Option<CanArg>,
-    can_log: Option<&Path>,
-    faults: &[TimedFault],
-    record: Option<(&Path, crate::record::Create)>,
-) -> Result<(), CliError> {
+/// Run the server of the configuration at `config` (or the compiled-in default) with the
+/// flags of `serve` until Ctrl-C or SIGTERM.
+pub fn serve(config: Option<&Path>, args: ServeArgs) -> Result<(), CliError> {
+    let ServeArgs { bind, can, can_log, faults, record, overwrite } = args;
+    let (bind, can_log, faults) = (bind.as_deref(), can_log.as_deref(), &faults[..]);
+    let record = record.as_deref().map(|p| (p, record_create(overwrite)));
     let mut cfg = load(config)?;
     // Where POST /api/recording writes: there, and a directory, before anything starts.
     crate::record::prepare_dir(Path::new(&cfg.server.recordings_dir))
@@ -98,7 +97,7 @@ pub fn serve(
     // `--record`: recording before the first cycle, so the file holds the whole run.
     let (recorder, tap) = crate::record::Recorder::detached(&cfg);
     if let Some((p, create)) = record {
-        recorder.start(p, create).map_err(super::record_error)?;
+        recorder.start(p, create).map_err(record_error)?;
         tracing::info!("recording to {}", p.display());
     }
     let ctl = Controller::start(&cfg, bus.bus, StartOptions { measured: bus.measured.clone(), plant, tap: Some(tap) })

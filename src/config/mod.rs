@@ -86,15 +86,15 @@ pub struct Config {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SimulationConfig {
-    /// Coulomb friction of each tendon in its conduit [N].
+    /// Coulomb friction of each tendon in its conduit \[N\].
     pub friction: f64,
     /// Friction coefficient over the tendon's wrap angle (capstan law: e^(mu theta)) [-].
     pub capstan_mu: f64,
-    /// Extra wrap angle of the proximal shaft [rad].
+    /// Extra wrap angle of the proximal shaft \[rad\].
     pub shaft_bend: f64,
     /// The plant's Ka, Kb, Kt differ from the model's by up to this fraction [-].
     pub stiffness_error: f64,
-    /// Rate of the simulated shape sensor [Hz].
+    /// Rate of the simulated shape sensor \[Hz\].
     pub sensor_hz: f64,
     /// 1-sigma noise of the shape sensor on kappa [1/m] and eps [-].
     pub sensor_noise: [f64; 2],
@@ -152,13 +152,13 @@ pub struct ManipulatorConfig {
     /// Kb, bending stiffness [N m^2] (one-section form).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub bending_stiffness: Option<f64>,
-    /// Ka, axial stiffness [N] (one-section form).
+    /// Ka, axial stiffness \[N\] (one-section form).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub axial_stiffness: Option<f64>,
-    /// lb, articulating length [m] (one-section form).
+    /// lb, articulating length \[m\] (one-section form).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub bending_length: Option<f64>,
-    /// la, length that compresses [m] (one-section form).
+    /// la, length that compresses \[m\] (one-section form).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub axial_length: Option<f64>,
     /// The sections, base first (several-section form).
@@ -177,11 +177,11 @@ pub struct SectionConfig {
     pub name: Option<String>,
     /// Kb_j, bending stiffness [N m^2].
     pub bending_stiffness: f64,
-    /// Ka_j, axial stiffness [N].
+    /// Ka_j, axial stiffness \[N\].
     pub axial_stiffness: f64,
-    /// lb_j, articulating length [m].
+    /// lb_j, articulating length \[m\].
     pub bending_length: f64,
-    /// la_j, length that compresses [m].
+    /// la_j, length that compresses \[m\].
     pub axial_length: f64,
     /// The section's own curvature limit [1/m]; else `controller.max_curvature`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -254,12 +254,12 @@ impl ManipulatorConfig {
     }
 }
 
-/// A tendon's position in the cross-section: planar offset d, or spatial (x, y) [m].
+/// A tendon's position in the cross-section: planar offset d, or spatial (x, y) \[m\].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Position {
-    /// Planar signed offset d [m].
+    /// Planar signed offset d \[m\].
     Planar(f64),
-    /// Spatial position (x, y) [m].
+    /// Spatial position (x, y) \[m\].
     Spatial([f64; 2]),
 }
 
@@ -297,11 +297,11 @@ impl<'de> Deserialize<'de> for Position {
 pub struct TendonConfig {
     /// Name shown in telemetry and on the dashboard.
     pub name: String,
-    /// Position in the cross-section [m].
+    /// Position in the cross-section \[m\].
     pub position: Position,
-    /// Kt, the tendon's EA [N].
+    /// Kt, the tendon's EA \[N\].
     pub stiffness: f64,
-    /// lt, the tendon's length [m].
+    /// lt, the tendon's length \[m\].
     pub length: f64,
     /// CANopen node id of its drive (1..=127).
     pub node_id: u8,
@@ -318,13 +318,13 @@ pub struct TendonConfig {
     /// Override of `drive.counts_per_rev`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub counts_per_rev: Option<f64>,
-    /// Override of `drive.pulley_radius` [m].
+    /// Override of `drive.pulley_radius` \[m\].
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pulley_radius: Option<f64>,
     /// Override of `drive.direction` (+1 or -1).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub direction: Option<i8>,
-    /// Override of `drive.homing_offset` [counts].
+    /// Override of `drive.homing_offset` \[counts\].
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub homing_offset: Option<i32>,
 }
@@ -358,17 +358,17 @@ pub struct DriveConfig {
     pub gear_ratio: f64,
     /// Encoder counts per motor revolution.
     pub counts_per_rev: f64,
-    /// Pulley radius [m].
+    /// Pulley radius \[m\].
     pub pulley_radius: f64,
     /// +1 or -1: sign of counts per metre pulled.
     pub direction: i8,
-    /// Counts added to every target (drive position of the straight, slack pose) [counts].
+    /// Counts added to every target (drive position of the straight, slack pose) \[counts\].
     #[serde(default = "defaults::homing_offset")]
     pub homing_offset: i32,
-    /// Heartbeat period of every drive [ms]; silent for 3 periods is a fault.
+    /// Heartbeat period of every drive \[ms\]; silent for 3 periods is a fault.
     #[serde(default = "defaults::heartbeat_ms")]
     pub heartbeat_ms: u32,
-    /// Following error limit of every drive [counts].
+    /// Following error limit of every drive \[counts\].
     #[serde(default = "defaults::following_error_limit")]
     pub following_error_limit: u32,
     /// Simulated drive's speed limit [counts/s].
@@ -493,7 +493,7 @@ impl<'de> Deserialize<'de> for AxialStrain {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ControllerConfig {
-    /// Control rate [Hz].
+    /// Control rate \[Hz\].
     pub rate_hz: u32,
     /// Tension resolver.
     pub resolver: ResolverKind,
@@ -501,17 +501,17 @@ pub struct ControllerConfig {
     pub axial_strain: AxialStrain,
     /// Largest curvature magnitude an operator may command [1/m].
     pub max_curvature: f64,
-    /// Pretension floor for every tendon [N].
+    /// Pretension floor for every tendon \[N\].
     pub min_tension: f64,
-    /// Tension ceiling for every tendon [N]; `None` is written `"none"` (no ceiling).
+    /// Tension ceiling for every tendon \[N\]; `None` is written `"none"` (no ceiling).
     #[serde(with = "ceiling")]
     pub max_tension: Option<f64>,
-    /// No command for this long: hold [ms].
+    /// No command for this long: hold \[ms\].
     pub command_timeout_ms: u32,
     /// Largest speed of a tendon target [m/s]; targets never jump faster.
     #[serde(default = "defaults::max_tendon_speed")]
     pub max_tendon_speed: f64,
-    /// Sleep to this long before each deadline, then spin on the clock [us]; 0 = pure sleep.
+    /// Sleep to this long before each deadline, then spin on the clock \[us\]; 0 = pure sleep.
     #[serde(default = "defaults::spin_margin_us")]
     pub spin_margin_us: u32,
     /// The outer loop on the shape sensor ("off" or "integral").
@@ -523,7 +523,7 @@ pub struct ControllerConfig {
     /// Largest correction, on each curvature component [1/m] and on eps [-].
     #[serde(default = "defaults::feedback_limit")]
     pub feedback_limit: [f64; 2],
-    /// No sensor sample for this long: the correction holds [ms].
+    /// No sensor sample for this long: the correction holds \[ms\].
     #[serde(default = "defaults::sensor_timeout_ms")]
     pub sensor_timeout_ms: u32,
     /// A sensor sample that moves faster than this from the last accepted one is rejected
@@ -534,7 +534,7 @@ pub struct ControllerConfig {
     /// the targets have settled on) is rejected and counted: curvature [1/m], eps [-].
     #[serde(default = "defaults::sensor_max_error")]
     pub sensor_max_error: [f64; 2],
-    /// Time constant of the low-pass filter on the sensed q that feedback uses [ms] (0: none).
+    /// Time constant of the low-pass filter on the sensed q that feedback uses \[ms\] (0: none).
     #[serde(default = "defaults::sensor_filter_ms")]
     pub sensor_filter_ms: u32,
     /// Errors within this band integrate nothing: curvature [1/m], eps [-].
@@ -543,7 +543,7 @@ pub struct ControllerConfig {
     /// Scale of a master device's `tip_delta` [-] (0.5: the tip moves half the hand's motion).
     #[serde(default = "defaults::motion_scale")]
     pub motion_scale: f64,
-    /// Largest scaled `tip_delta` one command may move the target [m]; a larger one (a
+    /// Largest scaled `tip_delta` one command may move the target \[m\]; a larger one (a
     /// master device's glitch) is clipped to it, counted and said in the reply.
     #[serde(default = "defaults::max_tip_step")]
     pub max_tip_step: f64,
@@ -636,7 +636,7 @@ pub struct ServerConfig {
     pub bind: String,
     /// Origins allowed to open `/ws`.
     pub allowed_origins: Vec<String>,
-    /// Telemetry rate to every client [Hz].
+    /// Telemetry rate to every client \[Hz\].
     pub telemetry_hz: u32,
     /// Most WebSocket clients at once (operator and observers); more get HTTP 503.
     #[serde(default = "defaults::max_clients")]
@@ -914,7 +914,7 @@ impl Config {
         v
     }
 
-    /// CAN load of each bus at `controller.rate_hz` on `can.bitrate` [fraction], bus 0
+    /// CAN load of each bus at `controller.rate_hz` on `can.bitrate` \[fraction\], bus 0
     /// first, see [`crate::can::timing::bus_load`].
     pub fn bus_loads(&self) -> Vec<f64> {
         self.drives_per_bus()
@@ -923,7 +923,7 @@ impl Config {
             .collect()
     }
 
-    /// The highest load of any bus [fraction].
+    /// The highest load of any bus \[fraction\].
     pub fn bus_load(&self) -> f64 {
         self.bus_loads().into_iter().fold(0.0, f64::max)
     }

@@ -39,56 +39,56 @@ impl Config {
     }
 }
 
-/// Largest |motor target| a design may reach [counts]: 2^30, half the drives' i32 range,
+/// Largest |motor target| a design may reach \[counts\]: 2^30, half the drives' i32 range,
 /// so the following error and the rate limit's steps never wrap.
 pub const TARGET_LIMIT: i32 = 1 << 30;
 /// `manipulator.bending_stiffness` Kb [N m^2].
 pub const BENDING_STIFFNESS: (f64, f64) = (1e-9, 1e3);
-/// `manipulator.axial_stiffness` Ka [N].
+/// `manipulator.axial_stiffness` Ka \[N\].
 pub const AXIAL_STIFFNESS: (f64, f64) = (1e-3, 1e8);
-/// `manipulator.bending_length`, `manipulator.axial_length`, `tendons[].length` [m].
+/// `manipulator.bending_length`, `manipulator.axial_length`, `tendons[].length` \[m\].
 pub const LENGTH: (f64, f64) = (1e-3, 10.0);
-/// Each coordinate of `tendons[].position` [m].
+/// Each coordinate of `tendons[].position` \[m\].
 pub const POSITION: (f64, f64) = (-1.0, 1.0);
-/// `tendons[].stiffness` Kt, the tendon's EA [N].
+/// `tendons[].stiffness` Kt, the tendon's EA \[N\].
 pub const TENDON_STIFFNESS: (f64, f64) = (1.0, 1e9);
 /// `gear_ratio` [motor turns per pulley turn].
 pub const GEAR_RATIO: (f64, f64) = (1e-3, 1e5);
 /// `counts_per_rev` [counts/rev].
 pub const COUNTS_PER_REV: (f64, f64) = (1.0, 1e8);
-/// `pulley_radius` [m].
+/// `pulley_radius` \[m\].
 pub const PULLEY_RADIUS: (f64, f64) = (1e-4, 1.0);
-/// `drive.heartbeat_ms` [ms].
+/// `drive.heartbeat_ms` \[ms\].
 pub const HEARTBEAT_MS: (i64, i64) = (1, 60_000);
-/// `drive.following_error_limit` [counts].
+/// `drive.following_error_limit` \[counts\].
 pub const FOLLOWING_ERROR: (i64, i64) = (1, TARGET_LIMIT as i64);
 /// `drive.max_velocity` [counts/s].
 pub const MAX_VELOCITY: (f64, f64) = (1.0, 1e9);
 /// `drive.max_acceleration` [counts/s^2].
 pub const MAX_ACCELERATION: (f64, f64) = (1.0, 1e12);
-/// `controller.rate_hz` [Hz].
+/// `controller.rate_hz` \[Hz\].
 pub const RATE_HZ: (i64, i64) = (1, 20_000);
 /// `controller.axial_strain` [-], half-open [lo, hi).
 pub const AXIAL_STRAIN: (f64, f64) = (0.0, 1.0);
 /// `controller.max_curvature` [1/m].
 pub const MAX_CURVATURE: (f64, f64) = (1e-3, 1e4);
-/// `controller.min_tension` [N].
+/// `controller.min_tension` \[N\].
 pub const MIN_TENSION: (f64, f64) = (0.0, 1e4);
-/// `controller.max_tension` [N] (or "none").
+/// `controller.max_tension` \[N\] (or "none").
 pub const MAX_TENSION: (f64, f64) = (1e-3, 1e5);
-/// `controller.command_timeout_ms` [ms].
+/// `controller.command_timeout_ms` \[ms\].
 pub const COMMAND_TIMEOUT_MS: (i64, i64) = (1, 600_000);
 /// `controller.max_tendon_speed` [m/s].
 pub const MAX_TENDON_SPEED: (f64, f64) = (1e-6, 1.0);
-/// `simulation.friction` [N].
+/// `simulation.friction` \[N\].
 pub const FRICTION: (f64, f64) = (0.0, 1e3);
 /// `simulation.capstan_mu` [-].
 pub const CAPSTAN_MU: (f64, f64) = (0.0, 2.0);
-/// `simulation.shaft_bend` [rad]: up to four full turns of shaft.
+/// `simulation.shaft_bend` \[rad\]: up to four full turns of shaft.
 pub const SHAFT_BEND: (f64, f64) = (0.0, 8.0 * std::f64::consts::PI);
 /// `simulation.stiffness_error` [-]: below 1, so every plant stiffness stays positive.
 pub const STIFFNESS_ERROR: (f64, f64) = (0.0, 0.9);
-/// `simulation.sensor_hz` [Hz].
+/// `simulation.sensor_hz` \[Hz\].
 pub const SENSOR_HZ: (f64, f64) = (0.1, 1000.0);
 /// `simulation.sensor_noise` [1/m, -].
 pub const SENSOR_NOISE: [(f64, f64); 2] = [(0.0, 100.0), (0.0, 0.1)];
@@ -96,23 +96,23 @@ pub const SENSOR_NOISE: [(f64, f64); 2] = [(0.0, 100.0), (0.0, 0.1)];
 pub const FEEDBACK_GAIN: (f64, f64) = (0.0, 1000.0);
 /// `controller.feedback_limit` [1/m, -].
 pub const FEEDBACK_LIMIT: [(f64, f64); 2] = [(0.0, 1e3), (0.0, 0.5)];
-/// `controller.sensor_timeout_ms` [ms].
+/// `controller.sensor_timeout_ms` \[ms\].
 pub const SENSOR_TIMEOUT_MS: (i64, i64) = (1, 60_000);
 /// `controller.motion_scale` [-].
 pub const MOTION_SCALE: (f64, f64) = (1e-3, 100.0);
-/// `controller.max_tip_step` [m].
+/// `controller.max_tip_step` \[m\].
 pub const MAX_TIP_STEP: (f64, f64) = (1e-6, 0.1);
-/// `controller.sensor_filter_ms` [ms].
+/// `controller.sensor_filter_ms` \[ms\].
 pub const SENSOR_FILTER_MS: (i64, i64) = (0, 10_000);
 /// `controller.sensor_max_rate` [1/m per s, 1/s].
 pub const SENSOR_MAX_RATE: [(f64, f64); 2] = [(1e-3, 1e7), (1e-6, 1e3)];
 /// `controller.sensor_max_error` [1/m, -].
 pub const SENSOR_MAX_ERROR: [(f64, f64); 2] = [(1e-3, 1e4), (1e-6, 1.0)];
-/// `server.telemetry_hz` [Hz].
+/// `server.telemetry_hz` \[Hz\].
 pub const TELEMETRY_HZ: (i64, i64) = (1, 1000);
 /// `server.max_clients`.
 pub const MAX_CLIENTS: (i64, i64) = (1, 10_000);
-/// `server.recordings_dir`: the longest path [bytes] (Linux's PATH_MAX).
+/// `server.recordings_dir`: the longest path \[bytes\] (Linux's PATH_MAX).
 pub const RECORDINGS_DIR_BYTES: usize = 4096;
 
 /// Rows m of D: 2 planar, 3 spatial; also the fewest tendons a design needs.

@@ -74,7 +74,7 @@ impl Controller {
         self.link.request(if engaged { Request::ClutchIn } else { Request::ClutchOut })
     }
 
-    /// Post a shape sensor sample (a tracker's q at its time `t` [s]); the real-time
+    /// Post a shape sensor sample (a tracker's q at its time `t` \[s\]); the real-time
     /// thread's gate accepts or rejects it.
     /// `session` names the sender: each sender's `t` must increase.
     pub fn sensor(&self, q: crate::model::Q, t: f64, session: u64) {

@@ -4,7 +4,7 @@
 //! cycle boundary, drain every received frame (`try_recv` until empty), update the drive
 //! states and the safety machine, take the operator's requests and newest command, run the
 //! pure step, then send SYNC and one RPDO1 (controlword + target) per drive, and publish
-//! telemetry. [`super::realtime::run`] calls it on absolute deadlines.
+//! telemetry. The real-time thread (`realtime.rs`) calls it on absolute deadlines.
 //!
 //! What a cycle must never do: allocate, free, lock a mutex, block, or wait on the network.
 //! What it shares with the rest of the program goes through [`Link`].
@@ -27,6 +27,7 @@ use crate::can::{CanBus, CanFrame, Direction};
 use crate::config::Config;
 use crate::model::{Measured, Model, N_MAX, Q, ResolveError, SensorSample};
 use crate::sync::{RingConsumer, SlotReader};
+use crate::wire::Goal;
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
 
@@ -337,7 +338,7 @@ impl ControlCore {
     /// A command resolved: a curvature command is the new goal feedback corrects toward
     /// (the correction carried over, applied at once); a tendon-space one turns it off.
     fn goal_changed(&mut self, c: &Command) {
-        if c.tendon.is_some() {
+        if matches!(c.goal, Goal::Tendons(_)) {
             self.q_goal = None;
             self.fb.clear();
             return;
@@ -357,15 +358,14 @@ impl ControlCore {
     /// kinematics from the configuration being driven to. None for a delta while the clutch
     /// is out (nothing moves).
     fn task_command(&mut self, c: &Command, clutch_out: bool) -> Option<Command> {
-        let t = c.tip?;
         // Before any command the drives are at home: straight and unstrained (what telemetry shows).
         let here = match self.step.solution {
             Some(s) => s.q,
             None => Q::zeros_sections(self.model.man.k, self.model.man.sec_m),
         };
-        let target = match t {
-            crate::wire::TipCommand::At(p) => p,
-            crate::wire::TipCommand::Delta(d) => {
+        let target = match c.goal {
+            Goal::Tip(p) => p,
+            Goal::TipDelta(d) => {
                 if clutch_out {
                     return None;
                 }
@@ -381,6 +381,7 @@ impl ControlCore {
                 }
                 [base[0] + step[0], base[1] + step[1], base[2] + step[2]]
             }
+            Goal::Sections(_) | Goal::Tendons(_) => return None,
         };
         if !target.iter().all(|v| v.is_finite()) {
             return Some(*c); // the step refuses it and reports
@@ -619,7 +620,7 @@ impl ControlCore {
                 // A tip command becomes the configuration the inverse kinematics finds (or
                 // nothing, a delta with the clutch out); any other command ends task space.
                 let c = match c {
-                    Some(c) if c.tip.is_some() => self.task_command(&c, clutch_out),
+                    Some(c) if matches!(c.goal, Goal::Tip(_) | Goal::TipDelta(_)) => self.task_command(&c, clutch_out),
                     Some(c) => {
                         self.tip_target = None;
                         self.tip_nearest = None;
@@ -807,7 +808,7 @@ impl ControlCore {
         self.skipped += 1;
     }
 
-    /// Count one cycle's timing: wake-up jitter and compute time [ns], and whether it overran.
+    /// Count one cycle's timing: wake-up jitter and compute time \[ns\], and whether it overran.
     pub fn record_timing(&mut self, jitter_ns: u64, compute_ns: u64, overrun: bool) {
         self.jitter.record(jitter_ns);
         self.compute.record(compute_ns);

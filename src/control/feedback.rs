@@ -33,14 +33,14 @@ pub struct FeedbackParams {
     pub gain: f64,
     /// Largest correction of each curvature component [1/m] and of eps [-].
     pub limit: [f64; 2],
-    /// Silent this long: hold [ns].
+    /// Silent this long: hold \[ns\].
     pub timeout_ns: u64,
     /// Largest plausible rate of a sample's curvature [1/m per s] and eps [1/s].
     pub max_rate: [f64; 2],
     /// Largest plausible distance of a sample from the model's prediction: curvature
     /// [1/m], eps [-].
     pub max_error: [f64; 2],
-    /// Time constant of the low-pass filter on the sensed q [s] (0: none).
+    /// Time constant of the low-pass filter on the sensed q \[s\] (0: none).
     pub filter_s: f64,
     /// Errors within this band integrate nothing, on curvature [1/m] and eps [-].
     pub deadband: [f64; 2],

@@ -106,9 +106,9 @@ impl Link {
         r.is_safe()
     }
 
-    /// Post a shape sensor sample `q` taken at the sender's time `t` [s] (off the real-time
+    /// Post a shape sensor sample `q` taken at the sender's time `t` \[s\] (off the real-time
     /// thread; writers queue on a mutex, the controller reads lock-free).
-    /// `session` names the sender (each sender's `t` must increase; see [`ControlCore`]).
+    /// `session` names the sender (each sender's `t` must increase; see [`ControlCore`](super::ControlCore)).
     pub fn post_sensor(&self, q: Q, t: f64, session: u64) {
         let mut n = self.sensor_writer.lock().unwrap_or_else(|e| e.into_inner());
         *n += 1;

@@ -8,25 +8,25 @@ use crate::config::Config;
 /// The settings of a configuration that may change while the drives are enabled.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Params {
-    /// Control period [ns].
+    /// Control period \[ns\].
     pub period_ns: u64,
-    /// Largest target move per cycle: `max_tendon_speed` / `rate_hz` [m].
+    /// Largest target move per cycle: `max_tendon_speed` / `rate_hz` \[m\].
     pub max_step: f64,
-    /// No command for this long: hold [ns].
+    /// No command for this long: hold \[ns\].
     pub command_timeout_ns: u64,
-    /// Spin this long before each deadline [ns]; 0 = pure sleep.
+    /// Spin this long before each deadline \[ns\]; 0 = pure sleep.
     pub spin_margin_ns: u64,
-    /// Heartbeat period [ms].
+    /// Heartbeat period \[ms\].
     pub heartbeat_ms: u32,
-    /// Following error limit [counts].
+    /// Following error limit \[counts\].
     pub following_error_limit: u32,
-    /// Control rate [Hz].
+    /// Control rate \[Hz\].
     pub rate_hz: u32,
     /// The outer loop on the shape sensor.
     pub feedback: FeedbackParams,
     /// Scale of a master device's tip deltas [-].
     pub motion_scale: f64,
-    /// Largest scaled tip delta per command [m].
+    /// Largest scaled tip delta per command \[m\].
     pub max_tip_step: f64,
 }
 

@@ -3,7 +3,7 @@
 //!
 //! - for each cycle that applied a fresh operator command (resolved it and moved the
 //!   targets toward it), the command's `seq`, the cycle number and the `CLOCK_MONOTONIC`
-//!   time [ns] just after that cycle's first RPDO1 was handed to the bus;
+//!   time \[ns\] just after that cycle's first RPDO1 was handed to the bus;
 //! - every cycle's wake-up jitter in a histogram of 1 us buckets (to 2 ms, then one
 //!   overflow bucket), and its overruns, so a load benchmark can take the figures of a time window
 //!   (the controller's own [`super::LoopStats`] are cumulative since start).
@@ -14,7 +14,7 @@
 
 use std::sync::atomic::{AtomicU64, Ordering};
 
-/// Jitter buckets of 1 us below this bound [us]; one overflow bucket above.
+/// Jitter buckets of 1 us below this bound \[us\]; one overflow bucket above.
 pub const JITTER_FINE_US: usize = 2000;
 
 /// One applied command as the probe recorded it.
@@ -24,7 +24,7 @@ pub struct Applied {
     pub seq: u64,
     /// The control cycle that applied it (telemetry `seq`).
     pub cycle: u64,
-    /// `CLOCK_MONOTONIC` [ns] just after the cycle's first RPDO1 was sent.
+    /// `CLOCK_MONOTONIC` \[ns\] just after the cycle's first RPDO1 was sent.
     pub bus_ns: u64,
 }
 
@@ -66,7 +66,7 @@ impl CycleSnapshot {
         }
     }
 
-    /// The `p` quantile (0..1) of the jitter [us] (bucket lower bound; 2000 = overflow).
+    /// The `p` quantile (0..1) of the jitter \[us\] (bucket lower bound; 2000 = overflow).
     pub fn jitter_quantile_us(&self, p: f64) -> f64 {
         let total: u64 = self.jitter.iter().sum();
         if total == 0 {

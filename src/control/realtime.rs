@@ -6,7 +6,7 @@
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
-/// CLOCK_MONOTONIC now [ns].
+/// CLOCK_MONOTONIC now \[ns\].
 pub fn monotonic_ns() -> u64 {
     let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
     // SAFETY: clock_gettime writes the timespec we pass; CLOCK_MONOTONIC always exists on Linux.
@@ -14,7 +14,7 @@ pub fn monotonic_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
-/// Sleep until the absolute CLOCK_MONOTONIC time `t_ns` [ns] (`clock_nanosleep`, `TIMER_ABSTIME`).
+/// Sleep until the absolute CLOCK_MONOTONIC time `t_ns` \[ns\] (`clock_nanosleep`, `TIMER_ABSTIME`).
 pub fn sleep_until(t_ns: u64) {
     let ts = libc::timespec { tv_sec: (t_ns / 1_000_000_000) as libc::time_t, tv_nsec: (t_ns % 1_000_000_000) as _ };
     loop {
@@ -27,7 +27,7 @@ pub fn sleep_until(t_ns: u64) {
 }
 
 /// Wait for `deadline_ns`: pure sleep when `margin_ns` is 0, else sleep to `margin_ns`
-/// before it and spin on the clock. Returns the wake-up time [ns].
+/// before it and spin on the clock. Returns the wake-up time \[ns\].
 pub fn wait_for(deadline_ns: u64, margin_ns: u64) -> u64 {
     if margin_ns == 0 {
         sleep_until(deadline_ns);

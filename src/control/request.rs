@@ -19,7 +19,7 @@ pub enum Request {
 }
 
 impl Request {
-    /// Every request, in the order of [`Request::bit`].
+    /// Every request, in the order of `Request::bit`.
     pub const ALL: [Request; 5] =
         [Request::Stop, Request::Reset, Request::Shutdown, Request::ClutchOut, Request::ClutchIn];
 

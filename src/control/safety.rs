@@ -105,7 +105,7 @@ pub struct FaultRecord {
     pub kind: FaultKind,
     /// The drive's node id, 0 when no drive is concerned.
     pub node: u8,
-    /// Detail: EMCY code, statusword, SDO abort code, following error [counts], or bus error word.
+    /// Detail: EMCY code, statusword, SDO abort code, following error \[counts\], or bus error word.
     pub code: u32,
     /// Cycle (telemetry `seq`) in which it was detected.
     pub seq: u64,
@@ -183,7 +183,7 @@ pub struct DriveTrack {
     pub node: u8,
     /// Latest statusword (TPDO1).
     pub statusword: u16,
-    /// Latest position actual [counts] (TPDO1).
+    /// Latest position actual \[counts\] (TPDO1).
     pub position: i32,
     /// A TPDO1 has been received.
     pub has_tpdo: bool,
@@ -191,7 +191,7 @@ pub struct DriveTrack {
     pub tpdo_seq: u64,
     /// A sign of life has been seen since start.
     pub alive: bool,
-    /// Time of the latest sign of life [ns].
+    /// Time of the latest sign of life \[ns\].
     pub last_life_ns: u64,
     /// The drive acknowledged mode of operation 8 (CSP).
     pub csp: bool,
@@ -270,19 +270,19 @@ impl Mode {
     }
 }
 
-/// How long one enabling step may take before `enable_failed` [ns].
+/// How long one enabling step may take before `enable_failed` \[ns\].
 pub const PHASE_TIMEOUT_NS: u64 = 500_000_000;
-/// How long an SDO answer may take before the request is sent again [ns].
+/// How long an SDO answer may take before the request is sent again \[ns\].
 pub const SDO_RETRY_NS: u64 = 100_000_000;
-/// Most SDO 0x6060 = 8 requests per drive before `enable_failed` [requests].
+/// Most SDO 0x6060 = 8 requests per drive before `enable_failed` \[requests\].
 pub const SDO_TRIES: u32 = 3;
-/// Cycles of holding at shutdown before controlword 0x06 [cycles].
+/// Cycles of holding at shutdown before controlword 0x06 \[cycles\].
 pub const STOP_HOLD_CYCLES: u64 = 10;
-/// How long each shutdown step (0x06, then 0x00) waits for the drives before going on [ns].
+/// How long each shutdown step (0x06, then 0x00) waits for the drives before going on \[ns\].
 pub const STOP_STEP_TIMEOUT_NS: u64 = PHASE_TIMEOUT_NS / 5;
-/// Fewest cycles controlword 0x00 is sent at shutdown, even to drives already disabled [cycles].
+/// Fewest cycles controlword 0x00 is sent at shutdown, even to drives already disabled \[cycles\].
 pub const STOP_DISABLE_CYCLES: u64 = 3;
-/// Silence that is a lost heartbeat, in heartbeat periods [periods].
+/// Silence that is a lost heartbeat, in heartbeat periods \[periods\].
 pub const HEARTBEAT_PERIODS: u64 = 3;
 /// Nanoseconds per millisecond [ns/ms].
 const NS_PER_MS: u64 = 1_000_000;
@@ -310,11 +310,11 @@ pub enum RunChange {
 /// The limits a configuration sets; they may change while the drives are enabled.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Limits {
-    /// Heartbeat period [ms].
+    /// Heartbeat period \[ms\].
     pub heartbeat_ms: u32,
-    /// Following error limit [counts].
+    /// Following error limit \[counts\].
     pub following_error_limit: u32,
-    /// No command for longer than this: running -> holding [ns].
+    /// No command for longer than this: running -> holding \[ns\].
     pub command_timeout_ns: u64,
 }
 
@@ -352,7 +352,7 @@ pub struct Safety {
 }
 
 impl Safety {
-    /// A machine for drives `nodes` (tendon order) under `limits`, starting at time `now_ns` [ns].
+    /// A machine for drives `nodes` (tendon order) under `limits`, starting at time `now_ns` \[ns\].
     pub fn new(nodes: &[u8], limits: Limits, now_ns: u64) -> Safety {
         let none = DriveTrack {
             node: 0,
@@ -496,7 +496,7 @@ impl Safety {
     }
 
     /// Per-cycle checks: lost heartbeats always; when enabled, following error of every
-    /// position that arrived this cycle against `targets` [counts] (a stale position of a
+    /// position that arrived this cycle against `targets` \[counts\] (a stale position of a
     /// silent drive is no evidence: its silence is reported as `heartbeat_lost`).
     pub fn check(&mut self, targets: &[i32], now_ns: u64, seq: u64) {
         if matches!(self.mode, Mode::Stopped(_)) {
@@ -516,12 +516,12 @@ impl Safety {
         }
     }
 
-    /// An operator command was read at `now_ns` [ns] (an ignored one too: the operator is there).
+    /// An operator command was read at `now_ns` \[ns\] (an ignored one too: the operator is there).
     pub fn command_arrived(&mut self, now_ns: u64) {
         self.last_command_ns = now_ns;
     }
 
-    /// Holding <-> running by the operator's commands at `now_ns` [ns]: holding with
+    /// Holding <-> running by the operator's commands at `now_ns` \[ns\]: holding with
     /// `new_command` (one not ignored since a stop or a fault) read within the command
     /// timeout starts running; running with no command for longer than the timeout holds.
     pub fn follow_commands(&mut self, new_command: bool, now_ns: u64, seq: u64) -> RunChange {

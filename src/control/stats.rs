@@ -11,7 +11,7 @@ const COARSE: usize = 980;
 /// Total buckets.
 pub const BUCKETS: usize = FINE_US as usize + COARSE + 1;
 
-/// A histogram of durations [ns] in fixed buckets: 1 us wide to 2 ms, 100 us wide to 100 ms.
+/// A histogram of durations \[ns\] in fixed buckets: 1 us wide to 2 ms, 100 us wide to 100 ms.
 #[derive(Clone)]
 pub struct Histogram {
     counts: Box<[u64; BUCKETS]>,
@@ -25,16 +25,16 @@ impl Default for Histogram {
     }
 }
 
-/// Percentiles of a histogram [us] (bucket lower bounds; `max` exact).
+/// Percentiles of a histogram \[us\] (bucket lower bounds; `max` exact).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Percentiles {
-    /// Median [us].
+    /// Median \[us\].
     pub p50: f64,
-    /// 99th percentile [us].
+    /// 99th percentile \[us\].
     pub p99: f64,
-    /// 99.9th percentile [us].
+    /// 99.9th percentile \[us\].
     pub p999: f64,
-    /// Largest sample [us].
+    /// Largest sample \[us\].
     pub max: f64,
 }
 
@@ -48,7 +48,7 @@ fn lower_us(b: usize) -> f64 {
 }
 
 impl Histogram {
-    /// Count one sample [ns].
+    /// Count one sample \[ns\].
     pub fn record(&mut self, ns: u64) {
         self.counts[bucket_of(ns)] += 1;
         self.total += 1;
@@ -67,7 +67,7 @@ impl Histogram {
         self.max_ns = 0;
     }
 
-    /// p50, p99, p99.9 and max [us]; zeros when empty.
+    /// p50, p99, p99.9 and max \[us\]; zeros when empty.
     pub fn percentiles(&self) -> Percentiles {
         if self.total == 0 {
             return Percentiles::default();
@@ -114,7 +114,7 @@ impl WaitMode {
 /// The loop's timing summary, `Copy` so it travels in telemetry.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct LoopStats {
-    /// Configured control rate [Hz].
+    /// Configured control rate \[Hz\].
     pub rate_hz: u32,
     /// Cycles run.
     pub cycles: u64,
@@ -122,9 +122,9 @@ pub struct LoopStats {
     pub overruns: u64,
     /// Deadlines skipped after overruns.
     pub skipped: u64,
-    /// Wake-up jitter, actual wake minus deadline [us].
+    /// Wake-up jitter, actual wake minus deadline \[us\].
     pub jitter: Percentiles,
-    /// Compute time of a cycle, wake to end of work [us].
+    /// Compute time of a cycle, wake to end of work \[us\].
     pub compute: Percentiles,
     /// CAN frames sent.
     pub frames_sent: u64,
@@ -139,12 +139,12 @@ pub struct LoopStats {
 }
 
 impl LoopStats {
-    /// 99th percentile of the wake-up jitter [us].
+    /// 99th percentile of the wake-up jitter \[us\].
     pub fn jitter_p99_us(&self) -> f64 {
         self.jitter.p99
     }
 
-    /// 99th percentile of the compute time [us].
+    /// 99th percentile of the compute time \[us\].
     pub fn compute_p99_us(&self) -> f64 {
         self.compute.p99
     }

@@ -6,17 +6,18 @@
 //! the drive's i32, it holds the targets where they are and reports the error.
 
 use crate::model::{Model, N_MAX, Q, ResolveError, Solution, TendonVec};
+use crate::wire::Goal;
 
 pub use crate::wire::Command;
 
 /// What the step carries from one cycle to the next.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StepState {
-    /// Rate-limited displacement targets y [m].
+    /// Rate-limited displacement targets y \[m\].
     pub y_cmd: TendonVec,
-    /// Where the targets are heading: the last solution's displacements [m].
+    /// Where the targets are heading: the last solution's displacements \[m\].
     pub goal: TendonVec,
-    /// Motor targets of `y_cmd` [counts].
+    /// Motor targets of `y_cmd` \[counts\].
     pub counts: [i32; N_MAX],
     /// The last successful solution, if any.
     pub solution: Option<Solution>,
@@ -25,7 +26,7 @@ pub struct StepState {
 /// One step's result.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StepOutput {
-    /// Motor targets to send [counts] (first n used).
+    /// Motor targets to send \[counts\] (first n used).
     pub counts: [i32; N_MAX],
     /// The targets reached the goal this cycle.
     pub settled: bool,
@@ -34,7 +35,7 @@ pub struct StepOutput {
 }
 
 impl StepState {
-    /// Targets at drive positions `counts` [counts], holding there.
+    /// Targets at drive positions `counts` \[counts\], holding there.
     pub fn at_counts(model: &Model, counts: &[i32]) -> StepState {
         let mut s = StepState {
             y_cmd: TendonVec::zeros(model.man.n),
@@ -46,7 +47,7 @@ impl StepState {
         s
     }
 
-    /// Re-anchor the targets at `counts` [counts] under `model` (after enabling, a fault,
+    /// Re-anchor the targets at `counts` \[counts\] under `model` (after enabling, a fault,
     /// or a configuration swap): the counts stay exactly where they are, and hold.
     pub fn rebase(&mut self, model: &Model, counts: &[i32]) {
         let n = model.man.n;
@@ -70,20 +71,20 @@ pub fn q_des(model: &Model, c: &Command) -> Q {
 }
 
 /// One controller step: resolve `command` if given (a new command, or the current one
-/// after a configuration swap), then move the targets at most `max_step` [m] toward the
+/// after a configuration swap), then move the targets at most `max_step` \[m\] toward the
 /// goal. With no command the targets keep heading to the last goal. A non-finite command
 /// or a resolver error holds the targets and is reported.
 pub fn step(model: &mut Model, state: &mut StepState, command: Option<&Command>, max_step: f64) -> StepOutput {
     let mut error = None;
     if let Some(c) = command {
         let finite = c.is_finite();
-        let solved = match (&c.tendon, finite) {
-            (_, false) => Err(ResolveError::NotFinite),
+        let solved = match &c.goal {
+            _ if !finite => Err(ResolveError::NotFinite),
             // A task-space command reaches the step only as the configuration the inverse
             // kinematics found for it; one that did not is refused, never taken as straight.
-            _ if c.tip.is_some() => Err(ResolveError::Design("a tip command needs the inverse kinematics")),
-            (Some(y), true) => model.solve_displacements(y),
-            (None, true) => model.solve(&q_des(model, c)),
+            Goal::Tip(_) | Goal::TipDelta(_) => Err(ResolveError::Design("a tip command needs the inverse kinematics")),
+            Goal::Tendons(y) => model.solve_displacements(y),
+            Goal::Sections(_) => model.solve(&q_des(model, c)),
         };
         match solved {
             Ok(s) => {

@@ -11,7 +11,7 @@ use serde_json::Value;
 /// One cycle's state of the controller.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Telemetry {
-    /// Time since the controller started [s].
+    /// Time since the controller started \[s\].
     pub t: f64,
     /// Cycle number (1 for the first cycle).
     pub seq: u64,
@@ -27,13 +27,13 @@ pub struct Telemetry {
     pub clipped: bool,
     /// Why it changed it.
     pub reasons: ClipReason,
-    /// Resolved tensions of q [N].
+    /// Resolved tensions of q \[N\].
     pub tensions: TendonVec,
-    /// Rate-limited tendon displacement targets [m].
+    /// Rate-limited tendon displacement targets \[m\].
     pub displacements: TendonVec,
-    /// Motor targets sent [counts].
+    /// Motor targets sent \[counts\].
     pub counts_cmd: [i32; N_MAX],
-    /// Position actual reported by each drive [counts].
+    /// Position actual reported by each drive \[counts\].
     pub counts_actual: [i32; N_MAX],
     /// Latest statusword of each drive.
     pub statuswords: [u16; N_MAX],
@@ -64,11 +64,11 @@ pub struct Telemetry {
     pub sensor_source: super::feedback::SensorSource,
     /// Some component of the feedback correction sits at `controller.feedback_limit`.
     pub correction_at_limit: bool,
-    /// The tip of `q` [m], base frame.
+    /// The tip of `q` \[m\], base frame.
     pub tip: [f64; 3],
-    /// The task-space target being followed [m] (None: not in task space).
+    /// The task-space target being followed \[m\] (None: not in task space).
     pub tip_target: Option<[f64; 3]>,
-    /// The tip of the measured q [m].
+    /// The tip of the measured q \[m\].
     pub tip_measured: [f64; 3],
     /// The operator's clutch is out.
     pub clutch_out: bool,
@@ -114,12 +114,12 @@ impl Telemetry {
         }
     }
 
-    /// The n motor targets [counts].
+    /// The n motor targets \[counts\].
     pub fn counts_cmd(&self) -> &[i32] {
         &self.counts_cmd[..self.n]
     }
 
-    /// The n drive positions [counts].
+    /// The n drive positions \[counts\].
     pub fn counts_actual(&self) -> &[i32] {
         &self.counts_actual[..self.n]
     }

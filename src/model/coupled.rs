@@ -16,7 +16,7 @@
 //!   is, section by section, the least-norm tau_j with G_j tau_j = u_j and lo <= tau_j <= z*:
 //!   the section's own least-norm minimax where z_j* = z*, else a box-constrained
 //!   least-norm solve: in closed form when the section has one tendon more than rows (its
-//!   solutions a line, [`line_least_norm`]), else [`box_least_norm`], a semismooth Newton
+//!   solutions a line, `line_least_norm`), else `box_least_norm`, a semismooth Newton
 //!   iteration on the dual, in at most 3 unknowns, with exact line search.
 //! - The filter, generalising (35), section by section from the loads u_j: (1) each
 //!   section's curvature magnitude is limited; (2) curvatures that no tau >= lo can produce
@@ -151,7 +151,7 @@ impl Coupled {
         (u, size)
     }
 
-    /// The minimax optimum z* = max_j z_j* for q, with floor `lo` [N].
+    /// The minimax optimum z* = max_j z_j* for q, with floor `lo` \[N\].
     pub fn optimum(&self, man: &Manipulator, q: &Q, lo: f64) -> Result<f64, MinimaxError> {
         let (u, size) = self.loads(man, q);
         let mut z = lo;

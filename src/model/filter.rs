@@ -67,9 +67,9 @@ impl std::ops::BitOrAssign for ClipReason {
 pub struct FilterLimits {
     /// Largest curvature magnitude [1/m]; `None` = unlimited.
     pub max_curvature: Option<f64>,
-    /// Pretension floor lo [N].
+    /// Pretension floor lo \[N\].
     pub min_tension: f64,
-    /// Tension ceiling [N]; `None` = unbounded.
+    /// Tension ceiling \[N\]; `None` = unbounded.
     pub max_tension: Option<f64>,
 }
 

@@ -13,11 +13,11 @@ use super::{Manipulator, N_MAX, Q, TendonVec};
 pub struct Forward {
     /// Beam configuration q.
     pub q: Q,
-    /// Tendon tensions [N], zero on slack tendons.
+    /// Tendon tensions \[N\], zero on slack tendons.
     pub tensions: TendonVec,
     /// Which tendons are slack (tension exactly zero).
     pub slack: [bool; N_MAX],
-    /// Slack length of each tendon, Cm tau - y [m]: zero on taut tendons, >= 0 on slack ones.
+    /// Slack length of each tendon, Cm tau - y \[m\]: zero on taut tendons, >= 0 on slack ones.
     pub gap: TendonVec,
     /// Pivoting steps taken.
     pub iterations: u32,

@@ -89,7 +89,7 @@ fn settings() -> DefaultSettings<f64> {
 }
 
 impl MinimaxLp {
-    /// `d_cols[i]` is column i of D (first `m` entries used), `lo` the tension floor [N].
+    /// `d_cols[i]` is column i of D (first `m` entries used), `lo` the tension floor \[N\].
     pub fn new<C: AsRef<[f64]>>(d_cols: &[C], m: usize, lo: f64) -> Result<Self, LpError> {
         let n = d_cols.len();
         if !(2..=super::M_MAX).contains(&m) || !(2..=MAX_TENDONS).contains(&n) {
@@ -143,7 +143,7 @@ impl MinimaxLp {
         Ok(Self { solver, m, n, rows: std::array::from_fn(|r| r), lo })
     }
 
-    /// Solve for w = Km q: writes tau into `tau[..n]` and returns the optimum z* [N].
+    /// Solve for w = Km q: writes tau into `tau[..n]` and returns the optimum z* \[N\].
     pub fn solve(&mut self, w: &[f64], tau: &mut [f64]) -> Result<f64, LpError> {
         let (m, n) = (self.m, self.n);
         if w.len() != m || tau.len() < n {

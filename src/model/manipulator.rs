@@ -28,11 +28,11 @@ pub struct Manipulator {
     pub section: [usize; N_MAX],
     /// Column i of D (eq. 26): planar [-d_i, 1], spatial [-x_i, -y_i, 1].
     pub d: [[f64; M_MAX]; N_MAX],
-    /// Tendon positions in the cross-section (planar: [d_i, 0]) [m].
+    /// Tendon positions in the cross-section (planar: [d_i, 0]) \[m\].
     pub positions: [[f64; 2]; N_MAX],
     /// Diagonal of Km: planar (Kb, Ka), spatial (Kb, Kb, Ka) [N m^2, N].
     pub km: [f64; M_MAX],
-    /// Diagonal of L0: planar (lb, la), spatial (lb, lb, la) [m].
+    /// Diagonal of L0: planar (lb, la), spatial (lb, lb, la) \[m\].
     pub l0: [f64; M_MAX],
     /// Diagonal of Lt Kt^-1: lt_i / Kt_i [m/N].
     pub lt_kt: [f64; N_MAX],
@@ -42,7 +42,7 @@ pub struct Manipulator {
     pub ddt_inv: [[f64; M_MAX]; M_MAX],
     /// Motor counts per metre of tendon pulled, direction included [counts/m].
     pub counts_per_m: [f64; N_MAX],
-    /// Homing offset of each drive [counts].
+    /// Homing offset of each drive \[counts\].
     pub homing: [i32; N_MAX],
 }
 
@@ -193,7 +193,7 @@ impl Manipulator {
         q
     }
 
-    /// Tendon displacements y = D^T L0 q + Lt Kt^-1 tau (eq. 28) [m], positive = pulled in.
+    /// Tendon displacements y = D^T L0 q + Lt Kt^-1 tau (eq. 28) \[m\], positive = pulled in.
     pub fn displacements(&self, q: &Q, tau: &[f64]) -> TendonVec {
         let mut y = TendonVec::zeros(self.n);
         for i in 0..self.n {
@@ -206,7 +206,7 @@ impl Manipulator {
         y
     }
 
-    /// y = Cm tau (eq. 29) [m].
+    /// y = Cm tau (eq. 29) \[m\].
     pub fn cm_tau(&self, tau: &[f64]) -> TendonVec {
         let mut y = TendonVec::zeros(self.n);
         for i in 0..self.n {
@@ -215,21 +215,21 @@ impl Manipulator {
         y
     }
 
-    /// Motor target of tendon i [counts], saturated at the i32 range (for display and tests;
+    /// Motor target of tendon i \[counts\], saturated at the i32 range (for display and tests;
     /// the control path uses [`Self::try_count`] and [`Self::counts`], which never saturate).
     pub fn count(&self, i: usize, y: f64) -> i32 {
         let c = (y * self.counts_per_m[i]).round();
         (c.clamp(i32::MIN as f64, i32::MAX as f64) as i32).saturating_add(self.homing[i])
     }
 
-    /// Motor target of tendon i [counts]: round(direction y_i gear counts_per_rev / (2 pi r))
+    /// Motor target of tendon i \[counts\]: round(direction y_i gear counts_per_rev / (2 pi r))
     /// + homing; `None` when that is not finite or does not fit the drive's i32.
     pub fn try_count(&self, i: usize, y: f64) -> Option<i32> {
         let c = (y * self.counts_per_m[i]).round() + f64::from(self.homing[i]);
         (f64::from(i32::MIN)..=f64::from(i32::MAX)).contains(&c).then_some(c as i32)
     }
 
-    /// Motor targets of every tendon [counts]; `Err(i)` names the first tendon whose target
+    /// Motor targets of every tendon \[counts\]; `Err(i)` names the first tendon whose target
     /// cannot be represented, and `out` is then left unchanged.
     pub fn counts(&self, y: &[f64], out: &mut [i32]) -> Result<(), usize> {
         let mut c = [0i32; N_MAX];
@@ -241,12 +241,12 @@ impl Manipulator {
         Ok(())
     }
 
-    /// Tendon displacement that a drive position corresponds to [m] (inverse of [`Self::count`]).
+    /// Tendon displacement that a drive position corresponds to \[m\] (inverse of [`Self::count`]).
     pub fn displacement_of_count(&self, i: usize, counts: i32) -> f64 {
         f64::from(counts.wrapping_sub(self.homing[i])) / self.counts_per_m[i]
     }
 
-    /// Largest moment arm on the flexion side of curvature direction `dir` [m] (eq. 33's d_max),
+    /// Largest moment arm on the flexion side of curvature direction `dir` \[m\] (eq. 33's d_max),
     /// or `None` when no tendon lies on that side.
     pub fn d_max_towards(&self, dir: [f64; 2]) -> Option<f64> {
         // A tensioned tendon at position p bends the section towards -p ... so a curvature
@@ -262,12 +262,12 @@ impl Manipulator {
         best
     }
 
-    /// Neutral axis under one tendon at moment arm d (eq. 19): x_na = (Kb / Ka) / d [m].
+    /// Neutral axis under one tendon at moment arm d (eq. 19): x_na = (Kb / Ka) / d \[m\].
     pub fn neutral_axis(&self, d: f64) -> f64 {
         (self.km[0] / self.km[self.m - 1]) / d
     }
 
-    /// Slope of eq. (33) for a single flexor at arm d_max: d eps_min / d kappa = (Kb / Ka) / d_max [m].
+    /// Slope of eq. (33) for a single flexor at arm d_max: d eps_min / d kappa = (Kb / Ka) / d_max \[m\].
     pub fn eps_min_slope(&self, d_max: f64) -> f64 {
         (self.km[0] / self.km[self.m - 1]) / d_max
     }

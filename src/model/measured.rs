@@ -1,4 +1,4 @@
-//! What the manipulator measures: drive positions [counts] turned into tendon displacements
+//! What the manipulator measures: drive positions \[counts\] turned into tendon displacements
 //! (eqs. 28-29 inverted) and solved by forward kinematics with slack ([`Manipulator::forward`]).
 //! One [`Measured`] shape and one way to build it ([`Manipulator::measure`]), used by the
 //! simulated catheter and by the controller when no catheter reports. Allocates nothing.
@@ -10,13 +10,13 @@ use super::{Manipulator, N_MAX, Q, TendonVec};
 pub struct Measured {
     /// Beam configuration q from forward kinematics.
     pub q: Q,
-    /// Tendon tensions [N], zero on slack tendons.
+    /// Tendon tensions \[N\], zero on slack tendons.
     pub tensions: TendonVec,
     /// Which tendons are slack: no tension and short of taut by more than 2 encoder counts.
     pub slack: [bool; N_MAX],
-    /// Tendon displacements y the drives impose [m].
+    /// Tendon displacements y the drives impose \[m\].
     pub displacements: TendonVec,
-    /// Drive positions the measurement came from [counts].
+    /// Drive positions the measurement came from \[counts\].
     pub counts: [i32; N_MAX],
     /// Measurements taken so far (0 = nothing measured yet).
     pub updates: u64,
@@ -30,7 +30,7 @@ pub struct Measured {
 pub struct SensorSample {
     /// The measured configuration.
     pub q: Q,
-    /// When it was taken [s] (the sender's clock).
+    /// When it was taken \[s\] (the sender's clock).
     pub t: f64,
     /// Samples so far from this source (0 = none).
     pub seq: u64,
@@ -64,7 +64,7 @@ impl Measured {
 }
 
 impl Manipulator {
-    /// Measure the section for drive positions `counts` [counts] in tendon order (missing
+    /// Measure the section for drive positions `counts` \[counts\] in tendon order (missing
     /// drives read as 0); `updates` is the measurement's number.
     pub fn measure(&self, counts: &[i32], updates: u64) -> Measured {
         let n = self.n.min(counts.len());

@@ -150,7 +150,7 @@ impl MinimaxTable {
         ws
     }
 
-    /// The optimum z* = min max tau_i subject to D tau = w, tau >= lo [N].
+    /// The optimum z* = min max tau_i subject to D tau = w, tau >= lo \[N\].
     pub fn optimum(&self, w: &[f64; M_MAX], lo: f64) -> Result<f64, MinimaxError> {
         self.optimum_within(w, lo, 0.0)
     }

@@ -5,7 +5,7 @@
 //! allocation on the per-command path. The pipeline of one command is
 //! [`filter`] (eq. 35) -> a resolver of [`resolve`] (D-dagger, eqs. 27, 37) ->
 //! [`Manipulator::displacements`] (eqs. 28-29) -> [`Manipulator::counts`];
-//! [`forward`] inverts it honestly, with slack tendons. [`tip`] is the task space: the tip
+//! [`forward`] inverts it honestly, with slack tendons. [`tip`](mod@tip) is the task space: the tip
 //! of the chained arcs, its Jacobian, and the inverse kinematics over feasible q. The small
 //! dense algebra they share (vectors, rotations, the leading blocks of fixed-size matrices)
 //! is one module, `dense`.
@@ -38,7 +38,7 @@ pub const M_MAX: usize = 3 * S_MAX;
 /// Largest tendon count n.
 pub const N_MAX: usize = crate::config::MAX_TENDONS;
 
-/// A fixed-capacity vector of per-tendon values (tensions [N], displacements [m], ...).
+/// A fixed-capacity vector of per-tendon values (tensions \[N\], displacements \[m\], ...).
 #[derive(Clone, Copy, PartialEq)]
 pub struct TendonVec {
     len: usize,

@@ -19,7 +19,7 @@ pub struct Model {
     pub coupled: Option<Box<Coupled>>,
     /// Tension resolver (D-dagger).
     pub resolver: Resolver,
-    /// Pretension floor [N].
+    /// Pretension floor \[N\].
     pub min_tension: f64,
     /// eps used when a command gives none [-].
     pub default_eps: f64,
@@ -34,18 +34,18 @@ pub struct Solution {
     pub q: Q,
     /// Why q differs from q_des.
     pub reasons: ClipReason,
-    /// Tendon tensions [N].
+    /// Tendon tensions \[N\].
     pub tensions: TendonVec,
-    /// Largest tension [N].
+    /// Largest tension \[N\].
     pub max_tension: f64,
-    /// Tendon displacements y [m].
+    /// Tendon displacements y \[m\].
     pub displacements: TendonVec,
-    /// Motor targets [counts].
+    /// Motor targets \[counts\].
     pub counts: [i32; N_MAX],
 }
 
 impl Solution {
-    /// The n motor targets [counts].
+    /// The n motor targets \[counts\].
     pub fn counts(&self) -> &[i32] {
         &self.counts[..self.tensions.len()]
     }
@@ -146,7 +146,7 @@ impl Model {
         self.filter_q_seen(q, |_, _| {})
     }
 
-    /// [`Model::filter_q`], telling `seen` each largest tension [N] it computes and where.
+    /// [`Model::filter_q`], telling `seen` each largest tension \[N\] it computes and where.
     pub fn filter_q_seen(&mut self, q: &Q, mut seen: impl FnMut(&Q, f64)) -> (Q, ClipReason) {
         let (man, resolver, lo) = (&self.man, &mut self.resolver, self.min_tension);
         let mut peak = |x: &Q| {
@@ -187,7 +187,7 @@ impl Model {
         })
     }
 
-    /// A tendon-space command: displacement targets `y` [m] taken as they are, checked by
+    /// A tendon-space command: displacement targets `y` \[m\] taken as they are, checked by
     /// the model's forward kinematics with slack (no tension above the filter's
     /// `max_tension`) and the drives' range. The solution's q is the model's prediction.
     pub fn solve_displacements(&self, y: &TendonVec) -> Result<Solution, ResolveError> {

@@ -1,7 +1,7 @@
 //! Whether a tendon layout gives D (eq. 27) full row rank m: the one mechanics question the
 //! configuration check asks. A leaf: it imports nothing, so `config` may call it without a cycle.
 
-/// Whether D has full row rank m for tendons at `pts` (planar: `[d, 0]`) [m]:
+/// Whether D has full row rank m for tendons at `pts` (planar: `[d, 0]`) \[m\]:
 /// planar, two distinct offsets; spatial, three positions not on one line. Tolerances
 /// are relative to the largest coordinate, so a small catheter is judged like a big one.
 pub fn full_row_rank(pts: &[[f64; 2]], spatial: bool) -> bool {

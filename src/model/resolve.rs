@@ -58,9 +58,9 @@ impl From<super::lp::LpError> for ResolveError {
 /// Tensions chosen by a resolver.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Resolved {
-    /// tau [N].
+    /// tau \[N\].
     pub tensions: TendonVec,
-    /// max_i tau_i [N] (for minimax: the optimum z*).
+    /// max_i tau_i \[N\] (for minimax: the optimum z*).
     pub max_tension: f64,
 }
 
@@ -79,7 +79,7 @@ pub enum Resolver {
 }
 
 impl Resolver {
-    /// Build resolver `kind` for `man` with pretension floor `lo` [N].
+    /// Build resolver `kind` for `man` with pretension floor `lo` \[N\].
     pub fn new(kind: ResolverKind, man: &Manipulator, lo: f64) -> Result<Resolver, ResolveError> {
         Ok(match kind {
             ResolverKind::MinNorm => Resolver::MinNorm,
@@ -119,7 +119,7 @@ impl Resolver {
         }
     }
 
-    /// Tensions for q with floor `lo` [N] (ignored by `min-norm` and `unique`, which cannot honour it).
+    /// Tensions for q with floor `lo` \[N\] (ignored by `min-norm` and `unique`, which cannot honour it).
     pub fn resolve(&mut self, man: &Manipulator, q: &Q, lo: f64) -> Result<Resolved, ResolveError> {
         let w = man.km_q(q);
         let mut tau = TendonVec::zeros(man.n);
@@ -160,7 +160,7 @@ impl Resolver {
         }
     }
 
-    /// The largest tension this resolver would give q (for the filter's ceiling) [N];
+    /// The largest tension this resolver would give q (for the filter's ceiling) \[N\];
     /// +inf when it has none.
     pub fn peak(&mut self, man: &Manipulator, q: &Q, lo: f64) -> f64 {
         match self {

@@ -127,10 +127,10 @@ pub struct Recorder {
 /// How long [`Recorder::stop`] waits for the writer to close the file.
 pub const STOP_WAIT: std::time::Duration = std::time::Duration::from_secs(3);
 
-/// The longest recording path accepted [bytes].
+/// The longest recording path accepted \[bytes\].
 pub const MAX_PATH: usize = 4096;
 
-/// The longest file name `POST /api/recording` takes [bytes] (Linux's NAME_MAX).
+/// The longest file name `POST /api/recording` takes \[bytes\] (Linux's NAME_MAX).
 pub const MAX_NAME: usize = 255;
 
 /// How [`Recorder::start`] opens its file.

@@ -37,11 +37,11 @@ pub enum ReplayError {
     Config(String),
 }
 
-/// The largest chunk (after decompression) or record read [bytes]: 64 MiB, 64 times the
+/// The largest chunk (after decompression) or record read \[bytes\]: 64 MiB, 64 times the
 /// chunks our writer closes.
 pub const MAX_CHUNK: u64 = 64 << 20;
 
-/// The largest recording read [bytes] (in one pass, a chunk at a time; replay keeps every
+/// The largest recording read \[bytes\] (in one pass, a chunk at a time; replay keeps every
 /// recorded cycle's compared fields).
 pub const MAX_FILE: u64 = 4 << 30;
 
@@ -218,7 +218,7 @@ fn parse(opcode: u8, body: &[u8]) -> Result<Rec<'_>, String> {
     }
 }
 
-/// Hand every message of the recording at `path` to `handle` (topic, log time [ns], data)
+/// Hand every message of the recording at `path` to `handle` (topic, log time \[ns\], data)
 /// in file order. A handler's error ends the pass with it. The file must open, be at most
 /// [`MAX_FILE`], start as an MCAP file and hold a message; past that, a file cut short or
 /// damaged gives the messages before the damage and says where it stopped

@@ -42,7 +42,7 @@ pub use super::reader::ReplayError;
 pub struct Recorded {
     /// Cycle index.
     pub cycle: u64,
-    /// The loop clock [ns].
+    /// The loop clock \[ns\].
     pub t_ns: u64,
     /// `q`, `tensions`, `counts_cmd` as recorded.
     pub fields: [Value; 3],

@@ -22,8 +22,8 @@ use crate::model::Q;
 
 /// The JSON Schema of `foxglove.SceneUpdate`, verbatim from Foxglove's `@foxglove/schemas`
 /// npm package, version 2.1.0 (`SceneUpdate` of its `jsonschema` export, written out with
-/// `JSON.stringify(s, null, 2)`), generated from https://github.com/foxglove/foxglove-sdk;
-/// MIT licensed (the package's `license` field; https://www.npmjs.com/package/@foxglove/schemas).
+/// `JSON.stringify(s, null, 2)`), generated from <https://github.com/foxglove/foxglove-sdk>;
+/// MIT licensed (the package's `license` field; <https://www.npmjs.com/package/@foxglove/schemas>).
 pub const SCENE_UPDATE_SCHEMA: &str = include_str!("foxglove_scene_update.schema.json");
 
 /// The frame every entity is drawn in: the manipulator's base, z out of it.
@@ -133,7 +133,7 @@ fn section_points(cfg: &Config, q: &Q, segments: usize) -> Option<Vec<Vec<V3>>> 
     Some(out)
 }
 
-/// Points along the backbone of `q` (all sections, base first) in the base frame [m]: the
+/// Points along the backbone of `q` (all sections, base first) in the base frame \[m\]: the
 /// base (0, 0, 0) first, then `per_section` segments of each section (at least 1), so
 /// `1 + k per_section` points, the last the distal tip. Empty when q does not fit the design
 /// or holds a value that is not a finite number.

@@ -11,6 +11,7 @@ use super::scene;
 use crate::can::Direction;
 use crate::config::Config;
 use crate::control::tap::{CommandRecord, EventKind, EventRecord, FrameRecord, TapConsumer};
+use crate::wire::Goal;
 use serde_json::{Value, json};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -63,7 +64,7 @@ pub struct Job {
     pub counters: Arc<Counters>,
     /// The configuration at the start.
     pub config: Config,
-    /// Wall clock [ns] at the controller's cycle clock 0 (set once the controller runs).
+    /// Wall clock \[ns\] at the controller's cycle clock 0 (set once the controller runs).
     pub epoch_ns: Arc<std::sync::atomic::AtomicU64>,
 }
 
@@ -457,17 +458,12 @@ impl Stream {
                 None => json!({"kappa": kappa}),
             }
         };
-        let q = if let Some(y) = &c.tendon {
-            json!({"displacements": &y[..]})
-        } else if let Some(t) = &c.tip {
-            match t {
-                crate::wire::TipCommand::At(p) => json!({"tip": p}),
-                crate::wire::TipCommand::Delta(d) => json!({"tip_delta": d}),
-            }
-        } else if c.k <= 1 {
-            section(0)
-        } else {
-            json!({"sections": (0..usize::from(c.k)).map(section).collect::<Vec<_>>()})
+        let q = match &c.goal {
+            Goal::Tendons(y) => json!({"displacements": &y[..]}),
+            Goal::Tip(p) => json!({"tip": p}),
+            Goal::TipDelta(d) => json!({"tip_delta": d}),
+            Goal::Sections(s) if s.as_slice().len() <= 1 => section(0),
+            Goal::Sections(s) => json!({"sections": (0..s.as_slice().len()).map(section).collect::<Vec<_>>()}),
         };
         out.put_json(out.ch.command, clock.at(r.cycle), &json!({"cycle": r.cycle, "seq": c.seq, "q": q}))
     }

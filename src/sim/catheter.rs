@@ -1,5 +1,5 @@
 //! The simulated catheter: the physical section that the simulated drives
-//! pull on. After every rig step it takes every drive's position actual [counts], measures
+//! pull on. After every rig step it takes every drive's position actual \[counts\], measures
 //! the section ([`Manipulator::measure`]: displacements, then forward kinematics honest about
 //! slack) and publishes the measured
 //! q, tensions and slack flags through a lock-free single slot ([`MeasuredReader`]).
@@ -55,8 +55,8 @@ impl Catheter {
         (Catheter { man, physics, sensor, slot: slot.clone(), last: rest, updates: 0 }, SlotReader::new(slot))
     }
 
-    /// Measure the catheter for drive positions `counts` [counts], in tendon order, at plant
-    /// time `t` [s] (the sensor samples on its own clock), and publish.
+    /// Measure the catheter for drive positions `counts` \[counts\], in tendon order, at plant
+    /// time `t` \[s\] (the sensor samples on its own clock), and publish.
     pub fn update(&mut self, counts: &[i32], t: f64) -> Measured {
         self.updates += 1;
         let sensor = self.last.sensor;

@@ -32,9 +32,9 @@ pub enum Fault {
 /// The limits of one simulated drive.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DriveLimits {
-    /// Heartbeat period [s].
+    /// Heartbeat period \[s\].
     pub heartbeat_s: f64,
-    /// Following error limit [counts].
+    /// Following error limit \[counts\].
     pub following_error_limit: u32,
     /// Speed limit [counts/s].
     pub max_velocity: f64,
@@ -100,7 +100,7 @@ impl DriveSim {
         }
     }
 
-    /// The same drive starting at `counts` [counts] (its encoder position at power-up).
+    /// The same drive starting at `counts` \[counts\] (its encoder position at power-up).
     pub fn with_position(mut self, counts: i32) -> Self {
         self.pos = f64::from(counts);
         self.target = counts;
@@ -112,7 +112,7 @@ impl DriveSim {
         self.node
     }
 
-    /// Position actual, 0x6064 [counts].
+    /// Position actual, 0x6064 \[counts\].
     pub fn position(&self) -> i32 {
         self.pos.round().clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32
     }
@@ -122,7 +122,7 @@ impl DriveSim {
         self.vel
     }
 
-    /// The target the drive follows in operation enabled [counts].
+    /// The target the drive follows in operation enabled \[counts\].
     pub fn target(&self) -> i32 {
         self.target
     }
@@ -189,7 +189,7 @@ impl DriveSim {
         self.fault == Some(Fault::Silent)
     }
 
-    /// React to one received frame at time `_now_s` [s]; answers go to `out`.
+    /// React to one received frame at time `_now_s` \[s\]; answers go to `out`.
     pub fn on_frame(&mut self, f: &CanFrame, _now_s: f64, out: &mut impl FnMut(CanFrame)) {
         if self.silent() || self.nmt == Nmt::Initialising {
             return;
@@ -334,7 +334,7 @@ impl DriveSim {
         self.send_emcy(code, 0x01, out);
     }
 
-    /// Advance simulated time to `now_s` [s] by `dt` [s]: boot, motion, following error, heartbeat.
+    /// Advance simulated time to `now_s` \[s\] by `dt` \[s\]: boot, motion, following error, heartbeat.
     pub fn tick(&mut self, now_s: f64, dt: f64, out: &mut impl FnMut(CanFrame)) {
         if self.nmt == Nmt::Initialising {
             if self.silent() {

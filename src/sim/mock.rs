@@ -14,7 +14,7 @@
 //! following error trips once the target moves) lasts for the life of the process.
 //!
 //! The signal handlers only set atomics; the main thread polls them every few
-//! milliseconds and talks to the rig thread through its [`SimHandle`](super::SimHandle).
+//! milliseconds and talks to the rig thread through its [`SimHandle`].
 
 use super::catheter::Catheter;
 use super::drive::Fault;

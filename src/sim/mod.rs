@@ -3,7 +3,9 @@
 //! [`rig`]: the drives of a configuration, each on its bus, stepped together ([`SimRig`],
 //! [`rig::spawn`]), with fault injection through a [`SimHandle`]; [`catheter`]: the section
 //! the drives pull on ([`Catheter`], forward kinematics with slack); [`mock`]: the
-//! `mock-drives` process on a real CAN interface. [`virtual_rig`] puts it all on a
+//! `mock-drives` process on a real CAN interface; [`plant`]: the imperfect plant
+//! (a stiffness error, conduit friction, the shape sensor) and [`PlantStep`], one step of
+//! it in lockstep with the controller. [`virtual_rig`] puts it all on a
 //! [`VirtualBus`] for the controller.
 //!
 //! Imports run one way: this module uses `model/`, `can/`, `sync` and `config` only; the

@@ -97,13 +97,13 @@ enum Mode {
 pub struct PlantState {
     /// The true configuration.
     pub q: Q,
-    /// Drive-side tensions [N] (what a force sensor at the drive reads).
+    /// Drive-side tensions \[N\] (what a force sensor at the drive reads).
     pub tau_drive: TendonVec,
-    /// Section-side tensions [N] (what loads the section).
+    /// Section-side tensions \[N\] (what loads the section).
     pub tau_section: TendonVec,
     /// Drive-side slack: the drive let out more than the tendon at the friction point.
     pub slack: [bool; N_MAX],
-    /// Friction-point displacements [m].
+    /// Friction-point displacements \[m\].
     pub p: TendonVec,
     /// Iterations the step took.
     pub iterations: usize,
@@ -186,7 +186,7 @@ impl ConduitPlant {
         theta
     }
 
-    /// Move to drive displacements `y` [m] (tendon order): the new quasi-static equilibrium.
+    /// Move to drive displacements `y` \[m\] (tendon order): the new quasi-static equilibrium.
     pub fn step(&mut self, y: &[f64]) -> &PlantState {
         let n = self.man.n;
         let p0 = self.state.p;
@@ -439,7 +439,7 @@ impl ShapeSensor {
         }
     }
 
-    /// At plant time `t` [s] with true configuration `q`: a new sample when a sampling
+    /// At plant time `t` \[s\] with true configuration `q`: a new sample when a sampling
     /// boundary was crossed since the last call.
     pub fn sample(&mut self, t: f64, q: &Q) -> Option<SensorSample> {
         let tick = (t * self.hz).floor() as i64;

@@ -18,7 +18,7 @@ use std::time::{Duration, Instant};
 
 /// Where the simulated catheter plugs in (drive counts -> tendon displacements -> forward
 /// kinematics, written with the mechanics model elsewhere): called after every step with
-/// every drive's position actual [counts], in tendon order, and the step's time [s].
+/// every drive's position actual \[counts\], in tendon order, and the step's time \[s\].
 pub type CatheterHook = Box<dyn FnMut(&[i32], f64) + Send>;
 
 /// Most frames one step takes from the bus (the rest wait for the next step).
@@ -85,7 +85,7 @@ impl SimHandle {
         }
     }
 
-    /// Position actual of drive `node` after the latest step [counts].
+    /// Position actual of drive `node` after the latest step \[counts\].
     pub fn position(&self, node: u8) -> Option<i32> {
         self.slot(node).map(|i| self.shared.positions[i].load(Ordering::Acquire))
     }
@@ -178,7 +178,7 @@ impl<B: CanBus> SimRig<B> {
         &mut self.bus
     }
 
-    /// One step at simulated time `now_s` [s], `dt` [s] after the previous: apply injected
+    /// One step at simulated time `now_s` \[s\], `dt` \[s\] after the previous: apply injected
     /// faults, hand every waiting frame to every drive, tick every drive, publish positions,
     /// call the catheter hook. A frame reaches only the drives on the bus it came from.
     pub fn step(&mut self, now_s: f64, dt: f64) {
@@ -232,7 +232,7 @@ impl<B: CanBus> SimRig<B> {
     }
 }
 
-/// Step rate of the rig thread [Hz]: twice the control rate, so every SYNC is answered
+/// Step rate of the rig thread \[Hz\]: twice the control rate, so every SYNC is answered
 /// within half a control period.
 pub fn sim_rate_hz(config: &Config) -> f64 {
     (2.0 * f64::from(config.controller.rate_hz)).clamp(100.0, 40_000.0)

@@ -17,11 +17,11 @@ use std::cell::RefCell;
 /// any catheter (the filter clips to `controller.max_curvature` anyway).
 pub const MAX_KAPPA: f64 = 1e6;
 
-/// Largest tendon displacement a tendon-space command may give [m] (the model then refuses
+/// Largest tendon displacement a tendon-space command may give \[m\] (the model then refuses
 /// any that would pull a tendon past `controller.max_tension`).
 pub const MAX_DISPLACEMENT: f64 = 1.0;
 
-/// Largest |coordinate| of a tip target or a tip delta a command may give [m].
+/// Largest |coordinate| of a tip target or a tip delta a command may give \[m\].
 pub const MAX_TIP: f64 = 10.0;
 
 /// Strains a command may give [-], compression positive: from -1 (stretched to twice its
@@ -37,75 +37,109 @@ pub struct SectionCommand {
     pub eps: Option<f64>,
 }
 
-/// An operator's curvature command, the one command type from the wire to the control step.
+/// An operator's command, the one command type from the wire to the control step: what it
+/// asks for ([`Goal`]) and the operator's sequence number.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Command {
-    /// Curvature [1/m] of the first (base) section, the only one of a one-section design;
-    /// planar designs use `kappa[0]`.
-    pub kappa: [f64; 2],
-    /// Axial strain [-] of the first section; `None` = the configured default.
-    pub eps: Option<f64>,
+    /// What the command asks for.
+    pub goal: Goal,
     /// The operator's sequence number (echoed in telemetry; 0 when not given).
     pub seq: u64,
-    /// Sections given, k (1: the one-section form).
-    pub k: u8,
-    /// Sections 2..=k, base to tip.
-    pub rest: [SectionCommand; S_MAX - 1],
-    /// A tendon-space command instead (calibration, homing): each tendon's displacement
-    /// target [m], positive = pulled in; the curvature fields are unused.
-    pub tendon: Option<TendonVec>,
-    /// A task-space command instead: where the tip should go (the controller's inverse
-    /// kinematics finds q); the curvature fields are unused.
-    pub tip: Option<TipCommand>,
 }
 
-/// A task-space command [m], in the base frame (z along the straight manipulator).
+/// What a command asks for: a configuration in curvature space, tendon displacements, or a
+/// place for the tip.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub enum TipCommand {
-    /// `"tip": [x, y, z]`: the tip's target.
-    At([f64; 3]),
-    /// `"tip_delta": [dx, dy, dz]`: a master device's motion, scaled by
-    /// `controller.motion_scale` and added to the current target (nothing while the
-    /// clutch is out).
-    Delta([f64; 3]),
+pub enum Goal {
+    /// Curvature space: each section's curvature and strain, base first.
+    Sections(Sections),
+    /// Tendon space (calibration, homing): each tendon's displacement target \[m\], positive
+    /// = pulled in.
+    Tendons(TendonVec),
+    /// Task space: the tip's target \[m\] in the base frame (z along the straight
+    /// manipulator); the controller's inverse kinematics finds q.
+    Tip([f64; 3]),
+    /// Task space: a master device's motion \[m\], scaled by `controller.motion_scale` and
+    /// added to the current target (nothing while the clutch is out).
+    TipDelta([f64; 3]),
+}
+
+/// The sections of a curvature command, base first: 1 to [`S_MAX`] of them.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Sections {
+    len: u8,
+    parts: [SectionCommand; S_MAX],
+}
+
+impl Sections {
+    /// `parts`, base first (1 to [`S_MAX`] of them).
+    pub fn new(parts: &[SectionCommand]) -> Sections {
+        assert!((1..=S_MAX).contains(&parts.len()), "1 to {S_MAX} sections");
+        let mut all = [SectionCommand::default(); S_MAX];
+        all[..parts.len()].copy_from_slice(parts);
+        Sections { len: parts.len() as u8, parts: all }
+    }
+
+    /// The sections, base first.
+    pub fn as_slice(&self) -> &[SectionCommand] {
+        &self.parts[..usize::from(self.len)]
+    }
 }
 
 impl Command {
-    /// A one-section command.
+    /// A one-section curvature command.
     pub fn new(kappa: [f64; 2], eps: Option<f64>, seq: u64) -> Command {
-        Command { kappa, eps, seq, k: 1, rest: [SectionCommand::default(); S_MAX - 1], tendon: None, tip: None }
+        Command::of_sections(&[SectionCommand { kappa, eps }], seq)
     }
 
-    /// A task-space command.
-    pub fn tip(t: TipCommand, seq: u64) -> Command {
-        Command { tip: Some(t), ..Command::new([0.0; 2], None, seq) }
-    }
-
-    /// A tendon-space command: displacement targets `y` [m], one per tendon.
-    pub fn displacements(y: &[f64], seq: u64) -> Command {
-        Command { tendon: Some(TendonVec::from_slice(y)), ..Command::new([0.0; 2], None, seq) }
-    }
-
-    /// A command of `sections` (base first, 1 to [`S_MAX`] of them).
+    /// A curvature command of `sections` (base first, 1 to [`S_MAX`] of them).
     pub fn of_sections(sections: &[SectionCommand], seq: u64) -> Command {
-        assert!((1..=S_MAX).contains(&sections.len()), "1 to {S_MAX} sections");
-        let mut c = Command::new(sections[0].kappa, sections[0].eps, seq);
-        c.k = sections.len() as u8;
-        c.rest[..sections.len() - 1].copy_from_slice(&sections[1..]);
-        c
+        Command { goal: Goal::Sections(Sections::new(sections)), seq }
     }
 
-    /// Section `j` (0-based, below `k`).
+    /// A tendon-space command: displacement targets `y` \[m\], one per tendon.
+    pub fn displacements(y: &[f64], seq: u64) -> Command {
+        Command { goal: Goal::Tendons(TendonVec::from_slice(y)), seq }
+    }
+
+    /// A task-space command: the tip's target `p` \[m\].
+    pub fn tip(p: [f64; 3], seq: u64) -> Command {
+        Command { goal: Goal::Tip(p), seq }
+    }
+
+    /// A task-space command: the master's motion `d` \[m\], added to the current target.
+    pub fn tip_delta(d: [f64; 3], seq: u64) -> Command {
+        Command { goal: Goal::TipDelta(d), seq }
+    }
+
+    /// The sections of a curvature command (none for the other goals).
+    pub fn sections(&self) -> &[SectionCommand] {
+        match &self.goal {
+            Goal::Sections(s) => s.as_slice(),
+            _ => &[],
+        }
+    }
+
+    /// Section `j` (0-based) of a curvature command; straight with the default strain past
+    /// its sections or for the other goals.
     pub fn section(&self, j: usize) -> SectionCommand {
-        if j == 0 { SectionCommand { kappa: self.kappa, eps: self.eps } } else { self.rest[j - 1] }
+        self.sections().get(j).copied().unwrap_or_default()
     }
 
-    /// q_des of this command under `model` (each section's eps defaulted when absent).
+    /// True for a tip delta: incremental, so sent once and never repeated.
+    pub fn is_tip_delta(&self) -> bool {
+        matches!(self.goal, Goal::TipDelta(_))
+    }
+
+    /// q_des of this command under `model` (each section's eps defaulted when absent); for
+    /// the goals that are not curvatures, the straight pose with the default strains.
     pub fn q_des(&self, model: &crate::model::Model) -> crate::model::Q {
         if model.man.k == 1 {
-            return model.q_des(self.kappa, self.eps);
+            let s = self.section(0);
+            return model.q_des(s.kappa, s.eps);
         }
-        model.q_of_sections((0..usize::from(self.k)).map(|j| {
+        let n = self.sections().len().max(1);
+        model.q_of_sections((0..n).map(|j| {
             let s = self.section(j);
             (s.kappa, s.eps)
         }))
@@ -113,16 +147,13 @@ impl Command {
 
     /// True when every number in it is finite.
     pub fn is_finite(&self) -> bool {
-        if let Some(y) = &self.tendon {
-            return y.iter().all(|v| v.is_finite());
+        match &self.goal {
+            Goal::Tendons(y) => y.iter().all(|v| v.is_finite()),
+            Goal::Tip(p) | Goal::TipDelta(p) => p.iter().all(|v| v.is_finite()),
+            Goal::Sections(s) => {
+                s.as_slice().iter().all(|s| s.kappa.iter().all(|k| k.is_finite()) && s.eps.is_none_or(f64::is_finite))
+            }
         }
-        if let Some(TipCommand::At(p) | TipCommand::Delta(p)) = &self.tip {
-            return p.iter().all(|v| v.is_finite());
-        }
-        (0..usize::from(self.k)).all(|j| {
-            let s = self.section(j);
-            s.kappa.iter().all(|k| k.is_finite()) && s.eps.is_none_or(f64::is_finite)
-        })
     }
 }
 
@@ -314,7 +345,7 @@ pub fn parse_command(
 }
 
 /// Parse a command object of either form: curvature ([`parse_command`]) or, with a
-/// `displacements` key, tendon space: `{"displacements": [y_1, ..., y_n]}` [m], one per
+/// `displacements` key, tendon space: `{"displacements": [y_1, ..., y_n]}` \[m\], one per
 /// tendon of the design's `n`, each finite and within [`MAX_DISPLACEMENT`].
 pub fn parse_any_command(
     obj: &Map<String, Value>,
@@ -392,7 +423,7 @@ fn parse_tip(
         let name = format!("{key}[{i}]");
         p[i] = within(finite(x, &name, "m")?, &name, MAX_TIP, "m")?;
     }
-    Ok(Command::tip(if delta { TipCommand::Delta(p) } else { TipCommand::At(p) }, seq))
+    Ok(if delta { Command::tip_delta(p, seq) } else { Command::tip(p, seq) })
 }
 
 /// One section's `kappa` and optional `eps` from `obj`, the fields named with `prefix`.
@@ -426,7 +457,7 @@ fn section_command(obj: &Map<String, Value>, spatial: bool, prefix: &str) -> Res
     Ok(SectionCommand { kappa, eps })
 }
 
-/// Parse `{"displacements": [...]}` for a design of `n` tendons [m].
+/// Parse `{"displacements": [...]}` for a design of `n` tendons \[m\].
 pub fn parse_displacements(line: &str, n: usize) -> Result<Vec<f64>, ParseError> {
     let obj = parse_object(line)?;
     if let Some(k) = obj.keys().find(|k| *k != "displacements") {
@@ -445,7 +476,7 @@ pub fn parse_displacements(line: &str, n: usize) -> Result<Vec<f64>, ParseError>
 /// One timed command of a `play` script: `{"t": 0.5, "kappa": 40.0, "eps": 0.1}`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ScriptLine {
-    /// When to send it, from the start [s].
+    /// When to send it, from the start \[s\].
     pub t: f64,
     /// The command; its `seq` is the line's number among the commands, from 1.
     pub command: Command,
@@ -461,7 +492,7 @@ pub struct ScriptError {
     pub error: ParseError,
 }
 
-/// The latest time a script line may have [s]: a day. `play` waits in real time and
+/// The latest time a script line may have \[s\]: a day. `play` waits in real time and
 /// `track` simulates until the last line's time; a later one is a mistake (`1e300`), never
 /// a script to wait for.
 pub const MAX_SCRIPT_T: f64 = 86_400.0;
@@ -536,8 +567,8 @@ mod tests {
             assert!(e.contains(field), "{line}: {e}");
         }
         // The bounds themselves are taken (MAX_KAPPA inclusive, EPS_RANGE half-open).
-        assert_eq!(cmd(r#"{"kappa":1e6,"eps":-1}"#, false).unwrap().kappa[0], MAX_KAPPA);
-        assert_eq!(cmd(r#"{"kappa":[-1e6,1e6],"eps":0.999}"#, true).unwrap().eps, Some(0.999));
+        assert_eq!(cmd(r#"{"kappa":1e6,"eps":-1}"#, false).unwrap().section(0).kappa[0], MAX_KAPPA);
+        assert_eq!(cmd(r#"{"kappa":[-1e6,1e6],"eps":0.999}"#, true).unwrap().section(0).eps, Some(0.999));
     }
 }
 
@@ -552,7 +583,10 @@ mod section_tests {
     #[test]
     fn the_sections_form_names_the_bad_field() {
         let c = cmd(r#"{"sections":[{"kappa":10,"eps":0.01},{"kappa":-20}],"seq":4}"#, false, 2).unwrap();
-        assert_eq!((c.k, c.seq, c.kappa, c.eps), (2, 4, [10.0, 0.0], Some(0.01)));
+        assert_eq!(
+            (c.sections().len(), c.seq, c.section(0)),
+            (2, 4, SectionCommand { kappa: [10.0, 0.0], eps: Some(0.01) })
+        );
         assert_eq!(c.section(1), SectionCommand { kappa: [-20.0, 0.0], eps: None });
         let c = cmd(r#"{"sections":[{"kappa":[1,2]},{"kappa":[3,4],"eps":0.2}]}"#, true, 2).unwrap();
         assert_eq!(c.section(1).kappa, [3.0, 4.0]);
@@ -591,7 +625,7 @@ mod section_tests {
     fn tendon_space_commands_are_bounded_and_name_the_field() {
         let any = |s: &str| parse_any_command(&parse_object(s).unwrap(), true, 1, 4, &["type", "seq"]);
         let c = any(r#"{"type":"command","displacements":[0.001,0,-0.002,0],"seq":3}"#).unwrap();
-        assert_eq!(c.tendon.as_ref().map(|y| y.len()), Some(4));
+        assert!(matches!(c.goal, Goal::Tendons(y) if y.len() == 4), "{c:?}");
         assert_eq!(c.seq, 3);
         assert!(c.is_finite());
         for (text, want) in [

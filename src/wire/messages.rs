@@ -13,9 +13,9 @@ pub struct Hello<'a> {
     pub role: &'static str,
     /// Tendon names, in tendon order.
     pub tendons: Vec<&'a str>,
-    /// Control rate [Hz].
+    /// Control rate \[Hz\].
     pub rate_hz: u32,
-    /// Telemetry rate [Hz].
+    /// Telemetry rate \[Hz\].
     pub telemetry_hz: u32,
     /// The design is spatial (`kappa` is `[kx, ky]`).
     pub spatial: bool,
@@ -128,7 +128,7 @@ pub struct FeasibilityLimits {
     pub max_curvature: f64,
     /// The strain used when a command gives none [-].
     pub default_eps: f64,
-    /// The tension floor of the region [N].
+    /// The tension floor of the region \[N\].
     pub min_tension: f64,
 }
 
@@ -155,7 +155,7 @@ pub struct PlanarFeasibility {
 /// One direction of a spatial design's feasible region.
 #[derive(Serialize)]
 pub struct FeasibilityDirection {
-    /// Direction of the curvature vector from the x axis [deg].
+    /// Direction of the curvature vector from the x axis \[deg\].
     pub angle_deg: f64,
     /// Unit curvature direction `[cos, sin]`.
     pub direction: [f64; 2],
@@ -182,7 +182,7 @@ pub struct SpatialFeasibility {
     pub limits: FeasibilityLimits,
 }
 
-/// Percentiles of a timing [us].
+/// Percentiles of a timing \[us\].
 #[derive(Serialize)]
 pub struct Percentiles {
     /// Median.
@@ -199,15 +199,15 @@ pub struct Percentiles {
 /// The `bench loop` report: the controller on the virtual rig.
 #[derive(Serialize)]
 pub struct LoopReport {
-    /// Control rate [Hz].
+    /// Control rate \[Hz\].
     pub rate_hz: u32,
     /// Cycles run.
     pub cycles: u64,
     /// Cycles that missed their deadline.
     pub overruns: u64,
-    /// Wake-up jitter [us].
+    /// Wake-up jitter \[us\].
     pub jitter_us: Percentiles,
-    /// Compute time per cycle [us].
+    /// Compute time per cycle \[us\].
     pub compute_us: Percentiles,
     /// `spin` or `sleep`.
     pub mode: &'static str,
@@ -233,9 +233,9 @@ pub struct RecordingCost {
     pub messages: u64,
     /// Records the controller could not hand over.
     pub dropped: u64,
-    /// File size [bytes].
+    /// File size \[bytes\].
     pub bytes: u64,
-    /// File size per minute of recording [MB].
+    /// File size per minute of recording \[MB\].
     pub mb_per_minute: f64,
     /// The writer thread's CPU time over the run's wall time [% of one core].
     pub writer_cpu_percent: f64,

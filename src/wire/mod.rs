@@ -14,8 +14,8 @@ mod sensor;
 mod telemetry;
 
 pub use command::{
-    Command, EPS_RANGE, MAX_DISPLACEMENT, MAX_KAPPA, MAX_SCRIPT_T, MAX_TIP, ParseError, ScriptError, ScriptLine,
-    SectionCommand, TipCommand, parse_any_command, parse_command, parse_displacements, parse_object, parse_script,
+    Command, EPS_RANGE, Goal, MAX_DISPLACEMENT, MAX_KAPPA, MAX_SCRIPT_T, MAX_TIP, ParseError, ScriptError, ScriptLine,
+    SectionCommand, Sections, parse_any_command, parse_command, parse_displacements, parse_object, parse_script,
 };
 pub use messages::{
     AuthReply, ConfigSaved, ErrorBody, ErrorMsg, FeasibilityDirection, FeasibilityLimits, Hello, LeaseLost, LoopReport,

@@ -19,13 +19,13 @@ pub struct SolveOutput<'a> {
     pub clipped: bool,
     /// Why: `max_curvature`, `producible`, `eps_min`, `max_tension`, ...
     pub clip: Vec<&'static str>,
-    /// Tendon tensions [N].
+    /// Tendon tensions \[N\].
     pub tensions: &'a [f64],
-    /// The largest of them [N].
+    /// The largest of them \[N\].
     pub max_tension: f64,
-    /// Tendon displacements (eqs. 28-29) [m].
+    /// Tendon displacements (eqs. 28-29) \[m\].
     pub displacements: &'a [f64],
-    /// Motor targets [counts].
+    /// Motor targets \[counts\].
     pub counts: &'a [i32],
     /// The resolver's name.
     pub resolver: &'static str,
@@ -87,7 +87,7 @@ pub fn requested_resolver(obj: &Map<String, Value>) -> Result<Option<ResolverKin
 pub struct ForwardOutput<'a> {
     /// The configuration the displacements produce.
     pub q: QJson,
-    /// Tendon tensions [N], zero on slack tendons.
+    /// Tendon tensions \[N\], zero on slack tendons.
     pub tensions: &'a [f64],
     /// Which tendons are slack.
     pub slack: &'a [bool],

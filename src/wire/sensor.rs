@@ -20,7 +20,7 @@ use serde_json::{Map, Value};
 const KEYS: [&str; 3] = ["type", "q", "t"];
 
 /// Parse a sensor message (an object from [`super::parse_object`], which has refused
-/// repeated keys) for a design of `k` sections, planar or `spatial`: its q and `t` [s].
+/// repeated keys) for a design of `k` sections, planar or `spatial`: its q and `t` \[s\].
 pub fn parse_sensor(obj: &Map<String, Value>, spatial: bool, k: usize) -> Result<(Q, f64), ParseError> {
     if let Some(key) = obj.keys().find(|key| !KEYS.contains(&key.as_str())) {
         return Err(ParseError::UnknownField(key.clone()));

@@ -10,7 +10,7 @@ pub struct TelemetryJson<'a, F: Serialize> {
     /// Always `"telemetry"`.
     #[serde(rename = "type")]
     pub kind: &'static str,
-    /// Time since the controller started [s].
+    /// Time since the controller started \[s\].
     pub t: f64,
     /// Cycle number.
     pub seq: u64,
@@ -22,13 +22,13 @@ pub struct TelemetryJson<'a, F: Serialize> {
     pub q: QJson,
     /// The filter changed the command.
     pub clipped: bool,
-    /// Resolved tensions [N].
+    /// Resolved tensions \[N\].
     pub tensions: &'a [f64],
-    /// Tendon displacement targets [m].
+    /// Tendon displacement targets \[m\].
     pub displacements: &'a [f64],
-    /// Motor targets sent [counts].
+    /// Motor targets sent \[counts\].
     pub counts_cmd: &'a [i32],
-    /// Drive positions reported [counts].
+    /// Drive positions reported \[counts\].
     pub counts_actual: &'a [i32],
     /// The section as measured: forward kinematics of what the drives report (or the
     /// simulated catheter), in the shape of a `forward` line.
@@ -49,11 +49,11 @@ pub struct TelemetryJson<'a, F: Serialize> {
     pub sensor: SensorJson,
     /// Why `q` differs from `q_des` (the filter's reasons, and `tip_unreachable`).
     pub clip: Vec<&'static str>,
-    /// The tip of `q` [m], base frame (z along the straight manipulator).
+    /// The tip of `q` \[m\], base frame (z along the straight manipulator).
     pub tip: [f64; 3],
-    /// The task-space target being followed [m] (null: none).
+    /// The task-space target being followed \[m\] (null: none).
     pub tip_target: Option<[f64; 3]>,
-    /// The tip of `measured.q` [m].
+    /// The tip of `measured.q` \[m\].
     pub tip_measured: [f64; 3],
     /// The operator's clutch: `"engaged"` or `"out"` (tip deltas move nothing).
     pub clutch: &'static str,
@@ -88,9 +88,9 @@ pub struct SensorJson {
 /// `loop`: the real-time loop's rate and timing.
 #[derive(Serialize)]
 pub struct LoopJson {
-    /// Control rate [Hz].
+    /// Control rate \[Hz\].
     pub rate_hz: u32,
-    /// 99th percentile wake-up jitter [us].
+    /// 99th percentile wake-up jitter \[us\].
     pub jitter_p99_us: f64,
     /// Cycles that missed their deadline.
     pub overruns: u64,

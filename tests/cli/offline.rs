@@ -185,7 +185,10 @@ fn user_mistakes_exit_2_with_a_clear_line() {
         (&["solve", "--config", m], "cannot read"),
         (&["check-config", m], "cannot read"),
         (&["solve", "--config", s], "line 2, column"),
-        (&["solve", "--resolver", "fastest"], "unknown resolver"),
+        (
+            &["solve", "--resolver", "fastest"],
+            "invalid value 'fastest' for '--resolver <RESOLVER>' [possible values: minimax, min-norm, minimax-lp, unique]",
+        ),
         (&["serve", "--bind", "not-an-address"], "expected an address"),
         (&["mock-drives", "--can", "virtual"], "socketcan:IFACE"),
         (&["play", sc], "line 2"),

@@ -128,7 +128,6 @@ fn the_plant_and_the_feedback_loop_allocate_nothing() {
 /// kinematics, then the step), the clutch out and in, and tip deltas.
 #[test]
 fn the_loop_with_inverse_kinematics_allocates_nothing() {
-    use tendon_teleop::wire::TipCommand;
     let cfg = tendon_teleop::config::Config::from_toml_str(include_str!("../../config/two-section.toml")).unwrap();
     let (bus, mut rig) = tendon_teleop::sim::virtual_rig(&cfg, None).unwrap();
     let mut plant = rig.plant().unwrap();
@@ -141,11 +140,11 @@ fn the_loop_with_inverse_kinematics_allocates_nothing() {
         if k > 200 && k % 10 == 0 {
             let a = k as f64 * 0.002;
             let c = if k % 100 == 0 {
-                TipCommand::Delta([0.0005, 0.0, 0.0])
+                Command::tip_delta([0.0005, 0.0, 0.0], k)
             } else {
-                TipCommand::At([0.006 * a.cos() - 0.006, 0.006 * a.sin(), 0.095])
+                Command::tip([0.006 * a.cos() - 0.006, 0.006 * a.sin(), 0.095], k)
             };
-            link.command(Command::tip(c, k));
+            link.command(c);
             tips += 1;
         }
         match k {

@@ -10,7 +10,7 @@ use crate::common;
 
 use serde_json::Value;
 use std::process::Command as Process;
-use tendon_teleop::cli::simrun::SimRun;
+use tendon_teleop::lab::simrun::SimRun;
 use tendon_teleop::model::ResolveError;
 use tendon_teleop::wire::Command;
 

@@ -204,7 +204,7 @@ fn play_prints_telemetry_lines_and_logs_candump() {
     )
     .unwrap();
     assert_eq!(script.len(), 2);
-    assert_eq!(script[1].command.eps, None);
+    assert_eq!(script[1].command.section(0).eps, None);
     assert!(tendon_teleop::wire::parse_script("{\"t\": 1}\n{\"t\": 0.5, \"kappa\": 1}", false, 1, 3).is_err());
     assert!(
         tendon_teleop::wire::parse_script("{\"t\": 0, \"kappa\": 1, \"x\": 2}", false, 1, 3)

@@ -6,10 +6,10 @@
 //!
 //! Fixture: `config/two-section.toml` (two spatial sections: the tip reaches a volume).
 
-use tendon_teleop::cli::simrun::SimRun;
 use tendon_teleop::config::Config;
 use tendon_teleop::control::Request;
-use tendon_teleop::wire::{Command, TipCommand};
+use tendon_teleop::lab::simrun::SimRun;
+use tendon_teleop::wire::Command;
 
 fn two_section() -> Config {
     Config::from_toml_str(include_str!("../../config/two-section.toml")).unwrap()
@@ -27,7 +27,7 @@ fn a_tip_target_is_reached_and_an_unreachable_one_is_said() {
     assert!(straight[2] > 0.0 && straight[0].abs() < 1e-9, "{straight:?}");
     // A reachable point: off to -x and a little lower than straight.
     let target = [-0.01, 0.004, straight[2] - 0.006];
-    run.command(Command::tip(TipCommand::At(target), 0));
+    run.command(Command::tip(target, 0));
     run.run(3.0);
     let t = run.telemetry();
     assert_eq!(t.tip_target, Some(target));
@@ -36,7 +36,7 @@ fn a_tip_target_is_reached_and_an_unreachable_one_is_said() {
     assert!(t.command_error.is_none() && !t.reasons.names().any(|n| n == "tip_unreachable"));
     // Far beyond reach: the nearest reachable tip, said as tip_unreachable, no fault.
     let far = [0.5, 0.0, 0.0];
-    run.command(Command::tip(TipCommand::At(far), 0));
+    run.command(Command::tip(far, 0));
     run.run(3.0);
     let t = run.telemetry();
     assert!(t.reasons.names().any(|n| n == "tip_unreachable"), "{:?}", t.reasons);
@@ -53,10 +53,10 @@ fn deltas_move_the_target_scaled_only_with_the_clutch_in_and_glitches_are_clippe
     // from a reachable target.
     let home = run.telemetry().tip;
     let start = [-0.005, 0.0, home[2] - 0.004];
-    run.command(Command::tip(TipCommand::At(start), 0));
+    run.command(Command::tip(start, 0));
     run.run(2.0);
     // 4 mm of hand motion, scaled by 0.5: the target moves 2 mm in -x.
-    run.command(Command::tip(TipCommand::Delta([-0.004, 0.0, 0.0]), 0));
+    run.command(Command::tip_delta([-0.004, 0.0, 0.0], 0));
     run.run(1.0);
     let t = run.telemetry();
     let want = [start[0] - 0.002, start[1], start[2]];
@@ -66,7 +66,7 @@ fn deltas_move_the_target_scaled_only_with_the_clutch_in_and_glitches_are_clippe
     assert!(run.request(Request::ClutchOut));
     run.run(0.1);
     let held = run.telemetry().tip;
-    run.command(Command::tip(TipCommand::Delta([-0.004, 0.0, 0.0]), 0));
+    run.command(Command::tip_delta([-0.004, 0.0, 0.0], 0));
     run.run(1.0);
     let t = run.telemetry();
     assert!(dist(t.tip, held) < 1e-12, "nothing moved: {:?} vs {held:?}", t.tip);
@@ -74,13 +74,13 @@ fn deltas_move_the_target_scaled_only_with_the_clutch_in_and_glitches_are_clippe
     // Clutch in: deltas move it again, from where the tip is.
     assert!(run.request(Request::ClutchIn));
     run.run(0.1);
-    run.command(Command::tip(TipCommand::Delta([0.0, 0.002, 0.0]), 0));
+    run.command(Command::tip_delta([0.0, 0.002, 0.0], 0));
     run.run(1.0);
     let t = run.telemetry();
     assert!(dist(t.tip, [held[0], held[1] + 0.001, held[2]]) < 10e-6, "{:?}", t.tip);
     // A glitch: 1 m of hand motion is clipped to max_tip_step (5 mm) and counted.
     let before = t.tip_target.unwrap();
-    run.command(Command::tip(TipCommand::Delta([0.0, 2.0, 0.0]), 0));
+    run.command(Command::tip_delta([0.0, 2.0, 0.0], 0));
     run.run(1.0);
     let t = run.telemetry();
     assert_eq!(t.tip_clipped, 1);
@@ -99,7 +99,7 @@ fn a_path_of_small_tip_steps_moves_the_targets_without_a_jump() {
     for i in 0..=400 {
         let a = std::f64::consts::TAU * f64::from(i) / 400.0;
         let target = [start[0] + 0.008 * (a.cos() - 1.0), start[1] + 0.008 * a.sin(), start[2] - 0.002];
-        run.command(Command::tip(TipCommand::At(target), 0));
+        run.command(Command::tip(target, 0));
         for _ in 0..10 {
             run.run(0.001);
             let t = run.telemetry();
@@ -162,7 +162,7 @@ fn every_design() -> Vec<(String, Config)> {
 /// Ten 0.5 mm deltas along the design's bending direction, one every 50 ms.
 fn ten_deltas(run: &mut SimRun) {
     for _ in 0..10 {
-        run.command(Command::tip(TipCommand::Delta([0.0005, 0.0, 0.0]), 0));
+        run.command(Command::tip_delta([0.0005, 0.0, 0.0], 0));
         run.run(0.05);
     }
     run.run(0.5);
@@ -203,11 +203,11 @@ fn a_delta_sent_before_a_clutch_out_moves_and_one_after_does_not() {
     let cfg = two_section();
     let mut run = SimRun::new(&cfg).unwrap();
     let home = run.telemetry().tip;
-    run.command(Command::tip(TipCommand::At([-0.005, 0.0, home[2] - 0.004]), 0));
+    run.command(Command::tip([-0.005, 0.0, home[2] - 0.004], 0));
     run.run(2.0);
     let start = run.telemetry().tip_target.unwrap();
     // The delta, then the clutch out, both before the next cycle: the delta applies.
-    run.command(Command::tip(TipCommand::Delta([0.001, 0.0, 0.0]), 0));
+    run.command(Command::tip_delta([0.001, 0.0, 0.0], 0));
     assert!(run.request(Request::ClutchOut));
     run.run(1.0);
     let t = run.telemetry();
@@ -218,7 +218,7 @@ fn a_delta_sent_before_a_clutch_out_moves_and_one_after_does_not() {
     assert!(run.request(Request::ClutchIn));
     run.run(0.1);
     assert!(run.request(Request::ClutchOut));
-    run.command(Command::tip(TipCommand::Delta([0.001, 0.0, 0.0]), 0));
+    run.command(Command::tip_delta([0.001, 0.0, 0.0], 0));
     run.run(1.0);
     assert!(dist(run.telemetry().tip, held) < 1e-12, "{:?} vs {held:?}", run.telemetry().tip);
 }
@@ -231,7 +231,7 @@ fn deltas_past_the_workspace_do_not_wind_the_target_up() {
     // 400 presses of +5 mm: far past the reach of a 100 mm catheter.
     let mut worst = 0.0f64;
     for _ in 0..400 {
-        run.command(Command::tip(TipCommand::Delta([0.005, 0.0, 0.0]), 0));
+        run.command(Command::tip_delta([0.005, 0.0, 0.0], 0));
         run.run(0.005);
         let t = run.telemetry();
         let target = t.tip_target.unwrap();
@@ -243,7 +243,7 @@ fn deltas_past_the_workspace_do_not_wind_the_target_up() {
     assert!(worst <= max * (1.0 + 1e-9), "the target ran {worst} m beyond the reachable tip (max_tip_step {max})");
     // One press back answers at once: the tip moves back toward the base.
     let far = t.tip;
-    run.command(Command::tip(TipCommand::Delta([-0.005, 0.0, 0.0]), 0));
+    run.command(Command::tip_delta([-0.005, 0.0, 0.0], 0));
     run.run(0.5);
     let back = run.telemetry();
     assert!(back.tip[0] < far[0] - 1e-3, "one reversing press moved the tip {far:?} -> {:?}", back.tip);

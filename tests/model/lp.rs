@@ -271,7 +271,7 @@ fn assert_tags_balanced(xml: &str) {
 
 #[test]
 fn fig12a_plot_is_a_wellformed_svg() {
-    use tendon_teleop::cli::plot::{PlotError, Series, line_plot_svg};
+    use tendon_teleop::lab::plot::{PlotError, Series, line_plot_svg};
     let kappa: Vec<f64> = (0..=100).map(f64::from).collect();
     let tau = fig12a_min_norm(&kappa, 0.1);
     // paper Fig. 12(a): tendon 1 crosses zero at kappa = 66.7 1/m

@@ -1,5 +1,5 @@
-//! The model against the numbers the paper's text gives (../shared/PAPER-NOTES.md):
-//! Fig. 12 (a)-(d) on the simulated three-tendon design of Fig. 11, eq. (33), eq. (19).
+//! The model against the numbers the paper's text gives: Fig. 12 (a)-(d) on the simulated
+//! three-tendon design of Fig. 11, eq. (33), eq. (19).
 
 use crate::common::{catheter, fig11, fig12d};
 use tendon_teleop::ResolverKind;

@@ -199,7 +199,10 @@ fn replay_of_a_foreign_or_missing_file_is_one_clear_line() {
         (vec!["replay", junk.to_str().unwrap()], "not an MCAP file"),
         (vec!["replay", "/nonexistent/x.mcap"], "cannot read"),
         (vec!["export", junk.to_str().unwrap(), "--out", dir.path().to_str().unwrap()], "not an MCAP file"),
-        (vec!["replay", junk.to_str().unwrap(), "--resolver", "fastest"], "unknown resolver"),
+        (
+            vec!["replay", junk.to_str().unwrap(), "--resolver", "fastest"],
+            "[possible values: minimax, min-norm, minimax-lp, unique]",
+        ),
     ] {
         let (code, _, err) = run(&args);
         assert_eq!(code, 2, "{args:?}: {err}");

@@ -78,7 +78,7 @@ async fn operator_commands_and_telemetry_tensions_equal_solve() {
     assert_eq!(tel["counts_cmd"], solved["counts"]);
     let cmds = srv.fake.commands();
     assert_eq!(cmds.len(), 1);
-    assert_eq!((cmds[0].kappa, cmds[0].eps, cmds[0].seq), ([80.0, 0.0], Some(0.1), 17));
+    assert_eq!((cmds[0].section(0).kappa, cmds[0].section(0).eps, cmds[0].seq), ([80.0, 0.0], Some(0.1), 17));
 
     // stop holds; /api/state is the latest telemetry.
     send_json(&mut op, &json!({"type": "stop"})).await;

@@ -210,7 +210,7 @@ impl Ctx {
     }
 }
 
-/// The weights w of the metric |W dq| (W = diag(w)) in which [`ik`] measures how near
+/// The weights w of the metric |W dq| (W = diag(w)) in which [`ik`](super::ik) measures how near
 /// two configurations are, and its trust region: per section, lb_j (lb_j / 2 + the bending
 /// length beyond section j) [m^2] for each curvature row and lb_j \[m\] for the strain row,
 /// so a unit of each moves the tip by about a metre near the straight pose.

@@ -448,7 +448,7 @@ impl Client {
             Ok(c) => {
                 // A master device's glitch: a scaled delta beyond max_tip_step is clipped to
                 // it by the controller (counted in telemetry's tip_clipped); said and counted here.
-                if let Some(crate::wire::TipCommand::Delta(d)) = c.tip {
+                if let crate::wire::Goal::TipDelta(d) = c.goal {
                     let (scale, max) = (cfg.controller.motion_scale, cfg.controller.max_tip_step);
                     let norm = d.iter().map(|v| (v * scale).powi(2)).sum::<f64>().sqrt();
                     if norm > max {

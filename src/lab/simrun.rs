@@ -4,7 +4,7 @@
 //! `identify` run their experiments with it: the same controller, bus protocol and plant
 //! as `serve`, deterministic, and minutes of catheter time in seconds.
 
-use super::CliError;
+use super::LabError;
 use crate::config::{CanBackend, Config};
 use crate::control::safety::State;
 use crate::control::telemetry::Telemetry;
@@ -31,13 +31,13 @@ pub struct SimRun {
 impl SimRun {
     /// The controller of `cfg` on its virtual rig (whatever `can.backend` says), enabled
     /// and holding at home.
-    pub fn new(cfg: &Config) -> Result<SimRun, CliError> {
+    pub fn new(cfg: &Config) -> Result<SimRun, LabError> {
         let mut cfg = cfg.clone();
         cfg.can.backend = CanBackend::Virtual;
-        let (bus, mut rig) = virtual_rig(&cfg, None).map_err(|e| CliError::failed("the virtual rig", e))?;
-        let plant = rig.plant().ok_or_else(|| CliError::Failed("the virtual rig has no plant".into()))?;
+        let (bus, mut rig) = virtual_rig(&cfg, None).map_err(|e| LabError::failed("the virtual rig", e))?;
+        let plant = rig.plant().ok_or_else(|| LabError::Failed("the virtual rig has no plant".into()))?;
         let (core, link) = ControlCore::new(&cfg, bus, Some(rig.measured.clone()))
-            .map_err(|e| CliError::failed("the controller", e))?;
+            .map_err(|e| LabError::failed("the controller", e))?;
         let period_ns = 1_000_000_000 / u64::from(cfg.controller.rate_hz.max(1));
         let mut run = SimRun { core, link, plant, period_ns, now_ns: 0, command: None, seq: 0, last_sent_ns: 0 };
         // Enabling takes a few cycles of NMT, SDO and the CiA 402 state machine.
@@ -47,13 +47,13 @@ impl SimRun {
                 return Ok(run);
             }
         }
-        Err(CliError::Failed(format!("the drives did not enable: {}", run.telemetry().state.name())))
+        Err(LabError::Failed(format!("the drives did not enable: {}", run.telemetry().state.name())))
     }
 
     fn cycle(&mut self) {
         self.now_ns += self.period_ns;
         // A tip delta is incremental: sent once (the controller holds after the timeout).
-        if let Some(c) = self.command.filter(|c| !matches!(c.tip, Some(crate::wire::TipCommand::Delta(_)))) {
+        if let Some(c) = self.command.filter(|c| !c.is_tip_delta()) {
             if self.now_ns.saturating_sub(self.last_sent_ns) as f64 * 1e-9 >= RESEND_S {
                 self.link.command(c);
                 self.last_sent_ns = self.now_ns;
@@ -72,7 +72,7 @@ impl SimRun {
         self.last_sent_ns = self.now_ns;
     }
 
-    /// Run for `seconds` [s] of simulated time.
+    /// Run for `seconds` \[s\] of simulated time.
     pub fn run(&mut self, seconds: f64) {
         let cycles = (seconds.max(0.0) * 1e9 / self.period_ns as f64).round() as u64;
         for _ in 0..cycles {
@@ -80,7 +80,7 @@ impl SimRun {
         }
     }
 
-    /// Run until `done` holds for the latest telemetry, at most `seconds` [s]; true when it did.
+    /// Run until `done` holds for the latest telemetry, at most `seconds` \[s\]; true when it did.
     pub fn run_until(&mut self, seconds: f64, mut done: impl FnMut(&Telemetry) -> bool) -> bool {
         let cycles = (seconds.max(0.0) * 1e9 / self.period_ns as f64).round() as u64;
         for _ in 0..cycles {
@@ -103,7 +103,7 @@ impl SimRun {
         self.core.telemetry()
     }
 
-    /// Simulated time since the start [s].
+    /// Simulated time since the start \[s\].
     pub fn t(&self) -> f64 {
         self.now_ns as f64 * 1e-9
     }

@@ -15,15 +15,15 @@
 //! second. The paper set the angle by eye against a grid; here the sensor does, with its
 //! noise.
 
-use super::CliError;
+use super::LabError;
 use super::identify::{Direction, Point};
 use super::simrun::SimRun;
 use crate::config::Config;
 use crate::wire::Command;
 
-/// The paper's articulating lengths [m].
+/// The paper's articulating lengths \[m\].
 pub const LENGTHS: [f64; 3] = [0.060, 0.070, 0.080];
-/// The paper's bend angles [deg].
+/// The paper's bend angles \[deg\].
 pub const ANGLES_DEG: [f64; 3] = [90.0, 180.0, 270.0];
 /// How far the slack tendons are let out [m].
 const SLACK: f64 = 3e-3;
@@ -64,7 +64,7 @@ impl Bench {
     }
 
     /// Hold, then average tension, kappa and eps over the window.
-    fn sample(&mut self, direction: Direction, moment_arm: f64) -> Result<Point, CliError> {
+    fn sample(&mut self, direction: Direction, moment_arm: f64) -> Result<Point, LabError> {
         self.run.run(SETTLE_S);
         let (mut t, mut k, mut e, mut n) = (0.0, 0.0, 0.0, 0u32);
         let mut last_seq = 0;
@@ -83,7 +83,7 @@ impl Bench {
             }
         }
         if n == 0 {
-            return Err(CliError::Failed("identify: the shape sensor gave no sample".into()));
+            return Err(LabError::Failed("identify: the shape sensor gave no sample".into()));
         }
         let n = f64::from(n);
         Ok(Point { direction, tension: t / n, moment_arm, kappa: k / n, eps: e / n })
@@ -92,9 +92,9 @@ impl Bench {
 
 /// The protocol's points on the simulated plant of `cfg` (one section; its first tendon
 /// pulled), for [`super::identify::fit`].
-pub fn identify_on_plant(cfg: &Config) -> Result<Vec<Point>, CliError> {
+pub fn identify_on_plant(cfg: &Config) -> Result<Vec<Point>, LabError> {
     if !cfg.manipulator.sections.is_empty() {
-        return Err(CliError::Usage(
+        return Err(LabError::Input(
             "identify runs the paper's single-section protocol: give a one-section design, or --data FILE.csv".into(),
         ));
     }
@@ -104,7 +104,7 @@ pub fn identify_on_plant(cfg: &Config) -> Result<Vec<Point>, CliError> {
     };
     let moment_arm = p[0].hypot(p[1]);
     if moment_arm <= 0.0 {
-        return Err(CliError::Usage(
+        return Err(LabError::Input(
             "identify pulls the first tendon: it must sit off the centre (manipulator.tendons[0].position)".into(),
         ));
     }
@@ -113,7 +113,7 @@ pub fn identify_on_plant(cfg: &Config) -> Result<Vec<Point>, CliError> {
     for &length in &LENGTHS {
         let mut c = cfg.clone();
         c.manipulator.bending_length = Some(length);
-        c.validate().map_err(|e| CliError::Usage(format!("identify at a {} mm length: {e}", length * 1e3)))?;
+        c.validate().map_err(|e| LabError::Input(format!("identify at a {} mm length: {e}", length * 1e3)))?;
         let mut bench = Bench { run: SimRun::new(&c)?, n: c.n_tendons(), dir, length };
         for &deg in &ANGLES_DEG {
             let target = deg.to_radians();
@@ -137,19 +137,19 @@ pub fn identify_on_plant(cfg: &Config) -> Result<Vec<Point>, CliError> {
 
 /// Step the pulled tendon from `y` by `step` [m] at a time until `reached(angle)`; the
 /// displacement where it did. Fails past the travel a 40 mm pull allows.
-fn approach(bench: &mut Bench, mut y: f64, reached: impl Fn(f64) -> bool, step: f64) -> Result<f64, CliError> {
+fn approach(bench: &mut Bench, mut y: f64, reached: impl Fn(f64) -> bool, step: f64) -> Result<f64, LabError> {
     for _ in 0..(0.04 / step.abs()) as usize {
         bench.displacements(y);
         bench.run.run(STEP_HOLD_S);
         if let Some((_, e)) = bench.run.telemetry().command_error {
-            return Err(CliError::Failed(format!("identify: at {:.2} mm of tendon: {e}", y * 1e3)));
+            return Err(LabError::Failed(format!("identify: at {:.2} mm of tendon: {e}", y * 1e3)));
         }
         if reached(bench.angle()) {
             return Ok(y);
         }
         y += step;
     }
-    Err(CliError::Failed(format!(
+    Err(LabError::Failed(format!(
         "identify: the bend angle did not reach its set point within 40 mm of tendon (at {:.1} deg)",
         bench.angle().to_degrees()
     )))

@@ -8,7 +8,7 @@
 //! error is of the true q against the commanded: curvature as the norm of the kappa
 //! vector's error [1/m], eps [-], over every pose and section.
 
-use super::CliError;
+use super::LabError;
 use super::plot::{Scatter, scatter_fit_svg};
 use super::simrun::SimRun;
 use crate::config::Config;
@@ -23,7 +23,7 @@ const LAST_HOLD_S: f64 = 1.0;
 /// One pose's outcome.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Pose {
-    /// When the pose was commanded [s].
+    /// When the pose was commanded \[s\].
     pub t: f64,
     /// The commanded configuration (filtered, without feedback's correction).
     pub q_cmd: Q,
@@ -43,12 +43,12 @@ pub struct Rms {
 }
 
 /// Play `script` on `cfg`'s simulated plant; the poses in script order.
-pub fn track(cfg: &Config, script: &[ScriptLine]) -> Result<Vec<Pose>, CliError> {
+pub fn track(cfg: &Config, script: &[ScriptLine]) -> Result<Vec<Pose>, LabError> {
     if script.is_empty() {
-        return Err(CliError::Usage("the script has no poses".into()));
+        return Err(LabError::Input("the script has no poses".into()));
     }
-    if script.iter().any(|l| l.command.tendon.is_some()) {
-        return Err(CliError::Usage("track takes curvature poses only (no \"displacements\" lines)".into()));
+    if script.iter().any(|l| matches!(l.command.goal, crate::wire::Goal::Tendons(_))) {
+        return Err(LabError::Input("track takes curvature poses only (no \"displacements\" lines)".into()));
     }
     let mut run = SimRun::new(cfg)?;
     let t0 = run.t();
@@ -61,7 +61,7 @@ pub fn track(cfg: &Config, script: &[ScriptLine]) -> Result<Vec<Pose>, CliError>
         run.run(t0 + until - run.t());
         let tel = run.telemetry();
         if let Some((_, e)) = tel.command_error {
-            return Err(CliError::Failed(format!("pose {} (t = {} s): {e}", i + 1, line.t)));
+            return Err(LabError::Failed(format!("pose {} (t = {} s): {e}", i + 1, line.t)));
         }
         let mut q_cmd = tel.q;
         for j in 0..q_cmd.m {
@@ -114,8 +114,8 @@ pub fn report(poses: &[Pose]) -> serde_json::Value {
 /// `track.csv` (one row per pose, section and component) and Fig. 13-style plots in `dir`:
 /// `track_kappa.svg` and `track_eps.svg`, the plant's true and the sensor's value against
 /// the commanded, with the line of perfect tracking.
-pub fn write_outputs(dir: &Path, poses: &[Pose], title: &str) -> Result<(), CliError> {
-    std::fs::create_dir_all(dir).map_err(|e| CliError::Usage(format!("--out {}: {e}", dir.display())))?;
+pub fn write_outputs(dir: &Path, poses: &[Pose], title: &str) -> Result<(), LabError> {
+    std::fs::create_dir_all(dir).map_err(|e| LabError::Input(format!("--out {}: {e}", dir.display())))?;
     let Some(first) = poses.first() else { return Ok(()) };
     let (k, sm) = (first.q_cmd.k, first.q_cmd.sec_m());
     let mut csv = String::from("pose,t,section,component,commanded,true,sensor\n");
@@ -137,7 +137,7 @@ pub fn write_outputs(dir: &Path, poses: &[Pose], title: &str) -> Result<(), CliE
         }
     }
     let path = dir.join("track.csv");
-    std::fs::write(&path, csv).map_err(|e| CliError::failed(path.display(), e))?;
+    std::fs::write(&path, csv).map_err(|e| LabError::failed(path.display(), e))?;
     // Fig. 13: measured against commanded, every pose, section and component pooled, with
     // the line of perfect tracking.
     for (file, what, unit, eps_rows) in
@@ -167,7 +167,7 @@ pub fn write_outputs(dir: &Path, poses: &[Pose], title: &str) -> Result<(), CliE
             &format!("measured {what} {unit}"),
             &groups,
         )
-        .map_err(|e| CliError::failed(path.display(), e))?;
+        .map_err(|e| LabError::failed(path.display(), e))?;
     }
     Ok(())
 }
