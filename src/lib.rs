@@ -17,6 +17,8 @@
 //! - [`server`]: the axum app (WebSocket, REST, metrics, dashboard);
 //! - [`cli`]: the subcommands, each its flags turned into calls of the rooms above.
 
+#![warn(missing_docs)]
+
 pub mod can;
 pub mod cli;
 pub mod config;

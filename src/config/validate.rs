@@ -4,7 +4,7 @@
 //!
 //! Every numeric key has a physical range (generous for real catheters and lab rigs; the
 //! same ranges are stated in `config/default.toml` and the README), written as positive
-//! containment so that NaN fails. Beyond the single values, [`targets`] refuses a design
+//! containment so that NaN fails. Beyond the single values, `targets` refuses a design
 //! whose motor targets could leave the drives' i32 position range. The mechanics and the
 //! bus are asked, not re-derived: D's rank is [`rank::full_row_rank`], the bus load
 //! [`timing::bus_load`].

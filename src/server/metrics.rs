@@ -158,13 +158,21 @@ pub fn more(n: u64) -> String {
 /// The rate-limited kinds of log line about clients, each at most once per 10 s.
 #[derive(Debug)]
 pub struct Logs {
+    /// A wrong token.
     pub auth_failed: LogRate,
+    /// An authentication refused unchecked: its address in back-off after wrong tokens.
     pub backed_off: LogRate,
+    /// A request refused at its headers, or a WebSocket from a foreign origin.
     pub refused: LogRate,
+    /// A WebSocket client shed or refused at max_clients.
     pub ws_full: LogRate,
+    /// A WebSocket client closed by the server (not reading, flooding pings).
     pub ws_dropped: LogRate,
+    /// The oldest idle connection closed at the connection limit, to admit a new one.
     pub conn_shed: LogRate,
+    /// A connection refused: every connection is a WebSocket.
     pub conn_refused: LogRate,
+    /// An accept() that failed (e.g. out of file descriptors).
     pub accept_error: LogRate,
 }
 

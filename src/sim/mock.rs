@@ -44,8 +44,11 @@ pub enum FaultKind {
 /// `NODE:KIND@SECONDS`: inject `kind` into drive `node` `at_s` seconds after start.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TimedFault {
+    /// The drive's node id.
     pub node: u8,
+    /// What goes wrong.
     pub kind: FaultKind,
+    /// When, after the start \[s\].
     pub at_s: f64,
 }
 
@@ -79,7 +82,12 @@ impl FromStr for TimedFault {
 pub enum MockError {
     /// The interface cannot be opened.
     #[error("cannot open SocketCAN interface {iface}: {err}")]
-    Open { iface: String, err: BusError },
+    Open {
+        /// The interface's name.
+        iface: String,
+        /// Why it could not be opened.
+        err: BusError,
+    },
     /// A `--fault` names a node no drive of the configuration has.
     #[error("--fault: no drive has node id {0} (nodes {1})")]
     NoSuchNode(u8, String),
