@@ -19,6 +19,7 @@ use serde_json::{Value, json};
 
 use crate::config::Config;
 use crate::model::Q;
+use crate::model::dense::{add, cross, scale};
 
 /// The JSON Schema of `foxglove.SceneUpdate`, verbatim from Foxglove's `@foxglove/schemas`
 /// npm package, version 2.1.0 (`SceneUpdate` of its `jsonschema` export, written out with
@@ -56,23 +57,13 @@ type R3 = [V3; 3];
 
 const IDENTITY: R3 = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
 
-fn add(a: V3, b: V3) -> V3 {
-    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
-}
-
-fn scale(a: V3, s: f64) -> V3 {
-    [a[0] * s, a[1] * s, a[2] * s]
-}
-
 /// R v.
 fn apply(r: &R3, v: V3) -> V3 {
     add(add(scale(r[0], v[0]), scale(r[1], v[1])), scale(r[2], v[2]))
 }
 
-fn cross(a: V3, b: V3) -> V3 {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-}
-
+/// a . b, summed in this order (the model's `dense::dot` starts from 0.0, which would
+/// turn a -0.0 into 0.0 in the scene's JSON).
 fn dot(a: V3, b: V3) -> f64 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
