@@ -6,11 +6,13 @@
 #   diff -r -x rec.mcap /tmp/g/before /tmp/g/after && echo identical
 #
 # Written to OUT: solve (one and two sections), ik and check-config on every shipped design,
-# track on the bench catheter, play of a short script (its telemetry lines without the loop
-# timing, "t" and "seq", which follow the wall clock) recorded to OUT/rec.mcap, and the
-# replay of RECORDING (default: OUT/rec.mcap). play runs on the wall clock, so two plays
-# never record the same cycles: give the second run the first run's recording, so both
-# binaries replay the same file. Each output ends with its exit code.
+# track on the bench catheter, play of a short script recorded to OUT/rec.mcap (its lines
+# other than telemetry, and its last telemetry line, settled, without the loop timing: the
+# lines between sample the transients on the wall clock), and the replay of RECORDING
+# (default: OUT/rec.mcap) with the replayed run's CAN frames, commands and telemetry. play
+# runs on the wall clock, so two plays never record the same cycles: give the second run
+# the first run's recording, so both binaries replay the same file. Each output ends with
+# its exit code.
 set -u
 [ $# -ge 2 ] || { echo "usage: $0 BINARY OUT-DIR [RECORDING.mcap]" >&2; exit 2; }
 bin=$(realpath "$1"); out=$(realpath -m "$2"); rec=${3:+$(realpath "$3")}
@@ -34,7 +36,7 @@ rm -f "$out/rec.mcap"
 echo "rc $?" >> "$inputs/play.raw"
 python3 - "$inputs/play.raw" "$out/play.out" <<'PY'
 import json, sys
-out = open(sys.argv[2], "w")
+out, last = open(sys.argv[2], "w"), None
 for line in open(sys.argv[1]):
     try:
         d = json.loads(line)
@@ -43,6 +45,16 @@ for line in open(sys.argv[1]):
         continue
     for k in ("loop", "t", "seq"):
         d.pop(k, None)
-    out.write(json.dumps(d, sort_keys=True) + "\n")
+    if d.get("type") == "telemetry":
+        last = d
+    else:
+        out.write(json.dumps(d, sort_keys=True) + "\n")
+out.write(json.dumps(last, sort_keys=True) + "\n")
 PY
 "$bin" replay --config config/default.toml "${rec:-$out/rec.mcap}" > "$out/replay.out" 2>&1; echo "rc $?" >> "$out/replay.out"
+# The replayed run's CAN frames, commands and telemetry (simulated time: deterministic); its
+# config and event channels carry the wall clock and the file name, so they are left out.
+rm -rf "$out/replayed.mcap" "$out/replayed"
+"$bin" replay --config config/default.toml "${rec:-$out/rec.mcap}" --out "$out/replayed.mcap" > /dev/null 2>&1
+"$bin" export "$out/replayed.mcap" --out "$out/replayed" > /dev/null 2>&1; echo "rc $?" >> "$out/replay.out"
+rm -f "$out/replayed.mcap" "$out/replayed/config.csv" "$out/replayed/event.csv"
