@@ -43,7 +43,8 @@ pub struct SectionCommand {
 pub struct Command {
     /// What the command asks for.
     pub goal: Goal,
-    /// The operator's sequence number (echoed in telemetry; 0 when not given).
+    /// The operator's sequence number (0 when not given): kept with the command, and named
+    /// in telemetry's `command_error` when the model cannot take it.
     pub seq: u64,
 }
 
