@@ -186,6 +186,13 @@ pub(super) enum Cmd {
     /// Validate a configuration (FILE, or --config FILE, or the compiled-in default); print
     /// its feasible region, eps_min slope and bus load.
     CheckConfig { file: Option<PathBuf> },
+    /// Print the configuration reference: every key with its unit, values and default, as
+    /// Markdown (docs/config-keys.md), or as the JSON of GET /api/config/keys.
+    ConfigKeys {
+        /// The JSON of GET /api/config/keys instead of Markdown.
+        #[arg(long)]
+        json: bool,
+    },
     /// Time the resolvers and the control step in process; one JSON object.
     /// `bench loop`: the real-time loop on the virtual bus.
     Bench {

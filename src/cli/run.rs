@@ -62,6 +62,14 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
                 Err(e) => Err(CliError::Config { path: file, issues: e.issues() }),
             }
         }
+        Some(Cmd::ConfigKeys { json }) => {
+            if json {
+                let keys = serde_json::to_string(&crate::wire::ConfigKeys::table()).expect("the table serialises");
+                say(&format!("{keys}\n"))
+            } else {
+                say(&crate::config::reference::markdown())
+            }
+        }
         Some(Cmd::Bench { what: Some(BenchCmd::Loop { seconds, record, overwrite }), .. }) => {
             let cfg = load(config.as_deref())?;
             if !(seconds.is_finite() && seconds > 0.0) {

@@ -1,4 +1,4 @@
-//! The REST handlers: `/api/config`, `/api/state`, `/api/solve`, `/api/feasibility`,
+//! The REST handlers: `/api/config`, `/api/config/keys`, `/api/state`, `/api/solve`, `/api/feasibility`,
 //! `/api/workspace`, `/api/recording` and `/metrics` (the routes are [`super::router`]'s).
 //!
 //! Every error is an [`ApiError`] (JSON, see [`super::error`]).
@@ -9,7 +9,7 @@ use crate::config::{Config, persist};
 use crate::model::Model;
 use crate::record::STOP_WAIT;
 use crate::wire::{
-    ConfigSaved, FeasibilityDirection, FeasibilityLimits, ParseError, PlanarFeasibility, SolveOutput,
+    ConfigKeys, ConfigSaved, FeasibilityDirection, FeasibilityLimits, ParseError, PlanarFeasibility, SolveOutput,
     SpatialFeasibility, parse_object, requested_resolver, solve_object,
 };
 use axum::body::Body;
@@ -26,6 +26,12 @@ const PERSIST_WAIT: std::time::Duration = std::time::Duration::from_secs(3);
 
 pub(super) async fn get_config(State(state): State<AppState>) -> axum::Json<Config> {
     axum::Json((*state.config()).clone())
+}
+
+/// `GET /api/config/keys`: every configuration key with its unit, range and default (the
+/// table validation reads), so the dashboard's limits are the server's.
+pub(super) async fn get_config_keys() -> axum::Json<ConfigKeys> {
+    axum::Json(ConfigKeys::table())
 }
 
 /// `PUT /api/config`: Bearer token, the whole document (every key GET returns; a missing

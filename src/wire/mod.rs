@@ -1,13 +1,15 @@
 //! The JSON a user sees, defined once: serde types of every message the command line, the
 //! controller's telemetry and the server read or write (commands, q objects, `solve` and
 //! `forward` lines, telemetry, `hello`, auth replies, errors, the feasible region, loop
-//! figures), and the parsers of what users send, with errors that name the field.
+//! figures, the table of configuration keys), and the parsers of what users send, with
+//! errors that name the field.
 //!
 //! Field names here are the contract with the dashboard (`web/js/fields.js` reads the same
 //! names, and its browser test fails when they drift). Imports run one way: this module uses
 //! `model/` and `config` only; `model/`, `can/` and `sim/` never import it.
 
 mod command;
+mod config_keys;
 mod messages;
 mod output;
 mod sensor;
@@ -17,6 +19,7 @@ pub use command::{
     Command, EPS_RANGE, Goal, MAX_DISPLACEMENT, MAX_KAPPA, MAX_SCRIPT_T, MAX_TIP, ParseError, ScriptError, ScriptLine,
     SectionCommand, Sections, parse_any_command, parse_command, parse_displacements, parse_object, parse_script,
 };
+pub use config_keys::{ConfigKeys, KeyJson};
 pub use messages::{
     AuthReply, ConfigSaved, ErrorBody, ErrorMsg, FeasibilityDirection, FeasibilityLimits, Hello, LeaseLost, LoopReport,
     Percentiles as PercentilesJson, PlanarFeasibility, RecordingCost, SpatialFeasibility, Stopped,

@@ -1,5 +1,5 @@
 //! The offline command line as a user runs it: `solve`, `forward`,
-//! `check-config` and `sweep` through the real binary, good lines and bad.
+//! `check-config`, `config-keys` and `sweep` through the real binary, good lines and bad.
 
 use serde_json::Value;
 use std::io::Write;
@@ -132,6 +132,22 @@ fn check_config_names_every_bad_key_path() {
     let (code, out, _) = run(&["check-config", "config/fig11.toml"], "");
     assert_eq!(code, 0);
     assert!(out.contains("72.4 %") && out.contains("1.000000e-3 m"), "{out}");
+}
+
+/// `config-keys` prints the reference of `docs/config-keys.md`, and with `--json` the
+/// table `GET /api/config/keys` serves.
+#[test]
+fn config_keys_prints_the_reference() {
+    let (code, out, err) = run(&["config-keys"], "");
+    assert_eq!(code, 0, "{err}");
+    let doc = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/docs/config-keys.md")).unwrap();
+    assert_eq!(out, doc, "regenerate docs/config-keys.md: cargo run -q -- config-keys > docs/config-keys.md");
+    assert!(out.contains("| `controller.max_tip_step` | m | [1e-6, 0.1] | 5e-3 |"), "{out}");
+    let (code, out, err) = run(&["config-keys", "--json"], "");
+    assert_eq!(code, 0, "{err}");
+    let v: Value = serde_json::from_str(&out).unwrap();
+    let step = v["keys"].as_array().unwrap().iter().find(|k| k["path"] == "controller.max_tip_step").unwrap();
+    assert_eq!(step["max"], 0.1);
 }
 
 #[test]

@@ -1,5 +1,5 @@
 //! The REST API with a raw HTTP/1.1 client: the configuration (GET,
-//! PUT with the token, 401 / 422 / 409), `POST /api/solve` against the `solve`
+//! PUT with the token, 401 / 422 / 409), the table of its keys, `POST /api/solve` against the `solve`
 //! subcommand's output, the feasible region, `/metrics`, `/healthz` and the static files.
 
 use crate::support::*;
@@ -9,6 +9,60 @@ use tendon_teleop::config::Config;
 use tendon_teleop::model::Model;
 use tendon_teleop::server::ServerOptions;
 use tendon_teleop::wire::{SolveOutput, solve_line};
+
+/// `GET /api/config/keys`: every key of the configuration the server returns, with the
+/// range validation holds it to (`controller.max_tip_step`, the dashboard's limit), its
+/// unit and default; a key past its range is refused by `PUT /api/config` at its path.
+#[tokio::test]
+async fn config_keys_describe_every_key_of_the_configuration() {
+    let srv = Server::start().await;
+    let r = srv.http("GET", "/api/config/keys", &[], "").await;
+    assert_eq!(r.status, 200);
+    assert!(r.header("content-type").unwrap().starts_with("application/json"));
+    let keys = r.json()["keys"].as_array().unwrap().clone();
+    let key = |path: &str| keys.iter().find(|k| k["path"] == path).unwrap_or_else(|| panic!("no {path}")).clone();
+    let step = key("controller.max_tip_step");
+    assert_eq!((step["kind"].clone(), step["unit"].clone()), (json!("float"), json!("m")));
+    assert_eq!((step["min"].as_f64(), step["max"].as_f64()), (Some(1e-6), Some(0.1)));
+    assert_eq!((step["default"].as_f64(), step["required"].clone()), (Some(0.005), json!(false)));
+    assert_eq!(step["values"], "[1e-6, 0.1]");
+    assert_eq!(key("controller.axial_strain")["max_excluded"], true);
+    assert_eq!(key("controller.axial_strain")["word"], "auto");
+    assert_eq!(key("controller.resolver")["choices"], json!(["minimax", "min-norm", "minimax-lp", "unique"]));
+    assert_eq!(key("drive.gear_ratio")["required"], true);
+    assert_eq!(key("manipulator.tendons[].gear_ratio")["left_out"], "the [drive] value");
+    // Every leaf of GET /api/config is a key of the table (a list's elements by `[]`, a
+    // pair's components by index).
+    fn leaves(v: &Value, path: &str, out: &mut Vec<String>) {
+        match v {
+            Value::Object(o) => {
+                for (k, v) in o {
+                    leaves(v, &if path.is_empty() { k.clone() } else { format!("{path}.{k}") }, out);
+                }
+            }
+            Value::Array(a) if a.iter().all(Value::is_object) && !a.is_empty() => {
+                out.push(path.to_string());
+                a.iter().for_each(|t| leaves(t, &format!("{path}[]"), out));
+            }
+            Value::Array(a) if a.len() == 2 && a.iter().all(Value::is_number) && !path.ends_with("position") => {
+                out.push(format!("{path}[0]"));
+                out.push(format!("{path}[1]"));
+            }
+            _ => out.push(path.to_string()),
+        }
+    }
+    let mut paths = Vec::new();
+    leaves(&srv.http("GET", "/api/config", &[], "").await.json(), "", &mut paths);
+    for p in &paths {
+        assert!(keys.iter().any(|k| k["path"] == p.as_str()), "GET /api/config has {p}, GET /api/config/keys not");
+    }
+    // The dashboard's limit is the validation's: just past it, PUT is refused there.
+    let mut doc = srv.http("GET", "/api/config", &[], "").await.json();
+    doc["controller"]["max_tip_step"] = json!(step["max"].as_f64().unwrap() * 1.01);
+    let r = srv.http("PUT", "/api/config", &[JSON, BEARER], &doc.to_string()).await;
+    assert_eq!(r.status, 422, "{}", r.body);
+    assert_eq!(r.json()["issues"][0]["path"], "controller.max_tip_step");
+}
 
 #[tokio::test]
 async fn config_get_put_and_refusals() {
