@@ -72,9 +72,9 @@ async function captureWs(base, fault) {
 }
 
 /**
- * Real REST answers: GET /api/config, /api/feasibility, /api/state and PUT refusals (401,
- * 422, 409). `sections`: a design of several sections (its config and feasibility are the
- * sections form's message types).
+ * Real REST answers: GET /api/config, /api/config/keys, /api/feasibility, /api/state and PUT
+ * refusals (401, 422, 409). `sections`: a design of several sections (its config and
+ * feasibility are the sections form's message types).
  */
 async function captureRest(base, spatial, sections = false) {
   const get = async (path) => {
@@ -83,6 +83,7 @@ async function captureRest(base, spatial, sections = false) {
     return r.json();
   };
   const config = await get("/api/config");
+  const keys = await get("/api/config/keys");
   const feas = await get("/api/feasibility");
   const st = await get("/api/state");
   const put = async (doc, auth, status) => {
@@ -106,7 +107,7 @@ async function captureRest(base, spatial, sections = false) {
   const kind = sections
     ? { config_sections: [config], feasibility_sections: [feas], [spatial ? "feasibility_sections_spatial" : "feasibility_sections_planar"]: [feas] }
     : { config: [config], feasibility: [feas], [spatial ? "feasibility_spatial" : "feasibility_planar"]: [feas] };
-  return { ...kind, state: [st], http_error: [unauthorized, invalid, conflict], config_error: [invalid], config_saved: [saved], workspace: [workspace] };
+  return { ...kind, config_keys: [keys], state: [st], http_error: [unauthorized, invalid, conflict], config_error: [invalid], config_saved: [saved], workspace: [workspace] };
 }
 
 /**

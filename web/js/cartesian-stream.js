@@ -13,16 +13,21 @@ const CLUTCH_WAIT_MS = 3000;
 /** Telemetry shows the deltas sent by then (30 Hz telemetry and the wire) [ms]. */
 const DELTA_SETTLE_MS = 300;
 
-/** controller.motion_scale: the server's factor on a tip_delta [-] (1 before the configuration). */
+/** controller.motion_scale: the server's factor on a tip_delta [-]; null until the configuration is loaded. */
 export function motionScale() {
   const m = state.config ? F.config.motionScale(state.config) : undefined;
-  return typeof m === "number" && m > 0 ? m : 1;
+  return typeof m === "number" && m > 0 ? m : null;
 }
 
-/** controller.max_tip_step: the largest scaled tip_delta [m] (0.005 before the configuration). */
+/** controller.max_tip_step: the largest scaled tip_delta [m]; null until the configuration is loaded. */
 export function maxTipStep() {
   const m = state.config ? F.config.maxTipStep(state.config) : undefined;
-  return typeof m === "number" && m > 0 ? m : 0.005;
+  return typeof m === "number" && m > 0 ? m : null;
+}
+
+/** The server's task-space limits are known: until then the task-space inputs stay disabled (never a guess). */
+export function limitsKnown() {
+  return motionScale() !== null && maxTipStep() !== null;
 }
 
 /**
@@ -77,7 +82,7 @@ export function createStream(conn) {
 
   /** Move the target by d [m] (keys, stick): a delta, if the clutch is engaged. True when it moved. */
   function nudge(d, now) {
-    if (!op() || !state.tipTarget) return false;
+    if (!op() || !state.tipTarget || !limitsKnown()) return false;
     if (!clutchEngaged(now)) {
       setTipNote("Clutch out: the keys and the gamepad move nothing. Engage it (C, or the clutch button) to move the tip.", now, "clutch");
       return false;

@@ -40,7 +40,7 @@ import { $, setText, setAttr } from "./dom.js";
 import { fmt } from "./format.js";
 import { state, setTipNote, isSpatial } from "./state.js";
 import { createViews, mmText, dist } from "./cartesian-views.js";
-import { createStream, motionScale, maxTipStep } from "./cartesian-stream.js";
+import { createStream, motionScale, maxTipStep, limitsKnown } from "./cartesian-stream.js";
 import { createInput, KEY_STEP_MM, KEY_SHIFT, STICK_MM_S } from "./cartesian-input.js";
 
 export { KEY_STEP_MM, KEY_SHIFT };
@@ -71,9 +71,10 @@ export function createCartesian(conn) {
     $("tip-planar-note").hidden = !planar;
     $("tip-y").disabled = planar || !op();
     const step = `${fmt(KEY_STEP_MM, 1)} mm a press, shift ${fmt(KEY_STEP_MM * KEY_SHIFT, 1)} mm`;
-    const scale = motionScale();
+    const scale = motionScale(), maxStep = maxTipStep();
+    const clipped = maxStep === null ? "max_tip_step not known yet" : `a step above max_tip_step = ${fmt(maxStep * 1e3, 1)} mm is clipped`;
     setText($("tip-keys"), `Keys: ${planar ? "\u2190/\u2192 x" : "arrows x (\u2190/\u2192) and y (\u2191/\u2193)"}, PageUp/PageDown z (${step}` +
-      `${scale !== 1 ? `, x motion_scale ${scale} on the server` : ""}; a step above max_tip_step = ${fmt(maxTipStep() * 1e3, 1)} mm is clipped), ` +
+      `${scale !== null && scale !== 1 ? `, x motion_scale ${scale} on the server` : ""}; ${clipped}), ` +
       `C the clutch, space STOP. Gamepad: left stick x${planar ? "" : "/y"}, right stick (vertical) z, ${fmt(STICK_MM_S, 0)} mm/s at full deflection; button A (0) held = clutch out. ` +
       `The clutch couples the keys and the gamepad (incremental motion); the views, the slider and a typed target are absolute and move the tip whatever the clutch.`);
     if (state.mode === "tip") {
@@ -92,7 +93,9 @@ export function createCartesian(conn) {
     sync();
   }
 
+  /** The inputs on (`on`: this page operates) once the server's task-space limits are known. */
   function enable(on) {
+    on = on && limitsKnown();
     for (const id of ["tip-z", "tip-x", "tip-zin", "tip-go", "clutch"]) $(id).disabled = !on;
     $("tip-y").disabled = !on || !isSpatial();
     views.drawMarkers();

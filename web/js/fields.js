@@ -21,6 +21,7 @@ export const SOURCES = {
   stopped: "WebSocket stopped (the answer to a stop with the token from a non-operator)",
   telemetry: "WebSocket telemetry (and GET /api/state, the same object)",
   config: "GET /api/config",
+  config_keys: "GET /api/config/keys (every configuration key: unit, values, default)",
   feasibility: "GET /api/feasibility, both kinds of design",
   feasibility_planar: "GET /api/feasibility of a planar design",
   feasibility_spatial: "GET /api/feasibility of a spatial design",
@@ -303,16 +304,27 @@ export const config = {
   maxTipStep: field("config", "controller.max_tip_step"),
 };
 
+/** GET /api/config/keys: every configuration key (`manipulator.tendons[].stiffness` for each tendon). */
+export const configKeys = {
+  keys: list("config_keys", "keys"),
+  key: {
+    path: item("config_keys", "keys", "path"),
+    unit: item("config_keys", "keys", "unit"),
+    /** The bounds of a number key ("float", "int"), null on the others. */
+    min: item("config_keys", "keys", "min"),
+    max: item("config_keys", "keys", "max"),
+    /** True when max is excluded. */
+    maxExcluded: item("config_keys", "keys", "max_excluded"),
+    /** The word a number key also takes ("auto", "none"), else null. */
+    word: item("config_keys", "keys", "word"),
+    values: item("config_keys", "keys", "values"),
+    doc: item("config_keys", "keys", "doc"),
+  },
+};
+
 /** Set controller.feedback = `mode` in the configuration document `doc` (GET /api/config), in place. */
 export function setFeedback(doc, mode) {
   if (doc && doc.controller && typeof doc.controller === "object") doc.controller.feedback = mode;
-}
-
-/** A copy of the configuration document `doc` with controller.feedback = `mode`, for PUT. */
-export function withFeedback(doc, mode) {
-  const c = JSON.parse(JSON.stringify(doc));
-  setFeedback(c, mode);
-  return c;
 }
 
 /**
@@ -401,17 +413,6 @@ export const configSaved = {
   /** Where it was written, or why not, for a person. */
   note: field("config_saved", "note"),
 };
-
-/**
- * What a PUT the server took means for a restart, in one sentence for the page: written
- * to the file, or applied until the server stops and why.
- */
-export function savedText(j) {
-  const note = configSaved.note(j);
-  if (configSaved.persisted(j) === true) return `kept at restart (${note || "written to the configuration file"})`;
-  if (configSaved.persisted(j) === false) return `NOT kept at restart: ${note || "not written to the configuration file"}`;
-  return "the server did not say whether it is kept at restart";
-}
 
 export const configError = {
   issues: list("config_error", "issues"),

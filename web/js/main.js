@@ -7,7 +7,7 @@
 import * as F from "./fields.js";
 import { $ } from "./dom.js";
 import {
-  state, setHello, setConfig, setFeasibility, setTelemetry, markDirty, takeDirty, recordFrame,
+  state, setHello, setConfig, setConfigKeys, setFeasibility, setTelemetry, markDirty, takeDirty, recordFrame,
   isSpatial, maxCurvature, tendonNames, tensionCeiling, setConfigNote,
 } from "./state.js";
 import { createConnection } from "./connection.js";
@@ -34,10 +34,11 @@ function showPanels(multi) {
   }
 }
 
-/** GET /api/config and /api/feasibility, and rebuild what depends on the design. */
+/** GET /api/config, /api/config/keys and /api/feasibility, and rebuild what depends on the design. */
 async function loadDesign(controls) {
   try {
-    const [c, f] = await Promise.all([fetch("/api/config"), fetch("/api/feasibility")]);
+    const [c, f, k] = await Promise.all([fetch("/api/config"), fetch("/api/feasibility"), fetch("/api/config/keys")]);
+    if (k.ok) setConfigKeys(await k.json());
     if (c.ok) {
       setConfig(await c.json());
       design = designSections(state.config);
@@ -45,7 +46,7 @@ async function loadDesign(controls) {
       const groups = design && design.map((s, j) => ({ name: s.name, colour: sectionColour(j), tendons: s.tendons }));
       buildBars(tendonNames(), groups);
       buildSectionRegions(design || []);
-      buildConfigForm(state.config);
+      buildConfigForm(state.config, state.configKeys);
       showPanels(!!design);
     }
     if (f.ok) setFeasibility(await f.json());

@@ -21,7 +21,7 @@
 import * as F from "./fields.js";
 import { $, setText, setData } from "./dom.js";
 import { fmt } from "./format.js";
-import { putConfig } from "./http.js";
+import { putConfig, savedText } from "./http.js";
 import { sensorBadge, feedbackStatus } from "./messages.js";
 import { state, isStale, setFeedbackBusy, setFeedbackWant, setFeedbackNote, setConfigFeedback } from "./state.js";
 
@@ -195,7 +195,8 @@ async function change(want, known) {
       note(`Feedback not changed: GET /api/config answered HTTP ${g.status}.`, true, known);
       return;
     }
-    const doc = F.withFeedback(await g.json(), want);
+    const doc = await g.json();
+    F.setFeedback(doc, want);
     const { r, j } = await putConfig(token, JSON.stringify(doc));
     if (!r.ok) {
       const why = F.httpError.error(j) || "no reason given";
@@ -208,7 +209,7 @@ async function change(want, known) {
     setConfigFeedback(want);
     const input = document.querySelector('#config-form input[name="controller.feedback"]');
     if (input) input.value = want;
-    setFeedbackWant(want, performance.now(), F.savedText(j));
+    setFeedbackWant(want, performance.now(), savedText(j));
     state.feedbackNote = null;
   } catch (e) {
     note(`Feedback not changed: the server did not answer (${e.message}).`, true, known);

@@ -30,6 +30,8 @@ export const state = {
   hello: null,
   /** GET /api/config and GET /api/feasibility. */
   config: null,
+  /** GET /api/config/keys: every key's unit, values and default (fields.js configKeys). */
+  configKeys: null,
   feas: null,
   /** The latest telemetry message, as the server sent it. */
   telemetry: null,
@@ -164,6 +166,10 @@ export function setHello(m) {
 export function setConfig(c) {
   state.config = c;
   state.tensionPeak = 0;
+}
+
+export function setConfigKeys(k) {
+  state.configKeys = k;
 }
 
 export function setFeasibility(f) {
@@ -350,7 +356,7 @@ export function setFeedbackBusy(b) {
 
 /**
  * The server took feedback = `mode` at `now` (null: nothing awaited); `saved`: what its
- * answer said about a restart (configSaved's savedText).
+ * answer said about a restart (http.js's savedText).
  */
 export function setFeedbackWant(mode, now, saved = "") {
   state.feedbackWant = mode ? { mode, at: now, saved } : null;
