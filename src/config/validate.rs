@@ -553,6 +553,7 @@ fn bus(out: &mut Vec<ConfigIssue>, cfg: &Config) {
         if let Some(bus) = t.bus.filter(|&bus| usize::from(bus) >= n_buses) {
             buses_ok = false;
             let has = match &b.interfaces {
+                Some(_) if n_buses == 0 => "can.interfaces lists none".to_string(),
                 Some(_) => format!("can.interfaces has {n_buses}, so 0 to {}", n_buses - 1),
                 None => "can.interface is one bus, bus 0; list several in can.interfaces".to_string(),
             };
@@ -680,6 +681,20 @@ mod tests {
             Ok(_) => vec![],
             Err(e) => e.issues().into_iter().map(|i| i.path).collect(),
         }
+    }
+
+    /// An empty `can.interfaces` under tendons that name a bus: refused by both keys, in
+    /// words (the message once computed `0 - 1` buses, a panic in a debug build).
+    #[test]
+    fn an_empty_interface_list_under_tendons_on_buses_is_refused_in_words() {
+        let mut d = serde_json::to_value(Config::from_toml_str(include_str!("../../config/two-section.toml")).unwrap())
+            .unwrap();
+        d["can"]["interfaces"] = json!([]);
+        let issues = Config::from_json_str(&d.to_string()).unwrap_err().issues();
+        let said = |path: &str| issues.iter().find(|i| i.path == path).map(|i| i.message.clone());
+        assert_eq!(said("can.interfaces").as_deref(), Some("must list 1 to 8 interfaces, got 0"), "{issues:?}");
+        let bus = said("manipulator.tendons[0].bus").expect("the tendon's bus is named");
+        assert_eq!(bus, "bus 0 has no interface (can.interfaces lists none)");
     }
 
     /// Every numeric key refuses a value past each end of its range (and NaN-like
@@ -1005,10 +1020,8 @@ mod tests {
                 Value::String(_) => {
                     vec![json!(""), json!(" "), json!("x\u{1}"), json!("d/".repeat(2049)), json!("none")]
                 }
-                // Not `[]`: with a tendon on a bus, `bus()` words its message with
-                // `n_buses - 1`, which underflows on an empty `can.interfaces` (a known bug,
-                // left for its own change; nine names cover the list's length).
-                Value::Array(_) => vec![json!([""]), json!(["", ""]), Value::Array(vec![json!("a"); 9])],
+                // `[]` with a tendon on a bus once underflowed the message's `n_buses - 1`.
+                Value::Array(_) => vec![json!([]), json!([""]), json!(["", ""]), Value::Array(vec![json!("a"); 9])],
                 _ => vec![],
             }
         };
