@@ -83,14 +83,14 @@ pub fn config_report(cfg: &Config) -> String {
         man.n,
         names.join(", "),
         cfg.manipulator
-            .section_list()
+            .section_configs()
             .iter()
             .map(|s| format!("Kb = {} N m^2, Ka = {} N", s.bending_stiffness, s.axial_stiffness))
             .collect::<Vec<_>>()
             .join("; ")
     );
     // One section: its feasible region. Several: each section's (see `SectionView`).
-    let sections = cfg.manipulator.section_list();
+    let sections = cfg.manipulator.section_configs();
     let parts = model.sections();
     for (j, part) in parts.iter().enumerate() {
         let (sec, filter) = (part.man, part.filter);

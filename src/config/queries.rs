@@ -12,14 +12,14 @@ impl Config {
 
     /// Number of sections k.
     pub fn n_sections(&self) -> usize {
-        self.manipulator.section_count()
+        self.manipulator.n_sections()
     }
 
     /// The shape of a command and of q: spatial or planar, the number of sections, and
     /// the section each tendon ends in. A running controller keeps it.
     pub fn shape(&self) -> (bool, Vec<usize>) {
         let mc = &self.manipulator;
-        let mut v = vec![mc.section_count()];
+        let mut v = vec![mc.n_sections()];
         v.extend((0..mc.tendons.len()).map(|i| mc.section_of(i)));
         (self.is_spatial(), v)
     }

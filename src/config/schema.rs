@@ -180,13 +180,13 @@ impl ManipulatorConfig {
     }
 
     /// Number of sections k (the one-section form is 1).
-    pub fn section_count(&self) -> usize {
+    pub fn n_sections(&self) -> usize {
         self.sections.len().max(1)
     }
 
     /// The sections, base first: the list, or the scalars as one section (a missing scalar
     /// is NaN here; validation refuses it first).
-    pub fn section_list(&self) -> Vec<SectionConfig> {
+    pub fn section_configs(&self) -> Vec<SectionConfig> {
         if !self.sections.is_empty() {
             return self.sections.clone();
         }
@@ -201,7 +201,7 @@ impl ManipulatorConfig {
 
     /// The 1-based section where tendon `i` ends (default: the last).
     pub fn section_of(&self, i: usize) -> usize {
-        let k = self.section_count();
+        let k = self.n_sections();
         self.tendons[i].section.map_or(k, |s| usize::from(s).clamp(1, k))
     }
 }

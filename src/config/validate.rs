@@ -175,7 +175,7 @@ fn manipulator(out: &mut Vec<ConfigIssue>, m: &ManipulatorConfig, spatial: bool)
             }
         }
     }
-    let k = m.section_count();
+    let k = m.n_sections();
     let rows = rows(spatial);
     if m.tendons.len() < rows * k.min(MAX_SECTIONS) || m.tendons.len() > MAX_TENDONS {
         out.push(issue(
@@ -419,7 +419,7 @@ fn simulation(out: &mut Vec<ConfigIssue>, s: &SimulationConfig) {
 /// overrides a drive value, else once at `drive` for the worst tendon.
 fn targets(out: &mut Vec<ConfigIssue>, cfg: &Config) {
     let m = &cfg.manipulator;
-    let sections = m.section_list();
+    let sections = m.section_configs();
     let mut shared: Option<(usize, f64, f64, f64)> = None;
     for (i, t) in m.tendons.iter().enumerate() {
         let r = match t.position {

@@ -62,7 +62,7 @@ impl Manipulator {
     pub fn from_manipulator(mc: &ManipulatorConfig) -> Manipulator {
         let spatial = matches!(mc.tendons.first().map(|t| t.position), Some(Position::Spatial(_)));
         let sec_m = if spatial { 3 } else { 2 };
-        let sections = mc.section_list();
+        let sections = mc.section_configs();
         let k = sections.len();
         assert!(k <= S_MAX, "at most {S_MAX} sections");
         let n = mc.tendons.len();

@@ -100,7 +100,7 @@ fn arc_frames(p: V3, r: R3, k: [f64; 2], s: f64, segments: usize) -> Vec<(V3, R3
 /// or some value (q, a bending length, a point) is not a finite number.
 fn section_points(cfg: &Config, q: &Q, segments: usize) -> Option<Vec<Vec<V3>>> {
     let segments = segments.max(1);
-    let sections = cfg.manipulator.section_list();
+    let sections = cfg.manipulator.section_configs();
     let sec_m = if cfg.is_spatial() { 3 } else { 2 };
     if q.m != sections.len() * sec_m {
         return None;
