@@ -8,7 +8,8 @@
 # Written to OUT: solve (one and two sections), ik and check-config on every shipped design,
 # track on the bench catheter, play of a short script recorded to OUT/rec.mcap (its lines
 # other than telemetry, and its last telemetry line, settled, without the loop timing: the
-# lines between sample the transients on the wall clock), and the replay of RECORDING
+# lines between sample the transients on the wall clock, and the sensor samples at its
+# own rate on it), and the replay of RECORDING
 # (default: OUT/rec.mcap) with the replayed run's CAN frames, commands and telemetry. play
 # runs on the wall clock, so two plays never record the same cycles: give the second run
 # the first run's recording, so both binaries replay the same file. Each output ends with
@@ -43,7 +44,7 @@ for line in open(sys.argv[1]):
     except ValueError:
         out.write(line)
         continue
-    for k in ("loop", "t", "seq"):
+    for k in ("loop", "t", "seq", "sensor"):
         d.pop(k, None)
     if d.get("type") == "telemetry":
         last = d
