@@ -50,6 +50,7 @@ mod fake_control;
 mod guard;
 pub mod live_control;
 pub mod metrics;
+mod openapi;
 mod options;
 mod rest;
 mod router;

@@ -24,12 +24,17 @@ pub(super) const MAX_BODY: usize = 256 * 1024;
 /// answer says the write has not finished (a slow or hung disk holds only the file).
 const PERSIST_WAIT: std::time::Duration = std::time::Duration::from_secs(3);
 
+/// `GET /api/config`: the running configuration as JSON, with the TOML's keys and nesting.
+#[utoipa::path(get, path = "/api/config", tag = "configuration",
+    responses((status = 200, description = "The running configuration: the TOML's keys and nesting, as JSON", content_type = "application/json")))]
 pub(super) async fn get_config(State(state): State<AppState>) -> axum::Json<Config> {
     axum::Json((*state.config()).clone())
 }
 
 /// `GET /api/config/keys`: every configuration key with its unit, range and default (the
 /// table validation reads), so the dashboard's limits are the server's.
+#[utoipa::path(get, path = "/api/config/keys", tag = "configuration",
+    responses((status = 200, description = "Every configuration key: path, unit, range, default, one line of doc", content_type = "application/json")))]
 pub(super) async fn get_config_keys() -> axum::Json<ConfigKeys> {
     axum::Json(ConfigKeys::table())
 }
@@ -40,6 +45,15 @@ pub(super) async fn get_config_keys() -> axum::Json<ConfigKeys> {
 /// that is not in force; swapped into the controller first, stored only when it took it.
 /// Answers `{"config", "persisted", "note"}`: the change applies whether or not it could be
 /// written back to the configuration file ([`write_back`]), and the answer says which.
+#[utoipa::path(put, path = "/api/config", tag = "configuration",
+    request_body(description = "The whole configuration document, every key GET returns", content_type = "application/json"),
+    responses(
+        (status = 200, description = "Applied: {\"config\", \"persisted\", \"note\"}", content_type = "application/json"),
+        (status = 401, description = "No valid Bearer token"),
+        (status = 409, description = "A key that cannot change while the server runs (named), or the drives refuse the swap"),
+        (status = 422, description = "An invalid value, named by its key path; the running configuration is unchanged"),
+        (status = 429, description = "Too many wrong tokens from this address: Retry-After")),
+    security(("bearer" = [])))]
 pub(super) async fn put_config(
     State(state): State<AppState>,
     headers: HeaderMap,
@@ -119,6 +133,11 @@ fn recorder_of(state: &AppState) -> Result<&crate::record::Recorder, ApiError> {
 
 /// `GET /api/recording`: Bearer token; the recording's state, path, messages, dropped,
 /// bytes, seconds and error.
+#[utoipa::path(get, path = "/api/recording", tag = "recording",
+    responses(
+        (status = 200, description = "The recording's state, path, messages, dropped, bytes, seconds and error", content_type = "application/json"),
+        (status = 401, description = "No valid Bearer token")),
+    security(("bearer" = [])))]
 pub(super) async fn get_recording(State(state): State<AppState>, headers: HeaderMap) -> Result<Response, ApiError> {
     bearer(&state, &headers)?;
     Ok(axum::Json(recorder_of(&state)?.status()).into_response())
@@ -139,6 +158,17 @@ pub(super) async fn get_recording(State(state): State<AppState>, headers: Header
 /// it, before the stop or while closing), 202 `"stopping"` (still closing after
 /// [`STOP_WAIT`]; it goes on without the request), 409 while a start is still creating its
 /// file (there is nothing to stop yet).
+#[utoipa::path(post, path = "/api/recording", tag = "recording",
+    request_body(description = "{\"action\": \"start\", \"path\": \"run.mcap\"} or {\"action\": \"stop\"}", content_type = "application/json"),
+    responses(
+        (status = 200, description = "The state after the start or the stop (as GET)", content_type = "application/json"),
+        (status = 202, description = "Still starting or stopping after 3 s (a slow disk); it goes on", content_type = "application/json"),
+        (status = 400, description = "Not a start or a stop, or a file name outside server.recordings_dir"),
+        (status = 401, description = "No valid Bearer token"),
+        (status = 409, description = "The file exists, a recording runs or still closes, or a start is still creating its file"),
+        (status = 422, description = "The file cannot be created, with the reason"),
+        (status = 500, description = "The recording failed (e.g. a full disk), with the writer's error", content_type = "application/json")),
+    security(("bearer" = [])))]
 pub(super) async fn post_recording(
     State(state): State<AppState>,
     headers: HeaderMap,
@@ -234,6 +264,8 @@ fn accepted(s: crate::record::RecordingStatus) -> Response {
     (StatusCode::ACCEPTED, axum::Json(s)).into_response()
 }
 
+#[utoipa::path(get, path = "/api/state", tag = "control",
+    responses((status = 200, description = "The latest telemetry message, as the WebSocket sends it", content_type = "application/json")))]
 pub(super) async fn get_state(State(state): State<AppState>) -> axum::Json<Value> {
     axum::Json(state.telemetry_json())
 }
@@ -244,6 +276,12 @@ fn current_model(state: &AppState) -> Result<Model, ApiError> {
 }
 
 /// `POST /api/solve`: one command object, a dry run, the `solve` subcommand's output line.
+#[utoipa::path(post, path = "/api/solve", tag = "control",
+    request_body(description = "One command object (as a WebSocket command, with an optional \"resolver\")", content_type = "application/json"),
+    responses(
+        (status = 200, description = "The solve subcommand's output line: q_des, q, clip, tensions, displacements, counts, resolver", content_type = "application/json"),
+        (status = 400, description = "Not one JSON object, a repeated key, a body over 256 KiB or not UTF-8"),
+        (status = 422, description = "A command the model cannot take, or an unknown resolver")))]
 pub(super) async fn post_solve(State(state): State<AppState>, body: Body) -> Result<Response, ApiError> {
     let bytes = axum::body::to_bytes(body, MAX_BODY)
         .await
@@ -279,6 +317,10 @@ type Column = (Vec<bool>, Vec<Option<f64>>, Vec<Option<f64>>);
 /// `GET /api/feasibility`: for each sampled curvature, the least and largest strain that
 /// tensions within the design's pretension floor can hold (eq. 33 generalised, Fig. 10);
 /// `eps_max` null = unbounded, both null = curvature not producible (clipped by eq. 35).
+#[utoipa::path(get, path = "/api/feasibility", tag = "model",
+    responses(
+        (status = 200, description = "The feasible (kappa, eps) region of each section (the paper's Fig. 10)", content_type = "application/json"),
+        (status = 422, description = "The running configuration has no model")))]
 pub(super) async fn get_feasibility(State(state): State<AppState>) -> Result<Response, ApiError> {
     let cfg = state.config();
     let model = current_model(&state)?;
@@ -307,6 +349,10 @@ const WORKSPACE_SAMPLES: usize = 2000;
 
 /// `GET /api/workspace`: sampled reachable tip positions for plotting, in the base frame
 /// (z along the straight manipulator) [m]: `{"points": [[x, y, z], ...], "spatial", "sections"}`.
+#[utoipa::path(get, path = "/api/workspace", tag = "model",
+    responses(
+        (status = 200, description = "Sampled reachable tips in the base frame [m]: {\"points\", \"spatial\", \"sections\"}", content_type = "application/json"),
+        (status = 422, description = "The workspace could not be sampled")))]
 pub(super) async fn get_workspace(State(state): State<AppState>) -> Result<Response, ApiError> {
     // One sampling per configuration: a flood of requests costs a lock and a clone each.
     static CACHE: std::sync::Mutex<Option<(crate::config::Config, Value)>> = std::sync::Mutex::new(None);
@@ -362,7 +408,16 @@ fn region(filter: &crate::model::filter::InputFilter, spatial: bool, kmax: f64, 
     body.expect("the feasible region serialises")
 }
 
+#[utoipa::path(get, path = "/metrics", tag = "operations",
+    responses((status = 200, description = "Prometheus text: loop jitter, overruns, cycles, CAN frames, clients, commands", content_type = "text/plain")))]
 pub(super) async fn get_metrics(State(state): State<AppState>) -> Response {
     let text = super::metrics::render(state.counters(), &state.control().metrics());
     ([(header::CONTENT_TYPE, "text/plain; version=0.0.4; charset=utf-8")], text).into_response()
+}
+
+/// `GET /healthz`: `ok` while the server runs.
+#[utoipa::path(get, path = "/healthz", tag = "operations",
+    responses((status = 200, description = "ok", content_type = "text/plain")))]
+pub(super) async fn get_healthz() -> &'static str {
+    "ok"
 }

@@ -3,12 +3,13 @@
 //!
 //! From the outside in: the Host/Origin checks and the security headers ([`super::guard`]),
 //! request tracing, the request counter, the body limit, then the route: `/ws`
-//! ([`super::ws`]), `/api/*` and `/metrics` ([`super::rest`]), `/healthz`, and for any
+//! ([`super::ws`]), `/api/*` and `/metrics` ([`super::rest`]), `/api/openapi.json`
+//! ([`super::openapi`]), `/healthz`, and for any
 //! other path the web directory's file, else the compiled-in one ([`super::assets`]), else
 //! 404.
 
 use super::state::AppState;
-use super::{assets, guard, rest, ws};
+use super::{assets, guard, openapi, rest, ws};
 use axum::Router;
 use axum::extract::{DefaultBodyLimit, Request, State};
 use axum::handler::HandlerWithoutStateExt;
@@ -33,7 +34,8 @@ pub fn app(state: AppState) -> Router {
         .route("/api/workspace", get(rest::get_workspace))
         .route("/api/recording", get(rest::get_recording).post(rest::post_recording))
         .route("/metrics", get(rest::get_metrics))
-        .route("/healthz", get(|| async { "ok" }))
+        .route("/api/openapi.json", get(openapi::get_openapi))
+        .route("/healthz", get(rest::get_healthz))
         .fallback_service(web)
         .layer(DefaultBodyLimit::max(rest::MAX_BODY))
         .layer(middleware::from_fn_with_state(state.clone(), count_requests))

@@ -413,3 +413,32 @@ async fn two_sections_over_rest() {
     assert_eq!(sections[1]["directions"].as_array().unwrap().len(), 16);
     srv.stop().await;
 }
+
+/// `GET /api/openapi.json`: an OpenAPI 3 document that lists every route of the router
+/// (read from `src/server/router.rs`) with each of its methods, and the Bearer scheme the
+/// token-guarded ones name.
+#[tokio::test]
+async fn openapi_lists_every_route_with_its_methods() {
+    let srv = Server::start().await;
+    let r = srv.http("GET", "/api/openapi.json", &[], "").await;
+    assert_eq!(r.status, 200);
+    let doc = r.json();
+    assert!(doc["openapi"].as_str().unwrap().starts_with("3."), "{}", doc["openapi"]);
+    let router = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/src/server/router.rs")).unwrap();
+    let mut routes = 0;
+    for line in router.lines().map(str::trim).filter(|l| l.starts_with(".route(\"")) {
+        let path = line.split('"').nth(1).unwrap();
+        let item = &doc["paths"][path];
+        assert!(item.is_object(), "{path} is not in /api/openapi.json: {}", doc["paths"]);
+        for method in ["get", "put", "post", "delete", "patch"] {
+            let routed = line.contains(&format!("{method}(")) || line.contains(&format!(".{method}("));
+            assert_eq!(routed, item.get(method).is_some(), "{path} {method}: routed {routed}, documented {item}");
+        }
+        routes += 1;
+    }
+    assert!(routes >= 11, "{routes} routes read from router.rs");
+    assert_eq!(doc["paths"].as_object().unwrap().len(), routes, "documented paths that are not routed");
+    assert_eq!(doc["components"]["securitySchemes"]["bearer"]["scheme"], "bearer");
+    assert_eq!(doc["paths"]["/api/config"]["put"]["security"][0]["bearer"], json!([]));
+    srv.stop().await;
+}

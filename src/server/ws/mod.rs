@@ -110,6 +110,11 @@ use axum::response::Response;
 use futures_util::{Sink, Stream, StreamExt};
 
 /// `GET /ws`: check the Origin, take a client slot (making room if need be), then upgrade.
+#[utoipa::path(get, path = "/ws", tag = "websocket",
+    responses(
+        (status = 101, description = "Switching to the WebSocket: hello first, then auth, commands and telemetry (the book's API chapter)"),
+        (status = 403, description = "A foreign Origin"),
+        (status = 503, description = "Every client slot holds an authenticated client")))]
 pub(super) async fn handler(
     State(state): State<AppState>,
     peer: Option<Extension<Peer>>,
