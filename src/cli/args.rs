@@ -147,22 +147,31 @@ pub struct ServeArgs {
 #[derive(Subcommand)]
 pub(super) enum Cmd {
     /// The teleoperation server (the default): dashboard, WebSocket, REST, control thread.
+    #[command(after_help = "Example:\n  tendon-teleop serve --config config/fig12d.toml --bind 127.0.0.1:9000")]
     Serve(ServeArgs),
     /// Resolve JSON command lines from stdin: {"kappa": 80.0, "eps": 0.05}.
+    #[command(
+        after_help = "Example:\n  echo '{\"kappa\": 80.0, \"eps\": 0.05}' | tendon-teleop solve --resolver minimax"
+    )]
     Solve {
         /// The resolver (default: controller.resolver).
         #[arg(long, value_enum)]
         resolver: Option<ResolverArg>,
     },
     /// Forward kinematics with slack of JSON lines from stdin: {"displacements": [...]}.
+    #[command(after_help = "Example:\n  echo '{\"displacements\": [0.0, 0.002, 0.004]}' | tendon-teleop forward")]
     Forward,
     /// Inverse kinematics of JSON lines from stdin: {"tip": [x, y, z]} [m] (base frame, z
     /// along the straight manipulator). Each gets the line `solve` prints for the feasible
     /// configuration whose tip is nearest, with "tip" and "tip_error" [m]; out of reach:
     /// "tip_unreachable" in "clip". Each line starts from the previous line's configuration
     /// (the first from straight).
+    #[command(
+        after_help = "Example:\n  echo '{\"tip\": [0.01, 0.0, 0.05]}' | tendon-teleop ik --config config/two-section.toml"
+    )]
     Ik,
     /// The paper's Fig. 12 for this design: CSV and SVG plots of each resolver's tensions.
+    #[command(after_help = "Example:\n  tendon-teleop sweep --config config/fig11.toml --out /tmp/fig12")]
     Sweep {
         /// Axial strain held during the sweep (default: the configured axial strain).
         #[arg(long)]
@@ -185,9 +194,11 @@ pub(super) enum Cmd {
     },
     /// Validate a configuration (FILE, or --config FILE, or the compiled-in default); print
     /// its feasible region, eps_min slope and bus load.
+    #[command(after_help = "Example:\n  tendon-teleop check-config config/catheter.toml")]
     CheckConfig { file: Option<PathBuf> },
     /// Print the configuration reference: every key with its unit, values and default, as
-    /// Markdown (docs/config-keys.md), or as the JSON of GET /api/config/keys.
+    /// Markdown (docs/src/config-keys.md), or as the JSON of GET /api/config/keys.
+    #[command(after_help = "Example:\n  tendon-teleop config-keys > docs/src/config-keys.md")]
     ConfigKeys {
         /// The JSON of GET /api/config/keys instead of Markdown.
         #[arg(long)]
@@ -195,6 +206,7 @@ pub(super) enum Cmd {
     },
     /// Time the resolvers and the control step in process; one JSON object.
     /// `bench loop`: the real-time loop on the virtual bus.
+    #[command(after_help = "Example:\n  tendon-teleop bench loop --seconds 10")]
     Bench {
         #[command(subcommand)]
         what: Option<BenchCmd>,
@@ -204,6 +216,7 @@ pub(super) enum Cmd {
     },
     /// Play a script of timed commands ({"t": 0.5, "kappa": 40.0, "eps": 0.1} lines) through
     /// the real controller and bus, printing telemetry lines at telemetry_hz.
+    #[command(after_help = "Example:\n  tendon-teleop play --record run.mcap script.jsonl")]
     Play {
         /// virtual | socketcan:IFACE[,IFACE...], one per bus (default: can.backend of the configuration).
         #[arg(long)]
@@ -226,6 +239,9 @@ pub(super) enum Cmd {
     /// The paper's tracking experiment (Fig. 13): play a script of poses through the
     /// controller to the simulated plant (simulated time); per pose the commanded, true and
     /// sensed q at the end of its hold, and the RMS error, as JSON.
+    #[command(
+        after_help = "Example:\n  tendon-teleop track --config config/catheter-bench.toml config/track-six-poses.jsonl --out /tmp/track"
+    )]
     Track {
         /// A play script: {"t": 0.0, "kappa": ..., "eps": ...} a line, each pose held until the next.
         script: PathBuf,
@@ -236,6 +252,7 @@ pub(super) enum Cmd {
     /// Re-run a recording's commands at their recorded cycles through the controller on the
     /// virtual rig; compare every cycle's q, tensions and counts_cmd; one JSON summary
     /// (exit 0 when nothing differs, 1 when something does).
+    #[command(after_help = "Example:\n  tendon-teleop replay run.mcap --resolver min-norm")]
     Replay {
         /// The recording (MCAP).
         file: PathBuf,
@@ -247,6 +264,7 @@ pub(super) enum Cmd {
         out: Option<PathBuf>,
     },
     /// A recording as one CSV per channel (telemetry, command, can, config, event).
+    #[command(after_help = "Example:\n  tendon-teleop export run.mcap --out /tmp/run-csv")]
     Export {
         /// The recording (MCAP).
         file: PathBuf,
@@ -265,6 +283,7 @@ pub(super) enum Cmd {
     /// gap F_flex(e) - F_extend(e) between the flexion and the extension F-lines at e = the
     /// mean eps of all points; points is the number of data points used. Without --data,
     /// the points come from the identification protocol run on the simulated plant.
+    #[command(after_help = "Example:\n  tendon-teleop identify --config config/catheter-bench.toml --out /tmp/fig6")]
     Identify {
         /// CSV with a header row naming the columns direction (flex | extend), tension [N],
         /// moment_arm [m], kappa [1/m] and eps [-], in any order; at most 64 MiB and
@@ -282,6 +301,7 @@ pub(super) enum Cmd {
     /// The simulated drives and catheter as their own process on a real CAN interface,
     /// until SIGINT/SIGTERM. SIGUSR1 toggles every drive silent, SIGUSR2 raises an EMCY on
     /// the first drive.
+    #[command(after_help = "Example:\n  tendon-teleop mock-drives --can socketcan:vcan0 --fault 2:silent@1.5")]
     MockDrives {
         /// socketcan:IFACE[,IFACE...], one per bus, e.g. socketcan:vcan0.
         #[arg(long)]
@@ -296,6 +316,7 @@ pub(super) enum Cmd {
 #[derive(Subcommand)]
 pub(super) enum BenchCmd {
     /// The controller on the virtual bus: rate, cycles, overruns, jitter and compute percentiles.
+    #[command(after_help = "Example:\n  tendon-teleop bench loop --seconds 10 --record loop.mcap")]
     Loop {
         #[arg(long, default_value_t = 10.0)]
         seconds: f64,

@@ -134,14 +134,14 @@ fn check_config_names_every_bad_key_path() {
     assert!(out.contains("72.4 %") && out.contains("1.000000e-3 m"), "{out}");
 }
 
-/// `config-keys` prints the reference of `docs/config-keys.md`, and with `--json` the
+/// `config-keys` prints the reference of `docs/src/config-keys.md`, and with `--json` the
 /// table `GET /api/config/keys` serves.
 #[test]
 fn config_keys_prints_the_reference() {
     let (code, out, err) = run(&["config-keys"], "");
     assert_eq!(code, 0, "{err}");
-    let doc = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/docs/config-keys.md")).unwrap();
-    assert_eq!(out, doc, "regenerate docs/config-keys.md: cargo run -q -- config-keys > docs/config-keys.md");
+    let doc = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/docs/src/config-keys.md")).unwrap();
+    assert_eq!(out, doc, "regenerate docs/src/config-keys.md: cargo run -q -- config-keys > docs/src/config-keys.md");
     assert!(out.contains("| `controller.max_tip_step` | m | [1e-6, 0.1] | 5e-3 |"), "{out}");
     let (code, out, err) = run(&["config-keys", "--json"], "");
     assert_eq!(code, 0, "{err}");
@@ -359,4 +359,39 @@ fn solve_forward_and_ik_say_which_line_is_not_text_and_go_on() {
         assert_ne!(v[1]["error"], "line is not UTF-8 text", "{args:?}: a NUL is text");
         assert!(v[2].get("error").is_none(), "{args:?}: {}", v[2]);
     }
+}
+
+/// Every subcommand's `--help` ends with one example line that names the binary and the
+/// subcommand.
+#[test]
+fn every_help_ends_with_an_example() {
+    let subcommands = [
+        "serve",
+        "solve",
+        "forward",
+        "ik",
+        "sweep",
+        "check-config",
+        "config-keys",
+        "bench",
+        "play",
+        "track",
+        "replay",
+        "export",
+        "identify",
+        "mock-drives",
+    ];
+    let (code, top, _) = run(&["--help"], "");
+    assert_eq!(code, 0);
+    for s in subcommands {
+        assert!(top.contains(&format!("  {s} ")), "--help lists {s}: {top}");
+        let (code, help, err) = run(&[s, "--help"], "");
+        assert_eq!(code, 0, "{s} --help: {err}");
+        let lines: Vec<&str> = help.lines().filter(|l| !l.trim().is_empty()).collect();
+        let n = lines.len();
+        assert!(n >= 2 && lines[n - 2] == "Example:", "{s} --help ends without an example:\n{help}");
+        assert!(lines[n - 1].trim_start().contains(&format!("tendon-teleop {s}")), "{s}: {}", lines[n - 1]);
+    }
+    let (_, help, _) = run(&["bench", "loop", "--help"], "");
+    assert!(help.trim_end().ends_with("tendon-teleop bench loop --seconds 10 --record loop.mcap"), "{help}");
 }
