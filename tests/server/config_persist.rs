@@ -55,6 +55,7 @@ async fn serve(file: &Path, port: u16) -> Proc {
 /// out of it; a restart on the file runs the changed configuration.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_put_is_written_into_the_config_file_and_survives_a_restart() {
+    settle_disk();
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("rig.toml");
     let original = default_with(true);
@@ -128,6 +129,15 @@ fn writable(dir: &Path) {
 }
 
 /// A server on `cfg` whose `--config` file is `file`.
+/// Flush the machine's dirty pages before a test whose write must finish within the
+/// server's 3 s: right after a fresh build, the fsync of a small file can wait seconds for
+/// gigabytes of object files to reach the disk (the answer then says "not written yet",
+/// truthfully, and the test would fail on the disk, not on the server).
+fn settle_disk() {
+    // SAFETY: sync(2) takes no arguments and cannot fail.
+    unsafe { libc::sync() };
+}
+
 async fn start_on(cfg: Config, file: Option<PathBuf>) -> Server {
     Server::start_with(cfg, ServerOptions { config_file: file, ..ServerOptions::default() }).await
 }
@@ -143,6 +153,7 @@ async fn put(srv: &Server, doc: &Value) -> Value {
 /// was, the change in force all the same (GET and the controller have it).
 #[tokio::test]
 async fn a_failed_write_is_said_and_the_change_still_applies() {
+    settle_disk();
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("rig.toml");
     let original = default_with(true);
@@ -182,6 +193,7 @@ async fn a_failed_write_is_said_and_the_change_still_applies() {
 /// written, and the answer says why; turning persistence on through PUT writes that change.
 #[tokio::test]
 async fn without_a_file_or_with_persistence_off_the_answer_says_so() {
+    settle_disk();
     let srv = Server::start().await;
     let old = srv.http("GET", "/api/config", &[], "").await.json();
     assert_eq!(old["server"]["persist_config"], false, "off by default");
