@@ -15,7 +15,7 @@ secs=${FUZZ_SECONDS:-30}
 all="wire config_toml config_json replay identify_csv can_frames ik"
 targets=${FUZZ_TARGETS:-$all}
 # FUZZ_SKIP="replay": targets left out, each said (a target with an open finding, see the
-# README's "Fuzzing"), so that the others still gate.
+# the book's fuzzing chapter, docs/src/fuzzing.md), so that the others still gate.
 for t in ${FUZZ_SKIP:-}; do
   targets=$(echo " $targets " | sed "s/ $t / /")
   echo "fuzz $t: SKIPPED (FUZZ_SKIP)"

@@ -2,7 +2,7 @@
 //! takes, what it is when left out, and one line of what it is. This is the one place these
 //! facts live: [`super::validate`] takes its ranges and units from here, the optional keys
 //! take their defaults from here (`schema.rs`), `tendon-teleop config-keys` and
-//! `docs/config-keys.md` render it ([`super::reference`]), and `GET /api/config/keys` serves
+//! `docs/src/config-keys.md` render it ([`super::reference`]), and `GET /api/config/keys` serves
 //! it to the dashboard (its JSON shape is `wire::ConfigKeys`).
 //!
 //! A path names one key: `controller.max_tip_step`; `manipulator.tendons[].stiffness` is

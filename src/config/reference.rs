@@ -1,6 +1,6 @@
 //! The table of keys ([`super::keys`]) for a reader: each key's values and default as
 //! text, the key a concrete path names, and the whole reference in Markdown (what
-//! `tendon-teleop config-keys` prints and `docs/config-keys.md` holds).
+//! `tendon-teleop config-keys` prints and `docs/src/config-keys.md` holds).
 
 use super::keys::{Absent, KEYS, Key, Kind, Value};
 
@@ -83,7 +83,7 @@ pub fn key_of(path: &str) -> Option<&'static Key> {
 }
 
 /// The configuration reference, in Markdown: what `tendon-teleop config-keys` prints and
-/// `docs/config-keys.md` holds.
+/// `docs/src/config-keys.md` holds.
 pub fn markdown() -> String {
     let mut s = String::from(
         "# Configuration keys\n\n\
@@ -133,14 +133,14 @@ mod tests {
         assert_eq!(server::RECORDINGS_DIR.default_text(), "\"recordings\"");
     }
 
-    /// `docs/config-keys.md` is what the table renders, so the two cannot drift.
+    /// `docs/src/config-keys.md` is what the table renders, so the two cannot drift.
     #[test]
     fn the_reference_in_docs_is_the_table() {
-        let doc = include_str!("../../docs/config-keys.md");
+        let doc = include_str!("../../docs/src/config-keys.md");
         assert!(
             doc == markdown(),
-            "docs/config-keys.md differs from the table in src/config/keys.rs: regenerate it with \
-             `cargo run -q -- config-keys > docs/config-keys.md`"
+            "docs/src/config-keys.md differs from the table in src/config/keys.rs: regenerate it with \
+             `cargo run -q -- config-keys > docs/src/config-keys.md`"
         );
     }
 }

@@ -20,7 +20,7 @@ impl ConfigKeys {
     }
 }
 
-/// One key: what `docs/config-keys.md` says of it, and its bounds as numbers. Every entry
+/// One key: what `docs/src/config-keys.md` says of it, and its bounds as numbers. Every entry
 /// has every field; one that does not apply to the key's kind is null.
 #[derive(Serialize)]
 pub struct KeyJson {

@@ -106,7 +106,7 @@ test("instruments: the shape is to scale with a mm bar, the mount at the base, t
     for (const tn of g.tendons) assert.ok(Math.abs(tn.pts[0][0] - arc[0][0] - (tn.offMm / 1000) * g.scale) < 0.2, `${tn.name} at ${tn.pts[0][0]}`);
     assert.match(g.epsLabel, /eps/);
     assert.doesNotMatch(g.text, /-0\.0+(?![0-9]*[1-9])/, `kappa ${k}: "-0.000" on the page`);
-    // The README's figure (docs/figures/console.png) is this screenshot, copied by hand.
+    // The figure of the README and the book (docs/src/figures/console.png) is this screenshot, copied by hand.
     if (k === 40) await page.screenshot({ path: join(shots, "console-kappa40.png"), fullPage: true });
     if (k === 100) await page.screenshot({ path: join(shots, "shape-kappa100.png"), fullPage: true });
   }

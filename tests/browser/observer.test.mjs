@@ -87,7 +87,7 @@ test("operator moves the curvature: bars agree with telemetry within 1 %; stop, 
   const fs = await page.evaluate(() => window.__frameStats);
   writeFileSync(join(shots, "frame-stats.json"), JSON.stringify(fs));
   console.log(`render time per telemetry frame: p50 ${fs.p50_ms.toFixed(3)} ms, p99 ${fs.p99_ms.toFixed(3)} ms, max ${fs.max_ms.toFixed(3)} ms over ${fs.n} frames`);
-  // Reported, not asserted: wall-clock figures belong in the README, not in a test.
+  // Reported, not asserted: wall-clock figures belong in the book (docs/src/performance.md), not in a test.
   // The one expected network error: the 422 of the bad configuration above.
   assert.deepEqual(errors.filter((e) => !/status of 422/.test(e)), []);
   await page.close();

@@ -199,7 +199,7 @@ test("the imperfect plant: catheter-bench draws the measured shape and its error
   assert.ok(mean < 0.8 * before, `with feedback on the mean error ${mean} 1/m is not below 0.8 x ${before}`);
   v = await plantView(page);
   assertPlantView(v, L, "feedback on, later");
-  // The README's figure (docs/figures/plant-feedback.png) is this screenshot, copied by hand.
+  // The book's figure (docs/src/figures/plant-feedback.png) is this screenshot, copied by hand.
   await page.setViewportSize({ width: 1400, height: 1180 });
   await page.evaluate(() => window.scrollTo(0, 0));
   await new Promise((r) => setTimeout(r, 300));

@@ -119,7 +119,7 @@ test("a design of several sections: the backbone follows each section's pad, bar
   await page.setViewportSize({ width: 1400, height: 1320 });
   await page.evaluate(() => window.scrollTo(0, 0));
   await new Promise((r) => setTimeout(r, 300));
-  // The README's figure (docs/figures/two-section.png) is this screenshot, copied by hand.
+  // The book's figure (docs/src/figures/two-section.png) is this screenshot, copied by hand.
   await page.screenshot({ path: join(shots, "two-section.png") });
   assert.doesNotMatch(await page.$eval("main", (e) => e.innerText), /NaN|undefined/);
   // STOP still holds.

@@ -338,7 +338,7 @@ test("task space: on the two-section catheter the Cartesian mode starts at the t
   assert.deepEqual(await page.evaluate(() => window.__reachMismatch), [], "the out-of-reach message shown exactly while clip has tip_unreachable");
   assert.ok(await page.evaluate(() => window.__reachSeen) > 20, "the watcher saw the panel");
   await assertViewsStill(page, "keys, the clutch, a gamepad, a target out of reach and back");
-  // The README's figure (docs/figures/task-space.png) is this screenshot, copied by hand: the
+  // The book's figure (docs/src/figures/task-space.png) is this screenshot, copied by hand: the
   // page down to the Task space panel's bottom.
   await page.setViewportSize({ width: 1400, height: 1600 });
   await page.evaluate(() => window.scrollTo(0, 0));

@@ -11,7 +11,7 @@
 //! Every loop is bounded in time.
 //!
 //! `cargo test --release --test server -- hostile:: --ignored --nocapture` runs the long
-//! versions (a 60 s ping flood) and prints the figures for the README.
+//! versions (a 60 s ping flood) and prints the figures for the book (docs/src/reliability.md).
 
 use crate::common::*;
 use crate::support::*;

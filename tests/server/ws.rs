@@ -33,7 +33,7 @@ async fn observer_gets_hello_then_telemetry_at_telemetry_hz() {
     }
     let rate = n as f64 / start.elapsed().as_secs_f64();
     assert!((24.0..=36.0).contains(&rate), "telemetry at {rate:.1} Hz, expected 30 +- 20 %");
-    // The documented telemetry shape (README, API).
+    // The documented telemetry shape (docs/src/api.md).
     for key in [
         "t",
         "seq",
