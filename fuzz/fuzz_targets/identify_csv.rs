@@ -3,7 +3,7 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use tendon_teleop::cli::identify::{fit, parse_csv};
+use tendon_teleop::lab::identify::{fit, parse_csv};
 
 fuzz_target!(|data: &[u8]| {
     let Ok(text) = std::str::from_utf8(data) else { return };
