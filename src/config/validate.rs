@@ -663,17 +663,7 @@ mod tests {
 
     /// The default document as JSON with the value at dotted `path` set to `v`.
     fn with(path: &str, v: Value) -> String {
-        let mut d = serde_json::to_value(Config::default_config()).unwrap();
-        let mut p = &mut d;
-        let keys: Vec<&str> = path.split('.').collect();
-        for k in &keys[..keys.len() - 1] {
-            p = match k.parse::<usize>() {
-                Ok(i) => &mut p[i],
-                Err(_) => &mut p[*k],
-            };
-        }
-        p[keys[keys.len() - 1]] = v;
-        d.to_string()
+        set(&serde_json::to_value(Config::default_config()).unwrap(), path, v)
     }
 
     fn paths(doc: &str) -> Vec<String> {
