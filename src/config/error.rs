@@ -5,7 +5,8 @@ use serde::Serialize;
 use std::fmt;
 
 /// One problem with a configuration, named by its key path.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, schemars::JsonSchema)]
+#[schemars(extend("additionalProperties" = false))]
 pub struct ConfigIssue {
     /// Key path of the bad value, e.g. `manipulator.tendons[1].stiffness`.
     pub path: String,

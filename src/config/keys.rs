@@ -138,7 +138,38 @@ const fn same_as(key: Key, path: &'static str, absent: Absent, doc: &'static str
     Key { path, unit: key.unit, kind: key.kind, absent, doc }
 }
 
+/// The keys a running server cannot change: `PUT /api/config` refuses a change of any of
+/// them (409, naming it), and a restart with the new file applies it. The listening
+/// socket, the client limit and the recordings' directory; the bus and its bit rate; the
+/// simulated drives' limits and every `simulation` key; and what the enabled drives and the
+/// operator's commands are shaped by: the tendons, their drives' node ids, the sections and
+/// where each tendon ends, the control rate. Every other key applies at the next control
+/// cycle.
+pub const RESTART_ONLY: &[&str] = &[
+    "manipulator.sections",
+    "manipulator.tendons",
+    "manipulator.tendons[].node_id",
+    "manipulator.tendons[].section",
+    "manipulator.tendons[].bus",
+    "drive.max_velocity",
+    "drive.max_acceleration",
+    "controller.rate_hz",
+    "can.backend",
+    "can.interface",
+    "can.interfaces",
+    "can.bitrate",
+    "server.bind",
+    "server.max_clients",
+    "server.recordings_dir",
+];
+
 impl Key {
+    /// True when a running server takes a change of it (at the next cycle); false when
+    /// the change needs a restart ([`RESTART_ONLY`], every `simulation` key).
+    pub fn applies_live(&self) -> bool {
+        !(RESTART_ONLY.contains(&self.path) || self.path.starts_with("simulation."))
+    }
+
     /// The range [lo, hi] of a number key (a compile-time error in a constant of any other kind).
     pub const fn range(&self) -> (f64, f64) {
         match self.kind {

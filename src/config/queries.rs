@@ -97,3 +97,36 @@ impl Config {
         self.manipulator.tendons.iter().enumerate().map(|(i, t)| (t.node_id, self.bus_of(i))).collect()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::keys::RESTART_ONLY;
+
+    /// Every key a running server refuses to change is marked `restart` in the table of
+    /// keys (and so in the reference's "applies" column).
+    #[test]
+    fn the_keys_refused_while_running_are_the_tables_restart_keys() {
+        let running = Config::default_config();
+        let mut c = running.clone();
+        c.server.bind = "127.0.0.1:1".into();
+        c.server.max_clients += 1;
+        c.server.recordings_dir = "elsewhere".into();
+        c.can.backend = crate::config::CanBackend::Socketcan;
+        c.can.interface = Some("can9".into());
+        c.can.interfaces = Some(vec!["can8".into()]);
+        c.can.bitrate /= 2;
+        c.drive.max_velocity *= 2.0;
+        c.drive.max_acceleration *= 2.0;
+        c.simulation.friction += 1.0;
+        c.manipulator.tendons[0].bus = Some(1);
+        let changed = c.restart_only_changes(&running);
+        assert_eq!(changed.len(), 11, "{changed:?}");
+        for k in changed {
+            assert!(RESTART_ONLY.contains(&k) || k == "simulation", "{k} is refused but not in RESTART_ONLY");
+        }
+        assert!(
+            crate::config::keys::KEYS.iter().filter(|k| k.path.starts_with("simulation.")).all(|k| !k.applies_live())
+        );
+    }
+}

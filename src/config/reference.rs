@@ -95,13 +95,150 @@ pub fn markdown() -> String {
          key `GET /api/config` returns.\n\n\
          This page is generated from the table in `src/config/keys.rs` (`tendon-teleop config-keys`), the\n\
          one the validation, the defaults and the dashboard (`GET /api/config/keys`) read.\n\n\
-         | key | unit | values | left out | what it is |\n\
-         |---|---|---|---|---|\n",
+         *Applies*: `live`, a change by `PUT /api/config` takes effect at the next control cycle (the\n\
+         tendon targets move to it at `controller.max_tendon_speed`, never in a jump); `restart`, a\n\
+         running server refuses the change (409, naming the key) and a restart with the new file applies\n\
+         it. A tendon's `position` changes live, but not from a number (planar) to a pair (spatial).\n\n\
+         | key | unit | values | left out | applies | what it is |\n\
+         |---|---|---|---|---|---|\n",
     );
     for k in KEYS {
-        s.push_str(&format!("| `{}` | {} | {} | {} | {} |\n", k.path, k.unit, k.range_text(), k.default_text(), k.doc));
+        let applies = if k.applies_live() { "live" } else { "restart" };
+        s.push_str(&format!(
+            "| `{}` | {} | {} | {} | {applies} | {} |\n",
+            k.path,
+            k.unit,
+            k.range_text(),
+            k.default_text(),
+            k.doc
+        ));
     }
     s
+}
+
+/// The configuration document (`GET /api/config`, the body of `PUT /api/config`) as a
+/// JSON Schema, from the same table: each key's type and range, its unit and line of doc
+/// as its description, no key outside the table. A key a file may leave out may be absent
+/// (the document the server answers has every key whose default is fixed).
+pub fn json_schema() -> serde_json::Value {
+    use serde_json::{Map, Value as J, json};
+    let mut root = json!({
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "configuration",
+        "description": "The configuration: the TOML file's keys and nesting, as JSON. Units and ranges are the \
+                        table's (the book's configuration keys).",
+        "type": "object",
+        "additionalProperties": false,
+        "required": ["manipulator", "drive", "controller", "can", "server"],
+        "properties": {},
+    });
+    // The object (a table, or a list's element) a path's parent names, made on the way.
+    fn table<'a>(mut node: &'a mut J, parts: &[&str]) -> &'a mut J {
+        for p in parts {
+            let (name, list) = match p.strip_suffix("[]") {
+                Some(n) => (n, true),
+                None => (*p, false),
+            };
+            let props = node["properties"].as_object_mut().expect("a table has properties");
+            let child = props
+                .entry(name.to_string())
+                .or_insert_with(|| json!({"type": "object", "additionalProperties": false, "properties": {}}));
+            node = if list { &mut child["items"] } else { child };
+            if node.is_null() {
+                *node = json!({"type": "object", "additionalProperties": false, "properties": {}});
+            }
+        }
+        node
+    }
+    for k in KEYS {
+        let mut parts: Vec<&str> = k.path.split('.').collect();
+        let last = parts.pop().expect("a path has a key");
+        let mut s = key_schema(k);
+        let unit = if k.unit == "-" { String::new() } else { format!(" [{}]", k.unit) };
+        let desc = format!("{}{unit}; {}", k.doc, k.range_text());
+        let parent = table(&mut root, &parts);
+        let props = parent["properties"].as_object_mut().expect("a table has properties");
+        if let Some((name, i)) = last.strip_suffix(']').and_then(|l| l.split_once('[')) {
+            // One component of a pair: `name[0]`, `name[1]`.
+            let i: usize = i.parse().expect("a component index");
+            s["description"] = J::String(desc);
+            let pair = props.entry(name.to_string()).or_insert_with(
+                || json!({"type": "array", "minItems": 2, "maxItems": 2, "prefixItems": [true, true], "items": false}),
+            );
+            pair["prefixItems"][i] = s;
+            continue;
+        }
+        s["description"] = J::String(desc);
+        if last == "position" {
+            // A planar offset, or [x, y] in a spatial design: each coordinate in the range.
+            let c = s.clone();
+            s = json!({"description": c["description"], "oneOf": [
+                {"type": c["type"], "minimum": c["minimum"], "maximum": c["maximum"]},
+                {"type": "array", "minItems": 2, "maxItems": 2,
+                 "items": {"type": c["type"], "minimum": c["minimum"], "maximum": c["maximum"]}},
+            ]});
+        }
+        match props.get_mut(last) {
+            // A list of tables made by one of its keys (`sections[].name`) before the list's own row.
+            Some(existing) => {
+                let mut merged: Map<String, J> = s.as_object().cloned().unwrap_or_default();
+                for (key, v) in existing.as_object().cloned().unwrap_or_default() {
+                    merged.entry(key).or_insert(v);
+                }
+                *existing = J::Object(merged);
+            }
+            None => {
+                props.insert(last.to_string(), s);
+            }
+        }
+        if k.absent == Absent::Required && !(parts == ["manipulator"] && last != "tendons") {
+            let req = parent.as_object_mut().expect("a table").entry("required").or_insert_with(|| json!([]));
+            req.as_array_mut().expect("required is a list").push(J::String(last.to_string()));
+        }
+    }
+    // One section's four scalars, or the sections: never both, one of them always.
+    let scalars = ["bending_stiffness", "axial_stiffness", "bending_length", "axial_length"];
+    root["properties"]["manipulator"]["oneOf"] = json!([{"required": scalars}, {"required": ["sections"]}]);
+    root
+}
+
+/// One key's value as a JSON Schema: type and range.
+fn key_schema(k: &Key) -> serde_json::Value {
+    use serde_json::json;
+    match k.kind {
+        Kind::Float { lo, hi, open, word } => {
+            let mut n = json!({"type": "number", "minimum": lo});
+            n[if open { "exclusiveMaximum" } else { "maximum" }] = json!(hi);
+            match word {
+                Some(w) => json!({"oneOf": [n, {"const": w}]}),
+                None => n,
+            }
+        }
+        Kind::Int { lo, hi } => json!({"type": "integer", "minimum": lo, "maximum": hi}),
+        Kind::Natural => json!({"type": "integer", "minimum": 0}),
+        Kind::Sign => json!({"enum": [1, -1]}),
+        Kind::Choice(words) => json!({"enum": words}),
+        Kind::Bool => json!({"type": "boolean"}),
+        Kind::Text { max_bytes } => {
+            let mut s = json!({"type": "string", "minLength": 1});
+            if let Some(b) = max_bytes {
+                s["maxLength"] = json!(b);
+            }
+            s
+        }
+        Kind::Texts { min, max, max_bytes } => {
+            let mut item = json!({"type": "string", "minLength": 1});
+            if let Some(b) = max_bytes {
+                item["maxLength"] = json!(b);
+            }
+            let mut s = json!({"type": "array", "items": item, "minItems": min});
+            if let Some(m) = max {
+                s["maxItems"] = json!(m);
+            }
+            s
+        }
+        Kind::Tables { min, max } => json!({"type": "array", "minItems": min, "maxItems": max}),
+    }
 }
 
 #[cfg(test)]

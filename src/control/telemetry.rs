@@ -185,6 +185,7 @@ impl Telemetry {
             tip_measured: self.tip_measured,
             clutch: if self.clutch_out { "out" } else { "engaged" },
             tip_clipped: self.tip_clipped,
+            recording: None,
         };
         serde_json::to_value(msg).expect("telemetry serialises")
     }

@@ -74,10 +74,12 @@ pub enum RecordError {
 }
 
 /// The state `GET /api/recording` shows.
-#[derive(Debug, Clone, Serialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, PartialEq, schemars::JsonSchema)]
+#[schemars(title = "recording", extend("additionalProperties" = false))]
 pub struct RecordingStatus {
     /// `"off"`, `"starting"` (creating the file), `"recording"`, `"stopping"` (writing the
     /// index and summary), or `"failed"` (the last recording stopped on an error).
+    #[schemars(extend("enum" = ["off", "starting", "recording", "stopping", "failed"]))]
     pub state: &'static str,
     /// The file being (or last) written.
     pub path: Option<String>,

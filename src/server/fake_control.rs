@@ -5,7 +5,7 @@
 use super::control_port::{ControlPort, LoopMetrics, SwapError};
 use crate::config::Config;
 use crate::model::{Model, Solution};
-use crate::wire::{Command, ForwardOutput, LoopJson, QJson, SensorJson, TelemetryJson};
+use crate::wire::{Command, FaultJson, ForwardOutput, LoopJson, QJson, SensorJson, TelemetryJson};
 use serde_json::Value;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
@@ -27,7 +27,8 @@ struct FakeInner {
     commands: Vec<Command>,
     stops: u64,
     resets: u64,
-    faults: Vec<String>,
+    /// Each raised fault: its name, drive node id, code and the cycle it was raised in.
+    faults: Vec<(&'static str, u8, u32, u64)>,
     fault_count: u64,
     swaps: u64,
 }
@@ -113,11 +114,13 @@ impl FakeControl {
         self.lock().swaps
     }
 
-    /// Raise a fault (as a drive EMCY would): the state becomes `fault` until a reset.
-    pub fn inject_fault(&self, name: &str) {
+    /// Raise the fault `name` (`emcy`, `following_error`, ...) of drive `node` with `code`,
+    /// as the drive would: the state becomes `fault` until a reset.
+    pub fn inject_fault(&self, name: &'static str, node: u8, code: u32) {
         let mut g = self.lock();
         g.state = FakeState::Fault;
-        g.faults.push(name.to_string());
+        let seq = g.seq;
+        g.faults.push((name, node, code, seq));
         g.fault_count += 1;
     }
 }
@@ -175,7 +178,17 @@ impl ControlPort for FakeControl {
             counts_cmd: s.counts(),
             counts_actual: s.counts(),
             measured: ForwardOutput { q: QJson::from(&fwd.q), tensions: &fwd.tensions[..], slack: &fwd.slack[..n] },
-            faults: &g.faults,
+            faults: g
+                .faults
+                .iter()
+                .map(|&(name, node, code, seq)| FaultJson {
+                    name,
+                    node,
+                    tendon: g.cfg.manipulator.tendons.iter().find(|t| t.node_id == node).map(|t| t.name.as_str()),
+                    code,
+                    seq,
+                })
+                .collect::<Vec<_>>(),
             command_error: None,
             loop_: LoopJson { rate_hz: g.cfg.controller.rate_hz, jitter_p99_us: 0.0, overruns: 0 },
             feedback: g.cfg.controller.feedback.name(),
@@ -195,6 +208,7 @@ impl ControlPort for FakeControl {
             tip_measured: crate::model::tip(&g.model.man, &fwd.q),
             clutch: "engaged",
             tip_clipped: 0,
+            recording: None,
         };
         serde_json::to_value(msg).expect("telemetry serialises")
     }

@@ -199,7 +199,8 @@ impl ControlPort for LiveControl {
 /// (the path and the counters in full are `GET /api/recording`'s, with the token).
 fn recording_brief(r: &Recorder) -> Value {
     let s = r.status();
-    serde_json::json!({"state": s.state, "bytes": s.bytes, "seconds": s.seconds, "dropped": s.dropped})
+    let brief = crate::wire::RecordingBrief { state: s.state, bytes: s.bytes, seconds: s.seconds, dropped: s.dropped };
+    serde_json::to_value(brief).expect("a recording brief serialises")
 }
 
 #[cfg(test)]

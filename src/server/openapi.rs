@@ -1,6 +1,8 @@
 //! The REST API as an OpenAPI 3 document, generated from the handlers' `#[utoipa::path]`
-//! annotations ([`super::rest`], [`super::ws`]) and served at `GET /api/openapi.json`.
-//! `tests/server/rest.rs` checks that it lists every route of [`super::router`].
+//! annotations (the server's `rest` and `ws` modules), its bodies' schemas from the wire
+//! types ([`super::schemas`]), and served at `GET /api/openapi.json` (and committed as
+//! `docs/schema/openapi.json`). `tests/server/rest.rs` checks that it lists every route of
+//! the router.
 
 use super::{rest, ws};
 use axum::response::{IntoResponse, Response};
@@ -51,9 +53,11 @@ impl Modify for Bearer {
     }
 }
 
-/// The document.
-pub(super) fn document() -> utoipa::openapi::OpenApi {
-    ApiDoc::openapi()
+/// The document, as JSON.
+pub fn document() -> serde_json::Value {
+    let mut doc = serde_json::to_value(ApiDoc::openapi()).expect("the OpenAPI document serialises");
+    super::schemas::add_bodies(&mut doc);
+    doc
 }
 
 /// `GET /api/openapi.json`: this API as an OpenAPI 3 document.

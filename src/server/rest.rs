@@ -366,11 +366,9 @@ pub(super) async fn get_workspace(State(state): State<AppState>) -> Result<Respo
     let points = tokio::task::spawn_blocking(move || crate::model::workspace(&mut model, WORKSPACE_SAMPLES))
         .await
         .map_err(|e| ApiError::Unprocessable(format!("the workspace could not be sampled: {e}")))?;
-    let v = serde_json::json!({
-        "points": points,
-        "spatial": cfg.is_spatial(),
-        "sections": cfg.n_sections(),
-    });
+    let v =
+        serde_json::to_value(crate::wire::Workspace { points, spatial: cfg.is_spatial(), sections: cfg.n_sections() })
+            .expect("a workspace serialises");
     *CACHE.lock().unwrap_or_else(|e| e.into_inner()) = Some(((*cfg).clone(), v.clone()));
     Ok(axum::Json(v).into_response())
 }

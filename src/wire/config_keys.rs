@@ -3,11 +3,13 @@
 //! the dashboard takes each key's unit, range and default from the server.
 
 use crate::config::keys::{self, Absent, KEYS, Key, Kind};
+use schemars::JsonSchema;
 use serde::Serialize;
 use serde_json::{Value, json};
 
 /// `{"keys": [...]}`: every key of the configuration.
-#[derive(Serialize)]
+#[derive(Serialize, JsonSchema)]
+#[schemars(title = "config keys", extend("additionalProperties" = false))]
 pub struct ConfigKeys {
     /// One entry per key, in the order of the document.
     pub keys: Vec<KeyJson>,
@@ -22,7 +24,8 @@ impl ConfigKeys {
 
 /// One key: what `docs/src/config-keys.md` says of it, and its bounds as numbers. Every entry
 /// has every field; one that does not apply to the key's kind is null.
-#[derive(Serialize)]
+#[derive(Serialize, JsonSchema)]
+#[schemars(extend("additionalProperties" = false))]
 pub struct KeyJson {
     /// Its path (`controller.max_tip_step`; `manipulator.tendons[].stiffness` for every
     /// tendon; `controller.feedback_limit[0]` for a component).
@@ -57,6 +60,9 @@ pub struct KeyJson {
     pub left_out: String,
     /// What it is, in one line.
     pub doc: &'static str,
+    /// True when a running server takes a change of it at the next cycle; false when the
+    /// change needs a restart (`PUT /api/config` refuses it with 409).
+    pub live: bool,
 }
 
 impl From<&Key> for KeyJson {
@@ -86,6 +92,7 @@ impl From<&Key> for KeyJson {
             values: k.range_text(),
             left_out: k.default_text(),
             doc: k.doc,
+            live: k.applies_live(),
         };
         match k.kind {
             Kind::Float { lo, hi, open, word } => {

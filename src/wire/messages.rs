@@ -1,15 +1,19 @@
 //! The server's session messages (`hello`, auth replies, errors, `lease_lost`), its REST
 //! bodies (errors, the feasible region of `GET /api/feasibility`) and the `bench loop` report.
 
+use schemars::JsonSchema;
 use serde::Serialize;
 
 /// `{"type": "hello", ...}`: the first message on every WebSocket.
-#[derive(Serialize)]
+#[derive(Serialize, JsonSchema)]
+#[schemars(title = "hello", extend("additionalProperties" = false))]
 pub struct Hello<'a> {
     /// Always `"hello"`.
     #[serde(rename = "type")]
+    #[schemars(extend("const" = "hello"))]
     pub kind: &'static str,
     /// Always `"observer"`: authenticate to operate.
+    #[schemars(extend("const" = "observer"))]
     pub role: &'static str,
     /// Tendon names, in tendon order.
     pub tendons: Vec<&'a str>,
@@ -22,14 +26,18 @@ pub struct Hello<'a> {
 }
 
 /// `{"type": "auth", "ok": ..., "role": ...}`: the answer to an auth message.
-#[derive(Clone, Copy, Serialize)]
+#[derive(Clone, Copy, Serialize, JsonSchema)]
+#[schemars(title = "auth reply", extend("additionalProperties" = false))]
 pub struct AuthReply {
     /// Always `"auth"`.
     #[serde(rename = "type")]
+    #[schemars(extend("const" = "auth"))]
     pub kind: &'static str,
     /// The token was accepted.
     pub ok: bool,
-    /// `"operator"` or `"observer"`.
+    /// `"operator"` (the lease is this connection's), `"sensor"` (a shape sensor session)
+    /// or `"observer"` (the token was refused).
+    #[schemars(extend("enum" = ["operator", "observer", "sensor"]))]
     pub role: &'static str,
 }
 
@@ -41,16 +49,34 @@ impl AuthReply {
 }
 
 /// `{"type": "error", "code": ..., "message": ...}` on the WebSocket.
-#[derive(Serialize)]
+#[derive(Serialize, JsonSchema)]
+#[schemars(title = "error", extend("additionalProperties" = false))]
 pub struct ErrorMsg<'a> {
     /// Always `"error"`.
     #[serde(rename = "type")]
+    #[schemars(extend("const" = "error"))]
     pub kind: &'static str,
-    /// `bad_request`, `not_operator`, `lease_held`, `rate_limited`, ...
+    /// `bad_request`, `not_operator`, `lease_held`, `rate_limited`, `tip_delta_clipped`, ...
+    #[schemars(extend("enum" = ERROR_CODES))]
     pub code: &'a str,
     /// What was wrong, for people.
     pub message: &'a str,
 }
+
+/// Every `code` an `error` message carries.
+pub const ERROR_CODES: [&str; 11] = [
+    "bad_request",
+    "not_operator",
+    "lease_held",
+    "bad_token",
+    "rate_limited",
+    "stopped",
+    "tip_delta_clipped",
+    "sensor_disabled",
+    "sensor_held",
+    "no_sensor",
+    "not_sensor",
+];
 
 impl<'a> ErrorMsg<'a> {
     /// An error with this code and message.
@@ -60,12 +86,15 @@ impl<'a> ErrorMsg<'a> {
 }
 
 /// `{"type": "lease_lost", ...}`: sent to an operator another one took the lease from.
-#[derive(Clone, Copy, Serialize)]
+#[derive(Clone, Copy, Serialize, JsonSchema)]
+#[schemars(title = "lease_lost", extend("additionalProperties" = false))]
 pub struct LeaseLost {
     /// Always `"lease_lost"`.
     #[serde(rename = "type")]
+    #[schemars(extend("const" = "lease_lost"))]
     pub kind: &'static str,
     /// Always `"observer"`.
+    #[schemars(extend("const" = "observer"))]
     pub role: &'static str,
     /// What happened, for people.
     pub message: &'static str,
@@ -83,12 +112,15 @@ impl LeaseLost {
 /// `{"type": "stopped", "by": "token"}`: the answer to a `stop` that carried the right
 /// operator token from a connection that does not hold the lease (anyone with the token
 /// may stop; the controller holds).
-#[derive(Clone, Copy, Serialize)]
+#[derive(Clone, Copy, Serialize, JsonSchema)]
+#[schemars(title = "stopped", extend("additionalProperties" = false))]
 pub struct Stopped {
     /// Always `"stopped"`.
     #[serde(rename = "type")]
+    #[schemars(extend("const" = "stopped"))]
     pub kind: &'static str,
     /// How the stop was authorised: always `"token"`.
+    #[schemars(extend("const" = "token"))]
     pub by: &'static str,
 }
 
@@ -99,7 +131,8 @@ impl Stopped {
 
 /// A REST error body: `{"error": "..."}`, with `"issues"` (key path and message each) on
 /// an invalid configuration.
-#[derive(Serialize)]
+#[derive(Serialize, JsonSchema)]
+#[schemars(title = "REST error", extend("additionalProperties" = false))]
 pub struct ErrorBody<'a, I: Serialize> {
     /// What was wrong.
     pub error: &'a str,
@@ -110,7 +143,8 @@ pub struct ErrorBody<'a, I: Serialize> {
 
 /// The answer of a `PUT /api/config` the server took: the configuration now in force, and
 /// whether the change was written back to the configuration file (`server.persist_config`).
-#[derive(Serialize)]
+#[derive(Serialize, JsonSchema)]
+#[schemars(title = "config saved", extend("additionalProperties" = false))]
 pub struct ConfigSaved<'a, C: Serialize> {
     /// The configuration in force.
     pub config: &'a C,
@@ -122,7 +156,7 @@ pub struct ConfigSaved<'a, C: Serialize> {
 }
 
 /// What every feasibility answer carries.
-#[derive(Clone, Copy, Serialize)]
+#[derive(Clone, Copy, Serialize, JsonSchema)]
 pub struct FeasibilityLimits {
     /// `controller.max_curvature` [1/m].
     pub max_curvature: f64,
@@ -135,9 +169,11 @@ pub struct FeasibilityLimits {
 /// `GET /api/feasibility` of a planar design: per sampled kappa [1/m], the strain range
 /// that tensions within the floor can hold (eq. 33 generalised, Fig. 10); `eps_max` null =
 /// unbounded, both null = not producible.
-#[derive(Serialize)]
+#[derive(Serialize, JsonSchema)]
+#[schemars(title = "planar feasibility", extend("additionalProperties" = false))]
 pub struct PlanarFeasibility {
     /// Always false.
+    #[schemars(extend("const" = false))]
     pub spatial: bool,
     /// Sampled curvatures [1/m], from -max to +max.
     pub kappa: Vec<f64>,
@@ -153,7 +189,8 @@ pub struct PlanarFeasibility {
 }
 
 /// One direction of a spatial design's feasible region.
-#[derive(Serialize)]
+#[derive(Serialize, JsonSchema)]
+#[schemars(extend("additionalProperties" = false))]
 pub struct FeasibilityDirection {
     /// Direction of the curvature vector from the x axis \[deg\].
     pub angle_deg: f64,
@@ -169,9 +206,11 @@ pub struct FeasibilityDirection {
 
 /// `GET /api/feasibility` of a spatial design: sampled directions, each over the same
 /// curvature magnitudes.
-#[derive(Serialize)]
+#[derive(Serialize, JsonSchema)]
+#[schemars(title = "spatial feasibility", extend("additionalProperties" = false))]
 pub struct SpatialFeasibility {
     /// Always true.
+    #[schemars(extend("const" = true))]
     pub spatial: bool,
     /// Sampled curvature magnitudes [1/m], from 0 to max.
     pub kappa: Vec<f64>,
@@ -180,6 +219,50 @@ pub struct SpatialFeasibility {
     /// The limits of the region.
     #[serde(flatten)]
     pub limits: FeasibilityLimits,
+}
+
+/// One section's feasible region: planar or spatial, as the design is.
+#[derive(Serialize, JsonSchema)]
+#[serde(untagged)]
+pub enum SectionFeasibility {
+    /// A planar design's.
+    Planar(PlanarFeasibility),
+    /// A spatial design's.
+    Spatial(SpatialFeasibility),
+}
+
+/// `GET /api/feasibility` of a design of several sections: each section's own region,
+/// base first.
+#[derive(Serialize, JsonSchema)]
+#[schemars(title = "sections feasibility", extend("additionalProperties" = false))]
+pub struct SectionsFeasibility {
+    /// The design is spatial.
+    pub spatial: bool,
+    /// Each section's region, base first.
+    pub sections: Vec<SectionFeasibility>,
+}
+
+/// The body of `GET /api/feasibility`: one section's region, or every section's.
+#[derive(Serialize, JsonSchema)]
+#[serde(untagged)]
+#[schemars(title = "feasibility")]
+pub enum Feasibility {
+    /// A design of one section.
+    One(SectionFeasibility),
+    /// A design of several.
+    Sections(SectionsFeasibility),
+}
+
+/// `GET /api/workspace`: sampled reachable tip positions for plotting.
+#[derive(Clone, Serialize, JsonSchema)]
+#[schemars(title = "workspace", extend("additionalProperties" = false))]
+pub struct Workspace {
+    /// Tip positions `[x, y, z]` \[m\] in the base frame (z along the straight manipulator).
+    pub points: Vec<[f64; 3]>,
+    /// The design is spatial (else every point has y = 0).
+    pub spatial: bool,
+    /// Sections of the design.
+    pub sections: usize,
 }
 
 /// Percentiles of a timing \[us\].

@@ -12,6 +12,7 @@ mod command;
 mod config_keys;
 mod messages;
 mod output;
+pub mod schema;
 mod sensor;
 mod telemetry;
 
@@ -21,33 +22,38 @@ pub use command::{
 };
 pub use config_keys::{ConfigKeys, KeyJson};
 pub use messages::{
-    AuthReply, ConfigSaved, ErrorBody, ErrorMsg, FeasibilityDirection, FeasibilityLimits, Hello, LeaseLost, LoopReport,
-    Percentiles as PercentilesJson, PlanarFeasibility, RecordingCost, SpatialFeasibility, Stopped,
+    AuthReply, ConfigSaved, ERROR_CODES, ErrorBody, ErrorMsg, Feasibility, FeasibilityDirection, FeasibilityLimits,
+    Hello, LeaseLost, LoopReport, Percentiles as PercentilesJson, PlanarFeasibility, RecordingCost, SectionFeasibility,
+    SectionsFeasibility, SpatialFeasibility, Stopped, Workspace,
 };
 pub use output::{ForwardOutput, LineError, SolveLineError, SolveOutput, requested_resolver, solve_line, solve_object};
 pub use sensor::parse_sensor;
-pub use telemetry::{CommandErrorJson, FaultJson, LoopJson, SensorJson, TelemetryJson};
+pub use telemetry::{CommandErrorJson, FaultJson, LoopJson, RecordingBrief, SensorJson, TelemetryJson};
 
 use crate::model::Q;
+use schemars::JsonSchema;
 use serde::Serialize;
 use serde_json::Value;
 
 /// One section's q as JSON: planar `{"kappa": k, "eps": e}`, spatial `{"kappa": [kx, ky], "eps": e}`.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, JsonSchema)]
+#[schemars(extend("additionalProperties" = false))]
 pub struct SectionQJson {
     /// Curvature [1/m]: a number (planar) or `[kappa_x, kappa_y]` (spatial).
+    #[schemars(schema_with = "kappa_schema")]
     pub kappa: Value,
     /// Axial strain [-], compression positive.
     pub eps: f64,
 }
 
 /// q as JSON: one section as [`SectionQJson`]; several as `{"sections": [...]}`, base first.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, JsonSchema)]
 #[serde(untagged)]
 pub enum QJson {
     /// One section.
     One(SectionQJson),
     /// Several sections, base first.
+    #[schemars(extend("additionalProperties" = false))]
     Sections {
         /// Each section's q.
         sections: Vec<SectionQJson>,
@@ -67,6 +73,18 @@ impl From<&Q> for QJson {
             QJson::Sections { sections: (0..q.k).map(|j| one(&q.section(j, sm))).collect() }
         }
     }
+}
+
+/// A section's `kappa` \[1/m\] as a JSON Schema: a number (planar design) or
+/// `[kappa_x, kappa_y]` (spatial), each component within [`MAX_KAPPA`].
+pub fn kappa_schema(_: &mut schemars::SchemaGenerator) -> schemars::Schema {
+    let component = schemars::json_schema!({"type": "number", "minimum": -MAX_KAPPA, "maximum": MAX_KAPPA});
+    schemars::json_schema!({
+        "oneOf": [
+            component,
+            {"type": "array", "items": component, "minItems": 2, "maxItems": 2},
+        ]
+    })
 }
 
 /// A section's `kappa` in the design's shape: `(kappa_x, Some(kappa_y))` of a spatial

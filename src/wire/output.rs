@@ -5,11 +5,13 @@ use super::QJson;
 use super::command::{ParseError, parse_command, parse_object};
 use crate::config::ResolverKind;
 use crate::model::{Model, Solution};
+use schemars::JsonSchema;
 use serde::Serialize;
 use serde_json::{Map, Value};
 
 /// The output of `solve` (and `POST /api/solve`) for one command.
-#[derive(Serialize)]
+#[derive(Serialize, JsonSchema)]
+#[schemars(title = "solve", extend("additionalProperties" = false))]
 pub struct SolveOutput<'a> {
     /// The command as given (strain defaulted).
     pub q_des: QJson,
@@ -28,6 +30,7 @@ pub struct SolveOutput<'a> {
     /// Motor targets \[counts\].
     pub counts: &'a [i32],
     /// The resolver's name.
+    #[schemars(extend("enum" = ["minimax", "min-norm", "minimax-lp", "unique"]))]
     pub resolver: &'static str,
 }
 
@@ -83,7 +86,8 @@ pub fn requested_resolver(obj: &Map<String, Value>) -> Result<Option<ResolverKin
 }
 
 /// The output of `forward` for one displacement line.
-#[derive(Serialize)]
+#[derive(Serialize, JsonSchema)]
+#[schemars(extend("additionalProperties" = false))]
 pub struct ForwardOutput<'a> {
     /// The configuration the displacements produce.
     pub q: QJson,

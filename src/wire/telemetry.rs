@@ -2,19 +2,23 @@
 //! `play`'s output lines). Built on the reader's side, never on the real-time thread.
 
 use super::{ForwardOutput, QJson};
+use schemars::JsonSchema;
 use serde::Serialize;
 
 /// `{"type": "telemetry", ...}`: one snapshot of the controller.
-#[derive(Serialize)]
+#[derive(Serialize, JsonSchema)]
+#[schemars(title = "telemetry", extend("additionalProperties" = false))]
 pub struct TelemetryJson<'a, F: Serialize> {
     /// Always `"telemetry"`.
     #[serde(rename = "type")]
+    #[schemars(extend("const" = "telemetry"))]
     pub kind: &'static str,
     /// Time since the controller started \[s\].
     pub t: f64,
     /// Cycle number.
     pub seq: u64,
     /// `init`, `enabling`, `holding`, `running`, `fault` or `stopped`.
+    #[schemars(extend("enum" = ["init", "enabling", "holding", "running", "fault", "stopped"]))]
     pub state: &'static str,
     /// The latest command's configuration.
     pub q_des: QJson,
@@ -41,6 +45,7 @@ pub struct TelemetryJson<'a, F: Serialize> {
     #[serde(rename = "loop")]
     pub loop_: LoopJson,
     /// The outer loop on the shape sensor: `"off"` or `"integral"`.
+    #[schemars(extend("enum" = ["off", "integral"]))]
     pub feedback: &'static str,
     /// The correction feedback adds to the operator's filtered q, in q's shape (null when
     /// feedback is off).
@@ -56,18 +61,41 @@ pub struct TelemetryJson<'a, F: Serialize> {
     /// The tip of `measured.q` \[m\].
     pub tip_measured: [f64; 3],
     /// The operator's clutch: `"engaged"` or `"out"` (tip deltas move nothing).
+    #[schemars(extend("enum" = ["engaged", "out"]))]
     pub clutch: &'static str,
     /// Tip deltas clipped to `controller.max_tip_step` so far.
     pub tip_clipped: u64,
+    /// The recording, when the controller can record (the server's; not `play`'s).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub recording: Option<RecordingBrief>,
+}
+
+/// `recording` in telemetry: the recording's state, size and duration (the path and the
+/// counters in full are `GET /api/recording`'s, with the token).
+#[derive(Serialize, JsonSchema)]
+#[schemars(extend("additionalProperties" = false))]
+pub struct RecordingBrief {
+    /// `"off"`, `"starting"`, `"recording"`, `"stopping"` or `"failed"`.
+    #[schemars(extend("enum" = ["off", "starting", "recording", "stopping", "failed"]))]
+    pub state: &'static str,
+    /// Bytes written to the file so far.
+    pub bytes: u64,
+    /// Seconds since the recording started (of the last one, when off).
+    pub seconds: f64,
+    /// Records the controller could not hand over.
+    pub dropped: u64,
 }
 
 /// `sensor`: the shape sensor's state in telemetry.
-#[derive(Serialize)]
+#[derive(Serialize, JsonSchema)]
+#[schemars(extend("additionalProperties" = false))]
 pub struct SensorJson {
     /// `"none"` (never heard), `"live"`, or `"silent"` (past `controller.sensor_timeout_ms`:
     /// the correction holds).
+    #[schemars(extend("enum" = ["none", "live", "silent"]))]
     pub state: &'static str,
     /// Where the last accepted sample came from: `"simulated"` or `"websocket"` (null: none).
+    #[schemars(extend("enum" = ["simulated", "websocket", null]))]
     pub source: Option<&'static str>,
     /// The last accepted sample's q (null: none).
     pub q: Option<QJson>,
@@ -86,7 +114,8 @@ pub struct SensorJson {
 }
 
 /// `loop`: the real-time loop's rate and timing.
-#[derive(Serialize)]
+#[derive(Serialize, JsonSchema)]
+#[schemars(extend("additionalProperties" = false))]
 pub struct LoopJson {
     /// Control rate \[Hz\].
     pub rate_hz: u32,
@@ -97,7 +126,8 @@ pub struct LoopJson {
 }
 
 /// One fault in telemetry: `{"name", "node", "tendon", "code", "seq"}`.
-#[derive(Serialize)]
+#[derive(Serialize, JsonSchema)]
+#[schemars(extend("additionalProperties" = false))]
 pub struct FaultJson<'a> {
     /// `heartbeat_lost`, `emcy`, `drive_fault`, `following_error`, `bus_error`, ...
     pub name: &'static str,
@@ -112,7 +142,8 @@ pub struct FaultJson<'a> {
 }
 
 /// `command_error`: `{"seq", "message"}`, a command the model could not take (targets held).
-#[derive(Serialize)]
+#[derive(Serialize, JsonSchema)]
+#[schemars(extend("additionalProperties" = false))]
 pub struct CommandErrorJson {
     /// The command's operator sequence number (0 when it gave none).
     pub seq: u64,

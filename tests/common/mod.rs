@@ -22,12 +22,16 @@
 //! - [`real_time`]: one `control` test at a time that runs the controller's real-time thread
 //!   in the test process;
 //! - [`Proc`]: a child process killed and reaped on drop, optionally forwarding its stderr;
-//! - [`run_binary`]: the real binary run to its end on some stdin: exit code, stdout, stderr.
+//! - [`run_binary`]: the real binary run to its end on some stdin: exit code, stdout, stderr;
+//! - [`schema`]: every message a server sends checked against `docs/schema/` (WebSocket
+//!   messages here in [`next_event`], REST bodies in the server fixture's `http`).
 //!
 //! The server fixture is `tests/common/server.rs`, which the `server` and `record` binaries
 //! include with `#[path]` as `support` (it is not a submodule here, so the other binaries do
 //! not compile it).
 #![allow(dead_code)]
+
+pub mod schema;
 
 use futures_util::StreamExt;
 use serde_json::Value;
@@ -263,7 +267,11 @@ pub async fn next_event(ws: &mut Ws) -> Seen {
             Err(_) => panic!("no message from the server within 10 s"),
             Ok(None) => return Seen::Gone("stream ended".into()),
             Ok(Some(Err(e))) => return Seen::Gone(e.to_string()),
-            Ok(Some(Ok(Message::Text(t)))) => return Seen::Json(serde_json::from_str(t.as_str()).unwrap()),
+            Ok(Some(Ok(Message::Text(t)))) => {
+                let v: Value = serde_json::from_str(t.as_str()).unwrap();
+                schema::check_ws(&v);
+                return Seen::Json(v);
+            }
             Ok(Some(Ok(Message::Close(f)))) => return Seen::Close(f.map(|f| u16::from(f.code))),
             Ok(Some(Ok(Message::Binary(_)))) => panic!("the server sent a binary frame"),
             Ok(Some(Ok(_))) => continue,

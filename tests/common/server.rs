@@ -165,7 +165,9 @@ pub async fn http(addr: SocketAddr, method: &str, path: &str, headers: &[(&str, 
     if headers.iter().any(|(k, v)| k == "transfer-encoding" && v.contains("chunked")) {
         body = dechunk(&body);
     }
-    Response { status, headers, body: String::from_utf8(body).unwrap() }
+    let r = Response { status, headers, body: String::from_utf8(body).unwrap() };
+    crate::common::schema::check_rest(method, path, r.status, r.header("content-type"), &r.body);
+    r
 }
 
 fn dechunk(mut b: &[u8]) -> Vec<u8> {

@@ -219,5 +219,20 @@ async fn restart_only_keys_are_409_and_get_keeps_the_truth() {
     let r = put(&srv, &live).await;
     assert_eq!(r.status, 200, "{}", r.body);
     assert_eq!(get(&srv).await, live);
+    // The table of keys says the same (the reference's "applies" column).
+    let table = srv.http("GET", "/api/config/keys", &[], "").await.json();
+    let applies_live = |p: &str| {
+        let k = table["keys"].as_array().unwrap().iter().find(|k| k["path"] == p);
+        k.unwrap_or_else(|| panic!("no key {p}"))["live"].as_bool().unwrap()
+    };
+    for k in groups.iter().flat_map(|(_, keys)| keys) {
+        assert!(!applies_live(k), "{k} is restart-only");
+    }
+    for k in ["controller.rate_hz", "manipulator.tendons[].node_id", "manipulator.tendons"] {
+        assert!(!applies_live(k), "{k} is restart-only");
+    }
+    for k in ["server.telemetry_hz", "server.allowed_origins", "controller.max_tension"] {
+        assert!(applies_live(k), "{k} applies live");
+    }
     srv.stop().await;
 }

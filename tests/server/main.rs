@@ -14,6 +14,7 @@ mod config_integrity;
 mod config_persist;
 mod hostile;
 mod rest;
+mod schemas;
 mod sensor;
 mod serve_e2e;
 mod task_space;

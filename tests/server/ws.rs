@@ -88,11 +88,9 @@ async fn operator_commands_and_telemetry_tensions_equal_solve() {
     assert_eq!(st["state"], "holding");
     assert_eq!(st["seq"], 17);
     // A fault holds until the operator's reset.
-    srv.fake.inject_fault("drive 2: EMCY 0x8611 following error");
-    assert_eq!(
-        telemetry_where(&mut op, |v| v["state"] == "fault").await["faults"][0],
-        "drive 2: EMCY 0x8611 following error"
-    );
+    srv.fake.inject_fault("emcy", 2, 0x8611);
+    let fault = telemetry_where(&mut op, |v| v["state"] == "fault").await["faults"][0].clone();
+    assert_eq!(fault, json!({"name": "emcy", "node": 2, "tendon": "centre", "code": 0x8611, "seq": 17}));
     send_json(&mut op, &json!({"type": "reset"})).await;
     telemetry_where(&mut op, |v| v["state"] == "holding").await;
     assert_eq!(srv.fake.reset_count(), 1);
