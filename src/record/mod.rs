@@ -79,7 +79,7 @@ pub enum RecordError {
 pub struct RecordingStatus {
     /// `"off"`, `"starting"` (creating the file), `"recording"`, `"stopping"` (writing the
     /// index and summary), or `"failed"` (the last recording stopped on an error).
-    #[schemars(extend("enum" = ["off", "starting", "recording", "stopping", "failed"]))]
+    #[schemars(extend("enum" = crate::wire::RECORDING_STATES))]
     pub state: &'static str,
     /// The file being (or last) written.
     pub path: Option<String>,

@@ -9,8 +9,9 @@ use crate::config::{Config, persist};
 use crate::model::Model;
 use crate::record::STOP_WAIT;
 use crate::wire::{
-    ConfigKeys, ConfigSaved, FeasibilityDirection, FeasibilityLimits, ParseError, PlanarFeasibility, SolveOutput,
-    SpatialFeasibility, parse_object, requested_resolver, solve_object,
+    ConfigKeys, ConfigSaved, Feasibility, FeasibilityDirection, FeasibilityLimits, ParseError, PlanarFeasibility,
+    SectionFeasibility, SectionsFeasibility, SolveOutput, SpatialFeasibility, parse_object, requested_resolver,
+    solve_object,
 };
 use axum::body::Body;
 use axum::extract::State;
@@ -330,7 +331,7 @@ pub(super) async fn get_feasibility(State(state): State<AppState>) -> Result<Res
         min_tension: cfg.controller.min_tension,
     };
     // Several sections: each section's own region (see `SectionView`).
-    let mut sections: Vec<Value> = model
+    let mut sections: Vec<SectionFeasibility> = model
         .sections()
         .iter()
         .map(|s| {
@@ -338,10 +339,12 @@ pub(super) async fn get_feasibility(State(state): State<AppState>) -> Result<Res
             region(s.filter, cfg.is_spatial(), kmax, FeasibilityLimits { max_curvature: kmax, ..limits })
         })
         .collect();
-    if sections.len() == 1 {
-        return Ok(axum::Json(sections.remove(0)).into_response());
-    }
-    Ok(axum::Json(serde_json::json!({ "spatial": cfg.is_spatial(), "sections": sections })).into_response())
+    let body = if sections.len() == 1 {
+        Feasibility::One(sections.remove(0))
+    } else {
+        Feasibility::Sections(SectionsFeasibility { spatial: cfg.is_spatial(), sections })
+    };
+    Ok(axum::Json(body).into_response())
 }
 
 /// Points `GET /api/workspace` samples (each one a filter call, off the async threads).
@@ -374,7 +377,12 @@ pub(super) async fn get_workspace(State(state): State<AppState>) -> Result<Respo
 }
 
 /// The feasible region of one section's `filter` up to curvature `kmax`, as JSON.
-fn region(filter: &crate::model::filter::InputFilter, spatial: bool, kmax: f64, limits: FeasibilityLimits) -> Value {
+fn region(
+    filter: &crate::model::filter::InputFilter,
+    spatial: bool,
+    kmax: f64,
+    limits: FeasibilityLimits,
+) -> SectionFeasibility {
     let finite = |x: f64| Some(x).filter(|x| x.is_finite());
     let column = |ks: &[[f64; 2]]| -> Column {
         let r: Vec<_> = ks.iter().map(|&k| filter.eps_range(k)).collect();
@@ -384,12 +392,12 @@ fn region(filter: &crate::model::filter::InputFilter, spatial: bool, kmax: f64, 
             r.iter().map(|x| x.and_then(|(_, hi)| finite(hi))).collect(),
         )
     };
-    let body = if !spatial {
+    if !spatial {
         let kappa: Vec<f64> =
             (0..PLANAR_SAMPLES).map(|i| -kmax + 2.0 * kmax * i as f64 / (PLANAR_SAMPLES - 1) as f64).collect();
         let ks: Vec<[f64; 2]> = kappa.iter().map(|&k| [k, 0.0]).collect();
         let (producible, eps_min, eps_max) = column(&ks);
-        serde_json::to_value(PlanarFeasibility { spatial: false, kappa, producible, eps_min, eps_max, limits })
+        SectionFeasibility::Planar(PlanarFeasibility { spatial: false, kappa, producible, eps_min, eps_max, limits })
     } else {
         let kappa: Vec<f64> = (0..SPATIAL_SAMPLES).map(|i| kmax * i as f64 / (SPATIAL_SAMPLES - 1) as f64).collect();
         let directions = (0..SPATIAL_DIRECTIONS)
@@ -401,9 +409,8 @@ fn region(filter: &crate::model::filter::InputFilter, spatial: bool, kmax: f64, 
                 FeasibilityDirection { angle_deg: a.to_degrees(), direction, producible, eps_min, eps_max }
             })
             .collect();
-        serde_json::to_value(SpatialFeasibility { spatial: true, kappa, directions, limits })
-    };
-    body.expect("the feasible region serialises")
+        SectionFeasibility::Spatial(SpatialFeasibility { spatial: true, kappa, directions, limits })
+    }
 }
 
 #[utoipa::path(get, path = "/metrics", tag = "operations",

@@ -185,10 +185,8 @@ pub fn add_bodies(doc: &mut Value) {
             }
         }
     }
-    let defs = g.take_definitions(true);
-    let schemas = doc["components"]["schemas"].as_object_mut().map(std::mem::take).unwrap_or_default();
-    let mut all = schemas;
-    all.extend(defs);
+    let mut all = doc["components"]["schemas"].as_object_mut().map(std::mem::take).unwrap_or_default();
+    all.extend(g.take_definitions(true));
     doc["components"]["schemas"] = Value::Object(all);
     unescape(doc);
 }

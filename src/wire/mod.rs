@@ -28,7 +28,9 @@ pub use messages::{
 };
 pub use output::{ForwardOutput, LineError, SolveLineError, SolveOutput, requested_resolver, solve_line, solve_object};
 pub use sensor::parse_sensor;
-pub use telemetry::{CommandErrorJson, FaultJson, LoopJson, RecordingBrief, SensorJson, TelemetryJson};
+pub use telemetry::{
+    CommandErrorJson, FaultJson, LoopJson, RECORDING_STATES, RecordingBrief, SensorJson, TelemetryJson,
+};
 
 use crate::model::Q;
 use schemars::JsonSchema;

@@ -30,7 +30,7 @@ pub struct SolveOutput<'a> {
     /// Motor targets \[counts\].
     pub counts: &'a [i32],
     /// The resolver's name.
-    #[schemars(extend("enum" = ["minimax", "min-norm", "minimax-lp", "unique"]))]
+    #[schemars(extend("enum" = ResolverKind::ALL.map(ResolverKind::name)))]
     pub resolver: &'static str,
 }
 

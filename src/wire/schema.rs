@@ -280,7 +280,7 @@ pub struct SolveCurvature {
     #[schemars(range(min = EPS_RANGE.0), extend("exclusiveMaximum" = EPS_RANGE.1))]
     pub eps: Option<f64>,
     /// The resolver instead of the configured one.
-    #[schemars(extend("enum" = RESOLVERS))]
+    #[schemars(extend("enum" = resolvers_or_null()))]
     pub resolver: Option<String>,
 }
 
@@ -292,12 +292,14 @@ pub struct SolveSections {
     #[schemars(length(min = 1, max = S_MAX))]
     pub sections: Vec<SectionTarget>,
     /// The resolver instead of the configured one.
-    #[schemars(extend("enum" = RESOLVERS))]
+    #[schemars(extend("enum" = resolvers_or_null()))]
     pub resolver: Option<String>,
 }
 
-/// The resolvers a solve may name (null: the configured one).
-const RESOLVERS: [Option<&str>; 5] = [Some("minimax"), Some("min-norm"), Some("minimax-lp"), Some("unique"), None];
+/// The resolvers a solve may name, and null (the configured one).
+fn resolvers_or_null() -> Vec<Option<&'static str>> {
+    crate::config::ResolverKind::ALL.map(|r| Some(r.name())).into_iter().chain([None]).collect()
+}
 
 /// `POST /api/recording`: `{"action": "start", "path": "run.mcap"}` or `{"action": "stop"}`.
 #[derive(JsonSchema)]

@@ -70,13 +70,16 @@ pub struct TelemetryJson<'a, F: Serialize> {
     pub recording: Option<RecordingBrief>,
 }
 
+/// Every state of the recorder (`GET /api/recording`'s `state`, telemetry's `recording.state`).
+pub const RECORDING_STATES: [&str; 5] = ["off", "starting", "recording", "stopping", "failed"];
+
 /// `recording` in telemetry: the recording's state, size and duration (the path and the
 /// counters in full are `GET /api/recording`'s, with the token).
 #[derive(Serialize, JsonSchema)]
 #[schemars(extend("additionalProperties" = false))]
 pub struct RecordingBrief {
     /// `"off"`, `"starting"`, `"recording"`, `"stopping"` or `"failed"`.
-    #[schemars(extend("enum" = ["off", "starting", "recording", "stopping", "failed"]))]
+    #[schemars(extend("enum" = RECORDING_STATES))]
     pub state: &'static str,
     /// Bytes written to the file so far.
     pub bytes: u64,
