@@ -5,6 +5,7 @@
 //! - [`cia402`]: pure CANopen / CiA 402 encoding and decoding (NMT, SYNC, SDO, PDOs,
 //!   heartbeat, EMCY, statusword and controlword).
 //! - [`bus`]: the one [`CanBus`] trait, its `Copy` [`BusError`], and [`LoggedBus`].
+//! - [`od`]: the object dictionary's vocabulary and [`od::MASTER_OBJECTS`], every object the bring-up uses.
 //! - [`sdo`]: the SDO client, expedited and segmented, upload and download ([`sdo::Transfer`]).
 //! - [`multi`]: several buses behind one [`CanBus`], routed by node id ([`MultiBus`]).
 //! - [`virtual_bus`]: the in-process bus ([`VirtualBus`], one [`VirtualNode`] per node).
@@ -22,6 +23,7 @@ pub mod bus;
 pub mod cia402;
 pub mod frame;
 pub mod multi;
+pub mod od;
 pub mod sdo;
 pub mod socketcan_bus;
 pub mod timing;
