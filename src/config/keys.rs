@@ -153,11 +153,20 @@ pub const RESTART_ONLY: &[&str] = &[
     "manipulator.tendons[].bus",
     "drive.max_velocity",
     "drive.max_acceleration",
+    "drive.sdo_timeout_ms",
+    "drive.boot_timeout_ms",
+    "drive.vendor_id",
+    "drive.product_code",
+    "drive.homing",
+    "drive.homing_method",
+    "drive.homing_timeout_ms",
+    "drive.eds",
     "controller.rate_hz",
     "can.backend",
     "can.interface",
     "can.interfaces",
     "can.bitrate",
+    "can.master_node_id",
     "server.bind",
     "server.max_clients",
     "server.recordings_dir",
@@ -398,7 +407,7 @@ pub mod tendon {
 
 /// `[drive]`: every tendon's drive (a tendon may override the first five).
 pub mod drive {
-    use super::{Key, Kind, TARGET_LIMIT, Value, float, int, optional, required};
+    use super::{Key, Kind, TARGET_LIMIT, Value, float, int, optional, per_design, required};
 
     /// Motor turns per pulley turn.
     pub const GEAR_RATIO: Key =
@@ -449,6 +458,70 @@ pub mod drive {
         float(1.0, 1e12),
         Value::Float(2.0e8),
         "the simulated drives' acceleration limit; restart to change",
+    );
+    /// How long each bring-up SDO may wait for its answer \[ms\].
+    pub const SDO_TIMEOUT_MS: Key = optional(
+        "drive.sdo_timeout_ms",
+        "ms",
+        int(1, 10_000),
+        Value::Int(100),
+        "how long each bring-up SDO waits for the drive's answer; restart to change",
+    );
+    /// How long the boot-up after NMT reset communication may take \[ms\].
+    pub const BOOT_TIMEOUT_MS: Key = optional(
+        "drive.boot_timeout_ms",
+        "ms",
+        int(1, 60_000),
+        Value::Int(2000),
+        "how long a drive may take to send its boot-up after NMT reset communication; restart to change",
+    );
+    /// The vendor id 0x1018:1 every drive must report.
+    pub const VENDOR_ID: Key = per_design(
+        "drive.vendor_id",
+        "-",
+        int(0, u32::MAX as i64),
+        "not checked",
+        "the vendor id (0x1018:1) every drive must report, else it is refused; restart to change",
+    );
+    /// The product code 0x1018:2 every drive must report.
+    pub const PRODUCT_CODE: Key = per_design(
+        "drive.product_code",
+        "-",
+        int(0, u32::MAX as i64),
+        "not checked",
+        "the product code (0x1018:2) every drive must report, else it is refused; restart to change",
+    );
+    /// How the drives are homed at enable.
+    pub const HOMING: Key = optional(
+        "drive.homing",
+        "-",
+        Kind::Choice(&["none", "offset", "cia402"]),
+        Value::Str("none"),
+        "none: absolute counts; offset: the position at enable is the straight pose; cia402: the drive's homing mode 6; restart to change",
+    );
+    /// The CiA 402 homing method, 0x6098.
+    pub const HOMING_METHOD: Key = optional(
+        "drive.homing_method",
+        "-",
+        int(-128, 127),
+        Value::Int(37),
+        "the homing method (0x6098) with homing = \"cia402\"; 37: the current position; restart to change",
+    );
+    /// How long CiA 402 homing may take \[ms\].
+    pub const HOMING_TIMEOUT_MS: Key = optional(
+        "drive.homing_timeout_ms",
+        "ms",
+        int(1, 600_000),
+        Value::Int(10_000),
+        "how long homing = \"cia402\" may take before the drive is refused; restart to change",
+    );
+    /// The drives' EDS file.
+    pub const EDS: Key = per_design(
+        "drive.eds",
+        "-",
+        Kind::Text { max_bytes: Some(4096) },
+        "no check",
+        "the drives' EDS file (relative to the configuration file): every object the master uses is checked in it at start; restart to change",
     );
 }
 
@@ -624,7 +697,7 @@ pub mod controller {
 
 /// `[can]`: the buses (restart to change any of them).
 pub mod can {
-    use super::{Key, Kind, MAX_BUSES, int, per_design, required};
+    use super::{Key, Kind, MAX_BUSES, Value, int, optional, per_design, required};
 
     /// Longest interface name \[bytes\] (the kernel's IFNAMSIZ less its terminating zero).
     pub const IFNAME_BYTES: usize = 15;
@@ -654,6 +727,14 @@ pub mod can {
     );
     /// Bit rate [bit/s].
     pub const BITRATE: Key = required("can.bitrate", "bit/s", int(10_000, 1_000_000), "bit rate of every bus");
+    /// The master's own node id (its heartbeat is 0x700 + it).
+    pub const MASTER_NODE_ID: Key = optional(
+        "can.master_node_id",
+        "-",
+        int(1, 127),
+        Value::Int(0x7F),
+        "the master's node id: it sends its heartbeat on 0x700 + it every drive.heartbeat_ms, and the drives consume it; restart to change",
+    );
 }
 
 /// `[server]`: the network server.
@@ -811,6 +892,14 @@ pub const KEYS: &[Key] = &[
     drive::FOLLOWING_ERROR_LIMIT,
     drive::MAX_VELOCITY,
     drive::MAX_ACCELERATION,
+    drive::SDO_TIMEOUT_MS,
+    drive::BOOT_TIMEOUT_MS,
+    drive::VENDOR_ID,
+    drive::PRODUCT_CODE,
+    drive::HOMING,
+    drive::HOMING_METHOD,
+    drive::HOMING_TIMEOUT_MS,
+    drive::EDS,
     controller::RATE_HZ,
     controller::RESOLVER,
     controller::AXIAL_STRAIN,
@@ -838,6 +927,7 @@ pub const KEYS: &[Key] = &[
     can::INTERFACE,
     can::INTERFACES,
     can::BITRATE,
+    can::MASTER_NODE_ID,
     server::BIND,
     server::ALLOWED_ORIGINS,
     server::TELEMETRY_HZ,

@@ -28,6 +28,6 @@ pub use error::{ConfigError, ConfigIssue};
 pub use keys::{MAX_SECTIONS, MAX_TENDONS};
 pub use load::DEFAULT_TOML;
 pub use schema::{
-    AxialStrain, CanBackend, CanConfig, Config, ControllerConfig, DriveConfig, FeedbackMode, ManipulatorConfig,
+    AxialStrain, CanBackend, CanConfig, Config, ControllerConfig, DriveConfig, FeedbackMode, Homing, ManipulatorConfig,
     Position, ResolverKind, SectionConfig, ServerConfig, SimulationConfig, TendonConfig,
 };

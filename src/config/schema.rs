@@ -303,7 +303,7 @@ impl TendonConfig {
 
 /// `[drive]`: defaults for every tendon's drive, and the simulated drives' limits. The first
 /// five fields are the ones a tendon may override; [`Config::drive_params`] gives a tendon's.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DriveConfig {
     /// Gear reduction, motor turns per pulley turn.
@@ -329,6 +329,54 @@ pub struct DriveConfig {
     /// Simulated drive's acceleration limit [counts/s^2].
     #[serde(default = "defaults::max_acceleration")]
     pub max_acceleration: f64,
+    /// How long each bring-up SDO waits for its answer \[ms\].
+    #[serde(default = "defaults::sdo_timeout_ms")]
+    pub sdo_timeout_ms: u32,
+    /// How long a drive may take to boot after NMT reset communication \[ms\].
+    #[serde(default = "defaults::boot_timeout_ms")]
+    pub boot_timeout_ms: u32,
+    /// The vendor id (0x1018:1) every drive must report; absent: not checked.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vendor_id: Option<u32>,
+    /// The product code (0x1018:2) every drive must report; absent: not checked.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub product_code: Option<u32>,
+    /// How the drives are homed at enable.
+    #[serde(default)]
+    pub homing: Homing,
+    /// The CiA 402 homing method (0x6098) with `homing = "cia402"`.
+    #[serde(default = "defaults::homing_method")]
+    pub homing_method: i8,
+    /// How long CiA 402 homing may take \[ms\].
+    #[serde(default = "defaults::homing_timeout_ms")]
+    pub homing_timeout_ms: u32,
+    /// The drives' EDS file, relative to the configuration file; absent: no check.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub eds: Option<String>,
+}
+
+/// `drive.homing`: how the drives' zero is found at enable.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Homing {
+    /// Absolute counts: the configured `homing_offset` is the straight pose.
+    #[default]
+    None,
+    /// The position read at enable is the straight pose (`homing_offset` becomes it).
+    Offset,
+    /// The drive's own homing (mode 6, `homing_method`), then CSP.
+    Cia402,
+}
+
+impl Homing {
+    /// `"none"`, `"offset"` or `"cia402"`, as the configuration spells it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Homing::None => "none",
+            Homing::Offset => "offset",
+            Homing::Cia402 => "cia402",
+        }
+    }
 }
 
 impl Default for DriveConfig {
@@ -347,7 +395,7 @@ impl DriveConfig {
             pulley_radius: t.pulley_radius.unwrap_or(self.pulley_radius),
             direction: t.direction.unwrap_or(self.direction),
             homing_offset: t.homing_offset.unwrap_or(self.homing_offset),
-            ..*self
+            ..self.clone()
         }
     }
 
@@ -523,6 +571,9 @@ pub struct CanConfig {
     pub interfaces: Option<Vec<String>>,
     /// Bit rate [bit/s].
     pub bitrate: u32,
+    /// The master's own node id: its heartbeat goes out on 0x700 + it.
+    #[serde(default = "defaults::master_node_id")]
+    pub master_node_id: u8,
 }
 
 impl Default for CanConfig {
@@ -618,6 +669,29 @@ mod defaults {
     }
     pub fn max_acceleration() -> f64 {
         const { d::MAX_ACCELERATION.default_f64() }
+    }
+    pub fn sdo_timeout_ms() -> u32 {
+        const { u32_of(d::SDO_TIMEOUT_MS.default_i64()) }
+    }
+    pub fn boot_timeout_ms() -> u32 {
+        const { u32_of(d::BOOT_TIMEOUT_MS.default_i64()) }
+    }
+    pub fn homing_timeout_ms() -> u32 {
+        const { u32_of(d::HOMING_TIMEOUT_MS.default_i64()) }
+    }
+    pub fn homing_method() -> i8 {
+        const {
+            let v = d::HOMING_METHOD.default_i64();
+            assert!(v >= i8::MIN as i64 && v <= i8::MAX as i64, "a default that does not fit i8");
+            v as i8
+        }
+    }
+    pub fn master_node_id() -> u8 {
+        const {
+            let v = crate::config::keys::can::MASTER_NODE_ID.default_i64();
+            assert!(v >= 1 && v <= 127, "a node id");
+            v as u8
+        }
     }
     pub fn max_tendon_speed() -> f64 {
         const { c::MAX_TENDON_SPEED.default_f64() }

@@ -305,6 +305,14 @@ fn drive(out: &mut Vec<ConfigIssue>, d: &DriveConfig) {
     whole(out, &dk::FOLLOWING_ERROR_LIMIT, d.following_error_limit.into());
     number(out, &dk::MAX_VELOCITY, d.max_velocity);
     number(out, &dk::MAX_ACCELERATION, d.max_acceleration);
+    whole(out, &dk::SDO_TIMEOUT_MS, d.sdo_timeout_ms.into());
+    whole(out, &dk::BOOT_TIMEOUT_MS, d.boot_timeout_ms.into());
+    whole(out, &dk::HOMING_TIMEOUT_MS, d.homing_timeout_ms.into());
+    if let Some(eds) = &d.eds {
+        if eds.trim().is_empty() || eds.len() > 4096 || eds.chars().any(char::is_control) {
+            out.push(issue(dk::EDS.path, "must be a file name or path of at most 4096 bytes, no control characters"));
+        }
+    }
 }
 
 /// The drive values a tendon may override, under `prefix` (`drive` or a tendon's path): each
@@ -559,6 +567,18 @@ fn bus(out: &mut Vec<ConfigIssue>, cfg: &Config) {
             };
             out.push(issue(format!("manipulator.tendons[{i}].bus"), format!("bus {bus} has no interface ({has})")));
         }
+    }
+    let (lo, hi) = can_keys::MASTER_NODE_ID.int_range();
+    if !(lo..=hi).contains(&i64::from(b.master_node_id)) {
+        out.push(issue(can_keys::MASTER_NODE_ID.path, format!("must be in [{lo}, {hi}], got {}", b.master_node_id)));
+    } else if let Some(i) = cfg.manipulator.tendons.iter().position(|t| t.node_id == b.master_node_id) {
+        out.push(issue(
+            can_keys::MASTER_NODE_ID.path,
+            format!(
+                "{} is the node id of manipulator.tendons[{i}]'s drive: the master needs a node id of its own",
+                b.master_node_id
+            ),
+        ));
     }
     let (lo, hi) = can_keys::BITRATE.int_range();
     let (rate_lo, rate_hi) = ck::RATE_HZ.int_range();
