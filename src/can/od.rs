@@ -235,6 +235,7 @@ pub const MASTER_OBJECTS: &[ObjectUse] = &[
     ObjectUse { index: HOMING_METHOD, sub: 0, ty: DataType::I8, how: Use::Write, when: When::HomingCia402 },
     o(MODES_OF_OPERATION, 0, DataType::I8, Use::Write),
     o(MODES_DISPLAY, 0, DataType::I8, Use::Read),
+    o(STATUSWORD, 0, DataType::U16, Use::Read),
     o(POSITION_ACTUAL, 0, DataType::I32, Use::Read),
 ];
 

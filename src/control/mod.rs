@@ -1,4 +1,5 @@
-//! The control layer: the pure controller step ([`step`]), the safety state machine
+//! The control layer: the pure controller step ([`step`]), the bring-up of CANopen drives
+//! by SDO ([`bringup`]), the safety state machine
 //! ([`safety`]), the outer loop on a shape sensor ([`feedback`]), the loop body
 //! ([`core`]), what it shares with the rest of the program ([`link`]: commands, requests,
 //! telemetry, configuration swaps) and the settings it keeps ([`params`]), the real-time
@@ -10,6 +11,7 @@
 //! the real-time thread, takes commands, stop, reset and configuration swaps, and hands out
 //! telemetry, all without blocking the thread. Nothing here imports tokio or axum.
 
+pub mod bringup;
 pub mod controller;
 pub mod core;
 pub mod error;
