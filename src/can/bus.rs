@@ -39,7 +39,35 @@ pub enum BusError {
     NoSuchInterface,
 }
 
+/// Error class bits of an error frame (linux/can/error.h): lost arbitration, controller
+/// problems (its status in bits 16..24 here), protocol violation, transceiver, no ACK, bus-off.
+const CAN_ERR_CRTL: u32 = 0x04;
+const CAN_ERR_PROT: u32 = 0x08;
+const CAN_ERR_ACK: u32 = 0x20;
+const CAN_ERR_BUSOFF: u32 = 0x40;
+/// The controller status bits of data\[1\]: RX or TX error passive (here in bits 16..24).
+const CAN_ERR_CRTL_PASSIVE: u32 = (0x10 | 0x20) << 16;
+
 impl BusError {
+    /// The kind telemetry names: `"bus_off"`, `"error_passive"`, `"no_ack"`, `"protocol"`,
+    /// `"tx_queue_full"`, `"controller"` (another controller problem), `"io"`, `"closed"`, ...
+    pub fn kind(&self) -> &'static str {
+        match *self {
+            BusError::TxQueueFull => "tx_queue_full",
+            BusError::BusOff => "bus_off",
+            BusError::ErrorFrame(c) if c & CAN_ERR_BUSOFF != 0 => "bus_off",
+            BusError::ErrorFrame(c) if c & CAN_ERR_CRTL != 0 && c & CAN_ERR_CRTL_PASSIVE != 0 => "error_passive",
+            BusError::ErrorFrame(c) if c & CAN_ERR_ACK != 0 => "no_ack",
+            BusError::ErrorFrame(c) if c & CAN_ERR_PROT != 0 => "protocol",
+            BusError::ErrorFrame(c) if c & CAN_ERR_CRTL != 0 => "controller",
+            BusError::ErrorFrame(_) => "error_frame",
+            BusError::Io(_) => "io",
+            BusError::Closed => "closed",
+            BusError::NoCanSupport => "no_can_support",
+            BusError::NoSuchInterface => "no_such_interface",
+        }
+    }
+
     /// Pack into a non-zero word (tag << 32 | payload) for an atomic cell.
     pub(crate) fn to_bits(self) -> u64 {
         let (tag, payload): (u64, u32) = match self {
@@ -451,6 +479,17 @@ mod tests {
             assert_eq!(BusError::from_bits(e.to_bits()), Some(e));
         }
         assert_eq!(BusError::from_bits(0), None);
+    }
+
+    #[test]
+    fn error_frames_are_named_by_kind() {
+        assert_eq!(BusError::ErrorFrame(0x40).kind(), "bus_off");
+        assert_eq!(BusError::ErrorFrame(0x04 | 0x20 << 16).kind(), "error_passive");
+        assert_eq!(BusError::ErrorFrame(0x04 | 0x10 << 16).kind(), "error_passive");
+        assert_eq!(BusError::ErrorFrame(0x20).kind(), "no_ack");
+        assert_eq!(BusError::ErrorFrame(0x08).kind(), "protocol");
+        assert_eq!(BusError::ErrorFrame(0x04 | 0x04 << 16).kind(), "controller");
+        assert_eq!(BusError::TxQueueFull.kind(), "tx_queue_full");
     }
 
     #[test]

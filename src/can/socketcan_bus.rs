@@ -45,7 +45,12 @@ impl TryFrom<socketcan::CanFrame> for CanFrame {
 
     fn try_from(f: socketcan::CanFrame) -> Result<Self, ConvertError> {
         match f {
-            socketcan::CanFrame::Error(e) => Err(ConvertError::ErrorFrame(e.error_bits())),
+            // The class bits, and the controller's status byte (data[1]: error passive, ...)
+            // in bits 16..24, so the kind can be named.
+            socketcan::CanFrame::Error(e) => {
+                let ctrl = u32::from(socketcan::EmbeddedFrame::data(&e).get(1).copied().unwrap_or(0));
+                Err(ConvertError::ErrorFrame(e.error_bits() | ctrl << 16))
+            }
             _ if f.is_extended() => Err(ConvertError::Extended(f.raw_id())),
             socketcan::CanFrame::Remote(r) => {
                 CanFrame::remote(r.raw_id() as u16, r.dlc() as u8).map_err(|_| ConvertError::Extended(r.raw_id()))
