@@ -8,7 +8,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 c=fuzz/corpus
-mkdir -p $c/wire $c/config_toml $c/config_json $c/replay $c/identify_csv $c/can_frames $c/ik
+mkdir -p $c/wire $c/config_toml $c/config_json $c/replay $c/identify_csv $c/can_frames $c/ik $c/sdo
 
 # The configuration file: every shipped design.
 for f in config/*.toml; do cp "$f" "$c/config_toml/data-$(basename "$f")"; done
@@ -66,6 +66,17 @@ frames = [
     frame(0x701, [], rtr=True),
 ]
 put("can_frames", "startup.bin", b"".join(frames))
+
+# SDO: a selector byte, then a drive's answers on 0x581: a boot-up, an expedited upload,
+# a segmented upload of "tendon" (initiate, two segments), download acks, an abort.
+answers = [
+    frame(0x701, [0x00]), frame(0x581, [0x43, 0x00, 0x10, 0x00, 0x92, 0x01, 0x02, 0x00]),
+    frame(0x581, [0x41, 0x08, 0x10, 0x00, 0x09, 0, 0, 0]), frame(0x581, [0x00, 0x74, 0x65, 0x6E, 0x64, 0x6F, 0x6E, 0x20]),
+    frame(0x581, [0x1B, 0x61, 0x62, 0, 0, 0, 0, 0]), frame(0x581, [0x60, 0x00, 0x14, 0x01, 0, 0, 0, 0]),
+    frame(0x581, [0x80, 0xC2, 0x60, 0x01, 0x00, 0x00, 0x02, 0x06]),
+]
+put("sdo", "upload.bin", bytes([0]) + b"".join(answers))
+put("sdo", "download.bin", bytes([9]) + b"".join(answers))
 PY
 
 # replay: a short recording of the track script on the catheter, when a binary is built.

@@ -233,6 +233,7 @@ pub const MASTER_OBJECTS: &[ObjectUse] = &[
     o(HEARTBEAT_PRODUCER, 0, DataType::U16, Use::Write),
     o(HEARTBEAT_CONSUMER, 1, DataType::U32, Use::Write),
     ObjectUse { index: HOMING_METHOD, sub: 0, ty: DataType::I8, how: Use::Write, when: When::HomingCia402 },
+    ObjectUse { index: CONTROLWORD, sub: 0, ty: DataType::U16, how: Use::Write, when: When::HomingCia402 },
     o(MODES_OF_OPERATION, 0, DataType::I8, Use::Write),
     o(MODES_DISPLAY, 0, DataType::I8, Use::Read),
     o(STATUSWORD, 0, DataType::U16, Use::Read),

@@ -58,6 +58,16 @@ impl Config {
         differs("can.bitrate", a.can.bitrate != b.can.bitrate);
         differs("drive.max_velocity", a.drive.max_velocity.to_bits() != b.drive.max_velocity.to_bits());
         differs("drive.max_acceleration", a.drive.max_acceleration.to_bits() != b.drive.max_acceleration.to_bits());
+        let (da, db) = (&a.drive, &b.drive);
+        differs("drive.sdo_timeout_ms", da.sdo_timeout_ms != db.sdo_timeout_ms);
+        differs("drive.boot_timeout_ms", da.boot_timeout_ms != db.boot_timeout_ms);
+        differs("drive.vendor_id", da.vendor_id != db.vendor_id);
+        differs("drive.product_code", da.product_code != db.product_code);
+        differs("drive.homing", da.homing != db.homing);
+        differs("drive.homing_method", da.homing_method != db.homing_method);
+        differs("drive.homing_timeout_ms", da.homing_timeout_ms != db.homing_timeout_ms);
+        differs("drive.eds", da.eds != db.eds);
+        differs("can.master_node_id", a.can.master_node_id != b.can.master_node_id);
         differs("simulation", a.simulation != b.simulation);
         keys
     }

@@ -14,7 +14,11 @@
 //!    without bit 31;
 //! 4. 0x60C2 = the control period, 0x1017 = `drive.heartbeat_ms`, 0x1016:1 = the master's
 //!    node id << 16 | 3 heartbeat periods (the drive stops when the master falls silent);
-//! 5. with `drive.homing = "cia402"`: 0x6098 = `drive.homing_method`;
+//! 5. with `drive.homing = "cia402"`, homing mode 6, all by SDO: 0x6098 =
+//!    `drive.homing_method`, 0x6060 = 6 confirmed on 0x6061, controlword 0x06 -> 0x07 ->
+//!    0x0F, then 0x1F (bit 4 rising: start), 0x6041 read until bit 12 (homing attained)
+//!    with bit 10 (target reached), bit 13 (homing error) or `drive.homing_timeout_ms`
+//!    refusing the drive, then controlword 0x06 (ready to switch on) before CSP;
 //! 6. 0x6060 = 8 (CSP), confirmed by reading 0x6061; then the statusword 0x6041 and the
 //!    position actual 0x6064, where the targets start, so nothing moves at enable.
 //!
@@ -51,6 +55,8 @@ pub struct Plan {
     pub product_code: Option<u32>,
     /// 0x6098 = this before CSP, with CiA 402 homing.
     pub homing_method: Option<i8>,
+    /// CiA 402 homing within this \[ns\].
+    pub homing_timeout_ns: u64,
 }
 
 impl Plan {
@@ -70,6 +76,7 @@ impl Plan {
             vendor_id: d.vendor_id,
             product_code: d.product_code,
             homing_method: (d.homing == Homing::Cia402).then_some(d.homing_method),
+            homing_timeout_ns: u64::from(d.homing_timeout_ms) * 1_000_000,
         }
     }
 }
@@ -103,6 +110,18 @@ pub enum Failure {
         /// As configured.
         want: u32,
     },
+    /// CiA 402 homing reported an error (statusword bit 13).
+    HomingError {
+        /// The statusword.
+        statusword: u16,
+    },
+    /// CiA 402 homing did not finish within `drive.homing_timeout_ms`.
+    HomingTimeout {
+        /// The timeout \[ms\].
+        ms: u32,
+        /// The last statusword.
+        statusword: u16,
+    },
     /// 0x6061 did not show the mode written to 0x6060.
     Mode {
         /// The mode written.
@@ -121,6 +140,7 @@ impl Failure {
             Failure::NotCia402 { .. } => (od::DEVICE_TYPE, 0),
             Failure::Identity { sub, .. } => (od::IDENTITY, sub),
             Failure::Mode { .. } => (od::MODES_DISPLAY, 0),
+            Failure::HomingError { .. } | Failure::HomingTimeout { .. } => (od::STATUSWORD, 0),
         }
     }
 
@@ -132,6 +152,7 @@ impl Failure {
             Failure::NotCia402 { device_type } => device_type,
             Failure::Identity { got, .. } => got,
             Failure::Mode { got, .. } => got as u8 as u32,
+            Failure::HomingError { statusword } | Failure::HomingTimeout { statusword, .. } => u32::from(statusword),
         }
     }
 }
@@ -157,6 +178,13 @@ impl std::fmt::Display for Failure {
                 f,
                 "0x1018:{sub} ({}) is {got:#010X}, the configuration wants {want:#010X}",
                 if sub == 1 { "vendor id" } else { "product code" }
+            ),
+            Failure::HomingError { statusword } => {
+                write!(f, "homing (mode 6) failed: statusword {statusword:#06X} has bit 13, homing error")
+            }
+            Failure::HomingTimeout { ms, statusword } => write!(
+                f,
+                "homing (mode 6) not attained within {ms} ms (statusword {statusword:#06X}, bits 12 and 10 wanted)"
             ),
             Failure::Mode { want, got } => {
                 write!(f, "0x6061 (modes of operation display) shows {got} after 0x6060 = {want}")
@@ -223,6 +251,8 @@ enum Action {
     Reset,
     Read(u16, u8),
     Write(u16, u8, [u8; 4], u8),
+    /// Read 0x6041 until homing is attained.
+    PollHoming,
 }
 
 fn w8(index: u16, sub: u8, v: u8) -> Action {
@@ -282,10 +312,21 @@ fn action(k: usize, node: u8, plan: &Plan) -> Option<Action> {
     }
     let mut k = k - common.len();
     if let Some(m) = plan.homing_method {
-        if k == 0 {
-            return Some(w8(od::HOMING_METHOD, 0, m as u8));
+        let homing = [
+            w8(od::HOMING_METHOD, 0, m as u8),
+            w8(od::MODES_OF_OPERATION, 0, od::MODE_HOMING as u8),
+            Action::Read(od::MODES_DISPLAY, 0),
+            w16(od::CONTROLWORD, 0, cia402::CW_SHUTDOWN),
+            w16(od::CONTROLWORD, 0, cia402::CW_SWITCH_ON),
+            w16(od::CONTROLWORD, 0, cia402::CW_ENABLE_OPERATION),
+            w16(od::CONTROLWORD, 0, cia402::CW_ENABLE_OPERATION | od::CW_HOMING_START),
+            Action::PollHoming,
+            w16(od::CONTROLWORD, 0, cia402::CW_SHUTDOWN),
+        ];
+        if k < homing.len() {
+            return Some(homing[k]);
         }
-        k -= 1;
+        k -= homing.len();
     }
     tail.get(k).copied()
 }
@@ -298,6 +339,10 @@ pub struct DriveBringUp {
     transfer: Option<Transfer>,
     deadline_ns: u64,
     mode_reads: u8,
+    /// The mode last written to 0x6060, which 0x6061 must show.
+    mode_written: i8,
+    /// CiA 402 homing must be attained by then \[ns\].
+    homing_deadline_ns: u64,
     outcome: Outcome,
     /// What the drive reported.
     pub identity: Identity,
@@ -316,6 +361,8 @@ impl DriveBringUp {
             transfer: None,
             deadline_ns: 0,
             mode_reads: 0,
+            mode_written: 0,
+            homing_deadline_ns: 0,
             outcome: Outcome::Idle,
             identity: Identity::default(),
             statusword: 0,
@@ -356,13 +403,21 @@ impl DriveBringUp {
                 self.deadline_ns = now_ns.saturating_add(plan.boot_timeout_ns);
                 send(cia402::nmt(NmtCommand::ResetCommunication, self.node));
             }
-            Some(Action::Read(index, sub)) => {
+            Some(a @ (Action::Read(..) | Action::PollHoming)) => {
+                let (index, sub) = if let Action::Read(i, s) = a { (i, s) } else { (od::STATUSWORD, 0) };
                 let (t, f) = Transfer::upload(self.node, index, sub);
                 self.transfer = Some(t);
                 self.deadline_ns = now_ns.saturating_add(plan.sdo_timeout_ns);
                 send(f);
             }
             Some(Action::Write(index, sub, data, len)) => {
+                if index == od::MODES_OF_OPERATION {
+                    self.mode_written = data[0] as i8;
+                    self.mode_reads = 0;
+                }
+                if (index, data[0]) == (od::CONTROLWORD, (cia402::CW_ENABLE_OPERATION | od::CW_HOMING_START) as u8) {
+                    self.homing_deadline_ns = now_ns.saturating_add(plan.homing_timeout_ns);
+                }
                 let Some((t, f)) = Transfer::download(self.node, index, sub, &data[..usize::from(len)]) else {
                     unreachable!("a write of 1 to 4 bytes");
                 };
@@ -400,7 +455,7 @@ impl DriveBringUp {
                     if let Some(r) = reply {
                         send(r);
                     }
-                    let read = matches!(action(self.k, self.node, plan), Some(Action::Read(..)));
+                    let read = matches!(action(self.k, self.node, plan), Some(Action::Read(..) | Action::PollHoming));
                     self.fail(Failure::Abort { read, abort });
                 }
                 Step::Done => {
@@ -415,6 +470,23 @@ impl DriveBringUp {
     /// A step finished: check what it read, then the next.
     fn done(&mut self, t: &Transfer, plan: &Plan, now_ns: u64, send: &mut impl FnMut(CanFrame)) {
         let v = t.data().as_u32();
+        if action(self.k, self.node, plan) == Some(Action::PollHoming) {
+            let sw = v as u16;
+            if sw & od::SW_HOMING_ERROR != 0 {
+                return self.fail(Failure::HomingError { statusword: sw });
+            }
+            let attained = od::SW_HOMING_ATTAINED | od::SW_TARGET_REACHED;
+            if sw & attained != attained {
+                if now_ns > self.homing_deadline_ns {
+                    let ms = (plan.homing_timeout_ns / 1_000_000) as u32;
+                    return self.fail(Failure::HomingTimeout { ms, statusword: sw });
+                }
+                // Not yet: read again.
+                return self.begin(plan, now_ns, send);
+            }
+            self.k += 1;
+            return self.begin(plan, now_ns, send);
+        }
         let id = &mut self.identity;
         match t.object() {
             (od::DEVICE_TYPE, 0) => {
@@ -445,10 +517,10 @@ impl DriveBringUp {
             }
             (od::MODES_DISPLAY, 0) => {
                 let got = v as u8 as i8;
-                if got != cia402::MODE_CSP {
+                if got != self.mode_written {
                     self.mode_reads += 1;
                     if self.mode_reads >= MODE_READS {
-                        return self.fail(Failure::Mode { want: cia402::MODE_CSP, got });
+                        return self.fail(Failure::Mode { want: self.mode_written, got });
                     }
                     // Read again: a drive may take a few cycles to switch modes.
                     return self.begin(plan, now_ns, send);
@@ -476,10 +548,60 @@ impl DriveBringUp {
             Some(t) => {
                 let (abort, f) = t.timed_out();
                 send(f);
-                let read = matches!(action(self.k, self.node, plan), Some(Action::Read(..)));
+                let read = matches!(action(self.k, self.node, plan), Some(Action::Read(..) | Action::PollHoming));
                 self.fail(Failure::Abort { read, abort });
             }
         }
+    }
+}
+
+/// What `GET /api/drives` shows of one drive: its bring-up and what the bus last said.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DriveReport {
+    /// Node id.
+    pub node: u8,
+    /// Where its bring-up stands.
+    pub outcome: Outcome,
+    /// The bring-up step under way or last done.
+    pub step: u16,
+    /// What it reported of itself.
+    pub identity: Identity,
+    /// The NMT state of its latest heartbeat, if one came.
+    pub nmt: Option<crate::can::NmtState>,
+    /// The homing offset in force \[counts\].
+    pub homing_offset: i32,
+    /// The position actual read at bring-up \[counts\].
+    pub position_at_bring_up: i32,
+}
+
+/// Every drive's [`DriveReport`], tendon order (the first `n`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DrivesReport {
+    /// Number of drives.
+    pub n: usize,
+    /// The reports.
+    pub drives: [DriveReport; crate::model::N_MAX],
+}
+
+impl Default for DrivesReport {
+    fn default() -> Self {
+        let none = DriveReport {
+            node: 0,
+            outcome: Outcome::Idle,
+            step: 0,
+            identity: Identity::default(),
+            nmt: None,
+            homing_offset: 0,
+            position_at_bring_up: 0,
+        };
+        DrivesReport { n: 0, drives: [none; crate::model::N_MAX] }
+    }
+}
+
+impl DrivesReport {
+    /// The reports of the drives.
+    pub fn as_slice(&self) -> &[DriveReport] {
+        &self.drives[..self.n]
     }
 }
 
@@ -671,11 +793,43 @@ mod tests {
     fn cia402_homing_writes_the_method_before_csp() {
         let mut p = plan();
         p.homing_method = Some(37);
-        let (b, sent) = run(&p, &reads, true);
+        // A drive that is in homing mode, attains home at the third statusword read.
+        let polls = std::cell::Cell::new(0);
+        let homing = |i: u16, s: u8| match (i, s) {
+            (0x6061, 0) => Some(vec![if polls.get() == 0 { 6 } else { 8 }]),
+            (0x6041, 0) => {
+                polls.set(polls.get() + 1);
+                let sw: u16 = if polls.get() >= 3 { 0x1427 } else { 0x0027 };
+                Some(sw.to_le_bytes().to_vec())
+            }
+            _ => reads(i, s),
+        };
+        let (b, sent) = run(&p, &homing, true);
         assert_eq!(b.outcome(), Outcome::Done);
+        let cws: Vec<u8> =
+            sent.iter().filter(|f| f.id == 0x603 && f.data[1..3] == [0x40, 0x60]).map(|f| f.data[4]).collect();
+        assert_eq!(cws, [0x06, 0x07, 0x0F, 0x1F, 0x06]);
         let i = sent.iter().position(|f| f.id == 0x603 && f.data[1..3] == [0x98, 0x60]).expect("0x6098 written");
         let j = sent.iter().position(|f| f.id == 0x603 && f.data[1..3] == [0x60, 0x60]).expect("0x6060 written");
         assert!(i < j);
         assert_eq!(sent[i].data[4], 37);
+    }
+
+    #[test]
+    fn cia402_homing_refuses_an_error_and_a_timeout() {
+        let mut p = plan();
+        p.homing_method = Some(37);
+        let sw = |value: u16| {
+            move |i: u16, s: u8| match (i, s) {
+                (0x6061, 0) => Some(vec![6]),
+                (0x6041, 0) => Some(value.to_le_bytes().to_vec()),
+                _ => reads(i, s),
+            }
+        };
+        let (b, _) = run(&p, &sw(0x2027), true);
+        assert_eq!(b.outcome(), Outcome::Failed(Failure::HomingError { statusword: 0x2027 }));
+        p.homing_timeout_ns = 50_000_000;
+        let (b, _) = run(&p, &sw(0x0027), true);
+        assert_eq!(b.outcome(), Outcome::Failed(Failure::HomingTimeout { ms: 50, statusword: 0x0027 }));
     }
 }

@@ -102,6 +102,11 @@ impl Controller {
         self.link.telemetry()
     }
 
+    /// Every drive's bring-up, identity and NMT state, as last published.
+    pub fn drives(&self) -> super::bringup::DrivesReport {
+        self.link.drives.read()
+    }
+
     /// The configuration last accepted.
     pub fn config(&self) -> Config {
         self.config.lock().unwrap_or_else(|e| e.into_inner()).clone()

@@ -9,6 +9,7 @@
 //! What a cycle must never do: allocate, free, lock a mutex, block, or wait on the network.
 //! What it shares with the rest of the program goes through [`Link`].
 
+use super::bringup::{DriveBringUp, DrivesReport, Outcome, Plan};
 use super::error::ControlError;
 use super::feedback::{OuterLoop, SensorSource};
 use super::link::Link;
@@ -16,14 +17,14 @@ use super::params::Params;
 use super::probe::Probe;
 use super::realtime::{RtGrant, monotonic_ns};
 use super::request::{Posted, REQUEST_QUEUE, Request};
-use super::safety::{BringUp, FaultKind, RunChange, Safety, State};
+use super::safety::{BringUp, Detail, FaultKind, RunChange, Safety, State};
 use super::stats::{Histogram, LoopStats, WaitMode};
 use super::step::{Command, StepState, step};
 use super::tap::{EventKind, TapProducer};
 use super::telemetry::Telemetry;
 use crate::can::bus::buses_of;
-use crate::can::cia402::{self, NmtCommand, SdoValue};
-use crate::can::{CanBus, CanFrame, Direction};
+use crate::can::cia402::{self, NmtCommand, NmtState, SdoValue};
+use crate::can::{BusError, CanBus, CanFrame, DecodeError, Direction};
 use crate::config::Config;
 use crate::model::{Measured, Model, N_MAX, Q, ResolveError, SensorSample};
 use crate::sync::{RingConsumer, SlotReader};
@@ -33,6 +34,9 @@ use std::sync::atomic::Ordering;
 
 /// Most frames one cycle takes from the bus; the rest wait for the next cycle.
 pub const MAX_RX_PER_CYCLE: usize = 512;
+
+/// Cycles in a row the transmit queue may stay full before that is a `bus_error`.
+pub const TX_FULL_CYCLES: u32 = 10;
 
 /// The most requests one cycle takes: the queue's, then each safe request once more.
 const TAKEN_MAX: usize = REQUEST_QUEUE + Request::ALL.len();
@@ -105,6 +109,23 @@ pub struct ControlCore {
     clutch_out: bool,
     /// Tip deltas clipped to `max_tip_step`.
     tip_clipped: u64,
+    /// The bring-up of each drive by SDO, and what it writes.
+    bring: [DriveBringUp; N_MAX],
+    plan: Plan,
+    /// The bring-up of the drives is under way (the machine is in init).
+    bringing: bool,
+    /// The master's node id, and when its next heartbeat is due [ns].
+    master_node: u8,
+    master_heartbeat_at: u64,
+    /// Consecutive cycles whose sends found the transmit queue full.
+    tx_full_cycles: u32,
+    tx_full_now: bool,
+    /// `drive.homing = "offset"`: the positions read at bring-up become the homing offsets.
+    homing_from_position: bool,
+    /// The drives have been brought up once (homed with `"offset"`).
+    homed: bool,
+    /// The drives' report as last published.
+    report: DrivesReport,
 }
 
 impl ControlCore {
@@ -174,6 +195,16 @@ impl ControlCore {
             tip_reasons: Default::default(),
             clutch_out: false,
             tip_clipped: 0,
+            bring: std::array::from_fn(|i| DriveBringUp::new(nodes[i])),
+            plan: Plan::of(cfg),
+            bringing: false,
+            master_node: cfg.can.master_node_id,
+            master_heartbeat_at: 0,
+            tx_full_cycles: 0,
+            tx_full_now: false,
+            homing_from_position: cfg.drive.homing == crate::config::Homing::Offset,
+            homed: false,
+            report: DrivesReport::default(),
         };
         Ok((core, link))
     }
@@ -211,8 +242,18 @@ impl ControlCore {
                 }
                 true
             }
+            Err(BusError::TxQueueFull) => {
+                // A queue full for a moment is no fault; one that stays full is.
+                self.tx_full_now = true;
+                if self.tx_full_cycles >= TX_FULL_CYCLES {
+                    let e = BusError::TxQueueFull;
+                    self.safety.raise_with(FaultKind::BusError, 0, 0, Detail::Bus(e), self.seq, self.now_ns);
+                }
+                false
+            }
             Err(e) => {
-                self.safety.raise(FaultKind::BusError, 0, e.to_bits() as u32, self.seq, self.now_ns);
+                let code = e.to_bits() as u32;
+                self.safety.raise_with(FaultKind::BusError, 0, code, Detail::Bus(e), self.seq, self.now_ns);
                 false
             }
         }
@@ -240,6 +281,10 @@ impl ControlCore {
             tap.event(self.seq, EventKind::ConfigApplied);
         }
         std::mem::swap(&mut self.model, &mut p.model);
+        if self.homing_from_position {
+            // The offsets found at enable stay (the new configuration's are the file's).
+            self.model.man.homing = p.model.man.homing;
+        }
         self.params = p.params;
         self.safety.set_limits(p.params.limits());
         let counts = self.step.counts;
@@ -473,7 +518,10 @@ impl ControlCore {
         self.safety.check(&self.step.counts[..self.n], now_ns, seq);
         let read = self.read_command(now_ns, seq);
         let (mut fresh, clutch_for_command) = self.apply_requests(&taken[..n_taken], read, now_ns, seq);
-        // 3. Enabling and shutdown steps.
+        // 3. Bring-up by SDO, enabling and shutdown steps.
+        self.tx_full_cycles = if self.tx_full_now { self.tx_full_cycles + 1 } else { 0 };
+        self.tx_full_now = false;
+        self.drive_bring_up(now_ns, seq);
         let (nmt, sdo) = self.bring_up(now_ns, seq);
         // 4. Hold, run, or follow the drives.
         let have_new = self.cmd.is_some() && self.seen_version > self.ignore_upto;
@@ -487,6 +535,7 @@ impl ControlCore {
         self.send_frames(nmt, sdo, applied, seq);
         // 6. Telemetry.
         self.publish(now_ns);
+        self.publish_drives();
     }
 
     /// Take the requests posted since the last cycle into `taken`, in order, then the safe
@@ -522,17 +571,130 @@ impl ControlCore {
                         tap.frame(seq, bus, Direction::Rx, &f);
                     }
                     self.frames_received += 1;
-                    if let Ok(m) = cia402::decode(&f) {
-                        self.safety.on_message(&m, now_ns, seq);
+                    if self.bringing {
+                        self.bring_frame(&f, now_ns);
+                    }
+                    match cia402::decode(&f) {
+                        Ok(m) => self.safety.on_message(&m, now_ns, seq),
+                        Err(DecodeError::WrongLength { id, len, .. })
+                            if id & !0x7F == cia402::TPDO1_BASE && self.safety.configured() =>
+                        {
+                            let node = (id & 0x7F) as u8;
+                            if self.nodes[..self.n].contains(&node) {
+                                self.safety.raise(FaultKind::PdoLength, node, u32::from(len), seq, now_ns);
+                            }
+                        }
+                        Err(_) => {}
                     }
                 }
                 Ok(None) => break,
                 Err(e) => {
-                    self.safety.raise(FaultKind::BusError, 0, e.to_bits() as u32, seq, now_ns);
+                    let code = e.to_bits() as u32;
+                    self.safety.raise_with(FaultKind::BusError, 0, code, Detail::Bus(e), seq, now_ns);
                     break;
                 }
             }
         }
+    }
+
+    /// A frame for the bring-up of the drive it comes from (its boot-up, its SDO answers).
+    fn bring_frame(&mut self, f: &CanFrame, now_ns: u64) {
+        let node = (f.id & 0x7F) as u8;
+        let Some(i) = self.nodes[..self.n].iter().position(|&x| x == node) else { return };
+        let mut out = Outbox::default();
+        self.bring[i].on_frame(f, &self.plan, now_ns, &mut |g| out.push(g));
+        self.flush(&out);
+    }
+
+    fn flush(&mut self, out: &Outbox) {
+        for f in out.frames() {
+            if !self.send(f) {
+                break;
+            }
+        }
+    }
+
+    /// The bring-up of the drives while the machine waits in init: begun on entering init,
+    /// polled for timeouts, and when every drive is done, handed to the safety machine;
+    /// a drive refused is `enable_failed` with the step that refused it.
+    fn drive_bring_up(&mut self, now_ns: u64, seq: u64) {
+        if !self.safety.bringing_up() {
+            self.bringing = false;
+            return;
+        }
+        if !self.bringing {
+            self.bringing = true;
+            for i in 0..self.n {
+                let mut out = Outbox::default();
+                self.bring[i].start(&self.plan, now_ns, &mut |g| out.push(g));
+                self.flush(&out);
+            }
+        }
+        let mut done = true;
+        for i in 0..self.n {
+            let mut out = Outbox::default();
+            self.bring[i].poll(&self.plan, now_ns, &mut |g| out.push(g));
+            self.flush(&out);
+            match self.bring[i].outcome() {
+                Outcome::Done => {}
+                Outcome::Failed(why) => {
+                    done = false;
+                    let (node, code) = (self.nodes[i], why.code());
+                    self.safety.raise_with(FaultKind::EnableFailed, node, code, Detail::BringUp(why), seq, now_ns);
+                }
+                Outcome::Working | Outcome::Idle => done = false,
+            }
+        }
+        if done {
+            let homed = self.homed;
+            self.homed = true;
+            for i in 0..self.n {
+                let (sw, pos) = (self.bring[i].statusword, self.bring[i].position);
+                if !self.safety.drive(i).ready {
+                    if self.homing_from_position && !homed {
+                        // The pose at the first enable is the straight pose: its
+                        // displacement is 0. (A drive brought up again after a reboot keeps
+                        // the offset: its pose then is no straight pose.)
+                        self.model.man.homing[i] = pos;
+                    }
+                    self.safety.brought_up(i, sw, pos, now_ns);
+                    let (node, identity, homing_offset) =
+                        (self.nodes[i], self.bring[i].identity, self.model.man.homing[i]);
+                    if let Some(tap) = self.tap.as_deref_mut() {
+                        tap.event(seq, EventKind::DriveUp { node, identity, position: pos, homing_offset });
+                    }
+                }
+            }
+        }
+    }
+
+    /// Publish every drive's bring-up, identity and NMT state when any of it changed
+    /// (checked every 16 cycles: a copy of a fixed array, no allocation).
+    fn publish_drives(&mut self) {
+        if self.seq % 16 != 1 {
+            return;
+        }
+        let mut r = DrivesReport { n: self.n, ..DrivesReport::default() };
+        for i in 0..self.n {
+            let b = &self.bring[i];
+            let d = &mut r.drives[i];
+            d.node = self.nodes[i];
+            d.outcome = b.outcome();
+            d.step = b.step() as u16;
+            d.identity = b.identity;
+            d.nmt = self.safety.drive(i).nmt;
+            d.homing_offset = self.model.man.homing[i];
+            d.position_at_bring_up = b.position;
+        }
+        if r != self.report {
+            self.report = r;
+            self.link.drives.write(&r);
+        }
+    }
+
+    /// The bring-up of each drive as it stands (identity, step, outcome), tendon order.
+    pub fn bring_ups(&self) -> &[DriveBringUp] {
+        &self.bring[..self.n]
     }
 
     /// The operator's newest command, if one came since the last cycle: its slot version.
@@ -665,6 +827,12 @@ impl ControlCore {
     /// controlword. A send that fails stops the rest (the bus error is raised).
     fn send_frames(&mut self, nmt: bool, sdo: bool, applied: Option<u64>, seq: u64) {
         let n = self.n;
+        if self.now_ns >= self.master_heartbeat_at {
+            // The master's own heartbeat, which every drive consumes (0x1016).
+            let period = u64::from(self.params.limits().heartbeat_ms) * 1_000_000;
+            self.master_heartbeat_at = self.now_ns + period.max(1_000_000);
+            self.send(&cia402::heartbeat(self.master_node, NmtState::Operational));
+        }
         if nmt {
             for i in 0..n {
                 if !self.send(&cia402::nmt(NmtCommand::Start, self.nodes[i])) {
@@ -716,6 +884,7 @@ impl ControlCore {
         }
         t.displacements = self.step.y_cmd;
         t.counts_cmd = self.step.counts;
+        t.homing_offsets = self.model.man.homing;
         for i in 0..n {
             let d = self.safety.drive(i);
             t.counts_actual[i] = d.position;
@@ -827,5 +996,26 @@ impl ControlCore {
             frames_received: self.frames_received,
             ..self.telemetry.loop_stats
         }
+    }
+}
+
+/// Frames a bring-up step wants sent, held until its borrow of the core ends (a fixed
+/// array: no allocation).
+#[derive(Default)]
+struct Outbox {
+    frames: [CanFrame; 4],
+    len: usize,
+}
+
+impl Outbox {
+    fn push(&mut self, f: CanFrame) {
+        if self.len < self.frames.len() {
+            self.frames[self.len] = f;
+            self.len += 1;
+        }
+    }
+
+    fn frames(&self) -> &[CanFrame] {
+        &self.frames[..self.len]
     }
 }

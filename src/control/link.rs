@@ -6,6 +6,7 @@
 //! configuration built and boxed ([`Pending`]) through a [`BoxSlot`] and the old one back
 //! the same way, and a shape tracker's latest sample.
 
+use super::bringup::DrivesReport;
 use super::params::Params;
 use super::probe::Probe;
 use super::request::{Posted, REQUEST_QUEUE, Request};
@@ -37,6 +38,8 @@ pub struct Link {
     pub(super) overflow: AtomicU32,
     /// Latest telemetry snapshot.
     pub telemetry: SeqLock<Telemetry>,
+    /// Every drive's bring-up, identity and NMT state, written when it changes.
+    pub drives: SeqLock<DrivesReport>,
     /// A configuration waiting to be applied.
     pub pending: BoxSlot<Pending>,
     /// The configuration a swap replaced, to be freed off the real-time thread.
@@ -74,6 +77,7 @@ impl Link {
             requests: Mutex::new(producer),
             overflow: AtomicU32::new(0),
             telemetry: SeqLock::new(telemetry),
+            drives: SeqLock::new(DrivesReport::default()),
             pending: BoxSlot::default(),
             retired: BoxSlot::default(),
             probe: OnceLock::new(),

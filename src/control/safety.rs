@@ -25,6 +25,8 @@
 //! Plain state, fed with decoded messages and the time: it must never read a clock, touch
 //! the bus or allocate (it runs on the real-time thread).
 
+use super::bringup::Failure;
+use crate::can::BusError;
 use crate::can::cia402::{self, DriveState, Message, SdoResponse};
 use crate::model::N_MAX;
 
@@ -81,6 +83,12 @@ pub enum FaultKind {
     TargetOverflow,
     /// An SDO abort, or a drive that did not reach the requested state in time.
     EnableFailed,
+    /// A boot-up from a drive after it was started: it reset itself.
+    DriveRebooted,
+    /// A heartbeat whose NMT state is not operational after start.
+    NmtState,
+    /// A TPDO1 whose length is not the mapping's.
+    PdoLength,
 }
 
 impl FaultKind {
@@ -94,12 +102,26 @@ impl FaultKind {
             FaultKind::BusError => "bus_error",
             FaultKind::TargetOverflow => "target_overflow",
             FaultKind::EnableFailed => "enable_failed",
+            FaultKind::DriveRebooted => "drive_rebooted",
+            FaultKind::NmtState => "nmt_state",
+            FaultKind::PdoLength => "pdo_length",
         }
     }
 }
 
+/// What more a fault knows than its code, for the message telemetry shows.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Detail {
+    /// Nothing more.
+    None,
+    /// The bring-up step that refused the drive.
+    BringUp(Failure),
+    /// The bus error as the bus reported it.
+    Bus(BusError),
+}
+
 /// One fault as telemetry reports it.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct FaultRecord {
     /// What went wrong.
     pub kind: FaultKind,
@@ -109,12 +131,65 @@ pub struct FaultRecord {
     pub code: u32,
     /// Cycle (telemetry `seq`) in which it was detected.
     pub seq: u64,
+    /// What more is known.
+    pub detail: Detail,
 }
 
 impl FaultRecord {
     /// The fault's name in telemetry (`"heartbeat_lost"`, ...).
     pub fn name(&self) -> &'static str {
         self.kind.name()
+    }
+
+    /// A bus error's kind (`"bus_off"`, `"error_passive"`, `"no_ack"`, `"protocol"`,
+    /// `"tx_queue_full"`, ...); `None` for any other fault.
+    pub fn bus_kind(&self) -> Option<&'static str> {
+        match self.detail {
+            Detail::Bus(e) => Some(e.kind()),
+            _ => None,
+        }
+    }
+
+    /// One line for the operator: what happened, to which drive (allocates: not for the
+    /// real-time thread).
+    pub fn message(&self) -> String {
+        let who = if self.node == 0 { String::new() } else { format!("node {}: ", self.node) };
+        let code = self.code;
+        let what = match (self.kind, self.detail) {
+            (_, Detail::BringUp(f)) => f.to_string(),
+            (_, Detail::Bus(e)) => format!("{e} ({})", e.kind()),
+            (FaultKind::HeartbeatLost, _) => "silent for 3 heartbeat periods".to_string(),
+            (FaultKind::Emcy, _) => {
+                format!("EMCY {code:#06X} ({})", crate::can::od::emcy_class(code as u16))
+            }
+            (FaultKind::DriveFault, _) => format!("statusword {code:#06X} reports a fault"),
+            (FaultKind::FollowingError, _) if code == u32::from(cia402::EMCY_FOLLOWING_ERROR) => {
+                "EMCY 0x8611 (following error)".to_string()
+            }
+            (FaultKind::FollowingError, _) if code <= 0xFFFF && code & u32::from(cia402::SW_FOLLOWING_ERROR) != 0 => {
+                format!("statusword {code:#06X} reports a following error")
+            }
+            (FaultKind::FollowingError, _) => format!("target and position actual {code} counts apart"),
+            (FaultKind::BusError, _) => format!("CAN bus error {code:#x}"),
+            (FaultKind::TargetOverflow, _) => "a motor target beyond the drive's 32-bit range".to_string(),
+            (FaultKind::EnableFailed, _) if code > 0xFFFF => {
+                format!("SDO 0x6060 aborted: {} ({code:#010X})", crate::can::sdo::abort_name(code))
+            }
+            (FaultKind::EnableFailed, _) => {
+                format!("did not reach the state asked for in time (statusword {code:#06X})")
+            }
+            (FaultKind::DriveRebooted, _) => "sent a boot-up after it was started: it has reset itself".to_string(),
+            (FaultKind::NmtState, _) => {
+                let state = match code {
+                    0x04 => "stopped",
+                    0x7F => "pre-operational",
+                    _ => "unknown",
+                };
+                format!("heartbeat says NMT state {state} ({code:#04x}), not operational")
+            }
+            (FaultKind::PdoLength, _) => format!("TPDO1 of {code} bytes, the mapping has 6"),
+        };
+        format!("{who}{what}")
     }
 }
 
@@ -130,7 +205,7 @@ pub struct FaultList {
 
 impl Default for FaultList {
     fn default() -> Self {
-        let none = FaultRecord { kind: FaultKind::BusError, node: 0, code: 0, seq: 0 };
+        let none = FaultRecord { kind: FaultKind::BusError, node: 0, code: 0, seq: 0, detail: Detail::None };
         FaultList { len: 0, items: [none; MAX_FAULTS] }
     }
 }
@@ -195,6 +270,13 @@ pub struct DriveTrack {
     pub last_life_ns: u64,
     /// The drive acknowledged mode of operation 8 (CSP).
     pub csp: bool,
+    /// Its bring-up by SDO is done ([`Safety::brought_up`]).
+    pub ready: bool,
+    /// Its statusword at bring-up said fault, fault reaction or quick stop: enabling
+    /// begins with a fault reset.
+    pub needs_reset: bool,
+    /// The NMT state its latest heartbeat (or boot-up) reported.
+    pub nmt: Option<cia402::NmtState>,
 }
 
 impl DriveTrack {
@@ -363,6 +445,9 @@ impl Safety {
             alive: false,
             last_life_ns: now_ns,
             csp: false,
+            ready: false,
+            needs_reset: false,
+            nmt: None,
         };
         let mut drives = [none; N_MAX];
         for (d, &node) in drives.iter_mut().zip(nodes) {
@@ -432,13 +517,44 @@ impl Safety {
 
     /// Record a fault and enter `fault` (from any state but `stopped`).
     pub fn raise(&mut self, kind: FaultKind, node: u8, code: u32, seq: u64, now_ns: u64) {
+        self.raise_with(kind, node, code, Detail::None, seq, now_ns);
+    }
+
+    /// [`Safety::raise`] with what more is known of it.
+    pub fn raise_with(&mut self, kind: FaultKind, node: u8, code: u32, detail: Detail, seq: u64, now_ns: u64) {
         if matches!(self.mode, Mode::Stopped(_)) {
             return;
         }
-        self.faults.push(FaultRecord { kind, node, code, seq });
+        self.faults.push(FaultRecord { kind, node, code, seq, detail });
         if self.mode != Mode::Fault {
             self.go(Mode::Fault, now_ns, seq);
         }
+    }
+
+    /// Drive `i` is brought up by SDO at `now_ns`: its statusword and position as read.
+    /// Its heartbeat is watched from now on.
+    pub fn brought_up(&mut self, i: usize, statusword: u16, position: i32, now_ns: u64) {
+        let d = &mut self.drives[i];
+        d.ready = true;
+        d.alive = true;
+        d.last_life_ns = now_ns;
+        d.statusword = statusword;
+        d.position = position;
+        d.has_tpdo = true;
+        d.needs_reset = matches!(
+            DriveState::from_statusword(statusword),
+            None | Some(DriveState::Fault | DriveState::FaultReactionActive | DriveState::QuickStopActive)
+        );
+    }
+
+    /// True while the machine waits for the bring-up of the drives (init).
+    pub fn bringing_up(&self) -> bool {
+        self.mode == Mode::Init
+    }
+
+    /// True once the drives are started (NMT start and CSP done) and have not rebooted.
+    pub fn configured(&self) -> bool {
+        self.configured
     }
 
     /// Feed one decoded frame received at `now_ns` in cycle `seq`.
@@ -454,6 +570,9 @@ impl Safety {
         let d = &mut self.drives[i];
         d.alive = true;
         d.last_life_ns = now_ns;
+        if let Message::Heartbeat { state, .. } = *msg {
+            d.nmt = Some(state);
+        }
         match *msg {
             Message::Tpdo1 { statusword, position, .. } => {
                 d.statusword = statusword;
@@ -472,11 +591,14 @@ impl Safety {
                 }
             }
             // 0x8611 is the drive reporting its following error: named as such.
-            // A drive that reports any NMT state but operational after start-up has rebooted
-            // or been stopped: it no longer follows targets, so that is a drive fault.
+            // A drive that reports any NMT state but operational after start-up no longer
+            // follows targets: a boot-up is a reboot (`drive_rebooted`), any other state
+            // `nmt_state`; either way it is brought up again at the reset.
             Message::Heartbeat { state, .. } if self.configured && state != cia402::NmtState::Operational => {
                 self.configured = false;
-                self.raise(FaultKind::DriveFault, node, 0x1_0000 | state as u32, seq, now_ns);
+                let kind =
+                    if state == cia402::NmtState::BootUp { FaultKind::DriveRebooted } else { FaultKind::NmtState };
+                self.raise(kind, node, state as u32, seq, now_ns);
             }
             Message::Emcy { emcy, .. } if emcy.code == cia402::EMCY_FOLLOWING_ERROR => {
                 self.raise(FaultKind::FollowingError, node, u32::from(emcy.code), seq, now_ns);
@@ -504,7 +626,9 @@ impl Safety {
         }
         for i in 0..self.n {
             let d = self.drives[i];
-            if now_ns.saturating_sub(d.last_life_ns) > self.heartbeat_timeout_ns {
+            // A drive under bring-up is watched by its SDO and boot-up timeouts instead.
+            let watched = d.ready || self.mode != Mode::Init;
+            if watched && now_ns.saturating_sub(d.last_life_ns) > self.heartbeat_timeout_ns {
                 self.raise(FaultKind::HeartbeatLost, d.node, 0, seq, now_ns);
             }
             if self.state().enabled() && d.has_tpdo && d.tpdo_seq == seq {
@@ -560,6 +684,7 @@ impl Safety {
             } else {
                 for d in &mut self.drives[..self.n] {
                     d.csp = false;
+                    d.ready = false;
                 }
                 self.go(Mode::Init, now_ns, seq);
             }
@@ -603,7 +728,7 @@ impl Safety {
         let elapsed = now_ns.saturating_sub(self.since_ns);
         let timed_out = elapsed > PHASE_TIMEOUT_NS;
         match self.mode {
-            Mode::Init if self.drives[..self.n].iter().all(|d| d.alive) => {
+            Mode::Init if self.drives[..self.n].iter().all(|d| d.alive && d.ready) => {
                 self.go(Mode::Enabling(EnablePhase::Nmt), now_ns, seq);
             }
             Mode::Enabling(EnablePhase::Nmt) => {
@@ -615,7 +740,8 @@ impl Safety {
             Mode::Enabling(EnablePhase::Sdo) => {
                 if self.drives[..self.n].iter().all(|d| d.csp) {
                     self.configured = true;
-                    let next = if self.resetting { EnablePhase::FaultReset } else { EnablePhase::Shutdown };
+                    let reset = self.resetting || self.drives[..self.n].iter().any(|d| d.needs_reset);
+                    let next = if reset { EnablePhase::FaultReset } else { EnablePhase::Shutdown };
                     self.go(Mode::Enabling(next), now_ns, seq);
                 } else if seq == self.since_seq + 1 || now_ns.saturating_sub(self.sdo_sent_ns) > SDO_RETRY_NS {
                     if self.sdo_tries >= SDO_TRIES {
@@ -859,6 +985,10 @@ mod tests {
             };
             self.seq += 1;
             let (now, seq) = (self.now, self.seq);
+            // The bring-up by SDO (`control::bringup`, run by the loop body) done at once.
+            for d in &mut self.s.drives {
+                d.ready = true;
+            }
             let before = self.s.faults().as_slice().len();
             match ev {
                 Tick | Wait(_) | CommandAfter(_) => self.heartbeat_all(),
@@ -1184,7 +1314,7 @@ mod tests {
     fn fault_rows(from: Start) -> Vec<Row> {
         use Ev::*;
         use FaultKind::*;
-        let pre_op = 0x1_0000 | NmtState::PreOperational as u32;
+        let pre_op = cia402::NmtState::PreOperational as u32;
         let fe_bit = u32::from(SW_FE);
         let fe_limit = i32::try_from(FE_LIMIT).unwrap();
         let enabled = matches!(from, Start::At(Holding | Running));
@@ -1193,7 +1323,8 @@ mod tests {
             row(from, Emergency(0x2310), Faulted, CW_02).faults(&[(Emcy, 1, 0x2310)]),
             row(from, Emergency(cia402::EMCY_FOLLOWING_ERROR), Faulted, CW_02).faults(&[(FollowingError, 1, 0x8611)]),
             row(from, Tpdo(SW_FAULT, 0), Faulted, CW_02).faults(&[(DriveFault, 1, 0x0008), (DriveFault, 2, 0x0008)]),
-            row(from, Heartbeat(NmtState::PreOperational), Faulted, CW_02).faults(&[(DriveFault, 1, pre_op)]),
+            row(from, Heartbeat(cia402::NmtState::PreOperational), Faulted, CW_02).faults(&[(NmtState, 1, pre_op)]),
+            row(from, Heartbeat(cia402::NmtState::BootUp), Faulted, CW_02).faults(&[(DriveRebooted, 1, 0)]),
             row(from, Tpdo(SW_FE, 0), Faulted, CW_02)
                 .faults(&[(FollowingError, 1, fe_bit), (FollowingError, 2, fe_bit)]),
             row(from, Raise(BusError, 0x12), Faulted, CW_02).faults(&[(BusError, 0, 0x12)]),
@@ -1294,8 +1425,8 @@ mod tests {
         let at = Start::At;
         check_rows(vec![
             row(at(Faulted), Reset, Enabling(E::FaultReset), CW_80),
-            // Back to init, which the drives, alive, leave in the same cycle.
-            row(Start::FaultUnconfigured, Reset, Enabling(E::Nmt), None),
+            // Back to init: the drives are brought up by SDO again (done at the next cycle here).
+            row(Start::FaultUnconfigured, Reset, Init, None),
             row(at(Init), Reset, Init, None),
             row(at(Enabling(E::Sdo)), Reset, Enabling(E::Sdo), None).sent(&[SdoCsp]),
             row(at(Enabling(E::Shutdown)), Reset, Enabling(E::Shutdown), CW_06),
@@ -1348,11 +1479,13 @@ mod tests {
         b.s.reset(b.now, b.seq);
         assert_eq!(b.s.mode(), Init);
         assert!(b.s.drives().iter().all(|d| !d.csp), "CSP mode is asked for again");
+        assert!(b.s.drives().iter().all(|d| !d.ready), "the drives are brought up again");
         check_steps(
             Start::FaultUnconfigured,
             &[
-                // Init, left in the same cycle: every drive is alive.
-                (Reset, Enabling(E::Nmt), None, &[]),
+                // Init until the bring-up by SDO is done (at the next cycle here).
+                (Reset, Init, None, &[]),
+                (Tick, Enabling(E::Nmt), None, &[]),
                 (Tick, Enabling(E::Sdo), None, &[NmtStart]),
                 (Tick, Enabling(E::Sdo), None, &[SdoCsp]),
                 // After a reset the drives pass through fault reset.

@@ -66,6 +66,17 @@ pub enum EventKind {
     Request(super::request::Request, bool),
     /// A new configuration took effect at this cycle.
     ConfigApplied,
+    /// A drive was brought up by SDO: its identity, position and homing offset.
+    DriveUp {
+        /// Node id.
+        node: u8,
+        /// What it reported of itself.
+        identity: super::bringup::Identity,
+        /// Position actual at bring-up \[counts\].
+        position: i32,
+        /// The homing offset in force \[counts\].
+        homing_offset: i32,
+    },
 }
 
 /// An event with its cycle.

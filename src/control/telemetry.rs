@@ -35,6 +35,8 @@ pub struct Telemetry {
     pub counts_cmd: [i32; N_MAX],
     /// Position actual reported by each drive \[counts\].
     pub counts_actual: [i32; N_MAX],
+    /// The homing offset of each drive in force \[counts\].
+    pub homing_offsets: [i32; N_MAX],
     /// Latest statusword of each drive.
     pub statuswords: [u16; N_MAX],
     /// Node id of each drive.
@@ -92,6 +94,7 @@ impl Telemetry {
             displacements: TendonVec::zeros(n),
             counts_cmd: [0; N_MAX],
             counts_actual: [0; N_MAX],
+            homing_offsets: [0; N_MAX],
             statuswords: [0; N_MAX],
             nodes: [0; N_MAX],
             measured: Measured::rest(k, sec_m, n),
@@ -142,6 +145,8 @@ impl Telemetry {
                 tendon: self.node_index(f.node).and_then(|i| tendon_names.get(i)).map(String::as_str),
                 code: f.code,
                 seq: f.seq,
+                message: f.message(),
+                kind: f.bus_kind(),
             })
             .collect();
         let msg = TelemetryJson {
@@ -156,6 +161,7 @@ impl Telemetry {
             displacements: &self.displacements[..],
             counts_cmd: &self.counts_cmd[..n],
             counts_actual: &self.counts_actual[..n],
+            homing_offsets: &self.homing_offsets[..n],
             measured: ForwardOutput {
                 q: QJson::from(&self.measured.q),
                 tensions: &self.measured.tensions[..],

@@ -179,7 +179,7 @@ pub mod schemas {
     /// `/config`.
     pub const CONFIG: &str = r#"{"$schema":"https://json-schema.org/draft/2020-12/schema","title":"tendon_teleop.Config","description":"The whole configuration in force from this cycle on (the TOML's keys and nesting).","type":"object","required":["cycle","config"],"properties":{"cycle":{"type":"integer"},"config":{"type":"object"}}}"#;
     /// `/event`.
-    pub const EVENT: &str = r#"{"$schema":"https://json-schema.org/draft/2020-12/schema","title":"tendon_teleop.Event","type":"object","required":["cycle","kind"],"properties":{"cycle":{"type":"integer"},"kind":{"type":"string","enum":["state","fault","request","config_applied","lease","recording_started","recording_stopped","recording_failed"]}}}"#;
+    pub const EVENT: &str = r#"{"$schema":"https://json-schema.org/draft/2020-12/schema","title":"tendon_teleop.Event","type":"object","required":["cycle","kind"],"properties":{"cycle":{"type":"integer"},"kind":{"type":"string","enum":["state","fault","request","config_applied","drive","lease","recording_started","recording_stopped","recording_failed"]}}}"#;
 }
 
 /// How often a chunk is closed and the file flushed at the latest.
@@ -474,13 +474,27 @@ impl Stream {
                 self.state_seen = true;
                 json!({"kind": "state", "from": from.name(), "to": to.name()})
             }
-            EventKind::Fault(f) => json!({"kind": "fault", "name": f.name(), "node": f.node, "code": f.code}),
+            EventKind::Fault(f) => {
+                json!({"kind": "fault", "name": f.name(), "node": f.node, "code": f.code, "message": f.message()})
+            }
             EventKind::Request(r, before_command) => json!({
                 "kind": "request",
                 "request": r.name(),
                 "before_command": before_command,
             }),
             EventKind::ConfigApplied => json!({"kind": "config_applied"}),
+            EventKind::DriveUp { node, identity: id, position, homing_offset } => json!({
+                "kind": "drive",
+                "node": node,
+                "device_type": id.device_type,
+                "vendor_id": id.vendor_id,
+                "product_code": id.product_code,
+                "revision": id.revision,
+                "serial": id.serial,
+                "name": id.name(),
+                "position": position,
+                "homing_offset": homing_offset,
+            }),
         };
         let mut v = v;
         v["cycle"] = json!(r.cycle);

@@ -95,6 +95,10 @@ pub trait ControlPort: Send + Sync + 'static {
     fn drop_sensor(&self, session: u64) {
         let _ = session;
     }
+    /// `GET /api/drives`: each drive's identity, NMT state and bring-up (`wire::Drives`).
+    fn drives_json(&self) -> Value {
+        serde_json::json!({ "drives": [] })
+    }
     /// The recorder, for a controller that can record (the real one).
     fn recorder(&self) -> Option<&crate::record::Recorder> {
         None

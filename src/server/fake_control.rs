@@ -177,6 +177,7 @@ impl ControlPort for FakeControl {
             displacements: &s.displacements[..],
             counts_cmd: s.counts(),
             counts_actual: s.counts(),
+            homing_offsets: &[0; crate::model::N_MAX][..n],
             measured: ForwardOutput { q: QJson::from(&fwd.q), tensions: &fwd.tensions[..], slack: &fwd.slack[..n] },
             faults: g
                 .faults
@@ -187,6 +188,8 @@ impl ControlPort for FakeControl {
                     tendon: g.cfg.manipulator.tendons.iter().find(|t| t.node_id == node).map(|t| t.name.as_str()),
                     code,
                     seq,
+                    message: format!("node {node}: {name} (injected by the test double)"),
+                    kind: None,
                 })
                 .collect::<Vec<_>>(),
             command_error: None,

@@ -137,6 +137,52 @@ impl ControlPort for LiveControl {
         .unwrap_or_else(|| self.last.lock().unwrap_or_else(|e| e.into_inner()).to_json(&names))
     }
 
+    fn drives_json(&self) -> Value {
+        use crate::control::bringup::Outcome;
+        let names = self.names.lock().unwrap_or_else(|e| e.into_inner()).clone();
+        let report = self.with(|c| c.drives()).unwrap_or_default();
+        let drives = report
+            .as_slice()
+            .iter()
+            .enumerate()
+            .map(|(i, d)| {
+                let id = &d.identity;
+                crate::wire::DriveJson {
+                    tendon: names.get(i).cloned().unwrap_or_default(),
+                    node: d.node,
+                    nmt_state: d.nmt.map(|s| match s {
+                        crate::can::NmtState::BootUp => "boot_up",
+                        crate::can::NmtState::PreOperational => "pre_operational",
+                        crate::can::NmtState::Operational => "operational",
+                        crate::can::NmtState::Stopped => "stopped",
+                    }),
+                    bring_up: match d.outcome {
+                        Outcome::Idle => "idle",
+                        Outcome::Working => "working",
+                        Outcome::Done => "done",
+                        Outcome::Failed(_) => "failed",
+                    },
+                    step: d.step,
+                    error: match d.outcome {
+                        Outcome::Failed(why) => Some(format!("node {}: {why}", d.node)),
+                        _ => None,
+                    },
+                    identity: (id.device_type != 0).then(|| crate::wire::DriveIdentity {
+                        device_type: id.device_type,
+                        vendor_id: id.vendor_id,
+                        product_code: id.product_code,
+                        revision: id.revision,
+                        serial: id.serial,
+                        name: id.name(),
+                    }),
+                    homing_offset: d.homing_offset,
+                    position_at_bring_up: d.position_at_bring_up,
+                }
+            })
+            .collect();
+        serde_json::to_value(crate::wire::Drives { drives }).expect("the drives serialise")
+    }
+
     fn state(&self) -> &'static str {
         self.with(|c| c.telemetry().state.name()).unwrap_or("stopped")
     }

@@ -21,6 +21,7 @@ use utoipa::{Modify, OpenApi};
         rest::put_config,
         rest::get_config_keys,
         rest::get_state,
+        rest::get_drives,
         rest::post_solve,
         rest::get_feasibility,
         rest::get_workspace,

@@ -265,6 +265,12 @@ fn accepted(s: crate::record::RecordingStatus) -> Response {
     (StatusCode::ACCEPTED, axum::Json(s)).into_response()
 }
 
+#[utoipa::path(get, path = "/api/drives", tag = "control",
+    responses((status = 200, description = "Each drive's identity (0x1000, 0x1018, 0x1008), NMT state and bring-up result", content_type = "application/json")))]
+pub(super) async fn get_drives(State(state): State<AppState>) -> axum::Json<Value> {
+    axum::Json(state.inner.control.drives_json())
+}
+
 #[utoipa::path(get, path = "/api/state", tag = "control",
     responses((status = 200, description = "The latest telemetry message, as the WebSocket sends it", content_type = "application/json")))]
 pub(super) async fn get_state(State(state): State<AppState>) -> axum::Json<Value> {

@@ -29,6 +29,7 @@ pub fn app(state: AppState) -> Router {
         .route("/api/config", get(rest::get_config).put(rest::put_config))
         .route("/api/config/keys", get(rest::get_config_keys))
         .route("/api/state", get(rest::get_state))
+        .route("/api/drives", get(rest::get_drives))
         .route("/api/solve", post(rest::post_solve))
         .route("/api/feasibility", get(rest::get_feasibility))
         .route("/api/workspace", get(rest::get_workspace))

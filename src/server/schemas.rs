@@ -13,8 +13,8 @@ use crate::wire::schema::{
     SolveRequest, StopMessage,
 };
 use crate::wire::{
-    AuthReply, ConfigKeys, ConfigSaved, ErrorBody, ErrorMsg, FaultJson, Feasibility, Hello, LeaseLost, SolveOutput,
-    Stopped, TelemetryJson, Workspace,
+    AuthReply, ConfigKeys, ConfigSaved, Drives, ErrorBody, ErrorMsg, FaultJson, Feasibility, Hello, LeaseLost,
+    SolveOutput, Stopped, TelemetryJson, Workspace,
 };
 use schemars::generate::SchemaSettings;
 use schemars::{JsonSchema, Schema, SchemaGenerator};
@@ -73,6 +73,7 @@ const CATALOG: &[Entry] = &[
     Entry { file: "rest/solve.json", make: |g| g.subschema_for::<SolveOutput<'static>>() },
     Entry { file: "rest/feasibility.json", make: |g| g.subschema_for::<Feasibility>() },
     Entry { file: "rest/workspace.json", make: |g| g.subschema_for::<Workspace>() },
+    Entry { file: "rest/drives.json", make: |g| g.subschema_for::<Drives>() },
     Entry { file: "rest/recording.json", make: |g| g.subschema_for::<RecordingStatus>() },
     Entry { file: "rest/recording-request.json", make: |g| g.subschema_for::<RecordingRequest>() },
 ];
@@ -139,6 +140,7 @@ const REST: &[Operation] = &[
     ),
     ("/api/feasibility", "get", None, &[("200", |g| g.subschema_for::<Feasibility>())]),
     ("/api/workspace", "get", None, &[("200", |g| g.subschema_for::<Workspace>())]),
+    ("/api/drives", "get", None, &[("200", |g| g.subschema_for::<Drives>())]),
     ("/api/recording", "get", None, &[("200", |g| g.subschema_for::<RecordingStatus>())]),
     (
         "/api/openapi.json",

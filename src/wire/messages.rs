@@ -265,6 +265,57 @@ pub struct Workspace {
     pub sections: usize,
 }
 
+/// `GET /api/drives`: each drive's identity, NMT state and bring-up, tendon order.
+#[derive(Clone, Serialize, JsonSchema)]
+#[schemars(title = "drives", extend("additionalProperties" = false))]
+pub struct Drives {
+    /// One entry per tendon's drive.
+    pub drives: Vec<DriveJson>,
+}
+
+/// One drive of `GET /api/drives`.
+#[derive(Clone, Serialize, JsonSchema)]
+#[schemars(extend("additionalProperties" = false))]
+pub struct DriveJson {
+    /// The tendon it pulls.
+    pub tendon: String,
+    /// CANopen node id.
+    pub node: u8,
+    /// The NMT state of its latest heartbeat: `boot_up`, `pre_operational`,
+    /// `operational`, `stopped`, or null before one came.
+    pub nmt_state: Option<&'static str>,
+    /// The bring-up by SDO: `idle`, `working`, `done` or `failed`.
+    pub bring_up: &'static str,
+    /// The step under way or last done (0: NMT reset and boot-up).
+    pub step: u16,
+    /// Why the drive was refused (null unless `bring_up` is `failed`).
+    pub error: Option<String>,
+    /// What the drive reported of itself (null until its bring-up read it).
+    pub identity: Option<DriveIdentity>,
+    /// The homing offset in force \[counts\].
+    pub homing_offset: i32,
+    /// The position actual read at bring-up \[counts\].
+    pub position_at_bring_up: i32,
+}
+
+/// A drive's identity: 0x1000, 0x1018:1-4, 0x1008.
+#[derive(Clone, Serialize, JsonSchema)]
+#[schemars(extend("additionalProperties" = false))]
+pub struct DriveIdentity {
+    /// 0x1000 device type (low 16 bits 0x0192: CiA 402).
+    pub device_type: u32,
+    /// 0x1018:1 vendor id.
+    pub vendor_id: u32,
+    /// 0x1018:2 product code.
+    pub product_code: u32,
+    /// 0x1018:3 revision number.
+    pub revision: u32,
+    /// 0x1018:4 serial number.
+    pub serial: u32,
+    /// 0x1008 manufacturer device name.
+    pub name: String,
+}
+
 /// Percentiles of a timing \[us\].
 #[derive(Serialize)]
 pub struct Percentiles {

@@ -22,9 +22,9 @@ pub use command::{
 };
 pub use config_keys::{ConfigKeys, KeyJson};
 pub use messages::{
-    AuthReply, ConfigSaved, ERROR_CODES, ErrorBody, ErrorMsg, Feasibility, FeasibilityDirection, FeasibilityLimits,
-    Hello, LeaseLost, LoopReport, Percentiles as PercentilesJson, PlanarFeasibility, RecordingCost, SectionFeasibility,
-    SectionsFeasibility, SpatialFeasibility, Stopped, Workspace,
+    AuthReply, ConfigSaved, DriveIdentity, DriveJson, Drives, ERROR_CODES, ErrorBody, ErrorMsg, Feasibility,
+    FeasibilityDirection, FeasibilityLimits, Hello, LeaseLost, LoopReport, Percentiles as PercentilesJson,
+    PlanarFeasibility, RecordingCost, SectionFeasibility, SectionsFeasibility, SpatialFeasibility, Stopped, Workspace,
 };
 pub use output::{ForwardOutput, LineError, SolveLineError, SolveOutput, requested_resolver, solve_line, solve_object};
 pub use sensor::parse_sensor;

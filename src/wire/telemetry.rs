@@ -34,6 +34,9 @@ pub struct TelemetryJson<'a, F: Serialize> {
     pub counts_cmd: &'a [i32],
     /// Drive positions reported \[counts\].
     pub counts_actual: &'a [i32],
+    /// The homing offset of each drive in force \[counts\]: the counts of the straight
+    /// pose (`drive.homing_offset`, or the position at enable with `drive.homing = "offset"`).
+    pub homing_offsets: &'a [i32],
     /// The section as measured: forward kinematics of what the drives report (or the
     /// simulated catheter), in the shape of a `forward` line.
     pub measured: ForwardOutput<'a>,
@@ -142,6 +145,13 @@ pub struct FaultJson<'a> {
     pub code: u32,
     /// Cycle it was raised in.
     pub seq: u64,
+    /// One line for the operator: what happened, to which drive (e.g. "node 2: SDO write
+    /// of 0x60C2:1 (interpolation time period) aborted: object does not exist (0x06020000)").
+    pub message: String,
+    /// A `bus_error`'s kind: `bus_off`, `error_passive`, `no_ack`, `protocol`,
+    /// `tx_queue_full`, `controller`, `error_frame`, `io`, `closed`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub kind: Option<&'static str>,
 }
 
 /// `command_error`: `{"seq", "message"}`, a command the model could not take (targets held).

@@ -189,6 +189,31 @@ async fn restart_only_keys_are_409_and_get_keeps_the_truth() {
             vec![(&["server", "bind"], json!("127.0.0.1:9999")), (&["can", "interface"], json!("can1"))],
             vec!["server.bind", "can.interface"],
         ),
+        // The bring-up of the drives happens once, at start.
+        (
+            vec![
+                (&["drive", "sdo_timeout_ms"], json!(50)),
+                (&["drive", "boot_timeout_ms"], json!(500)),
+                (&["drive", "vendor_id"], json!(0xABC)),
+                (&["drive", "product_code"], json!(0x402)),
+                (&["drive", "homing"], json!("offset")),
+                (&["drive", "homing_method"], json!(35)),
+                (&["drive", "homing_timeout_ms"], json!(100)),
+                (&["drive", "eds"], json!("drive.eds")),
+                (&["can", "master_node_id"], json!(100)),
+            ],
+            vec![
+                "drive.sdo_timeout_ms",
+                "drive.boot_timeout_ms",
+                "drive.vendor_id",
+                "drive.product_code",
+                "drive.homing",
+                "drive.homing_method",
+                "drive.homing_timeout_ms",
+                "drive.eds",
+                "can.master_node_id",
+            ],
+        ),
     ];
     for (edits, keys) in &groups {
         let mut doc = old.clone();
