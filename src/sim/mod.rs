@@ -1,5 +1,6 @@
 //! The simulated plant: what stands in for the hardware on a bench without
 //! drives. [`drive`]: one CiA 402 drive in cyclic synchronous position mode ([`DriveSim`]);
+//! [`od`]: a drive's object dictionary (CiA 301 / 402); [`sdo_server`]: its SDO server;
 //! [`rig`]: the drives of a configuration, each on its bus, stepped together ([`SimRig`],
 //! [`rig::spawn`]), with fault injection through a [`SimHandle`]; [`catheter`]: the section
 //! the drives pull on ([`Catheter`], forward kinematics with slack); [`mock`]: the
@@ -14,8 +15,10 @@
 pub mod catheter;
 pub mod drive;
 pub mod mock;
+pub mod od;
 pub mod plant;
 pub mod rig;
+pub mod sdo_server;
 
 pub use catheter::{Catheter, MeasuredReader};
 pub use drive::{DriveLimits, DriveSim, Fault};
