@@ -1,6 +1,7 @@
 //! The simulated plant: what stands in for the hardware on a bench without
-//! drives. [`drive`]: one CiA 402 drive in cyclic synchronous position mode ([`DriveSim`]);
-//! [`od`]: a drive's object dictionary (CiA 301 / 402); [`sdo_server`]: its SDO server;
+//! drives. [`drive`]: one CiA 402 drive, a CANopen slave ([`DriveSim`]: NMT, SDO, PDOs as
+//! mapped, heartbeats, CSP and homing), with its object dictionary in [`od`] and its SDO
+//! server in [`sdo_server`];
 //! [`rig`]: the drives of a configuration, each on its bus, stepped together ([`SimRig`],
 //! [`rig::spawn`]), with fault injection through a [`SimHandle`]; [`catheter`]: the section
 //! the drives pull on ([`Catheter`], forward kinematics with slack); [`mock`]: the
@@ -21,7 +22,7 @@ pub mod rig;
 pub mod sdo_server;
 
 pub use catheter::{Catheter, MeasuredReader};
-pub use drive::{DriveLimits, DriveSim, Fault};
+pub use drive::{DriveLimits, DriveSim, Fault, Injected};
 pub use rig::{CatheterHook, SimHandle, SimRig};
 
 use crate::can::{CanBus, LoggedBus, MultiBus, NodeControl, VirtualBus};
@@ -108,6 +109,8 @@ pub fn virtual_rig(cfg: &Config, log: Option<&Path>) -> std::io::Result<(Box<dyn
     let (catheter, measured) = Catheter::new(cfg);
     let mut rig = SimRig::new(cfg, multi(buses.iter().map(VirtualBus::node).collect()));
     rig.set_catheter(catheter.into_hook());
+    // A drive gone bus-off: the controller's node of its bus reports it once.
+    rig.set_bus_off_peers(controls.clone());
     // Boot-up: the drives' first heartbeat, before the controller's first cycle.
     rig.step(0.0, 0.0);
     let sim = rig.handle();

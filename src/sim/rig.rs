@@ -6,10 +6,12 @@
 //! [`SimRig::step`] is pure apart from the bus (the caller gives the time), so tests
 //! drive it exactly; [`spawn`] runs it on its own thread against the wall clock. A
 //! [`SimHandle`] injects faults and reads positions from any thread through atomics.
-//! A step allocates nothing.
+//! A drive that goes bus-off through its handle makes the controller's node of its bus
+//! report [`BusError::BusOff`] once, where the rig knows that node
+//! ([`SimRig::set_bus_off_peers`]: the virtual rig). A step allocates nothing.
 
 use super::drive::{DriveLimits, DriveSim, Fault};
-use crate::can::CanBus;
+use crate::can::{BusError, CanBus, NodeControl};
 use crate::config::{Config, MAX_TENDONS};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicI32, AtomicU32, AtomicU64, Ordering};
@@ -18,18 +20,25 @@ use std::time::{Duration, Instant};
 
 /// Where the simulated catheter plugs in (drive counts -> tendon displacements -> forward
 /// kinematics, written with the mechanics model elsewhere): called after every step with
-/// every drive's position actual \[counts\], in tendon order, and the step's time \[s\].
+/// every drive's motor (encoder) position \[counts\], in tendon order, and the step's time
+/// \[s\]. It is the position actual until a homing moves the drive's zero.
 pub type CatheterHook = Box<dyn FnMut(&[i32], f64) + Send>;
 
 /// Most frames one step takes from the bus (the rest wait for the next step).
 const MAX_FRAMES_PER_STEP: usize = 1024;
 
-// Fault commands in a drive's command cell (low byte), the EMCY code in bits 16..32.
+// Fault commands in a drive's command cell (low byte), the EMCY code or the object index
+// in bits 16..32.
 const CMD_NONE: u32 = 0;
 const CMD_SILENT: u32 = 1;
 const CMD_FOLLOWING_ERROR: u32 = 2;
 const CMD_CLEAR: u32 = 3;
 const CMD_EMCY: u32 = 4;
+const CMD_REBOOT: u32 = 5;
+const CMD_NMT_PRE_OPERATIONAL: u32 = 6;
+const CMD_SDO_ABORT: u32 = 7;
+const CMD_BUS_OFF: u32 = 8;
+const CMD_CLEAR_EMCY: u32 = 9;
 
 struct Shared {
     nodes: Vec<u8>,
@@ -66,13 +75,24 @@ impl SimHandle {
             Fault::Silent => CMD_SILENT,
             Fault::FollowingError => CMD_FOLLOWING_ERROR,
             Fault::Emcy(code) => CMD_EMCY | u32::from(code) << 16,
+            Fault::Reboot => CMD_REBOOT,
+            Fault::NmtPreOperational => CMD_NMT_PRE_OPERATIONAL,
+            Fault::SdoAbort(index) => CMD_SDO_ABORT | u32::from(index) << 16,
+            Fault::BusOff => CMD_BUS_OFF,
         };
         self.command(node, cmd)
     }
 
-    /// Clear drive `node`'s injected fault at the next step; false if no drive has that node id.
+    /// Clear drive `node`'s injected faults (all but bus-off) at the next step; false if no
+    /// drive has that node id.
     pub fn clear(&self, node: u8) -> bool {
         self.command(node, CMD_CLEAR)
+    }
+
+    /// Clear only the cause of drive `node`'s injected EMCY at the next step; false if no
+    /// drive has that node id.
+    pub fn clear_emcy(&self, node: u8) -> bool {
+        self.command(node, CMD_CLEAR_EMCY)
     }
 
     fn command(&self, node: u8, cmd: u32) -> bool {
@@ -85,7 +105,7 @@ impl SimHandle {
         }
     }
 
-    /// Position actual of drive `node` after the latest step \[counts\].
+    /// Position actual (0x6064) of drive `node` after the latest step \[counts\].
     pub fn position(&self, node: u8) -> Option<i32> {
         self.slot(node).map(|i| self.shared.positions[i].load(Ordering::Acquire))
     }
@@ -120,6 +140,8 @@ pub struct SimRig<B: CanBus> {
     shared: Arc<Shared>,
     catheter: Option<CatheterHook>,
     positions: [i32; MAX_TENDONS],
+    /// The controller's node on each bus, bus 0 first (empty: none known).
+    peers: Vec<NodeControl>,
 }
 
 impl<B: CanBus> SimRig<B> {
@@ -150,7 +172,14 @@ impl<B: CanBus> SimRig<B> {
                 *b = config.bus_of(i).min(bus.bus_count() - 1) as u8;
             }
         }
-        SimRig { drives, drive_bus, bus, shared, catheter: None, positions: [0; MAX_TENDONS] }
+        SimRig { drives, drive_bus, bus, shared, catheter: None, positions: [0; MAX_TENDONS], peers: Vec::new() }
+    }
+
+    /// The controller's node on each bus, bus 0 first: a drive injected with
+    /// [`Fault::BusOff`] through the [`SimHandle`] makes its bus's node fail its next
+    /// receive with [`BusError::BusOff`] (the controller sees the bus-off once).
+    pub fn set_bus_off_peers(&mut self, peers: Vec<NodeControl>) {
+        self.peers = peers;
     }
 
     /// Plug in the simulated catheter (see [`CatheterHook`]).
@@ -182,14 +211,27 @@ impl<B: CanBus> SimRig<B> {
     /// faults, hand every waiting frame to every drive, tick every drive, publish positions,
     /// call the catheter hook. A frame reaches only the drives on the bus it came from.
     pub fn step(&mut self, now_s: f64, dt: f64) {
-        let SimRig { drives, drive_bus, bus, shared, catheter, positions } = self;
-        for (d, cell) in drives.iter_mut().zip(&shared.commands) {
+        let SimRig { drives, drive_bus, bus, shared, catheter, positions, peers } = self;
+        for (i, (d, cell)) in drives.iter_mut().zip(&shared.commands).enumerate() {
             let cmd = cell.swap(CMD_NONE, Ordering::AcqRel);
+            let arg = (cmd >> 16) as u16;
             match cmd & 0xFF {
                 CMD_SILENT => d.inject(Fault::Silent),
                 CMD_FOLLOWING_ERROR => d.inject(Fault::FollowingError),
-                CMD_EMCY => d.inject(Fault::Emcy((cmd >> 16) as u16)),
+                CMD_EMCY => d.inject(Fault::Emcy(arg)),
                 CMD_CLEAR => d.clear_fault(),
+                CMD_CLEAR_EMCY => d.clear_emcy(),
+                CMD_REBOOT => d.inject(Fault::Reboot),
+                CMD_NMT_PRE_OPERATIONAL => d.inject(Fault::NmtPreOperational),
+                CMD_SDO_ABORT => d.inject(Fault::SdoAbort(arg)),
+                CMD_BUS_OFF => {
+                    if !d.injected().bus_off {
+                        if let Some(p) = peers.get(usize::from(drive_bus[i])) {
+                            p.fail_next_recv(BusError::BusOff);
+                        }
+                    }
+                    d.inject(Fault::BusOff);
+                }
                 _ => {}
             }
         }
@@ -221,8 +263,8 @@ impl<B: CanBus> SimRig<B> {
                     tx_errors.fetch_add(1, Ordering::Relaxed);
                 }
             });
-            positions[i] = d.position();
-            shared.positions[i].store(positions[i], Ordering::Release);
+            positions[i] = d.encoder();
+            shared.positions[i].store(d.position(), Ordering::Release);
             shared.statuswords[i].store(u32::from(d.statusword()), Ordering::Release);
         }
         shared.steps.fetch_add(1, Ordering::Release);

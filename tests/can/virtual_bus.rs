@@ -142,10 +142,10 @@ fn sdo_refuses_other_modes_and_unknown_objects() {
     assert_eq!(rig.sim.drives()[0].mode(), 0);
     let r = rig.step(&[
         sdo_download(1, 0x6064, 0, SdoValue::I32(5)),
-        sdo_upload_request(1, 0x1018, 1),
+        sdo_upload_request(1, 0x2000, 0),
         sdo_upload_request(1, 0x6064, 1),
     ]);
-    assert_eq!(r, vec![abort(0x6064, 0, 0x0601_0002), abort(0x1018, 1, 0x0602_0000), abort(0x6064, 1, 0x0609_0011)]);
+    assert_eq!(r, vec![abort(0x6064, 0, 0x0601_0002), abort(0x2000, 0, 0x0602_0000), abort(0x6064, 1, 0x0609_0011)]);
 }
 
 #[test]
