@@ -131,7 +131,8 @@ pub struct ServeArgs {
     #[arg(long)]
     pub can_log: Option<PathBuf>,
     /// Virtual bus only: inject a fault into a simulated drive at a time after start,
-    /// NODE:KIND@SECONDS, KIND silent, emcy or following (e.g. 2:emcy@5). Repeatable.
+    /// NODE:KIND@SECONDS, KIND silent, emcy, following, reboot, nmt_preop, busoff or
+    /// sdo_abort:0xINDEX (e.g. 2:emcy@5, 2:sdo_abort:0x60C2@0). Repeatable.
     #[arg(long = "fault", value_name = "NODE:KIND@SECONDS")]
     pub faults: Vec<crate::sim::mock::TimedFault>,
     /// Record every cycle, frame, command and event to this MCAP file (Foxglove) from
@@ -234,6 +235,11 @@ pub(super) enum Cmd {
         /// With --record: replace FILE if it exists.
         #[arg(long, requires = "record")]
         overwrite: bool,
+        /// Virtual bus only: inject a fault into a simulated drive at a time after start,
+        /// as serve --fault: NODE:KIND@SECONDS, KIND silent, emcy, following, reboot,
+        /// nmt_preop, busoff or sdo_abort:0xINDEX (e.g. 2:reboot@1). Repeatable.
+        #[arg(long = "fault", value_name = "NODE:KIND@SECONDS")]
+        faults: Vec<crate::sim::mock::TimedFault>,
         script: PathBuf,
     },
     /// The paper's tracking experiment (Fig. 13): play a script of poses through the
@@ -306,8 +312,9 @@ pub(super) enum Cmd {
         /// socketcan:IFACE[,IFACE...], one per bus, e.g. socketcan:vcan0.
         #[arg(long)]
         can: CanArg,
-        /// Inject a fault at a time after start: NODE:KIND@SECONDS, KIND silent, emcy or
-        /// following (e.g. 2:silent@1.5). Repeatable.
+        /// Inject a fault at a time after start: NODE:KIND@SECONDS, KIND silent, emcy,
+        /// following, reboot, nmt_preop, busoff or sdo_abort:0xINDEX (e.g. 2:silent@1.5).
+        /// Repeatable.
         #[arg(long = "fault", value_name = "NODE:KIND@SECONDS")]
         faults: Vec<crate::sim::mock::TimedFault>,
     },
@@ -328,4 +335,24 @@ pub(super) enum BenchCmd {
         #[arg(long, requires = "record")]
         overwrite: bool,
     },
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::mock::FaultKind;
+
+    #[test]
+    fn play_takes_fault_as_serve_does() {
+        let args = ["tendon-teleop", "play", "--fault", "2:sdo_abort:0x60C2@0", "--fault", "1:reboot@1.5", "s.jsonl"];
+        let Some(Cmd::Play { faults, .. }) = Cli::try_parse_from(args).unwrap().cmd else { panic!("not play") };
+        let kinds: Vec<_> = faults.iter().map(|f| (f.node, f.kind, f.at_s)).collect();
+        assert_eq!(kinds, [(2, FaultKind::SdoAbort(0x60C2), 0.0), (1, FaultKind::Reboot, 1.5)]);
+        assert!(Cli::try_parse_from(["tendon-teleop", "play", "--fault", "2:melt@1", "s.jsonl"]).is_err());
+        let Some(Cmd::Serve(s)) = Cli::try_parse_from(["tendon-teleop", "serve", "--fault", "3:busoff@2"]).unwrap().cmd
+        else {
+            panic!("not serve")
+        };
+        assert_eq!(s.faults[0].kind, FaultKind::BusOff);
+    }
 }

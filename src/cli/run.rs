@@ -8,6 +8,8 @@ use crate::config::{Config, ResolverKind};
 use crate::lab::track;
 use crate::model::{Manipulator, Model};
 use std::io::{BufWriter, Write};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Run one subcommand (`serve` when none is given).
 pub fn run(cli: Cli) -> Result<(), CliError> {
@@ -89,7 +91,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
             say(&(serde_json::to_string_pretty(&v).expect("a report serialises") + "\n"))?;
             Ok(())
         }
-        Some(Cmd::Play { can, can_log, seconds, record, overwrite, script }) => {
+        Some(Cmd::Play { can, can_log, seconds, record, overwrite, faults, script }) => {
             let cfg = load(config.as_deref())?;
             let text = read(&script)?;
             let lines = crate::wire::parse_script(&text, cfg.is_spatial(), cfg.n_sections(), cfg.n_tendons())
@@ -102,10 +104,14 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
                     )));
                 }
             }
-            let mut bus = serve::open_bus(&cfg, can, can_log.as_deref())?;
+            let can = can.unwrap_or_else(|| CanArg::of_config(&cfg));
+            serve::faults_need_virtual(&faults, &can)?;
+            let mut bus = serve::open_bus(&cfg, Some(can), can_log.as_deref())?;
+            let schedule_stop = Arc::new(AtomicBool::new(false));
+            let schedule = serve::fault_schedule(&bus, &faults, &schedule_stop)?;
             let plant = bus.rig.as_mut().and_then(|r| r.plant());
             let stdout = std::io::stdout();
-            play::play(
+            let played = play::play(
                 &cfg,
                 bus.bus,
                 bus.measured,
@@ -117,9 +123,13 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
             .map_err(|e| match e {
                 play::PlayError::Record(e) => record_error(e),
                 e => CliError::failed("play", e),
-            })?;
+            });
+            schedule_stop.store(true, Ordering::Release);
+            if let Some(t) = schedule {
+                let _ = t.join();
+            }
             drop(bus.rig);
-            Ok(())
+            played
         }
         Some(Cmd::Track { script, out }) => {
             let cfg = load(config.as_deref())?;

@@ -10,7 +10,7 @@ use crate::config::Config;
 use crate::control::{Controller, StartOptions};
 use crate::model::Measured;
 use crate::server::{self, AppState, LiveControl, Token};
-use crate::sim::mock::FaultSchedule;
+use crate::sim::mock::{FaultSchedule, TimedFault};
 use crate::sim::{VirtualRig, virtual_rig};
 use crate::sync::SlotReader;
 use std::path::Path;
@@ -78,21 +78,11 @@ pub fn serve(config: Option<&Path>, args: ServeArgs) -> Result<(), CliError> {
     // The bus in force is the configuration GET /api/config shows.
     let can = can.unwrap_or_else(|| CanArg::of_config(&cfg));
     can.apply(&mut cfg)?;
-    if !faults.is_empty() && can != CanArg::Virtual {
-        return Err(CliError::Usage(
-            "--fault needs the virtual bus (--can virtual); on SocketCAN, `mock-drives --fault` injects them".into(),
-        ));
-    }
+    faults_need_virtual(faults, &can)?;
     let mut bus = open_bus(&cfg, Some(can), can_log)?;
     // `--fault`: timed faults into the simulated drives, as `mock-drives` injects them on CAN.
     let schedule_stop = Arc::new(AtomicBool::new(false));
-    let schedule = match &bus.rig {
-        Some(rig) if !faults.is_empty() => {
-            let schedule = FaultSchedule::new(faults, rig.sim.nodes()).map_err(|e| CliError::Usage(e.to_string()))?;
-            Some(schedule.spawn(rig.sim.clone(), schedule_stop.clone()))
-        }
-        _ => None,
-    };
+    let schedule = fault_schedule(&bus, faults, &schedule_stop)?;
     let plant = bus.rig.as_mut().and_then(|r| r.plant());
     // `--record`: recording before the first cycle, so the file holds the whole run.
     let (recorder, tap) = crate::record::Recorder::detached(&cfg);
@@ -134,6 +124,33 @@ pub fn serve(config: Option<&Path>, args: ServeArgs) -> Result<(), CliError> {
     }
     drop(bus.rig);
     Ok(())
+}
+
+/// `--fault` of `serve` and `play`: refused in one line unless the bus is virtual.
+pub fn faults_need_virtual(faults: &[TimedFault], can: &CanArg) -> Result<(), CliError> {
+    if !faults.is_empty() && *can != CanArg::Virtual {
+        return Err(CliError::Usage(
+            "--fault needs the virtual bus (--can virtual); on SocketCAN, `mock-drives --fault` injects them".into(),
+        ));
+    }
+    Ok(())
+}
+
+/// `--fault` of `serve` and `play`: the timed faults injected into the virtual rig's drives
+/// on their own thread until `stop` is set (`None` without faults or rig); a node no drive
+/// has is refused in one line.
+pub fn fault_schedule(
+    bus: &OpenBus,
+    faults: &[TimedFault],
+    stop: &Arc<AtomicBool>,
+) -> Result<Option<std::thread::JoinHandle<()>>, CliError> {
+    match &bus.rig {
+        Some(rig) if !faults.is_empty() => {
+            let schedule = FaultSchedule::new(faults, rig.sim.nodes()).map_err(|e| CliError::Usage(e.to_string()))?;
+            Ok(Some(schedule.spawn(rig.sim.clone(), stop.clone())))
+        }
+        _ => Ok(None),
+    }
 }
 
 /// The controller's bus: the virtual rig (simulated drives and catheter) or SocketCAN.

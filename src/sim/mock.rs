@@ -5,13 +5,19 @@
 //! Fault injection, as on the virtual bus:
 //! - `SIGUSR1` toggles every drive silent (no heartbeat, TPDO or SDO answer) and back;
 //! - `SIGUSR2` raises an EMCY ([`MOCK_EMCY_CODE`]) on the first drive;
-//! - [`TimedFault`]s (`--fault NODE:KIND@SECONDS`, KIND `silent`, `emcy` or `following`)
-//!   inject at a time after start.
+//! - [`TimedFault`]s (`--fault NODE:KIND@SECONDS`) inject at a time after start; KIND is
+//!   `silent`, `emcy`, `following`, `reboot`, `nmt_preop`, `busoff` or
+//!   `sdo_abort:0xINDEX` (`2:sdo_abort:0x60C2@0`).
 //!
 //! An EMCY is transient: the drive sends it and enters fault, and the injected cause is
-//! cleared two rig step later, so an operator reset recovers the drive. `silent` lasts
+//! cleared two rig steps later, so an operator reset recovers the drive. `silent` lasts
 //! until a `SIGUSR1` toggles the drives back; `following` (the motor stalls, so the
-//! following error trips once the target moves) lasts for the life of the process.
+//! following error trips once the target moves) and `sdo_abort` (every SDO access to the
+//! index is aborted with 0x08000020) last for the life of the process, as `busoff` does
+//! (the drive neither sends nor receives). `reboot` (a node reset, as on power loss: boot-up
+//! again, switch on disabled, the encoder position kept) and `nmt_preop` (the drive enters
+//! pre-operational by itself) happen once. On the virtual bus, `busoff` also makes the
+//! controller's node of the drive's bus report bus-off once.
 //!
 //! The signal handlers only set atomics; the main thread polls them every few
 //! milliseconds and talks to the rig thread through its [`SimHandle`].
@@ -33,12 +39,35 @@ pub const MOCK_EMCY_CODE: u16 = 0x2310;
 /// What a [`TimedFault`] injects.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum FaultKind {
-    /// The drive falls silent.
+    /// `silent`: the drive falls silent.
     Silent,
-    /// The drive sends EMCY [`MOCK_EMCY_CODE`] and enters fault (transient cause).
+    /// `emcy`: the drive sends EMCY [`MOCK_EMCY_CODE`] and enters fault (transient cause).
     Emcy,
-    /// The motor stalls: the following error trips once the target moves.
+    /// `following`: the motor stalls: the following error trips once the target moves.
     Following,
+    /// `reboot`: the drive resets as on power loss (node reset, boot-up, encoder kept).
+    Reboot,
+    /// `nmt_preop`: the drive enters pre-operational by itself.
+    NmtPreop,
+    /// `sdo_abort:0xINDEX`: every SDO access to the index is aborted with 0x08000020.
+    SdoAbort(u16),
+    /// `busoff`: the drive's CAN controller goes bus-off for the rest of the run.
+    BusOff,
+}
+
+impl FaultKind {
+    /// The drive's fault.
+    pub fn fault(self) -> Fault {
+        match self {
+            FaultKind::Silent => Fault::Silent,
+            FaultKind::Emcy => Fault::Emcy(MOCK_EMCY_CODE),
+            FaultKind::Following => Fault::FollowingError,
+            FaultKind::Reboot => Fault::Reboot,
+            FaultKind::NmtPreop => Fault::NmtPreOperational,
+            FaultKind::SdoAbort(index) => Fault::SdoAbort(index),
+            FaultKind::BusOff => Fault::BusOff,
+        }
+    }
 }
 
 /// `NODE:KIND@SECONDS`: inject `kind` into drive `node` `at_s` seconds after start.
@@ -56,9 +85,14 @@ impl FromStr for TimedFault {
     type Err = String;
 
     fn from_str(s: &str) -> Result<Self, String> {
-        let bad = || format!("{s:?}: expected NODE:KIND@SECONDS, KIND silent, emcy or following (e.g. 2:silent@1.5)");
+        let bad = || {
+            format!(
+                "{s:?}: expected NODE:KIND@SECONDS, KIND silent, emcy, following, reboot, nmt_preop, busoff \
+                 or sdo_abort:0xINDEX (e.g. 2:silent@1.5, 2:sdo_abort:0x60C2@0)"
+            )
+        };
         let (node, rest) = s.split_once(':').ok_or_else(bad)?;
-        let (kind, at) = rest.split_once('@').ok_or_else(bad)?;
+        let (kind, at) = rest.rsplit_once('@').ok_or_else(bad)?;
         let node: u8 = node.trim().parse().map_err(|_| bad())?;
         if !(1..=127).contains(&node) {
             return Err(format!("{s:?}: node id must be 1..=127"));
@@ -67,7 +101,23 @@ impl FromStr for TimedFault {
             "silent" => FaultKind::Silent,
             "emcy" => FaultKind::Emcy,
             "following" | "following-error" | "following_error" => FaultKind::Following,
-            _ => return Err(bad()),
+            "reboot" => FaultKind::Reboot,
+            "nmt_preop" => FaultKind::NmtPreop,
+            "busoff" => FaultKind::BusOff,
+            k => match k.strip_prefix("sdo_abort:") {
+                Some(index) => {
+                    let hex = index.trim().strip_prefix("0x").or_else(|| index.trim().strip_prefix("0X"));
+                    match hex.map(|h| (h.len(), u16::from_str_radix(h, 16))) {
+                        Some((1..=4, Ok(i))) => FaultKind::SdoAbort(i),
+                        _ => {
+                            return Err(format!(
+                                "{s:?}: sdo_abort needs an object index 0x0000..0xFFFF (e.g. 2:sdo_abort:0x60C2@0)"
+                            ));
+                        }
+                    }
+                }
+                None => return Err(bad()),
+            },
         };
         let at_s: f64 = at.trim().parse().map_err(|_| bad())?;
         if !(at_s.is_finite() && at_s >= 0.0) {
@@ -199,11 +249,15 @@ pub fn run(cfg: &Config, ifaces: &[String], faults: &[TimedFault]) -> Result<(),
 const POLL: Duration = Duration::from_millis(5);
 
 /// Timed fault injection into a rig through its [`SimHandle`]: the `--fault` flags of
-/// `mock-drives` and of `serve` on the virtual bus. An EMCY's cause clears two rig steps
-/// after it was applied, so a reset recovers the drive.
+/// `mock-drives`, and of `serve` and `play` on the virtual bus. An EMCY's cause clears two
+/// rig steps after it was applied, so a reset recovers the drive. A drive takes one command
+/// a rig step: a second one for the same drive waits for the step after (so two faults at
+/// the same time both happen, in the order given).
 pub struct FaultSchedule {
     pending: std::collections::VecDeque<TimedFault>,
     clears: Vec<(u8, u64)>,
+    /// The rig step at which each node was last sent a command.
+    sent: Vec<(u8, u64)>,
     start: Instant,
 }
 
@@ -215,17 +269,25 @@ impl FaultSchedule {
         }
         let mut pending: Vec<TimedFault> = faults.to_vec();
         pending.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
-        Ok(FaultSchedule { pending: pending.into(), clears: Vec::new(), start: Instant::now() })
+        Ok(FaultSchedule { pending: pending.into(), clears: Vec::new(), sent: Vec::new(), start: Instant::now() })
     }
 
-    /// Inject `kind` into drive `node` now.
+    /// True when drive `node` has a command the rig has not stepped past.
+    fn waiting(&self, handle: &SimHandle, node: u8) -> bool {
+        let steps = handle.steps();
+        self.sent.iter().any(|&(n, at)| n == node && at == steps)
+    }
+
+    fn sent_now(&mut self, handle: &SimHandle, node: u8) {
+        let steps = handle.steps();
+        self.sent.retain(|&(n, _)| n != node);
+        self.sent.push((node, steps));
+    }
+
+    /// Inject `kind` into drive `node` now (replacing a command the rig has not taken yet).
     pub fn inject(&mut self, handle: &SimHandle, node: u8, kind: FaultKind) {
-        let fault = match kind {
-            FaultKind::Silent => Fault::Silent,
-            FaultKind::Emcy => Fault::Emcy(MOCK_EMCY_CODE),
-            FaultKind::Following => Fault::FollowingError,
-        };
-        handle.inject(node, fault);
+        handle.inject(node, kind.fault());
+        self.sent_now(handle, node);
         if kind == FaultKind::Emcy {
             // Applied and ticked at the next step; cleared at the one after.
             self.clears.retain(|&(n, _)| n != node);
@@ -234,22 +296,29 @@ impl FaultSchedule {
         tracing::warn!("fault injected: node {node}: {kind:?} at {:.3} s", self.start.elapsed().as_secs_f64());
     }
 
-    /// Inject the faults that are due and clear the EMCY causes the rig has stepped past.
+    /// Inject the faults that are due and clear the EMCY causes the rig has stepped past;
+    /// a drive with a command not yet taken waits for the next poll.
     pub fn poll(&mut self, handle: &SimHandle) {
         let t = self.start.elapsed().as_secs_f64();
-        while self.pending.front().is_some_and(|f| f.at_s <= t) {
-            let f = self.pending.pop_front().expect("front exists");
+        while let Some(&f) = self.pending.front().filter(|f| f.at_s <= t) {
+            if self.waiting(handle, f.node) {
+                break;
+            }
+            self.pending.pop_front();
             self.inject(handle, f.node, f.kind);
         }
         let steps = handle.steps();
-        self.clears.retain(|&(n, at)| {
-            if steps >= at {
-                handle.clear(n);
-                false
+        let mut i = 0;
+        while i < self.clears.len() {
+            let (n, at) = self.clears[i];
+            if steps >= at && !self.waiting(handle, n) {
+                handle.clear_emcy(n);
+                self.sent_now(handle, n);
+                self.clears.swap_remove(i);
             } else {
-                true
+                i += 1;
             }
-        });
+        }
     }
 
     /// Whether nothing is left to inject or clear.
@@ -286,10 +355,34 @@ mod tests {
             "3:following@0.5".parse::<TimedFault>(),
             Ok(TimedFault { node: 3, kind: FaultKind::Following, at_s: 0.5 })
         );
-        for bad in
-            ["", "2", "2:silent", "x:silent@1", "0:silent@1", "128:emcy@1", "2:melt@1", "2:emcy@-1", "2:emcy@nan"]
-        {
-            assert!(bad.parse::<TimedFault>().is_err(), "{bad:?} parsed");
+        for (s, kind) in [
+            ("2:reboot@0", FaultKind::Reboot),
+            ("2:nmt_preop@0", FaultKind::NmtPreop),
+            ("2:busoff@0", FaultKind::BusOff),
+            ("2:sdo_abort:0x60C2@0", FaultKind::SdoAbort(0x60C2)),
+            ("2:sdo_abort:0X1a00@0", FaultKind::SdoAbort(0x1A00)),
+        ] {
+            assert_eq!(s.parse::<TimedFault>(), Ok(TimedFault { node: 2, kind, at_s: 0.0 }), "{s}");
+        }
+        for bad in [
+            "",
+            "2",
+            "2:silent",
+            "x:silent@1",
+            "0:silent@1",
+            "128:emcy@1",
+            "2:melt@1",
+            "2:emcy@-1",
+            "2:emcy@nan",
+            "2:sdo_abort@0",
+            "2:sdo_abort:60C2@0",
+            "2:sdo_abort:0x@0",
+            "2:sdo_abort:0x10000@0",
+            "2:sdo_abort:0xZZ@0",
+            "2:reboot:0x1@0",
+        ] {
+            let e = bad.parse::<TimedFault>().expect_err(bad);
+            assert!(!e.contains('\n'), "one line: {e}");
         }
     }
 }
