@@ -16,6 +16,7 @@
 //! - [`persist`]: writing an accepted change back into the TOML file.
 
 mod error;
+mod key_kinds;
 pub mod keys;
 mod load;
 pub mod persist;

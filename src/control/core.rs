@@ -9,7 +9,7 @@
 //! What a cycle must never do: allocate, free, lock a mutex, block, or wait on the network.
 //! What it shares with the rest of the program goes through [`Link`].
 
-use super::bringup::{DriveBringUp, DrivesReport, Outcome, Plan};
+use super::bringup::{DriveBringUp, DrivesReport, Plan};
 use super::error::ControlError;
 use super::feedback::{OuterLoop, SensorSource};
 use super::link::Link;
@@ -17,7 +17,7 @@ use super::params::Params;
 use super::probe::Probe;
 use super::realtime::{RtGrant, monotonic_ns};
 use super::request::{Posted, REQUEST_QUEUE, Request};
-use super::safety::{BringUp, Detail, FaultKind, RunChange, Safety, State};
+use super::safety::{Detail, FaultKind, RunChange, Safety, State};
 use super::stats::{Histogram, LoopStats, WaitMode};
 use super::step::{Command, StepState, step};
 use super::tap::{EventKind, TapProducer};
@@ -31,6 +31,8 @@ use crate::sync::{RingConsumer, SlotReader};
 use crate::wire::Goal;
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
+
+mod bring;
 
 /// Most frames one cycle takes from the bus; the rest wait for the next cycle.
 pub const MAX_RX_PER_CYCLE: usize = 512;
@@ -597,106 +599,6 @@ impl ControlCore {
         }
     }
 
-    /// A frame for the bring-up of the drive it comes from (its boot-up, its SDO answers).
-    fn bring_frame(&mut self, f: &CanFrame, now_ns: u64) {
-        let node = (f.id & 0x7F) as u8;
-        let Some(i) = self.nodes[..self.n].iter().position(|&x| x == node) else { return };
-        let mut out = Outbox::default();
-        self.bring[i].on_frame(f, &self.plan, now_ns, &mut |g| out.push(g));
-        self.flush(&out);
-    }
-
-    fn flush(&mut self, out: &Outbox) {
-        for f in out.frames() {
-            if !self.send(f) {
-                break;
-            }
-        }
-    }
-
-    /// The bring-up of the drives while the machine waits in init: begun on entering init,
-    /// polled for timeouts, and when every drive is done, handed to the safety machine;
-    /// a drive refused is `enable_failed` with the step that refused it.
-    fn drive_bring_up(&mut self, now_ns: u64, seq: u64) {
-        if !self.safety.bringing_up() {
-            self.bringing = false;
-            return;
-        }
-        if !self.bringing {
-            self.bringing = true;
-            for i in 0..self.n {
-                let mut out = Outbox::default();
-                self.bring[i].start(&self.plan, now_ns, &mut |g| out.push(g));
-                self.flush(&out);
-            }
-        }
-        let mut done = true;
-        for i in 0..self.n {
-            let mut out = Outbox::default();
-            self.bring[i].poll(&self.plan, now_ns, &mut |g| out.push(g));
-            self.flush(&out);
-            match self.bring[i].outcome() {
-                Outcome::Done => {}
-                Outcome::Failed(why) => {
-                    done = false;
-                    let (node, code) = (self.nodes[i], why.code());
-                    self.safety.raise_with(FaultKind::EnableFailed, node, code, Detail::BringUp(why), seq, now_ns);
-                }
-                Outcome::Working | Outcome::Idle => done = false,
-            }
-        }
-        if done {
-            let homed = self.homed;
-            self.homed = true;
-            for i in 0..self.n {
-                let (sw, pos) = (self.bring[i].statusword, self.bring[i].position);
-                if !self.safety.drive(i).ready {
-                    if self.homing_from_position && !homed {
-                        // The pose at the first enable is the straight pose: its
-                        // displacement is 0. (A drive brought up again after a reboot keeps
-                        // the offset: its pose then is no straight pose.)
-                        self.model.man.homing[i] = pos;
-                    }
-                    self.safety.brought_up(i, sw, pos, now_ns);
-                    let (node, identity, homing_offset) =
-                        (self.nodes[i], self.bring[i].identity, self.model.man.homing[i]);
-                    if let Some(tap) = self.tap.as_deref_mut() {
-                        tap.event(seq, EventKind::DriveUp { node, identity, position: pos, homing_offset });
-                    }
-                }
-            }
-        }
-    }
-
-    /// Publish every drive's bring-up, identity and NMT state when any of it changed
-    /// (checked every 16 cycles: a copy of a fixed array, no allocation).
-    fn publish_drives(&mut self) {
-        if self.seq % 16 != 1 {
-            return;
-        }
-        let mut r = DrivesReport { n: self.n, ..DrivesReport::default() };
-        for i in 0..self.n {
-            let b = &self.bring[i];
-            let d = &mut r.drives[i];
-            d.node = self.nodes[i];
-            d.outcome = b.outcome();
-            d.step = b.step() as u16;
-            d.identity = b.identity;
-            d.nmt = self.safety.drive(i).nmt;
-            d.homing_offset = self.model.man.homing[i];
-            d.position_at_bring_up = b.position;
-        }
-        if r != self.report {
-            self.report = r;
-            self.link.drives.write(&r);
-        }
-    }
-
-    /// The bring-up of each drive as it stands (identity, step, outcome), tendon order.
-    pub fn bring_ups(&self) -> &[DriveBringUp] {
-        &self.bring[..self.n]
-    }
-
     /// The operator's newest command, if one came since the last cycle: its slot version.
     fn read_command(&mut self, now_ns: u64, seq: u64) -> Option<u64> {
         let version = self.link.command.version();
@@ -745,29 +647,6 @@ impl ControlCore {
             Some(_) => (self.seen_version > self.ignore_upto, clutch_for_command),
             None => (false, self.clutch_out),
         }
-    }
-
-    /// The safety machine's enabling and shutdown steps; which frames they ask for this
-    /// cycle: (NMT start, the SDO of the mode of operation). A drive set enabled now has
-    /// its targets rebased on where it is.
-    fn bring_up(&mut self, now_ns: u64, seq: u64) -> (bool, bool) {
-        let (mut nmt, mut sdo) = (false, false);
-        let enabled_now = self.safety.advance(now_ns, seq, |r| match r {
-            BringUp::NmtStart => nmt = true,
-            BringUp::SdoCsp => sdo = true,
-        });
-        if enabled_now {
-            let a = self.actual();
-            self.step.rebase(&self.model, &a[..self.n]);
-            self.fb.clear();
-            self.q_goal = None;
-            if self.was_fault {
-                // After a fault only a command sent after the reset moves the catheter.
-                self.ignore_upto = self.seen_version;
-                self.was_fault = false;
-            }
-        }
-        (nmt, sdo)
     }
 
     /// Move the targets as the state says: toward the command (`fresh`: a new one to take;
@@ -996,26 +875,5 @@ impl ControlCore {
             frames_received: self.frames_received,
             ..self.telemetry.loop_stats
         }
-    }
-}
-
-/// Frames a bring-up step wants sent, held until its borrow of the core ends (a fixed
-/// array: no allocation).
-#[derive(Default)]
-struct Outbox {
-    frames: [CanFrame; 4],
-    len: usize,
-}
-
-impl Outbox {
-    fn push(&mut self, f: CanFrame) {
-        if self.len < self.frames.len() {
-            self.frames[self.len] = f;
-            self.len += 1;
-        }
-    }
-
-    fn frames(&self) -> &[CanFrame] {
-        &self.frames[..self.len]
     }
 }
