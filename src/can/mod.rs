@@ -6,6 +6,7 @@
 //!   heartbeat, EMCY, statusword and controlword).
 //! - [`bus`]: the one [`CanBus`] trait, its `Copy` [`BusError`], and [`LoggedBus`].
 //! - [`od`]: the object dictionary's vocabulary and [`od::MASTER_OBJECTS`], every object the bring-up uses.
+//! - [`eds`]: EDS files (CiA 306), read ([`eds::Eds`]) and checked against the objects the master uses ([`eds::check`]).
 //! - [`sdo`]: the SDO client, expedited and segmented, upload and download ([`sdo::Transfer`]).
 //! - [`multi`]: several buses behind one [`CanBus`], routed by node id ([`MultiBus`]).
 //! - [`virtual_bus`]: the in-process bus ([`VirtualBus`], one [`VirtualNode`] per node).
@@ -21,6 +22,7 @@
 
 pub mod bus;
 pub mod cia402;
+pub mod eds;
 pub mod frame;
 pub mod multi;
 pub mod od;
