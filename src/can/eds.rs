@@ -903,7 +903,8 @@ mod tests {
     }
 
     /// (index, sub, type, access, PDOMapping, DefaultValue): the simulated drive's object
-    /// dictionary as the brief of issue 25 gives it (and the Python check below reads it).
+    /// dictionary, entry by entry (the simulated drive has the same table; the canopen check
+    /// below reads it too).
     #[rustfmt::skip]
     const TABLE: &[(u16, u8, DataType, Access, bool, &str)] = &[
         (0x1000, 0, DataType::U32, Access::Ro, false, "0x00020192"),
@@ -1079,7 +1080,7 @@ mod tests {
         );
     }
 
-    /// The shipped EDS with `edit` applied (a replacement that must change it).
+    /// The shipped EDS with the first `from` replaced by `to` (which must be there).
     fn edited(from: &str, to: &str) -> Eds {
         let text = std::fs::read_to_string(root().join(SHIPPED)).unwrap();
         let changed = text.replacen(from, to, 1);
@@ -1129,8 +1130,10 @@ mod tests {
             "ParameterName=Controlword\nObjectType=0x7\nDataType=0x0006\nAccessType=rw",
             "ParameterName=C\nDataType=0x0006\nAccessType=const",
         );
-        let eds_text = messages(&eds, false);
-        assert_eq!(eds_text, ["t.eds: object 0x6040:0 (controlword) is constant; the master maps it into RPDO1"]);
+        assert_eq!(
+            messages(&eds, false),
+            ["t.eds: object 0x6040:0 (controlword) is constant; the master maps it into RPDO1"]
+        );
         let eds = edited("DataType=0x0009", "DataType=0x000B");
         let string =
             ["t.eds: object 0x1008:0 (device name) has data type UNICODE_STRING, the master reads VISIBLE_STRING"];
