@@ -12,10 +12,18 @@
 #  3. fetches Debian's linux-image-6.1.0-*-amd64 once (apt-get download, dpkg-deb -x) and
 #     keeps only vmlinuz and the modules can, can-raw, can-dev, vcan, sch_plug (plus their
 #     dependencies, decompressed) in the cache, $VM_CACHE or ~/.cache/tendon-teleop-vm;
-#  4. assembles an initramfs: busybox and its applet links, iproute2's ip and tc, the test
+#  4. fetches once, for the CANopen drive emulated on an independent stack
+#     (tests/vcan/canopen_drive.py): Debian's python3-can and the packages it depends on
+#     (apt-get download, dpkg-deb -x) and canopen 2.4.1 from PyPI (pip download, the wheel
+#     unpacked), compiled to bytecode, into the cache's python/canopen-2.4.1/;
+#  5. assembles an initramfs: busybox and its applet links, iproute2's ip and tc, the test
 #     executables at their host paths (stripped of debug info), every shared library they
-#     need (ldd, with the dynamic loader), the modules, and /init (scripts/vm-init.sh);
-#  5. boots it with a hard timeout, tees the serial console to
+#     need (ldd, with the dynamic loader), the modules, /init (scripts/vm-init.sh), and the
+#     host's Debian python3.11: the interpreter, its standard library less what no test
+#     imports (test, idlelib, tkinter, ensurepip, lib2to3, distutils, ...), the libraries of
+#     its extension modules, the cached packages in /usr/lib/python3/dist-packages, and the
+#     emulator and the EDS files at their host paths (NO_PYTHON=1 leaves Python out);
+#  6. boots it with a hard timeout, tees the serial console to
 #     $CARGO_TARGET_DIR/vm/console.log (kernel chatter filtered from the terminal), and
 #     exits non-zero when a test fails, the VM-TESTS-EXIT marker is missing, or the VM
 #     does not finish.
@@ -24,7 +32,8 @@
 # (e.g. linux-image-6.1.0-58-amd64; default: what linux-image-amd64 depends on, or the
 # one already cached), VM_MEM (default 1G), VM_CPUS (default 2: with one, the real-time
 # threads of serve and mock-drives starve everything else in the emulated VM), NO_INSTALL=1
-# (never apt-get).
+# (never apt-get), NO_PYTHON=1 (no Python in the VM: the tests of tests/vcan/canopen.rs
+# then fail, as strict tests do when what they need is missing).
 set -euo pipefail
 
 root=$(cd "$(dirname "$0")/.." && pwd)
@@ -60,6 +69,14 @@ if [ -z "$busybox" ] || ldd "$busybox" >/dev/null 2>&1; then need_pkgs+=(busybox
 command -v cpio >/dev/null || need_pkgs+=(cpio)
 command -v ip >/dev/null && command -v tc >/dev/null || need_pkgs+=(iproute2)
 command -v jq >/dev/null || need_pkgs+=(jq)
+# The emulated drive runs on Debian's python3.11 (its own, not another build on PATH): the
+# interpreter and its standard library, and pip to fetch the canopen wheel.
+py=/usr/bin/python3.11
+py_lib=/usr/lib/python3.11
+if [ "${NO_PYTHON:-}" != 1 ]; then
+    [ -x "$py" ] && [ -d "$py_lib/asyncio" ] && [ -d "$py_lib/lib-dynload" ] || need_pkgs+=(python3.11)
+    "$py" -m pip --version >/dev/null 2>&1 || need_pkgs+=(python3-pip)
+fi
 apt_updated=
 apt_update() { [ -n "$apt_updated" ] || { apt-get update -qq >&2; apt_updated=1; }; }
 if [ ${#need_pkgs[@]} -gt 0 ]; then
@@ -134,7 +151,41 @@ if [ -z "$kdir" ]; then
 fi
 kver=$(basename "$kdir")
 
-# --- 4. the initramfs -------------------------------------------------------------------
+# --- 4. python-can and canopen for the emulated drive (cached) -------------------------------
+canopen_version=2.4.1
+# python3-can and its Depends (Debian bookworm: 4.1.0-1 and the versions beside it).
+py_debs=(python3-can python3-pkg-resources python3-typing-extensions python3-packaging
+         python3-msgpack python3-wrapt python3-serial)
+# One level deeper than the kernels (a kernel is a directory of the cache with .complete).
+pysite=$cache/python/canopen-$canopen_version
+if [ "${NO_PYTHON:-}" != 1 ] && [ ! -e "$pysite/.complete" ]; then
+    say "fetching ${py_debs[*]} (Debian) and canopen==$canopen_version (PyPI)"
+    tmp=$(mktemp -d "$cache/dl.XXXXXX")
+    trap 'rm -rf "$tmp"' EXIT
+    (cd "$tmp" && { apt-get download "${py_debs[@]}" 2>/dev/null || { apt_update; apt-get download "${py_debs[@]}"; }; }) >&2 \
+        || die "apt-get download ${py_debs[*]} failed"
+    "$py" -m pip download --quiet --disable-pip-version-check --no-deps --only-binary=:all: \
+        --dest "$tmp" "canopen==$canopen_version" >&2 || die "pip download canopen==$canopen_version failed"
+    rm -rf "$pysite"; mkdir -p "$pysite/dist-packages"
+    for d in "$tmp"/*.deb; do
+        dpkg-deb -x "$d" "$tmp/x"
+        printf '%s\n' "$(dpkg-deb -f "$d" Package)=$(dpkg-deb -f "$d" Version)" >>"$pysite/versions"
+    done
+    cp -a "$tmp/x/usr/lib/python3/dist-packages/." "$pysite/dist-packages/"
+    "$py" -m zipfile -e "$tmp"/canopen-"$canopen_version"-py3-none-any.whl "$pysite/dist-packages/"
+    echo "canopen=$canopen_version" >>"$pysite/versions"
+    # Bytecode once here, not at every import under TCG (unchecked: the copies' mtimes differ).
+    "$py" -m compileall -q -j 0 --invalidation-mode unchecked-hash "$pysite/dist-packages" >/dev/null \
+        || die "compileall of $pysite failed"
+    "$py" -S -c "import sys; sys.path.insert(0, sys.argv[1]); import can, canopen
+assert canopen.__version__ == sys.argv[2], canopen.__version__" "$pysite/dist-packages" "$canopen_version" \
+        || die "the fetched python-can / canopen do not import"
+    rm -rf "$tmp"; trap - EXIT
+    touch "$pysite/.complete"
+    say "cached $(tr '\n' ' ' <"$pysite/versions")($(elapsed))"
+fi
+
+# --- 5. the initramfs -------------------------------------------------------------------
 rm -rf "$out"; mkdir -p "$out/root"
 r=$out/root
 mkdir -p "$r"/{bin,sbin,usr/bin,usr/sbin,proc,sys,dev,tmp,run,etc,lib/modules}
@@ -156,15 +207,46 @@ add_file() {
     else
         cp -L "$src" "$dst"
     fi
+    add_libs "$src"
+}
+# Every shared library that file $1 (anywhere) needs, at its host path in the image.
+add_libs() {
     local lib
     # ldd lines: "libc.so.6 => /lib/x86_64-linux-gnu/libc.so.6 (0x...)" and "/lib64/ld-linux-x86-64.so.2 (0x...)".
     while read -r lib; do
         [ -n "$lib" ] && add_file "$lib"
-    done < <(ldd "$src" 2>/dev/null | awk '$2 == "=>" && $3 ~ /^\// {print $3} $1 ~ /^\// {print $1}')
+    done < <(ldd "$1" 2>/dev/null | awk '$2 == "=>" && $3 ~ /^\// {print $3} $1 ~ /^\// {print $1}')
 }
 for t in "${tests[@]}" "${bins[@]}"; do add_file "$t" strip; done
 add_file "$(command -v ip)"
 add_file "$(command -v tc)"
+
+# Python for tests/vcan/canopen_drive.py: Debian's interpreter and standard library at their
+# host paths, less the parts no test imports; the libraries of the extension modules; the
+# cached packages where Debian's python3-can lives; the emulator and the EDS files. Without
+# _ssl and _hashlib (and so OpenSSL's 5 MB): asyncio does without ssl, hashlib falls back
+# on its built-in digests, and nothing here speaks TLS.
+if [ "${NO_PYTHON:-}" != 1 ]; then
+    add_file "$py"
+    ln -sf python3.11 "$r/usr/bin/python3"
+    py_prune=(test idlelib tkinter turtledemo ensurepip lib2to3 pydoc_data distutils venv
+              unittest curses dbm multiprocessing xmlrpc "config-3.11-*" site-packages
+              dist-packages pydoc.py turtle.py "__pycache__/pydoc.*" "__pycache__/turtle.*"
+              "lib-dynload/_codecs_*" "lib-dynload/_multibytecodec*"
+              "lib-dynload/_test*" "lib-dynload/_xxtest*" "lib-dynload/xxlimited*"
+              "lib-dynload/_ctypes_test*" "lib-dynload/_curses*" "lib-dynload/readline*"
+              "lib-dynload/audioop*" "lib-dynload/ossaudiodev*" "lib-dynload/nis*"
+              "lib-dynload/_dbm*" "lib-dynload/_ssl*" "lib-dynload/_hashlib*")
+    tar -C / -cf - "${py_prune[@]/#/--exclude=${py_lib#/}/}" "${py_lib#/}" etc/python3.11 \
+        | tar -C "$r" -xf - || die "copying $py_lib failed"
+    mkdir -p "$r/usr/lib/python3"
+    cp -a "$pysite/dist-packages" "$r/usr/lib/python3/"
+    while read -r so; do add_libs "$so"; done < <(find "$r$py_lib/lib-dynload" "$r/usr/lib/python3/dist-packages" -name '*.so')
+    for f in "$root"/tests/vcan/*.py "$root"/tests/vcan/*.eds "$root"/config/eds/*.eds; do
+        [ -e "$f" ] || continue
+        mkdir -p "$r$(dirname "$f")"; cp "$f" "$r$f"
+    done
+fi
 
 # /init, and the test list with the harness arguments.
 cp "$root/scripts/vm-init.sh" "$r/init"
@@ -175,7 +257,7 @@ printf '%s\n' "$@" >"$r/etc/vm-test-args"
 say "initramfs $(du -h "$out/initrd.cpio.gz" | cut -f1) for kernel $kver ($(elapsed))"
 rm -rf "$r"
 
-# --- 5. boot ---------------------------------------------------------------------------
+# --- 6. boot ---------------------------------------------------------------------------
 log=$out/console.log
 say "booting the VM (TCG, timeout ${vm_timeout}s); console log: $log"
 set +e
@@ -193,7 +275,7 @@ set -e
 [ -s "$out/qemu.stderr" ] && sed 's/^/qemu: /' "$out/qemu.stderr" >&2
 
 echo "---- vcan VM test summary ($kver, $(elapsed)) ----" >&2
-grep -E '^(VM-RUN |VM-SETUP-FAILED|test result: |error: test failed|thread .* panicked|failures:$|    [a-z_0-9]+$)' "$log" >&2 || true
+grep -E '^(VM-RUN |VM-PYTHON=|VM-SETUP-FAILED|test result: |error: test failed|thread .* panicked|failures:$|    [a-z_0-9:]+$)' "$log" >&2 || true
 marker=$(sed -n 's/^VM-TESTS-EXIT=\([0-9]*\).*/\1/p' "$log" | tail -n1)
 if [ "$qemu_rc" = 124 ] || [ "$qemu_rc" = 137 ]; then
     die "the VM did not finish within ${vm_timeout}s"

@@ -1,8 +1,9 @@
 #!/bin/sh
 # /init of the vcan test VM (copied into the initramfs by scripts/vcan-vm-test.sh):
-# mount the pseudo file systems, load the CAN modules, bring up lo, vcan0 and vcan1, run every
-# test executable listed in /etc/vm-tests with the arguments in /etc/vm-test-args, print
-# VM-TESTS-EXIT=<code> and power off. Everything goes to the serial console.
+# mount the pseudo file systems, load the CAN modules, bring up lo, vcan0 and vcan1, say
+# which Python the image carries, run every test executable listed in /etc/vm-tests with
+# the arguments in /etc/vm-test-args, print VM-TESTS-EXIT=<code> and power off. Everything
+# goes to the serial console.
 export PATH=/usr/sbin:/usr/bin:/sbin:/bin
 export HOME=/tmp TMPDIR=/tmp RUST_BACKTRACE=1 VCAN_TESTS_STRICT=1
 export LD_LIBRARY_PATH=/lib/x86_64-linux-gnu:/usr/lib/x86_64-linux-gnu
@@ -39,6 +40,13 @@ for i in vcan0 vcan1; do
     "$ip" link set up $i || setup_failed "ip link set up $i"
 done
 "$ip" -details link show vcan0
+# Debian's python3.11 with python-can and canopen, for the drives of tests/vcan/canopen.rs
+# emulated on that independent CANopen stack (absent with NO_PYTHON=1).
+if [ -x /usr/bin/python3 ]; then
+    echo "VM-PYTHON=$(/usr/bin/python3 --version 2>&1)"
+else
+    echo "VM-PYTHON=none"
+fi
 
 rc=0
 cd /tmp
