@@ -22,6 +22,7 @@ use tendon_teleop::can::cia402::{self, NmtCommand};
 use tendon_teleop::can::od;
 use tendon_teleop::can::sdo::{self, SdoAbort, SdoData, Step, Transfer};
 use tendon_teleop::can::{CanBus, CanFrame, SocketCanBus};
+use tendon_teleop::control::bringup::{DriveBringUp, Failure, Outcome, Plan};
 
 const IFACE: &str = "vcan0";
 /// Longest wait for any one thing (the VM is emulated and slow).
@@ -87,11 +88,26 @@ struct Emulator {
     proc: Proc,
 }
 
+/// An emulator started that has not said it listens yet (Python and its imports take
+/// seconds under TCG: two started together start in the time of one).
+struct Starting {
+    proc: Proc,
+    ready: mpsc::Receiver<String>,
+    nodes: Vec<u8>,
+    t0: Instant,
+}
+
 impl Emulator {
-    /// Start it and wait for its ready line (printed once it listens, after its boot-ups).
+    /// Start it on [`eds`] and wait for its ready line (printed once it listens, after its
+    /// boot-ups).
     fn start(py: &str, nodes: &[u8], extra: &[&str]) -> Emulator {
+        Emulator::spawn(py, nodes, &eds(), extra).ready()
+    }
+
+    /// Start it on `eds`, not waiting.
+    fn spawn(py: &str, nodes: &[u8], eds: &Path, extra: &[&str]) -> Starting {
         let mut cmd = Command::new(py);
-        cmd.arg(root().join("tests/vcan/canopen_drive.py")).args(["--iface", IFACE]).arg("--eds").arg(eds());
+        cmd.arg(root().join("tests/vcan/canopen_drive.py")).args(["--iface", IFACE]).arg("--eds").arg(eds);
         for n in nodes {
             cmd.args(["--node", &n.to_string()]);
         }
@@ -104,13 +120,20 @@ impl Emulator {
                 let _ = tx.send(line);
             }
         });
-        let t0 = Instant::now();
-        let ready = rx.recv_timeout(WAIT).unwrap_or_else(|e| panic!("the emulator never said it listens ({e})"));
-        let list = nodes.iter().map(u8::to_string).collect::<Vec<_>>().join(",");
+        Starting { proc, ready: rx, nodes: nodes.to_vec(), t0: Instant::now() }
+    }
+}
+
+impl Starting {
+    /// Wait for the ready line (printed once it listens, after its boot-ups).
+    fn ready(self) -> Emulator {
+        let ready =
+            self.ready.recv_timeout(WAIT).unwrap_or_else(|e| panic!("the emulator never said it listens ({e})"));
+        let list = self.nodes.iter().map(u8::to_string).collect::<Vec<_>>().join(",");
         assert!(ready.starts_with(&format!("canopen_drive: nodes {list} on {IFACE} ")), "ready line: {ready}");
         assert!(ready.contains("(python-canopen 2.4.1, python-can "), "not the pinned stack: {ready}");
-        eprintln!("{ready}, {:.1} s after its start", t0.elapsed().as_secs_f64());
-        Emulator { proc }
+        eprintln!("{ready}, {:.1} s after its start", self.t0.elapsed().as_secs_f64());
+        Emulator { proc: self.proc }
     }
 }
 
@@ -465,4 +488,203 @@ fn the_emulated_drive_honours_the_mapping_written_follows_csp_and_stops_without_
     assert_eq!(state_of(m.read_u32(NODE, od::STATUSWORD, 0) as u16), Some(SwitchOnDisabled));
     let hb = m.until("a heartbeat after the boot-up", WAIT, |f| f.id == 0x700 + u16::from(NODE));
     assert_eq!(hb.payload(), [0x7F], "pre-operational after the boot-up");
+}
+
+/// The default (fig11, nodes 1-3) design with the bring-up keys set for drives emulated in
+/// Python under TCG: SDO answers within 2 s and a boot-up within 10 s (bounds, not
+/// measurements), the identity checked, `extra` lines added to `[drive]`, and the control
+/// period `rate_hz` (0x60C2 is written from it).
+fn bring_up_config(rate_hz: u32, extra: &str) -> tendon_teleop::config::Config {
+    let mut text = include_str!("../../config/default.toml").to_string();
+    let keys = format!(
+        "heartbeat_ms = 100\nsdo_timeout_ms = 2000\nboot_timeout_ms = 10000\nvendor_id = 0xABC\nproduct_code = 0x402\n{extra}"
+    );
+    for (from, to) in [("rate_hz = 1000", format!("rate_hz = {rate_hz}")), ("heartbeat_ms = 100", keys)] {
+        let at = text.find(from).unwrap_or_else(|| panic!("config/default.toml has no {from:?}"));
+        text.replace_range(at..at + from.len(), &to);
+    }
+    tendon_teleop::config::Config::from_toml_str(&text).unwrap_or_else(|e| panic!("{e}\n{text}"))
+}
+
+/// The master's bring-up ([`DriveBringUp`], the state machine `serve` runs) of `nodes`
+/// side by side on the bus, to their outcomes.
+fn bring_up(m: &mut Master, plan: &Plan, nodes: &[u8]) -> Vec<DriveBringUp> {
+    let t0 = Instant::now();
+    let now = || t0.elapsed().as_nanos() as u64;
+    let mut out = Vec::new();
+    let mut drives: Vec<DriveBringUp> = nodes.iter().map(|&n| DriveBringUp::new(n)).collect();
+    for d in &mut drives {
+        d.start(plan, now(), &mut |f| out.push(f));
+    }
+    let deadline = Instant::now() + 3 * WAIT;
+    while drives.iter().any(|d| d.outcome() == Outcome::Working) {
+        for f in out.drain(..) {
+            m.send(&f);
+        }
+        match m.bus.try_recv() {
+            Ok(Some(f)) => drives.iter_mut().for_each(|d| d.on_frame(&f, plan, now(), &mut |f| out.push(f))),
+            Ok(None) => std::thread::sleep(Duration::from_millis(1)),
+            Err(e) => panic!("receive on {IFACE}: {e}"),
+        }
+        drives.iter_mut().for_each(|d| d.poll(plan, now(), &mut |f| out.push(f)));
+        assert!(
+            Instant::now() < deadline,
+            "the bring-ups never ended: {:?}",
+            drives.iter().map(|d| d.step()).collect::<Vec<_>>()
+        );
+    }
+    for f in out.drain(..) {
+        m.send(&f);
+    }
+    drives
+}
+
+/// The simulated drive's EDS without 0x60C2, in a temporary file: python-canopen's
+/// dictionary then has no such object. (Its sections only: python-canopen builds the
+/// dictionary from the object sections and does not read the object lists.)
+fn eds_without_60c2() -> tempfile::NamedTempFile {
+    let text = std::fs::read_to_string(eds()).unwrap();
+    let mut kept = String::new();
+    let mut skip = false;
+    for line in text.lines() {
+        if line.starts_with('[') {
+            skip = line.to_ascii_uppercase().starts_with("[60C2");
+        }
+        if !skip {
+            kept.push_str(line);
+            kept.push('\n');
+        }
+    }
+    assert!(!kept.to_ascii_uppercase().contains("[60C2"));
+    let mut f = tempfile::Builder::new().suffix(".eds").tempfile().unwrap();
+    std::io::Write::write_all(&mut f, kept.as_bytes()).unwrap();
+    f
+}
+
+#[test]
+fn the_masters_bring_up_brings_up_python_canopen_drives_and_refuses_what_it_must() {
+    let Some((_g, mut m, py)) = setup() else { return };
+    const START: i32 = 500;
+    let nodes = [1u8, 2, 3];
+    // Nodes 1-3 on the EDS, node 4 on one without 0x60C2, started together.
+    let no_60c2 = eds_without_60c2();
+    let starting = Emulator::spawn(&py, &nodes, &eds(), &["--position", &START.to_string()]);
+    let lacking = Emulator::spawn(&py, &[4], no_60c2.path(), &[]);
+    let (_drives, _lacking) = (starting.ready(), lacking.ready());
+    let cfg = bring_up_config(250, "");
+    let plan = Plan::of(&cfg);
+    assert_eq!(plan.period, (4, -3), "4 ms at 250 Hz");
+
+    // Three drives brought up side by side: every step done, the identity read.
+    for d in bring_up(&mut m, &plan, &nodes) {
+        let n = d.node();
+        assert_eq!(d.outcome(), Outcome::Done, "node {n}");
+        let id = d.identity;
+        assert_eq!(
+            (id.device_type, id.vendor_id, id.product_code, id.revision),
+            (0x0002_0192, 0xABC, 0x402, 0x0001_0000)
+        );
+        assert_eq!(id.name(), DEVICE_NAME);
+        assert_eq!(
+            state_of(d.statusword),
+            Some(cia402::DriveState::SwitchOnDisabled),
+            "node {n}: {:#06X}",
+            d.statusword
+        );
+        assert_eq!(d.position, START, "node {n}: where the targets start");
+    }
+
+    // What the drives hold now is what the SPEC's bring-up writes.
+    for n in nodes {
+        let read = |m: &mut Master, i, s| m.read_u32(n, i, s);
+        assert_eq!(read(&mut m, od::RPDO1_COMM, 1), 0x200 + u32::from(n), "RPDO1 on, its COB-ID");
+        assert_eq!(read(&mut m, od::TPDO1_COMM, 1), 0x180 + u32::from(n), "TPDO1 on, its COB-ID");
+        for (comm, map, entries) in
+            [(od::RPDO1_COMM, od::RPDO1_MAP, od::RPDO1_ENTRIES), (od::TPDO1_COMM, od::TPDO1_MAP, od::TPDO1_ENTRIES)]
+        {
+            assert_eq!(read(&mut m, comm, 2), u32::from(od::TRANSMISSION_EVERY_SYNC));
+            assert_eq!(read(&mut m, map, 0), 2);
+            assert_eq!([read(&mut m, map, 1), read(&mut m, map, 2)], entries);
+        }
+        assert_eq!(
+            (read(&mut m, od::INTERPOLATION_PERIOD, 1), read(&mut m, od::INTERPOLATION_PERIOD, 2) as u8 as i8),
+            (4, -3)
+        );
+        assert_eq!(read(&mut m, od::HEARTBEAT_PRODUCER, 0), 100);
+        assert_eq!(read(&mut m, od::HEARTBEAT_CONSUMER, 1), plan.consumer);
+        assert_eq!(plan.consumer, 0x007F_012C, "the master 0x7F watched at 3 x 100 ms");
+        assert_eq!(read(&mut m, od::MODES_DISPLAY, 0), 8, "CSP");
+    }
+
+    // Then the master's cycle, frame by frame: NMT start, the controlword sequence, a target.
+    m.send(&cia402::nmt(NmtCommand::Start, 0));
+    let mut last_hb = Instant::now() - Duration::from_secs(1);
+    let mut cycle = |m: &mut Master, cw: u16, target: i32| -> Vec<(u16, i32)> {
+        if last_hb.elapsed() >= Duration::from_millis(100) {
+            m.send(&cia402::heartbeat(0x7F, cia402::NmtState::Operational));
+            last_hb = Instant::now();
+        }
+        for n in nodes {
+            m.send(&cia402::rpdo1(n, cw, target));
+        }
+        m.send(&cia402::sync());
+        let mut got = vec![None; nodes.len()];
+        let deadline = Instant::now() + WAIT;
+        while got.iter().any(Option::is_none) {
+            if let Some(f) = m.poll() {
+                if let Ok(cia402::Message::Tpdo1 { node, statusword, position }) = cia402::decode(&f) {
+                    if let Some(i) = nodes.iter().position(|&n| n == node) {
+                        got[i] = Some((statusword, position));
+                    }
+                }
+            } else {
+                assert!(Instant::now() < deadline, "no TPDO1 of every drive after a SYNC: {got:?}");
+                std::thread::sleep(Duration::from_millis(1));
+            }
+        }
+        got.into_iter().map(Option::unwrap).collect()
+    };
+    use cia402::DriveState::*;
+    for (cw, want) in [
+        (cia402::CW_SHUTDOWN, ReadyToSwitchOn),
+        (cia402::CW_SWITCH_ON, SwitchedOn),
+        (cia402::CW_ENABLE_OPERATION, OperationEnabled),
+    ] {
+        let deadline = Instant::now() + WAIT;
+        while !cycle(&mut m, cw, START).iter().all(|&(sw, p)| state_of(sw) == Some(want) && p == START) {
+            assert!(Instant::now() < deadline, "controlword {cw:#06X} never gave {want:?} on every drive");
+        }
+    }
+    let target = START + 3000;
+    let deadline = Instant::now() + WAIT;
+    while !cycle(&mut m, cia402::CW_ENABLE_OPERATION, target).iter().all(|&(sw, p)| {
+        assert_eq!(state_of(sw), Some(OperationEnabled));
+        p == target
+    }) {
+        assert!(Instant::now() < deadline, "the drives never reached {target}");
+    }
+
+    // Refused, and named: an identity the configuration does not want ...
+    let wrong = Plan { vendor_id: Some(0x123), ..plan };
+    let d = &bring_up(&mut m, &wrong, &[2])[0];
+    let Outcome::Failed(why) = d.outcome() else { panic!("node 2 with another vendor id: {:?}", d.outcome()) };
+    assert_eq!(why, Failure::Identity { sub: 1, got: 0xABC, want: 0x123 });
+    assert!(why.to_string().contains("vendor id"), "{why}");
+
+    // ... and a drive without an object the master writes, by python-canopen's own abort.
+    let d = &bring_up(&mut m, &plan, &[4])[0];
+    let Outcome::Failed(why) = d.outcome() else { panic!("a drive without 0x60C2: {:?}", d.outcome()) };
+    let Failure::Abort { read: false, abort } = why else { panic!("not an aborted write: {why:?}") };
+    assert_eq!((abort.index, abort.code, abort.by_server), (od::INTERPOLATION_PERIOD, 0x0602_0000, true), "{why}");
+    assert!(why.to_string().contains("0x60C2:1 (interpolation time period) aborted: object does not exist"), "{why}");
+
+    // With CiA 402 homing, the homing method is written (35, not the drive's 37). The
+    // homing run itself (mode 6, controlword bit 4, statusword bit 12) is not in the
+    // master's steps yet: the position is said, not checked.
+    let homing = Plan::of(&bring_up_config(250, "homing = \"cia402\"\nhoming_method = 35\n"));
+    let d = &bring_up(&mut m, &homing, &[3])[0];
+    assert_eq!(d.outcome(), Outcome::Done);
+    assert_eq!(m.read_u32(3, od::HOMING_METHOD, 0), 35);
+    assert_eq!(m.read_u32(3, od::MODES_DISPLAY, 0), 8, "CSP after homing");
+    eprintln!("node 3 after the bring-up with homing = \"cia402\": position {}", d.position);
 }
