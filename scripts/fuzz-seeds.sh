@@ -8,10 +8,12 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 c=fuzz/corpus
-mkdir -p $c/wire $c/config_toml $c/config_json $c/replay $c/identify_csv $c/can_frames $c/ik $c/sdo
+mkdir -p $c/wire $c/config_toml $c/config_json $c/replay $c/identify_csv $c/can_frames $c/ik $c/sdo $c/eds
 
 # The configuration file: every shipped design.
 for f in config/*.toml; do cp "$f" "$c/config_toml/data-$(basename "$f")"; done
+# The drives' EDS: the shipped one and the test fixtures.
+for f in config/eds/*.eds tests/data/eds/*.eds; do cp "$f" "$c/eds/data-$(basename "$f")"; done
 
 python3 - "$c" <<'PY'
 import json, math, pathlib, random, struct, sys, tomllib

@@ -12,7 +12,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 export CARGO_TERM_COLOR=never
 secs=${FUZZ_SECONDS:-30}
-all="wire config_toml config_json replay identify_csv can_frames ik sdo"
+all="wire config_toml config_json replay identify_csv can_frames ik sdo eds"
 targets=${FUZZ_TARGETS:-$all}
 # FUZZ_SKIP="replay": targets left out, each said (a target with an open finding, see the
 # the book's fuzzing chapter, docs/src/fuzzing.md), so that the others still gate.

@@ -21,6 +21,8 @@ pub struct MultiBus {
     buses: Vec<Box<dyn CanBus>>,
     /// Bus index of each node id 0..=127 (nodes not listed: bus 0).
     route: [u8; 128],
+    /// The nodes listed, a bit each.
+    listed: u128,
     next: usize,
 }
 
@@ -31,11 +33,13 @@ impl MultiBus {
     pub fn new(buses: Vec<Box<dyn CanBus>>, nodes: &[(u8, usize)]) -> MultiBus {
         assert!((1..=MAX_BUSES).contains(&buses.len()), "1 to {MAX_BUSES} buses");
         let mut route = [0u8; 128];
+        let mut listed = 0u128;
         for &(node, bus) in nodes {
             assert!(bus < buses.len(), "node {node} on bus {bus}, past the last");
             route[usize::from(node & 0x7F)] = bus as u8;
+            listed |= 1 << (node & 0x7F);
         }
-        MultiBus { buses, route, next: 0 }
+        MultiBus { buses, route, listed, next: 0 }
     }
 
     /// The bus of node `node`.
@@ -74,13 +78,15 @@ impl CanBus for MultiBus {
         self.buses.len()
     }
 
-    /// SYNC (0x080), TIME (0x100) and NMT to all nodes (0x000 with node 0): every bus.
+    /// SYNC (0x080), TIME (0x100), NMT to all nodes (0x000 with node 0) and the heartbeat
+    /// of a node no drive is (the master's own, which every drive consumes): every bus.
     /// Anything else carries a node id in its low seven bits (NMT: in its second byte) and
     /// goes to that node's bus.
     fn route(&self, f: &CanFrame) -> u32 {
         let node = match f.id {
             0x000 => f.data[1],
             0x080 | 0x100 => return self.all(),
+            id if id & !0x7F == 0x700 && self.listed & 1 << (id & 0x7F) == 0 => return self.all(),
             id => (id & 0x7F) as u8,
         };
         if node == 0 { self.all() } else { 1 << self.bus_of(node) }

@@ -2,7 +2,7 @@
 
 use super::args::{BenchCmd, CanArg, Cli, Cmd, ServeArgs};
 use super::error::CliError;
-use super::io::{load, read, record_create, record_error, say};
+use super::io::{check_eds, load, read, record_create, record_error, say};
 use super::{bench, identify, ik, offline, play, serve};
 use crate::config::{Config, ResolverKind};
 use crate::lab::track;
@@ -58,7 +58,8 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
             let text = read(&file)?;
             match Config::from_toml_str(&text) {
                 Ok(cfg) => {
-                    say(&format!("{}: valid\n{}", file.display(), offline::config_report(&cfg)))?;
+                    let eds = check_eds(&cfg, Some(&file))?.map(|l| format!("{l}\n")).unwrap_or_default();
+                    say(&format!("{}: valid\n{}{eds}", file.display(), offline::config_report(&cfg)))?;
                     Ok(())
                 }
                 Err(e) => Err(CliError::Config { path: file, issues: e.issues() }),
@@ -93,6 +94,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         }
         Some(Cmd::Play { can, can_log, seconds, record, overwrite, faults, script }) => {
             let cfg = load(config.as_deref())?;
+            check_eds(&cfg, config.as_deref())?;
             let text = read(&script)?;
             let lines = crate::wire::parse_script(&text, cfg.is_spatial(), cfg.n_sections(), cfg.n_tendons())
                 .map_err(|e| CliError::Usage(format!("{}: {e}", script.display())))?;

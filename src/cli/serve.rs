@@ -45,6 +45,8 @@ pub fn serve(config: Option<&Path>, args: ServeArgs) -> Result<(), CliError> {
     let (bind, can_log, faults) = (bind.as_deref(), can_log.as_deref(), &faults[..]);
     let record = record.as_deref().map(|p| (p, record_create(overwrite)));
     let mut cfg = load(config)?;
+    // The drives' EDS, when named: every object the bring-up uses is there.
+    super::io::check_eds(&cfg, config)?;
     // Where POST /api/recording writes: there, and a directory, before anything starts.
     crate::record::prepare_dir(Path::new(&cfg.server.recordings_dir))
         .map_err(|e| CliError::Usage(format!("server.recordings_dir: {e}")))?;

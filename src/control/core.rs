@@ -706,12 +706,6 @@ impl ControlCore {
     /// controlword. A send that fails stops the rest (the bus error is raised).
     fn send_frames(&mut self, nmt: bool, sdo: bool, applied: Option<u64>, seq: u64) {
         let n = self.n;
-        if self.now_ns >= self.master_heartbeat_at {
-            // The master's own heartbeat, which every drive consumes (0x1016).
-            let period = u64::from(self.params.limits().heartbeat_ms) * 1_000_000;
-            self.master_heartbeat_at = self.now_ns + period.max(1_000_000);
-            self.send(&cia402::heartbeat(self.master_node, NmtState::Operational));
-        }
         if nmt {
             for i in 0..n {
                 if !self.send(&cia402::nmt(NmtCommand::Start, self.nodes[i])) {
@@ -745,6 +739,13 @@ impl ControlCore {
                     }
                 }
             }
+        }
+        // Last in the cycle (after SYNC and the RPDO1s): the master's own heartbeat, which
+        // every drive consumes (0x1016).
+        if self.now_ns >= self.master_heartbeat_at {
+            let period = u64::from(self.params.limits().heartbeat_ms) * 1_000_000;
+            self.master_heartbeat_at = self.now_ns + period.max(1_000_000);
+            self.send(&cia402::heartbeat(self.master_node, NmtState::Operational));
         }
     }
 

@@ -33,7 +33,8 @@ fn multi(nodes: Vec<VirtualNode>, cfg: &Config) -> MultiBus {
 fn node_of(f: &CanFrame) -> Option<u8> {
     match f.id {
         0x000 => Some(f.data[1]).filter(|&n| n != 0),
-        0x080 | 0x100 => None,
+        // The master's heartbeat, which every bus carries (checked on its own below).
+        0x080 | 0x100 | 0x77F => None,
         id => Some((id & 0x7F) as u8),
     }
 }
@@ -116,6 +117,13 @@ fn each_drive_is_started_enabled_and_driven_on_its_own_bus() {
         assert!(on(&|f| f.id == 0 && f.data[..2] == [0x01, node]), "no NMT start of node {node} on bus {bus}");
         assert!(on(&|f| f.id == 0x600 + u16::from(node)), "no SDO to node {node} on bus {bus}");
         assert!(on(&|f| f.id == 0x580 + u16::from(node)), "no SDO answer of node {node} on bus {bus}");
+        // Its bring-up by SDO (NMT reset communication, its boot-up) on its bus too.
+        assert!(on(&|f| f.id == 0 && f.data[..2] == [0x82, node]), "no NMT reset of node {node} on bus {bus}");
+        assert!(on(&|f| f.id == 0x700 + u16::from(node) && f.data[0] == 0), "no boot-up of node {node} on bus {bus}");
+    }
+    // The master's heartbeat (0x77F), which every drive consumes, is on every bus.
+    for bus in 0..b.cfg.can.n_buses() {
+        assert!(start.iter().any(|c| c[bus].iter().any(|f| f.id == 0x77F)), "no master heartbeat on bus {bus}");
     }
     // Both sections commanded; the drives settle on the model's counts.
     let sections = [SectionCommand { kappa: [15.0, 0.0], eps: None }, SectionCommand { kappa: [0.0, 30.0], eps: None }];

@@ -395,3 +395,45 @@ fn every_help_ends_with_an_example() {
     let (_, help, _) = run(&["bench", "loop", "--help"], "");
     assert!(help.trim_end().ends_with("tendon-teleop bench loop --seconds 10 --record loop.mcap"), "{help}");
 }
+
+/// `drive.eds`, relative to the configuration file: `check-config` says the shipped EDS
+/// fits; an EDS that lacks an object, has a wrong type, a read-only object the master
+/// writes or an object it maps that is not mappable is exit 2, naming the object and the
+/// file, for `check-config` and for `serve` before anything starts; a missing file too.
+#[test]
+fn check_config_and_serve_check_the_drives_eds() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = env!("CARGO_MANIFEST_DIR");
+    let with_eds = |eds: &str| {
+        let text =
+            include_str!("../../config/fig11.toml").replacen("[drive]\n", &format!("[drive]\neds = {eds:?}\n"), 1);
+        let p = dir.path().join("drives.toml");
+        std::fs::write(&p, text).unwrap();
+        p
+    };
+    std::fs::copy(format!("{root}/config/eds/tendon-teleop-sim-drive.eds"), dir.path().join("sim.eds")).unwrap();
+    let p = with_eds("sim.eds");
+    let (code, out, err) = run(&["check-config", p.to_str().unwrap()], "");
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("sim.eds: every object the master uses fits"), "{out}");
+    let cases = [
+        ("missing-object.eds", "object 0x60C2:1 (interpolation time period) is missing; the master writes it"),
+        ("wrong-type.eds", "object 0x1017:0 (producer heartbeat time) has data type"),
+        ("read-only.eds", "is read-only; the master writes it"),
+        ("not-mappable.eds", "is not PDO-mappable; the master maps it into"),
+    ];
+    for (file, says) in cases {
+        let p = with_eds(&format!("{root}/tests/data/eds/{file}"));
+        for args in [vec!["check-config", p.to_str().unwrap()], vec!["--config", p.to_str().unwrap(), "serve"]] {
+            let (code, _, err) = run(&args, "");
+            assert_eq!(code, 2, "{args:?} with {file}: {err}");
+            assert!(err.contains(file) && err.contains(says), "{file}: {err}");
+            assert!(!err.contains("panicked") && !err.contains("stack backtrace"), "{err}");
+        }
+    }
+    let p = with_eds("nowhere.eds");
+    let (code, _, err) = run(&["check-config", p.to_str().unwrap()], "");
+    assert_eq!(code, 2);
+    assert!(err.contains("drive.eds") && err.contains("nowhere.eds"), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "one line: {err}");
+}

@@ -155,24 +155,20 @@ fn assert_reset_resumes(r: &mut Rig) {
 }
 
 #[test]
-fn start_up_sends_nmt_sdo_then_controlwords_6_7_f() {
+fn start_up_brings_each_drive_up_by_sdo_then_starts_it_with_controlwords_6_7_f() {
     let mut r = Rig::enabled(&fig11());
+    // Each drive's SDO requests in order (index, sub), and the order of everything else.
+    let mut sdo: std::collections::BTreeMap<u8, Vec<(u16, u8)>> = Default::default();
     let mut kinds: Vec<String> = Vec::new();
     for (_, f) in &r.sent {
         let k = match cia402::decode(f) {
             Ok(Message::Nmt { command, node }) => format!("nmt {command:?} {node}"),
-            Ok(Message::SdoRequest { node, request }) => {
-                assert!(matches!(
-                    request,
-                    cia402::SdoRequest::Download { index: 0x6060, sub: 0, data: [8, 0, 0, 0], size: 1 }
-                ));
-                format!("sdo {node}")
-            }
-            Ok(Message::SdoResponse { node, response }) => {
-                assert!(matches!(response, cia402::SdoResponse::DownloadAck { index: 0x6060, sub: 0 }));
-                format!("ack {node}")
-            }
             Ok(Message::Rpdo1 { controlword, .. }) => format!("cw {controlword:#x}"),
+            _ if f.id & !0x7F == 0x600 && f.data[0] >> 5 != 3 && f.data[0] >> 5 != 0 => {
+                let node = (f.id & 0x7F) as u8;
+                sdo.entry(node).or_default().push((u16::from_le_bytes([f.data[1], f.data[2]]), f.data[3]));
+                "sdo".to_string()
+            }
             _ => continue,
         };
         if kinds.last() != Some(&k) {
@@ -180,21 +176,50 @@ fn start_up_sends_nmt_sdo_then_controlwords_6_7_f() {
         }
     }
     let want = [
+        "nmt ResetCommunication 1",
+        "nmt ResetCommunication 2",
+        "nmt ResetCommunication 3",
+        "sdo",
         "nmt Start 1",
         "nmt Start 2",
         "nmt Start 3",
-        "sdo 1",
-        "sdo 2",
-        "sdo 3",
-        "ack 1",
-        "ack 2",
-        "ack 3",
         "cw 0x6",
         "cw 0x7",
         "cw 0xf",
     ];
     assert_eq!(kinds, want);
+    let order: Vec<(u16, u8)> = vec![
+        (0x1000, 0),
+        (0x1018, 1),
+        (0x1018, 2),
+        (0x1018, 3),
+        (0x1018, 4),
+        (0x1008, 0),
+        (0x1400, 1),
+        (0x1400, 2),
+        (0x1600, 0),
+        (0x1600, 1),
+        (0x1600, 2),
+        (0x1600, 0),
+        (0x1400, 1),
+        (0x1800, 1),
+        (0x1800, 2),
+        (0x1A00, 0),
+        (0x1A00, 1),
+        (0x1A00, 2),
+        (0x1A00, 0),
+        (0x1800, 1),
+        (0x60C2, 1),
+        (0x60C2, 2),
+        (0x1017, 0),
+        (0x1016, 1),
+        (0x6060, 0),
+        (0x6061, 0),
+        (0x6041, 0),
+        (0x6064, 0),
+    ];
     for node in 1..=3 {
+        assert_eq!(sdo[&node], order, "node {node}: the bring-up's objects in order");
         assert_eq!(r.sim.handle().statusword(node).map(|s| s & 0x6F), Some(0x27), "node {node} operation enabled");
     }
     assert_eq!(r.cycle().state, State::Holding);
@@ -251,6 +276,27 @@ fn a_stalled_motor_is_a_following_error() {
     assert_reset_resumes(&mut r);
 }
 
+/// A CiA 402 drive's answer to the master's bring-up SDO `request`: writes acknowledged,
+/// reads from a short table (device type 0x0192, an expedited name, mode 8, switch on
+/// disabled, everything else 0).
+fn answer_sdo(node: u8, request: cia402::SdoRequest) -> tendon_teleop::can::CanFrame {
+    use cia402::{SdoRequest, SdoValue};
+    match request {
+        SdoRequest::Download { index, sub, .. } => cia402::sdo_download_ack(node, index, sub),
+        SdoRequest::Upload { index, sub } => {
+            let v = match (index, sub) {
+                (0x1000, 0) => SdoValue::U32(0x0002_0192),
+                (0x1008, 0) => SdoValue::U32(u32::from_le_bytes(*b"fake")),
+                (0x6061, 0) => SdoValue::I8(8),
+                (0x6041, 0) => SdoValue::U16(0x0040),
+                _ => SdoValue::U32(0),
+            };
+            cia402::sdo_upload_response(node, index, sub, v)
+        }
+        SdoRequest::Abort { index, sub, code } => cia402::sdo_abort(node, index, sub, code),
+    }
+}
+
 #[test]
 fn statusword_fault_bit_without_emcy_is_drive_fault() {
     // A drive whose EMCY is lost: the TPDO1's fault bit alone must fault the controller.
@@ -273,9 +319,11 @@ fn statusword_fault_bit_without_emcy_is_drive_fault() {
             match cia402::decode(&f) {
                 Ok(Message::Sync { .. }) => sync = true,
                 Ok(Message::Rpdo1 { node, controlword, .. }) => cws[usize::from(node - 1)] = Some(controlword),
-                Ok(Message::SdoRequest { node, .. }) => {
-                    fake.send(&cia402::sdo_download_ack(node, cia402::OD_MODES_OF_OPERATION, 0)).unwrap();
+                // The bring-up: a boot-up after NMT reset communication, every SDO answered.
+                Ok(Message::Nmt { command: cia402::NmtCommand::ResetCommunication, node }) => {
+                    fake.send(&cia402::heartbeat(node, cia402::NmtState::BootUp)).unwrap();
                 }
+                Ok(Message::SdoRequest { node, request }) => fake.send(&answer_sdo(node, request)).unwrap(),
                 _ => {}
             }
         }
@@ -481,18 +529,20 @@ fn the_real_thread_faults_on_emcy_and_resumes_after_reset() {
 }
 
 #[test]
-fn a_rebooted_drive_is_a_drive_fault_and_reset_configures_it_again() {
+fn a_rebooted_drive_is_drive_rebooted_and_reset_brings_it_up_again() {
     let mut r = Rig::enabled(&fig11());
     r.drive(30.0, 0.1, 50);
     // Someone resets node 2 (NMT reset node): it boots again, pre-operational, CSP mode lost.
     r.sniffer.send(&cia402::nmt(cia402::NmtCommand::ResetNode, 2)).unwrap();
     let t = r.until("fault after reboot", 20, |t| t.state == State::Fault);
-    let f = t.faults.iter().find(|f| f.name() == "drive_fault").expect("drive_fault");
+    let f = t.faults.iter().find(|f| f.name() == "drive_rebooted").expect("drive_rebooted");
     assert_eq!(f.node, 2);
-    let nmt_before = r.sent.iter().filter(|(_, f)| f.id == cia402::NMT_ID).count();
+    assert_eq!(f.message(), "node 2: sent a boot-up after it was started: it has reset itself");
+    let nmt = |r: &Rig, cmd: u8| r.sent.iter().filter(|(_, f)| f.id == cia402::NMT_ID && f.data[0] == cmd).count();
+    let (reset_before, start_before) = (nmt(&r, 0x82), nmt(&r, 0x01));
     assert_reset_resumes(&mut r);
-    let nmt_after = r.sent.iter().filter(|(_, f)| f.id == cia402::NMT_ID).count();
-    assert!(nmt_after >= nmt_before + 3, "NMT start sent again to every drive");
+    assert!(nmt(&r, 0x82) >= reset_before + 3, "every drive brought up again, from NMT reset communication");
+    assert!(nmt(&r, 0x01) >= start_before + 3, "and started again");
     assert_eq!(r.sim.drives()[1].mode(), cia402::MODE_CSP);
 }
 

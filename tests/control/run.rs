@@ -73,6 +73,9 @@ fn start_up_then_a_command_reaches_the_drives_and_the_catheter() {
         while let Ok(Some(f)) = sniffer.try_recv() {
             let k = match cia402::decode(&f) {
                 Ok(Message::Nmt { command: cia402::NmtCommand::Start, node }) => format!("nmt start {node}"),
+                Ok(Message::Nmt { command: cia402::NmtCommand::ResetCommunication, node }) => {
+                    format!("nmt reset {node}")
+                }
                 Ok(Message::SdoRequest {
                     node,
                     request: cia402::SdoRequest::Download { index: 0x6060, sub: 0, data: [8, ..], .. },
@@ -96,9 +99,11 @@ fn start_up_then_a_command_reaches_the_drives_and_the_catheter() {
     }
     let pos = |k: &str| seen.iter().position(|s| s == k).unwrap_or_else(|| panic!("{k} missing from {seen:?}"));
     for node in 1..=3 {
-        assert!(pos(&format!("nmt start {node}")) < pos(&format!("sdo 0x6060=8 {node}")));
+        // The bring-up by SDO (0x6060 = 8 its last write), then NMT start, then the controlwords.
+        assert!(pos(&format!("nmt reset {node}")) < pos(&format!("sdo 0x6060=8 {node}")));
         assert!(pos(&format!("sdo 0x6060=8 {node}")) < pos(&format!("ack {node}")));
-        assert!(pos(&format!("ack {node}")) < pos("cw 0x0006"));
+        assert!(pos(&format!("ack {node}")) < pos(&format!("nmt start {node}")));
+        assert!(pos(&format!("nmt start {node}")) < pos("cw 0x0006"));
         assert!(pos("cw 0x000f") < pos(&format!("enabled {node}")));
     }
     assert!(pos("cw 0x0006") < pos("cw 0x0007") && pos("cw 0x0007") < pos("cw 0x000f"));

@@ -90,7 +90,11 @@ async fn operator_commands_and_telemetry_tensions_equal_solve() {
     // A fault holds until the operator's reset.
     srv.fake.inject_fault("emcy", 2, 0x8611);
     let fault = telemetry_where(&mut op, |v| v["state"] == "fault").await["faults"][0].clone();
-    assert_eq!(fault, json!({"name": "emcy", "node": 2, "tendon": "centre", "code": 0x8611, "seq": 17}));
+    assert_eq!(
+        fault,
+        json!({"name": "emcy", "node": 2, "tendon": "centre", "code": 0x8611, "seq": 17,
+               "message": "node 2: emcy (injected by the test double)"})
+    );
     send_json(&mut op, &json!({"type": "reset"})).await;
     telemetry_where(&mut op, |v| v["state"] == "holding").await;
     assert_eq!(srv.fake.reset_count(), 1);
