@@ -12,6 +12,10 @@ use tendon_teleop::can::sdo::{MAX_SDO_BYTES, Step, Transfer};
 use tendon_teleop::config::Config;
 use tendon_teleop::control::bringup::{DriveBringUp, Outcome, Plan};
 
+/// The default design's plan, made once (parsing the configuration every run would be
+/// most of the time spent).
+static PLAN: std::sync::LazyLock<Plan> = std::sync::LazyLock::new(|| Plan::of(&Config::default_config()));
+
 /// Each frame: 2 bytes of id (LE), 1 of length, 8 of payload.
 fn frames(data: &[u8]) -> impl Iterator<Item = CanFrame> + '_ {
     data.chunks_exact(11).map(|c| {
@@ -40,7 +44,7 @@ fuzz_target!(|data: &[u8]| {
     }
     assert!(sent <= rest.len() / 11);
     // The bring-up: every answer from `rest`, 10 ms apart, then time runs out.
-    let plan = Plan::of(&Config::default_config());
+    let plan = *PLAN;
     let mut b = DriveBringUp::new(1);
     let mut out = 0usize;
     b.start(&plan, 0, &mut |_| out += 1);
