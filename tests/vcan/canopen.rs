@@ -30,7 +30,7 @@ const WAIT: Duration = Duration::from_secs(60);
 /// Longest wait for one SDO answer from python-canopen (a bound, not a measurement).
 const SDO_WAIT: Duration = Duration::from_secs(10);
 /// 0x1008 of the simulated drive's EDS.
-const DEVICE_NAME: &str = "tendon-teleop simulated CiA 402 drive";
+pub(crate) const DEVICE_NAME: &str = "tendon-teleop simulated CiA 402 drive";
 
 fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -39,7 +39,7 @@ fn root() -> &'static Path {
 /// The EDS the emulated drives are built from: the one the project ships
 /// (`config/eds/tendon-teleop-sim-drive.eds`) or, until it is there, the stand-in beside
 /// this file with the same object dictionary.
-fn eds() -> PathBuf {
+pub(crate) fn eds() -> PathBuf {
     let shipped = root().join("config/eds/tendon-teleop-sim-drive.eds");
     if shipped.exists() { shipped } else { root().join("tests/vcan/canopen-drive.eds") }
 }
@@ -48,7 +48,7 @@ fn eds() -> PathBuf {
 /// imports python-can and canopen, which is a failure when strict. In the VM the probe is
 /// skipped (a Python start costs seconds there): the image has it, and a start that fails
 /// fails the test anyway.
-fn python() -> Option<String> {
+pub(crate) fn python() -> Option<String> {
     let py = std::env::var("CANOPEN_PYTHON").unwrap_or_else(|_| "python3".into());
     if strict() {
         return Some(py);
@@ -84,8 +84,8 @@ fn open_bus() -> Option<SocketCanBus> {
 }
 
 /// One emulator process serving `nodes`, its stderr forwarded; SIGKILLed on drop.
-struct Emulator {
-    proc: Proc,
+pub(crate) struct Emulator {
+    pub(crate) proc: Proc,
 }
 
 /// An emulator started that has not said it listens yet (Python and its imports take
@@ -100,7 +100,7 @@ struct Starting {
 impl Emulator {
     /// Start it on [`eds`] and wait for its ready line (printed once it listens, after its
     /// boot-ups).
-    fn start(py: &str, nodes: &[u8], extra: &[&str]) -> Emulator {
+    pub(crate) fn start(py: &str, nodes: &[u8], extra: &[&str]) -> Emulator {
         Emulator::spawn(py, nodes, &eds(), extra).ready()
     }
 
@@ -139,13 +139,18 @@ impl Starting {
 
 /// A master's end of the bus for these tests: SDO transfers with the project's client, and
 /// everything else it receives kept for the test to look at.
-struct Master {
+pub(crate) struct Master {
     bus: SocketCanBus,
     /// Frames received that no transfer took, in order.
     seen: Vec<CanFrame>,
 }
 
 impl Master {
+    /// A master's end of `bus`.
+    pub(crate) fn new(bus: SocketCanBus) -> Master {
+        Master { bus, seen: Vec::new() }
+    }
+
     fn send(&mut self, f: &CanFrame) {
         self.bus.send(f).unwrap_or_else(|e| panic!("send {f:?}: {e}"));
     }
@@ -220,7 +225,7 @@ impl Master {
         self.transfer(Transfer::upload(node, index, sub)).0
     }
 
-    fn read_u32(&mut self, node: u8, index: u16, sub: u8) -> u32 {
+    pub(crate) fn read_u32(&mut self, node: u8, index: u16, sub: u8) -> u32 {
         match self.upload(node, index, sub) {
             Ok(d) => d.as_u32(),
             Err(a) => panic!("read {index:#06X}:{sub} of node {node}: {a}"),
@@ -243,7 +248,7 @@ fn setup() -> Option<(std::sync::MutexGuard<'static, ()>, Master, String)> {
     let g = common::lock();
     let bus = open_bus()?;
     let py = python()?;
-    Some((g, Master { bus, seen: Vec::new() }, py))
+    Some((g, Master::new(bus), py))
 }
 
 /// An abort from the drive (not the client's own) with this code and the standard's name.
@@ -495,6 +500,12 @@ fn the_emulated_drive_honours_the_mapping_written_follows_csp_and_stops_without_
 /// measurements), the identity checked, `extra` lines added to `[drive]`, and the control
 /// period `rate_hz` (0x60C2 is written from it).
 fn bring_up_config(rate_hz: u32, extra: &str) -> tendon_teleop::config::Config {
+    let text = bring_up_text(rate_hz, extra);
+    tendon_teleop::config::Config::from_toml_str(&text).unwrap_or_else(|e| panic!("{e}\n{text}"))
+}
+
+/// [`bring_up_config`]'s TOML text.
+pub(crate) fn bring_up_text(rate_hz: u32, extra: &str) -> String {
     let mut text = include_str!("../../config/default.toml").to_string();
     let keys = format!(
         "heartbeat_ms = 100\nsdo_timeout_ms = 2000\nboot_timeout_ms = 10000\nvendor_id = 0xABC\nproduct_code = 0x402\n{extra}"
@@ -503,7 +514,7 @@ fn bring_up_config(rate_hz: u32, extra: &str) -> tendon_teleop::config::Config {
         let at = text.find(from).unwrap_or_else(|| panic!("config/default.toml has no {from:?}"));
         text.replace_range(at..at + from.len(), &to);
     }
-    tendon_teleop::config::Config::from_toml_str(&text).unwrap_or_else(|e| panic!("{e}\n{text}"))
+    text
 }
 
 /// The master's bring-up ([`DriveBringUp`], the state machine `serve` runs) of `nodes`
@@ -678,13 +689,14 @@ fn the_masters_bring_up_brings_up_python_canopen_drives_and_refuses_what_it_must
     assert_eq!((abort.index, abort.code, abort.by_server), (od::INTERPOLATION_PERIOD, 0x0602_0000, true), "{why}");
     assert!(why.to_string().contains("0x60C2:1 (interpolation time period) aborted: object does not exist"), "{why}");
 
-    // With CiA 402 homing, the homing method is written (35, not the drive's 37). The
-    // homing run itself (mode 6, controlword bit 4, statusword bit 12) is not in the
-    // master's steps yet: the position is said, not checked.
+    // With CiA 402 homing: the homing method written (35, not the drive's 37), mode 6 run
+    // to statusword bits 12 + 10 (the emulator's method 35 makes the current position 0),
+    // then CSP again, the targets starting at the homed position.
     let homing = Plan::of(&bring_up_config(250, "homing = \"cia402\"\nhoming_method = 35\n"));
     let d = &bring_up(&mut m, &homing, &[3])[0];
     assert_eq!(d.outcome(), Outcome::Done);
     assert_eq!(m.read_u32(3, od::HOMING_METHOD, 0), 35);
     assert_eq!(m.read_u32(3, od::MODES_DISPLAY, 0), 8, "CSP after homing");
-    eprintln!("node 3 after the bring-up with homing = \"cia402\": position {}", d.position);
+    assert_eq!(d.position, 0, "node 3 homed where it stood ({})", START + 3000);
+    assert_eq!(m.read_u32(3, od::POSITION_ACTUAL, 0), 0);
 }

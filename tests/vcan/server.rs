@@ -37,6 +37,8 @@ const SETTLED: i64 = 3;
 
 /// Nodes a [`Watcher`] keeps apart (1..=NODES).
 const NODES: usize = 8;
+/// The master's node id (`can.master_node_id`'s default).
+const MASTER: u8 = 0x7F;
 
 /// What a watching socket has seen on its interface, per node 1..=8 (index node - 1).
 #[derive(Debug, Default, Clone)]
@@ -51,6 +53,12 @@ struct Seen {
     boot: [u64; NODES],
     /// SYNC frames.
     syncs: u64,
+    /// The latest EMCY of each node: its code and when the watcher read it.
+    emcy: [Option<(u16, Instant)>; NODES],
+    /// When the watcher last read the master's heartbeat (0x700 + [`MASTER`]).
+    master_heartbeat: Option<Instant>,
+    /// The lowest and highest RPDO1 target since [`Watcher::mark`] [counts].
+    rpdo_range: [Option<(i32, i32)>; NODES],
 }
 
 /// A raw socket on an interface (`vcan0`, ...) read on its own thread into [`Seen`].
@@ -79,6 +87,8 @@ impl Watcher {
                             if let Some(i) = slot(node) {
                                 g.rpdo_target[i] = Some(target);
                                 g.rpdo[i] += 1;
+                                let (lo, hi) = g.rpdo_range[i].unwrap_or((target, target));
+                                g.rpdo_range[i] = Some((lo.min(target), hi.max(target)));
                             }
                         }
                         Ok(Message::Tpdo1 { node, position, .. }) => {
@@ -87,9 +97,15 @@ impl Watcher {
                                 g.tpdo[i] += 1;
                             }
                         }
+                        Ok(Message::Heartbeat { node: MASTER, .. }) => g.master_heartbeat = Some(Instant::now()),
                         Ok(Message::Heartbeat { node, state }) => {
                             if let (Some(i), NmtState::BootUp) = (slot(node), state) {
                                 g.boot[i] += 1;
+                            }
+                        }
+                        Ok(Message::Emcy { node, emcy }) => {
+                            if let Some(i) = slot(node) {
+                                g.emcy[i] = Some((emcy.code, Instant::now()));
                             }
                         }
                         _ => {}
@@ -105,6 +121,11 @@ impl Watcher {
 
     fn seen(&self) -> Seen {
         self.seen.lock().unwrap().clone()
+    }
+
+    /// Forget the RPDO1 target ranges: [`Seen::rpdo_range`] starts again from now.
+    fn mark(&self) {
+        self.seen.lock().unwrap().rpdo_range = [None; NODES];
     }
 }
 
@@ -579,4 +600,222 @@ async fn two_buses(watch0: Watcher) {
     assert!(st.success(), "serve on SIGTERM: {st}");
     let st = drives.signal_and_wait(libc::SIGTERM, WAIT).await;
     assert!(st.success(), "mock-drives on SIGTERM: {st}");
+}
+
+/// `GET path` of the server on `port`, its body as JSON (a blocking HTTP/1.1 request).
+fn get_json(port: u16, path: &str) -> Value {
+    use std::io::Read;
+    let mut s = std::net::TcpStream::connect(("127.0.0.1", port)).expect("connect to serve");
+    s.set_read_timeout(Some(WAIT)).unwrap();
+    write!(s, "GET {path} HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nConnection: close\r\n\r\n").unwrap();
+    let mut raw = String::new();
+    s.read_to_string(&mut raw).expect("read the response");
+    let (head, body) = raw.split_once("\r\n\r\n").expect("end of headers");
+    assert!(head.starts_with("HTTP/1.1 200"), "GET {path}: {head}");
+    assert!(!head.to_ascii_lowercase().contains("transfer-encoding: chunked"), "GET {path}: {head}");
+    serde_json::from_str(body).unwrap_or_else(|e| panic!("GET {path}: not JSON ({e}): {body}"))
+}
+
+#[test]
+fn serve_kill_9_its_drives_quick_stop_and_a_new_serve_holds_where_they_stand() {
+    with_vcan(master_dies);
+}
+
+/// The master dies (SIGKILL, so nothing is said on the bus): every drive's heartbeat
+/// consumer times out (3 x the master's period), which is EMCY 0x8130, a quick stop and then
+/// fault, the motor standing where it was. A new `serve` brings them up again (a fault
+/// reset first) and holds them where they stand: no target it sends differs from the
+/// position each drive had.
+async fn master_dies(watch: Watcher) {
+    let cfg_file = vm_config();
+    let cfg = cfg_file.path().to_str().unwrap();
+    let counts = ints(&solve(cfg, &[json!({"kappa": 40.0, "eps": 0.1})])[0]["counts"]);
+    let mut drives = spawn("mock-drives", &["mock-drives", "--config", cfg, "--can", "socketcan:vcan0"]);
+    drives.wait_line("mock-drives: 3 drives", WAIT).await;
+    let port = free_port();
+    let bind = format!("127.0.0.1:{port}");
+    let mut server = spawn("serve", &["serve", "--config", cfg, "--can", "socketcan:vcan0", "--bind", &bind]);
+    server.wait_line("console at", WAIT).await;
+    let mut c = Client::connect(port).await;
+    c.send(json!({"type": "auth", "token": TOKEN})).await;
+    assert_eq!(c.next_non_telemetry().await["ok"], true);
+    c.until("the drives enabled", enabled).await;
+    c.stream(Some((40.0, 0.1))).await;
+    c.until("settled at solve's counts", |t| settled_at(t, &counts)).await;
+
+    // kill -9: no last word on the bus.
+    drop(c);
+    server.kill();
+    let killed = Instant::now();
+    let deadline = killed + WAIT;
+    let s = loop {
+        tokio::time::sleep(Duration::from_millis(50)).await;
+        let s = watch.seen();
+        if (0..3).all(|i| s.emcy[i].is_some_and(|(code, at)| code == 0x8130 && at > killed)) {
+            break s;
+        }
+        assert!(Instant::now() < deadline, "not every drive sent EMCY 0x8130 after the master died: {s:?}");
+    };
+    let last = s.master_heartbeat.expect("the master's heartbeat was on the bus");
+    for i in 0..3 {
+        let at = s.emcy[i].unwrap().1;
+        eprintln!(
+            "node {}: EMCY 0x8130 {} ms after the master's last heartbeat (consumer timeout 300 ms)",
+            i + 1,
+            at.duration_since(last).as_millis()
+        );
+    }
+
+    // Each drive stopped in fault where it was, as its own dictionary says.
+    let mut m = crate::canopen::Master::new(SocketCanBus::open(IFACE).unwrap());
+    let mut stood = Vec::new();
+    for (i, node) in (1..=3u8).enumerate() {
+        let deadline = Instant::now() + WAIT;
+        loop {
+            let sw = m.read_u32(node, tendon_teleop::can::od::STATUSWORD, 0) as u16;
+            if cia402::DriveState::from_statusword(sw) == Some(cia402::DriveState::Fault) {
+                break;
+            }
+            assert!(Instant::now() < deadline, "node {node} never in fault after the quick stop: {sw:#06X}");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        let p = i64::from(m.read_u32(node, tendon_teleop::can::od::POSITION_ACTUAL, 0) as i32);
+        assert!((p - counts[i]).abs() <= SETTLED, "node {node} stopped at {p}, was at {}", counts[i]);
+        stood.push(p);
+    }
+    drop(m);
+
+    // A new master: brought up, a fault reset, holding where the drives stand.
+    watch.mark();
+    let port = free_port();
+    let bind = format!("127.0.0.1:{port}");
+    let mut server = spawn("serve", &["serve", "--config", cfg, "--can", "socketcan:vcan0", "--bind", &bind]);
+    server.wait_line("console at", WAIT).await;
+    let mut c = Client::connect(port).await;
+    let t = c.until("the drives enabled again", enabled).await;
+    assert_eq!(t["faults"], json!([]), "{t}");
+    c.pump(Duration::from_secs(2)).await;
+    let t = c.last.clone().unwrap();
+    assert_eq!(ints(&t["counts_cmd"]), stood, "held where they stand: {t}");
+    let s = watch.seen();
+    for (i, p) in stood.iter().enumerate() {
+        let (lo, hi) = s.rpdo_range[i].expect("the new master sent targets");
+        assert_eq!((i64::from(lo), i64::from(hi)), (*p, *p), "node {}: every target the new master sent", i + 1);
+        assert_eq!(s.tpdo_position[i].map(i64::from), Some(*p), "node {} moved", i + 1);
+    }
+    drop(c);
+    let st = server.signal_and_wait(libc::SIGTERM, WAIT).await;
+    assert!(st.success(), "serve on SIGTERM: {st}");
+    let st = drives.signal_and_wait(libc::SIGTERM, WAIT).await;
+    assert!(st.success(), "mock-drives on SIGTERM: {st}");
+}
+
+#[test]
+fn serve_brings_up_python_canopen_drives_drives_them_in_csp_and_faults_on_their_reboot() {
+    with_vcan(serve_on_python_canopen);
+}
+
+/// `serve` on three drives emulated by python-canopen (`tests/vcan/canopen_drive.py`) at
+/// 20 Hz, a rate the emulator follows: the bring-up by SDO with the identity checked and
+/// the shipped EDS, `GET /api/drives`, a command in CSP over WebSocket, and a reboot of
+/// the emulator mid-run: `drive_rebooted`, then a reset brings them up again where they
+/// stand.
+async fn serve_on_python_canopen(watch: Watcher) {
+    let Some(py) = crate::canopen::python() else { return };
+    const START: i64 = 500;
+    // A rate python-canopen under TCG follows with three nodes beside `serve` (one node
+    // follows 100 to 250 Hz alone, as `the_emulated_drive_honours_...` says; three at 50 Hz
+    // fell behind): 3 RPDO1 and a SYNC in, 3 TPDO1 out, per cycle.
+    const RATE_HZ: u32 = 20;
+    let eds = crate::canopen::eds();
+    let mut text = crate::canopen::bring_up_text(RATE_HZ, &format!("eds = {:?}\n", eds.to_str().unwrap()));
+    for (from, to) in [
+        ("spin_margin_us = 200", "spin_margin_us = 0"),
+        ("max_tendon_speed = 0.05", "max_tendon_speed = 0.005"),
+        // The master's heartbeat period too: the drives watch it for 3 x 250 ms, which a
+        // Python process under TCG keeps up with.
+        ("heartbeat_ms = 100", "heartbeat_ms = 250"),
+        ("telemetry_hz = 30", "telemetry_hz = 20"),
+    ] {
+        assert!(text.contains(from), "config/default.toml has no {from:?}");
+        text = text.replacen(from, to, 1);
+    }
+    let mut cfg_file = tempfile::Builder::new().suffix(".toml").tempfile().unwrap();
+    cfg_file.write_all(text.as_bytes()).unwrap();
+    cfg_file.flush().unwrap();
+    let cfg = cfg_file.path().to_str().unwrap();
+    let counts = ints(&solve(cfg, &[json!({"kappa": 40.0, "eps": 0.1})])[0]["counts"]);
+
+    let mut emulator = crate::canopen::Emulator::start(&py, &[1, 2, 3], &["--position", &START.to_string()]);
+    let port = free_port();
+    let bind = format!("127.0.0.1:{port}");
+    let mut server = spawn("serve", &["serve", "--config", cfg, "--can", "socketcan:vcan0", "--bind", &bind]);
+    server.wait_line("console at", WAIT).await;
+    let mut c = Client::connect(port).await;
+    c.send(json!({"type": "auth", "token": TOKEN})).await;
+    assert_eq!(c.next_non_telemetry().await["ok"], true);
+    let t = c.until("the emulated drives enabled", enabled).await;
+    assert_eq!(ints(&t["counts_cmd"]), [START; 3], "holding where they stood: {t}");
+
+    // What the bring-up read, as GET /api/drives gives it (the NMT state is the latest
+    // heartbeat's: operational from the first heartbeat after NMT start).
+    let deadline = Instant::now() + WAIT;
+    let drives = loop {
+        let drives = tokio::task::block_in_place(|| get_json(port, "/api/drives"));
+        let states: Vec<&Value> =
+            drives["drives"].as_array().expect("drives").iter().map(|d| &d["nmt_state"]).collect();
+        if states.iter().all(|s| *s == "operational") {
+            break drives;
+        }
+        assert!(Instant::now() < deadline, "the drives never operational in GET /api/drives: {drives}");
+        c.pump(Duration::from_millis(200)).await;
+    };
+    let list = drives["drives"].as_array().expect("drives");
+    assert_eq!(list.len(), 3, "{drives}");
+    for (i, d) in list.iter().enumerate() {
+        assert_eq!(d["node"], i + 1, "{d}");
+        assert_eq!(
+            (&d["bring_up"], &d["nmt_state"], &d["error"]),
+            (&json!("done"), &json!("operational"), &Value::Null)
+        );
+        let id = &d["identity"];
+        assert_eq!(
+            (&id["device_type"], &id["vendor_id"], &id["product_code"]),
+            (&json!(0x0002_0192), &json!(0xABC), &json!(0x402))
+        );
+        assert_eq!(id["name"], crate::canopen::DEVICE_NAME, "{d}");
+        assert_eq!(d["position_at_bring_up"], START, "{d}");
+    }
+
+    // CSP over WebSocket: the emulated drives reach solve's counts, on the wire too.
+    c.stream(Some((40.0, 0.1))).await;
+    c.until("settled at solve's counts", |t| settled_at(t, &counts)).await;
+    let s = watch.seen();
+    for i in 0..3 {
+        assert_eq!(s.rpdo_target[i].map(i64::from), Some(counts[i]), "{s:?}");
+        assert!(s.tpdo_position[i].is_some_and(|p| (i64::from(p) - counts[i]).abs() <= SETTLED), "{s:?}");
+    }
+
+    // The emulator reboots (silent 200 ms, boot-up, its dictionary back to the EDS's
+    // defaults): drive_rebooted. A reset brings the drives up again, where they stand.
+    emulator.proc.signal(libc::SIGUSR1);
+    let t = c.until("fault with drive_rebooted", |t| t["state"] == "fault" && has_fault(t, "drive_rebooted")).await;
+    eprintln!("after the reboot: faults {}", t["faults"]);
+    c.stream(None).await;
+    c.pump(Duration::from_secs(1)).await;
+    watch.mark();
+    c.send(json!({"type": "reset"})).await;
+    let t = c.until("enabled after the reboot and a reset", enabled).await;
+    let cmd = ints(&t["counts_cmd"]);
+    assert!(cmd.iter().zip(&counts).all(|(a, b)| (a - b).abs() <= SETTLED), "held where they stand: {t}");
+    let s = watch.seen();
+    for i in 0..3 {
+        let (lo, hi) = s.rpdo_range[i].expect("targets after the reset");
+        assert!((i64::from(lo) - counts[i]).abs() <= SETTLED && (i64::from(hi) - counts[i]).abs() <= SETTLED, "{s:?}");
+    }
+    drop(c);
+    let st = server.signal_and_wait(libc::SIGTERM, WAIT).await;
+    assert!(st.success(), "serve on SIGTERM: {st}");
+    let st = emulator.proc.signal_and_wait(libc::SIGTERM, WAIT).await;
+    assert!(st.success(), "the emulator on SIGTERM: {st}");
 }

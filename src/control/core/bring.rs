@@ -82,9 +82,12 @@ impl ControlCore {
     }
 
     /// Publish every drive's bring-up, identity and NMT state when any of it changed
-    /// (checked every 16 cycles: a copy of a fixed array, no allocation).
+    /// (checked every 16 ms or every cycle when slower: a copy of a fixed array, no
+    /// allocation), so `GET /api/drives` is never older than the telemetry beside it by
+    /// more than that.
     pub(super) fn publish_drives(&mut self) {
-        if self.seq % 16 != 1 {
+        let every = u64::from((self.params.rate_hz / 64).max(1));
+        if self.seq % every != 1 % every {
             return;
         }
         let mut r = DrivesReport { n: self.n, ..DrivesReport::default() };
