@@ -362,7 +362,8 @@ pub enum Homing {
     /// Absolute counts: the configured `homing_offset` is the straight pose.
     #[default]
     None,
-    /// The position read at enable is the straight pose (`homing_offset` becomes it).
+    /// The pose at the first enable is the straight pose (`homing_offset` becomes the
+    /// position then less the straight pose's counts).
     Offset,
     /// The drive's own homing (mode 6, `homing_method`), then CSP.
     Cia402,

@@ -22,32 +22,38 @@ use tendon_teleop::sim::virtual_rig;
 use tendon_teleop::sim::{Fault, SimRig};
 
 /// The controller's loop body and the simulated drives, stepped in turn.
-struct Rig {
-    core: ControlCore,
-    link: Arc<Link>,
-    sim: SimRig<VirtualNode>,
-    sniffer: VirtualNode,
+pub(crate) struct Rig {
+    pub(crate) core: ControlCore,
+    pub(crate) link: Arc<Link>,
+    pub(crate) sim: SimRig<VirtualNode>,
+    pub(crate) sniffer: VirtualNode,
     control: NodeControl,
     t_ns: u64,
     period_ns: u64,
     /// Every frame on the bus but the drives' own TPDO1s and heartbeats: (cycle, frame).
-    sent: Vec<(u64, CanFrame)>,
+    pub(crate) sent: Vec<(u64, CanFrame)>,
 }
 
 impl Rig {
     fn new(cfg: &Config) -> Rig {
+        Rig::with_sim(cfg, cfg)
+    }
+
+    /// The controller of `cfg` and the simulated drives of `sim_cfg` (which start at its
+    /// homing offsets).
+    pub(crate) fn with_sim(cfg: &Config, sim_cfg: &Config) -> Rig {
         let bus = VirtualBus::new();
         let node = bus.node();
         let control = node.control();
         let sniffer = bus.node();
-        let mut sim = SimRig::new(cfg, bus.node());
+        let mut sim = SimRig::new(sim_cfg, bus.node());
         sim.step(0.0, 0.0); // boot-up
         let (core, link) = ControlCore::new(cfg, Box::new(node), None).unwrap();
         let period_ns = 1_000_000_000 / u64::from(cfg.controller.rate_hz);
         Rig { core, link, sim, sniffer, control, t_ns: 0, period_ns, sent: Vec::new() }
     }
 
-    fn cycle(&mut self) -> Telemetry {
+    pub(crate) fn cycle(&mut self) -> Telemetry {
         self.t_ns += self.period_ns;
         self.core.cycle(self.t_ns);
         let seq = self.core.telemetry().seq;
@@ -62,7 +68,7 @@ impl Rig {
         *self.core.telemetry()
     }
 
-    fn until(&mut self, what: &str, max: u32, mut f: impl FnMut(&Telemetry) -> bool) -> Telemetry {
+    pub(crate) fn until(&mut self, what: &str, max: u32, mut f: impl FnMut(&Telemetry) -> bool) -> Telemetry {
         for _ in 0..max {
             let t = self.cycle();
             if f(&t) {
@@ -83,7 +89,7 @@ impl Rig {
     }
 
     /// Run `cycles` cycles re-sending the same command every 10 (as an operator's 100 Hz stream).
-    fn drive(&mut self, kappa: f64, eps: f64, cycles: u32) -> Telemetry {
+    pub(crate) fn drive(&mut self, kappa: f64, eps: f64, cycles: u32) -> Telemetry {
         let mut t = *self.core.telemetry();
         for k in 0..cycles {
             if k % 10 == 0 {
@@ -241,6 +247,24 @@ fn emcy_faults_within_three_cycles_and_only_reset_resumes() {
     assert_eq!(t.state, State::Fault);
     r.sim.handle().clear(2);
     assert_reset_resumes(&mut r);
+}
+
+#[test]
+fn a_tpdo1_of_the_wrong_length_is_pdo_length() {
+    for len in [2usize, 4, 8] {
+        let mut r = Rig::enabled(&fig11());
+        r.drive(30.0, 0.1, 50);
+        // A TPDO1 of node 2 mapped otherwise (a statusword alone, say): not its 6 bytes.
+        let f = CanFrame::new(cia402::TPDO1_BASE + 2, &[0x27, 0x02, 0, 0, 0, 0, 0, 0][..len]).unwrap();
+        r.sniffer.send(&f).unwrap();
+        let possible_at = r.core.telemetry().seq + 1;
+        let t = r.until("fault after the short TPDO1", 10, |t| t.state == State::Fault);
+        assert_faulted(&r, &t, "pdo_length", possible_at);
+        let f = t.faults.find(tendon_teleop::control::FaultKind::PdoLength).unwrap();
+        assert_eq!((f.node, f.code), (2, len as u32));
+        assert_eq!(f.message(), format!("node 2: TPDO1 of {len} bytes, the mapping has 6"));
+        assert_reset_resumes(&mut r);
+    }
 }
 
 #[test]
@@ -492,7 +516,7 @@ fn a_config_swap_never_makes_a_target_jump() {
 }
 
 /// A configuration built as `Controller::swap_config` builds it.
-fn pending(next: &Config) -> tendon_teleop::control::link::Pending {
+pub(crate) fn pending(next: &Config) -> tendon_teleop::control::link::Pending {
     let model = tendon_teleop::model::Model::from_config(next, None).unwrap();
     tendon_teleop::control::link::Pending { model, params: tendon_teleop::control::Params::of(next) }
 }

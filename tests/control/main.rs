@@ -1,6 +1,6 @@
 //! The controller's integration tests, one binary: the safety state machine cycle by
-//! cycle, the real-time thread on the virtual rig, the allocation-free loop body, the
-//! imperfect plant and its feedback loop, and task space in the control loop. One module
+//! cycle, homing at enable, the real-time thread on the virtual rig, the allocation-free
+//! loop body, the imperfect plant and its feedback loop, and task space in the control loop. One module
 //! per concern; the shared helpers are `tests/common/` (see its docs).
 //!
 //! The tests that run the real-time controller thread in this process take
@@ -15,6 +15,7 @@ static GLOBAL: common::Counting = common::Counting;
 
 mod alloc;
 mod faults;
+mod homing;
 mod plant;
 mod run;
 mod task_space;

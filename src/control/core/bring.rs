@@ -59,16 +59,19 @@ impl ControlCore {
             }
         }
         if done {
-            let homed = self.homed;
+            // With `homing = "offset"`, the pose at the first enable is the straight pose:
+            // each offset is the position there less the counts of the straight pose's
+            // displacement, so a straight command moves nothing. (A drive brought up again
+            // after a reboot keeps its offset: its pose then is no straight pose.)
+            let straight = (self.homing_from_position && !self.homed).then(|| self.straight_displacements());
             self.homed = true;
             for i in 0..self.n {
                 let (sw, pos) = (self.bring[i].statusword, self.bring[i].position);
                 if !self.safety.drive(i).ready {
-                    if self.homing_from_position && !homed {
-                        // The pose at the first enable is the straight pose: its
-                        // displacement is 0. (A drive brought up again after a reboot keeps
-                        // the offset: its pose then is no straight pose.)
-                        self.model.man.homing[i] = pos;
+                    if let Some(y) = &straight {
+                        self.model.man.homing[i] = 0;
+                        let c = self.model.man.try_count(i, y[i]).unwrap_or(0);
+                        self.model.man.homing[i] = pos.saturating_sub(c);
                     }
                     self.safety.brought_up(i, sw, pos, now_ns);
                     let (node, identity, homing_offset) =
@@ -79,6 +82,19 @@ impl ControlCore {
                 }
             }
         }
+    }
+
+    /// The displacement of each tendon in the straight pose (the command of no curvature at
+    /// the default strain) \[m\]; zero where the model cannot resolve it.
+    fn straight_displacements(&mut self) -> [f64; crate::model::N_MAX] {
+        let q = self.model.q_des([0.0, 0.0], None);
+        let mut y = [0.0; crate::model::N_MAX];
+        if let Ok(s) = self.model.solve(&q) {
+            for (o, v) in y.iter_mut().zip(s.displacements.iter()) {
+                *o = *v;
+            }
+        }
+        y
     }
 
     /// Publish every drive's bring-up, identity and NMT state when any of it changed
