@@ -17,29 +17,62 @@ pub fn load(path: Option<&Path>) -> Result<Config, CliError> {
     }
 }
 
-/// `drive.eds` of `cfg`, resolved against the directory of the configuration file
-/// `config` (the working directory for the compiled-in one), checked: every object the
-/// master reads, writes or maps exists there with a compatible type and access. `Ok(None)`
-/// without `drive.eds`; `Ok(Some(line))` saying what was checked; a file that cannot be
-/// read or parsed, or any object that does not fit, is the user's mistake (exit 2), every
-/// problem on its own line naming the object and the file.
+/// Every drive's EDS of `cfg` (`drive.eds`, or a tendon's own `eds`), each file resolved
+/// against the directory of the configuration file `config` (the working directory for the
+/// compiled-in one) and checked once: every object the master reads, writes or maps exists
+/// there with a compatible type and access (the homing objects too when a drive using the
+/// file homes by CiA 402). `Ok(None)` when no drive names one; `Ok(Some(lines))` saying
+/// what was checked, a line per file; a file that cannot be read or parsed, or any object
+/// that does not fit, is the user's mistake (exit 2), every problem on its own line naming
+/// the key, the object and the file.
 pub fn check_eds(cfg: &Config, config: Option<&Path>) -> Result<Option<String>, CliError> {
     use crate::can::eds::{Eds, problems};
-    let Some(name) = &cfg.drive.eds else { return Ok(None) };
-    let dir = config.and_then(Path::parent).filter(|d| !d.as_os_str().is_empty());
-    let path = match dir {
-        Some(d) if Path::new(name).is_relative() => d.join(name),
-        _ => std::path::PathBuf::from(name),
-    };
-    let eds = Eds::load(&path).map_err(|e| CliError::Usage(format!("drive.eds: {e}")))?;
-    let homing = cfg.drive.homing == crate::config::Homing::Cia402;
-    let found = problems(&eds, &path, homing);
-    if !found.is_empty() {
-        let lines: Vec<String> = found.iter().map(|p| format!("drive.eds: {p}")).collect();
-        return Err(CliError::Usage(lines.join("\n")));
+    // (key, file name, whether a drive using it homes by CiA 402), first use first.
+    let mut files: Vec<(String, String, bool)> = Vec::new();
+    for (i, t) in cfg.manipulator.tendons.iter().enumerate() {
+        let d = cfg.drive_params(i);
+        let Some(name) = d.eds else { continue };
+        let homing = d.homing == crate::config::Homing::Cia402;
+        match files.iter_mut().find(|(_, n, _)| *n == name) {
+            Some(f) => f.2 |= homing,
+            None => {
+                let key = if t.eds.is_some() { format!("manipulator.tendons[{i}].eds") } else { "drive.eds".into() };
+                files.push((key, name, homing));
+            }
+        }
     }
-    let n = crate::can::od::MASTER_OBJECTS.iter().filter(|u| homing || u.when == crate::can::od::When::Always).count();
-    Ok(Some(format!("drive.eds {}: every object the master uses fits ({n} uses)", path.display())))
+    if files.is_empty() {
+        return Ok(None);
+    }
+    let dir = config.and_then(Path::parent).filter(|d| !d.as_os_str().is_empty());
+    let mut said = Vec::new();
+    let mut wrong = Vec::new();
+    for (key, name, homing) in files {
+        let path = match dir {
+            Some(d) if Path::new(&name).is_relative() => d.join(&name),
+            _ => std::path::PathBuf::from(&name),
+        };
+        let eds = match Eds::load(&path) {
+            Ok(e) => e,
+            Err(e) => {
+                wrong.push(format!("{key}: {e}"));
+                continue;
+            }
+        };
+        let found = problems(&eds, &path, homing);
+        if found.is_empty() {
+            let n = crate::can::od::MASTER_OBJECTS
+                .iter()
+                .filter(|u| homing || u.when == crate::can::od::When::Always)
+                .count();
+            said.push(format!("{key} {}: every object the master uses fits ({n} uses)", path.display()));
+        }
+        wrong.extend(found.iter().map(|p| format!("{key}: {p}")));
+    }
+    if !wrong.is_empty() {
+        return Err(CliError::Usage(wrong.join("\n")));
+    }
+    Ok(Some(said.join("\n")))
 }
 
 /// Write `text` to stdout; a reader that went away (`| head`) is [`CliError::OutputClosed`].

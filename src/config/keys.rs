@@ -60,6 +60,11 @@ pub const RESTART_ONLY: &[&str] = &[
     "manipulator.tendons[].node_id",
     "manipulator.tendons[].section",
     "manipulator.tendons[].bus",
+    "manipulator.tendons[].vendor_id",
+    "manipulator.tendons[].product_code",
+    "manipulator.tendons[].homing",
+    "manipulator.tendons[].homing_method",
+    "manipulator.tendons[].eds",
     "drive.max_velocity",
     "drive.max_acceleration",
     "drive.sdo_timeout_ms",
@@ -312,9 +317,45 @@ pub mod tendon {
         DRIVE_VALUE,
         "drive.homing_offset for this tendon",
     );
+    /// Override of `drive.vendor_id`.
+    pub const VENDOR_ID: Key = same_as(
+        drive::VENDOR_ID,
+        "manipulator.tendons[].vendor_id",
+        DRIVE_VALUE,
+        "drive.vendor_id for this tendon's drive; restart to change",
+    );
+    /// Override of `drive.product_code`.
+    pub const PRODUCT_CODE: Key = same_as(
+        drive::PRODUCT_CODE,
+        "manipulator.tendons[].product_code",
+        DRIVE_VALUE,
+        "drive.product_code for this tendon's drive; restart to change",
+    );
+    /// Override of `drive.homing`.
+    pub const HOMING: Key = same_as(
+        drive::HOMING,
+        "manipulator.tendons[].homing",
+        DRIVE_VALUE,
+        "drive.homing for this tendon's drive; restart to change",
+    );
+    /// Override of `drive.homing_method`.
+    pub const HOMING_METHOD: Key = same_as(
+        drive::HOMING_METHOD,
+        "manipulator.tendons[].homing_method",
+        DRIVE_VALUE,
+        "drive.homing_method for this tendon's drive; restart to change",
+    );
+    /// Override of `drive.eds`.
+    pub const EDS: Key = same_as(
+        drive::EDS,
+        "manipulator.tendons[].eds",
+        DRIVE_VALUE,
+        "drive.eds for this tendon's drive (relative to the configuration file); restart to change",
+    );
 }
 
-/// `[drive]`: every tendon's drive (a tendon may override the first five).
+/// `[drive]`: every tendon's drive (a tendon may override the first five, the identity, the
+/// homing and the EDS).
 pub mod drive {
     use super::{Key, Kind, TARGET_LIMIT, Value, float, int, optional, per_design, required};
 
@@ -792,6 +833,11 @@ pub const KEYS: &[Key] = &[
     tendon::PULLEY_RADIUS,
     tendon::DIRECTION,
     tendon::HOMING_OFFSET,
+    tendon::VENDOR_ID,
+    tendon::PRODUCT_CODE,
+    tendon::HOMING,
+    tendon::HOMING_METHOD,
+    tendon::EDS,
     drive::GEAR_RATIO,
     drive::COUNTS_PER_REV,
     drive::PULLEY_RADIUS,

@@ -67,6 +67,18 @@ impl Config {
         differs("drive.homing_method", da.homing_method != db.homing_method);
         differs("drive.homing_timeout_ms", da.homing_timeout_ms != db.homing_timeout_ms);
         differs("drive.eds", da.eds != db.eds);
+        let (ta, tb) = (&a.manipulator.tendons, &b.manipulator.tendons);
+        differs("manipulator.tendons[].vendor_id", ta.iter().map(|t| t.vendor_id).ne(tb.iter().map(|t| t.vendor_id)));
+        differs(
+            "manipulator.tendons[].product_code",
+            ta.iter().map(|t| t.product_code).ne(tb.iter().map(|t| t.product_code)),
+        );
+        differs("manipulator.tendons[].homing", ta.iter().map(|t| t.homing).ne(tb.iter().map(|t| t.homing)));
+        differs(
+            "manipulator.tendons[].homing_method",
+            ta.iter().map(|t| t.homing_method).ne(tb.iter().map(|t| t.homing_method)),
+        );
+        differs("manipulator.tendons[].eds", ta.iter().map(|t| &t.eds).ne(tb.iter().map(|t| &t.eds)));
         differs("can.master_node_id", a.can.master_node_id != b.can.master_node_id);
         differs("simulation", a.simulation != b.simulation);
         keys

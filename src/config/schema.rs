@@ -242,7 +242,7 @@ impl<'de> Deserialize<'de> for Position {
     }
 }
 
-/// `[[manipulator.tendons]]`: one tendon and its drive. The five optional keys override the
+/// `[[manipulator.tendons]]`: one tendon and its drive. The optional drive keys override the
 /// `[drive]` value of the same name for this tendon alone ([`DriveConfig::merge`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -279,6 +279,21 @@ pub struct TendonConfig {
     /// Override of `drive.homing_offset` \[counts\].
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub homing_offset: Option<i32>,
+    /// Override of `drive.vendor_id`: the vendor id this tendon's drive must report.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vendor_id: Option<u32>,
+    /// Override of `drive.product_code`: the product code this tendon's drive must report.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub product_code: Option<u32>,
+    /// Override of `drive.homing`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub homing: Option<Homing>,
+    /// Override of `drive.homing_method`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub homing_method: Option<i8>,
+    /// Override of `drive.eds`: this tendon's drive's EDS file.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub eds: Option<String>,
 }
 
 impl TendonConfig {
@@ -297,12 +312,18 @@ impl TendonConfig {
             pulley_radius: None,
             direction: None,
             homing_offset: None,
+            vendor_id: None,
+            product_code: None,
+            homing: None,
+            homing_method: None,
+            eds: None,
         }
     }
 }
 
 /// `[drive]`: defaults for every tendon's drive, and the simulated drives' limits. The first
-/// five fields are the ones a tendon may override; [`Config::drive_params`] gives a tendon's.
+/// five fields, the identity, the homing and the EDS are the ones a tendon may override;
+/// [`Config::drive_params`] gives a tendon's.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DriveConfig {
@@ -396,6 +417,11 @@ impl DriveConfig {
             pulley_radius: t.pulley_radius.unwrap_or(self.pulley_radius),
             direction: t.direction.unwrap_or(self.direction),
             homing_offset: t.homing_offset.unwrap_or(self.homing_offset),
+            vendor_id: t.vendor_id.or(self.vendor_id),
+            product_code: t.product_code.or(self.product_code),
+            homing: t.homing.unwrap_or(self.homing),
+            homing_method: t.homing_method.unwrap_or(self.homing_method),
+            eds: t.eds.clone().or_else(|| self.eds.clone()),
             ..self.clone()
         }
     }

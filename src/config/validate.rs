@@ -275,6 +275,7 @@ fn tendon(out: &mut Vec<ConfigIssue>, i: usize, t: &TendonConfig, earlier: &[Ten
         out.push(issue(p("node_id"), format!("node id {} is used by another tendon", t.node_id)));
     }
     overridable(out, &prefix, t.gear_ratio, t.counts_per_rev, t.pulley_radius, t.direction, t.homing_offset);
+    eds_name(out, &format!("{prefix}.eds"), t.eds.as_deref());
     position_ok
 }
 
@@ -308,9 +309,14 @@ fn drive(out: &mut Vec<ConfigIssue>, d: &DriveConfig) {
     whole(out, &dk::SDO_TIMEOUT_MS, d.sdo_timeout_ms.into());
     whole(out, &dk::BOOT_TIMEOUT_MS, d.boot_timeout_ms.into());
     whole(out, &dk::HOMING_TIMEOUT_MS, d.homing_timeout_ms.into());
-    if let Some(eds) = &d.eds {
+    eds_name(out, dk::EDS.path, d.eds.as_deref());
+}
+
+/// An EDS file name at `path` (`drive.eds` or a tendon's), when given.
+fn eds_name(out: &mut Vec<ConfigIssue>, path: &str, eds: Option<&str>) {
+    if let Some(eds) = eds {
         if eds.trim().is_empty() || eds.len() > 4096 || eds.chars().any(char::is_control) {
-            out.push(issue(dk::EDS.path, "must be a file name or path of at most 4096 bytes, no control characters"));
+            out.push(issue(path, "must be a file name or path of at most 4096 bytes, no control characters"));
         }
     }
 }

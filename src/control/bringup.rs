@@ -63,7 +63,15 @@ impl Plan {
     /// The plan of `cfg` (validated: the rate gives a 0x60C2 period, or the nearest in
     /// microseconds).
     pub fn of(cfg: &Config) -> Plan {
-        let d = &cfg.drive;
+        Plan::with(cfg, &cfg.drive)
+    }
+
+    /// The plan of tendon `i`'s drive: [`Plan::of`] with its overrides (identity, homing).
+    pub fn for_drive(cfg: &Config, i: usize) -> Plan {
+        Plan::with(cfg, &cfg.drive_params(i))
+    }
+
+    fn with(cfg: &Config, d: &crate::config::DriveConfig) -> Plan {
         let period_us = (1_000_000 / cfg.controller.rate_hz.max(1)).max(1);
         let period = od::interpolation_period(period_us).unwrap_or((period_us.min(255) as u8, -6));
         let consumer_ms = (3 * u64::from(d.heartbeat_ms)).min(0xFFFF) as u32;

@@ -113,7 +113,8 @@ pub struct ControlCore {
     tip_clipped: u64,
     /// The bring-up of each drive by SDO, and what it writes.
     bring: [DriveBringUp; N_MAX],
-    plan: Plan,
+    /// Each drive's bring-up plan, tendon order.
+    plans: [Plan; N_MAX],
     /// The bring-up of the drives is under way (the machine is in init).
     bringing: bool,
     /// The master's node id, and when its next heartbeat is due [ns].
@@ -122,8 +123,9 @@ pub struct ControlCore {
     /// Consecutive cycles whose sends found the transmit queue full.
     tx_full_cycles: u32,
     tx_full_now: bool,
-    /// `drive.homing = "offset"`: the positions read at bring-up become the homing offsets.
-    homing_from_position: bool,
+    /// Per drive, `homing = "offset"`: the position read at the first bring-up gives its
+    /// homing offset.
+    homing_from_position: [bool; N_MAX],
     /// The drives have been brought up once (homed with `"offset"`).
     homed: bool,
     /// The drives' report as last published.
@@ -198,13 +200,15 @@ impl ControlCore {
             clutch_out: false,
             tip_clipped: 0,
             bring: std::array::from_fn(|i| DriveBringUp::new(nodes[i])),
-            plan: Plan::of(cfg),
+            plans: std::array::from_fn(|i| if i < n { Plan::for_drive(cfg, i) } else { Plan::of(cfg) }),
             bringing: false,
             master_node: cfg.can.master_node_id,
             master_heartbeat_at: 0,
             tx_full_cycles: 0,
             tx_full_now: false,
-            homing_from_position: cfg.drive.homing == crate::config::Homing::Offset,
+            homing_from_position: std::array::from_fn(|i| {
+                i < n && cfg.drive_params(i).homing == crate::config::Homing::Offset
+            }),
             homed: false,
             report: DrivesReport::default(),
         };
@@ -283,9 +287,11 @@ impl ControlCore {
             tap.event(self.seq, EventKind::ConfigApplied);
         }
         std::mem::swap(&mut self.model, &mut p.model);
-        if self.homing_from_position {
-            // The offsets found at enable stay (the new configuration's are the file's).
-            self.model.man.homing = p.model.man.homing;
+        for i in 0..self.n {
+            if self.homing_from_position[i] {
+                // The offsets found at enable stay (the new configuration's are the file's).
+                self.model.man.homing[i] = p.model.man.homing[i];
+            }
         }
         self.params = p.params;
         self.safety.set_limits(p.params.limits());

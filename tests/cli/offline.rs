@@ -436,4 +436,26 @@ fn check_config_and_serve_check_the_drives_eds() {
     assert_eq!(code, 2);
     assert!(err.contains("drive.eds") && err.contains("nowhere.eds"), "{err}");
     assert_eq!(err.trim().lines().count(), 1, "one line: {err}");
+
+    // A tendon's own EDS: checked too, named by its key; the others' file once.
+    let text = std::fs::read_to_string(with_eds("sim.eds")).unwrap();
+    let second = text.match_indices("[[manipulator.tendons]]").nth(1).expect("a second tendon").0;
+    let own = |file: &str| {
+        let mut t = text.clone();
+        t.insert_str(second + "[[manipulator.tendons]]\n".len(), &format!("eds = {file:?}\n"));
+        let p = dir.path().join("own.toml");
+        std::fs::write(&p, t).unwrap();
+        p
+    };
+    std::fs::copy(format!("{root}/tests/data/eds/missing-object.eds"), dir.path().join("missing-object.eds")).unwrap();
+    let p = own("missing-object.eds");
+    let (code, _, err) = run(&["check-config", p.to_str().unwrap()], "");
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("manipulator.tendons[1].eds: ") && err.contains("missing-object.eds"), "{err}");
+    assert!(err.contains("0x60C2:1 (interpolation time period) is missing"), "{err}");
+    assert!(!err.contains("sim.eds"), "the other drives' file fits: {err}");
+    let p = own("sim.eds");
+    let (code, out, err) = run(&["check-config", p.to_str().unwrap()], "");
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(out.matches("every object the master uses fits").count(), 1, "one file, checked once: {out}");
 }

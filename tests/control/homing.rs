@@ -166,3 +166,33 @@ fn a_drive_that_refuses_the_homing_method_is_enable_failed_naming_it() {
     assert!(m.contains("node 2") && m.contains("0x6098") && m.contains("homing method"), "{m}");
     assert_eq!(r.sim.drives()[1].position(), STANDING[1], "nothing moved");
 }
+
+#[test]
+fn a_tendon_overrides_its_drives_homing_and_identity() {
+    // Tendon 1 (node 1) homes by CiA 402, the others by offset.
+    let mut cfg = fig11();
+    cfg.drive.homing = Homing::Offset;
+    cfg.manipulator.tendons[0].homing = Some(Homing::Cia402);
+    cfg.manipulator.tendons[0].homing_method = Some(35);
+    let mut r = Rig::with_sim(&cfg, &standing());
+    let t = r.until("holding after start-up", 4000, |t| t.state == State::Holding);
+    let d = r.sim.drives();
+    assert_eq!((d[0].home(), d[0].position()), (STANDING[0], 0), "node 1 homed itself");
+    assert_eq!((d[1].home(), d[2].home()), (0, 0), "nodes 2 and 3 did not");
+    assert_eq!(&t.counts_cmd[..3], [0, STANDING[1], STANDING[2]], "nothing moved");
+    let straight = counts_of(0.0);
+    assert_eq!(&t.homing_offsets[..3], [0, STANDING[1] - straight[1], STANDING[2] - straight[2]]);
+    let methods: Vec<(u8, u32)> =
+        downloads(&r).into_iter().filter(|(_, i, _, _)| *i == od::HOMING_METHOD).map(|(n, _, _, v)| (n, v)).collect();
+    assert_eq!(methods, [(1, 35)], "only node 1 is told a homing method");
+
+    // Tendon 3's drive must be another product: refused, named; the others are not.
+    let mut cfg = fig11();
+    cfg.manipulator.tendons[2].product_code = Some(0x999);
+    let mut r = Rig::with_sim(&cfg, &standing());
+    let t = r.until("fault", 4000, |t| t.state == State::Fault);
+    let refused: Vec<u8> = t.faults.iter().filter(|f| f.name() == "enable_failed").map(|f| f.node).collect();
+    assert_eq!(refused, [3], "{:?}", t.faults);
+    let m = t.faults.iter().find(|f| f.node == 3).unwrap().message();
+    assert_eq!(m, "node 3: 0x1018:2 (product code) is 0x00000402, the configuration wants 0x00000999");
+}

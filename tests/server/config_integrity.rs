@@ -214,6 +214,23 @@ async fn restart_only_keys_are_409_and_get_keeps_the_truth() {
                 "can.master_node_id",
             ],
         ),
+        // So do a tendon's own identity, homing and EDS.
+        (
+            vec![
+                (&["manipulator", "tendons", "1", "vendor_id"], json!(0xABC)),
+                (&["manipulator", "tendons", "1", "product_code"], json!(0x402)),
+                (&["manipulator", "tendons", "1", "homing"], json!("cia402")),
+                (&["manipulator", "tendons", "1", "homing_method"], json!(35)),
+                (&["manipulator", "tendons", "1", "eds"], json!("other.eds")),
+            ],
+            vec![
+                "manipulator.tendons[].vendor_id",
+                "manipulator.tendons[].product_code",
+                "manipulator.tendons[].homing",
+                "manipulator.tendons[].homing_method",
+                "manipulator.tendons[].eds",
+            ],
+        ),
     ];
     for (edits, keys) in &groups {
         let mut doc = old.clone();

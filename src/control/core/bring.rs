@@ -15,7 +15,7 @@ impl ControlCore {
         let node = (f.id & 0x7F) as u8;
         let Some(i) = self.nodes[..self.n].iter().position(|&x| x == node) else { return };
         let mut out = Outbox::default();
-        self.bring[i].on_frame(f, &self.plan, now_ns, &mut |g| out.push(g));
+        self.bring[i].on_frame(f, &self.plans[i], now_ns, &mut |g| out.push(g));
         self.flush(&out);
     }
 
@@ -39,14 +39,14 @@ impl ControlCore {
             self.bringing = true;
             for i in 0..self.n {
                 let mut out = Outbox::default();
-                self.bring[i].start(&self.plan, now_ns, &mut |g| out.push(g));
+                self.bring[i].start(&self.plans[i], now_ns, &mut |g| out.push(g));
                 self.flush(&out);
             }
         }
         let mut done = true;
         for i in 0..self.n {
             let mut out = Outbox::default();
-            self.bring[i].poll(&self.plan, now_ns, &mut |g| out.push(g));
+            self.bring[i].poll(&self.plans[i], now_ns, &mut |g| out.push(g));
             self.flush(&out);
             match self.bring[i].outcome() {
                 Outcome::Done => {}
@@ -63,12 +63,13 @@ impl ControlCore {
             // each offset is the position there less the counts of the straight pose's
             // displacement, so a straight command moves nothing. (A drive brought up again
             // after a reboot keeps its offset: its pose then is no straight pose.)
-            let straight = (self.homing_from_position && !self.homed).then(|| self.straight_displacements());
+            let straight =
+                (self.homing_from_position.iter().any(|&h| h) && !self.homed).then(|| self.straight_displacements());
             self.homed = true;
             for i in 0..self.n {
                 let (sw, pos) = (self.bring[i].statusword, self.bring[i].position);
                 if !self.safety.drive(i).ready {
-                    if let Some(y) = &straight {
+                    if let (Some(y), true) = (&straight, self.homing_from_position[i]) {
                         self.model.man.homing[i] = 0;
                         let c = self.model.man.try_count(i, y[i]).unwrap_or(0);
                         self.model.man.homing[i] = pos.saturating_sub(c);
