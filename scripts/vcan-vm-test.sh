@@ -28,7 +28,7 @@
 #     exits non-zero when a test fails, the VM-TESTS-EXIT marker is missing, or the VM
 #     does not finish.
 #
-# Environment: VM_CACHE (download cache), VM_TIMEOUT (seconds, default 300), KERNEL_PKG
+# Environment: VM_CACHE (download cache), VM_TIMEOUT (seconds, default 900), KERNEL_PKG
 # (e.g. linux-image-6.1.0-58-amd64; default: what linux-image-amd64 depends on, or the
 # one already cached), VM_MEM (default 1G), VM_CPUS (default 2: with one, the real-time
 # threads of serve and mock-drives starve everything else in the emulated VM), NO_INSTALL=1
@@ -40,7 +40,7 @@ root=$(cd "$(dirname "$0")/.." && pwd)
 cd "$root"
 target=${CARGO_TARGET_DIR:-$root/target}
 cache=${VM_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/tendon-teleop-vm}
-vm_timeout=${VM_TIMEOUT:-300}
+vm_timeout=${VM_TIMEOUT:-900}
 out=$target/vm
 modules=(can can-raw can-dev vcan sch_plug)
 t_start=$(date +%s)

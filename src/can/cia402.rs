@@ -59,17 +59,6 @@ pub const SW_VOLTAGE_ENABLED: u16 = 0x0010;
 /// Statusword bit 13 in CSP mode: following error.
 pub const SW_FOLLOWING_ERROR: u16 = 0x2000;
 
-/// SDO abort 0x06010002: attempt to write a read-only object.
-pub const ABORT_READ_ONLY: u32 = 0x0601_0002;
-/// SDO abort 0x06020000: object does not exist in the object dictionary.
-pub const ABORT_NO_OBJECT: u32 = 0x0602_0000;
-/// SDO abort 0x06090011: sub-index does not exist.
-pub const ABORT_NO_SUBINDEX: u32 = 0x0609_0011;
-/// SDO abort 0x06090030: invalid value for parameter (download only).
-pub const ABORT_VALUE_RANGE: u32 = 0x0609_0030;
-/// SDO abort 0x05040001: client/server command specifier not valid or unknown.
-pub const ABORT_BAD_COMMAND: u32 = 0x0504_0001;
-
 /// EMCY error code 0x0000: error reset or no error.
 pub const EMCY_NO_ERROR: u16 = 0x0000;
 /// EMCY error code 0x8611: following error (CiA 402).

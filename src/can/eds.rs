@@ -25,6 +25,7 @@ use std::path::{Path, PathBuf};
 
 use configparser::ini::{Ini, IniDefault};
 
+pub use super::od::Access;
 use super::od::{self, DataType, MASTER_OBJECTS, Use, When};
 
 /// The largest EDS read \[bytes\] (4 MiB; vendors' files of whole drive families are under
@@ -82,67 +83,6 @@ pub enum EdsError {
         /// The parser's words.
         message: String,
     },
-}
-
-/// An EDS `AccessType`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum Access {
-    /// `ro`: read only.
-    Ro,
-    /// `wo`: write only.
-    Wo,
-    /// `rw`: read and write.
-    Rw,
-    /// `rwr`: read and write, on process input (mapped into a TPDO).
-    Rwr,
-    /// `rww`: read and write, on process output (mapped into an RPDO).
-    Rww,
-    /// `const`: read only, never changes.
-    Const,
-}
-
-impl Access {
-    /// The access of an EDS `AccessType` value, in any case (`"RO"` is `ro`).
-    pub fn parse(text: &str) -> Option<Access> {
-        let text = text.trim();
-        [Access::Ro, Access::Wo, Access::Rw, Access::Rwr, Access::Rww, Access::Const]
-            .into_iter()
-            .find(|a| a.as_str().eq_ignore_ascii_case(text))
-    }
-
-    /// The EDS spelling: `"ro"`, `"wo"`, `"rw"`, `"rwr"`, `"rww"`, `"const"`.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Access::Ro => "ro",
-            Access::Wo => "wo",
-            Access::Rw => "rw",
-            Access::Rwr => "rwr",
-            Access::Rww => "rww",
-            Access::Const => "const",
-        }
-    }
-
-    /// An SDO upload may read it: every access but `wo`.
-    pub fn readable(self) -> bool {
-        !matches!(self, Access::Wo)
-    }
-
-    /// An SDO download may write it: `wo`, `rw`, `rwr`, `rww`.
-    pub fn writable(self) -> bool {
-        matches!(self, Access::Wo | Access::Rw | Access::Rwr | Access::Rww)
-    }
-
-    /// In words, for a message: `"read-only"`, `"write-only"`, `"constant"`, ...
-    pub fn describe(self) -> &'static str {
-        match self {
-            Access::Ro => "read-only",
-            Access::Wo => "write-only",
-            Access::Rw => "read-write",
-            Access::Rwr => "read-write (process input)",
-            Access::Rww => "read-write (process output)",
-            Access::Const => "constant",
-        }
-    }
 }
 
 /// An EDS `ObjectType` (CiA 301 object code).

@@ -52,6 +52,8 @@ pub const TRANSMISSION_EVERY_SYNC: u8 = 1;
 pub const MODE_HOMING: i8 = 6;
 /// Homing method 37: the current position is home (CiA 402).
 pub const HOMING_CURRENT_POSITION: i8 = 37;
+/// Homing method 35: the current position is home (the older number of 37).
+pub const HOMING_CURRENT_POSITION_OLD: i8 = 35;
 /// Controlword bit 4 in homing mode: homing operation start (rising edge).
 pub const CW_HOMING_START: u16 = 0x0010;
 /// Statusword bit 10: target reached (with bit 12 in homing mode: homing done).
@@ -310,6 +312,67 @@ pub fn emcy_class(code: u16) -> &'static str {
             0xF => "additional functions",
             _ => "unknown",
         },
+    }
+}
+
+/// How SDO may access an object: an EDS `AccessType`, and the simulated drives' objects.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Access {
+    /// `ro`: read only.
+    Ro,
+    /// `wo`: write only.
+    Wo,
+    /// `rw`: read and write.
+    Rw,
+    /// `rwr`: read and write, on process input (mapped into a TPDO).
+    Rwr,
+    /// `rww`: read and write, on process output (mapped into an RPDO).
+    Rww,
+    /// `const`: read only, never changes.
+    Const,
+}
+
+impl Access {
+    /// The access of an EDS `AccessType` value, in any case (`"RO"` is `ro`).
+    pub fn parse(text: &str) -> Option<Access> {
+        let text = text.trim();
+        [Access::Ro, Access::Wo, Access::Rw, Access::Rwr, Access::Rww, Access::Const]
+            .into_iter()
+            .find(|a| a.as_str().eq_ignore_ascii_case(text))
+    }
+
+    /// The EDS spelling: `"ro"`, `"wo"`, `"rw"`, `"rwr"`, `"rww"`, `"const"`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Access::Ro => "ro",
+            Access::Wo => "wo",
+            Access::Rw => "rw",
+            Access::Rwr => "rwr",
+            Access::Rww => "rww",
+            Access::Const => "const",
+        }
+    }
+
+    /// An SDO upload may read it: every access but `wo`.
+    pub fn readable(self) -> bool {
+        !matches!(self, Access::Wo)
+    }
+
+    /// An SDO download may write it: `wo`, `rw`, `rwr`, `rww`.
+    pub fn writable(self) -> bool {
+        matches!(self, Access::Wo | Access::Rw | Access::Rwr | Access::Rww)
+    }
+
+    /// In words, for a message: `"read-only"`, `"write-only"`, `"constant"`, ...
+    pub fn describe(self) -> &'static str {
+        match self {
+            Access::Ro => "read-only",
+            Access::Wo => "write-only",
+            Access::Rw => "read-write",
+            Access::Rwr => "read-write (process input)",
+            Access::Rww => "read-write (process output)",
+            Access::Const => "constant",
+        }
     }
 }
 

@@ -22,53 +22,73 @@ pub const MAX_SDO_BYTES: usize = 256;
 
 /// Abort 0x05030000: toggle bit not alternated.
 pub const ABORT_TOGGLE: u32 = 0x0503_0000;
-/// Abort 0x05040000: SDO protocol timed out.
+/// Abort 0x05040000: SDO timeout.
 pub const ABORT_TIMEOUT: u32 = 0x0504_0000;
-/// Abort 0x05040001: client/server command specifier not valid or unknown.
+/// Abort 0x05040001: command specifier not valid or unknown.
 pub const ABORT_COMMAND: u32 = 0x0504_0001;
 /// Abort 0x05040005: out of memory.
 pub const ABORT_MEMORY: u32 = 0x0504_0005;
-/// Abort 0x06070010: data type does not match, length of service parameter does not match.
+/// Abort 0x06010001: read of a write-only object.
+pub const ABORT_WRITE_ONLY: u32 = 0x0601_0001;
+/// Abort 0x06010002: write of a read-only object.
+pub const ABORT_READ_ONLY: u32 = 0x0601_0002;
+/// Abort 0x06020000: object does not exist.
+pub const ABORT_NO_OBJECT: u32 = 0x0602_0000;
+/// Abort 0x06040041: object cannot be mapped.
+pub const ABORT_NOT_MAPPABLE: u32 = 0x0604_0041;
+/// Abort 0x06040042: mapping exceeds PDO length.
+pub const ABORT_PDO_LENGTH: u32 = 0x0604_0042;
+/// Abort 0x06070010: data type does not match, length does not match.
 pub const ABORT_LENGTH: u32 = 0x0607_0010;
+/// Abort 0x06090011: sub-index does not exist.
+pub const ABORT_NO_SUBINDEX: u32 = 0x0609_0011;
+/// Abort 0x06090030: value out of range.
+pub const ABORT_VALUE_RANGE: u32 = 0x0609_0030;
 /// Abort 0x08000000: general error.
 pub const ABORT_GENERAL: u32 = 0x0800_0000;
+/// Abort 0x08000020: data cannot be transferred or stored.
+pub const ABORT_NOT_STORED: u32 = 0x0800_0020;
+/// Abort 0x08000022: not in this device state.
+pub const ABORT_DEVICE_STATE: u32 = 0x0800_0022;
 
-/// The name of an SDO abort code (CiA 301 table 22), or `"unknown abort code"`.
+/// Every abort code of CiA 301 (table 22) with its name, in code order.
+pub const ABORTS: &[(u32, &str)] = &[
+    (ABORT_TOGGLE, "toggle bit not alternated"),
+    (ABORT_TIMEOUT, "SDO timeout"),
+    (ABORT_COMMAND, "command specifier not valid or unknown"),
+    (0x0504_0002, "invalid block size"),
+    (0x0504_0003, "invalid sequence number"),
+    (0x0504_0004, "CRC error"),
+    (ABORT_MEMORY, "out of memory"),
+    (0x0601_0000, "unsupported access to an object"),
+    (ABORT_WRITE_ONLY, "read of a write-only object"),
+    (ABORT_READ_ONLY, "write of a read-only object"),
+    (ABORT_NO_OBJECT, "object does not exist"),
+    (ABORT_NOT_MAPPABLE, "object cannot be mapped"),
+    (ABORT_PDO_LENGTH, "mapping exceeds PDO length"),
+    (0x0604_0043, "general parameter incompatibility"),
+    (0x0604_0047, "general internal incompatibility in the device"),
+    (0x0606_0000, "access failed due to a hardware error"),
+    (ABORT_LENGTH, "data type does not match, length does not match"),
+    (0x0607_0012, "data type does not match, length too high"),
+    (0x0607_0013, "data type does not match, length too low"),
+    (ABORT_NO_SUBINDEX, "sub-index does not exist"),
+    (ABORT_VALUE_RANGE, "value out of range"),
+    (0x0609_0031, "value too high"),
+    (0x0609_0032, "value too low"),
+    (0x0609_0036, "maximum value is less than minimum value"),
+    (0x060A_0023, "resource not available: SDO connection"),
+    (ABORT_GENERAL, "general error"),
+    (ABORT_NOT_STORED, "data cannot be transferred or stored"),
+    (0x0800_0021, "data cannot be transferred or stored because of local control"),
+    (ABORT_DEVICE_STATE, "not in this device state"),
+    (0x0800_0023, "no object dictionary"),
+    (0x0800_0024, "no data available"),
+];
+
+/// The name of an SDO abort code ([`ABORTS`]), or `"unknown abort code"`.
 pub fn abort_name(code: u32) -> &'static str {
-    match code {
-        0x0503_0000 => "toggle bit not alternated",
-        0x0504_0000 => "SDO timeout",
-        0x0504_0001 => "command specifier not valid or unknown",
-        0x0504_0002 => "invalid block size",
-        0x0504_0003 => "invalid sequence number",
-        0x0504_0004 => "CRC error",
-        0x0504_0005 => "out of memory",
-        0x0601_0000 => "unsupported access to an object",
-        0x0601_0001 => "read of a write-only object",
-        0x0601_0002 => "write of a read-only object",
-        0x0602_0000 => "object does not exist",
-        0x0604_0041 => "object cannot be mapped",
-        0x0604_0042 => "mapping exceeds PDO length",
-        0x0604_0043 => "general parameter incompatibility",
-        0x0604_0047 => "general internal incompatibility in the device",
-        0x0606_0000 => "access failed due to a hardware error",
-        0x0607_0010 => "data type does not match, length does not match",
-        0x0607_0012 => "data type does not match, length too high",
-        0x0607_0013 => "data type does not match, length too low",
-        0x0609_0011 => "sub-index does not exist",
-        0x0609_0030 => "value out of range",
-        0x0609_0031 => "value too high",
-        0x0609_0032 => "value too low",
-        0x0609_0036 => "maximum value is less than minimum value",
-        0x060A_0023 => "resource not available: SDO connection",
-        0x0800_0000 => "general error",
-        0x0800_0020 => "data cannot be transferred or stored",
-        0x0800_0021 => "data cannot be transferred or stored because of local control",
-        0x0800_0022 => "not in this device state",
-        0x0800_0023 => "no object dictionary",
-        0x0800_0024 => "no data available",
-        _ => "unknown abort code",
-    }
+    ABORTS.iter().find(|(c, _)| *c == code).map_or("unknown abort code", |(_, name)| name)
 }
 
 /// The bytes of a transfer: what an upload read, what a download writes.

@@ -55,6 +55,7 @@ impl Params {
             heartbeat_ms: self.heartbeat_ms,
             following_error_limit: self.following_error_limit,
             command_timeout_ns: self.command_timeout_ns,
+            period_ns: self.period_ns,
         }
     }
 }

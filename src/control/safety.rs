@@ -352,8 +352,11 @@ impl Mode {
     }
 }
 
-/// How long one enabling step may take before `enable_failed` \[ns\].
+/// How long one enabling step may take before `enable_failed` \[ns\], at least.
 pub const PHASE_TIMEOUT_NS: u64 = 500_000_000;
+/// How many control periods one enabling step may take, at least: a drive answers a
+/// controlword with its statusword one or two SYNCs later \[cycles\].
+pub const PHASE_CYCLES: u64 = 10;
 /// How long an SDO answer may take before the request is sent again \[ns\].
 pub const SDO_RETRY_NS: u64 = 100_000_000;
 /// Most SDO 0x6060 = 8 requests per drive before `enable_failed` \[requests\].
@@ -398,6 +401,9 @@ pub struct Limits {
     pub following_error_limit: u32,
     /// No command for longer than this: running -> holding \[ns\].
     pub command_timeout_ns: u64,
+    /// The control period \[ns\]: an enabling step may take [`PHASE_CYCLES`] of them when
+    /// that is longer than [`PHASE_TIMEOUT_NS`].
+    pub period_ns: u64,
 }
 
 /// The safety state machine: owns the state and every transition; see the module documentation.
@@ -421,6 +427,8 @@ pub struct Safety {
     following_error_limit: u32,
     /// No command for longer than this: running -> holding [ns].
     command_timeout_ns: u64,
+    /// How long one enabling step may take \[ns\] (see [`Limits::period_ns`]).
+    phase_timeout_ns: u64,
     /// Time the latest operator command was read [ns].
     last_command_ns: u64,
     /// SDO 0x6060 = 8 requests sent in this enabling [requests].
@@ -463,6 +471,7 @@ impl Safety {
             heartbeat_timeout_ns: 0,
             following_error_limit: 0,
             command_timeout_ns: 0,
+            phase_timeout_ns: PHASE_TIMEOUT_NS,
             last_command_ns: now_ns,
             sdo_tries: 0,
             sdo_sent_ns: 0,
@@ -478,6 +487,7 @@ impl Safety {
         self.heartbeat_timeout_ns = HEARTBEAT_PERIODS * u64::from(limits.heartbeat_ms) * NS_PER_MS;
         self.following_error_limit = limits.following_error_limit;
         self.command_timeout_ns = limits.command_timeout_ns;
+        self.phase_timeout_ns = PHASE_TIMEOUT_NS.max(PHASE_CYCLES.saturating_mul(limits.period_ns));
     }
 
     /// The state as telemetry names it.
@@ -726,7 +736,7 @@ impl Safety {
     /// operation enabled (the caller re-anchors the targets).
     pub fn advance(&mut self, now_ns: u64, seq: u64, mut send: impl FnMut(BringUp)) -> bool {
         let elapsed = now_ns.saturating_sub(self.since_ns);
-        let timed_out = elapsed > PHASE_TIMEOUT_NS;
+        let timed_out = elapsed > self.phase_timeout_ns;
         match self.mode {
             Mode::Init if self.drives[..self.n].iter().all(|d| d.alive && d.ready) => {
                 self.go(Mode::Enabling(EnablePhase::Nmt), now_ns, seq);
@@ -941,7 +951,12 @@ mod tests {
     }
 
     fn limits() -> Limits {
-        Limits { heartbeat_ms: HEARTBEAT_MS, following_error_limit: FE_LIMIT, command_timeout_ns: CMD_TIMEOUT_NS }
+        Limits {
+            heartbeat_ms: HEARTBEAT_MS,
+            following_error_limit: FE_LIMIT,
+            command_timeout_ns: CMD_TIMEOUT_NS,
+            period_ns: 1_000_000,
+        }
     }
 
     /// A simple drive's answer to a controlword.
@@ -1281,6 +1296,17 @@ mod tests {
                 u32::from(SW_ON),
             )]),
         ]);
+        // At 10 Hz a step may take 10 periods, 1 s: a drive answering at a SYNC has the time.
+        let slow = Limits { period_ns: 100_000_000, ..limits() };
+        let mut b = reach(Start::At(Enabling(E::Shutdown)));
+        b.s.set_limits(slow);
+        b.cycle(Ev::TpdoAfter(PHASE_CYCLES * slow.period_ns, SW_DISABLED));
+        assert_eq!(b.s.mode(), Mode::Enabling(E::Shutdown), "10 periods: still waiting");
+        let mut b = reach(Start::At(Enabling(E::Shutdown)));
+        b.s.set_limits(slow);
+        let r = b.cycle(Ev::TpdoAfter(PHASE_CYCLES * slow.period_ns + 1, SW_DISABLED));
+        assert_eq!(b.s.mode(), Mode::Fault, "past 10 periods");
+        assert_eq!(r.faults, [(EnableFailed, 1, u32::from(SW_DISABLED))]);
     }
 
     #[test]

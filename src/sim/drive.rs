@@ -57,15 +57,14 @@
 //! - **Injected faults** ([`Fault`]): silent, EMCY, a stalled motor, reboot, pre-operational
 //!   by itself, SDO aborts on one index, bus-off.
 
-use super::od::{self, ABORT_NOT_STORED, Comm, ObjectDef, Pdo};
+use super::od::{self, Comm, ObjectDef, Pdo};
 use super::sdo_server::{Dictionary, MAX_VALUE, SdoServer};
 use crate::can::CanFrame;
 use crate::can::cia402::{self, ControlCommand, DriveState, Emcy, NmtCommand, NmtState};
 use crate::can::od as cod;
+use crate::can::sdo::{self, ABORT_NOT_STORED};
 use crate::config::DriveConfig;
 
-/// SDO abort 0x06070010: data type does not match, length of service parameter does not match.
-pub const ABORT_TYPE_LENGTH: u32 = 0x0607_0010;
 /// EMCY 0x8130: heartbeat (life guard) error, the consumer's producer fell silent.
 pub const EMCY_HEARTBEAT: u16 = 0x8130;
 /// EMCY 0x8210: PDO not processed due to a length error.
@@ -736,7 +735,7 @@ impl DriveSim {
     /// target becomes the position actual.
     fn set_mode(&mut self, m: i8) -> Result<(), u32> {
         if !matches!(m, cod::MODE_HOMING | cia402::MODE_CSP) {
-            return Err(cia402::ABORT_VALUE_RANGE);
+            return Err(sdo::ABORT_VALUE_RANGE);
         }
         if m == cia402::MODE_CSP && self.mode != cia402::MODE_CSP {
             self.target = self.position();
@@ -797,12 +796,12 @@ impl Dictionary for DriveSim {
             (cod::MODES_OF_OPERATION, _) => self.set_mode(v as u8 as i8)?,
             (cod::TARGET_POSITION, _) => self.target = v as i32,
             (cod::HOMING_METHOD, _) => match v as u8 as i8 {
-                m @ (od::HOMING_CURRENT_POSITION_OLD | cod::HOMING_CURRENT_POSITION) => self.homing_method = m,
-                _ => return Err(cia402::ABORT_VALUE_RANGE),
+                m @ (cod::HOMING_CURRENT_POSITION_OLD | cod::HOMING_CURRENT_POSITION) => self.homing_method = m,
+                _ => return Err(sdo::ABORT_VALUE_RANGE),
             },
             (cod::INTERPOLATION_PERIOD, 1) => self.interpolation.0 = v as u8,
             (cod::INTERPOLATION_PERIOD, _) => self.interpolation.1 = v as u8 as i8,
-            _ => return Err(cia402::ABORT_READ_ONLY),
+            _ => return Err(sdo::ABORT_READ_ONLY),
         }
         Ok(())
     }
@@ -813,8 +812,8 @@ mod tests {
     use super::*;
     use crate::can::cia402::{CW_ENABLE_OPERATION, CW_FAULT_RESET, CW_SHUTDOWN, CW_SWITCH_ON, rpdo1, sync};
     use crate::can::od::{PDO_OFF, RPDO1_ENTRIES, TPDO1_ENTRIES, mapping};
+    use crate::can::sdo::{ABORT_DEVICE_STATE, ABORT_NOT_MAPPABLE, ABORT_PDO_LENGTH};
     use crate::can::sdo::{SdoAbort, Step, Transfer};
-    use crate::sim::od::{ABORT_DEVICE_STATE, ABORT_NOT_MAPPABLE, ABORT_PDO_LENGTH};
 
     /// The compiled-in `[drive]`: heartbeat 100 ms, following error limit 20 000 counts,
     /// 2e6 counts/s, 2e8 counts/s^2.
@@ -976,7 +975,7 @@ mod tests {
 
     #[test]
     fn every_abort_of_the_dictionary() {
-        use crate::can::cia402::{ABORT_NO_OBJECT, ABORT_NO_SUBINDEX, ABORT_READ_ONLY, ABORT_VALUE_RANGE};
+        use crate::can::sdo::{ABORT_NO_OBJECT, ABORT_NO_SUBINDEX, ABORT_READ_ONLY, ABORT_VALUE_RANGE};
         let mut b = Bench::new();
         assert_eq!(b.read(0x2000, 0), Err(ABORT_NO_OBJECT));
         assert_eq!(b.read(0x1018, 5), Err(ABORT_NO_SUBINDEX));
@@ -984,8 +983,8 @@ mod tests {
         assert_eq!(b.write(0x1008, 0, b"another name"), Err(ABORT_READ_ONLY), "const, segmented");
         assert_eq!(b.write(0x1018, 0, &[4]), Err(ABORT_READ_ONLY));
         assert_eq!(b.write(0x6041, 0, &[0, 0]), Err(ABORT_READ_ONLY));
-        assert_eq!(b.write(0x6060, 0, &[8, 0]), Err(ABORT_TYPE_LENGTH));
-        assert_eq!(b.write32(0x1017, 0, 100), Err(ABORT_TYPE_LENGTH));
+        assert_eq!(b.write(0x6060, 0, &[8, 0]), Err(sdo::ABORT_LENGTH));
+        assert_eq!(b.write32(0x1017, 0, 100), Err(sdo::ABORT_LENGTH));
         assert_eq!(b.write(0x6060, 0, &[1]), Err(ABORT_VALUE_RANGE), "profile position");
         assert_eq!(b.write(0x6098, 0, &[1]), Err(ABORT_VALUE_RANGE), "a method that moves");
         assert_eq!(b.write(0x6098, 0, &[35]), Ok(()));

@@ -30,8 +30,10 @@
 //!
 //! Pure data and rules: no I/O, no clock, no allocation.
 
-use crate::can::cia402::{ABORT_NO_OBJECT, ABORT_NO_SUBINDEX, ABORT_VALUE_RANGE};
 use crate::can::od::{self as cod, DataType, PDO_OFF, unmapping};
+use crate::can::sdo::{
+    ABORT_DEVICE_STATE, ABORT_NO_OBJECT, ABORT_NO_SUBINDEX, ABORT_NOT_MAPPABLE, ABORT_PDO_LENGTH, ABORT_VALUE_RANGE,
+};
 
 /// 0x1000 value: CiA 402 (0x0192) servo drive (additional information 0x0002).
 pub const DEVICE_TYPE: u32 = 0x0002_0192;
@@ -45,44 +47,8 @@ pub const PRODUCT_CODE: u32 = 0x0000_0402;
 pub const REVISION: u32 = 0x0001_0000;
 /// Mapping entries a PDO has (sub-indices 1 to 4 of 0x1600 / 0x1A00).
 pub const MAX_ENTRIES: usize = 4;
-/// Homing method 35: the current position is home (the older number of 37).
-pub const HOMING_CURRENT_POSITION_OLD: i8 = 35;
 
-/// SDO abort 0x06010001: attempt to read a write-only object.
-pub const ABORT_WRITE_ONLY: u32 = 0x0601_0001;
-/// SDO abort 0x06040041: object cannot be mapped to the PDO.
-pub const ABORT_NOT_MAPPABLE: u32 = 0x0604_0041;
-/// SDO abort 0x06040042: the number and length of the mapped objects exceed the PDO length (64 bits).
-pub const ABORT_PDO_LENGTH: u32 = 0x0604_0042;
-/// SDO abort 0x08000020: data cannot be transferred or stored to the application.
-pub const ABORT_NOT_STORED: u32 = 0x0800_0020;
-/// SDO abort 0x08000022: not in the present device state.
-pub const ABORT_DEVICE_STATE: u32 = 0x0800_0022;
-
-/// How SDO may access an object.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum Access {
-    /// Read only (the value may change: a statusword).
-    Ro,
-    /// Read and write.
-    Rw,
-    /// Write only (reads are aborted with [`ABORT_WRITE_ONLY`]; no object of the drive is).
-    Wo,
-    /// Constant: read only, never changes.
-    Const,
-}
-
-impl Access {
-    /// True for ro, rw and const.
-    pub fn readable(self) -> bool {
-        self != Access::Wo
-    }
-
-    /// True for rw and wo.
-    pub fn writable(self) -> bool {
-        matches!(self, Access::Rw | Access::Wo)
-    }
-}
+pub use crate::can::od::Access;
 
 /// Which PDO an object may be mapped into.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]

@@ -23,10 +23,10 @@
 //! always 8 bytes). Bounded: a transfer holds at most [`MAX_VALUE`] bytes; nothing is
 //! allocated.
 
-use super::od::{ABORT_WRITE_ONLY, ObjectDef, find};
+use super::od::{ObjectDef, find};
 use crate::can::CanFrame;
-use crate::can::cia402::{ABORT_READ_ONLY, SDO_RX_BASE, SDO_TX_BASE};
-use crate::can::sdo::{ABORT_COMMAND, ABORT_LENGTH, ABORT_MEMORY, ABORT_TOGGLE};
+use crate::can::cia402::{SDO_RX_BASE, SDO_TX_BASE};
+use crate::can::sdo::{ABORT_COMMAND, ABORT_LENGTH, ABORT_MEMORY, ABORT_READ_ONLY, ABORT_TOGGLE, ABORT_WRITE_ONLY};
 
 /// Most bytes one transfer holds either way (the device name has 37).
 pub const MAX_VALUE: usize = 64;
@@ -291,8 +291,8 @@ impl SdoServer {
 mod tests {
     use super::super::od::{Access, PdoDir};
     use super::*;
-    use crate::can::cia402::{ABORT_NO_OBJECT, ABORT_NO_SUBINDEX, ABORT_VALUE_RANGE};
     use crate::can::od::DataType;
+    use crate::can::sdo::{ABORT_NO_OBJECT, ABORT_NO_SUBINDEX, ABORT_VALUE_RANGE};
     use crate::can::sdo::{Step, Transfer};
 
     /// A dictionary of four objects: 0x2000:0 u16 rw (below 0x100), 0x2001:0 a 12-byte

@@ -716,26 +716,29 @@ fn serve_brings_up_python_canopen_drives_drives_them_in_csp_and_faults_on_their_
 }
 
 /// `serve` on three drives emulated by python-canopen (`tests/vcan/canopen_drive.py`) at
-/// 20 Hz, a rate the emulator follows: the bring-up by SDO with the identity checked and
+/// 5 Hz, a rate the emulator follows: the bring-up by SDO with the identity checked and
 /// the shipped EDS, `GET /api/drives`, a command in CSP over WebSocket, and a reboot of
 /// the emulator mid-run: `drive_rebooted`, then a reset brings them up again where they
 /// stand.
 async fn serve_on_python_canopen(watch: Watcher) {
     let Some(py) = crate::canopen::python() else { return };
     const START: i64 = 500;
-    // A rate python-canopen under TCG follows with three nodes beside `serve` (one node
-    // follows 100 to 250 Hz alone, as `the_emulated_drive_honours_...` says; three at 50 Hz
-    // fell behind): 3 RPDO1 and a SYNC in, 3 TPDO1 out, per cycle.
-    const RATE_HZ: u32 = 20;
+    // A rate python-canopen under TCG follows with three nodes beside `serve`, also on a
+    // busy host (one node follows 100 to 250 Hz alone, as `the_emulated_drive_honours_...`
+    // says; three fell behind at 50 Hz, and at 20 and 10 Hz with the host's two cores
+    // busy): 3 RPDO1 and a SYNC in, 3 TPDO1 out, per cycle.
+    const RATE_HZ: u32 = 5;
     let eds = crate::canopen::eds();
     let mut text = crate::canopen::bring_up_text(RATE_HZ, &format!("eds = {:?}\n", eds.to_str().unwrap()));
     for (from, to) in [
         ("spin_margin_us = 200", "spin_margin_us = 0"),
-        ("max_tendon_speed = 0.05", "max_tendon_speed = 0.005"),
-        // The master's heartbeat period too: the drives watch it for 3 x 250 ms, which a
+        // 3700 counts a cycle: the emulator, 40 000 counts a SYNC at 5 Hz, keeps within
+        // the following error limit (20 000 counts) a SYNC or two behind.
+        ("max_tendon_speed = 0.05", "max_tendon_speed = 0.001"),
+        // The master's heartbeat period too: the drives watch it for 3 x 500 ms, which a
         // Python process under TCG keeps up with.
-        ("heartbeat_ms = 100", "heartbeat_ms = 250"),
-        ("telemetry_hz = 30", "telemetry_hz = 20"),
+        ("heartbeat_ms = 100", "heartbeat_ms = 500"),
+        ("telemetry_hz = 30", "telemetry_hz = 5"),
     ] {
         assert!(text.contains(from), "config/default.toml has no {from:?}");
         text = text.replacen(from, to, 1);
