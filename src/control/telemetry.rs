@@ -135,6 +135,12 @@ impl Telemetry {
     /// The telemetry message (`wire::TelemetryJson`); `tendon_names` (tendon order) name
     /// each fault's tendon.
     pub fn to_json(&self, tendon_names: &[String]) -> Value {
+        serde_json::to_value(self.message(tendon_names)).expect("telemetry serialises")
+    }
+
+    /// The telemetry message as its wire type, to serialise straight to bytes (the
+    /// recorder's writer) or to a [`Value`] ([`Telemetry::to_json`]).
+    pub fn message<'a>(&'a self, tendon_names: &'a [String]) -> TelemetryJson<'a, Vec<FaultJson<'a>>> {
         let n = self.n;
         let faults: Vec<FaultJson> = self
             .faults
@@ -149,7 +155,7 @@ impl Telemetry {
                 kind: f.bus_kind(),
             })
             .collect();
-        let msg = TelemetryJson {
+        TelemetryJson {
             kind: "telemetry",
             t: self.t,
             seq: self.seq,
@@ -192,8 +198,7 @@ impl Telemetry {
             clutch: if self.clutch_out { "out" } else { "engaged" },
             tip_clipped: self.tip_clipped,
             recording: None,
-        };
-        serde_json::to_value(msg).expect("telemetry serialises")
+        }
     }
 
     fn node_index(&self, node: u8) -> Option<usize> {

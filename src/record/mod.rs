@@ -9,6 +9,7 @@
 //!   on the channels below, closes a chunk (and flushes the file) at least every 250 ms, so a
 //!   file cut short by a kill or a power loss still streams up to its last closed chunk.
 //! - [`scene`]: the backbone as `foxglove.SceneUpdate` for Foxglove's 3D panel.
+//! - `encode`: each message's JSON written straight into the writer's reused buffer.
 //!
 //! Channels (JSON, a JSON Schema each): `/telemetry` (every cycle: the telemetry message
 //! plus `cycle` and `t_ns`), `/command` (each operator command the controller took, with
@@ -19,6 +20,7 @@
 //!
 //! The real-time thread never waits on any of this: see [`crate::control::tap`].
 
+mod encode;
 pub mod export;
 pub mod reader;
 pub mod replay;

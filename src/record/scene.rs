@@ -12,10 +12,13 @@
 //! is not a finite number draws nothing (no NaN ever reaches the JSON, where serde_json would
 //! write it as `null`, which Foxglove rejects).
 //!
-//! This runs on the recorder's writer thread: it allocates freely (vectors, JSON values) and
-//! must never be called from the real-time control thread.
+//! This runs on the recorder's writer thread: it allocates (the points) and must never be
+//! called from the real-time control thread. The JSON is written straight from borrowed
+//! structs ([`write_scene_update`]), with no [`serde_json::Value`] in between.
 
-use serde_json::{Value, json};
+use serde::{Serialize, Serializer};
+#[cfg(test)]
+use serde_json::Value;
 
 use crate::config::Config;
 use crate::model::Q;
@@ -139,88 +142,281 @@ pub fn backbone_points(cfg: &Config, q: &Q, per_section: usize) -> Vec<[f64; 3]>
     out
 }
 
-fn vec3(p: V3) -> Value {
-    json!({ "x": p[0], "y": p[1], "z": p[2] })
+/// `{"x", "y", "z"}`.
+#[derive(Serialize)]
+struct Vec3 {
+    x: f64,
+    y: f64,
+    z: f64,
 }
 
-fn colour(c: [f64; 3], a: f64) -> Value {
-    json!({ "r": c[0], "g": c[1], "b": c[2], "a": a })
+impl From<V3> for Vec3 {
+    fn from(p: V3) -> Vec3 {
+        Vec3 { x: p[0], y: p[1], z: p[2] }
+    }
 }
 
-fn identity_pose() -> Value {
-    json!({ "position": vec3([0.0; 3]), "orientation": { "x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0 } })
+/// `{"x", "y", "z", "w"}`.
+#[derive(Serialize)]
+struct Quaternion {
+    x: f64,
+    y: f64,
+    z: f64,
+    w: f64,
 }
 
-fn pose_at(p: V3) -> Value {
-    json!({ "position": vec3(p), "orientation": { "x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0 } })
+#[derive(Serialize)]
+struct Pose {
+    position: Vec3,
+    orientation: Quaternion,
+}
+
+fn pose_at(p: V3) -> Pose {
+    Pose { position: p.into(), orientation: Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 1.0 } }
+}
+
+/// `{"r", "g", "b", "a"}`.
+#[derive(Serialize)]
+struct Colour {
+    r: f64,
+    g: f64,
+    b: f64,
+    a: f64,
+}
+
+fn colour(c: [f64; 3], a: f64) -> Colour {
+    Colour { r: c[0], g: c[1], b: c[2], a }
+}
+
+/// Points as an array of [`Vec3`], from the slice as it is.
+struct Points<'a>(&'a [V3]);
+
+impl Serialize for Points<'_> {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_seq(self.0.iter().map(|&p| Vec3::from(p)))
+    }
+}
+
+/// A `foxglove.LinePrimitive` LINE_STRIP (type 0).
+#[derive(Serialize)]
+struct Line<'a> {
+    #[serde(rename = "type")]
+    kind: u8,
+    pose: Pose,
+    thickness: f64,
+    scale_invariant: bool,
+    points: Points<'a>,
+    color: Colour,
+    colors: [u8; 0],
+    indices: [u8; 0],
 }
 
 /// A `foxglove.LinePrimitive` LINE_STRIP (type 0) through `pts`.
-fn line_strip(pts: &[V3], thickness: f64, c: Value) -> Value {
-    json!({
-        "type": 0,
-        "pose": identity_pose(),
-        "thickness": thickness,
-        "scale_invariant": false,
-        "points": pts.iter().map(|&p| vec3(p)).collect::<Vec<_>>(),
-        "color": c,
-        "colors": [],
-        "indices": [],
-    })
+fn line_strip(pts: &[V3], thickness: f64, c: Colour) -> Line<'_> {
+    Line {
+        kind: 0,
+        pose: pose_at([0.0; 3]),
+        thickness,
+        scale_invariant: false,
+        points: Points(pts),
+        color: c,
+        colors: [],
+        indices: [],
+    }
+}
+
+/// A `foxglove.SpherePrimitive`.
+#[derive(Serialize)]
+struct Sphere {
+    pose: Pose,
+    size: Vec3,
+    color: Colour,
 }
 
 /// A `foxglove.SpherePrimitive` of diameter `d` at `p`.
-fn sphere(p: V3, d: f64, c: Value) -> Value {
-    json!({ "pose": pose_at(p), "size": vec3([d, d, d]), "color": c })
+fn sphere(p: V3, d: f64, c: Colour) -> Sphere {
+    Sphere { pose: pose_at(p), size: [d, d, d].into(), color: c }
+}
+
+/// `{"sec", "nsec"}`.
+#[derive(Serialize)]
+struct Time {
+    sec: u64,
+    nsec: u64,
+}
+
+/// A `foxglove.SceneEntity`.
+#[derive(Serialize)]
+struct Entity<'a> {
+    timestamp: Time,
+    frame_id: &'static str,
+    id: &'static str,
+    lifetime: Time,
+    frame_locked: bool,
+    metadata: [u8; 0],
+    arrows: [u8; 0],
+    cubes: [u8; 0],
+    spheres: Vec<Sphere>,
+    cylinders: [u8; 0],
+    lines: Vec<Line<'a>>,
+    triangles: [u8; 0],
+    texts: [u8; 0],
+    models: [u8; 0],
+}
+
+/// A `foxglove.SceneUpdate` of one entity.
+#[derive(Serialize)]
+struct SceneUpdate<'a> {
+    deletions: [u8; 0],
+    entities: [Entity<'a>; 1],
 }
 
 /// A `foxglove.SceneUpdate` (JSON encoding) of one entity, id [`ENTITY_ID`] in frame
-/// [`FRAME_ID`], at `t_ns` [ns since the epoch], replacing the previous one: a LINE_STRIP per
-/// section of q in the section's dashboard colour, a sphere at each section's tip, and, when
-/// `measured` is given, the measured backbone as one thinner red line. A q (or measured q)
-/// that does not fit the design or holds a non-finite value draws no line and no sphere.
-pub fn scene_update(cfg: &Config, q: &Q, measured: Option<&Q>, t_ns: u64) -> Value {
-    let mut lines = Vec::new();
-    let mut spheres = Vec::new();
-    if let Some(secs) = section_points(cfg, q, SEGMENTS_PER_SECTION) {
-        for (j, pts) in secs.iter().enumerate() {
-            let c = SECTION_COLOURS[j % SECTION_COLOURS.len()];
-            lines.push(line_strip(pts, THICKNESS, colour(c, 1.0)));
-            spheres.push(sphere(pts[pts.len() - 1], TIP_DIAMETER, colour(c, 1.0)));
-        }
+/// [`FRAME_ID`], at `t_ns` [ns since the epoch], replacing the previous one, appended to
+/// `out`: a LINE_STRIP per section of q in the section's dashboard colour, a sphere at each
+/// section's tip, and, when `measured` is given, the measured backbone as one thinner red
+/// line. A q (or measured q) that does not fit the design or holds a non-finite value draws
+/// no line and no sphere.
+pub fn write_scene_update(
+    out: &mut Vec<u8>,
+    cfg: &Config,
+    q: &Q,
+    measured: Option<&Q>,
+    t_ns: u64,
+) -> serde_json::Result<()> {
+    let secs = section_points(cfg, q, SEGMENTS_PER_SECTION).unwrap_or_default();
+    let measured = measured.map(|m| backbone_points(cfg, m, SEGMENTS_PER_SECTION)).unwrap_or_default();
+    let mut lines = Vec::with_capacity(secs.len() + 1);
+    let mut spheres = Vec::with_capacity(secs.len());
+    for (j, pts) in secs.iter().enumerate() {
+        let c = SECTION_COLOURS[j % SECTION_COLOURS.len()];
+        lines.push(line_strip(pts, THICKNESS, colour(c, 1.0)));
+        spheres.push(sphere(pts[pts.len() - 1], TIP_DIAMETER, colour(c, 1.0)));
     }
-    if let Some(m) = measured {
-        let pts = backbone_points(cfg, m, SEGMENTS_PER_SECTION);
-        if !pts.is_empty() {
-            lines.push(line_strip(&pts, MEASURED_THICKNESS, colour(MEASURED_COLOUR, 0.9)));
-        }
+    if !measured.is_empty() {
+        lines.push(line_strip(&measured, MEASURED_THICKNESS, colour(MEASURED_COLOUR, 0.9)));
     }
-    let stamp = json!({ "sec": t_ns / 1_000_000_000, "nsec": t_ns % 1_000_000_000 });
-    json!({
-        "deletions": [],
-        "entities": [{
-            "timestamp": stamp,
-            "frame_id": FRAME_ID,
-            "id": ENTITY_ID,
-            "lifetime": { "sec": 0, "nsec": 0 },
-            "frame_locked": false,
-            "metadata": [],
-            "arrows": [],
-            "cubes": [],
-            "spheres": spheres,
-            "cylinders": [],
-            "lines": lines,
-            "triangles": [],
-            "texts": [],
-            "models": [],
+    let msg = SceneUpdate {
+        deletions: [],
+        entities: [Entity {
+            timestamp: Time { sec: t_ns / 1_000_000_000, nsec: t_ns % 1_000_000_000 },
+            frame_id: FRAME_ID,
+            id: ENTITY_ID,
+            lifetime: Time { sec: 0, nsec: 0 },
+            frame_locked: false,
+            metadata: [],
+            arrows: [],
+            cubes: [],
+            spheres,
+            cylinders: [],
+            lines,
+            triangles: [],
+            texts: [],
+            models: [],
         }],
-    })
+    };
+    serde_json::to_writer(out, &msg)
+}
+
+/// The scene as a [`serde_json::Value`]: [`write_scene_update`]'s bytes, parsed.
+#[cfg(test)]
+pub fn scene_update(cfg: &Config, q: &Q, measured: Option<&Q>, t_ns: u64) -> Value {
+    let mut out = Vec::new();
+    write_scene_update(&mut out, cfg, q, measured, t_ns).unwrap();
+    serde_json::from_slice(&out).unwrap()
+}
+
+/// The builder of the scene before [`write_scene_update`], through [`serde_json::Value`]s:
+/// the reference its bytes are checked against.
+#[cfg(test)]
+pub(crate) mod reference {
+    use super::*;
+    use serde_json::json;
+
+    pub(crate) fn vec3(p: V3) -> Value {
+        json!({ "x": p[0], "y": p[1], "z": p[2] })
+    }
+
+    fn colour(c: [f64; 3], a: f64) -> Value {
+        json!({ "r": c[0], "g": c[1], "b": c[2], "a": a })
+    }
+
+    fn identity_pose() -> Value {
+        json!({ "position": vec3([0.0; 3]), "orientation": { "x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0 } })
+    }
+
+    fn pose_at(p: V3) -> Value {
+        json!({ "position": vec3(p), "orientation": { "x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0 } })
+    }
+
+    /// A `foxglove.LinePrimitive` LINE_STRIP (type 0) through `pts`.
+    fn line_strip(pts: &[V3], thickness: f64, c: Value) -> Value {
+        json!({
+            "type": 0,
+            "pose": identity_pose(),
+            "thickness": thickness,
+            "scale_invariant": false,
+            "points": pts.iter().map(|&p| vec3(p)).collect::<Vec<_>>(),
+            "color": c,
+            "colors": [],
+            "indices": [],
+        })
+    }
+
+    /// A `foxglove.SpherePrimitive` of diameter `d` at `p`.
+    fn sphere(p: V3, d: f64, c: Value) -> Value {
+        json!({ "pose": pose_at(p), "size": vec3([d, d, d]), "color": c })
+    }
+
+    /// A `foxglove.SceneUpdate` (JSON encoding) of one entity, id [`ENTITY_ID`] in frame
+    /// [`FRAME_ID`], at `t_ns` [ns since the epoch], replacing the previous one: a LINE_STRIP per
+    /// section of q in the section's dashboard colour, a sphere at each section's tip, and, when
+    /// `measured` is given, the measured backbone as one thinner red line. A q (or measured q)
+    /// that does not fit the design or holds a non-finite value draws no line and no sphere.
+    pub fn scene_update(cfg: &Config, q: &Q, measured: Option<&Q>, t_ns: u64) -> Value {
+        let mut lines = Vec::new();
+        let mut spheres = Vec::new();
+        if let Some(secs) = section_points(cfg, q, SEGMENTS_PER_SECTION) {
+            for (j, pts) in secs.iter().enumerate() {
+                let c = SECTION_COLOURS[j % SECTION_COLOURS.len()];
+                lines.push(line_strip(pts, THICKNESS, colour(c, 1.0)));
+                spheres.push(sphere(pts[pts.len() - 1], TIP_DIAMETER, colour(c, 1.0)));
+            }
+        }
+        if let Some(m) = measured {
+            let pts = backbone_points(cfg, m, SEGMENTS_PER_SECTION);
+            if !pts.is_empty() {
+                lines.push(line_strip(&pts, MEASURED_THICKNESS, colour(MEASURED_COLOUR, 0.9)));
+            }
+        }
+        let stamp = json!({ "sec": t_ns / 1_000_000_000, "nsec": t_ns % 1_000_000_000 });
+        json!({
+            "deletions": [],
+            "entities": [{
+                "timestamp": stamp,
+                "frame_id": FRAME_ID,
+                "id": ENTITY_ID,
+                "lifetime": { "sec": 0, "nsec": 0 },
+                "frame_locked": false,
+                "metadata": [],
+                "arrows": [],
+                "cubes": [],
+                "spheres": spheres,
+                "cylinders": [],
+                "lines": lines,
+                "triangles": [],
+                "texts": [],
+                "models": [],
+            }],
+        })
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::config::{ManipulatorConfig, Position, SectionConfig, TendonConfig};
+    use serde_json::json;
     use std::f64::consts::PI;
 
     /// A design of sections with bending lengths `lbs` (base first), spatial or planar.
@@ -385,6 +581,39 @@ mod tests {
     }
 
     #[test]
+    fn scene_bytes_parse_to_what_the_value_builder_gave() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+        let odd = [0.0, -0.0, -3.0, 1e-12, f64::NAN, f64::INFINITY];
+        for spatial in [true, false] {
+            for k in 1..=crate::model::S_MAX {
+                let lbs: Vec<f64> = (0..k).map(|_| rng.random_range(0.001..0.2)).collect();
+                let cfg = design(&lbs, spatial);
+                let sec_m = if spatial { 3 } else { 2 };
+                for case in 0..(20 + odd.len()) {
+                    let v: Vec<f64> = (0..k * sec_m)
+                        .map(|i| match odd.get(case) {
+                            Some(&x) if i == 0 => x,
+                            Some(_) => 0.0,
+                            None if i % sec_m == sec_m - 1 => rng.random_range(-0.1..0.5),
+                            None => rng.random_range(-200.0..200.0),
+                        })
+                        .collect();
+                    let q = Q { k, ..Q::from_slice(&v) };
+                    let other = Q { k, ..Q::from_slice(&v.iter().map(|x| -0.5 * x).collect::<Vec<_>>()) };
+                    for (m, t_ns) in [(None, 0), (Some(&other), 1_700_000_000_123_456_789), (Some(&q), u64::MAX)] {
+                        assert_eq!(scene_update(&cfg, &q, m, t_ns), reference::scene_update(&cfg, &q, m, t_ns));
+                    }
+                }
+            }
+        }
+        // A q of the wrong size: an empty scene, as before.
+        let cfg = design(&[0.05, 0.05], true);
+        let q = q_spatial(&[[1.0, 0.0, 0.0]]);
+        assert_eq!(scene_update(&cfg, &q, Some(&q), 3), reference::scene_update(&cfg, &q, Some(&q), 3));
+    }
+
+    #[test]
     fn nan_q_draws_nothing() {
         let cfg = design(&[0.06, 0.04], true);
         let good = q_spatial(&[[1.0, 2.0, 0.01], [3.0, -1.0, 0.0]]);
@@ -485,7 +714,7 @@ mod tests {
             // The commanded lines are the backbone's points.
             let pts = backbone_points(&cfg, &q, SEGMENTS_PER_SECTION);
             let last = e["lines"][1]["points"].as_array().unwrap().last().unwrap().clone();
-            assert_eq!(last, vec3(*pts.last().unwrap()));
+            assert_eq!(last, reference::vec3(*pts.last().unwrap()));
         }
         // The checker itself catches a missing key and a wrong enum value.
         let mut s = scene_update(&cfg, &q, None, 0);

@@ -7,14 +7,10 @@
 //! indexes and the summary, and hands the tap's consuming end back. A write error (a full
 //! disk) ends the recording there: the tap goes off, the loop goes on, the error is kept.
 
-use super::scene;
-use crate::can::Direction;
+use super::{encode, scene};
 use crate::config::Config;
 use crate::control::tap::{CommandRecord, EventKind, EventRecord, FrameRecord, TapConsumer};
-use crate::wire::Goal;
-use serde_json::{Value, json};
 use std::collections::BTreeMap;
-use std::fmt::Write as _;
 use std::fs::File;
 use std::io::{BufWriter, Seek, SeekFrom, Write};
 use std::path::PathBuf;
@@ -201,7 +197,8 @@ struct Out {
     ch: Channels,
     seq: u32,
     messages: u64,
-    buf: String,
+    /// The message being encoded (its space kept from one to the next).
+    buf: Vec<u8>,
 }
 
 impl Out {
@@ -214,17 +211,34 @@ impl Out {
         Ok(())
     }
 
-    fn put_json(&mut self, channel: u16, log_time: u64, v: &Value) -> Result<(), String> {
-        let bytes = serde_json::to_vec(v).map_err(|e| e.to_string())?;
-        self.put(channel, log_time, &bytes)
+    /// Write the message `encode` puts in the reused buffer.
+    fn put_with(
+        &mut self,
+        channel: u16,
+        log_time: u64,
+        encode: impl FnOnce(&mut Vec<u8>) -> serde_json::Result<()>,
+    ) -> Result<(), String> {
+        let mut buf = std::mem::take(&mut self.buf);
+        buf.clear();
+        let res = match encode(&mut buf) {
+            Ok(()) => self.put(channel, log_time, &buf),
+            Err(e) => Err(e.to_string()),
+        };
+        self.buf = buf;
+        res
     }
 }
 
 fn open(file: File, counters: Arc<Counters>, failed: Arc<std::sync::Mutex<Option<String>>>) -> Result<Out, String> {
     let sink =
         BufWriter::with_capacity(1 << 20, Counted { file, pos: 0, virtual_end: 0, file_pos: 0, end: counters, failed });
-    let opts =
-        mcap::WriteOptions::new().profile("").compression(Some(mcap::Compression::Zstd)).chunk_size(Some(1 << 20));
+    // Compression on this thread: zstd's workers would be new threads (and, under the
+    // controller's mlockall, new locked stacks and buffers) for every chunk.
+    let opts = mcap::WriteOptions::new()
+        .profile("")
+        .compression(Some(mcap::Compression::Zstd))
+        .compression_threads(0)
+        .chunk_size(Some(1 << 20));
     let mut w = mcap::Writer::with_options(sink, opts).map_err(|e| e.to_string())?;
     let none = BTreeMap::new();
     let mut channel = |topic: &str, schema: &str, data: &str| -> Result<u16, String> {
@@ -239,7 +253,7 @@ fn open(file: File, counters: Arc<Counters>, failed: Arc<std::sync::Mutex<Option
         event: channel("/event", "tendon_teleop.Event", schemas::EVENT)?,
         scene: channel("/scene", "foxglove.SceneUpdate", scene::SCENE_UPDATE_SCHEMA)?,
     };
-    Ok(Out { w, ch, seq: 0, messages: 0, buf: String::with_capacity(256) })
+    Ok(Out { w, ch, seq: 0, messages: 0, buf: Vec::with_capacity(16 << 10) })
 }
 
 /// The state a recording keeps between batches.
@@ -287,11 +301,8 @@ pub fn run(job: Job) -> Outcome {
     let started = unix_ns();
     let mut result = st.config(&mut out, 0, started);
     if result.is_ok() {
-        result = out.put_json(
-            out.ch.event,
-            started,
-            &json!({"cycle": 0, "kind": "recording_started", "path": path.display().to_string()}),
-        );
+        let p = path.display().to_string();
+        result = out.put_with(out.ch.event, started, |b| encode::recording_started(b, &p));
     }
     flag.set(result.is_ok());
     let mut last_flush = Instant::now();
@@ -336,16 +347,12 @@ pub fn run(job: Job) -> Outcome {
     let end = clock.at(clock.last_cycle).max(started);
     let error = match result {
         Ok(()) => {
-            let stopped = json!({"cycle": clock.last_cycle, "kind": "recording_stopped", "messages": out.messages + 1});
-            out.put_json(out.ch.event, end, &stopped).err()
+            let messages = out.messages + 1;
+            out.put_with(out.ch.event, end, |b| encode::recording_stopped(b, clock.last_cycle, messages)).err()
         }
         Err(e) => {
             // Say why in the file too, if it still takes it.
-            let _ = out.put_json(
-                out.ch.event,
-                end,
-                &json!({"cycle": clock.last_cycle, "kind": "recording_failed", "reason": e}),
-            );
+            let _ = out.put_with(out.ch.event, end, |b| encode::recording_failed(b, clock.last_cycle, &e));
             Some(e)
         }
     };
@@ -379,8 +386,8 @@ impl Stream {
     }
 
     fn config(&mut self, out: &mut Out, cycle: u64, t: u64) -> Result<(), String> {
-        let v = json!({"cycle": cycle, "config": self.config});
-        out.put_json(out.ch.config, t, &v)
+        let cfg = &self.config;
+        out.put_with(out.ch.config, t, |b| encode::config(b, cycle, cfg))
     }
 
     /// Everything waiting; returns how many records it wrote.
@@ -405,20 +412,18 @@ impl Stream {
             let t = &r.telemetry;
             if clock.last_cycle == 0 && !self.state_seen {
                 // The state the recording starts in (its changes follow as they happen).
-                let v = json!({"cycle": t.seq, "kind": "state", "from": null, "to": t.state.name()});
-                out.put_json(out.ch.event, clock.epoch() + r.now_ns, &v)?;
+                let to = t.state.name();
+                out.put_with(out.ch.event, clock.epoch() + r.now_ns, |b| encode::initial_state(b, t.seq, to))?;
             }
             clock.last_cycle = t.seq;
             clock.last_ns = r.now_ns;
             let log = clock.at(t.seq);
-            let mut v = t.to_json(&self.names);
-            v["cycle"] = json!(t.seq);
-            v["t_ns"] = json!(r.now_ns);
-            out.put_json(out.ch.telemetry, log, &v)?;
+            let names = &self.names;
+            out.put_with(out.ch.telemetry, log, |b| encode::telemetry(b, t, names, r.now_ns))?;
             if t.seq % self.scene_every == 0 {
                 let measured = (t.measured.updates > 0).then_some(&t.measured.q);
-                let s = scene::scene_update(&self.config, &t.q, measured, log);
-                out.put_json(out.ch.scene, log, &s)?;
+                let cfg = &self.config;
+                out.put_with(out.ch.scene, log, |b| scene::write_scene_update(b, cfg, &t.q, measured, log))?;
             }
             n += 1;
         }
@@ -429,13 +434,9 @@ impl Stream {
         while let Ok(note) = notes.try_recv() {
             let log = clock.at(clock.last_cycle);
             match note {
-                Note::Event(kind, mut fields) => {
-                    if !fields.is_object() {
-                        fields = json!({});
-                    }
-                    fields["cycle"] = json!(clock.last_cycle);
-                    fields["kind"] = json!(kind);
-                    out.put_json(out.ch.event, log, &fields)?;
+                Note::Event(kind, fields) => {
+                    let cycle = clock.last_cycle;
+                    out.put_with(out.ch.event, log, |b| encode::note_event(b, cycle, kind, fields))?;
                 }
                 Note::Config(cfg) => {
                     self.config = *cfg;
@@ -449,73 +450,179 @@ impl Stream {
     }
 
     fn command(&self, out: &mut Out, r: &CommandRecord, clock: &Clock) -> Result<(), String> {
-        let c = &r.command;
-        let section = |j: usize| {
-            let s = c.section(j);
-            let kappa = if self.spatial { json!([s.kappa[0], s.kappa[1]]) } else { json!(s.kappa[0]) };
-            match s.eps {
-                Some(e) => json!({"kappa": kappa, "eps": e}),
-                None => json!({"kappa": kappa}),
-            }
-        };
-        let q = match &c.goal {
-            Goal::Tendons(y) => json!({"displacements": &y[..]}),
-            Goal::Tip(p) => json!({"tip": p}),
-            Goal::TipDelta(d) => json!({"tip_delta": d}),
-            Goal::Sections(s) if s.as_slice().len() <= 1 => section(0),
-            Goal::Sections(s) => json!({"sections": (0..s.as_slice().len()).map(section).collect::<Vec<_>>()}),
-        };
-        out.put_json(out.ch.command, clock.at(r.cycle), &json!({"cycle": r.cycle, "seq": c.seq, "q": q}))
+        let spatial = self.spatial;
+        out.put_with(out.ch.command, clock.at(r.cycle), |b| encode::command(b, r, spatial))
     }
 
     fn event(&mut self, out: &mut Out, r: &EventRecord, clock: &Clock) -> Result<(), String> {
-        let v = match r.kind {
-            EventKind::State { from, to } => {
-                self.state_seen = true;
-                json!({"kind": "state", "from": from.name(), "to": to.name()})
-            }
-            EventKind::Fault(f) => {
-                json!({"kind": "fault", "name": f.name(), "node": f.node, "code": f.code, "message": f.message()})
-            }
-            EventKind::Request(r, before_command) => json!({
-                "kind": "request",
-                "request": r.name(),
-                "before_command": before_command,
-            }),
-            EventKind::ConfigApplied => json!({"kind": "config_applied"}),
-            EventKind::DriveUp { node, identity: id, position, homing_offset } => json!({
-                "kind": "drive",
-                "node": node,
-                "device_type": id.device_type,
-                "vendor_id": id.vendor_id,
-                "product_code": id.product_code,
-                "revision": id.revision,
-                "serial": id.serial,
-                "name": id.name(),
-                "position": position,
-                "homing_offset": homing_offset,
-            }),
-        };
-        let mut v = v;
-        v["cycle"] = json!(r.cycle);
-        out.put_json(out.ch.event, clock.at(r.cycle), &v)
+        if matches!(r.kind, EventKind::State { .. }) {
+            self.state_seen = true;
+        }
+        out.put_with(out.ch.event, clock.at(r.cycle), |b| encode::event(b, r))
     }
 
     fn frame(&self, out: &mut Out, r: &FrameRecord, clock: &Clock) -> Result<(), String> {
-        let f = &r.frame;
-        let mut buf = std::mem::take(&mut out.buf);
-        buf.clear();
-        let dir = match r.dir {
-            Direction::Tx => "tx",
-            Direction::Rx => "rx",
-        };
-        let _ = write!(buf, r#"{{"cycle":{},"bus":{},"id":{},"data":""#, r.cycle, r.bus, f.id);
-        for b in f.payload() {
-            let _ = write!(buf, "{b:02X}");
+        out.put_with(out.ch.can, clock.at(r.cycle), |b| {
+            encode::frame(b, r);
+            Ok(())
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::can::{CanFrame, Direction};
+    use crate::control::Telemetry;
+    use crate::control::safety::State;
+    use crate::control::tap::CycleRecord;
+    use crate::record::encode::reference;
+    use crate::record::scene::reference::scene_update;
+    use crate::sync::ring;
+    use crate::wire::{Command, SectionCommand};
+    use serde_json::{Value, json};
+
+    /// A recording of known records, through the writer thread's [`run`] into a file and
+    /// back through [`crate::record::reader::messages`]: every message is the one the
+    /// builders through `Value` gave, in order, at its log time, and valid against its
+    /// channel's schema (the schema records of the file).
+    fn records_back(path: &str) {
+        let mut cfg = Config::load(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(path)).unwrap();
+        cfg.controller.rate_hz = 1000;
+        cfg.server.telemetry_hz = 100;
+        let spatial = cfg.is_spatial();
+        let sec_m = if spatial { 3 } else { 2 };
+        let k = cfg.manipulator.section_configs().len();
+        let n = cfg.manipulator.tendons.len();
+        let names: Vec<String> = cfg.manipulator.tendons.iter().map(|t| t.name.clone()).collect();
+        let (mut cp, cycles) = ring(64);
+        let (mut fp, frames) = ring(64);
+        let (mut mp, commands) = ring(8);
+        let (mut ep, events) = ring(8);
+        let flag = Arc::new(crate::control::tap::TapFlag::default());
+        let consumer = TapConsumer { flag, cycles, frames, commands, events };
+        // An hour ahead of the wall clock: the stop's log time is the last cycle's, not the
+        // wall clock's at the start.
+        let epoch = unix_ns() + 3_600_000_000_000;
+        let period = 1_000_000;
+        let mut want: Vec<(&str, u64, Value)> = Vec::new();
+
+        let c1 = Command::new([12.5, -3.0], Some(0.01), 1);
+        let c2 = Command::of_sections(&vec![SectionCommand { kappa: [-1.0, 0.0], eps: None }; k], 2);
+        for (cycle, c) in [(1, c1), (3, c2)] {
+            let r = CommandRecord { cycle, command: c };
+            assert!(mp.push(&r));
+            want.push(("/command", epoch + cycle * period, reference::command(&r, spatial)));
         }
-        let _ = write!(buf, r#"","dir":"{dir}"}}"#);
-        let res = out.put(out.ch.can, clock.at(r.cycle), buf.as_bytes());
-        out.buf = buf;
-        res
+        let ev = EventRecord { cycle: 2, kind: EventKind::State { from: State::Holding, to: State::Running } };
+        assert!(ep.push(&ev));
+        want.push(("/event", epoch + 2 * period, reference::event(&ev)));
+        let mut t = Telemetry::initial(k, sec_m, n, 1000);
+        t.state = State::Running;
+        t.measured.updates = 1;
+        for seq in 1..=25u64 {
+            t.seq = seq;
+            t.t = seq as f64 * 1e-3;
+            t.q.v[0] = -(seq as f64);
+            t.q.v[1] = if seq == 20 { f64::NAN } else { 0.5 };
+            t.measured.q.v[0] = seq as f64 * 0.9;
+            t.tensions = crate::model::TendonVec::from_slice(&vec![seq as f64 / 3.0; n]);
+            let now_ns = seq * period;
+            assert!(cp.push(&CycleRecord { now_ns, telemetry: t }));
+            let log = epoch + now_ns;
+            want.push(("/telemetry", log, reference::telemetry(&t, &names, now_ns)));
+            if seq % 10 == 0 {
+                want.push(("/scene", log, scene_update(&cfg, &t.q, Some(&t.measured.q), log)));
+            }
+        }
+        for (i, dir) in [Direction::Tx, Direction::Rx, Direction::Tx].into_iter().enumerate() {
+            let r = FrameRecord {
+                cycle: 25,
+                bus: i as u8,
+                dir,
+                frame: CanFrame::new(0x181 + i as u16, &[0xde, 0xad, i as u8]).unwrap(),
+            };
+            assert!(fp.push(&r));
+            want.push(("/can", epoch + 25 * period, serde_json::from_str(&reference::frame(&r)).unwrap()));
+        }
+        let (notes_tx, notes) = std::sync::mpsc::channel();
+        let lease = json!({"holder": "operator-1", "cycle": "overwritten"});
+        notes_tx.send(Note::Event("lease", lease.clone())).unwrap();
+        want.push(("/event", epoch + 25 * period, reference::note_event(25, "lease", lease)));
+        let mut cfg2 = cfg.clone();
+        cfg2.server.telemetry_hz = 50;
+        notes_tx.send(Note::Config(Box::new(cfg2.clone()))).unwrap();
+        want.push(("/config", epoch + 25 * period, json!({"cycle": 25, "config": cfg2})));
+
+        let dir = tempfile::tempdir().unwrap();
+        let file_path = dir.path().join("run.mcap");
+        let stop = Arc::new(AtomicBool::new(true));
+        let job = Job {
+            file: File::create(&file_path).unwrap(),
+            path: file_path.clone(),
+            consumer,
+            notes,
+            stop,
+            counters: Arc::new(Counters::default()),
+            config: cfg.clone(),
+            epoch_ns: Arc::new(AtomicU64::new(epoch)),
+        };
+        let outcome = run(job);
+        assert!(outcome.error.is_none(), "{:?}", outcome.error);
+        let total = want.len() as u64 + 3;
+        assert_eq!(outcome.messages, total);
+        want.push((
+            "/event",
+            epoch + 25 * period,
+            json!({"cycle": 25, "kind": "recording_stopped", "messages": total}),
+        ));
+
+        let schemas: BTreeMap<&str, &str> = [
+            ("/telemetry", schemas::TELEMETRY),
+            ("/command", schemas::COMMAND),
+            ("/can", schemas::CAN),
+            ("/config", schemas::CONFIG),
+            ("/event", schemas::EVENT),
+            ("/scene", scene::SCENE_UPDATE_SCHEMA),
+        ]
+        .into_iter()
+        .collect();
+        let validators: BTreeMap<&str, jsonschema::Validator> = schemas
+            .iter()
+            .map(|(t, s)| (*t, jsonschema::validator_for(&serde_json::from_str(s).unwrap()).unwrap()))
+            .collect();
+        let mut got: Vec<(String, u64, Value)> = Vec::new();
+        let pass = crate::record::reader::messages(&file_path, |topic, log, data| {
+            got.push((topic.to_string(), log, serde_json::from_slice(data).unwrap()));
+            Ok(())
+        })
+        .unwrap();
+        assert!(pass.truncated.is_none());
+        // The start: the configuration and recording_started, at the wall clock of the start.
+        assert_eq!(got[0].0, "/config");
+        assert_eq!(got[0].2, json!({"cycle": 0, "config": cfg}));
+        assert_eq!(got[1].0, "/event");
+        let p = file_path.display().to_string();
+        assert_eq!(got[1].2, json!({"cycle": 0, "kind": "recording_started", "path": p}));
+        assert_eq!(got.len(), want.len() + 2);
+        for (i, ((topic, log, v), (wt, wl, wv))) in got[2..].iter().zip(&want).enumerate() {
+            assert_eq!((topic.as_str(), *log), (*wt, *wl), "message {i}");
+            assert_eq!(v, wv, "message {i} on {topic}");
+        }
+        for (topic, _, v) in &got {
+            let errs: Vec<String> = validators[topic.as_str()].iter_errors(v).map(|e| e.to_string()).collect();
+            assert!(errs.is_empty(), "{topic}: {errs:?}");
+        }
+        // The scenes drew the lines (one per section, one measured), but the NaN one none.
+        let scenes: Vec<&Value> = got.iter().filter(|m| m.0 == "/scene").map(|m| &m.2).collect();
+        assert_eq!(scenes.len(), 2);
+        assert_eq!(scenes[0]["entities"][0]["lines"].as_array().unwrap().len(), k + 1);
+        assert_eq!(scenes[1]["entities"][0]["lines"].as_array().unwrap().len(), 1);
+    }
+
+    #[test]
+    fn a_recording_reads_back_as_the_value_builders_messages() {
+        records_back("config/default.toml");
+        records_back("config/two-section.toml");
     }
 }
