@@ -332,12 +332,8 @@ pub mod tendon {
         "drive.product_code for this tendon's drive; restart to change",
     );
     /// Override of `drive.homing`.
-    pub const HOMING: Key = same_as(
-        drive::HOMING,
-        "manipulator.tendons[].homing",
-        DRIVE_VALUE,
-        "drive.homing for this tendon's drive; restart to change",
-    );
+    pub const HOMING: Key =
+        same_as(drive::HOMING, "manipulator.tendons[].homing", DRIVE_VALUE, "drive.homing for this tendon's drive");
     /// Override of `drive.homing_method`.
     pub const HOMING_METHOD: Key = same_as(
         drive::HOMING_METHOD,
