@@ -18,7 +18,12 @@ fuzz_target!(|data: &[u8]| {
             }
         }
     }
-    let limits = Limits { heartbeat_ms: 100, following_error_limit: 20_000, command_timeout_ns: 250_000_000 };
+    let limits = Limits {
+        heartbeat_ms: 100,
+        following_error_limit: 20_000,
+        command_timeout_ns: 250_000_000,
+        period_ns: 1_000_000,
+    };
     let mut safety = Safety::new(&[1, 2, 3], limits, 0);
     let drive_limits =
         DriveLimits { heartbeat_s: 0.1, following_error_limit: 20_000, max_velocity: 2e6, max_acceleration: 2e8 };
