@@ -238,6 +238,18 @@ impl Identity {
     pub fn name(&self) -> String {
         String::from_utf8_lossy(&self.name[..usize::from(self.name_len)]).trim_end_matches('\0').to_string()
     }
+
+    /// As `GET /api/drives` and a recording's `drive` event give it.
+    pub fn wire(&self) -> crate::wire::DriveIdentity {
+        crate::wire::DriveIdentity {
+            device_type: self.device_type,
+            vendor_id: self.vendor_id,
+            product_code: self.product_code,
+            revision: self.revision,
+            serial: self.serial,
+            name: self.name(),
+        }
+    }
 }
 
 /// Where a bring-up stands.

@@ -173,12 +173,8 @@ enum EventMsg<'a> {
         cycle: u64,
         kind: &'static str,
         node: u8,
-        device_type: u32,
-        vendor_id: u32,
-        product_code: u32,
-        revision: u32,
-        serial: u32,
-        name: String,
+        #[serde(flatten)]
+        identity: crate::wire::DriveIdentity,
         position: i32,
         homing_offset: i32,
     },
@@ -213,19 +209,9 @@ pub fn event(out: &mut Vec<u8>, r: &EventRecord) -> serde_json::Result<()> {
             EventMsg::Request { cycle, kind: "request", request: q.name(), before_command }
         }
         EventKind::ConfigApplied => EventMsg::Bare { cycle, kind: "config_applied" },
-        EventKind::DriveUp { node, identity: id, position, homing_offset } => EventMsg::Drive {
-            cycle,
-            kind: "drive",
-            node,
-            device_type: id.device_type,
-            vendor_id: id.vendor_id,
-            product_code: id.product_code,
-            revision: id.revision,
-            serial: id.serial,
-            name: id.name(),
-            position,
-            homing_offset,
-        },
+        EventKind::DriveUp { node, identity: id, position, homing_offset } => {
+            EventMsg::Drive { cycle, kind: "drive", node, identity: id.wire(), position, homing_offset }
+        }
     };
     serde_json::to_writer(out, &m)
 }

@@ -167,14 +167,7 @@ impl ControlPort for LiveControl {
                         Outcome::Failed(why) => Some(format!("node {}: {why}", d.node)),
                         _ => None,
                     },
-                    identity: (id.device_type != 0).then(|| crate::wire::DriveIdentity {
-                        device_type: id.device_type,
-                        vendor_id: id.vendor_id,
-                        product_code: id.product_code,
-                        revision: id.revision,
-                        serial: id.serial,
-                        name: id.name(),
-                    }),
+                    identity: (id.device_type != 0).then(|| id.wire()),
                     homing_offset: d.homing_offset,
                     position_at_bring_up: d.position_at_bring_up,
                 }
