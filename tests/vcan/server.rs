@@ -173,6 +173,16 @@ fn vm_config() -> tempfile::NamedTempFile {
     f
 }
 
+/// `serve --config CONFIG --can CAN` on a free port, once it says it listens: the process
+/// and the port.
+async fn serve(config: &str, can: &str) -> (Proc, u16) {
+    let port = free_port();
+    let bind = format!("127.0.0.1:{port}");
+    let mut server = spawn("serve", &["serve", "--config", config, "--can", can, "--bind", &bind]);
+    server.wait_line("console at", WAIT).await;
+    (server, port)
+}
+
 /// `solve` of configuration `config` for each command: one JSON object each.
 fn solve(config: &str, commands: &[Value]) -> Vec<Value> {
     let mut child = Command::new(BIN)
@@ -231,6 +241,15 @@ impl Client {
         let mut c = Client { ws, last: None, streaming: None, sent: Instant::now(), seq: 0 };
         let hello = c.next_non_telemetry().await;
         assert_eq!(hello["type"], "hello", "{hello}");
+        c
+    }
+
+    /// [`Client::connect`], then `auth` with the operator's token: granted.
+    async fn operator(port: u16) -> Client {
+        let mut c = Client::connect(port).await;
+        c.send(json!({"type": "auth", "token": TOKEN})).await;
+        let auth = c.next_non_telemetry().await;
+        assert_eq!(auth, json!({"type": "auth", "ok": true, "role": "operator"}));
         c
     }
 
@@ -354,16 +373,10 @@ async fn end_to_end(watch: Watcher) {
     let mut drives = spawn("mock-drives", &["mock-drives", "--config", cfg, "--can", "socketcan:vcan0"]);
     let ready = drives.wait_line("mock-drives: ", WAIT).await;
     assert_eq!(ready, "mock-drives: 3 drives on vcan0 (nodes 1,2,3)");
-    let port = free_port();
-    let bind = format!("127.0.0.1:{port}");
-    let mut server = spawn("serve", &["serve", "--config", cfg, "--can", "socketcan:vcan0", "--bind", &bind]);
-    server.wait_line("console at", WAIT).await;
+    let (mut server, port) = serve(cfg, "socketcan:vcan0").await;
 
     // 2. Operator, drives enabled, the command.
-    let mut c = Client::connect(port).await;
-    c.send(json!({"type": "auth", "token": TOKEN})).await;
-    let auth = c.next_non_telemetry().await;
-    assert_eq!(auth, json!({"type": "auth", "ok": true, "role": "operator"}));
+    let mut c = Client::operator(port).await;
     c.until("the drives enabled (holding)", enabled).await;
     c.stream(Some((40.0, 0.1))).await;
     let t = c.until("counts_actual settled at solve's counts", |t| settled_at(t, &counts[0])).await;
@@ -455,13 +468,8 @@ async fn fault_injection(watch: Watcher) {
     // The drives first: a server alone on the bus would rightly report them lost.
     let mut drives = spawn("mock-drives", &["mock-drives", "--config", cfg, "--can", "socketcan:vcan0"]);
     drives.wait_line("mock-drives: 3 drives", WAIT).await;
-    let port = free_port();
-    let bind = format!("127.0.0.1:{port}");
-    let mut server = spawn("serve", &["serve", "--config", cfg, "--can", "socketcan:vcan0", "--bind", &bind]);
-    server.wait_line("console at", WAIT).await;
-    let mut c = Client::connect(port).await;
-    c.send(json!({"type": "auth", "token": TOKEN})).await;
-    assert_eq!(c.next_non_telemetry().await["ok"], true);
+    let (mut server, port) = serve(cfg, "socketcan:vcan0").await;
+    let mut c = Client::operator(port).await;
     c.until("the drives enabled", enabled).await;
 
     // SIGUSR2: an EMCY (0x2310) from the first drive; its cause is transient, so a reset recovers.
@@ -562,14 +570,9 @@ async fn two_buses(watch0: Watcher) {
     let mut drives = spawn("mock-drives", &["mock-drives", "--config", cfg, "--can", "socketcan:vcan0,vcan1"]);
     assert_eq!(drives.wait_line("mock-drives: ", WAIT).await, "mock-drives: 3 drives on vcan0 (nodes 1,2,3)");
     assert_eq!(drives.wait_line("mock-drives: ", WAIT).await, "mock-drives: 5 drives on vcan1 (nodes 4,5,6,7,8)");
-    let port = free_port();
-    let bind = format!("127.0.0.1:{port}");
-    let mut server = spawn("serve", &["serve", "--config", cfg, "--can", "socketcan:vcan0,vcan1", "--bind", &bind]);
-    server.wait_line("console at", WAIT).await;
+    let (mut server, port) = serve(cfg, "socketcan:vcan0,vcan1").await;
 
-    let mut c = Client::connect(port).await;
-    c.send(json!({"type": "auth", "token": TOKEN})).await;
-    assert_eq!(c.next_non_telemetry().await["ok"], true);
+    let mut c = Client::operator(port).await;
     c.until("the eight drives enabled (holding)", enabled).await;
     c.stream_q(Some(q)).await;
     let t = c.until("counts_actual settled at solve's counts", |t| settled_at(t, &counts)).await;
@@ -632,13 +635,8 @@ async fn master_dies(watch: Watcher) {
     let counts = ints(&solve(cfg, &[json!({"kappa": 40.0, "eps": 0.1})])[0]["counts"]);
     let mut drives = spawn("mock-drives", &["mock-drives", "--config", cfg, "--can", "socketcan:vcan0"]);
     drives.wait_line("mock-drives: 3 drives", WAIT).await;
-    let port = free_port();
-    let bind = format!("127.0.0.1:{port}");
-    let mut server = spawn("serve", &["serve", "--config", cfg, "--can", "socketcan:vcan0", "--bind", &bind]);
-    server.wait_line("console at", WAIT).await;
-    let mut c = Client::connect(port).await;
-    c.send(json!({"type": "auth", "token": TOKEN})).await;
-    assert_eq!(c.next_non_telemetry().await["ok"], true);
+    let (mut server, port) = serve(cfg, "socketcan:vcan0").await;
+    let mut c = Client::operator(port).await;
     c.until("the drives enabled", enabled).await;
     c.stream(Some((40.0, 0.1))).await;
     c.until("settled at solve's counts", |t| settled_at(t, &counts)).await;
@@ -687,10 +685,7 @@ async fn master_dies(watch: Watcher) {
 
     // A new master: brought up, a fault reset, holding where the drives stand.
     watch.mark();
-    let port = free_port();
-    let bind = format!("127.0.0.1:{port}");
-    let mut server = spawn("serve", &["serve", "--config", cfg, "--can", "socketcan:vcan0", "--bind", &bind]);
-    server.wait_line("console at", WAIT).await;
+    let (mut server, port) = serve(cfg, "socketcan:vcan0").await;
     let mut c = Client::connect(port).await;
     let t = c.until("the drives enabled again", enabled).await;
     assert_eq!(t["faults"], json!([]), "{t}");
@@ -750,13 +745,8 @@ async fn serve_on_python_canopen(watch: Watcher) {
     let counts = ints(&solve(cfg, &[json!({"kappa": 40.0, "eps": 0.1})])[0]["counts"]);
 
     let mut emulator = crate::canopen::Emulator::start(&py, &[1, 2, 3], &["--position", &START.to_string()]);
-    let port = free_port();
-    let bind = format!("127.0.0.1:{port}");
-    let mut server = spawn("serve", &["serve", "--config", cfg, "--can", "socketcan:vcan0", "--bind", &bind]);
-    server.wait_line("console at", WAIT).await;
-    let mut c = Client::connect(port).await;
-    c.send(json!({"type": "auth", "token": TOKEN})).await;
-    assert_eq!(c.next_non_telemetry().await["ok"], true);
+    let (mut server, port) = serve(cfg, "socketcan:vcan0").await;
+    let mut c = Client::operator(port).await;
     let t = c.until("the emulated drives enabled", enabled).await;
     assert_eq!(ints(&t["counts_cmd"]), [START; 3], "holding where they stood: {t}");
 
