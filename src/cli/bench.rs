@@ -73,6 +73,7 @@ struct Each {
     median: f64,
     p90: f64,
     p99: f64,
+    p999: f64,
     max: f64,
     mean: f64,
 }
@@ -80,7 +81,7 @@ struct Each {
 impl Each {
     fn json(&self, what: &str) -> Value {
         json!({"median_ns": round1(self.median), "p90_ns": round1(self.p90), "p99_ns": round1(self.p99),
-               "max_ns": round1(self.max), "mean_ns": round1(self.mean), "what": what})
+               "p999_ns": round1(self.p999), "max_ns": round1(self.max), "mean_ns": round1(self.mean), "what": what})
     }
 }
 
@@ -99,7 +100,7 @@ fn time_each(calls: usize, mut f: impl FnMut(usize)) -> Each {
     let mean = t.iter().sum::<f64>() / calls.max(1) as f64;
     t.sort_by(f64::total_cmp);
     let at = |p: f64| t[((t.len() - 1) as f64 * p).round() as usize];
-    Each { median: at(0.5), p90: at(0.9), p99: at(0.99), max: at(1.0), mean }
+    Each { median: at(0.5), p90: at(0.9), p99: at(0.99), p999: at(0.999), max: at(1.0), mean }
 }
 
 /// Median and 90th percentile of per-call times [ns] over `samples` batches of `batch` calls.
@@ -163,12 +164,25 @@ pub fn run(designs: &[BenchDesign], quick: bool) -> Value {
         let calls = if quick { 2 * targets.len() } else { 6 * targets.len() };
         let mut here = Q::zeros_sections(man.k, man.sec_m);
         let (mut reached, mut filter_calls, mut at_cap) = (0usize, 0usize, 0usize);
-        let cap = crate::model::IkOptions::default().max_iter;
+        let opts = crate::model::IkOptions::default();
+        let cap = opts.max_iter;
         let ik_t = time_each(calls, |i| {
             let r = crate::model::ik(&mut mm, black_box(targets[i % targets.len()]), &here);
             reached += usize::from(r.reached);
             filter_calls += r.iterations;
             at_cap += usize::from(r.iterations >= cap);
+            here = r.q;
+        });
+        // The same path as the control thread runs it: each target a new command, its
+        // solve within the cycle's budget (`controller.ik_budget_us`), the next one
+        // warm-started from the best configuration so far.
+        let budget = std::time::Duration::from_micros(u64::from(cfg.controller.ik_budget_us));
+        let mut here = Q::zeros_sections(man.k, man.sec_m);
+        let mut stopped = 0usize;
+        let cycle_t = time_each(calls, |i| {
+            let mut solve = crate::model::IkSolve::new(&mm, black_box(targets[i % targets.len()]), &here, &opts);
+            let r = solve.resume_for(&mut mm, budget);
+            stopped += usize::from(!r.finished);
             here = r.q;
         });
         let mut here = Q::zeros_sections(man.k, man.sec_m);
@@ -182,6 +196,10 @@ pub fn run(designs: &[BenchDesign], quick: bool) -> Value {
         ik_json["reached_fraction"] = share(reached, 1000.0);
         ik_json["filter_calls_mean"] = share(filter_calls, 100.0);
         ik_json["at_cap_fraction"] = share(at_cap, 1000.0);
+        let mut cycle_json =
+            cycle_t.json("the same path, one target a cycle, each solve within controller.ik_budget_us");
+        cycle_json["budget_us"] = json!(cfg.controller.ik_budget_us);
+        cycle_json["stopped_fraction"] = share(stopped, 1000.0);
         let speedup = match (medians.get(&ResolverKind::MinimaxLp), medians.get(&ResolverKind::Minimax)) {
             (Some(lp), Some(mx)) => json!(round1(lp / mx)),
             _ => Value::Null,
@@ -196,6 +214,7 @@ pub fn run(designs: &[BenchDesign], quick: bool) -> Value {
                              "what": "filter (35) + minimax + displacements (28) + counts"},
             "minimax_speedup_vs_lp": speedup,
             "inverse_kinematics": ik_json,
+            "inverse_kinematics_per_cycle": cycle_json,
             "control_step_with_ik": ikstep_t.json("inverse kinematics + the control step, each call timed"),
         }));
     }

@@ -1,6 +1,7 @@
 //! The shape of one configuration key ([`Key`]): its path, unit, the values it takes
 //! ([`Kind`]), what it is when left out ([`Absent`]), its default ([`Value`]). The table of
-//! every key is [`super::keys`].
+//! every key is [`super::keys`]; the constructors of a key are here too, so the files of
+//! its sections (`keys/simulation.rs`) take them from here, not from the table.
 
 /// One key of the configuration.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -93,4 +94,42 @@ pub enum Value {
     Str(&'static str),
     /// `true` or `false`.
     Bool(bool),
+}
+
+pub(super) const fn float(lo: f64, hi: f64) -> Kind {
+    Kind::Float { lo, hi, open: false, word: None }
+}
+
+pub(super) const fn int(lo: i64, hi: i64) -> Kind {
+    Kind::Int { lo, hi }
+}
+
+pub(super) const fn required(path: &'static str, unit: &'static str, kind: Kind, doc: &'static str) -> Key {
+    Key { path, unit, kind, absent: Absent::Required, doc }
+}
+
+pub(super) const fn optional(
+    path: &'static str,
+    unit: &'static str,
+    kind: Kind,
+    default: Value,
+    doc: &'static str,
+) -> Key {
+    Key { path, unit, kind, absent: Absent::Default(default), doc }
+}
+
+pub(super) const fn per_design(
+    path: &'static str,
+    unit: &'static str,
+    kind: Kind,
+    what: &'static str,
+    doc: &'static str,
+) -> Key {
+    Key { path, unit, kind, absent: Absent::PerDesign(what), doc }
+}
+
+/// `key` under another path, left out meaning `what` (a tendon's override of `[drive]`, a
+/// section's copy of the one-section scalar).
+pub(super) const fn same_as(key: Key, path: &'static str, absent: Absent, doc: &'static str) -> Key {
+    Key { path, unit: key.unit, kind: key.kind, absent, doc }
 }

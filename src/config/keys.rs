@@ -20,32 +20,7 @@ pub const MAX_SECTIONS: usize = 4;
 pub const TARGET_LIMIT: i32 = 1 << 30;
 
 pub use super::key_kinds::{Absent, Key, Kind, Value};
-
-const fn float(lo: f64, hi: f64) -> Kind {
-    Kind::Float { lo, hi, open: false, word: None }
-}
-
-const fn int(lo: i64, hi: i64) -> Kind {
-    Kind::Int { lo, hi }
-}
-
-const fn required(path: &'static str, unit: &'static str, kind: Kind, doc: &'static str) -> Key {
-    Key { path, unit, kind, absent: Absent::Required, doc }
-}
-
-const fn optional(path: &'static str, unit: &'static str, kind: Kind, default: Value, doc: &'static str) -> Key {
-    Key { path, unit, kind, absent: Absent::Default(default), doc }
-}
-
-const fn per_design(path: &'static str, unit: &'static str, kind: Kind, what: &'static str, doc: &'static str) -> Key {
-    Key { path, unit, kind, absent: Absent::PerDesign(what), doc }
-}
-
-/// `key` under another path, left out meaning `what` (a tendon's override of `[drive]`, a
-/// section's copy of the one-section scalar).
-const fn same_as(key: Key, path: &'static str, absent: Absent, doc: &'static str) -> Key {
-    Key { path, unit: key.unit, kind: key.kind, absent, doc }
-}
+use super::key_kinds::{float, int, optional, per_design, required, same_as};
 
 /// The keys a running server cannot change: `PUT /api/config` refuses a change of any of
 /// them (409, naming it), and a restart with the new file applies it. The listening
@@ -639,6 +614,14 @@ pub mod controller {
         Value::Float(0.005),
         "a larger scaled tip_delta (a master device's glitch) is clipped to it, counted and said",
     );
+    /// The inverse kinematics' time in one control cycle \[us\].
+    pub const IK_BUDGET_US: Key = optional(
+        "controller.ik_budget_us",
+        "us",
+        int(10, 100_000),
+        Value::Int(150),
+        "the inverse kinematics' time in one control cycle: past it, the solve goes on at the next cycle while the best feasible configuration so far is driven",
+    );
 }
 
 /// `[can]`: the buses (restart to change any of them).
@@ -807,6 +790,7 @@ pub const KEYS: &[Key] = &[
     controller::FEEDBACK_DEADBAND_EPS,
     controller::MOTION_SCALE,
     controller::MAX_TIP_STEP,
+    controller::IK_BUDGET_US,
     can::BACKEND,
     can::INTERFACE,
     can::INTERFACES,

@@ -21,6 +21,7 @@ const OPTIONAL_IN_JSON: &[&str] = &[
     "feedback_deadband",
     "motion_scale",
     "max_tip_step",
+    "ik_budget_us",
 ];
 
 impl Config {

@@ -565,6 +565,10 @@ pub struct ControllerConfig {
     /// master device's glitch) is clipped to it, counted and said in the reply.
     #[serde(default = "defaults::max_tip_step")]
     pub max_tip_step: f64,
+    /// The inverse kinematics' time in one control cycle \[us\]: past it, the solve goes
+    /// on at the next cycle while the best feasible configuration so far is driven.
+    #[serde(default = "defaults::ik_budget_us")]
+    pub ik_budget_us: u32,
 }
 
 impl Default for ControllerConfig {
@@ -753,6 +757,9 @@ mod defaults {
     }
     pub fn max_tip_step() -> f64 {
         const { c::MAX_TIP_STEP.default_f64() }
+    }
+    pub fn ik_budget_us() -> u32 {
+        const { u32_of(c::IK_BUDGET_US.default_i64()) }
     }
     pub fn feedback_deadband() -> [f64; 2] {
         const { [c::FEEDBACK_DEADBAND_KAPPA.default_f64(), c::FEEDBACK_DEADBAND_EPS.default_f64()] }

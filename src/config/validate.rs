@@ -110,6 +110,8 @@ pub const SENSOR_TIMEOUT_MS: (i64, i64) = ck::SENSOR_TIMEOUT_MS.int_range();
 pub const MOTION_SCALE: (f64, f64) = ck::MOTION_SCALE.range();
 /// `controller.max_tip_step` \[m\].
 pub const MAX_TIP_STEP: (f64, f64) = ck::MAX_TIP_STEP.range();
+/// `controller.ik_budget_us` \[us\].
+pub const IK_BUDGET_US: (i64, i64) = ck::IK_BUDGET_US.int_range();
 /// `controller.sensor_filter_ms` \[ms\].
 pub const SENSOR_FILTER_MS: (i64, i64) = ck::SENSOR_FILTER_MS.int_range();
 /// `controller.sensor_max_rate` [1/m per s, 1/s].
@@ -406,6 +408,7 @@ fn controller(out: &mut Vec<ConfigIssue>, c: &ControllerConfig, n: usize, rows: 
     number(out, &ck::FEEDBACK_DEADBAND_EPS, c.feedback_deadband[1]);
     number(out, &ck::MOTION_SCALE, c.motion_scale);
     number(out, &ck::MAX_TIP_STEP, c.max_tip_step);
+    whole(out, &ck::IK_BUDGET_US, c.ik_budget_us.into());
     if c.rate_hz > 0 && u64::from(c.spin_margin_us) * u64::from(c.rate_hz) >= 1_000_000 {
         out.push(issue(
             ck::SPIN_MARGIN_US.path,

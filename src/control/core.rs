@@ -33,6 +33,7 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering;
 
 mod bring;
+mod task;
 
 /// Most frames one cycle takes from the bus; the rest wait for the next cycle.
 pub const MAX_RX_PER_CYCLE: usize = 512;
@@ -107,6 +108,15 @@ pub struct ControlCore {
     tip_nearest: Option<[f64; 3]>,
     /// Whether the last tip target was out of reach.
     tip_reasons: crate::model::ClipReason,
+    /// The inverse kinematics' solve under way, the budget stopped it (None: none), and
+    /// the operator seq of its tip command.
+    ik: Option<crate::model::IkSolve>,
+    ik_seq: u64,
+    /// Filter calls the inverse kinematics made this cycle.
+    ik_calls: u32,
+    /// Replay's split of the next cycle's solve: the filter calls the recorded cycle made
+    /// (None: the whole solve), else (not replaying) the budget.
+    ik_split: Option<Option<usize>>,
     /// The operator's clutch is out: tip deltas move nothing.
     clutch_out: bool,
     /// Tip deltas clipped to `max_tip_step`.
@@ -197,6 +207,10 @@ impl ControlCore {
             tip_target: None,
             tip_nearest: None,
             tip_reasons: Default::default(),
+            ik: None,
+            ik_seq: 0,
+            ik_calls: 0,
+            ik_split: None,
             clutch_out: false,
             tip_clipped: 0,
             bring: std::array::from_fn(|i| DriveBringUp::new(nodes[i])),
@@ -305,6 +319,8 @@ impl ControlCore {
         if let Err(p) = self.link.retired.put_if_empty(p) {
             std::mem::forget(p);
         }
+        // A solve under way starts again under the new model, from its best so far.
+        self.ik_restart();
         if self.safety.state() == State::Running {
             if let Some(c) = self.cmd {
                 let out = step(&mut self.model, &mut self.step, Some(&c), 0.0);
@@ -406,52 +422,6 @@ impl ControlCore {
         }
     }
 
-    /// The configuration command for tip command `c`: the target (absolute, or the current
-    /// target plus the scaled delta, clipped to `max_tip_step`), then the inverse
-    /// kinematics from the configuration being driven to. None for a delta while the clutch
-    /// is out (nothing moves).
-    fn task_command(&mut self, c: &Command, clutch_out: bool) -> Option<Command> {
-        // Before any command the drives are at home: straight and unstrained (what telemetry shows).
-        let here = match self.step.solution {
-            Some(s) => s.q,
-            None => Q::zeros_sections(self.model.man.k, self.model.man.sec_m),
-        };
-        let target = match c.goal {
-            Goal::Tip(p) => p,
-            Goal::TipDelta(d) => {
-                if clutch_out {
-                    return None;
-                }
-                // Out of reach, the target is pulled back to the nearest reachable tip
-                // before the delta adds: reversing a delta answers at once.
-                let base =
-                    self.tip_nearest.or(self.tip_target).unwrap_or_else(|| crate::model::tip(&self.model.man, &here));
-                let mut step = d.map(|v| v * self.params.motion_scale);
-                let norm = step.iter().map(|v| v * v).sum::<f64>().sqrt();
-                if norm > self.params.max_tip_step {
-                    step = step.map(|v| v * self.params.max_tip_step / norm);
-                    self.tip_clipped += 1;
-                }
-                [base[0] + step[0], base[1] + step[1], base[2] + step[2]]
-            }
-            Goal::Sections(_) | Goal::Tendons(_) => return None,
-        };
-        if !target.iter().all(|v| v.is_finite()) {
-            return Some(*c); // the step refuses it and reports
-        }
-        let r = crate::model::ik(&mut self.model, target, &here);
-        self.tip_target = Some(target);
-        self.tip_nearest = (!r.reached).then_some(r.tip);
-        self.tip_reasons = r.reasons();
-        let sm = self.model.man.sec_m;
-        let mut parts = [crate::wire::SectionCommand::default(); crate::model::S_MAX];
-        for (j, part) in parts.iter_mut().enumerate().take(self.model.man.k) {
-            let q = r.q.section(j, sm);
-            *part = crate::wire::SectionCommand { kappa: q.kappa(), eps: Some(q.eps()) };
-        }
-        Some(Command::of_sections(&parts[..self.model.man.k], c.seq))
-    }
-
     /// One cycle of the outer loop: integrate the newest accepted sample into the
     /// correction and resolve the corrected goal, once the targets have `settled` on the
     /// goal (while they still move at the rate limit the error is the motion's, not the
@@ -508,6 +478,7 @@ impl ControlCore {
     pub fn cycle(&mut self, now_ns: u64) {
         self.seq += 1;
         self.now_ns = now_ns;
+        self.ik_calls = 0;
         let seq = self.seq;
         if self.tap.is_none() {
             self.tap = self.link.tap.take();
@@ -535,7 +506,10 @@ impl ControlCore {
         let have_new = self.cmd.is_some() && self.seen_version > self.ignore_upto;
         match self.safety.follow_commands(have_new, now_ns, seq) {
             RunChange::Started => fresh = true,
-            RunChange::Held => self.step.hold(),
+            RunChange::Held => {
+                self.step.hold();
+                self.ik = None;
+            }
             RunChange::Unchanged => {}
         }
         let applied = self.move_targets(fresh, clutch_for_command, now_ns);
@@ -544,6 +518,7 @@ impl ControlCore {
         // 6. Telemetry.
         self.publish(now_ns);
         self.publish_drives();
+        self.ik_split = None;
     }
 
     /// Take the requests posted since the last cycle into `taken`, in order, then the safe
@@ -640,6 +615,7 @@ impl ControlCore {
                 Request::Stop => {
                     // Commands posted before the stop never move the catheter.
                     self.ignore_upto = self.ignore_upto.max(p.after_version);
+                    self.ik = None;
                     if self.safety.stop(now_ns, seq) == RunChange::Held {
                         self.step.hold();
                     }
@@ -664,20 +640,23 @@ impl ControlCore {
         match self.safety.state() {
             State::Running => {
                 let c = if fresh { self.cmd } else { None };
+                let operator = c.is_some();
                 // A tip command becomes the configuration the inverse kinematics finds (or
                 // nothing, a delta with the clutch out); any other command ends task space.
+                // With no new command, a solve under way goes on: its best so far.
                 let c = match c {
                     Some(c) if matches!(c.goal, Goal::Tip(_) | Goal::TipDelta(_)) => self.task_command(&c, clutch_out),
                     Some(c) => {
                         self.tip_target = None;
                         self.tip_nearest = None;
                         self.tip_reasons = Default::default();
+                        self.ik = None;
                         Some(c)
                     }
-                    None => None,
+                    None => self.ik_goes_on(),
                 };
                 let out = step(&mut self.model, &mut self.step, c.as_ref(), self.params.max_step);
-                if out.error.is_none() {
+                if out.error.is_none() && operator {
                     applied = c.map(|c| c.seq);
                 }
                 self.after_step(c.as_ref(), out.error);
@@ -688,11 +667,15 @@ impl ControlCore {
                 self.settled = out.settled;
             }
             State::Holding => {
+                self.ik = None;
                 let out = step(&mut self.model, &mut self.step, None, self.params.max_step);
                 self.after_step(None, out.error);
                 self.settled = out.settled;
             }
-            _ => self.settled = false,
+            _ => {
+                self.ik = None;
+                self.settled = false;
+            }
         }
         if self.safety.targets_follow_drives() {
             // Targets held at the drives' current positions.
@@ -780,11 +763,15 @@ impl ControlCore {
         t.command_seq = self.cmd.map_or(0, |c| c.seq);
         t.tip = crate::model::tip(&self.model.man, &t.q);
         t.tip_measured = crate::model::tip(&self.model.man, &t.measured.q);
-        if self.clutch_out && self.tip_target.is_some() {
+        // With the clutch out the target follows the tip, once no solve is under way
+        // (one for a delta sent before the clutch went out ends first).
+        if self.clutch_out && self.tip_target.is_some() && self.ik.is_none() {
             self.tip_target = Some(t.tip);
             self.tip_nearest = None;
         }
         t.tip_target = self.tip_target;
+        t.ik_calls = self.ik_calls;
+        t.ik_solving = self.ik.is_some();
         t.reasons |= self.tip_reasons;
         t.clipped = t.reasons.any();
         t.clutch_out = self.clutch_out;

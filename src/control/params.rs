@@ -28,6 +28,8 @@ pub struct Params {
     pub motion_scale: f64,
     /// Largest scaled tip delta per command \[m\].
     pub max_tip_step: f64,
+    /// The inverse kinematics' time in one cycle \[ns\].
+    pub ik_budget_ns: u64,
 }
 
 impl Params {
@@ -46,6 +48,7 @@ impl Params {
             feedback: FeedbackParams::of(cfg),
             motion_scale: c.motion_scale,
             max_tip_step: c.max_tip_step,
+            ik_budget_ns: u64::from(c.ik_budget_us) * 1000,
         }
     }
 

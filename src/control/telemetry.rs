@@ -76,6 +76,11 @@ pub struct Telemetry {
     pub clutch_out: bool,
     /// Tip deltas clipped to `controller.max_tip_step` so far.
     pub tip_clipped: u64,
+    /// Filter calls the inverse kinematics made this cycle.
+    pub ik_calls: u32,
+    /// A solve of the inverse kinematics is under way (its budget stopped it; it goes on
+    /// at the next cycle).
+    pub ik_solving: bool,
 }
 
 impl Telemetry {
@@ -114,6 +119,8 @@ impl Telemetry {
             tip_measured: [0.0; 3],
             clutch_out: false,
             tip_clipped: 0,
+            ik_calls: 0,
+            ik_solving: false,
         }
     }
 
@@ -197,6 +204,8 @@ impl Telemetry {
             tip_measured: self.tip_measured,
             clutch: if self.clutch_out { "out" } else { "engaged" },
             tip_clipped: self.tip_clipped,
+            ik_calls: self.ik_calls,
+            ik_solving: self.ik_solving,
             recording: None,
         }
     }

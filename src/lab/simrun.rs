@@ -2,7 +2,8 @@
 //! the control core ([`ControlCore::cycle`]) and the simulated drives and catheter step in
 //! lockstep on one thread, with the cycle clock only (what `replay` does). `track` and
 //! `identify` run their experiments with it: the same controller, bus protocol and plant
-//! as `serve`, deterministic, and minutes of catheter time in seconds.
+//! as `serve`, deterministic, and minutes of catheter time in seconds (each solve of the
+//! inverse kinematics runs whole in its cycle, unless [`SimRun::set_ik_split`] splits them).
 
 use super::LabError;
 use crate::config::{CanBackend, Config};
@@ -26,6 +27,8 @@ pub struct SimRun {
     command: Option<Command>,
     seq: u64,
     last_sent_ns: u64,
+    /// The filter calls the inverse kinematics may make a cycle (None: each solve whole).
+    ik_split: Option<usize>,
 }
 
 impl SimRun {
@@ -39,7 +42,8 @@ impl SimRun {
         let (core, link) = ControlCore::new(&cfg, bus, Some(rig.measured.clone()))
             .map_err(|e| LabError::failed("the controller", e))?;
         let period_ns = 1_000_000_000 / u64::from(cfg.controller.rate_hz.max(1));
-        let mut run = SimRun { core, link, plant, period_ns, now_ns: 0, command: None, seq: 0, last_sent_ns: 0 };
+        let mut run =
+            SimRun { core, link, plant, period_ns, now_ns: 0, command: None, seq: 0, last_sent_ns: 0, ik_split: None };
         // Enabling takes a few cycles of NMT, SDO and the CiA 402 state machine.
         for _ in 0..10_000 {
             run.cycle();
@@ -59,8 +63,17 @@ impl SimRun {
                 self.last_sent_ns = self.now_ns;
             }
         }
+        self.core.set_ik_split(self.ik_split);
         self.core.cycle(self.now_ns);
         (self.plant)(self.now_ns);
+    }
+
+    /// The inverse kinematics makes at most `calls` filter calls a cycle, a solve going on
+    /// at the next cycle where they run out (None, the default: each solve whole in its
+    /// cycle). Simulated time has no wall clock for `controller.ik_budget_us`: a run here
+    /// is deterministic, and this is how it splits its solves as a budget would.
+    pub fn set_ik_split(&mut self, calls: Option<usize>) {
+        self.ik_split = calls;
     }
 
     /// Command `c` from now on (re-sent so it never times out; a tip delta is sent once).

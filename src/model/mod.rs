@@ -29,7 +29,9 @@ pub use manipulator::Manipulator;
 pub use measured::{Measured, SensorSample};
 pub use pipeline::{Model, Solution};
 pub use resolve::{ResolveError, Resolved, Resolver};
-pub use tip::{IkOptions, IkResult, ik, ik_metric, ik_with, tip, tip_frame, tip_jacobian, workspace};
+pub use tip::{
+    IkBudget, IkOptions, IkResult, IkSolve, ik, ik_metric, ik_with, tip, tip_frame, tip_jacobian, workspace,
+};
 
 /// Largest number of sections k.
 pub const S_MAX: usize = crate::config::MAX_SECTIONS;

@@ -11,7 +11,10 @@
 //! replays the commands against the simulated drives, so counts_actual and anything that
 //! follows them differ), faults injected by wall-clock schedules (`--fault`), and a
 //! configuration swapped during the recording (replayed with the configuration it started
-//! with; the summary says so).
+//! with; the summary says so). The inverse kinematics stops a solve at its time budget and
+//! goes on at the next cycle; each recorded cycle says how many filter calls it made
+//! (`ik_calls`) and replay makes as many, so the split is the recorded one (in cycles
+//! before the recording began, each solve runs whole).
 
 use super::writer;
 use crate::config::{Config, ResolverKind};
@@ -46,6 +49,9 @@ pub struct Recorded {
     pub t_ns: u64,
     /// `q`, `tensions`, `counts_cmd` as recorded.
     pub fields: [Value; 3],
+    /// The filter calls the inverse kinematics made in the cycle (`ik_calls`; None in a
+    /// recording without it, whose solves ended in the cycle that began them).
+    pub ik_calls: Option<usize>,
 }
 
 /// The compared fields, in [`Recorded::fields`] order.
@@ -98,7 +104,9 @@ fn read_with(
             "/telemetry" => {
                 let t_ns = v.get("t_ns").and_then(Value::as_u64).unwrap_or(0);
                 let get = |k: &str| v.get(k).cloned().unwrap_or(Value::Null);
-                rec.cycles.push(Recorded { cycle, t_ns, fields: [get("q"), get("tensions"), get("counts_cmd")] });
+                let ik_calls = v.get("ik_calls").and_then(Value::as_u64).and_then(|n| usize::try_from(n).ok());
+                let fields = [get("q"), get("tensions"), get("counts_cmd")];
+                rec.cycles.push(Recorded { cycle, t_ns, fields, ik_calls });
             }
             "/command" => {
                 let seq = v.get("seq").and_then(Value::as_u64).unwrap_or(0);
@@ -352,6 +360,9 @@ pub fn replay(
         while !core.tap_has_room() {
             std::thread::sleep(std::time::Duration::from_millis(1));
         }
+        // The inverse kinematics splits its solves across cycles as the recorded run did
+        // (there, by its time budget).
+        core.set_ik_split(recorded.and_then(|r| r.ik_calls));
         core.cycle(now);
         plant(now);
         if let Some(r) = recorded {

@@ -211,6 +211,8 @@ impl ControlPort for FakeControl {
             tip_measured: crate::model::tip(&g.model.man, &fwd.q),
             clutch: "engaged",
             tip_clipped: 0,
+            ik_calls: 0,
+            ik_solving: false,
             recording: None,
         };
         serde_json::to_value(msg).expect("telemetry serialises")

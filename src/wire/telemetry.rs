@@ -68,6 +68,13 @@ pub struct TelemetryJson<'a, F: Serialize> {
     pub clutch: &'static str,
     /// Tip deltas clipped to `controller.max_tip_step` so far.
     pub tip_clipped: u64,
+    /// Filter calls the inverse kinematics made this cycle (0: none); replay makes the same
+    /// in the same cycle.
+    pub ik_calls: u32,
+    /// A solve of the inverse kinematics is under way: the cycle's budget
+    /// (`controller.ik_budget_us`) stopped it and it goes on at the next cycle; `q` is its
+    /// best feasible configuration so far.
+    pub ik_solving: bool,
     /// The recording, when the controller can record (the server's; not `play`'s).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub recording: Option<RecordingBrief>,

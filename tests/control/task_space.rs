@@ -249,3 +249,101 @@ fn deltas_past_the_workspace_do_not_wind_the_target_up() {
     assert!(back.tip[0] < far[0] - 1e-3, "one reversing press moved the tip {far:?} -> {:?}", back.tip);
     assert!(!back.reasons.names().any(|n| n == "tip_unreachable"), "{:?}", back.reasons);
 }
+
+/// The distance from the tip to `target` of each cycle's q, and the checks every cycle of
+/// a split solve passes: at most one filter call, a feasible q, the tendons within their
+/// rate limit, no `tip_unreachable` while a solve is under way, no command error.
+struct Watch {
+    model: tendon_teleop::model::Model,
+    max_step: f64,
+    prev: tendon_teleop::model::TendonVec,
+}
+
+impl Watch {
+    fn cycle(&mut self, run: &mut SimRun, what: &str) {
+        run.run(1.0 / f64::from(run_rate(run)));
+        let t = run.telemetry();
+        assert!(t.ik_calls <= 1, "{what}: {} filter calls in a cycle", t.ik_calls);
+        let (f, reasons) = self.model.filter_q(&t.q);
+        assert!(f.v[..t.q.m] == t.q.v[..t.q.m] && !reasons.any(), "{what}: the driven q is not feasible");
+        for k in 0..t.n {
+            assert!(
+                (t.displacements[k] - self.prev[k]).abs() <= self.max_step * (1.0 + 1e-9),
+                "{what}: a tendon jumped"
+            );
+        }
+        self.prev = t.displacements;
+        if t.ik_solving {
+            assert!(!t.reasons.names().any(|n| n == "tip_unreachable"), "{what}: unreachable said before the end");
+        }
+        assert!(t.command_error.is_none(), "{what}: {:?}", t.command_error);
+    }
+}
+
+fn run_rate(run: &SimRun) -> u32 {
+    run.telemetry().loop_stats.rate_hz
+}
+
+#[test]
+fn far_targets_alternating_in_and_out_of_reach_each_cycle_one_filter_call_a_cycle() {
+    use tendon_teleop::model::{IkOptions, Model, ik_with, tip};
+    let cfg = Config::from_toml_str(include_str!("../../config/three-section.toml")).unwrap();
+    let mut model = Model::from_config(&cfg, None).unwrap();
+    // Within reach, curled far from straight; and beyond reach (the sections are 120 mm).
+    let curl = model.q_of_sections([([-20.0, 10.0], None), ([35.0, -20.0], None), ([-50.0, 40.0], None)]);
+    let curl = model.filter_q(&curl).0;
+    let near = tip(&model.man, &curl);
+    let far = [0.3, 0.0, 0.0];
+    let mut run = SimRun::new(&cfg).unwrap();
+    // The budget spent after one filter call, every cycle: the dearest case a budget makes.
+    run.set_ik_split(Some(1));
+    let max_step = cfg.controller.max_tendon_speed / f64::from(cfg.controller.rate_hz);
+    let prev = run.telemetry().displacements;
+    let mut w = Watch { model: Model::from_config(&cfg, None).unwrap(), max_step, prev };
+    // A new target every cycle, alternating: each solve is replaced before it ends, and
+    // the configuration driven is never farther from the cycle's target than the last one.
+    let mut last_tip = run.telemetry().tip;
+    for c in 0..300 {
+        let target = if c % 2 == 0 { near } else { far };
+        run.command(Command::tip(target, 0));
+        w.cycle(&mut run, &format!("alternating cycle {c}"));
+        let t = run.telemetry();
+        assert_eq!(t.tip_target, Some(target));
+        if c > 0 {
+            assert!(
+                dist(t.tip, target) <= dist(last_tip, target) + 1e-12,
+                "cycle {c}: the tip went away from its target"
+            );
+        }
+        last_tip = t.tip;
+    }
+    // Each target held: the solve goes on one filter call a cycle, its tip nearer every
+    // cycle, and ends at the answer of one whole solve from where it began.
+    for (target, reachable) in [(near, true), (far, false), (near, true)] {
+        let from = run.telemetry().q;
+        let whole = ik_with(&mut model, target, &from, &IkOptions::default());
+        run.command(Command::tip(target, 0));
+        let mut err = f64::INFINITY;
+        let mut cycles = 0;
+        loop {
+            w.cycle(&mut run, "held");
+            let t = run.telemetry();
+            let e = dist(t.tip, target);
+            assert!(e <= err + 1e-6, "held: the tip went away from the target, {err} -> {e}");
+            err = e;
+            cycles += 1;
+            if !t.ik_solving {
+                break;
+            }
+            assert!(cycles < 100, "the solve did not end");
+        }
+        let t = run.telemetry();
+        assert!(cycles > 1, "the solve took {cycles} cycle(s)");
+        assert!(dist(t.tip, whole.tip) <= 1e-9, "{:?} vs the whole solve's {:?}", t.tip, whole.tip);
+        assert_eq!(t.reasons.names().any(|n| n == "tip_unreachable"), !reachable, "{:?}", t.reasons);
+        assert_eq!(whole.reached, reachable);
+        if reachable {
+            assert!(dist(t.tip, target) < 10e-6, "{:?}", t.tip);
+        }
+    }
+}

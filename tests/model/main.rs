@@ -11,6 +11,7 @@ mod common;
 #[global_allocator]
 static GLOBAL: common::Counting = common::Counting;
 
+mod anytime_ik;
 mod lp;
 mod no_alloc;
 mod paper;

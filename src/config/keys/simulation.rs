@@ -1,6 +1,6 @@
 //! `[simulation]`: the simulated plant's non-idealities (virtual bus only; restart to change).
 
-use super::{Key, Kind, Value, float, optional};
+use crate::config::key_kinds::{Key, Kind, Value, float, optional};
 
 /// Conduit friction \[N\].
 pub const FRICTION: Key = optional(

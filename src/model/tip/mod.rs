@@ -89,6 +89,19 @@
 //! more than 5 % of the length away (a cold start) is also tried from the arc through it.
 //! Everything is fixed-size: no allocation, at most [`IkOptions::max_iter`] filter calls.
 //!
+//! # Anytime
+//!
+//! The control thread cannot wait for a solve that takes longer than its period, so a
+//! solve runs in pieces: [`IkSolve`] keeps the whole iterate between them (the best
+//! point, the stage, the phase's trust radius, damping, working set of bounds and
+//! linearisation, the filter calls made), and each [`IkSolve::resume`] goes on from there
+//! within a budget ([`IkBudget`]: a time by a monotonic clock, checked before each filter
+//! call but the first of the resume, at the pace of the longest iteration so far; or a
+//! number of filter calls). A resume stopped by its budget leaves the best feasible
+//! configuration found so far; the pieces together make exactly the iterations of one
+//! whole solve ([`ik_with`], an unbounded resume), and so the same answer, bit for bit.
+//! [`IkOptions::max_iter`] is the cap of the whole solve, over all its resumes.
+//!
 //! It is a local method. From a cold start, a target behind the base (a long curl away)
 //! takes several solves, each warm-started from the last (a held target, as the control
 //! thread does), and one deep inside the workspace that needs an S of several sections may
@@ -99,8 +112,9 @@
 //! `kinematics.rs`: the chain of arcs (T1-T4) and [`tip`], [`tip_frame`],
 //! [`tip_jacobian`]. `context.rs`: the fixed data of one solve and the strain box.
 //! `bounds.rs`: the bounds' outward normals and ids, the strain range.
-//! `ik.rs`: [`IkOptions`], [`IkResult`] and [`ik_with`].
-//! `step.rs`: one trust-region step (T5). `phase.rs`: the iteration of one phase.
+//! `ik.rs`: [`IkOptions`], [`IkResult`], [`IkSolve`] and [`ik_with`].
+//! `step.rs`: one trust-region step (T5). `phase.rs`: the iteration of one phase and
+//! [`IkBudget`].
 //! `workspace.rs`: [`workspace`]. The small dense algebra is the model's `dense` module.
 
 mod bounds;
@@ -113,8 +127,9 @@ mod workspace;
 
 pub use super::dense::{Mat3, Vec3};
 pub use context::{EPS_BOX, ik_metric};
-pub use ik::{IkOptions, IkResult, ik, ik_with};
+pub use ik::{IkOptions, IkResult, IkSolve, ik, ik_with};
 pub use kinematics::{tip, tip_frame, tip_jacobian};
+pub use phase::IkBudget;
 pub use workspace::workspace;
 
 use super::M_MAX;

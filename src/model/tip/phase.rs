@@ -23,15 +23,13 @@ struct Linear {
     quad: Option<Quad>,
 }
 
-/// The running state of one solve.
-pub(super) struct Run<'a> {
-    /// The design, whose filter and resolver the solve calls.
-    pub(super) model: &'a mut Model,
+/// The state of one solve that lasts from one resume to the next ([`super::IkSolve`]).
+pub(super) struct Progress {
     /// The solve's fixed data.
     pub(super) ctx: Ctx,
     /// The nearest feasible iterate so far.
     pub(super) best: Point,
-    /// Filter calls made.
+    /// Filter calls made, in all the resumes.
     pub(super) calls: usize,
     /// The most filter calls of the solve.
     pub(super) max_calls: usize,
@@ -39,8 +37,76 @@ pub(super) struct Run<'a> {
     pub(super) last_peak: Option<(Q, f64)>,
 }
 
-/// The working state of one phase ([`Run::phase`]).
-struct Search {
+/// How much of the solve one resume may do ([`super::IkSolve::resume`]).
+pub enum IkBudget<'c> {
+    /// To the end: [`super::ik_with`].
+    Unbounded,
+    /// About `ns` nanoseconds by the clock `now` \[ns\]: a filter call past the first
+    /// starts only while the time spent, plus the longest iteration of this resume so far,
+    /// is under `ns`. Zero: one filter call a resume.
+    Time {
+        /// The budget \[ns\].
+        ns: u64,
+        /// A monotonic clock \[ns\].
+        now: &'c mut dyn FnMut() -> u64,
+    },
+    /// At most this many filter calls (at least one): a recorded run's split, replayed.
+    Calls(usize),
+}
+
+/// One resume's budget as it is spent.
+pub(super) struct Pace<'c> {
+    budget: IkBudget<'c>,
+    /// The solve's filter calls when the resume began.
+    from: usize,
+    /// When it began, when the last filter call was allowed, and the longest time between
+    /// two such decisions \[ns\].
+    began: u64,
+    last: u64,
+    longest: u64,
+}
+
+impl<'c> Pace<'c> {
+    /// A resume's pace from `calls` filter calls made before it.
+    pub(super) fn new(mut budget: IkBudget<'c>, calls: usize) -> Pace<'c> {
+        let began = match &mut budget {
+            IkBudget::Time { now, .. } => now(),
+            _ => 0,
+        };
+        Pace { budget, from: calls, began, last: began, longest: 0 }
+    }
+
+    /// Whether the next filter call may be made, `calls` made so far by the solve: always
+    /// the first of the resume; then while the budget lasts.
+    fn go(&mut self, calls: usize) -> bool {
+        if calls <= self.from {
+            return true;
+        }
+        match &mut self.budget {
+            IkBudget::Unbounded => true,
+            IkBudget::Calls(n) => calls - self.from < *n,
+            IkBudget::Time { ns, now } => {
+                let t = now();
+                self.longest = self.longest.max(t.saturating_sub(self.last));
+                self.last = t;
+                t.saturating_sub(self.began).saturating_add(self.longest) < *ns
+            }
+        }
+    }
+}
+
+/// The running state of one solve within one resume.
+pub(super) struct Run<'a, 'c> {
+    /// The design, whose filter and resolver the solve calls.
+    pub(super) model: &'a mut Model,
+    /// The state that outlasts the resume.
+    pub(super) s: &'a mut Progress,
+    /// The resume's budget.
+    pub(super) pace: &'a mut Pace<'c>,
+}
+
+/// The working state of one phase ([`Run::phase`]), kept from one resume to the next.
+pub(super) struct Search {
     free_eps: bool,
     /// The filter calls of the solve at which the phase stops.
     limit: usize,
@@ -82,25 +148,30 @@ enum Next {
     Trial,
 }
 
-impl Run<'_> {
+impl Run<'_, '_> {
     /// The input filter of the model at q (one call counted).
     pub(super) fn filter(&mut self, q: &Q) -> (Q, ClipReason) {
-        self.calls += 1;
+        self.s.calls += 1;
         // Keeping the last largest tension the filter computed (at its answer, unless the
         // ceiling cut the command), which the bounds then reuse.
-        let mut last = self.last_peak;
+        let mut last = self.s.last_peak;
         let f = self.model.filter_q_seen(q, |x, v| last = Some((*x, v)));
-        self.last_peak = last;
+        self.s.last_peak = last;
         f
+    }
+
+    /// The budget of the resume allows the next filter call.
+    pub(super) fn may_call(&mut self) -> bool {
+        self.pace.go(self.s.calls)
     }
 
     /// `q` clamped ([`Ctx::clamp`]) and filtered becomes the best iterate when its tip is
     /// nearer the target.
     pub(super) fn offer(&mut self, q: &Q) {
-        let (fq, _) = self.filter(&self.ctx.clamp(*q));
-        let p = self.ctx.point(fq);
-        if p.err < self.best.err {
-            self.best = p;
+        let (fq, _) = self.filter(&self.s.ctx.clamp(*q));
+        let p = self.s.ctx.point(fq);
+        if p.err < self.s.best.err {
+            self.s.best = p;
         }
     }
 
@@ -120,7 +191,7 @@ impl Run<'_> {
         let hi = filter.limits().max_tension;
         // The largest tension at q and, when asked, its gradient in closed form where the
         // resolver has one.
-        let last = self.last_peak;
+        let last = self.s.last_peak;
         let ceiling = |x: &Q, grad: bool| match grad.then(|| resolver.peak_gradient(man, x, *min_tension)).flatten() {
             Some((top, g)) => (top, Some(g)),
             None => match last {
@@ -129,7 +200,7 @@ impl Run<'_> {
             },
         };
         let strains = |x: &Q, j: usize| strain_range(man, filter, coupled, x, j);
-        self.ctx.active_at(q, free_eps, keep, loose, reach, skip, hi, ceiling, strains)
+        self.s.ctx.active_at(q, free_eps, keep, loose, reach, skip, hi, ceiling, strains)
     }
 
     /// After a rejected trial that met the bounds `met`: the bounds active at `q` with
@@ -143,61 +214,68 @@ impl Run<'_> {
         active.lacks_any_of(&near).then_some(near)
     }
 
-    /// Levenberg-Marquardt from `self.best` with the strains fixed at the filter's of the
+    /// Levenberg-Marquardt from `self.s.best` with the strains fixed at the filter's of the
     /// default (phase A) or free (phase B), until the target is reached to `ctx.stop` with
     /// a step below `ctx.tol`, the iteration stalls (phase A) or cannot go on, or `limit`
-    /// filter calls have been made in all.
-    pub(super) fn phase(&mut self, free_eps: bool, limit: usize) {
-        let mut st = self.begin(free_eps, limit);
-        while self.calls < st.limit {
-            let at = self.best;
+    /// filter calls have been made in all (the phase's `st`, from [`Run::begin`]). True when
+    /// the phase has ended, false when the resume's budget stopped it before a trial (the
+    /// next resume goes on from `st` and `self.s.best` as if it had not stopped).
+    pub(super) fn phase(&mut self, st: &mut Search) -> bool {
+        let free_eps = st.free_eps;
+        while self.s.calls < st.limit {
+            let at = self.s.best;
             // Newton once Gauss-Newton is seen to crawl with the tip far from the target (a
             // large residual: the target is likely out of reach, and the residual's
             // curvature, which Gauss-Newton leaves out, matters), or finds no step at all.
-            let far = at.err > 100.0 * self.ctx.tol;
+            let far = at.err > 100.0 * self.s.ctx.tol;
             let newton = st.newton && far;
-            let quad = linearise(&self.ctx, &mut st.lin, &at, newton, free_eps);
-            let (dq, len, gain, used) = self.ctx.step_within(&at, quad, free_eps, &st.active, st.rho, st.radius);
-            match st.settle(&self.ctx, &at, len, gain, newton, far) {
-                Next::Stop => return,
+            let quad = linearise(&self.s.ctx, &mut st.lin, &at, newton, free_eps);
+            let (dq, len, gain, used) = self.s.ctx.step_within(&at, quad, free_eps, &st.active, st.rho, st.radius);
+            match st.settle(&self.s.ctx, &at, len, gain, newton, far) {
+                Next::Stop => return true,
                 Next::Again => continue,
                 Next::Trial => {}
             }
-            let (p, kept, met) = self.trial(&st, &at, &dq, &used);
+            // The step is taken again, the same, at the next resume.
+            if !self.may_call() {
+                return false;
+            }
+            let (p, kept, met) = self.trial(st, &at, &dq, &used);
             // Two calls that took the error down by less than a tenth: a stall (below).
             let before = st.history[0];
             st.history = [st.history[1], at.err];
-            let stop = if p.err < at.err || (p.err <= self.ctx.stop && at.err <= self.ctx.stop) {
-                self.accept(&mut st, &at, p, &kept, &met, len, far)
+            let stop = if p.err < at.err || (p.err <= self.s.ctx.stop && at.err <= self.s.ctx.stop) {
+                self.accept(st, &at, p, &kept, &met, len, far)
             } else {
-                self.refuse(&mut st, &at, &met, len)
+                self.refuse(st, &at, &met, len)
             };
             if stop {
-                return;
+                return true;
             }
             // Phase A hands a stall to phase B; phase B goes on to the cap.
-            if !free_eps && self.best.err > 0.9 * before && self.best.err > self.ctx.stop {
-                return;
+            if !free_eps && self.s.best.err > 0.9 * before && self.s.best.err > self.s.ctx.stop {
+                return true;
             }
         }
+        true
     }
 
-    /// A phase's start from `self.best`: the trust region and the bounds active there.
-    fn begin(&mut self, free_eps: bool, limit: usize) -> Search {
-        let limit = limit.min(self.max_calls);
-        let m = self.ctx.m();
-        let length = self.ctx.chain.length(&self.best.q).max(1e-9);
+    /// A phase's start from `self.s.best`: the trust region and the bounds active there.
+    pub(super) fn begin(&mut self, free_eps: bool, limit: usize) -> Search {
+        let limit = limit.min(self.s.max_calls);
+        let m = self.s.ctx.m();
+        let length = self.s.ctx.chain.length(&self.s.best.q).max(1e-9);
         // The metric makes a unit step move the tip about a metre, so a first step longer
         // than a few times the error is suspect: the trust radius starts at 4 errors.
-        let (rho, radius) = (1e-6, (4.0 * self.best.err).min(0.5 * length).max(self.ctx.tol));
-        let start = self.best.q;
+        let (rho, radius) = (1e-6, (4.0 * self.s.best.err).min(0.5 * length).max(self.s.ctx.tol));
+        let start = self.s.best.q;
         let mut every = Ids::NONE;
         every.add(CEILING);
-        for j in 0..self.ctx.chain.k {
+        for j in 0..self.s.ctx.chain.k {
             every.add(1 + j);
             every.add(1 + S_MAX + j);
         }
-        let active = self.active_within(&start, free_eps, &every, f64::INFINITY, self.ctx.tol, &Ids::NONE);
+        let active = self.active_within(&start, free_eps, &every, f64::INFINITY, self.s.ctx.tol, &Ids::NONE);
         Search {
             free_eps,
             limit,
@@ -225,9 +303,9 @@ impl Run<'_> {
             trial.v[r] += dq[r];
         }
         if !st.free_eps {
-            trial = self.ctx.with_default_eps(trial);
+            trial = self.s.ctx.with_default_eps(trial);
         }
-        let (q, _) = self.filter(&self.ctx.clamp(trial));
+        let (q, _) = self.filter(&self.s.ctx.clamp(trial));
         // The bounds this step was cut by (their ids).
         let mut kept = Ids::NONE;
         for (i, used) in used.iter().enumerate().take(st.active.n) {
@@ -236,7 +314,7 @@ impl Run<'_> {
             }
         }
         let met = self.active_at(&q, st.free_eps, &kept);
-        let p = self.ctx.point(q);
+        let p = self.s.ctx.point(q);
         (p, kept, met)
     }
 
@@ -259,8 +337,8 @@ impl Run<'_> {
         st.newton |= far && p.err > 0.8 * at.err;
         // Settled out of reach: a step under the tolerance that gained under 1e-2 of
         // it (0.1 um), the nearest tip found to that.
-        let settled = p.err > self.ctx.tol && len <= self.ctx.tol && at.err - p.err <= 1e-2 * self.ctx.tol;
-        self.best = p;
+        let settled = p.err > self.s.ctx.tol && len <= self.s.ctx.tol && at.err - p.err <= 1e-2 * self.s.ctx.tol;
+        self.s.best = p;
         st.active = *met;
         st.far_refusals = 0;
         st.prior = None;
@@ -278,7 +356,7 @@ impl Run<'_> {
             }
         }
         if rest.n > 0 {
-            let more = self.active_within(&p.q, free_eps, &rest, f64::INFINITY, self.ctx.tol, &st.active.ids());
+            let more = self.active_within(&p.q, free_eps, &rest, f64::INFINITY, self.s.ctx.tol, &st.active.ids());
             st.active.merge(&more, m);
         }
         st.rho = (st.rho * 0.1).max(1e-12);
@@ -331,7 +409,7 @@ impl Run<'_> {
             all.merge(&self.active_within(&at.q, st.free_eps, &keep, f64::INFINITY, reach, &st.active.ids()), m);
             all.add_other_pieces(met, m);
             let again = st.tried.as_ref().is_some_and(|(q, t)| *q == at.q && t.same(&all.ids()));
-            widened = (st.active.lacks_any_of(&all) && (!again || len <= self.ctx.tol)).then_some(all);
+            widened = (st.active.lacks_any_of(&all) && (!again || len <= self.s.ctx.tol)).then_some(all);
         }
         match widened {
             Some(all) => {
