@@ -26,6 +26,7 @@ pub mod control;
 pub mod lab;
 pub mod model;
 pub mod record;
+pub mod ros2;
 pub mod server;
 pub mod sim;
 pub mod sync;

@@ -334,6 +334,10 @@ pub(super) enum BenchCmd {
         /// With --record: replace FILE if it exists.
         #[arg(long, requires = "record")]
         overwrite: bool,
+        /// Run the ROS 2 node beside the loop (the configuration's [ros2], on) and report
+        /// what it cost. DDS discovers by multicast on the machine's network.
+        #[arg(long)]
+        ros2: bool,
     },
 }
 

@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 use super::error::CliError;
 use crate::control::{Command, Controller, StartOptions};
 use crate::sim::virtual_rig;
-use crate::wire::{LoopReport, PercentilesJson, RecordingCost};
+use crate::wire::{LoopReport, PercentilesJson, RecordingCost, Ros2Cost};
 use std::path::Path;
 
 /// A design to time, by name.
@@ -266,6 +266,7 @@ pub fn bench_loop(
     cfg: &Config,
     seconds: f64,
     record: Option<(&Path, crate::record::Create)>,
+    ros2: bool,
 ) -> Result<LoopReport, CliError> {
     let (bus, mut rig) = virtual_rig(cfg, None).map_err(|e| CliError::failed("cannot build the virtual rig", e))?;
     let (r, tap) = crate::record::Recorder::detached(cfg);
@@ -285,6 +286,20 @@ pub fn bench_loop(
     if let Some(r) = &recorder {
         r.set_epoch(ctl.epoch_ns());
     }
+    let ctl = std::sync::Arc::new(ctl);
+    let node = match ros2 {
+        true => {
+            let mut c = cfg.clone();
+            c.ros2.enabled = true;
+            let port = std::sync::Arc::new(BenchPort(ctl.clone()));
+            let state = crate::server::AppState::new(c, port, crate::server::Token::generate());
+            let node =
+                crate::ros2::start(state.clone()).map_err(|e| CliError::failed("cannot start the ROS 2 node", e))?;
+            Some((node, state))
+        }
+        false => None,
+    };
+    let cpu0 = process_cpu_s();
     let t0 = Instant::now();
     let mut seq = 0;
     while t0.elapsed().as_secs_f64() < seconds {
@@ -295,6 +310,17 @@ pub fn bench_loop(
         std::thread::sleep(Duration::from_millis(20));
     }
     let faults = ctl.telemetry().faults.as_slice().len() as u64;
+    let ros2 = node.map(|(node, state)| {
+        let cpu = thread_cpu_s("ros2-node") + thread_cpu_s("ros2-spin");
+        let wall = t0.elapsed().as_secs_f64();
+        drop(node);
+        Ros2Cost {
+            rate_hz: cfg.ros2.rate_hz.min(cfg.controller.rate_hz),
+            node_cpu_percent: round1(100.0 * cpu / wall.max(1e-9)),
+            dropped: state.counters().ros2_dropped.load(std::sync::atomic::Ordering::Relaxed),
+        }
+    });
+    let process_cpu_percent = round1(100.0 * (process_cpu_s() - cpu0) / t0.elapsed().as_secs_f64().max(1e-9));
     let recording = recorder.map(|r| {
         // The writer thread's CPU before it exits, over the run's wall time.
         let cpu = thread_cpu_s("recorder");
@@ -309,6 +335,7 @@ pub fn bench_loop(
             writer_cpu_percent: round1(100.0 * cpu / wall.max(1e-9)),
         }
     });
+    let ctl = std::sync::Arc::into_inner(ctl).expect("the ROS 2 node has let the controller go");
     let s = ctl.finish();
     Ok(LoopReport {
         rate_hz: s.rate_hz,
@@ -328,5 +355,52 @@ pub fn bench_loop(
         frames_received: s.frames_received,
         faults,
         recording,
+        process_cpu_percent,
+        ros2,
     })
+}
+
+/// CPU time [s] of this whole process (Linux `/proc/self/stat`).
+fn process_cpu_s() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let Some(close) = stat.rfind(')') else { return 0.0 };
+    let f: Vec<&str> = stat[close + 2..].split(' ').collect();
+    let t = |i: usize| f.get(i).and_then(|x| x.parse::<f64>().ok()).unwrap_or(0.0);
+    (t(11) + t(12)) / 100.0
+}
+
+/// The controller of a `bench loop` as the ROS 2 node reads it (telemetry, metrics); it
+/// takes no command (the bench commands the controller itself).
+struct BenchPort(std::sync::Arc<Controller>);
+
+impl crate::server::ControlPort for BenchPort {
+    fn command(&self, _: crate::wire::Command) {}
+    fn stop(&self) {}
+    fn reset(&self) {}
+    fn telemetry_json(&self) -> Value {
+        self.0.telemetry().to_json(&[])
+    }
+    fn state(&self) -> &'static str {
+        self.0.telemetry().state.name()
+    }
+    fn swap_config(&self, _: Config) -> Result<(), crate::server::SwapError> {
+        Err(crate::server::SwapError::Conflict("a bench takes no configuration".into()))
+    }
+    fn metrics(&self) -> crate::server::LoopMetrics {
+        let s = self.0.loop_stats();
+        crate::server::LoopMetrics {
+            rate_hz: s.rate_hz,
+            jitter_p50_us: s.jitter.p50,
+            jitter_p99_us: s.jitter.p99,
+            jitter_max_us: s.jitter.max,
+            overruns: s.overruns,
+            cycles: s.cycles,
+            frames_sent: s.frames_sent,
+            frames_received: s.frames_received,
+            ..Default::default()
+        }
+    }
+    fn snapshot(&self) -> Option<(crate::control::Telemetry, u64)> {
+        Some((self.0.telemetry(), self.0.epoch_ns()))
+    }
 }

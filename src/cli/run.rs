@@ -73,13 +73,13 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
                 say(&crate::config::reference::markdown())
             }
         }
-        Some(Cmd::Bench { what: Some(BenchCmd::Loop { seconds, record, overwrite }), .. }) => {
+        Some(Cmd::Bench { what: Some(BenchCmd::Loop { seconds, record, overwrite, ros2 }), .. }) => {
             let cfg = load(config.as_deref())?;
             if !(seconds.is_finite() && seconds > 0.0) {
                 return Err(CliError::Usage("--seconds must be a positive number".into()));
             }
             let record = record.as_deref().map(|p| (p, record_create(overwrite)));
-            let report = bench::bench_loop(&cfg, seconds, record)?;
+            let report = bench::bench_loop(&cfg, seconds, record, ros2)?;
             say(&(serde_json::to_string_pretty(&report).expect("a report serialises") + "\n"))?;
             Ok(())
         }

@@ -98,6 +98,14 @@ pub fn serve(config: Option<&Path>, args: ServeArgs) -> Result<(), CliError> {
     first_cycle(&ctl);
     let port = Arc::new(LiveControl::with_recorder(ctl, &cfg, Some(recorder)));
     let state = AppState::with_options(cfg.clone(), port.clone(), token, options);
+    // The ROS 2 node, when configured: DDS is set up before the console opens, so a
+    // failure stops the start here.
+    let ros2 = match cfg.ros2.enabled {
+        true => {
+            Some(crate::ros2::start(state.clone()).map_err(|e| CliError::failed("cannot start the ROS 2 node", e))?)
+        }
+        false => None,
+    };
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -119,6 +127,7 @@ pub fn serve(config: Option<&Path>, args: ServeArgs) -> Result<(), CliError> {
         };
         server::serve(listener, state, shutdown).await.map_err(|e| CliError::failed("server failed", e))
     })?;
+    drop(ros2);
     port.shutdown();
     schedule_stop.store(true, Ordering::Release);
     if let Some(t) = schedule {

@@ -51,6 +51,10 @@ pub const RESTART_ONLY: &[&str] = &[
     "drive.homing_timeout_ms",
     "drive.eds",
     "controller.rate_hz",
+    "ros2.enabled",
+    "ros2.domain_id",
+    "ros2.namespace",
+    "ros2.commands",
     "can.backend",
     "can.interface",
     "can.interfaces",
@@ -719,6 +723,9 @@ pub mod server {
 /// `[simulation]`: the simulated plant's non-idealities (virtual bus only; restart to change).
 pub mod simulation;
 
+/// `[ros2]`: the server as a ROS 2 node (off by default).
+pub mod ros2;
+
 /// Every key, in the order of the document.
 pub const KEYS: &[Key] = &[
     manipulator::BENDING_STIFFNESS,
@@ -810,6 +817,11 @@ pub const KEYS: &[Key] = &[
     simulation::SENSOR_NOISE_KAPPA,
     simulation::SENSOR_NOISE_EPS,
     simulation::SEED,
+    ros2::ENABLED,
+    ros2::DOMAIN_ID,
+    ros2::NAMESPACE,
+    ros2::RATE_HZ,
+    ros2::COMMANDS,
 ];
 
 #[cfg(test)]
@@ -878,7 +890,7 @@ mod tests {
             let t = l.trim_end();
             t.starts_with('[')
                 && t.ends_with(']')
-                && t[1..t.len() - 1].chars().all(|c| c.is_ascii_lowercase() || c == '_')
+                && t[1..t.len() - 1].chars().all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_')
         };
         crate::config::DEFAULT_TOML
             .lines()

@@ -30,5 +30,5 @@ pub use keys::{MAX_SECTIONS, MAX_TENDONS};
 pub use load::DEFAULT_TOML;
 pub use schema::{
     AxialStrain, CanBackend, CanConfig, Config, ControllerConfig, DriveConfig, FeedbackMode, Homing, ManipulatorConfig,
-    Position, ResolverKind, SectionConfig, ServerConfig, SimulationConfig, TendonConfig,
+    Position, ResolverKind, Ros2Config, SectionConfig, ServerConfig, SimulationConfig, TendonConfig,
 };

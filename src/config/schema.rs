@@ -22,6 +22,40 @@ pub struct Config {
     /// The simulated plant's non-idealities (virtual bus only); off by default.
     #[serde(default)]
     pub simulation: SimulationConfig,
+    /// The server as a ROS 2 node; off by default.
+    #[serde(default)]
+    pub ros2: Ros2Config,
+}
+
+/// `[ros2]`: the server as the ROS 2 node `tendon_teleop` (topics under `namespace`, CRTK's
+/// names). Every key is optional; off by default.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Ros2Config {
+    /// Run the node.
+    pub enabled: bool,
+    /// The DDS domain (`ROS_DOMAIN_ID`), 0 to 232.
+    pub domain_id: u16,
+    /// The absolute namespace of the node's topics, like `/catheter`.
+    pub namespace: String,
+    /// Publishing rate \[Hz\], at most `controller.rate_hz`.
+    pub rate_hz: u32,
+    /// Accept the command topics while the console has handed the lease to ROS 2.
+    pub commands: bool,
+}
+
+impl Default for Ros2Config {
+    /// Every key's default from the table of keys: off.
+    fn default() -> Self {
+        use keys::ros2 as r;
+        Ros2Config {
+            enabled: r::ENABLED.default_bool(),
+            domain_id: r::DOMAIN_ID.default_i64() as u16,
+            namespace: r::NAMESPACE.default_str().to_string(),
+            rate_hz: r::RATE_HZ.default_i64() as u32,
+            commands: r::COMMANDS.default_bool(),
+        }
+    }
 }
 
 /// `[simulation]`: what makes the simulated catheter differ from the model that drives it

@@ -11,13 +11,13 @@
 
 use super::error::issue;
 use super::keys::{
-    Key, MAX_SECTIONS, MAX_TENDONS, can as can_keys, controller as ck, drive as dk, manipulator as mk, section as sk,
-    server as svk, simulation as simk, tendon as tk,
+    Key, MAX_SECTIONS, MAX_TENDONS, can as can_keys, controller as ck, drive as dk, manipulator as mk, ros2 as rk,
+    section as sk, server as svk, simulation as simk, tendon as tk,
 };
 use super::reference::bound;
 use super::{
     AxialStrain, Config, ConfigError, ConfigIssue, ControllerConfig, DriveConfig, ManipulatorConfig, Position,
-    ResolverKind, ServerConfig, SimulationConfig, TendonConfig,
+    ResolverKind, Ros2Config, ServerConfig, SimulationConfig, TendonConfig,
 };
 use crate::can::{MAX_BUSES, timing};
 use crate::model::rank;
@@ -41,6 +41,7 @@ impl Config {
         bus(&mut out, self);
         server(&mut out, &self.server, self.controller.rate_hz);
         simulation(&mut out, &self.simulation);
+        ros2(&mut out, &self.ros2, self.controller.rate_hz);
         if out.is_empty() { Ok(()) } else { Err(ConfigError::Invalid(out)) }
     }
 }
@@ -673,6 +674,40 @@ fn within_int(out: &mut Vec<ConfigIssue>, path: &str, v: i64, key: &Key) {
     if !(lo..=hi).contains(&v) {
         out.push(issue(path, format!("must be in [{lo}, {hi}] {}, got {v}", key.unit)));
     }
+}
+
+/// `[ros2]`: the domain, the namespace (an absolute ROS name: `/` then names of letters,
+/// digits and `_`, each not starting with a digit, joined by single `/`), and a publishing
+/// rate no faster than the loop.
+fn ros2(out: &mut Vec<ConfigIssue>, r: &Ros2Config, rate_hz: u32) {
+    whole(out, &rk::DOMAIN_ID, r.domain_id.into());
+    if let Err(why) = namespace(&r.namespace) {
+        let shown: String = r.namespace.chars().take(64).collect();
+        out.push(issue(rk::NAMESPACE.path, format!("{why}, got {shown:?}")));
+    }
+    let key = &rk::RATE_HZ;
+    let (lo, hi) = key.int_range();
+    if !(lo..=hi).contains(&i64::from(r.rate_hz)) || r.rate_hz > rate_hz.max(1) {
+        out.push(issue(
+            key.path,
+            format!("must be in [{lo}, {hi}] {} and at most controller.rate_hz, got {}", key.unit, r.rate_hz),
+        ));
+    }
+}
+
+/// Why `ns` is not an absolute ROS namespace of at most [`rk::NAMESPACE_BYTES`] bytes.
+pub fn namespace(ns: &str) -> Result<(), &'static str> {
+    const SHAPE: &str = "must be an absolute ROS namespace like /catheter or /lab/catheter_2";
+    if ns.len() > rk::NAMESPACE_BYTES {
+        return Err("must be at most 128 bytes");
+    }
+    let Some(rest) = ns.strip_prefix('/') else { return Err(SHAPE) };
+    let token_ok = |t: &str| {
+        t.chars().next().is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
+            && t.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
+            && !t.contains("__")
+    };
+    if rest.is_empty() || !rest.split('/').all(token_ok) { Err(SHAPE) } else { Ok(()) }
 }
 
 /// [`within`] at `key`'s own path.

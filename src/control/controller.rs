@@ -52,12 +52,17 @@ impl Controller {
         if let Some(t) = tap {
             let _ = link.tap.put_if_empty(t);
         }
-        let epoch_ns =
-            std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64);
+        let wall_ns =
+            || std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64);
+        // The wall clock at the cycle clock's zero, read by the thread itself: its real-time
+        // set-up (locking memory) takes milliseconds after the spawn.
+        let (epoch_tx, epoch_rx) = std::sync::mpsc::sync_channel(1);
+        let spawned_ns = wall_ns();
         let thread = std::thread::Builder::new()
             .name("control-rt".into())
-            .spawn(move || run(core, plant))
+            .spawn(move || run(core, plant, epoch_tx))
             .map_err(|e| ControlError::Thread(e.to_string()))?;
+        let epoch_ns = epoch_rx.recv_timeout(std::time::Duration::from_secs(5)).unwrap_or(spawned_ns);
         Ok(Controller { link, thread: Some(thread), config: Mutex::new(cfg.clone()), epoch_ns })
     }
 
@@ -187,10 +192,14 @@ impl Drop for Controller {
 
 /// The real-time thread: run `core` on absolute deadlines until shutdown finishes, the
 /// `plant` (if any) stepped after each cycle with the same clock; returns the final stats.
-fn run(mut core: ControlCore, mut plant: Option<PlantStep>) -> LoopStats {
+/// The wall clock at the cycle clock's zero goes to `epoch` once.
+fn run(mut core: ControlCore, mut plant: Option<PlantStep>, epoch: std::sync::mpsc::SyncSender<u64>) -> LoopStats {
     use realtime::{monotonic_ns, wait_for};
     core.granted(realtime::setup_realtime_thread());
     let t0 = monotonic_ns();
+    let _ = epoch.try_send(
+        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64),
+    );
     let mut deadline = t0 + core.params().period_ns;
     loop {
         let margin = core.params().spin_margin_ns;

@@ -206,6 +206,7 @@ impl Telemetry {
             tip_clipped: self.tip_clipped,
             ik_calls: self.ik_calls,
             ik_solving: self.ik_solving,
+            lease: None,
             recording: None,
         }
     }

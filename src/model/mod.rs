@@ -30,7 +30,8 @@ pub use measured::{Measured, SensorSample};
 pub use pipeline::{Model, Solution};
 pub use resolve::{ResolveError, Resolved, Resolver};
 pub use tip::{
-    IkBudget, IkOptions, IkResult, IkSolve, ik, ik_metric, ik_with, tip, tip_frame, tip_jacobian, workspace,
+    IkBudget, IkOptions, IkResult, IkSolve, backbone, ik, ik_metric, ik_with, section_frames, tip, tip_frame,
+    tip_jacobian, workspace,
 };
 
 /// Largest number of sections k.

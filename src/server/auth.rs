@@ -211,8 +211,33 @@ impl Backoff {
     }
 }
 
+/// The lease holder's id while ROS 2 holds it (connection ids count up from 1).
+pub const ROS2_HOLDER: u64 = u64::MAX;
+
+/// Who holds the operator lease: telemetry's `lease`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Holder {
+    /// Nobody: commands move nothing.
+    Nobody,
+    /// An operator on the WebSocket.
+    Console,
+    /// The ROS 2 node's command topics.
+    Ros2,
+}
+
+impl Holder {
+    /// `null`, `"console"` or `"ros2"`.
+    pub fn name(self) -> Option<&'static str> {
+        match self {
+            Holder::Nobody => None,
+            Holder::Console => Some("console"),
+            Holder::Ros2 => Some("ros2"),
+        }
+    }
+}
+
 /// The holder of the operator lease: a connection id and how to tell it that it lost the lease.
-struct Holder {
+struct HeldBy {
     conn: u64,
     lost: Arc<Notify>,
 }
@@ -231,11 +256,11 @@ pub enum Acquire {
 /// One operator at a time.
 #[derive(Default)]
 pub struct Lease {
-    holder: Mutex<Option<Holder>>,
+    holder: Mutex<Option<HeldBy>>,
 }
 
 impl Lease {
-    fn lock(&self) -> std::sync::MutexGuard<'_, Option<Holder>> {
+    fn lock(&self) -> std::sync::MutexGuard<'_, Option<HeldBy>> {
         self.holder.lock().unwrap_or_else(|e| e.into_inner())
     }
 
@@ -247,11 +272,11 @@ impl Lease {
             Some(_) if !take_over => Acquire::Held,
             Some(h) => {
                 h.lost.notify_one();
-                *g = Some(Holder { conn, lost: lost.clone() });
+                *g = Some(HeldBy { conn, lost: lost.clone() });
                 Acquire::TookOver
             }
             None => {
-                *g = Some(Holder { conn, lost: lost.clone() });
+                *g = Some(HeldBy { conn, lost: lost.clone() });
                 Acquire::Granted
             }
         }
@@ -275,6 +300,27 @@ impl Lease {
             true
         } else {
             false
+        }
+    }
+
+    /// Pass the lease from `from` to `to` (notified as `lost` if it is later taken over);
+    /// false, and nothing changes, when `from` does not hold it.
+    pub fn hand_over(&self, from: u64, to: u64, lost: Arc<Notify>) -> bool {
+        let mut g = self.lock();
+        if g.as_ref().is_some_and(|h| h.conn == from) {
+            *g = Some(HeldBy { conn: to, lost });
+            true
+        } else {
+            false
+        }
+    }
+
+    /// Who holds the lease: nobody, a console's connection or ROS 2.
+    pub fn holder_kind(&self) -> Holder {
+        match self.holder() {
+            None => Holder::Nobody,
+            Some(ROS2_HOLDER) => Holder::Ros2,
+            Some(_) => Holder::Console,
         }
     }
 

@@ -99,6 +99,12 @@ pub trait ControlPort: Send + Sync + 'static {
     fn drives_json(&self) -> Value {
         serde_json::json!({ "drives": [] })
     }
+    /// The latest telemetry snapshot and the wall clock at its cycle clock's zero \[ns since
+    /// the Unix epoch\], for a controller that has them (the real one): what the ROS 2
+    /// node publishes.
+    fn snapshot(&self) -> Option<(crate::control::Telemetry, u64)> {
+        None
+    }
     /// The recorder, for a controller that can record (the real one).
     fn recorder(&self) -> Option<&crate::record::Recorder> {
         None

@@ -213,6 +213,7 @@ impl ControlPort for FakeControl {
             tip_clipped: 0,
             ik_calls: 0,
             ik_solving: false,
+            lease: None,
             recording: None,
         };
         serde_json::to_value(msg).expect("telemetry serialises")

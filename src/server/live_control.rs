@@ -137,6 +137,10 @@ impl ControlPort for LiveControl {
         .unwrap_or_else(|| self.last.lock().unwrap_or_else(|e| e.into_inner()).to_json(&names))
     }
 
+    fn snapshot(&self) -> Option<(Telemetry, u64)> {
+        self.with(|c| (c.telemetry(), c.epoch_ns()))
+    }
+
     fn drives_json(&self) -> Value {
         use crate::control::bringup::Outcome;
         let names = self.names.lock().unwrap_or_else(|e| e.into_inner()).clone();

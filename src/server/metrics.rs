@@ -26,6 +26,16 @@ pub struct Counters {
     pub ws_tip_deltas_clipped: AtomicU64,
     /// `stop`s honoured from a connection without the lease, on the operator token.
     pub ws_token_stops: AtomicU64,
+    /// ROS 2 commands passed to the controller (while ROS 2 held the lease).
+    pub ros2_commands: AtomicU64,
+    /// ROS 2 commands refused: malformed or out of bounds, or after a token stop not yet
+    /// acknowledged (nothing moved).
+    pub ros2_rejected: AtomicU64,
+    /// ROS 2 commands that arrived while ROS 2 did not hold the lease (ignored).
+    pub ros2_ignored: AtomicU64,
+    /// ROS 2 messages not sent because a reliable reader's window was full (the publisher
+    /// never waits).
+    pub ros2_dropped: AtomicU64,
     /// HTTP requests served (the WebSocket upgrades included).
     pub http_requests: AtomicU64,
     /// Failed operator authentications (wrong token, WebSocket or Bearer).
@@ -97,6 +107,14 @@ pub fn render(c: &Counters, m: &LoopMetrics) -> String {
         "Stops honoured on the token from non-operators.",
         ld(&c.ws_token_stops),
     );
+    let ros = ld(&c.ros2_commands);
+    line(&mut s, "ros2_commands_total", "counter", "ROS 2 commands passed to the controller.", ros);
+    let ros = ld(&c.ros2_rejected);
+    line(&mut s, "ros2_rejected_total", "counter", "ROS 2 commands refused (nothing moved).", ros);
+    let ros = ld(&c.ros2_ignored);
+    line(&mut s, "ros2_ignored_total", "counter", "ROS 2 commands ignored: the lease was not ROS 2's.", ros);
+    let ros = ld(&c.ros2_dropped);
+    line(&mut s, "ros2_dropped_total", "counter", "ROS 2 messages dropped on a full reader window.", ros);
     line(&mut s, "http_requests_total", "counter", "HTTP requests served.", ld(&c.http_requests));
     line(&mut s, "auth_failures_total", "counter", "Failed operator authentications.", ld(&c.auth_failures));
     let backed = ld(&c.auth_backed_off);
@@ -192,11 +210,17 @@ impl Default for Logs {
     }
 }
 
-/// The log filter for `RUST_LOG` (default `info`) with the WebSocket library's frame and
+/// The log filter for `RUST_LOG` (default `info`, the DDS stack at `warn`) with the WebSocket library's frame and
 /// message traces cut off at any level: they print every frame's payload, tokens included.
 pub fn log_filter() -> impl tracing_subscriber::layer::Filter<tracing_subscriber::Registry> + Send + Sync + 'static {
     use tracing_subscriber::filter::{EnvFilter, FilterExt, LevelFilter, Targets};
-    let env = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    // The DDS stack's info lines (every topic made, every socket closed) and its warning
+    // that ROS_DISTRO is unset (it need not be) are not the operator's business.
+    let env = EnvFilter::try_from_default_env().unwrap_or_else(|_| {
+        EnvFilter::new(
+            "info,rustdds=warn,rustdds::network::udp_sender=error,ros2_client=warn,ros2_client::distributions=error",
+        )
+    });
     let quiet = Targets::new()
         .with_default(LevelFilter::TRACE)
         .with_target("tungstenite", LevelFilter::DEBUG)

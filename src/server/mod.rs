@@ -30,7 +30,8 @@
 //!   `/metrics`, the rate limit on log lines and the log filter;
 //! - `options`: [`ServerOptions`], [`bind_to`], [`fit_file_limit`];
 //! - `state`: [`AppState`], shared by every handler and connection, and the telemetry
-//!   broadcaster;
+//!   broadcaster; `handover`: the lease handed to ROS 2, and the ROS 2 node's way in
+//!   ([`AppState::ros2_command`]);
 //! - `error`: `ApiError`, the one way an HTTP error is answered;
 //! - `guard`: the Host/Origin checks, the Bearer back-off and the security headers on
 //!   every request; `accept`: the accept loop (header and request timeouts);
@@ -48,6 +49,7 @@ mod error;
 #[cfg(any(test, feature = "test-util"))]
 mod fake_control;
 mod guard;
+pub mod handover;
 pub mod live_control;
 pub mod metrics;
 pub mod openapi;

@@ -9,12 +9,12 @@
 use crate::config::ConfigIssue;
 use crate::record::RecordingStatus;
 use crate::wire::schema::{
-    AuthRequest, ClutchMessage, CommandMessage, DropSensorMessage, RecordingRequest, ResetMessage, SensorMessage,
-    SolveRequest, StopMessage,
+    AuthRequest, ClutchMessage, CommandMessage, DropSensorMessage, HandoverRequest, RecordingRequest, ResetMessage,
+    SensorMessage, SolveRequest, StopMessage,
 };
 use crate::wire::{
-    AuthReply, ConfigKeys, ConfigSaved, Drives, ErrorBody, ErrorMsg, FaultJson, Feasibility, Hello, LeaseLost,
-    SolveOutput, Stopped, TelemetryJson, Workspace,
+    AuthReply, ConfigKeys, ConfigSaved, Drives, ErrorBody, ErrorMsg, FaultJson, Feasibility, HandoverReply, Hello,
+    LeaseLost, SolveOutput, Stopped, TelemetryJson, Workspace,
 };
 use schemars::generate::SchemaSettings;
 use schemars::{JsonSchema, Schema, SchemaGenerator};
@@ -60,6 +60,7 @@ const CATALOG: &[Entry] = &[
     Entry { file: "reset.json", make: |g| g.subschema_for::<ResetMessage>() },
     Entry { file: "clutch.json", make: |g| g.subschema_for::<ClutchMessage>() },
     Entry { file: "drop_sensor.json", make: |g| g.subschema_for::<DropSensorMessage>() },
+    Entry { file: "handover.json", make: handover },
     Entry { file: "sensor.json", make: |g| g.subschema_for::<SensorMessage>() },
     Entry { file: "telemetry.json", make: |g| g.subschema_for::<Telemetry>() },
     Entry { file: "error.json", make: |g| g.subschema_for::<ErrorMsg<'static>>() },
@@ -85,6 +86,17 @@ fn auth(g: &mut SchemaGenerator) -> Schema {
     schemars::json_schema!({
         "title": "auth",
         "description": "client -> server: the request (a token); server -> client: the reply (ok, role).",
+        "oneOf": [request, reply],
+    })
+}
+
+/// `handover` goes both ways too: the operator's request, the server's reply.
+fn handover(g: &mut SchemaGenerator) -> Schema {
+    let request = g.subschema_for::<HandoverRequest>();
+    let reply = g.subschema_for::<HandoverReply>();
+    schemars::json_schema!({
+        "title": "handover",
+        "description": "client -> server: the operator passes the lease to ROS 2; server -> client: the reply.",
         "oneOf": [request, reply],
     })
 }

@@ -36,6 +36,9 @@ pub(super) struct Shared {
     /// The lease holder's connection a token stop halted (0: none): its commands are
     /// refused (`stopped`) until it acknowledges with its own `stop`.
     pub(super) token_stopped: AtomicU64,
+    /// A stop (the operator's, a token's, a take-over's, the deadman's, ROS 2's `pause`)
+    /// holds the controller and no command has reached it since: CRTK's `PAUSED`.
+    pub(super) paused: AtomicBool,
     pub(super) put_lock: tokio::sync::Mutex<()>,
     /// Held by the blocking task that writes the configuration file, so that writes land in
     /// the order of the changes even when one outlasts its request.
@@ -58,12 +61,16 @@ pub(super) struct SensorSession {
 }
 
 impl AppState {
-    /// The latest telemetry object, with the tracker session's address in `sensor`.
+    /// The latest telemetry object, with the tracker session's address in `sensor` and
+    /// the lease's holder in `lease`.
     pub(super) fn telemetry_json(&self) -> serde_json::Value {
         let mut v = self.inner.control.telemetry_json();
         let addr = self.inner.sensor_session.lock().unwrap_or_else(|e| e.into_inner()).as_ref().map(|s| s.addr);
         if let (Some(a), Some(s)) = (addr, v.get_mut("sensor").and_then(|s| s.as_object_mut())) {
             s.insert("address".into(), serde_json::Value::String(a.to_string()));
+        }
+        if let Some(o) = v.as_object_mut() {
+            o.insert("lease".into(), self.lease_holder().name().into());
         }
         v
     }
@@ -93,6 +100,7 @@ impl AppState {
                 shutdown: watch::Sender::new(false),
                 next_conn: AtomicU64::new(1),
                 token_stopped: AtomicU64::new(0),
+                paused: AtomicBool::new(false),
                 put_lock: tokio::sync::Mutex::new(()),
                 file_lock: Arc::default(),
                 conns: Conns::new(options.max_connections, options.max_connections_per_address),
@@ -140,9 +148,31 @@ impl AppState {
         &self.inner.options
     }
 
+    /// Who holds the operator lease now.
+    pub fn lease_holder(&self) -> auth::Holder {
+        self.inner.lease.holder_kind()
+    }
+
+    /// Hold the controller (a stop): it stays paused until a command reaches it.
+    pub(super) fn hold(&self) {
+        self.inner.paused.store(true, Ordering::Release);
+        self.inner.control.stop();
+    }
+
+    /// Pass a checked command to the controller (it leaves a stop's pause).
+    pub(super) fn drive(&self, c: crate::wire::Command) {
+        self.inner.control.command(c);
+        self.inner.paused.store(false, Ordering::Release);
+    }
+
+    /// True when a stop holds the controller and no command has reached it since.
+    pub fn paused(&self) -> bool {
+        self.inner.paused.load(Ordering::Acquire)
+    }
+
     /// Hold the controller and close every WebSocket (code 1001).
     pub fn shut_down(&self) {
-        self.inner.control.stop();
+        self.hold();
         self.inner.shutdown.send_replace(true);
     }
 

@@ -64,7 +64,7 @@ pub struct ErrorMsg<'a> {
 }
 
 /// Every `code` an `error` message carries.
-pub const ERROR_CODES: [&str; 11] = [
+pub const ERROR_CODES: [&str; 12] = [
     "bad_request",
     "not_operator",
     "lease_held",
@@ -76,6 +76,7 @@ pub const ERROR_CODES: [&str; 11] = [
     "sensor_held",
     "no_sensor",
     "not_sensor",
+    "handover_refused",
 ];
 
 impl<'a> ErrorMsg<'a> {
@@ -107,6 +108,31 @@ impl LeaseLost {
         role: "observer",
         message: "another operator took over the lease; you are an observer now",
     };
+}
+
+/// `{"type": "handover", "ok": true, "to": "ros2", "role": "observer"}`: the answer to
+/// the operator's handover; the connection is an observer now, and ROS 2 holds the lease.
+#[derive(Clone, Copy, Serialize, JsonSchema)]
+#[schemars(title = "handover reply", extend("additionalProperties" = false))]
+pub struct HandoverReply {
+    /// Always `"handover"`.
+    #[serde(rename = "type")]
+    #[schemars(extend("const" = "handover"))]
+    pub kind: &'static str,
+    /// Always true (a refused handover is an `error`, `handover_refused`).
+    #[schemars(extend("const" = true))]
+    pub ok: bool,
+    /// Who holds the lease now: `"ros2"`.
+    #[schemars(extend("const" = "ros2"))]
+    pub to: &'static str,
+    /// This connection's role now: `"observer"`.
+    #[schemars(extend("const" = "observer"))]
+    pub role: &'static str,
+}
+
+impl HandoverReply {
+    /// The one answer to an accepted handover.
+    pub const TO_ROS2: HandoverReply = HandoverReply { kind: "handover", ok: true, to: "ros2", role: "observer" };
 }
 
 /// `{"type": "stopped", "by": "token"}`: the answer to a `stop` that carried the right
@@ -358,6 +384,24 @@ pub struct LoopReport {
     /// With `--record`: what the recording cost.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub recording: Option<RecordingCost>,
+    /// The whole process's CPU time over the run's wall time [% of one core].
+    pub process_cpu_percent: f64,
+    /// With `--ros2`: what the ROS 2 node cost.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ros2: Option<Ros2Cost>,
+}
+
+/// What the ROS 2 node cost a `bench loop` run.
+#[derive(Debug, Clone, Serialize)]
+pub struct Ros2Cost {
+    /// Its publishing rate \[Hz\].
+    pub rate_hz: u32,
+    /// The node's threads' CPU time (`ros2-node`, which builds and publishes, and
+    /// `ros2-spin`) over the run's wall time [% of one core]; DDS's own threads are in
+    /// `process_cpu_percent`.
+    pub node_cpu_percent: f64,
+    /// Messages not sent because a reliable reader's window was full.
+    pub dropped: u64,
 }
 
 /// What a recording cost a `bench loop` run.

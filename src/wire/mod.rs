@@ -23,8 +23,9 @@ pub use command::{
 pub use config_keys::{ConfigKeys, KeyJson};
 pub use messages::{
     AuthReply, ConfigSaved, DriveIdentity, DriveJson, Drives, ERROR_CODES, ErrorBody, ErrorMsg, Feasibility,
-    FeasibilityDirection, FeasibilityLimits, Hello, LeaseLost, LoopReport, Percentiles as PercentilesJson,
-    PlanarFeasibility, RecordingCost, SectionFeasibility, SectionsFeasibility, SpatialFeasibility, Stopped, Workspace,
+    FeasibilityDirection, FeasibilityLimits, HandoverReply, Hello, LeaseLost, LoopReport,
+    Percentiles as PercentilesJson, PlanarFeasibility, RecordingCost, Ros2Cost, SectionFeasibility,
+    SectionsFeasibility, SpatialFeasibility, Stopped, Workspace,
 };
 pub use output::{ForwardOutput, LineError, SolveLineError, SolveOutput, requested_resolver, solve_line, solve_object};
 pub use sensor::parse_sensor;

@@ -203,6 +203,19 @@ pub struct ClutchMessage {
     pub engaged: bool,
 }
 
+/// `{"type": "handover", "to": "ros2"}`: the operator passes the lease to the ROS 2
+/// node's command topics (with `ros2.enabled` and `ros2.commands`); the controller holds.
+#[derive(JsonSchema)]
+#[schemars(title = "handover request", extend("additionalProperties" = false))]
+pub struct HandoverRequest {
+    /// Always `"handover"`.
+    #[schemars(rename = "type", extend("const" = "handover"))]
+    pub kind: String,
+    /// Who takes the lease: always `"ros2"`.
+    #[schemars(extend("const" = "ros2"))]
+    pub to: String,
+}
+
 /// `{"type": "drop_sensor"}`: the operator closes the shape sensor's session.
 #[derive(JsonSchema)]
 #[schemars(title = "drop_sensor", extend("additionalProperties" = false))]

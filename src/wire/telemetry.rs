@@ -75,6 +75,12 @@ pub struct TelemetryJson<'a, F: Serialize> {
     /// (`controller.ik_budget_us`) stopped it and it goes on at the next cycle; `q` is its
     /// best feasible configuration so far.
     pub ik_solving: bool,
+    /// Who holds the operator lease: null (nobody), `"console"` (an operator on the
+    /// WebSocket) or `"ros2"` (the ROS 2 node's command topics). The server's telemetry
+    /// always has it; `play`'s lines and recordings do not.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    #[schemars(extend("enum" = ["console", "ros2", null]))]
+    pub lease: Option<Option<&'static str>>,
     /// The recording, when the controller can record (the server's; not `play`'s).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub recording: Option<RecordingBrief>,

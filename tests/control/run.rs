@@ -246,7 +246,7 @@ fn play_prints_telemetry_lines_and_logs_candump() {
 #[test]
 fn bench_loop_reports_its_figures() {
     let _one = common::real_time();
-    let j = serde_json::to_value(tendon_teleop::cli::bench::bench_loop(&fig11(), 0.3, None).unwrap()).unwrap();
+    let j = serde_json::to_value(tendon_teleop::cli::bench::bench_loop(&fig11(), 0.3, None, false).unwrap()).unwrap();
     assert_eq!(j["rate_hz"], 1000, "{j}");
     assert!(j["cycles"].as_u64().unwrap() > 50, "{j}");
     for k in ["p50", "p99", "p999", "max"] {

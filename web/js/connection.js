@@ -89,6 +89,10 @@ export function createConnection(on) {
       case "stopped":
         on.stopped(F.stopped.by(m));
         break;
+      case "handover":
+        // The lease went to ROS 2 (telemetry's lease says so too): this page observes now.
+        on.handedOver();
+        break;
       case "telemetry":
         on.telemetry(m);
         break;
@@ -107,6 +111,10 @@ export function createConnection(on) {
     /** Stop: the operator's own (no token), or anyone's with the token. */
     stop(token) {
       send(token ? { type: "stop", token } : { type: "stop" });
+    },
+    /** Hand the lease to the ROS 2 node's command topics (the controller holds). */
+    handover() {
+      send({ type: "handover", to: "ros2" });
     },
     /** Give up the lease: close the connection (the server holds; the page reconnects). */
     release() {

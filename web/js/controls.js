@@ -52,6 +52,7 @@ export function createControls(conn) {
     $("role").textContent = r;
     const op = r === "operator";
     for (const id of ["eps", "eps-auto", "reset", "release"]) $(id).disabled = !op;
+    $("handover").disabled = !op;
     kappaRange.disabled = !op;
     eps.disabled = !op || epsAuto.checked;
     pads.enable(op);
@@ -327,6 +328,12 @@ export function createControls(conn) {
     }
   });
   $("release").addEventListener("click", () => conn.release());
+  $("handover").addEventListener("click", () => {
+    if (confirm("Hand control to ROS 2? Its command topics will drive the catheter; take it back with Take over.")) {
+      noteAction("handover");
+      conn.handover();
+    }
+  });
   $("stop").addEventListener("click", stop);
   $("stop-ask").addEventListener("submit", (e) => {
     e.preventDefault();

@@ -181,14 +181,9 @@ export const auth = {
   role: field("auth", "role"),
 };
 
-export const stopped = {
-  /** How the stop was authorised ("token"). */
-  by: field("stopped", "by"),
-};
-
-export const leaseLost = {
-  message: field("lease_lost", "message"),
-};
+/** `by`: how the stop was authorised ("token"). */
+export const stopped = { by: field("stopped", "by") };
+export const leaseLost = { message: field("lease_lost", "message") };
 
 export const wsError = {
   code: field("error", "code"),
@@ -197,6 +192,7 @@ export const wsError = {
 
 export const telemetry = {
   state: field("telemetry", "state"),
+  lease: field("telemetry", "lease"),
   qDes: qField("telemetry", "q_des"),
   q: qField("telemetry", "q"),
   clipped: field("telemetry", "clipped"),
@@ -295,6 +291,8 @@ export const config = {
   maxCurvature: field("config", "controller.max_curvature"),
   maxTension: field("config", "controller.max_tension"),
   resolver: field("config", "controller.resolver"),
+  ros2Enabled: field("config", "ros2.enabled"),
+  ros2Commands: field("config", "ros2.commands"),
   /** A number, or "auto" = eps_min(max_curvature), eq. (36). */
   axialStrain: field("config", "controller.axial_strain"),
   /** The outer loop: "off" or "integral". */

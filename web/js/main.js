@@ -96,6 +96,7 @@ export function start() {
     granted: () => controls.granted(),
     refused: () => controls.refused(),
     leaseLost: (msg) => controls.leaseLost(msg),
+    handedOver: () => controls.role("observer"),
     stopped: () => controls.stopped(),
     serverError: (code, msg) => controls.serverError(code, msg),
     closed: () => controls.role("observer"),

@@ -63,6 +63,21 @@ export function renderNotices(now) {
   setText($("lease-text"), code ? m.text : "");
   $("take-over").hidden = code !== "lease_held";
 
+  // Who holds control, from the latest telemetry on a live connection; the handover to
+  // ROS 2 is offered only where the configuration accepts ROS 2 commands.
+  const holder = state.telemetry && state.conn === "open" ? F.telemetry.lease(state.telemetry) : undefined;
+  const mine = state.role === "operator";
+  setText($("lease-holder"), `control: ${holder === undefined ? "-" : holder === "ros2" ? "ROS 2" : holder === "console" ? (mine ? "this console" : "a console") : "nobody"}`);
+  $("lease-holder").dataset.lease = holder || "none";
+  const cfg = state.config;
+  $("handover").hidden = !(cfg && F.config.ros2Enabled(cfg) && F.config.ros2Commands(cfg));
+  if (holder === "ros2" && !mine && !code) {
+    lease.hidden = false;
+    setText($("lease-text"), "ROS 2 holds control (a console handed it over).");
+    $("take-over").hidden = false;
+  }
+  $("take-over").textContent = holder === "ros2" ? "Take back from ROS 2" : "Take over";
+
   // A command the loop could not take: while the latest telemetry, on a live connection, says so.
   const ce = state.conn === "open" && state.telemetry ? F.telemetry.commandError(state.telemetry) : null;
   const ceEl = $("command-error");

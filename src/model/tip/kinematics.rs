@@ -130,8 +130,8 @@ pub fn tip_jacobian(man: &Manipulator, q: &Q) -> (Vec3, TipJacobian) {
 /// One section's tip position and frame in its base frame.
 #[derive(Clone, Copy, Debug, Default)]
 pub(super) struct Local {
-    p: Vec3,
-    r: Mat3,
+    pub(super) p: Vec3,
+    pub(super) r: Mat3,
 }
 
 /// Derivatives of [`Local`] with respect to kappa_x, kappa_y and s.
@@ -171,7 +171,7 @@ fn arc_coeffs(t: f64) -> [f64; 4] {
 }
 
 /// (T1, T2) of one arc: curvature (kx, ky) [1/m], length s [m].
-fn local(kx: f64, ky: f64, s: f64) -> Local {
+pub(super) fn local(kx: f64, ky: f64, s: f64) -> Local {
     let (a, b) = (s * ky, -s * kx);
     let t = a * a + b * b;
     let [ca, cb, _, _] = arc_coeffs(t);

@@ -122,6 +122,7 @@ mod context;
 mod ik;
 mod kinematics;
 mod phase;
+mod shape;
 mod step;
 mod workspace;
 
@@ -130,6 +131,7 @@ pub use context::{EPS_BOX, ik_metric};
 pub use ik::{IkOptions, IkResult, IkSolve, ik, ik_with};
 pub use kinematics::{tip, tip_frame, tip_jacobian};
 pub use phase::IkBudget;
+pub use shape::{backbone, section_frames};
 pub use workspace::workspace;
 
 use super::M_MAX;

@@ -8,7 +8,7 @@ use crate::server::auth::{Acquire, Token};
 use crate::server::control_port::ControlPort;
 use crate::server::slots::WsSlot;
 use crate::server::state::{AppState, SensorSession};
-use crate::wire::{AuthReply, ErrorMsg, ParseError, Stopped, parse_any_command, parse_sensor};
+use crate::wire::{AuthReply, ErrorMsg, HandoverReply, ParseError, Stopped, parse_any_command, parse_sensor};
 use axum::extract::ws::{Message, close_code};
 use serde_json::{Map, Value};
 use std::sync::Arc;
@@ -118,7 +118,9 @@ impl Client {
                 return Next::Continue;
             }
         };
-        if self.role == Role::Sensor && matches!(ty, "auth" | "command" | "stop" | "reset" | "clutch" | "drop_sensor") {
+        if self.role == Role::Sensor
+            && matches!(ty, "auth" | "command" | "stop" | "reset" | "clutch" | "drop_sensor" | "handover")
+        {
             self.reject(
                 "not_operator",
                 format!("this is a sensor session: it sends only sensor samples; {ty} needs a connection of its own"),
@@ -130,7 +132,7 @@ impl Client {
             "auth" => self.auth(&obj).await,
             "sensor" => self.sensor(&obj).await,
             "stop" => self.stop(&obj).await,
-            "command" | "reset" | "clutch" | "drop_sensor" => {
+            "command" | "reset" | "clutch" | "drop_sensor" | "handover" => {
                 if !self.state.inner.lease.is_holder(self.conn) {
                     self.reject("not_operator", format!("{ty} needs the operator lease: send auth with the token"))
                         .await;
@@ -140,6 +142,7 @@ impl Client {
                     "command" => return self.command(&obj).await,
                     "clutch" => return self.clutch(&obj).await,
                     "drop_sensor" => return self.drop_sensor(&obj).await,
+                    "handover" => return self.handover(&obj).await,
                     other => {
                         if let Some(k) = obj.keys().find(|k| *k != "type") {
                             self.reject("bad_request", format!("unknown field {k:?}")).await;
@@ -157,7 +160,7 @@ impl Client {
                 self.reject(
                     "bad_request",
                     format!(
-                        "unknown message type {shown:?}; expected auth, command, stop, reset, clutch, drop_sensor or sensor"
+                        "unknown message type {shown:?}; expected auth, command, stop, reset, clutch, drop_sensor, handover or sensor"
                     ),
                 )
                 .await;
@@ -227,17 +230,18 @@ impl Client {
             }
             Acquire::TookOver => {
                 tracing::warn!(conn = self.conn, "operator lease taken over: holding");
-                shared.control.stop();
+                self.state.hold();
                 note_lease(&shared.control, "taken_over", self.conn);
                 self.reply(text(AuthReply::OPERATOR)).await;
             }
             Acquire::Held => {
                 self.reply(text(observer)).await;
-                self.reject(
-                    "lease_held",
-                    "another operator holds the lease; send auth with \"take_over\": true to take it",
-                )
-                .await;
+                let why = if self.state.lease_holder() == crate::server::handover::Holder::Ros2 {
+                    "ROS 2 holds the lease (handed over); send auth with \"take_over\": true to take it back"
+                } else {
+                    "another operator holds the lease; send auth with \"take_over\": true to take it"
+                };
+                self.reject("lease_held", why).await;
             }
         }
         Next::Continue
@@ -340,7 +344,7 @@ impl Client {
             // The lease holder's stop never fails, whatever else it carries; it also
             // acknowledges a token stop, so its commands are taken again.
             tracing::info!(conn = self.conn, "operator stop");
-            self.state.inner.control.stop();
+            self.state.hold();
             let _ = self.state.inner.token_stopped.compare_exchange(self.conn, 0, Ordering::AcqRel, Ordering::Relaxed);
             if let Some(k) = obj.keys().find(|k| !matches!(k.as_str(), "type" | "token")) {
                 // Stopped all the same: a stop is never refused for what else it carries.
@@ -358,7 +362,7 @@ impl Client {
         }
         let shared = &self.state.inner;
         tracing::warn!(conn = self.conn, "stop on the token from a non-operator: holding");
-        shared.control.stop();
+        self.state.hold();
         // The operator's steady command stream must not resume at once: its commands are
         // refused until it acknowledges with a stop of its own.
         shared.token_stopped.store(shared.lease.holder().unwrap_or(0), Ordering::Release);
@@ -461,10 +465,36 @@ impl Client {
                         self.reply(text(ErrorMsg::new("tip_delta_clipped", &m))).await;
                     }
                 }
-                self.state.inner.control.command(c);
+                self.state.drive(c);
                 self.state.counters().ws_commands.fetch_add(1, Ordering::Relaxed);
             }
             Err(e) => self.reject("bad_request", e.to_string()).await,
+        }
+        Next::Continue
+    }
+
+    /// `handover`: `{"type": "handover", "to": "ros2"}` from the operator passes the lease
+    /// to ROS 2 and holds the controller (`super::super::handover`); answered
+    /// `handover` (this connection is an observer now) or `handover_refused`.
+    async fn handover(&mut self, obj: &Map<String, Value>) -> Next {
+        if let Some(k) = obj.keys().find(|k| !matches!(k.as_str(), "type" | "to")) {
+            self.reject("bad_request", format!("unknown field {k:?}")).await;
+            return Next::Continue;
+        }
+        match obj.get("to") {
+            Some(Value::String(t)) if t == "ros2" => {}
+            _ => {
+                self.reject("bad_request", "handover needs \"to\": \"ros2\"").await;
+                return Next::Continue;
+            }
+        }
+        match self.state.hand_over_to_ros2(self.conn) {
+            Ok(()) => {
+                tracing::warn!(conn = self.conn, "operator handed the lease to ROS 2: holding");
+                note_lease(&self.state.inner.control, "handed_to_ros2", self.conn);
+                self.reply(text(HandoverReply::TO_ROS2)).await;
+            }
+            Err(why) => self.reject("handover_refused", why).await,
         }
         Next::Continue
     }

@@ -32,6 +32,10 @@
 //!   connection silent for `idle_timeout` (no pong to the server's pings) is closed,
 //!   which releases the lease.
 //! - `take_over` also holds the controller (`stop`), so the new operator starts from a hold.
+//! - `{"type":"handover","to":"ros2"}` from the lease holder passes the lease to the ROS 2
+//!   node (with `ros2.enabled` and `ros2.commands`; else `handover_refused`), holds the
+//!   controller and answers `handover` (this connection an observer now); a console takes
+//!   it back with `take_over` ([`crate::server::handover`]).
 //! - Every `auth` gets one `auth` reply; a refused one (`ok: false`) is followed by an
 //!   error saying why: `bad_token`, `lease_held`, or `rate_limited` when the client's
 //!   address is backed off for wrong tokens ([`super::auth::Backoff`]: its token is then

@@ -50,7 +50,7 @@ where
     // Deadman: the operator gone means hold now.
     if shared.lease.release(conn) {
         tracing::warn!(conn, "operator disconnected: holding");
-        shared.control.stop();
+        state.hold();
         note_lease(&shared.control, "released", conn);
     }
     drop(client);
