@@ -765,13 +765,16 @@ impl ControlCore {
         t.tip_measured = crate::model::tip(&self.model.man, &t.measured.q);
         // With the clutch out the target follows the tip, once no solve is under way
         // (one for a delta sent before the clutch went out ends first).
-        if self.clutch_out && self.tip_target.is_some() && self.ik.is_none() {
+        if self.clutch_out && self.tip_target.is_some() && self.ik.as_ref().is_none_or(|s| s.finished()) {
+            // The tip is within reach of itself: an ended solve's answer is let go.
             self.tip_target = Some(t.tip);
             self.tip_nearest = None;
+            self.tip_reasons = Default::default();
+            self.ik = None;
         }
         t.tip_target = self.tip_target;
         t.ik_calls = self.ik_calls;
-        t.ik_solving = self.ik.is_some();
+        t.ik_solving = self.ik.as_ref().is_some_and(|s| !s.finished());
         t.reasons |= self.tip_reasons;
         t.clipped = t.reasons.any();
         t.clutch_out = self.clutch_out;

@@ -347,3 +347,38 @@ fn far_targets_alternating_in_and_out_of_reach_each_cycle_one_filter_call_a_cycl
         }
     }
 }
+
+/// The console re-sends its target at its command rate: an out-of-reach target's ended
+/// solve keeps its answer, so `tip_unreachable` stays said on every cycle it is re-sent
+/// (no new solve, no filter call) and is not taken back while one would run; the clutch
+/// out lets it go (the target follows the tip, which is within reach of itself).
+#[test]
+fn a_re_sent_target_keeps_its_ended_solves_answer() {
+    let cfg = Config::from_toml_str(include_str!("../../config/three-section.toml")).unwrap();
+    let far = [0.3, 0.0, 0.0];
+    let mut run = SimRun::new(&cfg).unwrap();
+    run.set_ik_split(Some(1));
+    run.command(Command::tip(far, 0));
+    let mut cycles = 0;
+    loop {
+        run.run(1.0 / f64::from(run_rate(&run)));
+        cycles += 1;
+        if !run.telemetry().ik_solving {
+            break;
+        }
+        assert!(cycles < 100, "the solve did not end");
+    }
+    let t = run.telemetry();
+    assert!(t.reasons.names().any(|n| n == "tip_unreachable"), "{:?}", t.reasons);
+    let q = t.q;
+    for c in 0..50 {
+        run.set_ik_split(Some(1));
+        run.command(Command::tip(far, 0));
+        run.run(1.0 / f64::from(run_rate(&run)));
+        let t = run.telemetry();
+        assert!(t.reasons.names().any(|n| n == "tip_unreachable"), "cycle {c}: {:?}", t.reasons);
+        assert!(!t.ik_solving, "cycle {c}: no new solve for the same target");
+        assert_eq!(t.ik_calls, 0, "cycle {c}: no filter call");
+        assert_eq!(t.q.as_slice(), q.as_slice(), "cycle {c}: the configuration stays");
+    }
+}

@@ -54,7 +54,9 @@ impl ControlCore {
         if !target.iter().all(|v| v.is_finite()) {
             return Some(*c); // the step refuses it and reports
         }
-        // The same target again (an absolute command re-sent) goes on with its solve.
+        // The same target again (an absolute command re-sent) goes on with its solve, or,
+        // that solve ended, keeps its answer: it is not solved anew (which the budget could
+        // split, taking back a `tip_unreachable` it had said until the new solve ended).
         if self.ik.as_ref().is_none_or(|s| s.target() != target) {
             self.ik = Some(IkSolve::new(&self.model, target, &here, &IkOptions::default()));
         }
@@ -66,7 +68,9 @@ impl ControlCore {
     /// With no new command: the solve under way, if any, goes on; the command of its best
     /// configuration when that moved.
     pub(super) fn ik_goes_on(&mut self) -> Option<Command> {
-        self.ik.as_ref()?;
+        if self.ik.as_ref().is_none_or(|s| s.finished()) {
+            return None;
+        }
         self.ik_resume(false)
     }
 
@@ -90,8 +94,8 @@ impl ControlCore {
     /// Resume the solve under way within the cycle's budget (replay: the recorded split):
     /// the sections command of its best configuration so far, unless it did not move and
     /// `always` is false, or (unfinished) its tip is no nearer the target than the tip of
-    /// the configuration being driven, which then stays. An ended solve is let go: its
-    /// answer says whether the target is within reach.
+    /// the configuration being driven, which then stays. An ended solve is kept with its
+    /// answer (whether the target is within reach) for the same target re-sent.
     fn ik_resume(&mut self, always: bool) -> Option<Command> {
         let here = self.step.solution.map(|s| s.q);
         let solve = self.ik.as_mut()?;
@@ -109,7 +113,6 @@ impl ControlCore {
         let target = solve.target();
         self.tip_reasons = r.reasons();
         if r.finished {
-            self.ik = None;
             self.tip_nearest = (!r.reached).then_some(r.tip);
         } else {
             self.tip_nearest = None;
