@@ -45,8 +45,8 @@ impl ControlCore {
                 // reach: the new target stays within `max_tip_step` of the best tip so far,
                 // so deltas faster than the solves never wind it up beyond the workspace.
                 match &self.ik {
-                    Some(solve) => within(target, solve.result().tip, self.params.max_tip_step),
-                    None => target,
+                    Some(solve) if !solve.finished() => within(target, solve.result().tip, self.params.max_tip_step),
+                    _ => target,
                 }
             }
             Goal::Sections(_) | Goal::Tendons(_) => return None,
@@ -83,8 +83,12 @@ impl ControlCore {
     }
 
     /// After a configuration swap: a solve under way starts again under the new model, from
-    /// its best configuration so far, toward the same target.
+    /// its best configuration so far, toward the same target; an ended one's answer was the
+    /// old model's, and is let go (the same target re-sent is solved anew).
     pub(super) fn ik_restart(&mut self) {
+        if self.ik.as_ref().is_some_and(|s| s.finished()) {
+            self.ik = None;
+        }
         if let Some(solve) = &self.ik {
             let best = solve.result().q;
             self.ik = Some(IkSolve::new(&self.model, solve.target(), &best, &IkOptions::default()));
