@@ -678,7 +678,8 @@ fn within_int(out: &mut Vec<ConfigIssue>, path: &str, v: i64, key: &Key) {
 
 /// `[ros2]`: the domain, the namespace (an absolute ROS name: `/` then names of letters,
 /// digits and `_`, each not starting with a digit, joined by single `/`), and a publishing
-/// rate no faster than the loop.
+/// rate in range, and (with the node on) no faster than the loop: a slow loop with the
+/// node off is not refused for the default rate.
 fn ros2(out: &mut Vec<ConfigIssue>, r: &Ros2Config, rate_hz: u32) {
     whole(out, &rk::DOMAIN_ID, r.domain_id.into());
     if let Err(why) = namespace(&r.namespace) {
@@ -687,7 +688,7 @@ fn ros2(out: &mut Vec<ConfigIssue>, r: &Ros2Config, rate_hz: u32) {
     }
     let key = &rk::RATE_HZ;
     let (lo, hi) = key.int_range();
-    if !(lo..=hi).contains(&i64::from(r.rate_hz)) || r.rate_hz > rate_hz.max(1) {
+    if !(lo..=hi).contains(&i64::from(r.rate_hz)) || (r.enabled && r.rate_hz > rate_hz.max(1)) {
         out.push(issue(
             key.path,
             format!("must be in [{lo}, {hi}] {} and at most controller.rate_hz, got {}", key.unit, r.rate_hz),
@@ -1112,5 +1113,32 @@ mod tests {
             }
         }
         assert!(named.len() > 50, "only {} keys and tables named: {named:?}", named.len());
+    }
+
+    /// `[ros2]`: ROS's namespace rules; a publishing rate above the loop's refused only with
+    /// the node on (a 5 Hz design with the node off keeps the default 100).
+    #[test]
+    fn ros2_namespace_and_rate() {
+        for ok in ["/catheter", "/lab/catheter_2", "/_a"] {
+            assert_eq!(namespace(ok), Ok(()), "{ok}");
+        }
+        for bad in ["catheter", "/", "/catheter/", "//a", "/2cath", "/a__b", "/a b", "/a-b"] {
+            assert!(namespace(bad).is_err(), "{bad}");
+        }
+        assert!(namespace(&format!("/{}", "a".repeat(200))).is_err());
+        let mut c = Config::default_config();
+        c.controller.rate_hz = 5;
+        c.server.telemetry_hz = 5;
+        assert_eq!(c.validate(), Ok(()), "the node off: its default rate is no matter");
+        c.ros2.enabled = true;
+        let e = c.validate().unwrap_err().to_string();
+        assert!(e.contains("ros2.rate_hz") && e.contains("at most controller.rate_hz"), "{e}");
+        c.ros2.rate_hz = 5;
+        assert_eq!(c.validate(), Ok(()));
+        c.ros2.namespace = "/bad ns".into();
+        assert!(c.validate().unwrap_err().to_string().contains("ros2.namespace"));
+        c.ros2.namespace = "/catheter".into();
+        c.ros2.domain_id = 233;
+        assert!(c.validate().unwrap_err().to_string().contains("ros2.domain_id"));
     }
 }
