@@ -387,18 +387,7 @@ impl crate::server::ControlPort for BenchPort {
         Err(crate::server::SwapError::Conflict("a bench takes no configuration".into()))
     }
     fn metrics(&self) -> crate::server::LoopMetrics {
-        let s = self.0.loop_stats();
-        crate::server::LoopMetrics {
-            rate_hz: s.rate_hz,
-            jitter_p50_us: s.jitter.p50,
-            jitter_p99_us: s.jitter.p99,
-            jitter_max_us: s.jitter.max,
-            overruns: s.overruns,
-            cycles: s.cycles,
-            frames_sent: s.frames_sent,
-            frames_received: s.frames_received,
-            ..Default::default()
-        }
+        crate::server::LoopMetrics::from(&self.0.loop_stats())
     }
     fn snapshot(&self) -> Option<(crate::control::Telemetry, u64)> {
         Some((self.0.telemetry(), self.0.epoch_ns()))

@@ -49,6 +49,23 @@ pub struct LoopMetrics {
     pub recording: Option<RecordingMetrics>,
 }
 
+impl From<&crate::control::LoopStats> for LoopMetrics {
+    /// The loop's own figures; `faults` and `recording` are the caller's to fill in.
+    fn from(s: &crate::control::LoopStats) -> Self {
+        LoopMetrics {
+            rate_hz: s.rate_hz,
+            jitter_p50_us: s.jitter.p50,
+            jitter_p99_us: s.jitter.p99,
+            jitter_max_us: s.jitter.max,
+            overruns: s.overruns,
+            cycles: s.cycles,
+            frames_sent: s.frames_sent,
+            frames_received: s.frames_received,
+            ..LoopMetrics::default()
+        }
+    }
+}
+
 /// A recording's figures for `/metrics`.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct RecordingMetrics {

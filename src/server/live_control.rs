@@ -214,14 +214,6 @@ impl ControlPort for LiveControl {
             let s = c.loop_stats();
             self.note_faults(&c.telemetry());
             LoopMetrics {
-                rate_hz: s.rate_hz,
-                jitter_p50_us: s.jitter.p50,
-                jitter_p99_us: s.jitter.p99,
-                jitter_max_us: s.jitter.max,
-                overruns: s.overruns,
-                cycles: s.cycles,
-                frames_sent: s.frames_sent,
-                frames_received: s.frames_received,
                 faults: self.faults_seen.load(Ordering::Relaxed),
                 recording: self.recorder.as_ref().map(|r| {
                     let s = r.status();
@@ -232,6 +224,7 @@ impl ControlPort for LiveControl {
                         dropped: s.dropped,
                     }
                 }),
+                ..LoopMetrics::from(&s)
             }
         })
         .unwrap_or_default()

@@ -6,7 +6,7 @@
 //! read: the budgets that run out are deterministic.
 
 use crate::common::XorShift;
-use std::f64::consts::TAU;
+use crate::tip_kinematics::{assert_feasible, random_feasible};
 use tendon_teleop::config::Config;
 use tendon_teleop::model::{ClipReason, IkBudget, IkOptions, IkResult, IkSolve, Model, Q, ik_with, tip};
 
@@ -22,31 +22,6 @@ fn designs() -> Vec<(&'static str, Config)> {
         ("two-section", load("config/two-section.toml")),
         ("three-section", load("config/three-section.toml")),
     ]
-}
-
-/// A random feasible configuration: each section's curvature uniform in `scale` times its
-/// disk (planar: interval), its strain request 0.5..2.5 times the default, then filtered.
-fn random_feasible(model: &mut Model, rng: &mut XorShift, scale: f64) -> Q {
-    let (k, sm) = (model.man.k, model.man.sec_m);
-    let km: Vec<f64> = model.sections().iter().map(|s| s.max_curvature.unwrap()).collect();
-    let mut q = Q::zeros_sections(k, sm);
-    for j in 0..k {
-        let o = j * sm;
-        if sm == 3 {
-            let r = scale * km[j] * rng.uniform().sqrt();
-            let a = TAU * rng.uniform();
-            (q.v[o], q.v[o + 1]) = (r * a.cos(), r * a.sin());
-        } else {
-            q.v[o] = scale * km[j] * (2.0 * rng.uniform() - 1.0);
-        }
-        q.v[o + sm - 1] = model.default_eps * (0.5 + 2.0 * rng.uniform());
-    }
-    model.filter_q(&q).0
-}
-
-fn assert_feasible(model: &mut Model, q: &Q, what: &str) {
-    let (f, reasons) = model.filter_q(q);
-    assert_eq!((&f.v[..q.m], reasons), (&q.v[..q.m], ClipReason::default()), "{what}: not feasible");
 }
 
 /// The whole length of the straight design [m].

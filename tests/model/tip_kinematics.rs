@@ -71,7 +71,7 @@ fn kmax(model: &Model) -> Vec<f64> {
 
 /// A random feasible configuration: each section's curvature uniform in `scale` times its
 /// disk (planar: interval), its strain request 0.5..2.5 times the default, then filtered.
-fn random_feasible(model: &mut Model, rng: &mut XorShift, scale: f64) -> Q {
+pub(crate) fn random_feasible(model: &mut Model, rng: &mut XorShift, scale: f64) -> Q {
     let (k, sm) = (model.man.k, model.man.sec_m);
     let km = kmax(model);
     let mut q = Q::zeros_sections(k, sm);
@@ -89,7 +89,7 @@ fn random_feasible(model: &mut Model, rng: &mut XorShift, scale: f64) -> Q {
     model.filter_q(&q).0
 }
 
-fn assert_feasible(model: &mut Model, q: &Q, what: &str) {
+pub(crate) fn assert_feasible(model: &mut Model, q: &Q, what: &str) {
     let (f, reasons) = model.filter_q(q);
     assert_eq!((&f.v[..q.m], reasons), (&q.v[..q.m], ClipReason::default()), "{what}: not feasible");
 }
