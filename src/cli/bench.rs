@@ -241,14 +241,14 @@ fn round1(x: f64) -> f64 {
 }
 
 /// CPU time [s] of this process's threads named `name` (Linux `/proc/self/task/*/stat`).
-fn thread_cpu_s(name: &str) -> f64 {
+fn thread_cpu_s(name: impl Fn(&str) -> bool) -> f64 {
     let tick = 100.0; // USER_HZ on Linux
     let Ok(dir) = std::fs::read_dir("/proc/self/task") else { return 0.0 };
     let mut total = 0.0;
     for e in dir.flatten() {
         let stat = std::fs::read_to_string(e.path().join("stat")).unwrap_or_default();
         let (Some(open), Some(close)) = (stat.find('('), stat.rfind(')')) else { continue };
-        if &stat[open + 1..close] != name {
+        if !name(&stat[open + 1..close]) {
             continue;
         }
         let f: Vec<&str> = stat[close + 2..].split(' ').collect();
@@ -311,19 +311,22 @@ pub fn bench_loop(
     }
     let faults = ctl.telemetry().faults.as_slice().len() as u64;
     let ros2 = node.map(|(node, state)| {
-        let cpu = thread_cpu_s("ros2-node") + thread_cpu_s("ros2-spin");
+        let cpu = thread_cpu_s(|n| n == "ros2-node" || n == "ros2-spin");
+        // RustDDS's own threads (names cut to 15 bytes: "RustDDS Partici", "RustDDS discove").
+        let dds = thread_cpu_s(|n| n.starts_with("RustDDS"));
         let wall = t0.elapsed().as_secs_f64();
         drop(node);
         Ros2Cost {
             rate_hz: cfg.ros2.rate_hz.min(cfg.controller.rate_hz),
             node_cpu_percent: round1(100.0 * cpu / wall.max(1e-9)),
+            dds_cpu_percent: round1(100.0 * dds / wall.max(1e-9)),
             dropped: state.counters().ros2_dropped.load(std::sync::atomic::Ordering::Relaxed),
         }
     });
     let process_cpu_percent = round1(100.0 * (process_cpu_s() - cpu0) / t0.elapsed().as_secs_f64().max(1e-9));
     let recording = recorder.map(|r| {
         // The writer thread's CPU before it exits, over the run's wall time.
-        let cpu = thread_cpu_s("recorder");
+        let cpu = thread_cpu_s(|n| n == "recorder");
         let wall = t0.elapsed().as_secs_f64();
         r.stop_within(Duration::MAX);
         let st = r.status();

@@ -397,9 +397,11 @@ pub struct Ros2Cost {
     /// Its publishing rate \[Hz\].
     pub rate_hz: u32,
     /// The node's threads' CPU time (`ros2-node`, which builds and publishes, and
-    /// `ros2-spin`) over the run's wall time [% of one core]; DDS's own threads are in
-    /// `process_cpu_percent`.
+    /// `ros2-spin`) over the run's wall time [% of one core].
     pub node_cpu_percent: f64,
+    /// RustDDS's own threads' (the participant's event loop, which sends and resends, and
+    /// discovery) [% of one core].
+    pub dds_cpu_percent: f64,
     /// Messages not sent because a reliable reader's window was full.
     pub dropped: u64,
 }

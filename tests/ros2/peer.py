@@ -25,6 +25,7 @@ from dataclasses import asdict, dataclass
 
 from cyclonedds.core import Listener, Policy, Qos
 from cyclonedds.domain import DomainParticipant
+from cyclonedds.internal import InvalidSample
 from cyclonedds.idl import IdlStruct
 from cyclonedds.idl.types import array, float32, float64, int32, sequence, uint8, uint32
 from cyclonedds.pub import DataWriter
@@ -294,6 +295,11 @@ def build_field(t, v):
     return 0 if v is None else int(v)
 
 
+def valid(samples):
+    """The samples with data: a writer's end (dispose, unregister) comes as an InvalidSample."""
+    return [s for s in samples if not isinstance(s, InvalidSample)]
+
+
 def main():
     domain, ns = int(sys.argv[1]), sys.argv[2]
     # "latency": only the latency probe (nothing else competes for the interpreter).
@@ -308,7 +314,7 @@ def main():
 
     def on_data(reader):
         now = time.time_ns()
-        for s in reader.take(16):
+        for s in valid(reader.take(16)):
             arrivals.append([s.header.stamp.sec * 1_000_000_000 + s.header.stamp.nanosec, now])
 
     probe = DataReader(
@@ -347,7 +353,7 @@ def main():
             next_repeat = time.monotonic() + repeat[2]
         now = time.time_ns()
         for topic, reader in readers.items():
-            samples = reader.take(16)
+            samples = valid(reader.take(16))
             if not samples:
                 continue
             if topic not in EVERY and now - last_print.get(topic, 0) < PRINT_PERIOD_NS:
@@ -359,7 +365,7 @@ def main():
         if arrivals:
             batch, arrivals[:] = arrivals[:], []
             print(json.dumps({"topic": "latency", "pairs": batch}), file=out, flush=True)
-        for s in disc.take(8):
+        for s in valid(disc.take(8)):
             nodes = [[n.node_namespace, n.node_name] for n in s.node_entities_info_seq]
             print(json.dumps({"topic": "ros_discovery_info", "nodes": nodes}), file=out, flush=True)
 
