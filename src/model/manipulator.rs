@@ -196,14 +196,19 @@ impl Manipulator {
     /// Tendon displacements y = D^T L0 q + Lt Kt^-1 tau (eq. 28) \[m\], positive = pulled in.
     pub fn displacements(&self, q: &Q, tau: &[f64]) -> TendonVec {
         let mut y = TendonVec::zeros(self.n);
-        for i in 0..self.n {
+        self.displacements_into(q, tau, &mut y);
+        y
+    }
+
+    /// [`Self::displacements`] into `y` (of n values).
+    pub fn displacements_into(&self, q: &Q, tau: &[f64], y: &mut [f64]) {
+        for (i, y) in y.iter_mut().enumerate().take(self.n) {
             let mut s = self.lt_kt[i] * tau[i];
             for r in 0..self.m {
                 s += self.d[i][r] * self.l0[r] * q.v[r];
             }
-            y[i] = s;
+            *y = s;
         }
-        y
     }
 
     /// y = Cm tau (eq. 29) \[m\].

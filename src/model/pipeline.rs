@@ -169,22 +169,26 @@ impl Model {
             return Err(ResolveError::NotFinite);
         }
         let (man, resolver, lo) = (&self.man, &mut self.resolver, self.min_tension);
-        let r = resolver.resolve(man, &q, lo)?;
-        let displacements = man.displacements(&q, &r.tensions);
-        if !(r.tensions.iter().chain(displacements.iter()).all(|x| x.is_finite()) && r.max_tension.is_finite()) {
-            return Err(ResolveError::NotFinite);
-        }
-        let mut counts = [0i32; N_MAX];
-        man.counts(&displacements, &mut counts[..man.n]).map_err(|i| ResolveError::TargetOverflow(i as u8))?;
-        Ok(Solution {
+        // Built in place: each of its arrays is sized for the largest design, so a copy
+        // costs a small design more than its arithmetic.
+        let mut s = Solution {
             q_des: *q_des,
             q,
             reasons,
-            tensions: r.tensions,
-            max_tension: r.max_tension,
-            displacements,
-            counts,
-        })
+            tensions: TendonVec::zeros(man.n),
+            max_tension: 0.0,
+            displacements: TendonVec::zeros(man.n),
+            counts: [0i32; N_MAX],
+        };
+        s.max_tension = resolver.resolve_into(man, &s.q, lo, &mut s.tensions)?;
+        man.displacements_into(&s.q, &s.tensions, &mut s.displacements);
+        if !(s.tensions.iter().chain(s.displacements.iter()).all(|x| x.is_finite()) && s.max_tension.is_finite()) {
+            return Err(ResolveError::NotFinite);
+        }
+        for (i, (c, y)) in s.counts.iter_mut().zip(s.displacements.iter()).enumerate() {
+            *c = man.try_count(i, *y).ok_or(ResolveError::TargetOverflow(i as u8))?;
+        }
+        Ok(s)
     }
 
     /// A tendon-space command: displacement targets `y` \[m\] taken as they are, checked by

@@ -121,8 +121,24 @@ impl Resolver {
 
     /// Tensions for q with floor `lo` \[N\] (ignored by `min-norm` and `unique`, which cannot honour it).
     pub fn resolve(&mut self, man: &Manipulator, q: &Q, lo: f64) -> Result<Resolved, ResolveError> {
-        let w = man.km_q(q);
         let mut tau = TendonVec::zeros(man.n);
+        let z = self.resolve_into(man, q, lo, &mut tau)?;
+        Ok(Resolved { tensions: tau, max_tension: z })
+    }
+
+    /// [`Self::resolve`] into `tau` (n values, written in place: a [`Resolved`] is a copy of
+    /// every slot of the largest design); returns the largest tension \[N\].
+    pub fn resolve_into(
+        &mut self,
+        man: &Manipulator,
+        q: &Q,
+        lo: f64,
+        tau: &mut TendonVec,
+    ) -> Result<f64, ResolveError> {
+        let w = man.km_q(q);
+        if tau.len() != man.n {
+            *tau = TendonVec::zeros(man.n);
+        }
         let z = match self {
             Resolver::MinNorm => {
                 let nu = mul_nv(&man.ddt_inv, &w, man.m);
@@ -131,16 +147,16 @@ impl Resolver {
                 }
                 tau.max()
             }
-            Resolver::Minimax(table) => table.solve(&w, lo, &mut tau)?,
-            Resolver::CoupledMinimax(c) => c.solve(man, q, lo, &mut tau)?,
-            Resolver::MinimaxLp(lp) => lp.solve(&w[..man.m], &mut tau)?,
+            Resolver::Minimax(table) => table.solve(&w, lo, tau)?,
+            Resolver::CoupledMinimax(c) => c.solve(man, q, lo, tau)?,
+            Resolver::MinimaxLp(lp) => lp.solve(&w[..man.m], tau)?,
             Resolver::Unique(dm) => {
                 let x = mul_nv(dm, &w, man.m);
                 tau.copy_from_slice(&x[..man.n]);
                 tau.max()
             }
         };
-        Ok(Resolved { tensions: tau, max_tension: z })
+        Ok(z)
     }
 
     /// [`Self::peak`] and its gradient with respect to q, for the exact minimax resolvers
