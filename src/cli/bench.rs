@@ -240,7 +240,8 @@ fn round1(x: f64) -> f64 {
     (x * 10.0).round() / 10.0
 }
 
-/// CPU time [s] of this process's threads named `name` (Linux `/proc/self/task/*/stat`).
+/// CPU time [s] of this process's threads whose name `name` accepts (Linux
+/// `/proc/self/task/*/stat`).
 fn thread_cpu_s(name: impl Fn(&str) -> bool) -> f64 {
     let tick = 100.0; // USER_HZ on Linux
     let Ok(dir) = std::fs::read_dir("/proc/self/task") else { return 0.0 };

@@ -211,12 +211,7 @@ impl MinimaxTable {
         let (m, n) = (self.m, self.n);
         let (ws, zs) = self.gauge(w, lo, extra)?;
         let z = lo + zs;
-        // In place: a fresh TendonVec is a copy of all N_MAX slots.
-        if tau.len() == n {
-            tau.fill(lo);
-        } else {
-            *tau = TendonVec::filled(n, lo);
-        }
+        tau.reset(n, lo);
         let wn = norm(w, m);
         let dscale = self.d_norm_max;
         if zs <= 1e-15 * (wn + lo * dscale + f64::MIN_POSITIVE) / dscale {

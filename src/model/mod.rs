@@ -62,6 +62,17 @@ impl TendonVec {
         t
     }
 
+    /// Make this `n` copies of `x` in place (a fresh [`TendonVec`] is a copy of all
+    /// `N_MAX` slots); the slots past `n` stay zero.
+    pub fn reset(&mut self, n: usize, x: f64) {
+        assert!(n <= N_MAX, "at most {N_MAX} tendons");
+        if n < self.len {
+            self.data[n..self.len].fill(0.0);
+        }
+        self.len = n;
+        self.data[..n].fill(x);
+    }
+
     /// `n` copies of `x`.
     pub fn filled(n: usize, x: f64) -> Self {
         let mut t = Self::zeros(n);
@@ -174,5 +185,23 @@ impl Q {
     /// The components as a slice of length m.
     pub fn as_slice(&self) -> &[f64] {
         &self.v[..self.m]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::TendonVec;
+
+    /// A reset vector equals a fresh one of the same values, growing or shrinking (the
+    /// slots past its length are zeroed, so equality sees only its values).
+    #[test]
+    fn reset_equals_a_fresh_vector() {
+        let mut t = TendonVec::filled(5, 7.0);
+        t.reset(3, 2.0);
+        assert_eq!(t, TendonVec::filled(3, 2.0));
+        t.reset(6, -1.0);
+        assert_eq!(t, TendonVec::filled(6, -1.0));
+        t.reset(0, 1.0);
+        assert_eq!(t, TendonVec::zeros(0));
     }
 }

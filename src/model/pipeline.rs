@@ -185,9 +185,7 @@ impl Model {
         if !(s.tensions.iter().chain(s.displacements.iter()).all(|x| x.is_finite()) && s.max_tension.is_finite()) {
             return Err(ResolveError::NotFinite);
         }
-        for (i, (c, y)) in s.counts.iter_mut().zip(s.displacements.iter()).enumerate() {
-            *c = man.try_count(i, *y).ok_or(ResolveError::TargetOverflow(i as u8))?;
-        }
+        man.counts(&s.displacements, &mut s.counts[..man.n]).map_err(|i| ResolveError::TargetOverflow(i as u8))?;
         Ok(s)
     }
 

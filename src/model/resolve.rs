@@ -136,9 +136,7 @@ impl Resolver {
         tau: &mut TendonVec,
     ) -> Result<f64, ResolveError> {
         let w = man.km_q(q);
-        if tau.len() != man.n {
-            *tau = TendonVec::zeros(man.n);
-        }
+        tau.reset(man.n, 0.0);
         let z = match self {
             Resolver::MinNorm => {
                 let nu = mul_nv(&man.ddt_inv, &w, man.m);
