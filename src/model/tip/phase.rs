@@ -4,7 +4,7 @@
 //! (the working set, the radius or the damping changes).
 
 use super::TipJacobian;
-use super::bounds::{CEILING, Ids, NC_MAX, Normals, strain_range};
+use super::bounds::{CEILING, Ids, NC_MAX, Normals, OTHER_PIECE, strain_range};
 use super::context::{Ctx, Point, Quad};
 use super::kinematics::{Local, LocalDerivs};
 use crate::model::dense::{MatM, dot};
@@ -339,7 +339,17 @@ impl Run<'_, '_> {
         // it (0.1 um), the nearest tip found to that.
         let settled = p.err > self.s.ctx.tol && len <= self.s.ctx.tol && at.err - p.err <= 1e-2 * self.s.ctx.tol;
         self.s.best = p;
+        let before = st.active;
         st.active = *met;
+        // Another piece of a bound that cut this step, whose bound still holds here: the
+        // kink is near, and the next step respects both pieces (else it crosses the kink
+        // again, to be refused).
+        for i in 0..before.n {
+            let id = before.id[i];
+            if id >= OTHER_PIECE && kept.has(id) && met.ids().has(id - OTHER_PIECE) {
+                st.active.put(id, &before.v[i], m);
+            }
+        }
         st.far_refusals = 0;
         st.prior = None;
         st.forced = st.forced.and(kept);
