@@ -193,7 +193,7 @@ impl Coupled {
             zs[j] = p.table.optimum_within(&u[j], lo, size[j])?;
             z = z.max(zs[j]);
         }
-        *tau = TendonVec::zeros(man.n);
+        tau.reset(man.n, 0.0);
         for (j, p) in self.parts.iter().enumerate() {
             let mut t = TendonVec::zeros(p.man.n);
             // The section's own least-norm minimax where it sets the optimum, or where its

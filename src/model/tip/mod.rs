@@ -71,10 +71,11 @@
 //! filter may fold a step onto a bound) and stays while the steps are cut by it; a bound of
 //! the working set met on another piece (past a kink of the ceiling or a strain range) adds
 //! that piece's normal, which stays after a kept step it cut while its bound holds (the
-//! kink is near: without it the next step crosses the kink again, to be refused). A working set that leaves no step is the optimum when a step within
-//! the tolerance met its bounds; else the retry goes back to the bounds before, at a tenth
-//! of the step. It stops once its step or its gain is below 1e-3 of the tolerance (10 nm),
-//! or the Newton model (below) expects the whole step to gain under 1e-2 of it.
+//! kink is near: without it the next step crosses the kink again, to be refused). A
+//! working set that leaves no step is the optimum when a step within the tolerance met its
+//! bounds; else the retry goes back to the bounds before, at a tenth of the step. It stops
+//! once its step or its gain is below 1e-3 of the tolerance (10 nm), or the Newton model
+//! (below) expects the whole step to gain under 1e-2 of it.
 //!
 //! Far out of reach (the error above 100 tolerances and Gauss-Newton gaining under 20 % a
 //! step), S_w is the residual's curvature, S = sum_i e_i d^2 p_i / dq^2 (forward differences

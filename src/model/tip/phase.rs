@@ -344,9 +344,10 @@ impl Run<'_, '_> {
         // Another piece of a bound that cut this step, whose bound still holds here: the
         // kink is near, and the next step respects both pieces (else it crosses the kink
         // again, to be refused).
+        let holds = met.ids();
         for i in 0..before.n {
             let id = before.id[i];
-            if id >= OTHER_PIECE && kept.has(id) && met.ids().has(id - OTHER_PIECE) {
+            if id >= OTHER_PIECE && kept.has(id) && holds.has(id - OTHER_PIECE) {
                 st.active.put(id, &before.v[i], m);
             }
         }
