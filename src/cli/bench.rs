@@ -6,7 +6,7 @@
 //! per call: the median (and 90th percentile) over batches of calls on varied commands.
 
 use crate::config::{Config, ResolverKind};
-use crate::model::{Manipulator, Model, Q, Resolver};
+use crate::model::{Manipulator, Model, Q, Resolver, TendonVec};
 use serde_json::{Value, json};
 use std::hint::black_box;
 use std::time::{Duration, Instant};
@@ -144,8 +144,11 @@ pub fn run(designs: &[BenchDesign], quick: bool) -> Value {
             let Ok(mut r) = Resolver::new(kind, &man, lo) else {
                 continue;
             };
+            // Into one vector, as the control step resolves (a by-value `resolve` adds a
+            // copy of a largest design's tensions).
+            let mut tau = TendonVec::zeros(man.n);
             let (med, p90) = time_per_call(samples, batch, |i| {
-                let _ = black_box(r.resolve(&man, black_box(&qs[i % qs.len()]), lo));
+                let _ = black_box(r.resolve_into(&man, black_box(&qs[i % qs.len()]), lo, &mut tau));
             });
             medians.insert(kind, med);
             resolvers.insert(kind.name().into(), json!({"median_ns": round1(med), "p90_ns": round1(p90)}));

@@ -33,7 +33,7 @@
 
 use super::dense::{dot, dot2, hypot, mul_nv, norm};
 use super::filter::{ClipReason, FilterLimits, Filtered, InputFilter, scale_to};
-use super::minimax::{MinimaxError, MinimaxTable};
+use super::minimax::{M3, MinimaxError, MinimaxTable};
 use super::{M_MAX, Manipulator, N_MAX, Q, S_MAX, TendonVec};
 
 /// One section's own subproblem.
@@ -120,19 +120,20 @@ impl Coupled {
     /// section's boundary (its own tendons slack, say) stays on it. (Never one component
     /// alone for its size: a section whose tendons all lie on one side holds an axial force
     /// only with its moment, and a nearly straight command has both tiny.)
-    fn loads(&self, man: &Manipulator, q: &Q) -> ([[f64; M_MAX]; S_MAX], [f64; S_MAX]) {
-        let w = man.km_q(q);
-        let sm = self.sec_m;
+    fn loads(&self, man: &Manipulator, q: &Q) -> ([[f64; M3]; S_MAX], [f64; S_MAX]) {
+        let (sm, k) = (self.sec_m, self.k);
+        let mut w = [0.0; M_MAX];
         let mut big = [0.0f64; 2];
-        for (r, v) in w[..man.m].iter().enumerate() {
+        for r in 0..man.m {
+            w[r] = man.km[r] * q.v[r];
             let kind = usize::from(r % sm == sm - 1);
-            big[kind] = big[kind].max(v.abs());
+            big[kind] = big[kind].max(w[r].abs());
         }
-        let mut u = [[0.0; M_MAX]; S_MAX];
+        let mut u = [[0.0; M3]; S_MAX];
         let mut size = [0.0; S_MAX];
-        for (j, uj) in u.iter_mut().enumerate().take(self.k) {
+        for (j, uj) in u.iter_mut().enumerate().take(k) {
             for r in 0..sm {
-                let (a, b) = (w[j * sm + r], if j + 1 < self.k { w[(j + 1) * sm + r] } else { 0.0 });
+                let (a, b) = (w[j * sm + r], if j + 1 < k { w[(j + 1) * sm + r] } else { 0.0 });
                 let d = a - b;
                 uj[r] = if d.abs() <= 1e-12 * big[usize::from(r == sm - 1)] { 0.0 } else { d };
                 size[j] += a * a + b * b;
@@ -202,8 +203,8 @@ impl Coupled {
             let sets = zs[j] >= z - 1e-12 * z.abs();
             let boxed = !sets
                 && match &p.null {
-                    Some(nu) => line_least_norm(&p.man, nu, &u[j], lo, z, &mut t),
-                    None => box_least_norm(&p.man, &u[j], lo, z, &mut t),
+                    Some(nu) => line_least_norm(&p.man, nu, &widen(&u[j]), lo, z, &mut t),
+                    None => box_least_norm(&p.man, &widen(&u[j]), lo, z, &mut t),
                 };
             if !boxed {
                 p.table.solve_within(&u[j], lo, size[j], &mut t)?;
@@ -553,6 +554,11 @@ fn null_line(man: &Manipulator) -> Option<TendonVec> {
         }
         best
     })
+}
+
+/// A section's load (its own rows) in the rows of the largest design.
+fn widen(u: &[f64; M3]) -> [f64; M_MAX] {
+    std::array::from_fn(|r| if r < M3 { u[r] } else { 0.0 })
 }
 
 /// [`box_least_norm`] in closed form when D's null space is the line of the unit vector

@@ -14,7 +14,7 @@ use super::dense::{cross, dot, norm, solve_small};
 use super::{M_MAX, Manipulator, N_MAX, TendonVec};
 
 /// Rows of one section's D (the table is one section's; several are [`super::coupled`]'s).
-const M3: usize = 3;
+pub const M3: usize = 3;
 
 /// Most dual vertices: spatial n (n - 1).
 const V_MAX: usize = N_MAX * (N_MAX - 1);
@@ -152,13 +152,14 @@ impl MinimaxTable {
 
     /// The optimum z* = min max tau_i subject to D tau = w, tau >= lo \[N\].
     pub fn optimum(&self, w: &[f64; M_MAX], lo: f64) -> Result<f64, MinimaxError> {
-        self.optimum_within(w, lo, 0.0)
+        self.optimum_within(&[w[0], w[1], w[2]], lo, 0.0)
     }
 
     /// [`Self::optimum`] for a load `w` that is a difference of loads of size `extra`
     /// (a coupled section's u_j = w_j - w_(j+1)): rounding is judged against that size too.
-    pub fn optimum_within(&self, w: &[f64; M_MAX], lo: f64, extra: f64) -> Result<f64, MinimaxError> {
-        let w = &[w[0], w[1], w[2]];
+    /// It and the other `_within` forms take the section's own rows of w alone (its m <= 3,
+    /// the rest zero).
+    pub fn optimum_within(&self, w: &[f64; M3], lo: f64, extra: f64) -> Result<f64, MinimaxError> {
         self.gauge(w, lo, extra).map(|(_, zs)| lo + zs)
     }
 
@@ -167,11 +168,11 @@ impl MinimaxTable {
     /// of them), zero where the floor sets z*.
     pub fn optimum_gradient_within(
         &self,
-        w: &[f64; M_MAX],
+        w: &[f64; M3],
         lo: f64,
         extra: f64,
     ) -> Result<(f64, [f64; M3]), MinimaxError> {
-        let (ws, zs) = self.gauge(&[w[0], w[1], w[2]], lo, extra)?;
+        let (ws, zs) = self.gauge(w, lo, extra)?;
         let mut grad = [0.0; M3];
         if zs > 0.0 {
             if let Some(v) = self.vertices[..self.n_vertices].iter().find(|v| dot(v, &ws, self.m) >= zs) {
@@ -196,18 +197,11 @@ impl MinimaxTable {
 
     /// The least-norm minimax tensions for w = Km q with floor lo: writes tau, returns z*.
     pub fn solve(&self, w: &[f64; M_MAX], lo: f64, tau: &mut TendonVec) -> Result<f64, MinimaxError> {
-        self.solve_within(w, lo, 0.0, tau)
+        self.solve_within(&[w[0], w[1], w[2]], lo, 0.0, tau)
     }
 
     /// [`Self::solve`] with the rounding scale of [`Self::optimum_within`].
-    pub fn solve_within(
-        &self,
-        w: &[f64; M_MAX],
-        lo: f64,
-        extra: f64,
-        tau: &mut TendonVec,
-    ) -> Result<f64, MinimaxError> {
-        let w = &[w[0], w[1], w[2]];
+    pub fn solve_within(&self, w: &[f64; M3], lo: f64, extra: f64, tau: &mut TendonVec) -> Result<f64, MinimaxError> {
         let (m, n) = (self.m, self.n);
         let (ws, zs) = self.gauge(w, lo, extra)?;
         let z = lo + zs;

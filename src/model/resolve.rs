@@ -5,7 +5,7 @@
 //! same problem as the LP (38)-(39) in clarabel; `unique` inverts a square D.
 
 use super::dense::{dot, invert_small, mul_nv};
-use super::minimax::{MinimaxError, MinimaxTable};
+use super::minimax::{M3, MinimaxError, MinimaxTable};
 use super::{M_MAX, Manipulator, Q, TendonVec};
 use crate::config::ResolverKind;
 
@@ -127,7 +127,8 @@ impl Resolver {
     }
 
     /// [`Self::resolve`] into `tau` (n values, written in place: a [`Resolved`] is a copy of
-    /// every slot of the largest design); returns the largest tension \[N\].
+    /// every slot of the largest design); returns the largest tension \[N\]. On an error
+    /// `tau` holds no tensions of q.
     pub fn resolve_into(
         &mut self,
         man: &Manipulator,
@@ -135,9 +136,13 @@ impl Resolver {
         lo: f64,
         tau: &mut TendonVec,
     ) -> Result<f64, ResolveError> {
+        if let Resolver::Minimax(table) = self {
+            // The table sets every tension.
+            return Ok(table.solve_within(&own_rows(man, q), lo, 0.0, tau)?);
+        }
         let w = man.km_q(q);
         tau.reset(man.n, 0.0);
-        let z = match self {
+        Ok(match self {
             Resolver::MinNorm => {
                 let nu = mul_nv(&man.ddt_inv, &w, man.m);
                 for (t, col) in tau.iter_mut().zip(&man.d[..man.n]) {
@@ -145,7 +150,6 @@ impl Resolver {
                 }
                 tau.max()
             }
-            Resolver::Minimax(table) => table.solve(&w, lo, tau)?,
             Resolver::CoupledMinimax(c) => c.solve(man, q, lo, tau)?,
             Resolver::MinimaxLp(lp) => lp.solve(&w[..man.m], tau)?,
             Resolver::Unique(dm) => {
@@ -153,8 +157,8 @@ impl Resolver {
                 tau.copy_from_slice(&x[..man.n]);
                 tau.max()
             }
-        };
-        Ok(z)
+            Resolver::Minimax(table) => table.solve(&w, lo, tau)?,
+        })
     }
 
     /// [`Self::peak`] and its gradient with respect to q, for the exact minimax resolvers
@@ -162,7 +166,7 @@ impl Resolver {
     pub fn peak_gradient(&self, man: &Manipulator, q: &Q, lo: f64) -> Option<(f64, [f64; M_MAX])> {
         match self {
             Resolver::Minimax(table) => {
-                let (z, lambda) = table.optimum_gradient_within(&man.km_q(q), lo, 0.0).ok()?;
+                let (z, lambda) = table.optimum_gradient_within(&own_rows(man, q), lo, 0.0).ok()?;
                 let mut grad = [0.0; M_MAX];
                 for r in 0..man.m {
                     grad[r] = lambda[r] * man.km[r];
@@ -178,10 +182,17 @@ impl Resolver {
     /// +inf when it has none.
     pub fn peak(&mut self, man: &Manipulator, q: &Q, lo: f64) -> f64 {
         match self {
-            Resolver::Minimax(table) => return table.optimum(&man.km_q(q), lo).unwrap_or(f64::INFINITY),
+            Resolver::Minimax(table) => {
+                return table.optimum_within(&own_rows(man, q), lo, 0.0).unwrap_or(f64::INFINITY);
+            }
             Resolver::CoupledMinimax(c) => return c.optimum(man, q, lo).unwrap_or(f64::INFINITY),
             _ => {}
         }
         self.resolve(man, q, lo).map(|r| r.max_tension).unwrap_or(f64::INFINITY)
     }
+}
+
+/// w = Km q of a one-section design: its own rows alone (m <= 3), not the largest design's.
+fn own_rows(man: &Manipulator, q: &Q) -> [f64; M3] {
+    std::array::from_fn(|r| if r < man.m { man.km[r] * q.v[r] } else { 0.0 })
 }

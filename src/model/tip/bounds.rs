@@ -274,7 +274,7 @@ impl Ctx {
 
     /// Section j's strain bound (id 1 + [`S_MAX`] + j) at q, when its strain is at the least
     /// or the largest of its range `strains(q, j)`: the gradient of that end less the
-    /// strain, by forward differences.
+    /// strain, by forward differences over the rows the range reads.
     fn strain_normal(
         &self,
         q: &Q,
@@ -293,12 +293,27 @@ impl Ctx {
         if !(at_lo || at_up) {
             return None;
         }
-        let mut g = |x: &Q| {
-            let (lo, up) = strains(x, j);
-            if at_lo { lo - x.v[e] } else { x.v[e] - up }
-        };
-        let base = g(q);
-        let grad = self.gradient(q, true, &mut g, base)?;
+        let end = |lo: f64, up: f64, eps: f64| if at_lo { lo - eps } else { eps - up };
+        let base = end(lo, up, q.v[e]);
+        // The range reads section j's curvature and section j + 1's row alone (not the
+        // strain itself): only those rows are differenced, the strain's own row from the
+        // range at q; every other row of the gradient is zero.
+        let mut grad = [0.0; M_MAX];
+        for r in j * sm..((j + 2) * sm).min(m) {
+            let h = 1e-7 * (1.0 + q.v[r].abs());
+            let mut qh = *q;
+            qh.v[r] += h;
+            let g = if r == e {
+                end(lo, up, qh.v[e])
+            } else {
+                let (lo, up) = strains(&qh, j);
+                end(lo, up, qh.v[e])
+            };
+            grad[r] = (g - base) / h / self.w[r];
+        }
+        if !grad[..m].iter().all(|v| v.is_finite()) {
+            return None;
+        }
         near.within(1 + S_MAX + j, base, &grad, m).then_some(grad)
     }
 
