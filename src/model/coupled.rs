@@ -271,7 +271,8 @@ impl Coupled {
         let Some(hi) = self.limits.max_tension else {
             return Filtered { q: q1, reasons };
         };
-        if peak(&q1) <= hi * (1.0 + 1e-12) {
+        let p1 = peak(&q1);
+        if p1 <= hi * (1.0 + 1e-12) {
             return Filtered { q: q1, reasons };
         }
         reasons |= ClipReason::MAX_TENSION;
@@ -293,7 +294,7 @@ impl Coupled {
                 }
                 q
             };
-            let g1 = peak(&q1) - hi;
+            let g1 = p1 - hi;
             let t = largest_within(|t| peak(&mix(t)) - hi, gl, g1, hi);
             return Filtered { q: mix(t), reasons: reasons | ClipReason::EPS_LOWERED };
         }

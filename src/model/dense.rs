@@ -136,8 +136,34 @@ pub(crate) fn mul_nv<const N: usize>(a: &[[f64; N]; N], v: &[f64; N], m: usize) 
     y
 }
 
+/// `f(args.., m)` with m a constant in each arm for the dimensions designs have (one to
+/// four sections, planar or spatial), so that the compiler unrolls the m-long loops of an
+/// `#[inline(always)]` `f`; the same arithmetic in the same order as with m unknown.
+macro_rules! by_dim {
+    ($f:ident($($a:expr),*), $m:expr) => {
+        match $m {
+            2 => $f($($a,)* 2),
+            3 => $f($($a,)* 3),
+            4 => $f($($a,)* 4),
+            6 => $f($($a,)* 6),
+            8 => $f($($a,)* 8),
+            9 => $f($($a,)* 9),
+            12 => $f($($a,)* 12),
+            m => $f($($a,)* m),
+        }
+    };
+}
+
+pub(crate) use by_dim;
+
 /// a b for the leading m x m blocks (a's zeros skipped).
+#[cfg(test)]
 pub(crate) fn mul_n(a: &MatM, b: &MatM, m: usize) -> MatM {
+    by_dim!(mul_n_in(a, b), m)
+}
+
+#[inline(always)]
+fn mul_n_in(a: &MatM, b: &MatM, m: usize) -> MatM {
     let mut c = [[0.0; M_MAX]; M_MAX];
     for i in 0..m {
         for k in 0..m {
@@ -154,7 +180,12 @@ pub(crate) fn mul_n(a: &MatM, b: &MatM, m: usize) -> MatM {
 /// P H P for symmetric P and H (leading m x m blocks): H P, then P of it on and above
 /// the diagonal, mirrored.
 pub(crate) fn project(p: &MatM, h: &MatM, m: usize) -> MatM {
-    let t = mul_n(h, p, m);
+    by_dim!(project_in(p, h), m)
+}
+
+#[inline(always)]
+fn project_in(p: &MatM, h: &MatM, m: usize) -> MatM {
+    let t = mul_n_in(h, p, m);
     let mut c = [[0.0; M_MAX]; M_MAX];
     for i in 0..m {
         for j in i..m {
@@ -170,6 +201,9 @@ pub(crate) fn project(p: &MatM, h: &MatM, m: usize) -> MatM {
 /// numerically positive definite: the first pivot that fails (its value s) and the vector
 /// u = (-B^-1 b, 1, 0...) of the leading block [[B, b], [b^T, c]] where it failed, so
 /// u^T a u = s: the witness that a is not positive definite.
+///
+/// Always inlined: its callers fix m with [`by_dim`].
+#[inline(always)]
 pub(crate) fn solve_spd(mut a: MatM, b: &[f64; M_MAX], m: usize) -> Result<[f64; M_MAX], (f64, [f64; M_MAX])> {
     // In place: L overwrites the lower triangle of a as it is computed (each entry read
     // before it is written).

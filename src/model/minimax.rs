@@ -141,15 +141,6 @@ impl MinimaxTable {
         self.n_vertices
     }
 
-    /// w' = w - lo D 1.
-    fn shifted(&self, w: &[f64; M3], lo: f64) -> [f64; M3] {
-        let mut ws = [0.0; M3];
-        for r in 0..self.m {
-            ws[r] = w[r] - lo * self.d_sum[r];
-        }
-        ws
-    }
-
     /// The optimum z* = min max tau_i subject to D tau = w, tau >= lo \[N\].
     pub fn optimum(&self, w: &[f64; M_MAX], lo: f64) -> Result<f64, MinimaxError> {
         self.optimum_within(&[w[0], w[1], w[2]], lo, 0.0)
@@ -186,12 +177,22 @@ impl MinimaxTable {
     /// after checking that w' lies in the cone of D: r . w' <= 0 on every recession ray, up
     /// to rounding relative to the loads involved (|w| + lo sum |d_i|).
     fn gauge(&self, w: &[f64; M3], lo: f64, extra: f64) -> Result<([f64; M3], f64), MinimaxError> {
-        let ws = self.shifted(w, lo);
-        let scale = norm(w, self.m) + lo * self.d_norm_sum + extra;
-        if self.recession[..self.n_recession].iter().any(|r| dot(r, &ws, self.m) > 1e-9 * scale) {
+        // m a constant in each arm: the dot products unrolled (the same sums).
+        if self.m == 2 { self.gauge_in(w, lo, extra, 2) } else { self.gauge_in(w, lo, extra, 3) }
+    }
+
+    #[inline(always)]
+    fn gauge_in(&self, w: &[f64; M3], lo: f64, extra: f64, m: usize) -> Result<([f64; M3], f64), MinimaxError> {
+        // w' = w - lo D 1.
+        let mut ws = [0.0; M3];
+        for r in 0..m {
+            ws[r] = w[r] - lo * self.d_sum[r];
+        }
+        let scale = norm(w, m) + lo * self.d_norm_sum + extra;
+        if self.recession[..self.n_recession].iter().any(|r| dot(r, &ws, m) > 1e-9 * scale) {
             return Err(MinimaxError::Infeasible);
         }
-        let zs = self.vertices[..self.n_vertices].iter().map(|v| dot(v, &ws, self.m)).fold(0.0, f64::max);
+        let zs = self.vertices[..self.n_vertices].iter().map(|v| dot(v, &ws, m)).fold(0.0, f64::max);
         Ok((ws, zs))
     }
 

@@ -376,9 +376,14 @@ proptest! {
         let mut mm = model(&d.mc, ResolverKind::Minimax, limits);
         let s = mm.solve(&Q::from_slice(&d.q)).unwrap();
         let rest = mm.solve(&Q::zeros_sections(mm.man.k, mm.man.sec_m)).unwrap();
-        if rest.max_tension > ceiling * (1.0 + 1e-9) {
-            // The floor on one-sided sections needs more than the ceiling even straight (a
-            // configuration refuses such a ceiling): the filter's last resort, that pose.
+        if s.max_tension > ceiling * (1.0 + 1e-9) {
+            // Over the ceiling only as the filter's last resort: the floor on one-sided
+            // sections needs more than the ceiling even straight (a configuration refuses
+            // such a ceiling), and so do the command's curvatures at their least strains:
+            // that straight pose. (Where the straight pose is over the ceiling, a curved
+            // command at lower strains may still be within it: one-sided tendons at their
+            // floor bend a section.)
+            prop_assert!(rest.max_tension > ceiling * (1.0 + 1e-9), "{} over {ceiling}, straight within", s.max_tension);
             prop_assert_eq!(s.q, rest.q);
             return Ok(());
         }

@@ -5,7 +5,9 @@
 
 use super::bounds::Normals;
 use super::context::{Ctx, Point, Quad};
-use crate::model::dense::{MatM, dot, hypot, most_negative_curvature, mul_nv, norm, norm3_guarded, project, solve_spd};
+use crate::model::dense::{
+    MatM, by_dim, dot, hypot, most_negative_curvature, mul_nv, norm, norm3_guarded, project, solve_spd,
+};
 use crate::model::{M_MAX, S_MAX};
 
 impl Ctx {
@@ -147,6 +149,21 @@ impl Ctx {
 /// for; else its gain means nothing). With `plain`, P is diagonal (no normals).
 #[allow(clippy::too_many_arguments)]
 fn solve_damped(
+    ph: &MatM,
+    p: &MatM,
+    grad: &[f64; M_MAX],
+    x0: &[f64; M_MAX],
+    plain: bool,
+    mu0: f64,
+    big: f64,
+    m: usize,
+) -> (Option<[f64; M_MAX]>, bool) {
+    by_dim!(solve_damped_in(ph, p, grad, x0, plain, mu0, big), m)
+}
+
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn solve_damped_in(
     ph: &MatM,
     p: &MatM,
     grad: &[f64; M_MAX],
