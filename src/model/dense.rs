@@ -156,14 +156,10 @@ macro_rules! by_dim {
 
 pub(crate) use by_dim;
 
-/// a b for the leading m x m blocks (a's zeros skipped).
-#[cfg(test)]
-pub(crate) fn mul_n(a: &MatM, b: &MatM, m: usize) -> MatM {
-    by_dim!(mul_n_in(a, b), m)
-}
-
+/// a b for the leading m x m blocks (a's zeros skipped). Always inlined: its callers fix m
+/// with [`by_dim`].
 #[inline(always)]
-fn mul_n_in(a: &MatM, b: &MatM, m: usize) -> MatM {
+pub(crate) fn mul_n(a: &MatM, b: &MatM, m: usize) -> MatM {
     let mut c = [[0.0; M_MAX]; M_MAX];
     for i in 0..m {
         for k in 0..m {
@@ -185,7 +181,7 @@ pub(crate) fn project(p: &MatM, h: &MatM, m: usize) -> MatM {
 
 #[inline(always)]
 fn project_in(p: &MatM, h: &MatM, m: usize) -> MatM {
-    let t = mul_n_in(h, p, m);
+    let t = mul_n(h, p, m);
     let mut c = [[0.0; M_MAX]; M_MAX];
     for i in 0..m {
         for j in i..m {

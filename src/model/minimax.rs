@@ -11,7 +11,7 @@
 //! from a semismooth Newton iteration on clip(D^T mu, lo, z*) with exact line search.
 
 use super::dense::{cross, dot, norm, solve_small};
-use super::{M_MAX, Manipulator, N_MAX, TendonVec};
+use super::{Manipulator, N_MAX, TendonVec};
 
 /// Rows of one section's D (the table is one section's; several are [`super::coupled`]'s).
 pub const M3: usize = 3;
@@ -141,15 +141,14 @@ impl MinimaxTable {
         self.n_vertices
     }
 
-    /// The optimum z* = min max tau_i subject to D tau = w, tau >= lo \[N\].
-    pub fn optimum(&self, w: &[f64; M_MAX], lo: f64) -> Result<f64, MinimaxError> {
-        self.optimum_within(&[w[0], w[1], w[2]], lo, 0.0)
+    /// The optimum z* = min max tau_i subject to D tau = w, tau >= lo \[N\]. It and the
+    /// other forms take the section's own rows of w alone (its m <= 3, the rest zero).
+    pub fn optimum(&self, w: &[f64; M3], lo: f64) -> Result<f64, MinimaxError> {
+        self.optimum_within(w, lo, 0.0)
     }
 
     /// [`Self::optimum`] for a load `w` that is a difference of loads of size `extra`
     /// (a coupled section's u_j = w_j - w_(j+1)): rounding is judged against that size too.
-    /// It and the other `_within` forms take the section's own rows of w alone (its m <= 3,
-    /// the rest zero).
     pub fn optimum_within(&self, w: &[f64; M3], lo: f64, extra: f64) -> Result<f64, MinimaxError> {
         self.gauge(w, lo, extra).map(|(_, zs)| lo + zs)
     }
@@ -197,8 +196,8 @@ impl MinimaxTable {
     }
 
     /// The least-norm minimax tensions for w = Km q with floor lo: writes tau, returns z*.
-    pub fn solve(&self, w: &[f64; M_MAX], lo: f64, tau: &mut TendonVec) -> Result<f64, MinimaxError> {
-        self.solve_within(&[w[0], w[1], w[2]], lo, 0.0, tau)
+    pub fn solve(&self, w: &[f64; M3], lo: f64, tau: &mut TendonVec) -> Result<f64, MinimaxError> {
+        self.solve_within(w, lo, 0.0, tau)
     }
 
     /// [`Self::solve`] with the rounding scale of [`Self::optimum_within`].

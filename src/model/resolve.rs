@@ -136,28 +136,29 @@ impl Resolver {
         lo: f64,
         tau: &mut TendonVec,
     ) -> Result<f64, ResolveError> {
-        if let Resolver::Minimax(table) = self {
-            // The table sets every tension.
-            return Ok(table.solve_within(&own_rows(man, q), lo, 0.0, tau)?);
-        }
-        let w = man.km_q(q);
-        tau.reset(man.n, 0.0);
+        // The minimax resolvers set every tension themselves (one section from its own
+        // rows of Km q); the others fill n zeros from Km q.
         Ok(match self {
+            Resolver::Minimax(table) => table.solve(&own_rows(man, q), lo, tau)?,
+            Resolver::CoupledMinimax(c) => c.solve(man, q, lo, tau)?,
             Resolver::MinNorm => {
-                let nu = mul_nv(&man.ddt_inv, &w, man.m);
+                let nu = mul_nv(&man.ddt_inv, &man.km_q(q), man.m);
+                tau.reset(man.n, 0.0);
                 for (t, col) in tau.iter_mut().zip(&man.d[..man.n]) {
                     *t = dot(col, &nu, man.m);
                 }
                 tau.max()
             }
-            Resolver::CoupledMinimax(c) => c.solve(man, q, lo, tau)?,
-            Resolver::MinimaxLp(lp) => lp.solve(&w[..man.m], tau)?,
+            Resolver::MinimaxLp(lp) => {
+                tau.reset(man.n, 0.0);
+                lp.solve(&man.km_q(q)[..man.m], tau)?
+            }
             Resolver::Unique(dm) => {
-                let x = mul_nv(dm, &w, man.m);
+                let x = mul_nv(dm, &man.km_q(q), man.m);
+                tau.reset(man.n, 0.0);
                 tau.copy_from_slice(&x[..man.n]);
                 tau.max()
             }
-            Resolver::Minimax(table) => table.solve(&w, lo, tau)?,
         })
     }
 
@@ -183,7 +184,7 @@ impl Resolver {
     pub fn peak(&mut self, man: &Manipulator, q: &Q, lo: f64) -> f64 {
         match self {
             Resolver::Minimax(table) => {
-                return table.optimum_within(&own_rows(man, q), lo, 0.0).unwrap_or(f64::INFINITY);
+                return table.optimum(&own_rows(man, q), lo).unwrap_or(f64::INFINITY);
             }
             Resolver::CoupledMinimax(c) => return c.optimum(man, q, lo).unwrap_or(f64::INFINITY),
             _ => {}

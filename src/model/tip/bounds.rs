@@ -293,27 +293,14 @@ impl Ctx {
         if !(at_lo || at_up) {
             return None;
         }
-        let end = |lo: f64, up: f64, eps: f64| if at_lo { lo - eps } else { eps - up };
-        let base = end(lo, up, q.v[e]);
-        // The range reads section j's curvature and section j + 1's row alone (not the
-        // strain itself): only those rows are differenced, the strain's own row from the
-        // range at q; every other row of the gradient is zero.
-        let mut grad = [0.0; M_MAX];
-        for r in j * sm..((j + 2) * sm).min(m) {
-            let h = 1e-7 * (1.0 + q.v[r].abs());
-            let mut qh = *q;
-            qh.v[r] += h;
-            let g = if r == e {
-                end(lo, up, qh.v[e])
-            } else {
-                let (lo, up) = strains(&qh, j);
-                end(lo, up, qh.v[e])
-            };
-            grad[r] = (g - base) / h / self.w[r];
-        }
-        if !grad[..m].iter().all(|v| v.is_finite()) {
-            return None;
-        }
+        let mut g = |x: &Q| {
+            let (lo, up) = strains(x, j);
+            if at_lo { lo - x.v[e] } else { x.v[e] - up }
+        };
+        let base = if at_lo { lo - q.v[e] } else { q.v[e] - up };
+        // The range reads section j's curvature and section j + 1's row alone: every other
+        // row of the gradient is zero.
+        let grad = self.gradient(q, true, j * sm..((j + 2) * sm).min(m), &mut g, base)?;
         near.within(1 + S_MAX + j, base, &grad, m).then_some(grad)
     }
 
@@ -342,18 +329,26 @@ impl Ctx {
                 }
                 grad
             }
-            (_, None) => self.gradient(q, free_eps, &mut |x: &Q| ceiling(x, false).0, top)?,
+            (_, None) => self.gradient(q, free_eps, 0..m, &mut |x: &Q| ceiling(x, false).0, top)?,
         };
         near.within(CEILING, top - hi, &grad, m).then_some(grad)
     }
 
-    /// The gradient of g at q over the free rows, in the weighted coordinates, by forward
-    /// differences from its value `base` there; `None` when not finite.
-    fn gradient(&self, q: &Q, free_eps: bool, g: &mut dyn FnMut(&Q) -> f64, base: f64) -> Option<[f64; M_MAX]> {
+    /// The gradient of g at q over the free rows of `rows` (the others zero: g does not
+    /// read them), in the weighted coordinates, by forward differences from its value
+    /// `base` there; `None` when not finite.
+    fn gradient(
+        &self,
+        q: &Q,
+        free_eps: bool,
+        rows: std::ops::Range<usize>,
+        g: &mut dyn FnMut(&Q) -> f64,
+        base: f64,
+    ) -> Option<[f64; M_MAX]> {
         let m = self.m();
         let free = |r: usize| free_eps || !self.is_eps(r);
         let mut grad = [0.0; M_MAX];
-        for r in (0..m).filter(|&r| free(r)) {
+        for r in rows.filter(|&r| free(r)) {
             let h = 1e-7 * (1.0 + q.v[r].abs());
             let mut qh = *q;
             qh.v[r] += h;

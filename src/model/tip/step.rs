@@ -56,7 +56,8 @@ impl Ctx {
             }
         }
         let big = big.max(1e-300);
-        let (x, mut convex) = solve_damped(ph, &p, &grad, &x0, plain, rho * big, big, m);
+        // m a constant per design: the solve's loops unrolled (the same sums).
+        let (x, mut convex) = by_dim!(solve_damped(ph, &p, &grad, &x0, plain, rho * big, big), m);
         let mut x = x.unwrap_or([0.0; M_MAX]);
         let gn = norm(&grad, m);
         if newton && gn <= 1e-9 * norm3_guarded(e) * big.sqrt() {
@@ -148,22 +149,8 @@ impl Ctx {
 /// none was) and whether the first mu gave it (the model is convex at the damping asked
 /// for; else its gain means nothing). With `plain`, P is diagonal (no normals).
 #[allow(clippy::too_many_arguments)]
-fn solve_damped(
-    ph: &MatM,
-    p: &MatM,
-    grad: &[f64; M_MAX],
-    x0: &[f64; M_MAX],
-    plain: bool,
-    mu0: f64,
-    big: f64,
-    m: usize,
-) -> (Option<[f64; M_MAX]>, bool) {
-    by_dim!(solve_damped_in(ph, p, grad, x0, plain, mu0, big), m)
-}
-
-#[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn solve_damped_in(
+fn solve_damped(
     ph: &MatM,
     p: &MatM,
     grad: &[f64; M_MAX],
